@@ -1,0 +1,140 @@
+"""Orientation of the sphere from the contact coordinates, eqs. (1)-(3), and back.
+
+Conventions: the orientation matrix maps shell-frame vectors to base-frame vectors,
+``R(ψ, ϕ, ϑ) = Rz(ψ)ᵀ Rx(ϕ)ᵀ Ry(ϑ)ᵀ = [n1 | n2 | n3]``; quaternions at this boundary are in
+MuJoCo's order (w, x, y, z). The contact point on the sphere is
+``c(ϑ, ϕ) = R·[−sin ϑ cos ϕ, sin ϕ, −cos ϑ cos ϕ]`` in the shell frame (south pole at ϑ = ϕ = 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+def orientation_matrix(theta: ArrayLike, phi: ArrayLike, psi: ArrayLike) -> NDArray[np.float64]:
+    """Orientation matrix ``[n1 | n2 | n3]`` of eqs. (1)-(3).
+
+    Parameters
+    ----------
+    theta, phi, psi : array_like
+        Contact coordinates ϑ, ϕ, ψ (broadcastable).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        Rotation from the shell frame Σo to the base frame Σb.
+
+    Notes
+    -----
+    The text of (1) shows ``cos ϑ cos ϕ`` as the third entry of n1; the product of the elementary
+    rotations gives ``sin ϑ cos ϕ`` (checked symbolically in the tests).
+    """
+    st, ct = np.sin(theta), np.cos(theta)
+    sp, cp = np.sin(phi), np.cos(phi)
+    ss, cs = np.sin(psi), np.cos(psi)
+    n1 = np.stack(np.broadcast_arrays(ct * cs + st * sp * ss, -ct * ss + st * sp * cs, st * cp), -1)
+    n2 = np.stack(np.broadcast_arrays(cp * ss, cp * cs, -sp), -1)
+    n3 = np.stack(np.broadcast_arrays(-st * cs + ct * sp * ss, st * ss + ct * sp * cs, ct * cp), -1)
+    return np.stack([n1, n2, n3], axis=-1)
+
+
+def contact_point_on_sphere(theta: ArrayLike, phi: ArrayLike, R: float = 1.0) -> NDArray[np.float64]:
+    """Contact point ``c(ϑ, ϕ)`` in the shell frame (Section II), shape (..., 3)."""
+    st, ct = np.sin(theta), np.cos(theta)
+    sp, cp = np.sin(phi), np.cos(phi)
+    return R * np.stack(np.broadcast_arrays(-st * cp, sp, -ct * cp), -1)
+
+
+def _nearest(angle: NDArray[np.float64], ref: ArrayLike | None) -> NDArray[np.float64]:
+    if ref is None:
+        return angle
+    ref = np.asarray(ref, dtype=float)
+    return angle + 2.0 * np.pi * np.round((ref - angle) / (2.0 * np.pi))
+
+
+def contact_angles_from_matrix(
+    rot: ArrayLike, *, reference: ArrayLike | None = None
+) -> NDArray[np.float64]:
+    """Invert (1)-(3): contact angles (ϑ, ϕ, ψ) from an orientation matrix.
+
+    Parameters
+    ----------
+    rot : array_like, shape (..., 3, 3)
+        Rotation from the shell frame to the base frame.
+    reference : array_like, shape (..., 3), optional
+        Angles to stay close to: ϑ and ψ are shifted by multiples of 2π to the branch nearest to it
+        (use the previous sample of a trajectory to unwrap).
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        (ϑ, ϕ, ψ) with ϕ in [−π/2, π/2]. The chart is singular at ϕ = ±π/2 (contact point on the
+        shell's ±y axis), where ϑ and ψ are not separately defined.
+    """
+    rot = np.asarray(rot, dtype=float)
+    # Third row of R is (sin ϑ cos ϕ, −sin ϕ, cos ϑ cos ϕ); second column is n2.
+    phi = np.arcsin(np.clip(-rot[..., 2, 1], -1.0, 1.0))
+    theta = np.arctan2(rot[..., 2, 0], rot[..., 2, 2])
+    psi = np.arctan2(rot[..., 0, 1], rot[..., 1, 1])
+    if reference is not None:
+        ref = np.asarray(reference, dtype=float)
+        theta = _nearest(theta, ref[..., 0])
+        psi = _nearest(psi, ref[..., 2])
+    return np.stack([theta, phi, psi], axis=-1)
+
+
+def matrix_from_quaternion(quat_wxyz: ArrayLike) -> NDArray[np.float64]:
+    """Rotation matrix from unit quaternions in MuJoCo's (w, x, y, z) order, shape (..., 3, 3)."""
+    q = np.asarray(quat_wxyz, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def quaternion_from_matrix(rot: ArrayLike) -> NDArray[np.float64]:
+    """Unit quaternion (w, x, y, z), w >= 0, from a rotation matrix (Shepperd's method)."""
+    m = np.asarray(rot, dtype=float)
+    flat = m.reshape(-1, 3, 3)
+    out = np.empty((flat.shape[0], 4))
+    for i, r in enumerate(flat):
+        tr = r[0, 0] + r[1, 1] + r[2, 2]
+        cand = np.array([tr, r[0, 0], r[1, 1], r[2, 2]])
+        j = int(np.argmax(cand))
+        if j == 0:
+            s = 2.0 * np.sqrt(1.0 + tr)
+            q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+        elif j == 1:
+            s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+            q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+        elif j == 2:
+            s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+            q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+        else:
+            s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+            q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+        q = np.asarray(q)
+        out[i] = q if q[0] >= 0 else -q
+    return out.reshape(m.shape[:-2] + (4,))
+
+
+def contact_angles_from_quaternion(
+    quat_wxyz: ArrayLike, *, reference: ArrayLike | None = None
+) -> NDArray[np.float64]:
+    """Contact angles (ϑ, ϕ, ψ) from a (w, x, y, z) quaternion; see :func:`contact_angles_from_matrix`."""
+    return contact_angles_from_matrix(matrix_from_quaternion(quat_wxyz), reference=reference)
+
+
+def unwrap_angles(angles: ArrayLike) -> NDArray[np.float64]:
+    """Unwrap ϑ and ψ along a trajectory of (ϑ, ϕ, ψ) samples, shape (N, 3)."""
+    a = np.array(angles, dtype=float)
+    a[:, 0] = np.unwrap(a[:, 0])
+    a[:, 2] = np.unwrap(a[:, 2])
+    return a

@@ -1,0 +1,147 @@
+"""Exact integration of the triangular system (12)-(13) by Chebyshev quadrature.
+
+Under the input transform (11) the original model is strictly triangular: ϑ and ϕ are integrals of
+the inputs, ψ̇ depends only on (ϑ, ϕ), and ẋ, ẏ only on (ϕ, ψ). Its solution is therefore a chain
+of three quadratures, computed here to near machine precision with Chebyshev series (spectral
+accuracy for the smooth controls of the steering laws). This integrates the *original* model,
+not an approximation of it; tests compare it with tight-tolerance Runge-Kutta integration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.polynomial import chebyshev as C
+from numpy.typing import ArrayLike, NDArray
+from scipy.fft import dct
+
+from .params import RobotParams
+
+#: Series are refined until their trailing coefficients fall below this (absolute, state units).
+SERIES_TOL = 1e-15
+MIN_DEGREE = 32
+MAX_DEGREE = 4096
+
+
+class QuadratureError(RuntimeError):
+    """The controls are too rough (or the path too close to a singularity) to resolve."""
+
+
+def _lobatto(n: int) -> NDArray[np.float64]:
+    return np.cos(np.pi * np.arange(n + 1) / n)  # x_j in [-1, 1], descending
+
+
+def _coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Chebyshev coefficients from values at the Lobatto nodes (last axis), via DCT-I."""
+    n = values.shape[-1] - 1
+    a = dct(values, type=1, axis=-1) / n
+    a[..., 0] *= 0.5
+    a[..., -1] *= 0.5
+    return a
+
+
+def _integral_values(a: NDArray[np.float64], x: NDArray[np.float64], half: float) -> tuple:
+    """Antiderivative (zero at x = −1) of the series ``a``, scaled by ``half``, and its values."""
+    F = C.chebint(a, lbnd=-1.0, axis=-1) * half
+    n = a.shape[-1] - 1
+    head = F[..., : n + 1].copy()
+    head[..., 0] *= 2.0
+    head[..., -1] *= 2.0
+    vals = dct(head, type=1, axis=-1) / 2.0
+    vals = vals + F[..., n + 1 : n + 2] * np.cos((n + 1) * np.arccos(np.clip(x, -1, 1)))
+    return F, vals
+
+
+@dataclass(frozen=True)
+class ChebyshevPath:
+    """A state trajectory on ``t ∈ [0, duration]`` as Chebyshev series, one per coordinate."""
+
+    duration: float
+    coef: NDArray[np.float64]  # shape (5, degree + 2)
+
+    def __call__(self, t: ArrayLike) -> NDArray[np.float64]:
+        """States (..., 5) at local times ``t`` (clipped to the interval)."""
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        x = 2.0 * t / self.duration - 1.0
+        return np.moveaxis(C.chebval(x, self.coef.T), 0, -1) if x.ndim else C.chebval(x, self.coef.T)
+
+    @property
+    def start(self) -> NDArray[np.float64]:
+        return self(0.0)
+
+    @property
+    def end(self) -> NDArray[np.float64]:
+        return self(self.duration)
+
+    @property
+    def degree(self) -> int:
+        return self.coef.shape[1] - 2
+
+
+def integrate_triangular(
+    controls: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    start: ArrayLike,
+    duration: float,
+    params: RobotParams,
+    *,
+    degree: int = MIN_DEGREE,
+    tol: float = SERIES_TOL,
+) -> ChebyshevPath:
+    """Integrate (12) from ``start`` under inputs ``u(t)``, ``t ∈ [0, duration]``.
+
+    Parameters
+    ----------
+    controls : callable
+        ``u(t)`` for an array of local times, returning shape (len(t), 2).
+    start : array_like, shape (5,)
+        Initial state (ϑ, ϕ, ψ, x, y).
+    duration : float
+        Length of the interval [s].
+    params : RobotParams
+        Uses k and R.
+    degree : int
+        Initial series degree; doubled until the trailing coefficients are below ``tol``.
+
+    Returns
+    -------
+    ChebyshevPath
+    """
+    x0 = np.asarray(start, dtype=float)
+    k, R = params.k, params.R
+    half = 0.5 * duration
+    n = degree
+    while n <= MAX_DEGREE:
+        x = _lobatto(n)
+        t = (x + 1.0) * half
+        u = np.asarray(controls(t), dtype=float)
+        au = _coefficients(u.T)
+        Fa, ang = _integral_values(au, x, half)
+        th, ph = x0[0] + ang[0], x0[1] + ang[1]
+        dpsi = (1.0 - k) * np.sin(ph) * u[:, 0] + k * np.tan(th) / np.cos(ph) * u[:, 1]
+        apsi = _coefficients(dpsi)
+        Fpsi, psi_rel = _integral_values(apsi, x, half)
+        ps = x0[2] + psi_rel
+        cph, sps, cps = np.cos(ph), np.sin(ps), np.cos(ps)
+        dxy = np.stack(
+            [R * (-cph * cps * u[:, 0] + sps * u[:, 1]), R * (cph * sps * u[:, 0] + cps * u[:, 1])]
+        )
+        axy = _coefficients(dxy)
+        Fxy, _ = _integral_values(axy, x, half)
+        tail = max(
+            np.abs(au[:, -3:]).max() * half,
+            np.abs(apsi[-3:]).max() * half,
+            np.abs(axy[:, -3:]).max() * half,
+        )
+        if np.isfinite(tail) and tail < tol * max(1.0, np.abs(x0).max()):
+            coef = np.vstack([Fa, Fpsi[None], Fxy])
+            coef[:, 0] += x0  # T0 = 1: add the initial values
+            return ChebyshevPath(duration=float(duration), coef=coef)
+        if not np.isfinite(tail):
+            break
+        n *= 2
+    raise QuadratureError(
+        "controls not resolved by a Chebyshev series of degree "
+        f"{MAX_DEGREE}: the path passes too close to the singular line ϑ = ±π/2 or ϕ = ±π/2"
+    )
