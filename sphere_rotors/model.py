@@ -20,7 +20,9 @@ STATE_SYMBOLS = ("ϑ", "ϕ", "ψ", "x", "y")
 def _split(state: ArrayLike) -> tuple[NDArray[np.float64], ...]:
     s = np.asarray(state, dtype=float)
     if s.shape[-1:] != (5,):
-        raise ValueError(f"state must have shape (..., 5) in the order (ϑ, ϕ, ψ, x, y), got {s.shape}")
+        raise ValueError(
+            f"state must have shape (..., 5) in the order (ϑ, ϕ, ψ, x, y), got {s.shape}"
+        )
     return tuple(s[..., i] for i in range(5))
 
 

@@ -25,7 +25,9 @@ WEIGHTS = (1, 1, 2, 3, 3)
 
 def _check_k(k: float) -> None:
     if abs(2 * k - 1) < 1e-12 or abs(3 * k - 1) < 1e-12:
-        raise ValueError(f"the nilpotent approximation is singular for k = {k} (2k − 1 or 3k − 1 = 0)")
+        raise ValueError(
+            f"the nilpotent approximation is singular for k = {k} (2k − 1 or 3k − 1 = 0)"
+        )
 
 
 def gamma_matrix(psi0: float, params: RobotParams) -> NDArray[np.float64]:
@@ -76,7 +78,7 @@ def approximate_fields(z: ArrayLike, params: RobotParams) -> NDArray[np.float64]
 
 
 def heading_circle_endpoint(r: float, sigma: float, omega: float) -> NDArray[np.float64]:
-    """Closed-form end of the approximate system under (33)-(34) over one period 2π/ω, eq. (37).
+    r"""Closed-form end of the approximate system under (33)-(34) over one period 2π/ω, eq. (37).
 
     .. math:: z(2π/ω) = (0,\ 0,\ σ π r^2/ω^2,\ 0,\ π r^3/ω^3)
 

@@ -39,7 +39,9 @@ def orientation_matrix(theta: ArrayLike, phi: ArrayLike, psi: ArrayLike) -> NDAr
     return np.stack([n1, n2, n3], axis=-1)
 
 
-def contact_point_on_sphere(theta: ArrayLike, phi: ArrayLike, R: float = 1.0) -> NDArray[np.float64]:
+def contact_point_on_sphere(
+    theta: ArrayLike, phi: ArrayLike, R: float = 1.0
+) -> NDArray[np.float64]:
     """Contact point ``c(ϑ, ϕ)`` in the shell frame (Section II), shape (..., 3)."""
     st, ct = np.sin(theta), np.cos(theta)
     sp, cp = np.sin(phi), np.cos(phi)
@@ -110,19 +112,39 @@ def quaternion_from_matrix(rot: ArrayLike) -> NDArray[np.float64]:
         j = int(np.argmax(cand))
         if j == 0:
             s = 2.0 * np.sqrt(1.0 + tr)
-            q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+            q = [
+                0.25 * s,
+                (r[2, 1] - r[1, 2]) / s,
+                (r[0, 2] - r[2, 0]) / s,
+                (r[1, 0] - r[0, 1]) / s,
+            ]
         elif j == 1:
             s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-            q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+            q = [
+                (r[2, 1] - r[1, 2]) / s,
+                0.25 * s,
+                (r[0, 1] + r[1, 0]) / s,
+                (r[0, 2] + r[2, 0]) / s,
+            ]
         elif j == 2:
             s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-            q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+            q = [
+                (r[0, 2] - r[2, 0]) / s,
+                (r[0, 1] + r[1, 0]) / s,
+                0.25 * s,
+                (r[1, 2] + r[2, 1]) / s,
+            ]
         else:
             s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-            q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+            q = [
+                (r[1, 0] - r[0, 1]) / s,
+                (r[0, 2] + r[2, 0]) / s,
+                (r[1, 2] + r[2, 1]) / s,
+                0.25 * s,
+            ]
         q = np.asarray(q)
         out[i] = q if q[0] >= 0 else -q
-    return out.reshape(m.shape[:-2] + (4,))
+    return out.reshape((*m.shape[:-2], 4))
 
 
 def contact_angles_from_quaternion(

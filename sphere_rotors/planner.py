@@ -66,7 +66,9 @@ class PlannerOptions:
             raise ParameterError(f"trivial_rate must be positive, got {self.trivial_rate}")
 
     def steering(self, part: str) -> SteeringOptions:
-        eta = self.eta_position if part == "position" and self.eta_position is not None else self.eta
+        eta = (
+            self.eta_position if part == "position" and self.eta_position is not None else self.eta
+        )
         return SteeringOptions(
             eta=eta, dT=self.dT, tol=self.tol, max_iterations=self.max_iterations,
             stall_iterations=self.stall_iterations, divergence_factor=self.divergence_factor,
@@ -234,9 +236,19 @@ def plan_motion(
     if options.wrap_heading:
         psi_goal -= 2 * math.pi * round((psi_goal - state[2]) / (2 * math.pi))
     status = Status.CONVERGED
+
+    def position_goal(s: NDArray[np.float64]) -> NDArray[np.float64]:
+        # Aim the position part where the final roll, started with the heading actually reached
+        # (within tol of the image's), lands on the goal: the roll's displacement depends on ψ.
+        pole = np.array([0.0, 0.0, s[2], 0.0, 0.0])
+        return xg[3:5] - roll_from_south_pole(pole, xg, params, rate=1.0).end[3:5]
+
     for name, run in (
         ("heading", lambda s: steer_heading(s, psi_goal, params, options.steering("heading"))),
-        ("position", lambda s: steer_position(s, image[3:5], params, options.steering("position"))),
+        (
+            "position",
+            lambda s: steer_position(s, position_goal(s), params, options.steering("position")),
+        ),
     ):
         res = run(state)
         t_part = t
@@ -269,7 +281,9 @@ def plan_motion(
                 timing=options.timing)  # fmt: skip
     final = plan.final_state
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
-    message = status.message if status is Status.CONVERGED else f"{parts[-1].name}: {status.message}"
+    message = (
+        status.message if status is Status.CONVERGED else f"{parts[-1].name}: {status.message}"
+    )
     return PlanResult(
         status=status, message=message, start=tuple(map(float, xs)), goal=tuple(map(float, xg)),
         plan=plan, parts=tuple(parts), final_state=final, errors=errors,

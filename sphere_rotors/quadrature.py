@@ -65,7 +65,9 @@ class ChebyshevPath:
         """States (..., 5) at local times ``t`` (clipped to the interval)."""
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
         x = 2.0 * t / self.duration - 1.0
-        return np.moveaxis(C.chebval(x, self.coef.T), 0, -1) if x.ndim else C.chebval(x, self.coef.T)
+        return (
+            np.moveaxis(C.chebval(x, self.coef.T), 0, -1) if x.ndim else C.chebval(x, self.coef.T)
+        )
 
     @property
     def start(self) -> NDArray[np.float64]:

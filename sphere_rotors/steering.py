@@ -228,9 +228,11 @@ def heading_step(
     target = options.eta * dpsi / (2.0 * params.k - 1.0)
     sigma = 1.0 if target >= 0.0 else -1.0
     w = options.omega
-    return Circle(r=w * math.sqrt(abs(target) / math.pi), theta=0.0, sigma=sigma, omega=w), (
-        s[2] + options.eta * dpsi
-    ), target
+    return (
+        Circle(r=w * math.sqrt(abs(target) / math.pi), theta=0.0, sigma=sigma, omega=w),
+        (s[2] + options.eta * dpsi),
+        target,
+    )
 
 
 def position_step(
@@ -298,13 +300,18 @@ def _run_part(name, start, error_fn, step_fn, params, options) -> tuple[PartResu
             break
         if i == options.max_iterations:
             break
-        if err > options.divergence_factor * max(err0, options.tol) or since_best >= options.stall_iterations:
+        if (
+            err > options.divergence_factor * max(err0, options.tol)
+            or since_best >= options.stall_iterations
+        ):
             status = Status.DIVERGED
             break
         circles, subgoal, target, theta, sigma, bound_ok = step_fn(state)
         exc = tuple(max(c.excursion[j] for c in circles) for j in range(2))
         if not bound_ok:
-            warnings.append(f"iteration {i}: eta = {options.eta} violates the paper's hemisphere bound")
+            warnings.append(
+                f"iteration {i}: eta = {options.eta} violates the paper's hemisphere bound"
+            )
         if max(exc) >= HALF_PI:
             status = Status.SINGULAR
             warnings.append(

@@ -25,9 +25,7 @@ _TABLE = 257  # samples used to unwrap ϑ and ψ continuously along the roll
 def _rot(axis: NDArray[np.float64], angle: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rodrigues formula (58), broadcast over ``angle``: shape (..., 3, 3)."""
     a = np.asarray(angle, dtype=float)[..., None, None]
-    K = np.array(
-        [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
-    )
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
     return np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * (K @ K)
 
 
@@ -122,7 +120,7 @@ class GeodesicRoll:
         """Rotor pair speeds (68)-(69): q̇ = −(α̇/c)(cos β, sin β), constant along the roll."""
         t = np.asarray(t, dtype=float)
         q = -(self.rate / c) * self.axis[:2]
-        return np.broadcast_to(q, t.shape + (2,)).copy()
+        return np.broadcast_to(q, (*t.shape, 2)).copy()
 
     def inputs(self, t: ArrayLike) -> NDArray[np.float64]:
         """u = (ϑ̇, ϕ̇) along the roll (independent of c; undefined at ϕ = ±π/2)."""
@@ -142,7 +140,9 @@ def roll_to_south_pole(state: ArrayLike, params: RobotParams, *, rate: float) ->
     rolling rate ``rate`` [rad/s]."""
     s = np.asarray(state, dtype=float)
     axis, alpha = rolling_axis_to_south_pole(s[0], s[1])
-    return GeodesicRoll("trivial_start", tuple(map(float, s)), axis, alpha, _duration(alpha, rate), params.R)
+    return GeodesicRoll(
+        "trivial_start", tuple(map(float, s)), axis, alpha, _duration(alpha, rate), params.R
+    )
 
 
 def roll_from_south_pole(

@@ -1,0 +1,150 @@
+"""Controllability analysis of (7): Lie brackets, rank and growth vector at a state (Section II).
+
+The brackets are computed symbolically (sympy, once per process) from the rotor-speed fields h1, h2
+of (8), which stay regular on the singular line ϑ = ±π/2, where the fields g1, g2 of (12) do not.
+Off the line the two sets span the same distribution (G = H T with T invertible), so the
+distribution of g1, g2, g3 = [g1, g2], g4 = [g1, g3], g5 = [g2, g3] has the same rank as that of
+the h's. Convention: [f, g] = (∂g/∂x) f − (∂f/∂x) g.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .params import RobotParams
+
+#: Relative singular-value threshold for the numerical rank.
+RANK_TOL = 1e-9
+#: |cos ϑ| below this counts as "on the singular line".
+SINGULAR_TOL = 1e-9
+
+# Bracket words up to length 4 (a Hall basis of the free Lie algebra on two generators).
+BRACKETS: dict[str, tuple[str, str] | None] = {
+    "h1": None,
+    "h2": None,
+    "h3": ("h1", "h2"),
+    "h4": ("h1", "h3"),
+    "h5": ("h2", "h3"),
+    "h6": ("h1", "h4"),
+    "h7": ("h2", "h4"),
+    "h8": ("h2", "h5"),
+}
+LENGTH = {"h1": 1, "h2": 1, "h3": 2, "h4": 3, "h5": 3, "h6": 4, "h7": 4, "h8": 4}
+
+
+@functools.cache
+def _bracket_functions():
+    import sympy as sp  # only the analysis needs sympy
+
+    th, ph, ps, x, y, k, R = sp.symbols("theta phi psi x y k R", real=True)
+    X = sp.Matrix([th, ph, ps, x, y])
+    st, ct, sph, cph, sps, cps = (
+        sp.sin(th),
+        sp.cos(th),
+        sp.sin(ph),
+        sp.cos(ph),
+        sp.sin(ps),
+        sp.cos(ps),
+    )
+    n1x, n1y = ct * cps + st * sph * sps, -ct * sps + st * sph * cps
+    n2x, n2y = cph * sps, cph * cps
+    fields = {
+        "h1": sp.Matrix([st * sph / cph, ct, st * (sph**2 + k * cph**2) / cph, -R * n1y, R * n1x]),
+        "h2": sp.Matrix([1, 0, (1 - k) * sph, -R * n2y, R * n2x]),
+    }
+    for name, pair in BRACKETS.items():
+        if pair is not None:
+            f, g = fields[pair[0]], fields[pair[1]]
+            fields[name] = g.jacobian(X) * f - f.jacobian(X) * g
+    names = list(BRACKETS)
+    mat = sp.Matrix.hstack(*(fields[n] for n in names))
+    return names, sp.lambdify((th, ph, ps, x, y, k, R), mat, modules="numpy", cse=True)
+
+
+def bracket_fields(state: ArrayLike, params: RobotParams) -> dict[str, NDArray[np.float64]]:
+    """Values at ``state`` of h1, h2 (c = 1) and their brackets h3 ... h8 (see ``BRACKETS``)."""
+    names, fn = _bracket_functions()
+    s = np.asarray(state, dtype=float)
+    M = np.asarray(fn(*s, params.k, params.R), dtype=float)
+    return {n: M[:, i] for i, n in enumerate(names)}
+
+
+def _rank(vectors: list[NDArray[np.float64]]) -> int:
+    A = np.stack(vectors, axis=1)
+    sv = np.linalg.svd(A, compute_uv=False)
+    return int(np.sum(sv > RANK_TOL * max(1.0, sv[0])))
+
+
+@dataclass(frozen=True)
+class ControllabilityReport:
+    """Lie algebra rank condition at a state.
+
+    Attributes
+    ----------
+    state : tuple
+        (ϑ, ϕ, ψ, x, y).
+    on_singular_line : bool
+        ϑ = ±π/2 (contact point on the rotors' equator).
+    rank_g12345 : int
+        Rank of {h1, h2, h3, h4, h5} (that of g1 ... g5 off the singular line): 5 off the line.
+    rank_with_h6 : int
+        Rank of {h1, h2, h3, h4, h6}, h6 = [h1, h4]: 5 on the singular line too.
+    growth_vector : tuple
+        (n1, ..., nr), dimensions of the spans of brackets of length ≤ s.
+    degree_of_nonholonomy : int
+        r, the first s with n_s = 5 (3 off the line, 4 on it).
+    controllable : bool
+    """
+
+    state: tuple[float, ...]
+    on_singular_line: bool
+    rank_g12345: int
+    rank_with_h6: int
+    growth_vector: tuple[int, ...]
+    degree_of_nonholonomy: int
+    controllable: bool
+
+    def to_dict(self) -> dict:
+        return {
+            "state": list(self.state),
+            "on_singular_line": self.on_singular_line,
+            "rank_g1_to_g5": self.rank_g12345,
+            "rank_with_h6": self.rank_with_h6,
+            "growth_vector": list(self.growth_vector),
+            "degree_of_nonholonomy": self.degree_of_nonholonomy,
+            "controllable": self.controllable,
+        }
+
+
+def analyze(state: ArrayLike, params: RobotParams) -> ControllabilityReport:
+    """Rank and growth vector of the distribution of (7) at ``state`` (Section II).
+
+    The chart (ϑ, ϕ, ψ) itself is singular at ϕ = ±π/2; such states are rejected.
+    """
+    s = np.asarray(state, dtype=float)
+    if s.shape != (5,) or not np.all(np.isfinite(s)):
+        raise ValueError(f"state must be 5 finite numbers (ϑ, ϕ, ψ, x, y), got {state!r}")
+    if abs(math.cos(s[1])) < SINGULAR_TOL:
+        raise ValueError("ϕ = ±π/2 is a singularity of the contact-coordinate chart")
+    f = bracket_fields(s, params)
+    growth, span = [], []
+    for length in range(1, 5):
+        span += [f[n] for n in BRACKETS if LENGTH[n] == length]
+        growth.append(_rank(span))
+        if growth[-1] == 5:
+            break
+    r = len(growth) if growth[-1] == 5 else 0
+    return ControllabilityReport(
+        state=tuple(map(float, s)),
+        on_singular_line=abs(math.cos(s[0])) < SINGULAR_TOL,
+        rank_g12345=_rank([f[n] for n in ("h1", "h2", "h3", "h4", "h5")]),
+        rank_with_h6=_rank([f[n] for n in ("h1", "h2", "h3", "h4", "h6")]),
+        growth_vector=tuple(growth),
+        degree_of_nonholonomy=r,
+        controllable=growth[-1] == 5,
+    )

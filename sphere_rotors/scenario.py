@@ -1,0 +1,284 @@
+"""Scenario files (TOML): robot, start and goal, planner options, simulation settings.
+
+Format (every key optional except ``start`` and ``goal``; angles may be written as simple
+expressions of ``pi`` such as ``"3*pi/4"``)::
+
+    name = "paper_k2.5"
+    description = "Section III-C example"
+    start = [0, 0, "3*pi/4", 2, 2]      # (ϑ, ϕ, ψ, x, y)
+    goal  = [0, 0, 0, 0, 0]
+
+    [robot]          # k and c override the MJCF model's values (variants built in code)
+    k = 2.5
+    c = 0.05
+    R = 1.0
+
+    [planner]        # see PlannerOptions
+    eta = 0.6
+    dT = 1.0
+    tol = 1e-3
+    max_iterations = 100
+    timing = "linear"        # or "quintic"
+
+    [simulation]     # MuJoCo playback, see SimulationSettings
+    closed_loop = false
+    planner_k_scale = 1.0    # planner's k = model k × this (to test robustness)
+    friction = 1.0
+    tolerance = 1e-3
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+import operator
+import tomllib
+from dataclasses import dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .params import ParameterError, RobotParams
+from .planner import PlannerOptions, check_state
+
+SCENARIO_DIR = Path(str(resources.files("sphere_rotors") / "scenarios"))
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing, malformed, or has unknown keys or bad values."""
+
+
+@dataclass(frozen=True)
+class RobotSettings:
+    """``[robot]``: values that override the MJCF model (None: take the model's)."""
+
+    k: float | None = None
+    c: float | None = None
+    R: float | None = None
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """``[simulation]``: MuJoCo playback and validation settings.
+
+    Attributes
+    ----------
+    closed_loop : bool
+        Re-plan every iteration from the state MuJoCo reached (closed-loop steering).
+    planner_k_scale : float
+        The planner uses k × this instead of the model's k (a deliberately wrong model).
+    friction : float
+        Sliding friction coefficient of the shell-floor contact.
+    tolerance : float
+        Largest allowed |MuJoCo − plan| per coordinate at the end of the run.
+    fidelity_tolerance : float
+        Largest allowed |MuJoCo − reduced model driven by MuJoCo's rotor speeds| over the run.
+    actuator : str
+        ``"intvelocity"`` or ``"velocity"``.
+    """
+
+    closed_loop: bool = False
+    planner_k_scale: float = 1.0
+    friction: float = 1.0
+    tolerance: float = 1e-3
+    fidelity_tolerance: float = 1e-3
+    actuator: str = "intvelocity"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed, validated scenario."""
+
+    name: str
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+    description: str = ""
+    robot: RobotSettings = field(default_factory=RobotSettings)
+    planner: PlannerOptions = field(default_factory=PlannerOptions)
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    path: Path | None = None
+
+    def robot_params(self) -> RobotParams:
+        """Robot parameters: the MJCF model's (variant with the scenario's k, c), or the
+        scenario's own values for the hypothetical k = 0 that no model can have."""
+        r = self.robot
+        if r.k == 0.0:
+            return RobotParams(
+                R=1.0 if r.R is None else r.R,
+                k=0.0,
+                c=0.1 if r.c is None else r.c,
+                source="scenario (hypothetical)",
+            )
+        from .mjcf import compile_model, params_from_model, robot_spec
+
+        model = compile_model(robot_spec(k=r.k, c=r.c, R=r.R))
+        return params_from_model(model).to_robot_params()
+
+    def planner_params(self) -> RobotParams:
+        """Parameters the planner uses: the model's, with k scaled by ``planner_k_scale``."""
+        p = self.robot_params()
+        s = self.simulation.planner_k_scale
+        if s == 1.0:
+            return p
+        return RobotParams(R=p.R, k=p.k * s, c=p.c, source=f"{p.source}, k × {s:g}")
+
+
+_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+        ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
+        ast.UAdd: operator.pos}  # fmt: skip
+
+
+def _eval_expr(text: str, where: str) -> float:
+    """Evaluate a number or a simple arithmetic expression of ``pi`` (no names, no calls)."""
+
+    def ev(node: ast.AST) -> float:
+        if isinstance(node, ast.Expression):
+            return ev(node.body)
+        if isinstance(node, ast.Constant) and isinstance(node.value, int | float):
+            return float(node.value)
+        if isinstance(node, ast.Name) and node.id == "pi":
+            return math.pi
+        if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
+            return _OPS[type(node.op)](ev(node.left), ev(node.right))
+        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
+            return _OPS[type(node.op)](ev(node.operand))
+        raise ScenarioError(f"{where}: {text!r} is not a number or an expression of pi")
+
+    try:
+        return ev(ast.parse(text.strip(), mode="eval"))
+    except (SyntaxError, ZeroDivisionError, OverflowError):
+        raise ScenarioError(f"{where}: {text!r} is not a number or an expression of pi") from None
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool):
+        raise ScenarioError(f"{where}: expected a number, got {value!r}")
+    if isinstance(value, int | float):
+        v = float(value)
+    elif isinstance(value, str):
+        v = _eval_expr(value, where)
+    else:
+        raise ScenarioError(f"{where}: expected a number, got {value!r}")
+    if not math.isfinite(v):
+        raise ScenarioError(f"{where}: must be finite, got {v}")
+    return v
+
+
+def _state(value: Any, where: str) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != 5:
+        raise ScenarioError(f"{where}: expected a list of 5 values (ϑ, ϕ, ψ, x, y), got {value!r}")
+    s = tuple(_number(v, f"{where}[{i}]") for i, v in enumerate(value))
+    try:
+        check_state(where, s)
+    except ParameterError as e:
+        raise ScenarioError(str(e)) from None
+    return s
+
+
+def _section(cls, table: Any, where: str):
+    if not isinstance(table, dict):
+        raise ScenarioError(f"[{where}] must be a table")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ScenarioError(
+            f"[{where}]: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(known)}"
+        )
+    kwargs = {}
+    for key, value in table.items():
+        kind = str(known[key].type)
+        if "bool" in kind:
+            if not isinstance(value, bool):
+                raise ScenarioError(f"[{where}] {key}: expected true or false, got {value!r}")
+            kwargs[key] = value
+        elif "int" in kind and "float" not in kind:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ScenarioError(f"[{where}] {key}: expected an integer, got {value!r}")
+            kwargs[key] = value
+        elif "str" in kind:
+            if not isinstance(value, str):
+                raise ScenarioError(f"[{where}] {key}: expected a string, got {value!r}")
+            kwargs[key] = value
+        else:
+            kwargs[key] = _number(value, f"[{where}] {key}")
+    try:
+        return cls(**kwargs)
+    except (ParameterError, ValueError, TypeError) as e:
+        raise ScenarioError(f"[{where}]: {e}") from None
+
+
+_TOP = {"name", "description", "start", "goal", "robot", "planner", "simulation"}
+
+
+def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = None) -> Scenario:
+    """Validate a scenario given as a dict (the parsed TOML)."""
+    unknown = sorted(set(data) - _TOP)
+    if unknown:
+        raise ScenarioError(
+            f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_TOP))}"
+        )
+    for key in ("start", "goal"):
+        if key not in data:
+            raise ScenarioError(f"missing '{key}' (a list of 5 values ϑ, ϕ, ψ, x, y)")
+    robot = _section(RobotSettings, data.get("robot", {}), "robot")
+    if robot.k is not None or robot.c is not None or robot.R is not None:
+        try:  # validate the ranges early, with the planner's own rules
+            RobotParams(
+                R=1.0 if robot.R is None else robot.R,
+                k=2.5 if robot.k is None else robot.k,
+                c=0.1 if robot.c is None else robot.c,
+            )
+        except ParameterError as e:
+            raise ScenarioError(f"[robot]: {e}") from None
+    sim = _section(SimulationSettings, data.get("simulation", {}), "simulation")
+    if sim.actuator not in ("intvelocity", "velocity"):
+        raise ScenarioError(
+            f"[simulation] actuator: 'intvelocity' or 'velocity', got {sim.actuator!r}"
+        )
+    for key in ("planner_k_scale", "friction", "tolerance", "fidelity_tolerance"):
+        if getattr(sim, key) <= 0:
+            raise ScenarioError(f"[simulation] {key}: must be positive, got {getattr(sim, key)}")
+    nm = data.get("name", name)
+    if not isinstance(nm, str) or not nm:
+        raise ScenarioError(f"name: expected a non-empty string, got {nm!r}")
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise ScenarioError(f"description: expected a string, got {desc!r}")
+    return Scenario(
+        name=nm, description=desc, start=_state(data["start"], "start"),
+        goal=_state(data["goal"], "goal"), robot=robot,
+        planner=_section(PlannerOptions, data.get("planner", {}), "planner"),
+        simulation=sim, path=path,
+    )  # fmt: skip
+
+
+def shipped_scenarios() -> list[Path]:
+    """The scenario files shipped with the package, sorted by name."""
+    return sorted(SCENARIO_DIR.glob("*.toml"))
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    """A path as given, or the shipped scenario of that name (with or without ``.toml``)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    cand = SCENARIO_DIR / (p.name if p.suffix == ".toml" else f"{p.name}.toml")
+    if cand.is_file():
+        return cand
+    names = ", ".join(q.stem for q in shipped_scenarios())
+    raise ScenarioError(f"no scenario file {str(name_or_path)!r} (shipped scenarios: {names})")
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Read and validate a scenario file, or a shipped scenario by name."""
+    path = resolve_scenario_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: malformed TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{path}: cannot read: {e}") from None
+    try:
+        return parse_scenario(data, name=path.stem, path=path)
+    except ScenarioError as e:
+        raise ScenarioError(f"{path.name}: {e}") from None

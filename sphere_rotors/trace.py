@@ -1,0 +1,76 @@
+"""The trace of a MuJoCo run: what was commanded and what the physics did, at every control step."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class Trace:
+    """Samples of one playback, all arrays with the same first dimension N.
+
+    Attributes
+    ----------
+    t : (N,)
+        Simulation time [s].
+    state : (N, 5)
+        Contact coordinates (ϑ, ϕ, ψ, x, y) read back from MuJoCo (ϑ, ψ unwrapped).
+    planned : (N, 5)
+        The plan's predicted state at the same times.
+    quat : (N, 4)
+        Shell orientation, MuJoCo order (w, x, y, z).
+    pos : (N, 3)
+        Shell centre position [m].
+    rotor_angle, rotor_speed : (N, 2)
+        Rotor pair angle [rad] and speed [rad/s] relative to the shell (x pair, y pair).
+    command : (N, 2)
+        Commanded rotor pair speeds [rad/s] (the plan's q̇ at the step).
+    segment, piece : (N,) int
+        Index of the plan segment and of the piece within it (for colouring by manoeuvre part).
+    segment_part : (S,) str
+        Part name of each segment (``trivial_start``, ``heading``, ``position``, ``trivial_end``).
+    segment_iteration : (S,) int
+        Iteration index of each segment within its part.
+    """
+
+    t: NDArray[np.float64]
+    state: NDArray[np.float64]
+    planned: NDArray[np.float64]
+    quat: NDArray[np.float64]
+    pos: NDArray[np.float64]
+    rotor_angle: NDArray[np.float64]
+    rotor_speed: NDArray[np.float64]
+    command: NDArray[np.float64]
+    segment: NDArray[np.intp]
+    piece: NDArray[np.intp]
+    segment_part: NDArray[np.str_]
+    segment_iteration: NDArray[np.intp]
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def save(self, path: str | Path) -> Path:
+        """Write the trace as a compressed ``.npz`` (atomically: no half-written file)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+        os.close(fd)
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **{f.name: getattr(self, f.name) for f in fields(self)})
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trace:
+        with np.load(path, allow_pickle=False) as z:
+            return cls(**{f.name: z[f.name] for f in fields(cls)})

@@ -1,0 +1,142 @@
+"""Command line and scenario files: JSON output, validation messages, exit codes."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from sphere_rotors.cli import main
+from sphere_rotors.scenario import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
+
+PAPER = ["--start", "0,0,3*pi/4,2,2", "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1"]
+REQUIRED_KEYS = {"status", "converged", "start", "goal", "final_state", "final_error", "duration",
+                 "plan_seconds", "parts"}  # fmt: skip
+
+
+def run_cli(args, capsys):
+    code = main(args)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_plan_json_has_the_documented_fields(capsys):
+    code, out, _ = run_cli(["plan", *PAPER, "--eta", "0.6", "--json"], capsys)
+    assert code == 0
+    data = json.loads(out)
+    assert REQUIRED_KEYS <= set(data)
+    assert data["converged"] is True and data["status"] == "converged"
+    assert data["start"][2] == pytest.approx(3 * math.pi / 4)
+    assert [p["name"] for p in data["parts"]] == [
+        "trivial_start",
+        "heading",
+        "position",
+        "trivial_end",
+    ]
+    for part in data["parts"]:
+        assert {"name", "iterations", "end_state"} <= set(part) and len(part["end_state"]) == 5
+    assert data["final_error"] < 1e-3
+    assert data["parts"][1]["iterations"] > 0 and data["parts"][2]["iterations"] > 0
+
+
+def test_plan_is_reproducible(capsys):
+    a = json.loads(run_cli(["plan", *PAPER, "--json"], capsys)[1])
+    b = json.loads(run_cli(["plan", *PAPER, "--json"], capsys)[1])
+    a.pop("plan_seconds"), b.pop("plan_seconds")
+    assert a == b
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--start", "0,0,0,2,2", "--goal", "0,0,0,0,0", "--k", "0.5", "--c", "0.1"], "k must be"),
+        (["--start", "0,0,0,2,2", "--goal", "0,0,0,0,0", "--k", "1", "--c", "0.1"], "k must be"),
+        (
+            ["--start", "0,0,0,2,2", "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1", "--R", "0"],
+            "R must be",
+        ),
+        ([*PAPER, "--eta", "1.5"], "eta must be in (0, 1]"),
+        ([*PAPER, "--eta", "0"], "eta must be in (0, 1]"),
+        ([*PAPER, "--dT", "-1"], "dT must be positive"),
+        (
+            ["--start", "pi/2,0,0,2,2", "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1"],
+            "singular line",
+        ),
+        (
+            ["--start", "0,0,0,2,2", "--goal", "0,pi/2,0,0,0", "--k", "2.5", "--c", "0.1"],
+            "singular line",
+        ),
+        (["no_such_scenario"], "no scenario file"),
+    ],
+)
+def test_bad_input_exits_2_with_a_message(args, needle, capsys):
+    code, _, err = run_cli(["plan", *args], capsys)
+    assert code == 2
+    assert needle in err
+    assert "Traceback" not in err
+
+
+def test_nan_on_the_command_line_is_rejected_without_traceback():
+    proc = subprocess.run(
+        [sys.executable, "-m", "sphere_rotors.cli", "plan", "--start", "0,0,nan,2,2",
+         "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert "nan" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_analyze_reports_rank_drop_on_the_singular_line(capsys):
+    code, out, _ = run_cli(["analyze", "--state", "pi/2,0.1,0,0,0", "--json"], capsys)
+    assert code == 0
+    data = json.loads(out)
+    assert data["on_singular_line"] and data["rank_g1_to_g5"] == 4 and data["rank_with_h6"] == 5
+    assert data["growth_vector"] == [2, 3, 4, 5]
+    code, out, _ = run_cli(["analyze", "--state", "0.3,0.2,1,0,0", "--json"], capsys)
+    data = json.loads(out)
+    assert not data["on_singular_line"] and data["growth_vector"] == [2, 3, 5]
+
+
+def test_shipped_scenarios_parse():
+    names = {p.stem for p in shipped_scenarios()}
+    assert {"paper_k2.5", "paper_k10", "general"} <= names
+    for p in shipped_scenarios():
+        sc = load_scenario(p)
+        assert len(sc.start) == 5 and len(sc.goal) == 5
+    general = load_scenario("general")
+    assert all(abs(v) > 0 for v in general.start[:2] + general.goal[:2])
+
+
+BASE = {"start": [0, 0, "3*pi/4", 2, 2], "goal": [0, 0, 0, 0, 0]}
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"colour": 1}, "unknown key(s) colour"),
+        ({"planner": {"etta": 0.5}}, "unknown key(s) etta"),
+        ({"robot": {"k": 0.7}}, "k must be"),
+        ({"planner": {"eta": "fast"}}, "not a number"),
+        ({"planner": {"max_iterations": 2.5}}, "expected an integer"),
+        ({"start": [0, 0, 0, 1]}, "list of 5"),
+        ({"goal": [0, "pi/2", 0, 0, 0]}, "singular line"),
+        ({"simulation": {"friction": -1}}, "friction"),
+        ({"planner": {"timing": "cubic"}}, "timing"),
+        ({"start": [0, 0, "__import__('os')", 0, 0]}, "not a number"),
+    ],
+)
+def test_bad_scenarios_name_the_problem(change, needle):
+    data = {**BASE, **change}
+    with pytest.raises(ScenarioError, match=None) as info:
+        parse_scenario(data)
+    assert needle in str(info.value)
+
+
+def test_malformed_toml_file(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("start = [0, 0,\n")
+    code, _, err = run_cli(["plan", str(bad)], capsys)
+    assert code == 2 and "malformed TOML" in err
