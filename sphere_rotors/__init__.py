@@ -1,1 +1,29 @@
-"""sphere_rotors."""
+"""sphere_rotors: motion planning for a spherical rolling robot driven by two internal rotors.
+
+Reference implementation of Morinaga, Svinin and Yamamoto, "A Motion Planning Strategy for a
+Spherical Rolling Robot Driven by Two Internal Rotors", IEEE T-RO 30(4), 2014, with MuJoCo
+physics validation. State order everywhere: (ϑ, ϕ, ψ, x, y).
+"""
+
+from .params import ParameterError, RobotParams
+from .plan import Plan, PlanSample
+from .planner import PlannerOptions, PlanResult, plan_motion
+from .scenario import Scenario, ScenarioError, load_scenario
+from .steering import Status, SteeringOptions
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ParameterError",
+    "Plan",
+    "PlanResult",
+    "PlanSample",
+    "PlannerOptions",
+    "RobotParams",
+    "Scenario",
+    "ScenarioError",
+    "Status",
+    "SteeringOptions",
+    "load_scenario",
+    "plan_motion",
+]

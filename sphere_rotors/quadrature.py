@@ -42,15 +42,31 @@ def _coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
     return a
 
 
-def _integral_values(a: NDArray[np.float64], x: NDArray[np.float64], half: float) -> tuple:
-    """Antiderivative (zero at x = −1) of the series ``a``, scaled by ``half``, and its values."""
-    F = C.chebint(a, lbnd=-1.0, axis=-1) * half
+def _antiderivative(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Coefficients of the antiderivative in x (zero at x = −1) of a Chebyshev series (last axis).
+
+    ∫T0 = T1, ∫T1 = T2/4, ∫Tm = T(m+1)/(2(m+1)) − T(m−1)/(2(m−1)); vectorised (numpy's chebint
+    loops in Python over the coefficients).
+    """
+    n = a.shape[-1] - 1
+    ap = np.concatenate([a, np.zeros(a.shape[:-1] + (2,))], axis=-1)
+    b = np.zeros(a.shape[:-1] + (n + 2,))
+    m = np.arange(1, n + 2)
+    b[..., 1:] = (ap[..., :-2] - ap[..., 2:]) / (2.0 * m)
+    b[..., 1] = ap[..., 0] - 0.5 * ap[..., 2]
+    sign = np.where(m % 2 == 0, 1.0, -1.0)
+    b[..., 0] = -np.sum(b[..., 1:] * sign, axis=-1)
+    return b
+
+
+def _integral_values(a: NDArray[np.float64], cos_extra: NDArray[np.float64], half: float) -> tuple:
+    """Antiderivative (zero at t = 0) of the series ``a`` in t, and its values at the nodes."""
+    F = _antiderivative(a) * half
     n = a.shape[-1] - 1
     head = F[..., : n + 1].copy()
     head[..., 0] *= 2.0
     head[..., -1] *= 2.0
-    vals = dct(head, type=1, axis=-1) / 2.0
-    vals = vals + F[..., n + 1 : n + 2] * np.cos((n + 1) * np.arccos(np.clip(x, -1, 1)))
+    vals = dct(head, type=1, axis=-1) / 2.0 + F[..., n + 1 : n + 2] * cos_extra
     return F, vals
 
 
@@ -71,11 +87,12 @@ class ChebyshevPath:
 
     @property
     def start(self) -> NDArray[np.float64]:
-        return self(0.0)
+        signs = np.where(np.arange(self.coef.shape[1]) % 2 == 0, 1.0, -1.0)  # T_m(−1)
+        return self.coef @ signs
 
     @property
     def end(self) -> NDArray[np.float64]:
-        return self(self.duration)
+        return self.coef.sum(axis=1)  # T_m(1) = 1
 
     @property
     def degree(self) -> int:
@@ -116,21 +133,22 @@ def integrate_triangular(
     n = degree
     while n <= MAX_DEGREE:
         x = _lobatto(n)
+        cos_extra = np.cos((n + 1) * np.pi * np.arange(n + 1) / n)  # T(n+1) at the nodes
         t = (x + 1.0) * half
         u = np.asarray(controls(t), dtype=float)
         au = _coefficients(u.T)
-        Fa, ang = _integral_values(au, x, half)
+        Fa, ang = _integral_values(au, cos_extra, half)
         th, ph = x0[0] + ang[0], x0[1] + ang[1]
         dpsi = (1.0 - k) * np.sin(ph) * u[:, 0] + k * np.tan(th) / np.cos(ph) * u[:, 1]
         apsi = _coefficients(dpsi)
-        Fpsi, psi_rel = _integral_values(apsi, x, half)
+        Fpsi, psi_rel = _integral_values(apsi, cos_extra, half)
         ps = x0[2] + psi_rel
         cph, sps, cps = np.cos(ph), np.sin(ps), np.cos(ps)
         dxy = np.stack(
             [R * (-cph * cps * u[:, 0] + sps * u[:, 1]), R * (cph * sps * u[:, 0] + cps * u[:, 1])]
         )
         axy = _coefficients(dxy)
-        Fxy, _ = _integral_values(axy, x, half)
+        Fxy, _ = _integral_values(axy, cos_extra, half)
         tail = max(
             np.abs(au[:, -3:]).max() * half,
             np.abs(apsi[-3:]).max() * half,

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from .model import rotor_speeds_from_inputs
 from .nilpotent import gamma_matrix
 from .params import ParameterError, RobotParams, check_finite
-from .quadrature import ChebyshevPath, QuadratureError, integrate_triangular
+from .quadrature import MIN_DEGREE, ChebyshevPath, QuadratureError, integrate_triangular
 
 HALF_PI = 0.5 * math.pi
 
@@ -293,6 +293,7 @@ def _run_part(name, start, error_fn, step_fn, params, options) -> tuple[PartResu
     logs: list[IterationLog] = []
     warnings: list[str] = []
     status = Status.MAX_ITERATIONS
+    degree = MIN_DEGREE
     for i in range(options.max_iterations + 1):
         err = error_fn(state)
         if err < options.tol:
@@ -324,7 +325,9 @@ def _run_part(name, start, error_fn, step_fn, params, options) -> tuple[PartResu
         kinds = ["heading"] if len(circles) == 1 else ["position_a", "position_b"]
         try:
             for kind, c in zip(kinds, circles, strict=True):
-                path = integrate_triangular(c.inputs, x, c.duration, params)
+                # Circles shrink as the error does: start from the last resolved degree.
+                path = integrate_triangular(c.inputs, x, c.duration, params, degree=degree)
+                degree = max(MIN_DEGREE, path.degree // 2)
                 pieces.append(CirclePiece(kind=kind, circle=c, path=path))
                 x = path.end
         except QuadratureError as exc_:

@@ -72,12 +72,10 @@ class GeodesicRoll:
 
     def __post_init__(self) -> None:
         s = np.linspace(0.0, 1.0, _TABLE)
-        rot = self._rotation(s * self.duration)
-        ang = np.empty((_TABLE, 3))
-        ref = np.asarray(self.start[:3])
-        for i in range(_TABLE):
-            ang[i] = contact_angles_from_matrix(rot[i], reference=ref)
-            ref = ang[i]
+        ang = contact_angles_from_matrix(self._rotation(s * self.duration))
+        for j in (0, 2):  # continuous along the roll, on the start's branch
+            u = np.unwrap(ang[:, j])
+            ang[:, j] = u + 2.0 * np.pi * np.round((self.start[j] - u[0]) / (2.0 * np.pi))
         object.__setattr__(self, "_table", ang)
 
     @property
