@@ -49,8 +49,8 @@ def _antiderivative(a: NDArray[np.float64]) -> NDArray[np.float64]:
     loops in Python over the coefficients).
     """
     n = a.shape[-1] - 1
-    ap = np.concatenate([a, np.zeros(a.shape[:-1] + (2,))], axis=-1)
-    b = np.zeros(a.shape[:-1] + (n + 2,))
+    ap = np.concatenate([a, np.zeros((*a.shape[:-1], 2))], axis=-1)
+    b = np.zeros((*a.shape[:-1], n + 2))
     m = np.arange(1, n + 2)
     b[..., 1:] = (ap[..., :-2] - ap[..., 2:]) / (2.0 * m)
     b[..., 1] = ap[..., 0] - 0.5 * ap[..., 2]
