@@ -3,8 +3,9 @@
        IEEE T-RO 2014). Masses, inertias, gains and solver settings are derived in README.md. -->
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
 
-  <!-- README steps 9-11: chosen by measuring slip, penetration and spin drift. -->
-  <option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="100"
+  <!-- README steps 9-12: RK4 (first-order integrators drift the shell by cm), 1 ms, elliptic cone,
+       impratio 100 and 10 noslip iterations, chosen by measuring slip, penetration and spin drift. -->
+  <option timestep="0.001" integrator="RK4" cone="elliptic" impratio="100"
           noslip_iterations="10"/>
 
   <default>
@@ -21,7 +22,7 @@
       <default class="rotor">
         <joint type="hinge" limited="false"/>
         <!-- README step 8: ctrl is the pair speed relative to the shell [rad/s]. -->
-        <general ctrlrange="-200 200" forcerange="-500 500" actrange="-100000 100000"/>
+        <general ctrlrange="-200 200" forcerange="-44.427 44.427" actrange="-100000 100000"/>
       </default>
     </default>
   </default>
@@ -30,21 +31,21 @@
     <body name="shell" pos="0 0 1" childclass="sphere_rotors">
       <freejoint name="root"/>
       <!-- README steps 1-3, 6: thin shell 1.5 kg (2/3 m R^2 = 1), hub 0.5 kg (2/5 m r^2, r = 0.1),
-           ballast 2 x 0.5 kg at z = +-0.350381 m (2 m b^2 = 0.1227667 cancels the rotors'
-           anisotropy). Sum: 3 kg, diag(1.1247667, 1.1247667, 1.002). -->
-      <inertial pos="0 0 0" mass="3" diaginertia="1.12476666666667 1.12476666666667 1.002"/>
+           ballast 2 x 0.5 kg at z = +-0.531758 m (2 m b^2 = 0.2827667 cancels the rotors'
+           anisotropy). Sum: 3 kg, diag(1.2847667, 1.2847667, 1.002). -->
+      <inertial pos="0 0 0" mass="3" diaginertia="1.28476666666667 1.28476666666667 1.002"/>
       <geom name="shell_collision" class="collision" type="sphere" size="1"/>
       <geom name="shell_visual" class="visual" type="sphere" size="1" rgba="0.6 0.75 0.9 0.25"/>
       <geom name="hub" class="visual" type="sphere" size="0.1" rgba="0.3 0.3 0.3 1"/>
-      <geom name="axle_x" class="visual" type="cylinder" size="0.012 0.35" zaxis="1 0 0"
+      <geom name="axle_x" class="visual" type="cylinder" size="0.012 0.45" zaxis="1 0 0"
             rgba="0.3 0.3 0.3 1"/>
-      <geom name="axle_y" class="visual" type="cylinder" size="0.012 0.35" zaxis="0 1 0"
+      <geom name="axle_y" class="visual" type="cylinder" size="0.012 0.45" zaxis="0 1 0"
             rgba="0.3 0.3 0.3 1"/>
-      <geom name="ballast_a" class="visual" type="sphere" size="0.05" pos="0 0 0.350381"
+      <geom name="ballast_a" class="visual" type="sphere" size="0.05" pos="0 0 0.531758"
             rgba="0.2 0.2 0.2 1"/>
-      <geom name="ballast_b" class="visual" type="sphere" size="0.05" pos="0 0 -0.350381"
+      <geom name="ballast_b" class="visual" type="sphere" size="0.05" pos="0 0 -0.531758"
             rgba="0.2 0.2 0.2 1"/>
-      <geom name="ballast_rod" class="visual" type="cylinder" size="0.012 0.350381"
+      <geom name="ballast_rod" class="visual" type="cylinder" size="0.012 0.531758"
             rgba="0.3 0.3 0.3 1"/>
       <geom name="marker_north" class="visual" type="sphere" size="0.04" pos="0 0 0.98"
             rgba="0.9 0.2 0.2 1"/>
@@ -54,9 +55,9 @@
             rgba="0.2 0.2 0.9 1"/>
       <site name="shell_center" pos="0 0 0"/>
 
-      <!-- README steps 4-5: rim flywheels, m = 1 kg, r = 0.35 m, width 0.04 m, at d = 0.35 m.
+      <!-- README steps 4-5: rim flywheels, m = 1 kg, r = 0.35 m, width 0.04 m, at d = 0.45 m.
            Axial m r^2 = 0.1225; transverse m r^2/2 + m w^2/12 = 0.0613833333333. -->
-      <body name="rotor_x_a" pos="0.35 0 0">
+      <body name="rotor_x_a" pos="0.45 0 0">
         <inertial pos="0 0 0" mass="1" diaginertia="0.1225 0.0613833333333333 0.0613833333333333"/>
         <joint name="rotor_x_a" class="rotor" axis="1 0 0"/>
         <geom name="rotor_x_a_rim" class="visual" type="cylinder" size="0.35 0.02" zaxis="1 0 0"
@@ -64,7 +65,7 @@
         <geom name="rotor_x_a_mark" class="visual" type="box" size="0.025 0.03 0.03"
               pos="0 0 0.3" rgba="0.1 0.1 0.1 1"/>
       </body>
-      <body name="rotor_x_b" pos="-0.35 0 0">
+      <body name="rotor_x_b" pos="-0.45 0 0">
         <inertial pos="0 0 0" mass="1" diaginertia="0.1225 0.0613833333333333 0.0613833333333333"/>
         <joint name="rotor_x_b" class="rotor" axis="1 0 0"/>
         <geom name="rotor_x_b_rim" class="visual" type="cylinder" size="0.35 0.02" zaxis="1 0 0"
@@ -72,7 +73,7 @@
         <geom name="rotor_x_b_mark" class="visual" type="box" size="0.025 0.03 0.03"
               pos="0 0 0.3" rgba="0.1 0.1 0.1 1"/>
       </body>
-      <body name="rotor_y_a" pos="0 0.35 0">
+      <body name="rotor_y_a" pos="0 0.45 0">
         <inertial pos="0 0 0" mass="1" diaginertia="0.0613833333333333 0.1225 0.0613833333333333"/>
         <joint name="rotor_y_a" class="rotor" axis="0 1 0"/>
         <geom name="rotor_y_a_rim" class="visual" type="cylinder" size="0.35 0.02" zaxis="0 1 0"
@@ -80,7 +81,7 @@
         <geom name="rotor_y_a_mark" class="visual" type="box" size="0.03 0.025 0.03"
               pos="0 0 0.3" rgba="0.1 0.1 0.1 1"/>
       </body>
-      <body name="rotor_y_b" pos="0 -0.35 0">
+      <body name="rotor_y_b" pos="0 -0.45 0">
         <inertial pos="0 0 0" mass="1" diaginertia="0.0613833333333333 0.1225 0.0613833333333333"/>
         <joint name="rotor_y_b" class="rotor" axis="0 1 0"/>
         <geom name="rotor_y_b_rim" class="visual" type="cylinder" size="0.35 0.02" zaxis="0 1 0"
@@ -104,9 +105,9 @@
   </tendon>
 
   <actuator>
-    <!-- README step 8: kp = Jr wn^2, kv = 2 zeta wn Jr, Jr = 0.245, wn = 100 rad/s, zeta = 1. -->
-    <intvelocity name="rotor_x_motor" class="rotor" tendon="rotor_x" kp="2450" kv="49"/>
-    <intvelocity name="rotor_y_motor" class="rotor" tendon="rotor_y" kp="2450" kv="49"/>
+    <!-- README step 8: kp = Jr wn^2, kv = 2 zeta wn Jr; Jr = 0.245, wn = 300 rad/s, zeta = 0.7. -->
+    <intvelocity name="rotor_x_motor" class="rotor" tendon="rotor_x" kp="22050" kv="102.9"/>
+    <intvelocity name="rotor_y_motor" class="rotor" tendon="rotor_y" kp="22050" kv="102.9"/>
   </actuator>
 
   <sensor>

@@ -1,0 +1,523 @@
+"""The MuJoCo model of the robot: load it, vary k, c, R, friction and actuator, read parameters."""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from sphere_rotors.params import THIN_SHELL_K, RobotParams
+
+#: Folder of the model (``<robot>.xml`` plus ``scene.xml``), located from the package root.
+MODEL_DIR: Path = Path(__file__).resolve().parent.parent / "models" / "sphere_rotors"
+#: The robot alone.
+ROBOT_XML: Path = MODEL_DIR / "sphere_rotors.xml"
+#: The robot on a floor, with light, camera and an offscreen buffer of 1280x720.
+SCENE_XML: Path = MODEL_DIR / "scene.xml"
+
+SHELL_BODY = "shell"
+SHELL_GEOM = "shell_collision"
+FLOOR_GEOM = "floor"
+FREE_JOINT = "root"
+#: Rotor bodies (and their hinge joints, which carry the same names) per pair; ``a`` is the one
+#: that represents the pair in :func:`rotor_qpos_adr` and :func:`rotor_dof_adr`.
+ROTOR_BODIES: dict[str, tuple[str, str]] = {
+    "x": ("rotor_x_a", "rotor_x_b"),
+    "y": ("rotor_y_a", "rotor_y_b"),
+}
+ACTUATORS: tuple[str, str] = ("rotor_x_motor", "rotor_y_motor")
+ACTUATOR_TYPES = ("intvelocity", "velocity")
+
+#: Servo bandwidth [rad/s] and damping ratio of the rotor actuators (README step 8).
+DEFAULT_BANDWIDTH = 300.0
+DEFAULT_DAMPING_RATIO = 0.7
+#: Actuator force limit as a fraction of the no-slip torque mu g Jxx / R (README step 8).
+FORCE_FRACTION = 0.5
+#: Integrated set-point range of ``intvelocity`` [rad]: 1e5 rad is 500 s at 200 rad/s.
+ACT_RANGE = 1.0e5
+
+_TOL = 1e-9
+#: Smallest principal moment of a solved shell inertia, relative to J0.
+_MIN_SHELL_INERTIA = 1e-3
+#: Smallest rotor mass kept when rotor mass must move to the shell (large k).
+_MIN_ROTOR_MASS_FRACTION = 1e-3
+_SOURCES: weakref.WeakKeyDictionary[mujoco.MjSpec, str] = weakref.WeakKeyDictionary()
+
+
+class ModelError(ValueError):
+    """A model file does not load or compile, or a requested variant cannot be built."""
+
+
+def load_spec(path: str | Path = SCENE_XML) -> mujoco.MjSpec:
+    """Parse an MJCF file into an editable :class:`mujoco.MjSpec`.
+
+    Raises
+    ------
+    ModelError
+        If the file is missing or does not parse; the message names the file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"model file not found: {path}")
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:
+        raise ModelError(f"cannot parse model file {path}: {exc}") from exc
+    _SOURCES[spec] = str(path)
+    return spec
+
+
+def compile_model(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Compile ``spec``; MuJoCo's errors are re-raised as :class:`ModelError` naming the file."""
+    source = _SOURCES.get(spec, f"spec {spec.modelname!r}")
+    try:
+        return spec.compile()
+    except Exception as exc:
+        raise ModelError(f"cannot compile model {source}: {exc}") from exc
+
+
+# ----------------------------------------------------------------------------------------------
+# Parameters from a compiled model
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Reduced-model quantities of a compiled model (SI units).
+
+    Attributes
+    ----------
+    R : float
+        Radius of the collision sphere [m] (geometric; the contact penetration is below 1e-6 m).
+    M : float
+        Total mass of the shell subtree [kg].
+    Jzz : float
+        Composite inertia about the centre with the rotors locked, ``trace / 3`` [kg m^2].
+    Jxx : float
+        ``Jzz + M R^2``, the same about a horizontal axis through the contact point.
+    Jr : float
+        Axial inertia of one rotor pair (both rotors added), about the hinge axes [kg m^2].
+    k, c : float
+        ``Jxx / Jzz`` and ``Jr / Jxx``, eqs. (9)-(10) of the paper.
+    inertia_anisotropy : float
+        ``max |J - Jzz 1| / Jzz`` over all entries of the composite inertia (shell frame).
+    com_offset : float
+        Distance of the subtree centre of mass from the sphere centre [m].
+    physically_possible : bool
+        True when every body's mass distribution can lie inside the sphere (see ``note``) and
+        ``k >= 2.5``.
+    note : str
+        Why not, when ``physically_possible`` is False; otherwise ``"ok"``.
+    """
+
+    R: float
+    M: float
+    Jzz: float
+    Jxx: float
+    Jr: float
+    k: float
+    c: float
+    inertia_anisotropy: float
+    com_offset: float
+    physically_possible: bool
+    note: str
+
+    def to_robot_params(self) -> RobotParams:
+        """The planner's parameters, with the physical quantities attached."""
+        return RobotParams(
+            R=self.R,
+            k=self.k,
+            c=self.c,
+            M=self.M,
+            Jzz=self.Jzz,
+            Jxx=self.Jxx,
+            Jr=self.Jr,
+            source="mujoco model",
+        )
+
+
+def _subtree(model: mujoco.MjModel, root: int) -> list[int]:
+    bodies = []
+    for b in range(model.nbody):
+        a = b
+        while a > 0 and a != root:
+            a = int(model.body_parentid[a])
+        if a == root:
+            bodies.append(b)
+    return bodies
+
+
+def _world_inertia(model: mujoco.MjModel, data: mujoco.MjData, b: int) -> np.ndarray:
+    rot = data.ximat[b].reshape(3, 3)
+    return rot @ np.diag(model.body_inertia[b]) @ rot.T
+
+
+def _composite(
+    model: mujoco.MjModel, data: mujoco.MjData, bodies: list[int], centre: np.ndarray
+) -> np.ndarray:
+    """Inertia of ``bodies`` about ``centre`` in world axes (each body locked)."""
+    total = np.zeros((3, 3))
+    for b in bodies:
+        r = data.xipos[b] - centre
+        total += _world_inertia(model, data, b)
+        total += model.body_mass[b] * (r @ r * np.eye(3) - np.outer(r, r))
+    return total
+
+
+def _realisability(
+    model: mujoco.MjModel, data: mujoco.MjData, bodies: list[int], centre: np.ndarray, R: float
+) -> list[str]:
+    """Reasons why some body's mass cannot lie inside the ball of radius ``R``.
+
+    A body of mass m with inertia I about its centre of mass p has the second moment
+    S = tr(I)/2 1 - I + m p p^T about the centre; mass inside the ball needs S >= 0 (the triangle
+    inequality of I) and tr S <= m R^2.
+    """
+    reasons = []
+    for b in bodies:
+        m = float(model.body_mass[b])
+        inertia = model.body_inertia[b]
+        name = model.body(b).name
+        if np.any(inertia.sum() / 2 - inertia < -_TOL * max(inertia.sum(), 1.0)):
+            reasons.append(f"{name}: inertia {inertia} violates the triangle inequality")
+        r = data.xipos[b] - centre
+        second = inertia.sum() / 2 + m * (r @ r)
+        if second > m * R * R * (1 + _TOL):
+            reasons.append(
+                f"{name}: second moment {second:.6g} kg m^2 exceeds m R^2 = {m * R * R:.6g}"
+                " (its mass would lie outside the sphere)"
+            )
+    return reasons
+
+
+def params_from_model(model: mujoco.MjModel) -> ModelParams:
+    """Compute the reduced-model parameters from a compiled model at ``qpos0``.
+
+    The composite inertia is the sum over the shell subtree of each body's inertia rotated to the
+    shell frame plus its parallel-axis term about the centre of the collision sphere. ``Jr`` is
+    the axial inertia of each rotor about its hinge line (plus the joint armature), summed over
+    a pair and averaged over the two pairs.
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    shell = model.body(SHELL_BODY).id
+    geom = model.geom(SHELL_GEOM).id
+    R = float(model.geom_size[geom][0])
+    centre = data.geom_xpos[geom].copy()
+    bodies = _subtree(model, shell)
+    M = float(sum(model.body_mass[b] for b in bodies))
+    com = sum(model.body_mass[b] * data.xipos[b] for b in bodies) / M
+    rot = data.xmat[shell].reshape(3, 3)
+    J = rot.T @ _composite(model, data, bodies, centre) @ rot
+    Jzz = float(np.trace(J) / 3)
+    anisotropy = float(np.abs(J - Jzz * np.eye(3)).max() / Jzz)
+
+    pair_inertia = []
+    for names in ROTOR_BODIES.values():
+        total = 0.0
+        for name in names:
+            b = model.body(name).id
+            j = model.joint(name).id
+            axis = data.xaxis[j]
+            r = data.xipos[b] - data.xanchor[j]
+            r_perp = r - (r @ axis) * axis
+            total += float(axis @ _world_inertia(model, data, b) @ axis)
+            total += float(model.body_mass[b] * (r_perp @ r_perp))
+            total += float(model.dof_armature[model.jnt_dofadr[j]])
+        pair_inertia.append(total)
+    Jr = float(np.mean(pair_inertia))
+    Jxx = Jzz + M * R * R
+    k = Jxx / Jzz
+
+    reasons = _realisability(model, data, bodies, centre, R)
+    if k < THIN_SHELL_K - _TOL:
+        reasons.append(f"k = {k:.6g} < {THIN_SHELL_K} (thin-shell limit)")
+    if abs(pair_inertia[0] - pair_inertia[1]) > _TOL * Jr:
+        reasons.append(f"rotor pairs differ: Jr = {pair_inertia[0]:.6g}, {pair_inertia[1]:.6g}")
+    return ModelParams(
+        R=R,
+        M=M,
+        Jzz=Jzz,
+        Jxx=Jxx,
+        Jr=Jr,
+        k=k,
+        c=Jr / Jxx,
+        inertia_anisotropy=anisotropy,
+        com_offset=float(np.linalg.norm(com - centre)),
+        physically_possible=not reasons,
+        note="; ".join(reasons) if reasons else "ok",
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Variants built in code
+# ----------------------------------------------------------------------------------------------
+
+
+def _check_positive(name: str, value: float | None) -> float | None:
+    if value is None:
+        return None
+    v = float(value)
+    if not math.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return v
+
+
+def _shell_subtree_spec(spec: mujoco.MjSpec) -> list[mujoco.MjsBody]:
+    shell = spec.body(SHELL_BODY)
+    return [shell, *shell.find_all(mujoco.mjtObj.mjOBJ_BODY)]
+
+
+def _full(inertia: np.ndarray) -> list[float]:
+    i = inertia
+    return [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
+
+
+def _body_inertia_matrix(model: mujoco.MjModel, b: int) -> np.ndarray:
+    """Inertia of body ``b`` about its centre of mass, in its body frame."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.body_iquat[b])
+    rot = rot.reshape(3, 3)
+    return rot @ np.diag(model.body_inertia[b]) @ rot.T
+
+
+def _scale(spec: mujoco.MjSpec, s: float) -> None:
+    """Scale the robot's geometry by ``s`` at constant masses (inertias by ``s^2``)."""
+    for body in _shell_subtree_spec(spec):
+        body.explicitinertial = True
+        full = np.asarray(body.fullinertia)
+        if not np.isnan(full[0]):
+            body.fullinertia = list(full * s * s)
+        else:
+            body.inertia = list(np.asarray(body.inertia) * s * s)
+        body.ipos = list(np.asarray(body.ipos) * s)
+        if body.name != SHELL_BODY:
+            body.pos = list(np.asarray(body.pos) * s)
+        for geom in body.geoms:
+            geom.pos = list(np.asarray(geom.pos) * s)
+            geom.size = list(np.asarray(geom.size) * s)
+        for site in body.sites:
+            site.pos = list(np.asarray(site.pos) * s)
+    shell = spec.body(SHELL_BODY)
+    shell.pos = [shell.pos[0], shell.pos[1], shell.pos[2] * s]
+    for key in spec.keys:
+        qpos = np.asarray(key.qpos)
+        if qpos.size:
+            qpos[2] *= s
+            key.qpos = list(qpos)
+
+
+def _shell_inertia_for(
+    model: mujoco.MjModel, J0: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Shell inertia (about its COM, shell frame) and COM that make the composite ``J0 1``."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    shell = model.body(SHELL_BODY).id
+    centre = data.xpos[shell].copy()
+    rot = data.xmat[shell].reshape(3, 3)
+    rotors = [b for b in _subtree(model, shell) if b != shell]
+    m_shell = float(model.body_mass[shell])
+    first_moment = sum(model.body_mass[b] * (data.xipos[b] - centre) for b in rotors)
+    ipos = rot.T @ (-first_moment / m_shell)
+    rotor_part = rot.T @ _composite(model, data, rotors, centre) @ rot
+    # J0 1 - rotors - m_shell (|p|^2 1 - p p^T): the shell's own inertia about its COM p.
+    inertia = J0 * np.eye(3) - rotor_part - m_shell * (ipos @ ipos * np.eye(3) - np.outer(ipos, ipos))
+    return inertia, ipos
+
+
+def _valid_inertia(inertia: np.ndarray, scale: float) -> bool:
+    eig = np.linalg.eigvalsh(inertia)
+    return bool(eig[0] > _MIN_SHELL_INERTIA * scale and eig[0] + eig[1] >= eig[2] * (1 + 1e-9))
+
+
+def _set_rotors(
+    spec: mujoco.MjSpec, model: mujoco.MjModel, axial: float | None, fraction: float
+) -> None:
+    """Rotor axial inertia ``axial`` (or kept) and mass ``fraction`` of the model's, the removed
+    mass going to the shell at the centre. A rotor's inertia is split as axial A plus transverse
+    ``A/2 + e``; ``e`` (the rim's width term) scales with the mass."""
+    moved = 0.0
+    for names in ROTOR_BODIES.values():
+        for name in names:
+            b = model.body(name).id
+            j = model.joint(name).id
+            axis = model.jnt_axis[j] / np.linalg.norm(model.jnt_axis[j])
+            inertia = _body_inertia_matrix(model, b)
+            proj = np.outer(axis, axis)
+            a_old = float(axis @ inertia @ axis)
+            transverse = float(np.trace(inertia) - a_old) / 2.0
+            a_new = a_old if axial is None else axial
+            width = (transverse - a_old / 2.0) * fraction
+            new = a_new * proj + (a_new / 2.0 + width) * (np.eye(3) - proj)
+            body = spec.body(name)
+            body.explicitinertial = True
+            body.mass = float(model.body_mass[b]) * fraction
+            moved += float(model.body_mass[b]) * (1.0 - fraction)
+            body.iquat = [1.0, 0.0, 0.0, 0.0]
+            body.inertia = [0.0, 0.0, 0.0]
+            body.fullinertia = _full(new)
+    shell = spec.body(SHELL_BODY)
+    shell.mass = float(model.body_mass[model.body(SHELL_BODY).id]) + moved
+
+
+def _set_inertias(spec: mujoco.MjSpec, k: float | None, c: float | None) -> None:
+    """Solve the shell and rotor inertias for the requested k and/or c (README step 14).
+
+    Total mass, rotor positions and the rotors' width term are kept; with ``c`` the rotors' axial
+    inertia is set. The shell's inertia and COM absorb the rest, so the composite stays isotropic
+    with the COM at the centre. When the rotors alone exceed the requested ``J0`` (large k), rotor
+    mass (not axial inertia) is moved to the shell's centre, as little as needed.
+    """
+    base = compile_model(spec)
+    current = params_from_model(base)
+    R, M = current.R, current.M
+    J0 = current.Jzz if k is None else M * R * R / (k - 1.0)
+    axial = None if c is None else c * (J0 + M * R * R) / 2.0
+
+    def attempt(fraction: float) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray, bool]:
+        _set_rotors(spec, base, axial, fraction)
+        model = compile_model(spec)
+        inertia, ipos = _shell_inertia_for(model, J0)
+        return model, inertia, ipos, _valid_inertia(inertia, J0)
+
+    _, inertia, ipos, ok = attempt(1.0)
+    if not ok:
+        lo, hi = _MIN_ROTOR_MASS_FRACTION, 1.0
+        _, _, _, ok_lo = attempt(lo)
+        if not ok_lo:
+            raise ModelError(
+                f"k = {k}, c = {c}: even massless rotors leave no valid shell inertia"
+                f" (J0 = {J0:.6g} kg m^2 is below the rotors' axial inertia terms)"
+            )
+        for _ in range(30):  # 1e-9 of the rotor mass
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if attempt(mid)[3] else (lo, mid)
+        _, inertia, ipos, ok = attempt(lo)
+    body = spec.body(SHELL_BODY)
+    body.explicitinertial = True
+    body.ipos = list(ipos)
+    body.iquat = [1.0, 0.0, 0.0, 0.0]
+    body.inertia = [0.0, 0.0, 0.0]
+    body.fullinertia = _full(inertia)
+
+
+def _set_actuators(
+    spec: mujoco.MjSpec,
+    actuator: str,
+    params: ModelParams,
+    friction: float,
+    bandwidth: float,
+    damping_ratio: float,
+) -> None:
+    Jr = params.Jr
+    gravity = float(np.linalg.norm(spec.option.gravity))
+    limit = FORCE_FRACTION * friction * gravity * params.Jxx / params.R
+    for name in ACTUATORS:
+        act = spec.actuator(name)
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-limit, limit]
+        if actuator == "intvelocity":
+            act.set_to_intvelocity(kp=Jr * bandwidth**2, kv=2.0 * damping_ratio * bandwidth * Jr)
+            act.actlimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            act.actrange = [-ACT_RANGE, ACT_RANGE]
+        else:
+            act.set_to_velocity(kv=Jr * bandwidth)
+            act.actlimited = mujoco.mjtLimited.mjLIMITED_FALSE
+            act.actrange = [0.0, 0.0]
+    na = len(ACTUATORS) if actuator == "intvelocity" else 0
+    for key in spec.keys:
+        key.act = [0.0] * na
+
+
+def robot_spec(
+    *,
+    k: float | None = None,
+    c: float | None = None,
+    R: float | None = None,
+    friction: float | None = None,
+    actuator: str = "intvelocity",
+    bandwidth: float = DEFAULT_BANDWIDTH,
+    damping_ratio: float = DEFAULT_DAMPING_RATIO,
+    path: str | Path = SCENE_XML,
+) -> mujoco.MjSpec:
+    """The scene with the robot, edited in code to the requested parameters.
+
+    Parameters
+    ----------
+    k : float, optional
+        Inertia ratio ``Jxx / Jzz``; must exceed 1. Below the realisable bound the model still
+        builds, and :func:`params_from_model` reports ``physically_possible=False``.
+    c : float, optional
+        Rotor ratio ``Jr / Jxx`` (after ``k`` is applied).
+    R : float, optional
+        Sphere radius [m]; the geometry scales at constant masses, so k and c are kept.
+    friction : float, optional
+        Sliding friction coefficient of the shell-floor contact.
+    actuator : {"intvelocity", "velocity"}
+        ``intvelocity``: ``kp = Jr w^2``, ``kv = 2 zeta w Jr`` on the integrated command;
+        ``velocity``: ``kv = Jr w``. ``ctrl`` is the pair speed relative to the shell [rad/s].
+    bandwidth, damping_ratio : float
+        ``w`` [rad/s] and ``zeta`` of the gains above.
+    path : path-like
+        The scene file to start from.
+    """
+    k = _check_positive("k", k)
+    c = _check_positive("c", c)
+    R = _check_positive("R", R)
+    friction = _check_positive("friction", friction)
+    bandwidth = _check_positive("bandwidth", bandwidth)
+    damping_ratio = _check_positive("damping_ratio", damping_ratio)
+    if k is not None and k <= 1.0:
+        raise ValueError(f"k must be greater than 1, got {k}")
+    if actuator not in ACTUATOR_TYPES:
+        raise ValueError(f"actuator must be one of {ACTUATOR_TYPES}, got {actuator!r}")
+    spec = load_spec(path)
+    if R is not None:
+        current = float(spec.geom(SHELL_GEOM).size[0])
+        _scale(spec, R / current)
+    if k is not None or c is not None:
+        _set_inertias(spec, k, c)
+    if friction is not None:
+        for name in (SHELL_GEOM, FLOOR_GEOM):
+            geom = spec.geom(name)
+            if geom is not None:
+                geom.friction = [friction, geom.friction[1], geom.friction[2]]
+    mu = float(spec.geom(SHELL_GEOM).friction[0])
+    params = params_from_model(compile_model(spec))
+    _set_actuators(spec, actuator, params, mu, bandwidth, damping_ratio)
+    return spec
+
+
+# ----------------------------------------------------------------------------------------------
+# Addresses for playback loops
+# ----------------------------------------------------------------------------------------------
+
+
+def actuator_ids(model: mujoco.MjModel) -> tuple[int, int]:
+    """Actuator ids of the (x, y) rotor pairs; ``ctrl`` is the pair speed [rad/s]."""
+    return (model.actuator(ACTUATORS[0]).id, model.actuator(ACTUATORS[1]).id)
+
+
+def rotor_qpos_adr(model: mujoco.MjModel) -> tuple[int, int]:
+    """``qpos`` addresses of the representative joints (``rotor_x_a``, ``rotor_y_a``)."""
+    return tuple(int(model.joint(names[0]).qposadr[0]) for names in ROTOR_BODIES.values())
+
+
+def rotor_dof_adr(model: mujoco.MjModel) -> tuple[int, int]:
+    """``qvel`` addresses of the representative joints (``rotor_x_a``, ``rotor_y_a``)."""
+    return tuple(int(model.joint(names[0]).dofadr[0]) for names in ROTOR_BODIES.values())
+
+
+def shell_qpos_adr(model: mujoco.MjModel) -> int:
+    """``qpos`` address of the free joint: position (3) then quaternion (w, x, y, z)."""
+    return int(model.joint(FREE_JOINT).qposadr[0])
+
+
+def shell_dof_adr(model: mujoco.MjModel) -> int:
+    """``qvel`` address of the free joint: linear velocity (world), angular velocity (body)."""
+    return int(model.joint(FREE_JOINT).dofadr[0])
