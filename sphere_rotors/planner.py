@@ -227,7 +227,6 @@ def plan_motion(
         segments.append(_roll_segment(roll, "trivial_start", t))
         t += roll.duration
         state = roll.end
-        state[:2] = 0.0
     parts.append(PartSummary("trivial_start", 0, tuple(map(float, state)), Status.CONVERGED, t))
 
     # 2. Nontrivial manoeuvre towards the south-pole image of the goal.

@@ -268,14 +268,23 @@ def position_step(
 
 
 def heading_paper_bound(eta: float, dpsi: float, k: float) -> bool:
-    """Lower-hemisphere condition (39): η |ψf − ψi| / (|2k − 1| π) < π²/4."""
+    """Lower-hemisphere condition (39) as printed: η |ψf − ψi| / (|2k − 1| π) < π²/4.
+
+    It bounds r/ω by π/2, but the heading circle passes through its start point, so |ϕ| reaches
+    2r/ω: the bound is necessary, not sufficient. The planner checks the exact excursion too.
+    """
     return eta * abs(dpsi) / (abs(2 * k - 1) * math.pi) < HALF_PI**2
 
 
 def position_paper_bound(eta: float, distance: float, k: float, R: float) -> bool:
-    """Lower-hemisphere condition (56)-(57) re-derived: ∛(√(X²+Y²)/2π) < π/2, i.e.
-    η < π⁴ R |3k − 1| / (4 d) with d the distance to the goal."""
-    return distance == 0.0 or eta < math.pi**4 * R * abs(3 * k - 1) / (4.0 * distance)
+    """Lower-hemisphere condition (57) as printed: η / R < π⁴ |3k − 1| / (32 d), d the distance
+    to the goal.
+
+    (57) follows from ∛(√(X² + Y²)/2π) < π/4, i.e. from keeping the whole circle (diameter 2r/ω)
+    below π/2, which is stricter than (56) as printed (r/ω < π/2). The planner checks the exact
+    excursion of every circle as well (``Circle.excursion``).
+    """
+    return distance == 0.0 or eta / R < math.pi**4 * abs(3 * k - 1) / (32.0 * distance)
 
 
 # --------------------------------------------------------------------------------------------
@@ -334,9 +343,7 @@ def _run_part(name, start, error_fn, step_fn, params, options) -> tuple[PartResu
             status = Status.SINGULAR
             warnings.append(f"iteration {i}: {exc_}")
             break
-        # The circles are closed: ϑ, ϕ return to their start values up to rounding.
-        x = np.array(x, dtype=float)
-        x[:2] = state[:2]
+        x = np.array(x, dtype=float)  # ϑ, ϕ back at their start values to ~1e-16 (closed circles)
         new_err = error_fn(x)
         logs.append(
             IterationLog(

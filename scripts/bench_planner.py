@@ -1,0 +1,304 @@
+"""Benchmark the planner's exact Chebyshev integration against a straightforward baseline.
+
+The baseline is the same iterative steering loop (same controls from ``heading_step`` /
+``position_step``, same stopping rules) but integrates every circle of the original model (12)
+with ``scipy.integrate.solve_ivp(method="DOP853", rtol=1e-11, atol=1e-12)``. Measured:
+
+(a) planning the paper example (both parts of the nontrivial manoeuvre), ours vs baseline, and
+    the agreement of the iteration end states with the baseline and with a tighter rtol = 1e-13
+    reference;
+(b) the Fig. 8 sweep (4 k × 24 η, cap 100), ours vs baseline; the baseline runs on a subset of
+    the points when it would take too long, and the full-sweep baseline time is extrapolated.
+
+Bars: ≥ 20× for (a), ≥ 15× for (b). Exit code 1 if a bar fails (``--no-fail`` to just print).
+No assertion on absolute times. Usage::
+
+    .venv/bin/python scripts/bench_planner.py [--no-fail] [--profile] [--repeat 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import math
+import pstats
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+
+from sphere_rotors import reproduction as rp
+from sphere_rotors.model import state_derivative
+from sphere_rotors.params import RobotParams
+from sphere_rotors.steering import (
+    HALF_PI,
+    Circle,
+    PartResult,
+    SteeringOptions,
+    heading_step,
+    position_step,
+    steer_heading,
+    steer_position,
+)
+
+BAR_EXAMPLE = 20.0
+BAR_SWEEP = 15.0
+BASE_RTOL, BASE_ATOL = 1e-11, 1e-12
+REF_RTOL, REF_ATOL = 1e-13, 1e-14
+
+
+# --------------------------------------------------------------------------------------------
+# Baseline: the same steering loop, circles integrated by solve_ivp
+
+
+def integrate_circle_ivp(
+    c: Circle, start: NDArray[np.float64], params: RobotParams, rtol: float, atol: float
+) -> NDArray[np.float64]:
+    """End state of the original model (12) under the circle controls ``c`` (DOP853)."""
+
+    def rhs(t: float, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return state_derivative(x, c.inputs(t), params)
+
+    sol = solve_ivp(rhs, (0.0, c.duration), start, method="DOP853", rtol=rtol, atol=atol)
+    if not sol.success:
+        raise RuntimeError(sol.message)
+    return sol.y[:, -1]
+
+
+def baseline_part(
+    part: str,
+    start: Sequence[float],
+    goal: float | Sequence[float],
+    params: RobotParams,
+    options: SteeringOptions,
+    rtol: float = BASE_RTOL,
+    atol: float = BASE_ATOL,
+) -> tuple[str, list[NDArray[np.float64]], int]:
+    """The steering loop of :mod:`sphere_rotors.steering` with solve_ivp per circle.
+
+    Same stopping rules as ``_run_part``: tolerance, iteration cap, divergence (error above
+    ``divergence_factor`` × the initial error, or no new minimum for ``stall_iterations``), and
+    the singular-line check on the circle excursion.
+
+    Returns
+    -------
+    status : str
+    ends : list of ndarray
+        State after every iteration.
+    circles : int
+        Number of circles integrated.
+    """
+    state = np.asarray(start, dtype=float)
+    if part == "heading":
+        psi_goal = float(goal)  # type: ignore[arg-type]
+
+        def error(x: NDArray[np.float64]) -> float:
+            return abs(psi_goal - x[2])
+
+        def step(x: NDArray[np.float64]) -> tuple[Circle, ...]:
+            return (heading_step(x, psi_goal, params, options)[0],)
+    else:
+        g = np.asarray(goal, dtype=float)
+
+        def error(x: NDArray[np.float64]) -> float:
+            return float(math.hypot(x[3] - g[0], x[4] - g[1]))
+
+        def step(x: NDArray[np.float64]) -> tuple[Circle, ...]:
+            a, b, _, _ = position_step(x, g, params, options)
+            return a, b
+
+    err0 = error(state)
+    best, since_best = err0, 0
+    ends: list[NDArray[np.float64]] = []
+    n_circles = 0
+    status = "max_iterations"
+    for i in range(options.max_iterations + 1):
+        err = error(state)
+        if err < options.tol:
+            status = "converged"
+            break
+        if i == options.max_iterations:
+            break
+        if err > options.divergence_factor * max(err0, options.tol) or (
+            since_best >= options.stall_iterations
+        ):
+            status = "diverged"
+            break
+        circles = step(state)
+        if max(max(c.excursion) for c in circles) >= HALF_PI:
+            status = "singular"
+            break
+        x = state
+        for c in circles:
+            x = integrate_circle_ivp(c, x, params, rtol, atol)
+            n_circles += 1
+        x = np.array(x, dtype=float)
+        x[:2] = state[:2]
+        new_err = error(x)
+        ends.append(x)
+        state = x
+        if not np.all(np.isfinite(state)):
+            status = "diverged"
+            break
+        if new_err < best:
+            best, since_best = new_err, 0
+        else:
+            since_best += 1
+    return status, ends, n_circles
+
+
+def baseline_example(
+    k: float, eta: float, part1_eta: float | None = None, cap: int = rp.FIG8_CAP,
+    part1_cap: int = rp.FIG8_PART1_CAP, rtol: float = BASE_RTOL, atol: float = BASE_ATOL,
+) -> tuple[str, str, list[NDArray[np.float64]], int]:  # fmt: skip
+    """Both parts of the example with the baseline integrator (mirrors ``rp.sweep_point``)."""
+    params = RobotParams(R=1.0, k=k)
+    e1 = eta if part1_eta is None else part1_eta
+    o1 = SteeringOptions(eta=e1, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=part1_cap)
+    o2 = SteeringOptions(eta=eta, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=cap)
+    s1, ends1, n1 = baseline_part("heading", rp.PAPER_START, rp.PAPER_GOAL[2], params, o1, rtol, atol)
+    if s1 != "converged":
+        return s1, "not_run", ends1, n1
+    start2 = ends1[-1] if ends1 else np.asarray(rp.PAPER_START)
+    s2, ends2, n2 = baseline_part("position", start2, rp.PAPER_GOAL[3:5], params, o2, rtol, atol)
+    return s1, s2, ends1 + ends2, n1 + n2
+
+
+# --------------------------------------------------------------------------------------------
+# Ours
+
+
+def ours_example(k: float, eta: float) -> tuple[PartResult, PartResult]:
+    """Both parts of the example with the library (exact Chebyshev quadrature)."""
+    params = RobotParams(R=1.0, k=k)
+    opts = SteeringOptions(eta=eta, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=rp.FIG8_CAP)
+    h = steer_heading(rp.PAPER_START, rp.PAPER_GOAL[2], params, opts)
+    p = steer_position(h.end_state, rp.PAPER_GOAL[3:5], params, opts)
+    return h, p
+
+
+def timed(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
+    """Median wall time over ``repeat`` calls, and the last result."""
+    times, out = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), out
+
+
+def verdict(name: str, ratio: float, bar: float) -> bool:
+    ok = ratio >= bar
+    print(f"  {'PASS' if ok else 'FAIL'}: {name} speed-up {ratio:.1f}× (bar ≥ {bar:g}×)")
+    return ok
+
+
+def profile_ours(top: int) -> None:
+    """cProfile of ours on the paper example: where the time goes."""
+    prof = cProfile.Profile()
+    prof.enable()
+    ours_example(rp.PAPER_K, rp.PAPER_ETA)
+    prof.disable()
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(top)
+    lines = [ln for ln in buf.getvalue().splitlines() if ln.strip()]
+    start = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls"))
+    print("\n".join(lines[start - 1 : start + top + 1]))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="Benchmark the planner against a solve_ivp baseline.")
+    ap.add_argument("--no-fail", action="store_true", help="exit 0 even if a bar fails")
+    ap.add_argument("--profile", action="store_true", help="longer cProfile listing of ours")
+    ap.add_argument("--repeat", type=int, default=5, help="repeats of the fast side (median)")
+    ap.add_argument("--baseline-budget", type=float, default=60.0,
+                    help="seconds of baseline sweep before switching to a subset + extrapolation")
+    args = ap.parse_args(argv)
+    ok = True
+
+    # ---------------- (a) paper example
+    print("(a) paper example, both parts of the nontrivial manoeuvre (k = 2.5, η = 0.6)")
+    ours_example(rp.PAPER_K, rp.PAPER_ETA)  # warm-up (imports, caches)
+    t_ours, res = timed(lambda: ours_example(rp.PAPER_K, rp.PAPER_ETA), args.repeat)
+    h, p = res  # type: ignore[misc]
+    ours_ends = [np.asarray(log.end_state) for part in (h, p) for log in part.iterations]
+    t_base, bres = timed(lambda: baseline_example(rp.PAPER_K, rp.PAPER_ETA, cap=100), 1)
+    s1, s2, base_ends, n_circ = bres  # type: ignore[misc]
+    _, _, ref_ends, _ = baseline_example(rp.PAPER_K, rp.PAPER_ETA, cap=100, rtol=REF_RTOL,
+                                         atol=REF_ATOL)  # fmt: skip
+    same = (len(base_ends) == len(ours_ends) == len(ref_ends) and s1 == h.status.value
+            and s2 == p.status.value)  # fmt: skip
+    print(f"  iterations ours {len(h.iterations)} + {len(p.iterations)} ({h.status.value}, "
+          f"{p.status.value}); baseline {len(base_ends)} ({s1}, {s2}), {n_circ} circles")
+    if same:
+        d_base = max(float(np.abs(a - b).max()) for a, b in zip(ours_ends, base_ends, strict=True))
+        d_ref = max(float(np.abs(a - b).max()) for a, b in zip(ours_ends, ref_ends, strict=True))
+        d_bref = max(float(np.abs(a - b).max()) for a, b in zip(base_ends, ref_ends, strict=True))
+        print(f"  max |ours − baseline(rtol 1e-11)| over iteration end states = {d_base:.2e} "
+              f"({'≤' if d_base <= 1e-9 else '>'} 1e-9)")
+        print(f"  max |ours − reference(rtol 1e-13)| = {d_ref:.2e}; "
+              f"max |baseline − reference| = {d_bref:.2e}")
+        if d_ref > 1e-9:
+            print("  FAIL: ours is not accurate to 1e-9 against the tight reference")
+            ok = False
+    else:
+        print("  FAIL: ours and the baseline took different iteration sequences")
+        ok = False
+    print(f"  ours (median of {args.repeat}) {t_ours * 1e3:.1f} ms; baseline {t_base * 1e3:.0f} ms")
+    ok &= verdict("(a) paper example", t_base / t_ours, BAR_EXAMPLE)
+
+    # ---------------- (b) Fig. 8 sweep
+    print(f"\n(b) Fig. 8 sweep: {len(rp.FIG8_KS)} k × {len(rp.FIG8_ETAS)} η, cap {rp.FIG8_CAP} "
+          "(both parts per point, shared η, part-1 cap 1000), single process")  # fmt: skip
+    tasks = [(k, e) for k in rp.FIG8_KS for e in rp.FIG8_ETAS]
+    t = time.perf_counter()
+    ours_pts = {task: rp.sweep_point(*task) for task in tasks}
+    t_ours_full = time.perf_counter() - t
+    print(f"  ours, full sweep: {t_ours_full:.2f} s serial")
+    _, wall2 = rp.fig8_sweep(workers=2)
+    print(f"  ours, full sweep with 2 worker processes: {wall2:.2f} s")
+    # Baseline on the points in an interleaved deterministic order until the budget is spent.
+    order = tasks[::5] + [tk for i, tk in enumerate(tasks) if i % 5]
+    done: list[tuple[float, float]] = []
+    t_base_sub, mismatched = 0.0, 0
+    for task in order:
+        t = time.perf_counter()
+        b1, b2, b_ends, _ = baseline_example(*task)
+        t_base_sub += time.perf_counter() - t
+        o = ours_pts[task]
+        if (b1, b2) != (o.part1_status, o.status) or (
+            len(b_ends) != o.part1_iterations + o.iterations
+        ):
+            mismatched += 1
+        done.append(task)
+        if t_base_sub > args.baseline_budget:
+            break
+    subset = len(done) < len(tasks)
+    t_ours_sub, _ = timed(lambda: [rp.sweep_point(*task) for task in done],
+                          max(1, min(args.repeat, 3)))  # fmt: skip
+    ratio = t_base_sub / t_ours_sub
+    print(f"  baseline on {len(done)}/{len(tasks)} points: {t_base_sub:.1f} s; ours on the same "
+          f"points (median) {t_ours_sub:.2f} s; status/iteration mismatches: {mismatched}")
+    if subset:
+        print(f"  baseline timed on a SUBSET ({len(done)} points, budget {args.baseline_budget:g}"
+              f" s); extrapolated full-sweep baseline ≈ {t_ours_full * ratio:.0f} s "
+              "(ours' full time × the subset ratio)")
+    ok &= verdict("(b) Fig. 8 sweep", ratio, BAR_SWEEP)
+
+    # ---------------- where the time goes in ours
+    print("\nwhere ours spends its time (paper example, cProfile, by own time):")
+    profile_ours(25 if args.profile else 8)
+
+    if not ok and not args.no_fail:
+        print("\nsome bars FAILED")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,452 @@
+"""Reproduce the simulation study of Section III-C (Figs. 4-8) of the seed paper.
+
+Usage::
+
+    .venv/bin/python scripts/reproduce_paper.py [--out out/reproduction] [--quick] [--workers 2]
+
+Writes ``report.md``, ``data.json``, ``sweep.csv`` and ``fig4.png`` ... ``fig8.png`` (plus
+``fig_eta_scan.png``) into the output folder, each file atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import itertools
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from sphere_rotors import reproduction as rp
+from sphere_rotors.orientation import contact_point_on_sphere
+
+PART_COLOURS = {"heading": "green", "position_a": "red", "position_b": "blue"}
+QUICK_KS = (0.0, 2.5, 10.0)
+QUICK_ETAS = (0.2, 0.4, 0.6, 0.8, 0.96)
+QUICK_SCAN = tuple(round(0.3 + 0.1 * j, 2) for j in range(8))
+
+
+# --------------------------------------------------------------------------------------------
+# Atomic output
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write a text file atomically (temp file in the same folder, then ``os.replace``)."""
+    _atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def save_figure(fig: plt.Figure, path: Path) -> None:
+    """Save a figure as PNG atomically and close it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    _atomic_write_bytes(path, buf.getvalue())
+
+
+# --------------------------------------------------------------------------------------------
+# Figures
+
+
+def fig_time_histories(run: rp.ExampleRun, part: str, title: str) -> plt.Figure:
+    """Figs. 4-5: x, y (top) and ψ, ϑ, ϕ (bottom) over one part, colours as in the captions."""
+    s = rp.sample_part(run.result, [part])
+    t, x = s["t"], s["state"]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    a.plot(t, x[:, 3], "r", label="x")
+    a.plot(t, x[:, 4], "b", label="y")
+    a.set_ylabel("x, y [m]")
+    a.legend(loc="best")
+    a.grid(alpha=0.3)
+    psi_c, th_c = ("b", "r") if part == "heading" else ("r", "b")
+    b.plot(t, x[:, 2], psi_c, label="ψ")
+    b.plot(t, x[:, 0], th_c, label="ϑ")
+    b.plot(t, x[:, 1], "g", label="ϕ")
+    b.set_ylabel("angles [rad]")
+    b.set_xlabel("t [s]")
+    b.legend(loc="best")
+    b.grid(alpha=0.3)
+    a.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def _coloured(ax, xs: np.ndarray, ys: np.ndarray, kinds: np.ndarray, *zs: np.ndarray) -> None:
+    """Plot a path piecewise by kind (breaking the line where the kind changes)."""
+    change = np.flatnonzero(kinds[1:] != kinds[:-1]) + 1
+    bounds = [0, *change.tolist(), len(kinds)]
+    for i0, i1 in itertools.pairwise(bounds):
+        j1 = min(i1 + 1, len(kinds))
+        args = [xs[i0:j1], ys[i0:j1]] + [z[i0:j1] for z in zs]
+        ax.plot(*args, color=PART_COLOURS.get(kinds[i0], "k"), lw=1.0)
+
+
+def fig_contact_paths(run: rp.ExampleRun, title: str) -> plt.Figure:
+    """Figs. 6-7: contact point on the plane (top) and on the sphere (bottom, 3D projection)."""
+    s = rp.sample_part(run.result, ["heading", "position"])
+    x, kinds = s["state"], s["kind"]
+    fig = plt.figure(figsize=(7, 10))
+    a = fig.add_subplot(2, 1, 1)
+    _coloured(a, x[:, 3], x[:, 4], kinds)
+    a.plot([rp.PAPER_START[3]], [rp.PAPER_START[4]], "ko", ms=4)
+    a.plot([0.0], [0.0], "k*", ms=8)
+    a.set_aspect("equal", adjustable="datalim")
+    a.set_xlabel("x [m]")
+    a.set_ylabel("y [m]")
+    a.grid(alpha=0.3)
+    a.set_title(title + "\ngreen: part 1; red: (43)-(44); blue: (45)-(46)")
+    b = fig.add_subplot(2, 1, 2, projection="3d")
+    c = contact_point_on_sphere(x[:, 0], x[:, 1], 1.0)
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, np.pi, 20))
+    b.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.85", lw=0.4)
+    _coloured(b, c[:, 0], c[:, 1], kinds, c[:, 2])
+    b.set_xlabel("shell x")
+    b.set_ylabel("shell y")
+    b.set_zlabel("shell z")
+    b.view_init(elev=-30, azim=-60)
+    b.set_box_aspect((1, 1, 1))
+    fig.tight_layout()
+    return fig
+
+
+STATUS_MARKERS = {
+    "converged": ("o", "filled"),
+    "max_iterations": ("x", "cap"),
+    "diverged": ("v", "diverged"),
+    "singular": ("s", "singular"),
+    "not_run": ("D", "part 1 failed"),
+}
+
+
+def fig_sweep(points: Sequence[rp.SweepPoint], cap: int, title: str) -> plt.Figure:
+    """Fig. 8: iterations of the second part vs η per k; non-converged points marked by status."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ks = sorted({p.k for p in points})
+    colours = plt.cm.viridis(np.linspace(0, 0.9, len(ks)))
+    for k, col in zip(ks, colours, strict=True):
+        pts = sorted((p for p in points if p.k == k), key=lambda p: p.eta)
+        conv = [p for p in pts if p.converged]
+        ax.plot([p.eta for p in conv], [p.iterations for p in conv], "-o", color=col, ms=4,
+                label=f"k = {k:g}")  # fmt: skip
+        for status, (m, _) in STATUS_MARKERS.items():
+            if status == "converged":
+                continue
+            bad = [p for p in pts if p.status == status]
+            if bad:
+                ax.plot([p.eta for p in bad], [p.iterations for p in bad], m, color=col, ms=7,
+                        mfc="none", mew=1.5)  # fmt: skip
+    for status, (m, label) in STATUS_MARKERS.items():
+        if status != "converged" and any(p.status == status for p in points):
+            ax.plot([], [], m, color="k", mfc="none", label=f"not converged: {label}")
+    ax.axhline(cap, color="0.6", ls=":", lw=1)
+    ax.set_xlabel("η")
+    ax.set_ylabel("iterations of the second part")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def fig_eta_scan(analysis: dict) -> plt.Figure:
+    """Part-1 end (x, y) and iterations versus η, with the paper's values."""
+    scan = analysis["scan"]
+    eta = [p["eta"] for p in scan]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    a.plot(eta, [p["end_x"] for p in scan], "r.-", label="x at end of part 1")
+    a.plot(eta, [p["end_y"] for p in scan], "b.-", label="y at end of part 1")
+    a.axhline(rp.PAPER_PART1_END_XY[0], color="r", ls=":", label="paper x = 1.51")
+    a.axhline(rp.PAPER_PART1_END_XY[1], color="b", ls=":", label="paper y = 2.85")
+    a.axvline(rp.PAPER_ETA, color="k", ls="--", lw=0.8)
+    a.legend(fontsize=8)
+    a.grid(alpha=0.3)
+    b.plot(eta, [p["iterations"] for p in scan], "k.-", label="iterations (original model)")
+    b.plot(eta, [p["nilpotent_iterations"] for p in scan], "c--", label="(1 − η)ⁿ contraction")
+    b.axhline(rp.PAPER_HEADING_ITERATIONS, color="m", ls=":", label="paper: 5")
+    b.axvline(rp.PAPER_ETA, color="k", ls="--", lw=0.8)
+    b.set_xlabel("η (part 1, k = 2.5)")
+    b.set_ylabel("iterations")
+    b.legend(fontsize=8)
+    b.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# Report
+
+
+SWEEP_FIELDS = [
+    "variant", "k", "eta", "part1_eta", "part1_status", "part1_iterations", "status",
+    "iterations", "final_error", "min_error", "start_x", "start_y", "bounds_ok",
+    "first_bound_ok", "max_excursion", "seconds",
+]  # fmt: skip
+
+
+def sweep_csv(points: Sequence[rp.SweepPoint]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=SWEEP_FIELDS, lineterminator="\n")
+    w.writeheader()
+    for p in points:
+        row = asdict(p)
+        w.writerow({k: (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k])
+                    for k in SWEEP_FIELDS})  # fmt: skip
+    return buf.getvalue()
+
+
+def sweep_table(points: Sequence[rp.SweepPoint]) -> str:
+    """η rows × k columns: iterations, with the status of non-converged points."""
+    ks = sorted({p.k for p in points})
+    etas = sorted({p.eta for p in points})
+    cell = {(p.k, p.eta): p for p in points}
+    lines = ["| η | " + " | ".join(f"k = {k:g}" for k in ks) + " |",
+             "|---|" + "---|" * len(ks)]  # fmt: skip
+    for e in etas:
+        row = []
+        for k in ks:
+            p = cell.get((k, e))
+            if p is None:
+                row.append("")
+            elif p.converged:
+                row.append(str(p.iterations))
+            elif p.status == "not_run":
+                row.append(f"**part 1 {p.part1_status}**")
+            else:
+                row.append(f"**{p.status}** ({p.iterations}, err {p.final_error:.2g})")
+        lines.append(f"| {e:.2f} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def example_lines(run: rp.ExampleRun) -> list[str]:
+    h, p = run.heading, run.position
+    out = [f"- k = {run.k:g}, η = {run.eta:g}: **{run.status}**, planned in {run.plan_seconds:.3f} s"]
+    for part in (h, p):
+        if part is None:
+            continue
+        errs = ", ".join(f"{e:.3g}" for e in part.errors)
+        out.append(
+            f"  - {part.name}: {part.iterations} iterations ({part.status}); end state "
+            f"({', '.join(f'{v:.4f}' for v in part.end_state)}); errors: {errs}"
+        )
+    return out
+
+
+def build_report(data: dict, claims: Sequence[rp.Claim], points: Sequence[rp.SweepPoint],
+                 extra_points: Sequence[rp.SweepPoint]) -> str:  # fmt: skip
+    s = data["settings"]
+    lines = [
+        "# Reproduction of Section III-C (Morinaga, Svinin, Yamamoto, IEEE T-RO 2014)",
+        "",
+        f"Generated by `scripts/reproduce_paper.py{' --quick' if s['quick'] else ''}` in "
+        f"{data['wall_seconds']:.1f} s (Python {platform.python_version()}, numpy "
+        f"{np.__version__}). Deterministic: no randomness.",
+        "",
+        "Setup (paper): R = 1, ΔT = 1, start (ϑ, ϕ, ψ, x, y) = (0, 0, 3π/4, 2, 2), goal 0, "
+        "tolerance 0.001, constant η in both parts. The library's algorithm is used unchanged.",
+        "",
+        "## Paper versus ours",
+        "",
+        rp.claims_markdown(claims),
+        "",
+        "## Example runs",
+        "",
+    ]
+    for key in ("paper_k2.5_eta0.6", "k10_eta0.5", "k10_eta0.6"):
+        lines += example_lines(data["_runs"][key])
+    lines += [
+        "",
+        "Figures: `fig4.png` (part 1 time histories), `fig5.png` (part 2), `fig6.png` (contact "
+        "path on the plane and on the sphere, k = 2.5, η = 0.6), `fig7.png` (k = 10, η = 0.5), "
+        "`fig8.png` (Fig. 8 sweep), `fig8_part1_eta0.6.png` (sweep variant: part 1 at η = 0.6), "
+        "`fig_eta_scan.png` (part-1 η scan).",
+        "",
+        "## First part: which η reproduces the paper's numbers",
+        "",
+    ]
+    a = data["heading_eta_analysis"]
+    lo, hi = a["eta_interval_for_five_iterations"]
+    b = a["best_match"]
+    lines += [
+        f"- Constant-η contraction: |ψ − ψf| → (1 − η)|ψ − ψf| per iteration in the nilpotent "
+        f"approximation; from 3π/4 to 0.001 it takes ⌈{a['nilpotent_bound_real']:.3f}⌉ = "
+        f"{a['nilpotent_iterations_at_paper_eta']} iterations at η = 0.6. Five iterations need "
+        f"η ∈ [{lo:.4f}, {hi:.4f}).",
+        f"- Scan ({len(a['scan'])} values of η, k = 2.5): best reproduction of (1.51, 2.85) is "
+        f"η = {b['eta']:.2f} → ({b['end_x']:.4f}, {b['end_y']:.4f}) in {b['iterations']} "
+        f"iterations (distance {b['distance_to_paper']:.4f}).",
+        "",
+        "| η | iterations | (1 − η)ⁿ bound | end x | end y | distance to (1.51, 2.85) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for q in a["scan"]:
+        if (round(q["eta"] * 100) % 5 == 0) or q["iterations"] == rp.PAPER_HEADING_ITERATIONS:
+            lines.append(
+                f"| {q['eta']:.2f} | {q['iterations']} | {q['nilpotent_iterations']} | "
+                f"{q['end_x']:.4f} | {q['end_y']:.4f} | {q['distance_to_paper']:.4f} |"
+            )
+    sw = data["sweep"]
+    lines += [
+        "",
+        "## Fig. 8 sweep",
+        "",
+        f"{len(points)} runs ({len(sw['ks'])} k × {len(sw['etas'])} η), second part capped at "
+        f"{sw['cap']} iterations, first part at {sw['part1_cap']} (it must reach the tolerance "
+        f"to give the start of the second part); both parts use the same η (variant "
+        f"`shared_eta`, as the planner does). Wall time **{sw['wall_seconds']:.1f} s** with "
+        f"{sw['workers']} worker process(es); sum of per-run times {sw['cpu_seconds']:.1f} s.",
+        "",
+        "Convergence per k (cap-limited):",
+        "",
+    ]
+    for k, iv in sw["intervals"].items():
+        lines.append(
+            f"- k = {k}: {iv['n_converged']}/{iv['n_total']} converged, η range "
+            f"{iv['eta_min']}–{iv['eta_max']}, longest interval {iv['longest_interval']}; "
+            f"statuses {iv['statuses']}"
+        )
+    lines += ["", "Iterations of the second part (bold: not converged, with iterations done "
+              "and the final error):", "", sweep_table(points), ""]  # fmt: skip
+    if extra_points:
+        ex = data["sweep_part1_eta0.6"]
+        lines += [
+            "### Variant: first part always at η = 0.6",
+            "",
+            f"Same sweep with the first part at the paper's η = 0.6 (so the second part starts "
+            f"from the same point for each k); wall time {ex['wall_seconds']:.1f} s.",
+            "",
+        ]
+        for k, iv in ex["intervals"].items():
+            lines.append(f"- k = {k}: {iv['n_converged']}/{iv['n_total']} converged, η range "
+                         f"{iv['eta_min']}–{iv['eta_max']}; statuses {iv['statuses']}")  # fmt: skip
+        lines += ["", sweep_table(extra_points), ""]
+    lines += [
+        "## Notes",
+        "",
+        "- Statuses: `max_iterations` = cap reached; `diverged` = the error did not reach a new "
+        "minimum for 8 iterations or exceeded 10× the initial error; `singular` = a circle "
+        "would reach |ϑ| or |ϕ| = π/2; `not_run` = the first part failed.",
+        "- k = 0 is the paper's hypothetical kinematic case (2k − 1 < 0 reverses the heading "
+        "circles).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="out/reproduction", help="output folder")
+    ap.add_argument("--quick", action="store_true", help="reduced sweep (for tests)")
+    ap.add_argument("--workers", type=int, default=2, help="sweep worker processes (1 = serial)")
+    return ap.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the experiments and write the report; returns the exit code."""
+    args = parse_args(argv)
+    wall = time.perf_counter()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    runs = {
+        "paper_k2.5_eta0.6": rp.run_example(rp.PAPER_K, rp.PAPER_ETA),
+        "k10_eta0.5": rp.run_example(10.0, 0.5),
+        "k10_eta0.6": rp.run_example(10.0, 0.6),
+    }
+    analysis = rp.heading_eta_analysis(QUICK_SCAN if args.quick else None)
+    scaling = rp.input_scaling()
+    gamma = rp.gamma_conditioning()
+    ks = QUICK_KS if args.quick else rp.FIG8_KS
+    etas = QUICK_ETAS if args.quick else rp.FIG8_ETAS
+    points, sweep_wall = rp.fig8_sweep(ks, etas, workers=args.workers)
+    extra, extra_wall = rp.fig8_sweep(ks, etas, part1_eta=rp.PAPER_ETA, workers=args.workers)
+    claims = rp.build_claims(runs["paper_k2.5_eta0.6"], runs["k10_eta0.5"], runs["k10_eta0.6"],
+                             analysis, points, extra, scaling, gamma)  # fmt: skip
+
+    def sweep_info(pts: Sequence[rp.SweepPoint], w: float, part1: float | None) -> dict:
+        return {
+            "ks": list(ks), "etas": list(etas), "cap": rp.FIG8_CAP, "part1_cap": rp.FIG8_PART1_CAP,
+            "part1_eta": part1, "workers": args.workers, "wall_seconds": w,
+            "cpu_seconds": float(sum(p.seconds for p in pts)),
+            "intervals": {f"{k:g}": v for k, v in rp.convergence_intervals(pts).items()},
+            "points": [asdict(p) for p in pts],
+        }  # fmt: skip
+
+    data: dict = {
+        "paper": {
+            "start": list(rp.PAPER_START), "goal": list(rp.PAPER_GOAL), "k": rp.PAPER_K,
+            "eta": rp.PAPER_ETA, "dT": rp.PAPER_DT, "tol": rp.PAPER_TOL,
+            "heading_iterations": rp.PAPER_HEADING_ITERATIONS,
+            "position_iterations": rp.PAPER_POSITION_ITERATIONS,
+            "part1_end_xy": list(rp.PAPER_PART1_END_XY), "k10_eta": rp.PAPER_K10_ETA,
+        },
+        "settings": {"quick": bool(args.quick), "workers": args.workers},
+        "examples": {key: run.to_dict() for key, run in runs.items()},
+        "heading_eta_analysis": analysis,
+        "input_scaling": scaling,
+        "gamma_conditioning": gamma,
+        "sweep": sweep_info(points, sweep_wall, None),
+        "claims": [asdict(c) for c in claims],
+    }
+    if extra:
+        data["sweep_part1_eta0.6"] = sweep_info(extra, extra_wall, rp.PAPER_ETA)
+
+    save_figure(fig_time_histories(runs["paper_k2.5_eta0.6"], "heading",
+                                   "Fig. 4: first part (k = 2.5, η = 0.6)"), out / "fig4.png")
+    save_figure(fig_time_histories(runs["paper_k2.5_eta0.6"], "position",
+                                   "Fig. 5: second part (k = 2.5, η = 0.6)"), out / "fig5.png")
+    save_figure(fig_contact_paths(runs["paper_k2.5_eta0.6"], "Fig. 6: k = 2.5, η = 0.6"),
+                out / "fig6.png")
+    save_figure(fig_contact_paths(runs["k10_eta0.5"], "Fig. 7: k = 10, η = 0.5"),
+                out / "fig7.png")
+    save_figure(fig_sweep(points, rp.FIG8_CAP, "Fig. 8: second part, same η in both parts"),
+                out / "fig8.png")
+    if extra:
+        save_figure(fig_sweep(extra, rp.FIG8_CAP, "Fig. 8 variant: first part at η = 0.6"),
+                    out / "fig8_part1_eta0.6.png")
+    save_figure(fig_eta_scan(analysis), out / "fig_eta_scan.png")
+
+    data["wall_seconds"] = time.perf_counter() - wall
+    data["_runs"] = runs
+    report = build_report(data, claims, points, extra)
+    del data["_runs"]
+    write_text(out / "data.json", json.dumps(rp.finite_or_none(data), indent=1, allow_nan=False))
+    write_text(out / "sweep.csv", sweep_csv(points + extra))
+    write_text(out / "report.md", report)
+    n_agree = sum(c.agree for c in claims)
+    print(f"{n_agree}/{len(claims)} claims agree; sweep {len(points)} runs in {sweep_wall:.1f} s")
+    print(f"report: {(out / 'report.md').resolve()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
