@@ -60,6 +60,9 @@ def _add_planner_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--tol", type=_float_arg, help="stopping tolerance")
     g.add_argument("--max-iterations", type=int, help="iteration cap per part")
     g.add_argument("--timing", choices=("linear", "quintic"), help="timing law (remark 2)")
+    g.add_argument(
+        "--max-step", type=_float_arg, help="cap on one position step [m] (default: none)"
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -84,7 +87,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     opts = {
         key: getattr(args, attr)
         for key, attr in (("eta", "eta"), ("dT", "dT"), ("tol", "tol"),
-                          ("max_iterations", "max_iterations"), ("timing", "timing"))
+                          ("max_iterations", "max_iterations"), ("timing", "timing"),
+                          ("max_step", "max_step"))
         if getattr(args, attr, None) is not None
     }  # fmt: skip
     if opts:

@@ -37,6 +37,9 @@ class PlannerOptions:
         (η and the tolerance are shared by the two parts as in Section III-C).
     eta_position : float, optional
         A separate η for the second part (defaults to ``eta``).
+    max_step, max_heading_step : float, optional
+        Caps on one step of the position part [m] and of the heading part [rad]; ``None`` is the
+        paper's constant-η law (see :class:`~sphere_rotors.steering.SteeringOptions`).
     timing : str
         ``"linear"`` (the paper's constant-speed laws) or ``"quintic"`` (remark 2).
     trivial_rate : float
@@ -52,14 +55,15 @@ class PlannerOptions:
     stall_iterations: int = 8
     divergence_factor: float = 10.0
     eta_position: float | None = None
+    max_step: float | None = None
+    max_heading_step: float | None = None
     timing: str = "linear"
     trivial_rate: float = 0.5
     wrap_heading: bool = True
 
     def __post_init__(self) -> None:
-        self.steering("heading")  # validates the shared options
-        if self.eta_position is not None:
-            self.steering("position")
+        self.steering("heading")  # validates the options of both parts
+        self.steering("position")
         if self.timing not in TIMING_LAWS:
             raise ParameterError(f"timing must be one of {TIMING_LAWS}, got {self.timing!r}")
         if check_finite("trivial_rate", self.trivial_rate) <= 0.0:
@@ -72,6 +76,7 @@ class PlannerOptions:
         return SteeringOptions(
             eta=eta, dT=self.dT, tol=self.tol, max_iterations=self.max_iterations,
             stall_iterations=self.stall_iterations, divergence_factor=self.divergence_factor,
+            max_step=self.max_step if part == "position" else self.max_heading_step,
         )  # fmt: skip
 
 
@@ -144,6 +149,8 @@ class PlanResult:
                 "tol": self.options.tol,
                 "max_iterations": self.options.max_iterations,
                 "timing": self.options.timing,
+                "max_step": self.options.max_step,
+                "max_heading_step": self.options.max_heading_step,
             },
             "parts": [
                 {

@@ -63,6 +63,11 @@ class SteeringOptions:
         Declare divergence when the error has not reached a new minimum for this many iterations.
     divergence_factor : float
         Declare divergence at once when the error exceeds this multiple of the initial error.
+    max_step : float or None
+        Optional cap on the length of one step towards the sub-goal: |ψ_i^d − ψ_i| [rad] in the
+        heading part, ‖(x_i^d, y_i^d) − (x_i, y_i)‖ [m] in the position part. ``None`` (default)
+        is the paper's constant-η law. A cap keeps the circles where the nilpotent approximation
+        is accurate, so far goals converge (the paper's remark 1 on adjusting η).
     """
 
     eta: float = 0.6
@@ -71,6 +76,7 @@ class SteeringOptions:
     max_iterations: int = 100
     stall_iterations: int = 8
     divergence_factor: float = 10.0
+    max_step: float | None = None
 
     def __post_init__(self) -> None:
         eta = check_finite("eta", self.eta)
@@ -86,10 +92,18 @@ class SteeringOptions:
                 raise ParameterError(f"{name} must be a positive integer, got {v!r}")
         if check_finite("divergence_factor", self.divergence_factor) <= 1.0:
             raise ParameterError("divergence_factor must be greater than 1")
+        if self.max_step is not None and check_finite("max_step", self.max_step) <= 0.0:
+            raise ParameterError(f"max_step must be positive, got {self.max_step}")
 
     @property
     def omega(self) -> float:
         return 2.0 * math.pi / self.dT
+
+    def step_ratio(self, distance: float) -> float:
+        """η, reduced where ``max_step`` caps the step η · distance."""
+        if self.max_step is None or self.eta * distance <= self.max_step:
+            return self.eta
+        return self.max_step / distance
 
 
 # --------------------------------------------------------------------------------------------
@@ -225,12 +239,13 @@ def heading_step(
     """
     s = _south_pole_state(state)
     dpsi = float(psi_goal) - s[2]
-    target = options.eta * dpsi / (2.0 * params.k - 1.0)
+    eta = options.step_ratio(abs(dpsi))
+    target = eta * dpsi / (2.0 * params.k - 1.0)
     sigma = 1.0 if target >= 0.0 else -1.0
     w = options.omega
     return (
         Circle(r=w * math.sqrt(abs(target) / math.pi), theta=0.0, sigma=sigma, omega=w),
-        (s[2] + options.eta * dpsi),
+        (s[2] + eta * dpsi),
         target,
     )
 
@@ -256,7 +271,8 @@ def position_step(
     """
     s = _south_pole_state(state)
     goal = np.asarray(xy_goal, dtype=float)
-    sub = s[3:5] + options.eta * (goal - s[3:5])
+    eta = options.step_ratio(float(np.hypot(*(goal - s[3:5]))))
+    sub = s[3:5] + eta * (goal - s[3:5])
     G = gamma_matrix(s[2], params)
     X, Y = G[3:5, 3:5] @ (sub - s[3:5])
     w = options.omega
