@@ -75,6 +75,10 @@ class SimulationSettings:
         Largest allowed |MuJoCo − reduced model driven by MuJoCo's rotor speeds| over the run.
     actuator : str
         ``"intvelocity"`` or ``"velocity"``.
+    time_scale : float, optional
+        Play the plan this many times slower than planned (the path is unchanged: the system is
+        driftless). None: the smallest scale that fits the model's friction, ctrlrange and
+        forcerange (see :func:`sphere_rotors.playback.choose_time_scale`).
     """
 
     closed_loop: bool = False
@@ -83,6 +87,7 @@ class SimulationSettings:
     tolerance: float = 1e-3
     fidelity_tolerance: float = 1e-3
     actuator: str = "intvelocity"
+    time_scale: float | None = None
 
 
 @dataclass(frozen=True)
@@ -235,8 +240,8 @@ def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = No
         raise ScenarioError(
             f"[simulation] actuator: 'intvelocity' or 'velocity', got {sim.actuator!r}"
         )
-    for key in ("planner_k_scale", "friction", "tolerance", "fidelity_tolerance"):
-        if getattr(sim, key) <= 0:
+    for key in ("planner_k_scale", "friction", "tolerance", "fidelity_tolerance", "time_scale"):
+        if getattr(sim, key) is not None and getattr(sim, key) <= 0:
             raise ScenarioError(f"[simulation] {key}: must be positive, got {getattr(sim, key)}")
     nm = data.get("name", name)
     if not isinstance(nm, str) or not nm:

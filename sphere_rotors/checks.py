@@ -1,0 +1,270 @@
+"""Checks of one MuJoCo run: plan vs MuJoCo, reduced model vs MuJoCo, slip, momentum, realisability.
+
+State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are taken modulo 2π.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from .mjcf import SHELL_BODY, params_from_model, shell_dof_adr
+from .orientation import contact_angles_from_quaternion, matrix_from_quaternion, unwrap_angles
+from .params import RobotParams
+from .planner import wrapped_difference
+from .playback import Playback
+
+#: Samples of the angular momentum check (evenly spaced over the run, end included).
+MOMENTUM_SAMPLES = 1500
+#: |Jω| below this fraction of its maximum is not used to normalise the realisability residual.
+RESIDUAL_FLOOR = 1e-2
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """Checks of one run. Per-coordinate tuples are in the order (ϑ, ϕ, ψ, x, y).
+
+    Attributes
+    ----------
+    passed : bool
+        Playback ok, every ``final_error`` ≤ ``tolerance`` and every ``fidelity_error`` ≤
+        ``fidelity_tolerance``.
+    reasons : tuple of str
+        Why not (empty when passed).
+    final_error, max_error : tuple
+        |MuJoCo − plan| at the end and the largest over the run (a).
+    fidelity_error : tuple
+        Largest |MuJoCo − reduced model driven by MuJoCo's rotor angle increments| (b).
+    slip_max, slip_rms : float
+        Horizontal speed of the shell's contact point [m/s] (c).
+    momentum_drift : float
+        Largest |L_p(t) − L_p(0)| of the angular momentum about the contact point, over
+        ``momentum_scale`` (d).
+    momentum_scale : float
+        Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
+    realisability_residual : float
+        Largest |n3 · Jω| / |Jω| (e), where |Jω| is above 1 % of its maximum.
+    """
+
+    passed: bool
+    reasons: tuple[str, ...]
+    final_error: tuple[float, ...]
+    max_error: tuple[float, ...]
+    fidelity_error: tuple[float, ...]
+    slip_max: float
+    slip_rms: float
+    momentum_drift: float
+    momentum_scale: float
+    realisability_residual: float
+    tolerance: float
+    fidelity_tolerance: float
+
+    @property
+    def max_final_error(self) -> float:
+        return max(self.final_error)
+
+    @property
+    def max_fidelity_error(self) -> float:
+        return max(self.fidelity_error)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
+        return d
+
+
+# ----------------------------------------------------------------------------------------------
+# (b) the reduced model driven by measured rotor increments
+
+
+def _qmul_rotvec(rx: float, ry: float, rz: float, q: tuple) -> tuple:
+    """exp(rotation vector r) ⊗ q for a (w, x, y, z) quaternion q (world-frame rotation)."""
+    a = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if a < 1e-12:
+        cw, s = 1.0, 0.5
+    else:
+        cw, s = math.cos(0.5 * a), math.sin(0.5 * a) / a
+    bx, by, bz = s * rx, s * ry, s * rz
+    w, x, y, z = q
+    return (
+        cw * w - bx * x - by * y - bz * z,
+        cw * x + bx * w + by * z - bz * y,
+        cw * y - bx * z + by * w + bz * x,
+        cw * z + bx * y - by * x + bz * w,
+    )
+
+
+def integrate_reduced(
+    quat0: NDArray[np.float64],
+    xy0: NDArray[np.float64],
+    dq: NDArray[np.float64],
+    params: RobotParams,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Integrate the chart-free reduced model over rotor angle increments ``dq`` (N, 2).
+
+    .. math:: R_{n+1} = \\exp(Ω(φ_n)) R_n, \\quad φ_n = −c\\,\\mathrm{diag}(1, 1, k)
+              (Δq_1 n_1 + Δq_2 n_2)|_{R_{n+1/2}}, \\quad Δ(x, y) = R (φ_y, −φ_x)
+
+    with ``R_{n+1/2} = exp(Ω(φ_n^0 / 2)) R_n`` (explicit midpoint, second order).
+
+    Returns quaternions (N + 1, 4) in (w, x, y, z) order and centre positions (N + 1, 2).
+    """
+    c, k, radius = params.c, params.k, params.R
+    n = dq.shape[0]
+    quats = np.empty((n + 1, 4))
+    xy = np.empty((n + 1, 2))
+    q = tuple(float(v) for v in quat0 / np.linalg.norm(quat0))
+    x, y = float(xy0[0]), float(xy0[1])
+    quats[0], xy[0] = q, (x, y)
+    d1s, d2s = dq[:, 0].tolist(), dq[:, 1].tolist()
+    for i in range(n):
+        d1, d2 = d1s[i], d2s[i]
+        phx, phy, phz = _phi(q, d1, d2, c, k)
+        qm = _qmul_rotvec(0.5 * phx, 0.5 * phy, 0.5 * phz, q)
+        phx, phy, phz = _phi(qm, d1, d2, c, k)
+        q = _qmul_rotvec(phx, phy, phz, q)
+        nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        q = (q[0] / nq, q[1] / nq, q[2] / nq, q[3] / nq)
+        x += radius * phy
+        y -= radius * phx
+        quats[i + 1] = q
+        xy[i + 1, 0], xy[i + 1, 1] = x, y
+    return quats, xy
+
+
+def _phi(q: tuple, d1: float, d2: float, c: float, k: float) -> tuple[float, float, float]:
+    w, x, y, z = q
+    # n1 and n2: first two columns of the rotation matrix of q.
+    hx = d1 * (1 - 2 * (y * y + z * z)) + d2 * 2 * (x * y - w * z)
+    hy = d1 * 2 * (x * y + w * z) + d2 * (1 - 2 * (x * x + z * z))
+    hz = d1 * 2 * (x * z - w * y) + d2 * 2 * (y * z + w * x)
+    return -c * hx, -c * hy, -c * k * hz
+
+
+# ----------------------------------------------------------------------------------------------
+# (d) angular momentum about the contact point from MuJoCo's bodies
+
+
+def momentum_about_contact(
+    model: mujoco.MjModel, qpos: NDArray[np.float64], qvel: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Total angular momentum (M, 3) of the shell subtree about the contact point on the floor,
+    from ``mj_subtreeVel`` (``subtree_angmom`` about the subtree centre of mass, plus
+    ``M (com − p) × v_com``). p is the centre's projection onto the floor plane z = 0."""
+    data = mujoco.MjData(model)
+    shell = model.body(SHELL_BODY).id
+    mass = float(model.body_subtreemass[shell])
+    out = np.empty((qpos.shape[0], 3))
+    for i in range(qpos.shape[0]):
+        data.qpos[:] = qpos[i]
+        data.qvel[:] = qvel[i]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_comVel(model, data)
+        mujoco.mj_subtreeVel(model, data)
+        p = data.xpos[shell].copy()
+        p[2] = 0.0
+        com = data.subtree_com[shell]
+        out[i] = data.subtree_angmom[shell] + mass * np.cross(com - p, data.subtree_linvel[shell])
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# The report
+
+
+def check_run(
+    playback: Playback,
+    model: mujoco.MjModel,
+    *,
+    tolerance: float = 1e-3,
+    fidelity_tolerance: float = 1e-3,
+    params: RobotParams | None = None,
+    momentum_samples: int = MOMENTUM_SAMPLES,
+) -> CheckReport:
+    """Run checks (a)-(e) on a playback.
+
+    Parameters
+    ----------
+    playback : Playback
+    model : mujoco.MjModel
+        The model that was simulated.
+    tolerance, fidelity_tolerance : float
+        Bars of (a) at the end of the run and of (b) over the run.
+    params : RobotParams, optional
+        Reduced-model parameters for (b) and (e); by default the model's own
+        (:func:`~sphere_rotors.mjcf.params_from_model`).
+    """
+    tr = playback.trace
+    p = params_from_model(model).to_robot_params() if params is None else params
+    mp = params_from_model(model)
+    reasons: list[str] = []
+    if not playback.ok:
+        reasons.append(f"playback {playback.status.value}: {playback.message}")
+    n = len(tr)
+    if n < 2:
+        nan5 = (math.nan,) * 5
+        return CheckReport(
+            passed=False, reasons=tuple(reasons or ["no samples"]), final_error=nan5,
+            max_error=nan5, fidelity_error=nan5, slip_max=math.nan, slip_rms=math.nan,
+            momentum_drift=math.nan, momentum_scale=math.nan, realisability_residual=math.nan,
+            tolerance=tolerance, fidelity_tolerance=fidelity_tolerance,
+        )  # fmt: skip
+
+    # (a) plan vs MuJoCo.
+    err = np.abs(wrapped_difference(tr.state, tr.planned))
+    final_error = tuple(float(v) for v in err[-1])
+    max_error = tuple(float(v) for v in err.max(axis=0))
+
+    # (b) reduced model driven by MuJoCo's rotor increments vs MuJoCo.
+    dq = np.diff(tr.rotor_angle, axis=0)
+    quats, xy = integrate_reduced(tr.quat[0], tr.pos[0, :2], dq, p)
+    ang = unwrap_angles(contact_angles_from_quaternion(quats))
+    for j in (0, 2):
+        ang[:, j] += 2 * math.pi * round((tr.state[0, j] - ang[0, j]) / (2 * math.pi))
+    red = np.concatenate([ang, xy], axis=1)
+    fidelity_error = tuple(float(v) for v in np.abs(wrapped_difference(tr.state, red)).max(axis=0))
+
+    # (c) slip of the contact point: v_c − ω × (ρ e_z), horizontal part.
+    v = shell_dof_adr(model)
+    rot = matrix_from_quaternion(tr.quat)
+    w_world = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
+    vc = playback.qvel[:, v : v + 3]
+    rho = tr.pos[:, 2]
+    slip = np.stack([vc[:, 0] - rho * w_world[:, 1], vc[:, 1] + rho * w_world[:, 0]], axis=1)
+    slip_speed = np.linalg.norm(slip, axis=1)
+
+    # (d) angular momentum about the contact point.
+    idx = np.unique(np.linspace(0, n - 1, min(n, momentum_samples)).round().astype(int))
+    L = momentum_about_contact(model, playback.qpos[idx], playback.qvel[idx])
+    h = tr.rotor_speed[:, 0, None] * rot[:, :, 0] + tr.rotor_speed[:, 1, None] * rot[:, :, 1]
+    scale = float(mp.Jr * np.linalg.norm(h, axis=1).max())
+    drift = float(np.linalg.norm(L - L[0], axis=1).max() / scale) if scale > 0 else 0.0
+
+    # (e) realisability n3 · Jω / |Jω| with J = diag(Jxx, Jxx, Jzz) about the contact point.
+    jw = w_world * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])
+    norm = np.linalg.norm(jw, axis=1)
+    mask = norm > RESIDUAL_FLOOR * norm.max() if norm.max() > 0 else np.zeros(n, bool)
+    resid = np.abs(np.einsum("ni,ni->n", rot[:, :, 2], jw))
+    residual = float((resid[mask] / norm[mask]).max()) if mask.any() else 0.0
+
+    names = ("ϑ", "ϕ", "ψ", "x", "y")
+    for name, e in zip(names, final_error, strict=True):
+        if not e <= tolerance:
+            reasons.append(f"final error in {name} {e:.3g} > tolerance {tolerance:g}")
+    for name, e in zip(names, fidelity_error, strict=True):
+        if not e <= fidelity_tolerance:
+            reasons.append(f"model fidelity error in {name} {e:.3g} > {fidelity_tolerance:g}")
+    return CheckReport(
+        passed=not reasons, reasons=tuple(reasons), final_error=final_error, max_error=max_error,
+        fidelity_error=fidelity_error, slip_max=float(slip_speed.max()),
+        slip_rms=float(np.sqrt(np.mean(slip_speed**2))), momentum_drift=drift,
+        momentum_scale=scale, realisability_residual=residual, tolerance=tolerance,
+        fidelity_tolerance=fidelity_tolerance,
+    )  # fmt: skip

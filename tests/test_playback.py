@@ -1,0 +1,118 @@
+"""MuJoCo playback, its checks and closed-loop steering on short motions."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from sphere_rotors.checks import check_run
+from sphere_rotors.closed_loop import steer_closed_loop
+from sphere_rotors.mjcf import ModelError, compile_model, load_spec, robot_spec
+from sphere_rotors.planner import PlannerOptions, plan_motion, wrapped_difference
+from sphere_rotors.playback import PlaybackStatus, play_plan, rest_height
+
+TOL = 1e-3
+FIDELITY_TOL = 1e-3
+#: A short manoeuvre (a few heading and position iterations) from the south pole.
+START = (0.0, 0.0, 0.5, 0.3, 0.2)
+GOAL = (0.0, 0.0, 0.0, 0.0, 0.0)
+OPTIONS = PlannerOptions(eta=0.9, dT=1.0, tol=TOL, timing="quintic")
+K = 5.0
+TIME_SCALE = 2.5
+
+
+@pytest.fixture(scope="module")
+def model():
+    return compile_model(robot_spec(k=K))
+
+
+@pytest.fixture(scope="module")
+def params(model):
+    from sphere_rotors.mjcf import params_from_model
+
+    return params_from_model(model).to_robot_params()
+
+
+@pytest.fixture(scope="module")
+def short_plan(params):
+    res = plan_motion(START, GOAL, params, OPTIONS)
+    assert res.converged
+    return res.plan
+
+
+@pytest.fixture(scope="module")
+def short_run(short_plan, model):
+    return play_plan(short_plan, model, time_scale=TIME_SCALE)
+
+
+def test_playback_follows_the_plan_and_the_reduced_model(short_run, model, short_plan):
+    assert short_run.ok, short_run.message
+    rep = check_run(short_run, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    assert rep.passed, rep.reasons
+    assert max(rep.final_error) <= TOL
+    assert max(rep.fidelity_error) <= FIDELITY_TOL
+    assert rep.slip_max < 1e-4 and rep.momentum_drift < 1e-4 and rep.realisability_residual < 1e-4
+    tr = short_run.trace
+    assert len(tr) == round(short_plan.duration * TIME_SCALE / short_run.dt) + 101
+    assert np.allclose(np.diff(tr.t), short_run.dt)
+    # Starts at rest on the floor at the plan's start, without a drop.
+    assert np.allclose(tr.state[0], START, atol=1e-9)
+    assert abs(tr.pos[0, 2] - rest_height(model)) < 1e-9
+    assert np.abs(np.diff(tr.pos[:, 2])).max() < 1e-6
+
+
+def test_playback_is_reproducible(short_plan, model, short_run):
+    again = play_plan(short_plan, model, time_scale=TIME_SCALE)
+    assert np.array_equal(again.trace.state, short_run.trace.state)
+    assert np.array_equal(again.qvel, short_run.qvel)
+
+
+def test_checks_fail_on_a_wrong_model_and_a_sabotaged_command(short_run, short_plan, model, params):
+    wrong = replace(params, k=params.k * 1.3)
+    rep = check_run(short_run, model, params=wrong, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    assert not rep.passed and any("fidelity" in r for r in rep.reasons)
+    # Commands for the wrong rotor ratio: MuJoCo ends away from the plan's prediction.
+    sabotaged = replace(short_plan, params=replace(params, c=params.c * 0.8))
+    run = play_plan(sabotaged, model, time_scale=TIME_SCALE)
+    rep = check_run(run, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    assert not rep.passed and any("final error" in r for r in rep.reasons)
+
+
+def test_rotor_speeds_beyond_the_actuator_range_fail_naming_the_cause(short_plan, model):
+    run = play_plan(short_plan, model, time_scale=0.1)
+    assert run.status is PlaybackStatus.COMMAND_RANGE
+    assert "ctrlrange" in run.message and "rad/s" in run.message
+    assert not check_run(run, model).passed
+
+
+def test_an_unstable_simulation_is_a_failed_status(short_plan):
+    unstable = compile_model(robot_spec(k=K))
+    unstable.opt.timestep = 0.5  # absurd: the contact stiffness needs about 1 ms
+    run = play_plan(short_plan, unstable, time_scale=1.0, tail_time=0.0)
+    assert run.status is PlaybackStatus.UNSTABLE, run.message
+    assert "unstable" in run.message
+    assert not check_run(run, unstable).passed
+
+
+def test_a_model_that_does_not_compile_raises_model_error(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text('<mujoco><worldbody><geom type="sphere" size="-1"/></worldbody></mujoco>')
+    with pytest.raises(ModelError, match=r"bad\.xml"):
+        compile_model(load_spec(bad))
+    with pytest.raises(ModelError, match="not found"):
+        load_spec(tmp_path / "missing.xml")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k_scale", [0.8, 1.2])
+def test_closed_loop_reaches_the_goal_with_a_wrong_k_where_open_loop_misses(model, params, k_scale):
+    wrong = replace(params, k=params.k * k_scale)
+    res = plan_motion(START, GOAL, wrong, OPTIONS)
+    open_loop = play_plan(res.plan, model, time_scale=TIME_SCALE)
+    open_err = np.abs(wrapped_difference(open_loop.final_state, GOAL)).max()
+    closed = steer_closed_loop(START, GOAL, model, wrong, OPTIONS, time_scale=TIME_SCALE)
+    assert closed.converged, closed.message
+    assert max(closed.errors) <= TOL
+    assert open_err > 10 * TOL
