@@ -1,0 +1,583 @@
+"""Rerun recording of one run: the robot in the world, the contact path on the plane and on the
+sphere (Fig. 6), and the time histories of the state, the rotor speeds and the checks (Figs. 4-5).
+
+Entity tree (nouns, one concept per path)::
+
+    description                              TextDocument: scenario, parameters, results
+    world/floor, world/floor/grid            static floor
+    world/shell                              Transform3D (MuJoCo pose, animated at ~30 Hz)
+    world/shell/body, world/shell/markers    translucent sphere and its pole markers (static)
+    world/shell/axles                        the rotor axles along body x and y (static)
+    world/shell/rotor_x, world/shell/rotor_y Transform3D about the axle (rotor angle, animated)
+    world/shell/rotor_{x,y}/wheels, /marks   the rotor pair: two rims and two marks (static)
+    world/plane/path/{planned,simulated}     contact path on the plane, coloured by manoeuvre part
+    world/plane/contact, world/plane/{start,goal}
+    sphere/shell, sphere/axes                the shell frame (Fig. 6 bottom)
+    sphere/singular_circle                   shell equator z = 0, the singular great circle ϑ = ±π/2
+    sphere/path/{planned,simulated}, sphere/contact
+    plots/state/{theta,phi,psi,x,y}/{planned,simulated}
+    plots/rotor_speed/{x,y}/{commanded,measured}
+    plots/realisability/<measure>            from the checks, when given
+    plots/convergence/{heading,position}     distance to the part's goal per steering iteration
+
+Timelines: ``sim_time`` (duration) and ``iteration`` (sequence: index of the plan segment, i.e.
+trivial roll or steering iteration, counted over the whole plan). Colours follow Fig. 6: trivial
+rolls grey, heading iterations green, the first position circle (43)-(44) red, the second
+(45)-(46) blue. Quaternions are MuJoCo's (w, x, y, z) in the trace and Rerun's (x, y, z, w) here.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import uuid
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from numpy.typing import ArrayLike, NDArray
+
+from .orientation import contact_point_on_sphere
+from .trace import Trace
+
+APP_ID = "sphere_rotors"
+#: Namespace of the deterministic recording ids (uuid5 of the scenario name).
+_RECORDING_NAMESPACE = uuid.UUID("5d1c2a4e-8f43-4b1e-9a55-3c0f6f0e9b21")
+
+#: Fig. 6 colours, RGB.
+PART_COLOURS: dict[str, tuple[int, int, int]] = {
+    "trivial_start": (140, 140, 140),
+    "trivial_end": (140, 140, 140),
+    "pole_roll": (140, 140, 140),
+    "heading": (20, 160, 40),
+    "position_a": (220, 40, 40),
+    "position_b": (40, 90, 230),
+}
+#: Labels of the piece kinds (legend in the description).
+PART_LABELS: dict[str, str] = {
+    "trivial_start": "trivial roll to the south pole",
+    "trivial_end": "trivial roll to the goal",
+    "pole_roll": "closed loop: roll back to the south pole",
+    "heading": "heading iterations",
+    "position_a": "position circle a, (43)-(44)",
+    "position_b": "position circle b, (45)-(46)",
+}
+STATE_NAMES = ("theta", "phi", "psi", "x", "y")
+STATE_LABELS = ("ϑ [rad]", "ϕ [rad]", "ψ [rad]", "x [m]", "y [m]")
+ROTOR_NAMES = ("x", "y")
+#: Default rate of the 3-D animation [Hz]; the paths are always logged complete.
+ANIMATION_RATE = 30.0
+#: Default rate of the time series [Hz] (None: every trace sample).
+PLOT_RATE: float | None = 100.0
+
+_PLANNED_COLOUR = (110, 110, 110)
+_SIMULATED_COLOUR = (230, 120, 20)
+_COMMANDED_COLOUR = (110, 110, 110)
+_MEASURED_COLOURS = ((220, 100, 20), (30, 120, 220))
+
+
+def recording_id_for(name: str) -> str:
+    """Deterministic recording id of a scenario (uuid5 of its name): reruns replace, not add."""
+    return str(uuid.uuid5(_RECORDING_NAMESPACE, name))
+
+
+# ----------------------------------------------------------------------------------------------
+# Pure helpers (tested)
+
+
+def piece_kinds(trace: Trace) -> NDArray[np.str_]:
+    """Kind of plan piece of every trace sample (see :data:`PART_COLOURS`)."""
+    parts = np.asarray(trace.segment_part).astype(str)
+    seg = np.clip(np.asarray(trace.segment), 0, max(len(parts) - 1, 0))
+    part = parts[seg] if len(parts) else np.full(len(trace), "trivial_start")
+    kinds = part.astype("<U13")
+    pos = part == "position"
+    kinds[pos] = np.where(np.asarray(trace.piece)[pos] == 0, "position_a", "position_b")
+    return kinds
+
+
+def runs(labels: ArrayLike) -> list[tuple[int, int]]:
+    """Half-open index ranges ``[i0, i1)`` of the runs of equal consecutive labels."""
+    lab = np.asarray(labels)
+    if lab.shape[0] == 0:
+        return []
+    cut = np.flatnonzero(lab[1:] != lab[:-1]) + 1
+    edges = np.concatenate([[0], cut, [lab.shape[0]]])
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges)]
+
+
+def coloured_strips(
+    points: NDArray[np.float64], kinds: NDArray[np.str_], keys: ArrayLike | None = None
+) -> tuple[list[NDArray[np.float64]], list[tuple[int, int, int]], list[str]]:
+    """Split a path into line strips of one manoeuvre piece each, coloured by its kind.
+
+    Each strip ends at the first point of the next one, so the path has no gaps; dropping the
+    first point of every strip but the first gives back ``points`` exactly.
+
+    Parameters
+    ----------
+    points : (N, 3)
+    kinds : (N,)
+        Piece kind of every point.
+    keys : (N,), optional
+        Finer labels to split on (e.g. segment × piece), so every iteration is its own strip.
+    """
+    keys = kinds if keys is None else keys
+    strips, colours, labels = [], [], []
+    for a, b in runs(keys):
+        end = min(b + 1, points.shape[0])
+        strips.append(points[a:end])
+        kind = str(kinds[a])
+        colours.append(PART_COLOURS.get(kind, (200, 200, 200)))
+        labels.append(kind)
+    return strips, colours, labels
+
+
+def join_strips(strips: Sequence[ArrayLike]) -> NDArray[np.float64]:
+    """Inverse of :func:`coloured_strips`: the path the strips were cut from."""
+    if not strips:
+        return np.zeros((0, 3))
+    parts = [np.asarray(strips[0])] + [np.asarray(s)[1:] for s in strips[1:]]
+    return np.concatenate(parts, axis=0)
+
+
+def decimation_indices(t: NDArray[np.float64], rate: float | None) -> NDArray[np.intp]:
+    """Indices of the samples nearest to a uniform grid of ``rate`` Hz (first and last kept)."""
+    n = t.shape[0]
+    if rate is None or n < 2:
+        return np.arange(n)
+    grid = np.arange(t[0], t[-1], 1.0 / rate)
+    idx = np.searchsorted(t, grid, side="left").clip(0, n - 1)
+    return np.unique(np.concatenate([idx, [n - 1]]))
+
+
+def plane_path(state: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Contact points on the plane (x, y, 0) from states (ϑ, ϕ, ψ, x, y)."""
+    return np.column_stack([state[:, 3], state[:, 4], np.zeros(state.shape[0])])
+
+
+def sphere_path(state: NDArray[np.float64], R: float) -> NDArray[np.float64]:
+    """Contact points on the sphere in the shell frame, c(ϑ, ϕ)."""
+    return contact_point_on_sphere(state[:, 0], state[:, 1], R)
+
+
+def xyzw_from_wxyz(quat: NDArray[np.float64]) -> NDArray[np.float64]:
+    """MuJoCo (w, x, y, z) to Rerun (x, y, z, w)."""
+    return np.asarray(quat)[:, [1, 2, 3, 0]]
+
+
+def axis_quaternions(axis: int, angle: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Quaternions (x, y, z, w) of rotations by ``angle`` about body axis ``axis`` (0, 1, 2)."""
+    q = np.zeros((angle.shape[0], 4))
+    q[:, axis] = np.sin(0.5 * angle)
+    q[:, 3] = np.cos(0.5 * angle)
+    return q
+
+
+# ----------------------------------------------------------------------------------------------
+# Geometry of the robot
+
+
+@dataclass(frozen=True)
+class RobotGeometry:
+    """What the 3-D views draw: shell radius and, per rotor pair, rim centres/size and marks."""
+
+    R: float
+    rotor_centres: dict[str, NDArray[np.float64]]  # pair -> (2, 3), shell frame
+    rotor_radius: float
+    rotor_half_width: float
+    mark_centres: dict[str, NDArray[np.float64]]  # pair -> (2, 3), shell frame
+    mark_half_size: float
+
+    @classmethod
+    def default(cls, R: float = 1.0) -> RobotGeometry:
+        d = 0.35 * R
+        return cls(
+            R=R,
+            rotor_centres={"x": np.array([[d, 0, 0], [-d, 0, 0]]),
+                           "y": np.array([[0, d, 0], [0, -d, 0]])},
+            rotor_radius=0.35 * R, rotor_half_width=0.02 * R,
+            mark_centres={"x": np.array([[d, 0, 0.3 * R], [-d, 0, 0.3 * R]]),
+                          "y": np.array([[0, d, 0.3 * R], [0, -d, 0.3 * R]])},
+            mark_half_size=0.03 * R,
+        )  # fmt: skip
+
+    @classmethod
+    def from_model(cls, model: Any) -> RobotGeometry:
+        """Read the geometry from a compiled MuJoCo model of the robot."""
+        from .mjcf import ROTOR_BODIES, SHELL_GEOM
+
+        R = float(model.geom(SHELL_GEOM).size[0])
+        centres, marks = {}, {}
+        rim = None
+        mark_size = 0.03 * R
+        for pair, bodies in ROTOR_BODIES.items():
+            centres[pair] = np.array([model.body(b).pos for b in bodies], dtype=float)
+            ms = []
+            for b in bodies:
+                rim = model.geom(f"{b}_rim")
+                mark = model.geom(f"{b}_mark")
+                ms.append(model.body(b).pos + mark.pos)
+                mark_size = float(np.max(mark.size))
+            marks[pair] = np.array(ms, dtype=float)
+        return cls(
+            R=R, rotor_centres=centres, rotor_radius=float(rim.size[0]),
+            rotor_half_width=float(rim.size[1]), mark_centres=marks, mark_half_size=mark_size,
+        )  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------
+# Blueprint
+
+
+def blueprint() -> rrb.Blueprint:
+    """The layout the viewer opens on: world and sphere views left, plots and description right."""
+    state_views = [
+        rrb.TimeSeriesView(origin=f"plots/state/{n}", name=label)
+        for n, label in zip(STATE_NAMES, STATE_LABELS, strict=True)
+    ]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(
+                    origin="world", name="World: robot and contact path on the plane",
+                    eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital),
+                ),
+                rrb.Spatial3DView(origin="sphere", name="Contact path on the sphere (shell frame)"),
+                row_shares=[3, 2],
+            ),
+            rrb.Vertical(
+                rrb.Tabs(
+                    rrb.Grid(*state_views, name="State (Figs. 4-5)", grid_columns=2),
+                    rrb.Vertical(
+                        rrb.TimeSeriesView(origin="plots/rotor_speed/x", name="Rotor pair x [rad/s]"),
+                        rrb.TimeSeriesView(origin="plots/rotor_speed/y", name="Rotor pair y [rad/s]"),
+                        name="Rotor speeds",
+                    ),
+                    rrb.TimeSeriesView(origin="plots/realisability", name="Realisability"),
+                    rrb.TimeSeriesView(
+                        origin="plots/convergence", name="Convergence per iteration",
+                        time_ranges=None,
+                    ),
+                    active_tab=0,
+                ),
+                rrb.TextDocumentView(origin="description", name="Scenario"),
+                row_shares=[3, 1],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline="sim_time", state="expanded"),
+        collapse_panels=False,
+    )  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------
+# Logging
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, list | tuple):
+        return "(" + ", ".join(_fmt(x) for x in v) + ")"
+    return str(v)
+
+
+def description_markdown(
+    *,
+    scenario: Any = None,
+    plan_summary: Mapping[str, Any] | None = None,
+    report: Mapping[str, Any] | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> str:
+    """Markdown of the scenario, its parameters and the run's results."""
+    lines: list[str] = []
+    if scenario is not None:
+        lines += [f"# {scenario.name}", "", scenario.description or "", ""]
+        lines += ["| | ϑ | ϕ | ψ | x | y |", "|---|---|---|---|---|---|"]
+        lines.append("| start | " + " | ".join(f"{v:.4g}" for v in scenario.start) + " |")
+        lines.append("| goal | " + " | ".join(f"{v:.4g}" for v in scenario.goal) + " |")
+        lines += ["", "## Settings", ""]
+        for section in ("robot", "planner", "simulation"):
+            obj = getattr(scenario, section)
+            items = ", ".join(f"{k} = {_fmt(v)}" for k, v in vars(obj).items())
+            lines.append(f"- **{section}**: {items}")
+    if extra:
+        for k, v in extra.items():
+            lines.append(f"- **{k}**: {_fmt(v)}")
+    if plan_summary:
+        lines += ["", "## Plan", ""]
+        lines.append(f"- status: {plan_summary.get('status')} — {plan_summary.get('message', '')}")
+        if "params" in plan_summary:
+            lines.append(f"- planner parameters: {_fmt(dict(plan_summary['params']))}")
+        lines.append(f"- duration: {_fmt(plan_summary.get('duration'))} s")
+        for p in plan_summary.get("parts", []):
+            lines.append(f"  - {p['name']}: {p['iterations']} iterations, {p['duration']:.3f} s")
+        lines.append(f"- final error to goal (plan): {_fmt(plan_summary.get('final_error'))}")
+    if report:
+        lines += ["", "## Checks", ""]
+        for k, v in report.items():
+            if isinstance(v, int | float | str | bool) or v is None:
+                lines.append(f"- {k}: {_fmt(v)}")
+    lines += ["", "## Colours (Fig. 6)", ""]
+    for kind in ("trivial_start", "heading", "position_a", "position_b"):
+        r, g, b = PART_COLOURS[kind]
+        lines.append(f"- rgb({r}, {g}, {b}): {PART_LABELS[kind]}")
+    lines.append("- thin lines: planned; thick lines: simulated in MuJoCo")
+    return "\n".join(lines)
+
+
+def _lighter(c: tuple[int, int, int], f: float = 0.45) -> tuple[int, int, int]:
+    return tuple(round(v + (255 - v) * f) for v in c)  # type: ignore[return-value]
+
+
+def _circle(R: float, axis: int, n: int = 181) -> NDArray[np.float64]:
+    a = np.linspace(0.0, 2.0 * math.pi, n)
+    u, v = [i for i in range(3) if i != axis]
+    p = np.zeros((n, 3))
+    p[:, u], p[:, v] = R * np.cos(a), R * np.sin(a)
+    return p
+
+
+def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.float64]) -> None:
+    R = geo.R
+    # Floor: a thin translucent slab under the path and a 0.5 m grid.
+    lo, hi = extent
+    half = np.maximum((hi - lo) / 2.0 + 2.0 * R, 2.0 * R)
+    centre = (hi + lo) / 2.0
+    rec.log("world/floor", rr.Boxes3D(
+        centers=[[centre[0], centre[1], -0.005 * R]], half_sizes=[[half[0], half[1], 0.005 * R]],
+        colors=[(70, 90, 110, 90)], fill_mode="solid"), static=True)  # fmt: skip
+    step = 0.5 * R
+    xs = np.arange(math.floor((centre[0] - half[0]) / step), math.ceil((centre[0] + half[0]) / step) + 1)
+    ys = np.arange(math.floor((centre[1] - half[1]) / step), math.ceil((centre[1] + half[1]) / step) + 1)
+    x0, x1, y0, y1 = xs[0] * step, xs[-1] * step, ys[0] * step, ys[-1] * step
+    grid = [[[x * step, y0, 0.0], [x * step, y1, 0.0]] for x in xs]
+    grid += [[[x0, y * step, 0.0], [x1, y * step, 0.0]] for y in ys]
+    rec.log("world/floor/grid", rr.LineStrips3D(grid, radii=0.004 * R, colors=(150, 170, 190, 140)),
+            static=True)  # fmt: skip
+    # The shell and its internals, in the shell frame.
+    rec.log("world/shell/body", rr.Ellipsoids3D(
+        half_sizes=[[R, R, R]], colors=[(150, 190, 230, 60)], fill_mode="solid"), static=True)
+    rec.log("world/shell/markers", rr.Points3D(
+        [[0, 0, 0.98 * R], [0.98 * R, 0, 0], [0, 0, -0.98 * R]], radii=0.04 * R,
+        colors=[(230, 50, 50), (50, 200, 50), (50, 50, 230)],
+        labels=["north (+z)", "east (+x)", "south (−z)"], show_labels=False), static=True)
+    rec.log("world/shell/axles", rr.LineStrips3D(
+        [[[-0.7 * R, 0, 0], [0.7 * R, 0, 0]], [[0, -0.7 * R, 0], [0, 0.7 * R, 0]],
+         [[0, 0, -0.35 * R], [0, 0, 0.35 * R]]],
+        radii=0.012 * R, colors=(80, 80, 80)), static=True)  # fmt: skip
+    to_axis = {"x": [0.0, math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4)],  # z -> x
+               "y": [-math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]}  # z -> y
+    rim_colour = {"x": (220, 115, 25, 200), "y": (25, 130, 220, 200)}
+    for pair in ROTOR_NAMES:
+        base = f"world/shell/rotor_{pair}"
+        rec.log(f"{base}/wheels", rr.Cylinders3D(
+            lengths=[2 * geo.rotor_half_width] * 2, radii=[geo.rotor_radius] * 2,
+            centers=geo.rotor_centres[pair], quaternions=[to_axis[pair]] * 2,
+            colors=[rim_colour[pair]] * 2, fill_mode="solid"), static=True)
+        rec.log(f"{base}/marks", rr.Boxes3D(
+            centers=geo.mark_centres[pair], half_sizes=[[geo.mark_half_size] * 3] * 2,
+            colors=[(20, 20, 20)] * 2, fill_mode="solid"), static=True)
+    # The sphere view (shell frame).
+    rec.log("sphere/shell", rr.Ellipsoids3D(
+        half_sizes=[[R, R, R]], colors=[(150, 170, 200, 50)], fill_mode="solid"), static=True)
+    rec.log("sphere/grid", rr.LineStrips3D(
+        [_circle(R, 0), _circle(R, 1)], radii=0.003 * R, colors=(160, 170, 190, 120)), static=True)
+    rec.log("sphere/singular_circle", rr.LineStrips3D(
+        [_circle(R, 2)], radii=0.01 * R, colors=(200, 0, 200),
+        labels=["singular great circle ϑ = ±π/2 (shell equator)"], show_labels=True), static=True)
+    rec.log("sphere/axes", rr.Arrows3D(
+        vectors=[[1.25 * R, 0, 0], [0, 1.25 * R, 0], [0, 0, 1.25 * R]],
+        colors=[(220, 60, 60), (60, 180, 60), (60, 60, 220)],
+        labels=["x (rotor pair x)", "y (rotor pair y)", "z"]), static=True)
+    rec.log("sphere/south_pole", rr.Points3D(
+        [[0, 0, -R]], radii=0.03 * R, colors=(0, 0, 0), labels=["south pole ϑ = ϕ = 0"]), static=True)
+    # Series styles.
+    for n, label in zip(STATE_NAMES, STATE_LABELS, strict=True):
+        rec.log(f"plots/state/{n}/planned", rr.SeriesLines(
+            colors=_PLANNED_COLOUR, widths=1.5, names=f"{label} planned"), static=True)
+        rec.log(f"plots/state/{n}/simulated", rr.SeriesLines(
+            colors=_SIMULATED_COLOUR, widths=1.5, names=f"{label} MuJoCo"), static=True)
+    for j, pair in enumerate(ROTOR_NAMES):
+        rec.log(f"plots/rotor_speed/{pair}/commanded", rr.SeriesLines(
+            colors=_COMMANDED_COLOUR, widths=1.5, names=f"q̇{j + 1} commanded"), static=True)
+        rec.log(f"plots/rotor_speed/{pair}/measured", rr.SeriesLines(
+            colors=_MEASURED_COLOURS[j], widths=1.5, names=f"q̇{j + 1} measured"), static=True)
+
+
+def _log_path(rec, path: str, points, kinds, keys, radius: float, colour_fn=None, label=None):
+    strips, colours, labels = coloured_strips(points, kinds, keys)
+    if colour_fn is not None:
+        colours = [colour_fn(c) for c in colours]
+    rec.log(path, rr.LineStrips3D(strips, radii=radius, colors=colours, labels=labels,
+                                  show_labels=False), static=True)  # fmt: skip
+
+
+def _segment_end_states(trace: Trace) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """Index of the last trace sample of every segment present, and the planned state there."""
+    seg = np.asarray(trace.segment)
+    last = np.flatnonzero(np.r_[seg[1:] != seg[:-1], True])
+    return seg[last], np.asarray(trace.planned)[last]
+
+
+def log_run(
+    rec: rr.RecordingStream,
+    trace: Trace,
+    *,
+    R: float,
+    geometry: RobotGeometry | None = None,
+    scenario: Any = None,
+    plan_summary: Mapping[str, Any] | None = None,
+    goal: ArrayLike | None = None,
+    report: Mapping[str, Any] | None = None,
+    measures: Mapping[str, tuple[ArrayLike, ArrayLike]] | None = None,
+    animation_rate: float = ANIMATION_RATE,
+    plot_rate: float | None = PLOT_RATE,
+    extra: Mapping[str, Any] | None = None,
+    closed_loop: Trace | None = None,
+) -> None:
+    """Log one run into ``rec`` (see the module docstring for the entity tree).
+
+    Parameters
+    ----------
+    trace : Trace
+        The MuJoCo run (or a synthetic one); its ``planned`` column is the plan at the same times.
+    R : float
+        Sphere radius [m].
+    measures : mapping name -> (t, values), optional
+        Time series of realisability measures (error to plan, slip speed, momentum drift, ...),
+        logged under ``plots/realisability/<name>``.
+    animation_rate, plot_rate : float
+        Rates [Hz] of the 3-D animation and of the time series; paths are logged complete.
+    closed_loop : Trace, optional
+        A closed-loop run of the same scenario: its contact paths go to
+        ``world/plane/path/closed_loop`` and ``sphere/path/closed_loop``.
+    """
+    geo = geometry or RobotGeometry.default(R)
+    t = np.asarray(trace.t, dtype=float)
+    state, planned = np.asarray(trace.state), np.asarray(trace.planned)
+    kinds = piece_kinds(trace)
+    keys = np.asarray(trace.segment) * 8 + np.asarray(trace.piece)
+
+    plane_sim, plane_plan = plane_path(state), plane_path(planned)
+    both = np.vstack([plane_sim, plane_plan])
+    _log_static(rec, geo, np.array([both.min(axis=0)[:2], both.max(axis=0)[:2]]))
+    rec.log("description", rr.TextDocument(
+        description_markdown(scenario=scenario, plan_summary=plan_summary, report=report,
+                             extra=extra), media_type=rr.MediaType.MARKDOWN), static=True)
+
+    # Complete paths (static), coloured by manoeuvre piece.
+    _log_path(rec, "world/plane/path/planned", plane_plan, kinds, keys, 0.008 * R, _lighter)
+    _log_path(rec, "world/plane/path/simulated", plane_sim, kinds, keys, 0.016 * R)
+    _log_path(rec, "sphere/path/planned", sphere_path(planned, R), kinds, keys, 0.006 * R, _lighter)
+    _log_path(rec, "sphere/path/simulated", sphere_path(state, R), kinds, keys, 0.012 * R)
+    if closed_loop is not None and len(closed_loop):
+        ck = piece_kinds(closed_loop)
+        ckeys = np.asarray(closed_loop.segment) * 8 + np.asarray(closed_loop.piece)
+        _log_path(rec, "world/plane/path/closed_loop", plane_path(closed_loop.state), ck, ckeys,
+                  0.012 * R, lambda c: (*c, 170))  # fmt: skip
+        _log_path(rec, "sphere/path/closed_loop", sphere_path(closed_loop.state, R), ck, ckeys,
+                  0.009 * R, lambda c: (*c, 170))  # fmt: skip
+    ends = [("start", planned[0])]
+    if goal is not None:
+        ends.append(("goal", np.asarray(goal, dtype=float)))
+    for name, s in ends:
+        rec.log(f"world/plane/{name}", rr.Points3D(
+            [[s[3], s[4], 0.0]], radii=0.05 * R, colors=(0, 0, 0), labels=[name]), static=True)
+
+    # 3-D animation, decimated.
+    ia = decimation_indices(t, animation_rate)
+    ta = rr.TimeColumn("sim_time", duration=t[ia])
+    it = rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ia])
+    rec.send_columns("world/shell", indexes=[ta, it], columns=rr.Transform3D.columns(
+        translation=np.asarray(trace.pos)[ia], quaternion=xyzw_from_wxyz(trace.quat[ia])))
+    for j, pair in enumerate(ROTOR_NAMES):
+        rec.send_columns(f"world/shell/rotor_{pair}", indexes=[ta, it],
+                         columns=rr.Transform3D.columns(
+                             quaternion=axis_quaternions(j, np.asarray(trace.rotor_angle)[ia, j])))
+    colours = np.array([PART_COLOURS.get(str(k), (200, 200, 200)) for k in kinds[ia]], np.uint8)
+    rec.send_columns("world/plane/contact", indexes=[ta, it], columns=rr.Points3D.columns(
+        positions=plane_sim[ia], colors=colours, radii=np.full(ia.shape[0], 0.04 * R)))
+    rec.send_columns("sphere/contact", indexes=[ta, it], columns=rr.Points3D.columns(
+        positions=sphere_path(state[ia], R), colors=colours, radii=np.full(ia.shape[0], 0.04 * R)))
+
+    # Time series.
+    ip = decimation_indices(t, plot_rate)
+    tp = [rr.TimeColumn("sim_time", duration=t[ip]),
+          rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ip])]
+    for j, n in enumerate(STATE_NAMES):
+        rec.send_columns(f"plots/state/{n}/planned", indexes=tp,
+                         columns=rr.Scalars.columns(scalars=planned[ip, j]))
+        rec.send_columns(f"plots/state/{n}/simulated", indexes=tp,
+                         columns=rr.Scalars.columns(scalars=state[ip, j]))
+    for j, pair in enumerate(ROTOR_NAMES):
+        rec.send_columns(f"plots/rotor_speed/{pair}/commanded", indexes=tp,
+                         columns=rr.Scalars.columns(scalars=np.asarray(trace.command)[ip, j]))
+        rec.send_columns(f"plots/rotor_speed/{pair}/measured", indexes=tp,
+                         columns=rr.Scalars.columns(scalars=np.asarray(trace.rotor_speed)[ip, j]))
+    for name, (tm, vals) in (measures or {}).items():
+        tm, vals = np.asarray(tm, dtype=float), np.asarray(vals, dtype=float)
+        im = decimation_indices(tm, plot_rate)
+        rec.log(f"plots/realisability/{name}", rr.SeriesLines(names=name, widths=1.5), static=True)
+        rec.send_columns(f"plots/realisability/{name}",
+                         indexes=[rr.TimeColumn("sim_time", duration=tm[im])],
+                         columns=rr.Scalars.columns(scalars=vals[im]))
+
+    # Convergence per steering iteration (plan's state at the end of every segment).
+    seg_idx, end_planned = _segment_end_states(trace)
+    parts = np.asarray(trace.segment_part).astype(str)
+    if len(parts):
+        part_of = parts[np.clip(seg_idx, 0, len(parts) - 1)]
+        for part, colour in (("heading", PART_COLOURS["heading"]),
+                             ("position", PART_COLOURS["position_a"])):
+            m = part_of == part
+            if not m.any():
+                continue
+            # Distance to where the part ended: the heading (ψ) or the position (x, y).
+            final = end_planned[m][-1]
+            if part == "heading":
+                err = np.abs(end_planned[m, 2] - final[2])
+            else:
+                err = np.hypot(end_planned[m, 3] - final[3], end_planned[m, 4] - final[4])
+            name = f"plots/convergence/{part}"
+            rec.log(name, rr.SeriesLines(colors=colour, widths=2.0,
+                                         names=f"{part}: distance to the part's end state"),
+                    static=True)  # fmt: skip
+            rec.send_columns(name, indexes=[rr.TimeColumn("iteration", sequence=seg_idx[m])],
+                             columns=rr.Scalars.columns(scalars=err))
+
+
+def write_recording(
+    path: str | Path,
+    trace: Trace,
+    *,
+    name: str,
+    R: float,
+    connect_url: str | None = None,
+    **kwargs: Any,
+) -> Path:
+    """Write ``trace`` as a Rerun recording to ``path`` (headless), with :func:`blueprint`.
+
+    The recording id is derived from ``name`` (:func:`recording_id_for`). ``connect_url``: also
+    stream to a running viewer at this gRPC URL (``""``: the default local viewer). Other keyword
+    arguments go to :func:`log_run`.
+    """
+    path = Path(path)
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(name), send_properties=False)
+    if connect_url is None:
+        rec.save(path, default_blueprint=blueprint())
+    else:
+        rec.set_sinks(rr.FileSink(path), rr.GrpcSink(connect_url or None),
+                      default_blueprint=blueprint())  # fmt: skip
+    try:
+        rec.send_recording_name(name)
+        log_run(rec, trace, R=R, **kwargs)
+    finally:
+        rec.flush()
+        rec.disconnect()
+    return path

@@ -1,0 +1,345 @@
+"""Off-screen MP4 of a MuJoCo run: a camera following the shell and the contact trail on the floor.
+
+Frames are rendered from the trace's states (shell free-joint pose and rotor angles set in
+``qpos``, then forward kinematics), so a video never re-simulates. The trail is drawn as user
+geoms (GL lines via ``mjv_connector``) coloured by manoeuvre piece as in Fig. 6; the geoms are
+written into the scene once and shown by raising ``scene.ngeom`` frame by frame, which keeps
+the per-frame cost at that of a bare ``mujoco.Renderer`` loop.
+
+``MUJOCO_GL`` must be set (``egl`` headless) before :mod:`mujoco` is first imported; this module
+sets it to ``egl`` when it is unset and there is no display.
+"""
+
+from __future__ import annotations
+
+import os
+
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
+
+import math
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from .mjcf import FREE_JOINT, ROTOR_BODIES
+from .recording import PART_COLOURS, piece_kinds
+from .trace import Trace
+
+#: Largest number of trail segments (the simulated path is resampled by arc length to at most
+#: this many); the planned path gets half as many. Each is one GL line: software rendering pays
+#: per geom, so the counts are what keeps a frame within 1.2x of a bare one.
+MAX_TRAIL = 600
+#: Line widths [px] of the simulated trail and of the planned path.
+TRAIL_WIDTH_PX = 3.0
+PLAN_WIDTH_PX = 1.5
+
+
+@dataclass(frozen=True)
+class VideoOptions:
+    """How the video looks.
+
+    Attributes
+    ----------
+    fps : float
+        Frames per second of the video.
+    width, height : int
+        Frame size [px].
+    timelapse : float
+        Simulated seconds per video second (1: real time).
+    shadows, reflections : bool
+        MuJoCo's shadow and reflection passes (off: about 8× faster software rendering).
+    trail, planned_path : bool
+        Draw the simulated contact trail up to the current time / the whole planned path (faint).
+    distance : float, optional
+        Camera distance from the shell centre [m] (default 6 R).
+    azimuth, elevation : float
+        Camera angles [deg].
+    crf : int
+        H.264 constant rate factor (lower is better quality).
+    multisamples : int, optional
+        Anti-aliasing samples of the offscreen buffer (None: the model's ``offsamples``, 4 in
+        the shipped scene). 0 renders about twice as fast in software, with jagged edges.
+    """
+
+    fps: float = 30.0
+    width: int = 640
+    height: int = 480
+    timelapse: float = 4.0
+    shadows: bool = False
+    reflections: bool = False
+    trail: bool = True
+    planned_path: bool = True
+    distance: float | None = None
+    azimuth: float = 120.0
+    elevation: float = -30.0
+    crf: int = 23
+    multisamples: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("fps", "timelapse"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or not 16 <= v <= 4096 or v % 2:
+                raise ValueError(f"{name} must be an even number of pixels in [16, 4096], got {v!r}")
+        if self.distance is not None and not self.distance > 0:
+            raise ValueError(f"distance must be positive, got {self.distance!r}")
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """What :func:`write_video` wrote and how long it took."""
+
+    path: Path
+    frames: int
+    fps: float
+    width: int
+    height: int
+    render_seconds: float
+    total_seconds: float
+
+
+def frame_indices(t: NDArray[np.float64], *, fps: float, timelapse: float) -> NDArray[np.intp]:
+    """Trace sample shown in every video frame: frame k shows sim time t0 + k·timelapse/fps
+    (the nearest sample at or after it), from the first to the last sample."""
+    t = np.asarray(t, dtype=float)
+    if t.shape[0] == 0:
+        return np.zeros(0, dtype=np.intp)
+    n = math.floor((t[-1] - t[0]) * fps / timelapse + 1e-9) + 1
+    want = t[0] + np.arange(n) * (timelapse / fps)
+    return np.searchsorted(t, want - 1e-12, side="left").clip(0, t.shape[0] - 1)
+
+
+def frame_count(duration: float, *, fps: float, timelapse: float) -> int:
+    """Number of frames of a run of ``duration`` seconds."""
+    return math.floor(duration * fps / timelapse + 1e-9) + 1
+
+
+class TraceRenderer:
+    """Renders frames of a trace: ``with TraceRenderer(model, trace, opts) as r: r.frame(i)``."""
+
+    def __init__(self, model: mujoco.MjModel, trace: Trace, options: VideoOptions | None = None):
+        self.options = opts = options or VideoOptions()
+        self.model, self.trace = model, trace
+        vis = model.vis.global_
+        vis.offwidth, vis.offheight = max(vis.offwidth, opts.width), max(vis.offheight, opts.height)
+        if opts.multisamples is not None:  # read when the rendering context is made
+            model.vis.quality.offsamples = int(opts.multisamples)
+        self.data = mujoco.MjData(model)
+        mujoco.mj_forward(model, self.data)
+        self._free = int(model.joint(FREE_JOINT).qposadr[0])
+        self._rotors = [
+            [int(model.joint(name).qposadr[0]) for name in names] for names in ROTOR_BODIES.values()
+        ]
+        self.R = float(model.geom("shell_collision").size[0])
+        n_trail = min(len(trace), MAX_TRAIL) if opts.trail else 0
+        n_plan = min(len(trace), MAX_TRAIL // 2) if opts.planned_path else 0
+        self.renderer = mujoco.Renderer(
+            model, height=opts.height, width=opts.width, max_geom=2 * model.ngeom + n_trail + n_plan + 64
+        )
+        flags = self.renderer.scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = opts.shadows
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = opts.reflections
+        self.camera = mujoco.MjvCamera()
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+        self.camera.distance = opts.distance if opts.distance is not None else 6.0 * self.R
+        self.camera.azimuth, self.camera.elevation = opts.azimuth, opts.elevation
+        self._prepare_trail(n_trail, n_plan)
+        self._base = -1  # scene.ngeom of the model's own geoms; -1: user geoms not written yet
+
+    # -- trail ------------------------------------------------------------------------------
+
+    def _prepare_trail(self, n_trail: int, n_plan: int) -> None:
+        tr, R = self.trace, self.R
+        kinds = piece_kinds(tr)
+        z = 0.012 * R  # above the floor (lines z-fight with it lower down)
+
+        def polyline(xy: NDArray[np.float64], n: int) -> NDArray[np.intp]:
+            if n == 0 or xy.shape[0] < 2:
+                return np.zeros(0, dtype=np.intp)
+            # Resample by arc length, keeping the piece boundaries (colour changes).
+            s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+            grid = np.linspace(0.0, s[-1], n)
+            idx = np.searchsorted(s, grid).clip(0, xy.shape[0] - 1)
+            change = np.flatnonzero(kinds[1:] != kinds[:-1]) + 1
+            return np.unique(np.r_[idx, change, 0, xy.shape[0] - 1])
+
+        sim_xy = np.asarray(tr.state)[:, 3:5]
+        plan_xy = np.asarray(tr.planned)[:, 3:5]
+        self._trail_idx = polyline(sim_xy, n_trail)
+        self._plan_idx = polyline(plan_xy, n_plan)
+        self._trail_pts = np.column_stack([sim_xy[self._trail_idx], np.full(len(self._trail_idx), z)])
+        self._plan_pts = np.column_stack([plan_xy[self._plan_idx], np.full(len(self._plan_idx), z * 0.5)])
+        colour = {k: np.array([*v, 255], dtype=float) / 255.0 for k, v in PART_COLOURS.items()}
+        self._trail_rgba = [colour.get(str(kinds[i]), np.ones(4)) for i in self._trail_idx[:-1]]
+        self._plan_rgba = [  # opaque (transparent geoms cost a sorted second pass), lighter
+            np.r_[0.55 + 0.45 * colour.get(str(kinds[i]), np.ones(4))[:3], 1.0]
+            for i in self._plan_idx[:-1]
+        ]
+        self._kind_rgba = [colour.get(str(k), np.ones(4)) for k in kinds]
+        self._trail_width = TRAIL_WIDTH_PX
+        self._plan_width = PLAN_WIDTH_PX
+
+    def _connector(self, slot: int, p0, p1, width: float, rgba) -> None:
+        g = self.renderer.scene.geoms[slot]
+        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3),
+                            np.zeros(9), np.asarray(rgba, dtype=np.float32))  # fmt: skip
+        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width, p0, p1)
+
+    def _write_static_geoms(self, base: int) -> None:
+        """Slots: ``base`` the growing tip of the trail, then the planned path, then the trail."""
+        z = np.zeros(3)
+        self._connector(base, z, z, 1e-6, (0.0, 0.0, 0.0, 0.0))  # invisible until the trail starts
+        slot = base + 1
+        for j in range(len(self._plan_idx) - 1):
+            self._connector(slot, self._plan_pts[j], self._plan_pts[j + 1], self._plan_width,
+                            self._plan_rgba[j])  # fmt: skip
+            slot += 1
+        for j in range(len(self._trail_idx) - 1):
+            self._connector(slot, self._trail_pts[j], self._trail_pts[j + 1], self._trail_width,
+                            self._trail_rgba[j])  # fmt: skip
+            slot += 1
+        self._base = base
+
+    # -- frames -----------------------------------------------------------------------------
+
+    def set_state(self, i: int) -> None:
+        """Pose the model as in trace sample ``i`` (free joint and all rotor joints)."""
+        tr, d = self.trace, self.data
+        a = self._free
+        d.qpos[a : a + 3] = tr.pos[i]
+        d.qpos[a + 3 : a + 7] = tr.quat[i]
+        for j, adrs in enumerate(self._rotors):
+            for adr in adrs:
+                d.qpos[adr] = tr.rotor_angle[i, j]
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_camlight(self.model, d)
+
+    def frame(self, i: int) -> NDArray[np.uint8]:
+        """Render trace sample ``i`` as an (H, W, 3) uint8 image."""
+        self.set_state(i)
+        self.camera.lookat[:] = self.trace.pos[i]
+        scene = self.renderer.scene
+        self.renderer.update_scene(self.data, camera=self.camera)
+        base = scene.ngeom
+        if base != self._base:
+            self._write_static_geoms(base)
+        ngeom = base + 1 + max(len(self._plan_idx) - 1, 0)
+        if len(self._trail_idx):
+            done = int(np.searchsorted(self._trail_idx, i, side="right")) - 1  # last point <= i
+            ngeom += max(done, 0)
+            # The tip: from the last trail point to the current contact point.
+            p = np.array([*self.trace.state[i, 3:5], self._trail_pts[0, 2]])
+            self._connector(base, self._trail_pts[max(done, 0)], p, self._trail_width,
+                            self._kind_rgba[i])  # fmt: skip
+        scene.ngeom = ngeom
+        return self.renderer.render()
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> TraceRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def render_frames(
+    model: mujoco.MjModel,
+    trace: Trace,
+    options: VideoOptions | None = None,
+    *,
+    progress: bool = False,
+) -> Iterator[NDArray[np.uint8]]:
+    """Yield the video's frames, (H, W, 3) uint8, one per :func:`frame_indices` entry."""
+    opts = options or VideoOptions()
+    idx = frame_indices(trace.t, fps=opts.fps, timelapse=opts.timelapse)
+    with TraceRenderer(model, trace, opts) as r:
+        for i in _progress(idx, progress, "rendering"):
+            yield r.frame(int(i))
+
+
+def _progress(it, enabled: bool, desc: str):
+    if not enabled:
+        return it
+    from tqdm import tqdm
+
+    # disable=None: no bar when stderr is not a terminal (logs, CI).
+    return tqdm(it, desc=desc, unit="frame", leave=False, dynamic_ncols=True, disable=None)
+
+
+def set_ffmpeg() -> None:
+    """Point mediapy at imageio-ffmpeg's bundled ffmpeg binary (no system ffmpeg needed)."""
+    import imageio_ffmpeg
+    import mediapy
+
+    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_video(
+    path: str | Path,
+    model: mujoco.MjModel,
+    trace: Trace,
+    options: VideoOptions | None = None,
+    *,
+    progress: bool = False,
+) -> VideoInfo:
+    """Render ``trace`` to an H.264 MP4 at ``path`` (atomically: a temporary file is renamed).
+
+    Parameters
+    ----------
+    model : MjModel
+        The model the trace was played on (its shell free joint and rotor joints are posed).
+    trace : Trace
+    options : VideoOptions, optional
+    progress : bool
+        Show a tqdm progress bar.
+    """
+    import mediapy
+
+    opts = options or VideoOptions()
+    if len(trace) == 0:
+        raise ValueError("trace is empty: nothing to render")
+    set_ffmpeg()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.mp4")
+    os.close(fd)
+    wall = time.perf_counter()
+    render = 0.0
+    n = 0
+    try:
+        with mediapy.VideoWriter(tmp, shape=(opts.height, opts.width), fps=opts.fps,
+                                 crf=opts.crf) as writer:  # fmt: skip
+            frames = render_frames(model, trace, opts, progress=progress)
+            while True:
+                t0 = time.perf_counter()
+                frame = next(frames, None)
+                render += time.perf_counter() - t0
+                if frame is None:
+                    break
+                writer.add_image(frame)
+                n += 1
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return VideoInfo(path=path, frames=n, fps=opts.fps, width=opts.width, height=opts.height,
+                     render_seconds=render, total_seconds=time.perf_counter() - wall)  # fmt: skip
