@@ -35,7 +35,6 @@ import numpy as np
 
 from sphere_rotors.mjcf import FREE_JOINT, ROTOR_BODIES
 from sphere_rotors.planner import plan_motion
-from sphere_rotors.play import build_model
 from sphere_rotors.playback import play_plan
 from sphere_rotors.scenario import load_scenario
 from sphere_rotors.trace import Trace
@@ -109,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     sc = load_scenario(args.scenario)
-    model = build_model(sc)
+    model = sc.mujoco_model()
     res = plan_motion(sc.start, sc.goal, sc.planner_params(), sc.planner)
     trace = play_plan(res.plan, model, time_scale=sc.simulation.time_scale).trace
     opts = VideoOptions()

@@ -179,6 +179,77 @@ def momentum_about_contact(
 # The report
 
 
+@dataclass(frozen=True)
+class RealisabilitySeries:
+    """Per-sample realisability measures (c)-(e) and the error to plan (a) of one run.
+
+    Attributes
+    ----------
+    t : (N,)
+        Trace times [s].
+    error_to_plan : (N, 5)
+        |MuJoCo − plan| per coordinate (ϑ, ψ modulo 2π).
+    slip_speed : (N,)
+        Horizontal speed of the contact point [m/s].
+    momentum_t, momentum_drift : (M,)
+        Subsample times and |L_p(t) − L_p(0)| / ``momentum_scale``.
+    momentum_scale : float
+        Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
+    residual_t, residual : (K,)
+        |n3 · Jω| / |Jω| where |Jω| is above ``RESIDUAL_FLOOR`` of its maximum.
+    """
+
+    t: NDArray[np.float64]
+    error_to_plan: NDArray[np.float64]
+    slip_speed: NDArray[np.float64]
+    momentum_t: NDArray[np.float64]
+    momentum_drift: NDArray[np.float64]
+    momentum_scale: float
+    residual_t: NDArray[np.float64]
+    residual: NDArray[np.float64]
+
+
+def realisability_series(
+    playback: Playback,
+    model: mujoco.MjModel,
+    *,
+    params: RobotParams | None = None,
+    momentum_samples: int = MOMENTUM_SAMPLES,
+) -> RealisabilitySeries:
+    """Per-sample measures (a), (c), (d), (e) of a playback with at least two samples."""
+    tr = playback.trace
+    mp = params_from_model(model)
+    p = mp.to_robot_params() if params is None else params
+    n = len(tr)
+    err = np.abs(wrapped_difference(tr.state, tr.planned))
+
+    # (c) slip of the contact point: v_c − ω × (ρ e_z), horizontal part.
+    v = shell_dof_adr(model)
+    rot = matrix_from_quaternion(tr.quat)
+    w_world = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
+    vc = playback.qvel[:, v : v + 3]
+    rho = tr.pos[:, 2]
+    slip = np.hypot(vc[:, 0] - rho * w_world[:, 1], vc[:, 1] + rho * w_world[:, 0])
+
+    # (d) angular momentum about the contact point, from MuJoCo's own bodies.
+    idx = np.unique(np.linspace(0, n - 1, min(n, momentum_samples)).round().astype(int))
+    L = momentum_about_contact(model, playback.qpos[idx], playback.qvel[idx])
+    h = tr.rotor_speed[:, 0, None] * rot[:, :, 0] + tr.rotor_speed[:, 1, None] * rot[:, :, 1]
+    scale = float(mp.Jr * np.linalg.norm(h, axis=1).max())
+    drift = np.linalg.norm(L - L[0], axis=1) / scale if scale > 0 else np.zeros(idx.size)
+
+    # (e) realisability n3 · Jω / |Jω| with J = diag(Jxx, Jxx, Jzz) about the contact point.
+    jw = w_world * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])
+    norm = np.linalg.norm(jw, axis=1)
+    mask = norm > RESIDUAL_FLOOR * norm.max() if norm.max() > 0 else np.zeros(n, bool)
+    resid = np.abs(np.einsum("ni,ni->n", rot[:, :, 2], jw))[mask] / norm[mask]
+    return RealisabilitySeries(
+        t=np.asarray(tr.t), error_to_plan=err, slip_speed=slip, momentum_t=np.asarray(tr.t)[idx],
+        momentum_drift=drift, momentum_scale=scale, residual_t=np.asarray(tr.t)[mask],
+        residual=resid,
+    )  # fmt: skip
+
+
 def check_run(
     playback: Playback,
     model: mujoco.MjModel,
@@ -203,7 +274,6 @@ def check_run(
     """
     tr = playback.trace
     p = params_from_model(model).to_robot_params() if params is None else params
-    mp = params_from_model(model)
     reasons: list[str] = []
     if not playback.ok:
         reasons.append(f"playback {playback.status.value}: {playback.message}")
@@ -217,10 +287,11 @@ def check_run(
             tolerance=tolerance, fidelity_tolerance=fidelity_tolerance,
         )  # fmt: skip
 
+    series = realisability_series(playback, model, params=p, momentum_samples=momentum_samples)
+
     # (a) plan vs MuJoCo.
-    err = np.abs(wrapped_difference(tr.state, tr.planned))
-    final_error = tuple(float(v) for v in err[-1])
-    max_error = tuple(float(v) for v in err.max(axis=0))
+    final_error = tuple(float(v) for v in series.error_to_plan[-1])
+    max_error = tuple(float(v) for v in series.error_to_plan.max(axis=0))
 
     # (b) reduced model driven by MuJoCo's rotor increments vs MuJoCo.
     dq = np.diff(tr.rotor_angle, axis=0)
@@ -231,28 +302,10 @@ def check_run(
     red = np.concatenate([ang, xy], axis=1)
     fidelity_error = tuple(float(v) for v in np.abs(wrapped_difference(tr.state, red)).max(axis=0))
 
-    # (c) slip of the contact point: v_c − ω × (ρ e_z), horizontal part.
-    v = shell_dof_adr(model)
-    rot = matrix_from_quaternion(tr.quat)
-    w_world = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
-    vc = playback.qvel[:, v : v + 3]
-    rho = tr.pos[:, 2]
-    slip = np.stack([vc[:, 0] - rho * w_world[:, 1], vc[:, 1] + rho * w_world[:, 0]], axis=1)
-    slip_speed = np.linalg.norm(slip, axis=1)
-
-    # (d) angular momentum about the contact point.
-    idx = np.unique(np.linspace(0, n - 1, min(n, momentum_samples)).round().astype(int))
-    L = momentum_about_contact(model, playback.qpos[idx], playback.qvel[idx])
-    h = tr.rotor_speed[:, 0, None] * rot[:, :, 0] + tr.rotor_speed[:, 1, None] * rot[:, :, 1]
-    scale = float(mp.Jr * np.linalg.norm(h, axis=1).max())
-    drift = float(np.linalg.norm(L - L[0], axis=1).max() / scale) if scale > 0 else 0.0
-
-    # (e) realisability n3 · Jω / |Jω| with J = diag(Jxx, Jxx, Jzz) about the contact point.
-    jw = w_world * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])
-    norm = np.linalg.norm(jw, axis=1)
-    mask = norm > RESIDUAL_FLOOR * norm.max() if norm.max() > 0 else np.zeros(n, bool)
-    resid = np.abs(np.einsum("ni,ni->n", rot[:, :, 2], jw))
-    residual = float((resid[mask] / norm[mask]).max()) if mask.any() else 0.0
+    slip_speed = series.slip_speed
+    drift = float(series.momentum_drift.max())
+    scale = series.momentum_scale
+    residual = float(series.residual.max()) if series.residual.size else 0.0
 
     names = ("ϑ", "ϕ", "ψ", "x", "y")
     for name, e in zip(names, final_error, strict=True):

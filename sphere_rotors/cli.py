@@ -214,4 +214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the package's module, not this __main__ copy: subcommands register into it.
+    from sphere_rotors.cli import main as _main
+
+    sys.exit(_main())

@@ -61,21 +61,6 @@ OUTPUT_FILES = ("plan.json", "plan.csv", "plan.npz", "trace.npz", "trace_closed_
 # Pieces of a run
 
 
-def build_model(scenario: Scenario):
-    """The MuJoCo model a scenario is played on (its k, c, R, friction and actuator)."""
-    from .mjcf import compile_model, robot_spec
-
-    r, s = scenario.robot, scenario.simulation
-    if r.k == 0.0:
-        raise UsageError(
-            f"scenario {scenario.name!r} has k = 0 (the hypothetical kinematic case): no MuJoCo "
-            "model can have it, so it cannot be played"
-        )
-    return compile_model(
-        robot_spec(k=r.k, c=r.c, R=r.R, friction=s.friction, actuator=s.actuator)
-    )
-
-
 def trace_from_plan(plan: Plan, *, dt: float = 0.01, R: float | None = None) -> Trace:
     """A synthetic trace that follows the plan exactly (the reduced model's kinematics).
 
@@ -163,6 +148,23 @@ def _phase(timings: dict[str, float], name: str) -> Iterator[None]:
         timings[name] = timings.get(name, 0.0) + time.perf_counter() - t0
 
 
+@contextlib.contextmanager
+def _step_bar(*, enabled: bool, desc: str) -> Iterator[Callable[[int, int], None] | None]:
+    """A tqdm bar fed by ``progress(done, total)`` callbacks (None when disabled)."""
+    if not enabled:
+        yield None
+        return
+    from tqdm import tqdm
+
+    with tqdm(desc=desc, unit="step", unit_scale=True, leave=False, disable=None) as bar:
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        yield progress
+
+
 def _with_progress(fn: Callable[[], Any], *, enabled: bool, desc: str) -> Any:
     """Run ``fn`` in a worker thread (MuJoCo's rollout releases the GIL) under an elapsed-time
     progress bar; the result or the exception of ``fn`` is passed on."""
@@ -191,42 +193,26 @@ def _with_progress(fn: Callable[[], Any], *, enabled: bool, desc: str) -> Any:
 
 
 def realisability_series(playback: Any, model: Any, params: Any = None) -> dict:
-    """Per-sample time series of the realisability measures of :mod:`sphere_rotors.checks`
-    (whose report holds only their extremes): error to plan (largest coordinate, ϑ and ψ modulo
-    2π), contact slip speed [m/s], angular momentum drift about the contact point (over the
-    largest rotor momentum; on the checks' subsample) and the realisability residual."""
-    from .checks import MOMENTUM_SAMPLES, momentum_about_contact
-    from .mjcf import params_from_model, shell_dof_adr
-    from .orientation import matrix_from_quaternion
-    from .planner import wrapped_difference
+    """The per-sample realisability measures of :func:`sphere_rotors.checks.realisability_series`
+    as ``{name: (t, values)}`` for the recording: error to plan (largest coordinate), slip speed,
+    momentum drift and the realisability residual."""
+    from .checks import realisability_series as series_of
 
     tr = playback.trace
     t = np.asarray(tr.t)
-    n = len(tr)
-    out = {"error_to_plan": (t, np.abs(wrapped_difference(tr.state, tr.planned)).max(axis=1))}
-    if n < 2:
-        return out
-    mp = params_from_model(model)
-    p = mp.to_robot_params() if params is None else params
-    v = shell_dof_adr(model)
-    rot = matrix_from_quaternion(tr.quat)
-    w = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
-    vc = playback.qvel[:, v : v + 3]
-    rho = tr.pos[:, 2]
-    slip = np.hypot(vc[:, 0] - rho * w[:, 1], vc[:, 1] + rho * w[:, 0])
-    out["slip_speed"] = (t, slip)
-    idx = np.unique(np.linspace(0, n - 1, min(n, MOMENTUM_SAMPLES)).round().astype(int))
-    L = momentum_about_contact(model, playback.qpos[idx], playback.qvel[idx])
-    h = tr.rotor_speed[:, 0, None] * rot[:, :, 0] + tr.rotor_speed[:, 1, None] * rot[:, :, 1]
-    scale = float(mp.Jr * np.linalg.norm(h, axis=1).max())
-    if scale > 0:
-        out["momentum_drift"] = (t[idx], np.linalg.norm(L - L[0], axis=1) / scale)
-    jw = w * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])
-    norm = np.linalg.norm(jw, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        resid = np.abs(np.einsum("ni,ni->n", rot[:, :, 2], jw)) / norm
-    keep = norm > 1e-2 * norm.max() if norm.max() > 0 else np.zeros(n, bool)
-    out["realisability_residual"] = (t[keep], resid[keep])
+    from .planner import wrapped_difference
+
+    if len(tr) < 2:
+        err = np.abs(wrapped_difference(tr.state, tr.planned)).max(axis=1)
+        return {"error_to_plan": (t, err)}
+    s = series_of(playback, model, params=params)
+    out = {
+        "error_to_plan": (s.t, s.error_to_plan.max(axis=1)),
+        "slip_speed": (s.t, s.slip_speed),
+        "realisability_residual": (s.residual_t, s.residual),
+    }
+    if s.momentum_scale > 0:
+        out["momentum_drift"] = (s.momentum_t, s.momentum_drift)
     return out
 
 
@@ -238,7 +224,9 @@ def _report_markdown(report: dict, name: str) -> str:
             lines.append(f"- **{k}**:")
             lines += [f"  - {kk}: {vv}" for kk, vv in v.items()]
         elif isinstance(v, list) and len(v) == 5 and all(isinstance(x, float) for x in v):
-            lines.append(f"- **{k}**: " + ", ".join(f"{n} {x:.3e}" for n, x in zip(names, v, strict=True)))
+            lines.append(
+                f"- **{k}**: " + ", ".join(f"{n} {x:.3e}" for n, x in zip(names, v, strict=True))
+            )
         elif isinstance(v, list):
             lines.append(f"- **{k}**: " + ("; ".join(map(str, v)) if v else "none"))
         elif isinstance(v, float):
@@ -328,7 +316,7 @@ def run_scenario(
     wall = time.perf_counter()
 
     with _phase(timings, "planning"):
-        model = build_model(scenario)
+        model = scenario.mujoco_model()
         params = scenario.planner_params()
         result = plan_motion(scenario.start, scenario.goal, params, scenario.planner)
     log(f"plan      {result.status.value}: {result.message}; {result.duration:.2f} s of motion, "
@@ -337,11 +325,12 @@ def run_scenario(
     sim = scenario.simulation
     time_scale = opts.time_scale if opts.time_scale is not None else sim.time_scale
     with _phase(timings, "playback"):
-        playback = _with_progress(
-            lambda: play_plan(result.plan, model, time_scale=time_scale),
-            enabled=opts.progress and _expected_steps(result.plan, model, time_scale) > PLAYBACK_PROGRESS_STEPS,
-            desc="playback",
+        show = (
+            opts.progress
+            and _expected_steps(result.plan, model, time_scale) > PLAYBACK_PROGRESS_STEPS
         )
+        with _step_bar(enabled=show, desc="playback") as progress:
+            playback = play_plan(result.plan, model, time_scale=time_scale, progress=progress)
     trace = playback.trace
     log(f"playback  {playback.status.value}: {playback.message}; {len(trace)} samples, "
         f"time scale {playback.time_scale:g}")  # fmt: skip
@@ -527,7 +516,9 @@ class WebViewer:
                 raise RuntimeError(f"the Rerun web viewer exited with code {self.proc.returncode}")
             if time.monotonic() > deadline:
                 self.stop()
-                raise RuntimeError(f"the Rerun web viewer did not listen on {self.url} in {timeout} s")
+                raise RuntimeError(
+                    f"the Rerun web viewer did not listen on {self.url} in {timeout} s"
+                )
             time.sleep(0.1)
         return self
 
@@ -568,9 +559,13 @@ def _size_arg(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT such as 640x480, got {text!r}"
+        ) from None
     if not (16 <= w <= 4096 and 16 <= h <= 4096) or w % 2 or h % 2:
-        raise argparse.ArgumentTypeError(f"size: even numbers of pixels in [16, 4096], got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"size: even numbers of pixels in [16, 4096], got {text!r}"
+        )
     return w, h
 
 
@@ -610,7 +605,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     rr.script_add_args(g)
     for action in g._group_actions:  # clarify the standard arguments in this context
         if action.dest == "serve":
-            action.help = "serve the web viewer on 127.0.0.1 only, until Ctrl-C (or --serve-seconds)"
+            action.help = (
+                "serve the web viewer on 127.0.0.1 only, until Ctrl-C (or --serve-seconds)"
+            )
         elif action.dest == "save":
             action.help = "also copy the recording to this .rrd path"
         elif action.dest == "headless":
@@ -681,11 +678,15 @@ def run(args: argparse.Namespace) -> int:
     if args.spawn:
         spawn_viewer(rrd)
     if args.serve:
-        with _sigterm_as_interrupt(), WebViewer(rrd, web_port=args.web_port,
-                                                grpc_port=args.grpc_port) as viewer:
+        with (
+            _sigterm_as_interrupt(),
+            WebViewer(rrd, web_port=args.web_port, grpc_port=args.grpc_port) as viewer,
+        ):
             log(f"serving   {viewer.url} (bound to {viewer.bind} only); Ctrl-C to stop")
             try:
-                deadline = None if args.serve_seconds is None else time.monotonic() + args.serve_seconds
+                deadline = (
+                    None if args.serve_seconds is None else time.monotonic() + args.serve_seconds
+                )
                 while deadline is None or time.monotonic() < deadline:
                     if viewer.proc is None or viewer.proc.poll() is not None:
                         log("the web viewer exited")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import enum
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -52,6 +53,8 @@ TIME_SCALES = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
 SETTLE_TIME = 0.3
 #: Zero-command tail after the plan, so the servo lag dies out [s].
 TAIL_TIME = 0.1
+#: Steps per rollout call (progress granularity; chunking does not change the result).
+ROLLOUT_CHUNK = 5000
 #: Blow-up bounds: shell speed [m/s per m of radius], angular speed [rad/s], height drift [R].
 MAX_SHELL_SPEED = 100.0
 MAX_ANGULAR_SPEED = 1.0e3
@@ -316,8 +319,13 @@ def simulate(
     *,
     data: mujoco.MjData | None = None,
     initial_warmstart: NDArray[np.float64] | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> tuple[NDArray[np.float64], list[str], float]:
     """Roll out ``commands`` (nstep, 2) rotor pair speeds from ``initial_state`` (full physics).
+
+    The rollout runs in chunks of ``ROLLOUT_CHUNK`` steps, each continuing from the last state and
+    solver warm start of the previous one (bit-identical to one rollout), calling
+    ``progress(steps_done)`` after each.
 
     Returns the states (nstep + 1, nstate) including the initial one, MuJoCo's warnings, and the
     wall time.
@@ -330,14 +338,19 @@ def simulate(
     for w in data.warning:
         w.number = 0
     wall = time.perf_counter()
-    if commands.shape[0]:
-        states, _ = rollout.rollout(
-            model, data, initial_state[None], ctrl[None], initial_warmstart=initial_warmstart
+    chunks = [initial_state[None]]
+    state, warm = initial_state, initial_warmstart
+    for i in range(0, commands.shape[0], ROLLOUT_CHUNK):
+        part, _ = rollout.rollout(
+            model, data, state[None], ctrl[None, i : i + ROLLOUT_CHUNK], initial_warmstart=warm
         )
-        states = np.concatenate([initial_state[None], states[0]])
-    else:
-        states = initial_state[None].copy()
-    return states, _read_warnings(data), time.perf_counter() - wall
+        chunks.append(part[0])
+        state, warm = part[0, -1], data.qacc_warmstart.copy()
+        if progress is not None:
+            progress(i + part.shape[1])
+        if not np.all(np.isfinite(state)):
+            break  # unstable: the rest would only propagate NaN
+    return np.concatenate(chunks), _read_warnings(data), time.perf_counter() - wall
 
 
 def _stability(
@@ -433,6 +446,7 @@ def play_plan(
     initial_state: NDArray[np.float64] | None = None,
     t0: float = 0.0,
     data: mujoco.MjData | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Playback:
     """Play ``plan`` open loop in MuJoCo (``mujoco.rollout``), one command per control step.
 
@@ -451,6 +465,8 @@ def play_plan(
         on the floor at the measured resting height.
     t0 : float
         Time of the first sample in the trace [s].
+    progress : callable, optional
+        ``progress(steps_done, steps_total)`` during the rollout.
 
     Returns
     -------
@@ -486,9 +502,11 @@ def play_plan(
             f" is beyond the actuator ctrlrange ±{ctrl_limit:g} rad/s (time scale {scale:g})"
         )
         commands = commands[:0]
+    total = commands.shape[0]
     states, warnings, wall = simulate(
-        model, initial_state, commands, data=data, initial_warmstart=warm
-    )
+        model, initial_state, commands, data=data, initial_warmstart=warm,
+        progress=None if progress is None else (lambda done: progress(done, total)),
+    )  # fmt: skip
     if status is PlaybackStatus.OK:
         cause = _stability(model, states, height, dt)
         if cause is None and any(

@@ -114,10 +114,24 @@ class Scenario:
                 c=0.1 if r.c is None else r.c,
                 source="scenario (hypothetical)",
             )
-        from .mjcf import compile_model, params_from_model, robot_spec
+        from .mjcf import params_from_model
 
-        model = compile_model(robot_spec(k=r.k, c=r.c, R=r.R))
-        return params_from_model(model).to_robot_params()
+        return params_from_model(self.mujoco_model()).to_robot_params()
+
+    def mujoco_model(self):
+        """The compiled MuJoCo model of the scenario: the MJCF robot with its k, c, R, friction
+        and actuator (variants built in code with MjSpec)."""
+        from .mjcf import ModelError, compile_model, robot_spec
+
+        r, s = self.robot, self.simulation
+        if r.k == 0.0:
+            raise ModelError(
+                f"scenario {self.name!r} has k = 0 (the hypothetical kinematic case): no mass "
+                "distribution has it, so there is no MuJoCo model"
+            )
+        return compile_model(
+            robot_spec(k=r.k, c=r.c, R=r.R, friction=s.friction, actuator=s.actuator)
+        )
 
     def planner_params(self) -> RobotParams:
         """Parameters the planner uses: the model's, with k scaled by ``planner_k_scale``."""

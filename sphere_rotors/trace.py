@@ -64,6 +64,7 @@ class Trace:
         try:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(fh, **{f.name: getattr(self, f.name) for f in fields(self)})
+            os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
             os.replace(tmp, path)
         finally:
             if os.path.exists(tmp):

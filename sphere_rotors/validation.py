@@ -19,7 +19,6 @@ from pathlib import Path
 
 from .cli import register_command
 from .scenario import (
-    Scenario,
     ScenarioError,
     load_scenario,
     resolve_scenario_path,
@@ -30,17 +29,6 @@ DEFAULT_OUT = Path("out/validation")
 DEFAULT_JOBS = 2
 #: Keys of a result that are timings (not reproducible).
 TIMING_KEYS = ("seconds",)
-
-
-def build_model(sc: Scenario):
-    """The MuJoCo model of a scenario (its k, c, R, friction and actuator)."""
-    from .mjcf import compile_model, robot_spec
-
-    r = sc.robot
-    return compile_model(
-        robot_spec(k=r.k, c=r.c, R=r.R, friction=sc.simulation.friction,
-                   actuator=sc.simulation.actuator)
-    )  # fmt: skip
 
 
 def _floats(x) -> list[float]:
@@ -70,7 +58,7 @@ def validate_scenario(path: str) -> dict:
             math.isfinite(sim.time_scale) and sim.time_scale > 0
         ):
             raise ScenarioError(f"[simulation] time_scale: must be positive, got {sim.time_scale}")
-        model = build_model(sc)
+        model = sc.mujoco_model()
         params = sc.planner_params()
         res = plan_motion(sc.start, sc.goal, params, sc.planner)
         out["plan"] = {

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sphere_rotors.planner import plan_motion
-from sphere_rotors.play import build_model, trace_from_plan
+from sphere_rotors.play import trace_from_plan
 from sphere_rotors.scenario import load_scenario
 from sphere_rotors.video import (
     TraceRenderer,
@@ -36,7 +36,7 @@ MIN_MOTION = 2.0
 @pytest.fixture(scope="module")
 def setup():
     sc = load_scenario("paper_k2.5")
-    model = build_model(sc)
+    model = sc.mujoco_model()
     plan = plan_motion(sc.start, sc.goal, sc.planner_params(), sc.planner).plan
     full = trace_from_plan(plan, dt=0.02)
     # Keep the first CLIP_SECONDS: trivial-free heading iterations then position circles.
