@@ -247,6 +247,14 @@ def _checks(scenario: Scenario, playback: Any, model: Any) -> tuple[dict, dict]:
         "status": playback.status.value, "message": playback.message,
         "time_scale": playback.time_scale, "steps": len(playback.trace) - 1, "dt": playback.dt,
         "actuator": playback.actuator, "rest_height": playback.rest_height}}  # fmt: skip
+    from .mjcf import params_from_model
+
+    mp = params_from_model(model)
+    rep["model"] = {
+        "R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k, "c": mp.c,
+        "physically_possible": mp.physically_possible, "note": mp.note,
+        "planner_k": scenario.planner_params().k,
+    }  # fmt: skip
     return rep, realisability_series(playback, model)
 
 
