@@ -161,7 +161,9 @@ def baseline_example(
     e1 = eta if part1_eta is None else part1_eta
     o1 = SteeringOptions(eta=e1, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=part1_cap)
     o2 = SteeringOptions(eta=eta, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=cap)
-    s1, ends1, n1 = baseline_part("heading", rp.PAPER_START, rp.PAPER_GOAL[2], params, o1, rtol, atol)
+    s1, ends1, n1 = baseline_part(
+        "heading", rp.PAPER_START, rp.PAPER_GOAL[2], params, o1, rtol, atol
+    )
     if s1 != "converged":
         return s1, "not_run", ends1, n1
     start2 = ends1[-1] if ends1 else np.asarray(rp.PAPER_START)
@@ -216,8 +218,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-fail", action="store_true", help="exit 0 even if a bar fails")
     ap.add_argument("--profile", action="store_true", help="longer cProfile listing of ours")
     ap.add_argument("--repeat", type=int, default=5, help="repeats of the fast side (median)")
-    ap.add_argument("--baseline-budget", type=float, default=60.0,
-                    help="seconds of baseline sweep before switching to a subset + extrapolation")
+    ap.add_argument(
+        "--baseline-budget",
+        type=float,
+        default=60.0,
+        help="seconds of baseline sweep before switching to a subset + extrapolation",
+    )
     args = ap.parse_args(argv)
     ok = True
 
@@ -233,16 +239,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                                          atol=REF_ATOL)  # fmt: skip
     same = (len(base_ends) == len(ours_ends) == len(ref_ends) and s1 == h.status.value
             and s2 == p.status.value)  # fmt: skip
-    print(f"  iterations ours {len(h.iterations)} + {len(p.iterations)} ({h.status.value}, "
-          f"{p.status.value}); baseline {len(base_ends)} ({s1}, {s2}), {n_circ} circles")
+    print(
+        f"  iterations ours {len(h.iterations)} + {len(p.iterations)} ({h.status.value}, "
+        f"{p.status.value}); baseline {len(base_ends)} ({s1}, {s2}), {n_circ} circles"
+    )
     if same:
         d_base = max(float(np.abs(a - b).max()) for a, b in zip(ours_ends, base_ends, strict=True))
         d_ref = max(float(np.abs(a - b).max()) for a, b in zip(ours_ends, ref_ends, strict=True))
         d_bref = max(float(np.abs(a - b).max()) for a, b in zip(base_ends, ref_ends, strict=True))
-        print(f"  max |ours − baseline(rtol 1e-11)| over iteration end states = {d_base:.2e} "
-              f"({'≤' if d_base <= 1e-9 else '>'} 1e-9)")
-        print(f"  max |ours − reference(rtol 1e-13)| = {d_ref:.2e}; "
-              f"max |baseline − reference| = {d_bref:.2e}")
+        print(
+            f"  max |ours − baseline(rtol 1e-11)| over iteration end states = {d_base:.2e} "
+            f"({'≤' if d_base <= 1e-9 else '>'} 1e-9)"
+        )
+        print(
+            f"  max |ours − reference(rtol 1e-13)| = {d_ref:.2e}; "
+            f"max |baseline − reference| = {d_bref:.2e}"
+        )
         if d_ref > 1e-9:
             print("  FAIL: ours is not accurate to 1e-9 against the tight reference")
             ok = False
@@ -282,12 +294,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     t_ours_sub, _ = timed(lambda: [rp.sweep_point(*task) for task in done],
                           max(1, min(args.repeat, 3)))  # fmt: skip
     ratio = t_base_sub / t_ours_sub
-    print(f"  baseline on {len(done)}/{len(tasks)} points: {t_base_sub:.1f} s; ours on the same "
-          f"points (median) {t_ours_sub:.2f} s; status/iteration mismatches: {mismatched}")
+    print(
+        f"  baseline on {len(done)}/{len(tasks)} points: {t_base_sub:.1f} s; ours on the same "
+        f"points (median) {t_ours_sub:.2f} s; status/iteration mismatches: {mismatched}"
+    )
     if subset:
-        print(f"  baseline timed on a SUBSET ({len(done)} points, budget {args.baseline_budget:g}"
-              f" s); extrapolated full-sweep baseline ≈ {t_ours_full * ratio:.0f} s "
-              "(ours' full time × the subset ratio)")
+        print(
+            f"  baseline timed on a SUBSET ({len(done)} points, budget {args.baseline_budget:g}"
+            f" s); extrapolated full-sweep baseline ≈ {t_ours_full * ratio:.0f} s "
+            "(ours' full time × the subset ratio)"
+        )
     ok &= verdict("(b) Fig. 8 sweep", ratio, BAR_SWEEP)
 
     # ---------------- where the time goes in ours

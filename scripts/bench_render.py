@@ -85,7 +85,9 @@ def end_to_end(scenario: str) -> None:
                               "--no-progress"], capture_output=True, text=True)  # fmt: skip
         wall = time.perf_counter() - t0
         if res.returncode != 0:
-            print(f"end to end: run_scenario.py {scenario} failed ({res.returncode}):\n{res.stderr}")
+            print(
+                f"end to end: run_scenario.py {scenario} failed ({res.returncode}):\n{res.stderr}"
+            )
             return
         info = json.loads((out / "run.json").read_text())
         t = info["timings_seconds"]

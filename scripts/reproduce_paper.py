@@ -246,7 +246,9 @@ def sweep_table(points: Sequence[rp.SweepPoint]) -> str:
 
 def example_lines(run: rp.ExampleRun) -> list[str]:
     h, p = run.heading, run.position
-    out = [f"- k = {run.k:g}, η = {run.eta:g}: **{run.status}**, planned in {run.plan_seconds:.3f} s"]
+    out = [
+        f"- k = {run.k:g}, η = {run.eta:g}: **{run.status}**, planned in {run.plan_seconds:.3f} s"
+    ]
     for part in (h, p):
         if part is None:
             continue
@@ -403,11 +405,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     data: dict = {
         "paper": {
-            "start": list(rp.PAPER_START), "goal": list(rp.PAPER_GOAL), "k": rp.PAPER_K,
-            "eta": rp.PAPER_ETA, "dT": rp.PAPER_DT, "tol": rp.PAPER_TOL,
+            "start": list(rp.PAPER_START),
+            "goal": list(rp.PAPER_GOAL),
+            "k": rp.PAPER_K,
+            "eta": rp.PAPER_ETA,
+            "dT": rp.PAPER_DT,
+            "tol": rp.PAPER_TOL,
             "heading_iterations": rp.PAPER_HEADING_ITERATIONS,
             "position_iterations": rp.PAPER_POSITION_ITERATIONS,
-            "part1_end_xy": list(rp.PAPER_PART1_END_XY), "k10_eta": rp.PAPER_K10_ETA,
+            "part1_end_xy": list(rp.PAPER_PART1_END_XY),
+            "k10_eta": rp.PAPER_K10_ETA,
         },
         "settings": {"quick": bool(args.quick), "workers": args.workers},
         "examples": {key: run.to_dict() for key, run in runs.items()},
@@ -420,19 +427,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     if extra:
         data["sweep_part1_eta0.6"] = sweep_info(extra, extra_wall, rp.PAPER_ETA)
 
-    save_figure(fig_time_histories(runs["paper_k2.5_eta0.6"], "heading",
-                                   "Fig. 4: first part (k = 2.5, η = 0.6)"), out / "fig4.png")
-    save_figure(fig_time_histories(runs["paper_k2.5_eta0.6"], "position",
-                                   "Fig. 5: second part (k = 2.5, η = 0.6)"), out / "fig5.png")
-    save_figure(fig_contact_paths(runs["paper_k2.5_eta0.6"], "Fig. 6: k = 2.5, η = 0.6"),
-                out / "fig6.png")
-    save_figure(fig_contact_paths(runs["k10_eta0.5"], "Fig. 7: k = 10, η = 0.5"),
-                out / "fig7.png")
-    save_figure(fig_sweep(points, rp.FIG8_CAP, "Fig. 8: second part, same η in both parts"),
-                out / "fig8.png")
+    save_figure(
+        fig_time_histories(
+            runs["paper_k2.5_eta0.6"], "heading", "Fig. 4: first part (k = 2.5, η = 0.6)"
+        ),
+        out / "fig4.png",
+    )
+    save_figure(
+        fig_time_histories(
+            runs["paper_k2.5_eta0.6"], "position", "Fig. 5: second part (k = 2.5, η = 0.6)"
+        ),
+        out / "fig5.png",
+    )
+    save_figure(
+        fig_contact_paths(runs["paper_k2.5_eta0.6"], "Fig. 6: k = 2.5, η = 0.6"), out / "fig6.png"
+    )
+    save_figure(fig_contact_paths(runs["k10_eta0.5"], "Fig. 7: k = 10, η = 0.5"), out / "fig7.png")
+    save_figure(
+        fig_sweep(points, rp.FIG8_CAP, "Fig. 8: second part, same η in both parts"),
+        out / "fig8.png",
+    )
     if extra:
-        save_figure(fig_sweep(extra, rp.FIG8_CAP, "Fig. 8 variant: first part at η = 0.6"),
-                    out / "fig8_part1_eta0.6.png")
+        save_figure(
+            fig_sweep(extra, rp.FIG8_CAP, "Fig. 8 variant: first part at η = 0.6"),
+            out / "fig8_part1_eta0.6.png",
+        )
     save_figure(fig_eta_scan(analysis), out / "fig_eta_scan.png")
 
     data["wall_seconds"] = time.perf_counter() - wall

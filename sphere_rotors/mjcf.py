@@ -311,9 +311,7 @@ def _scale(spec: mujoco.MjSpec, s: float) -> None:
             key.qpos = list(qpos)
 
 
-def _shell_inertia_for(
-    model: mujoco.MjModel, J0: float
-) -> tuple[np.ndarray, np.ndarray]:
+def _shell_inertia_for(model: mujoco.MjModel, J0: float) -> tuple[np.ndarray, np.ndarray]:
     """Shell inertia (about its COM, shell frame) and COM that make the composite ``J0 1``."""
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -326,7 +324,9 @@ def _shell_inertia_for(
     ipos = rot.T @ (-first_moment / m_shell)
     rotor_part = rot.T @ _composite(model, data, rotors, centre) @ rot
     # J0 1 - rotors - m_shell (|p|^2 1 - p p^T): the shell's own inertia about its COM p.
-    inertia = J0 * np.eye(3) - rotor_part - m_shell * (ipos @ ipos * np.eye(3) - np.outer(ipos, ipos))
+    inertia = (
+        J0 * np.eye(3) - rotor_part - m_shell * (ipos @ ipos * np.eye(3) - np.outer(ipos, ipos))
+    )
     return inertia, ipos
 
 

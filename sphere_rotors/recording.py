@@ -353,61 +353,130 @@ def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.
         centers=[[centre[0], centre[1], -0.005 * R]], half_sizes=[[half[0], half[1], 0.005 * R]],
         colors=[(70, 90, 110, 90)], fill_mode="solid"), static=True)  # fmt: skip
     step = 0.5 * R
-    xs = np.arange(math.floor((centre[0] - half[0]) / step), math.ceil((centre[0] + half[0]) / step) + 1)
-    ys = np.arange(math.floor((centre[1] - half[1]) / step), math.ceil((centre[1] + half[1]) / step) + 1)
+    xs = np.arange(
+        math.floor((centre[0] - half[0]) / step), math.ceil((centre[0] + half[0]) / step) + 1
+    )
+    ys = np.arange(
+        math.floor((centre[1] - half[1]) / step), math.ceil((centre[1] + half[1]) / step) + 1
+    )
     x0, x1, y0, y1 = xs[0] * step, xs[-1] * step, ys[0] * step, ys[-1] * step
     grid = [[[x * step, y0, 0.0], [x * step, y1, 0.0]] for x in xs]
     grid += [[[x0, y * step, 0.0], [x1, y * step, 0.0]] for y in ys]
     rec.log("world/floor/grid", rr.LineStrips3D(grid, radii=0.004 * R, colors=(150, 170, 190, 140)),
             static=True)  # fmt: skip
     # The shell and its internals, in the shell frame.
-    rec.log("world/shell/body", rr.Ellipsoids3D(
-        half_sizes=[[R, R, R]], colors=[(150, 190, 230, 60)], fill_mode="solid"), static=True)
-    rec.log("world/shell/markers", rr.Points3D(
-        [[0, 0, 0.98 * R], [0.98 * R, 0, 0], [0, 0, -0.98 * R]], radii=0.04 * R,
-        colors=[(230, 50, 50), (50, 200, 50), (50, 50, 230)],
-        labels=["north (+z)", "east (+x)", "south (−z)"], show_labels=False), static=True)
+    rec.log(
+        "world/shell/body",
+        rr.Ellipsoids3D(half_sizes=[[R, R, R]], colors=[(150, 190, 230, 60)], fill_mode="solid"),
+        static=True,
+    )
+    rec.log(
+        "world/shell/markers",
+        rr.Points3D(
+            [[0, 0, 0.98 * R], [0.98 * R, 0, 0], [0, 0, -0.98 * R]],
+            radii=0.04 * R,
+            colors=[(230, 50, 50), (50, 200, 50), (50, 50, 230)],
+            labels=["north (+z)", "east (+x)", "south (−z)"],
+            show_labels=False,
+        ),
+        static=True,
+    )
     rec.log("world/shell/axles", rr.LineStrips3D(
         [[[-0.7 * R, 0, 0], [0.7 * R, 0, 0]], [[0, -0.7 * R, 0], [0, 0.7 * R, 0]],
          [[0, 0, -0.35 * R], [0, 0, 0.35 * R]]],
         radii=0.012 * R, colors=(80, 80, 80)), static=True)  # fmt: skip
-    to_axis = {"x": [0.0, math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4)],  # z -> x
-               "y": [-math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)]}  # z -> y
+    to_axis = {
+        "x": [0.0, math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4)],  # z -> x
+        "y": [-math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)],
+    }  # z -> y
     rim_colour = {"x": (220, 115, 25, 200), "y": (25, 130, 220, 200)}
     for pair in ROTOR_NAMES:
         base = f"world/shell/rotor_{pair}"
-        rec.log(f"{base}/wheels", rr.Cylinders3D(
-            lengths=[2 * geo.rotor_half_width] * 2, radii=[geo.rotor_radius] * 2,
-            centers=geo.rotor_centres[pair], quaternions=[to_axis[pair]] * 2,
-            colors=[rim_colour[pair]] * 2, fill_mode="solid"), static=True)
-        rec.log(f"{base}/marks", rr.Boxes3D(
-            centers=geo.mark_centres[pair], half_sizes=[[geo.mark_half_size] * 3] * 2,
-            colors=[(20, 20, 20)] * 2, fill_mode="solid"), static=True)
+        rec.log(
+            f"{base}/wheels",
+            rr.Cylinders3D(
+                lengths=[2 * geo.rotor_half_width] * 2,
+                radii=[geo.rotor_radius] * 2,
+                centers=geo.rotor_centres[pair],
+                quaternions=[to_axis[pair]] * 2,
+                colors=[rim_colour[pair]] * 2,
+                fill_mode="solid",
+            ),
+            static=True,
+        )
+        rec.log(
+            f"{base}/marks",
+            rr.Boxes3D(
+                centers=geo.mark_centres[pair],
+                half_sizes=[[geo.mark_half_size] * 3] * 2,
+                colors=[(20, 20, 20)] * 2,
+                fill_mode="solid",
+            ),
+            static=True,
+        )
     # The sphere view (shell frame).
-    rec.log("sphere/shell", rr.Ellipsoids3D(
-        half_sizes=[[R, R, R]], colors=[(150, 170, 200, 50)], fill_mode="solid"), static=True)
-    rec.log("sphere/grid", rr.LineStrips3D(
-        [_circle(R, 0), _circle(R, 1)], radii=0.003 * R, colors=(160, 170, 190, 120)), static=True)
-    rec.log("sphere/singular_circle", rr.LineStrips3D(
-        [_circle(R, 2)], radii=0.01 * R, colors=(200, 0, 200),
-        labels=["singular great circle ϑ = ±π/2 (shell equator)"], show_labels=True), static=True)
-    rec.log("sphere/axes", rr.Arrows3D(
-        vectors=[[1.25 * R, 0, 0], [0, 1.25 * R, 0], [0, 0, 1.25 * R]],
-        colors=[(220, 60, 60), (60, 180, 60), (60, 60, 220)],
-        labels=["x (rotor pair x)", "y (rotor pair y)", "z"]), static=True)
-    rec.log("sphere/south_pole", rr.Points3D(
-        [[0, 0, -R]], radii=0.03 * R, colors=(0, 0, 0), labels=["south pole ϑ = ϕ = 0"]), static=True)
+    rec.log(
+        "sphere/shell",
+        rr.Ellipsoids3D(half_sizes=[[R, R, R]], colors=[(150, 170, 200, 50)], fill_mode="solid"),
+        static=True,
+    )
+    rec.log(
+        "sphere/grid",
+        rr.LineStrips3D(
+            [_circle(R, 0), _circle(R, 1)], radii=0.003 * R, colors=(160, 170, 190, 120)
+        ),
+        static=True,
+    )
+    rec.log(
+        "sphere/singular_circle",
+        rr.LineStrips3D(
+            [_circle(R, 2)],
+            radii=0.01 * R,
+            colors=(200, 0, 200),
+            labels=["singular great circle ϑ = ±π/2 (shell equator)"],
+            show_labels=True,
+        ),
+        static=True,
+    )
+    rec.log(
+        "sphere/axes",
+        rr.Arrows3D(
+            vectors=[[1.25 * R, 0, 0], [0, 1.25 * R, 0], [0, 0, 1.25 * R]],
+            colors=[(220, 60, 60), (60, 180, 60), (60, 60, 220)],
+            labels=["x (rotor pair x)", "y (rotor pair y)", "z"],
+        ),
+        static=True,
+    )
+    rec.log(
+        "sphere/south_pole",
+        rr.Points3D(
+            [[0, 0, -R]], radii=0.03 * R, colors=(0, 0, 0), labels=["south pole ϑ = ϕ = 0"]
+        ),
+        static=True,
+    )
     # Series styles.
     for n, label in zip(STATE_NAMES, STATE_LABELS, strict=True):
-        rec.log(f"plots/state/{n}/planned", rr.SeriesLines(
-            colors=_PLANNED_COLOUR, widths=1.5, names=f"{label} planned"), static=True)
-        rec.log(f"plots/state/{n}/simulated", rr.SeriesLines(
-            colors=_SIMULATED_COLOUR, widths=1.5, names=f"{label} MuJoCo"), static=True)
+        rec.log(
+            f"plots/state/{n}/planned",
+            rr.SeriesLines(colors=_PLANNED_COLOUR, widths=1.5, names=f"{label} planned"),
+            static=True,
+        )
+        rec.log(
+            f"plots/state/{n}/simulated",
+            rr.SeriesLines(colors=_SIMULATED_COLOUR, widths=1.5, names=f"{label} MuJoCo"),
+            static=True,
+        )
     for j, pair in enumerate(ROTOR_NAMES):
-        rec.log(f"plots/rotor_speed/{pair}/commanded", rr.SeriesLines(
-            colors=_COMMANDED_COLOUR, widths=1.5, names=f"q̇{j + 1} commanded"), static=True)
-        rec.log(f"plots/rotor_speed/{pair}/measured", rr.SeriesLines(
-            colors=_MEASURED_COLOURS[j], widths=1.5, names=f"q̇{j + 1} measured"), static=True)
+        rec.log(
+            f"plots/rotor_speed/{pair}/commanded",
+            rr.SeriesLines(colors=_COMMANDED_COLOUR, widths=1.5, names=f"q̇{j + 1} commanded"),
+            static=True,
+        )
+        rec.log(
+            f"plots/rotor_speed/{pair}/measured",
+            rr.SeriesLines(colors=_MEASURED_COLOURS[j], widths=1.5, names=f"q̇{j + 1} measured"),
+            static=True,
+        )
 
 
 def _log_path(rec, path: str, points, kinds, keys, radius: float, colour_fn=None, label=None):
@@ -467,9 +536,16 @@ def log_run(
     plane_sim, plane_plan = plane_path(state), plane_path(planned)
     both = np.vstack([plane_sim, plane_plan])
     _log_static(rec, geo, np.array([both.min(axis=0)[:2], both.max(axis=0)[:2]]))
-    rec.log("description", rr.TextDocument(
-        description_markdown(scenario=scenario, plan_summary=plan_summary, report=report,
-                             extra=extra), media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log(
+        "description",
+        rr.TextDocument(
+            description_markdown(
+                scenario=scenario, plan_summary=plan_summary, report=report, extra=extra
+            ),
+            media_type=rr.MediaType.MARKDOWN,
+        ),
+        static=True,
+    )
 
     # Complete paths (static), coloured by manoeuvre piece.
     _log_path(rec, "world/plane/path/planned", plane_plan, kinds, keys, 0.008 * R, _lighter)
@@ -487,54 +563,96 @@ def log_run(
     if goal is not None:
         ends.append(("goal", np.asarray(goal, dtype=float)))
     for name, s in ends:
-        rec.log(f"world/plane/{name}", rr.Points3D(
-            [[s[3], s[4], 0.0]], radii=0.05 * R, colors=(0, 0, 0), labels=[name]), static=True)
+        rec.log(
+            f"world/plane/{name}",
+            rr.Points3D([[s[3], s[4], 0.0]], radii=0.05 * R, colors=(0, 0, 0), labels=[name]),
+            static=True,
+        )
 
     # 3-D animation, decimated.
     ia = decimation_indices(t, animation_rate)
     ta = rr.TimeColumn("sim_time", duration=t[ia])
     it = rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ia])
-    rec.send_columns("world/shell", indexes=[ta, it], columns=rr.Transform3D.columns(
-        translation=np.asarray(trace.pos)[ia], quaternion=xyzw_from_wxyz(trace.quat[ia])))
+    rec.send_columns(
+        "world/shell",
+        indexes=[ta, it],
+        columns=rr.Transform3D.columns(
+            translation=np.asarray(trace.pos)[ia], quaternion=xyzw_from_wxyz(trace.quat[ia])
+        ),
+    )
     for j, pair in enumerate(ROTOR_NAMES):
-        rec.send_columns(f"world/shell/rotor_{pair}", indexes=[ta, it],
-                         columns=rr.Transform3D.columns(
-                             quaternion=axis_quaternions(j, np.asarray(trace.rotor_angle)[ia, j])))
+        rec.send_columns(
+            f"world/shell/rotor_{pair}",
+            indexes=[ta, it],
+            columns=rr.Transform3D.columns(
+                quaternion=axis_quaternions(j, np.asarray(trace.rotor_angle)[ia, j])
+            ),
+        )
     colours = np.array([PART_COLOURS.get(str(k), (200, 200, 200)) for k in kinds[ia]], np.uint8)
-    rec.send_columns("world/plane/contact", indexes=[ta, it], columns=rr.Points3D.columns(
-        positions=plane_sim[ia], colors=colours, radii=np.full(ia.shape[0], 0.04 * R)))
-    rec.send_columns("sphere/contact", indexes=[ta, it], columns=rr.Points3D.columns(
-        positions=sphere_path(state[ia], R), colors=colours, radii=np.full(ia.shape[0], 0.04 * R)))
+    rec.send_columns(
+        "world/plane/contact",
+        indexes=[ta, it],
+        columns=rr.Points3D.columns(
+            positions=plane_sim[ia], colors=colours, radii=np.full(ia.shape[0], 0.04 * R)
+        ),
+    )
+    rec.send_columns(
+        "sphere/contact",
+        indexes=[ta, it],
+        columns=rr.Points3D.columns(
+            positions=sphere_path(state[ia], R),
+            colors=colours,
+            radii=np.full(ia.shape[0], 0.04 * R),
+        ),
+    )
 
     # Time series.
     ip = decimation_indices(t, plot_rate)
-    tp = [rr.TimeColumn("sim_time", duration=t[ip]),
-          rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ip])]
+    tp = [
+        rr.TimeColumn("sim_time", duration=t[ip]),
+        rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ip]),
+    ]
     for j, n in enumerate(STATE_NAMES):
-        rec.send_columns(f"plots/state/{n}/planned", indexes=tp,
-                         columns=rr.Scalars.columns(scalars=planned[ip, j]))
-        rec.send_columns(f"plots/state/{n}/simulated", indexes=tp,
-                         columns=rr.Scalars.columns(scalars=state[ip, j]))
+        rec.send_columns(
+            f"plots/state/{n}/planned",
+            indexes=tp,
+            columns=rr.Scalars.columns(scalars=planned[ip, j]),
+        )
+        rec.send_columns(
+            f"plots/state/{n}/simulated",
+            indexes=tp,
+            columns=rr.Scalars.columns(scalars=state[ip, j]),
+        )
     for j, pair in enumerate(ROTOR_NAMES):
-        rec.send_columns(f"plots/rotor_speed/{pair}/commanded", indexes=tp,
-                         columns=rr.Scalars.columns(scalars=np.asarray(trace.command)[ip, j]))
-        rec.send_columns(f"plots/rotor_speed/{pair}/measured", indexes=tp,
-                         columns=rr.Scalars.columns(scalars=np.asarray(trace.rotor_speed)[ip, j]))
+        rec.send_columns(
+            f"plots/rotor_speed/{pair}/commanded",
+            indexes=tp,
+            columns=rr.Scalars.columns(scalars=np.asarray(trace.command)[ip, j]),
+        )
+        rec.send_columns(
+            f"plots/rotor_speed/{pair}/measured",
+            indexes=tp,
+            columns=rr.Scalars.columns(scalars=np.asarray(trace.rotor_speed)[ip, j]),
+        )
     for name, (tm, vals) in (measures or {}).items():
         tm, vals = np.asarray(tm, dtype=float), np.asarray(vals, dtype=float)
         im = decimation_indices(tm, plot_rate)
         rec.log(f"plots/realisability/{name}", rr.SeriesLines(names=name, widths=1.5), static=True)
-        rec.send_columns(f"plots/realisability/{name}",
-                         indexes=[rr.TimeColumn("sim_time", duration=tm[im])],
-                         columns=rr.Scalars.columns(scalars=vals[im]))
+        rec.send_columns(
+            f"plots/realisability/{name}",
+            indexes=[rr.TimeColumn("sim_time", duration=tm[im])],
+            columns=rr.Scalars.columns(scalars=vals[im]),
+        )
 
     # Convergence per steering iteration (plan's state at the end of every segment).
     seg_idx, end_planned = _segment_end_states(trace)
     parts = np.asarray(trace.segment_part).astype(str)
     if len(parts):
         part_of = parts[np.clip(seg_idx, 0, len(parts) - 1)]
-        for part, colour in (("heading", PART_COLOURS["heading"]),
-                             ("position", PART_COLOURS["position_a"])):
+        for part, colour in (
+            ("heading", PART_COLOURS["heading"]),
+            ("position", PART_COLOURS["position_a"]),
+        ):
             m = part_of == part
             if not m.any():
                 continue
@@ -548,8 +666,11 @@ def log_run(
             rec.log(name, rr.SeriesLines(colors=colour, widths=2.0,
                                          names=f"{part}: distance to the part's end state"),
                     static=True)  # fmt: skip
-            rec.send_columns(name, indexes=[rr.TimeColumn("iteration", sequence=seg_idx[m])],
-                             columns=rr.Scalars.columns(scalars=err))
+            rec.send_columns(
+                name,
+                indexes=[rr.TimeColumn("iteration", sequence=seg_idx[m])],
+                columns=rr.Scalars.columns(scalars=err),
+            )
 
 
 def write_recording(

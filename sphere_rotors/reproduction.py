@@ -313,8 +313,11 @@ def heading_eta_analysis(scan_etas: Sequence[float] | None = None) -> dict:
     after5 = part.iterations[min(4, len(part.iterations) - 1)].end_state
     p2 = steer_position((0.0, 0.0, 0.0, *PAPER_PART1_END_XY), PAPER_GOAL[3:5], params, opts)
     return {
-        "position_from_paper_point": {"iterations": len(p2.iterations),
-                                      "status": p2.status.value, "error": p2.error},
+        "position_from_paper_point": {
+            "iterations": len(p2.iterations),
+            "status": p2.status.value,
+            "error": p2.error,
+        },
         "err0": err0,
         "tol": PAPER_TOL,
         "nilpotent_iterations_at_paper_eta": contraction_iterations(PAPER_ETA, err0, PAPER_TOL),
@@ -706,6 +709,7 @@ def build_claims(
         f"r ∝ ∛η (∛(5/6) = {scaling['cbrt_eta_ratio']:.3f}); smaller η still gives smaller "
         "circles, as the paper says, but not proportionally.",
     ))  # fmt: skip
+
     def edges(points: Sequence[SweepPoint]) -> tuple[list[float], dict[float, dict]]:
         iv = convergence_intervals(points)
         ks = sorted(iv)
@@ -749,11 +753,16 @@ def build_claims(
         conv10 = sorted(e for e, s in k10.items() if s.converged)
         nxt = [e for e in sorted(k10) if conv10 and e > conv10[-1]]
         k10_txt = (
-            f" In the sweep (k = 10, same η in both parts) the largest converging η is "
-            f"{conv10[-1]:.2f}" + (f" and η = {nxt[0]:.2f} is {k10[nxt[0]].status}" if nxt else "")
-            + ": η = 0.6 sits at the edge of the convergence interval, so the paper's "
-            "'0.6 fails' is consistent with an edge slightly lower than ours."
-        ) if conv10 else ""
+            (
+                f" In the sweep (k = 10, same η in both parts) the largest converging η is "
+                f"{conv10[-1]:.2f}"
+                + (f" and η = {nxt[0]:.2f} is {k10[nxt[0]].status}" if nxt else "")
+                + ": η = 0.6 sits at the edge of the convergence interval, so the paper's "
+                "'0.6 fails' is consistent with an edge slightly lower than ours."
+            )
+            if conv10
+            else ""
+        )
     # (the k = 10, η = 0.6 row above gets this evidence appended)
     for i, row in enumerate(rows):
         if row.claim.startswith("k = 10: η = 0.6 does not converge") and not row.agree:

@@ -90,7 +90,9 @@ class VideoOptions:
         for name in ("width", "height"):
             v = getattr(self, name)
             if not isinstance(v, int) or not 16 <= v <= 4096 or v % 2:
-                raise ValueError(f"{name} must be an even number of pixels in [16, 4096], got {v!r}")
+                raise ValueError(
+                    f"{name} must be an even number of pixels in [16, 4096], got {v!r}"
+                )
         if self.distance is not None and not self.distance > 0:
             raise ValueError(f"distance must be positive, got {self.distance!r}")
 
@@ -144,7 +146,10 @@ class TraceRenderer:
         n_trail = min(len(trace), MAX_TRAIL) if opts.trail else 0
         n_plan = min(len(trace), MAX_TRAIL // 2) if opts.planned_path else 0
         self.renderer = mujoco.Renderer(
-            model, height=opts.height, width=opts.width, max_geom=2 * model.ngeom + n_trail + n_plan + 64
+            model,
+            height=opts.height,
+            width=opts.width,
+            max_geom=2 * model.ngeom + n_trail + n_plan + 64,
         )
         flags = self.renderer.scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = opts.shadows
@@ -177,8 +182,12 @@ class TraceRenderer:
         plan_xy = np.asarray(tr.planned)[:, 3:5]
         self._trail_idx = polyline(sim_xy, n_trail)
         self._plan_idx = polyline(plan_xy, n_plan)
-        self._trail_pts = np.column_stack([sim_xy[self._trail_idx], np.full(len(self._trail_idx), z)])
-        self._plan_pts = np.column_stack([plan_xy[self._plan_idx], np.full(len(self._plan_idx), z * 0.5)])
+        self._trail_pts = np.column_stack(
+            [sim_xy[self._trail_idx], np.full(len(self._trail_idx), z)]
+        )
+        self._plan_pts = np.column_stack(
+            [plan_xy[self._plan_idx], np.full(len(self._plan_idx), z * 0.5)]
+        )
         colour = {k: np.array([*v, 255], dtype=float) / 255.0 for k, v in PART_COLOURS.items()}
         self._trail_rgba = [colour.get(str(kinds[i]), np.ones(4)) for i in self._trail_idx[:-1]]
         self._plan_rgba = [  # opaque (transparent geoms cost a sorted second pass), lighter

@@ -52,7 +52,9 @@ def scenario():
 def trace(scenario) -> Trace:
     """A synthetic trace of the paper's plan, with the 'simulated' state perturbed off the plan
     (so planned and simulated columns cannot be confused)."""
-    plan = plan_motion(scenario.start, scenario.goal, scenario.planner_params(), scenario.planner).plan
+    plan = plan_motion(
+        scenario.start, scenario.goal, scenario.planner_params(), scenario.planner
+    ).plan
     tr = trace_from_plan(plan, dt=0.02)
     rng = np.random.default_rng(SEED)
     state = tr.state + 1e-3 * rng.standard_normal(tr.state.shape)
@@ -202,4 +204,3 @@ def test_helpers_round_trip():
     t = np.linspace(0.0, 1.0, 1001)
     idx = decimation_indices(t, 30.0)
     assert idx[0] == 0 and idx[-1] == 1000 and len(idx) == 31
-

@@ -84,7 +84,9 @@ def test_paper_example_matches_direct_plan(quick_run):
     np.testing.assert_allclose(ex["heading"]["end_state"], parts["heading"].end_state, atol=1e-12)
     np.testing.assert_allclose(ex["position"]["end_state"], parts["position"].end_state, atol=1e-12)
     np.testing.assert_allclose(ex["final_state"], res.final_state, atol=1e-12)
-    claim = next(c for c in data["claims"] if c["claim"].startswith("Part 1: \"after five iterations\""))
+    claim = next(
+        c for c in data["claims"] if c["claim"].startswith('Part 1: "after five iterations"')
+    )
     assert claim["ours"].startswith(str(parts["heading"].iterations))
 
 
