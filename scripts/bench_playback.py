@@ -20,6 +20,7 @@ from sphere_rotors.checks import check_run
 from sphere_rotors.mjcf import actuator_ids, compile_model, params_from_model, robot_spec
 from sphere_rotors.planner import PlannerOptions, plan_motion
 from sphere_rotors.playback import initial_physics_state, plan_commands, play_plan
+from sphere_rotors.scenario import shipped_scenarios
 from sphere_rotors.validation import run_validation
 
 PLAYBACK_BAR = 1.5
@@ -70,13 +71,19 @@ def bench_playback() -> float:
     return ratio
 
 
-def bench_batch(n: int) -> float:
+def bench_batch(n: int | None) -> float:
+    """Batch validation on 1 and 2 workers: the shipped scenarios (n None), or n short
+    synthetic ones (quicker, but with few tasks the 2-worker run is load-imbalanced)."""
     with tempfile.TemporaryDirectory() as tmp:
-        paths = []
-        for i in range(n):
-            p = Path(tmp) / f"bench_{i}.toml"
-            p.write_text(SCENARIO.format(i=i, psi=0.4 + 0.05 * i))
-            paths.append(str(p))
+        if n is None:
+            paths = [str(p) for p in shipped_scenarios()]
+            n = len(paths)
+        else:
+            paths = []
+            for i in range(n):
+                p = Path(tmp) / f"bench_{i}.toml"
+                p.write_text(SCENARIO.format(i=i, psi=0.4 + 0.05 * i))
+                paths.append(str(p))
         wall = time.perf_counter()
         one = run_validation(paths, jobs=1)
         t1 = time.perf_counter() - wall
@@ -95,7 +102,10 @@ def bench_batch(n: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-fail", action="store_true", help="always exit 0")
-    parser.add_argument("--scenarios", type=int, default=4, help="batch size (default 4)")
+    parser.add_argument(
+        "--scenarios", type=int, default=None,
+        help="use N short synthetic scenarios instead of the shipped ones (default: shipped)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     ok = True
     r = bench_playback()
