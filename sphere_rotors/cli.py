@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 from .params import ParameterError, RobotParams
-from .scenario import Scenario, ScenarioError, _eval_expr, load_scenario
+from .scenario import Scenario, ScenarioError, eval_expression, load_scenario
 
 EXIT_BAD_INPUT = 2
 
@@ -31,7 +31,7 @@ def _state_arg(text: str) -> tuple[float, ...]:
             f"expected 5 comma-separated values ϑ,ϕ,ψ,x,y, got {text!r}"
         )
     try:
-        vals = tuple(_eval_expr(p, "state") for p in parts)
+        vals = tuple(eval_expression(p, "state") for p in parts)
     except ScenarioError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
     return vals
@@ -39,7 +39,7 @@ def _state_arg(text: str) -> tuple[float, ...]:
 
 def _float_arg(text: str) -> float:
     try:
-        return _eval_expr(text, "value")
+        return eval_expression(text, "value")
     except ScenarioError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -295,8 +295,3 @@ def plan_motion(
         plan=plan, parts=tuple(parts), final_state=final, errors=errors,
         plan_seconds=time.perf_counter() - wall, options=options, warnings=tuple(warnings),
     )  # fmt: skip
-
-
-def with_options(options: PlannerOptions, **changes) -> PlannerOptions:
-    """A copy of ``options`` with some fields changed (validated)."""
-    return replace(options, **changes)

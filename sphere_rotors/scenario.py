@@ -147,7 +147,7 @@ _OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
         ast.UAdd: operator.pos}  # fmt: skip
 
 
-def _eval_expr(text: str, where: str) -> float:
+def eval_expression(text: str, where: str) -> float:
     """Evaluate a number or a simple arithmetic expression of ``pi`` (no names, no calls)."""
 
     def ev(node: ast.AST) -> float:
@@ -175,7 +175,7 @@ def _number(value: Any, where: str) -> float:
     if isinstance(value, int | float):
         v = float(value)
     elif isinstance(value, str):
-        v = _eval_expr(value, where)
+        v = eval_expression(value, where)
     else:
         raise ScenarioError(f"{where}: expected a number, got {value!r}")
     if not math.isfinite(v):
