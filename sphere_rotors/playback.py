@@ -312,6 +312,79 @@ def _read_warnings(data: mujoco.MjData) -> list[str]:
     return out
 
 
+def servo_feedforward(model: mujoco.MjModel) -> tuple[float, float]:
+    """Set-point lead ``(kv / kp, Jr / kp)`` [s, s²] of the ``intvelocity`` rotor servos, (0, 0)
+    for ``velocity`` actuators (see :func:`shape_commands`)."""
+    if actuator_kind(model) != "intvelocity":
+        return 0.0, 0.0
+    a = actuator_ids(model)[0]
+    kp = float(model.actuator_gainprm[a][0])
+    kv = -float(model.actuator_biasprm[a][2])
+    if kp <= 0.0:
+        return 0.0, 0.0
+    return kv / kp, params_from_model(model).Jr / kp
+
+
+def shape_commands(
+    model: mujoco.MjModel,
+    commands: NDArray[np.float64],
+    shell_rates: NDArray[np.float64] | None = None,
+    *,
+    acceleration: bool = True,
+) -> NDArray[np.float64]:
+    """``ctrl`` that makes the ``intvelocity`` servos track the commanded rotor-angle path.
+
+    A rotor pair obeys ``Jr (q̈ + ω̇_i) = F`` (``ω_i``: the shell's angular velocity along the
+    pair axis) with the servo force ``F = kp (s − q) − kv q̇`` and the set-point ``s = ∫ctrl``.
+    With ``ctrl = u`` the rotor angle lags ``∫u`` by about ``(kv u + Jr (u̇ + ω̇_i)) / kp``
+    (0.23 rad at 50 rad/s). Feeding ``ctrl = u + ḟ`` with the lead
+    ``f = τ1 u + τ2 d/dt (u + ω_i)``, ``τ1 = kv / kp``, ``τ2 = Jr / kp``, makes
+    ``F = kp (∫u − q) + kv (u − q̇) + Jr (u̇ + ω̇_i)``: velocity and acceleration feed-forward
+    within the one actuator, so its forcerange still bounds the whole pair torque. ``f`` is zero
+    at the first and after the last step, so ``∫ctrl = ∫u`` over the run (the final rotor angles
+    are unchanged).
+
+    Parameters
+    ----------
+    commands : (nstep, 2)
+        Pair speeds ``u`` held over each step (the plan's q̇ at the step midpoints).
+    shell_rates : (nstep, 2), optional
+        ``ω_i`` (body frame, x and y) at the same midpoints; None leaves out ``ω̇_i``.
+    acceleration : bool
+        False keeps only the velocity term ``τ1 u``.
+
+    ``velocity`` actuators get ``u`` unchanged.
+    """
+    tau1, tau2 = servo_feedforward(model)
+    if commands.shape[0] < 2 or (tau1 == 0.0 and tau2 == 0.0):
+        return commands
+    dt = float(model.opt.timestep)
+    zero = np.zeros((1, commands.shape[1]))
+    u = np.vstack([zero, commands])  # u before the run is 0: it starts at rest
+    lead = tau1 * 0.5 * (u[1:] + u[:-1])  # q̇ at the step starts t_n
+    if acceleration:
+        w = u if shell_rates is None else u + np.vstack([zero, shell_rates])
+        lead = lead + tau2 * np.diff(w, axis=0) / dt
+    lead[0] = 0.0
+    return commands + np.diff(np.vstack([lead, zero]), axis=0) / dt
+
+
+def plan_shell_rates(
+    plan: Plan, model: mujoco.MjModel, dt: float, time_scale: float, nstep: int
+) -> NDArray[np.float64]:
+    """The shell's angular velocity along its body x and y axes at the step midpoints (reduced
+    model with the *model's* k and c on the planned path), zero after the plan; (nstep, 2)."""
+    out = np.zeros((nstep, 2))
+    n_plan = min(nstep, math.ceil(plan.duration * time_scale / dt - 1e-9))
+    if n_plan <= 0:
+        return out
+    s = plan.sample((np.arange(n_plan) + 0.5) * dt / time_scale)
+    rot = orientation_matrix(s.state[:, 0], s.state[:, 1], s.state[:, 2])
+    w = angular_velocity(rot, s.rotor_speeds, params_from_model(model).to_robot_params())
+    out[:n_plan] = np.einsum("nji,nj->ni", rot, w)[:, :2] / time_scale
+    return out
+
+
 def simulate(
     model: mujoco.MjModel,
     initial_state: NDArray[np.float64],
@@ -321,8 +394,8 @@ def simulate(
     initial_warmstart: NDArray[np.float64] | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[NDArray[np.float64], list[str], float]:
-    """Roll out ``commands`` (nstep, 2) rotor pair speeds from ``initial_state`` (full physics).
-
+    """Roll out the actuator ``commands`` (nstep, 2), the ``ctrl`` of the two rotor pairs, from
+    ``initial_state`` (full physics); :func:`play_plan` shapes them with :func:`shape_commands`.
     The rollout runs in chunks of ``ROLLOUT_CHUNK`` steps, each continuing from the last state and
     solver warm start of the previous one (bit-identical to one rollout), calling
     ``progress(steps_done)`` after each.
@@ -447,6 +520,7 @@ def play_plan(
     t0: float = 0.0,
     data: mujoco.MjData | None = None,
     progress: Callable[[int, int], None] | None = None,
+    feedforward: bool = True,
 ) -> Playback:
     """Play ``plan`` open loop in MuJoCo (``mujoco.rollout``), one command per control step.
 
@@ -467,6 +541,10 @@ def play_plan(
         Time of the first sample in the trace [s].
     progress : callable, optional
         ``progress(steps_done, steps_total)`` during the rollout.
+    feedforward : bool
+        Velocity and acceleration feed-forward through the servo set-point
+        (:func:`shape_commands`, with the planned shell rates); ``trace.command`` stays the plan's
+        pair speed either way.
 
     Returns
     -------
@@ -488,23 +566,28 @@ def play_plan(
     _n_plan, commands = plan_commands(plan, dt, scale, tail_time=tail_time)
     demand = plan_demand(plan, model, scale)
     ctrl_limit, _ = _limits(model)
-    peak = float(np.abs(commands).max()) if commands.size else 0.0
     status, message = PlaybackStatus.OK, PlaybackStatus.OK.message
     if not np.all(np.isfinite(commands)):
         status = PlaybackStatus.UNSTABLE
         message = "the plan's rotor speeds are not finite"
         commands = commands[:0]
-    elif peak > ctrl_limit * (1 + 1e-9):
-        i, j = np.unravel_index(int(np.argmax(np.abs(commands))), commands.shape)
+    ctrl = commands
+    if feedforward and commands.size:
+        rates = plan_shell_rates(plan, model, dt, scale, commands.shape[0])
+        ctrl = shape_commands(model, commands, rates)
+    # The range applies to what the actuator receives (MuJoCo would clip it silently).
+    peak = float(np.abs(ctrl).max()) if ctrl.size else 0.0
+    if peak > ctrl_limit * (1 + 1e-9):
+        i, j = np.unravel_index(int(np.argmax(np.abs(ctrl))), ctrl.shape)
         status = PlaybackStatus.COMMAND_RANGE
         message = (
-            f"rotor pair {'xy'[j]} command {commands[i, j]:.4g} rad/s at t = {(i + 0.5) * dt:.4f} s"
+            f"rotor pair {'xy'[j]} command {ctrl[i, j]:.4g} rad/s at t = {(i + 0.5) * dt:.4f} s"
             f" is beyond the actuator ctrlrange ±{ctrl_limit:g} rad/s (time scale {scale:g})"
         )
-        commands = commands[:0]
-    total = commands.shape[0]
+        commands = ctrl = commands[:0]
+    total = ctrl.shape[0]
     states, warnings, wall = simulate(
-        model, initial_state, commands, data=data, initial_warmstart=warm,
+        model, initial_state, ctrl, data=data, initial_warmstart=warm,
         progress=None if progress is None else (lambda done: progress(done, total)),
     )  # fmt: skip
     if status is PlaybackStatus.OK:

@@ -11,7 +11,14 @@ from sphere_rotors.checks import check_run
 from sphere_rotors.closed_loop import steer_closed_loop
 from sphere_rotors.mjcf import ModelError, compile_model, load_spec, robot_spec
 from sphere_rotors.planner import PlannerOptions, plan_motion, wrapped_difference
-from sphere_rotors.playback import PlaybackStatus, play_plan, rest_height
+from sphere_rotors.playback import (
+    PlaybackStatus,
+    plan_commands,
+    plan_shell_rates,
+    play_plan,
+    rest_height,
+    shape_commands,
+)
 
 TOL = 1e-3
 FIDELITY_TOL = 1e-3
@@ -67,6 +74,40 @@ def test_playback_is_reproducible(short_plan, model, short_run):
     again = play_plan(short_plan, model, time_scale=TIME_SCALE)
     assert np.array_equal(again.trace.state, short_run.trace.state)
     assert np.array_equal(again.qvel, short_run.qvel)
+
+
+def _rotor_lag(run) -> float:
+    """Largest |rotor angle − ∫command| of a run [rad]."""
+    tr = run.trace
+    integral = np.vstack([np.zeros(2), np.cumsum(tr.command[:-1] * run.dt, axis=0)])
+    return float(np.abs(tr.rotor_angle - integral).max())
+
+
+def test_feedforward_removes_the_servo_lag(short_run, short_plan, model):
+    """The shaped set-point (velocity + acceleration feed-forward) keeps the rotor angles on the
+    commanded path, so MuJoCo follows the plan during the run, not only at its end."""
+    plain = play_plan(short_plan, model, time_scale=TIME_SCALE, feedforward=False)
+    assert plain.ok and short_run.ok
+    with_ff = check_run(short_run, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    without = check_run(plain, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    assert max(with_ff.max_error) < 1e-4
+    assert max(with_ff.max_error) < 0.05 * max(without.max_error)
+    assert _rotor_lag(short_run) < 0.05 * _rotor_lag(plain)
+    # Same final rotor angles: the lead telescopes out.
+    assert np.allclose(short_run.trace.rotor_angle[-1], plain.trace.rotor_angle[-1], atol=1e-8)
+    assert np.array_equal(short_run.trace.command, plain.trace.command)
+
+
+def test_shape_commands_keeps_the_integral_and_the_range(short_plan, model):
+    dt = float(model.opt.timestep)
+    _, cmd = plan_commands(short_plan, dt, TIME_SCALE)
+    rates = plan_shell_rates(short_plan, model, dt, TIME_SCALE, cmd.shape[0])
+    shaped = shape_commands(model, cmd, rates)
+    assert shaped.shape == cmd.shape
+    assert np.allclose(shaped.sum(axis=0) * dt, cmd.sum(axis=0) * dt, atol=1e-12)
+    assert np.abs(shaped).max() <= np.abs(cmd).max() + 5.0  # a small lead, not a spike
+    velocity = compile_model(robot_spec(k=K, actuator="velocity"))
+    assert shape_commands(velocity, cmd, rates) is cmd
 
 
 def test_checks_fail_on_a_wrong_model_and_a_sabotaged_command(short_run, short_plan, model, params):
