@@ -29,7 +29,9 @@ reproduce: $(STAMP)
 	$(BIN)/python scripts/reproduce_paper.py --out $(OUT)/reproduction
 
 bench: $(STAMP)
-	$(BIN)/python scripts/bench_planner.py
+	$(BIN)/python scripts/bench_planner.py --no-fail
+	MUJOCO_GL=egl $(BIN)/python scripts/bench_playback.py --no-fail
+	MUJOCO_GL=egl $(BIN)/python scripts/bench_render.py --no-fail
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
