@@ -14,10 +14,8 @@ import argparse
 import csv
 import io
 import json
-import os
 import platform
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import asdict
@@ -32,6 +30,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sphere_rotors import reproduction as rp
+from sphere_rotors.atomic import write_atomic
 from sphere_rotors.orientation import contact_point_on_sphere
 
 PART_COLOURS = {"heading": "green", "position_a": "red", "position_b": "blue"}
@@ -44,23 +43,9 @@ QUICK_SCAN = tuple(round(0.3 + 0.1 * j, 2) for j in range(8))
 # Atomic output
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_text(path: Path, text: str) -> None:
     """Write a text file atomically (temp file in the same folder, then ``os.replace``)."""
-    _atomic_write_bytes(path, text.encode("utf-8"))
+    write_atomic(path, text.encode("utf-8"))
 
 
 def save_figure(fig: plt.Figure, path: Path) -> None:
@@ -68,7 +53,7 @@ def save_figure(fig: plt.Figure, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)
     plt.close(fig)
-    _atomic_write_bytes(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
 
 
 # --------------------------------------------------------------------------------------------

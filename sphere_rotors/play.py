@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import umask
 from .cli import UsageError, register_command
 from .orientation import orientation_matrix, quaternion_from_matrix
 from .plan import Plan
@@ -420,7 +421,7 @@ def run_scenario(
         (stage / "run.json").write_text(_json_text(run_info), encoding="utf-8")
 
         out.mkdir(parents=True, exist_ok=True)
-        mode = 0o666 & ~_umask()
+        mode = 0o666 & ~umask()
         for name in OUTPUT_FILES:
             src = stage / name
             if src.exists():
@@ -438,12 +439,6 @@ def run_scenario(
 def _expected_steps(plan: Plan, model: Any, time_scale: float | None) -> float:
     scale = time_scale or 5.0
     return plan.duration * scale / float(model.opt.timestep)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _versions() -> dict[str, str]:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+
+from .atomic import atomic_path
 
 
 @dataclass(frozen=True)
@@ -58,17 +58,8 @@ class Trace:
     def save(self, path: str | Path) -> Path:
         """Write the trace as a compressed ``.npz`` (atomically: no half-written file)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **{f.name: getattr(self, f.name) for f in fields(self)})
-            os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **{f.name: getattr(self, f.name) for f in fields(self)})
         return path
 
     @classmethod

@@ -10,13 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import tempfile
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from .atomic import write_all_atomic
 from .cli import register_command
 from .scenario import (
     ScenarioError,
@@ -151,31 +150,6 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _write_atomic(files: dict[Path, str]) -> None:
-    """Write every file to a temporary sibling first, then move all into place."""
-    tmps = []
-    try:
-        for path, text in files.items():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            tmps.append((tmp, path))
-        moved = []
-        try:
-            for tmp, path in tmps:
-                os.replace(tmp, path)
-                moved.append(path)
-        except BaseException:
-            for path in moved:  # all or nothing: no report set half from this run
-                path.unlink(missing_ok=True)
-            raise
-    finally:
-        for tmp, _ in tmps:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-
-
 def write_reports(results: list[dict], out_dir: Path) -> tuple[Path, Path]:
     """``validation.json`` and ``validation.md`` in ``out_dir`` (atomically)."""
     out_dir = Path(out_dir)
@@ -187,7 +161,7 @@ def write_reports(results: list[dict], out_dir: Path) -> tuple[Path, Path]:
         "driven by MuJoCo's rotor angles.\n\n" + table(results) + "\n"
     )
     jp, mp = out_dir / "validation.json", out_dir / "validation.md"
-    _write_atomic({jp: json.dumps(_finite(payload), indent=1, allow_nan=False), mp: md})
+    write_all_atomic({jp: json.dumps(_finite(payload), indent=1, allow_nan=False), mp: md})
     return jp, mp
 
 

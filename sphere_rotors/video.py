@@ -18,7 +18,6 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "egl"
 
 import math
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from .atomic import atomic_path
 from .mjcf import FREE_JOINT, ROTOR_BODIES
 from .recording import PART_COLOURS, piece_kinds
 from .trace import Trace
@@ -295,12 +295,6 @@ def set_ffmpeg() -> None:
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def write_video(
     path: str | Path,
     model: mujoco.MjModel,
@@ -327,13 +321,10 @@ def write_video(
         raise ValueError("trace is empty: nothing to render")
     set_ffmpeg()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.mp4")
-    os.close(fd)
     wall = time.perf_counter()
     render = 0.0
     n = 0
-    try:
+    with atomic_path(path) as tmp:
         with mediapy.VideoWriter(tmp, shape=(opts.height, opts.width), fps=opts.fps,
                                  crf=opts.crf) as writer:  # fmt: skip
             frames = render_frames(model, trace, opts, progress=progress)
@@ -345,10 +336,5 @@ def write_video(
                     break
                 writer.add_image(frame)
                 n += 1
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return VideoInfo(path=path, frames=n, fps=opts.fps, width=opts.width, height=opts.height,
                      render_seconds=render, total_seconds=time.perf_counter() - wall)  # fmt: skip

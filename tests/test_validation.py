@@ -111,7 +111,7 @@ def test_batch_continues_after_a_failure_and_numbers_are_reproducible(tmp_path, 
 def test_a_report_that_cannot_be_written_leaves_no_partial_files(tmp_path, monkeypatch):
     import os
 
-    import sphere_rotors.validation as v
+    import sphere_rotors.atomic as atomic
 
     calls = []
 
@@ -121,7 +121,7 @@ def test_a_report_that_cannot_be_written_leaves_no_partial_files(tmp_path, monke
             raise OSError("disk full")
         return os.replace(src, dst)
 
-    monkeypatch.setattr(v.os, "replace", failing_replace)
+    monkeypatch.setattr(atomic.os, "replace", failing_replace)
     out = tmp_path / "v"
     with pytest.raises(OSError):
         write_reports([{"name": "x", "passed": True, "status": "passed", "final_error": [0.0] * 5,
