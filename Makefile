@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup demo test validate reproduce bench lint clean
+.PHONY: setup demo test validate reproduce bench lint wheel-check clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,20 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy sphere_rotors
+
+# A normal (wheel) install in a clean venv, used from an unrelated folder: the model must ship.
+WHEEL_DIR := $(OUT)/wheel-check
+wheel-check: $(STAMP)
+	rm -rf $(WHEEL_DIR) && mkdir -p $(WHEEL_DIR)/elsewhere
+	$(BIN)/python -m pip wheel --quiet --no-deps . -w $(WHEEL_DIR)/dist
+	$(PYTHON) -m venv $(WHEEL_DIR)/venv
+	$(WHEEL_DIR)/venv/bin/python -m pip install --quiet $(WHEEL_DIR)/dist/*.whl
+	cd $(WHEEL_DIR)/elsewhere && ../venv/bin/sphere-rotors --version \
+	  && ../venv/bin/python -c "from sphere_rotors.mjcf import robot_spec, compile_model; compile_model(robot_spec(k=4))" \
+	  && ../venv/bin/sphere-rotors plan paper_k2.5 --json > plan.json \
+	  && MUJOCO_GL=egl ../venv/bin/sphere-rotors play large_heading --no-video --no-progress --out play \
+	  && MUJOCO_GL=egl ../venv/bin/sphere-rotors validate large_heading --out validation
 
 clean:
 	rm -rf $(OUT) .pytest_cache

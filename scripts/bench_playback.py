@@ -17,9 +17,9 @@ import mujoco
 import numpy as np
 
 from sphere_rotors.checks import check_run
-from sphere_rotors.mjcf import actuator_ids, compile_model, params_from_model, robot_spec
 from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.playback import initial_physics_state, plan_commands, play_plan
+from sphere_rotors.playback import PlanGrid, initial_physics_state, play_plan
+from sphere_rotors.robot import build_robot
 from sphere_rotors.scenario import shipped_scenarios
 from sphere_rotors.validation import run_validation
 
@@ -40,16 +40,16 @@ time_scale = 2.5
 
 
 def bench_playback() -> float:
-    model = compile_model(robot_spec(k=5.0))
-    params = params_from_model(model).to_robot_params()
-    plan = plan_motion((0, 0, 0.5, 0.3, 0.2), (0, 0, 0, 0, 0), params,
+    robot = build_robot(k=5.0)
+    model = robot.model
+    plan = plan_motion((0, 0, 0.5, 0.3, 0.2), (0, 0, 0, 0, 0), robot.planner_params,
                        PlannerOptions(eta=0.9, timing="quintic")).plan  # fmt: skip
-    _, commands = plan_commands(plan, model.opt.timestep, TIME_SCALE)
-    ids = actuator_ids(model)
+    commands = PlanGrid.of(plan, robot.dt, TIME_SCALE).commands()
+    ids = robot.actuator_ids
 
     # Baseline: the bare Python mj_step loop over the same steps and commands.
     data = mujoco.MjData(model)
-    state, _, _ = initial_physics_state(model, plan.start)
+    state, _ = initial_physics_state(robot, plan.start)
     mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     wall = time.perf_counter()
     for u in commands:
@@ -58,8 +58,8 @@ def bench_playback() -> float:
     bare = time.perf_counter() - wall
 
     wall = time.perf_counter()
-    run = play_plan(plan, model, time_scale=TIME_SCALE)
-    report = check_run(run, model)
+    run = play_plan(plan, robot, time_scale=TIME_SCALE)
+    report = check_run(run, robot)
     full = time.perf_counter() - wall
     ratio = full / bare
     print(f"steps                 {len(commands)}")

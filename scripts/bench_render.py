@@ -33,9 +33,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sphere_rotors.mjcf import FREE_JOINT, ROTOR_BODIES
 from sphere_rotors.planner import plan_motion
 from sphere_rotors.playback import play_plan
+from sphere_rotors.robot import SimRobot, robot_for
 from sphere_rotors.scenario import load_scenario
 from sphere_rotors.trace import Trace
 from sphere_rotors.video import TraceRenderer, VideoOptions, frame_indices
@@ -44,11 +44,11 @@ MAX_RATIO = 1.2
 SCRIPT = Path(__file__).resolve().parent / "run_scenario.py"
 
 
-def bare_loop(model: mujoco.MjModel, trace: Trace, idx: np.ndarray, opts: VideoOptions) -> float:
+def bare_loop(robot: SimRobot, trace: Trace, idx: np.ndarray, opts: VideoOptions) -> float:
     """Seconds for a plain Renderer loop over the frames ``idx`` (same size, flags, camera)."""
+    model = robot.model
     data = mujoco.MjData(model)
-    free = int(model.joint(FREE_JOINT).qposadr[0])
-    rotors = [[int(model.joint(n).qposadr[0]) for n in names] for names in ROTOR_BODIES.values()]
+    free, rotors = robot.free_qpos, robot.rotor_qpos
     with mujoco.Renderer(model, height=opts.height, width=opts.width) as r:
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
@@ -68,9 +68,9 @@ def bare_loop(model: mujoco.MjModel, trace: Trace, idx: np.ndarray, opts: VideoO
         return time.perf_counter() - t0
 
 
-def ours(model: mujoco.MjModel, trace: Trace, idx: np.ndarray, opts: VideoOptions) -> float:
+def ours(robot: SimRobot, trace: Trace, idx: np.ndarray, opts: VideoOptions) -> float:
     """Seconds for the scenario script's renderer over the same frames."""
-    with TraceRenderer(model, trace, opts) as r:
+    with TraceRenderer(robot, trace, opts) as r:
         t0 = time.perf_counter()
         for i in idx:
             r.frame(int(i))
@@ -110,8 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     sc = load_scenario(args.scenario)
-    model = sc.mujoco_model()
-    res = plan_motion(sc.start, sc.goal, sc.planner_params(), sc.planner)
+    model = robot_for(sc)
+    res = plan_motion(sc.start, sc.goal, model.planner_params, sc.planner)
     trace = play_plan(res.plan, model, time_scale=sc.simulation.time_scale).trace
     opts = VideoOptions()
     idx = frame_indices(trace.t, fps=opts.fps, timelapse=opts.timelapse)

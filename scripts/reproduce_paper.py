@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import platform
 import sys
 import time
@@ -31,6 +30,7 @@ import numpy as np
 
 from sphere_rotors import reproduction as rp
 from sphere_rotors.atomic import write_atomic
+from sphere_rotors.jsonio import json_text
 from sphere_rotors.orientation import contact_point_on_sphere
 
 PART_COLOURS = {"heading": "green", "position_a": "red", "position_b": "blue"}
@@ -443,7 +443,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     data["_runs"] = runs
     report = build_report(data, claims, points, extra)
     del data["_runs"]
-    write_text(out / "data.json", json.dumps(rp.finite_or_none(data), indent=1, allow_nan=False))
+    write_text(out / "data.json", json_text(data, indent=1))
     write_text(out / "sweep.csv", sweep_csv(points + extra))
     write_text(out / "report.md", report)
     n_agree = sum(c.agree for c in claims)

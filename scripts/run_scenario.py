@@ -2,19 +2,16 @@
 
 Usage::
 
-    MUJOCO_GL=egl .venv/bin/python scripts/run_scenario.py paper_k2.5 [--out out/paper_k2.5]
+    .venv/bin/python scripts/run_scenario.py paper_k2.5 [--out out/paper_k2.5]
         [--no-video] [--timelapse 4] [--fps 30] [--size 640x480] [--spawn | --serve]
 
-A thin wrapper of ``sphere-rotors play`` (see :mod:`sphere_rotors.play`); headless by default.
-Bad input prints ``error: ...`` and exits with code 2.
+The same as ``sphere-rotors play`` (see :mod:`sphere_rotors.play`); headless by default. Bad
+input prints ``error: ...`` and exits with code 2.
 """
 
 from __future__ import annotations
 
-import os
 import sys
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 from sphere_rotors.cli import main
 

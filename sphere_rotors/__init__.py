@@ -9,7 +9,8 @@ from .params import ParameterError, RobotParams
 from .plan import Plan, PlanSample
 from .planner import PlannerOptions, PlanResult, plan_motion
 from .scenario import Scenario, ScenarioError, load_scenario
-from .steering import Status, SteeringOptions
+from .status import Status
+from .steering import SteeringOptions
 
 __version__ = "0.1.0"
 

@@ -6,17 +6,17 @@ State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are taken modulo 2π.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from .mjcf import SHELL_BODY, params_from_model, shell_dof_adr
-from .orientation import contact_angles_from_quaternion, matrix_from_quaternion, unwrap_angles
+from .orientation import contact_angles_from_quaternion, matrix_from_quaternion
 from .params import RobotParams
-from .planner import wrapped_difference
 from .playback import Playback
+from .robot import SimRobot
+from .state import STATE_SYMBOLS, unwrap_angles, wrapped_difference
 
 #: Samples of the angular momentum check (evenly spaced over the run, end included).
 MOMENTUM_SAMPLES = 1500
@@ -48,6 +48,9 @@ class CheckReport:
         Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
     realisability_residual : float
         Largest |n3 · Jω| / |Jω| (e), where |Jω| is above 1 % of its maximum.
+    series : RealisabilitySeries or None
+        The per-sample measures behind the figures (None for a run without samples); not part of
+        :meth:`to_dict`.
     """
 
     passed: bool
@@ -62,6 +65,7 @@ class CheckReport:
     realisability_residual: float
     tolerance: float
     fidelity_tolerance: float
+    series: RealisabilitySeries | None = field(default=None, repr=False, compare=False)
 
     @property
     def max_final_error(self) -> float:
@@ -72,10 +76,13 @@ class CheckReport:
         return max(self.fidelity_error)
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        for k, v in d.items():
-            if isinstance(v, tuple):
-                d[k] = list(v)
+        """The figures as JSON-ready values (tuples as lists; the series left out)."""
+        d = {}
+        for f in fields(self):
+            if f.name == "series":
+                continue
+            v = getattr(self, f.name)
+            d[f.name] = list(v) if isinstance(v, tuple) else v
         return d
 
 
@@ -152,13 +159,14 @@ def _phi(q: tuple, d1: float, d2: float, c: float, k: float) -> tuple[float, flo
 
 
 def momentum_about_contact(
-    model: mujoco.MjModel, qpos: NDArray[np.float64], qvel: NDArray[np.float64]
+    robot: SimRobot, qpos: NDArray[np.float64], qvel: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """Total angular momentum (M, 3) of the shell subtree about the contact point on the floor,
     from ``mj_subtreeVel`` (``subtree_angmom`` about the subtree centre of mass, plus
     ``M (com − p) × v_com``). p is the centre's projection onto the floor plane z = 0."""
+    model = robot.model
     data = mujoco.MjData(model)
-    shell = model.body(SHELL_BODY).id
+    shell = robot.shell_body
     mass = float(model.body_subtreemass[shell])
     out = np.empty((qpos.shape[0], 3))
     for i in range(qpos.shape[0]):
@@ -208,23 +216,34 @@ class RealisabilitySeries:
     residual_t: NDArray[np.float64]
     residual: NDArray[np.float64]
 
+    def measures(self) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """``{name: (t, values)}`` for the recording: error to plan (largest coordinate), slip
+        speed, realisability residual and, when there was rotor momentum, its drift."""
+        out = {
+            "error_to_plan": (self.t, self.error_to_plan.max(axis=1)),
+            "slip_speed": (self.t, self.slip_speed),
+            "realisability_residual": (self.residual_t, self.residual),
+        }
+        if self.momentum_scale > 0:
+            out["momentum_drift"] = (self.momentum_t, self.momentum_drift)
+        return out
+
 
 def realisability_series(
     playback: Playback,
-    model: mujoco.MjModel,
+    robot: SimRobot,
     *,
     params: RobotParams | None = None,
     momentum_samples: int = MOMENTUM_SAMPLES,
 ) -> RealisabilitySeries:
     """Per-sample measures (a), (c), (d), (e) of a playback with at least two samples."""
     tr = playback.trace
-    mp = params_from_model(model)
-    p = mp.to_robot_params() if params is None else params
+    p = robot.params if params is None else params
     n = len(tr)
     err = np.abs(wrapped_difference(tr.state, tr.planned))
 
     # (c) slip of the contact point: v_c − ω × (ρ e_z), horizontal part.
-    v = shell_dof_adr(model)
+    v = robot.free_dof
     rot = matrix_from_quaternion(tr.quat)
     w_world = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
     vc = playback.qvel[:, v : v + 3]
@@ -233,9 +252,9 @@ def realisability_series(
 
     # (d) angular momentum about the contact point, from MuJoCo's own bodies.
     idx = np.unique(np.linspace(0, n - 1, min(n, momentum_samples)).round().astype(int))
-    L = momentum_about_contact(model, playback.qpos[idx], playback.qvel[idx])
+    L = momentum_about_contact(robot, playback.qpos[idx], playback.qvel[idx])
     h = tr.rotor_speed[:, 0, None] * rot[:, :, 0] + tr.rotor_speed[:, 1, None] * rot[:, :, 1]
-    scale = float(mp.Jr * np.linalg.norm(h, axis=1).max())
+    scale = float(robot.physical.Jr * np.linalg.norm(h, axis=1).max())
     drift = np.linalg.norm(L - L[0], axis=1) / scale if scale > 0 else np.zeros(idx.size)
 
     # (e) realisability n3 · Jω / |Jω| with J = diag(Jxx, Jxx, Jzz) about the contact point.
@@ -252,7 +271,7 @@ def realisability_series(
 
 def check_run(
     playback: Playback,
-    model: mujoco.MjModel,
+    robot: SimRobot,
     *,
     tolerance: float = 1e-3,
     fidelity_tolerance: float = 1e-3,
@@ -264,16 +283,15 @@ def check_run(
     Parameters
     ----------
     playback : Playback
-    model : mujoco.MjModel
-        The model that was simulated.
+    robot : SimRobot
+        The robot that was simulated.
     tolerance, fidelity_tolerance : float
         Bars of (a) at the end of the run and of (b) over the run.
     params : RobotParams, optional
-        Reduced-model parameters for (b) and (e); by default the model's own
-        (:func:`~sphere_rotors.mjcf.params_from_model`).
+        Reduced-model parameters for (b) and (e); by default the robot's own (``robot.params``).
     """
     tr = playback.trace
-    p = params_from_model(model).to_robot_params() if params is None else params
+    p = robot.params if params is None else params
     reasons: list[str] = []
     if not playback.ok:
         reasons.append(f"playback {playback.status.value}: {playback.message}")
@@ -287,7 +305,7 @@ def check_run(
             tolerance=tolerance, fidelity_tolerance=fidelity_tolerance,
         )  # fmt: skip
 
-    series = realisability_series(playback, model, params=p, momentum_samples=momentum_samples)
+    series = realisability_series(playback, robot, params=p, momentum_samples=momentum_samples)
 
     # (a) plan vs MuJoCo.
     final_error = tuple(float(v) for v in series.error_to_plan[-1])
@@ -296,9 +314,7 @@ def check_run(
     # (b) reduced model driven by MuJoCo's rotor increments vs MuJoCo.
     dq = np.diff(tr.rotor_angle, axis=0)
     quats, xy = integrate_reduced(tr.quat[0], tr.pos[0, :2], dq, p)
-    ang = unwrap_angles(contact_angles_from_quaternion(quats))
-    for j in (0, 2):
-        ang[:, j] += 2 * math.pi * round((tr.state[0, j] - ang[0, j]) / (2 * math.pi))
+    ang = unwrap_angles(contact_angles_from_quaternion(quats), reference=tr.state[0])
     red = np.concatenate([ang, xy], axis=1)
     fidelity_error = tuple(float(v) for v in np.abs(wrapped_difference(tr.state, red)).max(axis=0))
 
@@ -307,7 +323,7 @@ def check_run(
     scale = series.momentum_scale
     residual = float(series.residual.max()) if series.residual.size else 0.0
 
-    names = ("ϑ", "ϕ", "ψ", "x", "y")
+    names = STATE_SYMBOLS
     for name, e in zip(names, final_error, strict=True):
         if not e <= tolerance:
             reasons.append(f"final error in {name} {e:.3g} > tolerance {tolerance:g}")
@@ -319,5 +335,5 @@ def check_run(
         fidelity_error=fidelity_error, slip_max=float(slip_speed.max()),
         slip_rms=float(np.sqrt(np.mean(slip_speed**2))), momentum_drift=drift,
         momentum_scale=scale, realisability_residual=residual, tolerance=tolerance,
-        fidelity_tolerance=fidelity_tolerance,
+        fidelity_tolerance=fidelity_tolerance, series=series,
     )  # fmt: skip

@@ -6,62 +6,37 @@ Bad input prints ``error: ...`` naming the problem and exits with code 2; no tra
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 
+from . import __version__
+from .arguments import EXIT_BAD_INPUT, UsageError, float_arg, state_arg
+from .jsonio import json_text
 from .params import ParameterError, RobotParams
-from .scenario import Scenario, ScenarioError, eval_expression, load_scenario
-
-EXIT_BAD_INPUT = 2
-
-#: Subcommands registered by other modules: name -> (add_arguments, run).
-_EXTRA: dict[str, tuple[str, Callable, Callable]] = {}
-
-
-class UsageError(ValueError):
-    """Bad command-line input."""
-
-
-def _state_arg(text: str) -> tuple[float, ...]:
-    parts = [p for p in text.replace(" ", "").split(",") if p]
-    if len(parts) != 5:
-        raise argparse.ArgumentTypeError(
-            f"expected 5 comma-separated values ϑ,ϕ,ψ,x,y, got {text!r}"
-        )
-    try:
-        vals = tuple(eval_expression(p, "state") for p in parts)
-    except ScenarioError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return vals
-
-
-def _float_arg(text: str) -> float:
-    try:
-        return eval_expression(text, "value")
-    except ScenarioError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
+from .scenario import Scenario, ScenarioError, load_scenario
+from .state import check_state
 
 
 def _add_robot_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("robot (override the scenario / model)")
     g.add_argument(
-        "--k", type=_float_arg, help="inertia ratio k = Jxx/Jzz (0: hypothetical kinematic case)"
+        "--k", type=float_arg, help="inertia ratio k = Jxx/Jzz (0: hypothetical kinematic case)"
     )
-    g.add_argument("--c", type=_float_arg, help="rotor ratio c = Jr/Jxx")
-    g.add_argument("--R", type=_float_arg, help="radius of the sphere [m]")
+    g.add_argument("--c", type=float_arg, help="rotor ratio c = Jr/Jxx")
+    g.add_argument("--R", type=float_arg, help="radius of the sphere [m]")
 
 
 def _add_planner_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("planner (override the scenario)")
-    g.add_argument("--eta", type=_float_arg, help="step ratio η in (0, 1]")
-    g.add_argument("--dT", type=_float_arg, help="time of one circle ΔT [s]")
-    g.add_argument("--tol", type=_float_arg, help="stopping tolerance")
+    g.add_argument("--eta", type=float_arg, help="step ratio η in (0, 1]")
+    g.add_argument("--dT", type=float_arg, help="time of one circle ΔT [s]")
+    g.add_argument("--tol", type=float_arg, help="stopping tolerance")
     g.add_argument("--max-iterations", type=int, help="iteration cap per part")
     g.add_argument("--timing", choices=("linear", "quintic"), help="timing law (remark 2)")
     g.add_argument(
-        "--max-step", type=_float_arg, help="cap on one position step [m] (default: none)"
+        "--max-step", type=float_arg, help="cap on one position step [m] (default: none)"
     )
 
 
@@ -74,8 +49,6 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     else:
         if args.start is None or args.goal is None:
             raise UsageError("give a scenario file, or both --start and --goal")
-        from .planner import check_state
-
         sc = Scenario(
             name="command_line",
             start=tuple(check_state("start", args.start)),
@@ -96,41 +69,33 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return sc
 
 
-def _robot_params_for_planning(sc: Scenario) -> RobotParams:
-    r = sc.robot
-    if r.k is not None and r.c is not None:  # fully given: no model needed
-        return RobotParams(
-            R=1.0 if r.R is None else r.R, k=r.k, c=r.c, source="command line / scenario"
-        )
-    return sc.robot_params()
-
-
 def _cmd_plan(args: argparse.Namespace) -> int:
     from .planner import plan_motion
+    from .robot import planner_params
 
     sc = scenario_from_args(args)
-    params = _robot_params_for_planning(sc)
+    params = planner_params(sc)
     result = plan_motion(sc.start, sc.goal, params, sc.planner)
     if args.json:
         out = result.to_dict()
         out["scenario"] = sc.name
-        print(json.dumps(out, allow_nan=False))
-    else:
-        print(f"scenario   {sc.name}  ({params.label})")
-        print(f"status     {result.status.value}: {result.message}")
-        for part in result.parts:
-            es = ", ".join(f"{v:+.6f}" for v in part.end_state)
-            print(
-                f"  {part.name:<14} {part.iterations:>3} iterations  {part.duration:8.2f} s  end ({es})"
-            )
-        fs = ", ".join(f"{v:+.6f}" for v in result.final_state)
-        print(f"final      ({fs})")
-        print(f"error      {result.final_error:.3e} (largest per coordinate)")
+        print(json_text(out, indent=None), end="")
+        return 0
+    print(f"scenario   {sc.name}  ({params.label})")
+    print(f"status     {result.status.value}: {result.message}")
+    for part in result.parts:
+        es = ", ".join(f"{v:+.6f}" for v in part.end_state)
         print(
-            f"duration   {result.duration:.2f} s of motion, planned in {result.plan_seconds * 1e3:.1f} ms"
+            f"  {part.name:<14} {part.iterations:>3} iterations  {part.duration:8.2f} s  end ({es})"
         )
-        for w in result.warnings:
-            print(f"warning    {w}")
+    fs = ", ".join(f"{v:+.6f}" for v in result.final_state)
+    print(f"final      ({fs})")
+    print(f"error      {result.final_error:.3e} (largest per coordinate)")
+    print(
+        f"duration   {result.duration:.2f} s of motion, planned in {result.plan_seconds * 1e3:.1f} ms"
+    )
+    for w in result.warnings:
+        print(f"warning    {w}")
     return 0
 
 
@@ -141,80 +106,79 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
                          k=args.k if args.k is not None else 2.5, c=1.0)  # fmt: skip
     rep = analyze(args.state, params)
     if args.json:
-        print(json.dumps(rep.to_dict(), allow_nan=False))
-    else:
-        print(f"state               {rep.state}")
-        print(f"on singular line    {rep.on_singular_line}")
-        print(f"rank g1..g5         {rep.rank_g12345}")
-        print(f"rank with [g1,g4]   {rep.rank_with_h6}")
-        print(f"growth vector       {rep.growth_vector}")
-        print(f"degree of nonholonomy {rep.degree_of_nonholonomy}")
-        print(f"controllable        {rep.controllable}")
+        print(json_text(rep.to_dict(), indent=None), end="")
+        return 0
+    print(f"state               {rep.state}")
+    print(f"on singular line    {rep.on_singular_line}")
+    print(f"rank g1..g5         {rep.rank_g12345}")
+    print(f"rank with [g1,g4]   {rep.rank_with_h6}")
+    print(f"growth vector       {rep.growth_vector}")
+    print(f"degree of nonholonomy {rep.degree_of_nonholonomy}")
+    print(f"controllable        {rep.controllable}")
     return 0
 
 
-def register_command(name: str, help: str, add_arguments: Callable, run: Callable) -> None:
-    """Register a subcommand implemented in another module (validate, play)."""
-    _EXTRA[name] = (help, add_arguments, run)
-
-
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of every subcommand."""
+    from . import play, validation
+
     parser = argparse.ArgumentParser(
         prog="sphere-rotors",
         description="Motion planning for a spherical robot driven by two internal rotors "
         "(Morinaga, Svinin, Yamamoto, IEEE T-RO 2014), validated in MuJoCo.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("plan", help="plan a state-to-state motion on the reduced model")
     p.add_argument("scenario", nargs="?", help="scenario file or shipped scenario name")
-    p.add_argument("--start", type=_state_arg, help="start state ϑ,ϕ,ψ,x,y (e.g. 0,0,3*pi/4,2,2)")
-    p.add_argument("--goal", type=_state_arg, help="goal state ϑ,ϕ,ψ,x,y")
+    p.add_argument("--start", type=state_arg, help="start state ϑ,ϕ,ψ,x,y (e.g. 0,0,3*pi/4,2,2)")
+    p.add_argument("--goal", type=state_arg, help="goal state ϑ,ϕ,ψ,x,y")
     _add_robot_options(p)
     _add_planner_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_plan)
 
     a = sub.add_parser("analyze", help="controllability analysis (Lie algebra rank) at a state")
-    a.add_argument("--state", type=_state_arg, required=True, help="state ϑ,ϕ,ψ,x,y")
-    a.add_argument("--k", type=_float_arg, help="inertia ratio k (default 2.5)")
-    a.add_argument("--R", type=_float_arg, help="radius (default 1)")
+    a.add_argument("--state", type=state_arg, required=True, help="state ϑ,ϕ,ψ,x,y")
+    a.add_argument("--k", type=float_arg, help="inertia ratio k (default 2.5)")
+    a.add_argument("--R", type=float_arg, help="radius (default 1)")
     a.add_argument("--json", action="store_true", help="print one JSON object")
     a.set_defaults(func=_cmd_analyze)
 
-    _load_extra_commands()
-    for name, (help_, add_arguments, run) in _EXTRA.items():
-        e = sub.add_parser(name, help=help_)
-        add_arguments(e)
-        e.set_defaults(func=run)
+    v = sub.add_parser("validate", help="plan, play in MuJoCo and check every scenario")
+    validation.add_arguments(v)
+    v.set_defaults(func=validation.run)
+
+    s = sub.add_parser(
+        "play", help="plan, play in MuJoCo, check, and write data, recording and video"
+    )
+    play.add_arguments(s)
+    s.set_defaults(func=play.run)
     return parser
 
 
-def _load_extra_commands() -> None:
-    import importlib
-
-    for module in ("sphere_rotors.validation", "sphere_rotors.play"):
-        try:
-            importlib.import_module(module)
-        except ModuleNotFoundError as e:
-            if e.name != module:
-                raise
+def choose_gl_backend() -> None:
+    """Headless rendering where the user has not chosen: ``MUJOCO_GL=egl`` on Linux without a
+    display (MuJoCo reads it when it is first imported, so this runs before that)."""
+    if "MUJOCO_GL" in os.environ or not sys.platform.startswith("linux"):
+        return
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ["MUJOCO_GL"] = "egl"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sphere-rotors``; returns the exit code."""
+    choose_gl_backend()
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .mjcf import ModelError
+    from .viewer import ViewerError
+
     try:
         return int(args.func(args) or 0)
-    except (ParameterError, ScenarioError, UsageError, ValueError) as e:
+    except (ParameterError, ScenarioError, UsageError, ModelError, ViewerError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    # Run the package's module, not this __main__ copy: subcommands register into it.
-    from sphere_rotors.cli import main as _main
-
-    sys.exit(_main())

@@ -2,8 +2,10 @@
 
 Every iteration's controls come from :func:`~sphere_rotors.steering.heading_step` or
 :func:`~sphere_rotors.steering.position_step` with the *planner's* parameters (possibly wrong),
-evaluated at the state MuJoCo reached at the end of the previous iteration; when that state is off
-the south pole, a short geodesic roll brings it back first. State order (ϑ, ϕ, ψ, x, y).
+evaluated at the state MuJoCo reached at the end of the previous iteration, and are integrated on
+the planner's model exactly as in the open-loop planner
+(:func:`~sphere_rotors.steering.circle_pieces`); when the measured state is off the south pole, a
+short geodesic roll brings it back first. State order (ϑ, ϕ, ψ, x, y).
 """
 
 from __future__ import annotations
@@ -17,12 +19,21 @@ from numpy.typing import ArrayLike, NDArray
 
 from .params import RobotParams
 from .plan import Plan, Segment
-from .planner import PlannerOptions, check_state, wrapped_difference
-from .playback import Playback, PlaybackStatus, choose_time_scale, initial_physics_state, play_plan
-from .quadrature import QuadratureError, integrate_triangular
-from .steering import CirclePiece, heading_step, position_step
+from .planner import PlannerOptions
+from .playback import Playback, choose_time_scale, initial_physics_state, play_plan
+from .quadrature import QuadratureError
+from .robot import SimRobot
+from .state import check_state, nearest_branch, wrapped_difference
+from .status import Status
+from .steering import Circle, circle_pieces, heading_step, position_step
 from .trace import Trace
-from .trivial import GeodesicRoll, roll_from_south_pole, roll_to_south_pole, south_pole_image
+from .trivial import (
+    GeodesicRoll,
+    pole_target_xy,
+    roll_from_south_pole,
+    roll_to_south_pole,
+    south_pole_image,
+)
 
 #: Roll back to the south pole when hypot(ϑ, ϕ) measured exceeds this [rad].
 POLE_TOLERANCE = 1e-4
@@ -38,8 +49,9 @@ class ClosedLoopResult:
 
     Attributes
     ----------
-    status : str
-        ``converged``, ``max_iterations`` or ``failed`` (a playback failed or a step was singular).
+    status : Status
+        ``CONVERGED``, ``MAX_ITERATIONS`` or ``FAILED`` (a playback failed or a step could not be
+        integrated).
     message : str
     iterations : dict
         Steering iterations per part (``heading``, ``position``) and ``pole_rolls``.
@@ -52,7 +64,7 @@ class ClosedLoopResult:
     time_scale : float
     """
 
-    status: str
+    status: Status
     message: str
     iterations: dict
     final_state: tuple[float, ...]
@@ -62,7 +74,7 @@ class ClosedLoopResult:
 
     @property
     def converged(self) -> bool:
-        return self.status == "converged"
+        return self.status is Status.CONVERGED
 
 
 def _min_roll(roll: GeodesicRoll, rate: float) -> GeodesicRoll:
@@ -73,43 +85,110 @@ def _min_roll(roll: GeodesicRoll, rate: float) -> GeodesicRoll:
 class _Runner:
     """Plays one segment at a time, continuing the same MuJoCo state."""
 
-    def __init__(self, model, start, params, options, time_scale):
-        self.model, self.params, self.options = model, params, options
-        self.data = mujoco.MjData(model)
-        self.physics, _, _ = initial_physics_state(model, start)
+    def __init__(
+        self,
+        robot: SimRobot,
+        start: NDArray[np.float64],
+        goal: NDArray[np.float64],
+        params: RobotParams,
+        options: PlannerOptions,
+        time_scale: float | None,
+    ) -> None:
+        self.robot, self.params, self.options = robot, params, options
+        self.goal = goal
+        self.image = south_pole_image(goal, params)
+        self.data = mujoco.MjData(robot.model)
+        self.physics, _ = initial_physics_state(robot, start)
         self.state = np.asarray(start, dtype=float)
         self.t = 0.0
         self.traces: list[Trace] = []
         self.time_scale = time_scale
         self.failure: str | None = None
+        self.counts = {"heading": 0, "position": 0, "pole_rolls": 0}
+
+    # -- goals of the two parts, from the measured state
+
+    def psi_goal(self) -> float:
+        return float(nearest_branch(self.image[2], self.state[2]))
+
+    def xy_goal(self) -> NDArray[np.float64]:
+        return pole_target_xy(self.goal, self.state[2], self.params)
+
+    def error(self, part: str) -> float:
+        if part == "heading":
+            return abs(self.psi_goal() - self.state[2])
+        g = self.xy_goal()
+        return math.hypot(self.state[3] - g[0], self.state[4] - g[1])
+
+    def at_pole(self, tolerance: float) -> bool:
+        return math.hypot(self.state[0], self.state[1]) <= tolerance
+
+    # -- playing
 
     def play(self, part: str, iteration: int, pieces: tuple) -> Playback:
         seg = Segment(part=part, iteration=iteration, t0=0.0, pieces=pieces)
         plan = Plan(self.params, tuple(map(float, self.state)), (seg,), self.options.timing)
-        scale = choose_time_scale(plan, self.model) if self.time_scale is None else self.time_scale
+        scale = choose_time_scale(plan, self.robot) if self.time_scale is None else self.time_scale
         pb = play_plan(
-            plan, self.model, time_scale=scale, tail_time=ITERATION_TAIL,
+            plan, self.robot, time_scale=scale, tail_time=ITERATION_TAIL,
             initial_state=self.physics, t0=self.t, data=self.data,
         )  # fmt: skip
         self.traces.append(pb.trace)
         self.physics = pb.final_physics_state
         self.t = float(pb.trace.t[-1])
         # Unwrap the measured angles next to the prediction.
+        meas = np.asarray(pb.trace.state[-1], dtype=float).copy()
         pred = np.asarray(pb.trace.planned[-1])
-        meas = np.asarray(pb.trace.state[-1], dtype=float)
         for j in (0, 2):
-            meas[j] += 2 * math.pi * round((pred[j] - meas[j]) / (2 * math.pi))
+            meas[j] = nearest_branch(meas[j], pred[j])
         self.state = meas
-        if pb.status is not PlaybackStatus.OK:
+        if pb.status is not Status.OK:
             self.failure = f"{part} iteration {iteration}: {pb.message}"
         return pb
 
-    def roll_to_pole(self, iteration: int) -> None:
+    def roll(self, kind: str, roll: GeodesicRoll, iteration: int = 0) -> None:
+        self.play(kind, iteration, (_min_roll(roll, self.options.trivial_rate),))
+
+    def roll_to_pole(self) -> None:
         roll = roll_to_south_pole(self.state, self.params, rate=self.options.trivial_rate)
-        self.play("pole_roll", iteration, (_min_roll(roll, self.options.trivial_rate),))
+        self.roll("pole_roll", roll, self.counts["pole_rolls"])
+        self.counts["pole_rolls"] += 1
+
+    def iterate(self, part: str) -> None:
+        """One measured steering iteration of ``part``, integrated on the planner's model."""
+        steering = self.options.steering(part)
+        x = self.state.copy()
+        circles: tuple[Circle, ...]
+        if part == "heading":
+            circles = (heading_step(x, self.psi_goal(), self.params, steering)[0],)
+        else:
+            circles = position_step(x, self.xy_goal(), self.params, steering)[:2]
+        try:
+            pieces, _ = circle_pieces(circles, x, self.params)
+        except QuadratureError as e:
+            self.failure = f"{part} iteration {self.counts[part]}: {e}"
+            return
+        self.play(part, self.counts[part], pieces)
+        self.counts[part] += 1
+
+    def steer(self, part: str, cap: int, pole_tolerance: float) -> tuple[Status, str] | None:
+        """Iterate ``part`` until its error is within tol; the cap's status when it is hit."""
+        while self.failure is None and self.error(part) >= self.options.tol:
+            if self.counts[part] >= cap:
+                return Status.MAX_ITERATIONS, f"{part}: iteration cap {cap} reached"
+            if not self.at_pole(pole_tolerance):
+                self.roll_to_pole()
+                if self.failure is not None:
+                    break
+            self.iterate(part)
+        return None
 
     def trace(self) -> Trace:
-        parts, iters, seg, piece, arrays = [], [], [], [], {}
+        parts: list[str] = []
+        iters: list[int] = []
+        seg: list[np.ndarray] = []
+        piece: list[np.ndarray] = []
+        arrays: dict[str, list[np.ndarray]] = {}
         names = ("t", "state", "planned", "quat", "pos", "rotor_angle", "rotor_speed", "command")
         for i, tr in enumerate(self.traces):
             sl = slice(None) if i == 0 else slice(1, None)
@@ -129,23 +208,23 @@ class _Runner:
 def steer_closed_loop(
     start: ArrayLike,
     goal: ArrayLike,
-    model: mujoco.MjModel,
-    params: RobotParams,
+    robot: SimRobot,
+    params: RobotParams | None = None,
     options: PlannerOptions | None = None,
     *,
     time_scale: float | None = None,
     max_iterations: int | None = None,
     pole_tolerance: float = POLE_TOLERANCE,
 ) -> ClosedLoopResult:
-    """Steer the MuJoCo model from ``start`` to ``goal`` re-planning every iteration.
+    """Steer the MuJoCo robot from ``start`` to ``goal`` re-planning every iteration.
 
     Parameters
     ----------
     start, goal : array_like, shape (5,)
-    model : mujoco.MjModel
+    robot : SimRobot
         The plant.
-    params : RobotParams
-        The planner's parameters (k may be deliberately wrong).
+    params : RobotParams, optional
+        The planner's parameters (k may be deliberately wrong); default ``robot.planner_params``.
     options : PlannerOptions
         η, ΔT, tol, timing and trivial_rate as for the open-loop planner.
     time_scale : float, optional
@@ -154,84 +233,37 @@ def steer_closed_loop(
         Iteration cap per part (default ``options.max_iterations``).
     """
     options = options or PlannerOptions()
+    params = robot.planner_params if params is None else params
     xs, xg = check_state("start", start), check_state("goal", goal)
     cap = options.max_iterations if max_iterations is None else int(max_iterations)
-    run = _Runner(model, xs, params, options, time_scale)
-    counts = {"heading": 0, "position": 0, "pole_rolls": 0}
-    status, message = "converged", "reached the goal within tolerance"
+    run = _Runner(robot, xs, xg, params, options, time_scale)
+    status, message = Status.CONVERGED, Status.CONVERGED.message
 
-    def pole_ok() -> bool:
-        return math.hypot(run.state[0], run.state[1]) <= pole_tolerance
-
-    # 1. Roll to the south pole.
-    if not pole_ok():
-        roll = roll_to_south_pole(run.state, params, rate=options.trivial_rate)
-        run.play("trivial_start", 0, (_min_roll(roll, options.trivial_rate),))
-
-    image = south_pole_image(xg, params)
-
-    def psi_goal() -> float:
-        g = image[2]
-        return g - 2 * math.pi * round((g - run.state[2]) / (2 * math.pi))
-
-    def xy_goal() -> NDArray[np.float64]:
-        pole = np.array([0.0, 0.0, run.state[2], 0.0, 0.0])
-        return xg[3:5] - roll_from_south_pole(pole, xg, params, rate=1.0).end[3:5]
-
-    def err(part: str) -> float:
-        if part == "heading":
-            return abs(psi_goal() - run.state[2])
-        g = xy_goal()
-        return math.hypot(run.state[3] - g[0], run.state[4] - g[1])
-
-    # 2. Heading, then position, one measured iteration at a time.
+    # 1. Roll to the south pole; 2. heading, then position, one measured iteration at a time.
+    if not run.at_pole(pole_tolerance):
+        run.roll("trivial_start", roll_to_south_pole(run.state, params, rate=options.trivial_rate))
     for part in ("heading", "position"):
-        steering = options.steering(part)
-        while run.failure is None and err(part) >= options.tol:
-            if counts[part] >= cap:
-                status, message = "max_iterations", f"{part}: iteration cap {cap} reached"
-                break
-            if not pole_ok():
-                run.roll_to_pole(counts["pole_rolls"])
-                counts["pole_rolls"] += 1
-                if run.failure is not None:
-                    break
-            x = run.state.copy()
-            if part == "heading":
-                circles = (heading_step(x, psi_goal(), params, steering)[0],)
-                kinds = ("heading",)
-            else:
-                a, b, _, _ = position_step(x, xy_goal(), params, steering)
-                circles, kinds = (a, b), ("position_a", "position_b")
-            pieces = []
-            try:
-                for kind, circ in zip(kinds, circles, strict=True):
-                    path = integrate_triangular(circ.inputs, x, circ.duration, params)
-                    pieces.append(CirclePiece(kind=kind, circle=circ, path=path))
-                    x = path.end
-            except QuadratureError as e:
-                run.failure = f"{part} iteration {counts[part]}: {e}"
-                break
-            run.play(part, counts[part], tuple(pieces))
-            counts[part] += 1
-        if status != "converged" or run.failure is not None:
+        capped = run.steer(part, cap, pole_tolerance)
+        if capped is not None:
+            status, message = capped
+        if capped is not None or run.failure is not None:
             break
 
     # 3. Roll to the goal's ϑ, ϕ.
-    if run.failure is None and status == "converged":
-        if not pole_ok():
-            run.roll_to_pole(counts["pole_rolls"])
-            counts["pole_rolls"] += 1
+    if run.failure is None and status is Status.CONVERGED:
+        if not run.at_pole(pole_tolerance):
+            run.roll_to_pole()
         roll = roll_from_south_pole(run.state, xg, params, rate=options.trivial_rate)
         if run.failure is None and abs(roll.angle) > 1e-12:
-            run.play("trivial_end", 0, (_min_roll(roll, options.trivial_rate),))
+            run.roll("trivial_end", roll)
     if run.failure is not None:
-        status, message = "failed", run.failure
+        status, message = Status.FAILED, run.failure
     final = tuple(float(v) for v in run.state)
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
-    if status == "converged" and max(errors) > max(options.tol, 1e-12) * 10:
+    if status is Status.CONVERGED and max(errors) > max(options.tol, 1e-12) * 10:
         message = f"steered within tol; final roll left {max(errors):.3g}"
     return ClosedLoopResult(
-        status=status, message=message, iterations=counts, final_state=final, errors=errors,
-        trace=run.trace(), time_scale=float("nan") if time_scale is None else float(time_scale),
+        status=status, message=message, iterations=dict(run.counts), final_state=final,
+        errors=errors, trace=run.trace(),
+        time_scale=float("nan") if time_scale is None else float(time_scale),
     )  # fmt: skip

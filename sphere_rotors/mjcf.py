@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import weakref
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import mujoco
@@ -12,8 +13,10 @@ import numpy as np
 
 from sphere_rotors.params import THIN_SHELL_K, RobotParams
 
-#: Folder of the model (``<robot>.xml`` plus ``scene.xml``), located from the package root.
-MODEL_DIR: Path = Path(__file__).resolve().parent.parent / "models" / "sphere_rotors"
+#: Folder of the model (``<robot>.xml`` plus ``scene.xml``), shipped inside the package: the
+#: repository's top-level ``models/`` is linked into it as ``sphere_rotors/models``, and wheels
+#: carry a copy (package data), so it is found the same way in a checkout and in an install.
+MODEL_DIR: Path = Path(str(resources.files("sphere_rotors") / "models" / "sphere_rotors"))
 #: The robot alone.
 ROBOT_XML: Path = MODEL_DIR / "sphere_rotors.xml"
 #: The robot on a floor, with light, camera and an offscreen buffer of 1280x720.
@@ -279,9 +282,9 @@ def _full(inertia: np.ndarray) -> list[float]:
 
 def _body_inertia_matrix(model: mujoco.MjModel, b: int) -> np.ndarray:
     """Inertia of body ``b`` about its centre of mass, in its body frame."""
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, model.body_iquat[b])
-    rot = rot.reshape(3, 3)
+    flat = np.zeros(9)
+    mujoco.mju_quat2Mat(flat, model.body_iquat[b])
+    rot = flat.reshape(3, 3)
     return rot @ np.diag(model.body_inertia[b]) @ rot.T
 
 
@@ -311,23 +314,74 @@ def _scale(spec: mujoco.MjSpec, s: float) -> None:
             key.qpos = list(qpos)
 
 
-def _shell_inertia_for(model: mujoco.MjModel, J0: float) -> tuple[np.ndarray, np.ndarray]:
-    """Shell inertia (about its COM, shell frame) and COM that make the composite ``J0 1``."""
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    shell = model.body(SHELL_BODY).id
-    centre = data.xpos[shell].copy()
-    rot = data.xmat[shell].reshape(3, 3)
-    rotors = [b for b in _subtree(model, shell) if b != shell]
-    m_shell = float(model.body_mass[shell])
-    first_moment = sum(model.body_mass[b] * (data.xipos[b] - centre) for b in rotors)
-    ipos = rot.T @ (-first_moment / m_shell)
-    rotor_part = rot.T @ _composite(model, data, rotors, centre) @ rot
+@dataclass(frozen=True)
+class _Rotor:
+    """One rotor of the compiled base model: what the inertia solve needs (README step 14)."""
+
+    name: str
+    xmat: np.ndarray  # body frame in world axes
+    xipos: np.ndarray  # centre of mass, world
+    mass: float
+    inertia: np.ndarray  # about the COM, body frame
+    axis: np.ndarray  # hinge axis, body frame (unit)
+    armature: float
+
+
+def _rotors(model: mujoco.MjModel, data: mujoco.MjData) -> list[_Rotor]:
+    out = []
+    for names in ROTOR_BODIES.values():
+        for name in names:
+            b, j = model.body(name).id, model.joint(name).id
+            out.append(
+                _Rotor(
+                    name=name, xmat=data.xmat[b].reshape(3, 3).copy(), xipos=data.xipos[b].copy(),
+                    mass=float(model.body_mass[b]), inertia=_body_inertia_matrix(model, b),
+                    axis=model.jnt_axis[j] / np.linalg.norm(model.jnt_axis[j]),
+                    armature=float(model.dof_armature[model.jnt_dofadr[j]]),
+                )
+            )  # fmt: skip
+    return out
+
+
+def _rotor_inertias(
+    rotors: list[_Rotor], axial: float | None, fraction: float
+) -> list[tuple[float, np.ndarray]]:
+    """Mass and inertia (COM, body frame) of every rotor with axial inertia ``axial`` (or kept)
+    and mass ``fraction`` of the model's. A rotor's inertia is split as axial A plus transverse
+    ``A/2 + e``; ``e`` (the rim's width term) scales with the mass."""
+    out = []
+    for r in rotors:
+        proj = np.outer(r.axis, r.axis)
+        a_old = float(r.axis @ r.inertia @ r.axis)
+        transverse = float(np.trace(r.inertia) - a_old) / 2.0
+        a_new = a_old if axial is None else axial
+        width = (transverse - a_old / 2.0) * fraction
+        out.append((r.mass * fraction, a_new * proj + (a_new / 2.0 + width) * (np.eye(3) - proj)))
+    return out
+
+
+def _shell_solution(
+    shell: tuple[np.ndarray, np.ndarray, float],
+    rotors: list[_Rotor],
+    new: list[tuple[float, np.ndarray]],
+    J0: float,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Shell inertia (about its COM, shell frame), COM and mass that make the composite
+    ``J0 1`` with the COM at the centre, given the rotors' new masses and inertias."""
+    centre, rot, shell_mass = shell
+    m_shell = shell_mass + sum(r.mass - m for r, (m, _) in zip(rotors, new, strict=True))
+    first, rotor_part = np.zeros(3), np.zeros((3, 3))
+    for r, (m, inertia) in zip(rotors, new, strict=True):
+        d = r.xipos - centre
+        first += m * d
+        rotor_part += r.xmat @ inertia @ r.xmat.T + m * (d @ d * np.eye(3) - np.outer(d, d))
+    ipos = rot.T @ (-first / m_shell)
+    rotor_part = rot.T @ rotor_part @ rot
     # J0 1 - rotors - m_shell (|p|^2 1 - p p^T): the shell's own inertia about its COM p.
     inertia = (
         J0 * np.eye(3) - rotor_part - m_shell * (ipos @ ipos * np.eye(3) - np.outer(ipos, ipos))
     )
-    return inertia, ipos
+    return inertia, ipos, m_shell
 
 
 def _valid_inertia(inertia: np.ndarray, scale: float) -> bool:
@@ -335,88 +389,85 @@ def _valid_inertia(inertia: np.ndarray, scale: float) -> bool:
     return bool(eig[0] > _MIN_SHELL_INERTIA * scale and eig[0] + eig[1] >= eig[2] * (1 + 1e-9))
 
 
-def _set_rotors(
-    spec: mujoco.MjSpec, model: mujoco.MjModel, axial: float | None, fraction: float
-) -> None:
-    """Rotor axial inertia ``axial`` (or kept) and mass ``fraction`` of the model's, the removed
-    mass going to the shell at the centre. A rotor's inertia is split as axial A plus transverse
-    ``A/2 + e``; ``e`` (the rim's width term) scales with the mass."""
-    moved = 0.0
-    for names in ROTOR_BODIES.values():
-        for name in names:
-            b = model.body(name).id
-            j = model.joint(name).id
-            axis = model.jnt_axis[j] / np.linalg.norm(model.jnt_axis[j])
-            inertia = _body_inertia_matrix(model, b)
-            proj = np.outer(axis, axis)
-            a_old = float(axis @ inertia @ axis)
-            transverse = float(np.trace(inertia) - a_old) / 2.0
-            a_new = a_old if axial is None else axial
-            width = (transverse - a_old / 2.0) * fraction
-            new = a_new * proj + (a_new / 2.0 + width) * (np.eye(3) - proj)
-            body = spec.body(name)
-            body.explicitinertial = True
-            body.mass = float(model.body_mass[b]) * fraction
-            moved += float(model.body_mass[b]) * (1.0 - fraction)
-            body.iquat = [1.0, 0.0, 0.0, 0.0]
-            body.inertia = [0.0, 0.0, 0.0]
-            body.fullinertia = _full(new)
-    shell = spec.body(SHELL_BODY)
-    shell.mass = float(model.body_mass[model.body(SHELL_BODY).id]) + moved
-
-
-def _set_inertias(spec: mujoco.MjSpec, k: float | None, c: float | None) -> None:
+def _set_inertias(
+    spec: mujoco.MjSpec, base: mujoco.MjModel, k: float | None, c: float | None
+) -> tuple[float, float]:
     """Solve the shell and rotor inertias for the requested k and/or c (README step 14).
 
     Total mass, rotor positions and the rotors' width term are kept; with ``c`` the rotors' axial
     inertia is set. The shell's inertia and COM absorb the rest, so the composite stays isotropic
     with the COM at the centre. When the rotors alone exceed the requested ``J0`` (large k), rotor
-    mass (not axial inertia) is moved to the shell's centre, as little as needed.
+    mass (not axial inertia) is moved to the shell's centre, as little as needed. Everything is
+    solved in closed form from the compiled ``base`` (no further compile).
+
+    Returns
+    -------
+    (Jxx, Jr) : tuple of float
+        The variant's inertia about a horizontal axis through the contact point and the axial
+        inertia of one rotor pair, for the actuator gains.
     """
-    base = compile_model(spec)
     current = params_from_model(base)
     R, M = current.R, current.M
     J0 = current.Jzz if k is None else M * R * R / (k - 1.0)
     axial = None if c is None else c * (J0 + M * R * R) / 2.0
+    data = mujoco.MjData(base)
+    mujoco.mj_forward(base, data)
+    sb = base.body(SHELL_BODY).id
+    shell = (data.xpos[sb].copy(), data.xmat[sb].reshape(3, 3).copy(), float(base.body_mass[sb]))
+    rotors = _rotors(base, data)
 
-    def attempt(fraction: float) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray, bool]:
-        _set_rotors(spec, base, axial, fraction)
-        model = compile_model(spec)
-        inertia, ipos = _shell_inertia_for(model, J0)
-        return model, inertia, ipos, _valid_inertia(inertia, J0)
+    def attempt(fraction: float) -> tuple[list, tuple, bool]:
+        new = _rotor_inertias(rotors, axial, fraction)
+        solution = _shell_solution(shell, rotors, new, J0)
+        return new, solution, _valid_inertia(solution[0], J0)
 
-    _, inertia, ipos, ok = attempt(1.0)
-    if not ok:
+    fraction = 1.0
+    if not attempt(fraction)[2]:
         lo, hi = _MIN_ROTOR_MASS_FRACTION, 1.0
-        _, _, _, ok_lo = attempt(lo)
-        if not ok_lo:
+        if not attempt(lo)[2]:
             raise ModelError(
                 f"k = {k}, c = {c}: even massless rotors leave no valid shell inertia"
                 f" (J0 = {J0:.6g} kg m^2 is below the rotors' axial inertia terms)"
             )
         for _ in range(30):  # 1e-9 of the rotor mass
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if attempt(mid)[3] else (lo, mid)
-        _, inertia, ipos, ok = attempt(lo)
+            lo, hi = (mid, hi) if attempt(mid)[2] else (lo, mid)
+        fraction = lo
+    new, (inertia, ipos, m_shell), _ = attempt(fraction)
+    for r, (mass, rotor_inertia) in zip(rotors, new, strict=True):
+        body = spec.body(r.name)
+        body.explicitinertial = True
+        body.mass = mass
+        body.iquat = [1.0, 0.0, 0.0, 0.0]
+        body.inertia = [0.0, 0.0, 0.0]
+        body.fullinertia = _full(rotor_inertia)
     body = spec.body(SHELL_BODY)
     body.explicitinertial = True
+    body.mass = m_shell
     body.ipos = list(ipos)
     body.iquat = [1.0, 0.0, 0.0, 0.0]
     body.inertia = [0.0, 0.0, 0.0]
     body.fullinertia = _full(inertia)
+    # Jr of a pair: both rotors' axial inertias (their COMs lie on the hinge line) and armatures.
+    axial_of = [
+        float(r.axis @ ri @ r.axis) + r.armature for r, (_, ri) in zip(rotors, new, strict=True)
+    ]
+    pairs = [sum(axial_of[i : i + 2]) for i in range(0, len(axial_of), 2)]
+    return J0 + M * R * R, float(np.mean(pairs))
 
 
 def _set_actuators(
     spec: mujoco.MjSpec,
     actuator: str,
-    params: ModelParams,
+    inertia: tuple[float, float, float],
     friction: float,
     bandwidth: float,
     damping_ratio: float,
 ) -> None:
-    Jr = params.Jr
+    """Rotor servo gains and the torque limit (README step 8) from ``(Jxx, Jr, R)``."""
+    Jxx, Jr, R = inertia
     gravity = float(np.linalg.norm(spec.option.gravity))
-    limit = FORCE_FRACTION * friction * gravity * params.Jxx / params.R
+    limit = FORCE_FRACTION * friction * gravity * Jxx / R
     for name in ACTUATORS:
         act = spec.actuator(name)
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -470,8 +521,8 @@ def robot_spec(
     c = _check_positive("c", c)
     R = _check_positive("R", R)
     friction = _check_positive("friction", friction)
-    bandwidth = _check_positive("bandwidth", bandwidth)
-    damping_ratio = _check_positive("damping_ratio", damping_ratio)
+    bandwidth = float(_check_positive("bandwidth", bandwidth) or 0.0)
+    damping_ratio = float(_check_positive("damping_ratio", damping_ratio) or 0.0)
     if k is not None and k <= 1.0:
         raise ValueError(f"k must be greater than 1, got {k}")
     if actuator not in ACTUATOR_TYPES:
@@ -480,44 +531,19 @@ def robot_spec(
     if R is not None:
         current = float(spec.geom(SHELL_GEOM).size[0])
         _scale(spec, R / current)
-    if k is not None or c is not None:
-        _set_inertias(spec, k, c)
     if friction is not None:
         for name in (SHELL_GEOM, FLOOR_GEOM):
             geom = spec.geom(name)
             if geom is not None:
                 geom.friction = [friction, geom.friction[1], geom.friction[2]]
     mu = float(spec.geom(SHELL_GEOM).friction[0])
-    params = params_from_model(compile_model(spec))
-    _set_actuators(spec, actuator, params, mu, bandwidth, damping_ratio)
+    # The one compile of the editing: inertias and gains are solved from it in closed form.
+    base = compile_model(spec)
+    radius = float(spec.geom(SHELL_GEOM).size[0])
+    if k is not None or c is not None:
+        Jxx, Jr = _set_inertias(spec, base, k, c)
+    else:
+        base_params = params_from_model(base)
+        Jxx, Jr = base_params.Jxx, base_params.Jr
+    _set_actuators(spec, actuator, (Jxx, Jr, radius), mu, bandwidth, damping_ratio)
     return spec
-
-
-# ----------------------------------------------------------------------------------------------
-# Addresses for playback loops
-# ----------------------------------------------------------------------------------------------
-
-
-def actuator_ids(model: mujoco.MjModel) -> tuple[int, int]:
-    """Actuator ids of the (x, y) rotor pairs; ``ctrl`` is the pair speed [rad/s]."""
-    return (model.actuator(ACTUATORS[0]).id, model.actuator(ACTUATORS[1]).id)
-
-
-def rotor_qpos_adr(model: mujoco.MjModel) -> tuple[int, int]:
-    """``qpos`` addresses of the representative joints (``rotor_x_a``, ``rotor_y_a``)."""
-    return tuple(int(model.joint(names[0]).qposadr[0]) for names in ROTOR_BODIES.values())
-
-
-def rotor_dof_adr(model: mujoco.MjModel) -> tuple[int, int]:
-    """``qvel`` addresses of the representative joints (``rotor_x_a``, ``rotor_y_a``)."""
-    return tuple(int(model.joint(names[0]).dofadr[0]) for names in ROTOR_BODIES.values())
-
-
-def shell_qpos_adr(model: mujoco.MjModel) -> int:
-    """``qpos`` address of the free joint: position (3) then quaternion (w, x, y, z)."""
-    return int(model.joint(FREE_JOINT).qposadr[0])
-
-
-def shell_dof_adr(model: mujoco.MjModel) -> int:
-    """``qvel`` address of the free joint: linear velocity (world), angular velocity (body)."""
-    return int(model.joint(FREE_JOINT).dofadr[0])

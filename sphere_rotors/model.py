@@ -13,9 +13,6 @@ from numpy.typing import ArrayLike, NDArray
 from .orientation import orientation_matrix
 from .params import RobotParams
 
-STATE_NAMES = ("theta", "phi", "psi", "x", "y")
-STATE_SYMBOLS = ("ϑ", "ϕ", "ψ", "x", "y")
-
 
 def _split(state: ArrayLike) -> tuple[NDArray[np.float64], ...]:
     s = np.asarray(state, dtype=float)

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .state import nearest_branch
+
 
 def orientation_matrix(theta: ArrayLike, phi: ArrayLike, psi: ArrayLike) -> NDArray[np.float64]:
     """Orientation matrix ``[n1 | n2 | n3]`` of eqs. (1)-(3).
@@ -48,13 +50,6 @@ def contact_point_on_sphere(
     return R * np.stack(np.broadcast_arrays(-st * cp, sp, -ct * cp), -1)
 
 
-def _nearest(angle: NDArray[np.float64], ref: ArrayLike | None) -> NDArray[np.float64]:
-    if ref is None:
-        return angle
-    ref = np.asarray(ref, dtype=float)
-    return angle + 2.0 * np.pi * np.round((ref - angle) / (2.0 * np.pi))
-
-
 def contact_angles_from_matrix(
     rot: ArrayLike, *, reference: ArrayLike | None = None
 ) -> NDArray[np.float64]:
@@ -81,8 +76,8 @@ def contact_angles_from_matrix(
     psi = np.arctan2(rot[..., 0, 1], rot[..., 1, 1])
     if reference is not None:
         ref = np.asarray(reference, dtype=float)
-        theta = _nearest(theta, ref[..., 0])
-        psi = _nearest(psi, ref[..., 2])
+        theta = nearest_branch(theta, ref[..., 0])
+        psi = nearest_branch(psi, ref[..., 2])
     return np.stack([theta, phi, psi], axis=-1)
 
 
@@ -142,8 +137,8 @@ def quaternion_from_matrix(rot: ArrayLike) -> NDArray[np.float64]:
                 (r[1, 2] + r[2, 1]) / s,
                 0.25 * s,
             ]
-        q = np.asarray(q)
-        out[i] = q if q[0] >= 0 else -q
+        qa = np.asarray(q)
+        out[i] = qa if qa[0] >= 0 else -qa
     return out.reshape((*m.shape[:-2], 4))
 
 
@@ -152,11 +147,3 @@ def contact_angles_from_quaternion(
 ) -> NDArray[np.float64]:
     """Contact angles (ϑ, ϕ, ψ) from a (w, x, y, z) quaternion; see :func:`contact_angles_from_matrix`."""
     return contact_angles_from_matrix(matrix_from_quaternion(quat_wxyz), reference=reference)
-
-
-def unwrap_angles(angles: ArrayLike) -> NDArray[np.float64]:
-    """Unwrap ϑ and ψ along a trajectory of (ϑ, ϕ, ψ) samples, shape (N, 3)."""
-    a = np.array(angles, dtype=float)
-    a[:, 0] = np.unwrap(a[:, 0])
-    a[:, 2] = np.unwrap(a[:, 2])
-    return a

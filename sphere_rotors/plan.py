@@ -23,7 +23,8 @@ TIMING_LAWS = ("linear", "quintic")
 class Piece(Protocol):
     """A smooth stretch of path on nominal time [0, duration]."""
 
-    kind: str
+    @property
+    def kind(self) -> str: ...
 
     @property
     def duration(self) -> float: ...
@@ -146,20 +147,20 @@ class Plan:
         c : float, optional
             Rotor ratio (10) for the rotor speeds; defaults to the plan's parameters.
         """
-        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0, self.duration)
+        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)).ravel(), 0.0, self.duration)
         c = self.params.c if c is None else float(c)
-        n = t.shape[0]
+        n = tt.shape[0]
         x, u, q = np.tile(np.asarray(self.start), (n, 1)), np.zeros((n, 2)), np.zeros((n, 2))
         seg_idx = np.full(n, -1, dtype=np.intp)
         piece_idx = np.zeros(n, dtype=np.intp)
         if self.segments:
             ends = np.array([s.t1 for s in self.segments])
-            seg_idx = np.minimum(np.searchsorted(ends, t, side="right"), len(self.segments) - 1)
+            seg_idx = np.minimum(np.searchsorted(ends, tt, side="right"), len(self.segments) - 1)
             for j, seg in enumerate(self.segments):
                 m = seg_idx == j
                 if m.any():
-                    x[m], u[m], q[m], piece_idx[m] = seg.evaluate(t[m], self.timing, c)
-        return PlanSample(t, x, u, q, seg_idx, piece_idx)
+                    x[m], u[m], q[m], piece_idx[m] = seg.evaluate(tt[m], self.timing, c)
+        return PlanSample(tt, x, u, q, seg_idx, piece_idx)
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
         """Predicted state(s) at time(s) t, shape (N, 5)."""

@@ -17,11 +17,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from .params import ParameterError, RobotParams, check_finite
 from .plan import TIMING_LAWS, Plan, Segment
-from .steering import PartResult, Status, SteeringOptions, steer_heading, steer_position
-from .trivial import GeodesicRoll, roll_from_south_pole, roll_to_south_pole, south_pole_image
+from .state import check_state, nearest_branch, wrapped_difference
+from .status import Status
+from .steering import PartResult, SteeringOptions, steer_heading, steer_position
+from .trivial import (
+    GeodesicRoll,
+    pole_target_xy,
+    roll_from_south_pole,
+    roll_to_south_pole,
+    south_pole_image,
+)
 
-#: A start or goal closer than this to the singular line (|cos ϑ cos ϕ| below it) is rejected.
-SINGULAR_MARGIN = 1e-6
 #: Rolls shorter than this [rad] are skipped.
 MIN_ROLL = 1e-12
 
@@ -166,34 +172,6 @@ class PlanResult:
         }
 
 
-def wrapped_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """``a − b`` per coordinate with ϑ and ψ taken modulo 2π into (−π, π]."""
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    for j in (0, 2):
-        d[..., j] = (d[..., j] + math.pi) % (2 * math.pi) - math.pi
-    return d
-
-
-def check_state(name: str, state: ArrayLike) -> NDArray[np.float64]:
-    """Validate a start or goal: five finite numbers, off the singular line ϑ = ±π/2 (and off the
-    chart singularity ϕ = ±π/2, which lies on the same great circle of the shell)."""
-    try:
-        s = np.asarray(state, dtype=float)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be 5 numbers (ϑ, ϕ, ψ, x, y), got {state!r}") from None
-    if s.shape != (5,):
-        raise ParameterError(f"{name} must be 5 numbers (ϑ, ϕ, ψ, x, y), got shape {s.shape}")
-    for label, v in zip(("ϑ", "ϕ", "ψ", "x", "y"), s, strict=True):
-        if not math.isfinite(v):
-            raise ParameterError(f"{name} {label} must be finite, got {v}")
-    if abs(math.cos(s[0]) * math.cos(s[1])) < SINGULAR_MARGIN:
-        raise ParameterError(
-            f"{name} is on the singular line: cos ϑ cos ϕ = {math.cos(s[0]) * math.cos(s[1]):.2e} "
-            "(ϑ = ±π/2 or ϕ = ±π/2, contact point in the rotors' plane)"
-        )
-    return s
-
-
 def _roll_segment(roll: GeodesicRoll, part: str, t0: float) -> Segment:
     return Segment(part=part, iteration=0, t0=t0, pieces=(roll,))
 
@@ -240,14 +218,13 @@ def plan_motion(
     image = south_pole_image(xg, params)
     psi_goal = image[2]
     if options.wrap_heading:
-        psi_goal -= 2 * math.pi * round((psi_goal - state[2]) / (2 * math.pi))
+        psi_goal = float(nearest_branch(psi_goal, state[2]))
     status = Status.CONVERGED
 
     def position_goal(s: NDArray[np.float64]) -> NDArray[np.float64]:
         # Aim the position part where the final roll, started with the heading actually reached
         # (within tol of the image's), lands on the goal: the roll's displacement depends on ψ.
-        pole = np.array([0.0, 0.0, s[2], 0.0, 0.0])
-        return xg[3:5] - roll_from_south_pole(pole, xg, params, rate=1.0).end[3:5]
+        return pole_target_xy(xg, s[2], params)
 
     for name, run in (
         ("heading", lambda s: steer_heading(s, psi_goal, params, options.steering("heading"))),

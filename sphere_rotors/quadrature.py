@@ -79,11 +79,10 @@ class ChebyshevPath:
 
     def __call__(self, t: ArrayLike) -> NDArray[np.float64]:
         """States (..., 5) at local times ``t`` (clipped to the interval)."""
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        x = 2.0 * t / self.duration - 1.0
-        return (
-            np.moveaxis(C.chebval(x, self.coef.T), 0, -1) if x.ndim else C.chebval(x, self.coef.T)
-        )
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        x = 2.0 * tt / self.duration - 1.0
+        values = np.asarray(C.chebval(x, self.coef.T), dtype=float)
+        return np.moveaxis(values, 0, -1) if x.ndim else values
 
     @property
     def start(self) -> NDArray[np.float64]:

@@ -32,7 +32,6 @@ import itertools
 import math
 import uuid
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,8 @@ import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 
 from .orientation import contact_point_on_sphere
+from .robot import RobotGeometry
+from .state import STATE_NAMES, state_labels
 from .trace import Trace
 
 APP_ID = "sphere_rotors"
@@ -66,8 +67,7 @@ PART_LABELS: dict[str, str] = {
     "position_a": "position circle a, (43)-(44)",
     "position_b": "position circle b, (45)-(46)",
 }
-STATE_NAMES = ("theta", "phi", "psi", "x", "y")
-STATE_LABELS = ("ϑ [rad]", "ϕ [rad]", "ψ [rad]", "x [m]", "y [m]")
+STATE_LABELS = state_labels()
 ROTOR_NAMES = ("x", "y")
 #: Default rate of the 3-D animation [Hz]; the paths are always logged complete.
 ANIMATION_RATE = 30.0
@@ -176,58 +176,6 @@ def axis_quaternions(axis: int, angle: NDArray[np.float64]) -> NDArray[np.float6
     q[:, axis] = np.sin(0.5 * angle)
     q[:, 3] = np.cos(0.5 * angle)
     return q
-
-
-# ----------------------------------------------------------------------------------------------
-# Geometry of the robot
-
-
-@dataclass(frozen=True)
-class RobotGeometry:
-    """What the 3-D views draw: shell radius and, per rotor pair, rim centres/size and marks."""
-
-    R: float
-    rotor_centres: dict[str, NDArray[np.float64]]  # pair -> (2, 3), shell frame
-    rotor_radius: float
-    rotor_half_width: float
-    mark_centres: dict[str, NDArray[np.float64]]  # pair -> (2, 3), shell frame
-    mark_half_size: float
-
-    @classmethod
-    def default(cls, R: float = 1.0) -> RobotGeometry:
-        d = 0.35 * R
-        return cls(
-            R=R,
-            rotor_centres={"x": np.array([[d, 0, 0], [-d, 0, 0]]),
-                           "y": np.array([[0, d, 0], [0, -d, 0]])},
-            rotor_radius=0.35 * R, rotor_half_width=0.02 * R,
-            mark_centres={"x": np.array([[d, 0, 0.3 * R], [-d, 0, 0.3 * R]]),
-                          "y": np.array([[0, d, 0.3 * R], [0, -d, 0.3 * R]])},
-            mark_half_size=0.03 * R,
-        )  # fmt: skip
-
-    @classmethod
-    def from_model(cls, model: Any) -> RobotGeometry:
-        """Read the geometry from a compiled MuJoCo model of the robot."""
-        from .mjcf import ROTOR_BODIES, SHELL_GEOM
-
-        R = float(model.geom(SHELL_GEOM).size[0])
-        centres, marks = {}, {}
-        rim = None
-        mark_size = 0.03 * R
-        for pair, bodies in ROTOR_BODIES.items():
-            centres[pair] = np.array([model.body(b).pos for b in bodies], dtype=float)
-            ms = []
-            for b in bodies:
-                rim = model.geom(f"{b}_rim")
-                mark = model.geom(f"{b}_mark")
-                ms.append(model.body(b).pos + mark.pos)
-                mark_size = float(np.max(mark.size))
-            marks[pair] = np.array(ms, dtype=float)
-        return cls(
-            R=R, rotor_centres=centres, rotor_radius=float(rim.size[0]),
-            rotor_half_width=float(rim.size[1]), mark_centres=marks, mark_half_size=mark_size,
-        )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -494,60 +442,15 @@ def _segment_end_states(trace: Trace) -> tuple[NDArray[np.intp], NDArray[np.floa
     return seg[last], np.asarray(trace.planned)[last]
 
 
-def log_run(
-    rec: rr.RecordingStream,
-    trace: Trace,
-    *,
-    R: float,
-    geometry: RobotGeometry | None = None,
-    scenario: Any = None,
-    plan_summary: Mapping[str, Any] | None = None,
-    goal: ArrayLike | None = None,
-    report: Mapping[str, Any] | None = None,
-    measures: Mapping[str, tuple[ArrayLike, ArrayLike]] | None = None,
-    animation_rate: float = ANIMATION_RATE,
-    plot_rate: float | None = PLOT_RATE,
-    extra: Mapping[str, Any] | None = None,
-    closed_loop: Trace | None = None,
-) -> None:
-    """Log one run into ``rec`` (see the module docstring for the entity tree).
-
-    Parameters
-    ----------
-    trace : Trace
-        The MuJoCo run (or a synthetic one); its ``planned`` column is the plan at the same times.
-    R : float
-        Sphere radius [m].
-    measures : mapping name -> (t, values), optional
-        Time series of realisability measures (error to plan, slip speed, momentum drift, ...),
-        logged under ``plots/realisability/<name>``.
-    animation_rate, plot_rate : float
-        Rates [Hz] of the 3-D animation and of the time series; paths are logged complete.
-    closed_loop : Trace, optional
-        A closed-loop run of the same scenario: its contact paths go to
-        ``world/plane/path/closed_loop`` and ``sphere/path/closed_loop``.
-    """
-    geo = geometry or RobotGeometry.default(R)
-    t = np.asarray(trace.t, dtype=float)
+def _log_paths(
+    rec: rr.RecordingStream, trace: Trace, R: float, goal: ArrayLike | None,
+    closed_loop: Trace | None,
+) -> None:  # fmt: skip
+    """The complete contact paths on the plane and on the sphere (static), coloured by piece."""
     state, planned = np.asarray(trace.state), np.asarray(trace.planned)
     kinds = piece_kinds(trace)
     keys = np.asarray(trace.segment) * 8 + np.asarray(trace.piece)
-
     plane_sim, plane_plan = plane_path(state), plane_path(planned)
-    both = np.vstack([plane_sim, plane_plan])
-    _log_static(rec, geo, np.array([both.min(axis=0)[:2], both.max(axis=0)[:2]]))
-    rec.log(
-        "description",
-        rr.TextDocument(
-            description_markdown(
-                scenario=scenario, plan_summary=plan_summary, report=report, extra=extra
-            ),
-            media_type=rr.MediaType.MARKDOWN,
-        ),
-        static=True,
-    )
-
-    # Complete paths (static), coloured by manoeuvre piece.
     _log_path(rec, "world/plane/path/planned", plane_plan, kinds, keys, 0.008 * R, _lighter)
     _log_path(rec, "world/plane/path/simulated", plane_sim, kinds, keys, 0.016 * R)
     _log_path(rec, "sphere/path/planned", sphere_path(planned, R), kinds, keys, 0.006 * R, _lighter)
@@ -569,13 +472,18 @@ def log_run(
             static=True,
         )
 
-    # 3-D animation, decimated.
-    ia = decimation_indices(t, animation_rate)
-    ta = rr.TimeColumn("sim_time", duration=t[ia])
-    it = rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ia])
+
+def _log_animation(rec: rr.RecordingStream, trace: Trace, R: float, rate: float) -> None:
+    """The shell's pose, the rotors' angles and the contact points, decimated to ``rate``."""
+    t = np.asarray(trace.t, dtype=float)
+    ia = decimation_indices(t, rate)
+    index = [
+        rr.TimeColumn("sim_time", duration=t[ia]),
+        rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ia]),
+    ]
     rec.send_columns(
         "world/shell",
-        indexes=[ta, it],
+        indexes=index,
         columns=rr.Transform3D.columns(
             translation=np.asarray(trace.pos)[ia], quaternion=xyzw_from_wxyz(trace.quat[ia])
         ),
@@ -583,60 +491,46 @@ def log_run(
     for j, pair in enumerate(ROTOR_NAMES):
         rec.send_columns(
             f"world/shell/rotor_{pair}",
-            indexes=[ta, it],
+            indexes=index,
             columns=rr.Transform3D.columns(
                 quaternion=axis_quaternions(j, np.asarray(trace.rotor_angle)[ia, j])
             ),
         )
-    colours = np.array([PART_COLOURS.get(str(k), (200, 200, 200)) for k in kinds[ia]], np.uint8)
-    rec.send_columns(
-        "world/plane/contact",
-        indexes=[ta, it],
-        columns=rr.Points3D.columns(
-            positions=plane_sim[ia], colors=colours, radii=np.full(ia.shape[0], 0.04 * R)
-        ),
-    )
-    rec.send_columns(
-        "sphere/contact",
-        indexes=[ta, it],
-        columns=rr.Points3D.columns(
-            positions=sphere_path(state[ia], R),
-            colors=colours,
-            radii=np.full(ia.shape[0], 0.04 * R),
-        ),
-    )
+    kinds = piece_kinds(trace)[ia]
+    colours = np.array([PART_COLOURS.get(str(k), (200, 200, 200)) for k in kinds], np.uint8)
+    state = np.asarray(trace.state)[ia]
+    radii = np.full(ia.shape[0], 0.04 * R)
+    for entity, points in (("world/plane/contact", plane_path(state)),
+                           ("sphere/contact", sphere_path(state, R))):  # fmt: skip
+        rec.send_columns(
+            entity, indexes=index,
+            columns=rr.Points3D.columns(positions=points, colors=colours, radii=radii),
+        )  # fmt: skip
 
-    # Time series.
-    ip = decimation_indices(t, plot_rate)
-    tp = [
+
+def _log_series(
+    rec: rr.RecordingStream, trace: Trace,
+    measures: Mapping[str, tuple[ArrayLike, ArrayLike]] | None, rate: float | None,
+) -> None:  # fmt: skip
+    """Time series of the state, the rotor speeds and the realisability measures."""
+    t = np.asarray(trace.t, dtype=float)
+    ip = decimation_indices(t, rate)
+    index = [
         rr.TimeColumn("sim_time", duration=t[ip]),
         rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ip]),
     ]
+    series = []
     for j, n in enumerate(STATE_NAMES):
-        rec.send_columns(
-            f"plots/state/{n}/planned",
-            indexes=tp,
-            columns=rr.Scalars.columns(scalars=planned[ip, j]),
-        )
-        rec.send_columns(
-            f"plots/state/{n}/simulated",
-            indexes=tp,
-            columns=rr.Scalars.columns(scalars=state[ip, j]),
-        )
+        series.append((f"plots/state/{n}/planned", np.asarray(trace.planned)[ip, j]))
+        series.append((f"plots/state/{n}/simulated", np.asarray(trace.state)[ip, j]))
     for j, pair in enumerate(ROTOR_NAMES):
-        rec.send_columns(
-            f"plots/rotor_speed/{pair}/commanded",
-            indexes=tp,
-            columns=rr.Scalars.columns(scalars=np.asarray(trace.command)[ip, j]),
-        )
-        rec.send_columns(
-            f"plots/rotor_speed/{pair}/measured",
-            indexes=tp,
-            columns=rr.Scalars.columns(scalars=np.asarray(trace.rotor_speed)[ip, j]),
-        )
+        series.append((f"plots/rotor_speed/{pair}/commanded", np.asarray(trace.command)[ip, j]))
+        series.append((f"plots/rotor_speed/{pair}/measured", np.asarray(trace.rotor_speed)[ip, j]))
+    for entity, values in series:
+        rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
     for name, (tm, vals) in (measures or {}).items():
         tm, vals = np.asarray(tm, dtype=float), np.asarray(vals, dtype=float)
-        im = decimation_indices(tm, plot_rate)
+        im = decimation_indices(tm, rate)
         rec.log(f"plots/realisability/{name}", rr.SeriesLines(names=name, widths=1.5), static=True)
         rec.send_columns(
             f"plots/realisability/{name}",
@@ -644,33 +538,78 @@ def log_run(
             columns=rr.Scalars.columns(scalars=vals[im]),
         )
 
-    # Convergence per steering iteration (plan's state at the end of every segment).
+
+def _log_convergence(rec: rr.RecordingStream, trace: Trace) -> None:
+    """Distance to the part's end state per steering iteration (the plan at segment ends)."""
     seg_idx, end_planned = _segment_end_states(trace)
     parts = np.asarray(trace.segment_part).astype(str)
-    if len(parts):
-        part_of = parts[np.clip(seg_idx, 0, len(parts) - 1)]
-        for part, colour in (
-            ("heading", PART_COLOURS["heading"]),
-            ("position", PART_COLOURS["position_a"]),
-        ):
-            m = part_of == part
-            if not m.any():
-                continue
-            # Distance to where the part ended: the heading (ψ) or the position (x, y).
-            final = end_planned[m][-1]
-            if part == "heading":
-                err = np.abs(end_planned[m, 2] - final[2])
-            else:
-                err = np.hypot(end_planned[m, 3] - final[3], end_planned[m, 4] - final[4])
-            name = f"plots/convergence/{part}"
-            rec.log(name, rr.SeriesLines(colors=colour, widths=2.0,
-                                         names=f"{part}: distance to the part's end state"),
-                    static=True)  # fmt: skip
-            rec.send_columns(
-                name,
-                indexes=[rr.TimeColumn("iteration", sequence=seg_idx[m])],
-                columns=rr.Scalars.columns(scalars=err),
-            )
+    if not len(parts):
+        return
+    part_of = parts[np.clip(seg_idx, 0, len(parts) - 1)]
+    for part, colour in (("heading", PART_COLOURS["heading"]),
+                         ("position", PART_COLOURS["position_a"])):  # fmt: skip
+        m = part_of == part
+        if not m.any():
+            continue
+        final = end_planned[m][-1]
+        if part == "heading":
+            err = np.abs(end_planned[m, 2] - final[2])
+        else:
+            err = np.hypot(end_planned[m, 3] - final[3], end_planned[m, 4] - final[4])
+        name = f"plots/convergence/{part}"
+        rec.log(name, rr.SeriesLines(colors=colour, widths=2.0,
+                                     names=f"{part}: distance to the part's end state"),
+                static=True)  # fmt: skip
+        rec.send_columns(
+            name,
+            indexes=[rr.TimeColumn("iteration", sequence=seg_idx[m])],
+            columns=rr.Scalars.columns(scalars=err),
+        )
+
+
+def log_run(
+    rec: rr.RecordingStream,
+    trace: Trace,
+    *,
+    geometry: RobotGeometry,
+    scenario: Any = None,
+    plan_summary: Mapping[str, Any] | None = None,
+    goal: ArrayLike | None = None,
+    report: Mapping[str, Any] | None = None,
+    measures: Mapping[str, tuple[ArrayLike, ArrayLike]] | None = None,
+    animation_rate: float = ANIMATION_RATE,
+    plot_rate: float | None = PLOT_RATE,
+    extra: Mapping[str, Any] | None = None,
+    closed_loop: Trace | None = None,
+) -> None:
+    """Log one run into ``rec`` (see the module docstring for the entity tree).
+
+    Parameters
+    ----------
+    trace : Trace
+        The MuJoCo run (or a synthetic one); its ``planned`` column is the plan at the same times.
+    geometry : RobotGeometry
+        What to draw (the robot's, or :meth:`RobotGeometry.default` for a synthetic trace).
+    measures : mapping name -> (t, values), optional
+        Time series of realisability measures (error to plan, slip speed, momentum drift, ...),
+        logged under ``plots/realisability/<name>``.
+    animation_rate, plot_rate : float
+        Rates [Hz] of the 3-D animation and of the time series; paths are logged complete.
+    closed_loop : Trace, optional
+        A closed-loop run of the same scenario: its contact paths go to
+        ``world/plane/path/closed_loop`` and ``sphere/path/closed_loop``.
+    """
+    R = geometry.R
+    both = np.vstack([plane_path(np.asarray(trace.state)), plane_path(np.asarray(trace.planned))])
+    _log_static(rec, geometry, np.array([both.min(axis=0)[:2], both.max(axis=0)[:2]]))
+    text = description_markdown(
+        scenario=scenario, plan_summary=plan_summary, report=report, extra=extra
+    )
+    rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+    _log_paths(rec, trace, R, goal, closed_loop)
+    _log_animation(rec, trace, R, animation_rate)
+    _log_series(rec, trace, measures, plot_rate)
+    _log_convergence(rec, trace)
 
 
 def write_recording(
@@ -678,7 +617,7 @@ def write_recording(
     trace: Trace,
     *,
     name: str,
-    R: float,
+    geometry: RobotGeometry,
     connect_url: str | None = None,
     **kwargs: Any,
 ) -> Path:
@@ -697,7 +636,7 @@ def write_recording(
                       default_blueprint=blueprint())  # fmt: skip
     try:
         rec.send_recording_name(name)
-        log_run(rec, trace, R=R, **kwargs)
+        log_run(rec, trace, geometry=geometry, **kwargs)
     finally:
         rec.flush()
         rec.disconnect()

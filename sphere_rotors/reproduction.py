@@ -205,8 +205,9 @@ def run_example(k: float = PAPER_K, eta: float = PAPER_ETA) -> ExampleRun:
     params = RobotParams(R=1.0, k=k)
     res = plan_motion(PAPER_START, PAPER_GOAL, params, paper_options(eta))
     parts = {p.name: p for p in res.parts}
-    heading = part_metrics(parts["heading"].steering) if "heading" in parts else None
-    position = part_metrics(parts["position"].steering) if "position" in parts else None
+    steering = {n: p.steering for n, p in parts.items() if p.steering is not None}
+    heading = part_metrics(steering["heading"]) if "heading" in steering else None
+    position = part_metrics(steering["position"]) if "position" in steering else None
     plan = res.plan
     t_int = np.arange(0.0, math.floor(plan.duration + 1e-9) + 1.0)
     states = plan.sample(t_int).state
@@ -216,7 +217,7 @@ def run_example(k: float = PAPER_K, eta: float = PAPER_ETA) -> ExampleRun:
     if t_pos:
         sel = t_int >= t_pos[0] - 1e-9
         psi_part2 = float(np.abs(states[sel, 2]).max()) if sel.any() else 0.0
-        ends = [float(log.pieces[-1].path.end[2]) for log in parts["position"].steering.iterations]
+        ends = [float(log.pieces[-1].path.end[2]) for log in steering["position"].iterations]
         psi_ends = max((abs(v) for v in ends), default=0.0)
     return ExampleRun(
         k=float(k), eta=float(eta), status=res.status.value, converged=res.converged,
@@ -337,7 +338,8 @@ def input_scaling(k: float = PAPER_K, eta_a: float = 0.5, eta_b: float = 0.6) ->
     first part and by (41)-(55) r ∝ ∛η in the second.
     """
     params = RobotParams(R=1.0, k=k)
-    ra, rb = [], []
+    ra: list[float] = []
+    rb: list[float] = []
     for eta, acc in ((eta_a, ra), (eta_b, rb)):
         opts = SteeringOptions(eta=eta, dT=PAPER_DT, tol=PAPER_TOL)
         acc.append(heading_step(PAPER_START, PAPER_GOAL[2], params, opts)[0].r)
@@ -565,23 +567,8 @@ def _fmt(x: float, nd: int = 3) -> str:
     return f"{x:.{nd}g}" if abs(x) < 1e-3 and x != 0 else f"{x:.{nd}f}"
 
 
-def build_claims(
-    example: ExampleRun,
-    k10_05: ExampleRun,
-    k10_06: ExampleRun,
-    eta_analysis: dict,
-    sweep: Sequence[SweepPoint],
-    sweep_fixed: Sequence[SweepPoint],
-    scaling: dict,
-    gamma: list[dict],
-) -> list[Claim]:
-    """Every number and claim of Section III-C against our result, with evidence where they differ.
-
-    ``sweep`` is the Fig. 8 sweep with the same η in both parts, ``sweep_fixed`` the one with the
-    first part at η = 0.6 (the second part then starts from the same point for every η).
-    """
-    h, p = example.heading, example.position
-    assert h is not None and p is not None, "the paper example must run both parts"
+def _heading_claims(h: PartMetrics, eta_analysis: dict) -> list[Claim]:
+    """Part 1 of Section III-C: the iteration count and the end point."""
     rows: list[Claim] = []
     lo, hi = eta_analysis["eta_interval_for_five_iterations"]
     five = eta_analysis["five_iteration_etas"]
@@ -624,6 +611,15 @@ def build_claims(
                       abs(ex - 1.51) < 0.01, expl_xy))  # fmt: skip
     rows.append(Claim("Part 1: y changes from 2.0 to", "2.85", f"{ey:.3f}",
                       abs(ey - 2.85) < 0.01, "See the row above (same scan)."))  # fmt: skip
+    return rows
+
+
+def _position_claims(example: ExampleRun, eta_analysis: dict) -> list[Claim]:
+    """Part 2 of Section III-C: the iteration count, the contact angles and ψ at iteration ends,
+    and the decreasing changes."""
+    h, p = example.heading, example.position
+    assert h is not None and p is not None
+    rows: list[Claim] = []
     d0 = p.errors[0]
     nb = contraction_iterations(PAPER_ETA, d0, PAPER_TOL)
     from_paper = eta_analysis.get("position_from_paper_point")
@@ -673,6 +669,12 @@ def build_claims(
         "" if h.change_decreasing and p.change_decreasing else
         "Per-iteration norms are listed in data.json (examples.*.heading/position.change_norms).",
     ))  # fmt: skip
+    return rows
+
+
+def _k10_claims(k10_05: ExampleRun, k10_06: ExampleRun, scaling: dict) -> list[Claim]:
+    """k = 10 with η = 0.5 and 0.6, and how the input magnitude scales with η."""
+    rows: list[Claim] = []
     q5, q6 = k10_05.position, k10_06.position
     it5 = f"{q5.iterations} ({q5.status})" if q5 else k10_05.status
     it6 = f"{q6.iterations} ({q6.status})" if q6 else k10_06.status
@@ -709,6 +711,13 @@ def build_claims(
         f"r ∝ ∛η (∛(5/6) = {scaling['cbrt_eta_ratio']:.3f}); smaller η still gives smaller "
         "circles, as the paper says, but not proportionally.",
     ))  # fmt: skip
+
+    return rows
+
+
+def _fig8_claims(sweep: Sequence[SweepPoint], sweep_fixed: Sequence[SweepPoint]) -> list[Claim]:
+    """Fig. 8: the convergence interval of η against k."""
+    rows: list[Claim] = []
 
     def edges(points: Sequence[SweepPoint]) -> tuple[list[float], dict[float, dict]]:
         iv = convergence_intervals(points)
@@ -747,6 +756,11 @@ def build_claims(
         + "The lower end is set by the iteration cap (η = 0.04 needs ≈ 190 iterations), "
         "not by divergence.",
     ))  # fmt: skip
+    return rows
+
+
+def _k10_edge_evidence(sweep: Sequence[SweepPoint]) -> str:
+    """Where η = 0.6 sits in the k = 10 sweep (evidence for the k = 10, η = 0.6 row)."""
     k10 = {s.eta: s for s in sweep if s.k == 10.0}
     k10_txt = ""
     if k10:
@@ -763,10 +777,14 @@ def build_claims(
             if conv10
             else ""
         )
-    # (the k = 10, η = 0.6 row above gets this evidence appended)
-    for i, row in enumerate(rows):
-        if row.claim.startswith("k = 10: η = 0.6 does not converge") and not row.agree:
-            rows[i] = Claim(row.claim, row.paper, row.ours, row.agree, row.explanation + k10_txt)
+    return k10_txt
+
+
+def _bound_claims(
+    h: PartMetrics, p: PartMetrics, sweep: Sequence[SweepPoint], sweep_fixed: Sequence[SweepPoint]
+) -> list[Claim]:
+    """The hemisphere bounds (39)-(40), (57): hold in the example, guard the singularity only."""
+    rows: list[Claim] = []
     allpts = list(sweep) + list(sweep_fixed)
     viol = [s for s in allpts if not s.bounds_ok]
     sing_ok = [s for s in allpts if s.bounds_ok and "singular" in (s.status, s.part1_status)]
@@ -799,6 +817,12 @@ def build_claims(
         "ρ(1 + |cos θ|)). With r/ω = √(η|Δψ|/(|2k − 1|π)), k = 0, |Δψ| = 3π/4: 2r/ω ≥ π/2 for "
         f"η ≥ {math.pi**3 / (16 * 0.75 * math.pi):.3f}.",
     ))  # fmt: skip
+    return rows
+
+
+def _gamma_claims(gamma: list[dict]) -> list[Claim]:
+    """Γ of (18) tends to singular as k grows."""
+    rows: list[Claim] = []
     g = {row["k"]: row for row in gamma}
     rows.append(Claim(
         "As k → ∞ the matrix Γ of (18) becomes singular",
@@ -807,6 +831,37 @@ def build_claims(
         "",
     ))  # fmt: skip
     return rows
+
+
+def build_claims(
+    example: ExampleRun,
+    k10_05: ExampleRun,
+    k10_06: ExampleRun,
+    eta_analysis: dict,
+    sweep: Sequence[SweepPoint],
+    sweep_fixed: Sequence[SweepPoint],
+    scaling: dict,
+    gamma: list[dict],
+) -> list[Claim]:
+    """Every number and claim of Section III-C against our result, with evidence where they differ.
+
+    ``sweep`` is the Fig. 8 sweep with the same η in both parts, ``sweep_fixed`` the one with the
+    first part at η = 0.6 (the second part then starts from the same point for every η).
+    """
+    h, p = example.heading, example.position
+    assert h is not None and p is not None, "the paper example must run both parts"
+    rows = [
+        *_heading_claims(h, eta_analysis),
+        *_position_claims(example, eta_analysis),
+        *_k10_claims(k10_05, k10_06, scaling),
+        *_fig8_claims(sweep, sweep_fixed),
+    ]
+    # The k = 10, η = 0.6 row gets the sweep's evidence appended.
+    evidence = _k10_edge_evidence(sweep)
+    for i, row in enumerate(rows):
+        if row.claim.startswith("k = 10: η = 0.6 does not converge") and not row.agree:
+            rows[i] = Claim(row.claim, row.paper, row.ours, row.agree, row.explanation + evidence)
+    return [*rows, *_bound_claims(h, p, sweep, sweep_fixed), *_gamma_claims(gamma)]
 
 
 def claims_markdown(rows: Sequence[Claim]) -> str:
@@ -822,19 +877,6 @@ def claims_markdown(rows: Sequence[Claim]) -> str:
             f"| {esc(r.explanation)} |"
         )
     return "\n".join(lines)
-
-
-def finite_or_none(obj: object) -> object:
-    """Recursively replace non-finite floats by ``None`` and numpy scalars by Python ones."""
-    if isinstance(obj, dict):
-        return {str(k): finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [finite_or_none(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def sample_part(

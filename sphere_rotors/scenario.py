@@ -39,7 +39,8 @@ from pathlib import Path
 from typing import Any
 
 from .params import ParameterError, RobotParams
-from .planner import PlannerOptions, check_state
+from .planner import PlannerOptions
+from .state import check_state
 
 SCENARIO_DIR = Path(str(resources.files("sphere_rotors") / "scenarios"))
 
@@ -92,7 +93,8 @@ class SimulationSettings:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A parsed, validated scenario."""
+    """A parsed, validated scenario (the robot it names is built by
+    :func:`sphere_rotors.robot.robot_for`)."""
 
     name: str
     start: tuple[float, ...]
@@ -103,46 +105,8 @@ class Scenario:
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     path: Path | None = None
 
-    def robot_params(self) -> RobotParams:
-        """Robot parameters: the MJCF model's (variant with the scenario's k, c), or the
-        scenario's own values for the hypothetical k = 0 that no model can have."""
-        r = self.robot
-        if r.k == 0.0:
-            return RobotParams(
-                R=1.0 if r.R is None else r.R,
-                k=0.0,
-                c=0.1 if r.c is None else r.c,
-                source="scenario (hypothetical)",
-            )
-        from .mjcf import params_from_model
 
-        return params_from_model(self.mujoco_model()).to_robot_params()
-
-    def mujoco_model(self):
-        """The compiled MuJoCo model of the scenario: the MJCF robot with its k, c, R, friction
-        and actuator (variants built in code with MjSpec)."""
-        from .mjcf import ModelError, compile_model, robot_spec
-
-        r, s = self.robot, self.simulation
-        if r.k == 0.0:
-            raise ModelError(
-                f"scenario {self.name!r} has k = 0 (the hypothetical kinematic case): no mass "
-                "distribution has it, so there is no MuJoCo model"
-            )
-        return compile_model(
-            robot_spec(k=r.k, c=r.c, R=r.R, friction=s.friction, actuator=s.actuator)
-        )
-
-    def planner_params(self) -> RobotParams:
-        """Parameters the planner uses: the model's, with k scaled by ``planner_k_scale``."""
-        p = self.robot_params()
-        s = self.simulation.planner_k_scale
-        if s == 1.0:
-            return p
-        return RobotParams(R=p.R, k=p.k * s, c=p.c, source=f"{p.source}, k × {s:g}")
-
-
-_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+_OPS: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
         ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
         ast.UAdd: operator.pos}  # fmt: skip
 
@@ -203,7 +167,7 @@ def _section(cls, table: Any, where: str):
         raise ScenarioError(
             f"[{where}]: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(known)}"
         )
-    kwargs = {}
+    kwargs: dict[str, Any] = {}
     for key, value in table.items():
         kind = str(known[key].type)
         if "bool" in kind:

@@ -9,7 +9,6 @@ public so that closed-loop steering can call them with a measured state.
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, field
 
@@ -20,29 +19,9 @@ from .model import rotor_speeds_from_inputs
 from .nilpotent import gamma_matrix
 from .params import ParameterError, RobotParams, check_finite
 from .quadrature import MIN_DEGREE, ChebyshevPath, QuadratureError, integrate_triangular
+from .status import Status
 
 HALF_PI = 0.5 * math.pi
-
-
-class Status(enum.Enum):
-    """Outcome of a steering part or of a whole plan."""
-
-    CONVERGED = "converged"
-    MAX_ITERATIONS = "max_iterations"
-    DIVERGED = "diverged"
-    SINGULAR = "singular"
-
-    @property
-    def message(self) -> str:
-        return _STATUS_MESSAGES[self]
-
-
-_STATUS_MESSAGES = {
-    Status.CONVERGED: "reached the goal within tolerance",
-    Status.MAX_ITERATIONS: "iteration cap reached before the tolerance",
-    Status.DIVERGED: "the error stopped decreasing (diverging or oscillating)",
-    Status.SINGULAR: "the next iteration's contact path would reach the singular line",
-}
 
 
 @dataclass(frozen=True)
@@ -303,6 +282,31 @@ def position_paper_bound(eta: float, distance: float, k: float, R: float) -> boo
     return distance == 0.0 or eta / R < math.pi**4 * abs(3 * k - 1) / (32.0 * distance)
 
 
+def circle_pieces(
+    circles: tuple[Circle, ...], start: ArrayLike, params: RobotParams, *, degree: int = MIN_DEGREE
+) -> tuple[tuple[CirclePiece, ...], int]:
+    """Apply one iteration's circles to the original model (12), integrated exactly.
+
+    The kinds follow the circles: one circle is a heading iteration, two are the (43)-(44) and
+    (45)-(46) circles of a position iteration. Returns the pieces and the series degree the last
+    one needed (circles shrink with the error: the next iteration starts from half of it).
+
+    Raises
+    ------
+    QuadratureError
+        If a circle cannot be resolved (it passes too close to a singularity).
+    """
+    kinds = ("heading",) if len(circles) == 1 else ("position_a", "position_b")
+    pieces = []
+    x = np.asarray(start, dtype=float)
+    for kind, c in zip(kinds, circles, strict=True):
+        path = integrate_triangular(c.inputs, x, c.duration, params, degree=degree)
+        degree = max(MIN_DEGREE, path.degree // 2)
+        pieces.append(CirclePiece(kind=kind, circle=c, path=path))
+        x = path.end
+    return tuple(pieces), degree
+
+
 # --------------------------------------------------------------------------------------------
 # The two parts
 
@@ -345,27 +349,20 @@ def _run_part(name, start, error_fn, step_fn, params, options) -> tuple[PartResu
                 f"would reach |ϑ| or |ϕ| = {max(exc):.4f} ≥ π/2"
             )
             break
-        pieces = []
-        x = state
-        kinds = ["heading"] if len(circles) == 1 else ["position_a", "position_b"]
         try:
-            for kind, c in zip(kinds, circles, strict=True):
-                # Circles shrink as the error does: start from the last resolved degree.
-                path = integrate_triangular(c.inputs, x, c.duration, params, degree=degree)
-                degree = max(MIN_DEGREE, path.degree // 2)
-                pieces.append(CirclePiece(kind=kind, circle=c, path=path))
-                x = path.end
+            pieces, degree = circle_pieces(circles, state, params, degree=degree)
         except QuadratureError as exc_:
             status = Status.SINGULAR
             warnings.append(f"iteration {i}: {exc_}")
             break
-        x = np.array(x, dtype=float)  # ϑ, ϕ back at their start values to ~1e-16 (closed circles)
+        # ϑ, ϕ back at their start values to ~1e-16 (closed circles).
+        x = np.array(pieces[-1].path.end, dtype=float)
         new_err = error_fn(x)
         logs.append(
             IterationLog(
                 part=name, index=i, start_state=_tup(state), subgoal=_tup(subgoal), target=_tup(target),
                 r=float(circles[0].r), theta=float(theta), sigma=sigma, end_state=_tup(x), error_before=float(err),
-                error=float(new_err), excursion=exc, paper_bound_ok=bound_ok, pieces=tuple(pieces),
+                error=float(new_err), excursion=exc, paper_bound_ok=bound_ok, pieces=pieces,
             )
         )  # fmt: skip
         state = x
@@ -412,7 +409,7 @@ def steer_position(
     second circle is the point reflection of the first, traversed backwards)."""
     goal = np.asarray(xy_goal, dtype=float)
     if goal.shape != (2,) or not np.all(np.isfinite(goal)):
-        raise ParameterError(f"xy_goal must be two finite numbers, got {xy_goal}")
+        raise ParameterError(f"xy_goal must be two finite numbers, got {xy_goal!r}")
 
     def error(x):
         return float(math.hypot(x[3] - goal[0], x[4] - goal[1]))

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from .model import inputs_from_rotor_speeds
 from .orientation import contact_angles_from_matrix, contact_point_on_sphere, orientation_matrix
 from .params import RobotParams
+from .state import unwrap_angles
 
 _TABLE = 257  # samples used to unwrap ϑ and ψ continuously along the roll
 
@@ -68,15 +69,13 @@ class GeodesicRoll:
     angle: float
     duration: float
     R: float
-    _table: NDArray[np.float64] = field(repr=False, compare=False, default=None)
+    _table: NDArray[np.float64] = field(repr=False, compare=False, init=False)
 
     def __post_init__(self) -> None:
         s = np.linspace(0.0, 1.0, _TABLE)
         ang = contact_angles_from_matrix(self._rotation(s * self.duration))
-        for j in (0, 2):  # continuous along the roll, on the start's branch
-            u = np.unwrap(ang[:, j])
-            ang[:, j] = u + 2.0 * np.pi * np.round((self.start[j] - u[0]) / (2.0 * np.pi))
-        object.__setattr__(self, "_table", ang)
+        # Continuous along the roll, on the start's branch.
+        object.__setattr__(self, "_table", unwrap_angles(ang, reference=self.start))
 
     @property
     def rate(self) -> float:
@@ -97,12 +96,12 @@ class GeodesicRoll:
 
     def pose(self, t: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Orientation (..., 3, 3) and centre position (..., 2) at local time t."""
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
         aw = self.world_axis
         # Centre velocity ω × (R e_z) with ω = α̇ a_w: R α̇ (a_wy, −a_wx).
-        d = self.R * self.rate * t
+        d = self.R * self.rate * tt
         xy = np.asarray(self.start[3:5]) + np.stack([d * aw[1], -d * aw[0]], -1)
-        return self._rotation(t), xy
+        return self._rotation(tt), xy
 
     def state(self, t: ArrayLike) -> NDArray[np.float64]:
         """State (..., 5) at local time t, with ϑ and ψ continuous along the roll."""
@@ -156,6 +155,15 @@ def roll_from_south_pole(
     axis, alpha = rolling_axis_to_south_pole(g[0], g[1])
     s = tuple(map(float, np.asarray(state, dtype=float)))
     return GeodesicRoll("trivial_end", s, axis, -alpha, _duration(alpha, rate), params.R)
+
+
+def pole_target_xy(goal: ArrayLike, psi: float, params: RobotParams) -> NDArray[np.float64]:
+    """(x, y) of the south-pole state (0, 0, ψ, x, y) from which the second trivial manoeuvre
+    lands on the goal's (x, y): the roll's displacement depends on the heading ψ it starts with,
+    eqs. (64)-(65) with ψ0 = ψ."""
+    g = np.asarray(goal, dtype=float)
+    pole = np.array([0.0, 0.0, float(psi), 0.0, 0.0])
+    return g[3:5] - roll_from_south_pole(pole, g, params, rate=1.0).end[3:5]
 
 
 def south_pole_image(goal: ArrayLike, params: RobotParams) -> NDArray[np.float64]:

@@ -6,17 +6,13 @@ geoms (GL lines via ``mjv_connector``) coloured by manoeuvre piece as in Fig. 6;
 written into the scene once and shown by raising ``scene.ngeom`` frame by frame, which keeps
 the per-frame cost at that of a bare ``mujoco.Renderer`` loop.
 
-``MUJOCO_GL`` must be set (``egl`` headless) before :mod:`mujoco` is first imported; this module
-sets it to ``egl`` when it is unset and there is no display.
+Headless rendering needs ``MUJOCO_GL=egl`` (or ``osmesa``) before :mod:`mujoco` is first
+imported; the command line chooses it where the user has not (see :func:`sphere_rotors.cli.main`).
 """
 
 from __future__ import annotations
 
-import os
-
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
-
+import copy
 import math
 import time
 from collections.abc import Iterator
@@ -28,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .atomic import atomic_path
-from .mjcf import FREE_JOINT, ROTOR_BODIES
 from .recording import PART_COLOURS, piece_kinds
+from .robot import SimRobot
 from .trace import Trace
 
 #: Largest number of trail segments (the simulated path is resampled by arc length to at most
@@ -127,10 +123,12 @@ def frame_count(duration: float, *, fps: float, timelapse: float) -> int:
 
 
 class TraceRenderer:
-    """Renders frames of a trace: ``with TraceRenderer(model, trace, opts) as r: r.frame(i)``."""
+    """Renders frames of a trace: ``with TraceRenderer(robot, trace, opts) as r: r.frame(i)``."""
 
-    def __init__(self, model: mujoco.MjModel, trace: Trace, options: VideoOptions | None = None):
+    def __init__(self, robot: SimRobot, trace: Trace, options: VideoOptions | None = None):
         self.options = opts = options or VideoOptions()
+        # A copy: the frame buffer settings below must not change the robot's model.
+        model = copy.copy(robot.model)
         self.model, self.trace = model, trace
         vis = model.vis.global_
         vis.offwidth, vis.offheight = max(vis.offwidth, opts.width), max(vis.offheight, opts.height)
@@ -138,11 +136,9 @@ class TraceRenderer:
             model.vis.quality.offsamples = int(opts.multisamples)
         self.data = mujoco.MjData(model)
         mujoco.mj_forward(model, self.data)
-        self._free = int(model.joint(FREE_JOINT).qposadr[0])
-        self._rotors = [
-            [int(model.joint(name).qposadr[0]) for name in names] for names in ROTOR_BODIES.values()
-        ]
-        self.R = float(model.geom("shell_collision").size[0])
+        self._free = robot.free_qpos
+        self._rotors = robot.rotor_qpos
+        self.R = robot.R
         n_trail = min(len(trace), MAX_TRAIL) if opts.trail else 0
         n_plan = min(len(trace), MAX_TRAIL // 2) if opts.planned_path else 0
         self.renderer = mujoco.Renderer(
@@ -264,7 +260,7 @@ class TraceRenderer:
 
 
 def render_frames(
-    model: mujoco.MjModel,
+    robot: SimRobot,
     trace: Trace,
     options: VideoOptions | None = None,
     *,
@@ -273,7 +269,7 @@ def render_frames(
     """Yield the video's frames, (H, W, 3) uint8, one per :func:`frame_indices` entry."""
     opts = options or VideoOptions()
     idx = frame_indices(trace.t, fps=opts.fps, timelapse=opts.timelapse)
-    with TraceRenderer(model, trace, opts) as r:
+    with TraceRenderer(robot, trace, opts) as r:
         for i in _progress(idx, progress, "rendering"):
             yield r.frame(int(i))
 
@@ -297,7 +293,7 @@ def set_ffmpeg() -> None:
 
 def write_video(
     path: str | Path,
-    model: mujoco.MjModel,
+    robot: SimRobot,
     trace: Trace,
     options: VideoOptions | None = None,
     *,
@@ -307,8 +303,8 @@ def write_video(
 
     Parameters
     ----------
-    model : MjModel
-        The model the trace was played on (its shell free joint and rotor joints are posed).
+    robot : SimRobot
+        The robot the trace was played on (its shell free joint and rotor joints are posed).
     trace : Trace
     options : VideoOptions, optional
     progress : bool
@@ -327,7 +323,7 @@ def write_video(
     with atomic_path(path) as tmp:
         with mediapy.VideoWriter(tmp, shape=(opts.height, opts.width), fps=opts.fps,
                                  crf=opts.crf) as writer:  # fmt: skip
-            frames = render_frames(model, trace, opts, progress=progress)
+            frames = render_frames(robot, trace, opts, progress=progress)
             while True:
                 t0 = time.perf_counter()
                 frame = next(frames, None)

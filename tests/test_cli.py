@@ -81,7 +81,7 @@ def test_bad_input_exits_2_with_a_message(args, needle, capsys):
 
 def test_nan_on_the_command_line_is_rejected_without_traceback():
     proc = subprocess.run(
-        [sys.executable, "-m", "sphere_rotors.cli", "plan", "--start", "0,0,nan,2,2",
+        [sys.executable, "-m", "sphere_rotors", "plan", "--start", "0,0,nan,2,2",
          "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip

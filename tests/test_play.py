@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphere_rotors import play
 from sphere_rotors.cli import main
-from sphere_rotors.play import free_port, rerun_executable
+from sphere_rotors.viewer import free_port, rerun_executable
 
 ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "trace.npz", "report.json", "report.md",
              "recording.rrd", "run.json"}  # fmt: skip
@@ -87,12 +86,12 @@ def test_bad_options_exit_2(tmp_path, bad, capsys):
 
 
 def test_a_failing_run_leaves_no_half_written_files(tmp_path, short, monkeypatch, capsys):
-    import sphere_rotors.recording as recording
+    import sphere_rotors.play as play
 
     def boom(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(recording, "write_recording", boom)
+    monkeypatch.setattr(play, "write_recording", boom)
     with pytest.raises(RuntimeError, match="disk full"):
         main(["play", str(short), "--out", str(tmp_path / "run"), "--no-video", "--no-progress"])
     assert list(tmp_path.iterdir()) == []
@@ -181,4 +180,3 @@ def test_run_scenario_script_is_a_thin_wrapper(tmp_path):
                          env=_env(), capture_output=True, text=True, timeout=120)  # fmt: skip
     assert res.returncode == 2 and res.stderr.startswith("error: ")
     assert "Traceback" not in res.stderr and list(tmp_path.iterdir()) == []
-    assert play.OUTPUT_FILES  # the module that implements it

@@ -9,16 +9,12 @@ import pytest
 
 from sphere_rotors.checks import check_run
 from sphere_rotors.closed_loop import steer_closed_loop
-from sphere_rotors.mjcf import ModelError, compile_model, load_spec, robot_spec
-from sphere_rotors.planner import PlannerOptions, plan_motion, wrapped_difference
-from sphere_rotors.playback import (
-    PlaybackStatus,
-    plan_commands,
-    plan_shell_rates,
-    play_plan,
-    rest_height,
-    shape_commands,
-)
+from sphere_rotors.mjcf import ModelError, compile_model, load_spec
+from sphere_rotors.planner import PlannerOptions, plan_motion
+from sphere_rotors.playback import PlanGrid, play_plan, shape_commands
+from sphere_rotors.robot import build_robot
+from sphere_rotors.state import wrapped_difference
+from sphere_rotors.status import Status
 
 TOL = 1e-3
 FIDELITY_TOL = 1e-3
@@ -32,14 +28,13 @@ TIME_SCALE = 2.5
 
 @pytest.fixture(scope="module")
 def model():
-    return compile_model(robot_spec(k=K))
+    """The simulated robot (named ``model`` for the role it plays here: the plant)."""
+    return build_robot(k=K)
 
 
 @pytest.fixture(scope="module")
 def params(model):
-    from sphere_rotors.mjcf import params_from_model
-
-    return params_from_model(model).to_robot_params()
+    return model.params
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +61,7 @@ def test_playback_follows_the_plan_and_the_reduced_model(short_run, model, short
     assert np.allclose(np.diff(tr.t), short_run.dt)
     # Starts at rest on the floor at the plan's start, without a drop.
     assert np.allclose(tr.state[0], START, atol=1e-9)
-    assert abs(tr.pos[0, 2] - rest_height(model)) < 1e-9
+    assert abs(tr.pos[0, 2] - model.rest_height) < 1e-9
     assert np.abs(np.diff(tr.pos[:, 2])).max() < 1e-6
 
 
@@ -99,14 +94,15 @@ def test_feedforward_removes_the_servo_lag(short_run, short_plan, model):
 
 
 def test_shape_commands_keeps_the_integral_and_the_range(short_plan, model):
-    dt = float(model.opt.timestep)
-    _, cmd = plan_commands(short_plan, dt, TIME_SCALE)
-    rates = plan_shell_rates(short_plan, model, dt, TIME_SCALE, cmd.shape[0])
+    dt = model.dt
+    grid = PlanGrid.of(short_plan, dt, TIME_SCALE)
+    cmd = grid.commands()
+    rates = grid.shell_rates(model)
     shaped = shape_commands(model, cmd, rates)
     assert shaped.shape == cmd.shape
     assert np.allclose(shaped.sum(axis=0) * dt, cmd.sum(axis=0) * dt, atol=1e-12)
     assert np.abs(shaped).max() <= np.abs(cmd).max() + 5.0  # a small lead, not a spike
-    velocity = compile_model(robot_spec(k=K, actuator="velocity"))
+    velocity = build_robot(k=K, actuator="velocity")
     assert shape_commands(velocity, cmd, rates) is cmd
 
 
@@ -123,16 +119,16 @@ def test_checks_fail_on_a_wrong_model_and_a_sabotaged_command(short_run, short_p
 
 def test_rotor_speeds_beyond_the_actuator_range_fail_naming_the_cause(short_plan, model):
     run = play_plan(short_plan, model, time_scale=0.1)
-    assert run.status is PlaybackStatus.COMMAND_RANGE
+    assert run.status is Status.COMMAND_RANGE
     assert "ctrlrange" in run.message and "rad/s" in run.message
     assert not check_run(run, model).passed
 
 
 def test_an_unstable_simulation_is_a_failed_status(short_plan):
-    unstable = compile_model(robot_spec(k=K))
-    unstable.opt.timestep = 0.5  # absurd: the contact stiffness needs about 1 ms
+    unstable = build_robot(k=K)
+    unstable.model.opt.timestep = 0.5  # absurd: the contact stiffness needs about 1 ms
     run = play_plan(short_plan, unstable, time_scale=1.0, tail_time=0.0)
-    assert run.status is PlaybackStatus.UNSTABLE, run.message
+    assert run.status is Status.UNSTABLE, run.message
     assert "unstable" in run.message
     assert not check_run(run, unstable).passed
 

@@ -11,7 +11,6 @@ import pytest
 from rerun.chunk import RrdReader
 
 from sphere_rotors.planner import plan_motion
-from sphere_rotors.play import rerun_executable, trace_from_plan
 from sphere_rotors.recording import (
     PART_COLOURS,
     coloured_strips,
@@ -23,8 +22,12 @@ from sphere_rotors.recording import (
     write_recording,
     xyzw_from_wxyz,
 )
+from sphere_rotors.robot import RobotGeometry, planner_params
 from sphere_rotors.scenario import load_scenario
 from sphere_rotors.trace import Trace
+from sphere_rotors.viewer import rerun_executable
+
+from .support import trace_from_plan
 
 #: Rerun stores positions as float32.
 F32_TOL = 1e-5
@@ -53,7 +56,7 @@ def trace(scenario) -> Trace:
     """A synthetic trace of the paper's plan, with the 'simulated' state perturbed off the plan
     (so planned and simulated columns cannot be confused)."""
     plan = plan_motion(
-        scenario.start, scenario.goal, scenario.planner_params(), scenario.planner
+        scenario.start, scenario.goal, planner_params(scenario), scenario.planner
     ).plan
     tr = trace_from_plan(plan, dt=0.02)
     rng = np.random.default_rng(SEED)
@@ -65,7 +68,8 @@ def trace(scenario) -> Trace:
 def _write(path: Path, trace: Trace, scenario) -> Path:
     err = np.abs(trace.state - trace.planned).max(axis=1)
     return write_recording(
-        path, trace, name=scenario.name, R=1.0, scenario=scenario, goal=scenario.goal,
+        path, trace, name=scenario.name, geometry=RobotGeometry.default(1.0), scenario=scenario,
+        goal=scenario.goal,
         measures={"error_to_plan": (trace.t, err)},
     )  # fmt: skip
 

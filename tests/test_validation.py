@@ -78,7 +78,12 @@ def test_reports_are_written(shipped):
     saved = json.loads((out / "validation.json").read_text())
     assert [s["name"] for s in saved["scenarios"]] == [s["name"] for s in data["scenarios"]]
     assert "| paper_k2.5 |" in (out / "validation.md").read_text()
-    assert not list(out.glob("*.tmp")) and not list(out.glob(".*"))
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".sphere_rotors.json",
+        "validation.json",
+        "validation.md",
+    ]
+    assert not [p for p in out.parent.iterdir() if p.name.endswith((".staging", ".old"))]
 
 
 def test_unknown_scenario_exits_2_with_a_message(tmp_path, capsys):
@@ -105,28 +110,36 @@ def test_batch_continues_after_a_failure_and_numbers_are_reproducible(tmp_path, 
     assert a == b  # the same scenario twice gives identical numbers
     saved = json.loads((out / "validation.json").read_text())
     assert [s["name"] for s in saved["scenarios"]] == ["short", "broken", "short"]
-    assert sorted(p.name for p in out.iterdir()) == ["validation.json", "validation.md"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".sphere_rotors.json",
+        "validation.json",
+        "validation.md",
+    ]
 
 
-def test_a_report_that_cannot_be_written_leaves_no_partial_files(tmp_path, monkeypatch):
+def test_a_report_that_cannot_be_written_keeps_the_previous_one(tmp_path, monkeypatch):
     import os
 
-    import sphere_rotors.atomic as atomic
+    import sphere_rotors.outputs as outputs
 
-    calls = []
+    row = {"name": "x", "passed": True, "status": "passed", "final_error": [0.0] * 5,
+           "max_error": [0.0] * 5}  # fmt: skip
+    out = tmp_path / "v"
+    write_reports([row], out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    real_replace = os.replace
 
     def failing_replace(src, dst):
-        calls.append(dst)
-        if len(calls) == 2:
+        if "staging" in str(src):  # the move that would put the new reports in place
             raise OSError("disk full")
-        return os.replace(src, dst)
+        return real_replace(src, dst)
 
-    monkeypatch.setattr(atomic.os, "replace", failing_replace)
-    out = tmp_path / "v"
+    monkeypatch.setattr(outputs.os, "replace", failing_replace)
     with pytest.raises(OSError):
-        write_reports([{"name": "x", "passed": True, "status": "passed", "final_error": [0.0] * 5,
-                        "max_error": [0.0] * 5}], out)  # fmt: skip
-    assert list(out.iterdir()) == []
+        write_reports([{**row, "name": "y"}], out)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v"]  # no staging or old folder left
 
 
 def test_validate_scenario_records_a_crash_instead_of_raising(tmp_path):

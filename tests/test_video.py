@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sphere_rotors.planner import plan_motion
-from sphere_rotors.play import trace_from_plan
+from sphere_rotors.robot import robot_for
 from sphere_rotors.scenario import load_scenario
 from sphere_rotors.video import (
     TraceRenderer,
@@ -23,6 +23,8 @@ from sphere_rotors.video import (
     set_ffmpeg,
     write_video,
 )
+
+from .support import trace_from_plan
 
 #: A short, small video: 6 s of the plan at 4x, 10 fps, 160x120.
 OPTIONS = VideoOptions(fps=10.0, width=160, height=120, timelapse=4.0)
@@ -36,8 +38,8 @@ MIN_MOTION = 2.0
 @pytest.fixture(scope="module")
 def setup():
     sc = load_scenario("paper_k2.5")
-    model = sc.mujoco_model()
-    plan = plan_motion(sc.start, sc.goal, sc.planner_params(), sc.planner).plan
+    model = robot_for(sc)  # the robot: what the video poses and renders
+    plan = plan_motion(sc.start, sc.goal, model.planner_params, sc.planner).plan
     full = trace_from_plan(plan, dt=0.02)
     # Keep the first CLIP_SECONDS: trivial-free heading iterations then position circles.
     n = int(np.searchsorted(full.t, CLIP_SECONDS, side="right"))

@@ -10,6 +10,7 @@ import pytest
 
 from sphere_rotors import mjcf
 from sphere_rotors.params import RobotParams
+from sphere_rotors.robot import SimRobot
 
 #: Composite inertia with rotors locked: relative deviation from isotropic.
 ISOTROPY_TOL = 1e-9
@@ -80,7 +81,7 @@ def test_stays_in_contact_under_smooth_random_commands(name: str) -> None:
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     rng = np.random.default_rng(SEED)
     R = mjcf.params_from_model(model).R
-    z = mjcf.shell_qpos_adr(model) + 2
+    z = SimRobot.from_model(model).free_qpos + 2
     dt = model.opt.timestep
     points = np.vstack([np.zeros(2), rng.uniform(-30.0, 30.0, size=(4, 2))])
     worst = 0.0
@@ -156,13 +157,18 @@ def test_to_robot_params() -> None:
     assert (robot.R, robot.k, robot.c, robot.Jr) == (params.R, params.k, params.c, params.Jr)
 
 
-def test_addresses() -> None:
-    model = _model()
-    assert mjcf.actuator_ids(model) == (0, 1)
-    assert mjcf.shell_qpos_adr(model) == 0
-    assert mjcf.shell_dof_adr(model) == 0
-    assert mjcf.rotor_qpos_adr(model) == (7, 9)
-    assert mjcf.rotor_dof_adr(model) == (6, 8)
+def test_robot_addresses_limits_and_gains() -> None:
+    robot = SimRobot.from_model(_model())
+    assert robot.actuator_ids == (0, 1)
+    assert (robot.free_qpos, robot.free_dof) == (0, 0)
+    assert robot.rotor_qpos.tolist() == [[7, 8], [9, 10]]
+    assert robot.rotor_dof.tolist() == [[6, 7], [8, 9]]
+    assert robot.ctrl_limit == 200.0
+    # forcerange: half the no-slip torque mu g Jxx / R (README step 8).
+    assert robot.force_limit == pytest.approx(0.5 * robot.mu * 9.81 * robot.physical.Jxx / robot.R)
+    # kv / kp = 2 zeta / w and Jr / kp = 1 / w^2 for w = 300 rad/s, zeta = 0.7.
+    assert robot.servo_lead == pytest.approx((2 * 0.7 / 300.0, 1.0 / 300.0**2))
+    assert abs(robot.rest_height - robot.R) < 1e-5
 
 
 def _quintic(s: float) -> float:
@@ -184,8 +190,9 @@ def test_rolling_matches_reduced_model() -> None:
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
     mujoco.mj_step(model, data, nstep=200)  # settle into contact
-    shell, dof = mjcf.shell_qpos_adr(model), mjcf.shell_dof_adr(model)
-    act = mjcf.actuator_ids(model)
+    robot = SimRobot.from_model(model)
+    shell, dof = robot.free_qpos, robot.free_dof
+    act = robot.actuator_ids
     quat = data.qpos[shell + 3 : shell + 7].copy()
     xy = data.qpos[shell : shell + 2].copy()
     weights = -params.c * np.array([1.0, 1.0, params.k])
@@ -199,7 +206,7 @@ def test_rolling_matches_reduced_model() -> None:
 
     slip = 0.0
     w_err = 0.0
-    rotor_dofs = list(mjcf.rotor_dof_adr(model))
+    rotor_dofs = list(robot.rotor_dof[:, 0])
     for i in range(round(2.5 / dt)):
         u = _command(i * dt)
         data.ctrl[list(act)] = u

@@ -1,0 +1,316 @@
+"""Output folders and the files in them: strict JSON, the plan table, the run report.
+
+An output folder is written all or nothing (:class:`OutputFolder`): every file goes into a
+staging folder next to it, created before the work starts (so an unwritable place is found at
+once), and the staging folder replaces the output folder in one rename when the run is complete.
+A manifest (``.sphere_rotors.json``) lists what the project wrote; a folder holding anything else
+is never replaced, and the files of an earlier run cannot linger beside a later run's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .atomic import umask
+from .jsonio import json_text
+from .pipeline import PipelineResult
+from .plan import Plan
+from .state import STATE_NAMES, STATE_SYMBOLS
+
+#: The manifest of an output folder: the names of the files the project wrote there.
+MANIFEST = ".sphere_rotors.json"
+#: Files an earlier version wrote without a manifest (accepted as the project's own).
+LEGACY_FILES = frozenset({
+    "plan.json", "plan.csv", "plan.npz", "trace.npz", "trace_closed_loop.npz", "report.json",
+    "report.md", "recording.rrd", "video.mp4", "run.json", "validation.json", "validation.md",
+})  # fmt: skip
+#: Plan sampling step of plan.csv / plan.npz [s of plan time].
+PLAN_SAMPLE_STEP = 0.01
+
+
+class OutputError(ValueError):
+    """An output path cannot be used (the message names it and why)."""
+
+
+# ----------------------------------------------------------------------------------------------
+# The plan as a table
+
+
+def plan_table(plan: Plan, step: float = PLAN_SAMPLE_STEP) -> dict[str, np.ndarray]:
+    """The plan sampled every ``step`` seconds of plan time (and at its end), as named columns:
+    t, the state (STATE_NAMES), inputs u1, u2, rotor speeds qdot1, qdot2, segment, piece, part
+    and kind."""
+    n = max(math.floor(plan.duration / step + 1e-9), 0) + 1
+    t = np.arange(n) * step
+    if t[-1] < plan.duration - 1e-12:
+        t = np.r_[t, plan.duration]
+    s = plan.sample(t)
+    parts = [seg.part for seg in plan.segments]
+    kinds = [
+        plan.segments[g].pieces[p].kind if plan.segments else "none"
+        for g, p in zip(s.segment, s.piece, strict=True)
+    ]
+    cols: dict[str, np.ndarray] = {"t": t}
+    for j, name in enumerate(STATE_NAMES):
+        cols[name] = s.state[:, j]
+    cols["u1"], cols["u2"] = s.inputs[:, 0], s.inputs[:, 1]
+    cols["qdot1"], cols["qdot2"] = s.rotor_speeds[:, 0], s.rotor_speeds[:, 1]
+    cols["segment"] = s.segment.astype(np.int64)
+    cols["piece"] = s.piece.astype(np.int64)
+    cols["part"] = np.array([parts[g] if parts else "none" for g in s.segment], dtype=np.str_)
+    cols["kind"] = np.array(kinds, dtype=np.str_)
+    return cols
+
+
+def csv_text(cols: dict[str, np.ndarray]) -> str:
+    """CSV of named columns (floats written exactly, with ``repr``)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    names = list(cols)
+    w.writerow(names)
+    for i in range(len(cols[names[0]])):
+        w.writerow([repr(float(cols[k][i])) if cols[k].dtype.kind == "f" else str(cols[k][i])
+                    for k in names])  # fmt: skip
+    return buf.getvalue()
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """A compressed ``.npz`` of named arrays, in memory."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, allow_pickle=False, **arrays)
+    return buf.getvalue()
+
+
+# ----------------------------------------------------------------------------------------------
+# Markdown
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "-" if not math.isfinite(v) else f"{v:.4g}"
+    return str(v)
+
+
+def report_markdown(report: dict, name: str) -> str:
+    """The run report as Markdown: the verdict first, then the figures."""
+    lines = [f"# Realisability report: {name}", ""]
+    for k, v in report.items():
+        if isinstance(v, dict):
+            lines.append(f"- **{k}**:")
+            lines += [f"  - {kk}: {_fmt(vv)}" for kk, vv in v.items()]
+        elif isinstance(v, list) and len(v) == 5 and all(isinstance(x, float) for x in v):
+            lines.append(
+                f"- **{k}**: "
+                + ", ".join(f"{n} {x:.3e}" for n, x in zip(STATE_SYMBOLS, v, strict=True))
+            )
+        elif isinstance(v, list):
+            lines.append(f"- **{k}**: " + ("; ".join(map(str, v)) if v else "none"))
+        else:
+            lines.append(f"- **{k}**: {_fmt(v)}")
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------------
+# All-or-nothing output folders
+
+
+def _owned(folder: Path) -> set[str] | None:
+    """The names the project wrote in ``folder`` (its manifest, or the legacy names), or None
+    when the folder holds something else."""
+    entries = {p.name for p in folder.iterdir()}
+    manifest = folder / MANIFEST
+    if manifest.is_file():
+        try:
+            owned = set(json.loads(manifest.read_text(encoding="utf-8"))["files"]) | {MANIFEST}
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+    else:
+        owned = set(LEGACY_FILES)
+    return entries if entries <= owned else None
+
+
+def check_output_folder(out: Path) -> None:
+    """Raise :class:`OutputError` unless ``out`` can receive a run: a folder that does not exist
+    yet (its parent is made) or holds only files the project wrote."""
+    if out.exists() or out.is_symlink():
+        if not out.is_dir() or out.is_symlink():
+            raise OutputError(f"--out {str(out)!r} exists and is not a folder")
+        if _owned(out) is None:
+            foreign = sorted(p.name for p in out.iterdir())[:5]
+            raise OutputError(
+                f"--out {str(out)!r} holds files sphere-rotors did not write ({', '.join(foreign)}"
+                "...): choose an empty or new folder"
+            )
+
+
+class OutputFolder:
+    """An output folder written all or nothing.
+
+    ``with OutputFolder(out) as folder:`` creates the staging folder next to ``out`` at once
+    (raising :class:`OutputError` if that place is unusable), files are written with
+    :meth:`write` or into :meth:`path`, and :meth:`commit` puts the complete set in place. Leaving
+    the block without a commit (an exception, Ctrl-C, SIGTERM handled as an exception) removes the
+    staging folder and leaves ``out`` as it was.
+    """
+
+    def __init__(self, out: str | Path) -> None:
+        self.out = Path(out)
+        self.stage: Path | None = None
+        self.files: list[str] = []
+        self.committed = False
+
+    def __enter__(self) -> OutputFolder:
+        check_output_folder(self.out)
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            self.stage = Path(
+                tempfile.mkdtemp(
+                    prefix=f".{self.out.name}.", suffix=".staging", dir=self.out.parent
+                )
+            )
+        except OSError as e:
+            raise OutputError(
+                f"--out {str(self.out)!r}: cannot write there ({e.strerror})"
+            ) from None
+        os.chmod(self.stage, 0o777 & ~umask())
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.stage is not None and self.stage.exists():
+            shutil.rmtree(self.stage, ignore_errors=True)
+
+    def path(self, name: str) -> Path:
+        """Where to write the file ``name`` (inside the staging folder); it becomes part of the
+        output."""
+        assert self.stage is not None, "use OutputFolder as a context manager"
+        if name not in self.files:
+            self.files.append(name)
+        return self.stage / name
+
+    def write(self, name: str, data: bytes | str) -> Path:
+        """Write one file of the output."""
+        p = self.path(name)
+        p.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
+        return p
+
+    def commit(self) -> dict[str, Path]:
+        """Put the staged files in place as ``out`` (one rename; the previous run's folder is
+        moved aside first and then removed). Returns the final paths."""
+        assert self.stage is not None
+        check_output_folder(self.out)  # nothing foreign appeared meanwhile
+        missing = [n for n in self.files if not (self.stage / n).is_file()]
+        if missing:
+            raise OutputError(f"internal: staged files missing: {missing}")
+        (self.stage / MANIFEST).write_text(json_text({"files": sorted(self.files)}), "utf-8")
+        mode = 0o666 & ~umask()
+        for p in self.stage.iterdir():
+            os.chmod(p, mode)
+        old = None
+        if self.out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.", suffix=".old",
+                                        dir=self.out.parent))  # fmt: skip
+            os.replace(self.out, old / "previous")
+        try:
+            os.replace(self.stage, self.out)
+        except BaseException:
+            if old is not None:  # put the previous complete result back
+                os.replace(old / "previous", self.out)
+            raise
+        finally:
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        self.committed = True
+        return {n: self.out / n for n in self.files}
+
+
+@contextlib.contextmanager
+def staged_files(paths: Iterable[Path]) -> Iterator[list[Path]]:
+    """Temporary siblings of ``paths`` that are removed on exit (for single-file outputs such as
+    ``--save``); the caller moves them into place with ``os.replace``."""
+    tmps = []
+    try:
+        for p in paths:
+            fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+            os.close(fd)
+            tmps.append(Path(tmp))
+        yield tmps
+    finally:
+        for t in tmps:
+            t.unlink(missing_ok=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# The files of one run
+
+
+def plan_json(run: PipelineResult) -> dict:
+    """``plan.json``: the planner's summary (no wall-clock time: that is in run.json) with the
+    scenario and the playback's time scale."""
+    out = run.plan.to_dict()
+    out.pop("plan_seconds", None)
+    out.update(scenario=run.scenario.name, time_scale=run.playback.time_scale,
+               playback_status=run.playback.status.value)  # fmt: skip
+    return out
+
+
+def run_report(run: PipelineResult) -> dict:
+    """``report.json``: the verdict and any physical caveat first, then the checks' figures, the
+    playback, the model's parameters and the closed loop."""
+    pb, mp = run.playback, run.robot.physical
+    report: dict = {
+        "scenario": run.scenario.name,
+        "passed": run.passed,
+        "cause": run.cause,
+        "physically_possible": mp.physically_possible,
+        "physical_note": mp.note,
+        "plan_status": run.plan.status.value,
+        "checks_passed": run.checks.passed,
+        **{k: v for k, v in run.checks.to_dict().items() if k != "passed"},
+    }
+    report["playback"] = {
+        "status": pb.status.value, "message": pb.message, "time_scale": pb.time_scale,
+        "steps": len(pb.trace) - 1, "dt": pb.dt, "actuator": pb.actuator,
+        "rest_height": pb.rest_height,
+    }  # fmt: skip
+    report["model"] = {
+        "R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k, "c": mp.c,
+        "planner_k": run.robot.planner_params.k,
+    }  # fmt: skip
+    cl = run.closed_loop
+    if cl is not None:
+        report["closed_loop"] = {
+            "status": cl.status.value, "message": cl.message, "iterations": cl.iterations,
+            "final_state": [float(v) for v in cl.final_state],
+            "goal_error": [float(v) for v in cl.errors], "passed": run.closed_loop_passed,
+        }  # fmt: skip
+    return report
+
+
+def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
+    """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz, trace.npz
+    (and trace_closed_loop.npz), report.json, report.md. Returns the plan summary and the
+    report (for the recording)."""
+    summary = plan_json(run)
+    folder.write("plan.json", json_text(summary))
+    table = plan_table(run.plan.plan)
+    folder.write("plan.csv", csv_text(table))
+    folder.write("plan.npz", npz_bytes(table))
+    run.playback.trace.save(folder.path("trace.npz"))
+    if run.closed_loop is not None:
+        run.closed_loop.trace.save(folder.path("trace_closed_loop.npz"))
+    report = run_report(run)
+    folder.write("report.json", json_text(report))
+    folder.write("report.md", report_markdown(report, run.scenario.name))
+    return {"plan": summary, "report": report}

@@ -1,0 +1,162 @@
+"""The pipeline of one scenario: robot → plan → MuJoCo playback → checks (→ closed loop).
+
+Data flows one way and nothing here writes files: :func:`run_pipeline` returns a
+:class:`PipelineResult` that the scenario script (``play``), the batch validation (``validate``)
+and the library's users consume alike, so they run the same steps and the same checks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+from .checks import CheckReport, check_run
+from .closed_loop import ClosedLoopResult, steer_closed_loop
+from .planner import PlanResult, plan_motion
+from .playback import Playback, play_plan
+from .robot import SimRobot, robot_for
+from .scenario import Scenario
+from .state import wrapped_difference
+
+#: Signature of the progress callbacks: ``progress(stage, done, total)``.
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class PipelineResult:
+    """Everything one run of a scenario produced.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    robot : SimRobot
+        The robot, built once.
+    plan : PlanResult
+        The planner's result (planned with ``robot.planner_params``).
+    playback : Playback
+        The open-loop MuJoCo run of the plan.
+    checks : CheckReport
+        Checks of the playback against the plan and the reduced model (with the series).
+    closed_loop : ClosedLoopResult or None
+        The closed-loop run, for scenarios that ask for one.
+    timings : dict
+        Wall-clock seconds per stage (not reproducible).
+    """
+
+    scenario: Scenario
+    robot: SimRobot = field(repr=False)
+    plan: PlanResult = field(repr=False)
+    playback: Playback = field(repr=False)
+    checks: CheckReport = field(repr=False)
+    closed_loop: ClosedLoopResult | None = field(default=None, repr=False)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def closed_loop_passed(self) -> bool | None:
+        """The closed loop converged and ended within ``tolerance`` of the goal (None: no loop)."""
+        cl = self.closed_loop
+        if cl is None:
+            return None
+        return bool(cl.converged and max(cl.errors) <= self.scenario.simulation.tolerance)
+
+    @property
+    def passed(self) -> bool:
+        """The verdict: the plan converged and MuJoCo passed the checks; for a closed-loop
+        scenario (whose planner model may be deliberately wrong, so the open loop is expected to
+        miss), the closed loop reached the goal."""
+        if self.closed_loop is not None:
+            return bool(self.closed_loop_passed)
+        return bool(self.plan.converged and self.checks.passed)
+
+    @property
+    def cause(self) -> str:
+        """Why the run failed ("" when it passed)."""
+        if self.passed:
+            return ""
+        cl = self.closed_loop
+        if cl is not None:
+            return f"closed loop {cl.status.value}: {cl.message}; errors {cl.errors}"
+        plan = (
+            [] if self.plan.converged else [f"plan {self.plan.status.value}: {self.plan.message}"]
+        )
+        return "; ".join(plan + list(self.checks.reasons))
+
+    @property
+    def goal_error(self) -> list[float]:
+        """|MuJoCo's final state − goal| per coordinate (ϑ, ψ modulo 2π)."""
+        d = wrapped_difference(self.playback.final_state, self.scenario.goal)
+        return [float(abs(v)) for v in d]
+
+
+@contextlib.contextmanager
+def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
+    t0 = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[name] = timings.get(name, 0.0) + time.perf_counter() - t0
+
+
+def run_pipeline(
+    scenario: Scenario,
+    *,
+    robot: SimRobot | None = None,
+    time_scale: float | None = None,
+    progress: Progress | None = None,
+    log: Callable[[str], None] | None = None,
+) -> PipelineResult:
+    """Plan ``scenario`` on the reduced model, play the plan in MuJoCo, check it, and steer closed
+    loop when the scenario asks for it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    robot : SimRobot, optional
+        The scenario's robot, if already built (:func:`~sphere_rotors.robot.robot_for`).
+    time_scale : float, optional
+        Playback time scale; default the scenario's ``[simulation] time_scale``, else the smallest
+        that fits the robot's limits.
+    progress : callable, optional
+        ``progress(stage, done, total)`` during the MuJoCo stages (``"playback"``).
+    log : callable, optional
+        Receives one line per finished stage.
+    """
+    say = log or (lambda _msg: None)
+    timings: dict[str, float] = {}
+    sim = scenario.simulation
+    with _timed(timings, "robot"):
+        robot = robot or robot_for(scenario)
+    with _timed(timings, "planning"):
+        result = plan_motion(scenario.start, scenario.goal, robot.planner_params, scenario.planner)
+    say(f"plan      {result.status.value}: {result.message}; {result.duration:.2f} s of motion, "
+        f"{len(result.plan.segments)} segments")  # fmt: skip
+
+    scale = time_scale if time_scale is not None else sim.time_scale
+    step = None if progress is None else (lambda done, total: progress("playback", done, total))
+    with _timed(timings, "playback"):
+        playback = play_plan(result.plan, robot, time_scale=scale, progress=step)
+    say(f"playback  {playback.status.value}: {playback.message}; {len(playback.trace)} samples, "
+        f"time scale {playback.time_scale:g}")  # fmt: skip
+
+    with _timed(timings, "checks"):
+        report = check_run(
+            playback, robot, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance
+        )
+    say(f"checks    {'passed' if report.passed else 'failed'}: final error to plan "
+        f"{report.max_final_error:.2e}, slip {report.slip_max:.2e} m/s, momentum drift "
+        f"{report.momentum_drift:.2e}")  # fmt: skip
+
+    closed = None
+    if sim.closed_loop:
+        with _timed(timings, "closed loop"):
+            closed = steer_closed_loop(
+                scenario.start, scenario.goal, robot, robot.planner_params, scenario.planner,
+                time_scale=playback.time_scale,
+            )  # fmt: skip
+        say(f"closed    {closed.status.value}: {closed.message}")
+    return PipelineResult(
+        scenario=scenario, robot=robot, plan=result, playback=playback, checks=report,
+        closed_loop=closed, timings=timings,
+    )  # fmt: skip

@@ -1,0 +1,94 @@
+"""The state x = (ϑ, ϕ, ψ, x, y) of the contact coordinates: names, validation, angle branches.
+
+One home for what every layer needs to know about the state (Section II): its order, names and
+units, which entries are angles on the circle (ϑ and ψ; ϕ stays in [−π/2, π/2] by the chart), the
+singular line ϑ = ±π/2 (with the chart singularity ϕ = ±π/2 on the same great circle), and how to
+compare, wrap and unwrap angles along a trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .params import ParameterError
+
+#: Field names, in state order (CSV columns, JSON keys, Rerun entity names).
+STATE_NAMES: tuple[str, ...] = ("theta", "phi", "psi", "x", "y")
+#: The paper's symbols, in state order.
+STATE_SYMBOLS: tuple[str, ...] = ("ϑ", "ϕ", "ψ", "x", "y")
+#: Units, in state order.
+STATE_UNITS: tuple[str, ...] = ("rad", "rad", "rad", "m", "m")
+#: ϑ and ψ live on the circle: compared modulo 2π and unwrapped along trajectories.
+CIRCLE_ANGLES: tuple[int, int] = (0, 2)
+#: A start or goal closer than this to the singular line (|cos ϑ cos ϕ| below it) is rejected.
+SINGULAR_MARGIN = 1e-6
+
+TWO_PI = 2.0 * math.pi
+
+
+def state_labels() -> tuple[str, ...]:
+    """``"ϑ [rad]"``, ... ``"y [m]"``: axis labels in state order."""
+    return tuple(f"{s} [{u}]" for s, u in zip(STATE_SYMBOLS, STATE_UNITS, strict=True))
+
+
+def check_state(name: str, state: ArrayLike) -> NDArray[np.float64]:
+    """Validate a start or goal: five finite numbers, off the singular line ϑ = ±π/2 (and off the
+    chart singularity ϕ = ±π/2, which lies on the same great circle of the shell).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``name`` and the offending coordinate.
+    """
+    try:
+        s = np.asarray(state, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be 5 numbers (ϑ, ϕ, ψ, x, y), got {state!r}") from None
+    if s.shape != (5,):
+        raise ParameterError(f"{name} must be 5 numbers (ϑ, ϕ, ψ, x, y), got shape {s.shape}")
+    for label, v in zip(STATE_SYMBOLS, s, strict=True):
+        if not math.isfinite(v):
+            raise ParameterError(f"{name} {label} must be finite, got {v}")
+    if abs(math.cos(s[0]) * math.cos(s[1])) < SINGULAR_MARGIN:
+        raise ParameterError(
+            f"{name} is on the singular line: cos ϑ cos ϕ = {math.cos(s[0]) * math.cos(s[1]):.2e} "
+            "(ϑ = ±π/2 or ϕ = ±π/2, contact point in the rotors' plane)"
+        )
+    return s
+
+
+def wrap_angle(angle: ArrayLike) -> NDArray[np.float64]:
+    """Angles reduced modulo 2π into [−π, π)."""
+    return (np.asarray(angle, dtype=float) + math.pi) % TWO_PI - math.pi
+
+
+def wrapped_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """``a − b`` per coordinate (shape (..., 5)) with ϑ and ψ taken modulo 2π into [−π, π)."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    for j in CIRCLE_ANGLES:
+        d[..., j] = wrap_angle(d[..., j])
+    return d
+
+
+def nearest_branch(angle: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
+    """``angle`` shifted by a multiple of 2π to the branch nearest to ``reference``."""
+    a = np.asarray(angle, dtype=float)
+    return a + TWO_PI * np.round((np.asarray(reference, dtype=float) - a) / TWO_PI)
+
+
+def unwrap_angles(angles: ArrayLike, reference: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Unwrap ϑ and ψ along a trajectory of samples, shape (N, 3) (ϑ, ϕ, ψ) or (N, 5).
+
+    With ``reference`` (a state or angle triple), the unwrapped ϑ and ψ start on the branch
+    nearest to it; ϕ is left alone (the chart keeps it in [−π/2, π/2]).
+    """
+    a = np.array(angles, dtype=float)
+    for j in CIRCLE_ANGLES:
+        a[:, j] = np.unwrap(a[:, j])
+        if reference is not None and a.shape[0]:
+            ref = float(np.asarray(reference, dtype=float)[j])
+            a[:, j] += TWO_PI * round((ref - a[0, j]) / TWO_PI)
+    return a

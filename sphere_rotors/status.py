@@ -1,0 +1,42 @@
+"""One vocabulary for outcomes: of a steering part or plan, of a MuJoCo playback, of a closed loop.
+
+Non-convergence and failed runs are results with a :class:`Status` and a message naming the
+cause, never exceptions.
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class Status(enum.Enum):
+    """Outcome of a planning part, a plan, a playback or a closed-loop run."""
+
+    # Planning (Section III-B): a steering part or the whole plan.
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"
+    DIVERGED = "diverged"
+    SINGULAR = "singular"
+    # Playback in MuJoCo.
+    OK = "ok"
+    COMMAND_RANGE = "command_range"
+    UNSTABLE = "unstable"
+    # Closed loop: a playback failed or a step could not be integrated.
+    FAILED = "failed"
+
+    @property
+    def message(self) -> str:
+        """A one-line explanation of the status."""
+        return _MESSAGES[self]
+
+
+_MESSAGES = {
+    Status.CONVERGED: "reached the goal within tolerance",
+    Status.MAX_ITERATIONS: "iteration cap reached before the tolerance",
+    Status.DIVERGED: "the error stopped decreasing (diverging or oscillating)",
+    Status.SINGULAR: "the next iteration's contact path would reach the singular line",
+    Status.OK: "played to the end",
+    Status.COMMAND_RANGE: "rotor speed commands beyond the actuators' ctrlrange",
+    Status.UNSTABLE: "the simulation became unstable",
+    Status.FAILED: "a playback failed or a step could not be integrated",
+}

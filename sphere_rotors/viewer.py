@@ -1,0 +1,166 @@
+"""The Rerun viewer as a child process: the web viewer on loopback, or the native viewer.
+
+The Python ``serve_grpc`` / ``serve_web_viewer`` functions listen on 0.0.0.0 and take no bind
+address, so the ``rerun`` CLI of the rerun-sdk wheel is run instead, bound to 127.0.0.1. Child
+processes are tied to this process: they are stopped when it exits, and on Linux the kernel
+stops them even when this process is killed (``PR_SET_PDEATHSIG``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.parse
+from pathlib import Path
+
+#: Loopback only: the viewer serves the recording, not the network.
+LOOPBACK = "127.0.0.1"
+
+
+class ViewerError(RuntimeError):
+    """The viewer could not be started (the message says why)."""
+
+
+def rerun_executable() -> list[str] | None:
+    """Command that runs the Rerun viewer CLI (the wheel's ``rerun`` next to this Python)."""
+    cand = Path(sys.executable).with_name("rerun")
+    if cand.is_file() and os.access(cand, os.X_OK):
+        return [str(cand)]
+    found = shutil.which("rerun")
+    if found:
+        return [found]
+    try:
+        import rerun_cli  # noqa: F401
+    except ImportError:
+        return None
+    return [sys.executable, "-m", "rerun_cli"]
+
+
+def free_port(host: str = LOOPBACK) -> int:
+    """A TCP port that is free on ``host`` right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def port_open(host: str, port: int) -> bool:
+    """Something listens on ``host:port``."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex((host, port)) == 0
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: ask the kernel for SIGTERM when the parent dies (Linux)."""
+    os.setsid()
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def viewer_url(web_port: int, grpc_port: int, host: str = LOOPBACK) -> str:
+    """The link that opens the web viewer *on the served recording* (``?url=`` of its gRPC
+    proxy; without it the viewer opens on its welcome screen)."""
+    source = urllib.parse.quote(f"rerun+http://{host}:{grpc_port}/proxy", safe="")
+    return f"http://{host}:{web_port}/?url={source}"
+
+
+class WebViewer:
+    """``rerun --serve-web FILE --bind 127.0.0.1`` as a child process, stopped on exit."""
+
+    def __init__(
+        self, path: Path, *, web_port: int | None = None, grpc_port: int | None = None
+    ) -> None:
+        exe = rerun_executable()
+        if exe is None:
+            raise ViewerError("--serve needs the Rerun viewer (the rerun-sdk wheel's `rerun`)")
+        self.bind = LOOPBACK
+        self.web_port = web_port or free_port(self.bind)
+        self.grpc_port = grpc_port or free_port(self.bind)
+        self.cmd = [*exe, "--serve-web", str(path), "--bind", self.bind,
+                    "--web-viewer-port", str(self.web_port), "--port", str(self.grpc_port)]  # fmt: skip
+        self.proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        """The link to open in a browser (it loads the recording)."""
+        return viewer_url(self.web_port, self.grpc_port, self.bind)
+
+    def start(self, timeout: float = 30.0) -> WebViewer:
+        self.proc = subprocess.Popen(
+            self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, preexec_fn=_die_with_parent,
+        )  # fmt: skip
+        deadline = time.monotonic() + timeout
+        while not (port_open(self.bind, self.web_port) and port_open(self.bind, self.grpc_port)):
+            if self.proc.poll() is not None:
+                err = (self.proc.stderr.read() if self.proc.stderr else b"").decode(
+                    errors="replace"
+                )
+                raise ViewerError(
+                    f"the Rerun web viewer exited with code {self.proc.returncode}: {err[-400:]}"
+                )
+            if time.monotonic() > deadline:
+                self.stop()
+                raise ViewerError(
+                    f"the Rerun web viewer did not listen on {self.url} in {timeout} s"
+                )
+            time.sleep(0.1)
+        return self
+
+    def stop(self) -> None:
+        p, self.proc = self.proc, None
+        if p is None:
+            return
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)  # its own session: the viewer and any children
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)
+        if p.stderr is not None:
+            p.stderr.close()
+
+    def __enter__(self) -> WebViewer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def spawn_viewer(path: Path, *, check_seconds: float = 2.0) -> subprocess.Popen:
+    """Open the native Rerun viewer on ``path`` (it stays open after the script).
+
+    Raises
+    ------
+    ViewerError
+        When the viewer is missing or exits within ``check_seconds`` (no display, say), with its
+        error output.
+    """
+    exe = rerun_executable()
+    if exe is None:
+        raise ViewerError("--spawn needs the Rerun viewer (the rerun-sdk wheel's `rerun`)")
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(
+            [*exe, str(path), "--bind", LOOPBACK], stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=err, start_new_session=True,
+        )  # fmt: skip
+        try:
+            proc.wait(timeout=check_seconds)
+        except subprocess.TimeoutExpired:
+            return proc  # still running: the viewer is up
+        err.seek(0)
+        text = err.read().decode(errors="replace").strip()
+    raise ViewerError(f"the Rerun viewer exited at once (code {proc.returncode}): {text[-400:]}")
