@@ -1,4 +1,4 @@
-"""Command line: ``sphere-rotors plan | analyze | validate | play``.
+"""Command line: ``sphere-rotors plan | analyze | validate | play | campaign``.
 
 Bad input prints ``error: ...`` naming the problem and exits with code 2; no tracebacks.
 """
@@ -120,7 +120,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand."""
-    from . import play, validation
+    from . import campaign, play, validation
 
     parser = argparse.ArgumentParser(
         prog="sphere-rotors",
@@ -154,6 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     play.add_arguments(s)
     s.set_defaults(func=play.run)
+
+    c = sub.add_parser("campaign", help="a Monte Carlo campaign of scenarios on Dask (Parquet)")
+    campaign.add_arguments(c)
+    c.set_defaults(func=campaign.run)
     return parser
 
 
