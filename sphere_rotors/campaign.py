@@ -695,12 +695,12 @@ def run_on_dask(
 class ProgressBar:
     """A tqdm bar (on stderr) with passed / failed / error counts and tqdm's ETA."""
 
-    def __init__(self, total: int, *, initial: int = 0, desc: str = "cases",
+    def __init__(self, total: int, *, initial: int = 0, desc: str = "cases", unit: str = "case",
                  enabled: bool = True) -> None:  # fmt: skip
         from tqdm import tqdm
 
         self.counts = {"passed": 0, "failed": 0, "error": 0}
-        self.bar = tqdm(total=total, initial=initial, desc=desc, unit="case", file=sys.stderr,
+        self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, file=sys.stderr,
                         disable=not enabled, dynamic_ncols=True, smoothing=0.05)  # fmt: skip
         self.bar.set_postfix(self.counts, refresh=False)
 

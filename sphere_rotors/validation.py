@@ -1,6 +1,7 @@
 """Batch validation: the pipeline (plan, MuJoCo playback, checks, closed loop) on every scenario.
 
-``sphere-rotors validate [SCENARIO ...] [--out DIR] [--json] [--jobs N]``. Per-coordinate lists are
+``sphere-rotors validate [SCENARIO ...] [--out DIR] [--json] [--jobs N] [--scheduler ADDRESS]``,
+on the Dask engine of :mod:`sphere_rotors.campaign`. Per-coordinate lists are
 in the order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are modulo 2π. Exit code 0 when every scenario
 passes, 1 when one fails (or crashes, recorded with its cause), 2 on bad input.
 """
@@ -11,7 +12,6 @@ import argparse
 import math
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from .arguments import UsageError
@@ -89,15 +89,40 @@ def validate_scenario(path: str) -> dict:
     return out
 
 
-def run_validation(paths: list[str], *, jobs: int = DEFAULT_JOBS) -> list[dict]:
-    """Validate ``paths`` in a process pool of ``jobs`` workers (each builds its own robot);
-    results in the given order."""
+def run_validation(
+    paths: list[str],
+    *,
+    jobs: int = DEFAULT_JOBS,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> list[dict]:
+    """Validate ``paths`` on the campaign's Dask engine (:mod:`sphere_rotors.campaign`): a local
+    cluster of ``jobs`` worker processes (each builds its own robot), or the cluster at
+    ``scheduler``; one scenario or ``jobs == 1`` runs in this process. Results in the given
+    order; ``progress`` shows a bar with passed / failed counts and an ETA on stderr."""
+    from .campaign import ProgressBar, dask_client, run_on_dask
+
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
-    if jobs == 1 or len(paths) == 1:
-        return [validate_scenario(p) for p in paths]
-    with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
-        return list(pool.map(validate_scenario, paths))
+    results: list[dict] = [{} for _ in paths]
+    bar = ProgressBar(len(paths), desc="validate", unit="scenario", enabled=progress)
+    try:
+        if scheduler is None and (jobs == 1 or len(paths) == 1):
+            for i, p in enumerate(paths):
+                results[i] = validate_scenario(p)
+                bar.update(results[i]["status"])
+            return results
+        workers = None if scheduler else min(jobs, len(paths))
+        with dask_client(scheduler, workers, dashboard=False) as client:
+            for i, r, exc in run_on_dask(client, validate_scenario, paths, prefix="validate"):
+                if exc is not None:  # the task never returned (its workers died)
+                    r = {"name": Path(paths[i]).stem, "path": str(paths[i]), "passed": False,
+                         "status": "error", "cause": f"lost: {type(exc).__name__}: {exc}"}  # fmt: skip
+                results[i] = r
+                bar.update(r["status"])
+    finally:
+        bar.close()
+    return results
 
 
 def _fmt(x, spec=".2e") -> str:
@@ -165,6 +190,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--jobs", type=int, default=DEFAULT_JOBS, help="worker processes (default 2)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on the Dask cluster at ADDRESS instead of local workers")  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -175,7 +203,8 @@ def run(args: argparse.Namespace) -> int:
         str(p) for p in shipped_scenarios()
     ]
     with OutputFolder(args.out) as folder:  # an unusable --out is found before the work
-        results = run_validation(paths, jobs=args.jobs)
+        results = run_validation(paths, jobs=args.jobs, scheduler=args.scheduler,
+                                 progress=not args.no_progress)  # fmt: skip
         for name, text in report_texts(results).items():
             folder.write(name, text)
         folder.commit()

@@ -1,0 +1,440 @@
+"""The report of a campaign: success rates, error and timing distributions, the cases' contact paths.
+
+From the rows of :mod:`sphere_rotors.campaign` (a pyarrow Table, one row per case) it writes, all
+or nothing into one folder (:class:`~sphere_rotors.outputs.OutputFolder`):
+
+- ``report.md``: counts, success rate with its 95 % Wilson interval, error and timing quantiles,
+  success by distance, k and friction, the failing cases with their causes;
+- ``summary.json``: the same figures as strict JSON;
+- ``success_vs_distance.png``, ``success_vs_k.png``, ``success_vs_friction.png``,
+  ``errors.png`` and ``timings.png``;
+- ``contact_paths.rrd``: a Rerun recording overlaying every case's planned contact path on the
+  plane and on the sphere (shell frame), coloured by the case's status.
+
+Errors are the largest over the coordinates (ϑ, ϕ, ψ, x, y), R = 1 units unless the robot says
+otherwise; ϑ and ψ modulo 2π.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .jsonio import json_text
+from .outputs import OutputFolder
+
+#: Colours of the case statuses (RGB), in the figures and the recording.
+STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
+    "passed": (20, 160, 40),
+    "failed": (230, 120, 20),
+    "error": (200, 30, 30),
+}
+#: z of the 95 % two-sided normal quantile (Wilson interval).
+Z95 = 1.959963984540054
+#: Failing cases listed in report.md.
+MAX_LISTED = 25
+
+
+def column(table: Any, name: str) -> NDArray[np.float64]:
+    """A numeric column as floats, NaN where null."""
+    return np.array([np.nan if v is None else float(v) for v in table.column(name).to_pylist()])
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (0, 1 when n = 0)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    d = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / d
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def binned_success(
+    x: NDArray[np.float64], ok: NDArray[np.bool_], bins: int = 8
+) -> list[dict[str, float]]:
+    """Success rate in bins of ``x`` (equal counts where x varies; one bin per distinct value when
+    there are few): ``lo``, ``hi``, ``n``, ``passed``, ``rate``, ``ci_lo``, ``ci_hi``."""
+    m = np.isfinite(x)
+    x, ok = x[m], ok[m]
+    if x.size == 0:
+        return []
+    distinct = np.unique(x)
+    if distinct.size <= bins:
+        groups = [(v, v, x == v) for v in distinct]
+    else:
+        edges = np.unique(np.quantile(x, np.linspace(0.0, 1.0, bins + 1)))
+        idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, edges.size - 2)
+        groups = [(edges[j], edges[j + 1], idx == j) for j in range(edges.size - 1)]
+    out = []
+    for lo, hi, sel in groups:
+        n, k = int(sel.sum()), int(ok[sel].sum())
+        if n == 0:
+            continue
+        ci = wilson_interval(k, n)
+        out.append({"lo": float(lo), "hi": float(hi), "n": n, "passed": k, "rate": k / n,
+                    "ci_lo": ci[0], "ci_hi": ci[1]})  # fmt: skip
+    return out
+
+
+def _quantiles(v: NDArray[np.float64]) -> dict[str, float | None]:
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"n": 0, "median": None, "p95": None, "max": None}
+    return {"n": int(v.size), "median": float(np.median(v)),
+            "p95": float(np.quantile(v, 0.95)), "max": float(v.max())}  # fmt: skip
+
+
+#: The error columns of the report: (column, label).
+ERRORS = (
+    ("final_error", "MuJoCo vs plan at the end"),
+    ("max_error", "MuJoCo vs plan, largest over the run"),
+    ("plan_final_error", "plan vs goal (planner's own error)"),
+    ("goal_error", "MuJoCo vs goal"),
+    ("fidelity_error", "MuJoCo vs reduced model (fidelity)"),
+)
+
+
+def _k(table: Any) -> NDArray[np.float64]:
+    """k of every case: the model's (when it was built), else the spec's."""
+    k = column(table, "model_k")
+    given = column(table, "robot_k")
+    return np.where(np.isfinite(k), k, given)
+
+
+def _friction(table: Any) -> NDArray[np.float64]:
+    return column(table, "sim_friction")
+
+
+def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
+    """The figures of the report (JSON-ready)."""
+    status = np.array(table.column("status").to_pylist(), dtype=object)
+    ok = status == "passed"
+    n = int(status.size)
+    k = int(ok.sum())
+    ci = wilson_interval(k, n)
+    plan_ok = np.array([bool(v) for v in table.column("plan_converged").to_pylist()])
+    mujoco_s = column(table, "t_playback") + column(table, "t_checks")
+    out: dict[str, Any] = {
+        "cases": cases if cases is not None else n,
+        "rows": n,
+        "counts": {s: int((status == s).sum()) for s in STATUS_COLOURS},
+        "lost": int(sum(bool(v) for v in table.column("lost").to_pylist())),
+        "success_rate": k / n if n else None,
+        "success_ci95": list(ci),
+        "plan_converged_rate": float(plan_ok.mean()) if n else None,
+        "errors": {c: _quantiles(column(table, c)) for c, _ in ERRORS},
+        "timings": {
+            "case_seconds": _quantiles(column(table, "seconds")),
+            "plan_seconds": _quantiles(column(table, "t_planning")),
+            "mujoco_seconds": _quantiles(mujoco_s),
+            "total_case_seconds": float(np.nansum(column(table, "seconds"))),
+        },
+        "success_by": {
+            "distance": binned_success(column(table, "distance"), ok),
+            "k": binned_success(_k(table), ok),
+            "friction": binned_success(_friction(table), ok),
+        },
+    }
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Figures
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _rgb(s: str) -> tuple[float, float, float]:
+    r, g, b = STATUS_COLOURS[s]
+    return r / 255, g / 255, b / 255
+
+
+def success_figure(bins: Sequence[dict], *, xlabel: str, title: str) -> bytes:
+    """Success rate per bin with its 95 % Wilson interval and the bin's count."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    if bins:
+        x = np.array([(b["lo"] + b["hi"]) / 2 for b in bins])
+        rate = np.array([b["rate"] for b in bins])
+        lo = rate - np.array([b["ci_lo"] for b in bins])
+        hi = np.array([b["ci_hi"] for b in bins]) - rate
+        ax.errorbar(x, rate, yerr=[lo, hi], fmt="o-", color=_rgb("passed"), capsize=3,
+                    label="success rate (95 % Wilson interval)")  # fmt: skip
+        for b, xi, r in zip(bins, x, rate, strict=True):
+            ax.annotate(f"n={b['n']}", (xi, r), textcoords="offset points", xytext=(0, 8),
+                        ha="center", fontsize=7)  # fmt: skip
+        ax.legend(loc="lower left", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
+    ax.set_ylim(-0.05, 1.1)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("success rate [fraction of cases]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _log10(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    v = v[np.isfinite(v)]
+    return np.log10(np.maximum(v, 1e-16))
+
+
+def errors_figure(table: Any) -> bytes:
+    """Histograms of log10 of the error columns (:data:`ERRORS`), by status."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(11, 6.2))
+    status = np.array(table.column("status").to_pylist(), dtype=object)
+    for ax, (col, label) in zip(axes.flat, ERRORS, strict=False):
+        v = column(table, col)
+        data = [(s, _log10(v[status == s])) for s in ("passed", "failed")]
+        data = [(s, d) for s, d in data if d.size]
+        if data:
+            ax.hist([d for _, d in data], bins=20, stacked=True,
+                    color=[_rgb(s) for s, _ in data], label=[s for s, _ in data])  # fmt: skip
+            ax.legend(fontsize=7)
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("log10 error [m or rad; R = 1]")
+        ax.set_ylabel("cases")
+    axes.flat[-1].axis("off")
+    fig.suptitle("Error distributions (largest over ϑ, ϕ, ψ, x, y)")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def timings_figure(table: Any) -> bytes:
+    """Histograms of the planning time and of the MuJoCo time (playback + checks) per case."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, (v, title) in zip(axes, (
+        (column(table, "t_planning"), "Planning time per case"),
+        (column(table, "t_playback") + column(table, "t_checks"),
+         "MuJoCo time per case (playback + checks)"),
+    ), strict=True):  # fmt: skip
+        v = v[np.isfinite(v)]
+        if v.size:
+            ax.hist(v, bins=20, color=(0.3, 0.45, 0.7))
+            ax.axvline(float(np.median(v)), color="k", ls="--", lw=1,
+                       label=f"median {np.median(v):.3g} s")  # fmt: skip
+            ax.legend(fontsize=8)
+        ax.set_title(title)
+        ax.set_xlabel("wall time [s]")
+        ax.set_ylabel("cases")
+    fig.tight_layout()
+    return _png(fig)
+
+
+# ----------------------------------------------------------------------------------------------
+# Markdown
+
+
+def _g(v: Any, spec: str = ".3g") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return format(v, spec)
+
+
+def _bins_table(bins: Sequence[dict], name: str, unit: str) -> list[str]:
+    lines = [
+        f"| {name} [{unit}] | cases | passed | rate | 95 % interval |",
+        "|---|---|---|---|---|",
+    ]
+    for b in bins:
+        rng = _g(b["lo"]) if b["lo"] == b["hi"] else f"{_g(b['lo'])} – {_g(b['hi'])}"
+        lines.append(f"| {rng} | {b['n']} | {b['passed']} | {b['rate']:.2f} | "
+                     f"{b['ci_lo']:.2f} – {b['ci_hi']:.2f} |")  # fmt: skip
+    return lines
+
+
+def report_markdown(table: Any, figures: dict[str, Any], spec: Any = None) -> str:
+    """``report.md``: the verdict first, then the figures and the failing cases."""
+    s = summary(table, cases=getattr(spec, "cases", None))
+    title = getattr(spec, "name", "campaign")
+    lines = [f"# Campaign report: {title}", ""]
+    if spec is not None:
+        lines += [spec.description or "", "",
+                  f"- seed {spec.seed}, spec hash `{spec.hash[:16]}`"]  # fmt: skip
+    c = s["counts"]
+    lines += [
+        f"- rows: {s['rows']} of {s['cases']} cases ({c['passed']} passed, {c['failed']} failed, "
+        f"{c['error']} errors; {s['lost']} lost to workers)",
+        f"- **success rate {_g(s['success_rate'], '.3f')}** (95 % Wilson interval "
+        f"{s['success_ci95'][0]:.3f} – {s['success_ci95'][1]:.3f}); plan converged in "
+        f"{_g(s['plan_converged_rate'], '.3f')} of the cases",
+        "- a case passes when the plan converged and MuJoCo ended within `tolerance` of the plan "
+        "in every coordinate with the reduced model's fidelity within `fidelity_tolerance` (a "
+        "closed-loop case: when the closed loop reached the goal)",
+        "", "## Errors (largest over ϑ, ϕ, ψ, x, y)", "",
+        "| error | cases | median | 95th percentile | max |", "|---|---|---|---|---|",
+    ]  # fmt: skip
+    for col, label in ERRORS:
+        q = s["errors"][col]
+        lines.append(f"| {label} | {q['n']} | {_g(q['median'], '.2e')} | {_g(q['p95'], '.2e')} "
+                     f"| {_g(q['max'], '.2e')} |")  # fmt: skip
+    t = s["timings"]
+    lines += ["", "## Timings (wall clock per case)", "",
+              "| | median [s] | 95th percentile [s] | max [s] |", "|---|---|---|---|"]  # fmt: skip
+    for key, label in (("case_seconds", "whole case"), ("plan_seconds", "planning"),
+                       ("mujoco_seconds", "MuJoCo playback + checks")):  # fmt: skip
+        q = t[key]
+        lines.append(f"| {label} | {_g(q['median'])} | {_g(q['p95'])} | {_g(q['max'])} |")
+    lines += ["", f"Sum over cases: {t['total_case_seconds']:.1f} s.", ""]
+    for key, name, unit, fig in (("distance", "distance start → goal", "m", "success_vs_distance"),
+                                 ("k", "k = Jxx/Jzz", "-", "success_vs_k"),
+                                 ("friction", "friction μ", "-", "success_vs_friction")):  # fmt: skip
+        lines += [f"## Success against {name}", "", f"![{fig}]({fig}.png)", ""]
+        lines += [*_bins_table(s["success_by"][key], name, unit), ""]
+    lines += ["## Distributions", "", "![errors](errors.png)", "", "![timings](timings.png)", ""]
+    status = table.column("status").to_pylist()
+    bad = [j for j, st in enumerate(status) if st != "passed"]
+    lines += [f"## Cases that did not pass ({len(bad)})", ""]
+    if bad:
+        names, causes = table.column("name").to_pylist(), table.column("cause").to_pylist()
+        ids = table.column("case_id").to_pylist()
+        lines += ["| case | name | status | cause |", "|---|---|---|---|"]
+        for j in bad[:MAX_LISTED]:
+            cause = (causes[j] or "").replace("|", "\\|").replace("\n", " ")[:200]
+            lines.append(f"| {ids[j]} | {names[j]} | {status[j]} | {cause} |")
+        if len(bad) > MAX_LISTED:
+            lines.append(f"\n… and {len(bad) - MAX_LISTED} more (see results.parquet).")
+    else:
+        lines.append("none")
+    lines += ["", "Replay a case on its own: `sphere-rotors play <campaign>/cases/<name>.toml`. "
+              "The contact paths of every case: `rerun contact_paths.rrd`.", ""]  # fmt: skip
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------------
+# Rerun overlay
+
+
+def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campaign") -> Path:
+    """A Rerun recording of every case's planned contact path, on the plane (``world/paths/
+    <status>``) and on the sphere in the shell frame (``sphere/paths/<status>``), with the starts
+    and goals, coloured by status (:data:`STATUS_COLOURS`)."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    from .recording import APP_ID, _circle, plane_path, recording_id_for, sphere_path
+
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(f"campaign:{name}"),
+                             send_properties=False)  # fmt: skip
+    bp = rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="Planned contact paths on the plane"),
+            rrb.Spatial3DView(origin="sphere", name="Contact paths on the sphere (shell frame)"),
+            rrb.TextDocumentView(origin="description", name="Campaign"),
+            column_shares=[3, 2, 1],
+        ),
+        collapse_panels=True,
+    )
+    rec.save(path, default_blueprint=bp)
+    try:
+        rec.send_recording_name(f"campaign {name}")
+        status = table.column("status").to_pylist()
+        names = table.column("name").to_pylist()
+        cols = {c: table.column(c).to_pylist() for c in ("path_theta", "path_phi", "path_x",
+                                                         "path_y")}  # fmt: skip
+        radius = column(table, "model_R")
+        R = float(np.nanmedian(radius)) if np.isfinite(radius).any() else 1.0
+        starts, goals = [], []
+        for s in STATUS_COLOURS:
+            plane, sphere, labels = [], [], []
+            for j, st in enumerate(status):
+                if st != s or not cols["path_x"][j]:
+                    continue
+                st5 = np.zeros((len(cols["path_x"][j]), 5))
+                st5[:, 0], st5[:, 1] = cols["path_theta"][j], cols["path_phi"][j]
+                st5[:, 3], st5[:, 4] = cols["path_x"][j], cols["path_y"][j]
+                plane.append(plane_path(st5))
+                sphere.append(sphere_path(st5, R))
+                labels.append(names[j])
+                starts.append(plane[-1][0])
+                goals.append(plane[-1][-1])
+            if not plane:
+                continue
+            colour = (*STATUS_COLOURS[s], 170)
+            rec.log(f"world/paths/{s}", rr.LineStrips3D(plane, radii=0.006 * R, colors=colour,
+                                                       labels=labels, show_labels=False),
+                    static=True)  # fmt: skip
+            rec.log(f"sphere/paths/{s}", rr.LineStrips3D(sphere, radii=0.005 * R, colors=colour,
+                                                        labels=labels, show_labels=False),
+                    static=True)  # fmt: skip
+        if starts:
+            rec.log("world/starts", rr.Points3D(starts, radii=0.02 * R, colors=(0, 0, 0)),
+                    static=True)  # fmt: skip
+            rec.log("world/goals", rr.Points3D(goals, radii=0.02 * R, colors=(40, 90, 230)),
+                    static=True)  # fmt: skip
+        rec.log("sphere/shell", rr.Ellipsoids3D(half_sizes=[[R, R, R]],
+                                                colors=[(150, 170, 200, 40)], fill_mode="solid"),
+                static=True)  # fmt: skip
+        rec.log("sphere/singular_circle", rr.LineStrips3D(
+            [_circle(R, 2)], radii=0.01 * R, colors=(200, 0, 200),
+            labels=["singular great circle ϑ = ±π/2"], show_labels=True), static=True)  # fmt: skip
+        s = summary(table)
+        text = "\n".join(
+            [f"# Campaign {name}", "", f"{s['rows']} cases: " + ", ".join(
+                f"{v} {k}" for k, v in s["counts"].items()), "",
+             "Colours: " + ", ".join(f"{k} rgb{STATUS_COLOURS[k]}" for k in STATUS_COLOURS),
+             "", "Black points: starts; blue points: goals (planned end)."]
+        )  # fmt: skip
+        rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN),
+                static=True)  # fmt: skip
+    finally:
+        rec.flush()
+        rec.disconnect()
+    return Path(path)
+
+
+# ----------------------------------------------------------------------------------------------
+# The report folder
+
+
+def write_report(table: Any, out: str | Path, *, spec: Any = None,
+                 recording: bool = True) -> Path:  # fmt: skip
+    """Write the campaign report into ``out`` (all or nothing); returns the path of report.md."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    s = summary(table, cases=getattr(spec, "cases", None))
+    figures = {
+        "success_vs_distance": success_figure(
+            s["success_by"]["distance"], xlabel="distance start → goal on the plane [m]",
+            title="Success rate against the distance to the goal"),
+        "success_vs_k": success_figure(
+            s["success_by"]["k"], xlabel="inertia ratio k = Jxx/Jzz [-]",
+            title="Success rate against k"),
+        "success_vs_friction": success_figure(
+            s["success_by"]["friction"], xlabel="shell-floor friction coefficient μ [-]",
+            title="Success rate against friction"),
+        "errors": errors_figure(table),
+        "timings": timings_figure(table),
+    }  # fmt: skip
+    with OutputFolder(out) as folder:
+        for name, png in figures.items():
+            folder.write(f"{name}.png", png)
+        folder.write("report.md", report_markdown(table, figures, spec))
+        folder.write("summary.json", json_text(s))
+        if recording:
+            contact_paths_recording(table, folder.path("contact_paths.rrd"),
+                                    name=getattr(spec, "name", "campaign"))  # fmt: skip
+        files = folder.commit()
+    return files["report.md"]
