@@ -639,9 +639,10 @@ def dask_client(
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    address: str | None = None
-    if dashboard and _has_bokeh():
-        address = f"127.0.0.1:{dashboard_port}"
+    # The scheduler serves HTTP (health, metrics; the dashboard when bokeh is installed) even
+    # when asked for no dashboard: without one, a free port, always on loopback.
+    show = dashboard and _has_bokeh()
+    address = f"127.0.0.1:{dashboard_port if show else 0}"
     cluster = LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
         dashboard_address=address, silence_logs=logging.ERROR,
@@ -649,7 +650,7 @@ def dask_client(
     try:
         client = Client(cluster)
         try:
-            if address is not None:
+            if show:
                 say(f"local cluster: {n} worker processes; dashboard {client.dashboard_link}")
             elif dashboard:
                 say(f"local cluster: {n} worker processes; no dashboard (install bokeh for it)")

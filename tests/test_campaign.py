@@ -1,0 +1,280 @@
+"""Campaigns: spec and case generation, the Dask engine, Parquet streaming, interruption, resume."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from sphere_rotors import campaign
+from sphere_rotors.campaign import (
+    TIMING_COLUMNS,
+    CampaignError,
+    ResultStore,
+    case_rng,
+    load_spec,
+    parse_spec,
+    read_results,
+    run_campaign,
+    run_on_dask,
+    toml_text,
+)
+from sphere_rotors.cli import main
+from sphere_rotors.scenario import load_scenario, parse_scenario
+from sphere_rotors.validation import validate_scenario
+
+#: Tiny motions (a few position iterations at tol 1e-2, fixed time scale) so that a case takes
+#: about a second of MuJoCo. k's grid puts 0.5 (not a valid k: (0, 1] is excluded) on every
+#: third case, which must become an error row.
+TINY = """
+name = "tiny"
+seed = 7
+cases = 6
+
+[start]
+psi = { uniform = [-0.2, 0.2] }
+
+[goal]
+distance = { uniform = [0.05, 0.15] }
+bearing = { uniform = ["-pi", "pi"] }
+
+[robot]
+k = { grid = [3.0, 4.0, 0.5] }
+
+[planner]
+eta = { choice = [0.8, 0.9] }
+tol = 1e-2
+timing = "quintic"
+
+[simulation]
+time_scale = 3
+tolerance = 1e-2
+friction = { uniform = [0.9, 1.1] }
+"""
+N_TINY = 6
+BAD_K_CASES = {2, 5}
+
+
+def tiny_spec(**changes) -> campaign.CampaignSpec:
+    data = tomllib.loads(TINY)
+    data.update(changes)
+    return parse_spec(data)
+
+
+def reproducible(table) -> list[dict]:
+    """Rows without the timing columns, NaN made comparable."""
+    rows = table.drop_columns(list(TIMING_COLUMNS)).to_pylist()
+    return [{k: ("nan" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+            for r in rows]  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------
+# Spec and cases (no Dask)
+
+
+def test_case_generator_is_the_spawned_child_of_the_seed():
+    children = np.random.SeedSequence(7).spawn(N_TINY)
+    for i, child in enumerate(children):
+        assert np.array_equal(case_rng(7, i).random(4), np.random.default_rng(child).random(4))
+
+
+def test_a_case_depends_on_the_seed_and_its_id_only():
+    spec = tiny_spec()
+    more = tiny_spec(cases=50)
+    shuffled = parse_spec(dict(reversed(list(tomllib.loads(TINY).items()))))
+    other = tiny_spec(seed=8)
+    for i in range(N_TINY):
+        c = spec.case(i)
+        assert c == more.case(i) == shuffled.case(i)
+        assert c["start"][2] != other.case(i)["start"][2]
+        assert -0.2 <= c["start"][2] <= 0.2 and 0.9 <= c["simulation"]["friction"] <= 1.1
+        d = math.hypot(c["goal"][3] - c["start"][3], c["goal"][4] - c["start"][4])
+        assert 0.05 - 1e-12 <= d <= 0.15 + 1e-12
+        assert c["robot"]["k"] == (3.0, 4.0, 0.5)[i % 3]  # the grid, cycled
+        assert c["planner"]["eta"] in (0.8, 0.9)
+    assert spec.hash == more.hash != other.hash  # raising `cases` extends the same campaign
+
+
+def test_case_files_read_back_as_the_same_scenario(tmp_path):
+    spec = tiny_spec()
+    assert campaign.write_cases(spec, tmp_path) == N_TINY
+    assert campaign.write_cases(spec, tmp_path) == 0  # unchanged files are left alone
+    for i in range(N_TINY):
+        case = spec.case(i)
+        path = tmp_path / f"{spec.case_name(i)}.toml"
+        assert tomllib.loads(path.read_text()) == case == tomllib.loads(toml_text(case))
+        if i in BAD_K_CASES:
+            continue
+        assert load_scenario(path) == parse_scenario(case, path=path)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"robot": {"q": 1.0}}, "q"),
+        ({"planner": {"max_iterations": {"uniform": [1, 5]}}}, "max_iterations"),
+        ({"planner": {"eta": {"normal": [0.5, 0.1]}}}, "eta"),
+        ({"simulation": {"friction": {"uniform": [2.0, 1.0]}}}, "friction"),
+        ({"seed": -1}, "seed"),
+        ({"goal": {"x": 1.0, "distance": 1.0}}, "goal"),
+    ],
+)
+def test_bad_specs_are_refused_naming_the_field(change, field):
+    data = tomllib.loads(TINY)
+    for k, v in change.items():
+        data[k] = {**data[k], **v} if isinstance(v, dict) and k in data else v
+    with pytest.raises(CampaignError, match=field):
+        parse_spec(data)
+
+
+def test_the_shipped_example_has_at_least_40_valid_cases():
+    spec = load_spec("example")
+    assert spec.cases >= 40
+    for i in range(spec.cases):
+        parse_scenario(spec.case(i))
+
+
+# ----------------------------------------------------------------------------------------------
+# On a local cluster bound to loopback
+
+
+def _client(workers: int):
+    from dask.distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0")  # fmt: skip
+    return cluster, Client(cluster)
+
+
+@pytest.fixture(scope="module")
+def two_workers():
+    cluster, client = _client(2)
+    yield client
+    client.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def full_run(two_workers, tmp_path_factory):
+    out = tmp_path_factory.mktemp("full") / "run"
+    res = run_campaign(tiny_spec(), out, client=two_workers, progress=False, batch=2)
+    return res, out
+
+
+def test_a_campaign_has_one_row_per_case_and_errors_are_rows(full_run):
+    res, out = full_run
+    assert res.complete and res.computed == N_TINY and not res.interrupted
+    table = pq.read_table(out / "results.parquet")
+    assert table.column("case_id").to_pylist() == list(range(N_TINY))
+    assert not list((out / "results").glob("part-*.parquet"))  # consolidated
+    rows = table.to_pylist()
+    for r in rows:
+        if r["case_id"] in BAD_K_CASES:
+            assert r["status"] == "error" and not r["passed"]
+            assert "ScenarioError" in r["error"] and "k" in r["cause"]
+        else:
+            assert r["status"] in ("passed", "failed"), r["cause"]
+            assert r["plan_status"] and r["steps"] > 0 and len(r["path_x"]) == campaign.PATH_POINTS
+            assert r["model_k"] == pytest.approx(r["robot_k"], rel=1e-12)
+            # The flattened inputs are the case's, and distance is computed from them.
+            d = math.hypot(r["goal_x"] - r["start_x"], r["goal_y"] - r["start_y"])
+            assert r["distance"] == pytest.approx(d, abs=1e-15)
+    assert sum(r["status"] == "passed" for r in rows) >= 3  # the tiny motions do pass
+
+
+def test_a_case_file_replays_on_its_own_to_the_same_numbers(full_run):
+    """The written case file, validated in this process, gives the campaign row's figures."""
+    _, out = full_run
+    row = next(r for r in read_results(out).to_pylist() if r["status"] == "passed")
+    alone = validate_scenario(str(out / "cases" / f"{row['name']}.toml"))
+    assert alone["passed"] and max(alone["final_error"]) == row["final_error"]
+    assert max(alone["fidelity_error"]) == row["fidelity_error"]
+    assert alone["plan"]["final_error"] == row["plan_final_error"]
+
+
+def test_interrupted_then_resumed_on_one_worker_gives_identical_rows(
+    full_run, two_workers, tmp_path, monkeypatch
+):
+    """Ctrl-C after two finished cases loses only the cases in flight; the re-run (on a
+    cluster of another size) computes only the missing ones; the rows equal the uninterrupted
+    run's except the timing columns."""
+    out = tmp_path / "run"
+    real = campaign.ProgressBar.update
+    seen = []
+
+    def interrupting(self, status):
+        real(self, status)
+        seen.append(status)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign.ProgressBar, "update", interrupting)
+    first = run_campaign(tiny_spec(), out, client=two_workers, progress=False, batch=100)
+    monkeypatch.setattr(campaign.ProgressBar, "update", real)
+    assert first.interrupted and not first.complete and first.computed == 2
+    assert not (out / "results.parquet").exists()
+    partial = ResultStore(out, tiny_spec().hash).table()
+    assert partial.num_rows == 2  # flushed on the interrupt, although batch was 100
+
+    cluster, one = _client(1)
+    try:
+        second = run_campaign(tiny_spec(), out, client=one, progress=False)
+    finally:
+        one.close()
+        cluster.close()
+    assert second.complete and second.skipped == 2 and second.computed == N_TINY - 2
+    assert len({w for w in read_results(out).column("worker").to_pylist()}) >= 2
+    assert reproducible(read_results(out)) == reproducible(read_results(full_run[1]))
+
+
+def test_a_worker_that_dies_is_replaced_and_its_task_rerun(two_workers, tmp_path):
+    marker = tmp_path / "died-once"
+
+    def dies_once(x):
+        import os as _os
+
+        if not _os.path.exists(marker):
+            open(marker, "w").close()
+            _os._exit(1)  # the worker process dies mid-task
+        return x * 2
+
+    got = dict((i, (r, e)) for i, r, e in run_on_dask(two_workers, dies_once, [1, 2, 3]))
+    assert marker.exists()
+    assert got == {0: (2, None), 1: (4, None), 2: (6, None)}
+
+
+def test_the_command_resumes_a_complete_campaign_and_writes_the_report(full_run, tmp_path):
+    """A re-run of the finished campaign computes nothing (no cluster is started) and writes the
+    report; a changed spec is refused with exit code 2."""
+    _, out = full_run
+    spec_file = tmp_path / "tiny.toml"
+    spec_file.write_text(TINY)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["campaign", str(spec_file), "--out", str(out), "--json", "--no-progress"])
+    summary = json.loads(buf.getvalue())
+    assert code == 0 and summary["computed"] == 0 and summary["skipped"] == N_TINY
+    report = Path(summary["report"])
+    for name in ("report.md", "summary.json", "contact_paths.rrd", "success_vs_distance.png",
+                 "success_vs_k.png", "success_vs_friction.png", "errors.png", "timings.png"):  # fmt: skip
+        assert (report.parent / name).stat().st_size > 0, name
+    figures = json.loads((report.parent / "summary.json").read_text())
+    rows = read_results(out).to_pylist()
+    assert figures["counts"]["error"] == len(BAD_K_CASES)
+    assert figures["success_rate"] == sum(r["passed"] for r in rows) / N_TINY
+    assert "| 0.5 | 2 | 0 | 0.00 |" in report.read_text()  # the invalid k never passes
+
+    spec_file.write_text(TINY.replace("seed = 7", "seed = 9"))
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["campaign", str(spec_file), "--out", str(out), "--no-progress"])
+    assert code == 2 and "spec changed" in err.getvalue()
+    assert os.path.exists(out / "results.parquet")
