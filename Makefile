@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup demo test validate reproduce bench lint wheel-check clean
+.PHONY: setup demo test validate campaign reproduce bench lint wheel-check clean
 
 setup: $(STAMP)
 
@@ -32,6 +32,10 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_planner.py --no-fail
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_playback.py --no-fail
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_render.py --no-fail
+	MUJOCO_GL=egl $(BIN)/python scripts/bench_campaign.py --no-fail
+
+campaign: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign example --out $(OUT)/campaigns/example
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

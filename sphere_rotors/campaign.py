@@ -35,7 +35,7 @@ import sys
 import time
 import tomllib
 import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -651,9 +651,15 @@ def dask_client(
         client = Client(cluster)
         try:
             if show:
-                say(f"local cluster: {n} worker processes; dashboard {client.dashboard_link}")
+                say(
+                    f"local cluster: {n} worker process{'es' if n > 1 else ''}; dashboard "
+                    f"{client.dashboard_link}"
+                )
             elif dashboard:
-                say(f"local cluster: {n} worker processes; no dashboard (install bokeh for it)")
+                say(
+                    f"local cluster: {n} worker process{'es' if n > 1 else ''}; no dashboard "
+                    "(install bokeh for it)"
+                )
             yield client
         finally:
             client.close()
@@ -668,7 +674,7 @@ def run_on_dask(
     *,
     prefix: str = "task",
     retries: int = DEFAULT_RETRIES,
-) -> Iterator[tuple[int, Any, BaseException | None]]:
+) -> Generator[tuple[int, Any, BaseException | None], None, None]:
     """Submit ``fn(arg)`` for every arg and yield ``(index, result, None)`` as they finish, or
     ``(index, None, exception)`` for a task that failed for good. Unfinished tasks are cancelled
     when the generator is closed (an interrupt)."""

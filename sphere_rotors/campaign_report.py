@@ -389,10 +389,10 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
         rec.log("sphere/singular_circle", rr.LineStrips3D(
             [_circle(R, 2)], radii=0.01 * R, colors=(200, 0, 200),
             labels=["singular great circle ϑ = ±π/2"], show_labels=True), static=True)  # fmt: skip
-        s = summary(table)
+        figs = summary(table)
         text = "\n".join(
-            [f"# Campaign {name}", "", f"{s['rows']} cases: " + ", ".join(
-                f"{v} {k}" for k, v in s["counts"].items()), "",
+            [f"# Campaign {name}", "", f"{figs['rows']} cases: " + ", ".join(
+                f"{v} {k}" for k, v in figs["counts"].items()), "",
              "Colours: " + ", ".join(f"{k} rgb{STATUS_COLOURS[k]}" for k in STATUS_COLOURS),
              "", "Black points: starts; blue points: goals (planned end)."]
         )  # fmt: skip

@@ -135,6 +135,27 @@ def test_bad_specs_are_refused_naming_the_field(change, field):
         parse_spec(data)
 
 
+def test_lost_rows_are_recomputed_and_the_last_good_row_wins(tmp_path):
+    """A case lost to workers is not done; its later row replaces it; parts of another spec are
+    refused."""
+    spec = tiny_spec()
+    payload = {"case_id": 1, "seed": spec.seed, "spec_hash": spec.hash, "scenario": spec.case(1)}
+    lost = campaign.lost_row(payload, RuntimeError("KilledWorker"))
+    assert (
+        lost["lost"] and lost["status"] == "error" and lost["start_psi"] == spec.case(1)["start"][2]
+    )
+    store = ResultStore(tmp_path, spec.hash)
+    store.append([lost])
+    assert store.done() == set() and store.table().num_rows == 1
+    good = {**lost, "lost": False, "status": "failed", "cause": "a reason"}
+    store.append([good])
+    store.append([{**lost}])  # a later lost row does not hide the good one
+    assert store.done() == {1}
+    assert store.table().to_pylist()[0]["cause"] == "a reason"
+    with pytest.raises(CampaignError, match="another spec"):
+        ResultStore(tmp_path, tiny_spec(seed=99).hash).table()
+
+
 def test_the_shipped_example_has_at_least_40_valid_cases():
     spec = load_spec("example")
     assert spec.cases >= 40
@@ -251,6 +272,16 @@ def test_a_worker_that_dies_is_replaced_and_its_task_rerun(two_workers, tmp_path
     assert got == {0: (2, None), 1: (4, None), 2: (6, None)}
 
 
+def _static_strips(path: Path, entity: str) -> list:
+    from rerun.chunk import RrdReader
+
+    for ch in RrdReader(path).stream():
+        rb = ch.to_record_batch()
+        if rb.schema.metadata.get(b"rerun:entity_path", b"").decode() == entity:
+            return rb.column("LineStrips3D:strips")[rb.num_rows - 1].as_py()
+    raise AssertionError(f"no {entity} in {path}")
+
+
 def test_the_command_resumes_a_complete_campaign_and_writes_the_report(full_run, tmp_path):
     """A re-run of the finished campaign computes nothing (no cluster is started) and writes the
     report; a changed spec is refused with exit code 2."""
@@ -271,6 +302,14 @@ def test_the_command_resumes_a_complete_campaign_and_writes_the_report(full_run,
     assert figures["counts"]["error"] == len(BAD_K_CASES)
     assert figures["success_rate"] == sum(r["passed"] for r in rows) / N_TINY
     assert "| 0.5 | 2 | 0 | 0.00 |" in report.read_text()  # the invalid k never passes
+    # The overlay holds every passed case's planned contact path on the plane, as in the rows.
+    strips = _static_strips(report.parent / "contact_paths.rrd", "/world/paths/passed")
+    passed = [r for r in rows if r["status"] == "passed"]
+    assert len(strips) == len(passed)
+    for strip, r in zip(strips, passed, strict=True):
+        xyz = np.asarray(strip)
+        assert np.array_equal(xyz[:, 0], np.float32(r["path_x"]).astype(float))
+        assert np.array_equal(xyz[:, 1], np.float32(r["path_y"]).astype(float))
 
     spec_file.write_text(TINY.replace("seed = 7", "seed = 9"))
     err = io.StringIO()
