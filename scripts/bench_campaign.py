@@ -84,8 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     for r in runs:
         over = (r["workers"] * r["wall"] - r["compute"]) / r["compute"]
         r["overhead"] = over
+        share = r["cpu"] / (r["workers"] * r["wall"])
         print(f"{r['workers']} worker(s): wall {r['wall']:.2f} s, Σ case compute "
-              f"{r['compute']:.2f} s (Σ CPU {r['cpu']:.2f} s), overhead {100 * over:.2f} %")  # fmt: skip
+              f"{r['compute']:.2f} s (Σ CPU {r['cpu']:.2f} s), overhead {100 * over:.2f} %, "
+              f"CPU share per worker {100 * share:.0f} % (below ~95 %: the machine is busy)")  # fmt: skip
     ratio = one["wall"] / two["wall"]
     line = "PASS" if ratio >= SPEEDUP_BAR else "FAIL"
     ok &= line == "PASS"

@@ -859,15 +859,19 @@ def _locked(out: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
+def _check_new_folder(out: Path) -> None:
+    if out.exists() and (not out.is_dir() or any(p.name != ".lock" for p in out.iterdir())):
+        raise CampaignError(
+            f"--out {str(out)!r} exists and is not a campaign folder: choose a new one"
+        )
+
+
 def prepare_folder(spec: CampaignSpec, out: Path) -> dict:
     """Create or check the campaign folder: a new one gets ``campaign.json`` (spec, hash, seed);
     an existing one must hold the same spec (else :class:`CampaignError`)."""
     state = _read_state(out) if out.is_dir() else None
     if state is None:
-        if out.exists() and (not out.is_dir() or any(p.name != ".lock" for p in out.iterdir())):
-            raise CampaignError(
-                f"--out {str(out)!r} exists and is not a campaign folder: choose a new one"
-            )
+        _check_new_folder(out)
         state = {"name": spec.name, "spec_hash": spec.hash, "seed": spec.seed,
                  "cases": spec.cases, "spec": spec.data, "spec_version": SPEC_VERSION,
                  "sphere_rotors": __version__}  # fmt: skip
@@ -950,6 +954,8 @@ def run_campaign(
     """
     say = say or (lambda _m: None)
     out = Path(out)
+    if not (out.is_dir() and _read_state(out) is not None):
+        _check_new_folder(out)  # before the lock file is made in it
     with _locked(out):
         prepare_folder(spec, out)
         if write_case_files:
