@@ -7,6 +7,10 @@ import io
 import json
 import math
 import os
+import signal
+import subprocess
+import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -253,6 +257,39 @@ def test_interrupted_then_resumed_on_one_worker_gives_identical_rows(
         cluster.close()
     assert second.complete and second.skipped == 2 and second.computed == N_TINY - 2
     assert len({w for w in read_results(out).column("worker").to_pylist()}) >= 2
+    assert reproducible(read_results(out)) == reproducible(read_results(full_run[1]))
+
+
+def test_sigterm_to_the_command_keeps_the_finished_rows_and_the_rerun_completes(
+    full_run, two_workers, tmp_path
+):
+    """The real command in a subprocess, stopped with SIGTERM once two rows are on disk: it
+    exits 130 having written what finished; the resumed campaign equals the uninterrupted one."""
+    spec_file = tmp_path / "tiny.toml"
+    spec_file.write_text(TINY)
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": str(Path(campaign.__file__).parents[1])}
+    cmd = [sys.executable, "-m", "sphere_rotors", "campaign", str(spec_file), "--out", str(out),
+           "--workers", "1", "--batch", "1", "--no-progress", "--no-dashboard", "--no-report"]  # fmt: skip
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    store = ResultStore(out, tiny_spec().hash)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / "results").is_dir() and store.table().num_rows >= 2:
+                break
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        log = proc.communicate(timeout=60)[0].decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, log
+    done = store.table().num_rows
+    assert 2 <= done < N_TINY and "interrupted" in log
+    res = run_campaign(tiny_spec(), out, client=two_workers, progress=False)
+    assert res.complete and res.skipped == done and res.computed == N_TINY - done
     assert reproducible(read_results(out)) == reproducible(read_results(full_run[1]))
 
 
