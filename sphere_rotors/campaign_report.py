@@ -264,7 +264,7 @@ def _bins_table(bins: Sequence[dict], name: str, unit: str) -> list[str]:
     return lines
 
 
-def report_markdown(table: Any, figures: dict[str, Any], spec: Any = None) -> str:
+def report_markdown(table: Any, spec: Any = None) -> str:
     """``report.md``: the verdict first, then the figures and the failing cases."""
     s = summary(table, cases=getattr(spec, "cases", None))
     title = getattr(spec, "name", "campaign")
@@ -431,7 +431,7 @@ def write_report(table: Any, out: str | Path, *, spec: Any = None,
     with OutputFolder(out) as folder:
         for name, png in figures.items():
             folder.write(f"{name}.png", png)
-        folder.write("report.md", report_markdown(table, figures, spec))
+        folder.write("report.md", report_markdown(table, spec))
         folder.write("summary.json", json_text(s))
         if recording:
             contact_paths_recording(table, folder.path("contact_paths.rrd"),
