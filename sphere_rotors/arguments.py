@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 
 from .scenario import ScenarioError, eval_expression
 
@@ -49,6 +50,20 @@ def positive_arg(text: str) -> float:
     if not math.isfinite(v) or v <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return v
+
+
+def bounded_arg(lo: float, hi: float) -> Callable[[str], float]:
+    """A parser of a positive number within ``[lo, hi]`` (the message names the bound)."""
+
+    def parse(text: str) -> float:
+        v = positive_arg(text)
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(
+                f"{v:g} is outside the supported range [{lo:g}, {hi:g}]"
+            )
+        return v
+
+    return parse
 
 
 def size_arg(text: str) -> tuple[int, int]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -15,7 +16,7 @@ from . import __version__
 from .arguments import EXIT_BAD_INPUT, UsageError, float_arg, state_arg
 from .jsonio import json_text
 from .params import ParameterError, RobotParams
-from .scenario import Scenario, ScenarioError, load_scenario
+from .scenario import Scenario, ScenarioError, check_limit, load_scenario
 from .state import check_state
 
 
@@ -55,6 +56,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             goal=tuple(check_state("goal", args.goal)),
         )
     robot = {k: getattr(args, k) for k in ("k", "c", "R") if getattr(args, k, None) is not None}
+    for key, value in robot.items():
+        check_limit("robot", key, value)
     if robot:
         sc = replace(sc, robot=replace(sc.robot, **robot))
     opts = {
@@ -64,6 +67,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
                           ("max_step", "max_step"))
         if getattr(args, attr, None) is not None
     }  # fmt: skip
+    for key, value in opts.items():
+        if not isinstance(value, str):
+            check_limit("planner", key, value)
     if opts:
         sc = replace(sc, planner=replace(sc.planner, **opts))
     return sc
@@ -166,11 +172,35 @@ def choose_gl_backend() -> None:
         os.environ["MUJOCO_GL"] = "egl"
 
 
+#: Options whose value may start with a minus sign (``--start -pi/2,0,0,0,0``): argparse would
+#: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
+VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--eta", "--dT", "--tol", "--k", "--c",
+                           "--R", "--max-step", "--time-scale", "--timelapse", "--fps"})  # fmt: skip
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
+
+
+def join_negative_values(argv: Sequence[str]) -> list[str]:
+    """``[..., "--tol", "-1e-3"]`` → ``[..., "--tol=-1e-3"]`` for :data:`VALUE_OPTIONS`, so that a
+    negative value reaches its own parser (and a clear message) instead of argparse's
+    "expected one argument"."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in VALUE_OPTIONS and i + 1 < len(argv) and _NEGATIVE_VALUE.match(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(a)
+            i += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sphere-rotors``; returns the exit code."""
     choose_gl_backend()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv))
     from .mjcf import ModelError
     from .viewer import ViewerError
 

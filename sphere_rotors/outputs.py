@@ -1,10 +1,11 @@
-"""Output folders and the files in them: strict JSON, the plan table, the run report.
+"""Output folders and the files in them: the plan table, the run report.
 
-An output folder is written all or nothing (:class:`OutputFolder`): every file goes into a
-staging folder next to it, created before the work starts (so an unwritable place is found at
-once), and the staging folder replaces the output folder in one rename when the run is complete.
-A manifest (``.sphere_rotors.json``) lists what the project wrote; a folder holding anything else
-is never replaced, and the files of an earlier run cannot linger beside a later run's.
+An output folder holds one run and is written all or nothing (:class:`OutputFolder`): every file
+goes into a staging folder next to it, created before the work starts (so an unwritable place is
+found at once), and the staging folder replaces the output folder in one rename when the run is
+complete. The run it replaces is kept, whole, in ``.previous/`` inside the new folder (one
+generation), so a re-run loses nothing and mixes nothing. A manifest (``.sphere_rotors.json``)
+lists what the project wrote; a folder holding anything else is never replaced.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from .state import STATE_NAMES, STATE_SYMBOLS
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"
+#: The folder, inside an output folder, that keeps the run it replaced.
+PREVIOUS = ".previous"
 #: Files an earlier version wrote without a manifest (accepted as the project's own).
 LEGACY_FILES = frozenset({
     "plan.json", "plan.csv", "plan.npz", "trace.npz", "trace_closed_loop.npz", "report.json",
@@ -133,9 +136,10 @@ def _owned(folder: Path) -> set[str] | None:
     manifest = folder / MANIFEST
     if manifest.is_file():
         try:
-            owned = set(json.loads(manifest.read_text(encoding="utf-8"))["files"]) | {MANIFEST}
+            owned = set(json.loads(manifest.read_text(encoding="utf-8"))["files"])
         except (OSError, ValueError, KeyError, TypeError):
             return None
+        owned |= {MANIFEST, PREVIOUS}
     else:
         owned = set(LEGACY_FILES)
     return entries if entries <= owned else None
@@ -170,6 +174,9 @@ class OutputFolder:
         self.stage: Path | None = None
         self.files: list[str] = []
         self.committed = False
+        #: Paths that could not be removed after the commit (e.g. an immutable file in the run
+        #: before the previous one); the new run is complete regardless.
+        self.leftovers: list[Path] = []
 
     def __enter__(self) -> OutputFolder:
         check_output_folder(self.out)
@@ -206,8 +213,9 @@ class OutputFolder:
         return p
 
     def commit(self) -> dict[str, Path]:
-        """Put the staged files in place as ``out`` (one rename; the previous run's folder is
-        moved aside first and then removed). Returns the final paths."""
+        """Put the staged files in place as ``out``: the run in ``out`` (if any) moves, whole,
+        into the new folder's ``.previous/``, then the new folder takes its place (two renames;
+        on failure the previous run is put back). Returns the final paths."""
         assert self.stage is not None
         check_output_folder(self.out)  # nothing foreign appeared meanwhile
         missing = [n for n in self.files if not (self.stage / n).is_file()]
@@ -217,21 +225,25 @@ class OutputFolder:
         mode = 0o666 & ~umask()
         for p in self.stage.iterdir():
             os.chmod(p, mode)
-        old = None
-        if self.out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.", suffix=".old",
-                                        dir=self.out.parent))  # fmt: skip
-            os.replace(self.out, old / "previous")
+        previous = self.stage / PREVIOUS
+        had_previous = self.out.exists()
+        if had_previous and not any(self.out.iterdir()):
+            self.out.rmdir()  # an empty folder holds no run to keep
+            had_previous = False
+        if had_previous:
+            os.replace(self.out, previous)
         try:
             os.replace(self.stage, self.out)
         except BaseException:
-            if old is not None:  # put the previous complete result back
-                os.replace(old / "previous", self.out)
+            if had_previous:  # put the previous complete result back
+                os.replace(previous, self.out)
             raise
-        finally:
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
         self.committed = True
+        older = self.out / PREVIOUS / PREVIOUS  # one generation is kept
+        if older.exists():
+            shutil.rmtree(older, ignore_errors=True)
+            if older.exists():
+                self.leftovers.append(older)
         return {n: self.out / n for n in self.files}
 
 

@@ -267,6 +267,13 @@ def plan_motion(
     message = (
         status.message if status is Status.CONVERGED else f"{parts[-1].name}: {status.message}"
     )
+    if status is Status.CONVERGED and not max(errors) <= options.tol:
+        # Honest status: "converged" only when the recomputed final state is within tol.
+        status = Status.DIVERGED
+        message = (
+            f"the parts converged but the final state misses the goal by {max(errors):.3g} "
+            f"(> tol {options.tol:g})"
+        )
     return PlanResult(
         status=status, message=message, start=tuple(map(float, xs)), goal=tuple(map(float, xg)),
         plan=plan, parts=tuple(parts), final_state=final, errors=errors,

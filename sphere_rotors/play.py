@@ -30,14 +30,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .arguments import UsageError, port_arg, positive_arg, size_arg
+from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
 from .jsonio import json_text
 from .outputs import OutputError, OutputFolder, staged_files, write_run_data
 from .pipeline import PipelineResult, run_pipeline
 from .recording import write_recording
-from .scenario import Scenario, load_scenario
+from .scenario import LIMITS, Scenario, folder_name, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
 from .viewer import WebViewer, rerun_executable, spawn_viewer
+
+#: Largest video frame rate accepted [frames/s].
+MAX_FPS = 240.0
 
 
 @dataclass(frozen=True)
@@ -165,6 +168,10 @@ def play_scenario(
             "versions": _versions(), "argv": sys.argv,
         }))  # fmt: skip
         files = folder.commit()
+        for path in folder.leftovers:
+            log(
+                f"warning   could not remove {path} (an earlier run's files); the new run is complete"
+            )
     return PlayOutputs(out=Path(out), files=files, timings=timings, run=run, video=video)
 
 
@@ -178,11 +185,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, help="output folder (default out/<scenario name>)")
     v = p.add_argument_group("video")
     v.add_argument("--no-video", action="store_true", help="skip video.mp4")
-    v.add_argument("--timelapse", type=positive_arg, default=4.0,
+    v.add_argument("--timelapse", type=bounded_arg(1e-2, 1e3), default=4.0,
                    help="simulated seconds per video second (default 4)")  # fmt: skip
-    v.add_argument("--fps", type=positive_arg, default=30.0, help="video frame rate (default 30)")
+    v.add_argument("--fps", type=bounded_arg(1.0, MAX_FPS), default=30.0,
+                   help="video frame rate (default 30)")  # fmt: skip
     v.add_argument("--size", type=size_arg, default=(640, 480), help="video WxH (default 640x480)")
-    p.add_argument("--time-scale", type=positive_arg,
+    p.add_argument("--time-scale", type=bounded_arg(*LIMITS[("simulation", "time_scale")]),
                    help="playback time scale (default: the smallest that fits the model's limits)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     g = p.add_argument_group(
@@ -254,7 +262,7 @@ def _serve(rrd: Path, args: argparse.Namespace, log: Callable[[str], None]) -> N
 def run(args: argparse.Namespace) -> int:
     """Run the ``play`` subcommand; bad input raises (the CLI prints ``error: ...``, exit 2)."""
     scenario = load_scenario(args.scenario)  # ScenarioError -> exit 2, before anything is written
-    out = args.out if args.out is not None else Path("out") / scenario.name
+    out = args.out if args.out is not None else Path("out") / folder_name(scenario.name)
     if args.serve and args.spawn:
         raise UsageError("give either --serve or --spawn, not both")
     _check_save_path(args.save)

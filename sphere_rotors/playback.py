@@ -50,6 +50,9 @@ TAIL_TIME = 0.1
 ROLLOUT_CHUNK = 5000
 #: Plan-time step of the demand estimate of :func:`choose_time_scale` [s].
 DEMAND_STEP = 2e-3
+#: Longest simulation a playback runs [steps] (about an hour of simulated time at 1 ms): the
+#: trace of a longer one would not fit in memory comfortably.
+MAX_STEPS = 4_000_000
 #: Blow-up bounds: shell speed [m/s per m of radius], angular speed [rad/s], height drift [R].
 MAX_SHELL_SPEED = 100.0
 MAX_ANGULAR_SPEED = 1.0e3
@@ -532,6 +535,13 @@ def play_plan(
     scale = choose_time_scale(plan, robot) if time_scale is None else float(time_scale)
     if not math.isfinite(scale) or scale <= 0:
         raise ValueError(f"time_scale must be positive, got {time_scale!r}")
+    steps = plan.duration * scale / robot.dt
+    if steps > MAX_STEPS:
+        raise ValueError(
+            f"the playback would simulate {plan.duration * scale:.4g} s ({steps:.3g} steps: plan "
+            f"duration {plan.duration:.4g} s × time scale {scale:g}), more than the limit of "
+            f"{MAX_STEPS * robot.dt:g} s"
+        )
     warm = None
     if initial_state is None:
         initial_state, warm = initial_physics_state(robot, plan.start)

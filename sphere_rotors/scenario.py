@@ -32,6 +32,7 @@ from __future__ import annotations
 import ast
 import math
 import operator
+import re
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
@@ -47,6 +48,70 @@ SCENARIO_DIR = Path(str(resources.files("sphere_rotors") / "scenarios"))
 
 class ScenarioError(ValueError):
     """A scenario file is missing, malformed, or has unknown keys or bad values."""
+
+
+#: Sane ranges of the numeric settings, checked before any work (closed intervals). Values
+#: outside them are not meaningful for this robot or would make a run unbounded in time or
+#: memory; the message names the bound.
+LIMITS: dict[tuple[str, str], tuple[float, float]] = {
+    ("robot", "R"): (1e-3, 1e3),
+    ("robot", "k"): (0.0, 1e4),
+    ("robot", "c"): (1e-6, 1e2),
+    ("planner", "dT"): (1e-2, 1e2),
+    ("planner", "tol"): (1e-9, 10.0),
+    ("planner", "max_iterations"): (1, 10_000),
+    ("planner", "stall_iterations"): (1, 10_000),
+    ("planner", "divergence_factor"): (1.0, 1e6),
+    ("planner", "max_step"): (1e-6, 1e3),
+    ("planner", "max_heading_step"): (1e-6, 1e3),
+    ("planner", "trivial_rate"): (1e-3, 1e2),
+    ("simulation", "planner_k_scale"): (1e-2, 1e2),
+    ("simulation", "friction"): (1e-3, 1e2),
+    ("simulation", "tolerance"): (1e-12, 1e3),
+    ("simulation", "fidelity_tolerance"): (1e-12, 1e3),
+    ("simulation", "time_scale"): (1e-2, 1e2),
+}
+#: A scenario name is a label and the default output folder's name: no paths, no control
+#: characters, at most this long.
+MAX_NAME = 100
+#: Longest expression of pi accepted for a number, and deepest nesting.
+MAX_EXPRESSION = 200
+MAX_EXPRESSION_DEPTH = 20
+_NAME_FORBIDDEN = re.compile(r"[/\\\x00-\x1f\x7f]")
+
+
+def check_limit(section: str, key: str, value: float | int | None) -> None:
+    """Raise :class:`ScenarioError` when ``[section] key`` is outside :data:`LIMITS`."""
+    bounds = LIMITS.get((section, key))
+    if value is None or bounds is None:
+        return
+    lo, hi = bounds
+    if not lo <= value <= hi:
+        raise ScenarioError(
+            f"[{section}] {key}: {value:g} is outside the supported range [{lo:g}, {hi:g}]"
+        )
+
+
+def check_name(name: object) -> str:
+    """A scenario name: a non-empty string of at most :data:`MAX_NAME` characters, no path
+    separators or control characters, not ``.`` or ``..``."""
+    if not isinstance(name, str) or not name.strip():
+        raise ScenarioError(f"name: expected a non-empty string, got {name!r}")
+    if len(name) > MAX_NAME:
+        raise ScenarioError(f"name: at most {MAX_NAME} characters, got {len(name)}")
+    if _NAME_FORBIDDEN.search(name) or name.strip() in (".", ".."):
+        raise ScenarioError(
+            f"name: {name!r} must not contain path separators or control characters "
+            "(it names the default output folder)"
+        )
+    return name
+
+
+def folder_name(name: str) -> str:
+    """The default output folder's name for a scenario name: letters, digits, ``._-`` kept,
+    anything else replaced by ``_``, never starting with a dot (it stays inside ``out/``)."""
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", name)[:MAX_NAME].lstrip(".")
+    return safe or "scenario"
 
 
 @dataclass(frozen=True)
@@ -112,25 +177,50 @@ _OPS: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult:
 
 
 def eval_expression(text: str, where: str) -> float:
-    """Evaluate a number or a simple arithmetic expression of ``pi`` (no names, no calls)."""
+    """Evaluate a number or a simple arithmetic expression of ``pi`` (no names, no calls).
 
-    def ev(node: ast.AST) -> float:
+    At most :data:`MAX_EXPRESSION` characters and :data:`MAX_EXPRESSION_DEPTH` levels of
+    nesting; the result must be a finite real number.
+    """
+    bad = ScenarioError(f"{where}: {text[:60]!r} is not a number or an expression of pi")
+    if len(text) > MAX_EXPRESSION:
+        raise ScenarioError(
+            f"{where}: expression of {len(text)} characters (at most {MAX_EXPRESSION})"
+        )
+
+    def ev(node: ast.AST, depth: int) -> float:
+        if depth > MAX_EXPRESSION_DEPTH:
+            raise ScenarioError(
+                f"{where}: expression nested deeper than {MAX_EXPRESSION_DEPTH} levels"
+            )
         if isinstance(node, ast.Expression):
-            return ev(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, int | float):
+            return ev(node.body, depth + 1)
+        if (
+            isinstance(node, ast.Constant)
+            and isinstance(node.value, int | float)
+            and not isinstance(node.value, bool)
+        ):
             return float(node.value)
         if isinstance(node, ast.Name) and node.id == "pi":
             return math.pi
         if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.left), ev(node.right))
+            return _OPS[type(node.op)](ev(node.left, depth + 1), ev(node.right, depth + 1))
         if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.operand))
-        raise ScenarioError(f"{where}: {text!r} is not a number or an expression of pi")
+            return _OPS[type(node.op)](ev(node.operand, depth + 1))
+        raise bad
 
     try:
-        return ev(ast.parse(text.strip(), mode="eval"))
-    except (SyntaxError, ZeroDivisionError, OverflowError):
-        raise ScenarioError(f"{where}: {text!r} is not a number or an expression of pi") from None
+        value = ev(ast.parse(text.strip(), mode="eval"), 0)
+    except ScenarioError:
+        raise
+    except (SyntaxError, ValueError, ZeroDivisionError, OverflowError, RecursionError,
+            MemoryError, TypeError):  # fmt: skip
+        raise bad from None
+    if isinstance(value, complex) or not isinstance(value, float):
+        raise ScenarioError(f"{where}: {text[:60]!r} is not a real number")
+    if not math.isfinite(value):
+        raise ScenarioError(f"{where}: {text[:60]!r} is not finite")
+    return value
 
 
 def _number(value: Any, where: str) -> float:
@@ -184,6 +274,7 @@ def _section(cls, table: Any, where: str):
             kwargs[key] = value
         else:
             kwargs[key] = _number(value, f"[{where}] {key}")
+        check_limit(where, key, kwargs[key] if not isinstance(kwargs[key], bool | str) else None)
     try:
         return cls(**kwargs)
     except (ParameterError, ValueError, TypeError) as e:
@@ -221,9 +312,7 @@ def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = No
     for key in ("planner_k_scale", "friction", "tolerance", "fidelity_tolerance", "time_scale"):
         if getattr(sim, key) is not None and getattr(sim, key) <= 0:
             raise ScenarioError(f"[simulation] {key}: must be positive, got {getattr(sim, key)}")
-    nm = data.get("name", name)
-    if not isinstance(nm, str) or not nm:
-        raise ScenarioError(f"name: expected a non-empty string, got {nm!r}")
+    nm = check_name(data.get("name", name))
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise ScenarioError(f"description: expected a string, got {desc!r}")
@@ -241,15 +330,23 @@ def shipped_scenarios() -> list[Path]:
 
 
 def resolve_scenario_path(name_or_path: str | Path) -> Path:
-    """A path as given, or the shipped scenario of that name (with or without ``.toml``)."""
-    p = Path(name_or_path)
+    """An existing scenario file, or the shipped scenario of that bare name.
+
+    A name with a folder in it or ending in ``.toml`` is a path and must exist (a mistyped path
+    never falls back to a shipped scenario); a bare name such as ``paper_k2.5`` names a
+    shipped scenario.
+    """
+    text = str(name_or_path)
+    names = ", ".join(q.stem for q in shipped_scenarios())
+    p = Path(text)
     if p.is_file():
         return p
-    cand = SCENARIO_DIR / (p.name if p.suffix == ".toml" else f"{p.name}.toml")
+    if not text or "/" in text or "\\" in text or text.endswith(".toml") or text in (".", ".."):
+        raise ScenarioError(f"no scenario file {text!r} (shipped scenarios, by name: {names})")
+    cand = SCENARIO_DIR / f"{text}.toml"
     if cand.is_file():
         return cand
-    names = ", ".join(q.stem for q in shipped_scenarios())
-    raise ScenarioError(f"no scenario file {str(name_or_path)!r} (shipped scenarios: {names})")
+    raise ScenarioError(f"no scenario file or shipped scenario {text!r} (shipped: {names})")
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -259,7 +356,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: malformed TOML: {e}") from None
-    except (OSError, UnicodeDecodeError) as e:
+    except RecursionError:
+        raise ScenarioError(f"{path}: malformed TOML: nested too deeply") from None
+    except (OSError, UnicodeDecodeError, MemoryError) as e:
         raise ScenarioError(f"{path}: cannot read: {e}") from None
     try:
         return parse_scenario(data, name=path.stem, path=path)

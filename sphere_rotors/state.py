@@ -25,6 +25,11 @@ STATE_UNITS: tuple[str, ...] = ("rad", "rad", "rad", "m", "m")
 CIRCLE_ANGLES: tuple[int, int] = (0, 2)
 #: A start or goal closer than this to the singular line (|cos ϑ cos ϕ| below it) is rejected.
 SINGULAR_MARGIN = 1e-6
+#: Largest |ϑ|, |ϕ|, |ψ| [rad] of a start or goal: beyond it an angle has lost the precision
+#: that its reduction modulo 2π needs (1e4 rad keeps ~1e-12 rad).
+MAX_ANGLE = 1e4
+#: Largest |x|, |y| [m] of a start or goal.
+MAX_POSITION = 1e6
 
 TWO_PI = 2.0 * math.pi
 
@@ -49,9 +54,12 @@ def check_state(name: str, state: ArrayLike) -> NDArray[np.float64]:
         raise ParameterError(f"{name} must be 5 numbers (ϑ, ϕ, ψ, x, y), got {state!r}") from None
     if s.shape != (5,):
         raise ParameterError(f"{name} must be 5 numbers (ϑ, ϕ, ψ, x, y), got shape {s.shape}")
-    for label, v in zip(STATE_SYMBOLS, s, strict=True):
+    for i, (label, v) in enumerate(zip(STATE_SYMBOLS, s, strict=True)):
         if not math.isfinite(v):
             raise ParameterError(f"{name} {label} must be finite, got {v}")
+        bound, unit = (MAX_ANGLE, "rad") if i < 3 else (MAX_POSITION, "m")
+        if abs(v) > bound:
+            raise ParameterError(f"{name} {label} = {v:g} is beyond ±{bound:g} {unit}")
     if abs(math.cos(s[0]) * math.cos(s[1])) < SINGULAR_MARGIN:
         raise ParameterError(
             f"{name} is on the singular line: cos ϑ cos ϕ = {math.cos(s[0]) * math.cos(s[1]):.2e} "

@@ -2,7 +2,8 @@
 
 ``sphere-rotors validate [SCENARIO ...] [--out DIR] [--json] [--jobs N]``. Per-coordinate lists are
 in the order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are modulo 2π. Exit code 0 when every scenario
-passes, 1 when one fails (or crashes, recorded with its cause), 2 on bad input.
+passes, 1 when one fails (or crashes, recorded with its cause), 2 on bad input: every scenario
+is read and validated, and ``--out`` checked, before any is run.
 """
 
 from __future__ import annotations
@@ -174,6 +175,15 @@ def run(args: argparse.Namespace) -> int:
     paths = [str(resolve_scenario_path(s)) for s in args.scenarios] or [
         str(p) for p in shipped_scenarios()
     ]
+    # Bad input is found before the work (exit 2); a scenario that fails or crashes while it
+    # runs is a row of the report (exit 1).
+    for path in paths:
+        sc = load_scenario(path)
+        if sc.robot.k == 0.0:
+            raise UsageError(
+                f"{path}: k = 0 is the hypothetical kinematic case, which has no MuJoCo model "
+                "(plan it with `sphere-rotors plan`)"
+            )
     with OutputFolder(args.out) as folder:  # an unusable --out is found before the work
         results = run_validation(paths, jobs=args.jobs)
         for name, text in report_texts(results).items():

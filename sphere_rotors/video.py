@@ -79,10 +79,10 @@ class VideoOptions:
     multisamples: int | None = None
 
     def __post_init__(self) -> None:
-        for name in ("fps", "timelapse"):
+        for name, hi in (("fps", 240.0), ("timelapse", 1e3)):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
+            if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v <= hi):
+                raise ValueError(f"{name} must be a positive number up to {hi:g}, got {v!r}")
         for name in ("width", "height"):
             v = getattr(self, name)
             if not isinstance(v, int) or not 16 <= v <= 4096 or v % 2:

@@ -30,18 +30,20 @@ class ViewerError(RuntimeError):
 
 
 def rerun_executable() -> list[str] | None:
-    """Command that runs the Rerun viewer CLI (the wheel's ``rerun`` next to this Python)."""
-    cand = Path(sys.executable).with_name("rerun")
-    if cand.is_file() and os.access(cand, os.X_OK):
-        return [str(cand)]
-    found = shutil.which("rerun")
-    if found:
-        return [found]
+    """Command that runs the Rerun viewer: the native binary that the rerun-sdk wheel ships
+    (``rerun_cli/rerun``), run directly so that it is this process's child (the ``rerun``
+    console script is a Python wrapper that would start it as a grandchild, out of reach of
+    ``PR_SET_PDEATHSIG``); else a ``rerun`` on the PATH."""
     try:
-        import rerun_cli  # noqa: F401
+        import rerun_cli
     except ImportError:
-        return None
-    return [sys.executable, "-m", "rerun_cli"]
+        rerun_cli = None
+    if rerun_cli is not None:
+        native = Path(rerun_cli.__file__).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+        if native.is_file() and os.access(native, os.X_OK):
+            return [str(native)]
+    found = shutil.which("rerun")
+    return [found] if found else None
 
 
 def free_port(host: str = LOOPBACK) -> int:

@@ -56,11 +56,11 @@ def test_plan_is_reproducible(capsys):
         (["--start", "0,0,0,2,2", "--goal", "0,0,0,0,0", "--k", "1", "--c", "0.1"], "k must be"),
         (
             ["--start", "0,0,0,2,2", "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1", "--R", "0"],
-            "R must be",
+            "[robot] R: 0 is outside the supported range",
         ),
         ([*PAPER, "--eta", "1.5"], "eta must be in (0, 1]"),
         ([*PAPER, "--eta", "0"], "eta must be in (0, 1]"),
-        ([*PAPER, "--dT", "-1"], "dT must be positive"),
+        ([*PAPER, "--dT", "-1"], "[planner] dT: -1 is outside the supported range"),
         (
             ["--start", "pi/2,0,0,2,2", "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1"],
             "singular line",

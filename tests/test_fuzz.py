@@ -1,0 +1,204 @@
+"""Hypothesis fuzz of the scenario loader and the command-line parsers: exit codes 0/1/2 as the
+README says, never a traceback, nothing written outside --out, and every output file parses as
+strict JSON."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sphere_rotors.cli import main
+from sphere_rotors.scenario import Scenario, ScenarioError, load_scenario
+
+SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
+TINY = """name = "tiny"
+start = [0, 0, 0.15, 0.05, 0.05]
+goal = [0, 0, 0, 0, 0]
+[planner]
+tol = 2e-2
+[simulation]
+tolerance = 2e-2
+fidelity_tolerance = 2e-2
+time_scale = 3.0
+"""
+
+# -- values a user might type, good and bad
+
+NUMBERS = st.one_of(
+    st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 1, -1, 1e-300, 1e300, 2.5, 0.6, 1e-3, 100]),
+)  # fmt: skip
+EXPRESSIONS = st.sampled_from(["pi", "3*pi/4", "-pi/2", "pi/0", "2**0.5", "(-8)**(1/3)", "1e999",
+                               "__import__('os')", "x", "", " ", "1,2", "-" * 300 + "1", "True",
+                               "0+" * 150 + "0", "((((((((((((((((((((((1))))))))))))))))))))))"])  # fmt: skip
+VALUES = st.one_of(NUMBERS, EXPRESSIONS, st.booleans(), st.text(max_size=12))
+STATES = st.one_of(
+    st.lists(st.one_of(NUMBERS, EXPRESSIONS), min_size=0, max_size=7),
+    st.just([0, 0, 0.2, 0.1, 0.1]), st.just([0, 0, "3*pi/4", 2, 2]), VALUES,
+)  # fmt: skip
+SECTION_KEYS = {
+    "robot": ["k", "c", "R", "mass"],
+    "planner": ["eta", "dT", "tol", "max_iterations", "timing", "max_step", "wrap_heading", "nope"],
+    "simulation": ["closed_loop", "planner_k_scale", "friction", "tolerance", "time_scale",
+                   "actuator", "colour"],
+}  # fmt: skip
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return (
+            "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        )
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return json.dumps(str(v))  # a TOML basic string
+
+
+@st.composite
+def scenario_texts(draw) -> str:
+    if draw(st.integers(0, 9)) == 0:  # raw junk now and then
+        return draw(st.text(max_size=200))
+    lines = []
+    if draw(st.booleans()):
+        lines.append(f"name = {_toml_value(draw(st.one_of(st.text(max_size=20), VALUES)))}")
+    for key in ("start", "goal"):
+        if draw(st.integers(0, 5)):
+            lines.append(f"{key} = {_toml_value(draw(STATES))}")
+    for section, keys in SECTION_KEYS.items():
+        chosen = draw(st.lists(st.sampled_from(keys), max_size=3, unique=True))
+        if chosen:
+            lines.append(f"[{section}]")
+            lines += [f"{k} = {_toml_value(draw(VALUES))}" for k in chosen]
+    return "\n".join(lines) + "\n"
+
+
+@SETTINGS
+@given(scenario_texts())
+def test_the_scenario_loader_returns_or_names_the_problem(text):
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "fuzz.toml"
+        path.write_text(text, encoding="utf-8")
+        try:
+            sc = load_scenario(path)
+        except ScenarioError as e:
+            assert str(e)
+        else:
+            assert isinstance(sc, Scenario) and len(sc.start) == 5
+            assert all(math.isfinite(v) for v in sc.start + sc.goal)
+
+
+def _run(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as e:  # argparse's own usage errors and --help
+            code = int(e.code or 0)
+    return code, out.getvalue(), err.getvalue()
+
+
+def _strict(text: str):
+    return json.loads(text, parse_constant=lambda name: (_ for _ in ()).throw(ValueError(name)))
+
+
+TOKENS = st.one_of(
+    st.sampled_from(["0,0,0.2,0.1,0.1", "0,0,3*pi/4,2,2", "0,0,0,0,0", "-pi/2,0,0,0,0",
+                     "0,,0,0,0", "0,0,0,0,0,", "pi/2,0,0,0,0", "0,0,1e300,0,0", "nan,0,0,0,0",
+                     "2.5", "0", "-1", "0.6", "1e-3", "abc", "1e9", "99999999999999999999",
+                     "quintic", "cubic"]),
+    EXPRESSIONS,
+)  # fmt: skip
+PLAN_OPTIONS = ["--start", "--goal", "--k", "--c", "--R", "--eta", "--dT", "--tol",
+                "--max-iterations", "--timing", "--max-step"]  # fmt: skip
+
+
+@st.composite
+def plan_argvs(draw) -> list[str]:
+    command = draw(st.sampled_from(["plan", "analyze"]))
+    argv = [command]
+    if command == "plan" and draw(st.booleans()):
+        argv.append(draw(st.sampled_from(["paper_k2.5", "general", "nope", "/no/such.toml"])))
+    options = ["--state", "--k", "--R"] if command == "analyze" else PLAN_OPTIONS
+    for opt in draw(st.lists(st.sampled_from(options), max_size=5, unique=True)):
+        argv += [opt, draw(TOKENS)]
+    if draw(st.booleans()):
+        argv.append("--json")
+    return argv
+
+
+@SETTINGS
+@given(plan_argvs())
+def test_plan_and_analyze_exit_0_or_2_and_write_nothing(argv):
+    with tempfile.TemporaryDirectory() as tmp:
+        cwd = os.getcwd()
+        os.chdir(tmp)
+        try:
+            code, out, err = _run(argv)
+        finally:
+            os.chdir(cwd)
+        assert code in (0, 2), (argv, code, err[-500:])
+        assert "Traceback" not in err
+        assert os.listdir(tmp) == []
+        if code == 0 and "--json" in argv:
+            _strict(out)
+        if code == 2:
+            assert "error" in err
+
+
+@st.composite
+def run_argvs(draw, scenario: str) -> list[str]:
+    command = draw(st.sampled_from(["play", "validate"]))
+    argv = [command, draw(st.sampled_from([scenario, scenario, "nope", "bad.toml", "/x/y.toml"]))]
+    argv += ["--out", draw(st.sampled_from(["out/run", "out", "out/../out/r2", "scenario.toml",
+                                            "/proc/nope/x"]))]  # fmt: skip
+    if command == "play":
+        argv += ["--no-video", "--no-progress"]
+        for opt, vals in (
+            ("--time-scale", ["0", "1e9", "abc", "-1", "50"]),
+            ("--fps", ["0", "1e6", "x"]),
+            ("--save", ["out/x.rrd", "out", "x.txt"]),
+        ):
+            if draw(st.integers(0, 3)) == 0:
+                argv += [opt, draw(st.sampled_from(vals))]
+    elif draw(st.booleans()):
+        argv.append("--json")
+    return argv
+
+
+@settings(max_examples=25, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
+@given(st.data())
+def test_play_and_validate_write_only_inside_out_and_strict_json(data):
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        (root / "scenario.toml").write_text(TINY, encoding="utf-8")
+        (root / "bad.toml").write_text("start = [0, 0,\n", encoding="utf-8")
+        argv = data.draw(run_argvs("scenario.toml"))
+        cwd = os.getcwd()
+        os.chdir(tmp)
+        try:
+            code, out, err = _run(argv)
+        finally:
+            os.chdir(cwd)
+        assert code in (0, 1, 2), (argv, code, err[-500:])
+        assert "Traceback" not in err
+        assert {p.name for p in root.iterdir()} <= {"scenario.toml", "bad.toml", "out"}, argv
+        for p in (root / "out").rglob("*.json") if (root / "out").exists() else ():
+            _strict(p.read_text(encoding="utf-8"))
+        if code == 2:
+            assert "error" in err
+        if "--json" in argv and code in (0, 1):
+            _strict(out)
