@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .orientation import contact_angles_from_quaternion, matrix_from_quaternion
-from .params import RobotParams
+from .params import ParameterError, RobotParams
 from .playback import Playback
 from .robot import SimRobot
 from .state import STATE_SYMBOLS, unwrap_angles, wrapped_difference
@@ -22,6 +22,15 @@ from .state import STATE_SYMBOLS, unwrap_angles, wrapped_difference
 MOMENTUM_SAMPLES = 1500
 #: |Jω| below this fraction of its maximum is not used to normalise the realisability residual.
 RESIDUAL_FLOOR = 1e-2
+# Gates, see gate_run.
+#: Largest |MuJoCo − plan| per coordinate at every sample of the run (not only the end).
+RUN_TOLERANCE = 1e-3
+#: Largest slip speed of the contact point [m/s]; rolling runs stay near 3e-7 here.
+SLIP_TOLERANCE = 1e-4
+#: Largest measured friction demand as a fraction of μ. MuJoCo's contact force lies in its cone
+#: by construction, so a demand beyond μ shows as the ratio pinned at μ (sliding) and as slip:
+#: the gate sits below μ.
+FRICTION_GATE = 0.9
 
 
 @dataclass(frozen=True)
@@ -31,8 +40,9 @@ class CheckReport:
     Attributes
     ----------
     passed : bool
-        Playback ok, every ``final_error`` ≤ ``tolerance`` and every ``fidelity_error`` ≤
-        ``fidelity_tolerance``.
+        Playback ok, every ``final_error`` ≤ ``tolerance``, every ``fidelity_error`` ≤
+        ``fidelity_tolerance``, and the gates of :func:`gate_run` (error to plan over the whole
+        run, slip, friction demand measured in MuJoCo) passed.
     reasons : tuple of str
         Why not (empty when passed).
     final_error, max_error : tuple
@@ -48,6 +58,12 @@ class CheckReport:
         Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
     realisability_residual : float
         Largest |n3 · Jω| / |Jω| (e), where |Jω| is above 1 % of its maximum.
+    run_tolerance, slip_tolerance, friction_gate, mu : float
+        The gates' bounds (:func:`gate_run`) and the contact's friction coefficient.
+    friction_demand_max : float
+        Largest horizontal over normal contact force measured in MuJoCo (f).
+    gates_passed : bool
+        The gates alone.
     series : RealisabilitySeries or None
         The per-sample measures behind the figures (None for a run without samples); not part of
         :meth:`to_dict`.
@@ -65,6 +81,12 @@ class CheckReport:
     realisability_residual: float
     tolerance: float
     fidelity_tolerance: float
+    run_tolerance: float = math.nan
+    slip_tolerance: float = math.nan
+    friction_gate: float = math.nan
+    mu: float = math.nan
+    friction_demand_max: float = math.nan
+    gates_passed: bool = False
     series: RealisabilitySeries | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -277,8 +299,11 @@ def check_run(
     fidelity_tolerance: float = 1e-3,
     params: RobotParams | None = None,
     momentum_samples: int = MOMENTUM_SAMPLES,
+    run_tolerance: float = RUN_TOLERANCE,
+    slip_tolerance: float = SLIP_TOLERANCE,
+    friction_gate: float = FRICTION_GATE,
 ) -> CheckReport:
-    """Run checks (a)-(e) on a playback.
+    """Run checks (a)-(f) on a playback and its gates (:func:`gate_run`).
 
     Parameters
     ----------
@@ -289,6 +314,8 @@ def check_run(
         Bars of (a) at the end of the run and of (b) over the run.
     params : RobotParams, optional
         Reduced-model parameters for (b) and (e); by default the robot's own (``robot.params``).
+    run_tolerance, slip_tolerance, friction_gate : float
+        The gates of :func:`gate_run`.
     """
     tr = playback.trace
     p = robot.params if params is None else params
@@ -330,10 +357,172 @@ def check_run(
     for name, e in zip(names, fidelity_error, strict=True):
         if not e <= fidelity_tolerance:
             reasons.append(f"model fidelity error in {name} {e:.3g} > {fidelity_tolerance:g}")
+    gates = gate_run(
+        playback, robot, series, run_tolerance=run_tolerance, slip_tolerance=slip_tolerance,
+        friction_gate=friction_gate,
+    )  # fmt: skip
+    reasons.extend(gates.reasons)
     return CheckReport(
         passed=not reasons, reasons=tuple(reasons), final_error=final_error, max_error=max_error,
         fidelity_error=fidelity_error, slip_max=float(slip_speed.max()),
         slip_rms=float(np.sqrt(np.mean(slip_speed**2))), momentum_drift=drift,
         momentum_scale=scale, realisability_residual=residual, tolerance=tolerance,
-        fidelity_tolerance=fidelity_tolerance, series=series,
+        fidelity_tolerance=fidelity_tolerance, run_tolerance=run_tolerance,
+        slip_tolerance=slip_tolerance, friction_gate=friction_gate, mu=gates.mu,
+        friction_demand_max=gates.friction_demand_max, gates_passed=gates.passed, series=series,
+    )  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------
+# Gates: what a run must satisfy to pass, over the whole run.
+#
+# Momentum drift is not among them: the angular momentum about the contact point is conserved
+# also while the shell slides (only the contact force acts there, and it passes through the
+# contact point), so the drift checks MuJoCo's conservation law, not the rolling.
+
+
+def measured_friction_demand(
+    playback: Playback, robot: SimRobot
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Horizontal over normal contact force on the shell, measured from MuJoCo's motion (f).
+
+    The only external forces on the shell subtree are the floor contact and gravity, so the
+    contact force over a step is ``M (Δv_com / Δt − g)``; with ``g`` vertical the ratio is
+    ``|Δv_h| / (|g| Δt + Δv_z)`` (mass-free). ``v_com`` is the shell's free-joint velocity when
+    the subtree's centre of mass is the shell's origin (``com_offset`` 0), else from
+    ``mj_subtreeVel``. With MuJoCo's RK4 the velocity change over a step is the step's mean
+    acceleration, so this is the mean contact force of each step. Cross-checked against
+    ``mj_contactForce`` in the tests.
+
+    Returns the step start times (N − 1,) and the ratios (N − 1,).
+    """
+    tr = playback.trace
+    if len(tr) < 2:
+        return np.zeros(0), np.zeros(0)
+    model, mp = robot.model, robot.physical
+    v = robot.free_dof
+    if mp.com_offset <= 1e-12 * mp.R:
+        vel = playback.qvel[:, v : v + 3]
+    else:
+        data = mujoco.MjData(model)
+        shell = robot.shell_body
+        vel = np.empty((len(tr), 3))
+        for i in range(len(tr)):
+            data.qpos[:] = playback.qpos[i]
+            data.qvel[:] = playback.qvel[i]
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            mujoco.mj_comVel(model, data)
+            mujoco.mj_subtreeVel(model, data)
+            vel[i] = data.subtree_linvel[shell]
+    dv = np.diff(vel, axis=0)
+    dt = np.diff(np.asarray(tr.t))
+    normal = robot.gravity * dt + dv[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(normal > 0, np.hypot(dv[:, 0], dv[:, 1]) / normal, np.inf)
+    return np.asarray(tr.t)[:-1], ratio
+
+
+def contact_friction_ratio(robot: SimRobot, data: mujoco.MjData) -> float:
+    """Horizontal over normal force of the shell-floor contacts at ``data``'s current solve
+    (``mj_contactForce``, after ``mj_forward`` or ``mj_step``); NaN without contact."""
+    model = robot.model
+    shell = robot.shell_geom
+    total = np.zeros(3)
+    f6 = np.zeros(6)
+    for i in range(data.ncon):
+        con = data.contact[i]
+        if shell not in (con.geom1, con.geom2):
+            continue
+        mujoco.mj_contactForce(model, data, i, f6)
+        frame = np.asarray(con.frame).reshape(3, 3)  # rows: normal, tangents (world)
+        world = frame.T @ f6[:3]
+        total += world if con.geom2 == shell else -world  # the force on the shell
+    return float(np.hypot(total[0], total[1]) / total[2]) if total[2] > 0 else math.nan
+
+
+@dataclass(frozen=True)
+class GateReport:
+    """The gates of one run.
+
+    Attributes
+    ----------
+    passed : bool
+    reasons : tuple of str
+        Which gate failed, where and by how much.
+    max_error : tuple
+        Largest |MuJoCo − plan| per coordinate over the whole run.
+    slip_max : float
+        Largest slip speed [m/s].
+    friction_demand_max, friction_demand_t : float
+        Largest measured friction demand (horizontal / normal contact force) and when [s].
+    mu : float
+        The shell-floor friction coefficient.
+    run_tolerance, slip_tolerance, friction_gate : float
+        The bounds.
+    """
+
+    passed: bool
+    reasons: tuple[str, ...]
+    max_error: tuple[float, ...]
+    slip_max: float
+    friction_demand_max: float
+    friction_demand_t: float
+    mu: float
+    run_tolerance: float
+    slip_tolerance: float
+    friction_gate: float
+
+
+def gate_run(
+    playback: Playback,
+    robot: SimRobot,
+    series: RealisabilitySeries | None = None,
+    *,
+    run_tolerance: float = RUN_TOLERANCE,
+    slip_tolerance: float = SLIP_TOLERANCE,
+    friction_gate: float = FRICTION_GATE,
+) -> GateReport:
+    """A run passes only if, at every sample, the error to plan is within ``run_tolerance`` in
+    every coordinate, the slip speed is below ``slip_tolerance`` [m/s], and the friction demand
+    measured in MuJoCo (:func:`measured_friction_demand`) is at most ``friction_gate · μ``."""
+    for name, val in (("run_tolerance", run_tolerance), ("slip_tolerance", slip_tolerance),
+                      ("friction_gate", friction_gate)):  # fmt: skip
+        if not (math.isfinite(val) and val > 0):
+            raise ParameterError(f"{name} must be a positive number, got {val!r}")
+    mu = robot.mu
+    reasons: list[str] = []
+    if len(playback.trace) < 2:
+        nan5 = (math.nan,) * 5
+        return GateReport(False, ("no samples",), nan5, math.nan, math.nan, math.nan, mu,
+                          run_tolerance, slip_tolerance, friction_gate)  # fmt: skip
+    ser = realisability_series(playback, robot) if series is None else series
+    err = ser.error_to_plan
+    max_error = tuple(float(v) for v in err.max(axis=0))
+    for j, name in enumerate(STATE_SYMBOLS):
+        if not max_error[j] <= run_tolerance:
+            i = int(np.argmax(~(err[:, j] <= run_tolerance)))
+            reasons.append(
+                f"error to plan in {name} {max_error[j]:.3g} > run tolerance {run_tolerance:g}"
+                f" during the run (first at t = {ser.t[i]:.3f} s)"
+            )
+    slip = ser.slip_speed
+    slip_max = float(slip.max())
+    if not slip_max <= slip_tolerance:
+        i = int(np.argmax(slip))
+        reasons.append(
+            f"slip {slip_max:.3g} m/s > {slip_tolerance:g} m/s (at t = {ser.t[i]:.3f} s)"
+        )
+    t, ratio = measured_friction_demand(playback, robot)
+    i = int(np.argmax(ratio))
+    fmax, ft = float(ratio[i]), float(t[i])
+    if not fmax <= friction_gate * mu:
+        reasons.append(
+            f"friction demand measured in MuJoCo {fmax:.3g} > {friction_gate:g} μ = "
+            f"{friction_gate * mu:.3g} (at t = {ft:.3f} s)"
+        )
+    return GateReport(
+        passed=not reasons, reasons=tuple(reasons), max_error=max_error, slip_max=slip_max,
+        friction_demand_max=fmax, friction_demand_t=ft, mu=mu, run_tolerance=run_tolerance,
+        slip_tolerance=slip_tolerance, friction_gate=friction_gate,
     )  # fmt: skip

@@ -20,12 +20,13 @@ from numpy.typing import ArrayLike, NDArray
 from .params import RobotParams
 from .plan import Plan, Segment
 from .planner import PlannerOptions
-from .playback import Playback, choose_time_scale, initial_physics_state, play_plan
+from .playback import Playback, initial_physics_state, play_plan
 from .quadrature import QuadratureError
 from .robot import SimRobot
 from .state import check_state, nearest_branch, wrapped_difference
 from .status import Status
 from .steering import Circle, circle_pieces, heading_step, position_step
+from .time_planning import uniform_choice
 from .trace import Trace
 from .trivial import (
     GeodesicRoll,
@@ -128,7 +129,12 @@ class _Runner:
     def play(self, part: str, iteration: int, pieces: tuple) -> Playback:
         seg = Segment(part=part, iteration=iteration, t0=0.0, pieces=pieces)
         plan = Plan(self.params, tuple(map(float, self.state)), (seg,), self.options.timing)
-        scale = choose_time_scale(plan, self.robot) if self.time_scale is None else self.time_scale
+        scale = self.time_scale
+        if scale is None:  # each segment at the smallest uniform factor that fits
+            choice = uniform_choice(plan, self.robot)
+            if not choice.fits:
+                self.failure = f"{part} iteration {iteration}: {choice.message}"
+            scale = choice.scale
         pb = play_plan(
             plan, self.robot, time_scale=scale, tail_time=ITERATION_TAIL,
             initial_state=self.physics, t0=self.t, data=self.data,
@@ -142,7 +148,7 @@ class _Runner:
         for j in (0, 2):
             meas[j] = nearest_branch(meas[j], pred[j])
         self.state = meas
-        if pb.status is not Status.OK:
+        if pb.status is not Status.OK and self.failure is None:
             self.failure = f"{part} iteration {iteration}: {pb.message}"
         return pb
 

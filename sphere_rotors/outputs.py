@@ -29,6 +29,7 @@ from .jsonio import json_text
 from .pipeline import PipelineResult
 from .plan import Plan
 from .state import STATE_NAMES, STATE_SYMBOLS
+from .time_planning import plot_binding, time_plan_report
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"
@@ -112,7 +113,8 @@ def report_markdown(report: dict, name: str) -> str:
     for k, v in report.items():
         if isinstance(v, dict):
             lines.append(f"- **{k}**:")
-            lines += [f"  - {kk}: {_fmt(vv)}" for kk, vv in v.items()]
+            # Long series (the time plan's binding limit over time) are in report.json only.
+            lines += [f"  - {kk}: {_fmt(vv)}" for kk, vv in v.items() if kk != "binding_series"]
         elif isinstance(v, list) and len(v) == 5 and all(isinstance(x, float) for x in v):
             lines.append(
                 f"- **{k}**: "
@@ -296,6 +298,9 @@ def run_report(run: PipelineResult) -> dict:
         "steps": len(pb.trace) - 1, "dt": pb.dt, "actuator": pb.actuator,
         "rest_height": pb.rest_height,
     }  # fmt: skip
+    report["executed_duration"] = (len(pb.trace) - 1) * pb.dt
+    if pb.time_plan is not None:
+        report["time_plan"] = time_plan_report(pb.time_plan)
     report["model"] = {
         "R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k, "c": mp.c,
         "planner_k": run.robot.planner_params.k,
@@ -312,8 +317,8 @@ def run_report(run: PipelineResult) -> dict:
 
 def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
     """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz, trace.npz
-    (and trace_closed_loop.npz), report.json, report.md. Returns the plan summary and the
-    report (for the recording)."""
+    (and trace_closed_loop.npz), report.json, report.md and binding.png (the limit that binds
+    the time plan over time). Returns the plan summary and the report (for the recording)."""
     summary = plan_json(run)
     folder.write("plan.json", json_text(summary))
     table = plan_table(run.plan.plan)
@@ -323,6 +328,8 @@ def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
     if run.closed_loop is not None:
         run.closed_loop.trace.save(folder.path("trace_closed_loop.npz"))
     report = run_report(run)
+    if run.playback.time_plan is not None:
+        plot_binding(run.playback.time_plan, folder.path("binding.png"))
     folder.write("report.json", json_text(report))
     folder.write("report.md", report_markdown(report, run.scenario.name))
     return {"plan": summary, "report": report}

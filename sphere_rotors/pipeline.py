@@ -19,6 +19,7 @@ from .playback import Playback, play_plan
 from .robot import SimRobot, robot_for
 from .scenario import Scenario
 from .state import wrapped_difference
+from .time_planning import TimingOptions
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]
@@ -136,14 +137,19 @@ def run_pipeline(
     scale = time_scale if time_scale is not None else sim.time_scale
     step = None if progress is None else (lambda done, total: progress("playback", done, total))
     with _timed(timings, "playback"):
-        playback = play_plan(result.plan, robot, time_scale=scale, progress=step)
+        playback = play_plan(result.plan, robot, time_scale=scale, progress=step,
+                             timing=TimingOptions.of(sim))  # fmt: skip
+    law = (f"time scale {playback.time_scale:g}" if playback.time_plan is None
+           else playback.time_plan.message)  # fmt: skip
     say(f"playback  {playback.status.value}: {playback.message}; {len(playback.trace)} samples, "
-        f"time scale {playback.time_scale:g}")  # fmt: skip
+        f"{law}")  # fmt: skip
 
     with _timed(timings, "checks"):
         report = check_run(
-            playback, robot, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance
-        )
+            playback, robot, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
+            run_tolerance=sim.run_tolerance, slip_tolerance=sim.slip_tolerance,
+            friction_gate=sim.friction_gate,
+        )  # fmt: skip
     say(f"checks    {'passed' if report.passed else 'failed'}: final error to plan "
         f"{report.max_final_error:.2e}, slip {report.slip_max:.2e} m/s, momentum drift "
         f"{report.momentum_drift:.2e}")  # fmt: skip
@@ -151,9 +157,11 @@ def run_pipeline(
     closed = None
     if sim.closed_loop:
         with _timed(timings, "closed loop"):
+            # A time-optimal open loop plays at scale 1: the closed loop then takes, per
+            # iteration, the smallest uniform factor that fits.
             closed = steer_closed_loop(
                 scenario.start, scenario.goal, robot, robot.planner_params, scenario.planner,
-                time_scale=playback.time_scale,
+                time_scale=playback.time_scale if playback.time_plan is None else None,
             )  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}")
     return PipelineResult(

@@ -2,12 +2,12 @@
 
 State order everywhere (ϑ, ϕ, ψ, x, y); quaternions in MuJoCo's order (w, x, y, z).
 
-The reduced model is driftless, so a plan played ``time_scale`` times slower (rotor speeds divided
-by it) follows exactly the same path; only the accelerations (friction and torque demand, which
-scale with ``1 / time_scale²``) and the speeds change. The paper's timing (ΔT = 1 s at R = 1 m)
-needs a friction coefficient of 4-6 and rotor speeds at the actuators' limit, so by default the
-playback stretches time until the plan fits the model's friction, ``ctrlrange`` and
-``forcerange`` with a margin (see :func:`choose_time_scale`).
+The reduced model is driftless, so a plan's path can be executed with any timing: only the speeds
+and accelerations (friction and torque demand) change. The paper's timing (ΔT = 1 s at R = 1 m)
+needs a friction coefficient of 5.9 (k = 2.5) and rotor speeds beyond the actuators' range, so by
+default the playback executes the time-optimal timing of the planned path within the robot's
+friction, ``ctrlrange`` and ``forcerange`` (:mod:`sphere_rotors.time_planning`); a given
+``time_scale`` is a uniform slow-down instead.
 
 A playback samples the plan once, on the grid it needs (:class:`PlanGrid`): the commands and
 the planned shell rates at the control steps' midpoints, the trace's planned states at the steps.
@@ -35,21 +35,13 @@ from .plan import Plan, PlanSample
 from .robot import SimRobot
 from .state import unwrap_angles
 from .status import Status
+from .time_planning import TimePlan, TimingOptions, demand_of, time_plan
 from .trace import Trace
 
-#: Default margins of :func:`choose_time_scale`: fractions of the friction cone, ctrlrange and
-#: forcerange the stretched plan may use.
-FRICTION_MARGIN = 0.5
-SPEED_MARGIN = 0.8
-FORCE_MARGIN = 0.8
-#: Candidate time scales (the smallest that fits is taken).
-TIME_SCALES = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
 #: Zero-command tail after the plan, so the servo lag dies out [s].
 TAIL_TIME = 0.1
 #: Steps per rollout call (progress granularity; chunking does not change the result).
 ROLLOUT_CHUNK = 5000
-#: Plan-time step of the demand estimate of :func:`choose_time_scale` [s].
-DEMAND_STEP = 2e-3
 #: Longest simulation a playback runs [steps] (about an hour of simulated time at 1 ms): the
 #: trace of a longer one would not fit in memory comfortably.
 MAX_STEPS = 4_000_000
@@ -93,6 +85,9 @@ class Playback:
         ``mjSTATE_FULLPHYSICS`` after the last step (to continue a closed loop).
     wall_seconds : float
         Time spent simulating (rollout only).
+    time_plan : TimePlan or None
+        The execution timing when ``time_scale`` was not given; ``trace.planned`` is then its
+        (re-timed) plan.
     """
 
     status: Status
@@ -107,6 +102,7 @@ class Playback:
     demand: dict = field(repr=False)
     final_physics_state: NDArray[np.float64] = field(repr=False)
     wall_seconds: float = 0.0
+    time_plan: TimePlan | None = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -198,72 +194,12 @@ class PlanGrid:
     def demand(self, plan: Plan, robot: SimRobot) -> dict:
         """What the played plan asks of the robot (see :func:`plan_demand`), from the grid."""
         if self.n_plan < 2:
-            return _demand_of(None, 1.0, plan, robot, 1.0)
+            return demand_of(None, 1.0, plan, robot, 1.0)
         mid = slice(1, 2 * self.n_plan, 2)
         s = self.sample
         sub = PlanSample(s.t[mid], s.state[mid], s.inputs[mid], s.rotor_speeds[mid],
                          s.segment[mid], s.piece[mid])  # fmt: skip
-        return _demand_of(sub, self.dt / self.time_scale, plan, robot, self.time_scale)
-
-
-# ----------------------------------------------------------------------------------------------
-# Demand and the uniform time scale
-
-
-def _demand_of(
-    s: PlanSample | None, step: float, plan: Plan, robot: SimRobot, time_scale: float
-) -> dict:
-    out = {"ctrlrange": robot.ctrl_limit, "forcerange": robot.force_limit, "mu": robot.mu}
-    if s is None or s.t.shape[0] < 2:
-        return out | {"friction": 0.0, "speed": 0.0, "force": 0.0}
-    rot = orientation_matrix(s.state[:, 0], s.state[:, 1], s.state[:, 2])
-    w = angular_velocity(rot, s.rotor_speeds, plan.params)
-    wd = np.gradient(w, step, axis=0)
-    qd = np.gradient(s.rotor_speeds, step, axis=0)
-    s2 = time_scale * time_scale
-    out["friction"] = float(robot.R * np.hypot(wd[:, 0], wd[:, 1]).max() / robot.gravity / s2)
-    out["speed"] = float(np.abs(s.rotor_speeds).max() / time_scale)
-    out["force"] = float(
-        robot.physical.Jr * (np.abs(qd).max() + np.linalg.norm(wd, axis=1).max()) / s2
-    )
-    return out
-
-
-def plan_demand(plan: Plan, robot: SimRobot, time_scale: float = 1.0) -> dict:
-    """What the plan played at ``time_scale`` asks of the robot, on a plan-time grid of
-    :data:`DEMAND_STEP`.
-
-    ``friction``: the largest ``R |ω̇_h| / g`` (the horizontal contact force over the weight);
-    ``speed``: the largest |q̇| [rad/s]; ``force``: ``Jr (|q̈| + |ω̇|)`` [N m], an estimate of the
-    tendon force. ω is the reduced model's with the plan's own parameters.
-    """
-    if plan.duration <= 0:
-        return _demand_of(None, DEMAND_STEP, plan, robot, time_scale)
-    t = np.arange(0.0, plan.duration + DEMAND_STEP, DEMAND_STEP)
-    return _demand_of(plan.sample(t), DEMAND_STEP, plan, robot, time_scale)
-
-
-def choose_time_scale(
-    plan: Plan,
-    robot: SimRobot,
-    *,
-    friction_margin: float = FRICTION_MARGIN,
-    speed_margin: float = SPEED_MARGIN,
-    force_margin: float = FORCE_MARGIN,
-    candidates: tuple[float, ...] = TIME_SCALES,
-) -> float:
-    """The smallest candidate time scale at which the plan needs at most ``friction_margin`` of the
-    friction coefficient, ``speed_margin`` of the ctrlrange and ``force_margin`` of the
-    forcerange (the largest candidate when none fits)."""
-    d = plan_demand(plan, robot, 1.0)
-    for s in candidates:
-        if (
-            d["friction"] / s**2 <= friction_margin * d["mu"]
-            and d["speed"] / s <= speed_margin * d["ctrlrange"]
-            and d["force"] / s**2 <= force_margin * d["forcerange"]
-        ):
-            return float(s)
-    return float(candidates[-1])
+        return demand_of(sub, self.dt / self.time_scale, plan, robot, self.time_scale)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -499,6 +435,7 @@ def play_plan(
     data: mujoco.MjData | None = None,
     progress: Callable[[int, int], None] | None = None,
     feedforward: bool = True,
+    timing: TimingOptions | None = None,
 ) -> Playback:
     """Play ``plan`` open loop in MuJoCo (``mujoco.rollout``), one command per control step.
 
@@ -509,7 +446,8 @@ def play_plan(
     robot : SimRobot
         The simulated robot (``intvelocity`` or ``velocity`` actuators).
     time_scale : float, optional
-        Real time per plan time; None chooses one with :func:`choose_time_scale`.
+        Real time per plan time (a uniform slow-down); None times the plan with
+        :func:`~sphere_rotors.time_planning.time_plan` and ``timing``.
     tail_time : float
         Zero-command time after the plan [s].
     initial_state : ndarray, optional
@@ -523,6 +461,10 @@ def play_plan(
         Velocity and acceleration feed-forward through the servo set-point
         (:func:`shape_commands`, with the planned shell rates); ``trace.command`` stays the plan's
         pair speed either way.
+    timing : TimingOptions, optional
+        Time law and margins when ``time_scale`` is None (default: time-optimal). An infeasible
+        time plan is the status ``infeasible`` naming the binding limit; the plan is then still
+        played, at the largest uniform factor.
 
     Returns
     -------
@@ -532,7 +474,11 @@ def play_plan(
     """
     if not isinstance(plan, Plan):
         raise TypeError(f"plan must be a Plan, got {type(plan).__name__}")
-    scale = choose_time_scale(plan, robot) if time_scale is None else float(time_scale)
+    tplan = None
+    if time_scale is None:
+        tplan = time_plan(plan, robot, timing)
+        plan, time_scale = tplan.plan, tplan.time_scale
+    scale = float(time_scale)
     if not math.isfinite(scale) or scale <= 0:
         raise ValueError(f"time_scale must be positive, got {time_scale!r}")
     steps = plan.duration * scale / robot.dt
@@ -548,6 +494,8 @@ def play_plan(
     grid = PlanGrid.of(plan, robot.dt, scale, tail_time=tail_time, start_time=initial_state[0])
     commands = grid.commands()
     status, message = Status.OK, Status.OK.message
+    if tplan is not None and not tplan.ok:  # the cause of what follows, named
+        status, message = Status.INFEASIBLE, f"time plan {tplan.law}: {tplan.message}"
     if not np.all(np.isfinite(commands)):
         status, message = Status.UNSTABLE, "the plan's rotor speeds are not finite"
         commands = commands[:0]
@@ -563,8 +511,10 @@ def play_plan(
         robot, initial_state, ctrl, data=data, initial_warmstart=warm,
         progress=None if progress is None else (lambda done: progress(done, total)),
     )  # fmt: skip
-    if status is Status.OK:
-        status, message, states = _judge(robot, states, warnings)
+    if status in (Status.OK, Status.INFEASIBLE):
+        judged, why, states = _judge(robot, states, warnings)
+        if status is Status.OK or judged is Status.UNSTABLE:
+            status, message = judged, why
     elif warnings:
         message += "; " + "; ".join(warnings)
     trace, qpos, qvel = trace_from_states(robot, plan, grid, states, commands, t0=t0)
@@ -572,4 +522,5 @@ def play_plan(
         status=status, message=message, trace=trace, qpos=qpos, qvel=qvel, time_scale=scale,
         dt=robot.dt, actuator=robot.actuator, rest_height=robot.rest_height,
         demand=grid.demand(plan, robot), final_physics_state=states[-1].copy(), wall_seconds=wall,
+        time_plan=tplan,
     )  # fmt: skip

@@ -25,6 +25,13 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     planner_k_scale = 1.0    # planner's k = model k × this (to test robustness)
     friction = 1.0
     tolerance = 1e-3
+    time_law = "optimal"     # or "uniform"; time_planning
+    friction_margin = 0.5    # fractions of μ, ctrlrange, forcerange the timing may use
+    speed_margin = 0.8
+    force_margin = 0.8
+    run_tolerance = 1e-3     # gates (checks.gate_run): |MuJoCo − plan| at every sample,
+    slip_tolerance = 1e-4    # slip speed [m/s], measured friction demand / μ
+    friction_gate = 0.9
 """
 
 from __future__ import annotations
@@ -70,6 +77,12 @@ LIMITS: dict[tuple[str, str], tuple[float, float]] = {
     ("simulation", "tolerance"): (1e-12, 1e3),
     ("simulation", "fidelity_tolerance"): (1e-12, 1e3),
     ("simulation", "time_scale"): (1e-2, 1e2),
+    ("simulation", "friction_margin"): (1e-3, 10.0),
+    ("simulation", "speed_margin"): (1e-3, 1.0),
+    ("simulation", "force_margin"): (1e-3, 1.0),
+    ("simulation", "run_tolerance"): (1e-12, 1e3),
+    ("simulation", "slip_tolerance"): (1e-12, 1e3),
+    ("simulation", "friction_gate"): (1e-3, 10.0),
 }
 #: A scenario name is a label and the default output folder's name: no paths, no control
 #: characters, at most this long.
@@ -143,8 +156,21 @@ class SimulationSettings:
         ``"intvelocity"`` or ``"velocity"``.
     time_scale : float, optional
         Play the plan this many times slower than planned (the path is unchanged: the system is
-        driftless). None: the smallest scale that fits the model's friction, ctrlrange and
-        forcerange (see :func:`sphere_rotors.playback.choose_time_scale`).
+        driftless). None: time the plan with ``time_law``.
+    time_law : str
+        ``"optimal"`` (default): the time-optimal execution of the planned path under the friction
+        cone, rotor speed and torque limits with the margins below
+        (:func:`sphere_rotors.time_planning.time_plan`); ``"uniform"``: the smallest factor of
+        ``time_planning.TIME_SCALES`` that fits them.
+    friction_margin, speed_margin, force_margin : float
+        Fractions of μ, ``ctrlrange`` and ``forcerange`` the timing may use (0.5, 0.8, 0.8).
+    run_tolerance : float
+        Gate: largest |MuJoCo − plan| per coordinate at every sample of the run (1e-3).
+    slip_tolerance : float
+        Gate: largest slip speed of the contact point [m/s] (1e-4; rolling runs stay near 3e-7).
+    friction_gate : float
+        Gate: largest friction demand measured in MuJoCo as a fraction of μ (0.9; MuJoCo's
+        contact force cannot leave its cone, so a demand beyond μ shows as the ratio pinned at μ).
     """
 
     closed_loop: bool = False
@@ -154,6 +180,13 @@ class SimulationSettings:
     fidelity_tolerance: float = 1e-3
     actuator: str = "intvelocity"
     time_scale: float | None = None
+    time_law: str = "optimal"
+    friction_margin: float = 0.5
+    speed_margin: float = 0.8
+    force_margin: float = 0.8
+    run_tolerance: float = 1e-3
+    slip_tolerance: float = 1e-4
+    friction_gate: float = 0.9
 
 
 @dataclass(frozen=True)
@@ -309,7 +342,11 @@ def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = No
         raise ScenarioError(
             f"[simulation] actuator: 'intvelocity' or 'velocity', got {sim.actuator!r}"
         )
-    for key in ("planner_k_scale", "friction", "tolerance", "fidelity_tolerance", "time_scale"):
+    if sim.time_law not in ("optimal", "uniform"):
+        raise ScenarioError(f"[simulation] time_law: 'optimal' or 'uniform', got {sim.time_law!r}")
+    for key in ("planner_k_scale", "friction", "tolerance", "fidelity_tolerance", "time_scale",
+                "friction_margin", "speed_margin", "force_margin", "run_tolerance",
+                "slip_tolerance", "friction_gate"):  # fmt: skip
         if getattr(sim, key) is not None and getattr(sim, key) <= 0:
             raise ScenarioError(f"[simulation] {key}: must be positive, got {getattr(sim, key)}")
     nm = check_name(data.get("name", name))

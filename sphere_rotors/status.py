@@ -21,6 +21,8 @@ class Status(enum.Enum):
     OK = "ok"
     COMMAND_RANGE = "command_range"
     UNSTABLE = "unstable"
+    # Time planning: no timing of the path satisfies the robot's limits.
+    INFEASIBLE = "infeasible"
     # Closed loop: a playback failed or a step could not be integrated.
     FAILED = "failed"
 
@@ -38,5 +40,6 @@ _MESSAGES = {
     Status.OK: "played to the end",
     Status.COMMAND_RANGE: "rotor speed commands beyond the actuators' ctrlrange",
     Status.UNSTABLE: "the simulation became unstable",
+    Status.INFEASIBLE: "no timing of the path satisfies the robot's limits",
     Status.FAILED: "a playback failed or a step could not be integrated",
 }

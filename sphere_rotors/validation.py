@@ -21,6 +21,7 @@ from .outputs import OutputFolder
 from .pipeline import PipelineResult, run_pipeline
 from .scenario import load_scenario, resolve_scenario_path, shipped_scenarios
 from .state import STATE_NAMES
+from .time_planning import time_plan_report
 
 DEFAULT_OUT = Path("out/validation")
 DEFAULT_JOBS = 2
@@ -36,7 +37,9 @@ def result_row(run: PipelineResult) -> dict:
     """The validation row of one pipeline run (JSON-ready): verdict, plan, errors to plan and
     goal, the check figures, the playback and the closed loop."""
     res, pb, rep, sim = run.plan, run.playback, run.checks, run.scenario.simulation
-    row: dict = {"name": run.scenario.name}
+    mp = run.robot.physical
+    row: dict = {"name": run.scenario.name, "physically_possible": mp.physically_possible,
+                 "note": mp.note}  # fmt: skip
     row["plan"] = {
         "status": res.status.value, "final_state": _floats(res.final_state),
         "final_error": res.final_error, "duration": res.duration,
@@ -53,7 +56,11 @@ def result_row(run: PipelineResult) -> dict:
                   "dt": pb.dt, "actuator": pb.actuator, "rest_height": pb.rest_height},
         tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
         checks_passed=rep.passed, reasons=list(rep.reasons),
+        executed_duration=(len(pb.trace) - 1) * pb.dt,
+        friction_demand_max=rep.friction_demand_max, mu=rep.mu,
     )  # fmt: skip
+    if pb.time_plan is not None:
+        row["time_plan"] = time_plan_report(pb.time_plan, max_points=0)
     cl = run.closed_loop
     if cl is not None:
         row["closed_loop"] = {
@@ -107,22 +114,30 @@ def _fmt(x, spec=".2e") -> str:
 
 def table(results: list[dict]) -> str:
     """A Markdown table of the results."""
-    head = ("| scenario | status | final error | max error | fidelity | slip max [m/s] | "
-            "momentum drift | time scale | closed loop | cause |")  # fmt: skip
-    lines = [head, "|" + "---|" * 10]
+    head = ("| scenario | physically possible | status | final error | max error | fidelity | "
+            "slip max [m/s] | friction demand / μ | momentum drift | time law | motion [s] | "
+            "closed loop | cause |")  # fmt: skip
+    lines = [head, "|" + "---|" * 13]
     for r in results:
         cl = r.get("closed_loop")
         cl_txt = "-" if not cl else f"{cl['status']} {_fmt(max(cl['goal_error']))}"
         pbk = r.get("playback", {})
+        pp = r.get("physically_possible")
+        pp_txt = "-" if pp is None else ("yes" if pp else f"no: {r.get('note', '')}")
+        tp = r.get("time_plan")
+        law = f"uniform × {_fmt(pbk.get('time_scale'), 'g')}" if tp is None else tp["law"]
+        mu, fd = r.get("mu"), r.get("friction_demand_max")
+        fd_txt = "-" if fd is None or not mu else _fmt(fd / mu, ".3f")
 
         def worst(key: str, r: dict = r) -> float | None:
             return max(r[key]) if key in r else None
 
         lines.append(
-            f"| {r['name']} | {r['status']} | {_fmt(worst('final_error'))}"
+            f"| {r['name']} | {pp_txt} | {r['status']} | {_fmt(worst('final_error'))}"
             f" | {_fmt(worst('max_error'))} | {_fmt(worst('fidelity_error'))}"
-            f" | {_fmt(r.get('slip_max'))} | {_fmt(r.get('momentum_drift'))}"
-            f" | {_fmt(pbk.get('time_scale'), 'g')} | {cl_txt} | {r.get('cause', '')[:160]} |"
+            f" | {_fmt(r.get('slip_max'))} | {fd_txt} | {_fmt(r.get('momentum_drift'))}"
+            f" | {law} | {_fmt(r.get('executed_duration'), '.1f')} | {cl_txt}"
+            f" | {r.get('cause', '')[:160]} |"
         )
     return "\n".join(lines)
 
@@ -149,9 +164,10 @@ def write_reports(results: list[dict], out_dir: Path) -> tuple[Path, Path]:
 
 
 def _json_summary(r: dict) -> dict:
-    keys = ("name", "passed", "status", "cause", "final_state", "max_error", "final_error",
-            "goal_error", "fidelity_error", "slip_max", "slip_rms", "momentum_drift",
-            "realisability_residual", "playback", "closed_loop")  # fmt: skip
+    keys = ("name", "physically_possible", "note", "passed", "status", "cause", "final_state",
+            "max_error", "final_error", "goal_error", "fidelity_error", "slip_max", "slip_rms",
+            "momentum_drift", "realisability_residual", "friction_demand_max", "mu",
+            "executed_duration", "playback", "closed_loop")  # fmt: skip
     out = {k: r[k] for k in keys if k in r}
     out["plan_final_state"] = r.get("plan", {}).get("final_state")
     return out

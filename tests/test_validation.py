@@ -131,7 +131,7 @@ def test_a_report_that_cannot_be_written_keeps_the_previous_one(tmp_path, monkey
     real_replace = os.replace
 
     def failing_replace(src, dst):
-        if "staging" in str(src):  # the move that would put the new reports in place
+        if str(src).endswith(".staging"):  # the move that would put the new reports in place
             raise OSError("disk full")
         return real_replace(src, dst)
 
