@@ -159,8 +159,12 @@ def baseline_example(
     """Both parts of the example with the baseline integrator (mirrors ``rp.sweep_point``)."""
     params = RobotParams(R=1.0, k=k)
     e1 = eta if part1_eta is None else part1_eta
-    o1 = SteeringOptions(eta=e1, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=part1_cap)
-    o2 = SteeringOptions(eta=eta, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=cap)
+    o1 = SteeringOptions(
+        eta=e1, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=part1_cap, eta_law="constant"
+    )
+    o2 = SteeringOptions(
+        eta=eta, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=cap, eta_law="constant"
+    )
     s1, ends1, n1 = baseline_part(
         "heading", rp.PAPER_START, rp.PAPER_GOAL[2], params, o1, rtol, atol
     )
@@ -178,7 +182,9 @@ def baseline_example(
 def ours_example(k: float, eta: float) -> tuple[PartResult, PartResult]:
     """Both parts of the example with the library (exact Chebyshev quadrature)."""
     params = RobotParams(R=1.0, k=k)
-    opts = SteeringOptions(eta=eta, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=rp.FIG8_CAP)
+    opts = SteeringOptions(
+        eta=eta, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, max_iterations=rp.FIG8_CAP, eta_law="constant"
+    )
     h = steer_heading(rp.PAPER_START, rp.PAPER_GOAL[2], params, opts)
     p = steer_position(h.end_state, rp.PAPER_GOAL[3:5], params, opts)
     return h, p

@@ -28,18 +28,34 @@ MIN_ROLL = 1e-12
 
 @dataclass(frozen=True)
 class PlannerOptions:
-    """Options of the full planner.
+    """Options of the full planner (the flat ``[planner]`` table of a scenario file).
 
     Attributes
     ----------
-    eta, dT, tol, max_iterations, stall_iterations, divergence_factor
-        Iterative steering options, see :class:`~sphere_rotors.steering.SteeringOptions`
-        (η and the tolerance are shared by the two parts as in Section III-C).
+    eta_law : str
+        Step law of both steering parts: ``"auto"`` (default), the automatic, globally convergent
+        law (η_k chosen at every iteration, with backtracking on the original model), or
+        ``"constant"``, the paper's constant η. See :func:`~sphere_rotors.steering.steering_iteration`.
+    eta : float
+        Constant law: η of both parts (Section III-C). Default 0.6.
     eta_position : float, optional
-        A separate η for the second part (defaults to ``eta``).
+        Constant law: a separate η for the second part (defaults to ``eta``).
+    eta_max : float
+        Automatic law: largest η_k (default 1.0).
+    max_radius : float
+        Automatic law: largest step bound ρ, the circle radius r/ω [rad] (default 0.5, < π/4).
+    contraction : float
+        Automatic law: fraction of the predicted error decrease a step must deliver on the
+        original model to be accepted (default 0.5).
+    dT, tol
+        Time of one circle ΔT [s] and stopping tolerance, see
+        :class:`~sphere_rotors.steering.SteeringOptions` (shared by both parts as in III-C).
+    max_iterations, stall_iterations, divergence_factor
+        Constant law's budget and divergence tests (defaults 100, 8, 10). The automatic law
+        derives its budget from the distance (:func:`~sphere_rotors.steering.iteration_budget`).
     max_step, max_heading_step : float, optional
-        Caps on one step of the position part [m] and of the heading part [rad]; ``None`` is the
-        paper's constant-η law (see :class:`~sphere_rotors.steering.SteeringOptions`).
+        Constant law: caps on one step of the position part [m] and of the heading part [rad];
+        ``None`` is the paper's constant-η law.
     timing : str
         ``"linear"`` (the paper's constant-speed laws) or ``"quintic"`` (remark 2).
     trivial_rate : float
@@ -60,6 +76,10 @@ class PlannerOptions:
     timing: str = "linear"
     trivial_rate: float = 0.5
     wrap_heading: bool = True
+    eta_law: str = "auto"
+    eta_max: float = 1.0
+    max_radius: float = 0.5
+    contraction: float = 0.5
 
     def __post_init__(self) -> None:
         self.steering("heading")  # validates the options of both parts
@@ -70,6 +90,7 @@ class PlannerOptions:
             raise ParameterError(f"trivial_rate must be positive, got {self.trivial_rate}")
 
     def steering(self, part: str) -> SteeringOptions:
+        """The :class:`~sphere_rotors.steering.SteeringOptions` of one part."""
         eta = (
             self.eta_position if part == "position" and self.eta_position is not None else self.eta
         )
@@ -77,6 +98,8 @@ class PlannerOptions:
             eta=eta, dT=self.dT, tol=self.tol, max_iterations=self.max_iterations,
             stall_iterations=self.stall_iterations, divergence_factor=self.divergence_factor,
             max_step=self.max_step if part == "position" else self.max_heading_step,
+            eta_law=self.eta_law, eta_max=self.eta_max, max_radius=self.max_radius,
+            contraction=self.contraction,
         )  # fmt: skip
 
 

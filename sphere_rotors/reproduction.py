@@ -185,7 +185,9 @@ class ExampleRun:
 
 def paper_options(eta: float = PAPER_ETA, max_iterations: int = 100) -> PlannerOptions:
     """Planner options of Section III-C: ΔT = 1, tolerance 0.001, constant η for both parts."""
-    return PlannerOptions(eta=eta, dT=PAPER_DT, tol=PAPER_TOL, max_iterations=max_iterations)
+    return PlannerOptions(
+        eta=eta, dT=PAPER_DT, tol=PAPER_TOL, max_iterations=max_iterations, eta_law="constant"
+    )
 
 
 def run_example(k: float = PAPER_K, eta: float = PAPER_ETA) -> ExampleRun:
@@ -276,7 +278,7 @@ def heading_eta_scan(
     err0 = abs(PAPER_START[2] - PAPER_GOAL[2])
     out = []
     for eta in etas:
-        opts = SteeringOptions(eta=float(eta), dT=PAPER_DT, tol=PAPER_TOL,
+        opts = SteeringOptions(eta=float(eta), dT=PAPER_DT, tol=PAPER_TOL, eta_law="constant",
                                max_iterations=max_iterations)  # fmt: skip
         part = steer_heading(PAPER_START, PAPER_GOAL[2], params, opts)
         x, y = part.end_state[3], part.end_state[4]
@@ -308,7 +310,7 @@ def heading_eta_analysis(scan_etas: Sequence[float] | None = None) -> dict:
     five = [p for p in scan if p.iterations == PAPER_HEADING_ITERATIONS and p.status == "converged"]
     lo, hi = eta_interval_for_iterations(PAPER_HEADING_ITERATIONS, err0, PAPER_TOL)
     params = RobotParams(R=1.0, k=PAPER_K)
-    opts = SteeringOptions(eta=PAPER_ETA, dT=PAPER_DT, tol=PAPER_TOL)
+    opts = SteeringOptions(eta=PAPER_ETA, dT=PAPER_DT, tol=PAPER_TOL, eta_law="constant")
     part = steer_heading(PAPER_START, PAPER_GOAL[2], params, opts)
     after5 = part.iterations[min(4, len(part.iterations) - 1)].end_state
     p2 = steer_position((0.0, 0.0, 0.0, *PAPER_PART1_END_XY), PAPER_GOAL[3:5], params, opts)
@@ -339,7 +341,7 @@ def input_scaling(k: float = PAPER_K, eta_a: float = 0.5, eta_b: float = 0.6) ->
     params = RobotParams(R=1.0, k=k)
     ra, rb = [], []
     for eta, acc in ((eta_a, ra), (eta_b, rb)):
-        opts = SteeringOptions(eta=eta, dT=PAPER_DT, tol=PAPER_TOL)
+        opts = SteeringOptions(eta=eta, dT=PAPER_DT, tol=PAPER_TOL, eta_law="constant")
         acc.append(heading_step(PAPER_START, PAPER_GOAL[2], params, opts)[0].r)
         acc.append(position_step(PAPER_START, PAPER_GOAL[3:5], params, opts)[0].r)
     return {
@@ -446,8 +448,12 @@ def sweep_point(
     params = RobotParams(R=1.0, k=k)
     e1 = eta if part1_eta is None else part1_eta
     variant = "shared_eta" if part1_eta is None else f"part1_eta_{part1_eta:g}"
-    o1 = SteeringOptions(eta=e1, dT=PAPER_DT, tol=PAPER_TOL, max_iterations=part1_cap)
-    o2 = SteeringOptions(eta=eta, dT=PAPER_DT, tol=PAPER_TOL, max_iterations=cap)
+    o1 = SteeringOptions(
+        eta=e1, dT=PAPER_DT, tol=PAPER_TOL, max_iterations=part1_cap, eta_law="constant"
+    )
+    o2 = SteeringOptions(
+        eta=eta, dT=PAPER_DT, tol=PAPER_TOL, max_iterations=cap, eta_law="constant"
+    )
     p1 = steer_heading(PAPER_START, PAPER_GOAL[2], params, o1)
     start2 = p1.end_state
     d0 = math.hypot(start2[3] - PAPER_GOAL[3], start2[4] - PAPER_GOAL[4])

@@ -3,8 +3,24 @@
 Each iteration computes geometric-phase circle controls from the nilpotent approximation at the
 current state and applies them to the *original* model (12), integrated exactly by
 :mod:`sphere_rotors.quadrature`. First part: the heading ψ, (32)-(38); second part: the position
-(x, y), (41)-(55). The single-iteration steps :func:`heading_step` and :func:`position_step` are
-public so that closed-loop steering can call them with a measured state.
+(x, y), (41)-(55). One iteration, with either step law, is :func:`steering_iteration`: it is public
+so that closed-loop steering can call it with a measured state.
+
+Two laws choose the step ratio η of the sub-goal ``x_i + η (x_f − x_i)``:
+
+``"constant"``
+    The paper's law (Section III-B): the same η at every iteration (optionally capped by
+    ``max_step``). It converges only while η times the distance stays where the nilpotent
+    approximation is accurate (measured: a few metres).
+``"auto"`` (default)
+    The globally convergent variant the paper mentions (Section III-B, comment 1; its refs. to
+    Lucibello and Oriolo, Automatica 2001, and Oriolo and Vendittelli, IEEE T-RO 2005): the
+    homogeneous size of every step is bounded by a radius ρ (the circle radius r/ω in the (ϑ, ϕ)
+    plane), η_k is the largest ratio ≤ ``eta_max`` that respects it, and the step is accepted only
+    if the *original* model, integrated exactly, removes at least ``contraction`` × the decrease
+    the nilpotent approximation predicts; otherwise ρ is halved and the iteration redone (nothing is
+    executed while planning). ρ grows back after steps that follow the prediction well. See
+    :func:`steering_iteration` for the derivation and where it departs from the references.
 """
 
 from __future__ import annotations
@@ -45,29 +61,63 @@ _STATUS_MESSAGES = {
 }
 
 
+#: Step laws of :class:`SteeringOptions` (``eta_law``).
+ETA_LAWS = ("auto", "constant")
+#: Automatic law: ρ is multiplied by this (and capped below the rejected circle's radius) after a
+#: rejected candidate ...
+RHO_SHRINK = 0.7
+#: ... and by this (up to ``max_radius``) after a step that removed at least
+#: :data:`GOOD_FRACTION` of the predicted decrease while ρ limited it.
+RHO_GROW = 1.25
+GOOD_FRACTION = 0.75
+#: Candidates rejected in a row before an automatic-law part gives up (ρ is then below
+#: max_radius × 0.7⁶⁰ ≈ 5e-10 max_radius: no step the nilpotent approximation can predict
+#: decreases the error).
+MAX_BACKTRACKS = 60
+#: Automatic-law budget: this many times the iterations the run would need at the pace of its
+#: first step, plus :data:`BUDGET_SLACK` (see :func:`iteration_budget`).
+BUDGET_FACTOR = 4
+BUDGET_SLACK = 50
+
+
 @dataclass(frozen=True)
 class SteeringOptions:
     """Options of the iterative steering (Section III-B).
 
     Attributes
     ----------
+    eta_law : str
+        ``"auto"`` (default): the automatic step law, globally convergent (see
+        :func:`steering_iteration`); ``"constant"``: the paper's constant η.
     eta : float
-        Constant step ratio η ∈ (0, 1] of the sub-goal ``x_i + η (x_f − x_i)``.
+        Constant step ratio η ∈ (0, 1] of the sub-goal ``x_i + η (x_f − x_i)`` (constant law).
+    eta_max : float
+        Largest step ratio η_k ∈ (0, 1] of the automatic law (default 1: aim at the goal itself
+        once it is within the step bound, where the error contracts faster than linearly).
+    max_radius : float
+        Automatic law: largest step bound ρ, the circle radius r/ω [rad] in the (ϑ, ϕ) plane
+        (0 < ρ < π/4, so that every circle stays off the singular line). Default 0.5.
+    contraction : float
+        Automatic law: a step is accepted when the original model removes at least this fraction
+        of the error decrease η_k · e the nilpotent approximation predicts, i.e.
+        ``e_{k+1} ≤ (1 − contraction · η_k) e_k``. In (0, 1); default 0.5.
     dT : float
         Time ΔT of one circle [s]; ω = 2π/ΔT. A heading iteration lasts ΔT, a position one 2ΔT.
     tol : float
         Stopping tolerance: |ψ − ψf| in the first part, ‖(x, y) − (xf, yf)‖ in the second.
     max_iterations : int
-        Iteration cap per part.
+        Iteration cap per part of the constant law. The automatic law derives its budget from
+        the distance and the step bound instead (:func:`iteration_budget`).
     stall_iterations : int
-        Declare divergence when the error has not reached a new minimum for this many iterations.
+        Constant law: declare divergence when the error has not reached a new minimum for this
+        many iterations (the automatic law decreases the error at every accepted step).
     divergence_factor : float
-        Declare divergence at once when the error exceeds this multiple of the initial error.
+        Constant law: declare divergence at once when the error exceeds this multiple of the
+        initial error.
     max_step : float or None
-        Optional cap on the length of one step towards the sub-goal: |ψ_i^d − ψ_i| [rad] in the
-        heading part, ‖(x_i^d, y_i^d) − (x_i, y_i)‖ [m] in the position part. ``None`` (default)
-        is the paper's constant-η law. A cap keeps the circles where the nilpotent approximation
-        is accurate, so far goals converge (the paper's remark 1 on adjusting η).
+        Constant law: optional cap on the length of one step towards the sub-goal: |ψ_i^d − ψ_i|
+        [rad] in the heading part, ‖(x_i^d, y_i^d) − (x_i, y_i)‖ [m] in the position part.
+        ``None`` (default) is the paper's constant-η law.
     """
 
     eta: float = 0.6
@@ -77,11 +127,16 @@ class SteeringOptions:
     stall_iterations: int = 8
     divergence_factor: float = 10.0
     max_step: float | None = None
+    eta_law: str = "auto"
+    eta_max: float = 1.0
+    max_radius: float = 0.5
+    contraction: float = 0.5
 
     def __post_init__(self) -> None:
-        eta = check_finite("eta", self.eta)
-        if not 0.0 < eta <= 1.0:
-            raise ParameterError(f"eta must be in (0, 1], got {eta}")
+        for name in ("eta", "eta_max"):
+            v = check_finite(name, getattr(self, name))
+            if not 0.0 < v <= 1.0:
+                raise ParameterError(f"{name} must be in (0, 1], got {v}")
         if check_finite("dT", self.dT) <= 0.0:
             raise ParameterError(f"dT must be positive, got {self.dT}")
         if check_finite("tol", self.tol) <= 0.0:
@@ -94,13 +149,19 @@ class SteeringOptions:
             raise ParameterError("divergence_factor must be greater than 1")
         if self.max_step is not None and check_finite("max_step", self.max_step) <= 0.0:
             raise ParameterError(f"max_step must be positive, got {self.max_step}")
+        if self.eta_law not in ETA_LAWS:
+            raise ParameterError(f"eta_law must be one of {ETA_LAWS}, got {self.eta_law!r}")
+        if not 0.0 < check_finite("max_radius", self.max_radius) < 0.5 * HALF_PI:
+            raise ParameterError(f"max_radius must be in (0, π/4), got {self.max_radius}")
+        if not 0.0 < check_finite("contraction", self.contraction) < 1.0:
+            raise ParameterError(f"contraction must be in (0, 1), got {self.contraction}")
 
     @property
     def omega(self) -> float:
         return 2.0 * math.pi / self.dT
 
     def step_ratio(self, distance: float) -> float:
-        """η, reduced where ``max_step`` caps the step η · distance."""
+        """η of the constant law, reduced where ``max_step`` caps the step η · distance."""
         if self.max_step is None or self.eta * distance <= self.max_step:
             return self.eta
         return self.max_step / distance
@@ -191,11 +252,19 @@ class IterationLog:
     excursion: tuple[float, float]
     paper_bound_ok: bool
     pieces: tuple[CirclePiece, ...] = field(repr=False, compare=False)
+    eta: float = float("nan")
+    rho: float = float("inf")
+    rejected: int = 0
 
 
 @dataclass(frozen=True)
 class PartResult:
-    """Result of one steering part: status, iteration log and end state."""
+    """Result of one steering part: status, iteration log and end state.
+
+    ``budget`` is the iteration cap the part ran with (``max_iterations`` for the constant law,
+    :func:`iteration_budget` for the automatic one) and ``rejected`` the number of candidate
+    iterations the automatic law integrated and rejected (they are not in the plan).
+    """
 
     name: str
     status: Status
@@ -205,6 +274,9 @@ class PartResult:
     error: float
     iterations: tuple[IterationLog, ...]
     warnings: tuple[str, ...] = ()
+    budget: int = 0
+    rejected: int = 0
+    eta_law: str = "constant"
 
     @property
     def converged(self) -> bool:
@@ -223,9 +295,14 @@ def _south_pole_state(state: ArrayLike) -> NDArray[np.float64]:
 
 
 def heading_step(
-    state: ArrayLike, psi_goal: float, params: RobotParams, options: SteeringOptions
+    state: ArrayLike,
+    psi_goal: float,
+    params: RobotParams,
+    options: SteeringOptions,
+    eta: float | None = None,
 ) -> tuple[Circle, float, float]:
-    """Controls of one heading iteration, eqs. (32)-(38).
+    """Controls of one heading iteration, eqs. (32)-(38), with step ratio ``eta`` (default: the
+    constant law's, ``options.step_ratio``).
 
     Returns
     -------
@@ -239,7 +316,8 @@ def heading_step(
     """
     s = _south_pole_state(state)
     dpsi = float(psi_goal) - s[2]
-    eta = options.step_ratio(abs(dpsi))
+    if eta is None:
+        eta = options.step_ratio(abs(dpsi))
     target = eta * dpsi / (2.0 * params.k - 1.0)
     sigma = 1.0 if target >= 0.0 else -1.0
     w = options.omega
@@ -251,9 +329,14 @@ def heading_step(
 
 
 def position_step(
-    state: ArrayLike, xy_goal: ArrayLike, params: RobotParams, options: SteeringOptions
+    state: ArrayLike,
+    xy_goal: ArrayLike,
+    params: RobotParams,
+    options: SteeringOptions,
+    eta: float | None = None,
 ) -> tuple[Circle, Circle, tuple[float, float], tuple[float, float]]:
-    """Controls of one position iteration (figure eight), eqs. (41)-(55) re-derived.
+    """Controls of one position iteration (figure eight), eqs. (41)-(55) re-derived, with step
+    ratio ``eta`` (default: the constant law's, ``options.step_ratio``).
 
     The sub-goal's image in the privileged coordinates at the current state (expansion point
     ψ0 = ψ_i) is (X, Y) = (z4, z5) of (24)-(25), (41)-(42). Integrating the nilpotent system under
@@ -271,7 +354,8 @@ def position_step(
     """
     s = _south_pole_state(state)
     goal = np.asarray(xy_goal, dtype=float)
-    eta = options.step_ratio(float(np.hypot(*(goal - s[3:5]))))
+    if eta is None:
+        eta = options.step_ratio(float(np.hypot(*(goal - s[3:5]))))
     sub = s[3:5] + eta * (goal - s[3:5])
     G = gamma_matrix(s[2], params)
     X, Y = G[3:5, 3:5] @ (sub - s[3:5])
@@ -304,82 +388,405 @@ def position_paper_bound(eta: float, distance: float, k: float, R: float) -> boo
 
 
 # --------------------------------------------------------------------------------------------
-# The two parts
+# One iteration of either law
+
+
+PARTS = ("heading", "position")
 
 
 def _tup(x: ArrayLike) -> tuple[float, ...]:
     return tuple(float(v) for v in np.asarray(x, dtype=float).ravel())
 
 
-def _run_part(name, start, error_fn, step_fn, params, options) -> tuple[PartResult, NDArray]:
+def _goal(part: str, goal: ArrayLike | float) -> float | NDArray[np.float64]:
+    if part == "heading":
+        return check_finite("psi_goal", goal)  # type: ignore[arg-type]
+    if part != "position":
+        raise ParameterError(f"part must be one of {PARTS}, got {part!r}")
+    g = np.asarray(goal, dtype=float)
+    if g.shape != (2,) or not np.all(np.isfinite(g)):
+        raise ParameterError(f"xy_goal must be two finite numbers, got {goal}")
+    return g
+
+
+def part_error(part: str, state: ArrayLike, goal: ArrayLike | float) -> float:
+    """Error a part steers to zero: |ψf − ψ| (heading) or ‖(x, y) − (xf, yf)‖ (position)."""
+    s = np.asarray(state, dtype=float)
+    if part == "heading":
+        return abs(float(goal) - float(s[2]))  # type: ignore[arg-type]
+    g = np.asarray(goal, dtype=float)
+    return float(math.hypot(s[3] - g[0], s[4] - g[1]))
+
+
+def _full_target(part: str, state: NDArray, goal, params: RobotParams) -> float:
+    """|target| of the nilpotent step that aims at the goal itself (η = 1): |Ψ^d| = |Δψ|/|2k − 1|
+    by (32), or ‖(X^d, Y^d)‖ = ‖Γ_xy Δ(x, y)‖ = ‖Δ(x, y)‖/(R |3k − 1|) by (41)-(42)."""
+    if part == "heading":
+        return abs(float(goal) - state[2]) / abs(2.0 * params.k - 1.0)
+    G = gamma_matrix(state[2], params)
+    return float(np.hypot(*(G[3:5, 3:5] @ (np.asarray(goal) - state[3:5]))))
+
+
+def step_radius(part: str, target: float) -> float:
+    """Circle radius r/ω [rad] of a step with nilpotent target of size ``target``: the step's
+    homogeneous size. Heading (37): |Ψ| = π (r/ω)², so r/ω = √(|Ψ|/π) (weight 2 of z3); position
+    (51)-(53): ‖(X, Y)‖ = 2π (r/ω)³, so r/ω = ∛(‖(X, Y)‖/2π) (weight 3 of z4, z5)."""
+    if part == "heading":
+        return math.sqrt(abs(target) / math.pi)
+    return (abs(target) / (2.0 * math.pi)) ** (1.0 / 3.0)
+
+
+def _target_for_radius(part: str, rho: float) -> float:
+    return math.pi * rho**2 if part == "heading" else 2.0 * math.pi * rho**3
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """One steering iteration computed by :func:`steering_iteration`.
+
+    Attributes
+    ----------
+    part : str
+        ``"heading"`` or ``"position"``.
+    status : Status or None
+        ``None`` when a step was produced (``accepted``); otherwise why not: ``SINGULAR`` (constant
+        law: the circle would reach the singular line) or ``DIVERGED`` (automatic law: no step of
+        any size down to ``max_radius`` · 0.7⁶⁰ decreased the error by the required factor).
+    message : str
+        Why not, when ``status`` is set; empty otherwise.
+    start_state, end_state : tuple of float
+        Where the iteration starts and where the original model (12) goes under its circles
+        (``end_state == start_state`` when no step was produced).
+    error_before, error : float
+        Part error (:func:`part_error`) at the start and at the end.
+    eta : float
+        Step ratio η_k used for the sub-goal ``x_i + η_k (x_f − x_i)``.
+    rho, next_rho : float
+        Step bound ρ (circle radius r/ω) the step respected, and the one to start the next
+        iteration with (``inf`` for the constant law).
+    subgoal, target : tuple of float
+        ψ_i^d or (x_i^d, y_i^d), and Ψ_i^d of (32) or (X_i^d, Y_i^d) of (41)-(42).
+    circles : tuple of Circle
+        One (heading) or two (figure eight) circles.
+    pieces : tuple of CirclePiece
+        The circles integrated exactly on the original model (empty when no step was produced).
+    theta, sigma : float
+        θ_i of (55) (0 in the heading part) and σ_i.
+    excursion : (float, float)
+        Largest |ϑ|, |ϕ| along the circles (exact).
+    paper_bound_ok : bool
+        The paper's hemisphere bound, (39) or (57), at the constant law's η.
+    rejected : int
+        Candidate steps integrated and rejected before this one (automatic law).
+    degree : int
+        Chebyshev degree to start the next integration with.
+    """
+
+    part: str
+    status: Status | None
+    message: str
+    start_state: tuple[float, ...]
+    end_state: tuple[float, ...]
+    error_before: float
+    error: float
+    eta: float
+    rho: float
+    next_rho: float
+    subgoal: tuple[float, ...]
+    target: tuple[float, ...]
+    circles: tuple[Circle, ...] = field(repr=False)
+    pieces: tuple[CirclePiece, ...] = field(repr=False)
+    theta: float
+    sigma: float
+    excursion: tuple[float, float]
+    paper_bound_ok: bool
+    rejected: int
+    degree: int
+
+    @property
+    def accepted(self) -> bool:
+        return self.status is None
+
+    def log(self, index: int) -> IterationLog:
+        """The iteration as an entry of :attr:`PartResult.iterations`."""
+        return IterationLog(
+            part=self.part, index=index, start_state=self.start_state, subgoal=self.subgoal,
+            target=self.target, r=float(self.circles[0].r), theta=self.theta, sigma=self.sigma,
+            end_state=self.end_state, error_before=self.error_before, error=self.error,
+            excursion=self.excursion, paper_bound_ok=self.paper_bound_ok, pieces=self.pieces,
+            eta=self.eta, rho=self.rho, rejected=self.rejected,
+        )  # fmt: skip
+
+
+def _candidate(part, s, goal, params, options, eta):
+    """Circles, sub-goal, target, θ, σ and the paper's bound for one step of ratio ``eta``."""
+    if part == "heading":
+        circle, sub, target = heading_step(s, goal, params, options, eta)
+        ok = heading_paper_bound(options.eta, goal - s[2], params.k)
+        return (circle,), (sub,), (target,), 0.0, circle.sigma, ok
+    a, b, sub, target = position_step(s, goal, params, options, eta)
+    ok = position_paper_bound(options.eta, part_error(part, s, goal), params.k, params.R)
+    return (a, b), sub, target, a.theta, 1.0, ok
+
+
+def _integrate(part, circles, s, params, degree):
+    """Integrate the circles one after the other on the original model (exact quadrature)."""
+    kinds = ["heading"] if part == "heading" else ["position_a", "position_b"]
+    pieces, x = [], s
+    for kind, c in zip(kinds, circles, strict=True):
+        # Circles shrink as the error does: start from the last resolved degree.
+        path = integrate_triangular(c.inputs, x, c.duration, params, degree=degree)
+        degree = max(MIN_DEGREE, path.degree // 2)
+        pieces.append(CirclePiece(kind=kind, circle=c, path=path))
+        x = path.end
+    # ϑ, ϕ come back to their start values to ~1e-16 (closed circles); the end is kept as
+    # integrated, not reset.
+    return tuple(pieces), np.array(x, dtype=float), degree
+
+
+def steering_iteration(
+    state: ArrayLike,
+    goal: ArrayLike | float,
+    part: str,
+    params: RobotParams,
+    options: SteeringOptions,
+    *,
+    rho: float | None = None,
+    degree: int = MIN_DEGREE,
+) -> Iteration:
+    """One iteration of the iterative steering from a south-pole state, with either step law.
+
+    Parameters
+    ----------
+    state : array_like, shape (5,)
+        Current state (ϑ, ϕ, ψ, x, y), with ϑ = ϕ = 0 (the expansion point of Γ, (18)-(20)).
+    goal : float or array_like, shape (2,)
+        ψ_f (``part="heading"``) or (x_f, y_f) (``part="position"``).
+    part : str
+        ``"heading"`` ((32)-(38), one circle) or ``"position"`` ((41)-(55), a figure eight).
+    params : RobotParams
+    options : SteeringOptions
+        ``eta_law`` selects the law.
+    rho : float, optional
+        Automatic law: step bound to start from (the previous iteration's ``next_rho``;
+        default ``max_radius``).
+    degree : int
+        Chebyshev degree to start the exact integration with (the previous ``degree``).
+
+    Returns
+    -------
+    Iteration
+        The circles, the pieces integrated on the original model, the sub-goal and target, η_k
+        and ρ. Non-convergence is a status, never an exception.
+
+    Notes
+    -----
+    **Constant law** (the paper's): η_k = η (or ``max_step``/distance), one candidate; a circle
+    whose exact excursion reaches π/2 gives ``SINGULAR``.
+
+    **Automatic law.** In the privileged coordinates of (21)-(25), with weights (1, 1, 2, 3, 3),
+    a heading step changes z3 by Ψ^d and a figure eight changes (z4, z5) by (X^d, Y^d); their
+    homogeneous sizes are ‖Ψ^d‖^{1/2} and ‖(X^d, Y^d)‖^{1/3}, which by (37) and (51)-(53) are,
+    up to the constants √π and ∛(2π), the circle radius r/ω (:func:`step_radius`). The error of
+    one step on the original model against the nilpotent prediction is of higher homogeneous
+    order (Lucibello and Oriolo, Automatica 2001): relative to the step it is O(r/ω). So
+
+    1. the target of iteration k is the sub-goal ``x_k + η_k (x_f − x_k)`` with the largest
+       η_k ≤ ``eta_max`` whose circle radius is ≤ ρ_k (Oriolo and Vendittelli, T-RO 2005:
+       intermediate targets on a homogeneous ball);
+    2. the candidate is integrated exactly on the original model (12); it is accepted when the
+       error e = |ψ_f − ψ| or ‖(x, y) − (x_f, y_f)‖ drops to ``e_{k+1} ≤ (1 − β η_k) e_k`` with
+       β = ``contraction``, i.e. when the original model delivers at least β of the decrease
+       η_k e_k the approximation predicts; the exact excursion must stay below π/2;
+    3. otherwise ρ_k is shrunk (×0.7, below the rejected circle's radius) and the iteration
+       redone: planning executes nothing, so a rejection costs one integration;
+    4. after a step limited by ρ that delivered ≥ 75 % of the prediction, ρ grows by 1.25 (up to
+       ``max_radius``).
+
+    Every accepted step decreases e by the factor (1 − β η_k) < 1, and because the higher-order
+    term vanishes with ρ, some ρ > 0 is always accepted away from the singular line: the error
+    converges from any start the chart allows, at a rate set by ρ far away and superlinearly near
+    the goal (η_k = 1 aims at the goal itself once it is within the ball; the residual is the
+    higher-order term).
+
+    Departures from the references: (a) the ball radius and the contraction factor are not set
+    from a-priori estimates of the higher-order remainder (unknown constants for this system) but
+    tested on the exact original model at every iteration, with backtracking, i.e. a trust-region
+    rule; (b) the error is measured per part in the paper's decomposition (ψ first, then (x, y)
+    with ϑ = ϕ = 0 at every iteration end) instead of a homogeneous norm of the full 5-state
+    error, because each part leaves the other coordinates' targets where the paper's strategy
+    needs them (the heading part lets (x, y) drift; the position part re-aims with the ψ
+    reached); (c) the targets lie on the straight line in the original coordinates x, as in the
+    paper's constant law, which is also a straight line in the privileged coordinates (Γ is
+    linear at the expansion point).
+    """
+    s = _south_pole_state(state)
+    g = _goal(part, goal)
+    err = part_error(part, s, g)
+    start = _tup(s)
+
+    def result(status, message, eta, rho_used, next_rho, cand, pieces, end, new_err, rej, deg):
+        circles, sub, target, theta, sigma, ok = cand
+        exc = tuple(max(c.excursion[j] for c in circles) for j in range(2))
+        return Iteration(
+            part=part, status=status, message=message, start_state=start, end_state=_tup(end),
+            error_before=float(err), error=float(new_err), eta=float(eta), rho=float(rho_used),
+            next_rho=float(next_rho), subgoal=_tup(sub), target=_tup(target), circles=circles,
+            pieces=pieces, theta=float(theta), sigma=float(sigma), excursion=exc,
+            paper_bound_ok=bool(ok), rejected=rej, degree=deg,
+        )  # fmt: skip
+
+    if options.eta_law == "constant":
+        eta = options.step_ratio(err)
+        cand = _candidate(part, s, g, params, options, eta)
+        circles = cand[0]
+        reach = max(max(c.excursion) for c in circles)
+        inf = math.inf
+        if reach >= HALF_PI:
+            msg = (
+                f"the circle of radius r/ω = {circles[0].r / circles[0].omega:.4f} "
+                f"would reach |ϑ| or |ϕ| = {reach:.4f} ≥ π/2"
+            )
+            return result(Status.SINGULAR, msg, eta, inf, inf, cand, (), s, err, 0, degree)
+        try:
+            pieces, end, deg = _integrate(part, circles, s, params, degree)
+        except QuadratureError as e:
+            return result(Status.SINGULAR, str(e), eta, inf, inf, cand, (), s, err, 0, degree)
+        return result(None, "", eta, inf, inf, cand, pieces, end, part_error(part, end, g), 0, deg)
+
+    # Automatic law.
+    rho = options.max_radius if rho is None else min(float(rho), options.max_radius)
+    full = _full_target(part, s, g, params)
+    beta = options.contraction
+    rejected = 0
+    while True:
+        eta_rho = _target_for_radius(part, rho) / full if full > 0.0 else math.inf
+        eta = min(options.eta_max, eta_rho)
+        cand = _candidate(part, s, g, params, options, eta)
+        radius = step_radius(part, eta * full)
+        reach = max(max(c.excursion) for c in cand[0])
+        if reach < HALF_PI:
+            try:
+                pieces, end, deg = _integrate(part, cand[0], s, params, degree)
+            except QuadratureError:
+                pieces = ()
+            if pieces:
+                new_err = part_error(part, end, g)
+                gain = err - new_err  # the nilpotent prediction is eta * err
+                if np.all(np.isfinite(end)) and gain >= beta * eta * err:
+                    good = eta_rho < options.eta_max and gain >= GOOD_FRACTION * eta * err
+                    nxt = min(options.max_radius, RHO_GROW * rho) if good else rho
+                    return result(None, "", eta, rho, nxt, cand, pieces, end, new_err, rejected,
+                                  deg)  # fmt: skip
+        rejected += 1
+        if rejected > MAX_BACKTRACKS:
+            msg = (
+                f"no step decreased the error by the required factor: after {MAX_BACKTRACKS} "
+                f"reductions the step bound is r/ω ≤ {rho:.2e} rad (error {err:.3g})"
+            )
+            return result(Status.DIVERGED, msg, eta, rho, rho, cand, (), s, err, rejected,
+                          degree)  # fmt: skip
+        rho = RHO_SHRINK * min(rho, radius)
+
+
+def iteration_budget(error: float, gain: float, options: SteeringOptions) -> int:
+    """Iteration cap of an automatic-law part, fixed after its first accepted step.
+
+    The position part is invariant under translations and rotations of the plane and the heading
+    part under changes of ψ, so far from the goal every step is limited by the same accuracy
+    bound ρ and removes about the same ``gain`` as the first one (measured on the original
+    model: the backtracking has found ρ). Near the goal (η_k = ``eta_max``) every step multiplies
+    the error by at most (1 − β η_max). The budget is :data:`BUDGET_FACTOR` times the sum of the
+    two phases' counts, plus :data:`BUDGET_SLACK`::
+
+        far = ⌈error / gain⌉,   near = ⌈ln(error / tol) / −ln(1 − β η_max)⌉
+
+    with ``error`` the error after the first step. It grows linearly with the distance and is
+    deterministic (no wall clock). The constant law keeps ``max_iterations``.
+    """
+    if error < options.tol:
+        return BUDGET_SLACK
+    far = math.ceil(error / gain) if gain > 0.0 else 0
+    rate = -math.log1p(-options.contraction * options.eta_max)
+    near = math.ceil(math.log(error / options.tol) / rate)
+    return BUDGET_FACTOR * (far + near) + BUDGET_SLACK
+
+
+# --------------------------------------------------------------------------------------------
+# The two parts
+
+
+def _run_part(
+    name: str,
+    start: ArrayLike,
+    goal: float | NDArray[np.float64],
+    params: RobotParams,
+    options: SteeringOptions,
+) -> tuple[PartResult, NDArray]:
     state = _south_pole_state(start)
-    err0 = error_fn(state)
+    constant = options.eta_law == "constant"
+    err0 = part_error(name, state, goal)
+    # The automatic law's budget is fixed after its first step (provisional until then).
+    budget = options.max_iterations if constant else BUDGET_SLACK
     best, since_best = err0, 0
     logs: list[IterationLog] = []
     warnings: list[str] = []
     status = Status.MAX_ITERATIONS
+    message = ""
     degree = MIN_DEGREE
-    for i in range(options.max_iterations + 1):
-        err = error_fn(state)
+    rho: float | None = None
+    rejected = 0
+    i = -1
+    while True:
+        i += 1
+        err = part_error(name, state, goal)
         if err < options.tol:
             status = Status.CONVERGED
             break
-        if i == options.max_iterations:
+        if i == budget:
+            if not constant:
+                message = (
+                    f"iteration budget {budget} reached (derived from the distance "
+                    f"{err0:.3g} and the first step); error {err:.3g}"
+                )
             break
-        if (
+        if constant and (
             err > options.divergence_factor * max(err0, options.tol)
             or since_best >= options.stall_iterations
         ):
             status = Status.DIVERGED
             break
-        circles, subgoal, target, theta, sigma, bound_ok = step_fn(state)
-        exc = tuple(max(c.excursion[j] for c in circles) for j in range(2))
-        if not bound_ok:
+        it = steering_iteration(state, goal, name, params, options, rho=rho, degree=degree)
+        rejected += it.rejected
+        if not it.paper_bound_ok and constant:
             warnings.append(
                 f"iteration {i}: eta = {options.eta} violates the paper's hemisphere bound"
             )
-        if max(exc) >= HALF_PI:
-            status = Status.SINGULAR
-            warnings.append(
-                f"iteration {i}: the circle of radius r/ω = {circles[0].r / circles[0].omega:.4f} "
-                f"would reach |ϑ| or |ϕ| = {max(exc):.4f} ≥ π/2"
-            )
+        if not it.accepted:
+            status = it.status  # type: ignore[assignment]
+            warnings.append(f"iteration {i}: {it.message}")
+            message = it.message
             break
-        pieces = []
-        x = state
-        kinds = ["heading"] if len(circles) == 1 else ["position_a", "position_b"]
-        try:
-            for kind, c in zip(kinds, circles, strict=True):
-                # Circles shrink as the error does: start from the last resolved degree.
-                path = integrate_triangular(c.inputs, x, c.duration, params, degree=degree)
-                degree = max(MIN_DEGREE, path.degree // 2)
-                pieces.append(CirclePiece(kind=kind, circle=c, path=path))
-                x = path.end
-        except QuadratureError as exc_:
-            status = Status.SINGULAR
-            warnings.append(f"iteration {i}: {exc_}")
-            break
-        x = np.array(x, dtype=float)  # ϑ, ϕ back at their start values to ~1e-16 (closed circles)
-        new_err = error_fn(x)
-        logs.append(
-            IterationLog(
-                part=name, index=i, start_state=_tup(state), subgoal=_tup(subgoal), target=_tup(target),
-                r=float(circles[0].r), theta=float(theta), sigma=sigma, end_state=_tup(x), error_before=float(err),
-                error=float(new_err), excursion=exc, paper_bound_ok=bound_ok, pieces=tuple(pieces),
-            )
-        )  # fmt: skip
-        state = x
+        logs.append(it.log(i))
+        if not constant and i == 0:
+            budget = 1 + iteration_budget(it.error, err0 - it.error, options)
+        state = np.array(it.end_state, dtype=float)
+        degree, rho = it.degree, it.next_rho
         if not np.all(np.isfinite(state)):
             status = Status.DIVERGED
             break
-        if new_err < best:
-            best, since_best = new_err, 0
+        if it.error < best:
+            best, since_best = it.error, 0
         else:
             since_best += 1
     result = PartResult(
-        name=name, status=status, message=status.message, start_state=_tup(_south_pole_state(start)),
-        end_state=_tup(state), error=float(error_fn(state)), iterations=tuple(logs),
-        warnings=tuple(dict.fromkeys(warnings)),
+        name=name, status=status,
+        message=status.message if not message or status is Status.CONVERGED
+        else f"{status.message} ({message})",
+        start_state=_tup(_south_pole_state(start)), end_state=_tup(state),
+        error=float(part_error(name, state, goal)), iterations=tuple(logs),
+        warnings=tuple(dict.fromkeys(warnings)), budget=budget, rejected=rejected,
+        eta_law=options.eta_law,
     )  # fmt: skip
     return result, state
 
@@ -391,17 +798,7 @@ def steer_heading(
 
     Every iteration is integrated on the original model; (x, y) drift freely.
     """
-    psi_goal = check_finite("psi_goal", psi_goal)
-
-    def error(x):
-        return abs(psi_goal - x[2])
-
-    def step(x):
-        circle, sub, target = heading_step(x, psi_goal, params, options)
-        ok = heading_paper_bound(options.eta, psi_goal - x[2], params.k)
-        return (circle,), (sub,), (target,), 0.0, circle.sigma, ok
-
-    return _run_part("heading", start, error, step, params, options)[0]
+    return _run_part("heading", start, _goal("heading", psi_goal), params, options)[0]
 
 
 def steer_position(
@@ -410,16 +807,4 @@ def steer_position(
     """Second part of the nontrivial manoeuvre: steer (x, y) to ``xy_goal`` keeping ϑ = ϕ = 0 and ψ
     at the end of every iteration (the figure eight leaves ψ unchanged in the original model: the
     second circle is the point reflection of the first, traversed backwards)."""
-    goal = np.asarray(xy_goal, dtype=float)
-    if goal.shape != (2,) or not np.all(np.isfinite(goal)):
-        raise ParameterError(f"xy_goal must be two finite numbers, got {xy_goal}")
-
-    def error(x):
-        return float(math.hypot(x[3] - goal[0], x[4] - goal[1]))
-
-    def step(x):
-        a, b, sub, target = position_step(x, goal, params, options)
-        ok = position_paper_bound(options.eta, error(x), params.k, params.R)
-        return (a, b), sub, target, a.theta, 1.0, ok
-
-    return _run_part("position", start, error, step, params, options)[0]
+    return _run_part("position", start, _goal("position", xy_goal), params, options)[0]

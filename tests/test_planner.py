@@ -134,7 +134,10 @@ def assert_bar(result, c=None):
 
 
 def _plan(start, goal, k, eta, **kw):
-    return plan_motion(start, goal, RobotParams(R=1.0, k=k), PlannerOptions(eta=eta, dT=1.0, **kw))
+    """The paper's constant-η law (these fixtures check its numbers; test_steering.py checks the
+    automatic law)."""
+    opts = PlannerOptions(eta=eta, dT=1.0, eta_law="constant", **kw)
+    return plan_motion(start, goal, RobotParams(R=1.0, k=k), opts)
 
 
 @pytest.fixture(scope="module")
@@ -287,7 +290,9 @@ def test_rotor_speeds_scale_as_inverse_c(general):
 def test_plan_path_does_not_depend_on_c(general):
     """c only scales the rotor speeds: planning with another c gives the same path."""
     params = RobotParams(R=1.0, k=2.5, c=0.37)
-    res = plan_motion(GENERAL_START, GENERAL_GOAL, params, PlannerOptions(eta=0.4))
+    res = plan_motion(
+        GENERAL_START, GENERAL_GOAL, params, PlannerOptions(eta=0.4, eta_law="constant")
+    )
     assert res.final_state == general.final_state
     t = np.linspace(0, general.plan.duration, 101)
     np.testing.assert_array_equal(res.plan.sample(t).state, general.plan.sample(t).state)
@@ -303,7 +308,7 @@ def test_plan_path_does_not_depend_on_c(general):
 
 def test_steering_iterations_are_rotation_equivariant():
     p = RobotParams(R=1.0, k=2.5)
-    o = SteeringOptions(eta=0.4, max_iterations=1)
+    o = SteeringOptions(eta=0.4, max_iterations=1, eta_law="constant")
 
     def Rz(b):
         return np.array([[math.cos(b), -math.sin(b)], [math.sin(b), math.cos(b)]])
@@ -342,7 +347,8 @@ def test_planner_property(start, goal, eta, k):
     the south pole) by δψ: position error ≤ tol + R α tol.
     """
     params = RobotParams(R=1.0, k=k)
-    res = plan_motion(start, goal, params, PlannerOptions(eta=eta, tol=TOL, max_iterations=60))
+    opts = PlannerOptions(eta=eta, tol=TOL, max_iterations=60, eta_law="constant")
+    res = plan_motion(start, goal, params, opts)
     assert isinstance(res.status, Status)
     event(res.status.value)
     assert np.all(np.isfinite(res.final_state)) and np.all(np.isfinite(res.errors))

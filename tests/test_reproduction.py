@@ -76,7 +76,8 @@ def test_paper_example_matches_direct_plan(quick_run):
     data = json.loads((out / "data.json").read_text(encoding="utf-8"))
     ex = data["examples"]["paper_k2.5_eta0.6"]
     res = plan_motion(rp.PAPER_START, rp.PAPER_GOAL, RobotParams(R=1.0, k=2.5),
-                      PlannerOptions(eta=0.6, dT=1.0, tol=1e-3, max_iterations=100))  # fmt: skip
+                      PlannerOptions(eta=0.6, dT=1.0, tol=1e-3, max_iterations=100,
+                                     eta_law="constant"))  # fmt: skip
     parts = {p.name: p for p in res.parts}
     assert ex["status"] == res.status.value
     assert ex["heading"]["iterations"] == parts["heading"].iterations

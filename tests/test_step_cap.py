@@ -1,5 +1,5 @@
-"""The optional step cap (``max_step``): off by default (the paper's law), and where set it makes
-far-apart goals converge that the constant-η law loses."""
+"""The optional step cap (``max_step``) of the constant-η law: off by default (the paper's law), and
+where set it makes far-apart goals converge that the constant-η law loses."""
 
 from __future__ import annotations
 
@@ -24,8 +24,10 @@ def _random_pairs(n: int, seed: int = 1):
 
 def test_a_cap_above_every_step_changes_nothing():
     params = RobotParams(k=2.5)
-    a = plan_motion(PAPER_START, ORIGIN, params, PlannerOptions(eta=0.6))
-    b = plan_motion(PAPER_START, ORIGIN, params, PlannerOptions(eta=0.6, max_step=10.0))
+    a = plan_motion(PAPER_START, ORIGIN, params, PlannerOptions(eta=0.6, eta_law="constant"))
+    b = plan_motion(
+        PAPER_START, ORIGIN, params, PlannerOptions(eta=0.6, max_step=10.0, eta_law="constant")
+    )
     assert a.final_state == b.final_state
     assert [p.iterations for p in a.parts] == [p.iterations for p in b.parts]
 
@@ -34,7 +36,9 @@ def test_capped_steps_converge_where_constant_eta_diverges():
     statuses = {None: [], 1.0: []}
     for s, g, k, eta in _random_pairs(25):
         for cap in statuses:
-            r = plan_motion(s, g, RobotParams(k=k), PlannerOptions(eta=eta, max_step=cap))
+            r = plan_motion(
+                s, g, RobotParams(k=k), PlannerOptions(eta=eta, max_step=cap, eta_law="constant")
+            )
             statuses[cap].append(r.status)
             if cap is not None:
                 assert r.converged, (s, g, k, eta, r.message)
@@ -45,7 +49,10 @@ def test_capped_steps_converge_where_constant_eta_diverges():
 
 def test_cap_limits_the_subgoal_distance():
     r = plan_motion(
-        [0, 0, 0, 6.0, 0], ORIGIN, RobotParams(k=5.0), PlannerOptions(eta=0.6, max_step=0.5)
+        [0, 0, 0, 6.0, 0],
+        ORIGIN,
+        RobotParams(k=5.0),
+        PlannerOptions(eta=0.6, max_step=0.5, eta_law="constant"),
     )
     logs = r.parts[2].steering.iterations
     for log in logs:
