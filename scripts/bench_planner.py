@@ -1,17 +1,23 @@
-"""Benchmark the planner's exact Chebyshev integration against a straightforward baseline.
+"""Benchmark the planner's exact Chebyshev integration against the strongest straightforward
+baseline.
 
-The baseline is the same iterative steering loop (same controls from ``heading_step`` /
-``position_step``, same stopping rules) but integrates every circle of the original model (12)
-with ``scipy.integrate.solve_ivp(method="DOP853", rtol=1e-11, atol=1e-12)``. Measured:
+**Baseline** (what a competent implementer writes first): the same iterative steering loop (same
+controls from ``heading_step`` / ``position_step``, same stopping rules, same step law), each
+circle of the original model (12) in its triangular form integrated by
+``scipy.integrate.solve_ivp(method="DOP853", rtol=1e-11, atol=1e-12)`` with a right-hand side in
+scalar ``math`` arithmetic (``ẋ = g1(x) u1 + g2(x) u2`` with the circle's closed-form inputs; no
+numpy call per evaluation). **Ours**: ``sphere_rotors.steering`` (exact Chebyshev quadrature of
+the triangular system, :mod:`sphere_rotors.quadrature`). Measured:
 
-(a) planning the paper example (both parts of the nontrivial manoeuvre), ours vs baseline, and
-    the agreement of the iteration end states with the baseline and with a tighter rtol = 1e-13
-    reference;
-(b) the Fig. 8 sweep (4 k × 24 η, cap 100), ours vs baseline; the baseline runs on a subset of
-    the points when it would take too long, and the full-sweep baseline time is extrapolated.
+(a) planning the paper example with the paper's constant law (both parts of the nontrivial
+    manoeuvre), ours vs baseline, and the agreement of the iteration end states with the baseline
+    and with a tighter rtol = 1e-13 reference; the bar is ≥ 20×;
+(b) the same example with the automatic law (default), ours vs the baseline running the same
+    automatic law (acceptance test, backtracking, growth);
+(c) the Fig. 8 sweep (4 k × 24 η, cap 100, constant law), ours vs baseline; the baseline runs on
+    a subset of the points when it would take too long, and the full-sweep time is extrapolated.
 
-Bars: ≥ 20× for (a), ≥ 15× for (b). Exit code 1 if a bar fails (``--no-fail`` to just print).
-No assertion on absolute times. Usage::
+Exit code 1 if a bar fails (``--no-fail`` to just print). No assertion on absolute times. Usage::
 
     .venv/bin/python scripts/bench_planner.py [--no-fail] [--profile] [--repeat 5]
 """
@@ -33,17 +39,23 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from sphere_rotors import reproduction as rp
-from sphere_rotors.model import state_derivative
 from sphere_rotors.params import RobotParams
 from sphere_rotors.steering import (
+    GOOD_FRACTION,
     HALF_PI,
+    MAX_BACKTRACKS,
+    RHO_GROW,
+    RHO_SHRINK,
     Circle,
     PartResult,
     SteeringOptions,
     heading_step,
+    iteration_budget,
+    part_error,
     position_step,
     steer_heading,
     steer_position,
+    step_radius,
 )
 
 BAR_EXAMPLE = 20.0
@@ -56,18 +68,96 @@ REF_RTOL, REF_ATOL = 1e-13, 1e-14
 # Baseline: the same steering loop, circles integrated by solve_ivp
 
 
+def circle_rhs(c: Circle, params: RobotParams) -> Callable[[float, NDArray], list[float]]:
+    """Right-hand side of (12) under the circle ``c``, in scalar arithmetic:
+    g1 = (1, 0, (1 − k) sin ϕ, −R cos ϕ cos ψ, R cos ϕ sin ψ), g2 = (0, 1, k tan ϑ / cos ϕ,
+    R sin ψ, R cos ψ), u = r (cos(θ + σ ω t), sin(θ + σ ω t))."""
+    k, R = params.k, params.R
+    r, th0, w = c.r, c.theta, c.sigma * c.omega
+    cos, sin, tan = math.cos, math.sin, math.tan
+
+    def rhs(t: float, x: NDArray) -> list[float]:
+        a = th0 + w * t
+        u1, u2 = r * cos(a), r * sin(a)
+        cph, sps, cps = cos(x[1]), sin(x[2]), cos(x[2])
+        return [
+            u1,
+            u2,
+            (1.0 - k) * sin(x[1]) * u1 + k * tan(x[0]) / cph * u2,
+            R * (-cph * cps * u1 + sps * u2),
+            R * (cph * sps * u1 + cps * u2),
+        ]
+
+    return rhs
+
+
 def integrate_circle_ivp(
     c: Circle, start: NDArray[np.float64], params: RobotParams, rtol: float, atol: float
 ) -> NDArray[np.float64]:
     """End state of the original model (12) under the circle controls ``c`` (DOP853)."""
-
-    def rhs(t: float, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        return state_derivative(x, c.inputs(t), params)
-
-    sol = solve_ivp(rhs, (0.0, c.duration), start, method="DOP853", rtol=rtol, atol=atol)
+    sol = solve_ivp(circle_rhs(c, params), (0.0, c.duration), start, method="DOP853",
+                    rtol=rtol, atol=atol)  # fmt: skip
     if not sol.success:
         raise RuntimeError(sol.message)
     return sol.y[:, -1]
+
+
+def _circles(part: str, x: NDArray, goal, params: RobotParams, options: SteeringOptions,
+             eta: float | None = None) -> tuple[Circle, ...]:  # fmt: skip
+    if part == "heading":
+        return (heading_step(x, goal, params, options, eta)[0],)
+    return position_step(x, goal, params, options, eta)[:2]
+
+
+def baseline_auto_part(
+    part: str,
+    start: Sequence[float],
+    goal: float | Sequence[float],
+    params: RobotParams,
+    options: SteeringOptions,
+    rtol: float = BASE_RTOL,
+    atol: float = BASE_ATOL,
+) -> tuple[str, list[NDArray[np.float64]], int]:
+    """The automatic law of ``steering_iteration`` (same step bound, acceptance, backtracking,
+    growth and budget) with solve_ivp per circle."""
+    state = np.asarray(start, dtype=float)
+    g = float(goal) if part == "heading" else np.asarray(goal, dtype=float)  # type: ignore[arg-type]
+    err0 = part_error(part, state, g)
+    budget, rho, ends, n_circles, i = 50, options.max_radius, [], 0, 0
+    while True:
+        err = part_error(part, state, g)
+        if err < options.tol:
+            return "converged", ends, n_circles
+        if i == budget:
+            return "max_iterations", ends, n_circles
+        if part == "heading":
+            m1 = abs(g - state[2]) / abs(2.0 * params.k - 1.0)
+        else:
+            m1 = float(np.hypot(*position_step(state, g, params, options, 1.0)[3]))
+        for _ in range(MAX_BACKTRACKS + 1):
+            eta_rho = (math.pi * rho**2 if part == "heading" else 2.0 * math.pi * rho**3) / m1
+            eta = min(options.eta_max, eta_rho)
+            circles = _circles(part, state, g, params, options, eta)
+            radius = step_radius(part, eta * m1)
+            x = state
+            if max(max(c.excursion) for c in circles) < HALF_PI:
+                for c in circles:
+                    x = integrate_circle_ivp(c, x, params, rtol, atol)
+                    n_circles += 1
+                gain = err - part_error(part, x, g)
+                if gain >= options.contraction * eta * err:
+                    good = eta_rho < options.eta_max and gain >= GOOD_FRACTION * eta * err
+                    rho = min(options.max_radius, RHO_GROW * rho) if good else rho
+                    break
+            rho = RHO_SHRINK * min(rho, radius)
+        else:
+            return "diverged", ends, n_circles
+        if i == 0:
+            budget = 1 + iteration_budget(part_error(part, x, g), err0 - part_error(part, x, g),
+                                          options)  # fmt: skip
+        state = np.array(x, dtype=float)
+        ends.append(state)
+        i += 1
 
 
 def baseline_part(
@@ -137,8 +227,7 @@ def baseline_part(
         for c in circles:
             x = integrate_circle_ivp(c, x, params, rtol, atol)
             n_circles += 1
-        x = np.array(x, dtype=float)
-        x[:2] = state[:2]
+        x = np.array(x, dtype=float)  # kept as integrated, as ours does
         new_err = error(x)
         ends.append(x)
         state = x
@@ -190,6 +279,42 @@ def ours_example(k: float, eta: float) -> tuple[PartResult, PartResult]:
     return h, p
 
 
+AUTO = SteeringOptions(dT=rp.PAPER_DT, tol=rp.PAPER_TOL)  # the default (automatic) law
+
+
+def ours_auto_example(k: float) -> tuple[PartResult, PartResult]:
+    """The paper example with the library's automatic law (default options)."""
+    params = RobotParams(R=1.0, k=k)
+    h = steer_heading(rp.PAPER_START, rp.PAPER_GOAL[2], params, AUTO)
+    p = steer_position(h.end_state, rp.PAPER_GOAL[3:5], params, AUTO)
+    return h, p
+
+
+def baseline_auto_example(k: float, rtol: float = BASE_RTOL, atol: float = BASE_ATOL) -> tuple:
+    """The paper example with the baseline running the automatic law."""
+    params = RobotParams(R=1.0, k=k)
+    s1, e1, n1 = baseline_auto_part("heading", rp.PAPER_START, rp.PAPER_GOAL[2], params, AUTO,
+                                    rtol, atol)  # fmt: skip
+    start2 = e1[-1] if e1 else np.asarray(rp.PAPER_START)
+    s2, e2, n2 = baseline_auto_part("position", start2, rp.PAPER_GOAL[3:5], params, AUTO, rtol,
+                                    atol)  # fmt: skip
+    return s1, s2, e1 + e2, n1 + n2
+
+
+def compare_ends(ours: list, base: list, ref: list) -> tuple[bool, str]:
+    """Agreement of the iteration end states: ours vs baseline vs the tight reference."""
+    if not len(ours) == len(base) == len(ref):
+        return False, f"different iteration counts: ours {len(ours)}, baseline {len(base)}"
+    d_base = max(float(np.abs(a - b).max()) for a, b in zip(ours, base, strict=True))
+    d_ref = max(float(np.abs(a - b).max()) for a, b in zip(ours, ref, strict=True))
+    d_bref = max(float(np.abs(a - b).max()) for a, b in zip(base, ref, strict=True))
+    text = (
+        f"max |ours − baseline(rtol 1e-11)| over iteration end states = {d_base:.2e}; "
+        f"|ours − reference(rtol 1e-13)| = {d_ref:.2e}; |baseline − reference| = {d_bref:.2e}"
+    )
+    return d_ref <= 1e-9, text
+
+
 def timed(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
     """Median wall time over ``repeat`` calls, and the last result."""
     times, out = [], None
@@ -233,45 +358,59 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     ok = True
 
-    # ---------------- (a) paper example
-    print("(a) paper example, both parts of the nontrivial manoeuvre (k = 2.5, η = 0.6)")
+    print("baseline = the same steering loop with solve_ivp DOP853 (rtol 1e-11, scalar RHS of the "
+          "triangular model (12)) per circle;\nours = sphere_rotors.steering (exact Chebyshev "
+          "quadrature). Ratios are baseline time / ours.\n")  # fmt: skip
+    # ---------------- (a) paper example, constant law
+    print(
+        "(a) paper example, constant law, both parts of the nontrivial manoeuvre (k = 2.5, η = 0.6)"
+    )
     ours_example(rp.PAPER_K, rp.PAPER_ETA)  # warm-up (imports, caches)
     t_ours, res = timed(lambda: ours_example(rp.PAPER_K, rp.PAPER_ETA), args.repeat)
     h, p = res  # type: ignore[misc]
     ours_ends = [np.asarray(log.end_state) for part in (h, p) for log in part.iterations]
-    t_base, bres = timed(lambda: baseline_example(rp.PAPER_K, rp.PAPER_ETA, cap=100), 1)
+    t_base, bres = timed(lambda: baseline_example(rp.PAPER_K, rp.PAPER_ETA, cap=100),
+                         max(1, args.repeat // 2))  # fmt: skip
     s1, s2, base_ends, n_circ = bres  # type: ignore[misc]
     _, _, ref_ends, _ = baseline_example(rp.PAPER_K, rp.PAPER_ETA, cap=100, rtol=REF_RTOL,
                                          atol=REF_ATOL)  # fmt: skip
-    same = (len(base_ends) == len(ours_ends) == len(ref_ends) and s1 == h.status.value
-            and s2 == p.status.value)  # fmt: skip
     print(
         f"  iterations ours {len(h.iterations)} + {len(p.iterations)} ({h.status.value}, "
         f"{p.status.value}); baseline {len(base_ends)} ({s1}, {s2}), {n_circ} circles"
     )
-    if same:
-        d_base = max(float(np.abs(a - b).max()) for a, b in zip(ours_ends, base_ends, strict=True))
-        d_ref = max(float(np.abs(a - b).max()) for a, b in zip(ours_ends, ref_ends, strict=True))
-        d_bref = max(float(np.abs(a - b).max()) for a, b in zip(base_ends, ref_ends, strict=True))
-        print(
-            f"  max |ours − baseline(rtol 1e-11)| over iteration end states = {d_base:.2e} "
-            f"({'≤' if d_base <= 1e-9 else '>'} 1e-9)"
-        )
-        print(
-            f"  max |ours − reference(rtol 1e-13)| = {d_ref:.2e}; "
-            f"max |baseline − reference| = {d_bref:.2e}"
-        )
-        if d_ref > 1e-9:
-            print("  FAIL: ours is not accurate to 1e-9 against the tight reference")
-            ok = False
-    else:
-        print("  FAIL: ours and the baseline took different iteration sequences")
+    good, text = compare_ends(ours_ends, base_ends, ref_ends)
+    good &= (s1, s2) == (h.status.value, p.status.value)
+    print(f"  {text}")
+    if not good:
+        print("  FAIL: ours differs from the baseline or is not accurate to 1e-9")
         ok = False
-    print(f"  ours (median of {args.repeat}) {t_ours * 1e3:.1f} ms; baseline {t_base * 1e3:.0f} ms")
+    print(f"  ours (median of {args.repeat}) {t_ours * 1e3:.1f} ms "
+          f"({1e3 * t_ours / n_circ:.2f} ms per circle); baseline {t_base * 1e3:.0f} ms")  # fmt: skip
     ok &= verdict("(a) paper example", t_base / t_ours, BAR_EXAMPLE)
 
-    # ---------------- (b) Fig. 8 sweep
-    print(f"\n(b) Fig. 8 sweep: {len(rp.FIG8_KS)} k × {len(rp.FIG8_ETAS)} η, cap {rp.FIG8_CAP} "
+    # ---------------- (b) paper example, automatic law
+    print("\n(b) paper example, automatic law (default options), k = 2.5 and 10")
+    for k in (rp.PAPER_K, 10.0):
+        ours_auto_example(k)
+        t_o, res = timed(lambda k=k: ours_auto_example(k), args.repeat)
+        h, p = res  # type: ignore[misc]
+        o_ends = [np.asarray(log.end_state) for part in (h, p) for log in part.iterations]
+        t_b, bres = timed(lambda k=k: baseline_auto_example(k), max(1, args.repeat // 2))
+        b1, b2, b_ends, b_circ = bres  # type: ignore[misc]
+        _, _, r_ends, _ = baseline_auto_example(k, REF_RTOL, REF_ATOL)
+        good, text = compare_ends(o_ends, b_ends, r_ends)
+        good &= (b1, b2) == (h.status.value, p.status.value)
+        print(f"  k = {k:g}: iterations ours {len(h.iterations)} + {len(p.iterations)} "
+              f"(rejected {h.rejected + p.rejected}); baseline {len(b_ends)} ({b1}, {b2}), "
+              f"{b_circ} circles integrated")  # fmt: skip
+        print(f"  {text}")
+        if not good:
+            print("  FAIL: ours differs from the baseline or is not accurate to 1e-9")
+            ok = False
+        print(f"  ours {t_o * 1e3:.1f} ms; baseline {t_b * 1e3:.0f} ms; ratio {t_b / t_o:.1f}×")
+
+    # ---------------- (c) Fig. 8 sweep
+    print(f"\n(c) Fig. 8 sweep: {len(rp.FIG8_KS)} k × {len(rp.FIG8_ETAS)} η, cap {rp.FIG8_CAP} "
           "(both parts per point, shared η, part-1 cap 1000), single process")  # fmt: skip
     tasks = [(k, e) for k in rp.FIG8_KS for e in rp.FIG8_ETAS]
     t = time.perf_counter()
@@ -310,7 +449,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f" s); extrapolated full-sweep baseline ≈ {t_ours_full * ratio:.0f} s "
             "(ours' full time × the subset ratio)"
         )
-    ok &= verdict("(b) Fig. 8 sweep", ratio, BAR_SWEEP)
+    ok &= verdict("(c) Fig. 8 sweep", ratio, BAR_SWEEP)
 
     # ---------------- where the time goes in ours
     print("\nwhere ours spends its time (paper example, cProfile, by own time):")

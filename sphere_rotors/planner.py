@@ -120,7 +120,10 @@ class PlanResult:
     """Outcome of :func:`plan_motion`.
 
     ``final_error`` is the largest per-coordinate difference to the goal (ϑ and ψ compared modulo
-    2π); ``errors`` has the five of them in state order.
+    2π); ``errors`` has the five of them in state order. Best effort on failure: ``closest_state``
+    is the state of the plan, among the ends of its segments, with the smallest such error
+    (``closest_errors``, reached at plan time ``closest_time``), and ``hint`` names an option
+    that would help (empty when converged).
     """
 
     status: Status
@@ -134,6 +137,10 @@ class PlanResult:
     plan_seconds: float
     options: PlannerOptions
     warnings: tuple[str, ...] = ()
+    closest_state: tuple[float, ...] = ()
+    closest_errors: tuple[float, ...] = ()
+    closest_time: float = 0.0
+    hint: str = ""
 
     @property
     def converged(self) -> bool:
@@ -151,6 +158,16 @@ class PlanResult:
     def duration(self) -> float:
         return self.plan.duration
 
+    @property
+    def closest_error(self) -> float:
+        """Largest per-coordinate difference of ``closest_state`` to the goal."""
+        return max(self.closest_errors) if self.closest_errors else self.final_error
+
+    @property
+    def iterations(self) -> int:
+        """Steering iterations of the plan (both parts)."""
+        return sum(p.iterations for p in self.parts)
+
     def to_dict(self) -> dict:
         """JSON-ready summary (the ``plan --json`` output)."""
         return {
@@ -165,7 +182,21 @@ class PlanResult:
             "duration": self.duration,
             "plan_seconds": self.plan_seconds,
             "params": {"R": self.plan.params.R, "k": self.plan.params.k, "c": self.plan.params.c},
+            "hint": self.hint,
+            "closest": {
+                "state": list(self.closest_state),
+                "errors": list(self.closest_errors),
+                "error": self.closest_error,
+                "position_distance": math.hypot(*self.closest_errors[3:5])
+                if self.closest_errors
+                else self.position_error,
+                "time": self.closest_time,
+            },
             "options": {
+                "eta_law": self.options.eta_law,
+                "eta_max": self.options.eta_max,
+                "max_radius": self.options.max_radius,
+                "contraction": self.options.contraction,
                 "eta": self.options.eta,
                 "eta_position": self.options.eta_position,
                 "dT": self.options.dT,
@@ -182,6 +213,8 @@ class PlanResult:
                     "end_state": list(p.end_state),
                     "status": p.status.value,
                     "duration": p.duration,
+                    "budget": p.steering.budget if p.steering else None,
+                    "rejected": p.steering.rejected if p.steering else None,
                 }
                 for p in self.parts
             ],
@@ -310,11 +343,57 @@ def plan_motion(
                 timing=options.timing)  # fmt: skip
     final = plan.final_state
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
-    message = (
-        status.message if status is Status.CONVERGED else f"{parts[-1].name}: {status.message}"
-    )
+    closest, closest_errors, closest_t = _closest(plan, xg)
+    hint = "" if status is Status.CONVERGED else failure_hint(parts[-1], options)
+    if status is Status.CONVERGED:
+        message = status.message
+    else:
+        part = parts[-1].steering
+        message = f"{parts[-1].name}: {part.message if part else status.message}"
+        message += f"; closest to the goal: {max(closest_errors):.3g} at t = {closest_t:.6g} s"
+        if hint:
+            message += f"; hint: {hint}"
     return PlanResult(
         status=status, message=message, start=tuple(map(float, xs)), goal=tuple(map(float, xg)),
         plan=plan, parts=tuple(parts), final_state=final, errors=errors,
         plan_seconds=time.perf_counter() - wall, options=options, warnings=tuple(warnings),
+        closest_state=closest, closest_errors=closest_errors, closest_time=closest_t, hint=hint,
     )  # fmt: skip
+
+
+def _closest(plan: Plan, goal: NDArray[np.float64]) -> tuple[tuple, tuple, float]:
+    """The segment end (or the start) of ``plan`` closest to ``goal`` (largest per-coordinate
+    difference, ϑ and ψ modulo 2π)."""
+    cands = [(0.0, np.asarray(plan.start, dtype=float))]
+    for seg in plan.segments:
+        last = seg.pieces[-1]
+        cands.append((seg.t1, np.asarray(last.state(last.duration), dtype=float)))
+    errs = [np.abs(wrapped_difference(x, goal)) for _, x in cands]
+    j = min(range(len(cands)), key=lambda i: (float(errs[i].max()), -i))
+    return (tuple(map(float, cands[j][1])), tuple(map(float, errs[j])), float(cands[j][0]))
+
+
+def failure_hint(part: PartSummary, options: PlannerOptions) -> str:
+    """An option that would help a part that did not converge (empty if none is known)."""
+    res = part.steering
+    if res is None:
+        return ""
+    if options.eta_law == "constant":
+        if res.status is Status.SINGULAR:
+            return (
+                'eta_law = "auto" (bounds every circle below the singular line), or a smaller eta'
+            )
+        return 'eta_law = "auto" (the automatic step law converges from any distance)' + (
+            ", or max_step = 1.0" if part.name == "position" and options.max_step is None else ""
+        )
+    if res.status is Status.DIVERGED:
+        return (
+            f"a smaller contraction (now {options.contraction:g}) accepts steps the original "
+            f"model follows less closely; a larger tol (now {options.tol:g}) stops earlier"
+        )
+    if res.status is Status.MAX_ITERATIONS:
+        return (
+            f"a larger max_radius (now {options.max_radius:g}, below π/4) takes longer steps; "
+            f"a smaller contraction (now {options.contraction:g}) accepts more of them"
+        )
+    return ""

@@ -78,6 +78,10 @@ MAX_BACKTRACKS = 60
 #: first step, plus :data:`BUDGET_SLACK` (see :func:`iteration_budget`).
 BUDGET_FACTOR = 4
 BUDGET_SLACK = 50
+#: A part whose budget would exceed this stops after its first step with ``MAX_ITERATIONS``
+#: (the step bound allows too little progress per iteration; the message says how many were
+#: needed), instead of planning for minutes.
+MAX_BUDGET = 20_000
 
 
 @dataclass(frozen=True)
@@ -770,6 +774,13 @@ def _run_part(
         logs.append(it.log(i))
         if not constant and i == 0:
             budget = 1 + iteration_budget(it.error, err0 - it.error, options)
+            if budget > MAX_BUDGET:
+                message = (
+                    f"at the pace of the first step (error {err0:.3g} → {it.error:.3g}) the part "
+                    f"would need a budget of {budget} iterations, more than {MAX_BUDGET}"
+                )
+                state = np.array(it.end_state, dtype=float)
+                break
         state = np.array(it.end_state, dtype=float)
         degree, rho = it.degree, it.next_rho
         if not np.all(np.isfinite(state)):
