@@ -26,6 +26,7 @@ Two laws choose the step ratio η of the sub-goal ``x_i + η (x_f − x_i)``:
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -33,11 +34,21 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .model import rotor_speeds_from_inputs
-from .nilpotent import gamma_matrix
 from .params import ParameterError, RobotParams, check_finite
-from .quadrature import MIN_DEGREE, ChebyshevPath, QuadratureError, integrate_triangular
+from .quadrature import (
+    MIN_DEGREE,
+    SERIES_TOL,
+    ChebyshevPath,
+    QuadratureError,
+    _antiderivative,
+    _coefficients,
+    _lobatto,
+    integrate_triangular,
+)
 
 HALF_PI = 0.5 * math.pi
+#: Largest degree of the precomputed-matrix path of :func:`integrate_circle`.
+FAST_MAX_DEGREE = 256
 
 
 class Status(enum.Enum):
@@ -293,9 +304,20 @@ class PartResult:
 
 def _south_pole_state(state: ArrayLike) -> NDArray[np.float64]:
     s = np.asarray(state, dtype=float)
-    if s.shape != (5,) or not np.all(np.isfinite(s)):
+    if s.shape != (5,) or not all(map(math.isfinite, s.tolist())):
         raise ParameterError(f"state must be 5 finite numbers (ϑ, ϕ, ψ, x, y), got {s}")
     return s
+
+
+def _gamma_xy(psi0: float, params: RobotParams, d: NDArray[np.float64]) -> tuple[float, float]:
+    """Γ_xy d, the (z4, z5) block of (18)-(20) (:func:`~sphere_rotors.nilpotent.gamma_matrix`)
+    applied to a displacement, in scalar arithmetic (γ44 = −γ55 = a sin ψ0 / R,
+    γ45 = γ54 = a cos ψ0 / R, a = 1/(1 − 3k))."""
+    a = 1.0 / (1.0 - 3.0 * params.k)
+    sn, cs = math.sin(psi0), math.cos(psi0)
+    g44, g45 = a * sn / params.R, a * cs / params.R
+    dx, dy = float(d[0]), float(d[1])
+    return g44 * dx + g45 * dy, g45 * dx + (-g44) * dy
 
 
 def heading_step(
@@ -361,8 +383,7 @@ def position_step(
     if eta is None:
         eta = options.step_ratio(float(np.hypot(*(goal - s[3:5]))))
     sub = s[3:5] + eta * (goal - s[3:5])
-    G = gamma_matrix(s[2], params)
-    X, Y = G[3:5, 3:5] @ (sub - s[3:5])
+    X, Y = _gamma_xy(s[2], params, sub - s[3:5])
     w = options.omega
     r = w * (math.hypot(X, Y) / (2.0 * math.pi)) ** (1.0 / 3.0)
     theta = math.atan2(-X, Y)
@@ -399,7 +420,7 @@ PARTS = ("heading", "position")
 
 
 def _tup(x: ArrayLike) -> tuple[float, ...]:
-    return tuple(float(v) for v in np.asarray(x, dtype=float).ravel())
+    return tuple(np.asarray(x, dtype=float).ravel().tolist())
 
 
 def _goal(part: str, goal: ArrayLike | float) -> float | NDArray[np.float64]:
@@ -427,8 +448,7 @@ def _full_target(part: str, state: NDArray, goal, params: RobotParams) -> float:
     by (32), or ‖(X^d, Y^d)‖ = ‖Γ_xy Δ(x, y)‖ = ‖Δ(x, y)‖/(R |3k − 1|) by (41)-(42)."""
     if part == "heading":
         return abs(float(goal) - state[2]) / abs(2.0 * params.k - 1.0)
-    G = gamma_matrix(state[2], params)
-    return float(np.hypot(*(G[3:5, 3:5] @ (np.asarray(goal) - state[3:5]))))
+    return math.hypot(*_gamma_xy(state[2], params, np.asarray(goal) - state[3:5]))
 
 
 def step_radius(part: str, target: float) -> float:
@@ -533,14 +553,188 @@ def _candidate(part, s, goal, params, options, eta):
     return (a, b), sub, target, a.theta, 1.0, ok
 
 
+@functools.lru_cache(maxsize=16)
+def _circle_matrices(n: int) -> tuple[NDArray[np.float64], ...]:
+    """Linear maps of :func:`~sphere_rotors.quadrature.integrate_triangular` at degree ``n`` as
+    matrices, built from the quadrature module's own routines applied to the identity: the
+    Lobatto nodes x_j; ``Dt``, values → the Chebyshev coefficients the stopping rule looks at
+    (the last three, m = n − 2 … n, and m = n/2 − 3 … n/2 − 1, the tail a series of half the
+    degree would have); ``P``, values → coefficients of the antiderivative (zero at x = −1);
+    ``E``, coefficients of degree n + 1 → values at the nodes."""
+    eye = np.eye(n + 1)
+    x = _lobatto(n)
+    D = _coefficients(eye).T  # (n+1, n+1): a = D v
+    h = n // 2
+    Dt = D[[n - 2, n - 1, n, h - 3, h - 2, h - 1]]
+    P = _antiderivative(D.T).T  # (n+2, n+1): b = P v
+    E = np.cos(np.outer(np.arange(n + 1), np.arange(n + 2)) * np.pi / n)  # T_m(x_j)
+    # One product gives the antiderivative (rows 0 … n + 1) and the tails (the last 6 rows).
+    return x + 1.0, np.ascontiguousarray(np.vstack([P, Dt])), E
+
+
+def _integrate_circle(
+    circle: Circle, x0: NDArray[np.float64], params: RobotParams, degree: int
+) -> tuple[ChebyshevPath, int]:
+    """:func:`integrate_circle` and the degree to start the next (similar) circle with: half
+    the resolved degree when the half-degree tail already met the stopping rule."""
+    k, R = params.k, params.R
+    T = circle.duration
+    half = 0.5 * T
+    n = degree
+    scale = SERIES_TOL * max(1.0, float(np.abs(x0).max())) / half
+    r, th0, w = circle.r, circle.theta, circle.sigma * circle.omega
+    rho = r / w
+    s0, c0 = math.sin(th0), math.cos(th0)
+    while n <= FAST_MAX_DEGREE:
+        xp1, PD, E = _circle_matrices(n)
+        a = th0 + (w * half) * xp1
+        ca, sa = np.cos(a), np.sin(a)
+        ph = x0[1] + rho * (c0 - ca)  # (35)-(36): ϑ, ϕ along the circle in closed form
+        cph = np.cos(ph)
+        m1 = np.empty((n + 1, 3))
+        m1[:, 0] = u1 = r * ca
+        m1[:, 1] = u2 = r * sa
+        m1[:, 2] = (1.0 - k) * np.sin(ph) * u1 + k * np.tan(x0[0] + rho * (sa - s0)) / cph * u2
+        f1 = PD @ m1
+        t1 = np.abs(f1[-6:])
+        tail = float(t1[:3].max())
+        if not tail < scale:  # also NaN
+            if not math.isfinite(tail):
+                break
+            n *= 2
+            continue
+        f1 = f1[:-6] * half
+        ps = x0[2] + E @ f1[:, 2]
+        sps, cps = np.sin(ps), np.cos(ps)
+        m2 = np.empty((n + 1, 2))
+        m2[:, 0] = R * (-cph * cps * u1 + sps * u2)
+        m2[:, 1] = R * (cph * sps * u1 + cps * u2)
+        f2 = PD @ m2
+        t2 = np.abs(f2[-6:])
+        tail = float(t2[:3].max())
+        if not tail < scale:
+            if not math.isfinite(tail):
+                break
+            n *= 2
+            continue
+        coef = np.empty((5, n + 2))
+        coef[:3] = f1.T
+        coef[3:] = (f2[:-6] * half).T
+        coef[:, 0] += x0  # T0 = 1: add the initial values
+        lower = n > MIN_DEGREE and max(float(t1[3:].max()), float(t2[3:].max())) < scale
+        return ChebyshevPath(duration=float(T), coef=coef), n // 2 if lower else n
+    path = integrate_triangular(circle.inputs, x0, T, params, degree=max(n, degree))
+    return path, path.degree
+
+
+def integrate_circle(
+    circle: Circle, start: ArrayLike, params: RobotParams, *, degree: int = MIN_DEGREE
+) -> ChebyshevPath:
+    """Exact integration of the original model (12) under one circle of inputs.
+
+    The same Chebyshev quadrature, series and stopping rule as
+    :func:`~sphere_rotors.quadrature.integrate_triangular` (same degree, agreement to rounding,
+    tested), using what is known in closed form: along a circle ϑ and ϕ are (35)-(36)
+    (:meth:`Circle.angles`), so the three integrands of the first stage, u1, u2 and ψ̇, are
+    evaluated at the nodes at once, and the transforms are precomputed matrices (one product
+    each instead of an FFT call: for the degrees of these circles, 32-256, call overhead and not
+    arithmetic is the cost). Falls back to ``integrate_triangular`` above degree 256.
+    """
+    return _integrate_circle(circle, np.asarray(start, dtype=float), params, degree)[0]
+
+
+def _integrate_eight(
+    first: Circle, second: Circle, x0: NDArray[np.float64], params: RobotParams, degree: int
+) -> tuple[ChebyshevPath, ChebyshevPath, int] | None:
+    """Both circles of a figure eight at one degree, as :func:`_integrate_circle` does each.
+
+    The second circle starts where the first ends. What couples them is only that start: ϑ, ϕ
+    along each circle are closed form (the first circle closes to rounding, so the second's
+    integrands use the same start angles), ψ̇ does not depend on ψ, and ẋ, ẏ do not depend on
+    (x, y); so the two circles' integrands are evaluated together and each transform is one
+    product for both. Returns None above :data:`FAST_MAX_DEGREE` (the caller then integrates
+    the circles one by one).
+    """
+    k, R = params.k, params.R
+    T = first.duration
+    half = 0.5 * T
+    n = degree
+    scale = SERIES_TOL * max(1.0, float(np.abs(x0).max())) / half
+    th0 = np.array([[first.theta], [second.theta]])
+    w = np.array([[first.sigma * first.omega], [second.sigma * second.omega]])
+    r = np.array([[first.r], [second.r]])
+    rho = r / w
+    s0, c0 = np.sin(th0), np.cos(th0)
+    while n <= FAST_MAX_DEGREE:
+        xp1, PD, E = _circle_matrices(n)
+        a = th0 + (w * half) * xp1  # (2, n + 1)
+        ca, sa = np.cos(a), np.sin(a)
+        ph = x0[1] + rho * (c0 - ca)
+        cph = np.cos(ph)
+        u1, u2 = r * ca, r * sa
+        m1 = np.empty((n + 1, 6))
+        m1[:, 0:2] = u1.T
+        m1[:, 2:4] = u2.T
+        m1[:, 4:6] = (
+            (1.0 - k) * np.sin(ph) * u1 + k * np.tan(x0[0] + rho * (sa - s0)) / cph * u2
+        ).T
+        f1 = PD @ m1
+        t1 = np.abs(f1[-6:])
+        tail = float(t1[:3].max())
+        if not tail < scale:
+            if not math.isfinite(tail):
+                return None
+            n *= 2
+            continue
+        f1 = f1[:-6] * half
+        rel = E @ f1[:, 4:6]  # ψ − ψ(start of each circle) at the nodes
+        psi_mid = x0[2] + float(f1[:, 4].sum())  # end of the first circle (T_m(1) = 1)
+        ps = np.empty((2, n + 1))
+        ps[0] = x0[2] + rel[:, 0]
+        ps[1] = psi_mid + rel[:, 1]
+        sps, cps = np.sin(ps), np.cos(ps)
+        m2 = np.empty((n + 1, 4))
+        m2[:, 0:2] = (R * (-cph * cps * u1 + sps * u2)).T
+        m2[:, 2:4] = (R * (cph * sps * u1 + cps * u2)).T
+        f2 = PD @ m2
+        t2 = np.abs(f2[-6:])
+        tail = float(t2[:3].max())
+        if not tail < scale:
+            if not math.isfinite(tail):
+                return None
+            n *= 2
+            continue
+        f2 = f2[:-6] * half
+        ca_ = np.empty((5, n + 2))
+        ca_[0], ca_[1], ca_[2], ca_[3], ca_[4] = f1[:, 0], f1[:, 2], f1[:, 4], f2[:, 0], f2[:, 2]
+        ca_[:, 0] += x0
+        mid = ca_.sum(axis=1)  # the first circle's end, where the second starts
+        cb = np.empty((5, n + 2))
+        cb[0], cb[1], cb[2], cb[3], cb[4] = f1[:, 1], f1[:, 3], f1[:, 5], f2[:, 1], f2[:, 3]
+        cb[:, 0] += mid
+        lower = n > MIN_DEGREE and max(float(t1[3:].max()), float(t2[3:].max())) < scale
+        pa = ChebyshevPath(duration=float(T), coef=ca_)
+        pb = ChebyshevPath(duration=float(T), coef=cb)
+        return pa, pb, n // 2 if lower else n
+    return None
+
+
 def _integrate(part, circles, s, params, degree):
     """Integrate the circles one after the other on the original model (exact quadrature)."""
+    if part == "position":
+        both = _integrate_eight(circles[0], circles[1], s, params, degree)
+        if both is not None:
+            pa, pb, degree = both
+            pieces = (
+                CirclePiece(kind="position_a", circle=circles[0], path=pa),
+                CirclePiece(kind="position_b", circle=circles[1], path=pb),
+            )
+            return pieces, pb.end, degree
     kinds = ["heading"] if part == "heading" else ["position_a", "position_b"]
     pieces, x = [], s
     for kind, c in zip(kinds, circles, strict=True):
         # Circles shrink as the error does: start from the last resolved degree.
-        path = integrate_triangular(c.inputs, x, c.duration, params, degree=degree)
-        degree = max(MIN_DEGREE, path.degree // 2)
+        path, degree = _integrate_circle(c, x, params, degree)
         pieces.append(CirclePiece(kind=kind, circle=c, path=path))
         x = path.end
     # ϑ, ϕ come back to their start values to ~1e-16 (closed circles); the end is kept as

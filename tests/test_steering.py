@@ -222,3 +222,37 @@ def test_random_pairs_converge_and_are_honest():
     assert not bad, bad
     assert max(r["honest_diff"] for r in rows) < bench.HONEST_TOL
     assert all(r["within_tol"] for r in rows)
+
+
+# ------------------------------------------------------------------------------------------------
+# The circle integrator against the general quadrature
+
+
+def test_circle_integration_matches_the_general_quadrature():
+    """integrate_circle and the batched figure eight give the series integrate_triangular gives
+    (same degree, values to rounding) for random circles, k, R and start states."""
+    from sphere_rotors.steering import Circle, _integrate, integrate_circle
+
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(60):
+        p = RobotParams(R=float(rng.uniform(0.3, 2.0)), k=float(rng.choice([0.0, 2.5, 4.4, 10.0])))
+        w = 2 * math.pi / float(rng.uniform(0.5, 2.0))
+        c = Circle(r=w * float(rng.uniform(1e-3, 0.7)), theta=float(rng.uniform(-4, 4)),
+                   sigma=float(rng.choice([-1.0, 1.0])), omega=w)  # fmt: skip
+        x0 = np.r_[rng.uniform(-0.05, 0.05, 2), rng.uniform(-4, 4), rng.uniform(-50, 50, 2)]
+        a = integrate_circle(c, x0, p)
+        b = integrate_triangular(c.inputs, x0, c.duration, p)
+        assert a.degree == b.degree
+        t = np.linspace(0, c.duration, 9)
+        worst = max(worst, float(np.abs(a(t) - b(t)).max()) / max(1.0, float(np.abs(x0).max())))
+        # the figure eight of the same radius, both circles at once
+        c2 = Circle(r=c.r, theta=c.theta, sigma=-c.sigma, omega=w)
+        pieces, end, _ = _integrate("position", (c, c2), x0, p, 32)
+        b2 = integrate_triangular(c2.inputs, b.end, c2.duration, p)
+        for piece, ref in zip(pieces, (b, b2), strict=True):
+            worst = max(
+                worst, float(np.abs(piece.path(t) - ref(t)).max()) / max(1.0, np.abs(x0).max())
+            )
+        np.testing.assert_array_equal(end, pieces[1].path.end)
+    assert worst < 1e-14, worst
