@@ -325,6 +325,36 @@ def timed(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
     return statistics.median(times), out
 
 
+def timed_pair(
+    ours: Callable[[], object], base: Callable[[], object], rounds: int, per_round: int = 4
+) -> tuple[dict, object, object]:
+    """Interleaved timing on a shared machine: every round runs ``ours`` ``per_round`` times and
+    ``base`` once. The minimum over runs is the time with the least interference from other
+    processes (the ratio of minima is the stable figure); medians are printed alongside."""
+    t_o, t_b, out_o, out_b = [], [], None, None
+    for _ in range(rounds):
+        for _ in range(per_round):
+            t = time.perf_counter()
+            out_o = ours()
+            t_o.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        out_b = base()
+        t_b.append(time.perf_counter() - t)
+    stats = {"ours_min": min(t_o), "ours_median": statistics.median(t_o),
+             "base_min": min(t_b), "base_median": statistics.median(t_b)}  # fmt: skip
+    return stats, out_o, out_b
+
+
+def print_times(st: dict) -> float:
+    """Print the timing of :func:`timed_pair`; return the ratio of minima."""
+    r_min = st["base_min"] / st["ours_min"]
+    r_med = st["base_median"] / st["ours_median"]
+    print(f"  ours {st['ours_min'] * 1e3:.2f} ms (min; median {st['ours_median'] * 1e3:.2f}); "
+          f"baseline {st['base_min'] * 1e3:.1f} ms (min; median {st['base_median'] * 1e3:.1f}); "
+          f"ratio of minima {r_min:.1f}×, of medians {r_med:.1f}×")  # fmt: skip
+    return r_min
+
+
 def verdict(name: str, ratio: float, bar: float) -> bool:
     ok = ratio >= bar
     print(f"  {'PASS' if ok else 'FAIL'}: {name} speed-up {ratio:.1f}× (bar ≥ {bar:g}×)")
@@ -344,11 +374,50 @@ def profile_ours(top: int) -> None:
     print("\n".join(lines[start - 1 : start + top + 1]))
 
 
+def split_ours(rounds: int = 20) -> None:
+    """What bounds ours: the exact integration of the circles alone (replayed from a recording
+    of one run) against the whole planning of the paper example (minimum over rounds)."""
+    import sphere_rotors.steering as st
+
+    calls: list[tuple] = []
+    real_eight, real_one = st._integrate_eight, st._integrate_circle
+
+    def eight(*a):  # type: ignore[no-untyped-def]
+        calls.append((real_eight, a))
+        return real_eight(*a)
+
+    def one(*a):  # type: ignore[no-untyped-def]
+        calls.append((real_one, a))
+        return real_one(*a)
+
+    st._integrate_eight, st._integrate_circle = eight, one
+    try:
+        ours_example(rp.PAPER_K, rp.PAPER_ETA)
+    finally:
+        st._integrate_eight, st._integrate_circle = real_eight, real_one
+    t_int, t_all = [], []
+    for _ in range(rounds):
+        t = time.perf_counter()
+        for fn, a in calls:
+            fn(*a)
+        t_int.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        ours_example(rp.PAPER_K, rp.PAPER_ETA)
+        t_all.append(time.perf_counter() - t)
+    ti, ta = min(t_int), min(t_all)
+    print(f"  exact integration of the circles: {ti * 1e3:.2f} ms of {ta * 1e3:.2f} ms "
+          f"({100 * ti / ta:.0f} %, {len(calls)} calls, {1e6 * ti / len(calls):.0f} µs each: "
+          f"~20 numpy operations on 33-129 nodes, each 1-3 µs of call overhead); the rest "
+          f"({(ta - ti) * 1e3:.2f} ms) is the steering loop in Python (sub-goals, circle "
+          "objects, checks, logs)")  # fmt: skip
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Benchmark the planner against a solve_ivp baseline.")
     ap.add_argument("--no-fail", action="store_true", help="exit 0 even if a bar fails")
     ap.add_argument("--profile", action="store_true", help="longer cProfile listing of ours")
-    ap.add_argument("--repeat", type=int, default=5, help="repeats of the fast side (median)")
+    ap.add_argument("--repeat", type=int, default=10,
+                    help="interleaved rounds (ours 4×, baseline 1× per round)")  # fmt: skip
     ap.add_argument(
         "--baseline-budget",
         type=float,
@@ -366,11 +435,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "(a) paper example, constant law, both parts of the nontrivial manoeuvre (k = 2.5, η = 0.6)"
     )
     ours_example(rp.PAPER_K, rp.PAPER_ETA)  # warm-up (imports, caches)
-    t_ours, res = timed(lambda: ours_example(rp.PAPER_K, rp.PAPER_ETA), args.repeat)
+    st, res, bres = timed_pair(lambda: ours_example(rp.PAPER_K, rp.PAPER_ETA),
+                               lambda: baseline_example(rp.PAPER_K, rp.PAPER_ETA, cap=100),
+                               args.repeat)  # fmt: skip
     h, p = res  # type: ignore[misc]
     ours_ends = [np.asarray(log.end_state) for part in (h, p) for log in part.iterations]
-    t_base, bres = timed(lambda: baseline_example(rp.PAPER_K, rp.PAPER_ETA, cap=100),
-                         max(1, args.repeat // 2))  # fmt: skip
     s1, s2, base_ends, n_circ = bres  # type: ignore[misc]
     _, _, ref_ends, _ = baseline_example(rp.PAPER_K, rp.PAPER_ETA, cap=100, rtol=REF_RTOL,
                                          atol=REF_ATOL)  # fmt: skip
@@ -384,18 +453,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not good:
         print("  FAIL: ours differs from the baseline or is not accurate to 1e-9")
         ok = False
-    print(f"  ours (median of {args.repeat}) {t_ours * 1e3:.1f} ms "
-          f"({1e3 * t_ours / n_circ:.2f} ms per circle); baseline {t_base * 1e3:.0f} ms")  # fmt: skip
-    ok &= verdict("(a) paper example", t_base / t_ours, BAR_EXAMPLE)
+    print(f"  {n_circ} circles: ours {1e3 * st['ours_min'] / n_circ:.3f} ms per circle incl. "
+          f"the steering loop, baseline {1e3 * st['base_min'] / n_circ:.2f} ms")  # fmt: skip
+    ok &= verdict("(a) paper example", print_times(st), BAR_EXAMPLE)
 
     # ---------------- (b) paper example, automatic law
     print("\n(b) paper example, automatic law (default options), k = 2.5 and 10")
     for k in (rp.PAPER_K, 10.0):
         ours_auto_example(k)
-        t_o, res = timed(lambda k=k: ours_auto_example(k), args.repeat)
+        st, res, bres = timed_pair(lambda k=k: ours_auto_example(k),
+                                   lambda k=k: baseline_auto_example(k), max(3, args.repeat // 2))  # fmt: skip
         h, p = res  # type: ignore[misc]
         o_ends = [np.asarray(log.end_state) for part in (h, p) for log in part.iterations]
-        t_b, bres = timed(lambda k=k: baseline_auto_example(k), max(1, args.repeat // 2))
         b1, b2, b_ends, b_circ = bres  # type: ignore[misc]
         _, _, r_ends, _ = baseline_auto_example(k, REF_RTOL, REF_ATOL)
         good, text = compare_ends(o_ends, b_ends, r_ends)
@@ -407,7 +476,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not good:
             print("  FAIL: ours differs from the baseline or is not accurate to 1e-9")
             ok = False
-        print(f"  ours {t_o * 1e3:.1f} ms; baseline {t_b * 1e3:.0f} ms; ratio {t_b / t_o:.1f}×")
+        print_times(st)
 
     # ---------------- (c) Fig. 8 sweep
     print(f"\n(c) Fig. 8 sweep: {len(rp.FIG8_KS)} k × {len(rp.FIG8_ETAS)} η, cap {rp.FIG8_CAP} "
@@ -452,6 +521,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ok &= verdict("(c) Fig. 8 sweep", ratio, BAR_SWEEP)
 
     # ---------------- where the time goes in ours
+    print("\nwhat bounds ours (paper example, constant law):")
+    split_ours()
     print("\nwhere ours spends its time (paper example, cProfile, by own time):")
     profile_ours(25 if args.profile else 8)
 

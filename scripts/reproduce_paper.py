@@ -5,7 +5,8 @@ Usage::
     .venv/bin/python scripts/reproduce_paper.py [--out out/reproduction] [--quick] [--workers 2]
 
 Writes ``report.md``, ``data.json``, ``sweep.csv`` and ``fig4.png`` ... ``fig8.png`` (plus
-``fig_eta_scan.png``) into the output folder, each file atomically.
+``fig_eta_scan.png`` and ``fig_laws.png``, the constant-versus-automatic η comparison) into the
+output folder, each file atomically.
 """
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ PART_COLOURS = {"heading": "green", "position_a": "red", "position_b": "blue"}
 QUICK_KS = (0.0, 2.5, 10.0)
 QUICK_ETAS = (0.2, 0.4, 0.6, 0.8, 0.96)
 QUICK_SCAN = tuple(round(0.3 + 0.1 * j, 2) for j in range(8))
+QUICK_LAW_KS = (0.0, 2.5, 10.0)
+QUICK_LAW_DISTANCES = (1.0, 2.0 * 2**0.5, 10.0)
+QUICK_LAW_DISTANCE_KS = (2.5,)
 
 
 # --------------------------------------------------------------------------------------------
@@ -245,6 +249,106 @@ def example_lines(run: rp.ExampleRun) -> list[str]:
     return out
 
 
+def fig_laws(laws: dict) -> plt.Figure:
+    """Constant versus automatic η: motion duration over k (paper distance) and over distance."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    rows = laws["k"]
+    ks = [r["k"] for r in rows]
+
+    def dur(r: dict, key: str) -> float:
+        p = r[key]
+        return p["duration"] if p and p["status"] == "converged" else np.nan
+
+    a.plot(ks, [dur(r, "auto") for r in rows], "o-", color="k", label="automatic η (default)")
+    a.plot(ks, [dur(r, "constant_paper_eta") for r in rows], "s--", color="tab:red",
+           label="constant η = 0.6")  # fmt: skip
+    a.plot(ks, [dur(r, "constant_best") for r in rows], "^:", color="tab:blue",
+           label="constant, best η of the scan")  # fmt: skip
+    a.set_xlabel("k")
+    a.set_ylabel("motion duration [s] (ΔT = 1)")
+    a.set_title("paper example (distance 2√2)")
+    a.grid(alpha=0.3)
+    a.legend(loc="best", fontsize=8)
+    for k, colour in zip(sorted({r["k"] for r in laws["distance"]}), ("k", "tab:green", "tab:purple"),
+                         strict=False):  # fmt: skip
+        rr = [r for r in laws["distance"] if r["k"] == k]
+        ds = [r["distance"] for r in rr]
+        b.plot(ds, [dur(r, "auto") for r in rr], "o-", color=colour, label=f"auto, k = {k:g}")
+        b.plot(ds, [dur(r, "constant_best") for r in rr], "^:", color=colour,
+               label=f"constant best η, k = {k:g}")  # fmt: skip
+    b.set_xscale("log")
+    b.set_yscale("log")
+    b.set_xlabel("distance start–goal [m]")
+    b.set_ylabel("motion duration [s]")
+    b.set_title("over distance (missing: no η of the scan converges)")
+    b.grid(alpha=0.3, which="both")
+    b.legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def law_lines(laws: dict, n_etas: int) -> list[str]:
+    """The constant-versus-automatic section of the report."""
+
+    def cell(p: dict | None) -> str:
+        if p is None:
+            return "none converges"
+        its = f"{p['heading_iterations']} + {p['position_iterations']}"
+        if p["status"] != "converged":
+            return f"**{p['status']}** ({its})"
+        return f"{its}, {p['duration']:.0f} s"
+
+    def ratio(x: float | None) -> str:
+        return "–" if x is None else f"{x:.2f}"
+
+    out = [
+        "## Constant versus automatic η",
+        "",
+        'The automatic law (`eta_law = "auto"`, the planner\'s default; '
+        "`sphere_rotors.steering.steering_iteration`) against the paper's constant law, on the "
+        "example (start (0, 0, 3π/4, d/√2, d/√2), goal 0, ΔT = 1, tol 0.001). For the constant "
+        f"law both the paper's η = 0.6 and the best of {n_etas} values of η (converged, shortest "
+        "motion: a user of the constant law would have to find it by such a scan) are shown. "
+        "Cells: iterations heading + position, motion duration. Plan times are wall-clock "
+        "measurements (2 worker processes, shared machine).",
+        "",
+        "### Fig. 8-style sweep of k (distance 2√2, the paper's)",
+        "",
+        "| k | constant η = 0.6 | constant, best η | automatic | rejected candidates | "
+        "plan time auto / constant 0.6 [ms] | duration auto / constant 0.6 | auto / best |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in laws["k"]:
+        b = r["constant_best"]
+        best = f"η = {b['eta']:.2f}: {cell(b)}" if b else "none converges"
+        out.append(
+            f"| {r['k']:g} | {cell(r['constant_paper_eta'])} | {best} | {cell(r['auto'])} | "
+            f"{r['auto']['rejected']} | {1e3 * r['auto']['plan_seconds']:.1f} / "
+            f"{1e3 * r['constant_paper_eta']['plan_seconds']:.1f} | "
+            f"{ratio(r['ratio_to_paper_eta'])} | {ratio(r['ratio_to_best'])} |"
+        )
+    out += [
+        "",
+        "### Over distance",
+        "",
+        "| k | distance [m] | constant η = 0.6 | constant, best η | converging η of the scan | "
+        "automatic | plan time auto [ms] | auto / best |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in laws["distance"]:
+        b = r["constant_best"]
+        best = f"η = {b['eta']:.2f}: {cell(b)}" if b else "none converges"
+        etas = r["constant_converged_etas"]
+        rng = f"{len(etas)} ({min(etas):.2f}–{max(etas):.2f})" if etas else "0"
+        out.append(
+            f"| {r['k']:g} | {r['distance']:.3g} | {cell(r['constant_paper_eta'])} | {best} | "
+            f"{rng} | {cell(r['auto'])} | {1e3 * r['auto']['plan_seconds']:.1f} | "
+            f"{ratio(r['ratio_to_best'])} |"
+        )
+    out += ["", "Figure: `fig_laws.png`.", ""]
+    return out
+
+
 def build_report(data: dict, claims: Sequence[rp.Claim], points: Sequence[rp.SweepPoint],
                  extra_points: Sequence[rp.SweepPoint]) -> str:  # fmt: skip
     s = data["settings"]
@@ -333,6 +437,8 @@ def build_report(data: dict, claims: Sequence[rp.Claim], points: Sequence[rp.Swe
             lines.append(f"- k = {k}: {iv['n_converged']}/{iv['n_total']} converged, η range "
                          f"{iv['eta_min']}–{iv['eta_max']}; statuses {iv['statuses']}")  # fmt: skip
         lines += ["", sweep_table(extra_points), ""]
+    if "laws" in data:
+        lines += law_lines(data["laws"], data["laws"]["n_etas"])
     lines += [
         "## Notes",
         "",
@@ -411,6 +517,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     if extra:
         data["sweep_part1_eta0.6"] = sweep_info(extra, extra_wall, rp.PAPER_ETA)
+    t_laws = time.perf_counter()
+    law_pts = rp.law_comparison(
+        QUICK_LAW_KS if args.quick else rp.LAW_KS,
+        QUICK_LAW_DISTANCES if args.quick else rp.LAW_DISTANCES,
+        QUICK_LAW_DISTANCE_KS if args.quick else rp.LAW_DISTANCE_KS,
+        etas, workers=args.workers,
+    )  # fmt: skip
+    data["laws"] = {
+        "k": rp.law_summary(law_pts["k"]),
+        "distance": rp.law_summary(law_pts["distance"]),
+        "n_etas": len(etas),
+        "wall_seconds": time.perf_counter() - t_laws,
+    }
 
     save_figure(
         fig_time_histories(
@@ -438,6 +557,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             out / "fig8_part1_eta0.6.png",
         )
     save_figure(fig_eta_scan(analysis), out / "fig_eta_scan.png")
+    save_figure(fig_laws(data["laws"]), out / "fig_laws.png")
 
     data["wall_seconds"] = time.perf_counter() - wall
     data["_runs"] = runs

@@ -553,6 +553,150 @@ def convergence_intervals(points: Sequence[SweepPoint]) -> dict[float, dict]:
 
 
 # --------------------------------------------------------------------------------------------
+# Constant versus automatic η (issue 9)
+
+#: Inertia ratios of the law comparison (Fig. 8's and more) and distances of the example's start
+#: from the goal along its diagonal (the paper's is 2√2).
+LAW_KS: tuple[float, ...] = (0.0, 2.5, 3.0, 4.0, 5.0, 7.5, 10.0, 15.0, 20.0)
+LAW_DISTANCES: tuple[float, ...] = (1.0, 2.0 * math.sqrt(2.0), 5.0, 10.0, 20.0, 50.0, 100.0)
+LAW_DISTANCE_KS: tuple[float, ...] = (0.0, 2.5, 10.0)
+
+
+@dataclass(frozen=True)
+class LawPoint:
+    """One plan of the example (start (0, 0, 3π/4, d/√2, d/√2), goal 0) with one step law.
+
+    Attributes
+    ----------
+    law : str
+        ``"auto"`` or ``"constant"``.
+    eta : float
+        η of the constant law (``nan`` for the automatic law).
+    k, distance : float
+    status : str
+    heading_iterations, position_iterations : int
+    rejected : int
+        Candidate iterations the automatic law integrated and rejected (0 for the constant law).
+    duration : float
+        Motion duration of the plan [s] (ΔT = 1).
+    plan_seconds : float
+        Wall time to plan (a measurement, not deterministic).
+    final_error : float
+    """
+
+    law: str
+    eta: float
+    k: float
+    distance: float
+    status: str
+    heading_iterations: int
+    position_iterations: int
+    rejected: int
+    duration: float
+    plan_seconds: float
+    final_error: float
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def iterations(self) -> int:
+        return self.heading_iterations + self.position_iterations
+
+
+def law_start(distance: float) -> tuple[float, ...]:
+    """The example's start moved along its diagonal to ``distance`` from the goal."""
+    h = distance / math.sqrt(2.0)
+    return (0.0, 0.0, PAPER_START[2], h, h)
+
+
+def law_point(k: float, distance: float, law: str, eta: float = PAPER_ETA) -> LawPoint:
+    """Plan the example at (k, distance) with the constant law at ``eta`` or the automatic law
+    (default options otherwise; ΔT = 1, tolerance 0.001 as in Section III-C)."""
+    opts = PlannerOptions(eta_law=law, eta=eta, dT=PAPER_DT, tol=PAPER_TOL)
+    res = plan_motion(law_start(distance), PAPER_GOAL, RobotParams(R=1.0, k=k), opts)
+    its = {p.name: p for p in res.parts}
+    rej = sum(p.steering.rejected for p in res.parts if p.steering is not None)
+    return LawPoint(
+        law=law, eta=float(eta) if law == "constant" else math.nan, k=float(k),
+        distance=float(distance), status=res.status.value,
+        heading_iterations=its["heading"].iterations if "heading" in its else 0,
+        position_iterations=its["position"].iterations if "position" in its else 0,
+        rejected=int(rej), duration=float(res.duration), plan_seconds=float(res.plan_seconds),
+        final_error=float(res.final_error),
+    )  # fmt: skip
+
+
+def _law_task(args: tuple) -> LawPoint:
+    return law_point(*args)
+
+
+def law_comparison(
+    ks: Sequence[float] = LAW_KS,
+    distances: Sequence[float] = LAW_DISTANCES,
+    distance_ks: Sequence[float] = LAW_DISTANCE_KS,
+    etas: Sequence[float] = FIG8_ETAS,
+    *,
+    workers: int = 2,
+) -> dict[str, list[LawPoint]]:
+    """Constant versus automatic η on the example: a Fig. 8-style sweep of k at the paper's
+    distance, and a sweep of the distance for a few k.
+
+    For every (k, distance) the constant law runs at every η of ``etas`` (so that its best η,
+    the converged one with the shortest motion, is known: a user of the constant law would have
+    to find it by such a scan) and the automatic law runs once with default options.
+
+    Returns
+    -------
+    dict
+        ``"k"`` and ``"distance"``: lists of :class:`LawPoint`, the constant-law points of each
+        (k, distance) first, then the automatic one, in a deterministic order.
+    """
+    grids = {
+        "k": [(float(k), PAPER_DISTANCE) for k in ks],
+        "distance": [(float(k), float(d)) for k in distance_ks for d in distances],
+    }
+    out: dict[str, list[LawPoint]] = {}
+    for name, grid in grids.items():
+        tasks = [(k, d, "constant", float(e)) for k, d in grid for e in etas]
+        tasks += [(k, d, "auto", PAPER_ETA) for k, d in grid]
+        if workers > 1:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                pts = list(pool.map(_law_task, tasks, chunksize=2))
+        else:
+            pts = [_law_task(t) for t in tasks]
+        out[name] = pts
+    return out
+
+
+def law_summary(points: Sequence[LawPoint]) -> list[dict]:
+    """Per (k, distance): the constant law at the paper's η = 0.6, the constant law at its best
+    η (converged, shortest motion), the automatic law, and the duration ratios."""
+    rows = []
+    keys = dict.fromkeys((p.k, p.distance) for p in points)
+    for k, d in keys:
+        here = [p for p in points if p.k == k and p.distance == d]
+        auto = next(p for p in here if p.law == "auto")
+        const = [p for p in here if p.law == "constant"]
+        paper = min(const, key=lambda p: abs(p.eta - PAPER_ETA))
+        conv = [p for p in const if p.converged]
+        best = min(conv, key=lambda p: (p.duration, p.eta)) if conv else None
+        rows.append({
+            "k": k, "distance": d, "auto": asdict(auto), "constant_paper_eta": asdict(paper),
+            "constant_best": asdict(best) if best else None,
+            "constant_converged_etas": [p.eta for p in conv],
+            "ratio_to_paper_eta": auto.duration / paper.duration
+            if paper.converged and auto.converged else None,
+            "ratio_to_best": auto.duration / best.duration if best and auto.converged else None,
+        })  # fmt: skip
+    return rows
+
+
+PAPER_DISTANCE = math.hypot(PAPER_START[3], PAPER_START[4])
+
+
+# --------------------------------------------------------------------------------------------
 # The claims table
 
 
@@ -872,9 +1016,13 @@ __all__ = [
     "FIG8_ETAS",
     "FIG8_KS",
     "HALF_PI",
+    "LAW_DISTANCES",
+    "LAW_DISTANCE_KS",
+    "LAW_KS",
     "PAPER_START",
     "Claim",
     "ExampleRun",
+    "LawPoint",
     "PartMetrics",
     "SweepPoint",
     "build_claims",
@@ -887,6 +1035,10 @@ __all__ = [
     "heading_eta_analysis",
     "heading_eta_scan",
     "input_scaling",
+    "law_comparison",
+    "law_point",
+    "law_start",
+    "law_summary",
     "part_metrics",
     "run_example",
     "sample_part",
