@@ -18,8 +18,8 @@ Two laws choose the step ratio η of the sub-goal ``x_i + η (x_f − x_i)``:
     homogeneous size of every step is bounded by a radius ρ (the circle radius r/ω in the (ϑ, ϕ)
     plane), η_k is the largest ratio ≤ ``eta_max`` that respects it, and the step is accepted only
     if the *original* model, integrated exactly, removes at least ``contraction`` × the decrease
-    the nilpotent approximation predicts; otherwise ρ is halved and the iteration redone (nothing is
-    executed while planning). ρ grows back after steps that follow the prediction well. See
+    the nilpotent approximation predicts; otherwise ρ is shrunk and the iteration redone (nothing
+    is executed while planning). ρ grows back after steps that follow the prediction well. See
     :func:`steering_iteration` for the derivation and where it departs from the references.
 """
 
