@@ -103,6 +103,13 @@ class PlannerOptions:
         )  # fmt: skip
 
 
+#: Options that only the constant law reads, with their defaults (a warning names the ones set
+#: to something else under the automatic law).
+CONSTANT_LAW_DEFAULTS = {"eta": 0.6, "eta_position": None, "max_step": None,
+                         "max_heading_step": None, "max_iterations": 100, "stall_iterations": 8,
+                         "divergence_factor": 10.0}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class PartSummary:
     """One part of the plan, in order: its name, iteration count, end state and status."""
@@ -281,6 +288,17 @@ def plan_motion(
     segments: list[Segment] = []
     parts: list[PartSummary] = []
     warnings: list[str] = []
+    if options.eta_law == "auto":
+        unused = [
+            f"{name} = {getattr(options, name)!r}"
+            for name, default in CONSTANT_LAW_DEFAULTS.items()
+            if getattr(options, name) != default
+        ]
+        if unused:
+            warnings.append(
+                f"{', '.join(unused)}: used by eta_law = 'constant' only (the automatic law "
+                "chooses η at every iteration; see eta_max, max_radius, contraction)"
+            )
     t = 0.0
 
     # 1. First trivial manoeuvre.

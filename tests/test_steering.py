@@ -256,3 +256,12 @@ def test_circle_integration_matches_the_general_quadrature():
             )
         np.testing.assert_array_equal(end, pieces[1].path.end)
     assert worst < 1e-14, worst
+
+
+def test_constant_law_options_under_the_automatic_law_are_named_in_a_warning():
+    res = plan_motion(ORIGIN, (0.0, 0.0, 0.0, 3.0, 0.0), RobotParams(k=2.5),
+                      PlannerOptions(eta=0.4, max_iterations=30))  # fmt: skip
+    assert res.converged
+    assert any("eta = 0.4" in w and "max_iterations = 30" in w for w in res.warnings)
+    quiet = plan_motion(ORIGIN, (0.0, 0.0, 0.0, 3.0, 0.0), RobotParams(k=2.5))
+    assert not quiet.warnings
