@@ -139,12 +139,13 @@ def integrate_rotor_speeds(result: PlanResult) -> tuple[np.ndarray, float]:
     return x, worst
 
 
-def run_pair(task: tuple) -> dict:
-    """Plan one pair with both laws; check the default plan by integrating its rotor speeds."""
+def run_pair(task: tuple, constant: bool = True) -> dict:
+    """Plan one pair with the default law (and the constant law unless ``constant`` is False);
+    check the default plan by integrating its rotor speeds when the task says so."""
     L, k, n, s, g, check = task
     params = RobotParams(R=1.0, k=k, c=C_ROTOR)
     auto = plan_motion(s, g, params, PlannerOptions())
-    const = plan_motion(s, g, params, PlannerOptions(eta_law="constant"))
+    const = plan_motion(s, g, params, PlannerOptions(eta_law="constant")) if constant else auto
     row = {
         "L": L, "k": k, "n": n, "start": s.tolist(), "goal": g.tolist(),
         "auto_status": auto.status.value, "auto_converged": auto.converged,

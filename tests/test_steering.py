@@ -211,17 +211,21 @@ def test_auto_law_is_deterministic():
 
 
 def test_random_pairs_converge_and_are_honest():
-    """3 pairs per (L, k) cell, L ∈ {1, 3, 10, 30}, k ∈ {0, 2.5, 4.4, 10}, default options: all
-    converge, the rotor speeds driven through ẋ = H(x) q̇ (solve_ivp DOP853) land on final_state
-    to 1e-8 and within the tolerance of the goal."""
+    """4 pairs per (L, k) cell, L ∈ {1, 3, 10, 30}, k ∈ {0, 2.5, 4.4, 10}, default options: all
+    64 converge; the rotor speeds, driven through ẋ = H(x) q̇ (solve_ivp DOP853, rtol 1e-13),
+    land on final_state to 1e-8 and within the tolerance of the goal (every pair for L ≤ 10, one
+    per k for L = 30, the longest plans: ~1 s each)."""
     bench = _bench()
     assert bench.check_h_matrix(np.random.default_rng(1), 50) < 1e-13
-    rows = [bench.run_pair((L, k, n, s, g, True)) for L, k, n, s, g in bench.pairs(3, seed=7)]
-    assert len(rows) == 48
+    tasks = [(L, k, n, s, g, L < 30 or n == 0) for L, k, n, s, g in bench.pairs(4, seed=7)]
+    rows = [bench.run_pair(t, constant=False) for t in tasks]
+    assert len(rows) == 64
     bad = [(r["L"], r["k"], r["auto_message"]) for r in rows if not r["auto_converged"]]
     assert not bad, bad
-    assert max(r["honest_diff"] for r in rows) < bench.HONEST_TOL
-    assert all(r["within_tol"] for r in rows)
+    checked = [r for r in rows if r["checked"]]
+    assert len(checked) == 52
+    assert max(r["honest_diff"] for r in checked) < bench.HONEST_TOL
+    assert all(r["within_tol"] for r in checked)
 
 
 # ------------------------------------------------------------------------------------------------
