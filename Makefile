@@ -30,6 +30,7 @@ reproduce: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_planner.py --no-fail
+	$(BIN)/python scripts/bench_reach.py --no-fail
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_playback.py --no-fail
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_render.py --no-fail
 

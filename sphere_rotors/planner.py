@@ -276,11 +276,15 @@ def plan_motion(
     params : RobotParams
         Robot parameters (k and R shape the path; c only scales the rotor speeds).
     options : PlannerOptions, optional
+        Default: the automatic step law (``eta_law = "auto"``); ``eta_law = "constant"`` is the
+        paper's constant-η law of Section III-C.
 
     Returns
     -------
     PlanResult
-        Always returned; non-convergence is a status, with the plan of what was done so far.
+        Always returned; non-convergence is a status, with the plan of what was done so far,
+        the closest state it reached and a hint (``PlanResult.hint``). Deterministic: only
+        ``plan_seconds`` depends on the clock.
     """
     wall = time.perf_counter()
     options = options or PlannerOptions()
