@@ -31,14 +31,18 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
 
 def _add_planner_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("planner (override the scenario)")
-    g.add_argument("--eta", type=float_arg, help="step ratio η in (0, 1]")
+    g.add_argument("--eta-law", choices=("auto", "constant"),
+                   help="step law: auto (default, globally convergent) or the paper's constant η")  # fmt: skip
+    g.add_argument("--max-radius", type=float_arg,
+                   help="auto law: largest circle radius r/ω [rad] (default 0.5)")  # fmt: skip
+    g.add_argument("--contraction", type=float_arg,
+                   help="auto law: share of the predicted decrease a step must deliver (0.5)")  # fmt: skip
+    g.add_argument("--eta", type=float_arg, help="constant law: step ratio η in (0, 1]")
     g.add_argument("--dT", type=float_arg, help="time of one circle ΔT [s]")
     g.add_argument("--tol", type=float_arg, help="stopping tolerance")
-    g.add_argument("--max-iterations", type=int, help="iteration cap per part")
+    g.add_argument("--max-iterations", type=int, help="constant law: iteration cap per part")
     g.add_argument("--timing", choices=("linear", "quintic"), help="timing law (remark 2)")
-    g.add_argument(
-        "--max-step", type=float_arg, help="cap on one position step [m] (default: none)"
-    )
+    g.add_argument("--max-step", type=float_arg, help="constant law: cap on one position step [m]")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -64,7 +68,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         key: getattr(args, attr)
         for key, attr in (("eta", "eta"), ("dT", "dT"), ("tol", "tol"),
                           ("max_iterations", "max_iterations"), ("timing", "timing"),
-                          ("max_step", "max_step"))
+                          ("max_step", "max_step"), ("eta_law", "eta_law"),
+                          ("max_radius", "max_radius"), ("contraction", "contraction"))
         if getattr(args, attr, None) is not None
     }  # fmt: skip
     for key, value in opts.items():
@@ -175,7 +180,8 @@ def choose_gl_backend() -> None:
 #: Options whose value may start with a minus sign (``--start -pi/2,0,0,0,0``): argparse would
 #: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
 VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--eta", "--dT", "--tol", "--k", "--c",
-                           "--R", "--max-step", "--time-scale", "--timelapse", "--fps"})  # fmt: skip
+                           "--R", "--max-step", "--time-scale", "--timelapse", "--fps",
+                           "--max-radius", "--contraction"})  # fmt: skip
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
 
 

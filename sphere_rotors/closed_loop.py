@@ -1,11 +1,10 @@
 """Closed-loop iterative steering with MuJoCo as the plant (Section III-B, one iteration at a time).
 
-Every iteration's controls come from :func:`~sphere_rotors.steering.heading_step` or
-:func:`~sphere_rotors.steering.position_step` with the *planner's* parameters (possibly wrong),
-evaluated at the state MuJoCo reached at the end of the previous iteration, and are integrated on
-the planner's model exactly as in the open-loop planner
-(:func:`~sphere_rotors.steering.circle_pieces`); when the measured state is off the south pole, a
-short geodesic roll brings it back first. State order (ϑ, ϕ, ψ, x, y).
+Every iteration is the open-loop planner's own (:func:`~sphere_rotors.steering.steering_iteration`,
+either step law) with the *planner's* parameters (possibly wrong), started from the state MuJoCo
+reached at the end of the previous iteration; the automatic law's acceptance test therefore runs
+on the planner's model, and MuJoCo executes the accepted step. When the measured state is off the
+south pole, a short geodesic roll brings it back first. State order (ϑ, ϕ, ψ, x, y).
 """
 
 from __future__ import annotations
@@ -21,11 +20,11 @@ from .params import RobotParams
 from .plan import Plan, Segment
 from .planner import PlannerOptions
 from .playback import Playback, initial_physics_state, play_plan
-from .quadrature import QuadratureError
+from .quadrature import MIN_DEGREE
 from .robot import SimRobot
 from .state import check_state, nearest_branch, wrapped_difference
 from .status import Status
-from .steering import Circle, circle_pieces, heading_step, position_step
+from .steering import iteration_budget, steering_iteration
 from .time_planning import uniform_choice
 from .trace import Trace
 from .trivial import (
@@ -106,6 +105,8 @@ class _Runner:
         self.time_scale = time_scale
         self.failure: str | None = None
         self.counts = {"heading": 0, "position": 0, "pole_rolls": 0}
+        self.rho: float | None = None  # the automatic law's step bound, carried across steps
+        self.degree = MIN_DEGREE
 
     # -- goals of the two parts, from the measured state
 
@@ -160,25 +161,31 @@ class _Runner:
         self.roll("pole_roll", roll, self.counts["pole_rolls"])
         self.counts["pole_rolls"] += 1
 
-    def iterate(self, part: str) -> None:
-        """One measured steering iteration of ``part``, integrated on the planner's model."""
+    def iterate(self, part: str) -> float | None:
+        """One measured steering iteration of ``part``, planned on the planner's model, played
+        in MuJoCo; returns the error the planner's model predicted (None when none was
+        accepted)."""
         steering = self.options.steering(part)
-        x = self.state.copy()
-        circles: tuple[Circle, ...]
-        if part == "heading":
-            circles = (heading_step(x, self.psi_goal(), self.params, steering)[0],)
-        else:
-            circles = position_step(x, self.xy_goal(), self.params, steering)[:2]
-        try:
-            pieces, _ = circle_pieces(circles, x, self.params)
-        except QuadratureError as e:
-            self.failure = f"{part} iteration {self.counts[part]}: {e}"
-            return
-        self.play(part, self.counts[part], pieces)
+        goal = self.psi_goal() if part == "heading" else self.xy_goal()
+        it = steering_iteration(self.state.copy(), goal, part, self.params, steering,
+                                rho=self.rho, degree=self.degree)  # fmt: skip
+        if not it.accepted:
+            self.failure = f"{part} iteration {self.counts[part]}: {it.message}"
+            return None
+        self.play(part, self.counts[part], it.pieces)
+        self.rho, self.degree = it.next_rho, it.degree
         self.counts[part] += 1
+        return it.error
 
     def steer(self, part: str, cap: int, pole_tolerance: float) -> tuple[Status, str] | None:
-        """Iterate ``part`` until its error is within tol; the cap's status when it is hit."""
+        """Iterate ``part`` until its error is within tol; the cap's status when it is hit.
+
+        ``cap`` is the constant law's; the automatic law's budget is derived from its first step
+        (:func:`~sphere_rotors.steering.iteration_budget`), as in the open-loop planner.
+        """
+        steering = self.options.steering(part)
+        self.rho = None
+        err0 = self.error(part)
         while self.failure is None and self.error(part) >= self.options.tol:
             if self.counts[part] >= cap:
                 return Status.MAX_ITERATIONS, f"{part}: iteration cap {cap} reached"
@@ -186,7 +193,9 @@ class _Runner:
                 self.roll_to_pole()
                 if self.failure is not None:
                     break
-            self.iterate(part)
+            predicted = self.iterate(part)
+            if steering.eta_law == "auto" and self.counts[part] == 1 and predicted is not None:
+                cap = 1 + iteration_budget(predicted, err0 - predicted, steering)
         return None
 
     def trace(self) -> Trace:

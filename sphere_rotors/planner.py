@@ -34,18 +34,34 @@ MIN_ROLL = 1e-12
 
 @dataclass(frozen=True)
 class PlannerOptions:
-    """Options of the full planner.
+    """Options of the full planner (the flat ``[planner]`` table of a scenario file).
 
     Attributes
     ----------
-    eta, dT, tol, max_iterations, stall_iterations, divergence_factor
-        Iterative steering options, see :class:`~sphere_rotors.steering.SteeringOptions`
-        (η and the tolerance are shared by the two parts as in Section III-C).
+    eta_law : str
+        Step law of both steering parts: ``"auto"`` (default), the automatic, globally convergent
+        law (η_k chosen at every iteration, with backtracking on the original model), or
+        ``"constant"``, the paper's constant η. See :func:`~sphere_rotors.steering.steering_iteration`.
+    eta : float
+        Constant law: η of both parts (Section III-C). Default 0.6.
     eta_position : float, optional
-        A separate η for the second part (defaults to ``eta``).
+        Constant law: a separate η for the second part (defaults to ``eta``).
+    eta_max : float
+        Automatic law: largest η_k (default 1.0).
+    max_radius : float
+        Automatic law: largest step bound ρ, the circle radius r/ω [rad] (default 0.5, < π/4).
+    contraction : float
+        Automatic law: fraction of the predicted error decrease a step must deliver on the
+        original model to be accepted (default 0.5).
+    dT, tol
+        Time of one circle ΔT [s] and stopping tolerance, see
+        :class:`~sphere_rotors.steering.SteeringOptions` (shared by both parts as in III-C).
+    max_iterations, stall_iterations, divergence_factor
+        Constant law's budget and divergence tests (defaults 100, 8, 10). The automatic law
+        derives its budget from the distance (:func:`~sphere_rotors.steering.iteration_budget`).
     max_step, max_heading_step : float, optional
-        Caps on one step of the position part [m] and of the heading part [rad]; ``None`` is the
-        paper's constant-η law (see :class:`~sphere_rotors.steering.SteeringOptions`).
+        Constant law: caps on one step of the position part [m] and of the heading part [rad];
+        ``None`` is the paper's constant-η law.
     timing : str
         ``"linear"`` (the paper's constant-speed laws) or ``"quintic"`` (remark 2).
     trivial_rate : float
@@ -66,6 +82,10 @@ class PlannerOptions:
     timing: str = "linear"
     trivial_rate: float = 0.5
     wrap_heading: bool = True
+    eta_law: str = "auto"
+    eta_max: float = 1.0
+    max_radius: float = 0.5
+    contraction: float = 0.5
 
     def __post_init__(self) -> None:
         self.steering("heading")  # validates the options of both parts
@@ -76,6 +96,7 @@ class PlannerOptions:
             raise ParameterError(f"trivial_rate must be positive, got {self.trivial_rate}")
 
     def steering(self, part: str) -> SteeringOptions:
+        """The :class:`~sphere_rotors.steering.SteeringOptions` of one part."""
         eta = (
             self.eta_position if part == "position" and self.eta_position is not None else self.eta
         )
@@ -83,7 +104,16 @@ class PlannerOptions:
             eta=eta, dT=self.dT, tol=self.tol, max_iterations=self.max_iterations,
             stall_iterations=self.stall_iterations, divergence_factor=self.divergence_factor,
             max_step=self.max_step if part == "position" else self.max_heading_step,
+            eta_law=self.eta_law, eta_max=self.eta_max, max_radius=self.max_radius,
+            contraction=self.contraction,
         )  # fmt: skip
+
+
+#: Options that only the constant law reads, with their defaults (a warning names the ones set
+#: to something else under the automatic law).
+CONSTANT_LAW_DEFAULTS = {"eta": 0.6, "eta_position": None, "max_step": None,
+                         "max_heading_step": None, "max_iterations": 100, "stall_iterations": 8,
+                         "divergence_factor": 10.0}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -103,7 +133,10 @@ class PlanResult:
     """Outcome of :func:`plan_motion`.
 
     ``final_error`` is the largest per-coordinate difference to the goal (ϑ and ψ compared modulo
-    2π); ``errors`` has the five of them in state order.
+    2π); ``errors`` has the five of them in state order. Best effort on failure: ``closest_state``
+    is the state of the plan, among the ends of its segments, with the smallest such error
+    (``closest_errors``, reached at plan time ``closest_time``), and ``hint`` names an option
+    that would help (empty when converged).
     """
 
     status: Status
@@ -117,6 +150,10 @@ class PlanResult:
     plan_seconds: float
     options: PlannerOptions
     warnings: tuple[str, ...] = ()
+    closest_state: tuple[float, ...] = ()
+    closest_errors: tuple[float, ...] = ()
+    closest_time: float = 0.0
+    hint: str = ""
 
     @property
     def converged(self) -> bool:
@@ -134,6 +171,16 @@ class PlanResult:
     def duration(self) -> float:
         return self.plan.duration
 
+    @property
+    def closest_error(self) -> float:
+        """Largest per-coordinate difference of ``closest_state`` to the goal."""
+        return max(self.closest_errors) if self.closest_errors else self.final_error
+
+    @property
+    def iterations(self) -> int:
+        """Steering iterations of the plan (both parts)."""
+        return sum(p.iterations for p in self.parts)
+
     def to_dict(self) -> dict:
         """JSON-ready summary (the ``plan --json`` output)."""
         return {
@@ -148,7 +195,21 @@ class PlanResult:
             "duration": self.duration,
             "plan_seconds": self.plan_seconds,
             "params": {"R": self.plan.params.R, "k": self.plan.params.k, "c": self.plan.params.c},
+            "hint": self.hint,
+            "closest": {
+                "state": list(self.closest_state),
+                "errors": list(self.closest_errors),
+                "error": self.closest_error,
+                "position_distance": math.hypot(*self.closest_errors[3:5])
+                if self.closest_errors
+                else self.position_error,
+                "time": self.closest_time,
+            },
             "options": {
+                "eta_law": self.options.eta_law,
+                "eta_max": self.options.eta_max,
+                "max_radius": self.options.max_radius,
+                "contraction": self.options.contraction,
                 "eta": self.options.eta,
                 "eta_position": self.options.eta_position,
                 "dT": self.options.dT,
@@ -165,6 +226,8 @@ class PlanResult:
                     "end_state": list(p.end_state),
                     "status": p.status.value,
                     "duration": p.duration,
+                    "budget": p.steering.budget if p.steering else None,
+                    "rejected": p.steering.rejected if p.steering else None,
                 }
                 for p in self.parts
             ],
@@ -191,11 +254,15 @@ def plan_motion(
     params : RobotParams
         Robot parameters (k and R shape the path; c only scales the rotor speeds).
     options : PlannerOptions, optional
+        Default: the automatic step law (``eta_law = "auto"``); ``eta_law = "constant"`` is the
+        paper's constant-η law of Section III-C.
 
     Returns
     -------
     PlanResult
-        Always returned; non-convergence is a status, with the plan of what was done so far.
+        Always returned; non-convergence is a status, with the plan of what was done so far,
+        the closest state it reached and a hint (``PlanResult.hint``). Deterministic: only
+        ``plan_seconds`` depends on the clock.
     """
     wall = time.perf_counter()
     options = options or PlannerOptions()
@@ -203,6 +270,17 @@ def plan_motion(
     segments: list[Segment] = []
     parts: list[PartSummary] = []
     warnings: list[str] = []
+    if options.eta_law == "auto":
+        unused = [
+            f"{name} = {getattr(options, name)!r}"
+            for name, default in CONSTANT_LAW_DEFAULTS.items()
+            if getattr(options, name) != default
+        ]
+        if unused:
+            warnings.append(
+                f"{', '.join(unused)}: used by eta_law = 'constant' only (the automatic law "
+                "chooses η at every iteration; see eta_max, max_radius, contraction)"
+            )
     t = 0.0
 
     # 1. First trivial manoeuvre.
@@ -264,9 +342,8 @@ def plan_motion(
                 timing=options.timing)  # fmt: skip
     final = plan.final_state
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
-    message = (
-        status.message if status is Status.CONVERGED else f"{parts[-1].name}: {status.message}"
-    )
+    closest, closest_errors, closest_t = _closest(plan, xg)
+    hint = "" if status is Status.CONVERGED else failure_hint(parts[-1], options)
     if status is Status.CONVERGED and not max(errors) <= options.tol:
         # Honest status: "converged" only when the recomputed final state is within tol.
         status = Status.DIVERGED
@@ -274,8 +351,55 @@ def plan_motion(
             f"the parts converged but the final state misses the goal by {max(errors):.3g} "
             f"(> tol {options.tol:g})"
         )
+    elif status is Status.CONVERGED:
+        message = status.message
+    else:
+        part = parts[-1].steering
+        message = f"{parts[-1].name}: {part.message if part else status.message}"
+        message += f"; closest to the goal: {max(closest_errors):.3g} at t = {closest_t:.6g} s"
+        if hint:
+            message += f"; hint: {hint}"
     return PlanResult(
         status=status, message=message, start=tuple(map(float, xs)), goal=tuple(map(float, xg)),
         plan=plan, parts=tuple(parts), final_state=final, errors=errors,
         plan_seconds=time.perf_counter() - wall, options=options, warnings=tuple(warnings),
+        closest_state=closest, closest_errors=closest_errors, closest_time=closest_t, hint=hint,
     )  # fmt: skip
+
+
+def _closest(plan: Plan, goal: NDArray[np.float64]) -> tuple[tuple, tuple, float]:
+    """The segment end (or the start) of ``plan`` closest to ``goal`` (largest per-coordinate
+    difference, ϑ and ψ modulo 2π)."""
+    cands = [(0.0, np.asarray(plan.start, dtype=float))]
+    for seg in plan.segments:
+        last = seg.pieces[-1]
+        cands.append((seg.t1, np.asarray(last.state(last.duration), dtype=float)))
+    errs = [np.abs(wrapped_difference(x, goal)) for _, x in cands]
+    j = min(range(len(cands)), key=lambda i: (float(errs[i].max()), -i))
+    return (tuple(map(float, cands[j][1])), tuple(map(float, errs[j])), float(cands[j][0]))
+
+
+def failure_hint(part: PartSummary, options: PlannerOptions) -> str:
+    """An option that would help a part that did not converge (empty if none is known)."""
+    res = part.steering
+    if res is None:
+        return ""
+    if options.eta_law == "constant":
+        if res.status is Status.SINGULAR:
+            return (
+                'eta_law = "auto" (bounds every circle below the singular line), or a smaller eta'
+            )
+        return 'eta_law = "auto" (the automatic step law converges from any distance)' + (
+            ", or max_step = 1.0" if part.name == "position" and options.max_step is None else ""
+        )
+    if res.status is Status.DIVERGED:
+        return (
+            f"a smaller contraction (now {options.contraction:g}) accepts steps the original "
+            f"model follows less closely; a larger tol (now {options.tol:g}) stops earlier"
+        )
+    if res.status is Status.MAX_ITERATIONS:
+        return (
+            f"a larger max_radius (now {options.max_radius:g}, below π/4) takes longer steps; "
+            f"a smaller contraction (now {options.contraction:g}) accepts more of them"
+        )
+    return ""
