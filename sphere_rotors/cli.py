@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -15,7 +16,7 @@ from . import __version__
 from .arguments import EXIT_BAD_INPUT, UsageError, float_arg, state_arg
 from .jsonio import json_text
 from .params import ParameterError, RobotParams
-from .scenario import Scenario, ScenarioError, load_scenario
+from .scenario import Scenario, ScenarioError, check_limit, load_scenario
 from .state import check_state
 
 
@@ -30,14 +31,18 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
 
 def _add_planner_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("planner (override the scenario)")
-    g.add_argument("--eta", type=float_arg, help="step ratio η in (0, 1]")
+    g.add_argument("--eta-law", choices=("auto", "constant"),
+                   help="step law: auto (default, globally convergent) or the paper's constant η")  # fmt: skip
+    g.add_argument("--max-radius", type=float_arg,
+                   help="auto law: largest circle radius r/ω [rad] (default 0.5)")  # fmt: skip
+    g.add_argument("--contraction", type=float_arg,
+                   help="auto law: share of the predicted decrease a step must deliver (0.5)")  # fmt: skip
+    g.add_argument("--eta", type=float_arg, help="constant law: step ratio η in (0, 1]")
     g.add_argument("--dT", type=float_arg, help="time of one circle ΔT [s]")
     g.add_argument("--tol", type=float_arg, help="stopping tolerance")
-    g.add_argument("--max-iterations", type=int, help="iteration cap per part")
+    g.add_argument("--max-iterations", type=int, help="constant law: iteration cap per part")
     g.add_argument("--timing", choices=("linear", "quintic"), help="timing law (remark 2)")
-    g.add_argument(
-        "--max-step", type=float_arg, help="cap on one position step [m] (default: none)"
-    )
+    g.add_argument("--max-step", type=float_arg, help="constant law: cap on one position step [m]")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -55,15 +60,21 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             goal=tuple(check_state("goal", args.goal)),
         )
     robot = {k: getattr(args, k) for k in ("k", "c", "R") if getattr(args, k, None) is not None}
+    for key, value in robot.items():
+        check_limit("robot", key, value)
     if robot:
         sc = replace(sc, robot=replace(sc.robot, **robot))
     opts = {
         key: getattr(args, attr)
         for key, attr in (("eta", "eta"), ("dT", "dT"), ("tol", "tol"),
                           ("max_iterations", "max_iterations"), ("timing", "timing"),
-                          ("max_step", "max_step"))
+                          ("max_step", "max_step"), ("eta_law", "eta_law"),
+                          ("max_radius", "max_radius"), ("contraction", "contraction"))
         if getattr(args, attr, None) is not None
     }  # fmt: skip
+    for key, value in opts.items():
+        if not isinstance(value, str):
+            check_limit("planner", key, value)
     if opts:
         sc = replace(sc, planner=replace(sc.planner, **opts))
     return sc
@@ -170,11 +181,36 @@ def choose_gl_backend() -> None:
         os.environ["MUJOCO_GL"] = "egl"
 
 
+#: Options whose value may start with a minus sign (``--start -pi/2,0,0,0,0``): argparse would
+#: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
+VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--eta", "--dT", "--tol", "--k", "--c",
+                           "--R", "--max-step", "--time-scale", "--timelapse", "--fps",
+                           "--max-radius", "--contraction"})  # fmt: skip
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
+
+
+def join_negative_values(argv: Sequence[str]) -> list[str]:
+    """``[..., "--tol", "-1e-3"]`` → ``[..., "--tol=-1e-3"]`` for :data:`VALUE_OPTIONS`, so that a
+    negative value reaches its own parser (and a clear message) instead of argparse's
+    "expected one argument"."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in VALUE_OPTIONS and i + 1 < len(argv) and _NEGATIVE_VALUE.match(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(a)
+            i += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sphere-rotors``; returns the exit code."""
     choose_gl_backend()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv))
     from .mjcf import ModelError
     from .viewer import ViewerError
 
