@@ -54,6 +54,7 @@ bearing = { uniform = ["-pi", "pi"] }
 k = { grid = [3.0, 4.0, 0.5] }
 
 [planner]
+eta_law = "constant"
 eta = { choice = [0.8, 0.9] }
 tol = 1e-2
 timing = "quintic"
