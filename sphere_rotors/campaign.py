@@ -443,7 +443,8 @@ def _schema_fields() -> list[tuple[str, str]]:
     cols += [("max_error", "float"), ("fidelity_error", "float"), ("goal_error", "float"),
              ("goal_position_error", "float"), ("slip_max", "float"), ("slip_rms", "float"),
              ("momentum_drift", "float"), ("realisability_residual", "float"),
-             ("closed_loop_status", "str"), ("closed_loop_iterations", "int"),
+             ("gates_passed", "bool"), ("friction_demand_max", "float"),
+             ("plan_warnings", "str"), ("closed_loop_status", "str"), ("closed_loop_iterations", "int"),
              ("closed_loop_goal_error", "float"), ("closed_loop_passed", "bool"),
              ("path_theta", "list"), ("path_phi", "list"), ("path_x", "list"),
              ("path_y", "list")]  # fmt: skip
@@ -538,6 +539,10 @@ def outcome_columns(run) -> dict[str, Any]:
     }  # fmt: skip
     for j, n in enumerate(STATE_NAMES):
         row[f"final_error_{n}"] = rep.final_error[j]
+    # The whole-run gates (every sample, slip, measured friction demand) where the checks have them.
+    row["gates_passed"] = getattr(rep, "gates_passed", None)
+    row["friction_demand_max"] = getattr(rep, "friction_demand_max", None)
+    row["plan_warnings"] = "; ".join(res.warnings)
     cl = run.closed_loop
     if cl is not None:
         row.update(closed_loop_status=cl.status.value, closed_loop_iterations=cl.iterations,

@@ -279,9 +279,9 @@ def report_markdown(table: Any, spec: Any = None) -> str:
         f"- **success rate {_g(s['success_rate'], '.3f')}** (95 % Wilson interval "
         f"{s['success_ci95'][0]:.3f} – {s['success_ci95'][1]:.3f}); plan converged in "
         f"{_g(s['plan_converged_rate'], '.3f')} of the cases",
-        "- a case passes when the plan converged and MuJoCo ended within `tolerance` of the plan "
-        "in every coordinate with the reduced model's fidelity within `fidelity_tolerance` (a "
-        "closed-loop case: when the closed loop reached the goal)",
+        "- a case passes when the plan converged and MuJoCo passed the checks of `validate` "
+        "(error to plan at the end and over the run, the reduced model's fidelity, slip, "
+        "friction demand); a closed-loop case when the closed loop reached the goal",
         "", "## Errors (largest over ϑ, ϕ, ψ, x, y)", "",
         "| error | cases | median | 95th percentile | max |", "|---|---|---|---|---|",
     ]  # fmt: skip
