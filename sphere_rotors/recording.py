@@ -182,10 +182,79 @@ def axis_quaternions(axis: int, angle: NDArray[np.float64]) -> NDArray[np.float6
 # Blueprint
 
 
-def blueprint() -> rrb.Blueprint:
-    """The layout the viewer opens on: world and sphere views left, plots and description right."""
+#: Legend corner of the time series: the runs converge to the goal (0 in the shipped scenarios)
+#: on the right, so the upper right corner is where the curves are not.
+LEGEND = rrb.PlotLegend(corner=rrb.Corner2D.RightTop, visible=True)
+
+
+def whole_run_axis(duration: float | None) -> dict[str, Any]:
+    """Keyword arguments of a ``TimeSeriesView`` that show the whole run on ``sim_time``.
+
+    The query range is the whole timeline and the x axis opens on [0, ``duration``] (without it
+    the viewer opens on a window around the time cursor, i.e. the run's last minute).
+    """
+    whole = rrb.VisibleTimeRange(
+        "sim_time", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+    out: dict[str, Any] = {"time_ranges": [whole], "plot_legend": LEGEND}
+    if duration is not None and duration > 0:
+        out["axis_x"] = rrb.TimeAxis(
+            view_range=rr.TimeRange(
+                start=rrb.TimeRangeBoundary.absolute(seconds=0.0),
+                end=rrb.TimeRangeBoundary.absolute(seconds=float(duration)),
+            )
+        )
+    return out
+
+
+def world_eye(extent: ArrayLike | None, R: float = 1.0) -> rrb.EyeControls3D:
+    """Orbital camera of the world view framed on the contact paths.
+
+    ``extent`` is ``[[x_min, y_min], [x_max, y_max]]`` of the paths on the plane. The camera looks
+    at the middle of the paths from the south-east, 50° above the floor, at a distance that makes
+    the paths' bounding circle (plus the sphere) fill about two thirds of a 45° field of view.
+    """
+    if extent is None:
+        return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital)
+    lo, hi = np.asarray(extent, dtype=float)
+    centre = np.r_[(lo + hi) / 2.0, 0.0]
+    radius = 0.5 * float(np.hypot(*(hi - lo))) + R
+    distance = radius / math.tan(math.radians(45.0 / 2.0)) / 1.3
+    el, az = math.radians(50.0), math.radians(-60.0)
+    direction = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    return rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital, position=centre + distance * direction,
+        look_target=centre, eye_up=[0.0, 0.0, 1.0],
+    )  # fmt: skip
+
+
+def sphere_eye(R: float = 1.0) -> rrb.EyeControls3D:
+    """Camera of the sphere view: the shell from the side and a little below, where the contact
+    paths near the south pole are, with the singular equator in view. From (−x, −y) the x axis
+    points to the right and the y axis to the left, so their labels do not overlap."""
+    return rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital, position=[-2.0 * R, -2.0 * R, -1.0 * R],
+        look_target=[0.0, 0.0, -0.35 * R], eye_up=[0.0, 0.0, 1.0],
+    )  # fmt: skip
+
+
+def blueprint(
+    duration: float | None = None, extent: ArrayLike | None = None, R: float = 1.0
+) -> rrb.Blueprint:
+    """The layout the viewer opens on: world and sphere views left, plots and description right.
+
+    Parameters
+    ----------
+    duration : float, optional
+        Length of the run [s of sim_time]: the time series open on the whole run.
+    extent : (2, 2) array, optional
+        ``[[x_min, y_min], [x_max, y_max]]`` of the contact paths: the 3-D camera frames them.
+    R : float
+        Sphere radius [m].
+    """
+    axis = whole_run_axis(duration)
     state_views = [
-        rrb.TimeSeriesView(origin=f"plots/state/{n}", name=label)
+        rrb.TimeSeriesView(origin=f"plots/state/{n}", name=label, **axis)
         for n, label in zip(STATE_NAMES, STATE_LABELS, strict=True)
     ]
     return rrb.Blueprint(
@@ -193,23 +262,26 @@ def blueprint() -> rrb.Blueprint:
             rrb.Vertical(
                 rrb.Spatial3DView(
                     origin="world", name="World: robot and contact path on the plane",
-                    eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital),
+                    eye_controls=world_eye(extent, R),
                 ),
-                rrb.Spatial3DView(origin="sphere", name="Contact path on the sphere (shell frame)"),
+                rrb.Spatial3DView(origin="sphere", name="Contact path on the sphere (shell frame)",
+                                  eye_controls=sphere_eye(R)),
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
                 rrb.Tabs(
                     rrb.Grid(*state_views, name="State (Figs. 4-5)", grid_columns=2),
                     rrb.Vertical(
-                        rrb.TimeSeriesView(origin="plots/rotor_speed/x", name="Rotor pair x [rad/s]"),
-                        rrb.TimeSeriesView(origin="plots/rotor_speed/y", name="Rotor pair y [rad/s]"),
+                        rrb.TimeSeriesView(origin="plots/rotor_speed/x",
+                                           name="Rotor pair x [rad/s]", **axis),
+                        rrb.TimeSeriesView(origin="plots/rotor_speed/y",
+                                           name="Rotor pair y [rad/s]", **axis),
                         name="Rotor speeds",
                     ),
-                    rrb.TimeSeriesView(origin="plots/realisability", name="Realisability"),
+                    rrb.TimeSeriesView(origin="plots/realisability", name="Realisability", **axis),
                     rrb.TimeSeriesView(
                         origin="plots/convergence", name="Convergence per iteration",
-                        time_ranges=None,
+                        time_ranges=None, plot_legend=LEGEND,
                     ),
                     active_tab=0,
                 ),
@@ -218,7 +290,10 @@ def blueprint() -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
-        rrb.TimePanel(timeline="sim_time", state="expanded"),
+        # The views get the window: the blueprint tree and the selection panel start collapsed.
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline="sim_time", state="collapsed"),
         collapse_panels=False,
     )  # fmt: skip
 
@@ -382,16 +457,40 @@ def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.
             radii=0.01 * R,
             colors=(200, 0, 200),
             labels=["singular great circle ϑ = ±π/2 (shell equator)"],
-            show_labels=True,
+            show_labels=False,
         ),
         static=True,
     )
+    # Arrows without labels (a label sits at an arrow's middle, where the three overlap near the
+    # centre); the labels go on points past the tips, and the singular circle's on one point of it.
     rec.log(
         "sphere/axes",
         rr.Arrows3D(
             vectors=[[1.25 * R, 0, 0], [0, 1.25 * R, 0], [0, 0, 1.25 * R]],
             colors=[(220, 60, 60), (60, 180, 60), (60, 60, 220)],
-            labels=["x (rotor pair x)", "y (rotor pair y)", "z"],
+        ),
+        static=True,
+    )
+    rec.log(
+        "sphere/axes/labels",
+        rr.Points3D(
+            [[1.4 * R, 0, 0], [0, 1.4 * R, 0], [0, 0, 1.4 * R]],
+            radii=0.001 * R,
+            colors=[(220, 60, 60), (60, 180, 60), (60, 60, 220)],
+            labels=["x: rotor pair x", "y: rotor pair y", "z"],
+            show_labels=True,
+        ),
+        static=True,
+    )
+    a = -3 * math.pi / 4  # the front of the equator as the sphere view's camera sees it
+    rec.log(
+        "sphere/singular_circle/label",
+        rr.Points3D(
+            [[R * math.cos(a), R * math.sin(a), 0.0]],
+            radii=0.001 * R,
+            colors=(200, 0, 200),
+            labels=["singular circle ϑ = ±π/2"],
+            show_labels=True,
         ),
         static=True,
     )
@@ -403,26 +502,26 @@ def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.
         static=True,
     )
     # Series styles.
-    for n, label in zip(STATE_NAMES, STATE_LABELS, strict=True):
+    for n in STATE_NAMES:
         rec.log(
             f"plots/state/{n}/planned",
-            rr.SeriesLines(colors=_PLANNED_COLOUR, widths=1.5, names=f"{label} planned"),
+            rr.SeriesLines(colors=_PLANNED_COLOUR, widths=1.5, names="planned"),
             static=True,
         )
         rec.log(
             f"plots/state/{n}/simulated",
-            rr.SeriesLines(colors=_SIMULATED_COLOUR, widths=1.5, names=f"{label} MuJoCo"),
+            rr.SeriesLines(colors=_SIMULATED_COLOUR, widths=1.5, names="MuJoCo"),
             static=True,
         )
     for j, pair in enumerate(ROTOR_NAMES):
         rec.log(
             f"plots/rotor_speed/{pair}/commanded",
-            rr.SeriesLines(colors=_COMMANDED_COLOUR, widths=1.5, names=f"q̇{j + 1} commanded"),
+            rr.SeriesLines(colors=_COMMANDED_COLOUR, widths=1.5, names="commanded"),
             static=True,
         )
         rec.log(
             f"plots/rotor_speed/{pair}/measured",
-            rr.SeriesLines(colors=_MEASURED_COLOURS[j], widths=1.5, names=f"q̇{j + 1} measured"),
+            rr.SeriesLines(colors=_MEASURED_COLOURS[j], widths=1.5, names="measured"),
             static=True,
         )
 
@@ -612,6 +711,19 @@ def log_run(
     _log_convergence(rec, trace)
 
 
+def path_extent(trace: Trace) -> NDArray[np.float64]:
+    """``[[x_min, y_min], [x_max, y_max]]`` of the planned and simulated contact paths."""
+    both = np.vstack([np.asarray(trace.state)[:, 3:5], np.asarray(trace.planned)[:, 3:5]])
+    return np.array([both.min(axis=0), both.max(axis=0)])
+
+
+def blueprint_for(trace: Trace, R: float = 1.0) -> rrb.Blueprint:
+    """:func:`blueprint` of a run: the whole of its ``sim_time``, the camera on its paths."""
+    t = np.asarray(trace.t, dtype=float)
+    duration = float(t[-1]) if t.size else None
+    return blueprint(duration, path_extent(trace) if t.size else None, R)
+
+
 def write_recording(
     path: str | Path,
     trace: Trace,
@@ -629,11 +741,11 @@ def write_recording(
     """
     path = Path(path)
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(name), send_properties=False)
+    bp = blueprint_for(trace, geometry.R)
     if connect_url is None:
-        rec.save(path, default_blueprint=blueprint())
+        rec.save(path, default_blueprint=bp)
     else:
-        rec.set_sinks(rr.FileSink(path), rr.GrpcSink(connect_url or None),
-                      default_blueprint=blueprint())  # fmt: skip
+        rec.set_sinks(rr.FileSink(path), rr.GrpcSink(connect_url or None), default_blueprint=bp)
     try:
         rec.send_recording_name(name)
         log_run(rec, trace, geometry=geometry, **kwargs)
