@@ -10,8 +10,14 @@ Usage::
    once through :class:`sphere_rotors.video.TraceRenderer` (trail included) and once through a
    bare loop (set qpos, ``mj_forward``, ``update_scene``, ``render``). Rounds alternate and the
    fastest of each is kept (the machine may be shared). PASS when the ratio is at most 1.2.
-2. Times ``scripts/run_scenario.py SCENARIO`` end to end and prints where the time goes
-   (planning, playback, checks, recording, video), from the run's ``run.json``.
+2. Runs the scenario script end to end (:func:`sphere_rotors.play.play_scenario`, in this
+   process) twice: with the video settings before the two-process renderer (one rendering
+   process, 30 fps at 4x time-lapse, no overlay) and with today's defaults (two rendering
+   processes, 24 fps at 6x, overlay), alternating ``--e2e-rounds`` times, and prints the stage
+   breakdown of each, the wall-time ratio, and the CPU seconds (this process and its children:
+   the rendering workers and ffmpeg). Start-up (interpreter and imports, timed in a fresh
+   process) is added to both. On a shared machine the wall ratio understates what a second core
+   gives; the CPU seconds show the work saved.
 
 Exit code 1 on FAIL (0 with ``--no-fail``).
 """
@@ -23,7 +29,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse
-import json
+import resource
 import subprocess
 import sys
 import tempfile
@@ -38,10 +44,9 @@ from sphere_rotors.playback import play_plan
 from sphere_rotors.robot import SimRobot, robot_for
 from sphere_rotors.scenario import load_scenario
 from sphere_rotors.trace import Trace
-from sphere_rotors.video import TraceRenderer, VideoOptions, frame_indices
+from sphere_rotors.video import TraceRenderer, VideoOptions, frame_indices, render_workers
 
 MAX_RATIO = 1.2
-SCRIPT = Path(__file__).resolve().parent / "run_scenario.py"
 
 
 def bare_loop(robot: SimRobot, trace: Trace, idx: np.ndarray, opts: VideoOptions) -> float:
@@ -77,27 +82,59 @@ def ours(robot: SimRobot, trace: Trace, idx: np.ndarray, opts: VideoOptions) -> 
         return time.perf_counter() - t0
 
 
-def end_to_end(scenario: str) -> None:
-    with tempfile.TemporaryDirectory(prefix="bench_render_") as tmp:
-        out = Path(tmp) / scenario
-        t0 = time.perf_counter()
-        res = subprocess.run([sys.executable, str(SCRIPT), scenario, "--out", str(out),
-                              "--no-progress"], capture_output=True, text=True)  # fmt: skip
-        wall = time.perf_counter() - t0
-        if res.returncode != 0:
-            print(
-                f"end to end: run_scenario.py {scenario} failed ({res.returncode}):\n{res.stderr}"
-            )
-            return
-        info = json.loads((out / "run.json").read_text())
-        t = info["timings_seconds"]
-        print(f"end to end: run_scenario.py {scenario}: {wall:.1f} s wall "
-              f"({t['total']:.1f} s inside, the rest is imports and start-up)")  # fmt: skip
-        for k, v in t.items():
+#: The video settings of ``make demo`` before the two-process renderer (the baseline).
+BASELINE_VIDEO = VideoOptions(fps=30.0, timelapse=4.0, overlay=False, workers=1)
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its waited-for children."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def startup_seconds() -> float:
+    """Wall time of a fresh interpreter importing the scenario script (what ``make demo`` pays
+    before any work)."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import sphere_rotors.play, sphere_rotors.video"],
+                   check=True)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def end_to_end(scenario: str, rounds: int) -> dict[str, float]:
+    """Wall seconds (best of ``rounds``, alternating) of the scenario script with the baseline
+    and the default video settings; prints the breakdowns."""
+    from sphere_rotors.play import PlayOptions, play_scenario
+
+    sc = load_scenario(scenario)
+    configs = {"baseline": BASELINE_VIDEO, "default": VideoOptions()}
+    best: dict[str, tuple[float, float, dict, int]] = {}
+    for _ in range(rounds):
+        for name, video in configs.items():
+            with tempfile.TemporaryDirectory(prefix="bench_render_") as tmp:
+                c0, t0 = _cpu_seconds(), time.perf_counter()
+                res = play_scenario(sc, Path(tmp) / scenario,
+                                    PlayOptions(video_options=video, progress=False),
+                                    log=lambda m: None)  # fmt: skip
+                wall, cpu = time.perf_counter() - t0, _cpu_seconds() - c0
+            if name not in best or wall < best[name][0]:
+                best[name] = (wall, cpu, dict(res.timings), res.video.frames if res.video else 0)
+    start = startup_seconds()
+    out = {}
+    for name, (wall, cpu, t, frames) in best.items():
+        v = configs[name]
+        print(f"end to end, {name}: {frames} frames at {v.fps:g} fps, {v.timelapse:g}x, "
+              f"{render_workers(v, frames)} rendering process(es), overlay {v.overlay}: "
+              f"{wall + start:.1f} s wall ({start:.1f} s start-up + {wall:.1f} s), "
+              f"{cpu:.1f} CPU s")  # fmt: skip
+        for k, val in t.items():
             if k != "total":
-                print(f"  {k:<18} {v:7.2f} s  {100 * v / t['total']:5.1f} %")
-        sizes = {p.name: p.stat().st_size for p in out.iterdir()}
-        print("  files: " + ", ".join(f"{k} {v / 1e6:.2f} MB" for k, v in sorted(sizes.items())))
+                print(f"  {k:<18} {val:7.2f} s  {100 * val / t['total']:5.1f} %")
+        out[name] = wall + start
+    print(f"  ratio default / baseline: {out['default'] / out['baseline']:.3f} (wall), "
+          f"{best['default'][1] / best['baseline'][1]:.3f} (CPU seconds)")  # fmt: skip
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=300, help="frames per measurement")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--no-e2e", action="store_true", help="skip the end-to-end timing")
+    p.add_argument("--e2e-rounds", type=int, default=1, help="end-to-end rounds per setting")
     p.add_argument("--no-fail", action="store_true", help="exit 0 even on FAIL")
     args = p.parse_args(argv)
 
@@ -113,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     model = robot_for(sc)
     res = plan_motion(sc.start, sc.goal, model.planner_params, sc.planner)
     trace = play_plan(res.plan, model, time_scale=sc.simulation.time_scale).trace
-    opts = VideoOptions()
+    opts = VideoOptions(overlay=False, workers=1)  # the renderer alone, as the bare loop
     idx = frame_indices(trace.t, fps=opts.fps, timelapse=opts.timelapse)
     if args.frames < len(idx):
         idx = idx[np.linspace(0, len(idx) - 1, args.frames).round().astype(int)]
@@ -132,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  scenario script renderer   {o:7.2f} s  {len(idx) / o:6.1f} frames/s (with trail)")
     print(f"  ratio {ratio:.3f} (limit {MAX_RATIO}): {verdict}")
     if not args.no_e2e:
-        end_to_end(args.scenario)
+        end_to_end(args.scenario, args.e2e_rounds)
     return 0 if verdict == "PASS" or args.no_fail else 1
 
 

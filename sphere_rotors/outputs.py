@@ -98,27 +98,136 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
 
 
 def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return "-" if not math.isfinite(v) else f"{v:.4g}"
-    return str(v)
+    """A number as a person reads it: 4 significant digits, scientific outside [1e-3, 1e5)
+    (0.02100000000000003 -> 0.021, 1.2583e-06 -> 1.26e-06); other values as text."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return "none" if v is None or v == "" else str(v)
+    if isinstance(v, int):
+        return str(v)
+    if not math.isfinite(v):
+        return "-"
+    if v == 0.0:
+        return "0"
+    if 1e-3 <= abs(v) < 1e5:
+        return f"{v:.4g}"
+    return f"{v:.2e}"
+
+
+#: Units of the coordinates (R = 1 m in the shipped model).
+COORD_UNITS = ("rad", "rad", "rad", "m", "m")
+#: Figures of the report with their label and unit, in the order they are listed.
+_MEASURES = (
+    ("slip_max", "slip speed of the contact point, max", "m/s"),
+    ("slip_rms", "slip speed of the contact point, rms", "m/s"),
+    ("momentum_drift", "angular momentum drift about the contact point (relative)", "1"),
+    ("momentum_scale", "momentum scale (largest rotor momentum)", "kg m²/s"),
+    ("realisability_residual", "realisability residual n3·Jω ⁄ ‖Jω‖, max", "1"),
+)
+_COORD_ROWS = (
+    ("final_error", "final error to plan"),
+    ("max_error", "max error to plan"),
+    ("fidelity_error", "model fidelity (max)"),
+)
+_MODEL_UNITS = {"R": "m", "M": "kg", "Jzz": "kg m²", "Jxx": "kg m²", "Jr": "kg m²", "k": "1",
+                "c": "1", "planner_k": "1"}  # fmt: skip
+#: Keys report_markdown writes in its own sections.
+_KNOWN = {"scenario", "passed", "cause", "physically_possible", "physical_note", "plan_status",
+          "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
+          "closed_loop"} | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
+
+
+def _coord_row(label: str, values: Any) -> str:
+    cells = [_fmt(float(v)) for v in values] if isinstance(values, list | tuple) else ["-"] * 5
+    return f"| {label} | " + " | ".join(cells) + " |"
 
 
 def report_markdown(report: dict, name: str) -> str:
-    """The run report as Markdown: the verdict first, then the figures."""
+    """The run report as Markdown: the verdict and any physical caveat first, then the errors
+    per coordinate, the physics checks, the playback and the model, with units and 4 significant
+    digits. Keys it does not know are listed at the end as they are."""
+    r = report
+    passed = r.get("passed")
     lines = [f"# Realisability report: {name}", ""]
-    for k, v in report.items():
-        if isinstance(v, dict):
-            lines.append(f"- **{k}**:")
-            lines += [f"  - {kk}: {_fmt(vv)}" for kk, vv in v.items()]
-        elif isinstance(v, list) and len(v) == 5 and all(isinstance(x, float) for x in v):
-            lines.append(
-                f"- **{k}**: "
-                + ", ".join(f"{n} {x:.3e}" for n, x in zip(STATE_SYMBOLS, v, strict=True))
-            )
-        elif isinstance(v, list):
-            lines.append(f"- **{k}**: " + ("; ".join(map(str, v)) if v else "none"))
-        else:
-            lines.append(f"- **{k}**: {_fmt(v)}")
+    verdict = "PASSED" if passed else "FAILED"
+    tol, ftol = r.get("tolerance"), r.get("fidelity_tolerance")
+    if passed:
+        lines.append(f"**Verdict: {verdict}.** MuJoCo ended within {_fmt(tol)} of the plan in "
+                     f"every coordinate and the rolling was the reduced model's to within "
+                     f"{_fmt(ftol)} over the whole run.")  # fmt: skip
+    else:
+        cause = r.get("cause") or "see the reasons below"
+        lines.append(f"**Verdict: {verdict}** ({cause}).")
+        for reason in r.get("reasons") or []:
+            lines.append(f"- {reason}")
+    if r.get("physically_possible") is False:
+        lines += ["", f"> **Physical caveat:** this robot is not physically possible as modelled: "
+                      f"{r.get('physical_note', '')}"]  # fmt: skip
+    pb = r.get("playback") or {}
+    facts = []
+    if "plan_status" in r:
+        facts.append(f"plan {r['plan_status']}")
+    if pb:
+        facts.append(f"playback {pb.get('status')} ({pb.get('message')})")
+        if pb.get("time_scale") is not None:
+            facts.append(f"played {_fmt(pb['time_scale'])}× slower than planned")
+    if facts:
+        lines += ["", "; ".join(facts).capitalize() + "."]
+
+    if any(k in r for k, _ in _COORD_ROWS):
+        header = " | ".join(f"{s} [{u}]" for s, u in zip(STATE_SYMBOLS, COORD_UNITS, strict=True))
+        lines += ["", "## Errors per coordinate", "", f"| | {header} |",
+                  "|---|" + "---:|" * len(STATE_SYMBOLS)]  # fmt: skip
+        lines += [_coord_row(label, r[k]) for k, label in _COORD_ROWS if k in r]
+        lines += ["", f"Tolerances: final error {_fmt(tol)}, fidelity {_fmt(ftol)} "
+                      "(every coordinate; x, y in units of R)."]  # fmt: skip
+
+    rows = [(label, r[k], unit) for k, label, unit in _MEASURES if k in r]
+    if rows:
+        lines += ["", "## Physics checks", "", "| measure | value | unit |", "|---|---:|---|"]
+        lines += [f"| {label} | {_fmt(v)} | {unit} |" for label, v, unit in rows]
+
+    if pb:
+        lines += ["", "## Playback", ""]
+        steps, dt = pb.get("steps"), pb.get("dt")
+        if isinstance(steps, int) and isinstance(dt, int | float):
+            lines.append(f"- {steps} steps of {_fmt(dt)} s ({_fmt(steps * dt)} s simulated)")
+        for k, v in pb.items():
+            if k not in ("status", "message", "time_scale", "steps", "dt"):
+                unit = " m" if k == "rest_height" else ""
+                lines.append(f"- {k.replace('_', ' ')}: {_fmt(v)}{unit}")
+
+    model = r.get("model") or {}
+    if model:
+        lines += ["", "## Model", "", "| " + " | ".join(
+            f"{k} [{_MODEL_UNITS[k]}]" if _MODEL_UNITS.get(k, "1") != "1" else k for k in model
+        ) + " |", "|" + "---:|" * len(model), "| " + " | ".join(_fmt(v) for v in model.values())
+            + " |"]  # fmt: skip
+        note = r.get("physical_note")
+        if r.get("physically_possible") is not False and note and note != "ok":
+            lines.append(f"\nPhysical realisability of the model: {note}.")
+
+    cl = r.get("closed_loop")
+    if isinstance(cl, dict):
+        lines += ["", "## Closed loop", ""]
+        lines.append(f"- {'passed' if cl.get('passed') else 'failed'}: {cl.get('status')} "
+                     f"({cl.get('message')}), {cl.get('iterations')} iterations")  # fmt: skip
+        if "goal_error" in cl:
+            lines += ["", f"| | {' | '.join(STATE_SYMBOLS)} |",
+                      "|---|" + "---:|" * len(STATE_SYMBOLS)]  # fmt: skip
+            lines.append(_coord_row("error to goal", cl["goal_error"]))
+            if "final_state" in cl:
+                lines.append(_coord_row("final state", cl["final_state"]))
+
+    other = {k: v for k, v in r.items() if k not in _KNOWN}
+    if other:
+        lines += ["", "## Other", ""]
+        for k, v in other.items():
+            if isinstance(v, dict):
+                lines.append(f"- {k}: " + ", ".join(f"{kk} {_fmt(vv)}" for kk, vv in v.items()))
+            elif isinstance(v, list):
+                lines.append(f"- {k}: " + (", ".join(_fmt(x) for x in v) if v else "none"))
+            else:
+                lines.append(f"- {k}: {_fmt(v)}")
     return "\n".join(lines) + "\n"
 
 

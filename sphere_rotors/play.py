@@ -178,9 +178,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, help="output folder (default out/<scenario name>)")
     v = p.add_argument_group("video")
     v.add_argument("--no-video", action="store_true", help="skip video.mp4")
-    v.add_argument("--timelapse", type=positive_arg, default=4.0,
-                   help="simulated seconds per video second (default 4)")  # fmt: skip
-    v.add_argument("--fps", type=positive_arg, default=30.0, help="video frame rate (default 30)")
+    v.add_argument("--timelapse", type=positive_arg, default=VideoOptions.timelapse,
+                   help=f"simulated seconds per video second (default {VideoOptions.timelapse:g})")  # fmt: skip
+    v.add_argument("--fps", type=positive_arg, default=VideoOptions.fps,
+                   help=f"video frame rate (default {VideoOptions.fps:g})")  # fmt: skip
     v.add_argument("--size", type=size_arg, default=(640, 480), help="video WxH (default 640x480)")
     p.add_argument("--time-scale", type=positive_arg,
                    help="playback time scale (default: the smallest that fits the model's limits)")  # fmt: skip

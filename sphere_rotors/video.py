@@ -44,7 +44,8 @@ class VideoOptions:
     Attributes
     ----------
     fps : float
-        Frames per second of the video.
+        Frames per second of the video (24: with ``timelapse`` 6, the paper's example is 529
+        frames, a 22 s video; rendering is most of ``make demo``).
     width, height : int
         Frame size [px].
     timelapse : float
@@ -62,12 +63,18 @@ class VideoOptions:
     multisamples : int, optional
         Anti-aliasing samples of the offscreen buffer (None: the model's ``offsamples``, 4 in
         the shipped scene). 0 renders about twice as fast in software, with jagged edges.
+    overlay : bool
+        Draw the simulated time, the manoeuvre part and the steering iteration into every frame
+        (:func:`overlay_lines`).
+    workers : int
+        Rendering processes (each with its own EGL context, frames interleaved, one encoder);
+        1 renders in this process. The frames are the same either way. 0: one per CPU, at most 2.
     """
 
-    fps: float = 30.0
+    fps: float = 24.0
     width: int = 640
     height: int = 480
-    timelapse: float = 4.0
+    timelapse: float = 6.0
     shadows: bool = False
     reflections: bool = False
     trail: bool = True
@@ -77,6 +84,8 @@ class VideoOptions:
     elevation: float = -30.0
     crf: int = 23
     multisamples: int | None = None
+    overlay: bool = True
+    workers: int = 0
 
     def __post_init__(self) -> None:
         for name in ("fps", "timelapse"):
@@ -89,6 +98,8 @@ class VideoOptions:
                 raise ValueError(
                     f"{name} must be an even number of pixels in [16, 4096], got {v!r}"
                 )
+        if not isinstance(self.workers, int) or self.workers < 0:
+            raise ValueError(f"workers must be a whole number >= 0, got {self.workers!r}")
         if self.distance is not None and not self.distance > 0:
             raise ValueError(f"distance must be positive, got {self.distance!r}")
 
@@ -234,6 +245,10 @@ class TraceRenderer:
         self.set_state(i)
         self.camera.lookat[:] = self.trace.pos[i]
         scene = self.renderer.scene
+        # Twice: MuJoCo places an infinite plane (the floor) from the scene's camera of the call
+        # before, so one call would make a frame depend on the previous one (a 1-level shift
+        # in a few pixels; parallel and serial renders would differ).
+        self.renderer.update_scene(self.data, camera=self.camera)
         self.renderer.update_scene(self.data, camera=self.camera)
         base = scene.ngeom
         if base != self._base:
@@ -259,6 +274,145 @@ class TraceRenderer:
         self.close()
 
 
+# -- overlay ------------------------------------------------------------------------------------
+
+#: How the overlay names the plan's parts (Fig. 3).
+PART_NAMES = {
+    "trivial_start": "trivial roll to the south pole",
+    "heading": "heading",
+    "position": "position",
+    "trivial_end": "trivial roll to the goal",
+    "pole_roll": "roll back to the south pole",
+}
+
+
+def overlay_lines(trace: Trace, i: int) -> tuple[str, str]:
+    """The two overlay lines of trace sample ``i``: the simulated time, and the manoeuvre part
+    with the steering iteration (1-based, of the part's count) and the circle of a figure eight.
+
+    >>> # e.g. ("t = 52.0 s", "position iteration 3/12, circle b")
+    """
+    t = float(trace.t[i])
+    parts = np.asarray(trace.segment_part).astype(str)
+    if not len(parts):
+        return f"t = {t:.1f} s", ""
+    seg = int(np.clip(trace.segment[i], 0, len(parts) - 1))
+    part = str(parts[seg])
+    name = PART_NAMES.get(part, part)
+    if part in ("heading", "position"):
+        total = int((parts == part).sum())
+        it = int(np.asarray(trace.segment_iteration)[seg]) + 1
+        name = f"{name} iteration {it}/{total}"
+        if part == "position":
+            name += ", circle " + ("a" if int(trace.piece[i]) == 0 else "b")
+    return f"t = {t:.1f} s", name
+
+
+_FONTS: dict[int, object] = {}
+
+
+def _font(size: int):
+    from PIL import ImageFont
+
+    if size not in _FONTS:
+        try:
+            _FONTS[size] = ImageFont.load_default(size=size)  # Pillow's bundled FreeType font
+        except (TypeError, OSError):  # no FreeType: the bitmap font
+            _FONTS[size] = ImageFont.load_default()
+    return _FONTS[size]
+
+
+def draw_overlay(frame: NDArray[np.uint8], lines: tuple[str, ...]) -> NDArray[np.uint8]:
+    """``frame`` with ``lines`` written in its upper left corner on a dark translucent box."""
+    from PIL import Image, ImageDraw
+
+    h = frame.shape[0]
+    size = max(10, round(h / 28))
+    font = _font(size)
+    img = Image.fromarray(frame)
+    draw = ImageDraw.Draw(img, "RGBA")
+    pad, gap = round(size * 0.5), round(size * 0.3)
+    text = [line for line in lines if line]
+    boxes = [draw.textbbox((0, 0), line, font=font) for line in text]
+    width = max((b[2] for b in boxes), default=0)
+    height = sum(b[3] for b in boxes) + gap * max(len(text) - 1, 0)
+    draw.rectangle((0, 0, width + 2 * pad, height + 2 * pad), fill=(0, 0, 0, 140))
+    y = pad
+    for line, b in zip(text, boxes, strict=True):
+        draw.text((pad, y), line, font=font, fill=(255, 255, 255, 255))
+        y += b[3] + gap
+    return np.asarray(img)
+
+
+# -- frames, in this process or in worker processes --------------------------------------------
+
+
+def render_workers(opts: VideoOptions, n_frames: int) -> int:
+    """Rendering processes for ``n_frames`` frames: ``opts.workers`` (0: one per CPU, at most
+    2), and 1 for clips under 120 frames (a worker costs a process start and an EGL context)."""
+    import os
+
+    if opts.workers:
+        w = opts.workers
+    else:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        w = min(2, cpus or 1)
+    # A worker costs a process start and an EGL context (~1-2 s): not for short clips.
+    return max(1, min(w, n_frames // 60))  # 1 below 120 frames
+
+
+def _frame_at(r: TraceRenderer, i: int) -> NDArray[np.uint8]:
+    frame = r.frame(i)
+    if r.options.overlay:
+        frame = draw_overlay(frame, overlay_lines(r.trace, i))
+    return frame
+
+
+def _render_worker(conn, robot, trace, opts, indices) -> None:
+    """Worker process: render the frames ``indices`` in order and send their bytes."""
+    try:
+        with TraceRenderer(robot, trace, opts) as r:
+            for i in indices:
+                conn.send_bytes(np.ascontiguousarray(_frame_at(r, int(i))).tobytes())
+    except BaseException as e:  # reported to the parent (not a frame: its length differs)
+        conn.send_bytes(repr(e).encode()[:1000])
+    finally:
+        conn.close()
+
+
+def _parallel_frames(robot, trace, opts, idx, workers) -> Iterator[NDArray[np.uint8]]:
+    """Frames ``idx`` rendered by ``workers`` processes, frame k by worker k mod ``workers``,
+    collected in order."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # no GL or thread state inherited from this process
+    shape = (opts.height, opts.width, 3)
+    size = int(np.prod(shape))
+    procs, conns = [], []
+    try:
+        for w in range(workers):
+            parent, child = ctx.Pipe(duplex=False)
+            p = ctx.Process(target=_render_worker, args=(child, robot, trace, opts, idx[w::workers]),
+                            daemon=True)  # fmt: skip
+            p.start()
+            child.close()
+            procs.append(p)
+            conns.append(parent)
+        for k in range(len(idx)):
+            data = conns[k % workers].recv_bytes()
+            if len(data) != size:
+                raise RuntimeError(f"video worker failed: {data.decode(errors='replace')}")
+            yield np.frombuffer(data, dtype=np.uint8).reshape(shape)
+    finally:
+        for c in conns:
+            c.close()
+        for p in procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
+                p.join()
+
+
 def render_frames(
     robot: SimRobot,
     trace: Trace,
@@ -266,21 +420,28 @@ def render_frames(
     *,
     progress: bool = False,
 ) -> Iterator[NDArray[np.uint8]]:
-    """Yield the video's frames, (H, W, 3) uint8, one per :func:`frame_indices` entry."""
+    """Yield the video's frames, (H, W, 3) uint8, one per :func:`frame_indices` entry, with the
+    overlay when ``options.overlay``; rendered by ``options.workers`` processes."""
     opts = options or VideoOptions()
     idx = frame_indices(trace.t, fps=opts.fps, timelapse=opts.timelapse)
+    workers = render_workers(opts, len(idx))
+    if workers > 1:
+        yield from _progress(_parallel_frames(robot, trace, opts, idx, workers), progress,
+                             "rendering", total=len(idx))  # fmt: skip
+        return
     with TraceRenderer(robot, trace, opts) as r:
         for i in _progress(idx, progress, "rendering"):
-            yield r.frame(int(i))
+            yield _frame_at(r, int(i))
 
 
-def _progress(it, enabled: bool, desc: str):
+def _progress(it, enabled: bool, desc: str, total: int | None = None):
     if not enabled:
         return it
     from tqdm import tqdm
 
     # disable=None: no bar when stderr is not a terminal (logs, CI).
-    return tqdm(it, desc=desc, unit="frame", leave=False, dynamic_ncols=True, disable=None)
+    return tqdm(it, desc=desc, unit="frame", leave=False, dynamic_ncols=True, disable=None,
+                total=total)  # fmt: skip
 
 
 def set_ffmpeg() -> None:

@@ -1,5 +1,6 @@
 """The MuJoCo video: decodes, has the stated frame count and size, frames are not blank, the sphere
-moves, and the file is written atomically."""
+moves, the file is written atomically, the overlay names the time and the part, and frames
+rendered by two processes are those of a serial render."""
 
 from __future__ import annotations
 
@@ -18,8 +19,12 @@ from sphere_rotors.scenario import load_scenario
 from sphere_rotors.video import (
     TraceRenderer,
     VideoOptions,
+    _parallel_frames,
+    draw_overlay,
     frame_count,
     frame_indices,
+    overlay_lines,
+    render_frames,
     set_ffmpeg,
     write_video,
 )
@@ -101,3 +106,47 @@ def test_bad_options_are_rejected():
         VideoOptions(width=641)
     with pytest.raises(ValueError, match="timelapse"):
         VideoOptions(timelapse=-1)
+
+
+def test_frames_of_two_rendering_processes_equal_a_serial_render(setup):
+    model, trace = setup
+    opts = dataclasses.replace(OPTIONS, workers=1)
+    idx = frame_indices(trace.t, fps=opts.fps, timelapse=opts.timelapse)
+    serial = list(render_frames(model, trace, opts))
+    parallel = list(_parallel_frames(model, trace, opts, idx, 2))
+    assert len(parallel) == len(serial) == len(idx)
+    for k, (a, b) in enumerate(zip(serial, parallel, strict=True)):
+        np.testing.assert_array_equal(a, b, err_msg=f"frame {k}")
+
+
+def test_a_frame_does_not_depend_on_the_frame_before(setup):
+    """Rendered in reverse order, every frame is the same (what makes the parallel render equal
+    to the serial one)."""
+    model, trace = setup
+    idx = frame_indices(trace.t, fps=OPTIONS.fps, timelapse=OPTIONS.timelapse)[:6]
+    with TraceRenderer(model, trace, OPTIONS) as r:
+        forward = [r.frame(int(i)).copy() for i in idx]
+    with TraceRenderer(model, trace, OPTIONS) as r:
+        backward = [r.frame(int(i)).copy() for i in idx[::-1]][::-1]
+    for a, b in zip(forward, backward, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_overlay_names_time_part_and_iteration(setup):
+    _, trace = setup
+    parts = trace.segment_part.astype(str)
+    for i in (0, len(trace) // 2, len(trace) - 1):
+        t_line, part_line = overlay_lines(trace, i)
+        assert t_line == f"t = {trace.t[i]:.1f} s"
+        seg = trace.segment[i]
+        part = parts[seg]
+        if part in ("heading", "position"):
+            n = int((parts == part).sum())
+            assert part_line.startswith(f"{part} iteration {trace.segment_iteration[seg] + 1}/{n}")
+    # Drawn into the upper left corner only, as white text on a darker box.
+    frame = np.full((120, 160, 3), 128, np.uint8)
+    out = draw_overlay(frame, ("t = 1.0 s", "heading iteration 1/9"))
+    changed = np.abs(out.astype(int) - frame).max(axis=2) > 0
+    rows, cols = np.nonzero(changed)
+    assert rows.max() < 60 and cols.max() < 150 and (out > 200).all(axis=2).sum() > 20
+    assert not changed[70:].any()
