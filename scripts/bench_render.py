@@ -12,10 +12,10 @@ Usage::
    fastest of each is kept (the machine may be shared). PASS when the ratio is at most 1.2.
 2. Runs the scenario script end to end (:func:`sphere_rotors.play.play_scenario`, in this
    process) twice: with the video settings before the two-process renderer (one rendering
-   process, 30 fps at 4x time-lapse, no overlay) and with today's defaults (two rendering
-   processes, 24 fps at 6x, overlay), alternating ``--e2e-rounds`` times, and prints the stage
-   breakdown of each, the wall-time ratio, and the CPU seconds (this process and its children:
-   the rendering workers and ffmpeg). Start-up (interpreter and imports, timed in a fresh
+   process, 30 fps at 4x time-lapse, no overlay, x264 preset medium) and with today's
+   defaults (two rendering processes, 24 fps at 6x, overlay, preset veryfast), alternating
+   ``--e2e-rounds`` times, and prints the stage breakdown of each, the wall-time ratio and
+   the CPU seconds (this process and its children: the rendering workers and ffmpeg). Start-up (interpreter and imports, timed in a fresh
    process) is added to both. On a shared machine the wall ratio understates what a second core
    gives; the CPU seconds show the work saved.
 
@@ -83,7 +83,7 @@ def ours(robot: SimRobot, trace: Trace, idx: np.ndarray, opts: VideoOptions) -> 
 
 
 #: The video settings of ``make demo`` before the two-process renderer (the baseline).
-BASELINE_VIDEO = VideoOptions(fps=30.0, timelapse=4.0, overlay=False, workers=1)
+BASELINE_VIDEO = VideoOptions(fps=30.0, timelapse=4.0, overlay=False, workers=1, preset="medium")
 
 
 def _cpu_seconds() -> float:

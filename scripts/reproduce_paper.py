@@ -32,8 +32,17 @@ from sphere_rotors import reproduction as rp
 from sphere_rotors.atomic import write_atomic
 from sphere_rotors.jsonio import json_text
 from sphere_rotors.orientation import contact_point_on_sphere
+from sphere_rotors.recording import PART_COLOURS as _PART_RGB
 
-PART_COLOURS = {"heading": "green", "position_a": "red", "position_b": "blue"}
+#: Manoeuvre parts in the colours of the Rerun views and the video (Fig. 6: heading green,
+#: position circles red and blue, trivial rolls grey).
+PART_COLOURS = {k: tuple(c / 255 for c in rgb) for k, rgb in _PART_RGB.items()}
+#: One colour per coordinate in every figure (Figs. 4, 5 and the η scan); none of them is a
+#: part colour of Figs. 6-7.
+COORD_COLOURS = {"theta": "#7b3294", "phi": "#e08214", "psi": "#1b9e9e", "x": "#8c510a",
+                 "y": "#2166ac"}  # fmt: skip
+COORD_LABELS = {"theta": "ϑ", "phi": "ϕ", "psi": "ψ", "x": "x", "y": "y"}
+SINGULAR_COLOUR = (200 / 255, 0.0, 200 / 255)  # the Rerun sphere view's singular circle
 QUICK_KS = (0.0, 2.5, 10.0)
 QUICK_ETAS = (0.2, 0.4, 0.6, 0.8, 0.96)
 QUICK_SCAN = tuple(round(0.3 + 0.1 * j, 2) for j in range(8))
@@ -61,62 +70,83 @@ def save_figure(fig: plt.Figure, path: Path) -> None:
 
 
 def fig_time_histories(run: rp.ExampleRun, part: str, title: str) -> plt.Figure:
-    """Figs. 4-5: x, y (top) and ψ, ϑ, ϕ (bottom) over one part, colours as in the captions."""
+    """Figs. 4-5: x, y (top) and ψ, ϑ, ϕ (bottom) over one part; one colour per coordinate,
+    the same in both figures (:data:`COORD_COLOURS`)."""
     s = rp.sample_part(run.result, [part])
     t, x = s["t"], s["state"]
     fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    a.plot(t, x[:, 3], "r", label="x")
-    a.plot(t, x[:, 4], "b", label="y")
+    for j, name in ((3, "x"), (4, "y")):
+        a.plot(t, x[:, j], color=COORD_COLOURS[name], label=COORD_LABELS[name])
     a.set_ylabel("x, y [m]")
-    a.legend(loc="best")
+    a.legend(loc="upper right", fontsize=9)
     a.grid(alpha=0.3)
-    psi_c, th_c = ("b", "r") if part == "heading" else ("r", "b")
-    b.plot(t, x[:, 2], psi_c, label="ψ")
-    b.plot(t, x[:, 0], th_c, label="ϑ")
-    b.plot(t, x[:, 1], "g", label="ϕ")
-    b.set_ylabel("angles [rad]")
-    b.set_xlabel("t [s]")
-    b.legend(loc="best")
+    for j, name in ((2, "psi"), (0, "theta"), (1, "phi")):
+        b.plot(t, x[:, j], color=COORD_COLOURS[name], label=COORD_LABELS[name])
+    b.set_ylabel("ϑ, ϕ, ψ [rad]")
+    b.set_xlabel("t [s] (plan time)")
+    b.legend(loc="upper right", fontsize=9)
     b.grid(alpha=0.3)
     a.set_title(title)
     fig.tight_layout()
     return fig
 
 
-def _coloured(ax, xs: np.ndarray, ys: np.ndarray, kinds: np.ndarray, *zs: np.ndarray) -> None:
+def _coloured(ax, xs: np.ndarray, ys: np.ndarray, kinds: np.ndarray, *zs: np.ndarray,
+              lw: float = 1.0) -> None:  # fmt: skip
     """Plot a path piecewise by kind (breaking the line where the kind changes)."""
     change = np.flatnonzero(kinds[1:] != kinds[:-1]) + 1
     bounds = [0, *change.tolist(), len(kinds)]
     for i0, i1 in itertools.pairwise(bounds):
         j1 = min(i1 + 1, len(kinds))
         args = [xs[i0:j1], ys[i0:j1]] + [z[i0:j1] for z in zs]
-        ax.plot(*args, color=PART_COLOURS.get(kinds[i0], "k"), lw=1.0)
+        ax.plot(*args, color=PART_COLOURS.get(kinds[i0], "k"), lw=lw)
 
 
 def fig_contact_paths(run: rp.ExampleRun, title: str) -> plt.Figure:
-    """Figs. 6-7: contact point on the plane (top) and on the sphere (bottom, 3D projection)."""
+    """Figs. 6-7: the contact point on the plane (left) and on the sphere in the shell frame
+    (right: the lower hemisphere, where the path is, with the singular great circle ϑ = ±π/2,
+    the shell's equator, drawn as in the Rerun sphere view)."""
     s = rp.sample_part(run.result, ["heading", "position"])
     x, kinds = s["state"], s["kind"]
-    fig = plt.figure(figsize=(7, 10))
-    a = fig.add_subplot(2, 1, 1)
+    fig = plt.figure(figsize=(12, 5.6))
+    fig.suptitle(title)
+    a = fig.add_subplot(1, 2, 1)
     _coloured(a, x[:, 3], x[:, 4], kinds)
-    a.plot([rp.PAPER_START[3]], [rp.PAPER_START[4]], "ko", ms=4)
-    a.plot([0.0], [0.0], "k*", ms=8)
+    a.plot([rp.PAPER_START[3]], [rp.PAPER_START[4]], "ko", ms=4, label="start")
+    a.plot([0.0], [0.0], "k*", ms=9, label="goal")
+    for kind, label in (("heading", "part 1 (heading)"), ("position_a", "part 2: (43)-(44)"),
+                        ("position_b", "part 2: (45)-(46)")):  # fmt: skip
+        a.plot([], [], color=PART_COLOURS[kind], label=label)
     a.set_aspect("equal", adjustable="datalim")
     a.set_xlabel("x [m]")
     a.set_ylabel("y [m]")
     a.grid(alpha=0.3)
-    a.set_title(title + "\ngreen: part 1; red: (43)-(44); blue: (45)-(46)")
-    b = fig.add_subplot(2, 1, 2, projection="3d")
+    a.legend(fontsize=8, loc="lower right")
+    a.set_title("contact point on the plane")
+    b = fig.add_subplot(1, 2, 2, projection="3d")
     c = contact_point_on_sphere(x[:, 0], x[:, 1], 1.0)
-    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, np.pi, 20))
-    b.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.85", lw=0.4)
-    _coloured(b, c[:, 0], c[:, 1], kinds, c[:, 2])
-    b.set_xlabel("shell x")
-    b.set_ylabel("shell y")
-    b.set_zlabel("shell z")
-    b.view_init(elev=-30, azim=-60)
-    b.set_box_aspect((1, 1, 1))
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 37), np.linspace(np.pi / 2, np.pi, 10))
+    b.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.82",
+                     lw=0.4)  # fmt: skip
+    w = np.linspace(0, 2 * np.pi, 181)
+    b.plot(np.cos(w), np.sin(w), 0 * w, color=SINGULAR_COLOUR, lw=2.0,
+           label="singular great circle ϑ = ±π/2")  # fmt: skip
+    b.plot([0], [0], [-1], "k.", ms=6, label="south pole ϑ = ϕ = 0")
+    _coloured(b, c[:, 0], c[:, 1], kinds, c[:, 2], lw=1.4)
+    b.set_xlim(-1, 1)
+    b.set_ylim(-1, 1)
+    b.set_zlim(-1, 0)
+    b.set_box_aspect((2, 2, 1))
+    for setter in (b.set_xticks, b.set_yticks):
+        setter([-1, 0, 1])
+    b.set_zticks([-1, -0.5, 0])
+    b.set_xlabel("shell x [m]", labelpad=2)
+    b.set_ylabel("shell y [m]", labelpad=2)
+    b.set_zlabel("shell z [m]", labelpad=2)
+    b.tick_params(labelsize=8, pad=0)
+    b.view_init(elev=-22, azim=-60)
+    b.legend(fontsize=8, loc="upper left")
+    b.set_title("contact point on the sphere (shell frame, lower hemisphere)")
     fig.tight_layout()
     return fig
 
@@ -165,19 +195,25 @@ def fig_eta_scan(analysis: dict) -> plt.Figure:
     scan = analysis["scan"]
     eta = [p["eta"] for p in scan]
     fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    a.plot(eta, [p["end_x"] for p in scan], "r.-", label="x at end of part 1")
-    a.plot(eta, [p["end_y"] for p in scan], "b.-", label="y at end of part 1")
-    a.axhline(rp.PAPER_PART1_END_XY[0], color="r", ls=":", label="paper x = 1.51")
-    a.axhline(rp.PAPER_PART1_END_XY[1], color="b", ls=":", label="paper y = 2.85")
+    a.plot(eta, [p["end_x"] for p in scan], ".-", color=COORD_COLOURS["x"], label="x")
+    a.plot(eta, [p["end_y"] for p in scan], ".-", color=COORD_COLOURS["y"], label="y")
+    a.axhline(rp.PAPER_PART1_END_XY[0], color=COORD_COLOURS["x"], ls=":",
+              label=f"paper x = {rp.PAPER_PART1_END_XY[0]:g}")  # fmt: skip
+    a.axhline(rp.PAPER_PART1_END_XY[1], color=COORD_COLOURS["y"], ls=":",
+              label=f"paper y = {rp.PAPER_PART1_END_XY[1]:g}")  # fmt: skip
     a.axvline(rp.PAPER_ETA, color="k", ls="--", lw=0.8)
+    a.set_ylabel("end of part 1 [m]")
+    a.set_title(f"Part 1 (heading) versus η, k = 2.5 (dashed: the paper's η = {rp.PAPER_ETA:g})")
     a.legend(fontsize=8)
     a.grid(alpha=0.3)
     b.plot(eta, [p["iterations"] for p in scan], "k.-", label="iterations (original model)")
-    b.plot(eta, [p["nilpotent_iterations"] for p in scan], "c--", label="(1 − η)ⁿ contraction")
-    b.axhline(rp.PAPER_HEADING_ITERATIONS, color="m", ls=":", label="paper: 5")
+    b.plot(eta, [p["nilpotent_iterations"] for p in scan], "--", color="0.5",
+           label="(1 − η)ⁿ contraction")  # fmt: skip
+    b.axhline(rp.PAPER_HEADING_ITERATIONS, color="m", ls=":",
+              label=f"paper: {rp.PAPER_HEADING_ITERATIONS}")  # fmt: skip
     b.axvline(rp.PAPER_ETA, color="k", ls="--", lw=0.8)
     b.set_xlabel("η (part 1, k = 2.5)")
-    b.set_ylabel("iterations")
+    b.set_ylabel("iterations of part 1")
     b.legend(fontsize=8)
     b.grid(alpha=0.3)
     fig.tight_layout()

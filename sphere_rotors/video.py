@@ -60,6 +60,9 @@ class VideoOptions:
         Camera angles [deg].
     crf : int
         H.264 constant rate factor (lower is better quality).
+    preset : str
+        x264 speed preset: ``veryfast`` encodes with about 40 % of the CPU time of ffmpeg's
+        default ``medium`` (the encoder runs beside the renderers) at a similar file size.
     multisamples : int, optional
         Anti-aliasing samples of the offscreen buffer (None: the model's ``offsamples``, 4 in
         the shipped scene). 0 renders about twice as fast in software, with jagged edges.
@@ -83,6 +86,7 @@ class VideoOptions:
     azimuth: float = 120.0
     elevation: float = -30.0
     crf: int = 23
+    preset: str = "veryfast"
     multisamples: int | None = None
     overlay: bool = True
     workers: int = 0
@@ -482,8 +486,8 @@ def write_video(
     render = 0.0
     n = 0
     with atomic_path(path) as tmp:
-        with mediapy.VideoWriter(tmp, shape=(opts.height, opts.width), fps=opts.fps,
-                                 crf=opts.crf) as writer:  # fmt: skip
+        with mediapy.VideoWriter(tmp, shape=(opts.height, opts.width), fps=opts.fps, crf=opts.crf,
+                                 ffmpeg_args=["-preset", opts.preset]) as writer:  # fmt: skip
             frames = render_frames(robot, trace, opts, progress=progress)
             while True:
                 t0 = time.perf_counter()
