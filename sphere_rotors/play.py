@@ -37,7 +37,7 @@ from .pipeline import PipelineResult, run_pipeline
 from .recording import write_recording
 from .scenario import Scenario, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
-from .viewer import WebViewer, rerun_executable, spawn_viewer
+from .viewer import LiveViewer, WebViewer, rerun_executable
 
 
 @dataclass(frozen=True)
@@ -190,7 +190,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "Rerun viewer (the recording is always saved to <out>/recording.rrd; headless by default)"
     )
     g.add_argument("--headless", action="store_true", help="no viewer (the default)")
-    g.add_argument("--spawn", action="store_true", help="open the native Rerun viewer on it")
+    g.add_argument("--spawn", action="store_true",
+                   help="open the native Rerun viewer first (on 127.0.0.1) and stream the recording into it")  # fmt: skip
     g.add_argument("--serve", action="store_true",
                    help="serve the web viewer on 127.0.0.1 only, until Ctrl-C (or --serve-seconds)")  # fmt: skip
     g.add_argument("--web-port", type=port_arg, help="--serve: web viewer port (default: free)")
@@ -270,6 +271,12 @@ def run(args: argparse.Namespace) -> int:
         print(msg, file=stream, flush=True)
 
     connect = (args.url or "") if (args.connect or args.url) else None
+    # --spawn: the viewer starts before the run, so one that cannot start (no display) is
+    # reported before any work (ViewerError -> exit 2); the recording streams into it.
+    live = LiveViewer().start() if args.spawn else None
+    if live is not None:
+        log(f"viewer    native Rerun viewer listening on {live.url}")
+        connect = live.url
     opts = PlayOptions(video=not args.no_video, video_options=video, progress=not args.no_progress,
                        time_scale=args.time_scale, connect_url=connect)  # fmt: skip
     with _sigterm_as_interrupt():
@@ -289,8 +296,9 @@ def run(args: argparse.Namespace) -> int:
             with open(rrd, "rb") as fh:
                 shutil.copyfileobj(fh, sys.stdout.buffer)
             sys.stdout.buffer.flush()
-        if args.spawn:
-            spawn_viewer(rrd)
+        if live is not None:
+            log(f"viewer    streamed to the native viewer (pid {live.proc.pid if live.proc else '-'}); "
+                "it stays open")  # fmt: skip
         if args.serve:
             _serve(rrd, args, log)
     return 0

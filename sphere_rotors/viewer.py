@@ -164,3 +164,84 @@ def spawn_viewer(path: Path, *, check_seconds: float = 2.0) -> subprocess.Popen:
         err.seek(0)
         text = err.read().decode(errors="replace").strip()
     raise ViewerError(f"the Rerun viewer exited at once (code {proc.returncode}): {text[-400:]}")
+
+
+def grpc_url(port: int, host: str = LOOPBACK) -> str:
+    """The gRPC URL a recording stream connects to (``rr.GrpcSink``) for a viewer on ``port``."""
+    return f"rerun+http://{host}:{port}/proxy"
+
+
+def _error_tail(text: str) -> str:
+    """The lines of the viewer's output that say what went wrong (its log lines dropped)."""
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if "error" in ln.lower()] or lines
+    return "\n".join(errors)[-400:]
+
+
+class LiveViewer:
+    """The native Rerun viewer as a child process listening for gRPC on 127.0.0.1, started
+    *before* a run so that a viewer that cannot start (no display, say) is reported at once, and
+    the recording streams into it (``connect_url``) while the file is written.
+
+    Unlike :class:`WebViewer`, it is left running when this process ends (it is the user's
+    window); :meth:`stop` ends it.
+    """
+
+    def __init__(self, *, grpc_port: int | None = None) -> None:
+        exe = rerun_executable()
+        if exe is None:
+            raise ViewerError("--spawn needs the Rerun viewer (the rerun-sdk wheel's `rerun`)")
+        self.bind = LOOPBACK
+        self.grpc_port = grpc_port or free_port(self.bind)
+        self.cmd = [*exe, "--port", str(self.grpc_port), "--bind", self.bind,
+                    "--expect-data-soon"]  # fmt: skip
+        self.proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        """The gRPC URL to stream the recording to."""
+        return grpc_url(self.grpc_port, self.bind)
+
+    def start(self, *, check_seconds: float = 2.0, timeout: float = 30.0) -> LiveViewer:
+        """Start the viewer; wait until it listens and has stayed up ``check_seconds``.
+
+        Raises
+        ------
+        ViewerError
+            When it exits (no display, say), with its error output, or does not listen within
+            ``timeout`` seconds.
+        """
+        with tempfile.TemporaryFile() as err:
+            self.proc = subprocess.Popen(
+                self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                start_new_session=True,
+            )  # fmt: skip
+            t0 = time.monotonic()
+            while True:
+                code = self.proc.poll()
+                if code is not None:
+                    err.seek(0)
+                    text = _error_tail(err.read().decode(errors="replace"))
+                    self.proc = None
+                    raise ViewerError(f"the Rerun viewer exited at once (code {code}): {text}")
+                up = time.monotonic() - t0
+                if up >= check_seconds and port_open(self.bind, self.grpc_port):
+                    return self
+                if up > timeout:
+                    self.stop()
+                    raise ViewerError(
+                        f"the Rerun viewer did not listen on {self.url} in {timeout} s"
+                    )
+                time.sleep(0.1)
+
+    def stop(self) -> None:
+        p, self.proc = self.proc, None
+        if p is not None and p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)

@@ -1,0 +1,126 @@
+"""Viewer links and processes: ``play --serve`` prints the link that opens the served recording,
+``play --spawn`` starts the viewer before the run and reports one that cannot start."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from sphere_rotors.viewer import (
+    LiveViewer,
+    ViewerError,
+    free_port,
+    port_open,
+    rerun_executable,
+    viewer_url,
+)
+
+SHORT = """\
+name = "short"
+start = [0, 0, 0.4, 0.3, 0.2]
+goal = [0, 0, 0, 0, 0]
+
+[planner]
+tol = 1e-2
+
+[simulation]
+tolerance = 1e-2
+fidelity_tolerance = 1e-2
+"""
+SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "run_scenario.py"
+LINK = re.compile(r"http://127\.0\.0\.1:(\d+)/\?url=(\S+)")
+
+
+def _needs_rerun() -> None:
+    if rerun_executable() is None:
+        pytest.skip("the Rerun viewer binary (rerun) is not installed")
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory) -> Path:
+    p = tmp_path_factory.mktemp("scenario") / "short.toml"
+    p.write_text(SHORT, encoding="utf-8")
+    return p
+
+
+def test_viewer_url_points_the_web_viewer_at_the_grpc_proxy():
+    url = viewer_url(9090, 9876)
+    query = urllib.parse.parse_qs(urllib.parse.urlparse(url).query)
+    assert url.startswith("http://127.0.0.1:9090/?url=")
+    assert query["url"] == ["rerun+http://127.0.0.1:9876/proxy"]
+
+
+def test_serve_prints_a_link_with_the_recording_and_serves_it(tmp_path, short):
+    _needs_rerun()
+    grpc = free_port()
+    cmd = [sys.executable, str(SCRIPT), str(short), "--out", str(tmp_path / "served"),
+           "--no-video", "--no-progress", "--serve", "--serve-seconds", "20",
+           "--grpc-port", str(grpc)]  # fmt: skip
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        match = None
+        for line in proc.stdout:
+            match = LINK.search(line)
+            if match:
+                break
+        assert match, "no link printed"
+        web = int(match.group(1))
+        source = urllib.parse.unquote(match.group(2))
+        assert source == f"rerun+http://127.0.0.1:{grpc}/proxy"
+        assert port_open("127.0.0.1", grpc)
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=60) as page:
+            assert page.status == 200 and b"<html" in page.read().lower()
+        # Serving works: stop it like Ctrl-C instead of waiting the 20 s out.
+        proc.send_signal(signal.SIGTERM)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0 and "web viewer stopped" in rest, (proc.returncode, rest[-2000:])
+
+
+@pytest.mark.skipif(
+    bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")),
+    reason="a display is available: the native viewer would open",
+)
+def test_spawn_reports_a_viewer_that_cannot_start_before_the_run(tmp_path, short):
+    _needs_rerun()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["MUJOCO_GL"] = os.environ.get("MUJOCO_GL", "egl")
+    t0 = time.monotonic()
+    res = subprocess.run([sys.executable, str(SCRIPT), str(short), "--out", str(tmp_path / "x"),
+                          "--no-video", "--no-progress", "--spawn"],
+                         env=env, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert res.stderr.startswith("error: the Rerun viewer exited at once")
+    assert "DISPLAY" in res.stderr  # the viewer's own reason is passed on
+    assert not (tmp_path / "x").exists(), "the run went ahead without its viewer"
+    assert "wrote" not in res.stdout
+    assert time.monotonic() - t0 < 60
+
+
+def test_live_viewer_error_names_the_cause(monkeypatch):
+    _needs_rerun()
+    viewer = LiveViewer()
+    viewer.cmd = [
+        sys.executable,
+        "-c",
+        "import sys; print('Error: no screen', file=sys.stderr); sys.exit(3)",
+    ]
+    with pytest.raises(ViewerError, match=r"code 3\): Error: no screen"):
+        viewer.start()
+    assert viewer.proc is None
