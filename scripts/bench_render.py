@@ -13,7 +13,7 @@ Usage::
 2. Runs the scenario script end to end (:func:`sphere_rotors.play.play_scenario`, in this
    process) twice: with the video settings before the two-process renderer (one rendering
    process, 30 fps at 4x time-lapse, no overlay, x264 preset medium) and with today's
-   defaults (two rendering processes, 24 fps at 6x, overlay, preset veryfast), alternating
+   defaults (two rendering processes, 20 fps at 6x, overlay, preset veryfast), alternating
    ``--e2e-rounds`` times, and prints the stage breakdown of each, the wall-time ratio and
    the CPU seconds (this process and its children: the rendering workers and ffmpeg). Start-up (interpreter and imports, timed in a fresh
    process) is added to both. On a shared machine the wall ratio understates what a second core

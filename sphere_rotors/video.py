@@ -44,7 +44,7 @@ class VideoOptions:
     Attributes
     ----------
     fps : float
-        Frames per second of the video (24: with ``timelapse`` 6, the paper's example is 529
+        Frames per second of the video (20: with ``timelapse`` 6, the paper's example is 441
         frames, a 22 s video; rendering is most of ``make demo``).
     width, height : int
         Frame size [px].
@@ -74,7 +74,7 @@ class VideoOptions:
         1 renders in this process. The frames are the same either way. 0: one per CPU, at most 2.
     """
 
-    fps: float = 24.0
+    fps: float = 20.0
     width: int = 640
     height: int = 480
     timelapse: float = 6.0
@@ -249,10 +249,11 @@ class TraceRenderer:
         self.set_state(i)
         self.camera.lookat[:] = self.trace.pos[i]
         scene = self.renderer.scene
-        # Twice: MuJoCo places an infinite plane (the floor) from the scene's camera of the call
-        # before, so one call would make a frame depend on the previous one (a 1-level shift
-        # in a few pixels; parallel and serial renders would differ).
-        self.renderer.update_scene(self.data, camera=self.camera)
+        # The camera first: mjv_updateScene places an infinite plane (the floor) from the
+        # scene's camera *before* it updates that camera, so without this a frame would depend
+        # on the previous one (a 1-level shift in a few pixels; parallel and serial renders
+        # would differ).
+        mujoco.mjv_updateCamera(self.model, self.data, self.camera, scene)
         self.renderer.update_scene(self.data, camera=self.camera)
         base = scene.ngeom
         if base != self._base:
