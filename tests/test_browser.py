@@ -34,6 +34,7 @@ VIEWPORT = {"width": 1280, "height": 800}
 #: Wall-time budget for the viewer to load and draw (software WebGL on a shared machine).
 DEADLINE_S = 180.0
 POLL_S = 3.0
+SETTLE_S = 5.0
 #: A pixel "has" a colour when every channel is within this of it (lines are antialiased).
 COLOUR_TOL = 40
 #: Pixels of each path colour a view must show (a blank or unloaded view has none).
@@ -99,6 +100,12 @@ def test_served_link_renders_the_views_in_chromium(recording):
                 if min(counts.values()) >= MIN_PIXELS or time.monotonic() > deadline:
                     break
                 time.sleep(POLL_S)
+            # The plots animate their axis ranges for a moment after the data arrives: the kept
+            # screenshot (and the assertion) is a settled one.
+            time.sleep(SETTLE_S)
+            page.screenshot(path=str(ARTEFACT))
+            img = np.asarray(Image.open(ARTEFACT).convert("RGB"))
+            counts = _counts(img)
         finally:
             browser.close()
     assert img.std() > 10, "blank screenshot"
