@@ -1,0 +1,531 @@
+"""Optimal refinement of a plan: a Ritz (Fourier sine) parametrisation of the inputs, solved by SLSQP.
+
+The inputs of the triangular system (12) are parametrised on normalised time τ = t/T ∈ [0, 1] as
+
+.. math:: u_i(τ) = \\sum_{j=1}^{M} a_{ij} \\sin(jπτ), \\qquad i = 1, 2,
+
+(Fernandes, Gurvits and Li's Ritz approach to nonholonomic motion planning). The sine basis vanishes
+at both ends, so the rotor speeds (11) start and end at zero. ϑ and ϕ are then *linear* in the
+coefficients, ψ and (x, y) are one and two quadratures of explicit functions of them: the whole
+problem (objective, terminal state, Jacobians) is evaluated exactly on one Chebyshev grid, with
+analytic gradients, and handed to scipy's SLSQP (a well-kept SQP solver) with
+
+- the objective: rotor effort ∫|q̇|² dτ (q̇ from (11)), or for ``rolling_distance`` the kinetic energy
+  ∫|(ẋ, ẏ)|² dτ of the contact point on the plane (its minimisers are the shortest contact paths
+  traversed at even pace, by Cauchy-Schwarz; the length itself is not differentiable at rest);
+- equality constraints: the final state equals the goal (on the branch of ϑ, ψ modulo 2π that the
+  steering plan reached);
+- linear inequality constraints: |ϑ|, |ϕ| ≤ ``max_theta`` on a grid, refined where the solution
+  peaks in between (the singular-line margin; the refined motion may go where the steering plan did
+  not).
+
+The optimiser starts from several guesses: a least-squares fit of the steering plan's (ϑ, ϕ) path
+(the low-pass part of the warm start; with M modes it cannot carry the steering plan's tens of
+circles, so it is not feasible) and a few fixed-seed perturbations of it; the best feasible local
+optimum wins. A Newton polish on the exact integrator (:func:`~sphere_rotors.quadrature.
+integrate_triangular`) then puts the final state on the goal, and the plan's states *are* that
+integrator's solution of the original model.
+
+The system is driftless: running the same path in time T scales the inputs and rotor speeds by 1/T,
+the effort ∫|q̇|²dt by 1/T (effort × T is invariant) and leaves the path alone. The problem is
+therefore solved once on τ ∈ [0, 1] and stretched to the requested duration; the minimum duration
+under a rotor speed limit L is ``peak(τ) / L`` (the peak of max |q̇_i| over τ ∈ [0, 1]), for the
+path that minimises the chosen objective, or, with the objective ``peak_rotor_speed``, for the path
+that minimises the peak itself (the minimum-time path in the basis).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize
+
+from .model import rotor_speeds_from_inputs
+from .params import ParameterError, RobotParams, check_finite
+from .plan import Plan, Segment
+from .quadrature import (
+    ChebyshevPath,
+    QuadratureError,
+    _coefficients,
+    _integral_values,
+    _lobatto,
+    integrate_triangular,
+)
+from .quality import PlanQuality, plan_quality
+from .steering import Status
+
+OBJECTIVES = ("rotor_effort", "rolling_distance", "peak_rotor_speed")
+#: Final state residual after the Newton polish on the exact integrator (state units).
+POLISH_TOL = 1e-12
+#: Grid on τ of the peak rotor speed.
+CHECK_GRID = 4097
+MARGIN_SAFETY = 1e-9
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Options of :func:`refine_plan`.
+
+    Attributes
+    ----------
+    objective : str
+        ``"rotor_effort"``, ``"rolling_distance"`` or ``"peak_rotor_speed"`` (see module notes).
+    max_theta : float
+        Singular-line margin: |ϑ| and |ϕ| stay at or below this throughout [rad], in (0, π/2).
+    duration : float, optional
+        Duration of the refined motion [s]; default the steering plan's.
+    max_rotor_speed : float, optional
+        Rotor speed limit [rad/s]: when given, the refined plan gets the minimum duration at
+        which max |q̇_i| equals it (the minimum-duration variant); excludes ``duration``.
+    modes : int
+        Sine modes M per input.
+    nodes : int
+        Chebyshev-Lobatto nodes of the quadrature grid.
+    starts : int
+        Guesses tried: the fit of the steering plan and ``starts − 1`` perturbations of it.
+    tol : float
+        Largest accepted final error per coordinate (the planner's tol).
+    max_iterations : int
+        SLSQP iteration cap per start.
+    seed : int
+        Seed of the perturbed guesses (fixed: the refinement is deterministic).
+    """
+
+    objective: str = "rotor_effort"
+    max_theta: float = 1.4
+    duration: float | None = None
+    max_rotor_speed: float | None = None
+    modes: int = 12
+    nodes: int = 96
+    coarse_modes: int = 4
+    starts: int = 8
+    keep: int = 3
+    tol: float = 1e-3
+    max_iterations: int = 300
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ParameterError(f"optimize must be one of {OBJECTIVES}, got {self.objective!r}")
+        mt = check_finite("max_theta", self.max_theta)
+        if not 0.0 < mt < math.pi / 2:
+            raise ParameterError(f"max_theta must be in (0, π/2), got {mt}")
+        if self.duration is not None and check_finite("refine_duration", self.duration) <= 0:
+            raise ParameterError(f"refine_duration must be positive, got {self.duration}")
+        if self.max_rotor_speed is not None:
+            if check_finite("max_rotor_speed", self.max_rotor_speed) <= 0:
+                raise ParameterError(
+                    f"max_rotor_speed must be positive, got {self.max_rotor_speed}"
+                )
+            if self.duration is not None:
+                raise ParameterError("give refine_duration or max_rotor_speed, not both")
+        for name, lo in (("modes", 2), ("nodes", 16), ("coarse_modes", 1), ("starts", 1),
+                         ("keep", 1), ("max_iterations", 1)):  # fmt: skip
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ParameterError(f"{name} must be an integer >= {lo}, got {v!r}")
+        if check_finite("tol", self.tol) <= 0:
+            raise ParameterError(f"tol must be positive, got {self.tol}")
+
+
+@dataclass(frozen=True)
+class RefinedPiece:
+    """The refined motion on [0, duration]: the Ritz inputs and their exact state path.
+
+    Attributes
+    ----------
+    coef : ndarray, shape (2, M)
+        Coefficients b_ij of ż_i(τ) = Σ_j b_ij sin(jπτ), τ = t/duration.
+    z0 : ndarray, shape (2,)
+        z_i(0) = asin(x_i(0)/m): the start in the bounded chart (ϑ, ϕ) = m sin z.
+    bound : float
+        m, the bound of the chart (the singular-line margin).
+    path : ChebyshevPath
+        The original model (12) integrated exactly under these inputs.
+    """
+
+    kind: str
+    coef: NDArray[np.float64] = field(repr=False)
+    z0: NDArray[np.float64] = field(repr=False)
+    bound: float
+    path: ChebyshevPath = field(repr=False)
+
+    @property
+    def duration(self) -> float:
+        return self.path.duration
+
+    def inputs(self, t: ArrayLike) -> NDArray[np.float64]:
+        """u = (ϑ̇, ϕ̇) = m cos z ż / T at local times t."""
+        t = np.asarray(t, dtype=float)
+        tau = np.clip(t / self.duration, 0.0, 1.0).reshape(-1)
+        j = np.arange(1, self.coef.shape[1] + 1)
+        B = (1.0 - np.cos(np.pi * np.outer(tau, j))) / (np.pi * j)
+        D = np.sin(np.pi * np.outer(tau, j))
+        u = self.bound * np.cos(self.z0 + B @ self.coef.T) * (D @ self.coef.T) / self.duration
+        return u.reshape(*t.shape, 2)
+
+    def state(self, t: ArrayLike) -> NDArray[np.float64]:
+        return self.path(t)
+
+    def rotor_speeds(self, t: ArrayLike, c: float) -> NDArray[np.float64]:
+        """Rotor pair speeds from the input transform (11) on the exact states."""
+        return rotor_speeds_from_inputs(self.state(t), self.inputs(t), c)
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Outcome of :func:`refine_plan`.
+
+    ``plan`` is the refined plan when ``status`` is converged, else the plan given (unchanged).
+    """
+
+    status: Status
+    message: str
+    plan: Plan = field(repr=False)
+    quality: PlanQuality
+    initial_quality: PlanQuality
+    objective: str
+    final_error: float
+    seconds: float
+    starts_tried: int
+    iterations: int
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    def to_dict(self) -> dict:
+        return {
+            "status": self.status.value,
+            "message": self.message,
+            "objective": self.objective,
+            "final_error": self.final_error,
+            "seconds": self.seconds,
+            "starts_tried": self.starts_tried,
+            "iterations": self.iterations,
+            "initial_quality": self.initial_quality.to_dict(),
+        }
+
+
+def _integration_matrix(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lobatto nodes τ ∈ [0, 1] (ascending) and the matrix S with (S f)_i = ∫_0^{τ_i} f."""
+    x = _lobatto(n)[::-1]
+    cos_extra = np.cos((n + 1) * np.pi * np.arange(n + 1) / n)
+    # Row r of the result is the integral of the r-th cardinal function (descending order).
+    _, vals = _integral_values(_coefficients(np.eye(n + 1)), cos_extra, 0.5)
+    return 0.5 * (x + 1.0), vals[::-1, ::-1].T.copy()
+
+
+class _Ritz:
+    """The discretised problem on τ ∈ [0, 1]: objective, terminal map and their derivatives."""
+
+    def __init__(self, start, target, params: RobotParams, opts: RefineOptions) -> None:
+        self.x0 = np.asarray(start, dtype=float)
+        self.target = np.asarray(target, dtype=float)
+        self.k, self.R, self.c = params.k, params.R, params.c
+        self.M = opts.modes
+        self.objective = opts.objective
+        self.tau, self.S = _integration_matrix(opts.nodes)
+        self.w = self.S[-1]
+        j = np.arange(1, self.M + 1)
+        self.D = np.sin(np.pi * np.outer(self.tau, j))  # u basis
+        self.B = (1.0 - np.cos(np.pi * np.outer(self.tau, j))) / (np.pi * j)  # its integral
+        # A hair inside the user's margin, for the rounding of the exact integrator.
+        self.max_theta = opts.max_theta - MARGIN_SAFETY
+        self.z0 = np.arcsin(self.x0[:2] / self.max_theta)
+        # Scale of the objective for the solver (the effort is ~1/c² large).
+        self.scale = self.c**2 if self.objective != "rolling_distance" else 1.0 / self.R**2
+        self._cache_key: bytes | None = None
+
+    # -- evaluation -------------------------------------------------------------------------
+    def evaluate(self, a: NDArray[np.float64]) -> None:
+        key = a.tobytes()
+        if key == self._cache_key:
+            return
+        self._cache_key = key
+        M, k, R, m = self.M, self.k, self.R, self.max_theta
+        # Bounded chart: ϑ = m sin z1, ϕ = m sin z2 with z a cosine series whose derivative is
+        # the sine series; |ϑ|, |ϕ| ≤ m hold for every coefficient vector.
+        z1, z2 = self.z0[0] + self.B @ a[:M], self.z0[1] + self.B @ a[M:]
+        zd1, zd2 = self.D @ a[:M], self.D @ a[M:]
+        s1, c1, s2, c2 = np.sin(z1), np.cos(z1), np.sin(z2), np.cos(z2)
+        th, ph = m * s1, m * s2
+        u1, u2 = m * c1 * zd1, m * c2 * zd2
+        self.Th, self.Ph = (m * c1)[:, None] * self.B, (m * c2)[:, None] * self.B
+        self.U1 = (-m * s1 * zd1)[:, None] * self.B + (m * c1)[:, None] * self.D
+        self.U2 = (-m * s2 * zd2)[:, None] * self.B + (m * c2)[:, None] * self.D
+        ct, tt = np.cos(th), np.tan(th)
+        sp, cp, tp = np.sin(ph), np.cos(ph), np.tan(ph)
+        sec_t, sec_p = 1.0 / ct, 1.0 / cp
+        # ψ̇ = (1 − k) sin ϕ u1 + k tan ϑ sec ϕ u2 (12) and its partials.
+        f = (1 - k) * sp * u1 + k * tt * sec_p * u2
+        f_th = k * sec_t**2 * sec_p * u2
+        f_ph = (1 - k) * cp * u1 + k * tt * sec_p * tp * u2
+        df = self._d(f_th, f_ph, (1 - k) * sp, k * tt * sec_p)
+        ps = self.x0[2] + self.S @ f
+        self.dps = self.S @ df
+        sps, cps = np.sin(ps), np.cos(ps)
+        gx = R * (-cp * cps * u1 + sps * u2)
+        gy = R * (cp * sps * u1 + cps * u2)
+        dgx = self._d(0.0, R * sp * cps * u1, -R * cp * cps, R * sps) + gy[:, None] * self.dps
+        dgy = self._d(0.0, -R * sp * sps * u1, R * cp * sps, R * cps) + (-gx)[:, None] * self.dps
+        self.final = np.array(
+            [th[-1], ph[-1], ps[-1], self.x0[3] + self.w @ gx, self.x0[4] + self.w @ gy]
+        )
+        P = 2 * M
+        jac = np.zeros((5, P))
+        jac[0, :M] = self.Th[-1]
+        jac[1, M:] = self.Ph[-1]
+        jac[2] = self.dps[-1]
+        jac[3] = self.w @ dgx
+        jac[4] = self.w @ dgy
+        self.jac = jac
+        self.th, self.ph, self.u1, self.u2 = th, ph, u1, u2
+        self.sec_t, self.tt, self.tp, self.sec_p = sec_t, tt, tp, sec_p
+
+    def _d(self, h_th, h_ph, h_u1, h_u2) -> NDArray[np.float64]:
+        """d h / d a (N, 2M) of a node function h(ϑ, ϕ, u1, u2) from its partials."""
+        M = self.M
+        out = np.empty((self.tau.shape[0], 2 * M))
+        col = [np.reshape(v, (-1, 1)) for v in (h_th, h_ph, h_u1, h_u2)]
+        np.multiply(col[0], self.Th, out=out[:, :M])
+        out[:, :M] += col[2] * self.U1
+        np.multiply(col[1], self.Ph, out=out[:, M:])
+        out[:, M:] += col[3] * self.U2
+        return out
+
+    def rotor(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """q̇ (11) at the nodes (for c = 1/scale) and d q̇ / d a."""
+        c = self.c
+        q1 = self.u2 * self.sec_t / c
+        q2 = (self.u1 - self.tt * self.tp * self.u2) / c
+        dq1 = self._d(self.u2 * self.sec_t * self.tt / c, 0.0, 0.0, self.sec_t / c)
+        dq2 = self._d(
+            -(self.sec_t**2) * self.tp * self.u2 / c,
+            -self.tt * self.sec_p**2 * self.u2 / c,
+            1.0 / c,
+            -self.tt * self.tp / c,
+        )
+        return q1, q2, dq1, dq2
+
+    def cost(self, a: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+        self.evaluate(a)
+        if self.objective == "rolling_distance":
+            R2, cp2 = self.R**2, np.cos(self.ph) ** 2
+            h = R2 * (cp2 * self.u1**2 + self.u2**2)
+            dh = self._d(0.0, -R2 * np.sin(2 * self.ph) * self.u1**2,
+                         2 * R2 * cp2 * self.u1, 2 * R2 * self.u2)  # fmt: skip
+        else:
+            q1, q2, dq1, dq2 = self.rotor()
+            h = q1 * q1 + q2 * q2
+            dh = 2 * q1[:, None] * dq1 + 2 * q2[:, None] * dq2
+        return float(self.w @ h) * self.scale, (self.w @ dh) * self.scale
+
+    def angles(self, a: NDArray[np.float64], tau: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(ϑ, ϕ) at the times ``tau``, shape (len(tau), 2)."""
+        j = np.arange(1, self.M + 1)
+        Bg = (1.0 - np.cos(np.pi * np.outer(tau, j))) / (np.pi * j)
+        z = self.z0 + np.stack([Bg @ a[: self.M], Bg @ a[self.M :]], -1)
+        return self.max_theta * np.sin(z)
+
+    def inputs(self, a: NDArray[np.float64], tau: NDArray[np.float64]) -> NDArray[np.float64]:
+        """u = (ϑ̇, ϕ̇) per unit τ at the times ``tau``, shape (len(tau), 2)."""
+        j = np.arange(1, self.M + 1)
+        Bg = (1.0 - np.cos(np.pi * np.outer(tau, j))) / (np.pi * j)
+        Dg = np.sin(np.pi * np.outer(tau, j))
+        z = self.z0 + np.stack([Bg @ a[: self.M], Bg @ a[self.M :]], -1)
+        zd = np.stack([Dg @ a[: self.M], Dg @ a[self.M :]], -1)
+        return self.max_theta * np.cos(z) * zd
+
+    def peak_constraints(self, a: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        """s − (±q̇_i) ≥ 0 at every node, for the epigraph form of the peak objective."""
+        self.evaluate(a[:-1])
+        q1, q2, dq1, dq2 = self.rotor()
+        s = a[-1]
+        val = np.concatenate([s - q1, s + q1, s - q2, s + q2]) * self.c
+        one = np.ones((q1.shape[0], 1))
+        jac = np.vstack([np.hstack([-dq1, one / self.c]), np.hstack([dq1, one / self.c]),
+                         np.hstack([-dq2, one / self.c]), np.hstack([dq2, one / self.c])])  # fmt: skip
+        return val, jac * self.c
+
+
+def _fit_guess(plan: Plan, ritz: _Ritz) -> NDArray[np.float64]:
+    """Least-squares fit of the plan's path in the bounded chart, z(τ) = asin(ϑ/m), on τ."""
+    tau = np.linspace(0.0, 1.0, 801)
+    x = plan.state(tau * plan.duration)
+    j = np.arange(1, ritz.M + 1)
+    Bg = (1.0 - np.cos(np.pi * np.outer(tau, j))) / (np.pi * j)
+    z = np.arcsin(np.clip(x[:, :2] / ritz.max_theta, -1.0, 1.0))
+    a, *_ = np.linalg.lstsq(Bg, z - ritz.z0, rcond=None)
+    return np.concatenate([a[:, 0], a[:, 1]])
+
+
+def _branch(goal: NDArray[np.float64], reached: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The goal with ϑ and ψ shifted by multiples of 2π to the branch the plan reached."""
+    g = goal.copy()
+    for j in (0, 2):
+        g[j] += 2 * math.pi * round((reached[j] - g[j]) / (2 * math.pi))
+    return g
+
+
+def _solve(ritz: _Ritz, a0: NDArray[np.float64], opts: RefineOptions):
+    """One SLSQP run from ``a0``; returns (a, success, iterations)."""
+    cons = [
+        {"type": "eq", "fun": lambda a: (ritz.evaluate(a[: 2 * ritz.M]) or ritz.final - ritz.target),
+         "jac": lambda a: _pad(ritz.jac, a.shape[0])},
+    ]  # fmt: skip
+    if opts.objective == "peak_rotor_speed":
+        ritz.evaluate(a0)
+        q1, q2, _, _ = ritz.rotor()
+        x0 = np.concatenate([a0, [max(np.abs(q1).max(), np.abs(q2).max())]])
+        cons.append({"type": "ineq", "fun": lambda a: ritz.peak_constraints(a)[0],
+                     "jac": lambda a: ritz.peak_constraints(a)[1]})  # fmt: skip
+
+        def fun(a):
+            g = np.zeros_like(a)
+            g[-1] = ritz.c
+            return float(a[-1]) * ritz.c, g
+    else:
+        x0 = a0
+        fun = ritz.cost
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = minimize(fun, x0, jac=True, method="SLSQP", constraints=cons,
+                       options={"maxiter": opts.max_iterations, "ftol": 1e-10})  # fmt: skip
+    return res.x[: 2 * ritz.M], int(res.nit)
+
+
+def _pad(J: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    return J if J.shape[1] == n else np.hstack([J, np.zeros((J.shape[0], n - J.shape[1]))])
+
+
+def _controls(ritz: _Ritz, a: NDArray[np.float64], T: float):
+    """u(t) on [0, T] of the coefficients ``a`` (the path of τ = t/T run in time T)."""
+    return lambda t: ritz.inputs(a, np.asarray(t, dtype=float) / T) / T
+
+
+def _polish(ritz: _Ritz, a: NDArray[np.float64], params: RobotParams):
+    """Newton steps (minimum norm) on the exact integrator's final state."""
+    for _ in range(8):
+        path = integrate_triangular(_controls(ritz, a, 1.0), ritz.x0, 1.0, params)
+        r = path.end - ritz.target
+        if np.abs(r).max() < POLISH_TOL:
+            break
+        ritz.evaluate(a)
+        a = a - np.linalg.lstsq(ritz.jac, r, rcond=None)[0]
+    return a
+
+
+def _peak(ritz: _Ritz, a: NDArray[np.float64], params: RobotParams) -> float:
+    """max |q̇_i| over τ ∈ [0, 1] for c = params.c (duration 1), on a fine grid."""
+    tau = np.linspace(0.0, 1.0, CHECK_GRID)
+    path = integrate_triangular(_controls(ritz, a, 1.0), ritz.x0, 1.0, params)
+    q = rotor_speeds_from_inputs(path(tau), _controls(ritz, a, 1.0)(tau), params.c)
+    return float(np.abs(q).max())
+
+
+def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = None) -> RefineResult:
+    """Refine a converged plan into a locally optimal one between the same states.
+
+    Parameters
+    ----------
+    plan : Plan
+        The steering plan (its start, its parameters, and its path as the warm start).
+    goal : array_like, shape (5,)
+        Goal (ϑ, ϕ, ψ, x, y); ϑ and ψ are matched on the branch (modulo 2π) the plan reached.
+    options : RefineOptions, optional
+
+    Returns
+    -------
+    RefineResult
+        Always returned; on failure the status says why and ``plan`` is the plan given.
+    """
+    wall = time.perf_counter()
+    opts = options or RefineOptions()
+    params = plan.params
+    start = np.asarray(plan.start, dtype=float)
+    target = _branch(np.asarray(goal, dtype=float), np.asarray(plan.final_state))
+    initial = plan_quality(plan)
+
+    def fail(status: Status, message: str, starts: int = 0, its: int = 0) -> RefineResult:
+        err = float(np.abs(np.asarray(plan.final_state) - target).max())
+        return RefineResult(status, message, plan, initial, initial, opts.objective, err,
+                            time.perf_counter() - wall, starts, its)  # fmt: skip
+
+    for name, s in (("start", start), ("goal", target)):
+        if max(abs(s[0]), abs(s[1])) >= opts.max_theta - MARGIN_SAFETY:
+            return fail(Status.SINGULAR, f"the {name} is beyond the margin |ϑ|, |ϕ| ≤ "
+                        f"{opts.max_theta:g}; kept the steering plan")  # fmt: skip
+    coarse = _Ritz(start, target, params, replace(opts, modes=opts.coarse_modes, nodes=32))
+    fit = _fit_guess(plan, coarse)
+    rng = np.random.default_rng(opts.seed)
+    scale = max(np.abs(fit).max(), 1.0)
+    guesses = [fit] + [fit + 0.5 * scale * rng.standard_normal(fit.shape)
+                       for _ in range(opts.starts - 1)]  # fmt: skip
+    # Stage 1: every guess on the coarse basis (few local optima, cheap iterations).
+    found = []
+    iterations = 0
+    for g in guesses:
+        a, nit = _solve(coarse, g, replace(opts, max_iterations=200))
+        iterations += nit
+        coarse.evaluate(a)
+        infeas = float(np.abs(coarse.final - coarse.target).max())
+        value = coarse.cost(a)[0]
+        if not (np.isfinite(infeas) and np.isfinite(value) and np.all(np.isfinite(a))):
+            continue
+        found.append((infeas > 1e-6, value if infeas <= 1e-6 else infeas, a))
+    found.sort(key=lambda z: (z[0], z[1]))
+    # Stage 2: the best coarse optima, padded with zero higher modes, on the full basis.
+    ritz = _Ritz(start, target, params, opts)
+    best: tuple[float, NDArray[np.float64]] | None = None
+    m, M = opts.coarse_modes, opts.modes
+    for _, _, ac in found[: opts.keep]:
+        g = np.concatenate([ac[:m], np.zeros(M - m), ac[m:], np.zeros(M - m)])
+        a, nit = _solve(ritz, g, opts)
+        iterations += nit
+        ritz.evaluate(a)
+        if not np.all(np.isfinite(a)) or np.abs(ritz.final - ritz.target).max() > 1e-6:
+            continue
+        value = ritz.cost(a)[0] if opts.objective != "peak_rotor_speed" else _peak(ritz, a, params)
+        if best is None or value < best[0]:
+            best = (value, a)
+    if best is None:
+        return fail(Status.DIVERGED, "no start of the optimiser reached a feasible optimum; "
+                    "kept the steering plan", len(guesses), iterations)  # fmt: skip
+    try:
+        a = _polish(ritz, best[1], params)
+    except QuadratureError as e:
+        return fail(Status.SINGULAR, f"refined path not integrable: {e}", len(guesses), iterations)
+    # Duration: the steering plan's, the user's, or the minimum under the rotor speed limit.
+    if opts.max_rotor_speed is not None:
+        T = _peak(ritz, a, params) / opts.max_rotor_speed
+    else:
+        T = plan.duration if opts.duration is None else opts.duration
+    path = integrate_triangular(_controls(ritz, a, T), start, T, params)
+    piece = RefinedPiece(kind="refined", coef=np.stack([a[: ritz.M], a[ritz.M :]]),
+                         z0=ritz.z0.copy(), bound=ritz.max_theta, path=path)  # fmt: skip
+    refined = Plan(params=params, start=plan.start,
+                   segments=(Segment(part="refined", iteration=0, t0=0.0, pieces=(piece,)),),
+                   timing="linear")  # fmt: skip
+    err = float(np.abs(path.end - target).max())
+    quality = plan_quality(refined)
+    angles = max(quality.max_abs_theta, quality.max_abs_phi)
+    if err > opts.tol:
+        return fail(Status.DIVERGED, f"refined final error {err:.2e} above tol; kept the steering "
+                    "plan", len(guesses), iterations)  # fmt: skip
+    if angles > opts.max_theta:
+        return fail(Status.SINGULAR, f"refined path reaches |ϑ| or |ϕ| = {angles:.4f} beyond the "
+                    "margin; kept the steering plan", len(guesses), iterations)  # fmt: skip
+    return RefineResult(
+        status=Status.CONVERGED,
+        message=f"refined for {opts.objective} ({len(guesses)} starts, {iterations} SLSQP "
+        "iterations)",
+        plan=refined, quality=quality, initial_quality=initial, objective=opts.objective,
+        final_error=err, seconds=time.perf_counter() - wall, starts_tried=len(guesses),
+        iterations=iterations,
+    )  # fmt: skip
