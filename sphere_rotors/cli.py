@@ -63,6 +63,13 @@ def _add_planner_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--max-step", type=_float_arg, help="cap on one position step [m] (default: none)"
     )
+    # Optimal refinement of the steering plan (sphere_rotors/refine.py).
+    g.add_argument("--optimize", choices=("rotor_effort", "rolling_distance", "peak_rotor_speed"),
+                   help="refine the converged plan for this measure (default: none)")  # fmt: skip
+    g.add_argument("--max-theta", type=_float_arg, help="refinement margin |ϑ|, |ϕ| <= this [rad]")
+    g.add_argument("--refine-duration", type=_float_arg, help="duration of the refined plan [s]")
+    g.add_argument("--max-rotor-speed", type=_float_arg,
+                   help="rotor speed limit [rad/s]: refined plan of minimum duration")  # fmt: skip
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -88,7 +95,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         key: getattr(args, attr)
         for key, attr in (("eta", "eta"), ("dT", "dT"), ("tol", "tol"),
                           ("max_iterations", "max_iterations"), ("timing", "timing"),
-                          ("max_step", "max_step"))
+                          ("max_step", "max_step"), ("optimize", "optimize"),
+                          ("max_theta", "max_theta"), ("refine_duration", "refine_duration"),
+                          ("max_rotor_speed", "max_rotor_speed"))
         if getattr(args, attr, None) is not None
     }  # fmt: skip
     if opts:
@@ -129,6 +138,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         print(
             f"duration   {result.duration:.2f} s of motion, planned in {result.plan_seconds * 1e3:.1f} ms"
         )
+        q = result.quality()
+        print(f"quality    rolling {q.rolling_distance:.3f} m, effort x T {q.rotor_effort:.4g}, "
+              f"peak rotor speed {q.peak_rotor_speed:.4g} rad/s, max |ϑ| {q.max_abs_theta:.4f}")  # fmt: skip
         for w in result.warnings:
             print(f"warning    {w}")
     return 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,6 +20,9 @@ from .params import ParameterError, RobotParams, check_finite
 from .plan import TIMING_LAWS, Plan, Segment
 from .steering import PartResult, Status, SteeringOptions, steer_heading, steer_position
 from .trivial import GeodesicRoll, roll_from_south_pole, roll_to_south_pole, south_pole_image
+
+if TYPE_CHECKING:
+    from .refine import RefineResult
 
 #: A start or goal closer than this to the singular line (|cos ϑ cos ϕ| below it) is rejected.
 SINGULAR_MARGIN = 1e-6
@@ -46,6 +50,15 @@ class PlannerOptions:
         Mean rolling rate of the trivial manoeuvres [rad/s].
     wrap_heading : bool
         Steer ψ to the goal's heading modulo 2π by the shortest turn.
+    optimize : str, optional
+        Optimal refinement of the converged plan (:mod:`~sphere_rotors.refine`):
+        ``"rotor_effort"``, ``"rolling_distance"`` or ``"peak_rotor_speed"``; ``None`` keeps the
+        steering plan.
+    max_theta : float
+        Singular-line margin of the refinement: |ϑ|, |ϕ| ≤ this throughout [rad].
+    refine_duration, max_rotor_speed : float, optional
+        Duration of the refined motion [s] (default: the steering plan's), or instead the rotor
+        speed limit [rad/s] that sets its minimum duration.
     """
 
     eta: float = 0.6
@@ -60,6 +73,10 @@ class PlannerOptions:
     timing: str = "linear"
     trivial_rate: float = 0.5
     wrap_heading: bool = True
+    optimize: str | None = None
+    max_theta: float = 1.4
+    refine_duration: float | None = None
+    max_rotor_speed: float | None = None
 
     def __post_init__(self) -> None:
         self.steering("heading")  # validates the options of both parts
@@ -68,6 +85,10 @@ class PlannerOptions:
             raise ParameterError(f"timing must be one of {TIMING_LAWS}, got {self.timing!r}")
         if check_finite("trivial_rate", self.trivial_rate) <= 0.0:
             raise ParameterError(f"trivial_rate must be positive, got {self.trivial_rate}")
+        if self.optimize is not None:  # validates the refinement options
+            from .refine import refine_options
+
+            refine_options(self)
 
     def steering(self, part: str) -> SteeringOptions:
         eta = (
@@ -111,6 +132,7 @@ class PlanResult:
     plan_seconds: float
     options: PlannerOptions
     warnings: tuple[str, ...] = ()
+    refinement: RefineResult | None = field(default=None, repr=False)
 
     @property
     def converged(self) -> bool:
@@ -151,6 +173,10 @@ class PlanResult:
                 "timing": self.options.timing,
                 "max_step": self.options.max_step,
                 "max_heading_step": self.options.max_heading_step,
+                "optimize": self.options.optimize,
+                "max_theta": self.options.max_theta,
+                "refine_duration": self.options.refine_duration,
+                "max_rotor_speed": self.options.max_rotor_speed,
             },
             "parts": [
                 {
@@ -163,7 +189,17 @@ class PlanResult:
                 for p in self.parts
             ],
             "warnings": list(self.warnings),
+            "quality": self.quality().to_dict(),
+            "refinement": None if self.refinement is None else self.refinement.to_dict(),
         }
+
+    def quality(self):
+        """Quality measures of the plan (:func:`~sphere_rotors.quality.plan_quality`)."""
+        if self.refinement is not None and self.refinement.plan is self.plan:
+            return self.refinement.quality
+        from .quality import plan_quality
+
+        return plan_quality(self.plan)
 
 
 def wrapped_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -290,8 +326,13 @@ def plan_motion(
     message = (
         status.message if status is Status.CONVERGED else f"{parts[-1].name}: {status.message}"
     )
-    return PlanResult(
+    result = PlanResult(
         status=status, message=message, start=tuple(map(float, xs)), goal=tuple(map(float, xg)),
         plan=plan, parts=tuple(parts), final_state=final, errors=errors,
         plan_seconds=time.perf_counter() - wall, options=options, warnings=tuple(warnings),
     )  # fmt: skip
+    if options.optimize is not None and result.converged:  # optimal refinement (refine.py)
+        from .refine import refine_result
+
+        result = refine_result(result, wall)
+    return result

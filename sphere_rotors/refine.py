@@ -48,6 +48,7 @@ from scipy.optimize import minimize
 from .model import rotor_speeds_from_inputs
 from .params import ParameterError, RobotParams, check_finite
 from .plan import Plan, Segment
+from .planner import PlannerOptions, PlanResult, wrapped_difference
 from .quadrature import (
     ChebyshevPath,
     QuadratureError,
@@ -528,4 +529,40 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
         plan=refined, quality=quality, initial_quality=initial, objective=opts.objective,
         final_error=err, seconds=time.perf_counter() - wall, starts_tried=len(guesses),
         iterations=iterations,
+    )  # fmt: skip
+
+
+def refine_options(options: PlannerOptions) -> RefineOptions:
+    """The refinement options carried by the planner's options (``optimize`` and its margin,
+    duration and rotor speed limit, and the planner's ``tol``)."""
+    return RefineOptions(
+        objective=options.optimize or "rotor_effort", max_theta=options.max_theta,
+        duration=options.refine_duration, max_rotor_speed=options.max_rotor_speed,
+        tol=options.tol,
+    )  # fmt: skip
+
+
+def refine_result(result: PlanResult, wall: float | None = None) -> PlanResult:
+    """The planner's result with its plan refined (``PlannerOptions.optimize``).
+
+    On failure the steering plan is kept, the refinement's status and message are recorded and a
+    warning is added; the planner's status stays what the steering achieved.
+
+    Parameters
+    ----------
+    result : PlanResult
+        A converged result of :func:`~sphere_rotors.planner.plan_motion`.
+    wall : float, optional
+        ``time.perf_counter()`` at the start of planning, so ``plan_seconds`` covers both stages.
+    """
+    ref = refine_plan(result.plan, result.goal, refine_options(result.options))
+    seconds = result.plan_seconds + ref.seconds if wall is None else time.perf_counter() - wall
+    if not ref.converged:
+        return replace(result, refinement=ref, plan_seconds=seconds,
+                       warnings=(*result.warnings, f"refinement: {ref.message}"))  # fmt: skip
+    final = ref.plan.final_state
+    errors = tuple(float(abs(e)) for e in wrapped_difference(final, result.goal))
+    return replace(
+        result, plan=ref.plan, final_state=final, errors=errors, refinement=ref,
+        plan_seconds=seconds, message=f"{result.message}; {ref.message}",
     )  # fmt: skip
