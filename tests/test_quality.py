@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from sphere_rotors.plan import Plan, Segment
 from sphere_rotors.params import RobotParams
+from sphere_rotors.plan import Plan, Segment
 from sphere_rotors.planner import PlannerOptions, plan_motion
 from sphere_rotors.quality import plan_quality
 from sphere_rotors.trivial import roll_to_south_pole
