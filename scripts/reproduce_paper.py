@@ -121,6 +121,93 @@ def fig_contact_paths(run: rp.ExampleRun, title: str) -> plt.Figure:
     return fig
 
 
+# --------------------------------------------------------------------------------------------
+# Optimal refinement (sphere_rotors/refine.py): the steering plan and the refined plans
+
+
+REFINE_C = 0.02  # the rotor ratio of issue 10's measurements
+
+
+def refinement_runs() -> dict:
+    """The paper's example (k = 2.5, η = 0.6, quintic timing, c = 0.02): the steering plan and
+    its refinements for rotor effort and for rolling distance, with their quality measures."""
+    from sphere_rotors.params import RobotParams
+    from sphere_rotors.planner import PlannerOptions, plan_motion
+    from sphere_rotors.quality import plan_quality
+    from sphere_rotors.refine import RefineOptions, refine_plan
+
+    params = RobotParams(R=1.0, k=rp.PAPER_K, c=REFINE_C)
+    opts = PlannerOptions(eta=rp.PAPER_ETA, dT=rp.PAPER_DT, tol=rp.PAPER_TOL, timing="quintic")
+    steer = plan_motion(rp.PAPER_START, rp.PAPER_GOAL, params, opts)
+    runs = {
+        "steering": (steer.plan, plan_quality(steer.plan), steer.plan_seconds, steer.final_error)
+    }
+    for objective in ("rotor_effort", "rolling_distance"):
+        ref = refine_plan(steer.plan, rp.PAPER_GOAL, RefineOptions(objective=objective))
+        runs[objective] = (ref.plan, ref.quality, steer.plan_seconds + ref.seconds,
+                           ref.final_error)  # fmt: skip
+    return runs
+
+
+def fig_refined_paths(runs: dict) -> plt.Figure:
+    """The steering plan and the refined plans: contact path on the plane and on the sphere."""
+    style = {"steering": ("0.5", "-", "steering plan"),
+             "rotor_effort": ("tab:red", "-", "refined for rotor effort"),
+             "rolling_distance": ("tab:blue", "--", "refined for rolling distance")}  # fmt: skip
+    fig = plt.figure(figsize=(12, 6))
+    a = fig.add_subplot(1, 2, 1)
+    b = fig.add_subplot(1, 2, 2, projection="3d")
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 40), np.linspace(0, np.pi, 20))
+    b.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.88", lw=0.4)
+    w = np.linspace(0, 2 * np.pi, 200)
+    b.plot(np.cos(w), np.sin(w), 0 * w, color="k", lw=1.2, label="singular circle")
+    for key, (plan, q, _, _) in runs.items():
+        colour, ls, label = style[key]
+        x = plan.state(np.linspace(0.0, plan.duration, 6000))
+        text = f"{label}: {q.rolling_distance:.2f} m, effort×T {q.rotor_effort:.3g}"
+        a.plot(x[:, 3], x[:, 4], color=colour, ls=ls, lw=1.0, label=text)
+        c = contact_point_on_sphere(x[:, 0], x[:, 1], 1.0)
+        b.plot(c[:, 0], c[:, 1], c[:, 2], color=colour, ls=ls, lw=1.0)
+    a.plot([rp.PAPER_START[3]], [rp.PAPER_START[4]], "ko", ms=4)
+    a.plot([0.0], [0.0], "k*", ms=8)
+    a.set_aspect("equal", adjustable="datalim")
+    a.set_xlabel("x [m]")
+    a.set_ylabel("y [m]")
+    a.grid(alpha=0.3)
+    a.legend(fontsize=7, loc="upper left")
+    a.set_title("contact path on the plane (k = 2.5, T = 33 s)")
+    b.set_title("contact path on the sphere (shell frame)")
+    b.set_xlabel("shell x")
+    b.set_ylabel("shell y")
+    b.set_zlabel("shell z")
+    b.view_init(elev=-30, azim=-60)
+    b.set_box_aspect((1, 1, 1))
+    fig.tight_layout()
+    return fig
+
+
+def refinement_lines(runs: dict) -> list[str]:
+    """Report section: the quality measures of the three plans."""
+    names = {"steering": "steering plan", "rotor_effort": "refined, rotor effort",
+             "rolling_distance": "refined, rolling distance"}  # fmt: skip
+    lines = [
+        "",
+        "## Optimal refinement of the example",
+        "",
+        f"`sphere_rotors.refine` (c = {REFINE_C}, |ϑ|, |ϕ| ≤ 1.4, same start, goal and duration; "
+        "rotor speeds start and end at 0). Figure: `fig_refined.png`.",
+        "",
+        "| plan | rolling distance [m] | rotor effort × T | peak rotor speed [rad/s] | "
+        "max abs ϑ | final error | time to plan [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, (_, q, seconds, err) in runs.items():
+        lines.append(f"| {names[key]} | {q.rolling_distance:.3f} | {q.rotor_effort:.4g} | "
+                     f"{q.peak_rotor_speed:.4g} | {q.max_abs_theta:.4f} | {err:.1e} | "
+                     f"{seconds:.3f} |")  # fmt: skip
+    return lines
+
+
 STATUS_MARKERS = {
     "converged": ("o", "filled"),
     "max_iterations": ("x", "cap"),
@@ -439,9 +526,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     save_figure(fig_eta_scan(analysis), out / "fig_eta_scan.png")
 
+    refined = refinement_runs()
+    save_figure(fig_refined_paths(refined), out / "fig_refined.png")
+    data["refinement"] = {k: asdict(q) for k, (_, q, _, _) in refined.items()}
+
     data["wall_seconds"] = time.perf_counter() - wall
     data["_runs"] = runs
-    report = build_report(data, claims, points, extra)
+    report = build_report(data, claims, points, extra) + "\n".join(refinement_lines(refined))
     del data["_runs"]
     write_text(out / "data.json", json.dumps(rp.finite_or_none(data), indent=1, allow_nan=False))
     write_text(out / "sweep.csv", sweep_csv(points + extra))
