@@ -5,9 +5,13 @@ same reduced model (12) with controls u = (ϑ̇, ϕ̇) piecewise constant, the s
 duration T as the steering plan, |ϑ|, |ϕ| ≤ 1.4, cold-started from a handful of guesses (the
 straight line in the state space and fixed-seed perturbations of it). Its end speeds are free.
 
-Printed, in one run: time to plan, each quality measure and the final error of the three, as
-ratios (refined / steering, refined / best cold optimum), and how often a cold start lands in a
-worse optimum than the best one found (more than 1 % above it).
+Printed, in one run: time to plan (wall and CPU seconds: the machine is shared), each quality
+measure and the final error of the three, as ratios (refined / steering, refined / best cold
+optimum), and how often a cold start lands in a worse optimum than the best one found (more than
+1 % above it). A cold optimum counts as a solution only when its controls, re-integrated on the
+original model (DOP853), reach the goal within the planner's tol: RK4 on 150 intervals lets IPOPT
+exploit the discretisation error on fast motions, and such "optima" miss the goal by 0.05-0.5 m.
+Both comparisons are printed (against valid optima, and against every IPOPT success).
 
 Usage::
 
@@ -39,6 +43,7 @@ MAX_THETA = 1.4
 @dataclass(frozen=True)
 class ColdResult:
     seconds: float
+    cpu_seconds: float
     success: bool
     effort_T: float
     rolling_distance: float
@@ -97,10 +102,10 @@ class ColdSolver:
 
     def solve(self, start, goal, guess_X, guess_U) -> tuple[ColdResult, np.ndarray, np.ndarray]:
         w0 = np.concatenate([guess_X.T.ravel(), guess_U.T.ravel()])
-        t = time.perf_counter()
+        t, c0 = time.perf_counter(), time.process_time()
         sol = self.solver(x0=w0, p=np.concatenate([start, goal]), lbx=self.lbx, ubx=self.ubx,
                           lbg=0.0, ubg=0.0)  # fmt: skip
-        dt = time.perf_counter() - t
+        dt, cpu = time.perf_counter() - t, time.process_time() - c0
         ok = self.solver.stats()["success"]
         w = np.asarray(sol["x"]).ravel()
         X = w[: self.nX].reshape(N_SHOOTING + 1, 5)
@@ -115,7 +120,9 @@ class ColdSolver:
                           x, method="DOP853", rtol=1e-11, atol=1e-12).y[:, -1]  # fmt: skip
         err = float(np.abs(wrapped_difference(x, goal)).max())
         return (
-            ColdResult(dt, bool(ok), effort_T, dist, float(np.abs(q).max()), float(sol["f"]), err),
+            ColdResult(
+                dt, cpu, bool(ok), effort_T, dist, float(np.abs(q).max()), float(sol["f"]), err
+            ),
             X,
             U,
         )
@@ -154,6 +161,7 @@ def main() -> int:
     cases += [(f"random{i}", *random_pair(rng)) for i in range(args.pairs)]
     key = "rotor_effort" if args.objective == "rotor_effort" else "rolling_distance"
     rows, worse, total, within, never_worse = [], 0, 0, 0, 0
+    within_any, n_any, n_valid, wins_fit = 0, 0, 0, 0
     hdr = (f"{'case':<9} {'measure':<8} {'steering':>10} {'refined':>10} {'cold best':>10} "
            f"{'ref/steer':>9} {'ref/cold':>8}")  # fmt: skip
     print(f"objective {args.objective}; cold start: DMS N={N_SHOOTING}, RK4, IPOPT, "
@@ -167,9 +175,9 @@ def main() -> int:
             print(f"{name}: steering did not converge ({steer.message}); skipped")
             continue
         qs = plan_quality(steer.plan)
-        t = time.perf_counter()
+        t, c0 = time.perf_counter(), time.process_time()
         ref = refine_plan(steer.plan, xg, RefineOptions(objective=args.objective, tol=opts.tol))
-        t_ref = time.perf_counter() - t
+        t_ref, cpu_ref = time.perf_counter() - t, time.process_time() - c0
         qr = ref.quality
         goal_b = np.asarray(xg, float).copy()
         for j in (0, 2):  # the cold solver gets the goal on the branch the steering plan reached
@@ -179,23 +187,33 @@ def main() -> int:
         for X, U in cold_guesses(xs, goal_b, steer.duration, args.guesses, rng):
             res, _, _ = cold.solve(xs, goal_b, X, U)
             results.append(res)
-        good = [r for r in results if r.success]
-        if not good:
-            print(f"{name}: no cold start converged")
-            continue
-        best = min(good, key=lambda r: r.effort_T if key == "rotor_effort" else r.rolling_distance)
-        bval = best.effort_T if key == "rotor_effort" else best.rolling_distance
-        worse += sum(
-            (r.effort_T if key == "rotor_effort" else r.rolling_distance) > 1.01 * bval
-            for r in good
-        ) + (len(results) - len(good))
-        total += len(results)
+
+        def val(r):
+            return r.effort_T if key == "rotor_effort" else r.rolling_distance
+
+        ipopt_ok = [r for r in results if r.success]
+        good = [r for r in ipopt_ok if r.final_error <= opts.tol]  # reach the goal when replayed
         rval = getattr(qr, key)
-        within += ref.converged and rval <= 1.2 * bval
         never_worse += ref.converged and rval <= getattr(qs, key)
+        if ipopt_ok:
+            within_any += ref.converged and rval <= 1.2 * min(val(r) for r in ipopt_ok)
+            n_any += 1
+        if not good:
+            print(f"{name}: no cold start reached the goal on replay "
+                  f"({len(ipopt_ok)}/{len(results)} IPOPT successes)")  # fmt: skip
+            rows.append(name)
+            continue
+        best = min(good, key=val)
+        bval = val(best)
+        worse += sum(val(r) > 1.01 * bval for r in good) + (len(results) - len(good))
+        total += len(results)
+        within += ref.converged and rval <= 1.2 * bval
+        n_valid += 1
         t_cold = sum(r.seconds for r in results) / len(results)
+        cpu_cold = sum(r.cpu_seconds for r in results) / len(results)
         lines = [
-            ("time [s]", t_steer, t_steer + t_ref, t_cold),
+            ("wall [s]", t_steer, t_steer + t_ref, t_cold),
+            ("cpu [s]", t_steer, t_steer + cpu_ref, cpu_cold),
             ("effort*T", qs.rotor_effort, qr.rotor_effort, best.effort_T),
             ("distance", qs.rolling_distance, qr.rolling_distance, best.rolling_distance),
             ("peak", qs.peak_rotor_speed, qr.peak_rotor_speed, best.peak),
@@ -204,16 +222,20 @@ def main() -> int:
         print(hdr if not rows else "", end="\n" if not rows else "")
         for m, a, b, c in lines:
             print(f"{name:<9} {m:<8} {a:10.3e} {b:10.3e} {c:10.3e} {b / a:9.3f} {b / c:8.3f}")
-        print(f"{name:<9} refine: {ref.status.value} ({ref.message}); max|ϑ| {qr.max_abs_theta:.6f}, "
-              f"max|ϕ| {qr.max_abs_phi:.6f}; cold optima: "
-              + ", ".join(f"{(r.effort_T if key == 'rotor_effort' else r.rolling_distance):.4g}"
-                          + ("" if r.success else "(failed)") for r in results))  # fmt: skip
+        print(f"{name:<9} refine: {ref.status.value} ({ref.message}, winning start "
+              f"{ref.best_start}); max|ϑ| {qr.max_abs_theta:.6f}, max|ϕ| {qr.max_abs_phi:.6f}; "
+              "cold optima (replay error): "
+              + ", ".join(f"{val(r):.4g} ({r.final_error:.0e})" + ("" if r.success else " failed")
+                          for r in results))  # fmt: skip
+        wins_fit += ref.best_start == 0
         rows.append(name)
     n = len(rows)
     print(
-        f"\nrefined within 1.2x of the best cold optimum: {within}/{n}; never worse than the "
-        f"steering plan: {never_worse}/{n}; cold starts in a worse optimum (>1 % above the best "
-        f"or failed): {worse}/{total}"
+        f"\nrefined within 1.2x of the best cold optimum that reaches the goal: {within}/{n_valid}; "
+        f"of the best IPOPT success (replay error ignored): {within_any}/{n_any}; never worse "
+        f"than the steering plan: {never_worse}/{n}; the steering plan's fit won {wins_fit}/"
+        f"{n_valid}; cold starts in a worse optimum (>1 % above the best, failed, or missing the "
+        f"goal on replay): {worse}/{total}"
     )
     return 0
 

@@ -61,10 +61,21 @@ from .quality import PlanQuality, plan_quality
 from .steering import Status
 
 OBJECTIVES = ("rotor_effort", "rolling_distance", "peak_rotor_speed")
+
+
+def _score(q: PlanQuality, objective: str) -> float:
+    """The pace-invariant measure an objective improves (peak × duration for the peak)."""
+    if objective == "peak_rotor_speed":
+        return q.peak_rotor_speed * q.duration
+    return q.rolling_distance if objective == "rolling_distance" else q.rotor_effort
+
+
 #: Final state residual after the Newton polish on the exact integrator (state units).
 POLISH_TOL = 1e-12
 #: Grid on τ of the peak rotor speed.
 CHECK_GRID = 4097
+#: SLSQP iteration cap of a coarse run (a run still wandering after this is rarely the best).
+COARSE_ITERATIONS = 120
 MARGIN_SAFETY = 1e-9
 
 
@@ -104,7 +115,7 @@ class RefineOptions:
     modes: int = 12
     nodes: int = 96
     coarse_modes: int = 4
-    starts: int = 8
+    starts: int = 12
     keep: int = 3
     tol: float = 1e-3
     max_iterations: int = 300
@@ -195,6 +206,7 @@ class RefineResult:
     seconds: float
     starts_tried: int
     iterations: int
+    best_start: int = -1  # the guess that won: 0 is the fit of the steering plan
 
     @property
     def converged(self) -> bool:
@@ -209,6 +221,7 @@ class RefineResult:
             "seconds": self.seconds,
             "starts_tried": self.starts_tried,
             "iterations": self.iterations,
+            "best_start": self.best_start,
             "initial_quality": self.initial_quality.to_dict(),
         }
 
@@ -257,9 +270,8 @@ class _Ritz:
         s1, c1, s2, c2 = np.sin(z1), np.cos(z1), np.sin(z2), np.cos(z2)
         th, ph = m * s1, m * s2
         u1, u2 = m * c1 * zd1, m * c2 * zd2
-        self.Th, self.Ph = (m * c1)[:, None] * self.B, (m * c2)[:, None] * self.B
-        self.U1 = (-m * s1 * zd1)[:, None] * self.B + (m * c1)[:, None] * self.D
-        self.U2 = (-m * s2 * zd2)[:, None] * self.B + (m * c2)[:, None] * self.D
+        # d(ϑ, u1)/d z1 = (m cos z1, −m sin z1 ż1) on B and (0, m cos z1) on D; same for ϕ.
+        self.chain = (m * c1, -m * s1 * zd1, m * c2, -m * s2 * zd2)
         ct, tt = np.cos(th), np.tan(th)
         sp, cp, tp = np.sin(ph), np.cos(ph), np.tan(ph)
         sec_t, sec_p = 1.0 / ct, 1.0 / cp
@@ -267,65 +279,71 @@ class _Ritz:
         f = (1 - k) * sp * u1 + k * tt * sec_p * u2
         f_th = k * sec_t**2 * sec_p * u2
         f_ph = (1 - k) * cp * u1 + k * tt * sec_p * tp * u2
-        df = self._d(f_th, f_ph, (1 - k) * sp, k * tt * sec_p)
         ps = self.x0[2] + self.S @ f
-        self.dps = self.S @ df
+        self.dps = self.S @ self._full(f_th, f_ph, (1 - k) * sp, k * tt * sec_p)
         sps, cps = np.sin(ps), np.cos(ps)
         gx = R * (-cp * cps * u1 + sps * u2)
         gy = R * (cp * sps * u1 + cps * u2)
-        dgx = self._d(0.0, R * sp * cps * u1, -R * cp * cps, R * sps) + gy[:, None] * self.dps
-        dgy = self._d(0.0, -R * sp * sps * u1, R * cp * sps, R * cps) + (-gx)[:, None] * self.dps
-        self.final = np.array(
-            [th[-1], ph[-1], ps[-1], self.x0[3] + self.w @ gx, self.x0[4] + self.w @ gy]
-        )
-        P = 2 * M
-        jac = np.zeros((5, P))
-        jac[0, :M] = self.Th[-1]
-        jac[1, M:] = self.Ph[-1]
+        w = self.w
+        self.final = np.array([th[-1], ph[-1], ps[-1], self.x0[3] + w @ gx, self.x0[4] + w @ gy])
+        jac = np.zeros((5, 2 * M))
+        jac[0, :M] = m * c1[-1] * self.B[-1]
+        jac[1, M:] = m * c2[-1] * self.B[-1]
         jac[2] = self.dps[-1]
-        jac[3] = self.w @ dgx
-        jac[4] = self.w @ dgy
+        jac[3] = (
+            self._contract(w, 0.0, R * sp * cps * u1, -R * cp * cps, R * sps) + (w * gy) @ self.dps
+        )
+        jac[4] = (self._contract(w, 0.0, -R * sp * sps * u1, R * cp * sps, R * cps)
+                  - (w * gx) @ self.dps)  # fmt: skip
         self.jac = jac
         self.th, self.ph, self.u1, self.u2 = th, ph, u1, u2
         self.sec_t, self.tt, self.tp, self.sec_p = sec_t, tt, tp, sec_p
 
-    def _d(self, h_th, h_ph, h_u1, h_u2) -> NDArray[np.float64]:
-        """d h / d a (N, 2M) of a node function h(ϑ, ϕ, u1, u2) from its partials."""
-        M = self.M
-        out = np.empty((self.tau.shape[0], 2 * M))
-        col = [np.reshape(v, (-1, 1)) for v in (h_th, h_ph, h_u1, h_u2)]
-        np.multiply(col[0], self.Th, out=out[:, :M])
-        out[:, :M] += col[2] * self.U1
-        np.multiply(col[1], self.Ph, out=out[:, M:])
-        out[:, M:] += col[3] * self.U2
-        return out
+    def _coef(self, h_th, h_ph, h_u1, h_u2) -> tuple[NDArray, ...]:
+        """Node weights of B and D in d h / d a for a node function h(ϑ, ϕ, u1, u2)."""
+        ct1, cu1, ct2, cu2 = self.chain
+        return (h_th * ct1 + h_u1 * cu1, h_u1 * ct1, h_ph * ct2 + h_u2 * cu2, h_u2 * ct2)
+
+    def _full(self, h_th, h_ph, h_u1, h_u2) -> NDArray[np.float64]:
+        """d h / d a at the nodes, shape (N, 2M)."""
+        b1, d1, b2, d2 = (np.reshape(v, (-1, 1)) for v in self._coef(h_th, h_ph, h_u1, h_u2))
+        return np.hstack([b1 * self.B + d1 * self.D, b2 * self.B + d2 * self.D])
+
+    def _contract(self, v, h_th, h_ph, h_u1, h_u2) -> NDArray[np.float64]:
+        """v @ (d h / d a) without forming the (N, 2M) matrix: shape (2M,)."""
+        b1, d1, b2, d2 = (v * x for x in self._coef(h_th, h_ph, h_u1, h_u2))
+        return np.concatenate([b1 @ self.B + d1 @ self.D, b2 @ self.B + d2 @ self.D])
+
+    def rotor_partials(self) -> tuple[NDArray, NDArray, tuple, tuple]:
+        """q̇ (11) at the nodes and the partials of q̇1, q̇2 in (ϑ, ϕ, u1, u2)."""
+        c, u1, u2 = self.c, self.u1, self.u2
+        q1 = u2 * self.sec_t / c
+        q2 = (u1 - self.tt * self.tp * u2) / c
+        p1 = (u2 * self.sec_t * self.tt / c, 0.0, 0.0, self.sec_t / c)
+        p2 = (-(self.sec_t**2) * self.tp * u2 / c, -self.tt * self.sec_p**2 * u2 / c, 1.0 / c,
+              -self.tt * self.tp / c)  # fmt: skip
+        return q1, q2, p1, p2
 
     def rotor(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        """q̇ (11) at the nodes (for c = 1/scale) and d q̇ / d a."""
-        c = self.c
-        q1 = self.u2 * self.sec_t / c
-        q2 = (self.u1 - self.tt * self.tp * self.u2) / c
-        dq1 = self._d(self.u2 * self.sec_t * self.tt / c, 0.0, 0.0, self.sec_t / c)
-        dq2 = self._d(
-            -(self.sec_t**2) * self.tp * self.u2 / c,
-            -self.tt * self.sec_p**2 * self.u2 / c,
-            1.0 / c,
-            -self.tt * self.tp / c,
-        )
-        return q1, q2, dq1, dq2
+        """q̇ (11) at the nodes and d q̇ / d a (N, 2M)."""
+        q1, q2, p1, p2 = self.rotor_partials()
+        return q1, q2, self._full(*p1), self._full(*p2)
 
     def cost(self, a: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
         self.evaluate(a)
+        w = self.w
         if self.objective == "rolling_distance":
             R2, cp2 = self.R**2, np.cos(self.ph) ** 2
             h = R2 * (cp2 * self.u1**2 + self.u2**2)
-            dh = self._d(0.0, -R2 * np.sin(2 * self.ph) * self.u1**2,
-                         2 * R2 * cp2 * self.u1, 2 * R2 * self.u2)  # fmt: skip
+            grad = self._contract(w, 0.0, -R2 * np.sin(2 * self.ph) * self.u1**2,
+                                  2 * R2 * cp2 * self.u1, 2 * R2 * self.u2)  # fmt: skip
         else:
-            q1, q2, dq1, dq2 = self.rotor()
+            q1, q2, p1, p2 = self.rotor_partials()
             h = q1 * q1 + q2 * q2
-            dh = 2 * q1[:, None] * dq1 + 2 * q2[:, None] * dq2
-        return float(self.w @ h) * self.scale, (self.w @ dh) * self.scale
+            grad = self._contract(
+                w, *(2 * q1 * x + 2 * q2 * y for x, y in zip(p1, p2, strict=True))
+            )
+        return float(w @ h) * self.scale, grad * self.scale
 
     def angles(self, a: NDArray[np.float64], tau: NDArray[np.float64]) -> NDArray[np.float64]:
         """(ϑ, ϕ) at the times ``tau``, shape (len(tau), 2)."""
@@ -410,6 +428,20 @@ def _controls(ritz: _Ritz, a: NDArray[np.float64], T: float):
     return lambda t: ritz.inputs(a, np.asarray(t, dtype=float) / T) / T
 
 
+def _levels(m: int, M: int) -> list[int]:
+    """Basis sizes from the coarse m to the full M, doubling (4, 8, 12 for m = 4, M = 12)."""
+    out, level = [], m
+    while level < M:
+        level = min(2 * level, M)
+        out.append(level)
+    return out or [M]
+
+
+def _pad_modes(a: NDArray[np.float64], m: int, M: int) -> NDArray[np.float64]:
+    """Coefficients of an m-mode basis in the M-mode one (higher modes zero: the same motion)."""
+    return np.concatenate([a[:m], np.zeros(M - m), a[m:], np.zeros(M - m)])
+
+
 def _polish(ritz: _Ritz, a: NDArray[np.float64], params: RobotParams):
     """Newton steps (minimum norm) on the exact integrator's final state."""
     for _ in range(8):
@@ -471,30 +503,53 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
     # Stage 1: every guess on the coarse basis (few local optima, cheap iterations).
     found = []
     iterations = 0
-    for g in guesses:
-        a, nit = _solve(coarse, g, replace(opts, max_iterations=200))
+    for index, g in enumerate(guesses):
+        a, nit = _solve(coarse, g, replace(opts, max_iterations=COARSE_ITERATIONS))
         iterations += nit
         coarse.evaluate(a)
         infeas = float(np.abs(coarse.final - coarse.target).max())
         value = coarse.cost(a)[0]
         if not (np.isfinite(infeas) and np.isfinite(value) and np.all(np.isfinite(a))):
             continue
-        found.append((infeas > 1e-6, value if infeas <= 1e-6 else infeas, a))
+        found.append((infeas > 1e-6, value if infeas <= 1e-6 else infeas, index, a))
     found.sort(key=lambda z: (z[0], z[1]))
-    # Stage 2: the best coarse optima, padded with zero higher modes, on the full basis.
+    # Stage 2: the best coarse optima, padded with zero higher modes (the same motion, so a
+    # feasible point of the full basis too), on the full basis; the padded points stay candidates.
     ritz = _Ritz(start, target, params, opts)
-    best: tuple[float, NDArray[np.float64]] | None = None
+    best: tuple[float, NDArray[np.float64], int] | None = None
     m, M = opts.coarse_modes, opts.modes
-    for _, _, ac in found[: opts.keep]:
-        g = np.concatenate([ac[:m], np.zeros(M - m), ac[m:], np.zeros(M - m)])
-        a, nit = _solve(ritz, g, opts)
-        iterations += nit
-        ritz.evaluate(a)
-        if not np.all(np.isfinite(a)) or np.abs(ritz.final - ritz.target).max() > 1e-6:
-            continue
+
+    def consider(a: NDArray[np.float64], index: int) -> None:
+        nonlocal best
+        # A run stopped by the iteration cap near the constraint manifold: Newton back onto it.
+        for _ in range(6):
+            ritz.evaluate(a)
+            r = ritz.final - ritz.target
+            if not np.all(np.isfinite(r)) or np.abs(r).max() <= 1e-10 or np.abs(r).max() > 0.1:
+                break
+            a = a - np.linalg.lstsq(ritz.jac, r, rcond=None)[0]
+        if not np.all(np.isfinite(a)) or not np.abs(ritz.final - ritz.target).max() <= 1e-6:
+            return
         value = ritz.cost(a)[0] if opts.objective != "peak_rotor_speed" else _peak(ritz, a, params)
-        if best is None or value < best[0]:
-            best = (value, a)
+        if np.isfinite(value) and (best is None or value < best[0]):
+            best = (value, a, index)
+
+    kept: list[float] = []
+    for infeasible, value, index, ac in found:
+        # The best distinct coarse optima (runs that ended in the same optimum are solved once).
+        if len(kept) == opts.keep:
+            break
+        if not infeasible and any(abs(value - v) <= 1e-6 * abs(v) for v in kept):
+            continue
+        kept.append(value)
+        a = ac
+        for level in _levels(m, M):  # through intermediate bases: each run starts near its optimum
+            sub = ritz if level == M else _Ritz(start, target, params, replace(opts, modes=level))
+            a = _pad_modes(a, len(a) // 2, level)
+            a, nit = _solve(sub, a, opts)
+            iterations += nit
+        consider(_pad_modes(ac, m, M), index)
+        consider(a, index)
     if best is None:
         return fail(Status.DIVERGED, "no start of the optimiser reached a feasible optimum; "
                     "kept the steering plan", len(guesses), iterations)  # fmt: skip
@@ -522,13 +577,16 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
     if angles > opts.max_theta:
         return fail(Status.SINGULAR, f"refined path reaches |ϑ| or |ϕ| = {angles:.4f} beyond the "
                     "margin; kept the steering plan", len(guesses), iterations)  # fmt: skip
+    if _score(quality, opts.objective) >= _score(initial, opts.objective):
+        return fail(Status.DIVERGED, f"refined plan no better than the steering plan for "
+                    f"{opts.objective}; kept the steering plan", len(guesses), iterations)  # fmt: skip
     return RefineResult(
         status=Status.CONVERGED,
         message=f"refined for {opts.objective} ({len(guesses)} starts, {iterations} SLSQP "
         "iterations)",
         plan=refined, quality=quality, initial_quality=initial, objective=opts.objective,
         final_error=err, seconds=time.perf_counter() - wall, starts_tried=len(guesses),
-        iterations=iterations,
+        iterations=iterations, best_start=best[2],
     )  # fmt: skip
 
 
