@@ -63,7 +63,7 @@ def _rk4(f, x, u, h):
 class ColdSolver:
     """Direct multiple shooting of (12), built once per (k, R, c, T, objective)."""
 
-    def __init__(self, params: RobotParams, T: float, objective: str) -> None:
+    def __init__(self, params: RobotParams, T: float, objective: str, substeps: int = 1) -> None:
         k, R, c = params.k, params.R, params.c
         self.params, self.T, self.h = params, T, T / N_SHOOTING
         x, u = ca.SX.sym("x", 5), ca.SX.sym("u", 2)
@@ -80,7 +80,10 @@ class ColdSolver:
             L = R**2 * ((ca.cos(ph) * u[0]) ** 2 + u[1] ** 2)
         else:
             L = ca.sumsqr(q) * c**2  # scaled; reported unscaled below
-        step = ca.Function("step", [x, u], [_rk4(f, x, u, self.h), L * self.h])
+        xe, hs = x, self.h / substeps
+        for _ in range(substeps):  # RK4 steps per shooting interval (the issue's: 1)
+            xe = _rk4(f, xe, u, hs)
+        step = ca.Function("step", [x, u], [xe, L * self.h])
         X = ca.SX.sym("X", 5, N_SHOOTING + 1)
         U = ca.SX.sym("U", 2, N_SHOOTING)
         P = ca.SX.sym("P", 10)
@@ -154,6 +157,8 @@ def main() -> int:
     ap.add_argument("--objective", default="rotor_effort",
                     choices=("rotor_effort", "rolling_distance"))  # fmt: skip
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--substeps", type=int, default=1,
+                    help="RK4 steps per shooting interval of the cold solver (issue 10: 1)")  # fmt: skip
     args = ap.parse_args()
     params = RobotParams(k=2.5, c=0.02, R=1.0)
     rng = np.random.default_rng(args.seed)
@@ -164,7 +169,7 @@ def main() -> int:
     within_any, n_any, n_valid, wins_fit = 0, 0, 0, 0
     hdr = (f"{'case':<9} {'measure':<8} {'steering':>10} {'refined':>10} {'cold best':>10} "
            f"{'ref/steer':>9} {'ref/cold':>8}")  # fmt: skip
-    print(f"objective {args.objective}; cold start: DMS N={N_SHOOTING}, RK4, IPOPT, "
+    print(f"objective {args.objective}; cold start: DMS N={N_SHOOTING}, RK4 x {args.substeps}, IPOPT, "
           f"|ϑ|,|ϕ| <= {MAX_THETA}, {args.guesses} guesses; k = 2.5, c = 0.02")  # fmt: skip
     for name, xs, xg in cases:
         opts = PlannerOptions(eta=0.6, timing="quintic")
@@ -182,7 +187,7 @@ def main() -> int:
         goal_b = np.asarray(xg, float).copy()
         for j in (0, 2):  # the cold solver gets the goal on the branch the steering plan reached
             goal_b[j] += 2 * math.pi * round((steer.final_state[j] - goal_b[j]) / (2 * math.pi))
-        cold = ColdSolver(params, steer.duration, args.objective)
+        cold = ColdSolver(params, steer.duration, args.objective, args.substeps)
         results = []
         for X, U in cold_guesses(xs, goal_b, steer.duration, args.guesses, rng):
             res, _, _ = cold.solve(xs, goal_b, X, U)
