@@ -398,7 +398,7 @@ def _solve(ritz: _Ritz, a0: NDArray[np.float64], opts: RefineOptions):
         {"type": "eq", "fun": lambda a: (ritz.evaluate(a[: 2 * ritz.M]) or ritz.final - ritz.target),
          "jac": lambda a: _pad(ritz.jac, a.shape[0])},
     ]  # fmt: skip
-    if opts.objective == "peak_rotor_speed":
+    if ritz.objective == "peak_rotor_speed":
         ritz.evaluate(a0)
         q1, q2, _, _ = ritz.rotor()
         x0 = np.concatenate([a0, [max(np.abs(q1).max(), np.abs(q2).max())]])
@@ -494,7 +494,11 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
         if max(abs(s[0]), abs(s[1])) >= opts.max_theta - MARGIN_SAFETY:
             return fail(Status.SINGULAR, f"the {name} is beyond the margin |ϑ|, |ϕ| ≤ "
                         f"{opts.max_theta:g}; kept the steering plan")  # fmt: skip
-    coarse = _Ritz(start, target, params, replace(opts, modes=opts.coarse_modes, nodes=32))
+    # The peak objective (epigraph form, many constraints) starts from the effort optimum: the
+    # multistart search runs on the effort, one local peak solve follows.
+    peak = opts.objective == "peak_rotor_speed"
+    search = replace(opts, objective="rotor_effort") if peak else opts
+    coarse = _Ritz(start, target, params, replace(search, modes=opts.coarse_modes, nodes=32))
     fit = _fit_guess(plan, coarse)
     rng = np.random.default_rng(opts.seed)
     scale = max(np.abs(fit).max(), 1.0)
@@ -515,7 +519,7 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
     found.sort(key=lambda z: (z[0], z[1]))
     # Stage 2: the best coarse optima, padded with zero higher modes (the same motion, so a
     # feasible point of the full basis too), on the full basis; the padded points stay candidates.
-    ritz = _Ritz(start, target, params, opts)
+    ritz = _Ritz(start, target, params, search)
     best: tuple[float, NDArray[np.float64], int] | None = None
     m, M = opts.coarse_modes, opts.modes
 
@@ -530,7 +534,7 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
             a = a - np.linalg.lstsq(ritz.jac, r, rcond=None)[0]
         if not np.all(np.isfinite(a)) or not np.abs(ritz.final - ritz.target).max() <= 1e-6:
             return
-        value = ritz.cost(a)[0] if opts.objective != "peak_rotor_speed" else _peak(ritz, a, params)
+        value = ritz.cost(a)[0] if ritz.objective != "peak_rotor_speed" else _peak(ritz, a, params)
         if np.isfinite(value) and (best is None or value < best[0]):
             best = (value, a, index)
 
@@ -544,7 +548,7 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
         kept.append(value)
         a = ac
         for level in _levels(m, M):  # through intermediate bases: each run starts near its optimum
-            sub = ritz if level == M else _Ritz(start, target, params, replace(opts, modes=level))
+            sub = ritz if level == M else _Ritz(start, target, params, replace(search, modes=level))
             a = _pad_modes(a, len(a) // 2, level)
             a, nit = _solve(sub, a, opts)
             iterations += nit
@@ -553,21 +557,37 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
     if best is None:
         return fail(Status.DIVERGED, "no start of the optimiser reached a feasible optimum; "
                     "kept the steering plan", len(guesses), iterations)  # fmt: skip
+    if peak:
+        a_effort, index = best[1], best[2]
+        ritz = _Ritz(start, target, params, opts)
+        best = None
+        consider(a_effort, index)
+        a, nit = _solve(ritz, a_effort, opts)
+        iterations += nit
+        consider(a, index)
+        if best is None:
+            return fail(Status.DIVERGED, "the peak solve lost the constraints; kept the steering "
+                        "plan", len(guesses), iterations)  # fmt: skip
     try:
         a = _polish(ritz, best[1], params)
     except QuadratureError as e:
         return fail(Status.SINGULAR, f"refined path not integrable: {e}", len(guesses), iterations)
+
     # Duration: the steering plan's, the user's, or the minimum under the rotor speed limit.
-    if opts.max_rotor_speed is not None:
-        T = _peak(ritz, a, params) / opts.max_rotor_speed
+    def build(T: float) -> Plan:
+        path = integrate_triangular(_controls(ritz, a, T), start, T, params)
+        piece = RefinedPiece(kind="refined", coef=np.stack([a[: ritz.M], a[ritz.M :]]),
+                             z0=ritz.z0.copy(), bound=ritz.max_theta, path=path)  # fmt: skip
+        return Plan(params=params, start=plan.start,
+                    segments=(Segment(part="refined", iteration=0, t0=0.0, pieces=(piece,)),),
+                    timing="linear")  # fmt: skip
+
+    if opts.max_rotor_speed is not None:  # the peak scales as 1/T: measure it once at T = 1
+        T = plan_quality(build(1.0)).peak_rotor_speed / opts.max_rotor_speed
     else:
         T = plan.duration if opts.duration is None else opts.duration
-    path = integrate_triangular(_controls(ritz, a, T), start, T, params)
-    piece = RefinedPiece(kind="refined", coef=np.stack([a[: ritz.M], a[ritz.M :]]),
-                         z0=ritz.z0.copy(), bound=ritz.max_theta, path=path)  # fmt: skip
-    refined = Plan(params=params, start=plan.start,
-                   segments=(Segment(part="refined", iteration=0, t0=0.0, pieces=(piece,)),),
-                   timing="linear")  # fmt: skip
+    refined = build(T)
+    path = refined.segments[0].pieces[0].path
     err = float(np.abs(path.end - target).max())
     quality = plan_quality(refined)
     angles = max(quality.max_abs_theta, quality.max_abs_phi)

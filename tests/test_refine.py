@@ -30,6 +30,8 @@ REPLAY_TOL = 1e-8
 EFFORT_BAR = 8.2e4
 DISTANCE_BAR = 5.0
 MAX_THETA = 1.4
+#: Starts of the quick refinements (the tests of properties that hold for any local optimum).
+QUICK_STARTS = 3
 
 
 def replay(plan, t_eval=None):
@@ -102,25 +104,47 @@ def test_general_pair_with_trivial_parts_absorbed():
     assert np.abs(sol.y[:, -1] - np.asarray(ref.plan.final_state)).max() <= REPLAY_TOL
 
 
-def test_duration_scaling_and_minimum_duration(paper):
-    steer, ref = paper
+@pytest.fixture(scope="module")
+def general():
+    """A quick refinement (3 starts) of a pair off the south pole, for the duration tests."""
+    steer = plan_motion(GENERAL_START, GENERAL_GOAL, PARAMS)
+    return steer, refine_plan(steer.plan, GENERAL_GOAL, RefineOptions(starts=QUICK_STARTS))
+
+
+def test_duration_scaling_and_minimum_duration(general):
+    steer, ref = general
     q = ref.quality
     # Twice the duration: same path, effort × T unchanged, peak halved (driftless system).
-    slow = refine_plan(steer.plan, (0,) * 5, RefineOptions(duration=2 * steer.duration))
+    slow = refine_plan(steer.plan, GENERAL_GOAL,
+                       RefineOptions(starts=QUICK_STARTS, duration=2 * steer.duration))  # fmt: skip
     assert slow.converged
     assert slow.quality.rotor_effort == pytest.approx(q.rotor_effort, rel=1e-9)
     assert slow.quality.peak_rotor_speed == pytest.approx(q.peak_rotor_speed / 2, rel=1e-6)
     s = np.linspace(0.0, 1.0, 9)
-    assert (
-        np.abs(slow.plan.state(s * slow.plan.duration) - ref.plan.state(s * q.duration)).max()
-        < 1e-10
-    )
+    diff = slow.plan.state(s * slow.plan.duration) - ref.plan.state(s * q.duration)
+    assert np.abs(diff).max() < 1e-10
     # Minimum duration at a rotor speed limit: the peak is the limit.
     limit = 50.0
-    fast = refine_plan(steer.plan, (0,) * 5, RefineOptions(max_rotor_speed=limit))
+    fast = refine_plan(steer.plan, GENERAL_GOAL,
+                       RefineOptions(starts=QUICK_STARTS, max_rotor_speed=limit))  # fmt: skip
     assert fast.converged
-    assert fast.quality.peak_rotor_speed == pytest.approx(limit, rel=1e-6)
+    assert fast.quality.peak_rotor_speed == pytest.approx(limit, rel=1e-9)
     assert fast.quality.duration == pytest.approx(q.duration * q.peak_rotor_speed / limit, rel=1e-6)
+
+
+def test_minimum_time_path_is_no_slower_than_the_effort_optimum(general):
+    # The peak objective starts from the effort optimum and keeps it as a candidate, so its
+    # minimum duration at a rotor speed limit can only be shorter; the limit is met exactly.
+    steer, ref = general
+    limit = 145.0
+    fast = refine_plan(steer.plan, GENERAL_GOAL, RefineOptions(
+        objective="peak_rotor_speed", max_rotor_speed=limit, starts=QUICK_STARTS))  # fmt: skip
+    assert fast.converged, fast.message
+    t_effort = ref.quality.duration * ref.quality.peak_rotor_speed / limit
+    assert fast.quality.duration <= t_effort * (1 + 1e-9)
+    assert fast.quality.peak_rotor_speed == pytest.approx(limit, rel=1e-9)
+    q = fast.plan.rotor_speeds(np.linspace(0, fast.plan.duration, 5001))
+    assert np.abs(q).max() <= limit * (1 + 1e-9)
 
 
 def test_planner_option_and_json():
