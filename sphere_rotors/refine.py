@@ -299,6 +299,11 @@ class _Ritz:
         self.th, self.ph, self.u1, self.u2 = th, ph, u1, u2
         self.sec_t, self.tt, self.tp, self.sec_p = sec_t, tt, tp, sec_p
 
+    def residual(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Final state minus target (the equality constraints)."""
+        self.evaluate(a)
+        return self.final - self.target
+
     def _coef(self, h_th, h_ph, h_u1, h_u2) -> tuple[NDArray, ...]:
         """Node weights of B and D in d h / d a for a node function h(ϑ, ϕ, u1, u2)."""
         ct1, cu1, ct2, cu2 = self.chain
@@ -395,7 +400,7 @@ def _branch(goal: NDArray[np.float64], reached: NDArray[np.float64]) -> NDArray[
 def _solve(ritz: _Ritz, a0: NDArray[np.float64], opts: RefineOptions):
     """One SLSQP run from ``a0``; returns (a, success, iterations)."""
     cons = [
-        {"type": "eq", "fun": lambda a: (ritz.evaluate(a[: 2 * ritz.M]) or ritz.final - ritz.target),
+        {"type": "eq", "fun": lambda a: ritz.residual(a[: 2 * ritz.M]),
          "jac": lambda a: _pad(ritz.jac, a.shape[0])},
     ]  # fmt: skip
     if ritz.objective == "peak_rotor_speed":
@@ -587,8 +592,7 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
     else:
         T = plan.duration if opts.duration is None else opts.duration
     refined = build(T)
-    path = refined.segments[0].pieces[0].path
-    err = float(np.abs(path.end - target).max())
+    err = float(np.abs(np.asarray(refined.final_state) - target).max())
     quality = plan_quality(refined)
     angles = max(quality.max_abs_theta, quality.max_abs_phi)
     if err > opts.tol:

@@ -187,3 +187,27 @@ def test_cli_optimize(capsys):
     assert d["refinement"]["status"] == "converged"
     assert d["final_error"] <= 1e-3
     assert d["quality"]["rolling_distance"] < d["refinement"]["initial_quality"]["rolling_distance"]
+
+
+@pytest.mark.parametrize("objective", ["rotor_effort", "rolling_distance"])
+def test_analytic_gradients_match_finite_differences(objective):
+    # The optimiser's objective gradient and terminal Jacobian (chain rule through the bounded
+    # chart and the ψ quadrature) against central differences of the same discretisation.
+    from sphere_rotors.refine import _Ritz
+
+    ritz = _Ritz(np.array(GENERAL_START), np.zeros(5), PARAMS, RefineOptions(objective=objective))
+    a = np.random.default_rng(3).standard_normal(2 * ritz.M) * 0.3
+    f, g = ritz.cost(a)
+    ritz.evaluate(a)
+    jac = ritz.jac.copy()
+    h = 1e-6
+    for i in range(a.size):
+        d = np.zeros_like(a)
+        d[i] = h
+        assert (ritz.cost(a + d)[0] - ritz.cost(a - d)[0]) / (2 * h) == pytest.approx(
+            g[i], rel=1e-6, abs=1e-7 * abs(f)
+        )
+        ritz.evaluate(a + d)
+        fp = ritz.final.copy()
+        ritz.evaluate(a - d)
+        np.testing.assert_allclose((fp - ritz.final) / (2 * h), jac[:, i], rtol=1e-6, atol=1e-8)
