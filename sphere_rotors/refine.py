@@ -115,7 +115,7 @@ class RefineOptions:
     modes: int = 12
     nodes: int = 96
     coarse_modes: int = 4
-    starts: int = 12
+    starts: int = 16
     keep: int = 3
     tol: float = 1e-3
     max_iterations: int = 300
