@@ -22,6 +22,7 @@ from .steering import PartResult, Status, SteeringOptions, steer_heading, steer_
 from .trivial import GeodesicRoll, roll_from_south_pole, roll_to_south_pole, south_pole_image
 
 if TYPE_CHECKING:
+    from .quality import PlanQuality
     from .refine import RefineResult
 
 #: A start or goal closer than this to the singular line (|cos ϑ cos ϕ| below it) is rejected.
@@ -193,7 +194,7 @@ class PlanResult:
             "refinement": None if self.refinement is None else self.refinement.to_dict(),
         }
 
-    def quality(self):
+    def quality(self) -> PlanQuality:
         """Quality measures of the plan (:func:`~sphere_rotors.quality.plan_quality`)."""
         if self.refinement is not None and self.refinement.plan is self.plan:
             return self.refinement.quality
