@@ -1,37 +1,40 @@
-"""Optimal refinement of a plan: a Ritz (Fourier sine) parametrisation of the inputs, solved by SLSQP.
+r"""Optimal refinement of a plan: a Ritz (Fourier sine) parametrisation of the inputs, solved by SLSQP.
 
-The inputs of the triangular system (12) are parametrised on normalised time τ = t/T ∈ [0, 1] as
+The contact angles are written in a bounded chart, (ϑ, ϕ) = m (sin z1, sin z2) with m the
+singular-line margin ``max_theta``, and z is parametrised on normalised time τ = t/T ∈ [0, 1] by
 
-.. math:: u_i(τ) = \\sum_{j=1}^{M} a_{ij} \\sin(jπτ), \\qquad i = 1, 2,
+.. math:: \dot z_i(τ) = \sum_{j=1}^{M} b_{ij} \sin(jπτ), \qquad i = 1, 2,
 
-(Fernandes, Gurvits and Li's Ritz approach to nonholonomic motion planning). The sine basis vanishes
-at both ends, so the rotor speeds (11) start and end at zero. ϑ and ϕ are then *linear* in the
-coefficients, ψ and (x, y) are one and two quadratures of explicit functions of them: the whole
-problem (objective, terminal state, Jacobians) is evaluated exactly on one Chebyshev grid, with
-analytic gradients, and handed to scipy's SLSQP (a well-kept SQP solver) with
+(after Fernandes, Gurvits and Li's Ritz approach to nonholonomic motion planning), so that
+u_i = m cos z_i ż_i. The sine basis vanishes at both ends, so the inputs and the rotor speeds (11)
+start and end at zero, and |ϑ|, |ϕ| ≤ m hold for *every* coefficient vector: the margin needs no
+constraints (a grid of linear ones cost SLSQP 6 ms per iteration and still leaked between its
+points). ψ and (x, y) are one and two quadratures of explicit functions of z: the whole problem
+(objective, terminal state, Jacobians) is evaluated on one Chebyshev grid with analytic gradients
+and handed to scipy's SLSQP (a well-kept SQP solver) with
 
 - the objective: rotor effort ∫|q̇|² dτ (q̇ from (11)), or for ``rolling_distance`` the kinetic energy
   ∫|(ẋ, ẏ)|² dτ of the contact point on the plane (its minimisers are the shortest contact paths
-  traversed at even pace, by Cauchy-Schwarz; the length itself is not differentiable at rest);
+  traversed at even pace, by Cauchy-Schwarz; the length itself is not differentiable at rest), or
+  for ``peak_rotor_speed`` the peak of |q̇_i| at the nodes in epigraph form;
 - equality constraints: the final state equals the goal (on the branch of ϑ, ψ modulo 2π that the
-  steering plan reached);
-- linear inequality constraints: |ϑ|, |ϕ| ≤ ``max_theta`` on a grid, refined where the solution
-  peaks in between (the singular-line margin; the refined motion may go where the steering plan did
-  not).
+  steering plan reached).
 
-The optimiser starts from several guesses: a least-squares fit of the steering plan's (ϑ, ϕ) path
-(the low-pass part of the warm start; with M modes it cannot carry the steering plan's tens of
-circles, so it is not feasible) and a few fixed-seed perturbations of it; the best feasible local
-optimum wins. A Newton polish on the exact integrator (:func:`~sphere_rotors.quadrature.
-integrate_triangular`) then puts the final state on the goal, and the plan's states *are* that
-integrator's solution of the original model.
+The landscape has many local optima. The optimiser starts from a least-squares fit of the steering
+plan's path (with M modes it cannot carry the steering plan's tens of circles, so it is not
+feasible) and fixed-seed perturbations of it on a coarse basis, then takes the best distinct coarse
+optima through 8 and 12 modes; the best feasible local optimum wins. A Newton polish on the exact
+integrator (:func:`~sphere_rotors.quadrature.integrate_triangular`) then puts the final state on
+the goal, and the plan's states *are* that integrator's solution of the original model. The result
+is kept only if it beats the steering plan.
 
 The system is driftless: running the same path in time T scales the inputs and rotor speeds by 1/T,
 the effort ∫|q̇|²dt by 1/T (effort × T is invariant) and leaves the path alone. The problem is
 therefore solved once on τ ∈ [0, 1] and stretched to the requested duration; the minimum duration
 under a rotor speed limit L is ``peak(τ) / L`` (the peak of max |q̇_i| over τ ∈ [0, 1]), for the
 path that minimises the chosen objective, or, with the objective ``peak_rotor_speed``, for the path
-that minimises the peak itself (the minimum-time path in the basis).
+that minimises the peak itself (the minimum-time path in the basis, started from the effort
+optimum).
 """
 
 from __future__ import annotations
@@ -98,8 +101,12 @@ class RefineOptions:
         Sine modes M per input.
     nodes : int
         Chebyshev-Lobatto nodes of the quadrature grid.
+    coarse_modes : int
+        Modes of the coarse basis on which every guess is tried first.
     starts : int
         Guesses tried: the fit of the steering plan and ``starts − 1`` perturbations of it.
+    keep : int
+        Distinct coarse optima carried through to the full basis.
     tol : float
         Largest accepted final error per coordinate (the planner's tol).
     max_iterations : int
