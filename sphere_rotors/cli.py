@@ -43,6 +43,13 @@ def _add_planner_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-iterations", type=int, help="constant law: iteration cap per part")
     g.add_argument("--timing", choices=("linear", "quintic"), help="timing law (remark 2)")
     g.add_argument("--max-step", type=float_arg, help="constant law: cap on one position step [m]")
+    # Optimal refinement of the steering plan (sphere_rotors/refine.py).
+    g.add_argument("--optimize", choices=("rotor_effort", "rolling_distance", "peak_rotor_speed"),
+                   help="refine the converged plan for this measure (default: none)")  # fmt: skip
+    g.add_argument("--max-theta", type=float_arg, help="refinement margin |ϑ|, |ϕ| <= this [rad]")
+    g.add_argument("--refine-duration", type=float_arg, help="duration of the refined plan [s]")
+    g.add_argument("--max-rotor-speed", type=float_arg,
+                   help="rotor speed limit [rad/s]: refined plan of minimum duration")  # fmt: skip
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -69,7 +76,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         for key, attr in (("eta", "eta"), ("dT", "dT"), ("tol", "tol"),
                           ("max_iterations", "max_iterations"), ("timing", "timing"),
                           ("max_step", "max_step"), ("eta_law", "eta_law"),
-                          ("max_radius", "max_radius"), ("contraction", "contraction"))
+                          ("max_radius", "max_radius"), ("contraction", "contraction"),
+                          ("optimize", "optimize"), ("max_theta", "max_theta"),
+                          ("refine_duration", "refine_duration"),
+                          ("max_rotor_speed", "max_rotor_speed"))
         if getattr(args, attr, None) is not None
     }  # fmt: skip
     for key, value in opts.items():
@@ -105,6 +115,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     print(
         f"duration   {result.duration:.2f} s of motion, planned in {result.plan_seconds * 1e3:.1f} ms"
     )
+    q = result.quality()
+    print(f"quality    rolling {q.rolling_distance:.3f} m, effort x T {q.rotor_effort:.4g}, "
+          f"peak rotor speed {q.peak_rotor_speed:.4g} rad/s, max |ϑ| {q.max_abs_theta:.4f}")  # fmt: skip
     for w in result.warnings:
         print(f"warning    {w}")
     return 0
@@ -185,7 +198,8 @@ def choose_gl_backend() -> None:
 #: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
 VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--eta", "--dT", "--tol", "--k", "--c",
                            "--R", "--max-step", "--time-scale", "--timelapse", "--fps",
-                           "--max-radius", "--contraction"})  # fmt: skip
+                           "--max-radius", "--contraction", "--max-theta", "--refine-duration",
+                           "--max-rotor-speed"})  # fmt: skip
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
 
 

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .params import ParameterError, RobotParams, check_finite
 from .plan import TIMING_LAWS, Plan, Segment
+from .quality import PlanQuality, plan_quality
+from .refine import RefineOptions, RefineResult, refine_plan
 from .state import check_state, nearest_branch, wrapped_difference
 from .status import Status
 from .steering import PartResult, SteeringOptions, steer_heading, steer_position
@@ -68,6 +70,15 @@ class PlannerOptions:
         Mean rolling rate of the trivial manoeuvres [rad/s].
     wrap_heading : bool
         Steer ψ to the goal's heading modulo 2π by the shortest turn.
+    optimize : str, optional
+        Optimal refinement of the converged plan (:mod:`~sphere_rotors.refine`):
+        ``"rotor_effort"``, ``"rolling_distance"`` or ``"peak_rotor_speed"``; ``None`` keeps the
+        steering plan.
+    max_theta : float
+        Singular-line margin of the refinement: |ϑ|, |ϕ| ≤ this throughout [rad].
+    refine_duration, max_rotor_speed : float, optional
+        Duration of the refined motion [s] (default: the steering plan's), or instead the rotor
+        speed limit [rad/s] that sets its minimum duration.
     """
 
     eta: float = 0.6
@@ -86,6 +97,10 @@ class PlannerOptions:
     eta_max: float = 1.0
     max_radius: float = 0.5
     contraction: float = 0.5
+    optimize: str | None = None
+    max_theta: float = 1.4
+    refine_duration: float | None = None
+    max_rotor_speed: float | None = None
 
     def __post_init__(self) -> None:
         self.steering("heading")  # validates the options of both parts
@@ -94,6 +109,16 @@ class PlannerOptions:
             raise ParameterError(f"timing must be one of {TIMING_LAWS}, got {self.timing!r}")
         if check_finite("trivial_rate", self.trivial_rate) <= 0.0:
             raise ParameterError(f"trivial_rate must be positive, got {self.trivial_rate}")
+        if self.optimize is not None:  # validates the refinement options
+            self.refine_options()
+
+    def refine_options(self) -> RefineOptions:
+        """The refinement's options: ``optimize`` with its margin, duration and rotor speed
+        limit, and the planner's ``tol`` (validated by :class:`~sphere_rotors.refine.RefineOptions`)."""
+        return RefineOptions(
+            objective=self.optimize or "rotor_effort", max_theta=self.max_theta,
+            duration=self.refine_duration, max_rotor_speed=self.max_rotor_speed, tol=self.tol,
+        )  # fmt: skip
 
     def steering(self, part: str) -> SteeringOptions:
         """The :class:`~sphere_rotors.steering.SteeringOptions` of one part."""
@@ -154,6 +179,7 @@ class PlanResult:
     closest_errors: tuple[float, ...] = ()
     closest_time: float = 0.0
     hint: str = ""
+    refinement: RefineResult | None = field(default=None, repr=False)
 
     @property
     def converged(self) -> bool:
@@ -218,6 +244,10 @@ class PlanResult:
                 "timing": self.options.timing,
                 "max_step": self.options.max_step,
                 "max_heading_step": self.options.max_heading_step,
+                "optimize": self.options.optimize,
+                "max_theta": self.options.max_theta,
+                "refine_duration": self.options.refine_duration,
+                "max_rotor_speed": self.options.max_rotor_speed,
             },
             "parts": [
                 {
@@ -232,7 +262,15 @@ class PlanResult:
                 for p in self.parts
             ],
             "warnings": list(self.warnings),
+            "quality": self.quality().to_dict(),
+            "refinement": None if self.refinement is None else self.refinement.to_dict(),
         }
+
+    def quality(self) -> PlanQuality:
+        """Quality measures of the plan (:func:`~sphere_rotors.quality.plan_quality`)."""
+        if self.refinement is not None and self.refinement.plan is self.plan:
+            return self.refinement.quality
+        return plan_quality(self.plan)
 
 
 def _roll_segment(roll: GeodesicRoll, part: str, t0: float) -> Segment:
@@ -359,12 +397,15 @@ def plan_motion(
         message += f"; closest to the goal: {max(closest_errors):.3g} at t = {closest_t:.6g} s"
         if hint:
             message += f"; hint: {hint}"
-    return PlanResult(
+    result = PlanResult(
         status=status, message=message, start=tuple(map(float, xs)), goal=tuple(map(float, xg)),
         plan=plan, parts=tuple(parts), final_state=final, errors=errors,
         plan_seconds=time.perf_counter() - wall, options=options, warnings=tuple(warnings),
         closest_state=closest, closest_errors=closest_errors, closest_time=closest_t, hint=hint,
     )  # fmt: skip
+    if options.optimize is not None and result.converged:
+        result = _refined(result, wall)
+    return result
 
 
 def _closest(plan: Plan, goal: NDArray[np.float64]) -> tuple[tuple, tuple, float]:
@@ -403,3 +444,22 @@ def failure_hint(part: PartSummary, options: PlannerOptions) -> str:
             f"a smaller contraction (now {options.contraction:g}) accepts more of them"
         )
     return ""
+
+
+def _refined(result: PlanResult, wall: float) -> PlanResult:
+    """The result with its plan refined for ``options.optimize`` (:mod:`sphere_rotors.refine`).
+
+    On failure the steering plan is kept, the refinement's status and message are recorded and a
+    warning is added; the planner's status stays what the steering achieved.
+    """
+    ref = refine_plan(result.plan, result.goal, result.options.refine_options())
+    seconds = time.perf_counter() - wall
+    if not ref.converged:
+        return replace(result, refinement=ref, plan_seconds=seconds,
+                       warnings=(*result.warnings, f"refinement: {ref.message}"))  # fmt: skip
+    final = ref.plan.final_state
+    errors = tuple(float(abs(e)) for e in wrapped_difference(final, result.goal))
+    return replace(
+        result, plan=ref.plan, final_state=final, errors=errors, refinement=ref,
+        plan_seconds=seconds, message=f"{result.message}; {ref.message}",
+    )  # fmt: skip
