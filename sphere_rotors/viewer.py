@@ -8,6 +8,7 @@ stops them even when this process is killed (``PR_SET_PDEATHSIG``).
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import os
@@ -98,10 +99,14 @@ class WebViewer:
         return viewer_url(self.web_port, self.grpc_port, self.bind)
 
     def start(self, timeout: float = 30.0) -> WebViewer:
+        """Start the server and wait until it listens. It is stopped by :meth:`stop`, at this
+        interpreter's exit, and (Linux) by the kernel when the *thread* that started it ends:
+        start it from a thread that lives as long as the viewer should."""
         self.proc = subprocess.Popen(
             self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE, preexec_fn=_die_with_parent,
         )  # fmt: skip
+        atexit.register(self.stop)
         deadline = time.monotonic() + timeout
         while not (port_open(self.bind, self.web_port) and port_open(self.bind, self.grpc_port)):
             if self.proc.poll() is not None:

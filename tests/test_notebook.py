@@ -35,6 +35,16 @@ def test_quickstart_notebook_executes(tmp_path, monkeypatch):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]  # fmt: skip
     assert not errors, errors
+    leftover = []
+    for d in Path("/proc").iterdir() if Path("/proc/self").exists() else ():
+        if d.name.isdigit():
+            try:
+                cmdline = (d / "cmdline").read_bytes().decode(errors="replace")
+            except OSError:
+                continue
+            if "--serve-web" in cmdline and str(tmp_path) in cmdline:
+                leftover.append(d.name)
+    assert not leftover, f"the notebook's web viewer outlived it: {leftover}"
     assert "converged" in outputs and "passed: True" in outputs
     assert "?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in outputs
     assert (tmp_path / "out" / "video.mp4").stat().st_size > 1000
