@@ -297,7 +297,7 @@ def _coefficients(
     b = np.concatenate(rows_b, axis=1)
     g = np.concatenate(rows_g)
     qmax = np.abs(rates[:, :, 0:2]).max(axis=(0, 2))
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):  # no rotor motion: no speed bound
         xmax = np.where(qmax > 0, (limits.speed / np.maximum(qmax, 1e-300)) ** 2, np.inf)
     return a, b, g, np.minimum(xmax, 1e12)
 
