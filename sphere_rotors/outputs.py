@@ -174,7 +174,11 @@ def report_markdown(report: dict, name: str) -> str:
         facts.append(f"plan {r['plan_status']}")
     if pb:
         facts.append(f"playback {pb.get('status')} ({pb.get('message')})")
-        if pb.get("time_scale") is not None:
+        tp = r.get("time_plan")
+        if isinstance(tp, dict) and tp.get("law") == "optimal":
+            facts.append(f"executed with the time-optimal timing of the path "
+                         f"({_fmt(tp.get('executed_duration'))} s of motion)")  # fmt: skip
+        elif pb.get("time_scale") is not None:
             facts.append(f"played {_fmt(pb['time_scale'])}× slower than planned")
     if facts:
         lines += ["", "; ".join(facts).capitalize() + "."]
