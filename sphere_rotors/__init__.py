@@ -12,7 +12,7 @@ from .scenario import Scenario, ScenarioError, load_scenario
 from .status import Status
 from .steering import SteeringOptions
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "ParameterError",
