@@ -29,7 +29,6 @@ import logging
 import math
 import os
 import re
-import signal
 import socket
 import sys
 import time
@@ -1053,24 +1052,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--json", action="store_true", help="print one JSON summary object")
 
 
-@contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops a campaign like Ctrl-C: the finished rows are written first."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``campaign``: exit 0 when every case has a row, 1 when some are missing (``--limit``,
     lost cases), 2 on bad input (or a changed spec), 130 when interrupted."""
@@ -1093,17 +1074,17 @@ def run(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:
         print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
 
-    with _sigterm_as_interrupt():
-        res = run_campaign(
-            spec, out, scheduler=args.scheduler, workers=args.workers, limit=args.limit,
-            batch=args.batch, retries=args.retries, progress=not args.no_progress,
-            dashboard=not args.no_dashboard, say=say,
-        )  # fmt: skip
-        report = None
-        if not args.no_report and not res.interrupted:
-            from .campaign_report import write_report
+    # SIGTERM arrives as KeyboardInterrupt (cli.main): the finished rows are written
+    res = run_campaign(
+        spec, out, scheduler=args.scheduler, workers=args.workers, limit=args.limit,
+        batch=args.batch, retries=args.retries, progress=not args.no_progress,
+        dashboard=not args.no_dashboard, say=say,
+    )  # fmt: skip
+    report = None
+    if not args.no_report and not res.interrupted:
+        from .campaign_report import write_report
 
-            report = write_report(read_results(out), out / "report", spec=spec)
+        report = write_report(read_results(out), out / "report", spec=spec)
     summary = {"out": str(out), "cases": res.cases, "skipped": res.skipped,
                "computed": res.computed, **res.counts, "complete": res.complete,
                "interrupted": res.interrupted, "seconds": res.seconds,

@@ -6,11 +6,14 @@ Bad input prints ``error: ...`` naming the problem and exits with code 2; no tra
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import replace
+from typing import Any
 
 from . import __version__
 from .arguments import EXIT_BAD_INPUT, UsageError, float_arg, state_arg
@@ -220,6 +223,25 @@ def join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM stops any subcommand like Ctrl-C (KeyboardInterrupt, exit 130), so that staging
+    folders are removed, viewers stopped and a campaign's finished rows written."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sphere-rotors``; returns the exit code."""
     choose_gl_backend()
@@ -229,7 +251,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .viewer import ViewerError
 
     try:
-        return int(args.func(args) or 0)
+        with sigterm_as_interrupt():
+            return int(args.func(args) or 0)
     except (ParameterError, ScenarioError, UsageError, ModelError, ViewerError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

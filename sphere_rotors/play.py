@@ -22,13 +22,11 @@ import contextlib
 import os
 import platform
 import shutil
-import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
 from .jsonio import json_text
@@ -213,24 +211,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also write the recording to standard output (pipe into `rerun -`)")  # fmt: skip
 
 
-@contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops the script like Ctrl-C, so that staging folders and viewers are cleaned."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def _check_save_path(save: Path | None) -> None:
     if save is None:
         return
@@ -286,26 +266,26 @@ def run(args: argparse.Namespace) -> int:
         connect = live.url
     opts = PlayOptions(video=not args.no_video, video_options=video, progress=not args.no_progress,
                        time_scale=args.time_scale, connect_url=connect)  # fmt: skip
-    with _sigterm_as_interrupt():
-        try:
-            res = play_scenario(scenario, out, opts, log=log)
-        except OutputError as e:
-            raise UsageError(str(e)) from None
-        rrd = res.files["recording.rrd"]
-        t = res.timings
-        parts = ", ".join(f"{k} {v:.1f} s" for k, v in t.items() if k != "total")
-        log(f"wrote     {res.out}/ ({', '.join(res.files)}) in {t['total']:.1f} s: {parts}")
-        if args.save is not None:
-            with staged_files([args.save]) as (tmp,):
-                shutil.copyfile(rrd, tmp)
-                os.replace(tmp, args.save)
-        if args.stdout:
-            with open(rrd, "rb") as fh:
-                shutil.copyfileobj(fh, sys.stdout.buffer)
-            sys.stdout.buffer.flush()
-        if live is not None:
-            log(f"viewer    streamed to the native viewer (pid {live.proc.pid if live.proc else '-'}); "
-                "it stays open")  # fmt: skip
-        if args.serve:
-            _serve(rrd, args, log)
+    # SIGTERM arrives as KeyboardInterrupt (cli.main): staging and viewers are cleaned
+    try:
+        res = play_scenario(scenario, out, opts, log=log)
+    except OutputError as e:
+        raise UsageError(str(e)) from None
+    rrd = res.files["recording.rrd"]
+    t = res.timings
+    parts = ", ".join(f"{k} {v:.1f} s" for k, v in t.items() if k != "total")
+    log(f"wrote     {res.out}/ ({', '.join(res.files)}) in {t['total']:.1f} s: {parts}")
+    if args.save is not None:
+        with staged_files([args.save]) as (tmp,):
+            shutil.copyfile(rrd, tmp)
+            os.replace(tmp, args.save)
+    if args.stdout:
+        with open(rrd, "rb") as fh:
+            shutil.copyfileobj(fh, sys.stdout.buffer)
+        sys.stdout.buffer.flush()
+    if live is not None:
+        log(f"viewer    streamed to the native viewer (pid {live.proc.pid if live.proc else '-'}); "
+            "it stays open")  # fmt: skip
+    if args.serve:
+        _serve(rrd, args, log)
     return 0

@@ -70,6 +70,20 @@ def _die_with_parent() -> None:
             libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+def _terminate(p: subprocess.Popen) -> None:
+    """Stop a viewer started in its own session: SIGTERM to its process group, SIGKILL after 5 s."""
+    if p.poll() is not None:
+        return
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(p.pid, signal.SIGTERM)  # the viewer and any children
+    try:
+        p.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait(timeout=5)
+
+
 def viewer_url(web_port: int, grpc_port: int, host: str = LOOPBACK) -> str:
     """The link that opens the web viewer *on the served recording* (``?url=`` of its gRPC
     proxy; without it the viewer opens on its welcome screen)."""
@@ -128,15 +142,7 @@ class WebViewer:
         p, self.proc = self.proc, None
         if p is None:
             return
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGTERM)  # its own session: the viewer and any children
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=5)
+        _terminate(p)
         if p.stderr is not None:
             p.stderr.close()
 
@@ -145,32 +151,6 @@ class WebViewer:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
-
-
-def spawn_viewer(path: Path, *, check_seconds: float = 2.0) -> subprocess.Popen:
-    """Open the native Rerun viewer on ``path`` (it stays open after the script).
-
-    Raises
-    ------
-    ViewerError
-        When the viewer is missing or exits within ``check_seconds`` (no display, say), with its
-        error output.
-    """
-    exe = rerun_executable()
-    if exe is None:
-        raise ViewerError("--spawn needs the Rerun viewer (the rerun-sdk wheel's `rerun`)")
-    with tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(
-            [*exe, str(path), "--bind", LOOPBACK], stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL, stderr=err, start_new_session=True,
-        )  # fmt: skip
-        try:
-            proc.wait(timeout=check_seconds)
-        except subprocess.TimeoutExpired:
-            return proc  # still running: the viewer is up
-        err.seek(0)
-        text = err.read().decode(errors="replace").strip()
-    raise ViewerError(f"the Rerun viewer exited at once (code {proc.returncode}): {text[-400:]}")
 
 
 def grpc_url(port: int, host: str = LOOPBACK) -> str:
@@ -243,12 +223,5 @@ class LiveViewer:
 
     def stop(self) -> None:
         p, self.proc = self.proc, None
-        if p is not None and p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGTERM)
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=5)
+        if p is not None:
+            _terminate(p)
