@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -78,3 +80,18 @@ def integrate_pose(qdot, rot0, xy0, duration, params, t_eval=None, rtol=1e-12):
                     method="DOP853", rtol=rtol, atol=1e-13, t_eval=t_eval)  # fmt: skip
     assert sol.success
     return sol.y[:9].T.reshape(-1, 3, 3), sol.y[9:].T
+
+
+def strict_json(text: str, where: str = "JSON") -> object:
+    """Parse ``text`` as strict JSON: a bare NaN or Infinity is an error (naming ``where``)."""
+
+    def no_constants(name: str) -> object:
+        raise ValueError(f"{where}: bare {name}")
+
+    return json.loads(text, parse_constant=no_constants)
+
+
+def subprocess_env() -> dict[str, str]:
+    """The environment for a child ``python -m sphere_rotors``: this one, with headless EGL
+    unless the caller chose a GL backend."""
+    return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}

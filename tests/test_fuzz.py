@@ -18,6 +18,8 @@ from hypothesis import strategies as st
 from sphere_rotors.cli import main
 from sphere_rotors.scenario import Scenario, ScenarioError, load_scenario
 
+from .support import strict_json
+
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
 TINY = """name = "tiny"
@@ -110,10 +112,6 @@ def _run(argv: list[str]) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
-def _strict(text: str):
-    return json.loads(text, parse_constant=lambda name: (_ for _ in ()).throw(ValueError(name)))
-
-
 TOKENS = st.one_of(
     st.sampled_from(["0,0,0.2,0.1,0.1", "0,0,3*pi/4,2,2", "0,0,0,0,0", "-pi/2,0,0,0,0",
                      "0,,0,0,0", "0,0,0,0,0,", "pi/2,0,0,0,0", "0,0,1e300,0,0", "nan,0,0,0,0",
@@ -153,7 +151,7 @@ def test_plan_and_analyze_exit_0_or_2_and_write_nothing(argv):
         assert "Traceback" not in err
         assert os.listdir(tmp) == []
         if code == 0 and "--json" in argv:
-            _strict(out)
+            strict_json(out)
         if code == 2:
             assert "error" in err
 
@@ -197,8 +195,8 @@ def test_play_and_validate_write_only_inside_out_and_strict_json(data):
         assert "Traceback" not in err
         assert {p.name for p in root.iterdir()} <= {"scenario.toml", "bad.toml", "out"}, argv
         for p in (root / "out").rglob("*.json") if (root / "out").exists() else ():
-            _strict(p.read_text(encoding="utf-8"))
+            strict_json(p.read_text(encoding="utf-8"))
         if code == 2:
             assert "error" in err
         if "--json" in argv and code in (0, 1):
-            _strict(out)
+            strict_json(out)

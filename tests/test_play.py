@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -14,6 +13,8 @@ import pytest
 
 from sphere_rotors.cli import main
 from sphere_rotors.viewer import free_port, rerun_executable
+
+from .support import subprocess_env
 
 ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "trace.npz", "report.json", "report.md",
              "recording.rrd", "run.json"}  # fmt: skip
@@ -44,10 +45,6 @@ def short(tmp_path_factory) -> Path:
     p = tmp_path_factory.mktemp("scenario") / "short.toml"
     p.write_text(SHORT, encoding="utf-8")
     return p
-
-
-def _env() -> dict:
-    return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
 
 
 def test_play_paper_scenario_writes_every_file(tmp_path, capsys):
@@ -141,7 +138,9 @@ def test_serve_binds_loopback_only_and_stops_with_the_script(tmp_path, short):
     cmd = [sys.executable, str(SCRIPT), str(short), "--out",
            str(tmp_path / "served"), "--no-video", "--no-progress", "--serve",
            "--serve-seconds", "4", "--web-port", str(web), "--grpc-port", str(grpc)]  # fmt: skip
-    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        cmd, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
     try:
         deadline = time.monotonic() + 90
         seen: dict[int, set[str]] = {}
@@ -177,6 +176,6 @@ def test_serve_binds_loopback_only_and_stops_with_the_script(tmp_path, short):
 
 def test_run_scenario_script_is_a_thin_wrapper(tmp_path):
     res = subprocess.run([sys.executable, str(SCRIPT), "nope", "--out", str(tmp_path / "x")],
-                         env=_env(), capture_output=True, text=True, timeout=120)  # fmt: skip
+                         env=subprocess_env(), capture_output=True, text=True, timeout=120)  # fmt: skip
     assert res.returncode == 2 and res.stderr.startswith("error: ")
     assert "Traceback" not in res.stderr and list(tmp_path.iterdir()) == []

@@ -4,7 +4,6 @@ before the work, and bad input is a message with exit code 2, never a traceback.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import signal
@@ -21,6 +20,8 @@ from sphere_rotors.outputs import MANIFEST, PREVIOUS
 from sphere_rotors.planner import PlannerOptions, plan_motion
 from sphere_rotors.scenario import ScenarioError, folder_name, load_scenario, parse_scenario
 from sphere_rotors.viewer import free_port, port_open, rerun_executable
+
+from .support import strict_json, subprocess_env
 
 #: 10-second scenarios of the audit (start (0, 0, 0.2, 0.1, 0.1) and (0, 0, −0.3, −0.2, 0.15) to 0).
 SHORT = """name = "{name}"
@@ -50,10 +51,7 @@ def scenarios(tmp_path_factory) -> dict[str, Path]:
 
 
 def _strict_json(path: Path):
-    def no_constants(name):
-        raise ValueError(f"{path.name}: bare {name}")
-
-    return json.loads(path.read_text(encoding="utf-8"), parse_constant=no_constants)
+    return strict_json(path.read_text(encoding="utf-8"), path.name)
 
 
 def _chattr(flag: str, path: Path) -> bool:
@@ -215,15 +213,13 @@ def test_4_an_unwritable_working_directory_is_found_before_the_work(scenarios, n
 # 5. Signals: no staging folder left; the web viewer dies with its parent, even on SIGKILL.
 
 
-def _env() -> dict:
-    return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-
-
 def test_5_sigterm_during_rendering_leaves_no_staging_folder(tmp_path, scenarios):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "sphere_rotors", "play", str(scenarios["short"]), "--out",
            str(out), "--no-progress", "--fps", "30", "--timelapse", "0.5"]  # fmt: skip
-    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        cmd, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
@@ -250,7 +246,9 @@ def test_5_sigkill_of_play_serve_stops_the_web_viewer(tmp_path, scenarios):
     cmd = [sys.executable, "-m", "sphere_rotors", "play", str(scenarios["short"]), "--out",
            str(tmp_path / "served"), *QUICK, "--serve", "--web-port", str(web), "--grpc-port",
            str(grpc)]  # fmt: skip
-    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cmd, env=subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not port_open("127.0.0.1", web):

@@ -24,6 +24,8 @@ from sphere_rotors.viewer import (
     viewer_url,
 )
 
+from .support import subprocess_env
+
 SHORT = """\
 name = "short"
 start = [0, 0, 0.4, 0.3, 0.2]
@@ -65,7 +67,7 @@ def test_serve_prints_a_link_with_the_recording_and_serves_it(tmp_path, short):
     cmd = [sys.executable, str(SCRIPT), str(short), "--out", str(tmp_path / "served"),
            "--no-video", "--no-progress", "--serve", "--serve-seconds", "20",
            "--grpc-port", str(grpc)]  # fmt: skip
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env = subprocess_env()
     proc = subprocess.Popen(
         cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
