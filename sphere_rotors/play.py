@@ -54,8 +54,8 @@ class PlayOptions:
     progress : bool
         tqdm progress bars (rendering; playback when it is long).
     time_scale : float, optional
-        Playback time scale (None: the scenario's, else
-        :func:`~sphere_rotors.playback.choose_time_scale`).
+        Uniform playback time scale (None: the scenario's ``time_scale``, else its time law,
+        :func:`~sphere_rotors.time_planning.time_plan`).
     animation_rate, plot_rate : float
         Rates of the Rerun 3-D animation and time series [Hz]; paths are always complete.
     connect_url : str, optional

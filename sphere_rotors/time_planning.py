@@ -551,32 +551,9 @@ def plan_demand(plan: Plan, robot: SimRobot, time_scale: float = 1.0) -> dict:
     return demand_of(plan.sample(t), DEMAND_STEP, plan, robot, time_scale)
 
 
-def choose_time_scale(
-    plan: Plan,
-    robot: SimRobot,
-    *,
-    friction_margin: float = FRICTION_MARGIN,
-    speed_margin: float = SPEED_MARGIN,
-    force_margin: float = FORCE_MARGIN,
-    candidates: tuple[float, ...] = TIME_SCALES,
-) -> float:
-    """The smallest candidate time scale at which the plan needs at most ``friction_margin`` of the
-    friction coefficient, ``speed_margin`` of the ctrlrange and ``force_margin`` of the
-    forcerange (the largest candidate when none fits)."""
-    d = plan_demand(plan, robot, 1.0)
-    for s in candidates:
-        if (
-            d["friction"] / s**2 <= friction_margin * d["mu"]
-            and d["speed"] / s <= speed_margin * d["ctrlrange"]
-            and d["force"] / s**2 <= force_margin * d["forcerange"]
-        ):
-            return float(s)
-    return float(candidates[-1])
-
-
 @dataclass(frozen=True)
 class UniformChoice:
-    """The uniform slow-down factor (``playback.choose_time_scale``'s candidates).
+    """The uniform slow-down factor: the smallest of :data:`TIME_SCALES` that fits.
 
     Attributes
     ----------
@@ -657,10 +634,6 @@ class TimePlan:
         Demand over limit along the executed motion (optimal law; empty for uniform).
     uniform : UniformChoice
         The uniform factor, for comparison.
-
-    The object has the interface playback uses from a plan (``duration`` [real s], ``start``,
-    ``final_state``, ``params``, ``segments``, ``timing``, ``sample``) for the executed motion
-    when ``time_scale`` is 1.
     """
 
     law: str
@@ -682,34 +655,6 @@ class TimePlan:
     def executed_duration(self) -> float:
         """Seconds of motion when played (``plan.duration × time_scale``)."""
         return self.plan.duration * self.time_scale
-
-    # The Plan interface (for the executed motion when time_scale == 1).
-    @property
-    def duration(self) -> float:
-        return self.plan.duration
-
-    @property
-    def start(self) -> tuple[float, ...]:
-        return self.plan.start
-
-    @property
-    def final_state(self) -> tuple[float, ...]:
-        return self.plan.final_state
-
-    @property
-    def params(self) -> RobotParams:
-        return self.plan.params
-
-    @property
-    def segments(self) -> tuple[Segment, ...]:
-        return self.plan.segments
-
-    @property
-    def timing(self) -> str:
-        return self.plan.timing
-
-    def sample(self, t: ArrayLike, *, c: float | None = None):
-        return self.plan.sample(t, c=c)
 
 
 def retime(plan: Plan, limits: TimeLimits, *, density: float = GRID_DENSITY):

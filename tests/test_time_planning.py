@@ -64,13 +64,13 @@ def test_retimed_plan_is_a_plan_that_ends_where_the_source_ends(optimal, plans):
     assert optimal.ok, optimal.message
     assert isinstance(optimal.plan, Plan)
     assert optimal.time_scale == 1.0
-    assert [(s.part, s.iteration) for s in optimal.segments] == [
+    assert [(s.part, s.iteration) for s in optimal.plan.segments] == [
         (s.part, s.iteration) for s in src.segments
     ]
-    assert np.max(np.abs(np.subtract(optimal.final_state, src.final_state))) < 1e-12
+    assert np.max(np.abs(np.subtract(optimal.plan.final_state, src.final_state))) < 1e-12
     # Rotor speeds are zero at both ends and at every segment boundary (the inputs jump there).
     b = optimal.plan.boundaries()
-    q = optimal.sample(np.concatenate([b, b[1:-1] - 1e-9, b[1:-1] + 1e-9])).rotor_speeds
+    q = optimal.plan.sample(np.concatenate([b, b[1:-1] - 1e-9, b[1:-1] + 1e-9])).rotor_speeds
     assert np.abs(q).max() < 1e-3
 
 
@@ -132,8 +132,8 @@ def test_limits_hold_and_one_binds(optimal, model):
     lim = limits_for(model)
     mp = model.params
     h = 1e-3
-    t = np.arange(0.0, optimal.duration, h)
-    s = optimal.sample(t)
+    t = np.arange(0.0, optimal.plan.duration, h)
+    s = optimal.plan.sample(t)
     rot = orientation_matrix(s.state[:, 0], s.state[:, 1], s.state[:, 2])
     w = angular_velocity(rot, s.rotor_speeds, mp)
     wd = np.gradient(w, h, axis=0)
@@ -158,7 +158,7 @@ def test_optimal_is_faster_than_uniform_and_report_is_plain_data(optimal, plans,
     assert optimal.executed_duration < uni.needed * src.duration
     rep = time_plan_report(optimal)
     assert rep["law"] == "optimal" and rep["status"] == "ok"
-    assert math.isclose(rep["executed_duration"], optimal.duration)
+    assert math.isclose(rep["executed_duration"], optimal.plan.duration)
     assert rep["uniform"]["duration"] == uni.scale * src.duration
     assert len(rep["binding_series"]["t"]) == len(rep["binding_series"]["active"])
     import json
@@ -204,9 +204,11 @@ def test_playback_plays_the_time_plan_by_default(plans, model):
 def test_figure_eights_are_traced_without_stopping_and_the_grid_is_converged(optimal, plans, model):
     """The two circles of a position iteration join smoothly: the re-timed motion keeps moving
     through the joint. A twice finer grid changes the duration by under 1 %."""
-    joints = [seg.t0 + seg.pieces[0].duration for seg in optimal.segments if len(seg.pieces) == 2]
+    joints = [
+        seg.t0 + seg.pieces[0].duration for seg in optimal.plan.segments if len(seg.pieces) == 2
+    ]
     assert joints
-    q = optimal.sample(np.array(joints)).rotor_speeds
+    q = optimal.plan.sample(np.array(joints)).rotor_speeds
     assert np.all(np.abs(q).max(axis=1) > 1.0)
     finer = time_plan(plans["quintic"], model, density=800)
-    assert abs(finer.duration - optimal.duration) < 0.01 * optimal.duration
+    assert abs(finer.plan.duration - optimal.plan.duration) < 0.01 * optimal.plan.duration
