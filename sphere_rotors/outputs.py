@@ -426,12 +426,8 @@ def run_report(run: PipelineResult) -> dict:
         "checks_passed": run.checks.passed,
         **{k: v for k, v in run.checks.to_dict().items() if k != "passed"},
     }
-    report["playback"] = {
-        "status": pb.status.value, "message": pb.message, "time_scale": pb.time_scale,
-        "steps": len(pb.trace) - 1, "dt": pb.dt, "actuator": pb.actuator,
-        "rest_height": pb.rest_height,
-    }  # fmt: skip
-    report["executed_duration"] = (len(pb.trace) - 1) * pb.dt
+    report["playback"] = pb.summary()
+    report["executed_duration"] = pb.executed_duration
     if pb.time_plan is not None:
         report["time_plan"] = time_plan_report(pb.time_plan)
     report["model"] = {

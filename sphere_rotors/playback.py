@@ -112,6 +112,19 @@ class Playback:
     def final_state(self) -> tuple[float, ...]:
         return tuple(float(v) for v in self.trace.state[-1])
 
+    @property
+    def executed_duration(self) -> float:
+        """Seconds simulated (the plan's motion and the zero-command tail)."""
+        return (len(self.trace) - 1) * self.dt
+
+    def summary(self) -> dict:
+        """The playback's figures for reports and validation rows (JSON-ready)."""
+        return {
+            "status": self.status.value, "message": self.message, "time_scale": self.time_scale,
+            "steps": len(self.trace) - 1, "dt": self.dt, "actuator": self.actuator,
+            "rest_height": self.rest_height,
+        }  # fmt: skip
+
 
 # ----------------------------------------------------------------------------------------------
 # The plan on the playback's grid

@@ -51,12 +51,10 @@ def result_row(run: PipelineResult) -> dict:
         goal_error=run.goal_error, fidelity_error=list(rep.fidelity_error),
         slip_max=rep.slip_max, slip_rms=rep.slip_rms, momentum_drift=rep.momentum_drift,
         realisability_residual=rep.realisability_residual,
-        playback={"status": pb.status.value, "message": pb.message,
-                  "time_scale": pb.time_scale, "steps": len(pb.trace) - 1,
-                  "dt": pb.dt, "actuator": pb.actuator, "rest_height": pb.rest_height},
+        playback=pb.summary(),
         tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
         checks_passed=rep.passed, reasons=list(rep.reasons),
-        executed_duration=(len(pb.trace) - 1) * pb.dt,
+        executed_duration=pb.executed_duration,
         friction_demand_max=rep.friction_demand_max, mu=rep.mu,
     )  # fmt: skip
     if pb.time_plan is not None:
