@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -40,37 +40,3 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
     return Path(path)
-
-
-def write_all_atomic(files: Mapping[Path, bytes | str]) -> None:
-    """Write several files all or nothing: every one goes to a temporary sibling first, and the
-    files already moved into place are removed again if a later move fails."""
-    with contextlib.ExitStack() as stack:
-        tmps = []
-        for path, data in files.items():
-            tmp = stack.enter_context(_staged(Path(path)))
-            tmp.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
-            tmps.append((tmp, Path(path)))
-        moved: list[Path] = []
-        try:
-            for tmp, path in tmps:
-                os.chmod(tmp, 0o666 & ~umask())
-                os.replace(tmp, path)
-                moved.append(path)
-        except BaseException:
-            for path in moved:
-                path.unlink(missing_ok=True)
-            raise
-
-
-@contextlib.contextmanager
-def _staged(path: Path) -> Iterator[Path]:
-    """A temporary sibling of ``path`` that is removed at exit unless it was moved away."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        yield Path(tmp)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)

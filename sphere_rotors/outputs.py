@@ -10,7 +10,6 @@ lists what the project wrote; a folder holding anything else is never replaced.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import json
@@ -18,7 +17,6 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -380,22 +378,6 @@ class OutputFolder:
             if older.exists():
                 self.leftovers.append(older)
         return {n: self.out / n for n in self.files}
-
-
-@contextlib.contextmanager
-def staged_files(paths: Iterable[Path]) -> Iterator[list[Path]]:
-    """Temporary siblings of ``paths`` that are removed on exit (for single-file outputs such as
-    ``--save``); the caller moves them into place with ``os.replace``."""
-    tmps = []
-    try:
-        for p in paths:
-            fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-            os.close(fd)
-            tmps.append(Path(tmp))
-        yield tmps
-    finally:
-        for t in tmps:
-            t.unlink(missing_ok=True)
 
 
 # ----------------------------------------------------------------------------------------------

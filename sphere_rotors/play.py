@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
+from .atomic import atomic_path
 from .jsonio import json_text
-from .outputs import OutputError, OutputFolder, staged_files, write_run_data
+from .outputs import OutputError, OutputFolder, write_run_data
 from .pipeline import PipelineResult, run_pipeline
 from .recording import write_recording
 from .scenario import LIMITS, Scenario, folder_name, load_scenario
@@ -276,9 +277,8 @@ def run(args: argparse.Namespace) -> int:
     parts = ", ".join(f"{k} {v:.1f} s" for k, v in t.items() if k != "total")
     log(f"wrote     {res.out}/ ({', '.join(res.files)}) in {t['total']:.1f} s: {parts}")
     if args.save is not None:
-        with staged_files([args.save]) as (tmp,):
+        with atomic_path(args.save) as tmp:
             shutil.copyfile(rrd, tmp)
-            os.replace(tmp, args.save)
     if args.stdout:
         with open(rrd, "rb") as fh:
             shutil.copyfileobj(fh, sys.stdout.buffer)
