@@ -2,13 +2,13 @@
 scheduling overhead.
 
 Runs the shipped ``example`` campaign (or ``--spec``; ``--cases`` of them) twice through
-:func:`sphere_rotors.campaign.run_campaign`, Parquet streaming included, on local clusters of 1
+:func:`sphere_rotors.batch.campaign.run_campaign`, Parquet streaming included, on local clusters of 1
 and 2 worker processes that are started and warmed up (sphere_rotors and MuJoCo imported, one
 robot built) before the clock starts. Prints, from this one run:
 
 - the speed-up, wall(1 worker) / wall(2 workers): bar ≥ 1.8;
 - the scheduling overhead, (workers × wall − Σ per-case compute) / Σ per-case compute, where a
-  case's compute is the wall time of :func:`~sphere_rotors.campaign.run_case` measured inside the
+  case's compute is the wall time of :func:`~sphere_rotors.batch.campaign.run_case` measured inside the
   worker: bar ≤ 5 % on each cluster (on 2 workers it includes the idle tail of the last case);
 - whether the two runs gave identical rows (timing columns excluded).
 
@@ -32,7 +32,7 @@ OVERHEAD_BAR = 0.05
 def _warm() -> float:
     """On a worker: import the pipeline and build one robot (what a first case would pay)."""
     t = time.perf_counter()
-    from sphere_rotors.robot import build_robot
+    from sphere_rotors.simulation.robot import build_robot
 
     build_robot(k=3.0)
     return time.perf_counter() - t
@@ -43,7 +43,7 @@ def run_on(workers: int, spec, out: Path) -> dict:
     import numpy as np
     from dask.distributed import Client, LocalCluster
 
-    from sphere_rotors.campaign import read_results, run_campaign
+    from sphere_rotors.batch.campaign import read_results, run_campaign
 
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address="127.0.0.1:0")  # fmt: skip
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from dataclasses import replace
 
-    from sphere_rotors.campaign import TIMING_COLUMNS, load_spec
+    from sphere_rotors.batch.campaign import TIMING_COLUMNS, load_spec
 
     spec = load_spec(args.spec)
     spec = replace(spec, cases=args.cases)

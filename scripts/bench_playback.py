@@ -16,12 +16,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sphere_rotors.checks import check_run
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.playback import PlanGrid, initial_physics_state, play_plan
-from sphere_rotors.robot import build_robot
-from sphere_rotors.scenario import shipped_scenarios
-from sphere_rotors.validation import run_validation
+from sphere_rotors.app.scenario_files import shipped_scenarios
+from sphere_rotors.batch.validation import run_validation
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.simulation.checks import check_run
+from sphere_rotors.simulation.playback import PlanGrid, initial_physics_state, play_plan
+from sphere_rotors.simulation.robot import build_robot
 
 PLAYBACK_BAR = 1.5
 BATCH_BAR = 1.7

@@ -35,9 +35,14 @@ import numpy as np
 from numpy.polynomial import chebyshev as C
 from scipy.integrate import solve_ivp
 
-from sphere_rotors.model import control_matrix_H
-from sphere_rotors.params import RobotParams
-from sphere_rotors.planner import PlannerOptions, PlanResult, plan_motion, wrapped_difference
+from sphere_rotors.planning.model import control_matrix_H
+from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.planning.planner import (
+    PlannerOptions,
+    PlanResult,
+    plan_motion,
+    wrapped_difference,
+)
 
 LS: tuple[float, ...] = (1.0, 3.0, 10.0, 30.0)
 KS: tuple[float, ...] = (0.0, 2.5, 4.4, 10.0)

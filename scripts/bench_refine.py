@@ -30,12 +30,12 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from sphere_rotors.model import rotor_speeds_from_inputs, state_derivative
-from sphere_rotors.params import RobotParams
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.quality import plan_quality
-from sphere_rotors.refine import RefineOptions, refine_plan
-from sphere_rotors.state import wrapped_difference
+from sphere_rotors.planning.model import rotor_speeds_from_inputs, state_derivative
+from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.quality import plan_quality
+from sphere_rotors.planning.refine import RefineOptions, refine_plan
+from sphere_rotors.planning.state import wrapped_difference
 
 N_SHOOTING = 150
 MAX_THETA = 1.4

@@ -7,10 +7,10 @@ Usage::
 
 1. Renders the same frames (the video's frame indices of the scenario's MuJoCo run, evenly
    thinned to ``--frames``) with the same size, flags (shadows and reflections off) and camera,
-   once through :class:`sphere_rotors.video.TraceRenderer` (trail included) and once through a
+   once through :class:`sphere_rotors.app.video.TraceRenderer` (trail included) and once through a
    bare loop (set qpos, ``mj_forward``, ``update_scene``, ``render``). Rounds alternate and the
    fastest of each is kept (the machine may be shared). PASS when the ratio is at most 1.2.
-2. Runs the scenario script end to end (:func:`sphere_rotors.play.play_scenario`, in this
+2. Runs the scenario script end to end (:func:`sphere_rotors.app.play.play_scenario`, in this
    process) twice: with the video settings before the two-process renderer (one rendering
    process, 30 fps at 4x time-lapse, no overlay, x264 preset medium) and with today's
    defaults (two rendering processes, 20 fps at 6x, overlay, preset veryfast), alternating
@@ -39,12 +39,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sphere_rotors.planner import plan_motion
-from sphere_rotors.playback import play_plan
-from sphere_rotors.robot import SimRobot, robot_for
-from sphere_rotors.scenario import load_scenario
-from sphere_rotors.trace import Trace
-from sphere_rotors.video import TraceRenderer, VideoOptions, frame_indices, render_workers
+from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.app.video import TraceRenderer, VideoOptions, frame_indices, render_workers
+from sphere_rotors.planning.planner import plan_motion
+from sphere_rotors.simulation.playback import play_plan
+from sphere_rotors.simulation.robot import SimRobot, robot_for
+from sphere_rotors.simulation.trace import Trace
 
 MAX_RATIO = 1.2
 
@@ -97,7 +97,7 @@ def startup_seconds() -> float:
     """Wall time of a fresh interpreter importing the scenario script (what ``make demo`` pays
     before any work)."""
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import sphere_rotors.play, sphere_rotors.video"],
+    subprocess.run([sys.executable, "-c", "import sphere_rotors.app.play, sphere_rotors.app.video"],
                    check=True)  # fmt: skip
     return time.perf_counter() - t0
 
@@ -105,7 +105,7 @@ def startup_seconds() -> float:
 def end_to_end(scenario: str, rounds: int) -> dict[str, float]:
     """Wall seconds (best of ``rounds``, alternating) of the scenario script with the baseline
     and the default video settings; prints the breakdowns."""
-    from sphere_rotors.play import PlayOptions, play_scenario
+    from sphere_rotors.app.play import PlayOptions, play_scenario
 
     sc = load_scenario(scenario)
     configs = {"baseline": BASELINE_VIDEO, "default": VideoOptions()}

@@ -30,10 +30,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sphere_rotors import reproduction as rp
-from sphere_rotors.atomic import write_atomic
-from sphere_rotors.jsonio import json_text
-from sphere_rotors.orientation import contact_point_on_sphere
-from sphere_rotors.recording import PART_COLOURS as _PART_RGB
+from sphere_rotors.app.atomic import write_atomic
+from sphere_rotors.app.jsonio import json_text
+from sphere_rotors.app.recording import PART_COLOURS as _PART_RGB
+from sphere_rotors.planning.orientation import contact_point_on_sphere
 
 #: Manoeuvre parts in the colours of the Rerun views and the video (Fig. 6: heading green,
 #: position circles red and blue, trivial rolls grey).
@@ -165,10 +165,10 @@ REFINE_C = 0.02  # the rotor ratio of issue 10's measurements
 def refinement_runs() -> dict:
     """The paper's example (k = 2.5, η = 0.6, quintic timing, c = 0.02): the steering plan and
     its refinements for rotor effort and for rolling distance, with their quality measures."""
-    from sphere_rotors.params import RobotParams
-    from sphere_rotors.planner import PlannerOptions, plan_motion
-    from sphere_rotors.quality import plan_quality
-    from sphere_rotors.refine import RefineOptions, refine_plan
+    from sphere_rotors.planning.params import RobotParams
+    from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+    from sphere_rotors.planning.quality import plan_quality
+    from sphere_rotors.planning.refine import RefineOptions, refine_plan
 
     params = RobotParams(R=1.0, k=rp.PAPER_K, c=REFINE_C)
     opts = PlannerOptions(
@@ -230,7 +230,7 @@ def refinement_lines(runs: dict) -> list[str]:
         "",
         "## Optimal refinement of the example",
         "",
-        f"`sphere_rotors.refine` (c = {REFINE_C}, |ϑ|, |ϕ| ≤ 1.4, same start, goal and duration; "
+        f"`sphere_rotors.planning.refine` (c = {REFINE_C}, |ϑ|, |ϕ| ≤ 1.4, same start, goal and duration; "
         "rotor speeds start and end at 0). Figure: `fig_refined.png`.",
         "",
         "| plan | rolling distance [m] | rotor effort × T | peak rotor speed [rad/s] | "
@@ -430,7 +430,7 @@ def law_lines(laws: dict, n_etas: int) -> list[str]:
         "## Constant versus automatic η",
         "",
         'The automatic law (`eta_law = "auto"`, the planner\'s default; '
-        "`sphere_rotors.steering.steering_iteration`) against the paper's constant law, on the "
+        "`sphere_rotors.planning.steering.laws.steering_iteration`) against the paper's constant law, on the "
         "example (start (0, 0, 3π/4, d/√2, d/√2), goal 0, ΔT = 1, tol 0.001). For the constant "
         f"law both the paper's η = 0.6 and the best of {n_etas} values of η (converged, shortest "
         "motion: a user of the constant law would have to find it by such a scan) are shown. "

@@ -5,7 +5,7 @@ Usage::
     .venv/bin/python scripts/run_scenario.py paper_k2.5 [--out out/paper_k2.5]
         [--no-video] [--timelapse 6] [--fps 20] [--size 640x480] [--spawn | --serve]
 
-The same as ``sphere-rotors play`` (see :mod:`sphere_rotors.play`); headless by default. Bad
+The same as ``sphere-rotors play`` (see :mod:`sphere_rotors.app.play`); headless by default. Bad
 input prints ``error: ...`` and exits with code 2.
 """
 

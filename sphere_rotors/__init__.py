@@ -5,12 +5,12 @@ Spherical Rolling Robot Driven by Two Internal Rotors", IEEE T-RO 30(4), 2014, w
 physics validation. State order everywhere: (ϑ, ϕ, ψ, x, y).
 """
 
-from .params import ParameterError, RobotParams
-from .plan import Plan, PlanSample
-from .planner import PlannerOptions, PlanResult, plan_motion
-from .scenario import Scenario, ScenarioError, load_scenario
-from .status import Status
-from .steering import SteeringOptions
+from .app.scenario_files import Scenario, ScenarioError, load_scenario
+from .planning.params import ParameterError, RobotParams
+from .planning.plan import Plan, PlanSample
+from .planning.planner import PlannerOptions, PlanResult, plan_motion
+from .planning.status import Status
+from .planning.steering.laws import SteeringOptions
 
 __version__ = "0.2.0"
 

@@ -16,11 +16,11 @@ from dataclasses import replace
 from typing import Any
 
 from . import __version__
-from .arguments import EXIT_BAD_INPUT, UsageError, float_arg, state_arg
-from .jsonio import json_text
-from .params import ParameterError, RobotParams
-from .scenario import Scenario, ScenarioError, check_limit, load_scenario
-from .state import check_state
+from .app.arguments import EXIT_BAD_INPUT, UsageError, float_arg, state_arg
+from .app.jsonio import json_text
+from .app.scenario_files import Scenario, ScenarioError, check_limit, load_scenario
+from .planning.params import ParameterError, RobotParams
+from .planning.state import check_state
 
 
 def _add_robot_options(p: argparse.ArgumentParser) -> None:
@@ -94,8 +94,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from .planner import plan_motion
-    from .robot import planner_params
+    from .planning.planner import plan_motion
+    from .simulation.robot import planner_params
 
     sc = scenario_from_args(args)
     params = planner_params(sc)
@@ -127,7 +127,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from .controllability import analyze
+    from .planning.controllability import analyze
 
     params = RobotParams(R=args.R if args.R is not None else 1.0,
                          k=args.k if args.k is not None else 2.5, c=1.0)  # fmt: skip
@@ -147,7 +147,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand."""
-    from . import campaign, play, validation
+    from .app import play
+    from .batch import campaign, validation
 
     parser = argparse.ArgumentParser(
         prog="sphere-rotors",
@@ -247,8 +248,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     choose_gl_backend()
     parser = build_parser()
     args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv))
-    from .mjcf import ModelError
-    from .viewer import ViewerError
+    from .app.viewer import ViewerError
+    from .simulation.mjcf import ModelError
 
     try:
         with sigterm_as_interrupt():

@@ -9,10 +9,10 @@ import os
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from sphere_rotors.model import control_matrix_H, pose_derivative, state_derivative
-from sphere_rotors.orientation import orientation_matrix, quaternion_from_matrix
-from sphere_rotors.plan import Plan
-from sphere_rotors.trace import Trace
+from sphere_rotors.planning.model import control_matrix_H, pose_derivative, state_derivative
+from sphere_rotors.planning.orientation import orientation_matrix, quaternion_from_matrix
+from sphere_rotors.planning.plan import Plan
+from sphere_rotors.simulation.trace import Trace
 
 
 def trace_from_plan(plan: Plan, *, dt: float = 0.01, R: float | None = None) -> Trace:

@@ -72,7 +72,7 @@ def test_no_module_imports_through_importlib():
 def test_importing_the_package_leaves_the_environment_alone():
     code = (
         "import os, json; before = dict(os.environ); "
-        "import sphere_rotors, sphere_rotors.play, sphere_rotors.video, sphere_rotors.cli; "
+        "import sphere_rotors, sphere_rotors.app.play, sphere_rotors.app.video, sphere_rotors.cli; "
         "print(json.dumps(dict(os.environ) == before))"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}

@@ -1,5 +1,5 @@
 """The web viewer in a real browser: headless Chromium (Debian's package, SwiftShader WebGL) opens
-the link that :class:`sphere_rotors.viewer.WebViewer` prints, and the views render the paths.
+the link that :class:`sphere_rotors.app.viewer.WebViewer` prints, and the views render the paths.
 
 Marked ``browser``; skipped when ``/usr/bin/chromium`` or playwright is missing (CI installs
 Chromium in ``.ci/run``). The last screenshot is kept in ``out/browser/viewer.png`` (a CI
@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphere_rotors.planner import plan_motion
-from sphere_rotors.recording import PART_COLOURS, write_recording
-from sphere_rotors.robot import RobotGeometry, planner_params
-from sphere_rotors.scenario import load_scenario
-from sphere_rotors.viewer import WebViewer, rerun_executable
+from sphere_rotors.app.recording import PART_COLOURS, write_recording
+from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.app.viewer import WebViewer, rerun_executable
+from sphere_rotors.planning.planner import plan_motion
+from sphere_rotors.simulation.robot import RobotGeometry, planner_params
 
 from .support import trace_from_plan
 

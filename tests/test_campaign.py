@@ -18,8 +18,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from sphere_rotors import campaign
-from sphere_rotors.campaign import (
+from sphere_rotors.batch import campaign
+from sphere_rotors.app.scenario_files import load_scenario, parse_scenario
+from sphere_rotors.batch.campaign import (
     TIMING_COLUMNS,
     CampaignError,
     ResultStore,
@@ -31,9 +32,8 @@ from sphere_rotors.campaign import (
     run_on_dask,
     toml_text,
 )
+from sphere_rotors.batch.validation import validate_scenario
 from sphere_rotors.cli import main
-from sphere_rotors.scenario import load_scenario, parse_scenario
-from sphere_rotors.validation import validate_scenario
 
 #: Tiny motions (a few position iterations at tol 1e-2, fixed time scale) so that a case takes
 #: about a second of MuJoCo. k's grid puts 0.5 (not a valid k: (0, 1] is excluded) on every

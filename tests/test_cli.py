@@ -9,8 +9,13 @@ import sys
 
 import pytest
 
+from sphere_rotors.app.scenario_files import (
+    ScenarioError,
+    load_scenario,
+    parse_scenario,
+    shipped_scenarios,
+)
 from sphere_rotors.cli import main
-from sphere_rotors.scenario import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
 
 PAPER = ["--start", "0,0,3*pi/4,2,2", "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1"]
 REQUIRED_KEYS = {"status", "converged", "start", "goal", "final_state", "final_error", "duration",

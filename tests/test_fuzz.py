@@ -15,8 +15,8 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from sphere_rotors.app.scenario_files import Scenario, ScenarioError, load_scenario
 from sphere_rotors.cli import main
-from sphere_rotors.scenario import Scenario, ScenarioError, load_scenario
 
 from .support import strict_json
 

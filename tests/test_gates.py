@@ -7,7 +7,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from sphere_rotors.checks import (
+from sphere_rotors.planning.params import ParameterError
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.timing.retime import TimingOptions
+from sphere_rotors.simulation.checks import (
     FRICTION_GATE,
     RUN_TOLERANCE,
     SLIP_TOLERANCE,
@@ -16,18 +19,15 @@ from sphere_rotors.checks import (
     gate_run,
     measured_friction_demand,
 )
-from sphere_rotors.mjcf import compile_model, robot_spec
-from sphere_rotors.params import ParameterError
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.playback import (
+from sphere_rotors.simulation.mjcf import compile_model, robot_spec
+from sphere_rotors.simulation.playback import (
     PlanGrid,
     initial_physics_state,
     play_plan,
     shape_commands,
     simulate,
 )
-from sphere_rotors.robot import SimRobot, build_robot
-from sphere_rotors.time_planning import TimingOptions
+from sphere_rotors.simulation.robot import SimRobot, build_robot
 
 START = (0.0, 0.0, 0.3, 0.1, 0.1)
 GOAL = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -149,8 +149,9 @@ def test_gate_bounds_are_checked():
 
 
 def test_simulation_keys_have_the_documented_defaults_and_reject_bad_values():
-    from sphere_rotors import checks, time_planning
-    from sphere_rotors.scenario import ScenarioError, SimulationSettings, parse_scenario
+    from sphere_rotors.planning.timing import retime as time_planning
+    from sphere_rotors.simulation import checks
+    from sphere_rotors.app.scenario_files import ScenarioError, SimulationSettings, parse_scenario
 
     s = SimulationSettings()
     assert (s.run_tolerance, s.slip_tolerance, s.friction_gate) == (
@@ -169,7 +170,7 @@ def test_simulation_keys_have_the_documented_defaults_and_reject_bad_values():
 def test_validate_rows_lead_with_physical_possibility(tmp_path):
     """A k = 2.5 variant cannot be built (its shell's mass would lie outside the sphere): the row
     says so with the model's note, and the Markdown table leads with it."""
-    from sphere_rotors.validation import table, validate_scenario
+    from sphere_rotors.batch.validation import table, validate_scenario
 
     sc = tmp_path / "thin.toml"
     sc.write_text(

@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from sphere_rotors import mjcf
-from sphere_rotors.params import RobotParams
-from sphere_rotors.robot import SimRobot
+from sphere_rotors.simulation import mjcf
+from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.simulation.robot import SimRobot
 
 #: Composite inertia with rotors locked: relative deviation from isotropic.
 ISOTROPY_TOL = 1e-9

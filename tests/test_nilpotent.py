@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sphere_rotors.model import state_derivative
-from sphere_rotors.nilpotent import (
+from sphere_rotors.planning.model import state_derivative
+from sphere_rotors.planning.nilpotent import (
     approximate_fields,
     figure_eight_endpoint,
     gamma_matrix,
@@ -19,8 +19,13 @@ from sphere_rotors.nilpotent import (
     privileged_coordinates,
     state_from_privileged,
 )
-from sphere_rotors.params import RobotParams
-from sphere_rotors.steering import Circle, SteeringOptions, heading_step, position_step
+from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.planning.steering.laws import (
+    Circle,
+    SteeringOptions,
+    heading_step,
+    position_step,
+)
 
 #: Integration tolerances of the reference (solve_ivp DOP853).
 RTOL, ATOL = 1e-12, 1e-14

@@ -16,11 +16,16 @@ from numpy.polynomial import chebyshev as C
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from sphere_rotors.model import pose_derivative
-from sphere_rotors.orientation import contact_angles_from_matrix, orientation_matrix
-from sphere_rotors.params import ParameterError, RobotParams
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.steering import Status, SteeringOptions, steer_heading, steer_position
+from sphere_rotors.planning.model import pose_derivative
+from sphere_rotors.planning.orientation import contact_angles_from_matrix, orientation_matrix
+from sphere_rotors.planning.params import ParameterError, RobotParams
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.steering.laws import (
+    Status,
+    SteeringOptions,
+    steer_heading,
+    steer_position,
+)
 
 #: The "bar": integrating the plan's rotor speeds on the original model lands on final_state.
 BAR_TOL = 1e-8

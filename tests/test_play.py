@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sphere_rotors.app.viewer import free_port, rerun_executable
 from sphere_rotors.cli import main
-from sphere_rotors.viewer import free_port, rerun_executable
 
 from .support import subprocess_env
 
@@ -83,7 +83,7 @@ def test_bad_options_exit_2(tmp_path, bad, capsys):
 
 
 def test_a_failing_run_leaves_no_half_written_files(tmp_path, short, monkeypatch, capsys):
-    import sphere_rotors.play as play
+    import sphere_rotors.app.play as play
 
     def boom(*args, **kwargs):
         raise RuntimeError("disk full")

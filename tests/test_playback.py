@@ -7,14 +7,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sphere_rotors.checks import check_run
-from sphere_rotors.closed_loop import steer_closed_loop
-from sphere_rotors.mjcf import ModelError, compile_model, load_spec
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.playback import PlanGrid, play_plan, shape_commands
-from sphere_rotors.robot import build_robot
-from sphere_rotors.state import wrapped_difference
-from sphere_rotors.status import Status
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.state import wrapped_difference
+from sphere_rotors.planning.status import Status
+from sphere_rotors.simulation.checks import check_run
+from sphere_rotors.simulation.closed_loop import steer_closed_loop
+from sphere_rotors.simulation.mjcf import ModelError, compile_model, load_spec
+from sphere_rotors.simulation.playback import PlanGrid, play_plan, shape_commands
+from sphere_rotors.simulation.robot import build_robot
 
 TOL = 1e-3
 FIDELITY_TOL = 1e-3

@@ -8,16 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from sphere_rotors.model import (
+from sphere_rotors.planning.model import (
     angular_velocity,
     control_matrix_H,
     montana_matrix,
     pose_derivative,
 )
-from sphere_rotors.orientation import orientation_matrix
-from sphere_rotors.params import RobotParams
-from sphere_rotors.quadrature import integrate_triangular
-from sphere_rotors.steering import Circle
+from sphere_rotors.planning.orientation import orientation_matrix
+from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.planning.quadrature import integrate_triangular
+from sphere_rotors.planning.steering.laws import Circle
 
 from .support import rk_states
 

@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from sphere_rotors.params import RobotParams
-from sphere_rotors.plan import Plan, Segment
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.quality import plan_quality
-from sphere_rotors.trivial import roll_to_south_pole
+from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.planning.plan import Plan, Segment
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.quality import plan_quality
+from sphere_rotors.planning.trivial import roll_to_south_pole
 
 PARAMS = RobotParams(k=2.5, c=0.02, R=1.3)
 #: Closed forms (roll) to rounding; dense sampling of a 33-piece plan to its own resolution.

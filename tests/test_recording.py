@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from sphere_rotors.planner import plan_motion
-from sphere_rotors.recording import (
+from sphere_rotors.app.recording import (
     PART_COLOURS,
     coloured_strips,
     decimation_indices,
@@ -22,10 +21,11 @@ from sphere_rotors.recording import (
     write_recording,
     xyzw_from_wxyz,
 )
-from sphere_rotors.robot import RobotGeometry, planner_params
-from sphere_rotors.scenario import load_scenario
-from sphere_rotors.trace import Trace
-from sphere_rotors.viewer import rerun_executable
+from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.app.viewer import rerun_executable
+from sphere_rotors.planning.planner import plan_motion
+from sphere_rotors.simulation.robot import RobotGeometry, planner_params
+from sphere_rotors.simulation.trace import Trace
 
 from .support import trace_from_plan
 

@@ -13,13 +13,13 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from sphere_rotors.cli import main
-from sphere_rotors.model import control_matrix_H
-from sphere_rotors.params import ParameterError, RobotParams
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.quality import plan_quality
-from sphere_rotors.refine import RefineOptions, refine_plan
-from sphere_rotors.state import wrapped_difference
-from sphere_rotors.steering import Status
+from sphere_rotors.planning.model import control_matrix_H
+from sphere_rotors.planning.params import ParameterError, RobotParams
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.quality import plan_quality
+from sphere_rotors.planning.refine import RefineOptions, refine_plan
+from sphere_rotors.planning.state import wrapped_difference
+from sphere_rotors.planning.steering.laws import Status
 
 PARAMS = RobotParams(k=2.5, c=0.02, R=1.0)
 PAPER_START = (0.0, 0.0, 3 * math.pi / 4, 2.0, 2.0)
@@ -196,7 +196,7 @@ def test_cli_optimize(capsys):
 def test_analytic_gradients_match_finite_differences(objective):
     # The optimiser's objective gradient and terminal Jacobian (chain rule through the bounded
     # chart and the ψ quadrature) against central differences of the same discretisation.
-    from sphere_rotors.refine import _Ritz
+    from sphere_rotors.planning.refine import _Ritz
 
     ritz = _Ritz(np.array(GENERAL_START), np.zeros(5), PARAMS, RefineOptions(objective=objective))
     a = np.random.default_rng(3).standard_normal(2 * ritz.M) * 0.3

@@ -14,12 +14,17 @@ from pathlib import Path
 
 import pytest
 
-import sphere_rotors.play as play
+import sphere_rotors.app.play as play
+from sphere_rotors.app.outputs import MANIFEST, PREVIOUS
+from sphere_rotors.app.scenario_files import (
+    ScenarioError,
+    folder_name,
+    load_scenario,
+    parse_scenario,
+)
+from sphere_rotors.app.viewer import free_port, port_open, rerun_executable
 from sphere_rotors.cli import main
-from sphere_rotors.outputs import MANIFEST, PREVIOUS
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.scenario import ScenarioError, folder_name, load_scenario, parse_scenario
-from sphere_rotors.viewer import free_port, port_open, rerun_executable
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 
 from .support import strict_json, subprocess_env
 
@@ -72,7 +77,7 @@ def no_pipeline(monkeypatch):
         raise AssertionError("the pipeline ran although the input was bad")
 
     monkeypatch.setattr(play, "run_pipeline", refuse)
-    import sphere_rotors.validation as validation
+    import sphere_rotors.batch.validation as validation
 
     monkeypatch.setattr(validation, "run_validation", refuse)
 
@@ -317,8 +322,8 @@ def test_7_huge_angles_are_rejected(psi, capsys):
 
 
 def test_7_converged_only_when_the_final_state_is_within_tol(monkeypatch):
-    import sphere_rotors.planner as planner
-    from sphere_rotors.params import RobotParams
+    import sphere_rotors.planning.planner as planner
+    from sphere_rotors.planning.params import RobotParams
 
     params = RobotParams(R=1.0, k=2.5, c=0.02)
     good = plan_motion((0, 0, 0.3, 0.2, 0.1), (0, 0, 0, 0, 0), params, PlannerOptions())

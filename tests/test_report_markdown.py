@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 
-from sphere_rotors.outputs import _fmt, report_markdown
+from sphere_rotors.app.outputs import _fmt, report_markdown
 
 REPORT = {
     "scenario": "s", "passed": False, "cause": "final error above tolerance",

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from sphere_rotors import reproduction as rp
-from sphere_rotors.params import RobotParams
-from sphere_rotors.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "reproduce_paper.py"
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sphere_rotors.params import ParameterError, RobotParams
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.steering import Status
+from sphere_rotors.planning.params import ParameterError, RobotParams
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.steering.laws import Status
 
 PAPER_START = [0.0, 0.0, 3 * np.pi / 4, 2.0, 2.0]
 ORIGIN = [0.0] * 5

@@ -15,22 +15,22 @@ import pytest
 import sympy as sp
 from scipy.linalg import expm
 
-from sphere_rotors.model import (
+from sphere_rotors.planning.model import (
     control_fields_G,
     control_matrix_H,
     inputs_from_rotor_speeds,
     montana_matrix,
     rotor_speeds_from_inputs,
 )
-from sphere_rotors.nilpotent import WEIGHTS, approximate_fields, gamma_matrix
-from sphere_rotors.orientation import (
+from sphere_rotors.planning.nilpotent import WEIGHTS, approximate_fields, gamma_matrix
+from sphere_rotors.planning.orientation import (
     contact_angles_from_matrix,
     contact_point_on_sphere,
     matrix_from_quaternion,
     orientation_matrix,
     quaternion_from_matrix,
 )
-from sphere_rotors.params import RobotParams
+from sphere_rotors.planning.params import RobotParams
 
 #: Numeric agreement between a lambdified sympy derivation and the library (double rounding only).
 NUM_TOL = 1e-12

@@ -9,16 +9,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sphere_rotors.model import angular_velocity, control_matrix_H
-from sphere_rotors.orientation import orientation_matrix
-from sphere_rotors.params import ParameterError
-from sphere_rotors.plan import Plan
-from sphere_rotors.planner import PlannerOptions, plan_motion
-from sphere_rotors.playback import play_plan
-from sphere_rotors.robot import build_robot
-from sphere_rotors.state import wrapped_difference
-from sphere_rotors.status import Status
-from sphere_rotors.time_planning import (
+from sphere_rotors.planning.model import angular_velocity, control_matrix_H
+from sphere_rotors.planning.orientation import orientation_matrix
+from sphere_rotors.planning.params import ParameterError
+from sphere_rotors.planning.plan import Plan
+from sphere_rotors.planning.planner import PlannerOptions, plan_motion
+from sphere_rotors.planning.state import wrapped_difference
+from sphere_rotors.planning.status import Status
+from sphere_rotors.planning.timing.retime import (
     LIMITS,
     TimingOptions,
     limits_for,
@@ -26,6 +24,8 @@ from sphere_rotors.time_planning import (
     time_plan,
     time_plan_report,
 )
+from sphere_rotors.simulation.playback import play_plan
+from sphere_rotors.simulation.robot import build_robot
 
 #: A short manoeuvre: one heading and a few position iterations.
 START = (0.0, 0.0, 0.3, 0.1, 0.1)

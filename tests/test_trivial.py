@@ -8,13 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from sphere_rotors.model import (
+from sphere_rotors.planning.model import (
     angular_velocity,
     rotor_momentum_residual,
 )
-from sphere_rotors.orientation import contact_angles_from_matrix, orientation_matrix
-from sphere_rotors.params import RobotParams
-from sphere_rotors.trivial import roll_from_south_pole, roll_to_south_pole, south_pole_image
+from sphere_rotors.planning.orientation import contact_angles_from_matrix, orientation_matrix
+from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.planning.trivial import (
+    roll_from_south_pole,
+    roll_to_south_pole,
+    south_pole_image,
+)
 
 from .support import integrate_H, integrate_pose, wrap
 

@@ -13,10 +13,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sphere_rotors.planner import plan_motion
-from sphere_rotors.robot import robot_for
-from sphere_rotors.scenario import load_scenario
-from sphere_rotors.video import (
+from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.app.video import (
     TraceRenderer,
     VideoOptions,
     _parallel_frames,
@@ -28,6 +26,8 @@ from sphere_rotors.video import (
     set_ffmpeg,
     write_video,
 )
+from sphere_rotors.planning.planner import plan_motion
+from sphere_rotors.simulation.robot import robot_for
 
 from .support import trace_from_plan
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from sphere_rotors.viewer import (
+from sphere_rotors.app.viewer import (
     LiveViewer,
     ViewerError,
     free_port,

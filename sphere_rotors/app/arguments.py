@@ -10,7 +10,7 @@ import argparse
 import math
 from collections.abc import Callable
 
-from .scenario import ScenarioError, eval_expression
+from .scenario_files import ScenarioError, eval_expression
 
 #: Exit code for bad input (the README's rule).
 EXIT_BAD_INPUT = 2

@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
+from ..planning.plan import Plan
+from ..planning.state import STATE_NAMES, STATE_SYMBOLS
+from ..planning.timing.retime import plot_binding, time_plan_report
+from ..simulation.pipeline import PipelineResult
 from .atomic import umask
 from .jsonio import json_text
-from .pipeline import PipelineResult
-from .plan import Plan
-from .state import STATE_NAMES, STATE_SYMBOLS
-from .time_planning import plot_binding, time_plan_report
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"

@@ -28,13 +28,13 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..simulation.pipeline import PipelineResult, run_pipeline
 from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
 from .atomic import atomic_path
 from .jsonio import json_text
 from .outputs import OutputError, OutputFolder, write_run_data
-from .pipeline import PipelineResult, run_pipeline
 from .recording import write_recording
-from .scenario import LIMITS, Scenario, folder_name, load_scenario
+from .scenario_files import LIMITS, Scenario, folder_name, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
 from .viewer import LiveViewer, WebViewer, rerun_executable
 

@@ -40,10 +40,10 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 
-from .orientation import contact_point_on_sphere
-from .robot import RobotGeometry
-from .state import STATE_NAMES, state_labels
-from .trace import Trace
+from ..planning.orientation import contact_point_on_sphere
+from ..planning.state import STATE_NAMES, state_labels
+from ..simulation.robot import RobotGeometry
+from ..simulation.trace import Trace
 
 APP_ID = "sphere_rotors"
 #: Namespace of the deterministic recording ids (uuid5 of the scenario name).

@@ -46,11 +46,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .params import ParameterError, RobotParams
-from .planner import PlannerOptions
-from .state import check_state
+from ..planning.params import ParameterError, RobotParams
+from ..planning.planner import PlannerOptions
+from ..planning.state import check_state
 
-SCENARIO_DIR = Path(str(resources.files("sphere_rotors") / "scenarios"))
+SCENARIO_DIR = Path(str(resources.files("sphere_rotors.app") / "scenarios"))
 
 
 class ScenarioError(ValueError):

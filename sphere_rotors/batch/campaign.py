@@ -41,19 +41,19 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .arguments import UsageError
-from .atomic import atomic_path, write_atomic
-from .jsonio import json_text
-from .planner import PlannerOptions
-from .scenario import (
+from .. import __version__
+from ..app.arguments import UsageError
+from ..app.atomic import atomic_path, write_atomic
+from ..app.jsonio import json_text
+from ..app.scenario_files import (
     RobotSettings,
     ScenarioError,
     SimulationSettings,
     eval_expression,
     parse_scenario,
 )
-from .state import STATE_NAMES, wrapped_difference
+from ..planning.planner import PlannerOptions
+from ..planning.state import STATE_NAMES, wrapped_difference
 
 # ----------------------------------------------------------------------------------------------
 # The spec
@@ -574,7 +574,7 @@ def run_case(case: dict) -> dict[str, Any]:
 
     ``case``: ``case_id``, ``seed``, ``spec_hash`` and ``scenario`` (the scenario dict).
     """
-    from .pipeline import run_pipeline
+    from ..simulation.pipeline import run_pipeline
 
     wall, cpu = time.perf_counter(), time.process_time()
     row = input_columns(case)
@@ -1082,7 +1082,7 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     report = None
     if not args.no_report and not res.interrupted:
-        from .campaign_report import write_report
+        from .report import write_report
 
         report = write_report(read_results(out), out / "report", spec=spec)
     summary = {"out": str(out), "cases": res.cases, "skipped": res.skipped,

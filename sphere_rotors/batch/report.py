@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .jsonio import json_text
-from .outputs import OutputFolder
+from ..app.jsonio import json_text
+from ..app.outputs import OutputFolder
 
 #: Colours of the case statuses (RGB), in the figures and the recording.
 STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
@@ -333,7 +333,7 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from .recording import APP_ID, _circle, plane_path, recording_id_for, sphere_path
+    from ..app.recording import APP_ID, _circle, plane_path, recording_id_for, sphere_path
 
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(f"campaign:{name}"),
                              send_properties=False)  # fmt: skip

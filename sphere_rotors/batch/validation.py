@@ -15,13 +15,13 @@ import time
 import traceback
 from pathlib import Path
 
-from .arguments import UsageError
-from .jsonio import json_text
-from .outputs import OutputFolder
-from .pipeline import PipelineResult, run_pipeline
-from .scenario import load_scenario, resolve_scenario_path, shipped_scenarios
-from .state import STATE_NAMES
-from .time_planning import time_plan_report
+from ..app.arguments import UsageError
+from ..app.jsonio import json_text
+from ..app.outputs import OutputFolder
+from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
+from ..planning.state import STATE_NAMES
+from ..planning.timing.retime import time_plan_report
+from ..simulation.pipeline import PipelineResult, run_pipeline
 
 DEFAULT_OUT = Path("out/validation")
 DEFAULT_JOBS = 2

@@ -21,7 +21,7 @@ from .quality import PlanQuality, plan_quality
 from .refine import RefineOptions, RefineResult, refine_plan
 from .state import check_state, nearest_branch, wrapped_difference
 from .status import Status
-from .steering import PartResult, SteeringOptions, steer_heading, steer_position
+from .steering.laws import PartResult, SteeringOptions, steer_heading, steer_position
 from .trivial import (
     GeodesicRoll,
     pole_target_xy,

@@ -24,10 +24,10 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 from numpy.typing import NDArray
 
-from .nilpotent import gamma_matrix
-from .params import RobotParams
-from .planner import PlannerOptions, PlanResult, plan_motion
-from .steering import (
+from ..planning.nilpotent import gamma_matrix
+from ..planning.params import RobotParams
+from ..planning.planner import PlannerOptions, PlanResult, plan_motion
+from ..planning.steering.laws import (
     HALF_PI,
     PartResult,
     SteeringOptions,

@@ -12,11 +12,11 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from .orientation import contact_angles_from_quaternion, matrix_from_quaternion
-from .params import ParameterError, RobotParams
+from ..planning.orientation import contact_angles_from_quaternion, matrix_from_quaternion
+from ..planning.params import ParameterError, RobotParams
+from ..planning.state import STATE_SYMBOLS, unwrap_angles, wrapped_difference
 from .playback import Playback
 from .robot import SimRobot
-from .state import STATE_SYMBOLS, unwrap_angles, wrapped_difference
 
 #: Samples of the angular momentum check (evenly spaced over the run, end included).
 MOMENTUM_SAMPLES = 1500

@@ -16,24 +16,24 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .params import RobotParams
-from .plan import Plan, Segment
-from .planner import PlannerOptions
-from .playback import Playback, initial_physics_state, play_plan
-from .quadrature import MIN_DEGREE
-from .robot import SimRobot
-from .state import check_state, nearest_branch, wrapped_difference
-from .status import Status
-from .steering import iteration_budget, steering_iteration
-from .time_planning import uniform_choice
-from .trace import Trace
-from .trivial import (
+from ..planning.params import RobotParams
+from ..planning.plan import Plan, Segment
+from ..planning.planner import PlannerOptions
+from ..planning.quadrature import MIN_DEGREE
+from ..planning.state import check_state, nearest_branch, wrapped_difference
+from ..planning.status import Status
+from ..planning.steering.laws import iteration_budget, steering_iteration
+from ..planning.timing.retime import uniform_choice
+from ..planning.trivial import (
     GeodesicRoll,
     pole_target_xy,
     roll_from_south_pole,
     roll_to_south_pole,
     south_pole_image,
 )
+from .playback import Playback, initial_physics_state, play_plan
+from .robot import SimRobot
+from .trace import Trace
 
 #: Roll back to the south pole when hypot(ϑ, ϕ) measured exceeds this [rad].
 POLE_TOLERANCE = 1e-4

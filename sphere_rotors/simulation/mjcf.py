@@ -11,12 +11,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sphere_rotors.params import THIN_SHELL_K, RobotParams
+from ..planning.params import THIN_SHELL_K, RobotParams
 
 #: Folder of the model (``<robot>.xml`` plus ``scene.xml``), shipped inside the package: the
 #: repository's top-level ``models/`` is linked into it as ``sphere_rotors/models``, and wheels
 #: carry a copy (package data), so it is found the same way in a checkout and in an install.
-MODEL_DIR: Path = Path(str(resources.files("sphere_rotors") / "models" / "sphere_rotors"))
+MODEL_DIR: Path = Path(
+    str(resources.files("sphere_rotors.simulation") / "models" / "sphere_rotors")
+)
 #: The robot alone.
 ROBOT_XML: Path = MODEL_DIR / "sphere_rotors.xml"
 #: The robot on a floor, with light, camera and an offscreen buffer of 1280x720.

@@ -12,14 +12,14 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
+from ..app.scenario_files import Scenario
+from ..planning.planner import PlanResult, plan_motion
+from ..planning.state import wrapped_difference
+from ..planning.timing.retime import TimingOptions
 from .checks import CheckReport, check_run
 from .closed_loop import ClosedLoopResult, steer_closed_loop
-from .planner import PlanResult, plan_motion
 from .playback import Playback, play_plan
 from .robot import SimRobot, robot_for
-from .scenario import Scenario
-from .state import wrapped_difference
-from .time_planning import TimingOptions
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]

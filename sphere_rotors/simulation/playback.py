@@ -25,17 +25,17 @@ import numpy as np
 from mujoco import rollout
 from numpy.typing import NDArray
 
-from .model import angular_velocity
-from .orientation import (
+from ..planning.model import angular_velocity
+from ..planning.orientation import (
     contact_angles_from_quaternion,
     orientation_matrix,
     quaternion_from_matrix,
 )
-from .plan import Plan, PlanSample
+from ..planning.plan import Plan, PlanSample
+from ..planning.state import unwrap_angles
+from ..planning.status import Status
+from ..planning.timing.retime import TimePlan, TimingOptions, demand_of, time_plan
 from .robot import SimRobot
-from .state import unwrap_angles
-from .status import Status
-from .time_planning import TimePlan, TimingOptions, demand_of, time_plan
 from .trace import Trace
 
 #: Zero-command tail after the plan, so the servo lag dies out [s].

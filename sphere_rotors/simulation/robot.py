@@ -17,6 +17,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from ..app.scenario_files import Scenario
+from ..planning.params import RobotParams
 from .mjcf import (
     ACTUATORS,
     FREE_JOINT,
@@ -29,8 +31,6 @@ from .mjcf import (
     params_from_model,
     robot_spec,
 )
-from .params import RobotParams
-from .scenario import Scenario
 
 #: Settling time at rest used to measure the resting height [s].
 SETTLE_TIME = 0.3

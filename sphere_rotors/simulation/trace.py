@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .atomic import atomic_path
+from ..app.atomic import atomic_path
 
 
 @dataclass(frozen=True)

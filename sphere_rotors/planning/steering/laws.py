@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .model import rotor_speeds_from_inputs
-from .params import ParameterError, RobotParams, check_finite
-from .quadrature import (
+from ..model import rotor_speeds_from_inputs
+from ..params import ParameterError, RobotParams, check_finite
+from ..quadrature import (
     MIN_DEGREE,
     SERIES_TOL,
     ChebyshevPath,
@@ -44,7 +44,7 @@ from .quadrature import (
     _lobatto,
     integrate_triangular,
 )
-from .status import Status
+from ..status import Status
 
 HALF_PI = 0.5 * math.pi
 #: Largest degree of the precomputed-matrix path of :func:`integrate_circle`.

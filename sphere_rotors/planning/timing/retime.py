@@ -33,13 +33,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .model import angular_velocity
-from .orientation import orientation_matrix
-from .params import ParameterError, RobotParams, check_finite
-from .plan import Piece, Plan, PlanSample, Segment
-from .robot import SimRobot
-from .scenario import SimulationSettings
-from .status import Status
+from ...app.scenario_files import SimulationSettings
+from ...simulation.robot import SimRobot
+from ..model import angular_velocity
+from ..orientation import orientation_matrix
+from ..params import ParameterError, RobotParams, check_finite
+from ..plan import Piece, Plan, PlanSample, Segment
+from ..status import Status
 
 #: Time laws by name.
 TIME_LAWS = ("optimal", "uniform")
@@ -821,7 +821,7 @@ def plot_binding(tp: TimePlan, path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .atomic import write_atomic
+    from ...app.atomic import write_atomic
 
     b = tp.binding
     fig, ax = plt.subplots(figsize=(9, 3.2), dpi=110)
