@@ -6,7 +6,7 @@ controls from ``heading_step`` / ``position_step``, same stopping rules, same st
 circle of the original model (12) in its triangular form integrated by
 ``scipy.integrate.solve_ivp(method="DOP853", rtol=1e-11, atol=1e-12)`` with a right-hand side in
 scalar ``math`` arithmetic (``ẋ = g1(x) u1 + g2(x) u2`` with the circle's closed-form inputs; no
-numpy call per evaluation). **Ours**: ``sphere_rotors.planning.steering.laws`` (exact Chebyshev quadrature of
+numpy call per evaluation). **Ours**: ``sphere_rotors.planning.steering`` (exact Chebyshev quadrature of
 the triangular system, :mod:`sphere_rotors.planning.quadrature`). Measured:
 
 (a) planning the paper example with the paper's constant law (both parts of the nontrivial
@@ -40,7 +40,7 @@ from scipy.integrate import solve_ivp
 
 from sphere_rotors import reproduction as rp
 from sphere_rotors.planning.params import RobotParams
-from sphere_rotors.planning.steering.laws import (
+from sphere_rotors.planning.steering import (
     GOOD_FRACTION,
     HALF_PI,
     MAX_BACKTRACKS,
@@ -169,7 +169,7 @@ def baseline_part(
     rtol: float = BASE_RTOL,
     atol: float = BASE_ATOL,
 ) -> tuple[str, list[NDArray[np.float64]], int]:
-    """The steering loop of :mod:`sphere_rotors.planning.steering.laws` with solve_ivp per circle.
+    """The steering loop of :mod:`sphere_rotors.planning.steering` with solve_ivp per circle.
 
     Same stopping rules as ``_run_part``: tolerance, iteration cap, divergence (error above
     ``divergence_factor`` × the initial error, or no new minimum for ``stall_iterations``), and
@@ -377,7 +377,7 @@ def profile_ours(top: int) -> None:
 def split_ours(rounds: int = 20) -> None:
     """What bounds ours: the exact integration of the circles alone (replayed from a recording
     of one run) against the whole planning of the paper example (minimum over rounds)."""
-    import sphere_rotors.planning.steering.laws as st
+    import sphere_rotors.planning.steering.circles as st
 
     calls: list[tuple] = []
     real_eight, real_one = st._integrate_eight, st._integrate_circle
@@ -428,7 +428,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ok = True
 
     print("baseline = the same steering loop with solve_ivp DOP853 (rtol 1e-11, scalar RHS of the "
-          "triangular model (12)) per circle;\nours = sphere_rotors.planning.steering.laws (exact Chebyshev "
+          "triangular model (12)) per circle;\nours = sphere_rotors.planning.steering (exact Chebyshev "
           "quadrature). Ratios are baseline time / ours.\n")  # fmt: skip
     # ---------------- (a) paper example, constant law
     print(

@@ -430,7 +430,7 @@ def law_lines(laws: dict, n_etas: int) -> list[str]:
         "## Constant versus automatic η",
         "",
         'The automatic law (`eta_law = "auto"`, the planner\'s default; '
-        "`sphere_rotors.planning.steering.laws.steering_iteration`) against the paper's constant law, on the "
+        "`sphere_rotors.planning.steering.steering_iteration`) against the paper's constant law, on the "
         "example (start (0, 0, 3π/4, d/√2, d/√2), goal 0, ΔT = 1, tol 0.001). For the constant "
         f"law both the paper's η = 0.6 and the best of {n_etas} values of η (converged, shortest "
         "motion: a user of the constant law would have to find it by such a scan) are shown. "

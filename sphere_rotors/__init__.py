@@ -10,7 +10,7 @@ from .planning.params import ParameterError, RobotParams
 from .planning.plan import Plan, PlanSample
 from .planning.planner import PlannerOptions, PlanResult, plan_motion
 from .planning.status import Status
-from .planning.steering.laws import SteeringOptions
+from .planning.steering import SteeringOptions
 
 __version__ = "0.2.0"
 

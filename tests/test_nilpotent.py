@@ -20,7 +20,7 @@ from sphere_rotors.planning.nilpotent import (
     state_from_privileged,
 )
 from sphere_rotors.planning.params import RobotParams
-from sphere_rotors.planning.steering.laws import (
+from sphere_rotors.planning.steering import (
     Circle,
     SteeringOptions,
     heading_step,

@@ -20,8 +20,8 @@ from sphere_rotors.planning.model import pose_derivative
 from sphere_rotors.planning.orientation import contact_angles_from_matrix, orientation_matrix
 from sphere_rotors.planning.params import ParameterError, RobotParams
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
-from sphere_rotors.planning.steering.laws import (
-    Status,
+from sphere_rotors.planning.status import Status
+from sphere_rotors.planning.steering import (
     SteeringOptions,
     steer_heading,
     steer_position,

@@ -17,7 +17,7 @@ from sphere_rotors.planning.model import (
 from sphere_rotors.planning.orientation import orientation_matrix
 from sphere_rotors.planning.params import RobotParams
 from sphere_rotors.planning.quadrature import integrate_triangular
-from sphere_rotors.planning.steering.laws import Circle
+from sphere_rotors.planning.steering import Circle
 
 from .support import rk_states
 

@@ -19,7 +19,7 @@ from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.quality import plan_quality
 from sphere_rotors.planning.refine import RefineOptions, refine_plan
 from sphere_rotors.planning.state import wrapped_difference
-from sphere_rotors.planning.steering.laws import Status
+from sphere_rotors.planning.status import Status
 
 PARAMS = RobotParams(k=2.5, c=0.02, R=1.0)
 PAPER_START = (0.0, 0.0, 3 * math.pi / 4, 2.0, 2.0)

@@ -22,10 +22,10 @@ import pytest
 from sphere_rotors.planning.params import ParameterError, RobotParams
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.quadrature import integrate_triangular
-from sphere_rotors.planning.steering.laws import (
+from sphere_rotors.planning.status import Status
+from sphere_rotors.planning.steering import (
     HALF_PI,
     MAX_BUDGET,
-    Status,
     SteeringOptions,
     heading_step,
     part_error,
@@ -235,7 +235,8 @@ def test_random_pairs_converge_and_are_honest():
 def test_circle_integration_matches_the_general_quadrature():
     """integrate_circle and the batched figure eight give the series integrate_triangular gives
     (same degree, values to rounding) for random circles, k, R and start states."""
-    from sphere_rotors.planning.steering.laws import Circle, _integrate, integrate_circle
+    from sphere_rotors.planning.steering import Circle, integrate_circle
+    from sphere_rotors.planning.steering import integrate_iteration as _integrate
 
     rng = np.random.default_rng(11)
     worst = 0.0

@@ -8,7 +8,7 @@ import pytest
 
 from sphere_rotors.planning.params import ParameterError, RobotParams
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
-from sphere_rotors.planning.steering.laws import Status
+from sphere_rotors.planning.status import Status
 
 PAPER_START = [0.0, 0.0, 3 * np.pi / 4, 2.0, 2.0]
 ORIGIN = [0.0] * 5

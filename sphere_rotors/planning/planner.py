@@ -15,13 +15,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .params import ParameterError, RobotParams, check_finite
-from .plan import TIMING_LAWS, Plan, Segment
+from .params import RobotParams
+from .plan import Plan, Segment
+from .planner_options import CONSTANT_LAW_DEFAULTS, PlannerOptions
 from .quality import PlanQuality, plan_quality
-from .refine import RefineOptions, RefineResult, refine_plan
+from .refine import RefineResult, refine_plan
+from .schema import to_dict
 from .state import check_state, nearest_branch, wrapped_difference
 from .status import Status
-from .steering.laws import PartResult, SteeringOptions, steer_heading, steer_position
+from .steering import PartResult, steer_heading, steer_position
 from .trivial import (
     GeodesicRoll,
     pole_target_xy,
@@ -32,113 +34,6 @@ from .trivial import (
 
 #: Rolls shorter than this [rad] are skipped.
 MIN_ROLL = 1e-12
-
-
-@dataclass(frozen=True)
-class PlannerOptions:
-    """Options of the full planner (the flat ``[planner]`` table of a scenario file).
-
-    Attributes
-    ----------
-    eta_law : str
-        Step law of both steering parts: ``"auto"`` (default), the automatic, globally convergent
-        law (η_k chosen at every iteration, with backtracking on the original model), or
-        ``"constant"``, the paper's constant η. See :func:`~sphere_rotors.steering.steering_iteration`.
-    eta : float
-        Constant law: η of both parts (Section III-C). Default 0.6.
-    eta_position : float, optional
-        Constant law: a separate η for the second part (defaults to ``eta``).
-    eta_max : float
-        Automatic law: largest η_k (default 1.0).
-    max_radius : float
-        Automatic law: largest step bound ρ, the circle radius r/ω [rad] (default 0.5, < π/4).
-    contraction : float
-        Automatic law: fraction of the predicted error decrease a step must deliver on the
-        original model to be accepted (default 0.5).
-    dT, tol
-        Time of one circle ΔT [s] and stopping tolerance, see
-        :class:`~sphere_rotors.steering.SteeringOptions` (shared by both parts as in III-C).
-    max_iterations, stall_iterations, divergence_factor
-        Constant law's budget and divergence tests (defaults 100, 8, 10). The automatic law
-        derives its budget from the distance (:func:`~sphere_rotors.steering.iteration_budget`).
-    max_step, max_heading_step : float, optional
-        Constant law: caps on one step of the position part [m] and of the heading part [rad];
-        ``None`` is the paper's constant-η law.
-    timing : str
-        ``"linear"`` (the paper's constant-speed laws) or ``"quintic"`` (remark 2).
-    trivial_rate : float
-        Mean rolling rate of the trivial manoeuvres [rad/s].
-    wrap_heading : bool
-        Steer ψ to the goal's heading modulo 2π by the shortest turn.
-    optimize : str, optional
-        Optimal refinement of the converged plan (:mod:`~sphere_rotors.refine`):
-        ``"rotor_effort"``, ``"rolling_distance"`` or ``"peak_rotor_speed"``; ``None`` keeps the
-        steering plan.
-    max_theta : float
-        Singular-line margin of the refinement: |ϑ|, |ϕ| ≤ this throughout [rad].
-    refine_duration, max_rotor_speed : float, optional
-        Duration of the refined motion [s] (default: the steering plan's), or instead the rotor
-        speed limit [rad/s] that sets its minimum duration.
-    """
-
-    eta: float = 0.6
-    dT: float = 1.0
-    tol: float = 1e-3
-    max_iterations: int = 100
-    stall_iterations: int = 8
-    divergence_factor: float = 10.0
-    eta_position: float | None = None
-    max_step: float | None = None
-    max_heading_step: float | None = None
-    timing: str = "linear"
-    trivial_rate: float = 0.5
-    wrap_heading: bool = True
-    eta_law: str = "auto"
-    eta_max: float = 1.0
-    max_radius: float = 0.5
-    contraction: float = 0.5
-    optimize: str | None = None
-    max_theta: float = 1.4
-    refine_duration: float | None = None
-    max_rotor_speed: float | None = None
-
-    def __post_init__(self) -> None:
-        self.steering("heading")  # validates the options of both parts
-        self.steering("position")
-        if self.timing not in TIMING_LAWS:
-            raise ParameterError(f"timing must be one of {TIMING_LAWS}, got {self.timing!r}")
-        if check_finite("trivial_rate", self.trivial_rate) <= 0.0:
-            raise ParameterError(f"trivial_rate must be positive, got {self.trivial_rate}")
-        if self.optimize is not None:  # validates the refinement options
-            self.refine_options()
-
-    def refine_options(self) -> RefineOptions:
-        """The refinement's options: ``optimize`` with its margin, duration and rotor speed
-        limit, and the planner's ``tol`` (validated by :class:`~sphere_rotors.refine.RefineOptions`)."""
-        return RefineOptions(
-            objective=self.optimize or "rotor_effort", max_theta=self.max_theta,
-            duration=self.refine_duration, max_rotor_speed=self.max_rotor_speed, tol=self.tol,
-        )  # fmt: skip
-
-    def steering(self, part: str) -> SteeringOptions:
-        """The :class:`~sphere_rotors.steering.SteeringOptions` of one part."""
-        eta = (
-            self.eta_position if part == "position" and self.eta_position is not None else self.eta
-        )
-        return SteeringOptions(
-            eta=eta, dT=self.dT, tol=self.tol, max_iterations=self.max_iterations,
-            stall_iterations=self.stall_iterations, divergence_factor=self.divergence_factor,
-            max_step=self.max_step if part == "position" else self.max_heading_step,
-            eta_law=self.eta_law, eta_max=self.eta_max, max_radius=self.max_radius,
-            contraction=self.contraction,
-        )  # fmt: skip
-
-
-#: Options that only the constant law reads, with their defaults (a warning names the ones set
-#: to something else under the automatic law).
-CONSTANT_LAW_DEFAULTS = {"eta": 0.6, "eta_position": None, "max_step": None,
-                         "max_heading_step": None, "max_iterations": 100, "stall_iterations": 8,
-                         "divergence_factor": 10.0}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -231,24 +126,7 @@ class PlanResult:
                 else self.position_error,
                 "time": self.closest_time,
             },
-            "options": {
-                "eta_law": self.options.eta_law,
-                "eta_max": self.options.eta_max,
-                "max_radius": self.options.max_radius,
-                "contraction": self.options.contraction,
-                "eta": self.options.eta,
-                "eta_position": self.options.eta_position,
-                "dT": self.options.dT,
-                "tol": self.options.tol,
-                "max_iterations": self.options.max_iterations,
-                "timing": self.options.timing,
-                "max_step": self.options.max_step,
-                "max_heading_step": self.options.max_heading_step,
-                "optimize": self.options.optimize,
-                "max_theta": self.options.max_theta,
-                "refine_duration": self.options.refine_duration,
-                "max_rotor_speed": self.options.max_rotor_speed,
-            },
+            "options": to_dict(self.options, echo_only=True),
             "parts": [
                 {
                     "name": p.name,

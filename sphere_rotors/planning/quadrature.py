@@ -9,6 +9,8 @@ not an approximation of it; tests compare it with tight-tolerance Runge-Kutta in
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -29,8 +31,39 @@ class QuadratureError(RuntimeError):
     """The controls are too rough (or the path too close to a singularity) to resolve."""
 
 
+# ----------------------------------------------------------------------------------------------
+# The adaptive stopping rule (every Chebyshev integration of the package uses it)
+
+
+def tail_limit(x0: ArrayLike, half: float, tol: float = SERIES_TOL) -> float:
+    """The largest trailing Chebyshev coefficient of an integrand on [−1, 1] that the stopping
+    rule accepts: ``tol · max(1, |x0|) / half``, i.e. a tail of the integral (over a half-length
+    ``half``) below ``tol`` relative to the size of the state ``x0``."""
+    return tol * max(1.0, float(np.abs(np.asarray(x0, dtype=float)).max())) / half
+
+
+def tail_verdict(tail: float, limit: float) -> bool | None:
+    """The stopping rule: ``True`` when the largest of the trailing three coefficients is below
+    ``limit`` (resolved), ``None`` when it is not finite (the series cannot resolve the controls:
+    give up), ``False`` otherwise (double the degree)."""
+    if tail < limit:
+        return True
+    return None if not math.isfinite(tail) else False
+
+
+def next_degree(n: int, half_tail: float, limit: float) -> int:
+    """The degree to start the next, similar, integration with: half the resolved degree ``n``
+    when the tail a series of degree n/2 would have (``half_tail``) already met the rule."""
+    return n // 2 if n > MIN_DEGREE and half_tail < limit else n
+
+
 def _lobatto(n: int) -> NDArray[np.float64]:
     return np.cos(np.pi * np.arange(n + 1) / n)  # x_j in [-1, 1], descending
+
+
+def _next_chebyshev(n: int) -> NDArray[np.float64]:
+    """T_{n+1} at the Lobatto nodes of degree n."""
+    return np.cos((n + 1) * np.pi * np.arange(n + 1) / n)
 
 
 def _coefficients(values: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -68,6 +101,58 @@ def _integral_values(a: NDArray[np.float64], cos_extra: NDArray[np.float64], hal
     head[..., -1] *= 2.0
     vals = dct(head, type=1, axis=-1) / 2.0 + F[..., n + 1 : n + 2] * cos_extra
     return F, vals
+
+
+@dataclass(frozen=True)
+class ChebyshevMatrices:
+    """The linear maps of the quadrature at degree ``n`` as matrices, for integrators that apply
+    them to many integrands at once (a product each instead of an FFT call).
+
+    Attributes
+    ----------
+    nodes : (n + 1,)
+        Lobatto nodes x_j = cos(π j / n) on [−1, 1], descending.
+    coefficients : (n + 1, n + 1)
+        Values at the nodes → Chebyshev coefficients (``a = D v``).
+    antiderivative : (n + 2, n + 1)
+        Values → coefficients of the antiderivative in x that is zero at x = −1.
+    evaluation : (n + 1, n + 2)
+        ``T_m(x_j)``: coefficients up to degree n + 1 → values at the nodes.
+    """
+
+    nodes: NDArray[np.float64]
+    coefficients: NDArray[np.float64]
+    antiderivative: NDArray[np.float64]
+    evaluation: NDArray[np.float64]
+
+    @property
+    def degree(self) -> int:
+        return self.nodes.shape[0] - 1
+
+
+@functools.lru_cache(maxsize=32)
+def chebyshev_matrices(n: int) -> ChebyshevMatrices:
+    """:class:`ChebyshevMatrices` of degree ``n``, built from the quadrature's own routines
+    applied to the identity (so they agree with :func:`integrate_triangular` to rounding)."""
+    D = _coefficients(np.eye(n + 1)).T
+    P = _antiderivative(D.T).T
+    E = np.cos(np.outer(np.arange(n + 1), np.arange(n + 2)) * np.pi / n)
+    return ChebyshevMatrices(*map(_frozen, (_lobatto(n), D, P, E)))
+
+
+@functools.lru_cache(maxsize=8)
+def unit_integration(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lobatto nodes τ ∈ [0, 1] (ascending) and the matrix S with (S f)_i = ∫_0^{τ_i} f dτ."""
+    m = chebyshev_matrices(n)
+    # Row r: the integral of the r-th cardinal function at the nodes (descending order).
+    _, vals = _integral_values(m.coefficients.T, _next_chebyshev(n), 0.5)
+    return _frozen(0.5 * (m.nodes[::-1] + 1.0)), _frozen(vals[::-1, ::-1].T.copy())
+
+
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``a`` made read-only: the cached matrices are shared by every caller."""
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True)
@@ -132,7 +217,7 @@ def integrate_triangular(
     n = degree
     while n <= MAX_DEGREE:
         x = _lobatto(n)
-        cos_extra = np.cos((n + 1) * np.pi * np.arange(n + 1) / n)  # T(n+1) at the nodes
+        cos_extra = _next_chebyshev(n)
         t = (x + 1.0) * half
         u = np.asarray(controls(t), dtype=float)
         au = _coefficients(u.T)
@@ -148,16 +233,13 @@ def integrate_triangular(
         )
         axy = _coefficients(dxy)
         Fxy, _ = _integral_values(axy, cos_extra, half)
-        tail = max(
-            np.abs(au[:, -3:]).max() * half,
-            np.abs(apsi[-3:]).max() * half,
-            np.abs(axy[:, -3:]).max() * half,
-        )
-        if np.isfinite(tail) and tail < tol * max(1.0, np.abs(x0).max()):
+        tail = max(np.abs(au[:, -3:]).max(), np.abs(apsi[-3:]).max(), np.abs(axy[:, -3:]).max())
+        resolved = tail_verdict(float(tail), tail_limit(x0, half, tol))
+        if resolved:
             coef = np.vstack([Fa, Fpsi[None], Fxy])
             coef[:, 0] += x0  # T0 = 1: add the initial values
             return ChebyshevPath(duration=float(duration), coef=coef)
-        if not np.isfinite(tail):
+        if resolved is None:
             break
         n *= 2
     raise QuadratureError(

@@ -49,17 +49,11 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 
 from .model import rotor_speeds_from_inputs
-from .params import ParameterError, RobotParams, check_finite
+from .params import ParameterError, RobotParams
 from .plan import Plan, Segment
-from .quadrature import (
-    ChebyshevPath,
-    QuadratureError,
-    _coefficients,
-    _integral_values,
-    _lobatto,
-    integrate_triangular,
-)
+from .quadrature import ChebyshevPath, QuadratureError, integrate_triangular, unit_integration
 from .quality import PlanQuality, plan_quality
+from .schema import Options, option
 from .status import Status
 
 OBJECTIVES = ("rotor_effort", "rolling_distance", "peak_rotor_speed")
@@ -82,73 +76,37 @@ MARGIN_SAFETY = 1e-9
 
 
 @dataclass(frozen=True)
-class RefineOptions:
-    """Options of :func:`refine_plan`.
+class RefineOptions(Options):
+    """Options of :func:`refine_plan`, each declared once below. The first four are also the
+    planner's (``[planner]`` keys ``optimize``, ``max_theta``, ``refine_duration`` and
+    ``max_rotor_speed``); ``refine_duration`` and ``max_rotor_speed`` exclude each other."""
 
-    Attributes
-    ----------
-    objective : str
-        ``"rotor_effort"``, ``"rolling_distance"`` or ``"peak_rotor_speed"`` (see module notes).
-    max_theta : float
-        Singular-line margin: |ϑ| and |ϕ| stay at or below this throughout [rad], in (0, π/2).
-    duration : float, optional
-        Duration of the refined motion [s]; default the steering plan's.
-    max_rotor_speed : float, optional
-        Rotor speed limit [rad/s]: when given, the refined plan gets the minimum duration at
-        which max |q̇_i| equals it (the minimum-duration variant); excludes ``duration``.
-    modes : int
-        Sine modes M per input.
-    nodes : int
-        Chebyshev-Lobatto nodes of the quadrature grid.
-    coarse_modes : int
-        Modes of the coarse basis on which every guess is tried first.
-    starts : int
-        Guesses tried: the fit of the steering plan and ``starts − 1`` perturbations of it.
-    keep : int
-        Distinct coarse optima carried through to the full basis.
-    tol : float
-        Largest accepted final error per coordinate (the planner's tol).
-    max_iterations : int
-        SLSQP iteration cap per start.
-    seed : int
-        Seed of the perturbed guesses (fixed: the refinement is deterministic).
-    """
+    objective: str = option("rotor_effort", choices=OBJECTIVES, name="optimize",
+                            group="refinement", help="the measure the refinement minimises "
+                            "(see the module notes)")  # fmt: skip
+    max_theta: float = option(1.4, gt=0, lt=math.pi / 2, unit="rad", group="refinement",
+                              help="singular-line margin: |ϑ|, |ϕ| stay at or below this "
+                              "throughout the refined motion")  # fmt: skip
+    duration: float | None = option(None, gt=0, unit="s", name="refine_duration",
+                                    group="refinement", help="duration of the refined motion "
+                                    "(none: the steering plan's)")  # fmt: skip
+    max_rotor_speed: float | None = option(None, gt=0, unit="rad/s", group="refinement",
+                                           help="rotor speed limit: the refined plan gets the "
+                                           "minimum duration at which max |q̇_i| equals it")  # fmt: skip
+    modes: int = option(12, ge=2, help="sine modes M per input")
+    nodes: int = option(96, ge=16, help="Chebyshev-Lobatto nodes of the quadrature grid")
+    coarse_modes: int = option(4, ge=1, help="modes of the coarse basis every guess is tried on")
+    starts: int = option(16, ge=1, help="guesses tried: the fit of the steering plan and "
+                         "starts − 1 perturbations of it")  # fmt: skip
+    keep: int = option(3, ge=1, help="distinct coarse optima carried through to the full basis")
+    tol: float = option(1e-3, gt=0, help="largest accepted final error per coordinate "
+                        "(the planner's tol)")  # fmt: skip
+    max_iterations: int = option(300, ge=1, help="SLSQP iteration cap per start")
+    seed: int = option(0, help="seed of the perturbed guesses (the refinement is deterministic)")
 
-    objective: str = "rotor_effort"
-    max_theta: float = 1.4
-    duration: float | None = None
-    max_rotor_speed: float | None = None
-    modes: int = 12
-    nodes: int = 96
-    coarse_modes: int = 4
-    starts: int = 16
-    keep: int = 3
-    tol: float = 1e-3
-    max_iterations: int = 300
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.objective not in OBJECTIVES:
-            raise ParameterError(f"optimize must be one of {OBJECTIVES}, got {self.objective!r}")
-        mt = check_finite("max_theta", self.max_theta)
-        if not 0.0 < mt < math.pi / 2:
-            raise ParameterError(f"max_theta must be in (0, π/2), got {mt}")
-        if self.duration is not None and check_finite("refine_duration", self.duration) <= 0:
-            raise ParameterError(f"refine_duration must be positive, got {self.duration}")
-        if self.max_rotor_speed is not None:
-            if check_finite("max_rotor_speed", self.max_rotor_speed) <= 0:
-                raise ParameterError(
-                    f"max_rotor_speed must be positive, got {self.max_rotor_speed}"
-                )
-            if self.duration is not None:
-                raise ParameterError("give refine_duration or max_rotor_speed, not both")
-        for name, lo in (("modes", 2), ("nodes", 16), ("coarse_modes", 1), ("starts", 1),
-                         ("keep", 1), ("max_iterations", 1)):  # fmt: skip
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ParameterError(f"{name} must be an integer >= {lo}, got {v!r}")
-        if check_finite("tol", self.tol) <= 0:
-            raise ParameterError(f"tol must be positive, got {self.tol}")
+    def check_combination(self) -> None:
+        if self.max_rotor_speed is not None and self.duration is not None:
+            raise ParameterError("give refine_duration or max_rotor_speed, not both")
 
 
 @dataclass(frozen=True)
@@ -232,15 +190,6 @@ class RefineResult:
         }
 
 
-def _integration_matrix(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Lobatto nodes τ ∈ [0, 1] (ascending) and the matrix S with (S f)_i = ∫_0^{τ_i} f."""
-    x = _lobatto(n)[::-1]
-    cos_extra = np.cos((n + 1) * np.pi * np.arange(n + 1) / n)
-    # Row r of the result is the integral of the r-th cardinal function (descending order).
-    _, vals = _integral_values(_coefficients(np.eye(n + 1)), cos_extra, 0.5)
-    return 0.5 * (x + 1.0), vals[::-1, ::-1].T.copy()
-
-
 class _Ritz:
     """The discretised problem on τ ∈ [0, 1]: objective, terminal map and their derivatives."""
 
@@ -250,7 +199,7 @@ class _Ritz:
         self.k, self.R, self.c = params.k, params.R, params.c
         self.M = opts.modes
         self.objective = opts.objective
-        self.tau, self.S = _integration_matrix(opts.nodes)
+        self.tau, self.S = unit_integration(opts.nodes)
         self.w = self.S[-1]
         j = np.arange(1, self.M + 1)
         self.D = np.sin(np.pi * np.outer(self.tau, j))  # u basis

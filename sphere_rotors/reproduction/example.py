@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from ..planning.nilpotent import gamma_matrix
 from ..planning.params import RobotParams
 from ..planning.planner import PlannerOptions, PlanResult, plan_motion
-from ..planning.steering.laws import (
+from ..planning.steering import (
     HALF_PI,
     PartResult,
     SteeringOptions,

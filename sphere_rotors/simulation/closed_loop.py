@@ -22,7 +22,7 @@ from ..planning.planner import PlannerOptions
 from ..planning.quadrature import MIN_DEGREE
 from ..planning.state import check_state, nearest_branch, wrapped_difference
 from ..planning.status import Status
-from ..planning.steering.laws import iteration_budget, steering_iteration
+from ..planning.steering import iteration_budget, steering_iteration
 from ..planning.timing.retime import uniform_choice
 from ..planning.trivial import (
     GeodesicRoll,
