@@ -42,8 +42,9 @@ import numpy as np
 from sphere_rotors.app.scenario_files import load_scenario
 from sphere_rotors.app.video import TraceRenderer, VideoOptions, frame_indices, render_workers
 from sphere_rotors.planning.planner import plan_motion
+from sphere_rotors.simulation.pipeline import robot_for
 from sphere_rotors.simulation.playback import play_plan
-from sphere_rotors.simulation.robot import SimRobot, robot_for
+from sphere_rotors.simulation.robot import SimRobot
 from sphere_rotors.simulation.trace import Trace
 
 MAX_RATIO = 1.2

@@ -19,11 +19,12 @@ import numpy as np
 
 from sphere_rotors.app.scenario_files import load_scenario
 from sphere_rotors.planning.planner import plan_motion
-from sphere_rotors.planning.timing.retime import TimingOptions, plan_demand, time_plan
+from sphere_rotors.planning.timing import TimingOptions, plan_demand, time_plan
 from sphere_rotors.simulation.checks import check_run, measured_friction_demand
 from sphere_rotors.simulation.mjcf import compile_model, robot_spec
+from sphere_rotors.simulation.pipeline import robot_for
 from sphere_rotors.simulation.playback import play_plan
-from sphere_rotors.simulation.robot import SimRobot, robot_for
+from sphere_rotors.simulation.robot import SimRobot
 
 
 def main() -> None:
@@ -47,9 +48,9 @@ def main() -> None:
         pb = play_plan(res.plan, wide, time_scale=1.0)
         _, ratio = measured_friction_demand(pb, wide)
         rep = check_run(pb, wide)
-        est = plan_demand(res.plan, model, 1.0)
-        opt = time_plan(res.plan, model, TimingOptions.of(s))
-        uni = time_plan(res.plan, model, TimingOptions(law="uniform"))
+        est = plan_demand(res.plan, model.time_limits(), 1.0)
+        opt = time_plan(res.plan, model.time_limits(TimingOptions.of(s)), s.law)
+        uni = time_plan(res.plan, model.time_limits(), "uniform")
         print(
             f"| {sc.name} | {round(wide.params.k, 3):g} | {np.max(ratio):.2f} | {est['friction']:.2f} | "
             f"{rep.slip_max:.1e} | {np.abs(pb.trace.rotor_speed).max():.0f} | "

@@ -16,43 +16,33 @@ from dataclasses import replace
 from typing import Any
 
 from . import __version__
-from .app.arguments import EXIT_BAD_INPUT, UsageError, float_arg, state_arg
+from .app.arguments import (
+    EXIT_BAD_INPUT,
+    UsageError,
+    add_option_flags,
+    float_arg,
+    numeric_flags,
+    option_values,
+    state_arg,
+)
 from .app.jsonio import json_text
-from .app.scenario_files import Scenario, ScenarioError, check_limit, load_scenario
+from .app.scenario_files import Scenario, ScenarioError, load_scenario
 from .planning.params import ParameterError, RobotParams
+from .planning.planner_options import PlannerOptions
 from .planning.state import check_state
+from .simulation.settings import RobotSettings
 
 
-def _add_robot_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("robot (override the scenario / model)")
-    g.add_argument(
-        "--k", type=float_arg, help="inertia ratio k = Jxx/Jzz (0: hypothetical kinematic case)"
-    )
-    g.add_argument("--c", type=float_arg, help="rotor ratio c = Jr/Jxx")
-    g.add_argument("--R", type=float_arg, help="radius of the sphere [m]")
+def _add_scenario_options(p: argparse.ArgumentParser) -> None:
+    add_option_flags(p.add_argument_group("robot (override the scenario / model)"), RobotSettings)
+    add_option_flags(p.add_argument_group("planner (override the scenario)"), PlannerOptions)
 
 
-def _add_planner_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("planner (override the scenario)")
-    g.add_argument("--eta-law", choices=("auto", "constant"),
-                   help="step law: auto (default, globally convergent) or the paper's constant η")  # fmt: skip
-    g.add_argument("--max-radius", type=float_arg,
-                   help="auto law: largest circle radius r/ω [rad] (default 0.5)")  # fmt: skip
-    g.add_argument("--contraction", type=float_arg,
-                   help="auto law: share of the predicted decrease a step must deliver (0.5)")  # fmt: skip
-    g.add_argument("--eta", type=float_arg, help="constant law: step ratio η in (0, 1]")
-    g.add_argument("--dT", type=float_arg, help="time of one circle ΔT [s]")
-    g.add_argument("--tol", type=float_arg, help="stopping tolerance")
-    g.add_argument("--max-iterations", type=int, help="constant law: iteration cap per part")
-    g.add_argument("--timing", choices=("linear", "quintic"), help="timing law (remark 2)")
-    g.add_argument("--max-step", type=float_arg, help="constant law: cap on one position step [m]")
-    # Optimal refinement of the steering plan (sphere_rotors/refine.py).
-    g.add_argument("--optimize", choices=("rotor_effort", "rolling_distance", "peak_rotor_speed"),
-                   help="refine the converged plan for this measure (default: none)")  # fmt: skip
-    g.add_argument("--max-theta", type=float_arg, help="refinement margin |ϑ|, |ϕ| <= this [rad]")
-    g.add_argument("--refine-duration", type=float_arg, help="duration of the refined plan [s]")
-    g.add_argument("--max-rotor-speed", type=float_arg,
-                   help="rotor speed limit [rad/s]: refined plan of minimum duration")  # fmt: skip
+def _overridden(options: Any, changes: dict[str, Any], section: str) -> Any:
+    try:
+        return replace(options, **changes) if changes else options
+    except ParameterError as e:
+        raise ScenarioError(f"[{section}] {e}") from None
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -69,33 +59,15 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             start=tuple(check_state("start", args.start)),
             goal=tuple(check_state("goal", args.goal)),
         )
-    robot = {k: getattr(args, k) for k in ("k", "c", "R") if getattr(args, k, None) is not None}
-    for key, value in robot.items():
-        check_limit("robot", key, value)
-    if robot:
-        sc = replace(sc, robot=replace(sc.robot, **robot))
-    opts = {
-        key: getattr(args, attr)
-        for key, attr in (("eta", "eta"), ("dT", "dT"), ("tol", "tol"),
-                          ("max_iterations", "max_iterations"), ("timing", "timing"),
-                          ("max_step", "max_step"), ("eta_law", "eta_law"),
-                          ("max_radius", "max_radius"), ("contraction", "contraction"),
-                          ("optimize", "optimize"), ("max_theta", "max_theta"),
-                          ("refine_duration", "refine_duration"),
-                          ("max_rotor_speed", "max_rotor_speed"))
-        if getattr(args, attr, None) is not None
-    }  # fmt: skip
-    for key, value in opts.items():
-        if not isinstance(value, str):
-            check_limit("planner", key, value)
-    if opts:
-        sc = replace(sc, planner=replace(sc.planner, **opts))
-    return sc
+    return replace(
+        sc, robot=_overridden(sc.robot, option_values(args, RobotSettings), "robot"),
+        planner=_overridden(sc.planner, option_values(args, PlannerOptions), "planner"),
+    )  # fmt: skip
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from .planning.planner import plan_motion
-    from .simulation.robot import planner_params
+    from .simulation.pipeline import planner_params
 
     sc = scenario_from_args(args)
     params = planner_params(sc)
@@ -161,8 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", nargs="?", help="scenario file or shipped scenario name")
     p.add_argument("--start", type=state_arg, help="start state ϑ,ϕ,ψ,x,y (e.g. 0,0,3*pi/4,2,2)")
     p.add_argument("--goal", type=state_arg, help="goal state ϑ,ϕ,ψ,x,y")
-    _add_robot_options(p)
-    _add_planner_options(p)
+    _add_scenario_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_plan)
 
@@ -200,10 +171,8 @@ def choose_gl_backend() -> None:
 
 #: Options whose value may start with a minus sign (``--start -pi/2,0,0,0,0``): argparse would
 #: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
-VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--eta", "--dT", "--tol", "--k", "--c",
-                           "--R", "--max-step", "--time-scale", "--timelapse", "--fps",
-                           "--max-radius", "--contraction", "--max-theta", "--refine-duration",
-                           "--max-rotor-speed"})  # fmt: skip
+VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--k", "--R", "--time-scale",
+                           "--timelapse", "--fps"}) | numeric_flags(RobotSettings, PlannerOptions)  # fmt: skip
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
 
 

@@ -18,8 +18,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from sphere_rotors.batch import campaign
 from sphere_rotors.app.scenario_files import load_scenario, parse_scenario
+from sphere_rotors.batch import campaign
 from sphere_rotors.batch.campaign import (
     TIMING_COLUMNS,
     CampaignError,

@@ -9,7 +9,7 @@ import pytest
 
 from sphere_rotors.planning.params import ParameterError
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
-from sphere_rotors.planning.timing.retime import TimingOptions
+from sphere_rotors.planning.timing import TimingOptions
 from sphere_rotors.simulation.checks import (
     FRICTION_GATE,
     RUN_TOLERANCE,
@@ -149,9 +149,9 @@ def test_gate_bounds_are_checked():
 
 
 def test_simulation_keys_have_the_documented_defaults_and_reject_bad_values():
-    from sphere_rotors.planning.timing import retime as time_planning
-    from sphere_rotors.simulation import checks
     from sphere_rotors.app.scenario_files import ScenarioError, SimulationSettings, parse_scenario
+    from sphere_rotors.planning import timing as time_planning
+    from sphere_rotors.simulation import checks
 
     s = SimulationSettings()
     assert (s.run_tolerance, s.slip_tolerance, s.friction_gate) == (

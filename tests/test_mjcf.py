@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from sphere_rotors.simulation import mjcf
 from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.simulation import mjcf
 from sphere_rotors.simulation.robot import SimRobot
 
 #: Composite inertia with rotors locked: relative deviation from isotropic.

@@ -9,7 +9,8 @@ import pytest
 from sphere_rotors.app.scenario_files import load_scenario, parse_scenario
 from sphere_rotors.cli import main
 from sphere_rotors.simulation.mjcf import params_from_model
-from sphere_rotors.simulation.robot import build_robot, planner_params, robot_for
+from sphere_rotors.simulation.pipeline import planner_params, robot_for
+from sphere_rotors.simulation.robot import build_robot
 
 #: Compiles per built robot and per play run: the editing compile (variants are solved from it in
 #: closed form) and the final one.

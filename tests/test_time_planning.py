@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from sphere_rotors.app.report import plot_binding
 from sphere_rotors.planning.model import angular_velocity, control_matrix_H
 from sphere_rotors.planning.orientation import orientation_matrix
 from sphere_rotors.planning.params import ParameterError
@@ -16,14 +17,8 @@ from sphere_rotors.planning.plan import Plan
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.status import Status
-from sphere_rotors.planning.timing.retime import (
-    LIMITS,
-    TimingOptions,
-    limits_for,
-    plot_binding,
-    time_plan,
-    time_plan_report,
-)
+from sphere_rotors.planning.timing import LIMITS, time_plan, time_plan_report
+from sphere_rotors.planning.timing.options import TimingOptions
 from sphere_rotors.simulation.playback import play_plan
 from sphere_rotors.simulation.robot import build_robot
 
@@ -56,7 +51,7 @@ def plans(model):
 
 @pytest.fixture(scope="module")
 def optimal(plans, model):
-    return time_plan(plans["quintic"], model)
+    return time_plan(plans["quintic"], model.time_limits())
 
 
 def test_retimed_plan_is_a_plan_that_ends_where_the_source_ends(optimal, plans):
@@ -78,7 +73,7 @@ def test_rotor_speeds_drive_the_original_model_along_the_path_to_the_final_state
     """solve_ivp (DOP853) of ẋ = H(x) q̇(t) with the re-timed rotor speeds, between the kinks of
     q̇ (the grid points, where s̈ jumps), lands on the final state; a coarse grid keeps it short
     (the property holds for any grid)."""
-    tp = time_plan(plans["quintic"], model, density=30).plan
+    tp = time_plan(plans["quintic"], model.time_limits(), density=30).plan
     params = plans["quintic"].params
     x = np.array(tp.start)
     n_checked = 0
@@ -129,7 +124,7 @@ def test_limits_hold_and_one_binds(optimal, model):
     """Independent finite differences of the executed motion: friction R|ω̇_h|/g, |q̇| and
     Jr|q̈ + ω̇_i| within their margins, and the binding limit within a few % almost always
     (otherwise the motion could be faster)."""
-    lim = limits_for(model)
+    lim = model.time_limits()
     mp = model.params
     h = 1e-3
     t = np.arange(0.0, optimal.plan.duration, h)
@@ -139,10 +134,11 @@ def test_limits_hold_and_one_binds(optimal, model):
     wd = np.gradient(w, h, axis=0)
     body = np.einsum("nji,nj->ni", rot, w)[:, :2] + s.rotor_speeds
     torque = mp.Jr * np.abs(np.gradient(body, h, axis=0)).max(axis=1)
-    fric = mp.R * np.hypot(wd[:, 0], wd[:, 1]) / lim.g
+    fric = mp.R * np.hypot(wd[:, 0], wd[:, 1]) / lim.friction.g
     speed = np.abs(s.rotor_speeds).max(axis=1)
     # Away from the jumps of s̈ (where the finite difference straddles two accelerations).
-    ratio = np.stack([fric / lim.friction, speed / lim.speed, torque / lim.torque], -1)
+    ratio = np.stack([fric / lim.friction.bound, speed / lim.speed.bound,
+                      torque / lim.torque.bound], -1)  # fmt: skip
     assert np.quantile(ratio.max(axis=1), 0.99) <= 1 + LIMIT_SLACK
     assert ratio[:, 1].max() <= 1 + 1e-9
     assert np.mean(ratio.max(axis=1) >= 0.9) > 0.9
@@ -170,15 +166,15 @@ def test_optimal_is_faster_than_uniform_and_report_is_plain_data(optimal, plans,
 
 def test_uniform_law_and_infeasibility_are_statuses(plans, model):
     src = plans["quintic"]
-    uni = time_plan(src, model, TimingOptions(law="uniform"))
+    uni = time_plan(src, model.time_limits(), "uniform")
     assert uni.ok and uni.plan is src and uni.time_scale == uni.uniform.scale
     # A uniform factor too small for the limits: reported, naming the limit.
-    bad = time_plan(src, model, TimingOptions(law="uniform"), time_scale=1.0)
+    bad = time_plan(src, model.time_limits(), "uniform", time_scale=1.0)
     assert bad.status is Status.INFEASIBLE and bad.binding_limit in LIMITS
     # No candidate fits (a ten-thousandth of the friction, and of the torque limit the MJCF
     # derives from it): not silently "ok", and the message names the binding limit.
     slippery = build_robot(k=K, friction=1e-4)
-    none = time_plan(src, slippery, TimingOptions(law="uniform"))
+    none = time_plan(src, slippery.time_limits(), "uniform")
     assert none.status is Status.INFEASIBLE and none.binding_limit in LIMITS
     assert none.binding_limit in none.message
     assert none.uniform.needed > 10.0
@@ -210,5 +206,5 @@ def test_figure_eights_are_traced_without_stopping_and_the_grid_is_converged(opt
     assert joints
     q = optimal.plan.sample(np.array(joints)).rotor_speeds
     assert np.all(np.abs(q).max(axis=1) > 1.0)
-    finer = time_plan(plans["quintic"], model, density=800)
+    finer = time_plan(plans["quintic"], model.time_limits(), density=800)
     assert abs(finer.plan.duration - optimal.plan.duration) < 0.01 * optimal.plan.duration

@@ -27,7 +27,7 @@ from sphere_rotors.app.video import (
     write_video,
 )
 from sphere_rotors.planning.planner import plan_motion
-from sphere_rotors.simulation.robot import robot_for
+from sphere_rotors.simulation.pipeline import robot_for
 
 from .support import trace_from_plan
 

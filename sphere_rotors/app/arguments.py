@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from typing import Any
 
+from ..planning.schema import Option, options_of
 from .scenario_files import ScenarioError, eval_expression
 
 #: Exit code for bad input (the README's rule).
@@ -90,3 +92,46 @@ def port_arg(text: str) -> int:
     if not 1 <= port <= 65535:
         raise argparse.ArgumentTypeError(f"a port must be in 1..65535, got {port}")
     return port
+
+
+# ----------------------------------------------------------------------------------------------
+# Flags of the options classes, from their declarations
+
+
+def option_flag(o: Option) -> str:
+    """The flag of an option: ``--eta-law`` for ``eta_law`` (``--dT`` for ``dT``)."""
+    return "--" + o.name.replace("_", "-")
+
+
+def option_help(o: Option) -> str:
+    """The help line of an option: its group, help, unit, range and default."""
+    facts = [f"[{o.unit}]" if o.unit else "", o.interval,
+             f"default {'none' if o.default is None else o.default}"]  # fmt: skip
+    head = f"{o.group}: {o.help}" if o.group else o.help
+    return f"{head} ({'; '.join(f for f in facts if f)})"
+
+
+def add_option_flags(group: Any, cls: type) -> None:
+    """One flag per option of ``cls`` (an argparse parser or group): the kind gives the parser
+    (numbers and expressions of pi, integers, choices, ``--x/--no-x``); the default is None, so
+    that only what was given overrides the scenario."""
+    for o in options_of(cls):
+        kw: dict[str, Any] = {"dest": o.attr, "default": None, "help": option_help(o)}
+        if o.kind == "bool":
+            kw["action"] = argparse.BooleanOptionalAction
+        elif o.kind == "str":
+            kw["choices"] = o.choices
+        else:
+            kw["type"] = int if o.kind == "int" else float_arg
+        group.add_argument(option_flag(o), **kw)
+
+
+def option_values(args: argparse.Namespace, cls: type) -> dict[str, Any]:
+    """The options of ``cls`` given on the command line (attribute → value)."""
+    return {o.attr: v for o in options_of(cls) if (v := getattr(args, o.attr, None)) is not None}
+
+
+def numeric_flags(*classes: type) -> frozenset[str]:
+    """The flags of the numeric options of ``classes`` (their values may start with a minus)."""
+    return frozenset(option_flag(o) for cls in classes for o in options_of(cls)
+                     if o.kind in ("int", "float"))  # fmt: skip

@@ -24,10 +24,11 @@ import numpy as np
 
 from ..planning.plan import Plan
 from ..planning.state import STATE_NAMES, STATE_SYMBOLS
-from ..planning.timing.retime import plot_binding, time_plan_report
+from ..planning.timing import time_plan_report
 from ..simulation.pipeline import PipelineResult
 from .atomic import umask
 from .jsonio import json_text
+from .report import plot_binding
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"

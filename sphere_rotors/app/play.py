@@ -28,13 +28,15 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
+from ..simulation.settings import SimulationSettings
 from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
 from .atomic import atomic_path
 from .jsonio import json_text
 from .outputs import OutputError, OutputFolder, write_run_data
 from .recording import write_recording
-from .scenario_files import LIMITS, Scenario, folder_name, load_scenario
+from .scenario_files import Scenario, folder_name, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
 from .viewer import LiveViewer, WebViewer, rerun_executable
 
@@ -189,7 +191,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     v.add_argument("--fps", type=bounded_arg(1.0, MAX_FPS), default=VideoOptions.fps,
                    help=f"video frame rate (default {VideoOptions.fps:g})")  # fmt: skip
     v.add_argument("--size", type=size_arg, default=(640, 480), help="video WxH (default 640x480)")
-    p.add_argument("--time-scale", type=bounded_arg(*LIMITS[("simulation", "time_scale")]),
+    scale = option_named(SimulationSettings, "time_scale").bounds
+    p.add_argument("--time-scale", type=bounded_arg(*scale),
                    help="playback time scale (default: the smallest that fits the model's limits)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     g = p.add_argument_group(

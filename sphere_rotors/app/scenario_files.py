@@ -41,14 +41,16 @@ import math
 import operator
 import re
 import tomllib
-from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from ..planning.params import ParameterError, RobotParams
-from ..planning.planner import PlannerOptions
+from ..planning.planner_options import PlannerOptions
+from ..planning.schema import from_table
 from ..planning.state import check_state
+from ..simulation.scenario import Scenario
+from ..simulation.settings import RobotSettings, SimulationSettings
 
 SCENARIO_DIR = Path(str(resources.files("sphere_rotors.app") / "scenarios"))
 
@@ -57,33 +59,6 @@ class ScenarioError(ValueError):
     """A scenario file is missing, malformed, or has unknown keys or bad values."""
 
 
-#: Sane ranges of the numeric settings, checked before any work (closed intervals). Values
-#: outside them are not meaningful for this robot or would make a run unbounded in time or
-#: memory; the message names the bound.
-LIMITS: dict[tuple[str, str], tuple[float, float]] = {
-    ("robot", "R"): (1e-3, 1e3),
-    ("robot", "k"): (0.0, 1e4),
-    ("robot", "c"): (1e-6, 1e2),
-    ("planner", "dT"): (1e-2, 1e2),
-    ("planner", "tol"): (1e-9, 10.0),
-    ("planner", "max_iterations"): (1, 10_000),
-    ("planner", "stall_iterations"): (1, 10_000),
-    ("planner", "divergence_factor"): (1.0, 1e6),
-    ("planner", "max_step"): (1e-6, 1e3),
-    ("planner", "max_heading_step"): (1e-6, 1e3),
-    ("planner", "trivial_rate"): (1e-3, 1e2),
-    ("simulation", "planner_k_scale"): (1e-2, 1e2),
-    ("simulation", "friction"): (1e-3, 1e2),
-    ("simulation", "tolerance"): (1e-12, 1e3),
-    ("simulation", "fidelity_tolerance"): (1e-12, 1e3),
-    ("simulation", "time_scale"): (1e-2, 1e2),
-    ("simulation", "friction_margin"): (1e-3, 10.0),
-    ("simulation", "speed_margin"): (1e-3, 1.0),
-    ("simulation", "force_margin"): (1e-3, 1.0),
-    ("simulation", "run_tolerance"): (1e-12, 1e3),
-    ("simulation", "slip_tolerance"): (1e-12, 1e3),
-    ("simulation", "friction_gate"): (1e-3, 10.0),
-}
 #: A scenario name is a label and the default output folder's name: no paths, no control
 #: characters, at most this long.
 MAX_NAME = 100
@@ -91,18 +66,6 @@ MAX_NAME = 100
 MAX_EXPRESSION = 200
 MAX_EXPRESSION_DEPTH = 20
 _NAME_FORBIDDEN = re.compile(r"[/\\\x00-\x1f\x7f]")
-
-
-def check_limit(section: str, key: str, value: float | int | None) -> None:
-    """Raise :class:`ScenarioError` when ``[section] key`` is outside :data:`LIMITS`."""
-    bounds = LIMITS.get((section, key))
-    if value is None or bounds is None:
-        return
-    lo, hi = bounds
-    if not lo <= value <= hi:
-        raise ScenarioError(
-            f"[{section}] {key}: {value:g} is outside the supported range [{lo:g}, {hi:g}]"
-        )
 
 
 def check_name(name: object) -> str:
@@ -125,83 +88,6 @@ def folder_name(name: str) -> str:
     anything else replaced by ``_``, never starting with a dot (it stays inside ``out/``)."""
     safe = re.sub(r"[^A-Za-z0-9._-]", "_", name)[:MAX_NAME].lstrip(".")
     return safe or "scenario"
-
-
-@dataclass(frozen=True)
-class RobotSettings:
-    """``[robot]``: values that override the MJCF model (None: take the model's)."""
-
-    k: float | None = None
-    c: float | None = None
-    R: float | None = None
-
-
-@dataclass(frozen=True)
-class SimulationSettings:
-    """``[simulation]``: MuJoCo playback and validation settings.
-
-    Attributes
-    ----------
-    closed_loop : bool
-        Re-plan every iteration from the state MuJoCo reached (closed-loop steering).
-    planner_k_scale : float
-        The planner uses k × this instead of the model's k (a deliberately wrong model).
-    friction : float
-        Sliding friction coefficient of the shell-floor contact.
-    tolerance : float
-        Largest allowed |MuJoCo − plan| per coordinate at the end of the run.
-    fidelity_tolerance : float
-        Largest allowed |MuJoCo − reduced model driven by MuJoCo's rotor speeds| over the run.
-    actuator : str
-        ``"intvelocity"`` or ``"velocity"``.
-    time_scale : float, optional
-        Play the plan this many times slower than planned (the path is unchanged: the system is
-        driftless). None: time the plan with ``time_law``.
-    time_law : str
-        ``"optimal"`` (default): the time-optimal execution of the planned path under the friction
-        cone, rotor speed and torque limits with the margins below
-        (:func:`sphere_rotors.time_planning.time_plan`); ``"uniform"``: the smallest factor of
-        ``time_planning.TIME_SCALES`` that fits them.
-    friction_margin, speed_margin, force_margin : float
-        Fractions of μ, ``ctrlrange`` and ``forcerange`` the timing may use (0.5, 0.8, 0.8).
-    run_tolerance : float
-        Gate: largest |MuJoCo − plan| per coordinate at every sample of the run (1e-3).
-    slip_tolerance : float
-        Gate: largest slip speed of the contact point [m/s] (1e-4; rolling runs stay near 3e-7).
-    friction_gate : float
-        Gate: largest friction demand measured in MuJoCo as a fraction of μ (0.9; MuJoCo's
-        contact force cannot leave its cone, so a demand beyond μ shows as the ratio pinned at μ).
-    """
-
-    closed_loop: bool = False
-    planner_k_scale: float = 1.0
-    friction: float = 1.0
-    tolerance: float = 1e-3
-    fidelity_tolerance: float = 1e-3
-    actuator: str = "intvelocity"
-    time_scale: float | None = None
-    time_law: str = "optimal"
-    friction_margin: float = 0.5
-    speed_margin: float = 0.8
-    force_margin: float = 0.8
-    run_tolerance: float = 1e-3
-    slip_tolerance: float = 1e-4
-    friction_gate: float = 0.9
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A parsed, validated scenario (the robot it names is built by
-    :func:`sphere_rotors.robot.robot_for`)."""
-
-    name: str
-    start: tuple[float, ...]
-    goal: tuple[float, ...]
-    description: str = ""
-    robot: RobotSettings = field(default_factory=RobotSettings)
-    planner: PlannerOptions = field(default_factory=PlannerOptions)
-    simulation: SimulationSettings = field(default_factory=SimulationSettings)
-    path: Path | None = None
 
 
 _OPS: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
@@ -281,37 +167,14 @@ def _state(value: Any, where: str) -> tuple[float, ...]:
     return s
 
 
-def _section(cls, table: Any, where: str):
+def _section(cls: type, table: Any, where: str) -> Any:
+    """The options of ``[where]`` (their declarations give the keys, kinds and ranges)."""
     if not isinstance(table, dict):
         raise ScenarioError(f"[{where}] must be a table")
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(table) - set(known))
-    if unknown:
-        raise ScenarioError(
-            f"[{where}]: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(known)}"
-        )
-    kwargs: dict[str, Any] = {}
-    for key, value in table.items():
-        kind = str(known[key].type)
-        if "bool" in kind:
-            if not isinstance(value, bool):
-                raise ScenarioError(f"[{where}] {key}: expected true or false, got {value!r}")
-            kwargs[key] = value
-        elif "int" in kind and "float" not in kind:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ScenarioError(f"[{where}] {key}: expected an integer, got {value!r}")
-            kwargs[key] = value
-        elif "str" in kind:
-            if not isinstance(value, str):
-                raise ScenarioError(f"[{where}] {key}: expected a string, got {value!r}")
-            kwargs[key] = value
-        else:
-            kwargs[key] = _number(value, f"[{where}] {key}")
-        check_limit(where, key, kwargs[key] if not isinstance(kwargs[key], bool | str) else None)
     try:
-        return cls(**kwargs)
-    except (ParameterError, ValueError, TypeError) as e:
-        raise ScenarioError(f"[{where}]: {e}") from None
+        return from_table(cls, table, number=lambda v, key: _number(v, f"[{where}] {key}"))
+    except ParameterError as e:
+        raise ScenarioError(f"[{where}] {e}") from None
 
 
 _TOP = {"name", "description", "start", "goal", "robot", "planner", "simulation"}
@@ -338,17 +201,6 @@ def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = No
         except ParameterError as e:
             raise ScenarioError(f"[robot]: {e}") from None
     sim = _section(SimulationSettings, data.get("simulation", {}), "simulation")
-    if sim.actuator not in ("intvelocity", "velocity"):
-        raise ScenarioError(
-            f"[simulation] actuator: 'intvelocity' or 'velocity', got {sim.actuator!r}"
-        )
-    if sim.time_law not in ("optimal", "uniform"):
-        raise ScenarioError(f"[simulation] time_law: 'optimal' or 'uniform', got {sim.time_law!r}")
-    for key in ("planner_k_scale", "friction", "tolerance", "fidelity_tolerance", "time_scale",
-                "friction_margin", "speed_margin", "force_margin", "run_tolerance",
-                "slip_tolerance", "friction_gate"):  # fmt: skip
-        if getattr(sim, key) is not None and getattr(sim, key) <= 0:
-            raise ScenarioError(f"[simulation] {key}: must be positive, got {getattr(sim, key)}")
     nm = check_name(data.get("name", name))
     desc = data.get("description", "")
     if not isinstance(desc, str):

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import fcntl
 import hashlib
 import json
@@ -35,7 +34,7 @@ import time
 import tomllib
 import traceback
 from collections.abc import Callable, Generator, Iterator, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +51,8 @@ from ..app.scenario_files import (
     eval_expression,
     parse_scenario,
 )
-from ..planning.planner import PlannerOptions
+from ..planning.planner_options import PlannerOptions
+from ..planning.schema import options_of
 from ..planning.state import STATE_NAMES, wrapped_difference
 
 # ----------------------------------------------------------------------------------------------
@@ -72,25 +72,19 @@ _TOP = {"name", "description", "seed", "cases", "start", "goal", "robot", "plann
 SPEC_VERSION = 1
 
 
-def _kind(annotation: Any) -> str:
-    """``bool``, ``int``, ``str`` or ``float`` from a dataclass field's type (as scenario.py)."""
-    t = str(annotation)
-    if "bool" in t:
-        return "bool"
-    if "int" in t and "float" not in t:
-        return "int"
-    if "str" in t:
-        return "str"
-    return "float"
+#: The option sections of a scenario (and of a spec), with their options classes.
+SECTIONS: dict[str, type] = {"robot": RobotSettings, "planner": PlannerOptions,
+                             "simulation": SimulationSettings}  # fmt: skip
+#: Prefixes of their columns in a row.
+COLUMN_PREFIXES = {"robot": "robot", "planner": "planner", "simulation": "sim"}
 
 
 def _section_kinds() -> dict[str, dict[str, str]]:
     """The keys a spec section accepts and their value kinds (the scenario's own sections)."""
     state = dict.fromkeys(STATE_NAMES, "float")
     out = {"start": state, "goal": {**state, **dict.fromkeys(GOAL_POLAR, "float")}}
-    for name, cls in (("robot", RobotSettings), ("planner", PlannerOptions),
-                      ("simulation", SimulationSettings)):  # fmt: skip
-        out[name] = {f.name: _kind(f.type) for f in fields(cls)}
+    for name, cls in SECTIONS.items():
+        out[name] = {o.name: o.kind for o in options_of(cls)}
     return out
 
 
@@ -425,9 +419,8 @@ def _schema_fields() -> list[tuple[str, str]]:
     cols += [(f"start_{n}", "float") for n in STATE_NAMES]
     cols += [(f"goal_{n}", "float") for n in STATE_NAMES]
     cols += [("distance", "float"), ("heading_change", "float")]
-    cols += [(f"robot_{f.name}", "float") for f in fields(RobotSettings)]
-    cols += [(f"planner_{f.name}", _kind(f.type)) for f in fields(PlannerOptions)]
-    cols += [(f"sim_{f.name}", _kind(f.type)) for f in fields(SimulationSettings)]
+    cols += [(f"{COLUMN_PREFIXES[s]}_{o.name}", o.kind) for s, cls in SECTIONS.items()
+             for o in options_of(cls)]  # fmt: skip
     cols += [("status", "str"), ("passed", "bool"), ("lost", "bool"), ("cause", "str"),
              ("error", "str"), ("traceback", "str"),
              ("model_k", "float"), ("model_c", "float"), ("model_R", "float"),
@@ -496,13 +489,10 @@ def input_columns(case: dict) -> dict[str, Any]:
         row["heading_change"] = abs(float(d[2]))
     except (TypeError, ValueError):
         pass
-    for prefix, section, cls in (("robot", "robot", RobotSettings),
-                                 ("planner", "planner", PlannerOptions),
-                                 ("sim", "simulation", SimulationSettings)):  # fmt: skip
+    for section, cls in SECTIONS.items():
         given = sc.get(section, {})
-        for f in fields(cls):
-            default = None if f.default is dataclasses.MISSING else f.default
-            row[f"{prefix}_{f.name}"] = given.get(f.name, default)
+        for o in options_of(cls):
+            row[f"{COLUMN_PREFIXES[section]}_{o.name}"] = given.get(o.name, o.default)
     return row
 
 
@@ -765,7 +755,10 @@ class ResultStore:
                 f"{path}: written for another spec (hash {got[:12] or '?'}, this spec "
                 f"{self.hash[:12]}); use a new --out"
             )
-        return t
+        # Columns in this version's order (a folder written by a version that ordered the
+        # option columns differently resumes: the names and types are the same).
+        names = arrow_schema().names
+        return t.select(names) if set(t.column_names) == set(names) else t
 
     def table(self, cases: int | None = None):
         """Every row, one per case id (sorted), optionally only ids below ``cases``."""

@@ -20,7 +20,7 @@ from ..app.jsonio import json_text
 from ..app.outputs import OutputFolder
 from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
 from ..planning.state import STATE_NAMES
-from ..planning.timing.retime import time_plan_report
+from ..planning.timing import time_plan_report
 from ..simulation.pipeline import PipelineResult, run_pipeline
 
 DEFAULT_OUT = Path("out/validation")

@@ -25,6 +25,14 @@ def check_finite(name: str, value: float) -> float:
     return v
 
 
+def check_positive(name: str, value: float) -> float:
+    """``value`` as a positive finite float, or :class:`ParameterError` naming ``name``."""
+    v = check_finite(name, value)
+    if v <= 0:
+        raise ParameterError(f"{name} must be positive, got {v}")
+    return v
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Parameters of the reduced model (7)-(13).

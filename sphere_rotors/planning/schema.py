@@ -94,6 +94,13 @@ class Option:
     echo: bool
 
     @property
+    def bounds(self) -> tuple[float, float]:
+        """(lower, upper) bound, open or closed (−inf, inf where there is none)."""
+        lo = self.gt if self.gt is not None else self.ge
+        hi = self.lt if self.lt is not None else self.le
+        return (-math.inf if lo is None else lo), (math.inf if hi is None else hi)
+
+    @property
     def interval(self) -> str:
         """The bounds as text: ``[0.01, 100]``, ``(0, 1]``, ``> 0``, ``≥ 2`` (empty: none)."""
         lo = self.gt if self.gt is not None else self.ge

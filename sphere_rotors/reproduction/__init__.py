@@ -1,17 +1,14 @@
 """The reproduction of Section III-C (interim face; split in a later commit)."""
 
 from .example import (
-    Claim,
-    ExampleRun,
     FIG8_CAP,
     FIG8_ETAS,
     FIG8_KS,
     FIG8_PART1_CAP,
     HALF_PI,
-    LAW_DISTANCES,
     LAW_DISTANCE_KS,
+    LAW_DISTANCES,
     LAW_KS,
-    LawPoint,
     PAPER_DT,
     PAPER_ETA,
     PAPER_GOAL,
@@ -22,6 +19,9 @@ from .example import (
     PAPER_POSITION_ITERATIONS,
     PAPER_START,
     PAPER_TOL,
+    Claim,
+    ExampleRun,
+    LawPoint,
     PartMetrics,
     SweepPoint,
     build_claims,
@@ -45,8 +45,6 @@ from .example import (
 )
 
 __all__ = [
-    "Claim",
-    "ExampleRun",
     "FIG8_CAP",
     "FIG8_ETAS",
     "FIG8_KS",
@@ -55,7 +53,6 @@ __all__ = [
     "LAW_DISTANCES",
     "LAW_DISTANCE_KS",
     "LAW_KS",
-    "LawPoint",
     "PAPER_DT",
     "PAPER_ETA",
     "PAPER_GOAL",
@@ -66,6 +63,9 @@ __all__ = [
     "PAPER_POSITION_ITERATIONS",
     "PAPER_START",
     "PAPER_TOL",
+    "Claim",
+    "ExampleRun",
+    "LawPoint",
     "PartMetrics",
     "SweepPoint",
     "build_claims",

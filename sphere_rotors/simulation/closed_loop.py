@@ -23,7 +23,7 @@ from ..planning.quadrature import MIN_DEGREE
 from ..planning.state import check_state, nearest_branch, wrapped_difference
 from ..planning.status import Status
 from ..planning.steering import iteration_budget, steering_iteration
-from ..planning.timing.retime import uniform_choice
+from ..planning.timing import uniform_choice
 from ..planning.trivial import (
     GeodesicRoll,
     pole_target_xy,
@@ -132,7 +132,7 @@ class _Runner:
         plan = Plan(self.params, tuple(map(float, self.state)), (seg,), self.options.timing)
         scale = self.time_scale
         if scale is None:  # each segment at the smallest uniform factor that fits
-            choice = uniform_choice(plan, self.robot)
+            choice = uniform_choice(plan, self.robot.time_limits())
             if not choice.fits:
                 self.failure = f"{part} iteration {iteration}: {choice.message}"
             scale = choice.scale

@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from ..planning.params import THIN_SHELL_K, RobotParams
+from .settings import ACTUATOR_TYPES
 
 #: Folder of the model (``<robot>.xml`` plus ``scene.xml``), shipped inside the package: the
 #: repository's top-level ``models/`` is linked into it as ``sphere_rotors/models``, and wheels
@@ -35,7 +36,6 @@ ROTOR_BODIES: dict[str, tuple[str, str]] = {
     "y": ("rotor_y_a", "rotor_y_b"),
 }
 ACTUATORS: tuple[str, str] = ("rotor_x_motor", "rotor_y_motor")
-ACTUATOR_TYPES = ("intvelocity", "velocity")
 
 #: Servo bandwidth [rad/s] and damping ratio of the rotor actuators (README step 8).
 DEFAULT_BANDWIDTH = 300.0

@@ -12,14 +12,16 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
-from ..app.scenario_files import Scenario
+from ..planning.params import RobotParams
 from ..planning.planner import PlanResult, plan_motion
 from ..planning.state import wrapped_difference
-from ..planning.timing.retime import TimingOptions
+from ..planning.timing import TimingOptions
 from .checks import CheckReport, check_run
 from .closed_loop import ClosedLoopResult, steer_closed_loop
+from .mjcf import ModelError
 from .playback import Playback, play_plan
-from .robot import SimRobot, robot_for
+from .robot import SimRobot, build_robot
+from .scenario import Scenario
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]
@@ -89,6 +91,40 @@ class PipelineResult:
         """|MuJoCo's final state − goal| per coordinate (ϑ, ψ modulo 2π)."""
         d = wrapped_difference(self.playback.final_state, self.scenario.goal)
         return [float(abs(v)) for v in d]
+
+
+def robot_for(scenario: Scenario) -> SimRobot:
+    """The robot of a scenario: its ``[robot]`` k, c, R and ``[simulation]`` friction, actuator
+    and planner k error.
+
+    Raises
+    ------
+    ModelError
+        For the hypothetical k = 0, which no mass distribution has (plan it with
+        :func:`planner_params` alone), or a variant that cannot be built.
+    """
+    r, s = scenario.robot, scenario.simulation
+    if r.k == 0.0:
+        raise ModelError(
+            f"scenario {scenario.name!r} has k = 0 (the hypothetical kinematic case): no mass "
+            "distribution has it, so there is no MuJoCo model"
+        )
+    return build_robot(
+        k=r.k, c=r.c, R=r.R, friction=s.friction, actuator=s.actuator,
+        planner_k_scale=s.planner_k_scale,
+    )  # fmt: skip
+
+
+def planner_params(scenario: Scenario, robot: SimRobot | None = None) -> RobotParams:
+    """The parameters a scenario is planned with: the robot's (built if not given), or the
+    scenario's own values for the hypothetical k = 0 that no model can have."""
+    r = scenario.robot
+    if r.k == 0.0:
+        return RobotParams(
+            R=1.0 if r.R is None else r.R, k=0.0, c=0.1 if r.c is None else r.c,
+            source="scenario (hypothetical)",
+        )  # fmt: skip
+    return (robot or robot_for(scenario)).planner_params
 
 
 @contextlib.contextmanager

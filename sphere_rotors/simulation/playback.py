@@ -6,7 +6,7 @@ The reduced model is driftless, so a plan's path can be executed with any timing
 and accelerations (friction and torque demand) change. The paper's timing (ΔT = 1 s at R = 1 m)
 needs a friction coefficient of 5.9 (k = 2.5) and rotor speeds beyond the actuators' range, so by
 default the playback executes the time-optimal timing of the planned path within the robot's
-friction, ``ctrlrange`` and ``forcerange`` (:mod:`sphere_rotors.time_planning`); a given
+friction, ``ctrlrange`` and ``forcerange`` (:mod:`sphere_rotors.planning.timing`); a given
 ``time_scale`` is a uniform slow-down instead.
 
 A playback samples the plan once, on the grid it needs (:class:`PlanGrid`): the commands and
@@ -34,7 +34,7 @@ from ..planning.orientation import (
 from ..planning.plan import Plan, PlanSample
 from ..planning.state import unwrap_angles
 from ..planning.status import Status
-from ..planning.timing.retime import TimePlan, TimingOptions, demand_of, time_plan
+from ..planning.timing import TimePlan, TimingOptions, demand_of, time_plan
 from .robot import SimRobot
 from .trace import Trace
 
@@ -207,12 +207,12 @@ class PlanGrid:
     def demand(self, plan: Plan, robot: SimRobot) -> dict:
         """What the played plan asks of the robot (see :func:`plan_demand`), from the grid."""
         if self.n_plan < 2:
-            return demand_of(None, 1.0, plan, robot, 1.0)
+            return demand_of(None, 1.0, plan, robot.time_limits(), 1.0)
         mid = slice(1, 2 * self.n_plan, 2)
         s = self.sample
         sub = PlanSample(s.t[mid], s.state[mid], s.inputs[mid], s.rotor_speeds[mid],
                          s.segment[mid], s.piece[mid])  # fmt: skip
-        return demand_of(sub, self.dt / self.time_scale, plan, robot, self.time_scale)
+        return demand_of(sub, self.dt / self.time_scale, plan, robot.time_limits(), self.time_scale)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -460,7 +460,7 @@ def play_plan(
         The simulated robot (``intvelocity`` or ``velocity`` actuators).
     time_scale : float, optional
         Real time per plan time (a uniform slow-down); None times the plan with
-        :func:`~sphere_rotors.time_planning.time_plan` and ``timing``.
+        :func:`~sphere_rotors.planning.timing.time_plan` and ``timing``.
     tail_time : float
         Zero-command time after the plan [s].
     initial_state : ndarray, optional
@@ -489,7 +489,8 @@ def play_plan(
         raise TypeError(f"plan must be a Plan, got {type(plan).__name__}")
     tplan = None
     if time_scale is None:
-        tplan = time_plan(plan, robot, timing)
+        timing = TimingOptions() if timing is None else timing
+        tplan = time_plan(plan, robot.time_limits(timing), timing.law)
         plan, time_scale = tplan.plan, tplan.time_scale
     scale = float(time_scale)
     if not math.isfinite(scale) or scale <= 0:

@@ -17,15 +17,20 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..app.scenario_files import Scenario
 from ..planning.params import RobotParams
+from ..planning.timing import (
+    FrictionCone,
+    RotorSpeedLimit,
+    RotorTorqueLimit,
+    TimeLimits,
+    TimingOptions,
+)
 from .mjcf import (
     ACTUATORS,
     FREE_JOINT,
     ROTOR_BODIES,
     SHELL_BODY,
     SHELL_GEOM,
-    ModelError,
     ModelParams,
     compile_model,
     params_from_model,
@@ -157,6 +162,19 @@ class SimRobot:
         """The model's timestep (= the control step) [s]."""
         return float(self.model.opt.timestep)
 
+    def time_limits(self, options: TimingOptions | None = None) -> TimeLimits:
+        """The limits of time planning on this robot: its friction μ, the ``ctrlrange`` and
+        ``forcerange`` of the rotor actuators (the tightest), gravity and rotor inertia, with the
+        margins of ``options`` (default :class:`~sphere_rotors.planning.timing.TimingOptions`)."""
+        opts = TimingOptions() if options is None else options
+        p = self.params
+        return TimeLimits(
+            friction=FrictionCone(mu=self.mu, margin=opts.friction_margin, R=p.R, g=self.gravity),
+            speed=RotorSpeedLimit(ctrlrange=self.ctrl_limit, margin=opts.speed_margin),
+            torque=RotorTorqueLimit(forcerange=self.force_limit, margin=opts.force_margin, Jr=p.Jr),
+            robot=p,
+        )
+
     @classmethod
     def from_model(cls, model: mujoco.MjModel, *, planner_k_scale: float = 1.0) -> SimRobot:
         """Read everything from a compiled model of the robot (no compile)."""
@@ -235,37 +253,3 @@ def build_robot(
     """
     spec = robot_spec(k=k, c=c, R=R, friction=friction, actuator=actuator)
     return SimRobot.from_model(compile_model(spec), planner_k_scale=planner_k_scale)
-
-
-def robot_for(scenario: Scenario) -> SimRobot:
-    """The robot of a scenario: its ``[robot]`` k, c, R and ``[simulation]`` friction, actuator
-    and planner k error.
-
-    Raises
-    ------
-    ModelError
-        For the hypothetical k = 0, which no mass distribution has (plan it with
-        :func:`planner_params` alone), or a variant that cannot be built.
-    """
-    r, s = scenario.robot, scenario.simulation
-    if r.k == 0.0:
-        raise ModelError(
-            f"scenario {scenario.name!r} has k = 0 (the hypothetical kinematic case): no mass "
-            "distribution has it, so there is no MuJoCo model"
-        )
-    return build_robot(
-        k=r.k, c=r.c, R=r.R, friction=s.friction, actuator=s.actuator,
-        planner_k_scale=s.planner_k_scale,
-    )  # fmt: skip
-
-
-def planner_params(scenario: Scenario, robot: SimRobot | None = None) -> RobotParams:
-    """The parameters a scenario is planned with: the robot's (built if not given), or the
-    scenario's own values for the hypothetical k = 0 that no model can have."""
-    r = scenario.robot
-    if r.k == 0.0:
-        return RobotParams(
-            R=1.0 if r.R is None else r.R, k=0.0, c=0.1 if r.c is None else r.c,
-            source="scenario (hypothetical)",
-        )  # fmt: skip
-    return (robot or robot_for(scenario)).planner_params

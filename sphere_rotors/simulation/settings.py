@@ -1,0 +1,67 @@
+"""The ``[robot]`` and ``[simulation]`` settings of a scenario, each declared once.
+
+Mujoco-free on purpose: a scenario can be read (and its settings validated) before anything
+imports MuJoCo, which reads ``MUJOCO_GL`` when it is first imported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..planning.schema import Options, option
+from ..planning.timing import TimingOptions
+
+#: Rotor actuators of the MJCF model: an integrated-velocity servo or a plain velocity servo.
+ACTUATOR_TYPES = ("intvelocity", "velocity")
+
+
+@dataclass(frozen=True)
+class RobotSettings(Options):
+    """``[robot]``: values that override the MJCF model (none: take the model's)."""
+
+    k: float | None = option(None, ge=0.0, le=1e4,
+                             help="inertia ratio Jxx/Jzz (0: the hypothetical kinematic case)")  # fmt: skip
+    c: float | None = option(None, ge=1e-6, le=1e2,
+                             help="rotor ratio Jr/Jxx")  # fmt: skip
+    R: float | None = option(None, ge=1e-3, le=1e3, unit="m",
+                             help="radius of the sphere")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class SimulationSettings(TimingOptions):
+    """``[simulation]``: MuJoCo playback and validation settings: the timing options (inherited:
+    ``time_law`` and the margins) and the ones declared below. The gates' defaults are
+    :data:`~sphere_rotors.simulation.checks.RUN_TOLERANCE` and the like (read from here)."""
+
+    closed_loop: bool = option(False, help="re-plan every iteration from the state MuJoCo "
+                               "reached (closed-loop steering)")  # fmt: skip
+    planner_k_scale: float = option(1.0, ge=1e-2, le=1e2,
+                                    help="the planner uses the model's k × this (a deliberately "
+                                    "wrong model)")  # fmt: skip
+    friction: float = option(1.0, ge=1e-3, le=1e2,
+                             help="μ, the sliding friction coefficient of the shell-floor "
+                             "contact")  # fmt: skip
+    tolerance: float = option(
+        1e-3,
+        ge=1e-12,
+        le=1e3,
+        unit="rad, m",
+        help="largest |MuJoCo − plan| per coordinate at the end of the run",
+    )
+    fidelity_tolerance: float = option(1e-3, ge=1e-12, le=1e3, unit="rad, m",
+                                       help="largest |MuJoCo − reduced model driven by MuJoCo's "
+                                       "rotor speeds| over the run")  # fmt: skip
+    actuator: str = option("intvelocity", choices=ACTUATOR_TYPES, help="rotor actuator type")
+    time_scale: float | None = option(None, ge=1e-2, le=1e2,
+                                      help="play the plan uniformly this many times slower "
+                                      "(none: time it with time_law)")  # fmt: skip
+    run_tolerance: float = option(1e-3, ge=1e-12, le=1e3, unit="rad, m", group="gates",
+                                  help="largest |MuJoCo − plan| per coordinate at every sample "
+                                  "of the run")  # fmt: skip
+    slip_tolerance: float = option(1e-4, ge=1e-12, le=1e3, unit="m/s", group="gates",
+                                   help="largest slip speed of the contact point (rolling runs "
+                                   "stay near 3e-7)")  # fmt: skip
+    friction_gate: float = option(0.9, ge=1e-3, le=10.0, group="gates",
+                                  help="largest friction demand measured in MuJoCo, as a "
+                                  "fraction of μ (MuJoCo's contact force cannot leave its cone, "
+                                  "so a demand beyond μ shows as the ratio pinned at μ)")  # fmt: skip
