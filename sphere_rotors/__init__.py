@@ -11,8 +11,7 @@ from .planning.plan import Plan, PlanSample
 from .planning.planner import PlannerOptions, PlanResult, plan_motion
 from .planning.status import Status
 from .planning.steering import SteeringOptions
-
-__version__ = "0.2.0"
+from .version import __version__
 
 __all__ = [
     "ParameterError",
@@ -25,6 +24,7 @@ __all__ = [
     "ScenarioError",
     "Status",
     "SteeringOptions",
+    "__version__",
     "load_scenario",
     "plan_motion",
 ]

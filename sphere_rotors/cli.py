@@ -15,7 +15,6 @@ from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from typing import Any
 
-from . import __version__
 from .app.arguments import (
     EXIT_BAD_INPUT,
     UsageError,
@@ -31,6 +30,7 @@ from .planning.params import ParameterError, RobotParams
 from .planning.planner_options import PlannerOptions
 from .planning.state import check_state
 from .simulation.settings import RobotSettings
+from .version import __version__
 
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:

@@ -18,20 +18,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from sphere_rotors.app.scenario_files import load_scenario, parse_scenario
+from sphere_rotors.app.scenario_files import load_scenario, parse_scenario, toml_text
 from sphere_rotors.batch import campaign
-from sphere_rotors.batch.campaign import (
-    TIMING_COLUMNS,
-    CampaignError,
-    ResultStore,
-    case_rng,
-    load_spec,
-    parse_spec,
-    read_results,
-    run_campaign,
-    run_on_dask,
-    toml_text,
-)
+from sphere_rotors.batch.campaign import read_results, run_campaign
+from sphere_rotors.batch.engine import run_on_dask
+from sphere_rotors.batch.rows import TIMING_COLUMNS
+from sphere_rotors.batch.spec import CampaignError, case_rng, load_spec, parse_spec
+from sphere_rotors.batch.store import ResultStore
 from sphere_rotors.batch.validation import validate_scenario
 from sphere_rotors.cli import main
 

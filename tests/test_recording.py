@@ -24,7 +24,8 @@ from sphere_rotors.app.recording import (
 from sphere_rotors.app.scenario_files import load_scenario
 from sphere_rotors.app.viewer import rerun_executable
 from sphere_rotors.planning.planner import plan_motion
-from sphere_rotors.simulation.robot import RobotGeometry, planner_params
+from sphere_rotors.simulation.pipeline import planner_params
+from sphere_rotors.simulation.robot import RobotGeometry
 from sphere_rotors.simulation.trace import Trace
 
 from .support import trace_from_plan

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import re
 
-from sphere_rotors.app.outputs import _fmt, report_markdown
+from sphere_rotors.app.markdown import fmt as _fmt
+from sphere_rotors.app.report import report_markdown
 
 REPORT = {
     "scenario": "s", "passed": False, "cause": "final error above tolerance",

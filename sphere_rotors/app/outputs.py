@@ -1,4 +1,4 @@
-"""Output folders and the files in them: the plan table, the run report.
+"""Output folders, written all or nothing, and the plan as a table.
 
 An output folder holds one run and is written all or nothing (:class:`OutputFolder`): every file
 goes into a staging folder next to it, created before the work starts (so an unwritable place is
@@ -18,17 +18,13 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..planning.plan import Plan
-from ..planning.state import STATE_NAMES, STATE_SYMBOLS
-from ..planning.timing import time_plan_report
-from ..simulation.pipeline import PipelineResult
+from ..planning.state import STATE_NAMES
 from .atomic import umask
 from .jsonio import json_text
-from .report import plot_binding
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"
@@ -94,169 +90,6 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     buf = io.BytesIO()
     np.savez_compressed(buf, allow_pickle=False, **arrays)
     return buf.getvalue()
-
-
-# ----------------------------------------------------------------------------------------------
-# Markdown
-
-
-def _fmt(v: Any) -> str:
-    """A number as a person reads it: 4 significant digits, scientific outside [1e-3, 1e5)
-    (0.02100000000000003 -> 0.021, 1.2583e-06 -> 1.26e-06); other values as text."""
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return "none" if v is None or v == "" else str(v)
-    if isinstance(v, int):
-        return str(v)
-    if not math.isfinite(v):
-        return "-"
-    if v == 0.0:
-        return "0"
-    if 1e-3 <= abs(v) < 1e5:
-        return f"{v:.4g}"
-    return f"{v:.2e}"
-
-
-#: Units of the coordinates (R = 1 m in the shipped model).
-COORD_UNITS = ("rad", "rad", "rad", "m", "m")
-#: Figures of the report with their label and unit, in the order they are listed.
-_MEASURES = (
-    ("slip_max", "slip speed of the contact point, max", "m/s"),
-    ("slip_rms", "slip speed of the contact point, rms", "m/s"),
-    ("momentum_drift", "angular momentum drift about the contact point (relative)", "1"),
-    ("momentum_scale", "momentum scale (largest rotor momentum)", "kg m²/s"),
-    ("realisability_residual", "realisability residual n3·Jω ⁄ ‖Jω‖, max", "1"),
-)
-_COORD_ROWS = (
-    ("final_error", "final error to plan"),
-    ("max_error", "max error to plan"),
-    ("fidelity_error", "model fidelity (max)"),
-)
-_MODEL_UNITS = {"R": "m", "M": "kg", "Jzz": "kg m²", "Jxx": "kg m²", "Jr": "kg m²", "k": "1",
-                "c": "1", "planner_k": "1"}  # fmt: skip
-#: Keys report_markdown writes in its own sections.
-_KNOWN = {"scenario", "passed", "cause", "physically_possible", "physical_note", "plan_status",
-          "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
-          "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
-          "friction_gate", "mu", "friction_demand_max", "gates_passed",
-          } | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
-
-
-def _coord_row(label: str, values: Any) -> str:
-    cells = [_fmt(float(v)) for v in values] if isinstance(values, list | tuple) else ["-"] * 5
-    return f"| {label} | " + " | ".join(cells) + " |"
-
-
-def report_markdown(report: dict, name: str) -> str:
-    """The run report as Markdown: the verdict and any physical caveat first, then the errors
-    per coordinate, the physics checks, the playback and the model, with units and 4 significant
-    digits. Keys it does not know are listed at the end as they are."""
-    r = report
-    passed = r.get("passed")
-    lines = [f"# Realisability report: {name}", ""]
-    verdict = "PASSED" if passed else "FAILED"
-    tol, ftol = r.get("tolerance"), r.get("fidelity_tolerance")
-    if passed:
-        lines.append(f"**Verdict: {verdict}.** MuJoCo ended within {_fmt(tol)} of the plan in "
-                     f"every coordinate and the rolling was the reduced model's to within "
-                     f"{_fmt(ftol)} over the whole run.")  # fmt: skip
-    else:
-        cause = r.get("cause") or "see the reasons below"
-        lines.append(f"**Verdict: {verdict}** ({cause}).")
-        for reason in r.get("reasons") or []:
-            lines.append(f"- {reason}")
-    if r.get("physically_possible") is False:
-        lines += ["", f"> **Physical caveat:** this robot is not physically possible as modelled: "
-                      f"{r.get('physical_note', '')}"]  # fmt: skip
-    pb = r.get("playback") or {}
-    facts = []
-    if "plan_status" in r:
-        facts.append(f"plan {r['plan_status']}")
-    if pb:
-        facts.append(f"playback {pb.get('status')} ({pb.get('message')})")
-        tp = r.get("time_plan")
-        if isinstance(tp, dict) and tp.get("law") == "optimal":
-            facts.append(f"executed with the time-optimal timing of the path "
-                         f"({_fmt(tp.get('executed_duration'))} s of motion)")  # fmt: skip
-        elif pb.get("time_scale") is not None:
-            facts.append(f"played {_fmt(pb['time_scale'])}× slower than planned")
-    if facts:
-        lines += ["", "; ".join(facts).capitalize() + "."]
-
-    if any(k in r for k, _ in _COORD_ROWS):
-        header = " | ".join(f"{s} [{u}]" for s, u in zip(STATE_SYMBOLS, COORD_UNITS, strict=True))
-        lines += ["", "## Errors per coordinate", "", f"| | {header} |",
-                  "|---|" + "---:|" * len(STATE_SYMBOLS)]  # fmt: skip
-        lines += [_coord_row(label, r[k]) for k, label in _COORD_ROWS if k in r]
-        lines += ["", f"Tolerances: final error {_fmt(tol)}, fidelity {_fmt(ftol)} "
-                      "(every coordinate; x, y in units of R)."]  # fmt: skip
-
-    rows = [(label, r[k], unit) for k, label, unit in _MEASURES if k in r]
-    if rows:
-        lines += ["", "## Physics checks", "", "| measure | value | unit |", "|---|---:|---|"]
-        lines += [f"| {label} | {_fmt(v)} | {unit} |" for label, v, unit in rows]
-
-    if pb:
-        lines += ["", "## Playback", ""]
-        steps, dt = pb.get("steps"), pb.get("dt")
-        if isinstance(steps, int) and isinstance(dt, int | float):
-            lines.append(f"- {steps} steps of {_fmt(dt)} s ({_fmt(steps * dt)} s simulated)")
-        for k, v in pb.items():
-            if k not in ("status", "message", "time_scale", "steps", "dt"):
-                unit = " m" if k == "rest_height" else ""
-                lines.append(f"- {k.replace('_', ' ')}: {_fmt(v)}{unit}")
-
-    model = r.get("model") or {}
-    if model:
-        lines += ["", "## Model", "", "| " + " | ".join(
-            f"{k} [{_MODEL_UNITS[k]}]" if _MODEL_UNITS.get(k, "1") != "1" else k for k in model
-        ) + " |", "|" + "---:|" * len(model), "| " + " | ".join(_fmt(v) for v in model.values())
-            + " |"]  # fmt: skip
-        note = r.get("physical_note")
-        if r.get("physically_possible") is not False and note and note != "ok":
-            lines.append(f"\nPhysical realisability of the model: {note}.")
-
-    tp = r.get("time_plan")
-    if isinstance(tp, dict):
-        uni = tp.get("uniform") or {}
-        shares = tp.get("binding_shares") or {}
-        lines += ["", "## Time plan and gates", ""]
-        lines.append(f"- {tp.get('law')} timing: {tp.get('message')}")
-        lines.append(f"- executed: {_fmt(tp.get('executed_duration'))} s of motion (uniform factor "
-                     f"{_fmt(uni.get('scale'))}: {_fmt(uni.get('duration'))} s)")  # fmt: skip
-        if shares:
-            lines.append("- binding limit, share of the time: "
-                         + ", ".join(f"{k} {100 * v:.0f} %" for k, v in shares.items()))  # fmt: skip
-        lines.append("- binding limit over time: binding.png (series in report.json)")
-    if "friction_demand_max" in r:
-        lines.append(f"- gates: error to plan ≤ {_fmt(r.get('run_tolerance'))} at every sample, "
-                     f"slip ≤ {_fmt(r.get('slip_tolerance'))} m/s, measured friction demand "
-                     f"{_fmt(r.get('friction_demand_max'))} ≤ {_fmt(r.get('friction_gate'))} μ "
-                     f"(μ = {_fmt(r.get('mu'))}): "
-                     f"{'passed' if r.get('gates_passed') else 'failed'}")  # fmt: skip
-
-    cl = r.get("closed_loop")
-    if isinstance(cl, dict):
-        lines += ["", "## Closed loop", ""]
-        lines.append(f"- {'passed' if cl.get('passed') else 'failed'}: {cl.get('status')} "
-                     f"({cl.get('message')}), {cl.get('iterations')} iterations")  # fmt: skip
-        if "goal_error" in cl:
-            lines += ["", f"| | {' | '.join(STATE_SYMBOLS)} |",
-                      "|---|" + "---:|" * len(STATE_SYMBOLS)]  # fmt: skip
-            lines.append(_coord_row("error to goal", cl["goal_error"]))
-            if "final_state" in cl:
-                lines.append(_coord_row("final state", cl["final_state"]))
-
-    other = {k: v for k, v in r.items() if k not in _KNOWN}
-    if other:
-        lines += ["", "## Other", ""]
-        for k, v in other.items():
-            if isinstance(v, dict):
-                lines.append(f"- {k}: " + ", ".join(f"{kk} {_fmt(vv)}" for kk, vv in v.items()))
-            elif isinstance(v, list):
-                lines.append(f"- {k}: " + (", ".join(_fmt(x) for x in v) if v else "none"))
-            else:
-                lines.append(f"- {k}: {_fmt(v)}")
-    return "\n".join(lines) + "\n"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -379,69 +212,3 @@ class OutputFolder:
             if older.exists():
                 self.leftovers.append(older)
         return {n: self.out / n for n in self.files}
-
-
-# ----------------------------------------------------------------------------------------------
-# The files of one run
-
-
-def plan_json(run: PipelineResult) -> dict:
-    """``plan.json``: the planner's summary (no wall-clock time: that is in run.json) with the
-    scenario and the playback's time scale."""
-    out = run.plan.to_dict()
-    out.pop("plan_seconds", None)
-    out.update(scenario=run.scenario.name, time_scale=run.playback.time_scale,
-               playback_status=run.playback.status.value)  # fmt: skip
-    return out
-
-
-def run_report(run: PipelineResult) -> dict:
-    """``report.json``: the verdict and any physical caveat first, then the checks' figures, the
-    playback, the model's parameters and the closed loop."""
-    pb, mp = run.playback, run.robot.physical
-    report: dict = {
-        "scenario": run.scenario.name,
-        "passed": run.passed,
-        "cause": run.cause,
-        "physically_possible": mp.physically_possible,
-        "physical_note": mp.note,
-        "plan_status": run.plan.status.value,
-        "checks_passed": run.checks.passed,
-        **{k: v for k, v in run.checks.to_dict().items() if k != "passed"},
-    }
-    report["playback"] = pb.summary()
-    report["executed_duration"] = pb.executed_duration
-    if pb.time_plan is not None:
-        report["time_plan"] = time_plan_report(pb.time_plan)
-    report["model"] = {
-        "R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k, "c": mp.c,
-        "planner_k": run.robot.planner_params.k,
-    }  # fmt: skip
-    cl = run.closed_loop
-    if cl is not None:
-        report["closed_loop"] = {
-            "status": cl.status.value, "message": cl.message, "iterations": cl.iterations,
-            "final_state": [float(v) for v in cl.final_state],
-            "goal_error": [float(v) for v in cl.errors], "passed": run.closed_loop_passed,
-        }  # fmt: skip
-    return report
-
-
-def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
-    """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz, trace.npz
-    (and trace_closed_loop.npz), report.json, report.md and binding.png (the limit that binds
-    the time plan over time). Returns the plan summary and the report (for the recording)."""
-    summary = plan_json(run)
-    folder.write("plan.json", json_text(summary))
-    table = plan_table(run.plan.plan)
-    folder.write("plan.csv", csv_text(table))
-    folder.write("plan.npz", npz_bytes(table))
-    run.playback.trace.save(folder.path("trace.npz"))
-    if run.closed_loop is not None:
-        run.closed_loop.trace.save(folder.path("trace_closed_loop.npz"))
-    report = run_report(run)
-    if run.playback.time_plan is not None:
-        plot_binding(run.playback.time_plan, folder.path("binding.png"))
-    folder.write("report.json", json_text(report))
-    folder.write("report.md", report_markdown(report, run.scenario.name))
-    return {"plan": summary, "report": report}

@@ -10,7 +10,7 @@ The folder (``--out``, default ``out/<scenario name>``) receives::
     video.mp4        off-screen MuJoCo video (unless --no-video)
     run.json         wall-clock timings, versions and the command line (not reproducible)
 
-The folder is written all or nothing (:class:`~sphere_rotors.outputs.OutputFolder`): a failed or
+The folder is written all or nothing (:class:`~sphere_rotors.app.outputs.OutputFolder`): a failed or
 interrupted run leaves the previous complete result in place. Same scenario → same data
 (run.json aside).
 """
@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
@@ -34,8 +35,9 @@ from ..simulation.settings import SimulationSettings
 from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
 from .atomic import atomic_path
 from .jsonio import json_text
-from .outputs import OutputError, OutputFolder, write_run_data
+from .outputs import OutputError, OutputFolder, csv_text, npz_bytes, plan_table
 from .recording import write_recording
+from .report import plot_binding, report_markdown
 from .scenario_files import Scenario, folder_name, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
 from .viewer import LiveViewer, WebViewer, rerun_executable
@@ -83,6 +85,41 @@ class PlayOutputs:
     timings: dict[str, float]
     run: PipelineResult = field(repr=False)
     video: VideoInfo | None = None
+
+
+# ----------------------------------------------------------------------------------------------
+# The files of one run
+
+
+def plan_json(run: PipelineResult) -> dict:
+    """``plan.json``: the planner's summary (no wall-clock time: that is in run.json) with the
+    scenario and the playback's time scale."""
+    out = run.plan.to_dict()
+    out.pop("plan_seconds", None)
+    out.update(scenario=run.scenario.name, time_scale=run.playback.time_scale,
+               playback_status=run.playback.status.value)  # fmt: skip
+    return out
+
+
+def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
+    """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz, trace.npz
+    (and trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
+    report.md and binding.png (the limit that binds the time plan over time). Returns the plan
+    summary and the report (for the recording)."""
+    summary = plan_json(run)
+    folder.write("plan.json", json_text(summary))
+    table = plan_table(run.plan.plan)
+    folder.write("plan.csv", csv_text(table))
+    folder.write("plan.npz", npz_bytes(table))
+    run.playback.trace.save(folder.path("trace.npz"))
+    if run.closed_loop is not None:
+        run.closed_loop.trace.save(folder.path("trace_closed_loop.npz"))
+    report = run.to_dict()
+    if run.playback.time_plan is not None:
+        plot_binding(run.playback.time_plan, folder.path("binding.png"))
+    folder.write("report.json", json_text(report))
+    folder.write("report.md", report_markdown(report, run.scenario.name))
+    return {"plan": summary, "report": report}
 
 
 @contextlib.contextmanager

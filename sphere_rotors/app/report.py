@@ -1,12 +1,205 @@
-"""The run report: its Markdown and the figure of the limit that binds the time plan."""
+"""The run report: ``report.md`` from the run's record (``PipelineResult.to_dict()``, also
+``report.json``), section by section, and the figure of the limit that binds the time plan.
+
+Numbers carry units and at most four significant digits (:func:`~sphere_rotors.app.markdown.fmt`);
+keys the report does not know are listed at the end as they are.
+"""
 
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-from ..planning.timing import LIMITS, TimePlan
+from ..planning.state import STATE_SYMBOLS, STATE_UNITS
+from ..planning.timing.limits import LIMITS
+from ..planning.timing.time_plan import TimePlan
 from .atomic import write_atomic
+from .markdown import fmt, table
+
+#: Figures of the physics checks with their label and unit, in the order they are listed.
+_MEASURES = (
+    ("slip_max", "slip speed of the contact point, max", "m/s"),
+    ("slip_rms", "slip speed of the contact point, rms", "m/s"),
+    ("momentum_drift", "angular momentum drift about the contact point (relative)", "1"),
+    ("momentum_scale", "momentum scale (largest rotor momentum)", "kg m²/s"),
+    ("realisability_residual", "realisability residual n3·Jω ⁄ ‖Jω‖, max", "1"),
+)
+#: Per-coordinate rows of the error table.
+_COORD_ROWS = (
+    ("final_error", "final error to plan"),
+    ("max_error", "max error to plan"),
+    ("fidelity_error", "model fidelity (max)"),
+    ("goal_error", "error to goal"),
+)
+_MODEL_UNITS = {"R": "m", "M": "kg", "Jzz": "kg m²", "Jxx": "kg m²", "Jr": "kg m²", "k": "1",
+                "c": "1", "planner_k": "1"}  # fmt: skip
+#: Keys the sections below write (the others go to "Other").
+_KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physical_note", "plan",
+          "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
+          "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
+          "friction_gate", "mu", "friction_demand_max", "gates_passed", "final_state",
+          } | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
+
+
+def _coordinates(label: str, values: Any) -> list[Any]:
+    cells = [fmt(float(v)) for v in values] if isinstance(values, list | tuple) else ["-"] * 5
+    return [label, *cells]
+
+
+def _verdict(r: dict) -> list[str]:
+    """The verdict, why not, and the physical caveat."""
+    tol, ftol = r.get("tolerance"), r.get("fidelity_tolerance")
+    if r.get("passed"):
+        lines = [f"**Verdict: PASSED.** MuJoCo ended within {fmt(tol)} of the plan in every "
+                 f"coordinate and the rolling was the reduced model's to within {fmt(ftol)} over "
+                 "the whole run."]  # fmt: skip
+    else:
+        lines = [f"**Verdict: FAILED** ({r.get('cause') or 'see the reasons below'})."]
+        lines += [f"- {reason}" for reason in r.get("reasons") or []]
+    if r.get("physically_possible") is False:
+        lines += ["", "> **Physical caveat:** this robot is not physically possible as modelled: "
+                      f"{r.get('physical_note', '')}"]  # fmt: skip
+    return lines
+
+
+def _facts(r: dict) -> list[str]:
+    """One sentence: the plan's status, the playback's and how it was timed."""
+    pb = r.get("playback") or {}
+    plan = r.get("plan") or {}
+    facts = [f"plan {plan['status']}"] if "status" in plan else []
+    if pb:
+        facts.append(f"playback {pb.get('status')} ({pb.get('message')})")
+        tp = r.get("time_plan")
+        if isinstance(tp, dict) and tp.get("law") == "optimal":
+            facts.append(f"executed with the time-optimal timing of the path "
+                         f"({fmt(tp.get('executed_duration'))} s of motion)")  # fmt: skip
+        elif pb.get("time_scale") is not None:
+            facts.append(f"played {fmt(pb['time_scale'])}× slower than planned")
+    return ["; ".join(facts).capitalize() + "."] if facts else []
+
+
+def _errors(r: dict) -> list[str]:
+    """The errors per coordinate, with units."""
+    rows = [_coordinates(label, r[k]) for k, label in _COORD_ROWS if k in r]
+    if not rows:
+        return []
+    header = ["", *(f"{s} [{u}]" for s, u in zip(STATE_SYMBOLS, STATE_UNITS, strict=True))]
+    return ["## Errors per coordinate", "", *table(header, rows, "l" + "r" * 5), "",
+            f"Tolerances: final error {fmt(r.get('tolerance'))}, fidelity "
+            f"{fmt(r.get('fidelity_tolerance'))} (every coordinate; x, y in units of R)."]  # fmt: skip
+
+
+def _physics(r: dict) -> list[str]:
+    """The physics checks' figures."""
+    rows = [(label, fmt(r[k]), unit) for k, label, unit in _MEASURES if k in r]
+    if not rows:
+        return []
+    return ["## Physics checks", "", *table(("measure", "value", "unit"), rows, "lrl")]
+
+
+def _playback(r: dict) -> list[str]:
+    """The MuJoCo run: steps, and whatever else the playback reports."""
+    pb = r.get("playback") or {}
+    if not pb:
+        return []
+    lines = ["## Playback", ""]
+    steps, dt = pb.get("steps"), pb.get("dt")
+    if isinstance(steps, int) and isinstance(dt, int | float):
+        lines.append(f"- {steps} steps of {fmt(dt)} s ({fmt(steps * dt)} s simulated)")
+    for k, v in pb.items():
+        if k not in ("status", "message", "time_scale", "steps", "dt"):
+            lines.append(f"- {k.replace('_', ' ')}: {fmt(v)}{' m' if k == 'rest_height' else ''}")
+    if "final_state" in r:
+        lines.append(f"- final state (ϑ, ϕ, ψ, x, y): {fmt(r['final_state'])}")
+    return lines
+
+
+def _model(r: dict) -> list[str]:
+    """The model's parameters (and its physical note when it is possible)."""
+    model = r.get("model") or {}
+    if not model:
+        return []
+    header = [k if _MODEL_UNITS.get(k, "1") == "1" else f"{k} [{_MODEL_UNITS[k]}]" for k in model]
+    lines = ["## Model", "", *table(header, [[fmt(v) for v in model.values()]], "r" * len(model))]
+    note = r.get("physical_note")
+    if r.get("physically_possible") is not False and note and note != "ok":
+        lines.append(f"\nPhysical realisability of the model: {note}.")
+    return lines
+
+
+def _time_plan_and_gates(r: dict) -> list[str]:
+    """How the path was timed, which limit binds, and the gates."""
+    lines: list[str] = []
+    tp = r.get("time_plan")
+    if isinstance(tp, dict):
+        uni = tp.get("uniform") or {}
+        shares = tp.get("binding_shares") or {}
+        lines += ["## Time plan and gates", "", f"- {tp.get('law')} timing: {tp.get('message')}",
+                  f"- executed: {fmt(tp.get('executed_duration'))} s of motion (uniform factor "
+                  f"{fmt(uni.get('scale'))}: {fmt(uni.get('duration'))} s)"]  # fmt: skip
+        if shares:
+            lines.append("- binding limit, share of the time: "
+                         + ", ".join(f"{k} {100 * v:.0f} %" for k, v in shares.items()))  # fmt: skip
+        lines.append("- binding limit over time: binding.png (series in report.json)")
+    if "friction_demand_max" in r:
+        lines.append(f"- gates: error to plan ≤ {fmt(r.get('run_tolerance'))} at every sample, "
+                     f"slip ≤ {fmt(r.get('slip_tolerance'))} m/s, measured friction demand "
+                     f"{fmt(r.get('friction_demand_max'))} ≤ {fmt(r.get('friction_gate'))} μ "
+                     f"(μ = {fmt(r.get('mu'))}): "
+                     f"{'passed' if r.get('gates_passed') else 'failed'}")  # fmt: skip
+    return lines
+
+
+def _closed_loop(r: dict) -> list[str]:
+    """The closed loop's outcome and its error to the goal."""
+    cl = r.get("closed_loop")
+    if not isinstance(cl, dict):
+        return []
+    lines = ["## Closed loop", "",
+             f"- {'passed' if cl.get('passed') else 'failed'}: {cl.get('status')} "
+             f"({cl.get('message')}), {cl.get('iterations')} iterations"]  # fmt: skip
+    if "goal_error" in cl:
+        rows = [_coordinates("error to goal", cl["goal_error"])]
+        if "final_state" in cl:
+            rows.append(_coordinates("final state", cl["final_state"]))
+        lines += ["", *table(["", *STATE_SYMBOLS], rows, "l" + "r" * 5)]
+    return lines
+
+
+def _other(r: dict) -> list[str]:
+    """Keys no section knows, as they are."""
+    other = {k: v for k, v in r.items() if k not in _KNOWN}
+    if not other:
+        return []
+    lines = ["## Other", ""]
+    for k, v in other.items():
+        if isinstance(v, dict):
+            lines.append(f"- {k}: " + ", ".join(f"{kk} {fmt(vv)}" for kk, vv in v.items()))
+        elif isinstance(v, list):
+            lines.append(f"- {k}: " + (", ".join(fmt(x) for x in v) if v else "none"))
+        else:
+            lines.append(f"- {k}: {fmt(v)}")
+    return lines
+
+
+#: The sections after the verdict, in order.
+_SECTIONS: tuple[Callable[[dict], list[str]], ...] = (
+    _facts, _errors, _physics, _playback, _model, _time_plan_and_gates, _closed_loop, _other,
+)  # fmt: skip
+
+
+def report_markdown(report: dict, name: str) -> str:
+    """The run report as Markdown: the verdict and any physical caveat first, then the errors
+    per coordinate, the physics checks, the playback, the model, the time plan and the gates,
+    the closed loop, and the keys no section knows."""
+    lines = [f"# Realisability report: {name}", "", *_verdict(report)]
+    for section in _SECTIONS:
+        body = section(report)
+        if body:
+            lines += ["", *body]
+    return "\n".join(lines) + "\n"
 
 
 def plot_binding(tp: TimePlan, path: str | Path) -> Path:

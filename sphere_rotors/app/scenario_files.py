@@ -37,6 +37,7 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
 from __future__ import annotations
 
 import ast
+import json
 import math
 import operator
 import re
@@ -253,3 +254,48 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         return parse_scenario(data, name=path.stem, path=path)
     except ScenarioError as e:
         raise ScenarioError(f"{path.name}: {e}") from None
+
+
+# ----------------------------------------------------------------------------------------------
+# Writing (a small TOML writer: tables of numbers, strings, booleans and lists)
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _toml_value(v: Any, where: str) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ScenarioError(f"{where}: TOML has no {v}")
+        return repr(v)  # shortest text that reads back as the same double
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x, where) for x in v) + "]"
+    raise ScenarioError(f"{where}: cannot write {type(v).__name__} {v!r} to TOML")
+
+
+def _toml_key(k: str) -> str:
+    return k if _BARE_KEY.fullmatch(k) else json.dumps(k, ensure_ascii=False)
+
+
+def toml_text(data: dict) -> str:
+    """TOML of a dict of values and one level of tables (None values are left out: TOML has no
+    null, and every scenario key that may be None defaults to None)."""
+    lines, tables = [], []
+    for k, v in data.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif v is not None:
+            lines.append(f"{_toml_key(k)} = {_toml_value(v, k)}")
+    for k, table in tables:
+        lines += ["", f"[{_toml_key(k)}]"]
+        for kk, vv in table.items():
+            if isinstance(vv, dict):
+                raise ScenarioError(f"{k}.{kk}: nested tables are not written")
+            if vv is not None:
+                lines.append(f"{_toml_key(kk)} = {_toml_value(vv, f'{k}.{kk}')}")
+    return "\n".join(lines) + "\n"

@@ -1,7 +1,7 @@
 """Batch validation: the pipeline (plan, MuJoCo playback, checks, closed loop) on every scenario.
 
 ``sphere-rotors validate [SCENARIO ...] [--out DIR] [--json] [--jobs N] [--scheduler ADDRESS]``,
-on the Dask engine of :mod:`sphere_rotors.campaign`. Per-coordinate lists are
+on the batch's Dask engine (:mod:`sphere_rotors.batch.engine`). Per-coordinate lists are
 in the order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are modulo 2π. Exit code 0 when every scenario
 passes, 1 when one fails (or crashes, recorded with its cause), 2 on bad input: every scenario
 is read and validated, and ``--out`` checked, before any is run.
@@ -10,18 +10,20 @@ is read and validated, and ``--out`` checked, before any is run.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 import traceback
 from pathlib import Path
 
 from ..app.arguments import UsageError
 from ..app.jsonio import json_text
+from ..app.markdown import fmt
+from ..app.markdown import table as markdown_table
 from ..app.outputs import OutputFolder
 from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
 from ..planning.state import STATE_NAMES
-from ..planning.timing import time_plan_report
+from ..planning.status import Verdict
 from ..simulation.pipeline import PipelineResult, run_pipeline
+from .engine import ProgressBar, dask_client, run_on_dask
 
 DEFAULT_OUT = Path("out/validation")
 DEFAULT_JOBS = 2
@@ -29,47 +31,12 @@ DEFAULT_JOBS = 2
 TIMING_KEYS = ("seconds",)
 
 
-def _floats(x) -> list[float]:
-    return [float(v) for v in x]
-
-
 def result_row(run: PipelineResult) -> dict:
-    """The validation row of one pipeline run (JSON-ready): verdict, plan, errors to plan and
-    goal, the check figures, the playback and the closed loop."""
-    res, pb, rep, sim = run.plan, run.playback, run.checks, run.scenario.simulation
-    mp = run.robot.physical
-    row: dict = {"name": run.scenario.name, "physically_possible": mp.physically_possible,
-                 "note": mp.note}  # fmt: skip
-    row["plan"] = {
-        "status": res.status.value, "final_state": _floats(res.final_state),
-        "final_error": res.final_error, "duration": res.duration,
-        "iterations": {p.name: p.iterations for p in res.parts},
-    }  # fmt: skip
-    row.update(
-        final_state=_floats(pb.final_state),
-        max_error=list(rep.max_error), final_error=list(rep.final_error),
-        goal_error=run.goal_error, fidelity_error=list(rep.fidelity_error),
-        slip_max=rep.slip_max, slip_rms=rep.slip_rms, momentum_drift=rep.momentum_drift,
-        realisability_residual=rep.realisability_residual,
-        playback=pb.summary(),
-        tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
-        checks_passed=rep.passed, reasons=list(rep.reasons),
-        executed_duration=pb.executed_duration,
-        friction_demand_max=rep.friction_demand_max, mu=rep.mu,
-    )  # fmt: skip
-    if pb.time_plan is not None:
-        row["time_plan"] = time_plan_report(pb.time_plan, max_points=0)
-    cl = run.closed_loop
-    if cl is not None:
-        row["closed_loop"] = {
-            "status": cl.status.value, "message": cl.message, "iterations": cl.iterations,
-            "final_state": _floats(cl.final_state), "goal_error": _floats(cl.errors),
-            "passed": run.closed_loop_passed, "steps": len(cl.trace) - 1,
-        }  # fmt: skip
-    row["passed"] = run.passed
-    row["status"] = "passed" if run.passed else "failed"
-    row["cause"] = run.cause
-    return row
+    """The validation row of one pipeline run: its record
+    (:meth:`~sphere_rotors.simulation.pipeline.PipelineResult.to_dict`, without the binding
+    series), the scenario under ``name`` and the physical note under ``note``."""
+    rec = run.to_dict(series_points=0)
+    return {"name": rec.pop("scenario"), "note": rec.pop("physical_note"), **rec}
 
 
 def validate_scenario(path: str) -> dict:
@@ -81,14 +48,15 @@ def validate_scenario(path: str) -> dict:
     ``closed_loop`` when the scenario asks for it (then ``passed`` is the closed loop's).
     """
     wall = time.perf_counter()
-    out: dict = {"name": Path(path).stem, "path": str(path), "passed": False, "status": "error"}
+    out: dict = {"name": Path(path).stem, "path": str(path), "passed": False,
+                 "status": Verdict.ERROR.value}  # fmt: skip
     try:
         sc = load_scenario(path)
         out["name"] = sc.name
         out.update(result_row(run_pipeline(sc)))
     except Exception as exc:  # one scenario's crash must not stop the batch
         out["passed"] = False
-        out["status"] = "error"
+        out["status"] = Verdict.ERROR.value
         out["cause"] = f"{type(exc).__name__}: {exc}"
         out["traceback"] = traceback.format_exc(limit=8)
     out["seconds"] = time.perf_counter() - wall
@@ -102,12 +70,10 @@ def run_validation(
     scheduler: str | None = None,
     progress: bool = False,
 ) -> list[dict]:
-    """Validate ``paths`` on the campaign's Dask engine (:mod:`sphere_rotors.campaign`): a local
+    """Validate ``paths`` on the batch's Dask engine (:mod:`sphere_rotors.batch.engine`): a local
     cluster of ``jobs`` worker processes (each builds its own robot), or the cluster at
     ``scheduler``; one scenario or ``jobs == 1`` runs in this process. Results in the given
     order; ``progress`` shows a bar with passed / failed counts and an ETA on stderr."""
-    from .campaign import ProgressBar, dask_client, run_on_dask
-
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     results: list[dict] = [{} for _ in paths]
@@ -123,7 +89,8 @@ def run_validation(
             for i, r, exc in run_on_dask(client, validate_scenario, paths, prefix="validate"):
                 if exc is not None:  # the task never returned (its workers died)
                     r = {"name": Path(paths[i]).stem, "path": str(paths[i]), "passed": False,
-                         "status": "error", "cause": f"lost: {type(exc).__name__}: {exc}"}  # fmt: skip
+                     "status": Verdict.ERROR.value,
+                     "cause": f"lost: {type(exc).__name__}: {exc}"}  # fmt: skip
                 results[i] = r
                 bar.update(r["status"])
     finally:
@@ -131,38 +98,38 @@ def run_validation(
     return results
 
 
-def _fmt(x, spec=".2e") -> str:
-    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+#: Columns of the validation table.
+TABLE_HEADER = ("scenario", "physically possible", "status", "final error", "max error",
+                "fidelity", "slip max [m/s]", "friction demand / μ", "momentum drift", "time law",
+                "motion [s]", "closed loop", "cause")  # fmt: skip
+
+
+def _cells(r: dict) -> list[str]:
+    def num(x: float | None, spec: str = ".2e") -> str:
+        return fmt(x, spec, missing="-")
+
+    def worst(key: str) -> float | None:
+        return max(r[key]) if key in r else None
+
+    cl = r.get("closed_loop")
+    pp = r.get("physically_possible")
+    tp = r.get("time_plan")
+    mu, fd = r.get("mu"), r.get("friction_demand_max")
+    return [
+        r["name"], "-" if pp is None else ("yes" if pp else f"no: {r.get('note', '')}"),
+        r["status"], num(worst("final_error")), num(worst("max_error")),
+        num(worst("fidelity_error")), num(r.get("slip_max")),
+        "-" if fd is None or not mu else num(fd / mu, ".3f"), num(r.get("momentum_drift")),
+        f"uniform × {num(r.get('playback', {}).get('time_scale'), 'g')}" if tp is None
+        else tp["law"], num(r.get("executed_duration"), ".1f"),
+        "-" if not cl else f"{cl['status']} {num(max(cl['goal_error']))}",
+        r.get("cause", "")[:160],
+    ]  # fmt: skip
 
 
 def table(results: list[dict]) -> str:
     """A Markdown table of the results."""
-    head = ("| scenario | physically possible | status | final error | max error | fidelity | "
-            "slip max [m/s] | friction demand / μ | momentum drift | time law | motion [s] | "
-            "closed loop | cause |")  # fmt: skip
-    lines = [head, "|" + "---|" * 13]
-    for r in results:
-        cl = r.get("closed_loop")
-        cl_txt = "-" if not cl else f"{cl['status']} {_fmt(max(cl['goal_error']))}"
-        pbk = r.get("playback", {})
-        pp = r.get("physically_possible")
-        pp_txt = "-" if pp is None else ("yes" if pp else f"no: {r.get('note', '')}")
-        tp = r.get("time_plan")
-        law = f"uniform × {_fmt(pbk.get('time_scale'), 'g')}" if tp is None else tp["law"]
-        mu, fd = r.get("mu"), r.get("friction_demand_max")
-        fd_txt = "-" if fd is None or not mu else _fmt(fd / mu, ".3f")
-
-        def worst(key: str, r: dict = r) -> float | None:
-            return max(r[key]) if key in r else None
-
-        lines.append(
-            f"| {r['name']} | {pp_txt} | {r['status']} | {_fmt(worst('final_error'))}"
-            f" | {_fmt(worst('max_error'))} | {_fmt(worst('fidelity_error'))}"
-            f" | {_fmt(r.get('slip_max'))} | {fd_txt} | {_fmt(r.get('momentum_drift'))}"
-            f" | {law} | {_fmt(r.get('executed_duration'), '.1f')} | {cl_txt}"
-            f" | {r.get('cause', '')[:160]} |"
-        )
-    return "\n".join(lines)
+    return "\n".join(markdown_table(TABLE_HEADER, [_cells(r) for r in results]))
 
 
 def report_texts(results: list[dict]) -> dict[str, str]:

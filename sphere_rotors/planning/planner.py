@@ -15,15 +15,16 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .angles import nearest_branch
 from .params import RobotParams
 from .plan import Plan, Segment
 from .planner_options import CONSTANT_LAW_DEFAULTS, PlannerOptions
 from .quality import PlanQuality, plan_quality
 from .refine import RefineResult, refine_plan
 from .schema import to_dict
-from .state import check_state, nearest_branch, wrapped_difference
+from .state import check_state, wrapped_difference
 from .status import Status
-from .steering import PartResult, steer_heading, steer_position
+from .steering.loop import PartResult, steer_heading, steer_position
 from .trivial import (
     GeodesicRoll,
     pole_target_xy,

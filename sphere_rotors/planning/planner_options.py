@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .plan import TIMING_LAWS
-from .refine import RefineOptions
+from .refine_options import RefineOptions
 from .schema import inherit, option, options_of, subset
-from .steering import SteeringOptions
+from .steering.options import SteeringOptions
 
 
 @dataclass(frozen=True)

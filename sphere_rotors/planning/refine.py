@@ -49,14 +49,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 
 from .model import rotor_speeds_from_inputs
-from .params import ParameterError, RobotParams
+from .params import RobotParams
 from .plan import Plan, Segment
 from .quadrature import ChebyshevPath, QuadratureError, integrate_triangular, unit_integration
 from .quality import PlanQuality, plan_quality
-from .schema import Options, option
+from .refine_options import RefineOptions
 from .status import Status
-
-OBJECTIVES = ("rotor_effort", "rolling_distance", "peak_rotor_speed")
 
 
 def _score(q: PlanQuality, objective: str) -> float:
@@ -73,40 +71,6 @@ CHECK_GRID = 4097
 #: SLSQP iteration cap of a coarse run (a run still wandering after this is rarely the best).
 COARSE_ITERATIONS = 120
 MARGIN_SAFETY = 1e-9
-
-
-@dataclass(frozen=True)
-class RefineOptions(Options):
-    """Options of :func:`refine_plan`, each declared once below. The first four are also the
-    planner's (``[planner]`` keys ``optimize``, ``max_theta``, ``refine_duration`` and
-    ``max_rotor_speed``); ``refine_duration`` and ``max_rotor_speed`` exclude each other."""
-
-    objective: str = option("rotor_effort", choices=OBJECTIVES, name="optimize",
-                            group="refinement", help="the measure the refinement minimises "
-                            "(see the module notes)")  # fmt: skip
-    max_theta: float = option(1.4, gt=0, lt=math.pi / 2, unit="rad", group="refinement",
-                              help="singular-line margin: |ϑ|, |ϕ| stay at or below this "
-                              "throughout the refined motion")  # fmt: skip
-    duration: float | None = option(None, gt=0, unit="s", name="refine_duration",
-                                    group="refinement", help="duration of the refined motion "
-                                    "(none: the steering plan's)")  # fmt: skip
-    max_rotor_speed: float | None = option(None, gt=0, unit="rad/s", group="refinement",
-                                           help="rotor speed limit: the refined plan gets the "
-                                           "minimum duration at which max |q̇_i| equals it")  # fmt: skip
-    modes: int = option(12, ge=2, help="sine modes M per input")
-    nodes: int = option(96, ge=16, help="Chebyshev-Lobatto nodes of the quadrature grid")
-    coarse_modes: int = option(4, ge=1, help="modes of the coarse basis every guess is tried on")
-    starts: int = option(16, ge=1, help="guesses tried: the fit of the steering plan and "
-                         "starts − 1 perturbations of it")  # fmt: skip
-    keep: int = option(3, ge=1, help="distinct coarse optima carried through to the full basis")
-    tol: float = option(1e-3, gt=0, help="largest accepted final error per coordinate "
-                        "(the planner's tol)")  # fmt: skip
-    max_iterations: int = option(300, ge=1, help="SLSQP iteration cap per start")
-    seed: int = option(0, help="seed of the perturbed guesses (the refinement is deterministic)")
-
-    def check_combination(self) -> None:
-        if self.max_rotor_speed is not None and self.duration is not None:
-            raise ParameterError("give refine_duration or max_rotor_speed, not both")
 
 
 @dataclass(frozen=True)

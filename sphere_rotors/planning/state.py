@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .angles import TWO_PI, wrap_angle
 from .params import ParameterError
 
 #: Field names, in state order (CSV columns, JSON keys, Rerun entity names).
@@ -30,8 +31,6 @@ SINGULAR_MARGIN = 1e-6
 MAX_ANGLE = 1e4
 #: Largest |x|, |y| [m] of a start or goal.
 MAX_POSITION = 1e6
-
-TWO_PI = 2.0 * math.pi
 
 
 def state_labels() -> tuple[str, ...]:
@@ -68,23 +67,12 @@ def check_state(name: str, state: ArrayLike) -> NDArray[np.float64]:
     return s
 
 
-def wrap_angle(angle: ArrayLike) -> NDArray[np.float64]:
-    """Angles reduced modulo 2π into [−π, π)."""
-    return (np.asarray(angle, dtype=float) + math.pi) % TWO_PI - math.pi
-
-
 def wrapped_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     """``a − b`` per coordinate (shape (..., 5)) with ϑ and ψ taken modulo 2π into [−π, π)."""
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
     for j in CIRCLE_ANGLES:
         d[..., j] = wrap_angle(d[..., j])
     return d
-
-
-def nearest_branch(angle: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
-    """``angle`` shifted by a multiple of 2π to the branch nearest to ``reference``."""
-    a = np.asarray(angle, dtype=float)
-    return a + TWO_PI * np.round((np.asarray(reference, dtype=float) - a) / TWO_PI)
 
 
 def unwrap_angles(angles: ArrayLike, reference: ArrayLike | None = None) -> NDArray[np.float64]:

@@ -1,4 +1,5 @@
-"""One vocabulary for outcomes: of a steering part or plan, of a MuJoCo playback, of a closed loop.
+"""One vocabulary for outcomes: of a steering part or plan, of a MuJoCo playback, of a closed loop
+(:class:`Status`), and the verdict of a whole run (:class:`Verdict`).
 
 Non-convergence and failed runs are results with a :class:`Status` and a message naming the
 cause, never exceptions.
@@ -43,3 +44,12 @@ _MESSAGES = {
     Status.INFEASIBLE: "no timing of the path satisfies the robot's limits",
     Status.FAILED: "a playback failed or a step could not be integrated",
 }
+
+
+class Verdict(enum.Enum):
+    """The verdict of a run: the pipeline gives ``passed`` or ``failed``; a batch records a run
+    that raised as ``error`` (a case whose task never returned is an ``error`` marked lost)."""
+
+    PASSED = "passed"
+    FAILED = "failed"
+    ERROR = "error"

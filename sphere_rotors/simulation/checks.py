@@ -6,7 +6,7 @@ State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are taken modulo 2π.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -17,20 +17,22 @@ from ..planning.params import ParameterError, RobotParams
 from ..planning.state import STATE_SYMBOLS, unwrap_angles, wrapped_difference
 from .playback import Playback
 from .robot import SimRobot
+from .settings import SimulationSettings
 
 #: Samples of the angular momentum check (evenly spaced over the run, end included).
 MOMENTUM_SAMPLES = 1500
 #: |Jω| below this fraction of its maximum is not used to normalise the realisability residual.
 RESIDUAL_FLOOR = 1e-2
-# Gates, see gate_run.
-#: Largest |MuJoCo − plan| per coordinate at every sample of the run (not only the end).
-RUN_TOLERANCE = 1e-3
-#: Largest slip speed of the contact point [m/s]; rolling runs stay near 3e-7 here.
-SLIP_TOLERANCE = 1e-4
-#: Largest measured friction demand as a fraction of μ. MuJoCo's contact force lies in its cone
-#: by construction, so a demand beyond μ shows as the ratio pinned at μ (sliding) and as slip:
-#: the gate sits below μ.
-FRICTION_GATE = 0.9
+#: The bars of the checks and of the gates (:func:`gate_run`), declared with the settings:
+#: |MuJoCo − plan| at the end and the reduced model's fidelity over the run, |MuJoCo − plan| at
+#: every sample, the slip speed of the contact point [m/s] and the measured friction demand as a
+#: fraction of μ (MuJoCo's contact force lies in its cone by construction, so a demand beyond μ
+#: shows as the ratio pinned at μ and as slip: the gate sits below μ).
+TOLERANCE = SimulationSettings.tolerance
+FIDELITY_TOLERANCE = SimulationSettings.fidelity_tolerance
+RUN_TOLERANCE = SimulationSettings.run_tolerance
+SLIP_TOLERANCE = SimulationSettings.slip_tolerance
+FRICTION_GATE = SimulationSettings.friction_gate
 
 
 @dataclass(frozen=True)
@@ -45,12 +47,12 @@ class CheckReport:
         run, slip, friction demand measured in MuJoCo) passed.
     reasons : tuple of str
         Why not (empty when passed).
-    final_error, max_error : tuple
-        |MuJoCo − plan| at the end and the largest over the run (a).
+    final_error : tuple
+        |MuJoCo − plan| at the end (a); the largest over the run is the gates' ``max_error``.
     fidelity_error : tuple
         Largest |MuJoCo − reduced model driven by MuJoCo's rotor angle increments| (b).
-    slip_max, slip_rms : float
-        Horizontal speed of the shell's contact point [m/s] (c).
+    slip_rms : float
+        Rms horizontal speed of the shell's contact point [m/s] (c); the largest is the gates'.
     momentum_drift : float
         Largest |L_p(t) − L_p(0)| of the angular momentum about the contact point, over
         ``momentum_scale`` (d).
@@ -58,12 +60,12 @@ class CheckReport:
         Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
     realisability_residual : float
         Largest |n3 · Jω| / |Jω| (e), where |Jω| is above 1 % of its maximum.
-    run_tolerance, slip_tolerance, friction_gate, mu : float
-        The gates' bounds (:func:`gate_run`) and the contact's friction coefficient.
-    friction_demand_max : float
-        Largest horizontal over normal contact force measured in MuJoCo (f).
-    gates_passed : bool
-        The gates alone.
+    tolerance, fidelity_tolerance : float
+        The bars of (a) at the end and of (b) over the run.
+    gates : GateReport
+        The gates (:func:`gate_run`): error to plan at every sample, slip, measured friction
+        demand (f), with their bounds; their figures are also read through this report
+        (``max_error``, ``slip_max``, ``friction_demand_max``, ``mu``, ``gates_passed``, ...).
     series : RealisabilitySeries or None
         The per-sample measures behind the figures (None for a run without samples); not part of
         :meth:`to_dict`.
@@ -72,22 +74,47 @@ class CheckReport:
     passed: bool
     reasons: tuple[str, ...]
     final_error: tuple[float, ...]
-    max_error: tuple[float, ...]
     fidelity_error: tuple[float, ...]
-    slip_max: float
     slip_rms: float
     momentum_drift: float
     momentum_scale: float
     realisability_residual: float
     tolerance: float
     fidelity_tolerance: float
-    run_tolerance: float = math.nan
-    slip_tolerance: float = math.nan
-    friction_gate: float = math.nan
-    mu: float = math.nan
-    friction_demand_max: float = math.nan
-    gates_passed: bool = False
+    gates: GateReport
     series: RealisabilitySeries | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def max_error(self) -> tuple[float, ...]:
+        return self.gates.max_error
+
+    @property
+    def slip_max(self) -> float:
+        return self.gates.slip_max
+
+    @property
+    def friction_demand_max(self) -> float:
+        return self.gates.friction_demand_max
+
+    @property
+    def mu(self) -> float:
+        return self.gates.mu
+
+    @property
+    def run_tolerance(self) -> float:
+        return self.gates.run_tolerance
+
+    @property
+    def slip_tolerance(self) -> float:
+        return self.gates.slip_tolerance
+
+    @property
+    def friction_gate(self) -> float:
+        return self.gates.friction_gate
+
+    @property
+    def gates_passed(self) -> bool:
+        return self.gates.passed
 
     @property
     def max_final_error(self) -> float:
@@ -98,14 +125,20 @@ class CheckReport:
         return max(self.fidelity_error)
 
     def to_dict(self) -> dict:
-        """The figures as JSON-ready values (tuples as lists; the series left out)."""
-        d = {}
-        for f in fields(self):
-            if f.name == "series":
-                continue
-            v = getattr(self, f.name)
-            d[f.name] = list(v) if isinstance(v, tuple) else v
-        return d
+        """The figures as JSON-ready values (tuples as lists; the series left out), the gates'
+        among them."""
+        g = self.gates
+        return {
+            "passed": self.passed, "reasons": list(self.reasons),
+            "final_error": list(self.final_error), "max_error": list(g.max_error),
+            "fidelity_error": list(self.fidelity_error), "slip_max": g.slip_max,
+            "slip_rms": self.slip_rms, "momentum_drift": self.momentum_drift,
+            "momentum_scale": self.momentum_scale,
+            "realisability_residual": self.realisability_residual, "tolerance": self.tolerance,
+            "fidelity_tolerance": self.fidelity_tolerance, "run_tolerance": g.run_tolerance,
+            "slip_tolerance": g.slip_tolerance, "friction_gate": g.friction_gate, "mu": g.mu,
+            "friction_demand_max": g.friction_demand_max, "gates_passed": g.passed,
+        }  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -295,8 +328,8 @@ def check_run(
     playback: Playback,
     robot: SimRobot,
     *,
-    tolerance: float = 1e-3,
-    fidelity_tolerance: float = 1e-3,
+    tolerance: float = TOLERANCE,
+    fidelity_tolerance: float = FIDELITY_TOLERANCE,
     params: RobotParams | None = None,
     momentum_samples: int = MOMENTUM_SAMPLES,
     run_tolerance: float = RUN_TOLERANCE,
@@ -327,16 +360,17 @@ def check_run(
         nan5 = (math.nan,) * 5
         return CheckReport(
             passed=False, reasons=tuple(reasons or ["no samples"]), final_error=nan5,
-            max_error=nan5, fidelity_error=nan5, slip_max=math.nan, slip_rms=math.nan,
-            momentum_drift=math.nan, momentum_scale=math.nan, realisability_residual=math.nan,
-            tolerance=tolerance, fidelity_tolerance=fidelity_tolerance,
+            fidelity_error=nan5, slip_rms=math.nan, momentum_drift=math.nan,
+            momentum_scale=math.nan, realisability_residual=math.nan, tolerance=tolerance,
+            fidelity_tolerance=fidelity_tolerance,
+            gates=gate_run(playback, robot, run_tolerance=run_tolerance,
+                           slip_tolerance=slip_tolerance, friction_gate=friction_gate),
         )  # fmt: skip
 
     series = realisability_series(playback, robot, params=p, momentum_samples=momentum_samples)
 
-    # (a) plan vs MuJoCo.
+    # (a) plan vs MuJoCo at the end (over the whole run: a gate).
     final_error = tuple(float(v) for v in series.error_to_plan[-1])
-    max_error = tuple(float(v) for v in series.error_to_plan.max(axis=0))
 
     # (b) reduced model driven by MuJoCo's rotor increments vs MuJoCo.
     dq = np.diff(tr.rotor_angle, axis=0)
@@ -345,7 +379,6 @@ def check_run(
     red = np.concatenate([ang, xy], axis=1)
     fidelity_error = tuple(float(v) for v in np.abs(wrapped_difference(tr.state, red)).max(axis=0))
 
-    slip_speed = series.slip_speed
     drift = float(series.momentum_drift.max())
     scale = series.momentum_scale
     residual = float(series.residual.max()) if series.residual.size else 0.0
@@ -363,13 +396,10 @@ def check_run(
     )  # fmt: skip
     reasons.extend(gates.reasons)
     return CheckReport(
-        passed=not reasons, reasons=tuple(reasons), final_error=final_error, max_error=max_error,
-        fidelity_error=fidelity_error, slip_max=float(slip_speed.max()),
-        slip_rms=float(np.sqrt(np.mean(slip_speed**2))), momentum_drift=drift,
-        momentum_scale=scale, realisability_residual=residual, tolerance=tolerance,
-        fidelity_tolerance=fidelity_tolerance, run_tolerance=run_tolerance,
-        slip_tolerance=slip_tolerance, friction_gate=friction_gate, mu=gates.mu,
-        friction_demand_max=gates.friction_demand_max, gates_passed=gates.passed, series=series,
+        passed=not reasons, reasons=tuple(reasons), final_error=final_error,
+        fidelity_error=fidelity_error, slip_rms=float(np.sqrt(np.mean(series.slip_speed**2))),
+        momentum_drift=drift, momentum_scale=scale, realisability_residual=residual,
+        tolerance=tolerance, fidelity_tolerance=fidelity_tolerance, gates=gates, series=series,
     )  # fmt: skip
 
 

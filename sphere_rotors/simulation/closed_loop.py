@@ -16,14 +16,16 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..planning.angles import nearest_branch
 from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
-from ..planning.planner import PlannerOptions
+from ..planning.planner_options import PlannerOptions
 from ..planning.quadrature import MIN_DEGREE
-from ..planning.state import check_state, nearest_branch, wrapped_difference
+from ..planning.state import check_state, wrapped_difference
 from ..planning.status import Status
-from ..planning.steering import iteration_budget, steering_iteration
-from ..planning.timing import uniform_choice
+from ..planning.steering.laws import steering_iteration
+from ..planning.steering.loop import iteration_budget
+from ..planning.timing.uniform import uniform_choice
 from ..planning.trivial import (
     GeodesicRoll,
     pole_target_xy,

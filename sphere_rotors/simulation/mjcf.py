@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from ..planning.params import THIN_SHELL_K, RobotParams
-from .settings import ACTUATOR_TYPES
+from .actuators import ACTUATOR_TYPES
 
 #: Folder of the model (``<robot>.xml`` plus ``scene.xml``), shipped inside the package: the
 #: repository's top-level ``models/`` is linked into it as ``sphere_rotors/models``, and wheels

@@ -15,7 +15,9 @@ from dataclasses import dataclass, field
 from ..planning.params import RobotParams
 from ..planning.planner import PlanResult, plan_motion
 from ..planning.state import wrapped_difference
-from ..planning.timing import TimingOptions
+from ..planning.status import Verdict
+from ..planning.timing.options import TimingOptions
+from ..planning.timing.time_plan import REPORT_POINTS, time_plan_report
 from .checks import CheckReport, check_run
 from .closed_loop import ClosedLoopResult, steer_closed_loop
 from .mjcf import ModelError
@@ -87,10 +89,57 @@ class PipelineResult:
         return "; ".join(plan + list(self.checks.reasons))
 
     @property
+    def verdict(self) -> Verdict:
+        return Verdict.PASSED if self.passed else Verdict.FAILED
+
+    @property
     def goal_error(self) -> list[float]:
         """|MuJoCo's final state − goal| per coordinate (ϑ, ψ modulo 2π)."""
         d = wrapped_difference(self.playback.final_state, self.scenario.goal)
         return [float(abs(v)) for v in d]
+
+    def to_dict(self, *, series_points: int = REPORT_POINTS) -> dict:
+        """The run as plain data (per-coordinate lists in the order ϑ, ϕ, ψ, x, y): the one
+        serialisation of a run, which ``play`` writes as report.json, ``validate`` as its rows
+        and a campaign flattens into its Parquet row.
+
+        The verdict and any physical caveat first, then the plan, the checks' and the gates'
+        figures, MuJoCo's final state and its error to the goal, the playback and its time plan
+        (the binding series thinned to ``series_points``; 0 leaves it out), the model's
+        parameters and the closed loop. Floats are as computed (NaN included: strict JSON
+        writes null).
+        """
+        res, pb, mp = self.plan, self.playback, self.robot.physical
+        rec: dict = {
+            "scenario": self.scenario.name, "passed": self.passed, "status": self.verdict.value,
+            "cause": self.cause, "physically_possible": mp.physically_possible,
+            "physical_note": mp.note,
+            "plan": {
+                "status": res.status.value, "final_state": [float(v) for v in res.final_state],
+                "final_error": res.final_error, "position_error": res.position_error,
+                "duration": res.duration, "iterations": {p.name: p.iterations for p in res.parts},
+                "warnings": list(res.warnings),
+            },
+            "checks_passed": self.checks.passed,
+            **{k: v for k, v in self.checks.to_dict().items() if k != "passed"},
+            "final_state": [float(v) for v in pb.final_state], "goal_error": self.goal_error,
+            "playback": pb.summary(), "executed_duration": pb.executed_duration,
+        }  # fmt: skip
+        if pb.time_plan is not None:
+            rec["time_plan"] = time_plan_report(pb.time_plan, max_points=series_points)
+        rec["model"] = {
+            "R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k, "c": mp.c,
+            "planner_k": self.robot.planner_params.k,
+        }  # fmt: skip
+        cl = self.closed_loop
+        if cl is not None:
+            rec["closed_loop"] = {
+                "status": cl.status.value, "message": cl.message, "iterations": cl.iterations,
+                "final_state": [float(v) for v in cl.final_state],
+                "goal_error": [float(v) for v in cl.errors], "passed": self.closed_loop_passed,
+                "steps": len(cl.trace) - 1,
+            }  # fmt: skip
+        return rec
 
 
 def robot_for(scenario: Scenario) -> SimRobot:
@@ -151,7 +200,7 @@ def run_pipeline(
     ----------
     scenario : Scenario
     robot : SimRobot, optional
-        The scenario's robot, if already built (:func:`~sphere_rotors.robot.robot_for`).
+        The scenario's robot, if already built (:func:`robot_for`).
     time_scale : float, optional
         Playback time scale; default the scenario's ``[simulation] time_scale``, else the smallest
         that fits the robot's limits.

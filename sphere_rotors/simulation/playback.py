@@ -34,7 +34,9 @@ from ..planning.orientation import (
 from ..planning.plan import Plan, PlanSample
 from ..planning.state import unwrap_angles
 from ..planning.status import Status
-from ..planning.timing import TimePlan, TimingOptions, demand_of, time_plan
+from ..planning.timing.options import TimingOptions
+from ..planning.timing.time_plan import TimePlan, time_plan
+from ..planning.timing.uniform import demand_of
 from .robot import SimRobot
 from .trace import Trace
 

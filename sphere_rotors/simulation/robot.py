@@ -18,13 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..planning.params import RobotParams
-from ..planning.timing import (
-    FrictionCone,
-    RotorSpeedLimit,
-    RotorTorqueLimit,
-    TimeLimits,
-    TimingOptions,
-)
+from ..planning.timing.limits import FrictionCone, RotorSpeedLimit, RotorTorqueLimit, TimeLimits
+from ..planning.timing.options import TimingOptions
 from .mjcf import (
     ACTUATORS,
     FREE_JOINT,

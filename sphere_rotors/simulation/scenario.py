@@ -26,3 +26,8 @@ class Scenario:
     planner: PlannerOptions = field(default_factory=PlannerOptions)
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     path: Path | None = None
+
+
+#: The option sections of a scenario, with their options classes (in file order).
+SECTIONS: dict[str, type] = {"robot": RobotSettings, "planner": PlannerOptions,
+                             "simulation": SimulationSettings}  # fmt: skip

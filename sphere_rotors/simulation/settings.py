@@ -9,10 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..planning.schema import Options, option
-from ..planning.timing import TimingOptions
-
-#: Rotor actuators of the MJCF model: an integrated-velocity servo or a plain velocity servo.
-ACTUATOR_TYPES = ("intvelocity", "velocity")
+from ..planning.timing.options import TimingOptions
+from .actuators import ACTUATOR_TYPES
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,6 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..app.atomic import atomic_path
-
 
 @dataclass(frozen=True)
 class Trace:
@@ -56,9 +54,11 @@ class Trace:
         return int(self.t.shape[0])
 
     def save(self, path: str | Path) -> Path:
-        """Write the trace as a compressed ``.npz`` (atomically: no half-written file)."""
+        """Write the trace as a compressed ``.npz`` at ``path``. Not atomic by itself: the
+        application writes it into a staging folder (:class:`~sphere_rotors.app.outputs.
+        OutputFolder`) that becomes the output folder in one rename."""
         path = Path(path)
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        with open(path, "wb") as fh:
             np.savez_compressed(fh, **{f.name: getattr(self, f.name) for f in fields(self)})
         return path
 

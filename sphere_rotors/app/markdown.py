@@ -1,0 +1,52 @@
+"""Numbers and tables as people read them: the one formatter of every Markdown report (the run
+report, the validation table, the campaign report, the recording's description, the
+reproduction report and the README's option tables)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+#: Column alignments of :func:`table`: left, right, centre.
+_RULES = {"l": "---", "r": "---:", "c": ":---:"}
+
+
+def fmt(value: Any, spec: str | None = None, *, missing: str = "none") -> str:
+    """A value as text.
+
+    Numbers with the format ``spec`` (``".2e"``, ``".3g"``, ...) or, by default, with 4 significant
+    digits, scientific outside [1e-3, 1e5) (0.02100000000000003 → 0.021, 1.2583e-06 →
+    1.26e-06) and integers as they are; NaN and infinities as ``-``; ``None`` and the empty
+    string as ``missing``; lists and tuples as ``(a, b, ...)`` of their formatted items; anything
+    else (booleans included) as ``str``.
+    """
+    if value is None or (isinstance(value, str) and value == ""):
+        return missing
+    if isinstance(value, list | tuple):
+        return "(" + ", ".join(fmt(v, spec, missing=missing) for v in value) + ")"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return str(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return "-"
+    if spec is not None:
+        return format(value, spec)
+    if isinstance(value, int):
+        return str(value)
+    if value == 0.0:
+        return "0"
+    if 1e-3 <= abs(value) < 1e5:
+        return f"{value:.4g}"
+    return f"{value:.2e}"
+
+
+def row(cells: Iterable[Any]) -> str:
+    """One Markdown table row of ``cells`` (their ``str``; an empty cell stays narrow)."""
+    return "|" + "|".join(f" {c} " if str(c) else " " for c in cells) + "|"
+
+
+def table(header: Sequence[Any], rows: Iterable[Sequence[Any]], align: str = "") -> list[str]:
+    """A Markdown table as lines: the header, the rule and the rows. ``align`` has one letter per
+    column, ``l``, ``r`` or ``c`` (default: all left)."""
+    rules = [_RULES[a] for a in align.ljust(len(header), "l")]
+    return [row(header), "|" + "|".join(rules) + "|", *(row(r) for r in rows)]

@@ -1,0 +1,134 @@
+"""The Dask engine of the batch jobs (campaigns and ``validate``): a client of a local cluster
+or of an existing scheduler, tasks submitted and collected as they finish, and a progress bar."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+from collections.abc import Callable, Generator, Iterator, Sequence
+from typing import Any
+
+from ..planning.status import Verdict
+
+#: Default port of a local cluster's dashboard (bound to 127.0.0.1; another is taken if busy).
+DASHBOARD_PORT = 8787
+#: Default task retries (a task that raised; a worker's death reschedules it by itself, up to
+#: the scheduler's ``distributed.scheduler.allowed-failures``).
+DEFAULT_RETRIES = 2
+
+
+def _has_bokeh() -> bool:
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def dask_client(
+    scheduler: str | None = None,
+    workers: int | None = None,
+    *,
+    dashboard: bool = True,
+    dashboard_port: int = DASHBOARD_PORT,
+    say: Callable[[str], None] | None = None,
+) -> Iterator[Any]:
+    """A ``dask.distributed.Client``: of the cluster at ``scheduler``, or of a new
+    ``LocalCluster`` of ``workers`` processes (default: the machine's cores) with one thread
+    each, bound to 127.0.0.1, its dashboard on 127.0.0.1 (``dashboard=False``: none). Both are
+    closed on exit. ``say`` receives the dashboard line."""
+    from dask.distributed import Client, LocalCluster
+
+    say = say or (lambda _m: None)
+    if scheduler is not None:
+        client = Client(scheduler)
+        try:
+            say(f"scheduler {scheduler}; dashboard {client.dashboard_link}")
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    # The scheduler serves HTTP (health, metrics; the dashboard when bokeh is installed) even
+    # when asked for no dashboard: without one, a free port, always on loopback.
+    show = dashboard and _has_bokeh()
+    address = f"127.0.0.1:{dashboard_port if show else 0}"
+    cluster = LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+        dashboard_address=address, silence_logs=logging.ERROR,
+    )  # fmt: skip
+    try:
+        client = Client(cluster)
+        try:
+            if show:
+                say(
+                    f"local cluster: {n} worker process{'es' if n > 1 else ''}; dashboard "
+                    f"{client.dashboard_link}"
+                )
+            elif dashboard:
+                say(
+                    f"local cluster: {n} worker process{'es' if n > 1 else ''}; no dashboard "
+                    "(install bokeh for it)"
+                )
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def run_on_dask(
+    client: Any,
+    fn: Callable[[Any], Any],
+    args: Sequence[Any],
+    *,
+    prefix: str = "task",
+    retries: int = DEFAULT_RETRIES,
+) -> Generator[tuple[int, Any, BaseException | None], None, None]:
+    """Submit ``fn(arg)`` for every arg and yield ``(index, result, None)`` as they finish, or
+    ``(index, None, exception)`` for a task that failed for good. Unfinished tasks are cancelled
+    when the generator is closed (an interrupt)."""
+    from dask.distributed import as_completed
+
+    token = os.urandom(4).hex()  # keys unique per call (a client may run several)
+    futures = {}
+    for i, a in enumerate(args):
+        fut = client.submit(fn, a, key=f"{prefix}-{i:06d}-{token}", retries=retries, pure=False)
+        futures[fut] = i
+    try:
+        for fut in as_completed(list(futures)):
+            i = futures.pop(fut)
+            try:
+                result, exc = fut.result(), None
+            except Exception as e:
+                result, exc = None, e
+            fut.release()
+            yield i, result, exc
+    finally:
+        if futures:
+            client.cancel(list(futures))
+
+
+class ProgressBar:
+    """A tqdm bar (on stderr) with passed / failed / error counts and tqdm's ETA."""
+
+    def __init__(self, total: int, *, initial: int = 0, desc: str = "cases", unit: str = "case",
+                 enabled: bool = True) -> None:  # fmt: skip
+        from tqdm import tqdm
+
+        self.counts = {v.value: 0 for v in Verdict}
+        self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, file=sys.stderr,
+                        disable=not enabled, dynamic_ncols=True, smoothing=0.05)  # fmt: skip
+        self.bar.set_postfix(self.counts, refresh=False)
+
+    def update(self, status: str) -> None:
+        key = status if status in self.counts else Verdict.ERROR.value
+        self.counts[key] += 1
+        self.bar.set_postfix(self.counts, refresh=False)
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()

@@ -1,0 +1,313 @@
+"""A campaign spec: distributions over the scenario's keys, a seed and a number of cases; the
+cases drawn from it (each from its own generator) and written as scenario files."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..app.atomic import write_atomic
+from ..app.scenario_files import ScenarioError, eval_expression, parse_scenario, toml_text
+from ..planning.schema import options_of
+from ..planning.state import STATE_NAMES
+from ..simulation.scenario import SECTIONS
+
+
+class CampaignError(ValueError):
+    """A campaign spec or output folder cannot be used (the message names the field or path)."""
+
+
+#: Distribution kinds of a spec entry written as a one-key table (``{uniform = [lo, hi]}``).
+DISTRIBUTIONS = ("uniform", "loguniform", "choice", "grid")
+#: Keys of ``[goal]`` besides the state: the goal's position relative to the start, in polar form.
+GOAL_POLAR = ("distance", "bearing")
+_TOP = {"name", "description", "seed", "cases", "start", "goal", "robot", "planner", "simulation"}
+#: Spec format version (in campaign.json).
+SPEC_VERSION = 1
+
+
+def _section_kinds() -> dict[str, dict[str, str]]:
+    """The keys a spec section accepts and their value kinds (the scenario's own sections)."""
+    state = dict.fromkeys(STATE_NAMES, "float")
+    out = {"start": state, "goal": {**state, **dict.fromkeys(GOAL_POLAR, "float")}}
+    for name, cls in SECTIONS.items():
+        out[name] = {o.name: o.kind for o in options_of(cls)}
+    return out
+
+
+SECTION_KINDS = _section_kinds()
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """One spec entry: a constant, or a distribution to draw from.
+
+    Attributes
+    ----------
+    kind : str
+        ``constant``, ``uniform`` (on [lo, hi]), ``loguniform`` (log-uniform on [lo, hi], lo > 0),
+        ``choice`` (uniformly one of ``values``) or ``grid`` (every value, crossed with the other
+        grids; case ``i`` takes grid point ``i mod size``).
+    values : tuple
+        The constant, the bounds, or the list.
+    """
+
+    kind: str
+    values: tuple
+
+    def draw(self, rng: np.random.Generator) -> Any:
+        """A value for one case (grids are resolved by :meth:`CampaignSpec.case`)."""
+        if self.kind == "constant":
+            return self.values[0]
+        if self.kind == "uniform":
+            return float(rng.uniform(self.values[0], self.values[1]))
+        if self.kind == "loguniform":
+            lo, hi = math.log(self.values[0]), math.log(self.values[1])
+            return float(math.exp(rng.uniform(lo, hi)))
+        if self.kind == "choice":
+            return self.values[int(rng.integers(len(self.values)))]
+        raise AssertionError(f"grid entries are not drawn: {self}")
+
+
+def _value(v: Any, kind: str, where: str) -> Any:
+    if kind == "float":
+        if isinstance(v, bool) or not isinstance(v, int | float | str):
+            raise CampaignError(f"{where}: expected a number, got {v!r}")
+        x = eval_expression(v, where) if isinstance(v, str) else float(v)
+        if not math.isfinite(x):
+            raise CampaignError(f"{where}: must be finite, got {x}")
+        return x
+    if kind == "int":
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise CampaignError(f"{where}: expected an integer, got {v!r}")
+        return v
+    if kind == "bool":
+        if not isinstance(v, bool):
+            raise CampaignError(f"{where}: expected true or false, got {v!r}")
+        return v
+    if not isinstance(v, str):
+        raise CampaignError(f"{where}: expected a string, got {v!r}")
+    return v
+
+
+def parse_distribution(v: Any, kind: str, where: str) -> Distribution:
+    """A spec entry: a plain value (constant) or ``{uniform | loguniform | choice | grid = ...}``."""
+    if not isinstance(v, dict):
+        try:
+            return Distribution("constant", (_value(v, kind, where),))
+        except ScenarioError as e:
+            raise CampaignError(str(e)) from None
+    if len(v) != 1 or next(iter(v)) not in DISTRIBUTIONS:
+        raise CampaignError(
+            f"{where}: a distribution is a table with one key of {', '.join(DISTRIBUTIONS)}, "
+            f"got {v!r}"
+        )
+    dist, arg = next(iter(v.items()))
+    if not isinstance(arg, list) or not arg:
+        raise CampaignError(f"{where}: {dist} needs a non-empty list, got {arg!r}")
+    try:
+        vals = tuple(_value(a, kind, f"{where}.{dist}[{j}]") for j, a in enumerate(arg))
+    except ScenarioError as e:
+        raise CampaignError(str(e)) from None
+    if dist in ("uniform", "loguniform"):
+        if kind != "float":
+            raise CampaignError(f"{where}: {dist} needs a real-valued key; use choice or grid")
+        if len(vals) != 2 or vals[0] > vals[1]:
+            raise CampaignError(f"{where}: {dist} = [lo, hi] with lo <= hi, got {arg!r}")
+        if dist == "loguniform" and vals[0] <= 0:
+            raise CampaignError(f"{where}: loguniform bounds must be positive, got {arg!r}")
+    return Distribution(dist, vals)
+
+
+def spec_hash(data: dict) -> str:
+    """SHA-256 of the spec's canonical JSON without ``cases`` (raising ``cases`` extends a
+    campaign: case ``i`` depends on the seed and ``i`` only)."""
+    body = {k: v for k, v in data.items() if k != "cases"}
+    try:
+        text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError) as e:
+        raise CampaignError(
+            f"spec holds a value that is not a number, string or list: {e}"
+        ) from None
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def case_rng(seed: int, case_id: int) -> np.random.Generator:
+    """The generator of case ``case_id``: ``SeedSequence(seed).spawn(n)[case_id]`` for any n."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(case_id,)))
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """A parsed campaign spec.
+
+    Attributes
+    ----------
+    name, description : str
+    seed : int
+        Root of every case's generator (:func:`case_rng`).
+    cases : int
+        Number of cases (ids 0 .. cases − 1).
+    entries : tuple of (section, key, Distribution)
+        In the canonical draw order: start and goal in state order (then ``distance``,
+        ``bearing``), robot, planner and simulation keys sorted by name. The draws of a case do
+        not depend on the order of the keys in the file.
+    data : dict
+        The spec as read (its hash is :attr:`hash`).
+    """
+
+    name: str
+    description: str
+    seed: int
+    cases: int
+    entries: tuple[tuple[str, str, Distribution], ...]
+    data: dict = field(repr=False)
+    path: Path | None = None
+
+    @property
+    def hash(self) -> str:
+        return spec_hash(self.data)
+
+    @property
+    def grid(self) -> list[tuple[str, str, tuple]]:
+        return [(s, k, d.values) for s, k, d in self.entries if d.kind == "grid"]
+
+    @property
+    def grid_size(self) -> int:
+        return math.prod(len(v) for _, _, v in self.grid)
+
+    def case_name(self, case_id: int) -> str:
+        return f"{self.name}_{case_id:05d}"
+
+    def case(self, case_id: int) -> dict:
+        """The scenario dict of case ``case_id`` (the TOML of :func:`toml_text`; parse it with
+        :func:`sphere_rotors.scenario.parse_scenario`)."""
+        if not 0 <= case_id < self.cases:
+            raise CampaignError(f"case id {case_id} outside 0..{self.cases - 1}")
+        rng = case_rng(self.seed, case_id)
+        grid = self.grid
+        point: dict[tuple[str, str], Any] = {}
+        if grid:  # mixed radix, the last grid entry varying fastest
+            j = case_id % self.grid_size
+            for s, k, vals in reversed(grid):
+                j, r = divmod(j, len(vals))
+                point[(s, k)] = vals[r]
+        values: dict[str, dict[str, Any]] = {s: {} for s in SECTION_KINDS}
+        for s, k, d in self.entries:
+            values[s][k] = point[(s, k)] if d.kind == "grid" else d.draw(rng)
+        start = [values["start"].get(n, 0.0) for n in STATE_NAMES]
+        g = values["goal"]
+        goal = [g.get(n, 0.0) for n in STATE_NAMES]
+        if "distance" in g or "bearing" in g:
+            d, b = g.get("distance", 0.0), g.get("bearing", 0.0)
+            goal[3], goal[4] = start[3] + d * math.cos(b), start[4] + d * math.sin(b)
+        out: dict[str, Any] = {
+            "name": self.case_name(case_id),
+            "description": f"case {case_id} of campaign {self.name} (seed {self.seed}, spec "
+            f"{self.hash[:12]})",
+            "start": start,
+            "goal": goal,
+        }
+        for s in ("robot", "planner", "simulation"):
+            if values[s]:
+                out[s] = dict(values[s])
+        return out
+
+
+def parse_spec(data: dict, *, name: str = "campaign", path: Path | None = None) -> CampaignSpec:
+    """Validate a campaign spec given as a dict (the parsed TOML)."""
+    unknown = sorted(set(data) - _TOP)
+    if unknown:
+        raise CampaignError(
+            f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_TOP))}"
+        )
+    nm = data.get("name", name)
+    if not isinstance(nm, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", nm):
+        raise CampaignError(f"name: letters, digits, '_', '-', '.' only, got {nm!r}")
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise CampaignError(f"description: expected a string, got {desc!r}")
+    seed = data.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise CampaignError(f"seed: a non-negative integer is required, got {seed!r}")
+    entries: list[tuple[str, str, Distribution]] = []
+    for section, kinds in SECTION_KINDS.items():
+        table = data.get(section, {})
+        if not isinstance(table, dict):
+            raise CampaignError(f"[{section}] must be a table")
+        bad = sorted(set(table) - set(kinds))
+        if bad:
+            raise CampaignError(
+                f"[{section}]: unknown key(s) {', '.join(bad)}; allowed: {', '.join(kinds)}"
+            )
+        if section == "goal" and set(GOAL_POLAR) & set(table) and {"x", "y"} & set(table):
+            raise CampaignError("[goal]: give x, y or distance, bearing (relative to the start)")
+        order = list(kinds) if section in ("start", "goal") else sorted(table)
+        for key in order:
+            if key in table:
+                where = f"[{section}] {key}"
+                entries.append((section, key, parse_distribution(table[key], kinds[key], where)))
+    grid = math.prod(len(d.values) for _, _, d in entries if d.kind == "grid")
+    has_grid = any(d.kind == "grid" for _, _, d in entries)
+    cases = data.get("cases", grid if has_grid else None)
+    if isinstance(cases, bool) or not isinstance(cases, int) or cases < 1:
+        raise CampaignError(f"cases: a positive integer is required, got {cases!r}")
+    spec = CampaignSpec(name=nm, description=desc, seed=seed, cases=cases,
+                        entries=tuple(entries), data=data, path=path)  # fmt: skip
+    spec_hash(data)  # every value must be JSON-representable
+    try:  # the fixed parts must make a valid scenario; drawn values are checked per case
+        parse_scenario(spec.case(0))
+    except ScenarioError as e:
+        if not any(d.kind != "constant" for _, _, d in entries):
+            raise CampaignError(f"case 0 is not a valid scenario: {e}") from None
+    return spec
+
+
+def load_spec(path: str | Path) -> CampaignSpec:
+    """Read and validate a campaign spec file, or a shipped one by name."""
+    p = Path(path)
+    if not p.is_file():
+        shipped = CAMPAIGN_DIR / (p.name if p.suffix == ".toml" else f"{p.name}.toml")
+        if not shipped.is_file():
+            names = ", ".join(q.stem for q in sorted(CAMPAIGN_DIR.glob("*.toml")))
+            raise CampaignError(f"no campaign spec {str(path)!r} (shipped: {names})")
+        p = shipped
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise CampaignError(f"{p}: malformed TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise CampaignError(f"{p}: cannot read: {e}") from None
+    try:
+        return parse_spec(data, name=p.stem, path=p)
+    except CampaignError as e:
+        raise CampaignError(f"{p.name}: {e}") from None
+
+
+CAMPAIGN_DIR = Path(__file__).resolve().parent / "campaigns"
+
+
+def write_cases(spec: CampaignSpec, folder: str | Path, ids: Sequence[int] | None = None) -> int:
+    """Write the scenario file of every case (or of ``ids``) into ``folder`` as
+    ``<name>_<id>.toml``; files already there with the same text are left alone. Returns how
+    many were written."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    n = 0
+    for i in range(spec.cases) if ids is None else ids:
+        p = folder / f"{spec.case_name(i)}.toml"
+        text = toml_text(spec.case(i))
+        if p.is_file() and p.read_text(encoding="utf-8") == text:
+            continue
+        write_atomic(p, text)
+        n += 1
+    return n
