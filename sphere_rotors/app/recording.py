@@ -44,29 +44,12 @@ from ..planning.orientation import contact_point_on_sphere
 from ..planning.state import STATE_NAMES, state_labels
 from ..simulation.robot import RobotGeometry
 from ..simulation.trace import Trace
+from .views import PART_COLOURS, blueprint, description_markdown
 
 APP_ID = "sphere_rotors"
 #: Namespace of the deterministic recording ids (uuid5 of the scenario name).
 _RECORDING_NAMESPACE = uuid.UUID("5d1c2a4e-8f43-4b1e-9a55-3c0f6f0e9b21")
 
-#: Fig. 6 colours, RGB.
-PART_COLOURS: dict[str, tuple[int, int, int]] = {
-    "trivial_start": (140, 140, 140),
-    "trivial_end": (140, 140, 140),
-    "pole_roll": (140, 140, 140),
-    "heading": (20, 160, 40),
-    "position_a": (220, 40, 40),
-    "position_b": (40, 90, 230),
-}
-#: Labels of the piece kinds (legend in the description).
-PART_LABELS: dict[str, str] = {
-    "trivial_start": "trivial roll to the south pole",
-    "trivial_end": "trivial roll to the goal",
-    "pole_roll": "closed loop: roll back to the south pole",
-    "heading": "heading iterations",
-    "position_a": "position circle a, (43)-(44)",
-    "position_b": "position circle b, (45)-(46)",
-}
 STATE_LABELS = state_labels()
 ROTOR_NAMES = ("x", "y")
 #: Default rate of the 3-D animation [Hz]; the paths are always logged complete.
@@ -179,186 +162,15 @@ def axis_quaternions(axis: int, angle: NDArray[np.float64]) -> NDArray[np.float6
 
 
 # ----------------------------------------------------------------------------------------------
-# Blueprint
-
-
-#: Legend corner of the time series: the runs converge to the goal (0 in the shipped scenarios)
-#: on the right, so the upper right corner is where the curves are not.
-LEGEND = rrb.PlotLegend(corner=rrb.Corner2D.RightTop, visible=True)
-
-
-def whole_run_axis(duration: float | None) -> dict[str, Any]:
-    """Keyword arguments of a ``TimeSeriesView`` that show the whole run on ``sim_time``.
-
-    The query range is the whole timeline and the x axis opens on [0, ``duration``] (without it
-    the viewer opens on a window around the time cursor, i.e. the run's last minute).
-    """
-    whole = rrb.VisibleTimeRange(
-        "sim_time", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
-    )
-    out: dict[str, Any] = {"time_ranges": [whole], "plot_legend": LEGEND}
-    if duration is not None and duration > 0:
-        out["axis_x"] = rrb.TimeAxis(
-            view_range=rr.TimeRange(
-                start=rrb.TimeRangeBoundary.absolute(seconds=0.0),
-                end=rrb.TimeRangeBoundary.absolute(seconds=float(duration)),
-            )
-        )
-    return out
-
-
-def world_eye(extent: ArrayLike | None, R: float = 1.0) -> rrb.EyeControls3D:
-    """Orbital camera of the world view framed on the contact paths.
-
-    ``extent`` is ``[[x_min, y_min], [x_max, y_max]]`` of the paths on the plane. The camera looks
-    at the middle of the paths from the south-east, 50° above the floor, at a distance that makes
-    the paths' bounding circle (plus the sphere) fill about two thirds of a 45° field of view.
-    """
-    if extent is None:
-        return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital)
-    lo, hi = np.asarray(extent, dtype=float)
-    centre = np.r_[(lo + hi) / 2.0, 0.0]
-    radius = 0.5 * float(np.hypot(*(hi - lo))) + R
-    distance = radius / math.tan(math.radians(45.0 / 2.0)) / 1.3
-    el, az = math.radians(50.0), math.radians(-60.0)
-    direction = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-    return rrb.EyeControls3D(
-        kind=rrb.Eye3DKind.Orbital, position=centre + distance * direction,
-        look_target=centre, eye_up=[0.0, 0.0, 1.0],
-    )  # fmt: skip
-
-
-def sphere_eye(R: float = 1.0) -> rrb.EyeControls3D:
-    """Camera of the sphere view: the shell from the side and a little below, where the contact
-    paths near the south pole are, with the singular equator in view. From (−x, −y) the x axis
-    points to the right and the y axis to the left, so their labels do not overlap."""
-    return rrb.EyeControls3D(
-        kind=rrb.Eye3DKind.Orbital, position=[-2.0 * R, -2.0 * R, -1.0 * R],
-        look_target=[0.0, 0.0, -0.35 * R], eye_up=[0.0, 0.0, 1.0],
-    )  # fmt: skip
-
-
-def blueprint(
-    duration: float | None = None, extent: ArrayLike | None = None, R: float = 1.0
-) -> rrb.Blueprint:
-    """The layout the viewer opens on: world and sphere views left, plots and description right.
-
-    Parameters
-    ----------
-    duration : float, optional
-        Length of the run [s of sim_time]: the time series open on the whole run.
-    extent : (2, 2) array, optional
-        ``[[x_min, y_min], [x_max, y_max]]`` of the contact paths: the 3-D camera frames them.
-    R : float
-        Sphere radius [m].
-    """
-    axis = whole_run_axis(duration)
-    state_views = [
-        rrb.TimeSeriesView(origin=f"plots/state/{n}", name=label, **axis)
-        for n, label in zip(STATE_NAMES, STATE_LABELS, strict=True)
-    ]
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial3DView(
-                    origin="world", name="World: robot and contact path on the plane",
-                    eye_controls=world_eye(extent, R),
-                ),
-                rrb.Spatial3DView(origin="sphere", name="Contact path on the sphere (shell frame)",
-                                  eye_controls=sphere_eye(R)),
-                row_shares=[3, 2],
-            ),
-            rrb.Vertical(
-                rrb.Tabs(
-                    rrb.Grid(*state_views, name="State (Figs. 4-5)", grid_columns=2),
-                    rrb.Vertical(
-                        rrb.TimeSeriesView(origin="plots/rotor_speed/x",
-                                           name="Rotor pair x [rad/s]", **axis),
-                        rrb.TimeSeriesView(origin="plots/rotor_speed/y",
-                                           name="Rotor pair y [rad/s]", **axis),
-                        name="Rotor speeds",
-                    ),
-                    rrb.TimeSeriesView(origin="plots/realisability", name="Realisability", **axis),
-                    rrb.TimeSeriesView(
-                        origin="plots/convergence", name="Convergence per iteration",
-                        time_ranges=None, plot_legend=LEGEND,
-                    ),
-                    active_tab=0,
-                ),
-                rrb.TextDocumentView(origin="description", name="Scenario"),
-                row_shares=[3, 1],
-            ),
-            column_shares=[3, 2],
-        ),
-        # The views get the window: the blueprint tree and the selection panel start collapsed.
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline="sim_time", state="collapsed"),
-        collapse_panels=False,
-    )  # fmt: skip
-
-
-# ----------------------------------------------------------------------------------------------
 # Logging
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    if isinstance(v, list | tuple):
-        return "(" + ", ".join(_fmt(x) for x in v) + ")"
-    return str(v)
-
-
-def description_markdown(
-    *,
-    scenario: Any = None,
-    plan_summary: Mapping[str, Any] | None = None,
-    report: Mapping[str, Any] | None = None,
-    extra: Mapping[str, Any] | None = None,
-) -> str:
-    """Markdown of the scenario, its parameters and the run's results."""
-    lines: list[str] = []
-    if scenario is not None:
-        lines += [f"# {scenario.name}", "", scenario.description or "", ""]
-        lines += ["| | ϑ | ϕ | ψ | x | y |", "|---|---|---|---|---|---|"]
-        lines.append("| start | " + " | ".join(f"{v:.4g}" for v in scenario.start) + " |")
-        lines.append("| goal | " + " | ".join(f"{v:.4g}" for v in scenario.goal) + " |")
-        lines += ["", "## Settings", ""]
-        for section in ("robot", "planner", "simulation"):
-            obj = getattr(scenario, section)
-            items = ", ".join(f"{k} = {_fmt(v)}" for k, v in vars(obj).items())
-            lines.append(f"- **{section}**: {items}")
-    if extra:
-        for k, v in extra.items():
-            lines.append(f"- **{k}**: {_fmt(v)}")
-    if plan_summary:
-        lines += ["", "## Plan", ""]
-        lines.append(f"- status: {plan_summary.get('status')} — {plan_summary.get('message', '')}")
-        if "params" in plan_summary:
-            lines.append(f"- planner parameters: {_fmt(dict(plan_summary['params']))}")
-        lines.append(f"- duration: {_fmt(plan_summary.get('duration'))} s")
-        for p in plan_summary.get("parts", []):
-            lines.append(f"  - {p['name']}: {p['iterations']} iterations, {p['duration']:.3f} s")
-        lines.append(f"- final error to goal (plan): {_fmt(plan_summary.get('final_error'))}")
-    if report:
-        lines += ["", "## Checks", ""]
-        for k, v in report.items():
-            if isinstance(v, int | float | str | bool) or v is None:
-                lines.append(f"- {k}: {_fmt(v)}")
-    lines += ["", "## Colours (Fig. 6)", ""]
-    for kind in ("trivial_start", "heading", "position_a", "position_b"):
-        r, g, b = PART_COLOURS[kind]
-        lines.append(f"- rgb({r}, {g}, {b}): {PART_LABELS[kind]}")
-    lines.append("- thin lines: planned; thick lines: simulated in MuJoCo")
-    return "\n".join(lines)
 
 
 def _lighter(c: tuple[int, int, int], f: float = 0.45) -> tuple[int, int, int]:
     return tuple(round(v + (255 - v) * f) for v in c)  # type: ignore[return-value]
 
 
-def _circle(R: float, axis: int, n: int = 181) -> NDArray[np.float64]:
+def great_circle(R: float, axis: int, n: int = 181) -> NDArray[np.float64]:
+    """The great circle of radius R perpendicular to shell axis ``axis`` (0, 1, 2), n points."""
     a = np.linspace(0.0, 2.0 * math.pi, n)
     u, v = [i for i in range(3) if i != axis]
     p = np.zeros((n, 3))
@@ -367,8 +179,15 @@ def _circle(R: float, axis: int, n: int = 181) -> NDArray[np.float64]:
 
 
 def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.float64]) -> None:
-    R = geo.R
-    # Floor: a thin translucent slab under the path and a 0.5 m grid.
+    """What does not move: the floor, the shell and its rotors, the sphere view, the styles."""
+    _log_floor(rec, geo.R, extent)
+    _log_shell(rec, geo)
+    _log_sphere_view(rec, geo.R)
+    _log_series_styles(rec)
+
+
+def _log_floor(rec: rr.RecordingStream, R: float, extent: NDArray[np.float64]) -> None:
+    """A thin translucent slab under the paths (``extent``, [[x, y] min, max]) and a 0.5 R grid."""
     lo, hi = extent
     half = np.maximum((hi - lo) / 2.0 + 2.0 * R, 2.0 * R)
     centre = (hi + lo) / 2.0
@@ -387,7 +206,11 @@ def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.
     grid += [[[x0, y * step, 0.0], [x1, y * step, 0.0]] for y in ys]
     rec.log("world/floor/grid", rr.LineStrips3D(grid, radii=0.004 * R, colors=(150, 170, 190, 140)),
             static=True)  # fmt: skip
-    # The shell and its internals, in the shell frame.
+
+
+def _log_shell(rec: rr.RecordingStream, geo: RobotGeometry) -> None:
+    """The shell and its internals in the shell frame: body, pole markers, axles, rotor pairs."""
+    R = geo.R
     rec.log(
         "world/shell/body",
         rr.Ellipsoids3D(half_sizes=[[R, R, R]], colors=[(150, 190, 230, 60)], fill_mode="solid"),
@@ -437,7 +260,11 @@ def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.
             ),
             static=True,
         )
-    # The sphere view (shell frame).
+
+
+def _log_sphere_view(rec: rr.RecordingStream, R: float) -> None:
+    """The sphere view (shell frame): the shell, its grid, the singular great circle, the axes
+    and the south pole."""
     rec.log(
         "sphere/shell",
         rr.Ellipsoids3D(half_sizes=[[R, R, R]], colors=[(150, 170, 200, 50)], fill_mode="solid"),
@@ -446,14 +273,14 @@ def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.
     rec.log(
         "sphere/grid",
         rr.LineStrips3D(
-            [_circle(R, 0), _circle(R, 1)], radii=0.003 * R, colors=(160, 170, 190, 120)
+            [great_circle(R, 0), great_circle(R, 1)], radii=0.003 * R, colors=(160, 170, 190, 120)
         ),
         static=True,
     )
     rec.log(
         "sphere/singular_circle",
         rr.LineStrips3D(
-            [_circle(R, 2)],
+            [great_circle(R, 2)],
             radii=0.01 * R,
             colors=(200, 0, 200),
             labels=["singular great circle ϑ = ±π/2 (shell equator)"],
@@ -501,7 +328,10 @@ def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.
         ),
         static=True,
     )
-    # Series styles.
+
+
+def _log_series_styles(rec: rr.RecordingStream) -> None:
+    """Colours and names of the planned and simulated series."""
     for n in STATE_NAMES:
         rec.log(
             f"plots/state/{n}/planned",

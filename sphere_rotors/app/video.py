@@ -26,7 +26,8 @@ from numpy.typing import NDArray
 from ..simulation.robot import SimRobot
 from ..simulation.trace import Trace
 from .atomic import atomic_path
-from .recording import PART_COLOURS, piece_kinds
+from .recording import piece_kinds
+from .views import PART_COLOURS
 
 #: Largest number of trail segments (the simulated path is resampled by arc length to at most
 #: this many); the planned path gets half as many. Each is one GL line: software rendering pays

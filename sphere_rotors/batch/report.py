@@ -27,13 +27,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..app.jsonio import json_text
+from ..app.markdown import fmt
+from ..app.markdown import table as markdown_table
 from ..app.outputs import OutputFolder
+from ..planning.status import Verdict
 
 #: Colours of the case statuses (RGB), in the figures and the recording.
 STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
-    "passed": (20, 160, 40),
-    "failed": (230, 120, 20),
-    "error": (200, 30, 30),
+    Verdict.PASSED.value: (20, 160, 40),
+    Verdict.FAILED.value: (230, 120, 20),
+    Verdict.ERROR.value: (200, 30, 30),
 }
 #: z of the 95 % two-sided normal quantile (Wilson interval).
 Z95 = 1.959963984540054
@@ -116,7 +119,7 @@ def _friction(table: Any) -> NDArray[np.float64]:
 def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
     """The figures of the report (JSON-ready)."""
     status = np.array(table.column("status").to_pylist(), dtype=object)
-    ok = status == "passed"
+    ok = status == Verdict.PASSED.value
     n = int(status.size)
     k = int(ok.sum())
     ci = wilson_interval(k, n)
@@ -174,7 +177,7 @@ def success_figure(bins: Sequence[dict], *, xlabel: str, title: str) -> bytes:
         rate = np.array([b["rate"] for b in bins])
         lo = rate - np.array([b["ci_lo"] for b in bins])
         hi = np.array([b["ci_hi"] for b in bins]) - rate
-        ax.errorbar(x, rate, yerr=[lo, hi], fmt="o-", color=_rgb("passed"), capsize=3,
+        ax.errorbar(x, rate, yerr=[lo, hi], fmt="o-", color=_rgb(Verdict.PASSED.value), capsize=3,
                     label="success rate (95 % Wilson interval)")  # fmt: skip
         for b, xi, r in zip(bins, x, rate, strict=True):
             ax.annotate(f"n={b['n']}", (xi, r), textcoords="offset points", xytext=(0, 8),
@@ -204,7 +207,7 @@ def errors_figure(table: Any) -> bytes:
     status = np.array(table.column("status").to_pylist(), dtype=object)
     for ax, (col, label) in zip(axes.flat, ERRORS, strict=False):
         v = column(table, col)
-        data = [(s, _log10(v[status == s])) for s in ("passed", "failed")]
+        data = [(s, _log10(v[status == s])) for s in (Verdict.PASSED.value, Verdict.FAILED.value)]
         data = [(s, d) for s, d in data if d.size]
         if data:
             ax.hist([d for _, d in data], bins=20, stacked=True,
@@ -247,21 +250,14 @@ def timings_figure(table: Any) -> bytes:
 
 
 def _g(v: Any, spec: str = ".3g") -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return format(v, spec)
+    return fmt(v, spec, missing="-")
 
 
 def _bins_table(bins: Sequence[dict], name: str, unit: str) -> list[str]:
-    lines = [
-        f"| {name} [{unit}] | cases | passed | rate | 95 % interval |",
-        "|---|---|---|---|---|",
-    ]
-    for b in bins:
-        rng = _g(b["lo"]) if b["lo"] == b["hi"] else f"{_g(b['lo'])} – {_g(b['hi'])}"
-        lines.append(f"| {rng} | {b['n']} | {b['passed']} | {b['rate']:.2f} | "
-                     f"{b['ci_lo']:.2f} – {b['ci_hi']:.2f} |")  # fmt: skip
-    return lines
+    rows = [(_g(b["lo"]) if b["lo"] == b["hi"] else f"{_g(b['lo'])} – {_g(b['hi'])}", b["n"],
+             b["passed"], f"{b['rate']:.2f}", f"{b['ci_lo']:.2f} – {b['ci_hi']:.2f}")
+            for b in bins]  # fmt: skip
+    return markdown_table([f"{name} [{unit}]", "cases", "passed", "rate", "95 % interval"], rows)
 
 
 def report_markdown(table: Any, spec: Any = None) -> str:
@@ -283,19 +279,20 @@ def report_markdown(table: Any, spec: Any = None) -> str:
         "(error to plan at the end and over the run, the reduced model's fidelity, slip, "
         "friction demand); a closed-loop case when the closed loop reached the goal",
         "", "## Errors (largest over ϑ, ϕ, ψ, x, y)", "",
-        "| error | cases | median | 95th percentile | max |", "|---|---|---|---|---|",
     ]  # fmt: skip
-    for col, label in ERRORS:
-        q = s["errors"][col]
-        lines.append(f"| {label} | {q['n']} | {_g(q['median'], '.2e')} | {_g(q['p95'], '.2e')} "
-                     f"| {_g(q['max'], '.2e')} |")  # fmt: skip
+    errors = [(label, q["n"], *(_g(q[k], ".2e") for k in ("median", "p95", "max")))
+              for col, label in ERRORS for q in [s["errors"][col]]]  # fmt: skip
+    lines += markdown_table(("error", "cases", "median", "95th percentile", "max"), errors)
     t = s["timings"]
-    lines += ["", "## Timings (wall clock per case)", "",
-              "| | median [s] | 95th percentile [s] | max [s] |", "|---|---|---|---|"]  # fmt: skip
-    for key, label in (("case_seconds", "whole case"), ("plan_seconds", "planning"),
-                       ("mujoco_seconds", "MuJoCo playback + checks")):  # fmt: skip
-        q = t[key]
-        lines.append(f"| {label} | {_g(q['median'])} | {_g(q['p95'])} | {_g(q['max'])} |")
+    timings = [(label, *(_g(t[key][k]) for k in ("median", "p95", "max")))
+               for key, label in (("case_seconds", "whole case"), ("plan_seconds", "planning"),
+                                  ("mujoco_seconds", "MuJoCo playback + checks"))]  # fmt: skip
+    lines += [
+        "",
+        "## Timings (wall clock per case)",
+        "",
+        *markdown_table(("", "median [s]", "95th percentile [s]", "max [s]"), timings),
+    ]
     lines += ["", f"Sum over cases: {t['total_case_seconds']:.1f} s.", ""]
     for key, name, unit, fig in (("distance", "distance start → goal", "m", "success_vs_distance"),
                                  ("k", "k = Jxx/Jzz", "-", "success_vs_k"),
@@ -304,15 +301,15 @@ def report_markdown(table: Any, spec: Any = None) -> str:
         lines += [*_bins_table(s["success_by"][key], name, unit), ""]
     lines += ["## Distributions", "", "![errors](errors.png)", "", "![timings](timings.png)", ""]
     status = table.column("status").to_pylist()
-    bad = [j for j, st in enumerate(status) if st != "passed"]
+    bad = [j for j, st in enumerate(status) if st != Verdict.PASSED.value]
     lines += [f"## Cases that did not pass ({len(bad)})", ""]
     if bad:
         names, causes = table.column("name").to_pylist(), table.column("cause").to_pylist()
         ids = table.column("case_id").to_pylist()
-        lines += ["| case | name | status | cause |", "|---|---|---|---|"]
-        for j in bad[:MAX_LISTED]:
-            cause = (causes[j] or "").replace("|", "\\|").replace("\n", " ")[:200]
-            lines.append(f"| {ids[j]} | {names[j]} | {status[j]} | {cause} |")
+        rows = [(ids[j], names[j], status[j],
+                 (causes[j] or "").replace("|", "\\|").replace("\n", " ")[:200])
+                for j in bad[:MAX_LISTED]]  # fmt: skip
+        lines += markdown_table(("case", "name", "status", "cause"), rows)
         if len(bad) > MAX_LISTED:
             lines.append(f"\n… and {len(bad) - MAX_LISTED} more (see results.parquet).")
     else:
@@ -333,7 +330,7 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from ..app.recording import APP_ID, _circle, plane_path, recording_id_for, sphere_path
+    from ..app.recording import APP_ID, great_circle, plane_path, recording_id_for, sphere_path
 
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(f"campaign:{name}"),
                              send_properties=False)  # fmt: skip
@@ -387,7 +384,7 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
                                                 colors=[(150, 170, 200, 40)], fill_mode="solid"),
                 static=True)  # fmt: skip
         rec.log("sphere/singular_circle", rr.LineStrips3D(
-            [_circle(R, 2)], radii=0.01 * R, colors=(200, 0, 200),
+            [great_circle(R, 2)], radii=0.01 * R, colors=(200, 0, 200),
             labels=["singular great circle ϑ = ±π/2"], show_labels=True), static=True)  # fmt: skip
         figs = summary(table)
         text = "\n".join(
