@@ -12,6 +12,7 @@ output folder, each file atomically.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import platform
@@ -33,6 +34,7 @@ from sphere_rotors import reproduction as rp
 from sphere_rotors.app.atomic import write_atomic
 from sphere_rotors.app.jsonio import json_text
 from sphere_rotors.app.recording import PART_COLOURS as _PART_RGB
+from sphere_rotors.batch.engine import dask_client
 from sphere_rotors.planning.orientation import contact_point_on_sphere
 
 #: Manoeuvre parts in the colours of the Rerun views and the video (Fig. 6: heading green,
@@ -605,50 +607,56 @@ def main(argv: Sequence[str] | None = None) -> int:
     gamma = rp.gamma_conditioning()
     ks = QUICK_KS if args.quick else rp.FIG8_KS
     etas = QUICK_ETAS if args.quick else rp.FIG8_ETAS
-    points, sweep_wall = rp.fig8_sweep(ks, etas, workers=args.workers)
-    extra, extra_wall = rp.fig8_sweep(ks, etas, part1_eta=rp.PAPER_ETA, workers=args.workers)
-    claims = rp.build_claims(runs["paper_k2.5_eta0.6"], runs["k10_eta0.5"], runs["k10_eta0.6"],
-                             analysis, points, extra, scaling, gamma)  # fmt: skip
+    # One local Dask cluster (the batch engine's) for every sweep of the run.
+    with contextlib.ExitStack() as cluster:
+        client = None
+        if args.workers > 1:
+            client = cluster.enter_context(dask_client(None, args.workers, dashboard=False))
+        points, sweep_wall = rp.fig8_sweep(ks, etas, workers=args.workers, client=client)
+        extra, extra_wall = rp.fig8_sweep(ks, etas, part1_eta=rp.PAPER_ETA, workers=args.workers,
+                                          client=client)  # fmt: skip
+        claims = rp.build_claims(runs["paper_k2.5_eta0.6"], runs["k10_eta0.5"], runs["k10_eta0.6"],
+                                 analysis, points, extra, scaling, gamma)  # fmt: skip
 
-    def sweep_info(pts: Sequence[rp.SweepPoint], w: float, part1: float | None) -> dict:
-        return {
-            "ks": list(ks), "etas": list(etas), "cap": rp.FIG8_CAP, "part1_cap": rp.FIG8_PART1_CAP,
-            "part1_eta": part1, "workers": args.workers, "wall_seconds": w,
-            "cpu_seconds": float(sum(p.seconds for p in pts)),
-            "intervals": {f"{k:g}": v for k, v in rp.convergence_intervals(pts).items()},
-            "points": [asdict(p) for p in pts],
-        }  # fmt: skip
+        def sweep_info(pts: Sequence[rp.SweepPoint], w: float, part1: float | None) -> dict:
+            return {
+                "ks": list(ks), "etas": list(etas), "cap": rp.FIG8_CAP, "part1_cap": rp.FIG8_PART1_CAP,
+                "part1_eta": part1, "workers": args.workers, "wall_seconds": w,
+                "cpu_seconds": float(sum(p.seconds for p in pts)),
+                "intervals": {f"{k:g}": v for k, v in rp.convergence_intervals(pts).items()},
+                "points": [asdict(p) for p in pts],
+            }  # fmt: skip
 
-    data: dict = {
-        "paper": {
-            "start": list(rp.PAPER_START),
-            "goal": list(rp.PAPER_GOAL),
-            "k": rp.PAPER_K,
-            "eta": rp.PAPER_ETA,
-            "dT": rp.PAPER_DT,
-            "tol": rp.PAPER_TOL,
-            "heading_iterations": rp.PAPER_HEADING_ITERATIONS,
-            "position_iterations": rp.PAPER_POSITION_ITERATIONS,
-            "part1_end_xy": list(rp.PAPER_PART1_END_XY),
-            "k10_eta": rp.PAPER_K10_ETA,
-        },
-        "settings": {"quick": bool(args.quick), "workers": args.workers},
-        "examples": {key: run.to_dict() for key, run in runs.items()},
-        "heading_eta_analysis": analysis,
-        "input_scaling": scaling,
-        "gamma_conditioning": gamma,
-        "sweep": sweep_info(points, sweep_wall, None),
-        "claims": [asdict(c) for c in claims],
-    }
-    if extra:
-        data["sweep_part1_eta0.6"] = sweep_info(extra, extra_wall, rp.PAPER_ETA)
-    t_laws = time.perf_counter()
-    law_pts = rp.law_comparison(
-        QUICK_LAW_KS if args.quick else rp.LAW_KS,
-        QUICK_LAW_DISTANCES if args.quick else rp.LAW_DISTANCES,
-        QUICK_LAW_DISTANCE_KS if args.quick else rp.LAW_DISTANCE_KS,
-        etas, workers=args.workers,
-    )  # fmt: skip
+        data: dict = {
+            "paper": {
+                "start": list(rp.PAPER_START),
+                "goal": list(rp.PAPER_GOAL),
+                "k": rp.PAPER_K,
+                "eta": rp.PAPER_ETA,
+                "dT": rp.PAPER_DT,
+                "tol": rp.PAPER_TOL,
+                "heading_iterations": rp.PAPER_HEADING_ITERATIONS,
+                "position_iterations": rp.PAPER_POSITION_ITERATIONS,
+                "part1_end_xy": list(rp.PAPER_PART1_END_XY),
+                "k10_eta": rp.PAPER_K10_ETA,
+            },
+            "settings": {"quick": bool(args.quick), "workers": args.workers},
+            "examples": {key: run.to_dict() for key, run in runs.items()},
+            "heading_eta_analysis": analysis,
+            "input_scaling": scaling,
+            "gamma_conditioning": gamma,
+            "sweep": sweep_info(points, sweep_wall, None),
+            "claims": [asdict(c) for c in claims],
+        }
+        if extra:
+            data["sweep_part1_eta0.6"] = sweep_info(extra, extra_wall, rp.PAPER_ETA)
+        t_laws = time.perf_counter()
+        law_pts = rp.law_comparison(
+            QUICK_LAW_KS if args.quick else rp.LAW_KS,
+            QUICK_LAW_DISTANCES if args.quick else rp.LAW_DISTANCES,
+            QUICK_LAW_DISTANCE_KS if args.quick else rp.LAW_DISTANCE_KS,
+            etas, workers=args.workers, client=client,
+        )  # fmt: skip
     data["laws"] = {
         "k": rp.law_summary(law_pts["k"]),
         "distance": rp.law_summary(law_pts["distance"]),

@@ -1,14 +1,18 @@
-"""The reproduction of Section III-C (interim face; split in a later commit)."""
+"""The reproduction of the simulation study of Section III-C (Figs. 4-8) of Morinaga, Svinin and
+Yamamoto, IEEE T-RO 30(4), 2014: the example runs and their analysis (:mod:`.example`), the
+sweeps (:mod:`.sweeps`) and the claims table (:mod:`.claims`). A top layer: only
+``scripts/reproduce_paper.py``, the benchmarks and the tests import it."""
 
+from .claims import (
+    Claim,
+    build_claims,
+    claims_markdown,
+)
 from .example import (
     FIG8_CAP,
     FIG8_ETAS,
     FIG8_KS,
     FIG8_PART1_CAP,
-    HALF_PI,
-    LAW_DISTANCE_KS,
-    LAW_DISTANCES,
-    LAW_KS,
     PAPER_DT,
     PAPER_ETA,
     PAPER_GOAL,
@@ -19,28 +23,30 @@ from .example import (
     PAPER_POSITION_ITERATIONS,
     PAPER_START,
     PAPER_TOL,
-    Claim,
     ExampleRun,
-    LawPoint,
     PartMetrics,
-    SweepPoint,
-    build_claims,
-    claims_markdown,
     contraction_iterations,
-    convergence_intervals,
     eta_interval_for_iterations,
-    fig8_sweep,
     gamma_conditioning,
     heading_eta_analysis,
     heading_eta_scan,
     input_scaling,
+    part_metrics,
+    run_example,
+    sample_part,
+)
+from .sweeps import (
+    LAW_DISTANCE_KS,
+    LAW_DISTANCES,
+    LAW_KS,
+    LawPoint,
+    SweepPoint,
+    convergence_intervals,
+    fig8_sweep,
     law_comparison,
     law_point,
     law_start,
     law_summary,
-    part_metrics,
-    run_example,
-    sample_part,
     sweep_point,
 )
 
@@ -49,7 +55,6 @@ __all__ = [
     "FIG8_ETAS",
     "FIG8_KS",
     "FIG8_PART1_CAP",
-    "HALF_PI",
     "LAW_DISTANCES",
     "LAW_DISTANCE_KS",
     "LAW_KS",
