@@ -1,4 +1,5 @@
-"""The package's shape: an acyclic import graph (also through importlib), no process-wide side
+"""The package's shape: layers that import only downwards, an acyclic import graph (also through
+importlib), a planning core free of MuJoCo, viewers, clusters and files, no process-wide side
 effects on import, and a version."""
 
 from __future__ import annotations
@@ -14,35 +15,138 @@ from sphere_rotors.cli import main
 
 PACKAGE = Path(sphere_rotors.__file__).resolve().parent
 
+#: The layers, bottom to top, and what each may import. ``base`` is the leaf every layer may
+#: read (the version); ``top`` is the package's face and the command line.
+ALLOWED = {
+    "base": {"base"},
+    "planning": {"base", "planning"},
+    "simulation": {"base", "planning", "simulation"},
+    "app": {"base", "planning", "simulation", "app"},
+    "batch": {"base", "planning", "simulation", "app", "batch"},
+    "top": {"base", "planning", "simulation", "app", "batch", "top"},
+    # The reproduction study stands outside the library: it may use it, nothing imports it.
+    "reproduction": {"base", "planning", "simulation", "app", "batch", "reproduction"},
+}
+#: Top-level modules that are not a layer of their own.
+BASE_MODULES = {"version"}
+#: What the paper's mathematics may not touch: MuJoCo, the viewer and video, the cluster, the
+#: result store, and files.
+PLANNING_FORBIDDEN_IMPORTS = {"mujoco", "rerun", "mediapy", "dask", "distributed", "pyarrow",
+                              "matplotlib", "tomllib", "pathlib", "shutil", "tempfile", "glob"}  # fmt: skip
+FILE_CALLS = {"open", "write_text", "write_bytes", "read_text", "read_bytes", "mkdir", "unlink",
+              "rmdir", "savefig", "savez", "savez_compressed"}  # fmt: skip
 
-def _internal_imports(path: Path) -> set[str]:
-    """Modules of the package that ``path`` imports anywhere (top level or inside functions)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    found = set()
-    for node in ast.walk(tree):
+
+def _modules() -> dict[str, Path]:
+    """Dotted module names under the package (``planning.steering.laws``; a package's
+    ``__init__`` is the package itself; the package's own face is ``""``)."""
+    out = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = path.relative_to(PACKAGE).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _resolve(name: str, path: Path, node: ast.ImportFrom) -> list[str]:
+    """The package modules an ``ImportFrom`` names (its module, and its names when they are
+    modules themselves)."""
+    is_package = path.name == "__init__.py"
+    here = name.split(".") if name else []
+    base = here if is_package else here[:-1]
+    if node.level:
+        base = base[: len(base) - (node.level - 1)]
+        target = ".".join([*base, *(node.module.split(".") if node.module else [])])
+    elif node.module == "sphere_rotors" or (node.module or "").startswith("sphere_rotors."):
+        target = node.module[len("sphere_rotors.") :] if "." in node.module else ""
+    else:
+        return []
+    found = [target] if target in MODULES else []
+    for alias in node.names:
+        sub = f"{target}.{alias.name}" if target else alias.name
+        if sub in MODULES:
+            found.append(sub)
+    return found
+
+
+def _imports(name: str, path: Path) -> tuple[set[str], set[str]]:
+    """(package modules, other top-level packages) that ``name`` imports anywhere."""
+    inside, outside = set(), set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.ImportFrom):
-            if node.level == 1:
-                base = node.module or ""
-                if base:
-                    found.add(base.split(".")[0])
-                else:  # from . import a, b
-                    found.update(a.name for a in node.names)
-            elif node.module and node.module.startswith("sphere_rotors."):
-                found.add(node.module.split(".")[1])
-            elif node.module == "sphere_rotors":
-                found.update(a.name for a in node.names)
+            targets = _resolve(name, path, node)
+            if targets:
+                inside.update(targets)
+            elif not node.level and node.module:
+                outside.add(node.module.split(".")[0])
         elif isinstance(node, ast.Import):
             for a in node.names:
                 if a.name.startswith("sphere_rotors."):
-                    found.add(a.name.split(".")[1])
-    modules = {p.stem for p in PACKAGE.glob("*.py")}
-    return {m for m in found if m in modules and m != path.stem}
+                    inside.add(a.name[len("sphere_rotors.") :])
+                else:
+                    outside.add(a.name.split(".")[0])
+    inside.discard(name)
+    return inside, outside
+
+
+GRAPH = {name: _imports(name, path) for name, path in MODULES.items()}
+
+
+def layer(module: str) -> str:
+    """The layer of a package module (see :data:`ALLOWED`)."""
+    head = module.split(".")[0]
+    if head in ALLOWED and head not in ("base", "top"):
+        return head
+    return "base" if head in BASE_MODULES else "top"
+
+
+def layer_violations(graph: dict[str, tuple[set[str], set[str]]]) -> list[str]:
+    """Every import of a module from a layer its own may not import."""
+    bad = []
+    for m, (inside, _) in sorted(graph.items()):
+        for d in sorted(inside):
+            if layer(d) not in ALLOWED[layer(m)]:
+                bad.append(f"{m} ({layer(m)}) imports {d} ({layer(d)})")
+    return bad
+
+
+def test_layers_import_only_downwards():
+    assert not layer_violations(GRAPH), "\n".join(layer_violations(GRAPH))
+
+
+def test_the_layer_rule_catches_an_upward_import():
+    """The check itself: an injected import of the application by the planning core is found."""
+    graph = {m: (set(i), set(o)) for m, (i, o) in GRAPH.items()}
+    graph["planning.plan"][0].add("app.jsonio")
+    assert layer_violations(graph) == ["planning.plan (planning) imports app.jsonio (app)"]
+
+
+def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
+    subpackages = {m.split(".")[0] for m in MODULES if "." in m}
+    assert {"planning", "simulation", "app", "batch"} <= subpackages
+    loose = {m for m in MODULES if "." not in m} - {"", "cli", "__main__", *BASE_MODULES,
+                                                      *subpackages}  # fmt: skip
+    assert not loose, f"modules outside the layers: {sorted(loose)}"
+
+
+def test_the_planning_core_touches_no_mujoco_viewer_cluster_or_file():
+    for m, (_, outside) in GRAPH.items():
+        if layer(m) != "planning":
+            continue
+        assert not outside & PLANNING_FORBIDDEN_IMPORTS, (m, outside & PLANNING_FORBIDDEN_IMPORTS)
+        for node in ast.walk(ast.parse(MODULES[m].read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Call):
+                f = node.func
+                called = f.id if isinstance(f, ast.Name) else getattr(f, "attr", None)
+                assert called not in FILE_CALLS, f"{m}: {called}() at line {node.lineno}"
 
 
 def test_import_graph_has_no_cycles():
-    graph = {p.stem: _internal_imports(p) for p in PACKAGE.glob("*.py") if p.stem != "__init__"}
-    for deps in graph.values():
-        deps.discard("__init__")
+    graph = {m: inside for m, (inside, _) in GRAPH.items()}
     state: dict[str, int] = {}  # 1: on the stack, 2: done
     stack: list[str] = []
 
@@ -64,9 +168,21 @@ def test_import_graph_has_no_cycles():
 
 
 def test_no_module_imports_through_importlib():
-    for p in PACKAGE.glob("*.py"):
+    for p in PACKAGE.rglob("*.py"):
         text = p.read_text(encoding="utf-8")
         assert "import_module" not in text and "__import__(" not in text, p.name
+
+
+def test_reading_a_scenario_leaves_mujoco_unimported():
+    """MuJoCo reads MUJOCO_GL when it is first imported: the command line chooses it after
+    importing the package and reading the scenario, so neither may import MuJoCo."""
+    code = (
+        "import sys, sphere_rotors, sphere_rotors.cli; "
+        "sphere_rotors.load_scenario('paper_k2.5'); print('mujoco' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)  # fmt: skip
+    assert out.stdout.strip() == "False"
 
 
 def test_importing_the_package_leaves_the_environment_alone():
