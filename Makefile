@@ -51,7 +51,7 @@ wheel-check: $(STAMP)
 	$(PYTHON) -m venv $(WHEEL_DIR)/venv
 	$(WHEEL_DIR)/venv/bin/python -m pip install --quiet $(WHEEL_DIR)/dist/*.whl
 	cd $(WHEEL_DIR)/elsewhere && ../venv/bin/sphere-rotors --version \
-	  && ../venv/bin/python -c "from sphere_rotors.mjcf import robot_spec, compile_model; compile_model(robot_spec(k=4))" \
+	  && ../venv/bin/python -c "from sphere_rotors.simulation.mjcf import robot_spec, compile_model; compile_model(robot_spec(k=4))" \
 	  && ../venv/bin/sphere-rotors plan paper_k2.5 --json > plan.json \
 	  && MUJOCO_GL=egl ../venv/bin/sphere-rotors play large_heading --no-video --no-progress --out play \
 	  && MUJOCO_GL=egl ../venv/bin/sphere-rotors validate large_heading --out validation

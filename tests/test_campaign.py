@@ -154,6 +154,34 @@ def test_lost_rows_are_recomputed_and_the_last_good_row_wins(tmp_path):
         ResultStore(tmp_path, tiny_spec(seed=99).hash).table()
 
 
+def test_a_folder_written_with_another_column_order_resumes(tmp_path):
+    """The option columns come from the declarations, whose order may change between versions:
+    a part file with the same columns in another order is read, joined with new parts and
+    consolidated (the names and types are what a folder depends on)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from sphere_rotors.batch.rows import arrow_schema
+
+    spec = tiny_spec()
+    rows = []
+    for i in (0, 1):
+        payload = {"case_id": i, "seed": spec.seed, "spec_hash": spec.hash,
+                   "scenario": spec.case(i)}  # fmt: skip
+        rows.append({**campaign.lost_row(payload, RuntimeError("x")), "lost": False})
+    schema = arrow_schema().with_metadata({"spec_hash": spec.hash})
+    reordered = pa.schema(list(reversed(list(schema))), metadata=schema.metadata)
+    (tmp_path / "results").mkdir()
+    old = pa.Table.from_pylist(rows[:1], schema=schema).select(reordered.names)
+    pq.write_table(old, tmp_path / "results" / "part-00000.parquet")
+    store = ResultStore(tmp_path, spec.hash)
+    store.append(rows[1:])
+    assert store.done() == {0, 1}
+    assert store.table().column_names == schema.names
+    store.consolidate(2)
+    assert pq.read_table(tmp_path / "results.parquet").column("case_id").to_pylist() == [0, 1]
+
+
 def test_the_shipped_example_has_at_least_40_valid_cases():
     spec = load_spec("example")
     assert spec.cases >= 40

@@ -8,6 +8,8 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from ..planning.schema import options_of
+
 #: Column alignments of :func:`table`: left, right, centre.
 _RULES = {"l": "---", "r": "---:", "c": ":---:"}
 
@@ -50,3 +52,17 @@ def table(header: Sequence[Any], rows: Iterable[Sequence[Any]], align: str = "")
     column, ``l``, ``r`` or ``c`` (default: all left)."""
     rules = [_RULES[a] for a in align.ljust(len(header), "l")]
     return [row(header), "|" + "|".join(rules) + "|", *(row(r) for r in rows)]
+
+
+def options_table(cls: type) -> list[str]:
+    """The Markdown table of an options class, read from its declarations (the README's option
+    tables are these; ``scripts/option_tables.py`` writes them)."""
+    rows = []
+    for o in options_of(cls):
+        kind = f"{o.kind} or none" if o.optional else o.kind
+        choices = " \\| ".join(f"`{c}`" for c in o.choices) if o.choices else ""
+        help_ = (f"{o.group}: {o.help}" if o.group else o.help).replace("|", "\\|")
+        shown = str(o.default).lower() if o.kind == "bool" else o.default
+        default = "none" if o.default is None else f"`{shown}`"
+        rows.append((f"`{o.name}`", kind, default, choices or o.interval, o.unit, help_))
+    return table(("key", "type", "default", "values", "unit", "meaning"), rows)

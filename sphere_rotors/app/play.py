@@ -55,12 +55,12 @@ class PlayOptions:
     video : bool
         Render video.mp4.
     video_options : VideoOptions, optional
-        Frame rate, size, time-lapse factor (default :class:`~sphere_rotors.video.VideoOptions`).
+        Frame rate, size, time-lapse factor (default :class:`~sphere_rotors.app.video.VideoOptions`).
     progress : bool
         tqdm progress bars (rendering; playback when it is long).
     time_scale : float, optional
         Uniform playback time scale (None: the scenario's ``time_scale``, else its time law,
-        :func:`~sphere_rotors.time_planning.time_plan`).
+        :func:`~sphere_rotors.planning.timing.time_plan`).
     animation_rate, plot_rate : float
         Rates of the Rerun 3-D animation and time series [Hz]; paths are always complete.
     connect_url : str, optional

@@ -25,7 +25,7 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     planner_k_scale = 1.0    # planner's k = model k × this (to test robustness)
     friction = 1.0
     tolerance = 1e-3
-    time_law = "optimal"     # or "uniform"; time_planning
+    time_law = "optimal"     # or "uniform"; planning.timing
     friction_margin = 0.5    # fractions of μ, ctrlrange, forcerange the timing may use
     speed_margin = 0.8
     force_margin = 0.8

@@ -1,7 +1,7 @@
 """The report of a campaign: success rates, error and timing distributions, the cases' contact paths.
 
-From the rows of :mod:`sphere_rotors.campaign` (a pyarrow Table, one row per case) it writes, all
-or nothing into one folder (:class:`~sphere_rotors.outputs.OutputFolder`):
+From the rows of :mod:`sphere_rotors.batch.campaign` (a pyarrow Table, one row per case) it writes, all
+or nothing into one folder (:class:`~sphere_rotors.app.outputs.OutputFolder`):
 
 - ``report.md``: counts, success rate with its 95 % Wilson interval, error and timing quantiles,
   success by distance, k and friction, the failing cases with their causes;

@@ -146,7 +146,7 @@ class PlanResult:
         }
 
     def quality(self) -> PlanQuality:
-        """Quality measures of the plan (:func:`~sphere_rotors.quality.plan_quality`)."""
+        """Quality measures of the plan (:func:`~sphere_rotors.planning.quality.plan_quality`)."""
         if self.refinement is not None and self.refinement.plan is self.plan:
             return self.refinement.quality
         return plan_quality(self.plan)
@@ -326,7 +326,7 @@ def failure_hint(part: PartSummary, options: PlannerOptions) -> str:
 
 
 def _refined(result: PlanResult, wall: float) -> PlanResult:
-    """The result with its plan refined for ``options.optimize`` (:mod:`sphere_rotors.refine`).
+    """The result with its plan refined for ``options.optimize`` (:mod:`sphere_rotors.planning.refine`).
 
     On failure the steering plan is kept, the refinement's status and message are recorded and a
     warning is added; the planner's status stays what the steering achieved.

@@ -24,7 +24,7 @@ The landscape has many local optima. The optimiser starts from a least-squares f
 plan's path (with M modes it cannot carry the steering plan's tens of circles, so it is not
 feasible) and fixed-seed perturbations of it on a coarse basis, then takes the best distinct coarse
 optima through 8 and 12 modes; the best feasible local optimum wins. A Newton polish on the exact
-integrator (:func:`~sphere_rotors.quadrature.integrate_triangular`) then puts the final state on
+integrator (:func:`~sphere_rotors.planning.quadrature.integrate_triangular`) then puts the final state on
 the goal, and the plan's states *are* that integrator's solution of the original model. The result
 is kept only if it beats the steering plan.
 

@@ -220,14 +220,16 @@ def option_named(cls: type, name: str) -> Option:
 
 def check(instance: Any) -> None:
     """Validate every field of an options instance against its declaration."""
-    for o in options_of(type(instance)):
+    cls: type = type(instance)
+    for o in options_of(cls):
         o.check(getattr(instance, o.attr))
 
 
 def to_dict(instance: Any, *, echo_only: bool = False) -> dict[str, Any]:
     """``{name: value}`` of an options instance (with ``echo_only``, the options whose
     declaration has ``echo=True``)."""
-    return {o.name: getattr(instance, o.attr) for o in options_of(type(instance))
+    cls: type = type(instance)
+    return {o.name: getattr(instance, o.attr) for o in options_of(cls)
             if o.echo or not echo_only}  # fmt: skip
 
 

@@ -1,6 +1,6 @@
 """Closed-loop iterative steering with MuJoCo as the plant (Section III-B, one iteration at a time).
 
-Every iteration is the open-loop planner's own (:func:`~sphere_rotors.steering.steering_iteration`,
+Every iteration is the open-loop planner's own (:func:`~sphere_rotors.planning.steering.steering_iteration`,
 either step law) with the *planner's* parameters (possibly wrong), started from the state MuJoCo
 reached at the end of the previous iteration; the automatic law's acceptance test therefore runs
 on the planner's model, and MuJoCo executes the accepted step. When the measured state is off the
@@ -183,7 +183,7 @@ class _Runner:
         """Iterate ``part`` until its error is within tol; the cap's status when it is hit.
 
         ``cap`` is the constant law's; the automatic law's budget is derived from its first step
-        (:func:`~sphere_rotors.steering.iteration_budget`), as in the open-loop planner.
+        (:func:`~sphere_rotors.planning.steering.iteration_budget`), as in the open-loop planner.
         """
         steering = self.options.steering(part)
         self.rho = None

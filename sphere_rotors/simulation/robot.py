@@ -120,7 +120,7 @@ class SimRobot:
         |g| [m/s²].
     servo_lead : (float, float)
         Set-point lead ``(kv / kp, Jr / kp)`` [s, s²] of ``intvelocity`` servos, (0, 0) for
-        ``velocity`` actuators (see :func:`sphere_rotors.playback.shape_commands`).
+        ``velocity`` actuators (see :func:`sphere_rotors.simulation.playback.shape_commands`).
     rest_height : float
         Resting height of the centre on the floor, measured by letting the model settle [m].
     geometry : RobotGeometry
@@ -239,7 +239,7 @@ def build_robot(
     planner_k_scale: float = 1.0,
 ) -> SimRobot:
     """Build the robot: the shipped MJCF scene, edited in code to the requested parameters
-    (:func:`sphere_rotors.mjcf.robot_spec`), compiled once more, and read once.
+    (:func:`sphere_rotors.simulation.mjcf.robot_spec`), compiled once more, and read once.
 
     Raises
     ------

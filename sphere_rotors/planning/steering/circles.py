@@ -262,11 +262,11 @@ def integrate_iteration(
         both = _integrate_eight(circles[0], circles[1], s, params, degree)
         if both is not None:
             pa, pb, degree = both
-            pieces = (
+            eight = (
                 CirclePiece(kind="position_a", circle=circles[0], path=pa),
                 CirclePiece(kind="position_b", circle=circles[1], path=pb),
             )
-            return pieces, pb.end, degree
+            return eight, pb.end, degree
     kinds = ["heading"] if part == "heading" else ["position_a", "position_b"]
     pieces: list[CirclePiece] = []
     x = s

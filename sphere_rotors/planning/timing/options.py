@@ -17,8 +17,8 @@ class TimingOptions(Options):
     ``[simulation]`` keys of the same names; ``law`` is ``time_law`` there)."""
 
     law: str = option("optimal", choices=TIME_LAWS, name="time_law", group="timing",
-                      help="optimal: the time-optimal execution of the path under the limits; "
-                      "uniform: the smallest slow-down factor that fits them")  # fmt: skip
+                      help="the time-optimal execution of the path under the limits (optimal), or "
+                      "the smallest uniform slow-down that fits them (uniform)")  # fmt: skip
     friction_margin: float = option(0.5, ge=1e-3, le=10.0, group="timing",
                                     help="fraction of μ the timing may use")  # fmt: skip
     speed_margin: float = option(0.8, ge=1e-3, le=1.0, group="timing",
