@@ -66,19 +66,23 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from .planning.planner import plan_motion
-    from .simulation.pipeline import planner_params
+    from .planning.methods import plan_by_method
+    from .planning.timing.options import TimingOptions
+    from .simulation.pipeline import planner_params, robot_for
 
     sc = scenario_from_args(args)
-    params = planner_params(sc)
-    result = plan_motion(sc.start, sc.goal, params, sc.planner)
+    # The minimum-time motion needs the robot's limits; the hypothetical k = 0 has no robot.
+    robot = robot_for(sc) if sc.robot.k != 0.0 else None
+    params = planner_params(sc, robot)
+    limits = None if robot is None else robot.time_limits(TimingOptions.of(sc.simulation))
+    result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits)
     if args.json:
         out = result.to_dict()
         out["scenario"] = sc.name
         print(json_text(out, indent=None), end="")
         return 0
     print(f"scenario   {sc.name}  ({params.label})")
-    print(f"status     {result.status.value}: {result.message}")
+    print(f"status     {result.status.value} ({result.method} motion): {result.message}")
     for part in result.parts:
         es = ", ".join(f"{v:+.6f}" for v in part.end_state)
         print(

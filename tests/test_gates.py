@@ -24,8 +24,10 @@ from sphere_rotors.simulation.playback import (
     PlanGrid,
     initial_physics_state,
     play_plan,
+    servo_preload,
     shape_commands,
     simulate,
+    with_setpoint,
 )
 from sphere_rotors.simulation.robot import SimRobot, build_robot
 
@@ -120,8 +122,10 @@ def test_measured_demand_is_the_contact_force_of_mujoco(plan, model):
     dt = pb.dt
     grid = PlanGrid.of(tp, dt, 1.0)
     cmd = grid.commands()
-    ctrl = shape_commands(model, cmd, grid.shell_rates(model))
+    rates = grid.shell_rates(model)
+    ctrl = shape_commands(model, cmd, rates, preload=True)  # as play_plan shapes them
     state0, warm = initial_physics_state(model, tp.start)
+    state0 = with_setpoint(model, state0, servo_preload(model, cmd, rates))
     states, _, _ = simulate(model, state0, ctrl, initial_warmstart=warm)
     assert np.array_equal(states[:, 1 : 1 + model.model.nq], pb.qpos)
     _, ratio = measured_friction_demand(pb, model)

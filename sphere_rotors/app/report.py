@@ -40,6 +40,7 @@ _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physi
           "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
           "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
           "friction_gate", "mu", "friction_demand_max", "gates_passed", "final_state",
+          "force_gate", "actuator_force_max",
           } | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
 
 
@@ -68,7 +69,8 @@ def _facts(r: dict) -> list[str]:
     """One sentence: the plan's status, the playback's and how it was timed."""
     pb = r.get("playback") or {}
     plan = r.get("plan") or {}
-    facts = [f"plan {plan['status']}"] if "status" in plan else []
+    method = f" ({plan['method']} motion)" if "method" in plan else ""
+    facts = [f"plan {plan['status']}{method}"] if "status" in plan else []
     if pb:
         facts.append(f"playback {pb.get('status')} ({pb.get('message')})")
         tp = r.get("time_plan")
@@ -147,7 +149,9 @@ def _time_plan_and_gates(r: dict) -> list[str]:
         lines.append(f"- gates: error to plan ≤ {fmt(r.get('run_tolerance'))} at every sample, "
                      f"slip ≤ {fmt(r.get('slip_tolerance'))} m/s, measured friction demand "
                      f"{fmt(r.get('friction_demand_max'))} ≤ {fmt(r.get('friction_gate'))} μ "
-                     f"(μ = {fmt(r.get('mu'))}): "
+                     f"(μ = {fmt(r.get('mu'))}), measured actuator force "
+                     f"{fmt(r.get('actuator_force_max'))} ≤ {fmt(r.get('force_gate'))} × "
+                     f"forcerange: "
                      f"{'passed' if r.get('gates_passed') else 'failed'}")  # fmt: skip
     return lines
 

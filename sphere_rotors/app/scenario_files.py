@@ -14,6 +14,7 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     R = 1.0
 
     [planner]        # see PlannerOptions
+    method = "optimal"       # or "steering" (the paper's strategy alone)
     eta = 0.6
     dT = 1.0
     tol = 1e-3
@@ -32,6 +33,7 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     run_tolerance = 1e-3     # gates (checks.gate_run): |MuJoCo − plan| at every sample,
     slip_tolerance = 1e-4    # slip speed [m/s], measured friction demand / μ
     friction_gate = 0.9
+    force_gate = 0.99        # measured actuator force / forcerange
 """
 
 from __future__ import annotations

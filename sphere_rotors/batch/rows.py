@@ -38,7 +38,7 @@ def _schema_fields() -> list[tuple[str, str]]:
              ("error", "str"), ("traceback", "str"),
              ("model_k", "float"), ("model_c", "float"), ("model_R", "float"),
              ("planner_k", "float"),
-             ("plan_status", "str"), ("plan_converged", "bool"),
+             ("plan_status", "str"), ("plan_converged", "bool"), ("plan_method", "str"),
              ("plan_iterations_heading", "int"), ("plan_iterations_position", "int"),
              ("plan_duration", "float"), ("plan_final_error", "float"),
              ("plan_position_error", "float"),
@@ -49,6 +49,7 @@ def _schema_fields() -> list[tuple[str, str]]:
              ("goal_position_error", "float"), ("slip_max", "float"), ("slip_rms", "float"),
              ("momentum_drift", "float"), ("realisability_residual", "float"),
              ("gates_passed", "bool"), ("friction_demand_max", "float"),
+             ("actuator_force_max", "float"),
              ("plan_warnings", "str"), ("closed_loop_status", "str"), ("closed_loop_iterations", "int"),
              ("closed_loop_goal_error", "float"), ("closed_loop_passed", "bool"),
              ("path_theta", "list"), ("path_phi", "list"), ("path_x", "list"),
@@ -127,7 +128,7 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         "status": rec["status"], "passed": rec["passed"], "lost": False, "cause": rec["cause"],
         "model_k": model["k"], "model_c": model["c"], "model_R": model["R"],
         "planner_k": model["planner_k"], "plan_status": pl["status"],
-        "plan_converged": pl["status"] == "converged",
+        "plan_converged": pl["status"] == "converged", "plan_method": pl.get("method"),
         "plan_iterations_heading": pl["iterations"].get("heading", 0),
         "plan_iterations_position": pl["iterations"].get("position", 0),
         "plan_duration": pl["duration"], "plan_final_error": pl["final_error"],
@@ -139,7 +140,7 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         "gates_passed": rec["gates_passed"], "plan_warnings": "; ".join(pl["warnings"]),
     }  # fmt: skip
     for key in ("slip_max", "slip_rms", "momentum_drift", "realisability_residual",
-                "friction_demand_max"):  # fmt: skip
+                "friction_demand_max", "actuator_force_max"):  # fmt: skip
         row[key] = rec[key]
     for j, n in enumerate(STATE_NAMES):
         row[f"final_error_{n}"] = rec["final_error"][j]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,6 +33,9 @@ from .trivial import (
     roll_to_south_pole,
     south_pole_image,
 )
+
+if TYPE_CHECKING:  # the optimiser imports this module (its warm start is plan_motion's)
+    from .optimal.motion import MotionResult
 
 #: Rolls shorter than this [rad] are skipped.
 MIN_ROLL = 1e-12
@@ -58,6 +62,11 @@ class PlanResult:
     is the state of the plan, among the ends of its segments, with the smallest such error
     (``closest_errors``, reached at plan time ``closest_time``), and ``hint`` names an option
     that would help (empty when converged).
+
+    ``method`` names what made ``plan``: ``"steering"`` (this module) or ``"optimal"`` (the
+    minimum-time motion of :mod:`sphere_rotors.planning.optimal`, chosen by
+    :func:`sphere_rotors.planning.methods.plan_by_method`); ``optimal`` is the optimiser's
+    result whenever it ran (with ``method = "steering"`` it says why the steering plan was kept).
     """
 
     status: Status
@@ -76,6 +85,8 @@ class PlanResult:
     closest_time: float = 0.0
     hint: str = ""
     refinement: RefineResult | None = field(default=None, repr=False)
+    method: str = "steering"
+    optimal: MotionResult | None = field(default=None, repr=False)
 
     @property
     def converged(self) -> bool:
@@ -108,6 +119,7 @@ class PlanResult:
         return {
             "status": self.status.value,
             "converged": self.converged,
+            "method": self.method,
             "message": self.message,
             "start": list(self.start),
             "goal": list(self.goal),
@@ -143,6 +155,7 @@ class PlanResult:
             "warnings": list(self.warnings),
             "quality": self.quality().to_dict(),
             "refinement": None if self.refinement is None else self.refinement.to_dict(),
+            "optimal": None if self.optimal is None else self.optimal.to_dict(),
         }
 
     def quality(self) -> PlanQuality:

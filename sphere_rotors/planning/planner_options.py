@@ -1,7 +1,8 @@
 """Options of the full planner: the flat ``[planner]`` table of a scenario file.
 
 :class:`PlannerOptions` is the steering's options (inherited, not repeated) plus what the whole
-strategy of Fig. 3 adds: a separate η and step cap per part, the timing law of remark 2, the rate
+strategy of Fig. 3 adds: the planning method (the minimum-time motion or the steering strategy
+alone), a separate η and step cap per part, the timing law of remark 2, the rate
 of the trivial manoeuvres, and the optimal refinement (declared once in
 :class:`~sphere_rotors.planning.refine.RefineOptions`).
 """
@@ -15,6 +16,10 @@ from .refine_options import RefineOptions
 from .schema import inherit, option, options_of, subset
 from .steering.options import SteeringOptions
 
+#: Planning methods: the minimum-time motion through the singular line (planning/optimal, with
+#: the steering plan as its warm start and fallback), or the paper's steering strategy alone.
+METHODS = ("optimal", "steering")
+
 
 @dataclass(frozen=True)
 class PlannerOptions(SteeringOptions):
@@ -22,6 +27,10 @@ class PlannerOptions(SteeringOptions):
     :class:`~sphere_rotors.planning.steering.SteeringOptions` (shared by both parts, as in
     Section III-C; ``max_step`` caps the position part) and the ones declared below."""
 
+    method: str = option("optimal", choices=METHODS,
+                         help="optimal: the minimum-time motion through the singular line under "
+                         "the robot's limits (the steering plan is its fallback, kept when it "
+                         "cannot improve on it); steering: the paper's strategy of Fig. 3 alone")  # fmt: skip
     eta_position: float | None = option(None, gt=0, le=1, group="constant law",
                                         help="η of the position part (none: eta)")  # fmt: skip
     max_heading_step: float | None = option(None, ge=1e-6, le=1e3, unit="rad",

@@ -18,10 +18,14 @@ class Status(enum.Enum):
     MAX_ITERATIONS = "max_iterations"
     DIVERGED = "diverged"
     SINGULAR = "singular"
+    # The optimal motion (planning/optimal): it could not improve on the steering plan, which
+    # is kept (the plan's own status stays the steering's).
+    FALLBACK = "fallback"
     # Playback in MuJoCo.
     OK = "ok"
     COMMAND_RANGE = "command_range"
     UNSTABLE = "unstable"
+    SATURATED = "saturated"
     # Time planning: no timing of the path satisfies the robot's limits.
     INFEASIBLE = "infeasible"
     # Closed loop: a playback failed or a step could not be integrated.
@@ -38,9 +42,11 @@ _MESSAGES = {
     Status.MAX_ITERATIONS: "iteration cap reached before the tolerance",
     Status.DIVERGED: "the error stopped decreasing (diverging or oscillating)",
     Status.SINGULAR: "the next iteration's contact path would reach the singular line",
+    Status.FALLBACK: "the optimal motion could not improve on the steering plan, which is kept",
     Status.OK: "played to the end",
     Status.COMMAND_RANGE: "rotor speed commands beyond the actuators' ctrlrange",
     Status.UNSTABLE: "the simulation became unstable",
+    Status.SATURATED: "a rotor actuator reached its force limit (the servo could not follow)",
     Status.INFEASIBLE: "no timing of the path satisfies the robot's limits",
     Status.FAILED: "a playback failed or a step could not be integrated",
 }

@@ -27,12 +27,14 @@ RESIDUAL_FLOOR = 1e-2
 #: |MuJoCo − plan| at the end and the reduced model's fidelity over the run, |MuJoCo − plan| at
 #: every sample, the slip speed of the contact point [m/s] and the measured friction demand as a
 #: fraction of μ (MuJoCo's contact force lies in its cone by construction, so a demand beyond μ
-#: shows as the ratio pinned at μ and as slip: the gate sits below μ).
+#: shows as the ratio pinned at μ and as slip: the gate sits below μ), and the measured rotor
+#: actuator force as a fraction of forcerange (at 1 the actuator is clamped: saturated).
 TOLERANCE = SimulationSettings.tolerance
 FIDELITY_TOLERANCE = SimulationSettings.fidelity_tolerance
 RUN_TOLERANCE = SimulationSettings.run_tolerance
 SLIP_TOLERANCE = SimulationSettings.slip_tolerance
 FRICTION_GATE = SimulationSettings.friction_gate
+FORCE_GATE = SimulationSettings.force_gate
 
 
 @dataclass(frozen=True)
@@ -64,8 +66,9 @@ class CheckReport:
         The bars of (a) at the end and of (b) over the run.
     gates : GateReport
         The gates (:func:`gate_run`): error to plan at every sample, slip, measured friction
-        demand (f), with their bounds; their figures are also read through this report
-        (``max_error``, ``slip_max``, ``friction_demand_max``, ``mu``, ``gates_passed``, ...).
+        demand (f), measured actuator force (g), with their bounds; their figures are also read
+        through this report (``max_error``, ``slip_max``, ``friction_demand_max``,
+        ``actuator_force_max``, ``mu``, ``gates_passed``, ...).
     series : RealisabilitySeries or None
         The per-sample measures behind the figures (None for a run without samples); not part of
         :meth:`to_dict`.
@@ -113,6 +116,14 @@ class CheckReport:
         return self.gates.friction_gate
 
     @property
+    def force_gate(self) -> float:
+        return self.gates.force_gate
+
+    @property
+    def actuator_force_max(self) -> float:
+        return self.gates.actuator_force_max
+
+    @property
     def gates_passed(self) -> bool:
         return self.gates.passed
 
@@ -137,7 +148,8 @@ class CheckReport:
             "realisability_residual": self.realisability_residual, "tolerance": self.tolerance,
             "fidelity_tolerance": self.fidelity_tolerance, "run_tolerance": g.run_tolerance,
             "slip_tolerance": g.slip_tolerance, "friction_gate": g.friction_gate, "mu": g.mu,
-            "friction_demand_max": g.friction_demand_max, "gates_passed": g.passed,
+            "friction_demand_max": g.friction_demand_max, "force_gate": g.force_gate,
+            "actuator_force_max": g.actuator_force_max, "gates_passed": g.passed,
         }  # fmt: skip
 
 
@@ -167,13 +179,24 @@ def integrate_reduced(
     xy0: NDArray[np.float64],
     dq: NDArray[np.float64],
     params: RobotParams,
+    *,
+    speeds: NDArray[np.float64] | None = None,
+    dt: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Integrate the chart-free reduced model over rotor angle increments ``dq`` (N, 2).
+    r"""Integrate the chart-free reduced model over rotor angle increments ``dq`` (N, 2).
 
-    .. math:: R_{n+1} = \\exp(Ω(φ_n)) R_n, \\quad φ_n = −c\\,\\mathrm{diag}(1, 1, k)
-              (Δq_1 n_1 + Δq_2 n_2)|_{R_{n+1/2}}, \\quad Δ(x, y) = R (φ_y, −φ_x)
+    Without ``speeds``: explicit midpoint on the increments (second order),
 
-    with ``R_{n+1/2} = exp(Ω(φ_n^0 / 2)) R_n`` (explicit midpoint, second order).
+    .. math:: R_{n+1} = \exp(Ω(φ_n)) R_n, \quad φ_n = −c\,\mathrm{diag}(1, 1, k)
+              (Δq_1 n_1 + Δq_2 n_2)|_{R_{n+1/2}}, \quad Δ(x, y) = R (φ_y, −φ_x)
+
+    with ``R_{n+1/2} = exp(Ω(φ_n^0 / 2)) R_n``. Its error grows with the rotation per step cubed
+    times the number of steps (1e-2 m over a 100 m run at 6 m/s in 1 ms steps).
+
+    With the rotor ``speeds`` (N + 1, 2) at the samples and the step lengths ``dt`` (N,): the rotor
+    angles within a step are the cubic Hermite curve through the samples' angles and speeds (so
+    its increment is ``dq`` exactly), and the model is integrated by classical Runge-Kutta
+    (fourth order: ~1e-9 over the same run).
 
     Returns quaternions (N + 1, 4) in (w, x, y, z) order and centre positions (N + 1, 2).
     """
@@ -185,6 +208,22 @@ def integrate_reduced(
     x, y = float(xy0[0]), float(xy0[1])
     quats[0], xy[0] = q, (x, y)
     d1s, d2s = dq[:, 0].tolist(), dq[:, 1].tolist()
+    steps_ok = dt is not None and bool(np.all(np.asarray(dt) > 0) and np.all(np.isfinite(dt)))
+    if speeds is not None and dt is not None and steps_ok:  # (a reset clock: the midpoint rule)
+        v1s, v2s = speeds[:, 0].tolist(), speeds[:, 1].tolist()
+        hs = np.asarray(dt, dtype=float).tolist()
+        for i in range(n):
+            h = hs[i]
+            a1, a2, b1, b2 = v1s[i], v2s[i], v1s[i + 1], v2s[i + 1]
+            # Hermite cubic: q̇ at the midpoint from the increment and the end speeds.
+            m1 = 1.5 * d1s[i] / h - 0.25 * (a1 + b1)
+            m2 = 1.5 * d2s[i] / h - 0.25 * (a2 + b2)
+            q, dx, dy = _rk4_step(q, h, (a1, a2), (m1, m2), (b1, b2), c, k)
+            x += radius * dx
+            y += radius * dy
+            quats[i + 1] = q
+            xy[i + 1, 0], xy[i + 1, 1] = x, y
+        return quats, xy
     for i in range(n):
         d1, d2 = d1s[i], d2s[i]
         phx, phy, phz = _phi(q, d1, d2, c, k)
@@ -198,6 +237,38 @@ def integrate_reduced(
         quats[i + 1] = q
         xy[i + 1, 0], xy[i + 1, 1] = x, y
     return quats, xy
+
+
+def _rate(q: tuple, v: tuple, c: float, k: float) -> tuple[tuple, float, float]:
+    """Quaternion derivative ½ (0, ω) q and (ω_y, −ω_x) for rotor speeds ``v`` at ``q`` (ω from
+    the normalised q: a Runge-Kutta stage is off the unit sphere by O(h²), and the rotation's
+    formula must not turn that into an error of the same order)."""
+    w, x, y, z = q
+    nq = math.sqrt(w * w + x * x + y * y + z * z)
+    wx, wy, wz = _phi((w / nq, x / nq, y / nq, z / nq), v[0], v[1], c, k)
+    return (
+        (
+            0.5 * (-wx * x - wy * y - wz * z),
+            0.5 * (wx * w + wy * z - wz * y),
+            0.5 * (-wx * z + wy * w + wz * x),
+            0.5 * (wx * y - wy * x + wz * w),
+        ),
+        wy,
+        -wx,
+    )
+
+
+def _rk4_step(q: tuple, h: float, v0: tuple, vm: tuple, v1: tuple, c: float, k: float) -> tuple:
+    """One classical Runge-Kutta step of the quaternion and the centre (per unit radius)."""
+    k1, x1, y1 = _rate(q, v0, c, k)
+    k2, x2, y2 = _rate(tuple(a + 0.5 * h * b for a, b in zip(q, k1, strict=True)), vm, c, k)
+    k3, x3, y3 = _rate(tuple(a + 0.5 * h * b for a, b in zip(q, k2, strict=True)), vm, c, k)
+    k4, x4, y4 = _rate(tuple(a + h * b for a, b in zip(q, k3, strict=True)), v1, c, k)
+    new = tuple(a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+                for a, b1, b2, b3, b4 in zip(q, k1, k2, k3, k4, strict=True))  # fmt: skip
+    nq = math.sqrt(sum(a * a for a in new))
+    return (tuple(a / nq for a in new), h / 6 * (x1 + 2 * x2 + 2 * x3 + x4),
+            h / 6 * (y1 + 2 * y2 + 2 * y3 + y4))  # fmt: skip
 
 
 def _phi(q: tuple, d1: float, d2: float, c: float, k: float) -> tuple[float, float, float]:
@@ -335,8 +406,9 @@ def check_run(
     run_tolerance: float = RUN_TOLERANCE,
     slip_tolerance: float = SLIP_TOLERANCE,
     friction_gate: float = FRICTION_GATE,
+    force_gate: float = FORCE_GATE,
 ) -> CheckReport:
-    """Run checks (a)-(f) on a playback and its gates (:func:`gate_run`).
+    """Run checks (a)-(g) on a playback and its gates (:func:`gate_run`).
 
     Parameters
     ----------
@@ -347,7 +419,7 @@ def check_run(
         Bars of (a) at the end of the run and of (b) over the run.
     params : RobotParams, optional
         Reduced-model parameters for (b) and (e); by default the robot's own (``robot.params``).
-    run_tolerance, slip_tolerance, friction_gate : float
+    run_tolerance, slip_tolerance, friction_gate, force_gate : float
         The gates of :func:`gate_run`.
     """
     tr = playback.trace
@@ -364,7 +436,8 @@ def check_run(
             momentum_scale=math.nan, realisability_residual=math.nan, tolerance=tolerance,
             fidelity_tolerance=fidelity_tolerance,
             gates=gate_run(playback, robot, run_tolerance=run_tolerance,
-                           slip_tolerance=slip_tolerance, friction_gate=friction_gate),
+                           slip_tolerance=slip_tolerance, friction_gate=friction_gate,
+                           force_gate=force_gate),
         )  # fmt: skip
 
     series = realisability_series(playback, robot, params=p, momentum_samples=momentum_samples)
@@ -374,7 +447,8 @@ def check_run(
 
     # (b) reduced model driven by MuJoCo's rotor increments vs MuJoCo.
     dq = np.diff(tr.rotor_angle, axis=0)
-    quats, xy = integrate_reduced(tr.quat[0], tr.pos[0, :2], dq, p)
+    quats, xy = integrate_reduced(tr.quat[0], tr.pos[0, :2], dq, p, speeds=tr.rotor_speed,
+                                  dt=np.diff(np.asarray(tr.t)))  # fmt: skip
     ang = unwrap_angles(contact_angles_from_quaternion(quats), reference=tr.state[0])
     red = np.concatenate([ang, xy], axis=1)
     fidelity_error = tuple(float(v) for v in np.abs(wrapped_difference(tr.state, red)).max(axis=0))
@@ -392,7 +466,7 @@ def check_run(
             reasons.append(f"model fidelity error in {name} {e:.3g} > {fidelity_tolerance:g}")
     gates = gate_run(
         playback, robot, series, run_tolerance=run_tolerance, slip_tolerance=slip_tolerance,
-        friction_gate=friction_gate,
+        friction_gate=friction_gate, force_gate=force_gate,
     )  # fmt: skip
     reasons.extend(gates.reasons)
     return CheckReport(
@@ -490,6 +564,8 @@ class GateReport:
         The shell-floor friction coefficient.
     run_tolerance, slip_tolerance, friction_gate : float
         The bounds.
+    force_gate, actuator_force_max : float
+        The actuator gate and the largest measured |actuator force| / forcerange.
     """
 
     passed: bool
@@ -502,6 +578,8 @@ class GateReport:
     run_tolerance: float
     slip_tolerance: float
     friction_gate: float
+    force_gate: float = FORCE_GATE
+    actuator_force_max: float = math.nan
 
 
 def gate_run(
@@ -512,12 +590,15 @@ def gate_run(
     run_tolerance: float = RUN_TOLERANCE,
     slip_tolerance: float = SLIP_TOLERANCE,
     friction_gate: float = FRICTION_GATE,
+    force_gate: float = FORCE_GATE,
 ) -> GateReport:
     """A run passes only if, at every sample, the error to plan is within ``run_tolerance`` in
-    every coordinate, the slip speed is below ``slip_tolerance`` [m/s], and the friction demand
-    measured in MuJoCo (:func:`measured_friction_demand`) is at most ``friction_gate · μ``."""
+    every coordinate, the slip speed is below ``slip_tolerance`` [m/s], the friction demand
+    measured in MuJoCo (:func:`measured_friction_demand`) is at most ``friction_gate · μ``, and
+    the rotor actuators' force (MuJoCo's, every step: ``Playback.actuator_force``) is at most
+    ``force_gate · forcerange`` (a saturated actuator does not apply what the plan needs)."""
     for name, val in (("run_tolerance", run_tolerance), ("slip_tolerance", slip_tolerance),
-                      ("friction_gate", friction_gate)):  # fmt: skip
+                      ("friction_gate", friction_gate), ("force_gate", force_gate)):  # fmt: skip
         if not (math.isfinite(val) and val > 0):
             raise ParameterError(f"{name} must be a positive number, got {val!r}")
     mu = robot.mu
@@ -525,7 +606,7 @@ def gate_run(
     if len(playback.trace) < 2:
         nan5 = (math.nan,) * 5
         return GateReport(False, ("no samples",), nan5, math.nan, math.nan, math.nan, mu,
-                          run_tolerance, slip_tolerance, friction_gate)  # fmt: skip
+                          run_tolerance, slip_tolerance, friction_gate, force_gate)  # fmt: skip
     ser = realisability_series(playback, robot) if series is None else series
     err = ser.error_to_plan
     max_error = tuple(float(v) for v in err.max(axis=0))
@@ -551,8 +632,23 @@ def gate_run(
             f"friction demand measured in MuJoCo {fmax:.3g} > {friction_gate:g} μ = "
             f"{friction_gate * mu:.3g} (at t = {ft:.3f} s)"
         )
+    peak = playback.actuator_peak
+    if not peak <= force_gate:
+        pair, i = _force_peak(playback)
+        reasons.append(
+            f"rotor pair {pair} actuator force {peak:.3g} × forcerange > {force_gate:g} "
+            f"(at t = {ser.t[i]:.3f} s)"
+        )
     return GateReport(
         passed=not reasons, reasons=tuple(reasons), max_error=max_error, slip_max=slip_max,
         friction_demand_max=fmax, friction_demand_t=ft, mu=mu, run_tolerance=run_tolerance,
-        slip_tolerance=slip_tolerance, friction_gate=friction_gate,
+        slip_tolerance=slip_tolerance, friction_gate=friction_gate, force_gate=force_gate,
+        actuator_force_max=peak,
     )  # fmt: skip
+
+
+def _force_peak(playback: Playback) -> tuple[str, int]:
+    """Pair (x or y) and sample of the largest actuator force."""
+    i, j = np.unravel_index(int(np.argmax(np.abs(playback.actuator_force))),
+                            playback.actuator_force.shape)  # fmt: skip
+    return "xy"[int(j)], int(i)

@@ -42,6 +42,9 @@ DEFAULT_BANDWIDTH = 300.0
 DEFAULT_DAMPING_RATIO = 0.7
 #: Actuator force limit as a fraction of the no-slip torque mu g Jxx / R (README step 8).
 FORCE_FRACTION = 0.5
+#: The friction coefficient the actuators are sized for (the shipped model's μ = 1): the force
+#: range is a property of the motors, so a variant's floor friction does not change it.
+ACTUATOR_MU = 1.0
 #: Integrated set-point range of ``intvelocity`` [rad]: 1e5 rad is 500 s at 200 rad/s.
 ACT_RANGE = 1.0e5
 
@@ -466,7 +469,8 @@ def _set_actuators(
     bandwidth: float,
     damping_ratio: float,
 ) -> None:
-    """Rotor servo gains and the torque limit (README step 8) from ``(Jxx, Jr, R)``."""
+    """Rotor servo gains and the torque limit (README step 8) from ``(Jxx, Jr, R)`` and the
+    friction coefficient the motors are sized for."""
     Jxx, Jr, R = inertia
     gravity = float(np.linalg.norm(spec.option.gravity))
     limit = FORCE_FRACTION * friction * gravity * Jxx / R
@@ -510,7 +514,8 @@ def robot_spec(
     R : float, optional
         Sphere radius [m]; the geometry scales at constant masses, so k and c are kept.
     friction : float, optional
-        Sliding friction coefficient of the shell-floor contact.
+        Sliding friction coefficient of the shell-floor contact (the floor's only: the actuators'
+        force range stays the one of the μ = 1 model, :data:`ACTUATOR_MU`).
     actuator : {"intvelocity", "velocity"}
         ``intvelocity``: ``kp = Jr w^2``, ``kv = 2 zeta w Jr`` on the integrated command;
         ``velocity``: ``kv = Jr w``. ``ctrl`` is the pair speed relative to the shell [rad/s].
@@ -538,7 +543,6 @@ def robot_spec(
             geom = spec.geom(name)
             if geom is not None:
                 geom.friction = [friction, geom.friction[1], geom.friction[2]]
-    mu = float(spec.geom(SHELL_GEOM).friction[0])
     # The one compile of the editing: inertias and gains are solved from it in closed form.
     base = compile_model(spec)
     radius = float(spec.geom(SHELL_GEOM).size[0])
@@ -547,5 +551,5 @@ def robot_spec(
     else:
         base_params = params_from_model(base)
         Jxx, Jr = base_params.Jxx, base_params.Jr
-    _set_actuators(spec, actuator, (Jxx, Jr, radius), mu, bandwidth, damping_ratio)
+    _set_actuators(spec, actuator, (Jxx, Jr, radius), ACTUATOR_MU, bandwidth, damping_ratio)
     return spec

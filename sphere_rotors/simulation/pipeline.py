@@ -12,8 +12,9 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
+from ..planning.methods import plan_by_method
 from ..planning.params import RobotParams
-from ..planning.planner import PlanResult, plan_motion
+from ..planning.planner import PlanResult
 from ..planning.state import wrapped_difference
 from ..planning.status import Verdict
 from ..planning.timing.options import TimingOptions
@@ -115,10 +116,12 @@ class PipelineResult:
             "cause": self.cause, "physically_possible": mp.physically_possible,
             "physical_note": mp.note,
             "plan": {
-                "status": res.status.value, "final_state": [float(v) for v in res.final_state],
+                "status": res.status.value, "method": res.method, "message": res.message,
+                "final_state": [float(v) for v in res.final_state],
                 "final_error": res.final_error, "position_error": res.position_error,
                 "duration": res.duration, "iterations": {p.name: p.iterations for p in res.parts},
                 "warnings": list(res.warnings),
+                "optimal": None if res.optimal is None else res.optimal.to_dict(),
             },
             "checks_passed": self.checks.passed,
             **{k: v for k, v in self.checks.to_dict().items() if k != "passed"},
@@ -215,8 +218,9 @@ def run_pipeline(
     with _timed(timings, "robot"):
         robot = robot or robot_for(scenario)
     with _timed(timings, "planning"):
-        result = plan_motion(scenario.start, scenario.goal, robot.planner_params, scenario.planner)
-    say(f"plan      {result.status.value}: {result.message}; {result.duration:.2f} s of motion, "
+        result = plan_by_method(scenario.start, scenario.goal, robot.planner_params,
+                                scenario.planner, robot.time_limits(TimingOptions.of(sim)))  # fmt: skip
+    say(f"plan      {result.status.value} ({result.method}): {result.message}; {result.duration:.2f} s of motion, "
         f"{len(result.plan.segments)} segments")  # fmt: skip
 
     scale = time_scale if time_scale is not None else sim.time_scale
@@ -233,7 +237,7 @@ def run_pipeline(
         report = check_run(
             playback, robot, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
             run_tolerance=sim.run_tolerance, slip_tolerance=sim.slip_tolerance,
-            friction_gate=sim.friction_gate,
+            friction_gate=sim.friction_gate, force_gate=sim.force_gate,
         )  # fmt: skip
     say(f"checks    {'passed' if report.passed else 'failed'}: final error to plan "
         f"{report.max_final_error:.2e}, slip {report.slip_max:.2e} m/s, momentum drift "

@@ -90,6 +90,13 @@ class Playback:
     time_plan : TimePlan or None
         The execution timing when ``time_scale`` was not given; ``trace.planned`` is then its
         (re-timed) plan.
+    actuator_force : (N, 2)
+        Force of the (x, y) rotor pair actuators at every sample [N m] (MuJoCo's actuator force
+        at the state the step starts from: ``gain · act + bias``, clamped to ``forcerange``;
+        0 at the last sample).
+    actuator_demand : float
+        Largest unclamped |force| / forcerange of the run: at 1 or above the actuator saturated
+        (status ``saturated``).
     """
 
     status: Status
@@ -105,6 +112,20 @@ class Playback:
     final_physics_state: NDArray[np.float64] = field(repr=False)
     wall_seconds: float = 0.0
     time_plan: TimePlan | None = field(default=None, repr=False)
+    actuator_force: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)),
+                                                repr=False)  # fmt: skip
+    actuator_demand: float = 0.0
+
+    @property
+    def actuator_peak(self) -> float:
+        """Largest |actuator force| / forcerange over the run (clamped, so at most 1)."""
+        if not self.actuator_force.size or not math.isfinite(self.force_limit):
+            return 0.0
+        return float(np.abs(self.actuator_force).max() / self.force_limit)
+
+    @property
+    def force_limit(self) -> float:
+        return float(self.demand.get("forcerange", math.inf))
 
     @property
     def ok(self) -> bool:
@@ -124,7 +145,8 @@ class Playback:
         return {
             "status": self.status.value, "message": self.message, "time_scale": self.time_scale,
             "steps": len(self.trace) - 1, "dt": self.dt, "actuator": self.actuator,
-            "rest_height": self.rest_height,
+            "rest_height": self.rest_height, "actuator_peak": self.actuator_peak,
+            "actuator_demand": self.actuator_demand,
         }  # fmt: skip
 
 
@@ -252,12 +274,38 @@ def initial_physics_state(
     return state, warm
 
 
+def _lead(
+    robot: SimRobot,
+    commands: NDArray[np.float64],
+    shell_rates: NDArray[np.float64] | None,
+    acceleration: bool,
+) -> NDArray[np.float64]:
+    """The set-point lead ``f = τ1 u + τ2 d/dt (u + ω_i)`` at the step starts t_n (nstep, 2).
+
+    From the step midpoints' values: averages and central differences; at t_0 the speed is
+    extrapolated and the derivative taken over the first step (the plan starts there, not at rest
+    before it: its acceleration at t_0 is what the first step must already apply).
+    """  # fmt: skip
+    tau1, tau2 = robot.servo_lead
+    zero = np.zeros((1, commands.shape[1]))
+    u = np.vstack([zero, commands])  # u before the run is 0: it starts at rest
+    lead = tau1 * 0.5 * (u[1:] + u[:-1])  # q̇ at the step starts t_n
+    lead[0] = tau1 * (1.5 * commands[0] - 0.5 * commands[1])
+    if acceleration:
+        w = u if shell_rates is None else u + np.vstack([zero, shell_rates])
+        rate = np.diff(w, axis=0) / robot.dt
+        rate[0] = (w[2] - w[1]) / robot.dt
+        lead = lead + tau2 * rate
+    return lead
+
+
 def shape_commands(
     robot: SimRobot,
     commands: NDArray[np.float64],
     shell_rates: NDArray[np.float64] | None = None,
     *,
     acceleration: bool = True,
+    preload: bool = False,
 ) -> NDArray[np.float64]:
     """``ctrl`` that makes the ``intvelocity`` servos track the commanded rotor-angle path.
 
@@ -268,8 +316,12 @@ def shape_commands(
     ``f = τ1 u + τ2 d/dt (u + ω_i)``, ``τ1 = kv / kp``, ``τ2 = Jr / kp``, makes
     ``F = kp (∫u − q) + kv (u − q̇) + Jr (u̇ + ω̇_i)``: velocity and acceleration feed-forward
     within the one actuator, so its forcerange still bounds the whole pair torque. ``f`` is zero
-    at the first and after the last step, so ``∫ctrl = ∫u`` over the run (the final rotor angles
-    are unchanged).
+    after the last step; at the first it is zero too (``∫ctrl = ∫u`` over the run: the final
+    rotor angles are unchanged), unless ``preload``: then the set-point must start at the lead
+    ``f(t_0)`` (:func:`servo_preload`, which :func:`play_plan` adds to the servo state ``act``), so
+    the first step already applies the planned torque instead of building it up over the first
+    steps (a transient that overshot the force margin, 0.954 of forcerange at step 0 against the
+    0.8 planned, and the friction demand to 0.58 μ).
 
     Parameters
     ----------
@@ -279,20 +331,83 @@ def shape_commands(
         ``ω_i`` (body frame, x and y) at the same midpoints; None leaves out ``ω̇_i``.
     acceleration : bool
         False keeps only the velocity term ``τ1 u``.
+    preload : bool
+        Keep the lead at the first step (the set-point is pre-loaded with it).
 
     ``velocity`` actuators get ``u`` unchanged.
     """
     tau1, tau2 = robot.servo_lead
     if commands.shape[0] < 2 or (tau1 == 0.0 and tau2 == 0.0):
         return commands
+    lead = _lead(robot, commands, shell_rates, acceleration)
+    if not preload:
+        lead[0] = 0.0
     zero = np.zeros((1, commands.shape[1]))
-    u = np.vstack([zero, commands])  # u before the run is 0: it starts at rest
-    lead = tau1 * 0.5 * (u[1:] + u[:-1])  # q̇ at the step starts t_n
-    if acceleration:
-        w = u if shell_rates is None else u + np.vstack([zero, shell_rates])
-        lead = lead + tau2 * np.diff(w, axis=0) / robot.dt
-    lead[0] = 0.0
     return commands + np.diff(np.vstack([lead, zero]), axis=0) / robot.dt
+
+
+def servo_preload(
+    robot: SimRobot,
+    commands: NDArray[np.float64],
+    shell_rates: NDArray[np.float64] | None = None,
+    *,
+    acceleration: bool = True,
+) -> NDArray[np.float64]:
+    """The set-point lead ``f(t_0)`` (2,) the ``intvelocity`` servos start from with
+    ``shape_commands(..., preload=True)``; zeros for ``velocity`` actuators."""
+    tau1, tau2 = robot.servo_lead
+    if commands.shape[0] < 2 or (tau1 == 0.0 and tau2 == 0.0):
+        return np.zeros(commands.shape[1])
+    return _lead(robot, commands, shell_rates, acceleration)[0].copy()
+
+
+def with_setpoint(robot: SimRobot, state: NDArray[np.float64], lead: NDArray[np.float64]):
+    """The full physics ``state`` with ``lead`` added to the rotor servos' set-points ``act``."""
+    model = robot.model
+    out = np.array(state, dtype=float, copy=True)
+    if model.na == 0 or not np.any(lead):
+        return out
+    offset = 1 + model.nq + model.nv  # mjSTATE_FULLPHYSICS: time, qpos, qvel, act, ...
+    for pair, a in enumerate(robot.actuator_ids):
+        adr = int(model.actuator_actadr[a])
+        if adr >= 0:
+            out[offset + adr] += lead[pair]
+    return out
+
+
+def actuator_forces(
+    robot: SimRobot, states: NDArray[np.float64], ctrl: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float]:
+    """Force of the two rotor pair actuators at every state (N, 2), as MuJoCo computes it
+    (``gain · (act or ctrl) + bias0 + bias1 · length + bias2 · velocity``, clamped to
+    ``forcerange``), and the largest unclamped |force| / forcerange.
+
+    The actuators drive the pair tendons, whose length and velocity are the pair's mean angle
+    and speed (coefficients ½, ½). ``ctrl`` (N − 1, 2) is the control of each step (the state
+    before the last one has it; the last state gets force 0). Cross-checked against
+    ``data.actuator_force`` in the tests.
+    """
+    model = robot.model
+    n = states.shape[0]
+    out = np.zeros((n, 2))
+    if n < 2:
+        return out, 0.0
+    nq, nv = model.nq, model.nv
+    qpos, qvel = states[:-1, 1 : 1 + nq], states[:-1, 1 + nq : 1 + nq + nv]
+    peak = 0.0
+    for pair, a in enumerate(robot.actuator_ids):
+        length = qpos[:, robot.rotor_qpos[pair]].mean(axis=1)
+        speed = qvel[:, robot.rotor_dof[pair]].mean(axis=1)
+        adr = int(model.actuator_actadr[a])
+        drive = states[:-1, 1 + nq + nv + adr] if adr >= 0 else ctrl[: n - 1, pair]
+        g, b = model.actuator_gainprm[a], model.actuator_biasprm[a]
+        force = g[0] * drive + b[0] + b[1] * length + b[2] * speed
+        if model.actuator_forcelimited[a]:
+            lo, hi = model.actuator_forcerange[a]
+            peak = max(peak, float(np.max(np.maximum(force / hi, force / lo))))
+            force = np.clip(force, lo, hi)
+        out[:-1, pair] = force
+    return out, peak
 
 
 def _read_warnings(data: mujoco.MjData) -> list[str]:
@@ -517,7 +632,9 @@ def play_plan(
         commands = commands[:0]
     ctrl = commands
     if feedforward and commands.size:
-        ctrl = shape_commands(robot, commands, grid.shell_rates(robot))
+        rates = grid.shell_rates(robot)
+        ctrl = shape_commands(robot, commands, rates, preload=True)
+        initial_state = with_setpoint(robot, initial_state, servo_preload(robot, commands, rates))
     violation = _range_violation(robot, ctrl, scale)
     if violation is not None:
         status, message = Status.COMMAND_RANGE, violation
@@ -533,10 +650,16 @@ def play_plan(
             status, message = judged, why
     elif warnings:
         message += "; " + "; ".join(warnings)
+    forces, demand = actuator_forces(robot, states, ctrl)
+    if status is Status.OK and demand >= 1.0:
+        i, j = np.unravel_index(int(np.argmax(np.abs(forces))), forces.shape)
+        status = Status.SATURATED
+        message = (f"rotor pair {'xy'[j]} actuator saturated: asked for {demand:.3g} × forcerange "
+                   f"±{robot.force_limit:.4g} N m (first at the clamp t = {i * robot.dt:.4f} s)")  # fmt: skip
     trace, qpos, qvel = trace_from_states(robot, plan, grid, states, commands, t0=t0)
     return Playback(
         status=status, message=message, trace=trace, qpos=qpos, qvel=qvel, time_scale=scale,
         dt=robot.dt, actuator=robot.actuator, rest_height=robot.rest_height,
         demand=grid.demand(plan, robot), final_physics_state=states[-1].copy(), wall_seconds=wall,
-        time_plan=tplan,
+        time_plan=tplan, actuator_force=forces, actuator_demand=demand,
     )  # fmt: skip

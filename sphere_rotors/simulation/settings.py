@@ -63,3 +63,6 @@ class SimulationSettings(TimingOptions):
                                   help="largest friction demand measured in MuJoCo, as a "
                                   "fraction of μ (MuJoCo's contact force cannot leave its cone, "
                                   "so a demand beyond μ shows as the ratio pinned at μ)")  # fmt: skip
+    force_gate: float = option(0.99, ge=1e-3, le=1.0, group="gates",
+                               help="largest rotor actuator force measured in MuJoCo, as a "
+                               "fraction of forcerange (at 1 the actuator is clamped: saturated)")  # fmt: skip

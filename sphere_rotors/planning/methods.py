@@ -1,0 +1,90 @@
+"""The planner's ``method``: the minimum-time motion by default, the paper's steering on request.
+
+:func:`plan_by_method` is what a scenario's plan is made with (``plan``, ``play``, ``validate``,
+campaigns). The steering plan of :func:`~sphere_rotors.planning.planner.plan_motion` (Fig. 3) is
+always computed: with ``method = "steering"`` it is the plan; with ``method = "optimal"`` it is
+the warm start's comparison and the guaranteed fallback of
+:func:`~sphere_rotors.planning.optimal.plan_fastest`, which needs the robot's limits (friction,
+rotor speed and torque with their margins, from ``SimRobot.time_limits``). The result is never
+slower than the steering plan: when the optimiser fails or cannot improve on it, the steering plan
+is returned with ``method = "steering"``, the optimiser's status ``fallback`` and its reason in the
+message, the warnings and the JSON (``optimal``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+from numpy.typing import ArrayLike
+
+from .optimal.motion import MotionOptions, MotionResult, plan_fastest
+from .params import RobotParams
+from .planner import PartSummary, PlanResult, plan_motion
+from .planner_options import PlannerOptions
+from .status import Status
+from .timing.limits import TimeLimits
+
+
+def _optimal_parts(motion: MotionResult) -> tuple[PartSummary, ...]:
+    """One part per segment of the optimal plan (launch phase, cruise, landing phase)."""
+    out = []
+    for seg in motion.plan.segments:
+        last = seg.pieces[-1]
+        end = tuple(float(v) for v in last.state(last.duration))
+        name = "cruise" if seg.part == "cruise" else ("launch", "landing")[min(seg.iteration, 1)]
+        out.append(PartSummary(name, 0, end, Status.CONVERGED, seg.t1 - seg.t0))
+    return tuple(out)
+
+
+def plan_by_method(
+    start: ArrayLike,
+    goal: ArrayLike,
+    params: RobotParams,
+    options: PlannerOptions | None = None,
+    limits: TimeLimits | None = None,
+    *,
+    motion: MotionOptions | None = None,
+) -> PlanResult:
+    """Plan ``start`` → ``goal`` (both at rest) with ``options.method``.
+
+    Parameters
+    ----------
+    start, goal : array_like, shape (5,)
+        States (ϑ, ϕ, ψ, x, y).
+    params : RobotParams
+        The planner's parameters.
+    options : PlannerOptions, optional
+        Default: ``method = "optimal"`` with the steering defaults for its fallback.
+    limits : TimeLimits, optional
+        The robot's limits with the timing margins; without them the minimum-time motion cannot
+        be posed and the steering plan is returned (saying so).
+    motion : MotionOptions, optional
+        The optimiser's own options.
+
+    Returns
+    -------
+    PlanResult
+        ``method`` says which plan it holds. Never raises for a hard problem.
+    """
+    wall = time.perf_counter()
+    options = options or PlannerOptions()
+    steer = plan_motion(start, goal, params, options)
+    if options.method == "steering":
+        return steer
+    if limits is None:
+        why = "optimal motion not run: it needs the robot's limits (no robot for this scenario)"
+        return replace(steer, message=f"{steer.message}; {why}",
+                       warnings=(*steer.warnings, why))  # fmt: skip
+    mot = plan_fastest(start, goal, params, limits, motion, steering=steer)
+    seconds = time.perf_counter() - wall
+    if mot.method != "optimal":
+        return replace(steer, message=f"{steer.message}; {mot.message}", optimal=mot,
+                       warnings=(*steer.warnings, f"optimal: {mot.message}"),
+                       plan_seconds=seconds)  # fmt: skip
+    return replace(
+        steer, status=Status.CONVERGED, message=mot.message, plan=mot.plan,
+        parts=_optimal_parts(mot), final_state=mot.final_state, errors=mot.errors,
+        plan_seconds=seconds, closest_state=mot.final_state, closest_errors=mot.errors,
+        closest_time=mot.plan.duration, hint="", method="optimal", optimal=mot,
+    )  # fmt: skip

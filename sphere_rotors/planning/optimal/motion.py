@@ -1,0 +1,469 @@
+r"""The fastest realisable motion between two states: a minimum-time plan through the singular line.
+
+:func:`plan_fastest` poses the motion on the chart-free model (orientation as a quaternion, rotor
+speeds as the controls, :mod:`~sphere_rotors.planning.optimal.rotor_path`), so the contact point crosses the
+singular line ϑ = ±π/2 wherever that is faster; the physics itself excludes motion *along* it (the
+rotors cannot produce ϕ̇ there). The time is minimised under the limits playback will respect:
+the friction cone ``R |ω̇_h| / g ≤ friction_margin μ``, rotor speed
+``|q̇_i| ≤ speed_margin ctrlrange`` and rotor torque ``Jr |q̈_i + ω̇_i| ≤ force_margin forcerange``.
+
+A motion of any length is the same small problem (:mod:`~sphere_rotors.planning.optimal.transcription`):
+two optimised phases joined by a *cruise*, a straight roll at the rotor speed limit by whole turns
+(plus a free fraction), which is exact (a trivial manoeuvre of the Appendix: the momentum
+horizontal, constant rotor speeds) and leaves the orientation unchanged, so 100 m cost the same
+as 10. IPOPT solves the collocation from deterministic guesses
+(:mod:`~sphere_rotors.planning.optimal.seeds`); a cap on the total time keeps it from long detours. Its
+rotor speeds (linear between knots) are then integrated exactly, and Newton steps on the last
+phase's speeds put the end on the goal (the plan's states *are* the model's solution). The
+steering plan of :func:`~sphere_rotors.planning.planner.plan_motion` is computed first: it is the fallback
+when the optimiser fails or cannot be shown to be faster, and the result says which ran and why.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..orientation import orientation_matrix, quaternion_from_matrix
+from ..params import ParameterError, RobotParams
+from ..plan import Plan, Segment
+from ..planner import PlanResult, plan_motion
+from ..schema import Options, option
+from ..state import check_state, wrapped_difference
+from ..status import Status
+from ..timing.limits import CONE_FACETS, TimeLimits
+from ..timing.retime import retime
+from .rotor_path import Pose, RotorPath, RotorPathError, end_poses, link, qmul
+from .seeds import Boundary, cruise_pose, phase_guess
+from .transcription import Scaling, Solution, solve
+
+#: The friction disc inside the time planner's polygon (timing.CONE_FACETS): the plan must fit it.
+DISC = math.cos(math.pi / CONE_FACETS)
+#: Fraction of the top rotor speed the cruise of a guess runs at.
+CRUISE_SPEED = 0.95
+#: Newton polish of the end: residual tolerance (state units), sine modes per rotor, iterations.
+POLISH_TOL = 1e-12
+POLISH_MODES = 4
+POLISH_ITERATIONS = 12
+#: Largest residual the polish takes on (a larger one means the transcription was too coarse).
+POLISH_MAX = 0.5
+#: Largest rotation of the shell per collocation interval [rad]: Hermite-Simpson's error grows
+#: as its fifth power, and the polish corrects only what stays small.
+INTERVAL_TURN = 1.0
+#: Distance the two phases around a cruise keep, as a multiple of the distance needed to reach
+#: the cruise speed and stop at the friction limit.
+LAUNCH_ROOM = 1.5
+#: Grading of a phase's intervals next to a cruise: lengths ∝ 1 / (GRADING + τ) (τ from the rest
+#: end), the last one 0.6 of a uniform interval.
+GRADING = 0.5
+
+
+@dataclass(frozen=True)
+class MotionOptions(Options):
+    """Options of :func:`plan_fastest` (declared with the options schema; the planner's
+    ``method`` chooses whether it runs)."""
+
+    intervals: int = option(16, ge=4, le=200, group="optimal",
+                            help="collocation intervals per phase (two phases)")  # fmt: skip
+    starts: int = option(3, ge=1, le=20, group="optimal",
+                         help="guesses tried at most (the first that converges within the time "
+                         "cap wins)")  # fmt: skip
+    time_cap: float = option(1.6, ge=1.0, le=100.0, group="optimal",
+                             help="the total time may be at most time_cap × the rest-to-rest "
+                             "lower bound + time_slack (beyond it lie detours)")  # fmt: skip
+    time_slack: float = option(2.0, ge=0.0, le=1e3, unit="s", group="optimal",
+                               help="see time_cap")  # fmt: skip
+    chart_margin: float = option(0.1, gt=0.0, lt=0.5, unit="rad", group="optimal",
+                                 help="|ϕ| ≤ π/2 − this: keeps the path off the contact chart's "
+                                 "own singular points (not a margin on ϑ: ϑ = ±π/2 is crossed)")  # fmt: skip
+    tol: float = option(1e-3, gt=0.0, le=1.0, group="optimal",
+                        help="largest accepted final error per coordinate (ϑ, ψ modulo 2π)")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class MotionResult:
+    """Outcome of :func:`plan_fastest`.
+
+    Attributes
+    ----------
+    status : Status
+        ``converged`` when the minimum-time plan was found and taken; ``fallback`` when the
+        steering plan is kept (``message`` says why: no guess converged, the end could not be
+        polished onto the goal, or it was not faster).
+    method : str
+        ``"optimal"`` (the minimum-time plan) or ``"steering"`` (the fallback).
+    message : str
+        What ran; with the steering plan, why the optimal one was not taken.
+    plan : Plan
+    steering : PlanResult
+        The steering plan (fallback and comparison).
+    final_state, errors : tuple
+        End of ``plan`` and its difference to the goal per coordinate (ϑ, ψ modulo 2π).
+    duration : float
+        Duration of the optimal plan's own timing [s] (nan when none was found).
+    lower_bound : float
+        Rest-to-rest time over the distance at the friction and speed limits [s].
+    turns : int
+        Whole turns of the cruise (0: no cruise).
+    starts : int
+        Guesses tried.
+    iterations : int
+        IPOPT iterations over all guesses.
+    solver_seconds, plan_seconds : float
+        Wall time in IPOPT and in all of :func:`plan_fastest`.
+    """
+
+    status: Status
+    method: str
+    message: str
+    plan: Plan = field(repr=False)
+    steering: PlanResult = field(repr=False)
+    final_state: tuple[float, ...]
+    errors: tuple[float, ...]
+    duration: float
+    lower_bound: float
+    turns: int
+    starts: int
+    iterations: int
+    solver_seconds: float
+    plan_seconds: float
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    @property
+    def final_error(self) -> float:
+        return max(self.errors)
+
+    def to_dict(self) -> dict:
+        return {
+            "status": self.status.value, "method": self.method, "message": self.message,
+            "final_state": list(self.final_state), "errors": list(self.errors),
+            "final_error": self.final_error, "duration": self.duration,
+            "lower_bound": self.lower_bound, "turns": self.turns, "starts": self.starts,
+            "iterations": self.iterations, "solver_seconds": self.solver_seconds,
+            "plan_seconds": self.plan_seconds,
+        }  # fmt: skip
+
+
+def bang_coast_bang(distance: float, accel: float, speed: float) -> float:
+    """Least time to move ``distance`` from rest to rest with |a| ≤ ``accel``, |v| ≤ ``speed``."""
+    if distance <= 0.0:
+        return 0.0
+    if distance <= speed * speed / accel:
+        return 2.0 * math.sqrt(distance / accel)
+    return distance / speed + speed / accel
+
+
+def scaling_of(params: RobotParams, limits: TimeLimits, chart_margin: float) -> Scaling:
+    """The problem's units from the planner's parameters and the limits (with margins)."""
+    Jr = limits.robot.Jr
+    if Jr is None or not Jr > 0:
+        raise ParameterError("the limits' robot has no rotor inertia Jr (needed for the torque)")
+    a0 = limits.torque.bound / Jr
+    return Scaling(
+        k=params.k, rate=params.c * limits.speed.bound, accel=a0 / limits.speed.bound,
+        friction=limits.friction.bound * limits.friction.g / params.R * DISC, inv_torque=1.0 / a0,
+        chart_cos2=math.cos(chart_margin) ** 2, turn=INTERVAL_TURN,
+    )  # fmt: skip
+
+
+def _pose(state: NDArray[np.float64], R: float) -> tuple[NDArray, NDArray]:
+    return quaternion_from_matrix(orientation_matrix(*state[:3])), state[3:5] / R
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """One motion's problem data."""
+
+    start: NDArray[np.float64]
+    goal: NDArray[np.float64]
+    params: RobotParams
+    scaling: Scaling
+    qmax: float
+    boundary: Boundary
+    turns: int
+    local: float  # distance the phases cover around the cruise [R]
+    direction: NDArray[np.float64]
+    time_cap: float
+    n: int
+
+    @property
+    def grid(self) -> NDArray[np.float64]:
+        """Interval lengths as fractions of their phase: uniform without a cruise; with one,
+        graded so that intervals are shortest where the shell rolls fastest (next to the
+        cruise), the collocation's error growing with the turn per interval."""
+        n = self.n
+        if self.turns == 0:
+            return np.full(2 * n, 1.0 / n)
+        tau = (np.arange(n) + 0.5) / n
+        a = 1.0 / (GRADING + tau)
+        a /= a.sum()
+        return np.concatenate([a, a[::-1]])
+
+
+def _guesses(pb: _Problem, count: int):
+    """Up to ``count`` deterministic guesses (nodes, midpoints, accelerations, z)."""
+    n, sc, b = pb.n, pb.scaling, pb.boundary
+    zero = np.zeros(2)
+    if pb.turns == 0:
+        length = float(np.linalg.norm(b.p_goal - b.p_start)) * pb.params.R
+        T = min(1.0 + 2.0 * math.sqrt(length / (sc.friction * pb.params.R)), 0.9 * pb.time_cap)
+        for lateral in (0.0, 0.3, -0.3)[:count]:
+            nodes, mids, acc = phase_guess(b.q_start, b.p_start, zero, b.q_goal, b.p_goal, zero,
+                                           T, np.full(2 * n, 0.5 / n), sc, profile="rest",
+                                           lateral=lateral)  # fmt: skip
+            # Split the 2n intervals into the two phases (the joint node repeated).
+            yield (np.vstack([nodes[: n + 1], nodes[n:]]), mids, acc, np.array([T / 2, T / 2, 0.0]))
+        return
+    quats, dirs = cruise_pose(pb.direction, b)
+    speed = CRUISE_SPEED * sc.rate * math.sqrt(2.0)  # [R/s]
+    half = 0.5 * pb.local
+    T = 2.0 * half / speed
+    for qj, dj in list(zip(quats, dirs, strict=True))[:count]:
+        vj = CRUISE_SPEED * dj
+        pj = b.p_start + half * pb.direction
+        nA, mA, aA = phase_guess(b.q_start, b.p_start, zero, qj, pj, vj, T, pb.grid[:n], sc,
+                                 profile="launch")  # fmt: skip
+        pk = pj + 2.0 * math.pi * pb.turns * pb.direction
+        nB, mB, aB = phase_guess(qj, pk, vj, b.q_goal, b.p_goal, zero, T, pb.grid[n:], sc,
+                                 profile="land")  # fmt: skip
+        yield (np.vstack([nA, nB]), np.vstack([mA, mB]), np.vstack([aA, aB]),
+               np.array([T, T, 0.0]))  # fmt: skip
+
+
+def _residuals(ends: NDArray, q_goal: NDArray, p_goal: NDArray, R: float) -> NDArray[np.float64]:
+    """Rotation vectors (small angle) and centre offsets / R of end poses (B, 6) from the goal:
+    (B, 5)."""
+    e = qmul(q_goal * np.array([1.0, -1.0, -1.0, -1.0]), ends[:, :4])
+    e = e * np.where(e[:, :1] < 0, -1.0, 1.0)
+    return np.concatenate([2.0 * e[:, 1:], (ends[:, 4:6] - p_goal) / R], axis=1)
+
+
+def _polish(
+    start: Pose,
+    knots: NDArray,
+    speeds: NDArray,
+    q_goal: NDArray,
+    p_goal: NDArray,
+    params: RobotParams,
+    scale: float,
+) -> NDArray[np.float64] | None:
+    """Speeds of a phase (interior knots moved by sine modes, the ends kept) whose exact end is
+    the goal pose, or None: Newton on a finite-difference Jacobian (all perturbations in one
+    batched integration), min-norm steps inside a trust region."""  # fmt: skip
+    m = knots.size - 1
+    i = np.arange(m + 1)
+    basis = np.stack([np.sin((j + 1) * np.pi * i / m) for j in range(POLISH_MODES)], -1)
+    nc = 2 * POLISH_MODES
+
+    def speeds_of(c: NDArray) -> NDArray:  # c (B, nc) -> speeds (B, m + 1, 2)
+        delta = np.stack([c[:, :POLISH_MODES] @ basis.T, c[:, POLISH_MODES:] @ basis.T], -1)
+        return speeds[None] + scale * delta
+
+    def res(c: NDArray) -> NDArray:
+        ends = end_poses(start, knots, speeds_of(c), params)
+        return _residuals(ends, q_goal, p_goal, params.R)
+
+    c = np.zeros(nc)
+    r = res(c[None])[0]
+    if not np.abs(r).max() <= POLISH_MAX:
+        return None
+    jac = None
+    for _ in range(POLISH_ITERATIONS):
+        if np.abs(r).max() <= POLISH_TOL:
+            return speeds_of(c[None])[0]
+        if jac is None:
+            eps = 1e-4
+            jac = ((res(c[None] + eps * np.eye(nc)) - r) / eps).T
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        step *= min(1.0, 10.0 / max(float(np.abs(step).max()), 1e-300))  # a trust region
+        r_new = res((c + step)[None])[0]
+        if np.abs(r_new).max() > 0.1 * np.abs(r).max():
+            jac = None  # a chord step that contracted slowly: refresh the Jacobian
+        c, r = c + step, r_new
+        if not np.all(np.isfinite(r)):
+            return None
+    return speeds_of(c[None])[0] if np.abs(r).max() <= POLISH_TOL else None
+
+
+def _build(pb: _Problem, sol: Solution) -> Plan | None:
+    """The exact plan of a solution, or None: phase A polished onto the solution's junction pose
+    (so the cruise leaves where and how the solution assumed), the cruise, phase B polished onto
+    the goal."""
+    n, p, qmax = pb.n, pb.params, pb.qmax
+    TA, TB = sol.durations
+    vA, vB = sol.nodes[: n + 1, 6:8] * qmax, sol.nodes[n + 1 :, 6:8] * qmax
+    vA[0] = vB[-1] = 0.0
+    vB[0] = vA[-1]  # continuity through the junction (equal in the solution up to its tolerance)
+    start = Pose.of_matrix(orientation_matrix(*pb.start[:3]), pb.start[3:5])
+    qj = sol.nodes[n, :4] / np.linalg.norm(sol.nodes[n, :4])
+    grid = pb.grid
+    knots_a = TA * np.concatenate([[0.0], np.cumsum(grid[:n])])
+    knots_a[-1] = TA
+    polished = _polish(start, knots_a, vA, qj, sol.nodes[n, 4:6] * p.R, p, 0.01 * qmax)
+    if polished is None:
+        return None
+    vA = polished
+    pieces = [link(pb.start, RotorPath("optimal", knots_a, vA, p, start))]
+    if pb.turns > 0:
+        angle = 2.0 * math.pi * pb.turns + sol.delta
+        Tc = angle / (pb.scaling.rate * float(np.linalg.norm(sol.nodes[n, 6:8])))
+        if not (math.isfinite(Tc) and Tc > 0):
+            return None
+        cruise = RotorPath("cruise", np.array([0.0, Tc]), np.stack([vA[-1], vA[-1]]), p,
+                           pieces[-1].end)  # fmt: skip
+        pieces.append(link(pieces[-1].end_angles, cruise))
+    knots = TB * np.concatenate([[0.0], np.cumsum(grid[n:])])
+    knots[-1] = TB
+    q_goal, p_goal = _pose(pb.goal, 1.0)
+    polished = _polish(pieces[-1].end, knots, vB, q_goal, p_goal, p, 0.01 * qmax)
+    if polished is None:
+        return None
+    pieces.append(link(pieces[-1].end_angles, RotorPath("optimal", knots, polished, p,
+                                                        pieces[-1].end)))  # fmt: skip
+    segments, t = [], 0.0
+    for piece, (part, it) in zip(pieces, (("optimal", 0), ("cruise", 0), ("optimal", 1))
+                                 if pb.turns else (("optimal", 0), ("optimal", 1)), strict=True):  # fmt: skip
+        segments.append(Segment(part=part, iteration=it, t0=t, pieces=(piece,)))
+        t += piece.duration
+    return Plan(params=p, start=tuple(map(float, pb.start)), segments=tuple(segments))
+
+
+def _steering_bound(plan: Plan, accel: float, speed: float, enough: float) -> float:
+    """A lower bound on the executed time of ``plan`` under the limits, or the first partial
+    sum above ``enough``.
+
+    The time plan stops wherever the rotor speeds jump between pieces (between steering
+    iterations), so every stretch between such stops is driven from rest to rest; its centre
+    path is longer than the chords through a few samples of each piece, so each stretch takes at
+    least the rest-to-rest time over those chords at ``accel`` and ``speed``. Stretches are added
+    in order until the sum passes ``enough`` (the rest can only add time)."""
+    c = plan.params.c
+    total = chord = 0.0
+    prev: NDArray[np.float64] | None = None
+    for seg in plan.segments:
+        for piece in seg.pieces:
+            if piece.duration <= 0:
+                continue
+            q0 = piece.rotor_speeds(np.array([0.0]), c)[0]
+            if prev is not None and not np.abs(q0 - prev).max() <= 1e-6 * max(
+                np.abs(q0).max(), np.abs(prev).max(), 1e-12
+            ):
+                total += bang_coast_bang(chord, accel, speed)  # a stop: the stretch ends
+                chord = 0.0
+                if total > enough:
+                    return total
+            xy = piece.state(np.linspace(0.0, piece.duration, 9))[:, 3:5]
+            chord += float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+            prev = piece.rotor_speeds(np.array([piece.duration]), c)[0]
+    return total + bang_coast_bang(chord, accel, speed)
+
+
+def plan_fastest(
+    start: ArrayLike,
+    goal: ArrayLike,
+    params: RobotParams,
+    limits: TimeLimits,
+    options: MotionOptions | None = None,
+    *,
+    steering: PlanResult | None = None,
+) -> MotionResult:
+    """The minimum-time motion from ``start`` to ``goal`` (both at rest), or the steering plan.
+
+    Parameters
+    ----------
+    start, goal : array_like, shape (5,)
+        States (ϑ, ϕ, ψ, x, y), off the singular line; ϑ and ψ of the goal count modulo 2π.
+    params : RobotParams
+        The planner's parameters (k, c, R).
+    limits : Limits
+        The limits with their margins (``SimRobot.time_limits(timing)`` in the simulation layer).
+    options : MotionOptions, optional
+    steering : PlanResult, optional
+        The steering plan, if already computed (default: :func:`plan_motion` with its defaults).
+
+    Returns
+    -------
+    MotionResult
+        Never raises for a hard problem: when no guess converges, the end cannot be polished, or
+        the optimal plan is not faster, the steering plan is returned with the reason.
+    """
+    wall = time.perf_counter()
+    opts = options or MotionOptions()
+    xs, xg = check_state("start", start), check_state("goal", goal)
+    steer = steering if steering is not None else plan_motion(xs, xg, params)
+    sc = scaling_of(params, limits, opts.chart_margin)
+    R = params.R
+    qs, ps = _pose(xs, R)
+    qg, pg = _pose(xg, R)
+    span = pg - ps
+    L = float(np.linalg.norm(span)) * R
+    direction = span / np.linalg.norm(span) if L > 1e-12 else np.array([1.0, 0.0])
+    accel_true = limits.friction.bound * limits.friction.g  # [m/s²], the polygon's largest
+    top = math.sqrt(2.0) * sc.rate * R  # centre speed bound [m/s]
+    lower = bang_coast_bang(L, accel_true, top)
+    cruise_speed = CRUISE_SPEED * top
+    # Whole turns: the phases keep what they need to reach the cruise speed and stop again, with
+    # room to turn the orientation on the way (LAUNCH_ROOM × the bang-bang distance); the free
+    # fraction δ ∈ [−π, π] of the cruise takes up the rest.
+    room = LAUNCH_ROOM * cruise_speed**2 / (sc.friction * R)
+    turns = max(0, math.floor((L - room) / (2 * math.pi * R)))
+    pb = _Problem(xs, xg, params, sc, limits.speed.bound, Boundary(qs, ps, qg, pg), turns,
+                  L / R - 2 * math.pi * turns, direction, opts.time_cap * lower + opts.time_slack,
+                  opts.intervals)  # fmt: skip
+    tried = iterations = 0
+    solver_seconds = 0.0
+    plan: Plan | None = None
+    duration = math.nan
+    why = "no guess converged within the time cap"
+    for seed in _guesses(pb, opts.starts):
+        tried += 1
+        sol = solve(pb.n, pb.boundary.vector(turns), sc, seed, cruise=turns > 0,
+                    time_cap=pb.time_cap, phase_cap=pb.time_cap, grid=pb.grid)  # fmt: skip
+        iterations += sol.iterations
+        solver_seconds += sol.seconds
+        if not sol.success:
+            why = f"no guess converged within the time cap (IPOPT: {sol.status})"
+            continue
+        try:
+            plan = _build(pb, sol)
+        except RotorPathError as e:
+            why, plan = f"the optimal plan could not be integrated: {e}", None
+        if plan is None:
+            why = "the end of the optimal plan could not be polished onto the goal"
+            continue
+        duration = plan.duration
+        break
+
+    def result(status: Status, method: str, message: str, chosen: Plan) -> MotionResult:
+        final = chosen.final_state
+        errs = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
+        return MotionResult(status, method, message, chosen, steer, final, errs, duration, lower,
+                            turns, tried, iterations, solver_seconds,
+                            time.perf_counter() - wall)  # fmt: skip
+
+    def fallback(reason: str) -> MotionResult:
+        return result(Status.FALLBACK, "steering", f"steering plan kept: {reason}", steer.plan)
+
+    if plan is None:
+        return fallback(why)
+    errs = np.abs(wrapped_difference(plan.final_state, xg))
+    if not float(errs.max()) <= opts.tol:
+        return fallback(f"the optimal plan ends {float(errs.max()):.2e} from the goal (> tol)")
+    if steer.converged:
+        bound = _steering_bound(steer.plan, accel_true, top, duration)
+        if duration > bound:  # not certain from the bound: time the steering plan itself
+            timed, _, _ = retime(steer.plan, limits)
+            if timed is not None and timed.duration <= duration:
+                return fallback(f"the optimal plan ({duration:.3g} s) is not faster than the "
+                                f"steering plan ({timed.duration:.3g} s)")  # fmt: skip
+    msg = (f"minimum-time plan: {duration:.3g} s of motion ({duration / lower:.2f}× the rest-to-"
+           f"rest bound {lower:.3g} s over {L:.3g} m), {turns} cruise turns, guess {tried}, "
+           f"{iterations} IPOPT iterations")  # fmt: skip
+    return result(Status.CONVERGED, "optimal", msg, plan)

@@ -1,0 +1,283 @@
+r"""The minimum-time problem, transcribed: Hermite-Simpson collocation on the chart-free model.
+
+Unknowns, in scaled units: at every node the orientation quaternion (w, x, y, z), the centre
+``p/ρ`` and the rotor pair speeds ``v = q̇ / q̇max``; at every interval midpoint the quaternion and
+centre; per interval the rotor accelerations ``a = q̈ / A0`` (constant, so the speeds are linear
+in time and exactly those the plan will command), ``A0 = torque limit / Jr``. Two phases of
+``N`` intervals each, with durations ``T_A``, ``T_B``, meet at a *junction*; between them the
+robot may *cruise*: a roll at the junction's constant rotor speeds by ``2πn + δ`` (``n`` whole
+turns, a parameter; ``δ`` ∈ [−π, π] free), which is exact when the rotors' momentum is
+horizontal there (a trivial manoeuvre, Appendix): the orientation turns by δ about the horizontal
+roll axis and the centre moves ``ρ (2πn + δ)`` straight on. Whole turns leave the orientation
+unchanged, so a long motion costs the same small problem as a short one.
+
+Constraints: the model ``ẋ = f(x, v)`` by Hermite-Simpson defects; start at rest on the start
+pose and end at rest on the goal (the quaternion's vector part relative to the goal's vanishes,
+so either sign of the goal quaternion is accepted); at both ends of every interval the friction
+cone ``R |ω̇_h| ≤ friction_margin μ g`` (as a disc inside TOP-RA's polygon), the rotor torques
+``Jr |q̈_i + n_i · ω̇| ≤ force_margin · forcerange`` (every term MuJoCo applies) and the chart
+margin ``|sin ϕ| ≤ cos(chart_margin)`` (the contact-coordinate chart, not the singular line:
+ϑ = ±π/2 is crossed freely); ``|v_i| ≤ 1`` at the nodes (then everywhere). Objective:
+``T_A + T_B + cruise time`` plus a small smoothing term on the accelerations.
+
+The NLP is built once per process per size (CasADi, IPOPT with exact Hessians) with the robot's
+numbers as parameters, and solved from a seed (:func:`interpolation_seed`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: Sizes of the parameter vectors (see :func:`_problem`).
+N_BOUNDARY = 13
+N_ROBOT = 8
+#: The smoothing weight on Σ|Δa|² (scaled accelerations), relative to the time objective.
+SMOOTHING = 1e-4
+#: IPOPT iteration cap of one solve.
+MAX_ITERATIONS = 250
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """The robot's numbers in the problem's units (all positive).
+
+    Attributes
+    ----------
+    k : float
+        Inertia ratio (9).
+    rate : float
+        ``c q̇max``: the shell's angular speed per unit scaled rotor speed [rad/s].
+    accel : float
+        ``A0 / q̇max``: scaled rotor speed gained per second at unit scaled acceleration [1/s].
+    friction : float
+        Largest horizontal angular acceleration ``friction_margin μ g / R`` (times the disc
+        factor) [rad/s²].
+    inv_torque : float
+        ``1 / A0`` [s²/rad], for ``n_i · ω̇`` in the torque ratio.
+    chart_cos2 : float
+        ``cos²(chart_margin)``: largest ``sin² ϕ``.
+    turn : float
+        Largest rotation of the shell over one interval [rad] (|ω| h): the collocation's accuracy.
+    """
+
+    k: float
+    rate: float
+    accel: float
+    friction: float
+    inv_torque: float
+    chart_cos2: float
+    turn: float
+
+    def vector(self) -> NDArray[np.float64]:
+        return np.array([self.k, self.rate, self.accel, self.friction, self.inv_torque,
+                         SMOOTHING, self.chart_cos2, self.turn])  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Solution:
+    """One IPOPT run.
+
+    Attributes
+    ----------
+    success : bool
+        IPOPT reported a local optimum (``Solve_Succeeded`` or ``Solved_To_Acceptable_Level``).
+    status : str
+        IPOPT's return status.
+    iterations : int
+    seconds : float
+        Wall time of the solve.
+    nodes : ndarray, shape (2N + 2, 8)
+        Node values (quaternion, p/ρ, v) of phase A (N + 1) then phase B (N + 1).
+    accel : ndarray, shape (2N, 2)
+        Scaled rotor accelerations per interval.
+    durations : (float, float)
+        T_A, T_B [s].
+    delta : float
+        The cruise's angle beyond its whole turns [rad].
+    objective : float
+        Total time including the cruise [s] (and the small smoothing term).
+    """
+
+    success: bool
+    status: str
+    iterations: int
+    seconds: float
+    nodes: NDArray[np.float64] = field(repr=False)
+    accel: NDArray[np.float64] = field(repr=False)
+    durations: tuple[float, float]
+    delta: float
+    objective: float
+
+
+def _quat_product(ca, a, b):
+    w1, x1, y1, z1 = a[0], a[1], a[2], a[3]
+    w2, x2, y2, z2 = b[0], b[1], b[2], b[3]
+    return ca.vertcat(w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)  # fmt: skip
+
+
+def _columns(ca, q):
+    """n1, n2 (first two columns of the rotation matrix of q)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    n1 = ca.vertcat(1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y))
+    n2 = ca.vertcat(2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x))
+    return n1, n2
+
+
+@functools.lru_cache(maxsize=4)
+def _problem(n: int):
+    """The NLP of two phases of ``n`` intervals, built once (a few tenths of a second)."""
+    import casadi as ca
+
+    P = ca.SX.sym("P", N_ROBOT)
+    k, rate, accel, fric, inv_tq, _, cos2, turn = (P[i] for i in range(N_ROBOT))
+    q, v, a, h = ca.SX.sym("q", 4), ca.SX.sym("v", 2), ca.SX.sym("a", 2), ca.SX.sym("h")
+    n1, n2 = _columns(ca, q)
+    hv = v[0] * n1 + v[1] * n2  # R b / q̇max
+    w = -rate * ca.vertcat(hv[0], hv[1], k * hv[2])
+    f = ca.Function("f", [q, v, P], [ca.vertcat(0.5 * _quat_product(ca, ca.vertcat(0, w), q),
+                                                 w[1], -w[0])])  # fmt: skip
+    vd = accel * a
+    hd = vd[0] * n1 + vd[1] * n2 + v[0] * ca.cross(w, n1) + v[1] * ca.cross(w, n2)
+    wd = -rate * ca.vertcat(hd[0], hd[1], k * hd[2])
+    limits = ca.vertcat(
+        (wd[0] ** 2 + wd[1] ** 2) / fric**2,
+        a[0] + inv_tq * ca.dot(n1, wd),
+        a[1] + inv_tq * ca.dot(n2, wd),
+        n2[2] ** 2 - cos2,
+        ca.sumsqr(w) * h**2 - turn**2,  # resolution: the shell turns by ≤ turn per interval
+    )
+    G = ca.Function("G", [q, v, a, h, P], [limits])
+    x0, xm, x1 = ca.SX.sym("x0", 6), ca.SX.sym("xm", 6), ca.SX.sym("x1", 6)
+    v0 = ca.SX.sym("v0", 2)
+    v1, vm = v0 + vd * h, v0 + 0.5 * vd * h
+    f0, fm, f1 = f(x0[:4], v0, P), f(xm[:4], vm, P), f(x1[:4], v1, P)
+    D = ca.Function("D", [x0, xm, x1, v0, a, h, P],
+                    [ca.vertcat(xm - 0.5 * (x0 + x1) - h / 8 * (f0 - f1),
+                                x1 - x0 - h / 6 * (f0 + 4 * fm + f1)), v1])  # fmt: skip
+
+    M = 2 * n
+    X = ca.MX.sym("X", 8, M + 2)
+    XM = ca.MX.sym("XM", 6, M)
+    U = ca.MX.sym("U", 2, M)
+    Z = ca.MX.sym("Z", 3)  # T_A, T_B, δ
+    S = ca.MX.sym("S", N_BOUNDARY)
+    Pm = ca.MX.sym("Pm", N_ROBOT)
+    W = ca.MX.sym("W", M)  # interval lengths as fractions of their phase (each phase sums to 1)
+    left = list(range(n)) + list(range(n + 1, M + 1))
+    right = [i + 1 for i in left]
+    hvec = ca.horzcat(Z[0] * W[:n].T, Z[1] * W[n:].T)
+    defects, vnext = D.map(M)(X[:6, left], XM, X[:6, right], X[6:, left], U, hvec, Pm)
+    Gm = G.map(M)
+    gl = Gm(X[:4, left], X[6:, left], U, hvec, Pm)
+    gr = Gm(X[:4, right], X[6:, right], U, hvec, Pm)
+    # The junction: node n of phase A, node n + 1 = start of phase B.
+    qj, vj = X[:4, n], X[6:, n]
+    w_j = f(qj, vj, Pm)[4:6]  # (ω_y, −ω_x): centre velocity / ρ
+    speed = ca.sqrt(ca.sumsqr(w_j) + _EPS**2)
+    axis = ca.vertcat(-w_j[1], w_j[0], 0) / speed  # (ω_x, ω_y, 0) / |ω_h|
+    angle = 2 * ca.pi * S[12] + Z[2]
+    roll = ca.vertcat(ca.cos(Z[2] / 2), ca.sin(Z[2] / 2) * axis)
+    n1j, n2j = _columns(ca, qj)
+    hz = vj[0] * n1j[2] + vj[1] * n2j[2]
+    cruise_time = angle / (Pm[1] * ca.sqrt(ca.sumsqr(vj) + _EPS**2))
+    qg = S[6:10]
+    err = _quat_product(ca, ca.vertcat(qg[0], -qg[1], -qg[2], -qg[3]), X[:4, -1])
+    equalities = [
+        ca.vec(defects), ca.vec(X[6:, right] - vnext),
+        X[:4, n + 1] - _quat_product(ca, roll, qj), X[4:6, n + 1] - X[4:6, n] - angle * w_j / speed,
+        X[6:, n + 1] - vj,
+        X[:4, 0] - S[0:4], X[4:6, 0] - S[4:6], X[6:, 0], X[6:, -1], err[1:], X[4:6, -1] - S[10:12],
+    ]  # fmt: skip
+    total = Z[0] + Z[1] + cruise_time
+    inequalities = [
+        hz,
+        vj[0] ** 2 - Pm[6] * ca.sumsqr(vj),  # cruise: horizontal momentum, chart margin
+        total,
+        ca.vec(gl),
+        ca.vec(gr),
+    ]
+    objective = total + Pm[5] * ca.sumsqr(U[:, 1:] - U[:, :-1])
+    wvec = ca.vertcat(ca.vec(X), ca.vec(XM), ca.vec(U), Z)
+    g = ca.vertcat(*equalities, *inequalities)
+    opts: dict = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "expand": True,
+            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.max_iter": MAX_ITERATIONS,
+            "ipopt.constr_viol_tol": 1e-8}  # fmt: skip
+    nlp: dict = {"x": wvec, "f": objective, "g": g, "p": ca.vertcat(S, Pm, W)}
+    solver = ca.nlpsol("fastest", "ipopt", nlp, opts)
+    n_eq = sum(int(e.shape[0]) for e in equalities)
+    return solver, n_eq, int(g.shape[0]), int(wvec.shape[0])
+
+
+def solve(
+    n: int,
+    boundary: NDArray[np.float64],
+    scaling: Scaling,
+    seed: tuple[NDArray, NDArray, NDArray, NDArray],
+    *,
+    cruise: bool,
+    time_cap: float,
+    phase_cap: float,
+    grid: NDArray[np.float64] | None = None,
+) -> Solution:
+    """Solve the transcribed problem from ``seed``.
+
+    Parameters
+    ----------
+    n : int
+        Intervals per phase.
+    boundary : ndarray, shape (13,)
+        Start quaternion and centre/ρ, goal quaternion and centre/ρ, whole cruise turns.
+    scaling : Scaling
+    seed : (nodes (2n+2, 8), midpoints (2n, 6), accel (2n, 2), z (3,))
+    cruise : bool
+        Whether the junction is a cruise (its constraints on, δ free) or a plain joint.
+    time_cap : float
+        Upper bound on the total time [s]: optima beyond it (long detours) are not wanted.
+    phase_cap : float
+        Upper bound on each phase's duration [s].
+    grid : ndarray, shape (2n,), optional
+        Interval lengths as fractions of their phase (each half sums to 1); default uniform.
+    """
+    solver, n_eq, n_g, n_w = _problem(n)
+    M = 2 * n
+    nodes, mids, acc, z = seed
+    w0 = np.concatenate([nodes.ravel(), mids.ravel(), acc.ravel(), z])
+    lbx, ubx = np.full(n_w, -np.inf), np.full(n_w, np.inf)
+    nX = 8 * (M + 2)
+    for j in (6, 7):
+        lbx[j:nX:8], ubx[j:nX:8] = -1.0, 1.0
+    lbx[-3:-1], ubx[-3:-1] = 1e-3, phase_cap
+    lbx[-1], ubx[-1] = (-math.pi, math.pi) if cruise else (0.0, 0.0)
+    w0 = np.clip(w0, lbx, ubx)
+    lbg, ubg = np.zeros(n_g), np.zeros(n_g)
+    i = n_eq
+    lbg[i : i + 2] = (0.0, -np.inf) if cruise else (-np.inf, -np.inf)
+    ubg[i : i + 2] = (0.0, 0.0) if cruise else (np.inf, np.inf)
+    lbg[i + 2], ubg[i + 2] = 0.0, time_cap
+    rows = slice(i + 3, n_g)
+    lbg[rows] = np.tile([-np.inf, -1.0, -1.0, -np.inf, -np.inf], 2 * M)
+    ubg[rows] = np.tile([1.0, 1.0, 1.0, 0.0, 0.0], 2 * M)
+    wall = time.perf_counter()
+    weights = np.full(M, 1.0 / n) if grid is None else np.asarray(grid, dtype=float)
+    out = solver(x0=w0, p=np.concatenate([boundary, scaling.vector(), weights]), lbx=lbx, ubx=ubx,
+                 lbg=lbg, ubg=ubg)  # fmt: skip
+    seconds = time.perf_counter() - wall
+    stats = solver.stats()
+    w = np.asarray(out["x"]).ravel()
+    status = str(stats.get("return_status", "unknown"))
+    ok = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
+    return Solution(
+        success=ok and bool(np.all(np.isfinite(w))), status=status,
+        iterations=int(stats.get("iter_count", 0)), seconds=seconds,
+        nodes=w[:nX].reshape(M + 2, 8), accel=w[nX + 6 * M : nX + 8 * M].reshape(M, 2),
+        durations=(float(w[-3]), float(w[-2])), delta=float(w[-1]),
+        objective=float(np.asarray(out["f"]).ravel()[0]),
+    )  # fmt: skip

@@ -1,0 +1,180 @@
+"""The minimum-time planner (sphere_rotors.planning.optimal): its states are the original model's solution
+(independent DOP853 replay), it crosses the singular line, respects the limits, is deterministic,
+reaches 100 m and every k, and falls back to the steering plan with a reason."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.planning.model import pose_derivative
+from sphere_rotors.planning.optimal.motion import MotionOptions, bang_coast_bang, plan_fastest
+from sphere_rotors.planning.optimal.rotor_path import chain
+from sphere_rotors.planning.orientation import orientation_matrix
+from sphere_rotors.planning.params import ParameterError, RobotParams
+from sphere_rotors.planning.quality import plan_quality
+from sphere_rotors.planning.state import wrapped_difference
+from sphere_rotors.planning.status import Status
+from sphere_rotors.planning.timing import time_plan
+from sphere_rotors.simulation.pipeline import robot_for
+from sphere_rotors.simulation.robot import build_robot
+
+PAPER_START = (0.0, 0.0, 3 * math.pi / 4, 2.0, 2.0)
+ORIGIN = (0.0, 0.0, 0.0, 0.0, 0.0)
+#: The issue's bar: replay of the rotor speeds ends within this of ``final_state``.
+REPLAY_TOL = 1e-8
+#: The polish puts the end on the goal to about this (state units).
+POLISH_TOL = 1e-9
+
+
+def replay(plan) -> tuple[np.ndarray, np.ndarray]:
+    """The plan's rotor speeds integrated by DOP853 (rtol 1e-12) on the pose ODE of
+    ``model.pose_derivative``, restarted at every knot (the speeds have kinks there); the end
+    orientation matrix and centre."""
+    p = plan.params
+    s = np.asarray(plan.start)
+    y = np.concatenate([orientation_matrix(*s[:3]).ravel(), s[3:5]])
+    for seg in plan.segments:
+        for piece in seg.pieces:
+
+            def rhs(t, yy, piece=piece):
+                rot = yy[:9].reshape(3, 3)
+                q = piece.rotor_speeds(np.array([t]), p.c)[0]
+                d_rot, d_xy = pose_derivative(rot, q, p)
+                return np.concatenate([d_rot.ravel(), d_xy])
+
+            for a, b in zip(piece.knots[:-1], piece.knots[1:], strict=True):
+                y = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-13).y[:, -1]
+    return y[:9].reshape(3, 3), y[9:]
+
+
+def replay_error(plan) -> float:
+    rot, xy = replay(plan)
+    end = np.asarray(plan.final_state)
+    return max(float(np.abs(rot - orientation_matrix(*end[:3])).max()),
+               float(np.abs(xy - end[3:5]).max()))  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def paper_robot():
+    return robot_for(load_scenario("paper_k2.5"))  # k = 2.5, c = 0.021
+
+
+@pytest.fixture(scope="module")
+def paper(paper_robot):
+    return plan_fastest(PAPER_START, ORIGIN, paper_robot.planner_params, paper_robot.time_limits())
+
+
+@pytest.fixture(scope="module")
+def default_robot():
+    return build_robot()
+
+
+def test_rotor_path_is_the_model_solution():
+    """Piecewise-linear rotor speeds (fast, k = 10, R = 1.3) integrated by the cascade match
+    DOP853 on the pose ODE at the end and inside a knot interval."""
+    p = RobotParams(k=10.0, c=0.027, R=1.3)
+    rng = np.random.default_rng(1)
+    knots = np.concatenate([[0.0], np.cumsum(rng.uniform(0.05, 0.3, 20))])
+    speeds = rng.uniform(-160, 160, (21, 2))
+    s0 = np.array([0.4, -0.3, 2.0, 1.0, -2.0])
+    piece = chain(s0, [("optimal", knots, speeds)], p)[0]
+    assert np.allclose(piece.state(0.0), s0, atol=1e-14)
+
+    def rhs(t, y):
+        d_rot, d_xy = pose_derivative(y[:9].reshape(3, 3), piece.rotor_speeds(t, p.c), p)
+        return np.concatenate([d_rot.ravel(), d_xy])
+
+    y = np.concatenate([orientation_matrix(*s0[:3]).ravel(), s0[3:]])
+    stop = 0.5 * (knots[7] + knots[8])
+    for a, b in itertools.pairwise(knots):
+        if a < stop < b:
+            mid = solve_ivp(rhs, (a, stop), y, method="DOP853", rtol=1e-13, atol=1e-14).y[:, -1]
+            rot, xy = piece.pose(stop)
+            assert np.abs(rot - mid[:9].reshape(3, 3)).max() < 1e-10
+            assert np.abs(xy - mid[9:]).max() < 1e-10
+        y = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-13, atol=1e-14).y[:, -1]
+    rot, xy = piece.pose(piece.duration)
+    assert np.abs(rot - y[:9].reshape(3, 3)).max() < 1e-10
+    assert np.abs(xy - y[9:]).max() < 1e-10
+    # Another rotor ratio: the same path needs c q̇ unchanged.
+    assert np.allclose(piece.rotor_speeds(1.0, 2 * p.c), 0.5 * piece.rotor_speeds(1.0, p.c))
+
+
+def test_paper_case_is_exact_crosses_the_singular_line_and_rests_at_both_ends(paper):
+    assert paper.status is Status.CONVERGED and paper.method == "optimal", paper.message
+    assert paper.final_error <= POLISH_TOL
+    assert replay_error(paper.plan) <= REPLAY_TOL
+    t = np.linspace(0.0, paper.plan.duration, 4001)
+    x = paper.plan.state(t)
+    assert np.abs(x[:, 0]).max() > math.pi / 2  # through the singular line, not around it
+    assert np.abs(x[:, 1]).max() <= math.pi / 2 - MotionOptions().chart_margin + 1e-3
+    q = paper.plan.rotor_speeds(np.array([0.0, paper.plan.duration]))
+    assert np.abs(q).max() < 1e-9
+    # The joint optimum under the margins is 2.45 s (independent direct solutions, the issue).
+    assert paper.duration < 2.6
+
+
+def test_time_plan_respects_the_limits_and_finds_little_to_gain(paper, paper_robot):
+    """TOPP-RA (what playback applies) re-times the optimal path within the limits and ends within
+    a per cent of the optimiser's own timing: path and timing were optimised together."""
+    tp = time_plan(paper.plan, paper_robot.time_limits())
+    assert tp.ok, tp.message
+    assert tp.binding.ratio.max() <= 1.0 + 1e-5  # TOPP-RA's own tolerance
+    assert abs(tp.executed_duration - paper.duration) <= 0.01 * paper.duration
+
+
+def test_the_plan_is_deterministic(paper, paper_robot):
+    again = plan_fastest(PAPER_START, ORIGIN, paper_robot.planner_params, paper_robot.time_limits())
+    assert again.duration == paper.duration
+    t = np.linspace(0.0, paper.plan.duration, 777)
+    assert np.array_equal(again.plan.rotor_speeds(t), paper.plan.rotor_speeds(t))
+    assert np.array_equal(again.plan.state(t), paper.plan.state(t))
+
+
+def test_hundred_metres_by_whole_turns(default_robot):
+    start = (0.3, -0.2, 1.0, 0.0, 0.0)
+    goal = (-0.5, 0.4, -2.0, 60.0, 80.0)
+    res = plan_fastest(start, goal, default_robot.planner_params, default_robot.time_limits())
+    assert res.converged and res.method == "optimal", res.message
+    assert res.turns >= 10
+    assert [s.part for s in res.plan.segments] == ["optimal", "cruise", "optimal"]
+    assert replay_error(res.plan) <= REPLAY_TOL
+    p = default_robot.params
+    t_ref = bang_coast_bang(100.0, default_robot.mu * default_robot.gravity,
+                            math.sqrt(2) * p.R * p.c * default_robot.ctrl_limit)  # fmt: skip
+    assert res.duration <= 1.5 * t_ref + 2.0
+    assert plan_quality(res.plan).rolling_distance <= 2 * 100.0 + 2 * math.pi * p.R
+
+
+@pytest.mark.parametrize("k", [2.5, 10.0])
+def test_any_k_of_the_mjcf_variants(k):
+    robot = build_robot(k=k)
+    start, goal = (0.5, -0.4, 1.0, 1.0, -1.0), (-0.6, 0.5, -2.0, -1.0, 1.5)
+    res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
+    assert res.converged and res.method == "optimal", res.message
+    assert max(abs(e) for e in wrapped_difference(res.plan.final_state, goal)) <= POLISH_TOL
+
+
+def test_falls_back_to_the_steering_plan_and_says_why(paper_robot):
+    """A time cap at the rigorous lower bound leaves no feasible optimum: the steering plan is
+    returned (converged) with the status ``fallback`` and the reason."""
+    opts = MotionOptions(starts=1, time_cap=1.0, time_slack=0.0)
+    res = plan_fastest(PAPER_START, ORIGIN, paper_robot.planner_params, paper_robot.time_limits(),
+                       opts)  # fmt: skip
+    assert res.method == "steering" and res.status is Status.FALLBACK and not res.converged
+    assert res.steering.converged and res.plan is res.steering.plan
+    assert "steering plan kept: no guess converged within the time cap" in res.message
+    assert res.to_dict()["status"] == "fallback"
+
+
+def test_bad_options_are_refused():
+    with pytest.raises(ParameterError, match="intervals"):
+        MotionOptions(intervals=2)
+    with pytest.raises(ParameterError, match="chart_margin"):
+        MotionOptions(chart_margin=0.0)
