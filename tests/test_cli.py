@@ -29,7 +29,9 @@ def run_cli(args, capsys):
 
 
 def test_plan_json_has_the_documented_fields(capsys):
-    code, out, _ = run_cli(["plan", *PAPER, "--eta", "0.6", "--json"], capsys)
+    # The steering plan's parts (the minimum-time default has launch, cruise and landing).
+    code, out, _ = run_cli(["plan", *PAPER, "--method", "steering", "--eta", "0.6", "--json"],
+                           capsys)  # fmt: skip
     assert code == 0
     data = json.loads(out)
     assert REQUIRED_KEYS <= set(data)
@@ -50,7 +52,9 @@ def test_plan_json_has_the_documented_fields(capsys):
 def test_plan_is_reproducible(capsys):
     a = json.loads(run_cli(["plan", *PAPER, "--json"], capsys)[1])
     b = json.loads(run_cli(["plan", *PAPER, "--json"], capsys)[1])
-    a.pop("plan_seconds"), b.pop("plan_seconds")
+    for d in (a, b):  # the wall clock, also the optimiser's own
+        d.pop("plan_seconds"), d["optimal"].pop("plan_seconds"), d["optimal"].pop("solver_seconds")
+    assert a["method"] == "optimal"
     assert a == b
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,11 +34,25 @@ from .trivial import (
     south_pole_image,
 )
 
-if TYPE_CHECKING:  # the optimiser imports this module (its warm start is plan_motion's)
-    from .optimal.motion import MotionResult
-
 #: Rolls shorter than this [rad] are skipped.
 MIN_ROLL = 1e-12
+
+
+class MotionReport(Protocol):
+    """What a plan result records of the minimum-time optimiser that ran for it
+    (:class:`sphere_rotors.planning.optimal.MotionResult`, which imports this module for its
+    warm start, hence a protocol here)."""
+
+    @property
+    def status(self) -> Status: ...
+
+    @property
+    def method(self) -> str: ...
+
+    @property
+    def message(self) -> str: ...
+
+    def to_dict(self) -> dict: ...
 
 
 @dataclass(frozen=True)
@@ -86,7 +100,7 @@ class PlanResult:
     hint: str = ""
     refinement: RefineResult | None = field(default=None, repr=False)
     method: str = "steering"
-    optimal: MotionResult | None = field(default=None, repr=False)
+    optimal: MotionReport | None = field(default=None, repr=False)
 
     @property
     def converged(self) -> bool:

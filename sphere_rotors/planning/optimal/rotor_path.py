@@ -41,7 +41,7 @@ from ..state import unwrap_angles
 #: Chebyshev degree of every sub-interval (17 Lobatto nodes).
 DEGREE = 16
 #: Largest rotation [rad] of Φ (and of the vertical spin θ) over one sub-interval.
-MAX_TURN = 0.5
+MAX_TURN = 1.0
 #: Picard iterations stop when the update is below this (quaternion units).
 PICARD_TOL = 2e-16
 MAX_PICARD = 80
@@ -260,7 +260,7 @@ def _cascade(
     one[..., 0] = 1.0
     phi = one.copy()
     for _ in range(MAX_PICARD):
-        new = one + np.einsum("jml,...jlq->...jmq", S, 0.5 * qmul(phi, beta))
+        new = one + S @ (0.5 * qmul(phi, beta))  # per sub-interval, batched (matmul broadcasts)
         step = float(np.abs(new - phi).max())
         phi = new
         if step <= PICARD_TOL:
@@ -270,7 +270,7 @@ def _cascade(
     if not np.all(np.isfinite(phi)):
         raise RotorPathError("rotor speeds produced a non-finite rotation")
     g = rotate(phi, b)  # Φ b Φ*: the rotor vector in the frame of Q_i
-    G = np.einsum("jml,...jlq->...jmq", S, g)
+    G = S @ g
     # Along the path: Q_{i+1} = Q_i Φ_i(h_i) (one product per sub-interval, for all paths).
     q = np.empty((*lead, J, 4))
     cur = np.broadcast_to(np.asarray(start.quat, dtype=float), (*lead, 4))
@@ -287,7 +287,7 @@ def _cascade(
     cs, sn = np.cos(th), np.sin(th)
     wx = -c * (cs * Qg[..., 0] - sn * Qg[..., 1])
     wy = -c * (sn * Qg[..., 0] + cs * Qg[..., 1])
-    P = np.einsum("jml,...jlq->...jmq", S, rho * np.stack([wy, -wx], -1))
+    P = S @ (rho * np.stack([wy, -wx], -1))
     ends_p = P[..., -1, :]
     xy0 = np.asarray(start.xy, dtype=float) + (np.cumsum(ends_p, axis=-2) - ends_p)
     xy = xy0[..., None, :] + P
@@ -325,9 +325,9 @@ def _integrate(path: RotorPath) -> None:
     set_ = object.__setattr__
     for name in ("t0", "h", "b0", "b1", "q"):
         set_(path, f"_{name}", getattr(cas, name))
-    set_(path, "_cphi", np.einsum("ml,jlq->jmq", _VINV, cas.phi))
+    set_(path, "_cphi", _VINV @ cas.phi)
     set_(path, "_cth", cas.theta @ _VINV.T)
-    set_(path, "_cxy", np.einsum("ml,jlq->jmq", _VINV, cas.xy))
+    set_(path, "_cxy", _VINV @ cas.xy)
     q_end = qmul(cas.q[-1], cas.phi[-1, -1])
     set_(path, "end", Pose(q_end / np.linalg.norm(q_end), float(cas.theta[-1, -1]),
                            cas.xy[-1, -1].copy()))  # fmt: skip

@@ -41,6 +41,8 @@ N_ROBOT = 8
 SMOOTHING = 1e-4
 #: IPOPT iteration cap of one solve.
 MAX_ITERATIONS = 250
+#: IPOPT's settings.
+IPOPT: dict = {"tol": 1e-6, "acceptable_tol": 1e-4, "constr_viol_tol": 1e-8}
 _EPS = 1e-9
 
 
@@ -207,9 +209,14 @@ def _problem(n: int):
     objective = total + Pm[5] * ca.sumsqr(U[:, 1:] - U[:, :-1])
     wvec = ca.vertcat(ca.vec(X), ca.vec(XM), ca.vec(U), Z)
     g = ca.vertcat(*equalities, *inequalities)
-    opts: dict = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "expand": True,
-            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.max_iter": MAX_ITERATIONS,
-            "ipopt.constr_viol_tol": 1e-8}  # fmt: skip
+    opts: dict = {
+        "ipopt.print_level": 0,
+        "print_time": 0,
+        "ipopt.sb": "yes",
+        "expand": True,
+        "ipopt.max_iter": MAX_ITERATIONS,
+        **{f"ipopt.{k}": v for k, v in IPOPT.items()},
+    }
     nlp: dict = {"x": wvec, "f": objective, "g": g, "p": ca.vertcat(S, Pm, W)}
     solver = ca.nlpsol("fastest", "ipopt", nlp, opts)
     n_eq = sum(int(e.shape[0]) for e in equalities)
