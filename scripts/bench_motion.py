@@ -408,7 +408,11 @@ def main(argv: list[str] | None = None) -> int:
             sc = load_scenario(str(path))
             run = run_pipeline(sc)
             worst = max(worst, run.playback.actuator_peak)
-            print(f"  {sc.name:<24} {run.playback.actuator_peak:.4f}  passed {run.passed}")
+            ck = run.checks
+            print(f"  {sc.name:<24} {run.playback.actuator_peak:.4f}  passed {run.passed}  "
+                  f"{run.plan.method:<8} executed {run.playback.executed_duration:7.2f} s  max "
+                  f"error to plan {max(ck.max_error):.1e}  friction {ck.friction_demand_max:.3f}"
+                  f" μ  slip {ck.slip_max:.1e} m/s")  # fmt: skip
         bar(worst <= FORCE_MARGIN * 1.01, f"peak actuator force {worst:.4f} ≤ {FORCE_MARGIN} + 1 %")
     return 0 if ok or args.no_fail else 1
 

@@ -15,7 +15,7 @@ from sphere_rotors.planning.params import ParameterError
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.status import Status
-from sphere_rotors.planning.timing import time_plan
+from sphere_rotors.planning.timing import plan_demand, time_plan
 from sphere_rotors.simulation.pipeline import robot_for
 from sphere_rotors.simulation.robot import build_robot
 
@@ -110,3 +110,20 @@ def test_the_paper_case_with_default_options(robot):
 def test_a_bad_method_is_refused():
     with pytest.raises(ParameterError, match="method must be one of"):
         PlannerOptions(method="fastest")
+
+
+def test_no_phase_shrinks_to_milliseconds():
+    """upper_hemisphere_start once gave a landing phase of 45 ms whose polished speeds asked
+    for 26 μ of friction between the knots (TOPP then chattered and an actuator saturated):
+    each phase now lasts a quarter of the rest-to-rest bound, and a plan over its limits
+    between the knots is refused."""
+    sc = load_scenario("upper_hemisphere_start")
+    robot = robot_for(sc)
+    limits = robot.time_limits()
+    res = plan_by_method(sc.start, sc.goal, robot.planner_params, None, limits)
+    assert res.method == "optimal", res.message
+    lower = res.optimal.lower_bound  # type: ignore[attr-defined]
+    assert min(seg.t1 - seg.t0 for seg in res.plan.segments) >= 0.25 * lower - 1e-9
+    demand = plan_demand(res.plan, limits)
+    assert demand["friction"] <= 1.05 * limits.friction.bound
+    assert demand["speed"] <= 1.05 * limits.speed.bound

@@ -96,6 +96,8 @@ def plan_json(run: PipelineResult) -> dict:
     scenario and the playback's time scale."""
     out = run.plan.to_dict()
     out.pop("plan_seconds", None)
+    for clock in ("plan_seconds", "solver_seconds"):  # the optimiser's own wall clock
+        (out.get("optimal") or {}).pop(clock, None)
     out.update(scenario=run.scenario.name, time_scale=run.playback.time_scale,
                playback_status=run.playback.status.value)  # fmt: skip
     return out

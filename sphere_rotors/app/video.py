@@ -289,6 +289,8 @@ PART_NAMES = {
     "position": "position",
     "trivial_end": "trivial roll to the goal",
     "pole_roll": "roll back to the south pole",
+    "optimal": "minimum-time motion",
+    "cruise": "minimum-time motion: cruise",
 }
 
 

@@ -25,6 +25,8 @@ PART_COLOURS: dict[str, tuple[int, int, int]] = {
     "heading": (20, 160, 40),
     "position_a": (220, 40, 40),
     "position_b": (40, 90, 230),
+    "optimal": (230, 140, 20),
+    "cruise": (150, 60, 200),
 }
 #: Labels of the piece kinds (legend in the description).
 PART_LABELS: dict[str, str] = {
@@ -34,6 +36,8 @@ PART_LABELS: dict[str, str] = {
     "heading": "heading iterations",
     "position_a": "position circle a, (43)-(44)",
     "position_b": "position circle b, (45)-(46)",
+    "optimal": "minimum-time motion (launch and landing, through the singular line)",
+    "cruise": "minimum-time motion: straight roll by whole turns at the rotor speed limit",
 }
 STATE_LABELS = state_labels()
 
@@ -192,7 +196,7 @@ def description_markdown(
             if isinstance(v, int | float | str | bool) or v is None:
                 lines.append(f"- {k}: {fmt(v, '.6g')}")
     lines += ["", "## Colours (Fig. 6)", ""]
-    for kind in ("trivial_start", "heading", "position_a", "position_b"):
+    for kind in ("trivial_start", "heading", "position_a", "position_b", "optimal", "cruise"):
         r, g, b = PART_COLOURS[kind]
         lines.append(f"- rgb({r}, {g}, {b}): {PART_LABELS[kind]}")
     lines.append("- thin lines: planned; thick lines: simulated in MuJoCo")

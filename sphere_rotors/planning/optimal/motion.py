@@ -37,6 +37,7 @@ from ..state import check_state, wrapped_difference
 from ..status import Status
 from ..timing.limits import CONE_FACETS, TimeLimits
 from ..timing.retime import retime
+from ..timing.uniform import plan_demand
 from .rotor_path import Pose, RotorPath, RotorPathError, end_poses, link, qmul
 from .seeds import Boundary, cruise_pose, phase_guess
 from .transcription import Scaling, Solution, solve
@@ -57,6 +58,11 @@ INTERVAL_TURN = 1.0
 #: Distance the two phases around a cruise keep, as a multiple of the distance needed to reach
 #: the cruise speed and stop at the friction limit.
 LAUNCH_ROOM = 1.5
+#: Least share of the rest-to-rest lower bound each phase lasts (without a cruise).
+PHASE_SHARE = 0.25
+#: Largest demand of a built plan over its limits (friction, speed, torque), sampled between the
+#: knots: the transcription holds the limits at the knots only, and the polish moves the speeds.
+DEMAND_SLACK = 1.05
 #: Grading of a phase's intervals next to a cruise: lengths ∝ 1 / (GRADING + τ) (τ from the rest
 #: end), the last one 0.6 of a uniform interval.
 GRADING = 0.5
@@ -365,6 +371,16 @@ def _steering_bound(plan: Plan, accel: float, speed: float, enough: float) -> fl
     return total + bang_coast_bang(chord, accel, speed)
 
 
+def _excess(plan: Plan, limits: TimeLimits) -> str:
+    """The limits a built plan exceeds by more than :data:`DEMAND_SLACK` between the knots
+    (friction and rotor speed sampled every few milliseconds: ``timing.plan_demand``), or ""."""
+    demand = plan_demand(plan, limits)
+    over = [f"{lim.name} {demand[lim.setting]:.3g} > {lim.bound:.3g}"
+            for lim in (limits.friction, limits.speed)
+            if not demand[lim.setting] <= DEMAND_SLACK * lim.bound]  # fmt: skip
+    return ", ".join(over)
+
+
 def plan_fastest(
     start: ArrayLike,
     goal: ArrayLike,
@@ -417,6 +433,11 @@ def plan_fastest(
     pb = _Problem(xs, xg, params, sc, limits.speed.bound, Boundary(qs, ps, qg, pg), turns,
                   L / R - 2 * math.pi * turns, direction, opts.time_cap * lower + opts.time_slack,
                   opts.intervals)  # fmt: skip
+    # Without a cruise the junction is any node of one rest-to-rest motion, so both phases may
+    # be asked to last a quarter of the lower bound without excluding the optimum; it keeps a
+    # phase from shrinking to a few milliseconds, where the end's polish would ask for
+    # accelerations far beyond the limits.
+    phase_min = PHASE_SHARE * lower if turns == 0 else 1e-3
     tried = iterations = 0
     solver_seconds = 0.0
     plan: Plan | None = None
@@ -425,7 +446,8 @@ def plan_fastest(
     for seed in _guesses(pb, opts.starts):
         tried += 1
         sol = solve(pb.n, pb.boundary.vector(turns), sc, seed, cruise=turns > 0,
-                    time_cap=pb.time_cap, phase_cap=pb.time_cap, grid=pb.grid)  # fmt: skip
+                    time_cap=pb.time_cap, phase_cap=pb.time_cap, phase_min=phase_min,
+                    grid=pb.grid)  # fmt: skip
         iterations += sol.iterations
         solver_seconds += sol.seconds
         if not sol.success:
@@ -437,6 +459,10 @@ def plan_fastest(
             why, plan = f"the optimal plan could not be integrated: {e}", None
         if plan is None:
             why = "the end of the optimal plan could not be polished onto the goal"
+            continue
+        excess = _excess(plan, limits)
+        if excess:
+            why, plan = f"the polished plan exceeds the limits ({excess})", None
             continue
         duration = plan.duration
         break

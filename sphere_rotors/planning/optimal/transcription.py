@@ -232,6 +232,7 @@ def solve(
     cruise: bool,
     time_cap: float,
     phase_cap: float,
+    phase_min: float = 1e-3,
     grid: NDArray[np.float64] | None = None,
 ) -> Solution:
     """Solve the transcribed problem from ``seed``.
@@ -248,8 +249,8 @@ def solve(
         Whether the junction is a cruise (its constraints on, δ free) or a plain joint.
     time_cap : float
         Upper bound on the total time [s]: optima beyond it (long detours) are not wanted.
-    phase_cap : float
-        Upper bound on each phase's duration [s].
+    phase_cap, phase_min : float
+        Upper and lower bounds on each phase's duration [s].
     grid : ndarray, shape (2n,), optional
         Interval lengths as fractions of their phase (each half sums to 1); default uniform.
     """
@@ -261,7 +262,7 @@ def solve(
     nX = 8 * (M + 2)
     for j in (6, 7):
         lbx[j:nX:8], ubx[j:nX:8] = -1.0, 1.0
-    lbx[-3:-1], ubx[-3:-1] = 1e-3, phase_cap
+    lbx[-3:-1], ubx[-3:-1] = phase_min, phase_cap
     lbx[-1], ubx[-1] = (-math.pi, math.pi) if cruise else (0.0, 0.0)
     w0 = np.clip(w0, lbx, ubx)
     lbg, ubg = np.zeros(n_g), np.zeros(n_g)
