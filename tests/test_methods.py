@@ -125,5 +125,5 @@ def test_no_phase_shrinks_to_milliseconds():
     lower = res.optimal.lower_bound  # type: ignore[attr-defined]
     assert min(seg.t1 - seg.t0 for seg in res.plan.segments) >= 0.25 * lower - 1e-9
     demand = plan_demand(res.plan, limits)
-    assert demand["friction"] <= 1.05 * limits.friction.bound
+    assert demand["friction"] <= 1.05 * limits.friction.bound  # (refused beyond 1.25)
     assert demand["speed"] <= 1.05 * limits.speed.bound

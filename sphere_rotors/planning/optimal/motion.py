@@ -60,9 +60,12 @@ INTERVAL_TURN = 1.0
 LAUNCH_ROOM = 1.5
 #: Least share of the rest-to-rest lower bound each phase lasts (without a cruise).
 PHASE_SHARE = 0.25
-#: Largest demand of a built plan over its limits (friction, speed, torque), sampled between the
+#: Largest demand of a built plan over its limits (friction, rotor speed), sampled between the
 #: knots: the transcription holds the limits at the knots only, and the polish moves the speeds.
-DEMAND_SLACK = 1.05
+#: Playback re-times the path within the limits anyway (TOPP-RA), so a few per cent between the
+#: knots (up to 8 % measured) cost nothing; a plan far beyond them (26× once, a 45 ms phase)
+#: has a path TOPP can only follow by chattering, and is refused.
+DEMAND_SLACK = 1.25
 #: Grading of a phase's intervals next to a cruise: lengths ∝ 1 / (GRADING + τ) (τ from the rest
 #: end), the last one 0.6 of a uniform interval.
 GRADING = 0.5
