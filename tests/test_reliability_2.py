@@ -1,0 +1,364 @@
+"""Reliability, second round (issue 19): one test per defect, named after its item, each running
+the command of the issue (the CLI in a subprocess where the item is a command): campaigns that
+never lose rows, locks that cannot be abused, servers that fail fast, and the smaller defects."""
+
+from __future__ import annotations
+
+import contextlib
+import http.server
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from sphere_rotors.batch.rows import COLUMNS, arrow_schema, lost_row
+from sphere_rotors.batch.spec import parse_spec
+from sphere_rotors.batch.store import ResultStore, prepare_folder
+
+from .support import strict_json, subprocess_env
+
+#: A campaign whose every case is an instant error row (k = 0.5 and 0.7 are no valid k: (0, 1]
+#: is excluded), so that the commands below exercise the store and the engine in seconds.
+QUICK_SPEC = """name = "quick"
+seed = 7
+cases = {cases}
+[start]
+psi = {{ uniform = [-0.2, 0.2] }}
+[goal]
+distance = {{ uniform = [0.05, 0.15] }}
+[robot]
+k = {{ choice = [0.5, 0.7] }}
+"""
+#: A 10-second scenario (start (0, 0, 0.2, 0.1, 0.1) to 0).
+SHORT = """name = "short"
+start = [0, 0, 0.2, 0.1, 0.1]
+goal = [0, 0, 0, 0, 0]
+[planner]
+tol = 1e-2
+[simulation]
+tolerance = 1e-2
+fidelity_tolerance = 1e-2
+"""
+QUICK_PLAY = ["--no-video", "--no-progress"]
+#: The marker of fabricated rows: a re-run must keep these rows, not recompute them.
+KEPT = "fabricated-row"
+
+
+def cli(*args: str, cwd: Path | None = None, timeout: float = 120, env: dict | None = None,
+        **kw) -> subprocess.CompletedProcess:  # fmt: skip
+    """``python -m sphere_rotors ARGS`` in a subprocess; never a traceback on stderr."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "sphere_rotors", *args], capture_output=True, text=True,
+        timeout=timeout, cwd=cwd, env={**subprocess_env(), **(env or {})}, **kw,
+    )  # fmt: skip
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stdout, proc.stdout[-3000:]
+    return proc
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def quick_spec(tmp: Path, cases: int = 6, name: str = "quick.toml") -> Path:
+    return write(tmp / name, QUICK_SPEC.format(cases=cases))
+
+
+def fabricated_rows(spec, ids) -> list[dict]:
+    """Rows of a finished campaign, as the store holds them (their ``worker`` marks them)."""
+    rows = []
+    for i in ids:
+        payload = {"case_id": i, "seed": spec.seed, "spec_hash": spec.hash, "scenario": spec.case(i)}
+        row = lost_row(payload, RuntimeError("fabricated"))
+        rows.append({**row, "lost": False, "cause": "fabricated", "worker": KEPT})
+    return rows
+
+
+def finished_folder(tmp: Path, cases: int = 6, *, consolidate: bool = True) -> tuple[Path, Path]:
+    """A campaign folder with a row for every case (as ``campaign`` leaves it) and its spec."""
+    spec_file = quick_spec(tmp, cases)
+    spec = parse_spec(tomllib.loads(spec_file.read_text()), name="quick")
+    out = tmp / "out"
+    out.mkdir()
+    prepare_folder(spec, out)
+    store = ResultStore(out, spec.hash)
+    store.append(fabricated_rows(spec, range(cases)))
+    if consolidate:
+        store.consolidate(cases)
+    return out, spec_file
+
+
+def case_ids(path: Path) -> list[int]:
+    return sorted(pq.read_table(path).column("case_id").to_pylist())
+
+
+CAMPAIGN = ["--no-progress", "--no-dashboard", "--workers", "1"]
+
+
+# ----------------------------------------------------------------------------------------------
+# 1. A lowered case count never deletes rows.
+
+
+def test_1_rerun_with_fewer_cases_keeps_every_row(tmp_path):
+    out, _ = finished_folder(tmp_path, 6)
+    fewer = quick_spec(tmp_path, 3, "fewer.toml")
+    proc = cli("campaign", str(fewer), "--out", str(out), "--no-report", *CAMPAIGN)
+    assert proc.returncode == 0, proc.stderr
+    assert case_ids(out / "results.parquet") == list(range(6))
+    assert set(pq.read_table(out / "results.parquet").column("worker").to_pylist()) == {KEPT}
+    assert "6" in proc.stdout and "only grows" in proc.stdout, proc.stdout
+    assert strict_json((out / "campaign.json").read_text())["cases"] == 6
+
+
+def test_1_unconsolidated_rows_beyond_a_lowered_count_are_kept(tmp_path):
+    out, _ = finished_folder(tmp_path, 6, consolidate=False)
+    fewer = quick_spec(tmp_path, 2, "fewer.toml")
+    proc = cli("campaign", str(fewer), "--out", str(out), "--no-report", *CAMPAIGN)
+    assert proc.returncode == 0, proc.stderr
+    assert case_ids(out / "results.parquet") == list(range(6))
+
+
+# ----------------------------------------------------------------------------------------------
+# 2. The lock file is never followed nor truncated.
+
+
+@pytest.mark.parametrize("fresh", [True, False])
+def test_2_a_symlinked_lock_is_refused_and_its_target_untouched(tmp_path, fresh):
+    victim = write(tmp_path / "victim.txt", "precious\n")
+    if fresh:
+        out = tmp_path / "out"
+        out.mkdir()
+        spec_file = quick_spec(tmp_path)
+    else:
+        out, spec_file = finished_folder(tmp_path)
+    before = sorted(p.name for p in out.iterdir())
+    (out / ".lock").symlink_to(victim)
+    proc = cli("campaign", str(spec_file), "--out", str(out), "--no-report", *CAMPAIGN)
+    assert proc.returncode == 2, proc.stderr
+    assert ".lock" in proc.stderr and "link" in proc.stderr, proc.stderr
+    assert victim.read_text() == "precious\n"
+    assert sorted(p.name for p in out.iterdir()) == sorted([*before, ".lock"])
+    assert (out / ".lock").is_symlink()
+
+
+def test_2_an_existing_lock_file_is_not_truncated(tmp_path):
+    out, spec_file = finished_folder(tmp_path)
+    write(out / ".lock", "someone's text\n")
+    proc = cli("campaign", str(spec_file), "--out", str(out), "--no-report", *CAMPAIGN)
+    assert proc.returncode == 0, proc.stderr
+    assert (out / ".lock").read_text() == "someone's text\n"
+
+
+def test_2_a_symlinked_state_file_is_refused(tmp_path):
+    out, spec_file = finished_folder(tmp_path)
+    real = out / "campaign.json"
+    kept = tmp_path / "state.json"
+    shutil.move(real, kept)
+    real.symlink_to(kept)
+    text = kept.read_text()
+    proc = cli("campaign", str(spec_file), "--out", str(out), "--no-report", *CAMPAIGN)
+    assert proc.returncode == 2 and "campaign.json" in proc.stderr, proc.stderr
+    assert real.is_symlink() and kept.read_text() == text
+
+
+# ----------------------------------------------------------------------------------------------
+# 3. A seed that no row can hold is refused before any work.
+
+
+@pytest.mark.parametrize("seed", [2**63, 2**64 + 5])
+def test_3_a_seed_beyond_int64_is_refused_at_once(tmp_path, seed):
+    spec_file = write(tmp_path / "s.toml", QUICK_SPEC.format(cases=2).replace("seed = 7",
+                                                                              f"seed = {seed}"))  # fmt: skip
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    proc = cli("campaign", str(spec_file), "--out", str(out), *CAMPAIGN, timeout=90)
+    assert proc.returncode == 2 and "seed" in proc.stderr, proc.stderr
+    assert time.monotonic() - t0 < 30
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# 4, 5. A scheduler address is checked with a handshake before anything is written.
+
+
+@contextlib.contextmanager
+def http_server():
+    """A foreign (non-Dask) server on a free loopback port."""
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield server.server_address[1]
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def _closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]  # closed again when the socket is
+
+
+def _scheduler_refused(tmp_path: Path, address: str, needle: str, seconds: float) -> None:
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    try:
+        proc = cli("campaign", str(quick_spec(tmp_path)), "--out", str(out), "--scheduler",
+                   address, "--no-progress", timeout=60)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"--scheduler {address}: still waiting after 60 s")
+    took = time.monotonic() - t0
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    assert needle in proc.stderr and "--scheduler" in proc.stderr, proc.stderr
+    assert took < seconds, took
+    assert not out.exists()
+
+
+def test_4_a_server_that_is_not_a_dask_scheduler_fails_fast(tmp_path):
+    with http_server() as port:
+        _scheduler_refused(tmp_path, f"tcp://127.0.0.1:{port}", "not a Dask scheduler", 30)
+
+
+@pytest.mark.parametrize(
+    ("address", "needle", "seconds"),
+    [("tcp://127.0.0.1:{closed}", "no Dask scheduler", 30), ("tcp://127.0.0.1:99999", "port", 10),
+     ("tcp://127.0.0.1", "port", 10), ("http://127.0.0.1:8786", "tcp://", 10)],
+)  # fmt: skip
+def test_5_a_closed_or_impossible_scheduler_address_fails_fast(tmp_path, address, needle, seconds):
+    _scheduler_refused(tmp_path, address.format(closed=_closed_port()), needle, seconds)
+
+
+def test_5_validate_checks_its_scheduler_too(tmp_path):
+    scenario = write(tmp_path / "short.toml", SHORT)
+    out = tmp_path / "v"
+    proc = cli("validate", str(scenario), "--out", str(out), "--scheduler",
+               f"tcp://127.0.0.1:{_closed_port()}", "--no-progress", timeout=60)  # fmt: skip
+    assert proc.returncode == 2 and "--scheduler" in proc.stderr, proc.stderr
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["short.toml"]
+
+
+# ----------------------------------------------------------------------------------------------
+# 6. The case count is bounded, and case files are written as their cases run.
+
+
+def test_6_a_million_cases_are_refused_before_anything_is_written(tmp_path):
+    out = tmp_path / "out"
+    proc = cli("campaign", str(quick_spec(tmp_path, 1_000_000)), "--out", str(out), "--limit",
+               "1", *CAMPAIGN, timeout=60)  # fmt: skip
+    assert proc.returncode == 2 and "cases" in proc.stderr and "at most" in proc.stderr
+    assert not out.exists()
+
+
+def test_6_limit_writes_only_the_case_files_it_computes(tmp_path):
+    out = tmp_path / "out"
+    proc = cli("campaign", str(quick_spec(tmp_path, 100_000)), "--out", str(out), "--limit",
+               "2", "--no-report", *CAMPAIGN, timeout=90)  # fmt: skip
+    assert proc.returncode == 1, proc.stderr  # incomplete: --limit
+    assert sorted(p.name for p in (out / "cases").iterdir()) == ["quick_00000.toml",
+                                                                 "quick_00001.toml"]  # fmt: skip
+    assert ResultStore(out, strict_json((out / "campaign.json").read_text())["spec_hash"]).done() == {
+        0, 1}  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------
+# 7. Distribution bounds are checked, not overflowed.
+
+
+@pytest.mark.parametrize(
+    "entry",
+    ["[start]\nx = { uniform = [-1.7e308, 1.7e308] }", "[start]\nx = { uniform = [-2e6, 2e6] }",
+     "[goal]\ndistance = { loguniform = [1e-300, 1e308] }", "[planner]\neta = { uniform = [0, 2] }",
+     "[simulation]\nfriction = { choice = [0.5, 1e9] }", "[start]\npsi = 1e300"],
+)  # fmt: skip
+def test_7_distribution_bounds_outside_the_supported_range_are_refused(tmp_path, entry):
+    spec_file = write(tmp_path / "s.toml", f'name = "s"\nseed = 1\ncases = 2\n{entry}\n')
+    out = tmp_path / "out"
+    proc = cli("campaign", str(spec_file), "--out", str(out), *CAMPAIGN, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    section, key = entry.split("\n")[0].strip("[]"), entry.split("\n")[1].split(" ")[0]
+    assert f"[{section}] {key}" in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# 8. A corrupt part or results file is set aside, its cases recomputed, and the report says so.
+
+
+def test_8_corrupt_parquet_files_are_set_aside_and_their_cases_recomputed(tmp_path):
+    spec_file = quick_spec(tmp_path, 6)
+    spec = parse_spec(tomllib.loads(spec_file.read_text()), name="quick")
+    out = tmp_path / "out"
+    out.mkdir()
+    prepare_folder(spec, out)
+    store = ResultStore(out, spec.hash)
+    store.append(fabricated_rows(spec, [0, 1, 2]))
+    store.consolidate(3)  # results.parquet: cases 0-2
+    store.append(fabricated_rows(spec, [3, 4]))  # part-00000: 3, 4
+    store.append(fabricated_rows(spec, [5]))  # part-00001: 5
+    for p in (out / "results.parquet", out / "results" / "part-00001.parquet"):
+        data = p.read_bytes()
+        p.write_bytes(data[: len(data) // 2])  # truncated (a crash of another tool, a full disk)
+    proc = cli("campaign", str(spec_file), "--out", str(out), *CAMPAIGN, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    assert "set aside" in proc.stdout, proc.stdout
+    table = pq.read_table(out / "results.parquet")
+    assert sorted(table.column("case_id").to_pylist()) == list(range(6))
+    workers = dict(zip(table.column("case_id").to_pylist(), table.column("worker").to_pylist(),
+                       strict=True))  # fmt: skip
+    assert [workers[i] == KEPT for i in range(6)] == [False, False, False, True, True, False]
+    aside = sorted(p.name for p in out.rglob("*corrupt*"))
+    assert len(aside) == 2, aside  # renamed, never deleted
+    report = (out / "report" / "report.md").read_text()
+    assert "set aside" in report and "results.parquet" in report
+
+
+def test_8_an_unreadable_state_file_is_not_overwritten(tmp_path):
+    out, spec_file = finished_folder(tmp_path)
+    write(out / "campaign.json", '{"truncated": ')
+    proc = cli("campaign", str(spec_file), "--out", str(out), "--no-report", *CAMPAIGN)
+    assert proc.returncode == 2 and "campaign.json" in proc.stderr
+    assert (out / "campaign.json").read_text() == '{"truncated": '
+
+
+# ----------------------------------------------------------------------------------------------
+# A folder started before an option existed resumes (one column fewer).
+
+
+def test_a_folder_written_before_an_option_column_existed_resumes(tmp_path):
+    out, spec_file = finished_folder(tmp_path, 4, consolidate=False)
+    part = out / "results" / "part-00000.parquet"
+    table = pq.read_table(part)
+    missing = "planner_trivial_rate"
+    assert missing in table.column_names
+    pq.write_table(table.drop_columns([missing]), part)  # as an older version wrote it
+    proc = cli("campaign", str(spec_file), "--out", str(out), "--no-report", *CAMPAIGN)
+    assert proc.returncode == 0, proc.stderr
+    assert missing in proc.stdout, proc.stdout
+    result = pq.read_table(out / "results.parquet")
+    assert result.column_names == arrow_schema().names
+    assert result.column(missing).to_pylist() == [0.5] * 4  # the declared default
+    assert len(COLUMNS) == len(result.column_names)
+    assert set(result.column("worker").to_pylist()) == {KEPT}
+
+
+def test_a_folder_written_before_a_result_column_existed_resumes(tmp_path):
+    out, spec_file = finished_folder(tmp_path, 3, consolidate=False)
+    part = out / "results" / "part-00000.parquet"
+    pq.write_table(pq.read_table(part).drop_columns(["friction_demand_max"]), part)
+    proc = cli("campaign", str(spec_file), "--out", str(out), "--no-report", *CAMPAIGN)
+    assert proc.returncode == 0, proc.stderr
+    result = pq.read_table(out / "results.parquet")
+    assert result.column("friction_demand_max").to_pylist() == [None] * 3
+    assert isinstance(result.schema.field("friction_demand_max").type, pa.DataType)
