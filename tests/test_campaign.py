@@ -178,7 +178,7 @@ def test_a_folder_written_with_another_column_order_resumes(tmp_path):
     store.append(rows[1:])
     assert store.done() == {0, 1}
     assert store.table().column_names == schema.names
-    store.consolidate(2)
+    store.consolidate()
     assert pq.read_table(tmp_path / "results.parquet").column("case_id").to_pylist() == [0, 1]
 
 

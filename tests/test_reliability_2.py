@@ -95,7 +95,7 @@ def finished_folder(tmp: Path, cases: int = 6, *, consolidate: bool = True) -> t
     store = ResultStore(out, spec.hash)
     store.append(fabricated_rows(spec, range(cases)))
     if consolidate:
-        store.consolidate(cases)
+        store.consolidate()
     return out, spec_file
 
 
@@ -304,7 +304,7 @@ def test_8_corrupt_parquet_files_are_set_aside_and_their_cases_recomputed(tmp_pa
     prepare_folder(spec, out)
     store = ResultStore(out, spec.hash)
     store.append(fabricated_rows(spec, [0, 1, 2]))
-    store.consolidate(3)  # results.parquet: cases 0-2
+    store.consolidate()  # results.parquet: cases 0-2
     store.append(fabricated_rows(spec, [3, 4]))  # part-00000: 3, 4
     store.append(fabricated_rows(spec, [5]))  # part-00001: 5
     for p in (out / "results.parquet", out / "results" / "part-00001.parquet"):
@@ -348,7 +348,9 @@ def test_a_folder_written_before_an_option_column_existed_resumes(tmp_path):
     assert missing in proc.stdout, proc.stdout
     result = pq.read_table(out / "results.parquet")
     assert result.column_names == arrow_schema().names
-    assert result.column(missing).to_pylist() == [0.5] * 4  # the declared default
+    # null, not the declared default: what an older version did for an option it did not have
+    # is unknown (the brief of issue 18's follow-up: missing columns are filled with null)
+    assert result.column(missing).to_pylist() == [None] * 4
     assert len(COLUMNS) == len(result.column_names)
     assert set(result.column("worker").to_pylist()) == {KEPT}
 

@@ -229,21 +229,39 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     text = str(name_or_path)
     names = ", ".join(q.stem for q in shipped_scenarios())
     p = Path(text)
-    if p.is_file():
-        return p
+    try:
+        if p.is_file():
+            return p
+    except OSError as e:  # a name longer than the file system allows, say
+        raise ScenarioError(f"no scenario file {text[:60]!r}... ({e.strerror})") from None
     if not text or "/" in text or "\\" in text or text.endswith(".toml") or text in (".", ".."):
         raise ScenarioError(f"no scenario file {text!r} (shipped scenarios, by name: {names})")
     cand = SCENARIO_DIR / f"{text}.toml"
-    if cand.is_file():
-        return cand
+    try:
+        if cand.is_file():
+            return cand
+    except OSError as e:
+        raise ScenarioError(f"no scenario file {text[:60]!r}... ({e.strerror})") from None
     raise ScenarioError(f"no scenario file or shipped scenario {text!r} (shipped: {names})")
+
+
+def read_toml_text(path: Path) -> str:
+    """The text of a TOML file; a UTF-8 byte-order mark (which TOML does not allow, and
+    ``tomllib`` reports as "Invalid statement (line 1, column 1)") is named."""
+    text = path.read_text(encoding="utf-8")
+    if text.startswith("\ufeff"):
+        raise ScenarioError(
+            f"{path}: starts with a UTF-8 byte-order mark (BOM), which TOML does not allow; "
+            "save the file as UTF-8 without BOM"
+        )
+    return text
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Read and validate a scenario file, or a shipped scenario by name."""
     path = resolve_scenario_path(name_or_path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_toml_text(path))
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: malformed TOML: {e}") from None
     except RecursionError:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import os
 import socket
 import sys
@@ -36,7 +37,7 @@ from ..app.jsonio import json_text
 from ..app.scenario_files import parse_scenario, toml_text
 from ..planning.status import Verdict
 from ..simulation.pipeline import run_pipeline
-from .engine import DEFAULT_RETRIES, ProgressBar, dask_client, run_on_dask
+from .engine import DEFAULT_RETRIES, ProgressBar, check_scheduler, dask_client, run_on_dask
 from .rows import (
     PATH_POINTS,
     TIMING_COLUMNS,
@@ -51,6 +52,8 @@ from .store import (
     RESULTS_FILE,
     ResultStore,
     check_new_folder,
+    check_same_spec,
+    folder_cases,
     locked,
     prepare_folder,
     read_results,
@@ -125,6 +128,9 @@ class CampaignOutcome:
     interrupted : bool
     seconds : float
         Wall time from the first submission to the last row.
+    set_aside : tuple of str
+        Files of the folder that could not be read and were set aside (renamed, never
+        deleted), by this run or an earlier one; their cases were computed again.
     """
 
     out: Path
@@ -135,6 +141,7 @@ class CampaignOutcome:
     complete: bool
     interrupted: bool
     seconds: float
+    set_aside: tuple[str, ...] = ()
 
 
 def run_campaign(
@@ -172,14 +179,26 @@ def run_campaign(
     if not (out.is_dir() and read_state(out) is not None):
         check_new_folder(out)  # before the lock file is made in it
     with locked(out):
-        prepare_folder(spec, out)
-        if write_case_files:
-            write_cases(spec, out / "cases")
-        store = ResultStore(out, spec.hash)
-        done = store.done()
+        state = read_state(out)
+        check_same_spec(spec, out, state)
+        store = ResultStore(out, spec.hash, repair=True)
+        done = store.done()  # sets aside the files that cannot be read
+        cases = folder_cases(spec, state, store)
+        state = prepare_folder(spec, out, cases, set_aside=store.set_aside)
+        for p in store.set_aside:
+            say(f"set aside {p} (unreadable Parquet); its cases are computed again")
+        if store.missing_columns:
+            say(f"rows written before the column(s) {', '.join(sorted(store.missing_columns))} "
+                "existed: read as null (the folder is rewritten with every column)")  # fmt: skip
+        if cases > spec.cases:
+            say(f"{out} holds {cases} cases and a campaign folder only grows: running all "
+                f"{cases} (the spec asks for {spec.cases}); use a new --out for fewer")  # fmt: skip
+            spec = dataclasses.replace(spec, cases=cases)
         todo = [i for i in range(spec.cases) if i not in done]
         if limit is not None:
             todo = todo[:limit]
+        if write_case_files:  # only the cases this run computes (a slice writes its own)
+            write_cases(spec, out / "cases", todo)
         skipped = len(done & set(range(spec.cases)))
         payloads = [{"case_id": i, "seed": spec.seed, "spec_hash": spec.hash,
                      "scenario": spec.case(i)} for i in todo]  # fmt: skip
@@ -228,11 +247,12 @@ def run_campaign(
             flush()
         seconds = time.perf_counter() - t0
         complete = not interrupted and len(store.done() & set(range(spec.cases))) == spec.cases
-        if complete:
-            store.consolidate(spec.cases)
+        if complete or store.missing_columns:  # every column, once the folder is read
+            store.consolidate()
     return CampaignOutcome(out=out, cases=spec.cases, skipped=skipped,
                            computed=sum(counts.values()), counts=counts, complete=complete,
-                           interrupted=interrupted, seconds=seconds)  # fmt: skip
+                           interrupted=interrupted, seconds=seconds,
+                           set_aside=tuple(state.get("set_aside", ())))  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -279,10 +299,15 @@ def run(args: argparse.Namespace) -> int:
                          "decides")  # fmt: skip
     spec = load_spec(args.spec)
     if args.write_cases is not None:
-        n = write_cases(spec, args.write_cases)
+        try:
+            n = write_cases(spec, args.write_cases)
+        except CampaignError as e:
+            raise UsageError(f"--write-cases: {e}") from None
         print(f"{spec.cases} case files in {args.write_cases} ({n} written)")
         return 0
     out = args.out or DEFAULT_OUT / spec.name
+    if args.scheduler is not None:  # a handshake, before anything is written
+        check_scheduler(args.scheduler)
 
     def say(msg: str) -> None:
         print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
@@ -297,7 +322,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_report and not res.interrupted:
         from .report import write_report
 
-        report = write_report(read_results(out), out / "report", spec=spec)
+        notes = [f"{p}: could not be read (truncated or not Parquet); set aside (renamed, not "
+                 "deleted) and its cases computed again" for p in res.set_aside]  # fmt: skip
+        report = write_report(read_results(out), out / "report",
+                              spec=dataclasses.replace(spec, cases=res.cases), notes=notes)  # fmt: skip
     summary = {"out": str(out), "cases": res.cases, "skipped": res.skipped,
                "computed": res.computed, **res.counts, "complete": res.complete,
                "interrupted": res.interrupted, "seconds": res.seconds,

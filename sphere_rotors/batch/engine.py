@@ -19,6 +19,77 @@ DASHBOARD_PORT = 8787
 DEFAULT_RETRIES = 2
 
 
+#: Seconds allowed for a scheduler to answer the handshake (connect, identity).
+SCHEDULER_TIMEOUT = 10.0
+
+
+class EngineError(ValueError):
+    """The Dask cluster cannot be used: a scheduler address that is malformed, closed or not a
+    Dask scheduler, or a local cluster that did not start (the message says which)."""
+
+
+def _split_address(address: str) -> tuple[str, int]:
+    """(host, port) of ``tcp://host:port`` (or ``host:port``), else :class:`EngineError`."""
+    where = f"--scheduler {address!r}"
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme != "tcp":
+        raise EngineError(f"{where}: expected tcp://HOST:PORT (the scheduler's address), got "
+                          f"the scheme {scheme}://")  # fmt: skip
+    host, colon, port_text = rest.rstrip("/").rpartition(":")
+    if not colon or not host or "/" in rest.rstrip("/"):
+        raise EngineError(f"{where}: no port; expected tcp://HOST:PORT (Dask's default is 8786)")
+    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
+        raise EngineError(f"{where}: the port must be a number in 1..65535, got {port_text!r}")
+    return host.strip("[]"), int(port_text)
+
+
+def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT) -> None:
+    """Check that a Dask scheduler answers at ``address`` before anything is written: the
+    address's form, a TCP connection (refused at once when nothing listens), then Dask's own
+    handshake and an ``identity`` request, within ``timeout`` seconds in all.
+
+    Raises
+    ------
+    EngineError
+        Naming ``--scheduler`` and what is wrong.
+    """
+    import asyncio
+    import socket
+
+    host, port = _split_address(address)
+    where = f"--scheduler {address!r}"
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except socket.gaierror as e:
+        raise EngineError(f"{where}: cannot resolve the host {host!r} ({e.strerror})") from None
+    except TimeoutError:
+        raise EngineError(f"{where}: no answer from {host}:{port} in {timeout:g} s") from None
+    except OSError as e:
+        raise EngineError(f"{where}: no Dask scheduler listening there ({e.strerror})") from None
+
+    async def identity() -> Any:
+        from distributed.comm import connect
+
+        comm = await connect(f"tcp://{host}:{port}", timeout=timeout)
+        try:
+            await comm.write({"op": "identity"})
+            return await asyncio.wait_for(comm.read(), timeout)
+        finally:
+            comm.abort()
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(identity(), timeout))
+    except (OSError, TimeoutError, ValueError, TypeError, EOFError) as e:
+        raise EngineError(f"{where}: something listens there but it is not a Dask scheduler (no "
+                          f"Dask handshake in {timeout:g} s: {type(e).__name__})") from None  # fmt: skip
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        raise EngineError(f"{where}: not a Dask scheduler (it says it is a {kind or 'stranger'}); "
+                          "give the scheduler's address")  # fmt: skip
+
+
 def _has_bokeh() -> bool:
     try:
         import bokeh  # noqa: F401
@@ -44,7 +115,10 @@ def dask_client(
 
     say = say or (lambda _m: None)
     if scheduler is not None:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError) as e:  # it went away since check_scheduler
+            raise EngineError(f"--scheduler {scheduler!r}: cannot connect ({e})") from None
         try:
             say(f"scheduler {scheduler}; dashboard {client.dashboard_link}")
             yield client
@@ -56,10 +130,16 @@ def dask_client(
     # when asked for no dashboard: without one, a free port, always on loopback.
     show = dashboard and _has_bokeh()
     address = f"127.0.0.1:{dashboard_port if show else 0}"
-    cluster = LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=address, silence_logs=logging.ERROR,
-    )  # fmt: skip
+    try:
+        cluster = LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address=address, silence_logs=logging.ERROR,
+        )  # fmt: skip
+    except Exception as e:  # a worker killed while it starts: "Nanny failed to start"
+        raise EngineError(
+            f"the local Dask cluster did not start ({type(e).__name__}: {str(e)[:200]}); "
+            "rerun the same command"
+        ) from None
     try:
         client = Client(cluster)
         try:

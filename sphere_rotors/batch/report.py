@@ -57,7 +57,9 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     d = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / d
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # The interval holds p; rounding can put an end 1e-17 past it at p = 0 or 1 (a negative
+    # error bar, which matplotlib refuses).
+    return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))
 
 
 def binned_success(
@@ -405,9 +407,10 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
 # The report folder
 
 
-def write_report(table: Any, out: str | Path, *, spec: Any = None,
-                 recording: bool = True) -> Path:  # fmt: skip
-    """Write the campaign report into ``out`` (all or nothing); returns the path of report.md."""
+def write_report(table: Any, out: str | Path, *, spec: Any = None, recording: bool = True,
+                 notes: Sequence[str] = ()) -> Path:  # fmt: skip
+    """Write the campaign report into ``out`` (all or nothing); returns the path of report.md.
+    ``notes``: what happened to the folder (files set aside), listed at the end of report.md."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -428,7 +431,10 @@ def write_report(table: Any, out: str | Path, *, spec: Any = None,
     with OutputFolder(out) as folder:
         for name, png in figures.items():
             folder.write(f"{name}.png", png)
-        folder.write("report.md", report_markdown(table, spec))
+        md = report_markdown(table, spec)
+        if notes:
+            md += "\n## Notes on the folder\n\n" + "".join(f"- {n}\n" for n in notes)
+        folder.write("report.md", md)
         folder.write("summary.json", json_text(s))
         if recording:
             contact_paths_recording(table, folder.path("contact_paths.rrd"),

@@ -16,9 +16,16 @@ from typing import Any
 import numpy as np
 
 from ..app.atomic import write_atomic
-from ..app.scenario_files import ScenarioError, eval_expression, parse_scenario, toml_text
-from ..planning.schema import options_of
-from ..planning.state import STATE_NAMES
+from ..app.scenario_files import (
+    ScenarioError,
+    eval_expression,
+    parse_scenario,
+    read_toml_text,
+    toml_text,
+)
+from ..planning.params import ParameterError
+from ..planning.schema import option_named, options_of
+from ..planning.state import MAX_ANGLE, MAX_POSITION, STATE_NAMES
 from ..simulation.scenario import SECTIONS
 
 
@@ -33,6 +40,11 @@ GOAL_POLAR = ("distance", "bearing")
 _TOP = {"name", "description", "seed", "cases", "start", "goal", "robot", "planner", "simulation"}
 #: Spec format version (in campaign.json).
 SPEC_VERSION = 1
+#: Largest seed: a row stores it as a signed 64-bit integer (Parquet int64).
+MAX_SEED = 2**63 - 1
+#: Most cases of one campaign (a case is a scenario file, a task and a row: a million of them
+#: is gigabytes of case files and an unusable Dask graph).
+MAX_CASES = 100_000
 
 
 def _section_kinds() -> dict[str, dict[str, str]]:
@@ -126,6 +138,38 @@ def parse_distribution(v: Any, kind: str, where: str) -> Distribution:
         if dist == "loguniform" and vals[0] <= 0:
             raise CampaignError(f"{where}: loguniform bounds must be positive, got {arg!r}")
     return Distribution(dist, vals)
+
+
+def _state_bound(section: str, key: str) -> tuple[float, float, str]:
+    """(lo, hi, unit) that a value of a ``[start]`` or ``[goal]`` key may take (those of
+    :func:`~sphere_rotors.planning.state.check_state`; a distance is not negative)."""
+    if key in ("x", "y"):
+        return -MAX_POSITION, MAX_POSITION, "m"
+    if key == "distance":
+        return 0.0, MAX_POSITION, "m"
+    return -MAX_ANGLE, MAX_ANGLE, "rad"
+
+
+def check_values(section: str, key: str, dist: Distribution) -> None:
+    """Every value ``dist`` can give (its constant, bounds or list) must be allowed for the key:
+    the option's declared range, or the state's bounds; else :class:`CampaignError` naming
+    ``[section] key``. This is checked before any case is drawn, so a spec cannot make the
+    generator overflow (``uniform = [-1.7e308, 1.7e308]``) nor yield cases that all fail."""
+    where = f"[{section}] {key}"
+    if section in ("start", "goal"):
+        lo, hi, unit = _state_bound(section, key)
+        for v in dist.values:
+            if not lo <= v <= hi:
+                raise CampaignError(
+                    f"{where}: {v:g} is outside the supported range [{lo:g}, {hi:g}] {unit}"
+                )
+        return
+    opt = option_named(SECTIONS[section], key)
+    for v in dist.values:
+        try:
+            opt.check(v)
+        except ParameterError as e:
+            raise CampaignError(f"{where}: {e}") from None
 
 
 def spec_hash(data: dict) -> str:
@@ -239,6 +283,9 @@ def parse_spec(data: dict, *, name: str = "campaign", path: Path | None = None) 
     seed = data.get("seed")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise CampaignError(f"seed: a non-negative integer is required, got {seed!r}")
+    if seed > MAX_SEED:
+        raise CampaignError(f"seed: at most 2**63 - 1 = {MAX_SEED} (a row stores it as a 64-bit "
+                            f"integer), got {seed}")  # fmt: skip
     entries: list[tuple[str, str, Distribution]] = []
     for section, kinds in SECTION_KINDS.items():
         table = data.get(section, {})
@@ -255,12 +302,17 @@ def parse_spec(data: dict, *, name: str = "campaign", path: Path | None = None) 
         for key in order:
             if key in table:
                 where = f"[{section}] {key}"
-                entries.append((section, key, parse_distribution(table[key], kinds[key], where)))
+                dist = parse_distribution(table[key], kinds[key], where)
+                check_values(section, key, dist)
+                entries.append((section, key, dist))
     grid = math.prod(len(d.values) for _, _, d in entries if d.kind == "grid")
     has_grid = any(d.kind == "grid" for _, _, d in entries)
     cases = data.get("cases", grid if has_grid else None)
     if isinstance(cases, bool) or not isinstance(cases, int) or cases < 1:
         raise CampaignError(f"cases: a positive integer is required, got {cases!r}")
+    if cases > MAX_CASES:
+        raise CampaignError(f"cases: at most {MAX_CASES}, got {cases} (split the study into "
+                            "several campaigns)")  # fmt: skip
     spec = CampaignSpec(name=nm, description=desc, seed=seed, cases=cases,
                         entries=tuple(entries), data=data, path=path)  # fmt: skip
     spec_hash(data)  # every value must be JSON-representable
@@ -275,16 +327,24 @@ def parse_spec(data: dict, *, name: str = "campaign", path: Path | None = None) 
 def load_spec(path: str | Path) -> CampaignSpec:
     """Read and validate a campaign spec file, or a shipped one by name."""
     p = Path(path)
-    if not p.is_file():
+    try:
+        found = p.is_file()
+    except OSError as e:  # a name too long for the file system, say
+        raise CampaignError(f"no campaign spec {str(path)[:80]!r}... ({e.strerror})") from None
+    if not found:
         shipped = CAMPAIGN_DIR / (p.name if p.suffix == ".toml" else f"{p.name}.toml")
         if not shipped.is_file():
             names = ", ".join(q.stem for q in sorted(CAMPAIGN_DIR.glob("*.toml")))
             raise CampaignError(f"no campaign spec {str(path)!r} (shipped: {names})")
         p = shipped
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_toml_text(p))
+    except ScenarioError as e:
+        raise CampaignError(str(e)) from None
     except tomllib.TOMLDecodeError as e:
         raise CampaignError(f"{p}: malformed TOML: {e}") from None
+    except RecursionError:
+        raise CampaignError(f"{p}: malformed TOML: nested too deeply") from None
     except (OSError, UnicodeDecodeError) as e:
         raise CampaignError(f"{p}: cannot read: {e}") from None
     try:
@@ -301,13 +361,21 @@ def write_cases(spec: CampaignSpec, folder: str | Path, ids: Sequence[int] | Non
     ``<name>_<id>.toml``; files already there with the same text are left alone. Returns how
     many were written."""
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise CampaignError(f"{str(folder)!r} exists and is not a folder") from None
+    except OSError as e:
+        raise CampaignError(f"{str(folder)!r}: cannot create it ({e.strerror})") from None
     n = 0
     for i in range(spec.cases) if ids is None else ids:
         p = folder / f"{spec.case_name(i)}.toml"
         text = toml_text(spec.case(i))
-        if p.is_file() and p.read_text(encoding="utf-8") == text:
-            continue
-        write_atomic(p, text)
+        try:
+            if p.is_file() and not p.is_symlink() and p.read_text(encoding="utf-8") == text:
+                continue
+            write_atomic(p, text)  # a link in its place is replaced, its target untouched
+        except (OSError, UnicodeDecodeError) as e:
+            raise CampaignError(f"{p}: cannot write the case file ({e})") from None
         n += 1
     return n

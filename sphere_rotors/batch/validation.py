@@ -23,7 +23,7 @@ from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_s
 from ..planning.state import STATE_NAMES
 from ..planning.status import Verdict
 from ..simulation.pipeline import PipelineResult, run_pipeline
-from .engine import ProgressBar, dask_client, run_on_dask
+from .engine import ProgressBar, check_scheduler, dask_client, run_on_dask
 
 DEFAULT_OUT = Path("out/validation")
 DEFAULT_JOBS = 2
@@ -193,6 +193,8 @@ def run(args: argparse.Namespace) -> int:
                 f"{path}: k = 0 is the hypothetical kinematic case, which has no MuJoCo model "
                 "(plan it with `sphere-rotors plan`)"
             )
+    if args.scheduler is not None:  # a handshake, before the staging folder is made
+        check_scheduler(args.scheduler)
     with OutputFolder(args.out) as folder:  # an unusable --out is found before the work
         results = run_validation(paths, jobs=args.jobs, scheduler=args.scheduler,
                                  progress=not args.no_progress)  # fmt: skip
