@@ -28,6 +28,7 @@ from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
 from .planning.params import ParameterError, RobotParams
 from .planning.planner_options import PlannerOptions
+from .planning.schema import option_named
 from .planning.state import check_state
 from .simulation.settings import RobotSettings
 from .version import __version__
@@ -101,6 +102,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from .planning.controllability import analyze
 
+    for name in ("k", "R"):  # the ranges plan applies ([robot] k, R)
+        if (v := getattr(args, name)) is not None:
+            try:
+                option_named(RobotSettings, name).check(v)
+            except ParameterError as e:
+                raise UsageError(f"--{e}") from None
     params = RobotParams(R=args.R if args.R is not None else 1.0,
                          k=args.k if args.k is not None else 2.5, c=1.0)  # fmt: skip
     rep = analyze(args.state, params)

@@ -6,9 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import http.server
-import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -79,7 +77,12 @@ def fabricated_rows(spec, ids) -> list[dict]:
     """Rows of a finished campaign, as the store holds them (their ``worker`` marks them)."""
     rows = []
     for i in ids:
-        payload = {"case_id": i, "seed": spec.seed, "spec_hash": spec.hash, "scenario": spec.case(i)}
+        payload = {
+            "case_id": i,
+            "seed": spec.seed,
+            "spec_hash": spec.hash,
+            "scenario": spec.case(i),
+        }
         row = lost_row(payload, RuntimeError("fabricated"))
         rows.append({**row, "lost": False, "cause": "fabricated", "worker": KEPT})
     return rows
@@ -364,3 +367,103 @@ def test_a_folder_written_before_a_result_column_existed_resumes(tmp_path):
     result = pq.read_table(out / "results.parquet")
     assert result.column("friction_demand_max").to_pylist() == [None] * 3
     assert isinstance(result.schema.field("friction_demand_max").type, pa.DataType)
+
+
+# ----------------------------------------------------------------------------------------------
+# The campaign column closed_loop_iterations (issue 18): it was always null (a dict of counts
+# per part coerced to an integer).
+
+
+def test_closed_loop_iterations_is_the_count_of_steering_iterations():
+    from sphere_rotors.batch.rows import finish_row, outcome_columns
+    from sphere_rotors.planning.params import RobotParams
+    from sphere_rotors.planning.planner import plan_motion
+
+    plan = plan_motion((0, 0, 0, 0, 0), (0, 0, 0, 0, 0), RobotParams(R=1.0, k=2.5, c=1.0)).plan
+    five = [0.0] * 5
+    rec = {"status": "passed", "passed": True, "cause": "", "checks_passed": True,
+           "gates_passed": True, "final_error": five, "max_error": five, "fidelity_error": five,
+           "goal_error": five, "slip_max": 0.0, "slip_rms": 0.0, "momentum_drift": 0.0,
+           "realisability_residual": 0.0, "friction_demand_max": 0.0,
+           "model": {"k": 2.5, "c": 0.05, "R": 1.0, "planner_k": 2.5},
+           "plan": {"status": "converged", "iterations": {"heading": 2, "position": 3},
+                    "duration": 1.0, "final_error": 0.0, "position_error": 0.0, "warnings": []},
+           "playback": {"status": "completed", "time_scale": 1.0, "steps": 10},
+           "closed_loop": {"status": "converged", "iterations": {"heading": 2, "position": 4,
+                                                                 "pole_rolls": 1},
+                           "goal_error": five, "passed": True}}  # fmt: skip
+    row = finish_row(outcome_columns(rec, plan, {}))
+    assert row["closed_loop_iterations"] == 6
+    assert row["closed_loop_status"] == "converged" and row["closed_loop_passed"] is True
+    # every outcome column of a complete record is filled (what hid the bug: finish_row turns a
+    # value of the wrong kind into null)
+    empty = {k for k, v in row.items() if v is None} - {"error", "traceback"}
+    assert not {c for c in empty if not c.startswith(("robot_", "planner_", "sim_", "start_",
+                                                      "goal_", "t_", "seconds", "cpu_",
+                                                      "worker", "case_id", "name", "seed",
+                                                      "spec_hash", "distance",
+                                                      "heading_change"))}, empty  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------
+# 10. The rank of analyze does not depend on the units of R and k.
+
+
+def _mp_ranks(state, k, R):
+    """(growth vector, rank of h1..h5, rank of h1..h4, h6) at 60 digits: mpmath's SVD of the
+    brackets evaluated in mpmath, a singular value counting when above 1e-40 of the largest."""
+    import mpmath as mp
+    import sympy as sp
+
+    from sphere_rotors.planning.controllability import BRACKETS, LENGTH, symbolic_brackets
+
+    symbols, names, mat = symbolic_brackets()
+    with mp.workdps(60):
+        fn = sp.lambdify(symbols, mat, modules="mpmath")
+        M = fn(*[mp.mpf(v) for v in state], mp.mpf(k), mp.mpf(R))
+
+        def rank(cols):
+            A = mp.matrix([[M[i, names.index(c)] for c in cols] for i in range(5)])
+            sv = sorted((abs(v) for v in mp.svd_r(A, compute_uv=False)), reverse=True)
+            return sum(1 for v in sv if v > mp.mpf("1e-40") * sv[0])
+
+        growth, span = [], []
+        for length in range(1, 5):
+            span += [n for n in BRACKETS if LENGTH[n] == length]
+            growth.append(rank(span))
+            if growth[-1] == 5:
+                break
+        return (tuple(growth), rank(["h1", "h2", "h3", "h4", "h5"]),
+                rank(["h1", "h2", "h3", "h4", "h6"]))  # fmt: skip
+
+
+@pytest.mark.parametrize(("R", "k"), [(1e3, 1e4), (1.0, 1e4), (1e-3, 1e4), (1e3, 0.0),
+                                      (1e-3, 2.5), (1.0, 2.5)])  # fmt: skip
+def test_10_the_rank_agrees_with_a_60_digit_computation_over_the_ranges_of_R_and_k(R, k):
+    import mpmath as mp
+
+    from sphere_rotors.planning.controllability import analyze
+    from sphere_rotors.planning.params import RobotParams
+
+    states = [("0.3", "0.2", "0", "0", "0"), ("1.5", "0.1", "2", "4", "-1"),
+              ("0.01", "1.4", "-1", "0", "0")]  # fmt: skip
+    with mp.workdps(60):
+        states.append((mp.pi / 2, mp.mpf("0.7"), mp.mpf(1), mp.mpf(3), mp.mpf(0)))  # singular
+    for st in states:
+        rep = analyze([float(v) for v in st], RobotParams(R=R, k=k, c=1.0))
+        got = (rep.growth_vector, rep.rank_g12345, rep.rank_with_h6)
+        assert got == _mp_ranks(st, k, R), (st, R, k)
+
+
+def test_10_analyze_at_large_k_and_R_is_controllable_and_applies_plan_s_bounds(capsys):
+    from sphere_rotors.cli import main
+
+    proc = cli("analyze", "--state", "0.3,0.2,0,0,0", "--k", "1e4", "--R", "1000", "--json")
+    rep = strict_json(proc.stdout)
+    assert proc.returncode == 0 and rep["controllable"] and rep["growth_vector"] == [2, 3, 5]
+    assert rep["rank_g1_to_g5"] == 5 and rep["rank_with_h6"] == 5
+    for args, needle in [(["--R", "1e-300"], "--R"), (["--k", "1e308"], "--k"),
+                         (["--R", "0"], "--R"), (["--state", "1e300,0,0,0,0"], "ϑ")]:  # fmt: skip
+        code = main(["analyze", "--state", "0.3,0.2,0,0,0", *args, "--json"])
+        out, err = capsys.readouterr()
+        assert code == 2 and needle in err and out == "", (args, err)

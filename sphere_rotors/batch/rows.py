@@ -145,7 +145,11 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         row[f"final_error_{n}"] = rec["final_error"][j]
     cl = rec.get("closed_loop")
     if cl is not None:
-        row.update(closed_loop_status=cl["status"], closed_loop_iterations=cl["iterations"],
+        # iterations: {"heading": n, "position": m, "pole_rolls": r}; the column counts the
+        # steering iterations played (pole rolls are not iterations of a part)
+        its = cl["iterations"]
+        row.update(closed_loop_status=cl["status"],
+                   closed_loop_iterations=its.get("heading", 0) + its.get("position", 0),
                    closed_loop_goal_error=max(cl["goal_error"]),
                    closed_loop_passed=cl["passed"])  # fmt: skip
     row.update(_planned_path(plan))

@@ -17,9 +17,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .params import RobotParams
+from .state import MAX_ANGLE, MAX_POSITION, STATE_SYMBOLS
 
-#: Relative singular-value threshold for the numerical rank.
+#: Relative singular-value threshold for the numerical rank (of the equilibrated matrix).
 RANK_TOL = 1e-9
+#: Sweeps of the row/column equilibration before the rank (see :func:`numerical_rank`).
+EQUILIBRATION_SWEEPS = 20
 #: |cos ϑ| below this counts as "on the singular line".
 SINGULAR_TOL = 1e-9
 
@@ -38,7 +41,9 @@ LENGTH = {"h1": 1, "h2": 1, "h3": 2, "h4": 3, "h5": 3, "h6": 4, "h7": 4, "h8": 4
 
 
 @functools.cache
-def _bracket_functions():
+def symbolic_brackets():
+    """``(symbols, names, matrix)``: the symbols (ϑ, ϕ, ψ, x, y, k, R), the bracket names of
+    :data:`BRACKETS` and the sympy matrix whose columns are h1 ... h8 (c = 1)."""
     import sympy as sp  # only the analysis needs sympy
 
     th, ph, ps, x, y, k, R = sp.symbols("theta phi psi x y k R", real=True)
@@ -62,22 +67,71 @@ def _bracket_functions():
             f, g = fields[pair[0]], fields[pair[1]]
             fields[name] = g.jacobian(X) * f - f.jacobian(X) * g
     names = list(BRACKETS)
-    mat = sp.Matrix.hstack(*(fields[n] for n in names))
-    return names, sp.lambdify((th, ph, ps, x, y, k, R), mat, modules="numpy", cse=True)
+    return (th, ph, ps, x, y, k, R), names, sp.Matrix.hstack(*(fields[n] for n in names))
+
+
+@functools.cache
+def _bracket_functions():
+    """The brackets as a numeric function of (sin, cos) of ϑ, ϕ, ψ, and k, R: on the singular
+    line cos ϑ is then exactly 0 (cos of the double nearest π/2 is 6e-17, a direction that
+    would count in the rank)."""
+    import sympy as sp
+
+    symbols, names, mat = symbolic_brackets()
+    trig = sp.symbols("s_theta c_theta s_phi c_phi s_psi c_psi", real=True)
+    subs = {}
+    for angle, (sn, cn) in zip(symbols[:3], zip(trig[::2], trig[1::2], strict=True), strict=True):
+        subs[sp.sin(angle)], subs[sp.cos(angle)] = sn, cn
+    mat = mat.xreplace(subs)
+    assert not mat.free_symbols & set(symbols[:3]), (
+        "the brackets depend on the angles only via sin, cos"
+    )
+    return names, sp.lambdify((*trig, *symbols[3:]), mat, modules="numpy", cse=True)
 
 
 def bracket_fields(state: ArrayLike, params: RobotParams) -> dict[str, NDArray[np.float64]]:
     """Values at ``state`` of h1, h2 (c = 1) and their brackets h3 ... h8 (see ``BRACKETS``)."""
     names, fn = _bracket_functions()
     s = np.asarray(state, dtype=float)
-    M = np.asarray(fn(*s, params.k, params.R), dtype=float)
+    trig = [f(a) for a in s[:3] for f in (math.sin, math.cos)]
+    if abs(trig[1]) < SINGULAR_TOL:  # on the singular line: exactly on it
+        trig[0], trig[1] = math.copysign(1.0, trig[0]), 0.0
+    M = np.asarray(fn(*trig, s[3], s[4], params.k, params.R), dtype=float)
     return {n: M[:, i] for i, n in enumerate(names)}
 
 
+def equilibrated(A: NDArray[np.float64], sweeps: int = EQUILIBRATION_SWEEPS) -> NDArray[np.float64]:
+    """``D1 A D2`` with positive diagonal D1, D2 making every nonzero row and column of largest
+    magnitude about 1 (Ruiz's iteration: divide rows and columns by the square roots of their
+    largest entries). The rank is unchanged by such scalings."""
+    B = np.array(A, dtype=float)
+    for _ in range(sweeps):
+        r = np.sqrt(np.abs(B).max(axis=1))
+        c = np.sqrt(np.abs(B).max(axis=0))
+        B = B / np.where(r > 0, r, 1.0)[:, None] / np.where(c > 0, c, 1.0)[None, :]
+    return B
+
+
+def numerical_rank(A: NDArray[np.float64]) -> int:
+    """The rank of ``A``: singular values of the equilibrated matrix above :data:`RANK_TOL`
+    times the largest.
+
+    The entries of the brackets span many orders of magnitude (the x, y rows scale with R,
+    the deeper brackets with powers of k: at k = 10⁴, R = 10³ they reach 10¹³ while the ϑ row
+    stays near 1), so a threshold relative to the largest singular value of ``A`` itself takes
+    true directions for zero (it gave a growth vector [2, 3, 3, 2]). After equilibration the
+    smallest singular value that is not zero stays above 1e-7 over k ∈ [0, 10⁴],
+    R ∈ [10⁻³, 10³], while a rank drop (the singular line) leaves ~1e-16; the tests compare
+    with a 60-digit evaluation (mpmath).
+    """
+    if not np.all(np.isfinite(A)):
+        raise ValueError("the Lie brackets are not finite at this state and robot")
+    sv = np.linalg.svd(equilibrated(A), compute_uv=False)
+    return int(np.sum(sv > RANK_TOL * sv[0])) if sv[0] > 0 else 0
+
+
 def _rank(vectors: list[NDArray[np.float64]]) -> int:
-    A = np.stack(vectors, axis=1)
-    sv = np.linalg.svd(A, compute_uv=False)
-    return int(np.sum(sv > RANK_TOL * max(1.0, sv[0])))
+    return numerical_rank(np.stack(vectors, axis=1))
 
 
 @dataclass(frozen=True)
@@ -129,6 +183,10 @@ def analyze(state: ArrayLike, params: RobotParams) -> ControllabilityReport:
     s = np.asarray(state, dtype=float)
     if s.shape != (5,) or not np.all(np.isfinite(s)):
         raise ValueError(f"state must be 5 finite numbers (ϑ, ϕ, ψ, x, y), got {state!r}")
+    for label, v, bound, unit in zip(STATE_SYMBOLS, s, [MAX_ANGLE] * 3 + [MAX_POSITION] * 2,
+                                     ["rad"] * 3 + ["m"] * 2, strict=True):  # fmt: skip
+        if abs(v) > bound:  # the bounds of plan's start and goal (check_state)
+            raise ValueError(f"state {label} = {v:g} is beyond ±{bound:g} {unit}")
     if abs(math.cos(s[1])) < SINGULAR_TOL:
         raise ValueError("ϕ = ±π/2 is a singularity of the contact-coordinate chart")
     f = bracket_fields(s, params)
