@@ -1,6 +1,10 @@
 """Command line: ``sphere-rotors plan | analyze | validate | play | campaign``.
 
-Bad input prints ``error: ...`` naming the problem and exits with code 2; no tracebacks.
+Bad input prints ``error: ...`` naming the problem and exits with code 2; no tracebacks. A file
+that cannot be written (a full disk, an I/O error) prints ``error: ...`` naming it and exits with
+code 1 (the output folders are written all or nothing, so nothing half-written is left); an
+interrupt (Ctrl-C, SIGTERM) exits with 130; a standard output closed by the reader (``| head``)
+ends the command quietly with 141 (128 + SIGPIPE, what a shell reports for such a pipe).
 """
 
 from __future__ import annotations
@@ -229,10 +233,33 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         with sigterm_as_interrupt():
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+            sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
+            return code
     except (ParameterError, ScenarioError, UsageError, ModelError, ViewerError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        _drop_stdout()
+        return EXIT_BROKEN_PIPE
+    except OSError as e:  # the disk is full, a device failed: no traceback
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"error: {where}{e.strerror or e}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+#: Exit codes besides 0 and :data:`EXIT_BAD_INPUT` (see the module docstring).
+EXIT_FAILED = 1
+EXIT_BROKEN_PIPE = 141
+
+
+def _drop_stdout() -> None:
+    """After a broken pipe: point standard output at /dev/null, so that the interpreter's final
+    flush does not fail again (with an "Exception ignored" message)."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)

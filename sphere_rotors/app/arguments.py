@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from ..planning.schema import Option, options_of
@@ -66,6 +67,13 @@ def bounded_arg(lo: float, hi: float) -> Callable[[str], float]:
         return v
 
     return parse
+
+
+def path_arg(text: str) -> Path:
+    """A path that is not empty (``--out ""`` would silently mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    return Path(text)
 
 
 def size_arg(text: str) -> tuple[int, int]:

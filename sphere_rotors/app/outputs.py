@@ -10,13 +10,18 @@ lists what the project wrote; a folder holding anything else is never replaced.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
+import glob
 import io
 import json
 import math
 import os
 import shutil
+import stat
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +40,11 @@ LEGACY_FILES = frozenset({
     "plan.json", "plan.csv", "plan.npz", "trace.npz", "trace_closed_loop.npz", "report.json",
     "report.md", "recording.rrd", "video.mp4", "run.json", "validation.json", "validation.md",
 })  # fmt: skip
+#: A file inside a staging folder, locked while its run lives (a killed run's lock is free).
+OWNER = ".owner"
+#: A staging folder without an owner file (killed between its creation and the lock) is stale
+#: after this long [s].
+STALE_SECONDS = 60.0
 #: Plan sampling step of plan.csv / plan.npz [s of plan time].
 PLAN_SAMPLE_STEP = 0.01
 
@@ -126,6 +136,37 @@ def check_output_folder(out: Path) -> None:
             )
 
 
+def _stale(stage: Path) -> bool:
+    """A staging folder whose run is gone: its owner file is not locked (the kernel releases
+    the lock of a killed process), or it has none and is older than :data:`STALE_SECONDS`."""
+    try:
+        fd = os.open(stage / OWNER, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return time.time() - stage.lstat().st_mtime > STALE_SECONDS
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False  # a live run holds it
+    finally:
+        os.close(fd)
+    return True
+
+
+def remove_stale_staging(out: Path) -> list[Path]:
+    """Remove the staging folders that killed runs (SIGKILL, a power cut) left next to ``out``;
+    returns them. Only folders named as :class:`OutputFolder` names its own are considered."""
+    removed = []
+    pattern = f".{glob.escape(out.name)}.*.staging"
+    for p in out.parent.glob(pattern) if out.parent.is_dir() else []:
+        with contextlib.suppress(OSError):
+            if stat.S_ISDIR(p.lstat().st_mode) and _stale(p):
+                shutil.rmtree(p)
+                removed.append(p)
+    return removed
+
+
 class OutputFolder:
     """An output folder written all or nothing.
 
@@ -144,9 +185,11 @@ class OutputFolder:
         #: Paths that could not be removed after the commit (e.g. an immutable file in the run
         #: before the previous one); the new run is complete regardless.
         self.leftovers: list[Path] = []
+        self._owner: int | None = None
 
     def __enter__(self) -> OutputFolder:
         check_output_folder(self.out)
+        remove_stale_staging(self.out)
         try:
             self.out.parent.mkdir(parents=True, exist_ok=True)
             self.stage = Path(
@@ -154,14 +197,28 @@ class OutputFolder:
                     prefix=f".{self.out.name}.", suffix=".staging", dir=self.out.parent
                 )
             )
+            self._owner = os.open(self.stage / OWNER, os.O_RDWR | os.O_CREAT | os.O_EXCL
+                                  | os.O_CLOEXEC, 0o600)  # fmt: skip
+            fcntl.flock(self._owner, fcntl.LOCK_EX)
         except OSError as e:
+            self._release()
             raise OutputError(
                 f"--out {str(self.out)!r}: cannot write there ({e.strerror})"
             ) from None
         os.chmod(self.stage, 0o777 & ~umask())
         return self
 
+    def _release(self) -> None:
+        """Drop the owner file's lock and remove it (it is not part of the output)."""
+        if self._owner is not None:
+            os.close(self._owner)
+            self._owner = None
+            if self.stage is not None:
+                with contextlib.suppress(OSError):
+                    (self.stage / OWNER).unlink()
+
     def __exit__(self, *exc: object) -> None:
+        self._release()
         if self.stage is not None and self.stage.exists():
             shutil.rmtree(self.stage, ignore_errors=True)
 
@@ -193,6 +250,7 @@ class OutputFolder:
         for p in self.stage.iterdir():
             os.chmod(p, mode)
         previous = self.stage / PREVIOUS
+        self._release()
         had_previous = self.out.exists()
         if had_previous and not any(self.out.iterdir()):
             self.out.rmdir()  # an empty folder holds no run to keep

@@ -32,7 +32,7 @@ from typing import Any
 from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
-from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
+from .arguments import UsageError, bounded_arg, path_arg, port_arg, positive_arg, size_arg
 from .atomic import atomic_path
 from .jsonio import json_text
 from .outputs import OutputError, OutputFolder, csv_text, npz_bytes, plan_table
@@ -40,7 +40,7 @@ from .recording import write_recording
 from .report import plot_binding, report_markdown
 from .scenario_files import Scenario, folder_name, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
-from .viewer import LiveViewer, WebViewer, rerun_executable
+from .viewer import LiveViewer, WebViewer, check_serve_ports, rerun_executable
 
 #: Largest video frame rate accepted [frames/s].
 MAX_FPS = 240.0
@@ -220,7 +220,7 @@ def play_scenario(
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``play`` (and of ``scripts/run_scenario.py``)."""
     p.add_argument("scenario", help="scenario file or shipped scenario name (e.g. paper_k2.5)")
-    p.add_argument("--out", type=Path, help="output folder (default out/<scenario name>)")
+    p.add_argument("--out", type=path_arg, help="output folder (default out/<scenario name>)")
     v = p.add_argument_group("video")
     v.add_argument("--no-video", action="store_true", help="skip video.mp4")
     v.add_argument("--timelapse", type=bounded_arg(1e-2, 1e3), default=VideoOptions.timelapse,
@@ -247,7 +247,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--connect", action="store_true",
                    help="also stream the recording to a running viewer (default local one)")  # fmt: skip
     g.add_argument("--url", help="--connect: the viewer's gRPC URL")
-    g.add_argument("--save", type=Path, help="also copy the recording to this .rrd path")
+    g.add_argument("--save", type=path_arg, help="also copy the recording to this .rrd path")
     g.add_argument("--stdout", action="store_true",
                    help="also write the recording to standard output (pipe into `rerun -`)")  # fmt: skip
 
@@ -290,6 +290,8 @@ def run(args: argparse.Namespace) -> int:
     _check_save_path(args.save)
     if (args.serve or args.spawn) and rerun_executable() is None:
         raise UsageError("--serve/--spawn need the Rerun viewer (the rerun-sdk wheel's `rerun`)")
+    if args.serve:  # busy or equal ports are found before the run, not after it
+        check_serve_ports(args.web_port, args.grpc_port)
     w, h = args.size
     video = VideoOptions(fps=args.fps, width=w, height=h, timelapse=args.timelapse)
     # Human output goes to stderr when the recording itself goes to stdout.

@@ -54,6 +54,27 @@ def free_port(host: str = LOOPBACK) -> int:
         return int(s.getsockname()[1])
 
 
+def port_free(port: int, host: str = LOOPBACK) -> bool:
+    """Nothing is bound to ``host:port`` (a bind succeeds)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def check_serve_ports(web_port: int | None, grpc_port: int | None) -> None:
+    """Raise :class:`ViewerError` when the ports asked for the web viewer are equal or taken
+    (checked before the run, so that a busy port is not found after it)."""
+    if web_port is not None and web_port == grpc_port:
+        raise ViewerError(f"--web-port and --grpc-port are both {web_port}: give two ports")
+    for flag, port in (("--web-port", web_port), ("--grpc-port", grpc_port)):
+        if port is not None and not port_free(port):
+            raise ViewerError(f"{flag} {port}: the port is in use on {LOOPBACK} (another "
+                              "program listens there); choose another or leave it out")  # fmt: skip
+
+
 def port_open(host: str, port: int) -> bool:
     """Something listens on ``host:port``."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -101,6 +122,7 @@ class WebViewer:
         if exe is None:
             raise ViewerError("--serve needs the Rerun viewer (the rerun-sdk wheel's `rerun`)")
         self.bind = LOOPBACK
+        check_serve_ports(web_port, grpc_port)
         self.web_port = web_port or free_port(self.bind)
         self.grpc_port = grpc_port or free_port(self.bind)
         self.cmd = [*exe, "--serve-web", str(path), "--bind", self.bind,
@@ -122,21 +144,30 @@ class WebViewer:
         )  # fmt: skip
         atexit.register(self.stop)
         deadline = time.monotonic() + timeout
-        while not (port_open(self.bind, self.web_port) and port_open(self.bind, self.grpc_port)):
-            if self.proc.poll() is not None:
+        up_since = None
+        while True:
+            # Our process must be alive while the ports answer (for a while: a foreign program
+            # on a port answers too, while the viewer exits for want of it).
+            code = self.proc.poll()
+            if code is not None:
                 err = (self.proc.stderr.read() if self.proc.stderr else b"").decode(
                     errors="replace"
                 )
-                raise ViewerError(
-                    f"the Rerun web viewer exited with code {self.proc.returncode}: {err[-400:]}"
-                )
+                self.stop()
+                raise ViewerError(f"the Rerun web viewer exited with code {code}: {err[-400:]}")
+            if port_open(self.bind, self.web_port) and port_open(self.bind, self.grpc_port):
+                up_since = time.monotonic() if up_since is None else up_since
+                if time.monotonic() - up_since >= self.CHECK_SECONDS:
+                    return self
             if time.monotonic() > deadline:
                 self.stop()
                 raise ViewerError(
                     f"the Rerun web viewer did not listen on {self.url} in {timeout} s"
                 )
             time.sleep(0.1)
-        return self
+
+    #: Seconds the viewer must stay up with both ports answering before it counts as started.
+    CHECK_SECONDS = 1.0
 
     def stop(self) -> None:
         p, self.proc = self.proc, None

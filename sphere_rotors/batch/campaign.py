@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..app.arguments import UsageError
+from ..app.arguments import UsageError, path_arg
 from ..app.jsonio import json_text
 from ..app.scenario_files import parse_scenario, toml_text
 from ..planning.status import Verdict
@@ -264,7 +264,7 @@ DEFAULT_OUT = Path("out/campaigns")
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``campaign``."""
     p.add_argument("spec", metavar="SPEC", help="campaign spec (.toml) or a shipped spec's name")
-    p.add_argument("--out", type=Path,
+    p.add_argument("--out", type=path_arg,
                    help=f"campaign folder (default {DEFAULT_OUT}/<spec name>)")  # fmt: skip
     g = p.add_argument_group("where it runs")
     g.add_argument("--scheduler", metavar="ADDRESS",
@@ -278,7 +278,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--limit", type=int, help="compute at most N new cases, then stop")
     g.add_argument("--batch", type=int, default=16,
                    help="rows per Parquet part file (default 16; also flushed every 10 s)")  # fmt: skip
-    g.add_argument("--write-cases", type=Path, metavar="DIR",
+    g.add_argument("--write-cases", type=path_arg, metavar="DIR",
                    help="only write every case's scenario file into DIR, run nothing")  # fmt: skip
     g.add_argument("--no-report", action="store_true", help="do not write the report")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -14,7 +14,7 @@ import time
 import traceback
 from pathlib import Path
 
-from ..app.arguments import UsageError
+from ..app.arguments import UsageError, path_arg
 from ..app.jsonio import json_text
 from ..app.markdown import fmt
 from ..app.markdown import table as markdown_table
@@ -168,7 +168,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenarios", nargs="*", metavar="SCENARIO",
                    help="scenario files or shipped names (default: all shipped)")  # fmt: skip
     p.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help=f"report folder (default {DEFAULT_OUT})"
+        "--out", type=path_arg, default=DEFAULT_OUT, help=f"report folder (default {DEFAULT_OUT})"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--jobs", type=int, default=DEFAULT_JOBS, help="worker processes (default 2)")

@@ -22,7 +22,7 @@ from .planner_options import CONSTANT_LAW_DEFAULTS, PlannerOptions
 from .quality import PlanQuality, plan_quality
 from .refine import RefineResult, refine_plan
 from .schema import to_dict
-from .state import check_state, wrapped_difference
+from .state import check_state, in_radii, wrapped_difference
 from .status import Status
 from .steering.loop import PartResult, steer_heading, steer_position
 from .trivial import (
@@ -261,12 +261,13 @@ def plan_motion(
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
     closest, closest_errors, closest_t = _closest(plan, xg)
     hint = "" if status is Status.CONVERGED else failure_hint(parts[-1], options)
-    if status is Status.CONVERGED and not max(errors) <= options.tol:
+    worst = max(in_radii(errors, params.R))  # tol is in radians and radii
+    if status is Status.CONVERGED and not worst <= options.tol:
         # Honest status: "converged" only when the recomputed final state is within tol.
         status = Status.DIVERGED
         message = (
-            f"the parts converged but the final state misses the goal by {max(errors):.3g} "
-            f"(> tol {options.tol:g})"
+            f"the parts converged but the final state misses the goal by {worst:.3g} "
+            f"(rad or radii; > tol {options.tol:g})"
         )
     elif status is Status.CONVERGED:
         message = status.message

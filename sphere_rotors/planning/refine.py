@@ -54,6 +54,7 @@ from .plan import Plan, Segment
 from .quadrature import ChebyshevPath, QuadratureError, integrate_triangular, unit_integration
 from .quality import PlanQuality, plan_quality
 from .refine_options import RefineOptions
+from .state import in_radii
 from .status import Status
 
 
@@ -511,7 +512,7 @@ def refine_plan(plan: Plan, goal: ArrayLike, options: RefineOptions | None = Non
     else:
         T = plan.duration if opts.duration is None else opts.duration
     refined = build(T)
-    err = float(np.abs(np.asarray(refined.final_state) - target).max())
+    err = max(in_radii(np.abs(np.asarray(refined.final_state) - target), params.R))
     quality = plan_quality(refined)
     angles = max(quality.max_abs_theta, quality.max_abs_phi)
     if err > opts.tol:

@@ -25,10 +25,11 @@ class RefineOptions(Options):
     max_theta: float = option(1.4, gt=0, lt=math.pi / 2, unit="rad", group="refinement",
                               help="singular-line margin: |ϑ|, |ϕ| stay at or below this "
                               "throughout the refined motion")  # fmt: skip
-    duration: float | None = option(None, gt=0, unit="s", name="refine_duration",
+    duration: float | None = option(None, ge=1e-2, le=1e5, unit="s", name="refine_duration",
                                     group="refinement", help="duration of the refined motion "
                                     "(none: the steering plan's)")  # fmt: skip
-    max_rotor_speed: float | None = option(None, gt=0, unit="rad/s", group="refinement",
+    max_rotor_speed: float | None = option(None, ge=1e-2, le=1e4, unit="rad/s",
+                                           group="refinement",
                                            help="rotor speed limit: the refined plan gets the "
                                            "minimum duration at which max |q̇_i| equals it")  # fmt: skip
     modes: int = option(12, ge=2, help="sine modes M per input")

@@ -33,6 +33,20 @@ MAX_ANGLE = 1e4
 MAX_POSITION = 1e6
 
 
+def error_scale(R: float) -> NDArray[np.float64]:
+    """What a per-coordinate error (ϑ, ϕ, ψ, x, y) is divided by before it is compared with a
+    tolerance: 1 for the angles, the radius R for the positions. Every tolerance (the planner's
+    ``tol``, the checks' ``tolerance``, ``fidelity_tolerance`` and ``run_tolerance``) is in
+    radians and radii, so that a robot of R = 1 mm is not "converged" 0.87 radii from its goal
+    with ``tol = 1e-3``."""
+    return np.array([1.0, 1.0, 1.0, R, R])
+
+
+def in_radii(errors: ArrayLike, R: float) -> tuple[float, ...]:
+    """Per-coordinate errors with the positions in units of R (:func:`error_scale`)."""
+    return tuple(float(v) for v in np.asarray(errors, dtype=float) / error_scale(R))
+
+
 def state_labels() -> tuple[str, ...]:
     """``"ϑ [rad]"``, ... ``"y [m]"``: axis labels in state order."""
     return tuple(f"{s} [{u}]" for s, u in zip(STATE_SYMBOLS, STATE_UNITS, strict=True))

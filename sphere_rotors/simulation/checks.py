@@ -14,7 +14,13 @@ from numpy.typing import NDArray
 
 from ..planning.orientation import contact_angles_from_quaternion, matrix_from_quaternion
 from ..planning.params import ParameterError, RobotParams
-from ..planning.state import STATE_SYMBOLS, unwrap_angles, wrapped_difference
+from ..planning.state import (
+    STATE_SYMBOLS,
+    error_scale,
+    in_radii,
+    unwrap_angles,
+    wrapped_difference,
+)
 from .playback import Playback
 from .robot import SimRobot
 from .settings import SimulationSettings
@@ -383,12 +389,12 @@ def check_run(
     scale = series.momentum_scale
     residual = float(series.residual.max()) if series.residual.size else 0.0
 
-    names = STATE_SYMBOLS
-    for name, e in zip(names, final_error, strict=True):
-        if not e <= tolerance:
+    names = STATE_SYMBOLS  # the tolerances are in radians and radii (state.error_scale)
+    for name, e, r in zip(names, final_error, in_radii(final_error, p.R), strict=True):
+        if not r <= tolerance:
             reasons.append(f"final error in {name} {e:.3g} > tolerance {tolerance:g}")
-    for name, e in zip(names, fidelity_error, strict=True):
-        if not e <= fidelity_tolerance:
+    for name, e, r in zip(names, fidelity_error, in_radii(fidelity_error, p.R), strict=True):
+        if not r <= fidelity_tolerance:
             reasons.append(f"model fidelity error in {name} {e:.3g} > {fidelity_tolerance:g}")
     gates = gate_run(
         playback, robot, series, run_tolerance=run_tolerance, slip_tolerance=slip_tolerance,
@@ -529,9 +535,10 @@ def gate_run(
     ser = realisability_series(playback, robot) if series is None else series
     err = ser.error_to_plan
     max_error = tuple(float(v) for v in err.max(axis=0))
+    scale = error_scale(robot.params.R)  # run_tolerance is in radians and radii
     for j, name in enumerate(STATE_SYMBOLS):
-        if not max_error[j] <= run_tolerance:
-            i = int(np.argmax(~(err[:, j] <= run_tolerance)))
+        if not max_error[j] <= run_tolerance * scale[j]:
+            i = int(np.argmax(~(err[:, j] <= run_tolerance * scale[j])))
             reasons.append(
                 f"error to plan in {name} {max_error[j]:.3g} > run tolerance {run_tolerance:g}"
                 f" during the run (first at t = {ser.t[i]:.3f} s)"

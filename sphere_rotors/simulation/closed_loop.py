@@ -21,7 +21,7 @@ from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
 from ..planning.planner_options import PlannerOptions
 from ..planning.quadrature import MIN_DEGREE
-from ..planning.state import check_state, wrapped_difference
+from ..planning.state import check_state, in_radii, wrapped_difference
 from ..planning.status import Status
 from ..planning.steering.laws import steering_iteration
 from ..planning.steering.loop import iteration_budget
@@ -188,7 +188,8 @@ class _Runner:
         steering = self.options.steering(part)
         self.rho = None
         err0 = self.error(part)
-        while self.failure is None and self.error(part) >= self.options.tol:
+        tol = self.options.tol * (self.params.R if part == "position" else 1.0)  # radii
+        while self.failure is None and self.error(part) >= tol:
             if self.counts[part] >= cap:
                 return Status.MAX_ITERATIONS, f"{part}: iteration cap {cap} reached"
             if not self.at_pole(pole_tolerance):
@@ -277,7 +278,10 @@ def steer_closed_loop(
         status, message = Status.FAILED, run.failure
     final = tuple(float(v) for v in run.state)
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
-    if status is Status.CONVERGED and max(errors) > max(options.tol, 1e-12) * 10:
+    if (
+        status is Status.CONVERGED
+        and max(in_radii(errors, params.R)) > max(options.tol, 1e-12) * 10
+    ):
         message = f"steered within tol; final roll left {max(errors):.3g}"
     return ClosedLoopResult(
         status=status, message=message, iterations=dict(run.counts), final_state=final,

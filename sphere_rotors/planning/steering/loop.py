@@ -61,7 +61,9 @@ class PartResult:
         return self.status is Status.CONVERGED
 
 
-def iteration_budget(error: float, gain: float, options: SteeringOptions) -> int:
+def iteration_budget(
+    error: float, gain: float, options: SteeringOptions, tol: float | None = None
+) -> int:
     """Iteration cap of an automatic-law part, fixed after its first accepted step.
 
     The position part is invariant under translations and rotations of the plane and the heading
@@ -73,14 +75,16 @@ def iteration_budget(error: float, gain: float, options: SteeringOptions) -> int
 
         far = ⌈error / gain⌉,   near = ⌈ln(error / tol) / −ln(1 − β η_max)⌉
 
-    with ``error`` the error after the first step. It grows linearly with the distance and is
+    with ``error`` the error after the first step and ``tol`` the part's tolerance in its own
+    unit (default ``options.tol``). It grows linearly with the distance and is
     deterministic (no wall clock). The constant law keeps ``max_iterations``.
     """
-    if error < options.tol:
+    tol = options.tol if tol is None else tol
+    if error < tol:
         return BUDGET_SLACK
     far = math.ceil(error / gain) if gain > 0.0 else 0
     rate = -math.log1p(-options.contraction * options.eta_max)
-    near = math.ceil(math.log(error / options.tol) / rate)
+    near = math.ceil(math.log(error / tol) / rate)
     return BUDGET_FACTOR * (far + near) + BUDGET_SLACK
 
 
@@ -98,6 +102,8 @@ def _run_part(
     state = checked_state(start)
     constant = options.eta_law == "constant"
     err0 = part_error(name, state, goal)
+    # tol is in radians and radii: the position part's error is in metres
+    tol = options.tol * (params.R if name == "position" else 1.0)
     # The automatic law's budget is fixed after its first step (provisional until then).
     budget = options.max_iterations if constant else BUDGET_SLACK
     best, since_best = err0, 0
@@ -112,7 +118,7 @@ def _run_part(
     while True:
         i += 1
         err = part_error(name, state, goal)
-        if err < options.tol:
+        if err < tol:
             status = Status.CONVERGED
             break
         if i == budget:
@@ -123,7 +129,7 @@ def _run_part(
                 )
             break
         if constant and (
-            err > options.divergence_factor * max(err0, options.tol)
+            err > options.divergence_factor * max(err0, tol)
             or since_best >= options.stall_iterations
         ):
             status = Status.DIVERGED
@@ -141,7 +147,7 @@ def _run_part(
             break
         logs.append(it.log(i))
         if not constant and i == 0:
-            budget = 1 + iteration_budget(it.error, err0 - it.error, options)
+            budget = 1 + iteration_budget(it.error, err0 - it.error, options, tol)
             if budget > MAX_BUDGET:
                 message = (
                     f"at the pace of the first step (error {err0:.3g} → {it.error:.3g}) the part "

@@ -32,7 +32,7 @@ class SteeringOptions(Options):
     dT: float = option(1.0, ge=1e-2, le=1e2, unit="s",
                        help="time ΔT of one circle (ω = 2π/ΔT); a heading iteration lasts ΔT, "
                        "a position one 2 ΔT")  # fmt: skip
-    tol: float = option(1e-3, ge=1e-9, le=10.0, unit="rad, m",
+    tol: float = option(1e-3, ge=1e-9, le=0.1, unit="rad, R",
                         help="stopping tolerance: |ψ − ψf| in the heading part, the distance "
                         "to the goal in the position part")  # fmt: skip
     max_iterations: int = option(100, ge=1, le=10_000, group="constant law",
