@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import contextlib
 import http.server
+import math
+import os
 import shutil
 import socket
 import subprocess
@@ -467,3 +469,211 @@ def test_10_analyze_at_large_k_and_R_is_controllable_and_applies_plan_s_bounds(c
         code = main(["analyze", "--state", "0.3,0.2,0,0,0", *args, "--json"])
         out, err = capsys.readouterr()
         assert code == 2 and needle in err and out == "", (args, err)
+
+
+# ----------------------------------------------------------------------------------------------
+# 9. Busy or equal viewer ports are refused before the run.
+
+
+@contextlib.contextmanager
+def _listening():
+    """A foreign program listening on a loopback port."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        yield s.getsockname()[1]
+
+
+def test_9_busy_or_equal_serve_ports_are_refused_before_the_run(tmp_path):
+    from sphere_rotors.app.viewer import rerun_executable
+
+    if rerun_executable() is None:
+        pytest.skip("no Rerun viewer")
+    scenario = write(tmp_path / "short.toml", SHORT)
+    with _listening() as web, _listening() as grpc:
+        cases = [["--web-port", str(web), "--grpc-port", str(grpc)], ["--web-port", str(web)],
+                 ["--web-port", "45123", "--grpc-port", "45123"]]  # fmt: skip
+        for ports in cases:
+            out = tmp_path / "out"
+            t0 = time.monotonic()
+            proc = cli("play", str(scenario), "--out", str(out), "--serve", *ports, *QUICK_PLAY)
+            assert proc.returncode == 2 and "port" in proc.stderr, (ports, proc.stderr)
+            assert time.monotonic() - t0 < 30 and not out.exists()  # before the run
+            assert "exited" not in proc.stdout and "serving" not in proc.stdout
+
+
+def test_9_a_viewer_that_exits_while_a_foreign_program_answers_is_not_started(tmp_path):
+    """The ports answer (another program's), but our viewer exits: ViewerError, not a link."""
+    from sphere_rotors.app import viewer
+
+    with _listening() as web, _listening() as grpc:
+        v = viewer.WebViewer.__new__(viewer.WebViewer)
+        v.bind, v.web_port, v.grpc_port, v.proc = viewer.LOOPBACK, web, grpc, None
+        v.cmd = [sys.executable, "-c", "import sys, time; time.sleep(0.3); sys.exit(3)"]
+        with pytest.raises(viewer.ViewerError, match="exited with code 3"):
+            v.start(timeout=10)
+        assert v.proc is None
+
+
+# ----------------------------------------------------------------------------------------------
+# 11. Tolerances are in radians and radii.
+
+
+def test_11_a_small_robot_converges_within_tol_radii(capsys):
+    from sphere_rotors.cli import main
+
+    # 3 radii from the goal: with tol in metres the plan stopped 0.94 radii away, "converged"
+    code = main(["plan", "--start", "0,0,1,0.003,0", "--goal", "0,0,0,0,0", "--R", "0.001",
+                 "--json"])  # fmt: skip
+    res = strict_json(capsys.readouterr().out)
+    assert code == 0 and res["status"] == "converged"
+    x, y = res["final_state"][3:]
+    assert math.hypot(x, y) / 1e-3 <= 1e-3, math.hypot(x, y)  # tol 1e-3 radii (1 µm)
+
+
+def test_11_the_run_gate_compares_positions_in_radii():
+    from sphere_rotors.planning.state import error_scale, in_radii
+
+    assert in_radii([0.1, 0.2, 0.3, 2e-3, 4e-3], 1e-3) == pytest.approx((0.1, 0.2, 0.3, 2, 4))
+    assert error_scale(2.0).tolist() == [1, 1, 1, 2, 2]
+
+
+# ----------------------------------------------------------------------------------------------
+# 12. A full disk is a message, not a traceback.
+
+
+def test_12_a_full_disk_while_writing_the_run_is_an_error_and_changes_nothing(
+    tmp_path, monkeypatch, capsys
+):
+    import errno
+
+    from sphere_rotors.app import outputs
+    from sphere_rotors.cli import main
+
+    scenario = write(tmp_path / "short.toml", SHORT)
+    out = tmp_path / "out"
+
+    def full(self, name, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path(name)))
+
+    monkeypatch.setattr(outputs.OutputFolder, "write", full)
+    code = main(["play", str(scenario), "--out", str(out), *QUICK_PLAY])
+    err = capsys.readouterr().err
+    assert code == 1 and "No space left on device" in err and "plan.json" in err, err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["short.toml"]
+
+
+# ----------------------------------------------------------------------------------------------
+# 13. Existing files, long names and closed pipes.
+
+
+def test_13_write_cases_onto_an_existing_file_is_refused(tmp_path):
+    existing = write(tmp_path / "taken", "mine\n")
+    proc = cli("campaign", str(quick_spec(tmp_path)), "--write-cases", str(existing))
+    assert proc.returncode == 2 and "--write-cases" in proc.stderr and "not a folder" in proc.stderr
+    assert existing.read_text() == "mine\n"
+
+
+@pytest.mark.parametrize("command", ["plan", "play", "validate", "campaign"])
+def test_13_a_name_longer_than_the_file_system_allows_is_an_error(tmp_path, command, capsys):
+    from sphere_rotors.cli import main
+
+    code = main([command, "a" * 300, "--out", str(tmp_path / "o")] if command != "plan"
+                else [command, "a" * 300])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "error:" in err and "File name too long" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_13_a_reader_that_closes_the_pipe_ends_the_command_quietly(tmp_path):
+    proc = subprocess.run(f"{sys.executable} -m sphere_rotors plan paper_k2.5 | head -c 10",
+                          shell=True, capture_output=True, text=True, timeout=120,
+                          env={**subprocess_env(), "PYTHONUNBUFFERED": "1"})  # fmt: skip
+    assert proc.stdout == "scenario  " and proc.stderr == "", proc.stderr
+    rc = subprocess.run([sys.executable, "-c", "import subprocess, sys; p = subprocess.Popen("
+                         "[sys.executable, '-m', 'sphere_rotors', 'plan', 'paper_k2.5'], "
+                         "stdout=subprocess.PIPE, stderr=subprocess.PIPE); p.stdout.close(); "
+                         "print(p.wait(), p.stderr.read().decode()[-300:])"],
+                        capture_output=True, text=True, timeout=120, env=subprocess_env())  # fmt: skip
+    assert rc.stdout.split()[0] == "141", rc.stdout
+
+
+# ----------------------------------------------------------------------------------------------
+# 14. The smaller ones.
+
+
+def test_14_a_byte_order_mark_is_named(tmp_path, capsys):
+    from sphere_rotors.cli import main
+
+    scenario = tmp_path / "bom.toml"
+    scenario.write_bytes(b"\xef\xbb\xbf" + SHORT.encode())
+    spec = tmp_path / "bomspec.toml"
+    spec.write_bytes(b"\xef\xbb\xbf" + QUICK_SPEC.format(cases=2).encode())
+    for argv in (["plan", str(scenario)], ["campaign", str(spec), "--out", str(tmp_path / "o")]):
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and "byte-order mark" in err, err
+
+
+@pytest.mark.parametrize(("key", "value"), [("refine_duration", "1e300"),
+                                            ("max_rotor_speed", "1e300"),
+                                            ("max_rotor_speed", "1e-300"), ("tol", "10")])  # fmt: skip
+def test_14_unbounded_planner_values_are_refused(tmp_path, key, value, capsys):
+    from sphere_rotors.cli import main
+
+    opt = {"refine_duration": "rotor_effort", "max_rotor_speed": "rotor_effort"}
+    extra = f'optimize = "{opt[key]}"\n' if key in opt else ""
+    scenario = write(tmp_path / "s.toml", SHORT.replace("tol = 1e-2\n", "")
+                     .replace("[planner]\n", f"[planner]\n{extra}{key} = {value}\n"))  # fmt: skip
+    code = main(["plan", str(scenario)])
+    captured = capsys.readouterr()
+    assert code == 2 and key in captured.err and "range" in captured.err, captured.err
+    assert len(captured.out) < 200
+
+
+@pytest.mark.parametrize("command", ["play", "validate", "campaign"])
+def test_14_an_empty_out_is_refused(tmp_path, command):
+    target = {"play": "paper_k2.5", "validate": "paper_k2.5", "campaign": str(quick_spec(tmp_path))}
+    proc = cli(command, target[command], "--out", "", cwd=tmp_path)
+    assert proc.returncode == 2 and "--out" in proc.stderr and "empty" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["quick.toml"]
+
+
+def test_14_a_killed_run_s_staging_folder_is_removed_by_the_next_run(tmp_path):
+    """A run killed with SIGKILL leaves its staging folder; the next run on the same --out
+    removes it, and leaves alone the one of a run that is still alive."""
+    from sphere_rotors.app.outputs import OutputFolder
+
+    out = tmp_path / "out"
+    stage = ("from sphere_rotors.app.outputs import OutputFolder; import os, sys, time; "
+             f"f = OutputFolder({str(out)!r}).__enter__(); f.write('video.mp4', b'x' * 100000); "
+             "print(f.stage, flush=True); ")  # fmt: skip
+    alive = subprocess.Popen([sys.executable, "-c", stage + "time.sleep(60)"],
+                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        live = Path(alive.stdout.readline().strip())
+        killed = subprocess.run([sys.executable, "-c", stage + "os.kill(os.getpid(), 9)"],
+                                capture_output=True, text=True, timeout=60)  # fmt: skip
+        dead = Path(killed.stdout.strip())
+        assert dead.is_dir() and live.is_dir()
+        with OutputFolder(out) as folder:
+            folder.write("run.json", "{}")
+            folder.commit()
+        assert not dead.exists() and live.is_dir()
+        assert sorted(p.name for p in out.iterdir()) == [".sphere_rotors.json", "run.json"]
+    finally:
+        alive.kill()
+        alive.wait()
+
+
+def test_14_a_local_cluster_that_fails_to_start_is_an_error_not_a_traceback(monkeypatch):
+    import dask.distributed
+
+    from sphere_rotors.batch.engine import EngineError, dask_client
+
+    def nanny_failed(*a, **kw):
+        raise RuntimeError("Nanny failed to start.")
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", nanny_failed)
+    with pytest.raises(EngineError, match=r"did not start.*Nanny failed"), dask_client(None, 1):
+        pass
