@@ -1,6 +1,6 @@
-"""Hypothesis fuzz of the scenario loader and the command-line parsers: exit codes 0/1/2 as the
-README says, never a traceback, nothing written outside --out, and every output file parses as
-strict JSON."""
+"""Hypothesis fuzz of the scenario loader, the campaign spec parser and the command-line parsers
+(plan, analyze, play, validate, campaign): exit codes 0/1/2 as the README says, never a
+traceback, nothing written outside --out, and every output file parses as strict JSON."""
 
 from __future__ import annotations
 
@@ -200,3 +200,165 @@ def test_play_and_validate_write_only_inside_out_and_strict_json(data):
             assert "error" in err
         if "--json" in argv and code in (0, 1):
             strict_json(out)
+
+
+# -- campaign specs and the campaign command
+
+SPEC_KEYS = {
+    "start": ["theta", "phi", "psi", "x", "y", "z"],
+    "goal": ["psi", "x", "y", "distance", "bearing"],
+    "robot": ["k", "c", "R"],
+    "planner": ["eta", "tol", "timing", "max_iterations", "refine_duration", "nope"],
+    "simulation": ["friction", "tolerance", "closed_loop", "actuator"],
+}  # fmt: skip
+BOUNDS = st.one_of(NUMBERS, st.sampled_from(["pi", "-pi", "1e999"]))
+
+
+def _inline(v) -> str:
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_inline(x)}" for k, x in v.items()) + " }"
+    return _toml_value(v)
+
+
+DISTRIBUTIONS = st.one_of(
+    VALUES,
+    st.builds(lambda a, b: {"uniform": [a, b]}, BOUNDS, BOUNDS),
+    st.builds(lambda a, b: {"loguniform": [a, b]}, BOUNDS, BOUNDS),
+    st.builds(lambda v: {"choice": v}, st.lists(VALUES, max_size=4)),
+    st.builds(lambda v: {"grid": v}, st.lists(NUMBERS, max_size=4)),
+    st.builds(lambda v: {"normal": v}, VALUES),
+)  # fmt: skip
+
+
+@st.composite
+def spec_texts(draw) -> str:
+    if draw(st.integers(0, 12)) == 0:
+        return draw(st.text(max_size=200))
+    lines = []
+    if draw(st.integers(0, 5)):
+        lines.append(f"seed = {_toml_value(draw(st.one_of(st.integers(-5, 2**64), VALUES)))}")
+    if draw(st.integers(0, 5)):
+        cases = st.one_of(st.integers(-2, 4), st.sampled_from([10**5, 10**6, 2**70]), VALUES)
+        lines.append(f"cases = {_toml_value(draw(cases))}")
+    if draw(st.integers(0, 8)) == 0:
+        lines.append(f"name = {_toml_value(draw(st.one_of(st.text(max_size=12), VALUES)))}")
+    for section, keys in SPEC_KEYS.items():
+        chosen = draw(st.lists(st.sampled_from(keys), max_size=3, unique=True))
+        if chosen:
+            lines.append(f"[{section}]")
+            lines += [f"{k} = {_inline(draw(DISTRIBUTIONS))}" for k in chosen]
+    return "\n".join(lines) + "\n"
+
+
+def _finite(v) -> bool:
+    if isinstance(v, dict):
+        return all(_finite(x) for x in v.values())
+    if isinstance(v, list):
+        return all(_finite(x) for x in v)
+    return not isinstance(v, float) or math.isfinite(v)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
+@given(spec_texts())
+def test_a_campaign_spec_is_refused_with_a_reason_or_gives_finite_valid_cases(text):
+    """Parsing refuses with a CampaignError naming the problem, or every case drawn (the first,
+    the last and a middle one) is a finite scenario dict that the TOML writer writes and the
+    scenario parser reads back or refuses with a ScenarioError (an error row, not a crash)."""
+    from sphere_rotors.app.scenario_files import parse_scenario, toml_text
+    from sphere_rotors.batch.spec import CampaignError, load_spec
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "fuzz.toml"
+        path.write_text(text, encoding="utf-8")
+        try:
+            spec = load_spec(path)
+        except CampaignError as e:
+            assert str(e)
+            return
+        assert 1 <= spec.cases <= 100_000 and 0 <= spec.seed < 2**63
+        for i in sorted({0, spec.cases // 2, spec.cases - 1}):
+            case = spec.case(i)
+            assert _finite(case), case
+            toml_text(case)
+            with contextlib.suppress(ScenarioError):
+                parse_scenario(case)
+
+
+#: Every case of this spec is an instant error row (k in (0, 1) has no valid robot).
+QUICK_SPEC = """name = "quick"
+seed = 3
+cases = 3
+[start]
+psi = { uniform = [-0.2, 0.2] }
+[robot]
+k = { choice = [0.5, 0.7] }
+"""
+
+
+@st.composite
+def campaign_argvs(draw) -> list[str]:
+    argv = ["campaign", draw(st.sampled_from(["quick.toml", "quick.toml", "bad.toml", "nope",
+                                              "example.toml", ""]))]  # fmt: skip
+    if draw(st.integers(0, 4)):
+        argv += ["--out", draw(st.sampled_from(["out/c", "out/c", "out", "quick.toml", "",
+                                                "/proc/nope/x"]))]  # fmt: skip
+    for opt, vals in (
+        ("--workers", ["0", "-1", "1", "x", "1e3"]),
+        ("--retries", ["-1", "0", "3", "y"]),
+        ("--batch", ["0", "1", "2", "1.5"]),
+        ("--limit", ["0", "1", "2", "-3", "99999999999999999999"]),
+        ("--scheduler", ["http://127.0.0.1:8786", "tcp://127.0.0.1", "tcp://127.0.0.1:99999",
+                         "tcp://:1", "tcp://127.0.0.1:x", "", "tcp://no-such-host.invalid:8786"]),
+        ("--write-cases", ["out/cases", "quick.toml", ""]),
+    ):  # fmt: skip
+        if draw(st.integers(0, 4)) == 0:
+            argv += [opt, draw(st.sampled_from(vals))]
+    for flag in ("--json", "--no-report", "--no-progress", "--no-dashboard"):
+        if draw(st.booleans()):
+            argv.append(flag)
+    return argv
+
+
+@settings(max_examples=15, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
+@given(st.data())
+def test_campaign_exits_0_1_or_2_writes_only_inside_out_and_keeps_its_rows(data):
+    """The campaign command under drawn options, on an in-process Dask cluster (threads: the
+    options, the store and the engine are what is fuzzed, not the worker processes)."""
+    import pyarrow.parquet as pq
+    from dask.distributed import Client
+
+    from sphere_rotors.batch import campaign
+
+    argv = data.draw(campaign_argvs())
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        (root / "quick.toml").write_text(QUICK_SPEC, encoding="utf-8")
+        (root / "bad.toml").write_text("seed = [\n", encoding="utf-8")
+
+        @contextlib.contextmanager
+        def threads(scheduler=None, workers=None, **kw):
+            with Client(processes=False, n_workers=1, threads_per_worker=1,
+                        dashboard_address=None) as client:  # fmt: skip
+                yield client
+
+        real = campaign.dask_client
+        campaign.dask_client = threads
+        cwd = os.getcwd()
+        os.chdir(tmp)
+        try:
+            code, out, err = _run(argv)
+        finally:
+            os.chdir(cwd)
+            campaign.dask_client = real
+        assert code in (0, 1, 2), (argv, code, err[-500:])
+        assert "Traceback" not in err and "Traceback" not in out, err[-2000:]
+        assert {p.name for p in root.iterdir()} <= {"quick.toml", "bad.toml", "out"}, argv
+        if code == 2:
+            assert "error" in err
+        if "--json" in argv and code in (0, 1):
+            strict_json(out)
+        results = root / "out" / "c" / "results.parquet"
+        if code == 0 and "--write-cases" not in argv and results.exists():
+            assert sorted(pq.read_table(results).column("case_id").to_pylist()) == [0, 1, 2]

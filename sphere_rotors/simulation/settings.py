@@ -43,17 +43,17 @@ class SimulationSettings(TimingOptions):
         1e-3,
         ge=1e-12,
         le=1e3,
-        unit="rad, m",
+        unit="rad, R",
         help="largest |MuJoCo − plan| per coordinate at the end of the run",
     )
-    fidelity_tolerance: float = option(1e-3, ge=1e-12, le=1e3, unit="rad, m",
+    fidelity_tolerance: float = option(1e-3, ge=1e-12, le=1e3, unit="rad, R",
                                        help="largest |MuJoCo − reduced model driven by MuJoCo's "
                                        "rotor speeds| over the run")  # fmt: skip
     actuator: str = option("intvelocity", choices=ACTUATOR_TYPES, help="rotor actuator type")
     time_scale: float | None = option(None, ge=1e-2, le=1e2,
                                       help="play the plan uniformly this many times slower "
                                       "(none: time it with time_law)")  # fmt: skip
-    run_tolerance: float = option(1e-3, ge=1e-12, le=1e3, unit="rad, m", group="gates",
+    run_tolerance: float = option(1e-3, ge=1e-12, le=1e3, unit="rad, R", group="gates",
                                   help="largest |MuJoCo − plan| per coordinate at every sample "
                                   "of the run")  # fmt: skip
     slip_tolerance: float = option(1e-4, ge=1e-12, le=1e3, unit="m/s", group="gates",
