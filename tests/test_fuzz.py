@@ -79,36 +79,57 @@ def scenario_texts(draw) -> str:
     for key in ("start", "goal"):
         if draw(st.integers(0, 5)):
             lines.append(f"{key} = {_toml_value(draw(STATES))}")
-    for section, keys in SECTION_KEYS.items():
+    lines += _sections(draw, SECTION_KEYS, lambda: _toml_value(draw(VALUES)))
+    return "\n".join(lines) + "\n"
+
+
+def _sections(draw, keys_of: dict, value) -> list[str]:
+    """TOML tables of up to three drawn keys each, their values from ``value()``."""
+    lines = []
+    for section, keys in keys_of.items():
         chosen = draw(st.lists(st.sampled_from(keys), max_size=3, unique=True))
         if chosen:
             lines.append(f"[{section}]")
-            lines += [f"{k} = {_toml_value(draw(VALUES))}" for k in chosen]
-    return "\n".join(lines) + "\n"
+            lines += [f"{k} = {value()}" for k in chosen]
+    return lines
 
 
 @SETTINGS
 @given(scenario_texts())
 def test_the_scenario_loader_returns_or_names_the_problem(text):
+    sc = _loaded(text, load_scenario, ScenarioError)
+    if sc is not None:
+        assert isinstance(sc, Scenario) and len(sc.start) == 5
+        assert all(math.isfinite(v) for v in sc.start + sc.goal)
+
+
+def _loaded(text: str, loader, error: type):
+    """``loader(path)`` of ``text`` written to a file, or None when it raised ``error`` with a
+    message (any other exception fails the test)."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "fuzz.toml"
         path.write_text(text, encoding="utf-8")
         try:
-            sc = load_scenario(path)
-        except ScenarioError as e:
+            return loader(path)
+        except error as e:
             assert str(e)
-        else:
-            assert isinstance(sc, Scenario) and len(sc.start) == 5
-            assert all(math.isfinite(v) for v in sc.start + sc.goal)
+            return None
 
 
-def _run(argv: list[str]) -> tuple[int, str, str]:
+def _run(argv: list[str], cwd: str | None = None) -> tuple[int, str, str]:
+    """``main(argv)`` (in ``cwd``): exit code, standard output and error."""
     out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as e:  # argparse's own usage errors and --help
-            code = int(e.code or 0)
+    here = os.getcwd()
+    if cwd is not None:
+        os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as e:  # argparse's own usage errors and --help
+                code = int(e.code or 0)
+    finally:
+        os.chdir(here)
     return code, out.getvalue(), err.getvalue()
 
 
@@ -141,12 +162,7 @@ def plan_argvs(draw) -> list[str]:
 @given(plan_argvs())
 def test_plan_and_analyze_exit_0_or_2_and_write_nothing(argv):
     with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
-        os.chdir(tmp)
-        try:
-            code, out, err = _run(argv)
-        finally:
-            os.chdir(cwd)
+        code, out, err = _run(argv, tmp)
         assert code in (0, 2), (argv, code, err[-500:])
         assert "Traceback" not in err
         assert os.listdir(tmp) == []
@@ -185,12 +201,7 @@ def test_play_and_validate_write_only_inside_out_and_strict_json(data):
         (root / "scenario.toml").write_text(TINY, encoding="utf-8")
         (root / "bad.toml").write_text("start = [0, 0,\n", encoding="utf-8")
         argv = data.draw(run_argvs("scenario.toml"))
-        cwd = os.getcwd()
-        os.chdir(tmp)
-        try:
-            code, out, err = _run(argv)
-        finally:
-            os.chdir(cwd)
+        code, out, err = _run(argv, tmp)
         assert code in (0, 1, 2), (argv, code, err[-500:])
         assert "Traceback" not in err
         assert {p.name for p in root.iterdir()} <= {"scenario.toml", "bad.toml", "out"}, argv
@@ -242,11 +253,7 @@ def spec_texts(draw) -> str:
         lines.append(f"cases = {_toml_value(draw(cases))}")
     if draw(st.integers(0, 8)) == 0:
         lines.append(f"name = {_toml_value(draw(st.one_of(st.text(max_size=12), VALUES)))}")
-    for section, keys in SPEC_KEYS.items():
-        chosen = draw(st.lists(st.sampled_from(keys), max_size=3, unique=True))
-        if chosen:
-            lines.append(f"[{section}]")
-            lines += [f"{k} = {_inline(draw(DISTRIBUTIONS))}" for k in chosen]
+    lines += _sections(draw, SPEC_KEYS, lambda: _inline(draw(DISTRIBUTIONS)))
     return "\n".join(lines) + "\n"
 
 
@@ -268,21 +275,16 @@ def test_a_campaign_spec_is_refused_with_a_reason_or_gives_finite_valid_cases(te
     from sphere_rotors.app.scenario_files import parse_scenario, toml_text
     from sphere_rotors.batch.spec import CampaignError, load_spec
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "fuzz.toml"
-        path.write_text(text, encoding="utf-8")
-        try:
-            spec = load_spec(path)
-        except CampaignError as e:
-            assert str(e)
-            return
-        assert 1 <= spec.cases <= 100_000 and 0 <= spec.seed < 2**63
-        for i in sorted({0, spec.cases // 2, spec.cases - 1}):
-            case = spec.case(i)
-            assert _finite(case), case
-            toml_text(case)
-            with contextlib.suppress(ScenarioError):
-                parse_scenario(case)
+    spec = _loaded(text, load_spec, CampaignError)
+    if spec is None:
+        return
+    assert 1 <= spec.cases <= 100_000 and 0 <= spec.seed < 2**63
+    for i in sorted({0, spec.cases // 2, spec.cases - 1}):
+        case = spec.case(i)
+        assert _finite(case), case
+        toml_text(case)
+        with contextlib.suppress(ScenarioError):
+            parse_scenario(case)
 
 
 #: Every case of this spec is an instant error row (k in (0, 1) has no valid robot).
@@ -345,12 +347,9 @@ def test_campaign_exits_0_1_or_2_writes_only_inside_out_and_keeps_its_rows(data)
 
         real = campaign.dask_client
         campaign.dask_client = threads
-        cwd = os.getcwd()
-        os.chdir(tmp)
         try:
-            code, out, err = _run(argv)
+            code, out, err = _run(argv, tmp)
         finally:
-            os.chdir(cwd)
             campaign.dask_client = real
         assert code in (0, 1, 2), (argv, code, err[-500:])
         assert "Traceback" not in err and "Traceback" not in out, err[-2000:]

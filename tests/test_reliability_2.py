@@ -26,6 +26,8 @@ from sphere_rotors.batch.spec import parse_spec
 from sphere_rotors.batch.store import ResultStore, prepare_folder
 
 from .support import strict_json, subprocess_env
+from .test_reliability import QUICK
+from .test_reliability import SHORT as AUDIT_SHORT
 
 #: A campaign whose every case is an instant error row (k = 0.5 and 0.7 are no valid k: (0, 1]
 #: is excluded), so that the commands below exercise the store and the engine in seconds.
@@ -39,17 +41,8 @@ distance = {{ uniform = [0.05, 0.15] }}
 [robot]
 k = {{ choice = [0.5, 0.7] }}
 """
-#: A 10-second scenario (start (0, 0, 0.2, 0.1, 0.1) to 0).
-SHORT = """name = "short"
-start = [0, 0, 0.2, 0.1, 0.1]
-goal = [0, 0, 0, 0, 0]
-[planner]
-tol = 1e-2
-[simulation]
-tolerance = 1e-2
-fidelity_tolerance = 1e-2
-"""
-QUICK_PLAY = ["--no-video", "--no-progress"]
+#: A 10-second scenario of the first round's audit (start (0, 0, 0.2, 0.1, 0.1) to 0).
+SHORT = AUDIT_SHORT.format(name="short", psi=0.2, x=0.1, y=0.1)
 #: The marker of fabricated rows: a re-run must keep these rows, not recompute them.
 KEPT = "fabricated-row"
 
@@ -496,7 +489,7 @@ def test_9_busy_or_equal_serve_ports_are_refused_before_the_run(tmp_path):
         for ports in cases:
             out = tmp_path / "out"
             t0 = time.monotonic()
-            proc = cli("play", str(scenario), "--out", str(out), "--serve", *ports, *QUICK_PLAY)
+            proc = cli("play", str(scenario), "--out", str(out), "--serve", *ports, *QUICK)
             assert proc.returncode == 2 and "port" in proc.stderr, (ports, proc.stderr)
             assert time.monotonic() - t0 < 30 and not out.exists()  # before the run
             assert "exited" not in proc.stdout and "serving" not in proc.stdout
@@ -557,7 +550,7 @@ def test_12_a_full_disk_while_writing_the_run_is_an_error_and_changes_nothing(
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path(name)))
 
     monkeypatch.setattr(outputs.OutputFolder, "write", full)
-    code = main(["play", str(scenario), "--out", str(out), *QUICK_PLAY])
+    code = main(["play", str(scenario), "--out", str(out), *QUICK])
     err = capsys.readouterr().err
     assert code == 1 and "No space left on device" in err and "plan.json" in err, err
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["short.toml"]
