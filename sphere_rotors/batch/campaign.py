@@ -247,7 +247,7 @@ def run_campaign(
             flush()
         seconds = time.perf_counter() - t0
         complete = not interrupted and len(store.done() & set(range(spec.cases))) == spec.cases
-        if complete or store.missing_columns:  # every column, once the folder is read
+        if complete:  # in this version's schema: columns an older version lacked are null
             store.consolidate()
     return CampaignOutcome(out=out, cases=spec.cases, skipped=skipped,
                            computed=sum(counts.values()), counts=counts, complete=complete,
