@@ -14,7 +14,7 @@ import time
 import traceback
 from pathlib import Path
 
-from ..app.arguments import UsageError
+from ..app.arguments import UsageError, path_arg
 from ..app.jsonio import json_text
 from ..app.markdown import fmt
 from ..app.markdown import table as markdown_table
@@ -23,7 +23,7 @@ from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_s
 from ..planning.state import STATE_NAMES
 from ..planning.status import Verdict
 from ..simulation.pipeline import PipelineResult, run_pipeline
-from .engine import ProgressBar, dask_client, run_on_dask
+from .engine import ProgressBar, check_scheduler, dask_client, run_on_dask
 
 DEFAULT_OUT = Path("out/validation")
 DEFAULT_JOBS = 2
@@ -168,7 +168,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenarios", nargs="*", metavar="SCENARIO",
                    help="scenario files or shipped names (default: all shipped)")  # fmt: skip
     p.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help=f"report folder (default {DEFAULT_OUT})"
+        "--out", type=path_arg, default=DEFAULT_OUT, help=f"report folder (default {DEFAULT_OUT})"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--jobs", type=int, default=DEFAULT_JOBS, help="worker processes (default 2)")
@@ -193,6 +193,8 @@ def run(args: argparse.Namespace) -> int:
                 f"{path}: k = 0 is the hypothetical kinematic case, which has no MuJoCo model "
                 "(plan it with `sphere-rotors plan`)"
             )
+    if args.scheduler is not None:  # a handshake, before the staging folder is made
+        check_scheduler(args.scheduler)
     with OutputFolder(args.out) as folder:  # an unusable --out is found before the work
         results = run_validation(paths, jobs=args.jobs, scheduler=args.scheduler,
                                  progress=not args.no_progress)  # fmt: skip
