@@ -67,23 +67,30 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from .planning.planner import plan_motion
-    from .simulation.pipeline import planner_params
+    from .simulation.pipeline import parameter_note, planner_params
 
     sc = scenario_from_args(args)
     params = planner_params(sc)
     result = plan_motion(sc.start, sc.goal, params, sc.planner)
+    note = parameter_note(sc, params)
     if args.json:
         out = result.to_dict()
         out["scenario"] = sc.name
+        out["params_note"] = note
         print(json_text(out, indent=None), end="")
         return 0
     print(f"scenario   {sc.name}  ({params.label})")
+    print(f"robot      {note}")
     print(f"status     {result.status.value}: {result.message}")
+    ref = result.refinement
+    refined = ref is not None and ref.plan is result.plan
+    if refined:
+        print(f"plan       1 refined segment ({ref.objective}) of {result.duration:.2f} s, "
+              "refined from the steering plan:")  # fmt: skip
     for part in result.parts:
         es = ", ".join(f"{v:+.6f}" for v in part.end_state)
-        print(
-            f"  {part.name:<14} {part.iterations:>3} iterations  {part.duration:8.2f} s  end ({es})"
-        )
+        print(f"  {'steering ' if refined else ''}{part.name:<14} {part.iterations:>3} "
+              f"iterations  {part.duration:8.2f} s  end ({es})")  # fmt: skip
     fs = ", ".join(f"{v:+.6f}" for v in result.final_state)
     print(f"final      ({fs})")
     print(f"error      {result.final_error:.3e} (largest per coordinate)")

@@ -14,7 +14,9 @@ from typing import Any
 from ..planning.schema import Option, options_of
 from .scenario_files import ScenarioError, eval_expression
 
-#: Exit code for bad input (the README's rule).
+#: Exit codes (the README's rule): the work ran and its result failed (a run's checks, a
+#: scenario of ``validate``), and bad input (nothing was run).
+EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 
 

@@ -32,7 +32,7 @@ from typing import Any
 from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
-from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
+from .arguments import EXIT_FAILED, UsageError, bounded_arg, port_arg, positive_arg, size_arg
 from .atomic import atomic_path
 from .jsonio import json_text
 from .outputs import OutputError, OutputFolder, csv_text, npz_bytes, plan_table
@@ -232,6 +232,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-scale", type=bounded_arg(*scale),
                    help="playback time scale (default: the smallest that fits the model's limits)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (the verdict, its cause, the figures and the "
+                        "files) on stdout; messages go to stderr")  # fmt: skip
     g = p.add_argument_group(
         "Rerun viewer (the recording is always saved to <out>/recording.rrd; headless by default)"
     )
@@ -281,19 +284,31 @@ def _serve(rrd: Path, args: argparse.Namespace, log: Callable[[str], None]) -> N
     log("web viewer stopped")
 
 
+def play_summary(res: PlayOutputs) -> dict:
+    """What ``play --json`` prints: the run's record (``report.json`` without the binding
+    series: the verdict, its cause, the symptoms and the figures), the output folder and its
+    files."""
+    return {**res.run.to_dict(series_points=0), "out": str(res.out),
+            "files": {name: str(path) for name, path in res.files.items()}}  # fmt: skip
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run the ``play`` subcommand; bad input raises (the CLI prints ``error: ...``, exit 2)."""
+    """Run the ``play`` subcommand: exit 0 when the run passed its checks and gates, 1 when it
+    failed them (its files are written either way); bad input raises (the CLI prints
+    ``error: ...``, exit 2)."""
     scenario = load_scenario(args.scenario)  # ScenarioError -> exit 2, before anything is written
     out = args.out if args.out is not None else Path("out") / folder_name(scenario.name)
     if args.serve and args.spawn:
         raise UsageError("give either --serve or --spawn, not both")
+    if args.json and args.stdout:
+        raise UsageError("give either --json or --stdout, not both (both write to stdout)")
     _check_save_path(args.save)
     if (args.serve or args.spawn) and rerun_executable() is None:
         raise UsageError("--serve/--spawn need the Rerun viewer (the rerun-sdk wheel's `rerun`)")
     w, h = args.size
     video = VideoOptions(fps=args.fps, width=w, height=h, timelapse=args.timelapse)
-    # Human output goes to stderr when the recording itself goes to stdout.
-    stream = sys.stderr if args.stdout else sys.stdout
+    # Human output goes to stderr when the recording or the JSON goes to stdout.
+    stream = sys.stderr if args.stdout or args.json else sys.stdout
 
     def log(msg: str) -> None:
         print(msg, file=stream, flush=True)
@@ -316,6 +331,8 @@ def run(args: argparse.Namespace) -> int:
     t = res.timings
     parts = ", ".join(f"{k} {v:.1f} s" for k, v in t.items() if k != "total")
     log(f"wrote     {res.out}/ ({', '.join(res.files)}) in {t['total']:.1f} s: {parts}")
+    verdict = res.run.verdict.value
+    log(f"verdict   {verdict}" + (f": {res.run.cause}" if res.run.cause else ""))
     if args.save is not None:
         with atomic_path(args.save) as tmp:
             shutil.copyfile(rrd, tmp)
@@ -326,6 +343,8 @@ def run(args: argparse.Namespace) -> int:
     if live is not None:
         log(f"viewer    streamed to the native viewer (pid {live.proc.pid if live.proc else '-'}); "
             "it stays open")  # fmt: skip
+    if args.json:
+        print(json_text(play_summary(res), indent=None), flush=True)
     if args.serve:
         _serve(rrd, args, log)
-    return 0
+    return 0 if res.run.passed else EXIT_FAILED

@@ -40,7 +40,7 @@ _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physi
           "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
           "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
           "friction_gate", "mu", "friction_demand_max", "gates_passed", "final_state",
-          } | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
+          "symptoms", "limits"} | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
 
 
 def _coordinates(label: str, values: Any) -> list[Any]:
@@ -56,8 +56,10 @@ def _verdict(r: dict) -> list[str]:
                  f"coordinate and the rolling was the reduced model's to within {fmt(ftol)} over "
                  "the whole run."]  # fmt: skip
     else:
-        lines = [f"**Verdict: FAILED** ({r.get('cause') or 'see the reasons below'})."]
-        lines += [f"- {reason}" for reason in r.get("reasons") or []]
+        lines = [f"**Verdict: FAILED**. Cause: {r.get('cause') or 'see the checks below'}."]
+        symptoms = r.get("symptoms") or r.get("reasons") or []
+        if symptoms:
+            lines += ["", "What MuJoCo measured:", "", *(f"- {s}" for s in symptoms)]
     if r.get("physically_possible") is False:
         lines += ["", "> **Physical caveat:** this robot is not physically possible as modelled: "
                       f"{r.get('physical_note', '')}"]  # fmt: skip
@@ -97,6 +99,27 @@ def _physics(r: dict) -> list[str]:
     if not rows:
         return []
     return ["## Physics checks", "", *table(("measure", "value", "unit"), rows, "lrl")]
+
+
+def _limits(r: dict) -> list[str]:
+    """What the played commands asked of each limit of the robot, against the limit itself."""
+    uses = [u for u in r.get("limits") or [] if isinstance(u, dict)]
+    if not uses:
+        return []
+    rows = []
+    for u in uses:
+        unit = f" {u['unit']}" if u.get("unit") else ""
+        over = ("-" if u.get("first_over") is None
+                else f"from t = {fmt(u['first_over'])} s for {fmt(u.get('seconds_over'))} s")  # fmt: skip
+        rows.append((u["limit"] + (f" (pair {u['pair']})" if u.get("pair") else ""),
+                     f"{fmt(u.get('peak'))}{unit}", f"{fmt(u.get('at'))} s",
+                     f"{fmt(u.get('allowed'))}{unit}", f"{fmt(u.get('bound'))}{unit}", over))  # fmt: skip
+    return ["## What the commands asked of the robot", "",
+            *table(("limit", "largest demand", "at", "allowed", "with the margin",
+                    "beyond the allowed"), rows, "lrrrrl"), "",
+            "Demands of the played commands on the reduced model with the robot's own k, c: "
+            "friction R|ω̇_h|/g against μ, rotor pair speed against ctrlrange, rotor pair torque "
+            "Jr|q̈ + ω̇| against forcerange; a time plan keeps to the margin's share of each."]  # fmt: skip
 
 
 def _playback(r: dict) -> list[str]:
@@ -186,7 +209,8 @@ def _other(r: dict) -> list[str]:
 
 #: The sections after the verdict, in order.
 _SECTIONS: tuple[Callable[[dict], list[str]], ...] = (
-    _facts, _errors, _physics, _playback, _model, _time_plan_and_gates, _closed_loop, _other,
+    _facts, _errors, _physics, _limits, _playback, _model, _time_plan_and_gates, _closed_loop,
+    _other,
 )  # fmt: skip
 
 

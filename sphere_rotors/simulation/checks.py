@@ -46,7 +46,7 @@ class CheckReport:
         ``fidelity_tolerance``, and the gates of :func:`gate_run` (error to plan over the whole
         run, slip, friction demand measured in MuJoCo) passed.
     reasons : tuple of str
-        Why not (empty when passed).
+        Why not (empty when passed), per check and coordinate.
     final_error : tuple
         |MuJoCo − plan| at the end (a); the largest over the run is the gates' ``max_error``.
     fidelity_error : tuple
@@ -69,6 +69,9 @@ class CheckReport:
     series : RealisabilitySeries or None
         The per-sample measures behind the figures (None for a run without samples); not part of
         :meth:`to_dict`.
+    brief : tuple of str
+        The failed checks, one line each (the worst coordinate, the earliest time): the symptoms
+        of a failed run in short.
     """
 
     passed: bool
@@ -83,6 +86,7 @@ class CheckReport:
     fidelity_tolerance: float
     gates: GateReport
     series: RealisabilitySeries | None = field(default=None, repr=False, compare=False)
+    brief: tuple[str, ...] = ()
 
     @property
     def max_error(self) -> tuple[float, ...]:
@@ -129,7 +133,7 @@ class CheckReport:
         among them."""
         g = self.gates
         return {
-            "passed": self.passed, "reasons": list(self.reasons),
+            "passed": self.passed, "reasons": list(self.reasons), "symptoms": list(self.brief),
             "final_error": list(self.final_error), "max_error": list(g.max_error),
             "fidelity_error": list(self.fidelity_error), "slip_max": g.slip_max,
             "slip_rms": self.slip_rms, "momentum_drift": self.momentum_drift,
@@ -359,7 +363,8 @@ def check_run(
     if n < 2:
         nan5 = (math.nan,) * 5
         return CheckReport(
-            passed=False, reasons=tuple(reasons or ["no samples"]), final_error=nan5,
+            passed=False, reasons=tuple(reasons or ["no samples"]),
+            brief=tuple(reasons or ["no samples"]), final_error=nan5,
             fidelity_error=nan5, slip_rms=math.nan, momentum_drift=math.nan,
             momentum_scale=math.nan, realisability_residual=math.nan, tolerance=tolerance,
             fidelity_tolerance=fidelity_tolerance,
@@ -384,23 +389,32 @@ def check_run(
     residual = float(series.residual.max()) if series.residual.size else 0.0
 
     names = STATE_SYMBOLS
-    for name, e in zip(names, final_error, strict=True):
-        if not e <= tolerance:
-            reasons.append(f"final error in {name} {e:.3g} > tolerance {tolerance:g}")
-    for name, e in zip(names, fidelity_error, strict=True):
-        if not e <= fidelity_tolerance:
-            reasons.append(f"model fidelity error in {name} {e:.3g} > {fidelity_tolerance:g}")
+    brief = list(reasons)
+    for label, errors, bar in (("final error to plan", final_error, tolerance),
+                               ("model fidelity error", fidelity_error, fidelity_tolerance)):  # fmt: skip
+        bad = [j for j, e in enumerate(errors) if not e <= bar]
+        reasons += [f"{label} in {names[j]} {errors[j]:.3g} > {bar:g}" for j in bad]
+        if bad:
+            brief.append(f"{_worst(label, errors, bad)} > {bar:g}")
     gates = gate_run(
         playback, robot, series, run_tolerance=run_tolerance, slip_tolerance=slip_tolerance,
         friction_gate=friction_gate,
     )  # fmt: skip
     reasons.extend(gates.reasons)
+    brief.extend(gates.brief)
     return CheckReport(
-        passed=not reasons, reasons=tuple(reasons), final_error=final_error,
+        passed=not reasons, reasons=tuple(reasons), brief=tuple(brief), final_error=final_error,
         fidelity_error=fidelity_error, slip_rms=float(np.sqrt(np.mean(series.slip_speed**2))),
         momentum_drift=drift, momentum_scale=scale, realisability_residual=residual,
         tolerance=tolerance, fidelity_tolerance=fidelity_tolerance, gates=gates, series=series,
     )  # fmt: skip
+
+
+def _worst(label: str, errors: tuple[float, ...], bad: list[int]) -> str:
+    """``"<label> <worst> in <coordinate>"``, with how many coordinates fail when several."""
+    j = max(bad, key=lambda i: errors[i] if math.isfinite(errors[i]) else math.inf)
+    more = f" (and {len(bad) - 1} more coordinates)" if len(bad) > 1 else ""
+    return f"{label} {errors[j]:.3g} in {STATE_SYMBOLS[j]}{more}"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -490,6 +504,8 @@ class GateReport:
         The shell-floor friction coefficient.
     run_tolerance, slip_tolerance, friction_gate : float
         The bounds.
+    brief : tuple of str
+        The failed gates, one line each.
     """
 
     passed: bool
@@ -502,6 +518,7 @@ class GateReport:
     run_tolerance: float
     slip_tolerance: float
     friction_gate: float
+    brief: tuple[str, ...] = ()
 
 
 def gate_run(
@@ -525,17 +542,24 @@ def gate_run(
     if len(playback.trace) < 2:
         nan5 = (math.nan,) * 5
         return GateReport(False, ("no samples",), nan5, math.nan, math.nan, math.nan, mu,
-                          run_tolerance, slip_tolerance, friction_gate)  # fmt: skip
+                          run_tolerance, slip_tolerance, friction_gate, ("no samples",))  # fmt: skip
     ser = realisability_series(playback, robot) if series is None else series
     err = ser.error_to_plan
     max_error = tuple(float(v) for v in err.max(axis=0))
+    first: list[float] = []
     for j, name in enumerate(STATE_SYMBOLS):
         if not max_error[j] <= run_tolerance:
             i = int(np.argmax(~(err[:, j] <= run_tolerance)))
+            first.append(float(ser.t[i]))
             reasons.append(
                 f"error to plan in {name} {max_error[j]:.3g} > run tolerance {run_tolerance:g}"
                 f" during the run (first at t = {ser.t[i]:.3f} s)"
             )
+    bad = [j for j in range(5) if not max_error[j] <= run_tolerance]
+    brief = []
+    if bad:
+        brief.append(f"{_worst('error to plan during the run', max_error, bad)} > "
+                     f"{run_tolerance:g}, from t = {min(first):.3f} s")  # fmt: skip
     slip = ser.slip_speed
     slip_max = float(slip.max())
     if not slip_max <= slip_tolerance:
@@ -551,8 +575,9 @@ def gate_run(
             f"friction demand measured in MuJoCo {fmax:.3g} > {friction_gate:g} μ = "
             f"{friction_gate * mu:.3g} (at t = {ft:.3f} s)"
         )
+    brief += reasons[len(bad):]  # slip and friction: one line each already
     return GateReport(
         passed=not reasons, reasons=tuple(reasons), max_error=max_error, slip_max=slip_max,
         friction_demand_max=fmax, friction_demand_t=ft, mu=mu, run_tolerance=run_tolerance,
-        slip_tolerance=slip_tolerance, friction_gate=friction_gate,
+        slip_tolerance=slip_tolerance, friction_gate=friction_gate, brief=tuple(brief),
     )  # fmt: skip

@@ -77,7 +77,10 @@ class PipelineResult:
 
     @property
     def cause(self) -> str:
-        """Why the run failed ("" when it passed)."""
+        """Why the run failed ("" when it passed): what the plan asked of the robot beyond its
+        limits, naming the limit, its numbers and when (:attr:`Playback.exceeded_limits`), or a
+        plan that did not converge; else the failed checks in short (the symptoms,
+        :attr:`symptoms`)."""
         if self.passed:
             return ""
         cl = self.closed_loop
@@ -86,7 +89,13 @@ class PipelineResult:
         plan = (
             [] if self.plan.converged else [f"plan {self.plan.status.value}: {self.plan.message}"]
         )
-        return "; ".join(plan + list(self.checks.reasons))
+        limits = [u.sentence() for u in self.playback.exceeded_limits]
+        return "; ".join(plan + limits) or "; ".join(self.symptoms)
+
+    @property
+    def symptoms(self) -> tuple[str, ...]:
+        """The failed checks of the MuJoCo run, one line each (empty when they passed)."""
+        return self.checks.brief
 
     @property
     def verdict(self) -> Verdict:
@@ -103,8 +112,11 @@ class PipelineResult:
         serialisation of a run, which ``play`` writes as report.json, ``validate`` as its rows
         and a campaign flattens into its Parquet row.
 
-        The verdict and any physical caveat first, then the plan, the checks' and the gates'
-        figures, MuJoCo's final state and its error to the goal, the playback and its time plan
+        The verdict, its cause and any physical caveat first, then the plan, the checks' and the
+        gates' figures (``reasons`` per check and coordinate, ``symptoms`` in short), MuJoCo's
+        final state and its error to the goal, the playback, what it asked of each of the
+        robot's limits (``limits``, :class:`~sphere_rotors.planning.timing.demand.LimitUse`), its
+        time plan
         (the binding series thinned to ``series_points``; 0 leaves it out), the model's
         parameters and the closed loop. Floats are as computed (NaN included: strict JSON
         writes null).
@@ -124,6 +136,7 @@ class PipelineResult:
             **{k: v for k, v in self.checks.to_dict().items() if k != "passed"},
             "final_state": [float(v) for v in pb.final_state], "goal_error": self.goal_error,
             "playback": pb.summary(), "executed_duration": pb.executed_duration,
+            "limits": [u.to_dict() for u in pb.limits],
         }  # fmt: skip
         if pb.time_plan is not None:
             rec["time_plan"] = time_plan_report(pb.time_plan, max_points=series_points)
@@ -176,6 +189,41 @@ def planner_params(scenario: Scenario, robot: SimRobot | None = None) -> RobotPa
     return (robot or robot_for(scenario)).planner_params
 
 
+def parameter_note(scenario: Scenario, params: RobotParams) -> str:
+    """Where the planner's k, c and R come from, for the user: given in the scenario (or on the
+    command line), the MJCF model's, or, for c when only k is given, what it becomes.
+
+    Giving k alone keeps the model's total mass and rotors (their axial inertia Jr), so the
+    rotor ratio c = Jr / Jxx follows the new Jxx = M R² k / (k − 1); give c as well to fix it.
+    """
+    r = scenario.robot
+    if params.kinematic:
+        return f"{params.label} ({params.source})"
+
+    def src(given: float | None) -> str:
+        return "given" if given is not None else "the model's"
+
+    c_note = src(r.c)
+    if r.c is None and r.k is not None and params.Jr is not None and params.Jxx is not None:
+        c_note = (f"follows from k: the model's rotors Jr = {params.Jr:.4g} kg m² over the new "
+                  f"Jxx = {params.Jxx:.4g} kg m²; give c to fix it")  # fmt: skip
+    return (f"k = {params.k:.6g} ({src(r.k)}), c = {params.c:.6g} ({c_note}), "
+            f"R = {params.R:.6g} m ({src(r.R)})")  # fmt: skip
+
+
+def plan_line(result: PlanResult) -> str:
+    """One line on the plan: its status, motion and what it is made of (the steering
+    iterations, or the refined motion and the steering plan it was refined from)."""
+    n = len(result.plan.segments)
+    its = " + ".join(f"{p.iterations} {p.name}" for p in result.parts if p.iterations)
+    made = f"{n} segment{'s' if n != 1 else ''}" + (f" ({its} iterations)" if its else "")
+    ref = result.refinement
+    if ref is not None and ref.plan is result.plan:
+        made = f"1 refined segment (refined from the steering plan of {its or 'no'} iterations)"
+    return (f"{result.status.value}: {result.message}; {result.duration:.2f} s of motion, "
+            f"{made}")  # fmt: skip
+
+
 @contextlib.contextmanager
 def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
     t0 = time.perf_counter()
@@ -214,10 +262,10 @@ def run_pipeline(
     sim = scenario.simulation
     with _timed(timings, "robot"):
         robot = robot or robot_for(scenario)
+    say(f"robot     {parameter_note(scenario, robot.planner_params)}")
     with _timed(timings, "planning"):
         result = plan_motion(scenario.start, scenario.goal, robot.planner_params, scenario.planner)
-    say(f"plan      {result.status.value}: {result.message}; {result.duration:.2f} s of motion, "
-        f"{len(result.plan.segments)} segments")  # fmt: skip
+    say(f"plan      {plan_line(result)}")
 
     scale = time_scale if time_scale is not None else sim.time_scale
     step = None if progress is None else (lambda done, total: progress("playback", done, total))

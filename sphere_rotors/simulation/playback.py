@@ -34,6 +34,7 @@ from ..planning.orientation import (
 from ..planning.plan import Plan, PlanSample
 from ..planning.state import unwrap_angles
 from ..planning.status import Status
+from ..planning.timing.demand import LimitUse, limit_use
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import TimePlan, time_plan
 from ..planning.timing.uniform import demand_of
@@ -90,6 +91,9 @@ class Playback:
     time_plan : TimePlan or None
         The execution timing when ``time_scale`` was not given; ``trace.planned`` is then its
         (re-timed) plan.
+    limits : tuple of LimitUse
+        What the played commands ask of each limit of the robot, against the limit itself
+        (:func:`~sphere_rotors.planning.timing.demand.limit_use`): the cause when a run fails.
     """
 
     status: Status
@@ -105,10 +109,16 @@ class Playback:
     final_physics_state: NDArray[np.float64] = field(repr=False)
     wall_seconds: float = 0.0
     time_plan: TimePlan | None = field(default=None, repr=False)
+    limits: tuple[LimitUse, ...] = field(default=(), repr=False)
 
     @property
     def ok(self) -> bool:
         return self.status is Status.OK
+
+    @property
+    def exceeded_limits(self) -> tuple[LimitUse, ...]:
+        """The limits the played commands ask more of than the robot has."""
+        return tuple(u for u in self.limits if u.exceeded)
 
     @property
     def final_state(self) -> tuple[float, ...]:
@@ -205,6 +215,17 @@ class PlanGrid:
         rows = slice(0, 2 * n, 2)
         s = self.sample
         return s.state[rows], s.segment[rows].astype(np.intp), s.piece[rows].astype(np.intp)
+
+    def limit_use(self, robot: SimRobot) -> tuple[LimitUse, ...]:
+        """What the played commands ask of each of the robot's limits, at the step midpoints
+        (:func:`~sphere_rotors.planning.timing.demand.limit_use`)."""
+        if self.n_plan < 2:
+            return ()
+        mid = slice(1, 2 * self.n_plan, 2)
+        s = self.sample
+        t = (np.arange(self.n_plan) + 0.5) * self.dt
+        return limit_use(t, s.state[mid], s.rotor_speeds[mid] / self.time_scale,
+                         robot.time_limits())  # fmt: skip
 
     def demand(self, plan: Plan, robot: SimRobot) -> dict:
         """What the played plan asks of the robot (see :func:`plan_demand`), from the grid."""
@@ -538,5 +559,5 @@ def play_plan(
         status=status, message=message, trace=trace, qpos=qpos, qvel=qvel, time_scale=scale,
         dt=robot.dt, actuator=robot.actuator, rest_height=robot.rest_height,
         demand=grid.demand(plan, robot), final_physics_state=states[-1].copy(), wall_seconds=wall,
-        time_plan=tplan,
+        time_plan=tplan, limits=grid.limit_use(robot),
     )  # fmt: skip
