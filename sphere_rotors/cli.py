@@ -1,4 +1,4 @@
-"""Command line: ``sphere-rotors plan | analyze | validate | play | campaign``.
+"""Command line: ``sphere-rotors plan | analyze | validate | play | view | campaign``.
 
 Bad input prints ``error: ...`` naming the problem and exits with code 2; no tracebacks.
 """
@@ -126,7 +126,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand."""
-    from .app import play
+    from .app import play, view
     from .batch import campaign, validation
 
     parser = argparse.ArgumentParser(
@@ -160,6 +160,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     play.add_arguments(s)
     s.set_defaults(func=play.run)
+
+    w = sub.add_parser(
+        "view", help="open an existing run folder (or .rrd) in the Rerun viewer, running nothing"
+    )
+    view.add_arguments(w)
+    w.set_defaults(func=view.run)
 
     c = sub.add_parser("campaign", help="a Monte Carlo campaign of scenarios on Dask (Parquet)")
     campaign.add_arguments(c)

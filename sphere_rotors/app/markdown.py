@@ -42,6 +42,19 @@ def fmt(value: Any, spec: str | None = None, *, missing: str = "none") -> str:
     return f"{value:.2e}"
 
 
+def clip(text: str, limit: int) -> str:
+    """``text`` cut to at most ``limit`` characters at the end of a clause ("; " or ", ") or,
+    failing that, of a word, never inside a number; "…" marks the cut."""
+    if len(text) <= limit:
+        return text
+    head = text[: max(limit - 1, 0)]
+    for sep in ("; ", ", ", " "):
+        cut = head.rfind(sep)
+        if cut > limit // 3:
+            return head[:cut].rstrip(" ;,") + " …"
+    return head.rstrip() + "…"
+
+
 def row(cells: Iterable[Any]) -> str:
     """One Markdown table row of ``cells`` (their ``str``; an empty cell stays narrow)."""
     return "|" + "|".join(f" {c} " if str(c) else " " for c in cells) + "|"

@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from ..planning.plan import Plan
-from ..planning.state import STATE_NAMES
+from ..planning.state import STATE_NAMES, STATE_UNITS
+from ..simulation.playback import Playback
+from ..simulation.trace import units_entry
 from .atomic import umask
 from .jsonio import json_text
 
@@ -37,6 +39,11 @@ LEGACY_FILES = frozenset({
 })  # fmt: skip
 #: Plan sampling step of plan.csv / plan.npz [s of plan time].
 PLAN_SAMPLE_STEP = 0.01
+#: Units of the columns of :func:`plan_table` ("" for labels and indices).
+PLAN_UNITS: dict[str, str] = {
+    "t": "s", **dict(zip(STATE_NAMES, STATE_UNITS, strict=True)), "u1": "rad/s", "u2": "rad/s",
+    "qdot1": "rad/s", "qdot2": "rad/s", "segment": "", "piece": "", "part": "", "kind": "",
+}  # fmt: skip
 
 
 class OutputError(ValueError):
@@ -49,8 +56,8 @@ class OutputError(ValueError):
 
 def plan_table(plan: Plan, step: float = PLAN_SAMPLE_STEP) -> dict[str, np.ndarray]:
     """The plan sampled every ``step`` seconds of plan time (and at its end), as named columns:
-    t, the state (STATE_NAMES), inputs u1, u2, rotor speeds qdot1, qdot2, segment, piece, part
-    and kind."""
+    t, the state (STATE_NAMES), inputs u1 = ϑ̇, u2 = ϕ̇ of (11), rotor pair speeds qdot1, qdot2,
+    segment, piece, part and kind (units: :data:`PLAN_UNITS`)."""
     n = max(math.floor(plan.duration / step + 1e-9), 0) + 1
     t = np.arange(n) * step
     if t[-1] < plan.duration - 1e-12:
@@ -73,22 +80,62 @@ def plan_table(plan: Plan, step: float = PLAN_SAMPLE_STEP) -> dict[str, np.ndarr
     return cols
 
 
-def csv_text(cols: dict[str, np.ndarray]) -> str:
-    """CSV of named columns (floats written exactly, with ``repr``)."""
+def commands_table(playback: Playback) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """The executed rotor commands of a playback, one row per control step, and their units.
+
+    Columns: ``t`` (start of the step, played time, the time plan's), ``qdot_x``, ``qdot_y``
+    (the rotor pair speeds relative to the shell the step holds: what a velocity-controlled
+    rotor is to follow), ``angle_x``, ``angle_y`` (their integral from the start: the rotor
+    pair angle path the plan asks for, for a position-controlled rotor), and for the simulated
+    ``intvelocity`` servos ``ctrl_x``, ``ctrl_y`` (the speed command MuJoCo received: ``qdot``
+    plus the velocity and acceleration feed-forward of
+    :func:`~sphere_rotors.simulation.playback.shape_commands`) and ``setpoint_x``,
+    ``setpoint_y`` (their integral, the servo's position set-point at the step's start).
+    """
+    ctrl = playback.ctrl
+    n = ctrl.shape[0]
+    tr = playback.trace
+    dt = playback.dt
+    qdot = np.asarray(tr.command)[:n]
+    start = np.zeros((1, 2))
+    cols: dict[str, np.ndarray] = {"t": np.asarray(tr.t)[:n]}
+    units = {"t": "s"}
+    for name, values, unit in (
+        ("qdot", qdot, "rad/s"),
+        ("angle", np.vstack([start, np.cumsum(qdot * dt, axis=0)])[:n], "rad"),
+        *((("ctrl", ctrl, "rad/s"),
+           ("setpoint", np.vstack([start, np.cumsum(ctrl * dt, axis=0)])[:n], "rad"))
+          if playback.actuator == "intvelocity" else ()),
+    ):  # fmt: skip
+        for j, pair in enumerate(("x", "y")):
+            cols[f"{name}_{pair}"] = values[:, j]
+            units[f"{name}_{pair}"] = unit
+    return cols, units
+
+
+def csv_text(cols: dict[str, np.ndarray], units: dict[str, str] | None = None) -> str:
+    """CSV of named columns (floats written exactly, with ``repr``); the header names carry
+    their unit from ``units`` as ``name [unit]``."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     names = list(cols)
-    w.writerow(names)
+    w.writerow([unit_name(n, (units or {}).get(n, "")) for n in names])
     for i in range(len(cols[names[0]])):
         w.writerow([repr(float(cols[k][i])) if cols[k].dtype.kind == "f" else str(cols[k][i])
                     for k in names])  # fmt: skip
     return buf.getvalue()
 
 
-def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
-    """A compressed ``.npz`` of named arrays, in memory."""
+def unit_name(name: str, unit: str) -> str:
+    """``"t [s]"``; the bare name without a unit."""
+    return f"{name} [{unit}]" if unit else name
+
+
+def npz_bytes(arrays: dict[str, np.ndarray], units: dict[str, str] | None = None) -> bytes:
+    """A compressed ``.npz`` of named arrays, in memory, with a ``units`` entry when given."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, allow_pickle=False, **arrays)
+    extra = {} if units is None else {"units": units_entry(units)}
+    np.savez_compressed(buf, allow_pickle=False, **arrays, **extra)
     return buf.getvalue()
 
 

@@ -4,6 +4,7 @@ The folder (``--out``, default ``out/<scenario name>``) receives::
 
     plan.json        PlanResult.to_dict() (+ scenario, time scale); no wall-clock times
     plan.csv         the plan sampled on a uniform grid of plan time (also plan.npz)
+    commands.csv     the executed (time-planned) rotor commands at every control step
     trace.npz        the MuJoCo trace (Trace.save); trace_closed_loop.npz for closed-loop scenarios
     report.json      the verdict and the realisability checks (also report.md)
     recording.rrd    Rerun recording with its blueprint
@@ -32,15 +33,24 @@ from typing import Any
 from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
-from .arguments import EXIT_FAILED, UsageError, bounded_arg, port_arg, positive_arg, size_arg
+from .arguments import EXIT_FAILED, UsageError, bounded_arg, size_arg
 from .atomic import atomic_path
 from .jsonio import json_text
-from .outputs import OutputError, OutputFolder, csv_text, npz_bytes, plan_table
+from .outputs import (
+    PLAN_UNITS,
+    OutputError,
+    OutputFolder,
+    commands_table,
+    csv_text,
+    npz_bytes,
+    plan_table,
+)
 from .recording import write_recording
 from .report import plot_binding, report_markdown
 from .scenario_files import Scenario, folder_name, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
-from .viewer import LiveViewer, WebViewer, rerun_executable
+from .view import add_serve_arguments, serve_recording
+from .viewer import LiveViewer, rerun_executable
 
 #: Largest video frame rate accepted [frames/s].
 MAX_FPS = 240.0
@@ -102,15 +112,16 @@ def plan_json(run: PipelineResult) -> dict:
 
 
 def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
-    """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz, trace.npz
-    (and trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
+    """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz (units in
+    the CSV header and the ``units`` entry), commands.csv, trace.npz (and trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
     report.md and binding.png (the limit that binds the time plan over time). Returns the plan
     summary and the report (for the recording)."""
     summary = plan_json(run)
     folder.write("plan.json", json_text(summary))
     table = plan_table(run.plan.plan)
-    folder.write("plan.csv", csv_text(table))
-    folder.write("plan.npz", npz_bytes(table))
+    folder.write("plan.csv", csv_text(table, PLAN_UNITS))
+    folder.write("plan.npz", npz_bytes(table, PLAN_UNITS))
+    folder.write("commands.csv", csv_text(*commands_table(run.playback)))
     run.playback.trace.save(folder.path("trace.npz"))
     if run.closed_loop is not None:
         run.closed_loop.trace.save(folder.path("trace_closed_loop.npz"))
@@ -243,10 +254,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="open the native Rerun viewer first (on 127.0.0.1) and stream the recording into it")  # fmt: skip
     g.add_argument("--serve", action="store_true",
                    help="serve the web viewer on 127.0.0.1 only, until Ctrl-C (or --serve-seconds)")  # fmt: skip
-    g.add_argument("--web-port", type=port_arg, help="--serve: web viewer port (default: free)")
-    g.add_argument("--grpc-port", type=port_arg, help="--serve: gRPC port (default: free)")
-    g.add_argument("--serve-seconds", type=positive_arg,
-                   help="--serve: stop serving after this long (default: until Ctrl-C)")  # fmt: skip
+    add_serve_arguments(g)
     g.add_argument("--connect", action="store_true",
                    help="also stream the recording to a running viewer (default local one)")  # fmt: skip
     g.add_argument("--url", help="--connect: the viewer's gRPC URL")
@@ -267,21 +275,6 @@ def _check_save_path(save: Path | None) -> None:
         raise UsageError(f"--save {str(save)!r}: the folder {str(parent)!r} does not exist")
     if not os.access(parent, os.W_OK):
         raise UsageError(f"--save {str(save)!r}: the folder {str(parent)!r} is not writable")
-
-
-def _serve(rrd: Path, args: argparse.Namespace, log: Callable[[str], None]) -> None:
-    with WebViewer(rrd, web_port=args.web_port, grpc_port=args.grpc_port) as viewer:
-        log(f"serving   {viewer.url} (bound to {viewer.bind} only); Ctrl-C to stop")
-        try:
-            deadline = None if args.serve_seconds is None else time.monotonic() + args.serve_seconds
-            while deadline is None or time.monotonic() < deadline:
-                if viewer.proc is None or viewer.proc.poll() is not None:
-                    log("the web viewer exited")
-                    break
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            log("stopping the web viewer")
-    log("web viewer stopped")
 
 
 def play_summary(res: PlayOutputs) -> dict:
@@ -346,5 +339,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json_text(play_summary(res), indent=None), flush=True)
     if args.serve:
-        _serve(rrd, args, log)
+        serve_recording(rrd, web_port=args.web_port, grpc_port=args.grpc_port,
+                        seconds=args.serve_seconds, log=log)  # fmt: skip
     return 0 if res.run.passed else EXIT_FAILED

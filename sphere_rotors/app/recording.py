@@ -17,8 +17,9 @@ Entity tree (nouns, one concept per path)::
     sphere/path/{planned,simulated}, sphere/contact
     plots/state/{theta,phi,psi,x,y}/{planned,simulated}
     plots/rotor_speed/{x,y}/{commanded,measured}
-    plots/realisability/<measure>            from the checks, when given
-    plots/convergence/{heading,position}     distance to the part's goal per steering iteration
+    plots/realisability/<measure>            log₁₀ of a check's series, when given
+    plots/realisability/<measure>/gate       log₁₀ of its gate (from the report)
+    plots/convergence/{heading,position}     log₁₀ of the planner's error after each iteration
 
 Timelines: ``sim_time`` (duration) and ``iteration`` (sequence: index of the plan segment, i.e.
 trivial roll or steering iteration, counted over the whole plan). Colours follow Fig. 6: trivial
@@ -44,7 +45,7 @@ from ..planning.orientation import contact_point_on_sphere
 from ..planning.state import STATE_NAMES, state_labels
 from ..simulation.robot import RobotGeometry
 from ..simulation.trace import Trace
-from .views import PART_COLOURS, blueprint, description_markdown
+from .views import CONVERGENCE, MEASURES, PART_COLOURS, blueprint, description_markdown
 
 APP_ID = "sphere_rotors"
 #: Namespace of the deterministic recording ids (uuid5 of the scenario name).
@@ -61,6 +62,7 @@ _PLANNED_COLOUR = (110, 110, 110)
 _SIMULATED_COLOUR = (230, 120, 20)
 _COMMANDED_COLOUR = (110, 110, 110)
 _MEASURED_COLOURS = ((220, 100, 20), (30, 120, 220))
+_GATE_COLOUR = (150, 150, 150)
 
 
 def recording_id_for(name: str) -> str:
@@ -321,13 +323,13 @@ def _log_sphere_view(rec: rr.RecordingStream, R: float) -> None:
         ),
         static=True,
     )
+    # The south pole's label would sit on the paths around it: shown on hover only.
     rec.log(
         "sphere/south_pole",
-        rr.Points3D(
-            [[0, 0, -R]], radii=0.03 * R, colors=(0, 0, 0), labels=["south pole ϑ = ϕ = 0"]
-        ),
+        rr.Points3D([[0, 0, -R]], radii=0.03 * R, colors=(0, 0, 0),
+                    labels=["south pole ϑ = ϕ = 0"], show_labels=False),
         static=True,
-    )
+    )  # fmt: skip
 
 
 def _log_series_styles(rec: rr.RecordingStream) -> None:
@@ -440,8 +442,10 @@ def _log_animation(rec: rr.RecordingStream, trace: Trace, R: float, rate: float)
 def _log_series(
     rec: rr.RecordingStream, trace: Trace,
     measures: Mapping[str, tuple[ArrayLike, ArrayLike]] | None, rate: float | None,
+    report: Mapping[str, Any] | None = None,
 ) -> None:  # fmt: skip
-    """Time series of the state, the rotor speeds and the realisability measures."""
+    """Time series of the state, the rotor speeds and the realisability measures (with the
+    gates of ``report``)."""
     t = np.asarray(trace.t, dtype=float)
     ip = decimation_indices(t, rate)
     index = [
@@ -457,43 +461,91 @@ def _log_series(
         series.append((f"plots/rotor_speed/{pair}/measured", np.asarray(trace.rotor_speed)[ip, j]))
     for entity, values in series:
         rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
+    end = float(t[-1]) if t.size else 0.0
     for name, (tm, vals) in (measures or {}).items():
-        tm, vals = np.asarray(tm, dtype=float), np.asarray(vals, dtype=float)
-        im = decimation_indices(tm, rate)
-        rec.log(f"plots/realisability/{name}", rr.SeriesLines(names=name, widths=1.5), static=True)
-        rec.send_columns(
-            f"plots/realisability/{name}",
-            indexes=[rr.TimeColumn("sim_time", duration=tm[im])],
-            columns=rr.Scalars.columns(scalars=vals[im]),
-        )
+        _log_measure(rec, name, np.asarray(tm, dtype=float), np.asarray(vals, dtype=float),
+                     rate, (report or {}).get(MEASURES.get(name, ("", "", None))[2] or ""), end)  # fmt: skip
 
 
-def _log_convergence(rec: rr.RecordingStream, trace: Trace) -> None:
-    """Distance to the part's end state per steering iteration (the plan at segment ends)."""
-    seg_idx, end_planned = _segment_end_states(trace)
+def _log10(values: NDArray[np.float64]) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """The samples a log scale can show (positive, finite) and their log₁₀."""
+    keep = np.isfinite(values) & (values > 0)
+    return keep, np.log10(values[keep])
+
+
+def _log_measure(rec: rr.RecordingStream, name: str, t: NDArray[np.float64],
+                 values: NDArray[np.float64], rate: float | None, gate: Any,
+                 end: float) -> None:  # fmt: skip
+    """log₁₀ of one realisability measure over ``sim_time`` (zeros are left out: a log scale
+    cannot show them), and of its gate as a line over the run."""
+    label, unit, _ = MEASURES.get(name, (name.replace("_", " "), "", None))
+    im = decimation_indices(t, rate)
+    keep, logv = _log10(values[im])
+    path = f"plots/realisability/{name}"
+    rec.log(path, rr.SeriesLines(names=f"log₁₀ {label} [{unit}]", widths=1.5,
+                                 colors=_SIMULATED_COLOUR), static=True)  # fmt: skip
+    rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=t[im][keep])],
+                     columns=rr.Scalars.columns(scalars=logv))  # fmt: skip
+    if isinstance(gate, int | float) and not isinstance(gate, bool) and gate > 0:
+        rec.log(f"{path}/gate", rr.SeriesLines(names=f"gate {gate:g} {unit}", widths=1.0,
+                                               colors=_GATE_COLOUR), static=True)  # fmt: skip
+        rec.send_columns(f"{path}/gate",
+                         indexes=[rr.TimeColumn("sim_time", duration=[0.0, max(end, 0.0)])],
+                         columns=rr.Scalars.columns(scalars=[math.log10(gate)] * 2))  # fmt: skip
+
+
+def convergence_series(
+    trace: Trace, plan_summary: Mapping[str, Any] | None
+) -> dict[str, tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]]:
+    """Per steering part, its segments' indices, the sim_time at their ends and the planner's
+    error after each iteration (``parts[*].errors`` of the plan's summary, matched to the
+    trace's segments by part and iteration). Without a summary, the distance of each
+    iteration's end state to the part's last one (the last, 0, left out)."""
     parts = np.asarray(trace.segment_part).astype(str)
-    if not len(parts):
-        return
-    part_of = parts[np.clip(seg_idx, 0, len(parts) - 1)]
-    for part, colour in (("heading", PART_COLOURS["heading"]),
-                         ("position", PART_COLOURS["position_a"])):  # fmt: skip
-        m = part_of == part
-        if not m.any():
+    iters = np.asarray(trace.segment_iteration)
+    seg_idx, end_planned = _segment_end_states(trace)
+    seg = np.asarray(trace.segment)
+    t_end = np.asarray(trace.t)[np.flatnonzero(np.r_[seg[1:] != seg[:-1], True])]
+    errors = {p["name"]: p.get("errors") or [] for p in (plan_summary or {}).get("parts", [])}
+    out = {}
+    for part in CONVERGENCE:
+        m = (seg_idx < len(parts)) & (parts[np.clip(seg_idx, 0, max(len(parts) - 1, 0))] == part)
+        if not len(parts) or not m.any():
             continue
-        final = end_planned[m][-1]
-        if part == "heading":
-            err = np.abs(end_planned[m, 2] - final[2])
+        idx, ends, t = seg_idx[m], end_planned[m], t_end[m]
+        if errors.get(part):
+            it = iters[idx]
+            ok = it < len(errors[part])
+            err = np.asarray(errors[part], dtype=float)[it[ok]]
+            idx, t = idx[ok], t[ok]
         else:
-            err = np.hypot(end_planned[m, 3] - final[3], end_planned[m, 4] - final[4])
+            final = ends[-1]
+            err = (np.abs(ends[:, 2] - final[2]) if part == "heading" else
+                   np.hypot(ends[:, 3] - final[3], ends[:, 4] - final[4]))  # fmt: skip
+        out[part] = (idx, t, err)
+    return out
+
+
+def _log_convergence(
+    rec: rr.RecordingStream, trace: Trace, plan_summary: Mapping[str, Any] | None
+) -> None:
+    """log₁₀ of the planner's error after each steering iteration, on the ``iteration``
+    timeline and at the iteration's end on ``sim_time`` (the timeline the viewer opens on)."""
+    for part, (idx, t, err) in convergence_series(trace, plan_summary).items():
+        keep, logv = _log10(err)
+        label, unit = CONVERGENCE[part]
+        colour = PART_COLOURS["heading" if part == "heading" else "position_a"]
         name = f"plots/convergence/{part}"
-        rec.log(name, rr.SeriesLines(colors=colour, widths=2.0,
-                                     names=f"{part}: distance to the part's end state"),
+        rec.log(name, rr.SeriesLines(colors=colour, widths=2.0, names=f"log₁₀ {label} [{unit}]"),
                 static=True)  # fmt: skip
+        rec.log(name, rr.SeriesPoints(colors=colour, marker_sizes=3.0,
+                                      names=f"log₁₀ {label} [{unit}]"), static=True)  # fmt: skip
         rec.send_columns(
             name,
-            indexes=[rr.TimeColumn("iteration", sequence=seg_idx[m])],
-            columns=rr.Scalars.columns(scalars=err),
-        )
+            indexes=[rr.TimeColumn("iteration", sequence=idx[keep]),
+                     rr.TimeColumn("sim_time", duration=t[keep])],
+            columns=rr.Scalars.columns(scalars=logv),
+        )  # fmt: skip
 
 
 def log_run(
@@ -537,8 +589,8 @@ def log_run(
     rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
     _log_paths(rec, trace, R, goal, closed_loop)
     _log_animation(rec, trace, R, animation_rate)
-    _log_series(rec, trace, measures, plot_rate)
-    _log_convergence(rec, trace)
+    _log_series(rec, trace, measures, plot_rate, report)
+    _log_convergence(rec, trace, plan_summary)
 
 
 def path_extent(trace: Trace) -> NDArray[np.float64]:
@@ -547,11 +599,11 @@ def path_extent(trace: Trace) -> NDArray[np.float64]:
     return np.array([both.min(axis=0), both.max(axis=0)])
 
 
-def blueprint_for(trace: Trace, R: float = 1.0) -> rrb.Blueprint:
+def blueprint_for(trace: Trace, R: float = 1.0, *, active_tab: int = 0) -> rrb.Blueprint:
     """:func:`blueprint` of a run: the whole of its ``sim_time``, the camera on its paths."""
     t = np.asarray(trace.t, dtype=float)
     duration = float(t[-1]) if t.size else None
-    return blueprint(duration, path_extent(trace) if t.size else None, R)
+    return blueprint(duration, path_extent(trace) if t.size else None, R, active_tab=active_tab)
 
 
 def write_recording(

@@ -227,15 +227,15 @@ def report_markdown(report: dict, name: str) -> str:
 
 
 def plot_binding(tp: TimePlan, path: str | Path) -> Path:
-    """PNG of demand over limit for each limit along the executed motion, the binding one
-    marked; returns the path."""
+    """PNG of demand over the time plan's bound (margin × limit) for each limit along the
+    executed motion, with a strip above that marks which limit binds; returns the path."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     b = tp.binding
-    fig, ax = plt.subplots(figsize=(9, 3.2), dpi=110)
+    fig, ax = plt.subplots(figsize=(9, 3.2), dpi=110, layout="constrained")
     colours = ("tab:red", "tab:blue", "tab:green")
     for i, (name, col) in enumerate(zip(LIMITS, colours, strict=True)):
         if b.t.size:
@@ -246,14 +246,17 @@ def plot_binding(tp: TimePlan, path: str | Path) -> Path:
             m = act == i
             ax.fill_between(b.t, 1.02, 1.08, where=m, color=col, step="post", lw=0)
     ax.set_ylim(0, 1.1)
+    # The strip above the curves is labelled on the axis, where a tick would be.
+    ax.set_yticks([0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.05],
+                  ["0", "0.2", "0.4", "0.6", "0.8", "1", "binding"])  # fmt: skip
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("demand / limit")
+    ax.set_ylabel("demand / (margin × limit)")
     ax.set_title(
         f"{tp.law} time plan: {tp.executed_duration:.1f} s "
         f"(uniform factor {tp.uniform.scale:g}: {tp.uniform.scale * tp.source.duration:.1f} s)"
     )
-    ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
+    if b.t.size:
+        fig.legend(loc="outside right center", fontsize=8, title="limit", title_fontsize=8)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)

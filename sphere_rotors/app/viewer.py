@@ -20,6 +20,7 @@ import sys
 import tempfile
 import time
 import urllib.parse
+from collections.abc import Sequence
 from pathlib import Path
 
 #: Loopback only: the viewer serves the recording, not the network.
@@ -171,17 +172,19 @@ class LiveViewer:
     the recording streams into it (``connect_url``) while the file is written.
 
     Unlike :class:`WebViewer`, it is left running when this process ends (it is the user's
-    window); :meth:`stop` ends it.
+    window); :meth:`stop` ends it. With ``paths`` it opens those recordings (read only) instead
+    of waiting for one.
     """
 
-    def __init__(self, *, grpc_port: int | None = None) -> None:
+    def __init__(self, *, grpc_port: int | None = None, paths: Sequence[Path] = ()) -> None:
         exe = rerun_executable()
         if exe is None:
             raise ViewerError("--spawn needs the Rerun viewer (the rerun-sdk wheel's `rerun`)")
         self.bind = LOOPBACK
         self.grpc_port = grpc_port or free_port(self.bind)
-        self.cmd = [*exe, "--port", str(self.grpc_port), "--bind", self.bind,
-                    "--expect-data-soon"]  # fmt: skip
+        wait = [] if paths else ["--expect-data-soon"]
+        self.cmd = [*exe, *map(str, paths), "--port", str(self.grpc_port), "--bind", self.bind,
+                    *wait]  # fmt: skip
         self.proc: subprocess.Popen | None = None
 
     @property

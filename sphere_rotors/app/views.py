@@ -38,9 +38,31 @@ PART_LABELS: dict[str, str] = {
 STATE_LABELS = state_labels()
 
 
-#: Legend corner of the time series: the runs converge to the goal (0 in the shipped scenarios)
-#: on the right, so the upper right corner is where the curves are not.
-LEGEND = rrb.PlotLegend(corner=rrb.Corner2D.RightTop, visible=True)
+#: The realisability measures of the recording (``plots/realisability/<name>``, from the checks'
+#: series): label, unit and the report's key of the gate drawn with it. They are logged as
+#: log₁₀ of the value: they span decades and Rerun's plots have no log axis.
+MEASURES: dict[str, tuple[str, str, str | None]] = {
+    "error_to_plan": ("error to plan, largest coordinate", "rad or m", "run_tolerance"),
+    "slip_speed": ("slip speed of the contact point", "m/s", "slip_tolerance"),
+    "momentum_drift": ("angular momentum drift about the contact point", "relative", None),
+    "realisability_residual": ("realisability residual n3·Jω/|Jω|", "relative", None),
+}
+#: The convergence series (``plots/convergence/<part>``): the planner's error after each
+#: steering iteration, log₁₀ as well.
+CONVERGENCE: dict[str, tuple[str, str]] = {
+    "heading": ("heading: |ψ − ψ goal|", "rad"),
+    "position": ("position: distance to the goal", "m"),
+}
+
+#: The plots hide their legends (their view names say what the colours are), so that no legend
+#: covers data.
+NO_LEGEND = rrb.PlotLegend(visible=False)
+
+
+def measure_label(name: str) -> str:
+    """The plot title of a realisability measure: ``log₁₀ slip speed ... [m/s]``."""
+    label, unit, gate = MEASURES[name]
+    return f"log₁₀ {label} [{unit}]" + (" (grey: its gate)" if gate else "")
 
 
 def whole_run_axis(duration: float | None) -> dict[str, Any]:
@@ -52,7 +74,7 @@ def whole_run_axis(duration: float | None) -> dict[str, Any]:
     whole = rrb.VisibleTimeRange(
         "sim_time", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
     )
-    out: dict[str, Any] = {"time_ranges": [whole], "plot_legend": LEGEND}
+    out: dict[str, Any] = {"time_ranges": [whole], "plot_legend": NO_LEGEND}
     if duration is not None and duration > 0:
         out["axis_x"] = rrb.TimeAxis(
             view_range=rr.TimeRange(
@@ -85,19 +107,34 @@ def world_eye(extent: ArrayLike | None, R: float = 1.0) -> rrb.EyeControls3D:
 
 
 def sphere_eye(R: float = 1.0) -> rrb.EyeControls3D:
-    """Camera of the sphere view: the shell from the side and a little below, where the contact
-    paths near the south pole are, with the singular equator in view. From (−x, −y) the x axis
-    points to the right and the y axis to the left, so their labels do not overlap."""
+    """Camera of the sphere view: the shell from below, 72° under its equator, where the contact
+    paths near the south pole are (seen face on, not as a band), with the singular equator as
+    the rim. From (−x, −y) the x axis points to the right and the y axis to the left, so their
+    labels do not overlap."""
+    el, az = math.radians(-72.0), math.radians(-135.0)
+    d = 2.6 * R
     return rrb.EyeControls3D(
-        kind=rrb.Eye3DKind.Orbital, position=[-2.0 * R, -2.0 * R, -1.0 * R],
-        look_target=[0.0, 0.0, -0.35 * R], eye_up=[0.0, 0.0, 1.0],
+        kind=rrb.Eye3DKind.Orbital,
+        position=[d * math.cos(el) * math.cos(az), d * math.cos(el) * math.sin(az),
+                  d * math.sin(el)],
+        look_target=[0.0, 0.0, -0.3 * R], eye_up=[0.0, 0.0, 1.0],
     )  # fmt: skip
 
 
+#: The tabs of the plots, in order (``blueprint(active_tab=...)`` indexes them); short, so
+#: that all of them fit the tab bar at 1280×800.
+TABS = ("State", "Rotor speeds", "Realisability", "Convergence", "Scenario")
+
+
 def blueprint(
-    duration: float | None = None, extent: ArrayLike | None = None, R: float = 1.0
+    duration: float | None = None,
+    extent: ArrayLike | None = None,
+    R: float = 1.0,
+    *,
+    active_tab: int = 0,
 ) -> rrb.Blueprint:
-    """The layout the viewer opens on: world and sphere views left, plots and description right.
+    """The layout the viewer opens on: world and sphere views left, the plots in tabs right (the
+    state, Figs. 4-5, first).
 
     Parameters
     ----------
@@ -107,11 +144,19 @@ def blueprint(
         ``[[x_min, y_min], [x_max, y_max]]`` of the contact paths: the 3-D camera frames them.
     R : float
         Sphere radius [m].
+    active_tab : int
+        The tab shown first (:data:`TABS`).
     """
     axis = whole_run_axis(duration)
     state_views = [
-        rrb.TimeSeriesView(origin=f"plots/state/{n}", name=label, **axis)
-        for n, label in zip(STATE_NAMES, STATE_LABELS, strict=True)
+        rrb.TimeSeriesView(origin=f"plots/state/{n}",
+                           name=label + (" (grey: planned, orange: MuJoCo)" if j == 0 else ""),
+                           **axis)
+        for j, (n, label) in enumerate(zip(STATE_NAMES, STATE_LABELS, strict=True))
+    ]  # fmt: skip
+    measure_views = [
+        rrb.TimeSeriesView(origin=f"plots/realisability/{n}", name=measure_label(n), **axis)
+        for n in MEASURES
     ]
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -120,31 +165,35 @@ def blueprint(
                     origin="world", name="World: robot and contact path on the plane",
                     eye_controls=world_eye(extent, R),
                 ),
-                rrb.Spatial3DView(origin="sphere", name="Contact path on the sphere (shell frame)",
+                rrb.Spatial3DView(origin="sphere",
+                                  name="Contact path on the sphere (shell frame, from below)",
                                   eye_controls=sphere_eye(R)),
                 row_shares=[3, 2],
             ),
-            rrb.Vertical(
-                rrb.Tabs(
-                    rrb.Grid(*state_views, name="State (Figs. 4-5)", grid_columns=2),
-                    rrb.Vertical(
-                        rrb.TimeSeriesView(origin="plots/rotor_speed/x",
-                                           name="Rotor pair x [rad/s]", **axis),
-                        rrb.TimeSeriesView(origin="plots/rotor_speed/y",
-                                           name="Rotor pair y [rad/s]", **axis),
-                        name="Rotor speeds",
-                    ),
-                    rrb.TimeSeriesView(origin="plots/realisability", name="Realisability", **axis),
-                    rrb.TimeSeriesView(
-                        origin="plots/convergence", name="Convergence per iteration",
-                        time_ranges=None, plot_legend=LEGEND,
-                    ),
-                    active_tab=0,
+            rrb.Tabs(
+                # One column: at 1280×800 every plot keeps the width its time axis labels need.
+                rrb.Grid(*state_views, name=TABS[0], grid_columns=1),
+                rrb.Vertical(
+                    *(rrb.TimeSeriesView(
+                        origin=f"plots/rotor_speed/{pair}",
+                        name=f"Rotor pair {pair} [rad/s] (grey: commanded, colour: measured)",
+                        **axis) for pair in ("x", "y")),
+                    name=TABS[1],
                 ),
-                rrb.TextDocumentView(origin="description", name="Scenario"),
-                row_shares=[3, 1],
+                rrb.Grid(*measure_views, name=TABS[2], grid_columns=1),
+                rrb.Vertical(
+                    rrb.TimeSeriesView(
+                        origin="plots/convergence",
+                        name="log₁₀ of the planner's error after each steering iteration "
+                             "(green: heading [rad], red: position [m])",
+                        **axis,
+                    ),
+                    name=TABS[3],
+                ),
+                rrb.TextDocumentView(origin="description", name=TABS[4]),
+                active_tab=active_tab,
             ),
-            column_shares=[3, 2],
+            column_shares=[1, 1],
         ),
         # The views get the window: the blueprint tree and the selection panel start collapsed.
         rrb.BlueprintPanel(state="collapsed"),

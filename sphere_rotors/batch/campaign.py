@@ -120,6 +120,9 @@ class CampaignOutcome:
         Cases computed by this run (rows written, lost ones included).
     counts : dict
         ``passed``, ``failed``, ``error`` over the rows written by this run.
+    totals : dict
+        ``passed``, ``failed``, ``error`` over every row of the campaign (a resumed campaign's
+        earlier rows included), ``lost`` rows counted as errors.
     complete : bool
         Every case has a row that is not lost.
     interrupted : bool
@@ -132,6 +135,7 @@ class CampaignOutcome:
     skipped: int
     computed: int
     counts: dict[str, int]
+    totals: dict[str, int]
     complete: bool
     interrupted: bool
     seconds: float
@@ -167,7 +171,7 @@ def run_campaign(
     retries : int
         Dask task retries.
     """
-    say = say or (lambda _m: None)
+    quiet = say or (lambda _m: None)
     out = Path(out)
     if not (out.is_dir() and read_state(out) is not None):
         check_new_folder(out)  # before the lock file is made in it
@@ -189,6 +193,9 @@ def run_campaign(
         t0 = time.perf_counter()
         last_flush = t0
         bar = ProgressBar(spec.cases, initial=skipped, enabled=progress)
+
+        def say(msg: str) -> None:  # on its own line, never into the bar's
+            bar.write(quiet, msg)
 
         def flush() -> None:
             nonlocal last_flush
@@ -227,12 +234,17 @@ def run_campaign(
             bar.close()
             flush()
         seconds = time.perf_counter() - t0
+        rows = store.table(spec.cases)
         complete = not interrupted and len(store.done() & set(range(spec.cases))) == spec.cases
         if complete:
             store.consolidate(spec.cases)
+    totals = {v.value: 0 for v in Verdict}
+    for status in rows.column("status").to_pylist():
+        totals[status if status in totals else Verdict.ERROR.value] += 1
     return CampaignOutcome(out=out, cases=spec.cases, skipped=skipped,
-                           computed=sum(counts.values()), counts=counts, complete=complete,
-                           interrupted=interrupted, seconds=seconds)  # fmt: skip
+                           computed=sum(counts.values()), counts=counts, totals=totals,
+                           complete=complete, interrupted=interrupted,
+                           seconds=seconds)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -298,17 +310,21 @@ def run(args: argparse.Namespace) -> int:
         from .report import write_report
 
         report = write_report(read_results(out), out / "report", spec=spec)
-    summary = {"out": str(out), "cases": res.cases, "skipped": res.skipped,
-               "computed": res.computed, **res.counts, "complete": res.complete,
+    summary = {"out": str(out), "cases": res.cases, "rows": sum(res.totals.values()),
+               **res.totals, "skipped": res.skipped, "computed": res.computed,
+               "this_run": {"computed": res.computed, **res.counts}, "complete": res.complete,
                "interrupted": res.interrupted, "seconds": res.seconds,
                "results": str(out / RESULTS_FILE) if res.complete else str(out / PARTS_DIR),
                "report": None if report is None else str(report)}  # fmt: skip
     if args.json:
         print(json_text(summary, indent=None), end="")
     else:
+        tot = res.totals
         say(f"{res.computed} cases computed ({res.counts['passed']} passed, "
             f"{res.counts['failed']} failed, {res.counts['error']} errors) in "
             f"{res.seconds:.1f} s; {res.skipped} were already done")  # fmt: skip
+        say(f"campaign: {sum(tot.values())} of {res.cases} cases have a row ({tot['passed']} "
+            f"passed, {tot['failed']} failed, {tot['error']} errors)")  # fmt: skip
         if res.interrupted:
             say(f"interrupted: rerun the same command to resume ({out})")
         elif not res.complete:

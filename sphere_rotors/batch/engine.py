@@ -130,5 +130,10 @@ class ProgressBar:
         self.bar.set_postfix(self.counts, refresh=False)
         self.bar.update(1)
 
+    def write(self, say: Callable[[str], None], msg: str) -> None:
+        """``say(msg)`` on a line of its own: the bar is cleared first and drawn again after."""
+        with self.bar.external_write_mode():
+            say(msg)
+
     def close(self) -> None:
         self.bar.close()

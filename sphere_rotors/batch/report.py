@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..app.jsonio import json_text
-from ..app.markdown import fmt
+from ..app.markdown import clip, fmt
 from ..app.markdown import table as markdown_table
 from ..app.outputs import OutputFolder
 from ..planning.status import Verdict
@@ -40,8 +40,9 @@ STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
 }
 #: z of the 95 % two-sided normal quantile (Wilson interval).
 Z95 = 1.959963984540054
-#: Failing cases listed in report.md.
+#: Failing cases listed in report.md, and the longest cause shown (cut at a clause).
 MAX_LISTED = 25
+MAX_CAUSE = 200
 
 
 def column(table: Any, name: str) -> NDArray[np.float64]:
@@ -307,7 +308,7 @@ def report_markdown(table: Any, spec: Any = None) -> str:
         names, causes = table.column("name").to_pylist(), table.column("cause").to_pylist()
         ids = table.column("case_id").to_pylist()
         rows = [(ids[j], names[j], status[j],
-                 (causes[j] or "").replace("|", "\\|").replace("\n", " ")[:200])
+                 clip((causes[j] or "").replace("\n", " "), MAX_CAUSE).replace("|", "\\|"))
                 for j in bad[:MAX_LISTED]]  # fmt: skip
         lines += markdown_table(("case", "name", "status", "cause"), rows)
         if len(bad) > MAX_LISTED:

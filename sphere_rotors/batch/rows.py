@@ -11,7 +11,7 @@ import numpy as np
 
 from ..planning.plan import Plan
 from ..planning.schema import options_of
-from ..planning.state import STATE_NAMES, wrapped_difference
+from ..planning.state import STATE_NAMES, STATE_UNITS, wrapped_difference
 from ..planning.status import Verdict
 from ..simulation.scenario import SECTIONS
 
@@ -59,15 +59,46 @@ def _schema_fields() -> list[tuple[str, str]]:
 
 #: (column, kind) of every row, in column order.
 COLUMNS: tuple[tuple[str, str], ...] = tuple(_schema_fields())
+#: Errors that are the largest over the five coordinates (R = 1 units).
+_LARGEST = "rad or m (largest over ϑ, ϕ, ψ, x, y)"
+
+
+def _column_units() -> dict[str, str]:
+    """The unit of every numeric column of a row ("1": a ratio)."""
+    units = {f"{w}_{n}": u for w in ("start", "goal", "final_error")
+             for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True)}  # fmt: skip
+    units |= {f"{COLUMN_PREFIXES[s]}_{o.name}": o.unit or "1" for s, cls in SECTIONS.items()
+              for o in options_of(cls) if o.kind in ("float", "int")}  # fmt: skip
+    units |= {f"path_{n}": u for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True)}
+    units |= dict.fromkeys(("final_error", "max_error", "fidelity_error", "goal_error",
+                            "plan_final_error", "closed_loop_goal_error"), _LARGEST)  # fmt: skip
+    units |= dict.fromkeys(TIMING_COLUMNS[:-1], "s")
+    units |= {"distance": "m", "heading_change": "rad", "model_k": "1", "model_c": "1",
+              "model_R": "m", "planner_k": "1", "plan_duration": "s", "plan_position_error": "m",
+              "time_scale": "1", "steps": "steps", "goal_position_error": "m",
+              "slip_max": "m/s", "slip_rms": "m/s", "momentum_drift": "1 (relative)",
+              "realisability_residual": "1", "friction_demand_max": "1 (horizontal/normal force)",
+              "plan_iterations_heading": "iterations", "plan_iterations_position": "iterations",
+              "closed_loop_iterations": "iterations"}  # fmt: skip
+    return units
+
+
+#: Unit of every numeric column (Parquet field metadata ``unit``).
+COLUMN_UNITS: dict[str, str] = _column_units()
 
 
 def arrow_schema():
-    """The Parquet schema of the rows (:data:`COLUMNS`)."""
+    """The Parquet schema of the rows (:data:`COLUMNS`); every numeric field carries its unit in
+    its metadata (``field.metadata[b"unit"]``, :data:`COLUMN_UNITS`)."""
     import pyarrow as pa
 
     types = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "str": pa.string(),
              "list": pa.list_(pa.float32())}  # fmt: skip
-    return pa.schema([(name, types[kind]) for name, kind in COLUMNS])
+    return pa.schema([
+        pa.field(name, types[kind],
+                 metadata={"unit": COLUMN_UNITS[name]} if name in COLUMN_UNITS else None)
+        for name, kind in COLUMNS
+    ])  # fmt: skip
 
 
 def _coerce(v: Any, kind: str) -> Any:

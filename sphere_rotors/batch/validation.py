@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..app.arguments import UsageError
 from ..app.jsonio import json_text
-from ..app.markdown import fmt
+from ..app.markdown import clip, fmt
 from ..app.markdown import table as markdown_table
 from ..app.outputs import OutputFolder
 from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
@@ -123,7 +123,7 @@ def _cells(r: dict) -> list[str]:
         f"uniform × {num(r.get('playback', {}).get('time_scale'), 'g')}" if tp is None
         else tp["law"], num(r.get("executed_duration"), ".1f"),
         "-" if not cl else f"{cl['status']} {num(max(cl['goal_error']))}",
-        r.get("cause", "")[:160],
+        clip(r.get("cause", ""), 160),
     ]  # fmt: skip
 
 

@@ -135,6 +135,7 @@ class PlanResult:
                     "end_state": list(p.end_state),
                     "status": p.status.value,
                     "duration": p.duration,
+                    "errors": [it.error for it in p.steering.iterations] if p.steering else [],
                     "budget": p.steering.budget if p.steering else None,
                     "rejected": p.steering.rejected if p.steering else None,
                 }

@@ -575,7 +575,7 @@ def gate_run(
             f"friction demand measured in MuJoCo {fmax:.3g} > {friction_gate:g} μ = "
             f"{friction_gate * mu:.3g} (at t = {ft:.3f} s)"
         )
-    brief += reasons[len(bad):]  # slip and friction: one line each already
+    brief += reasons[len(bad) :]  # slip and friction: one line each already
     return GateReport(
         passed=not reasons, reasons=tuple(reasons), max_error=max_error, slip_max=slip_max,
         friction_demand_max=fmax, friction_demand_t=ft, mu=mu, run_tolerance=run_tolerance,

@@ -94,6 +94,9 @@ class Playback:
     limits : tuple of LimitUse
         What the played commands ask of each limit of the robot, against the limit itself
         (:func:`~sphere_rotors.planning.timing.demand.limit_use`): the cause when a run fails.
+    ctrl : (nstep, 2)
+        The actuator controls sent at each step (the commands shaped by
+        :func:`shape_commands`; empty when nothing was sent).
     """
 
     status: Status
@@ -110,6 +113,7 @@ class Playback:
     wall_seconds: float = 0.0
     time_plan: TimePlan | None = field(default=None, repr=False)
     limits: tuple[LimitUse, ...] = field(default=(), repr=False)
+    ctrl: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
 
     @property
     def ok(self) -> bool:
@@ -559,5 +563,5 @@ def play_plan(
         status=status, message=message, trace=trace, qpos=qpos, qvel=qvel, time_scale=scale,
         dt=robot.dt, actuator=robot.actuator, rest_height=robot.rest_height,
         demand=grid.demand(plan, robot), final_physics_state=states[-1].copy(), wall_seconds=wall,
-        time_plan=tplan, limits=grid.limit_use(robot),
+        time_plan=tplan, limits=grid.limit_use(robot), ctrl=ctrl,
     )  # fmt: skip

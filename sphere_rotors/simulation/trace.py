@@ -8,6 +8,21 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+#: Units of the trace's arrays (per column where they differ), the ``units`` entry of trace.npz.
+TRACE_UNITS: dict[str, str] = {
+    "t": "s", "state": "rad, rad, rad, m, m (ϑ, ϕ, ψ, x, y)",
+    "planned": "rad, rad, rad, m, m (ϑ, ϕ, ψ, x, y)", "quat": "1 (w, x, y, z)",
+    "pos": "m (x, y, z)", "rotor_angle": "rad (pair x, pair y)",
+    "rotor_speed": "rad/s (pair x, pair y)", "command": "rad/s (pair x, pair y)",
+    "segment": "index", "piece": "index", "segment_part": "name", "segment_iteration": "index",
+}  # fmt: skip
+
+
+def units_entry(units: dict[str, str]) -> NDArray[np.str_]:
+    """The ``units`` entry of an ``.npz``: rows (name, unit), so that ``dict(z["units"])`` maps
+    each array to its unit ("" for labels and indices)."""
+    return np.array(sorted(units.items()), dtype=np.str_).reshape(-1, 2)
+
 
 @dataclass(frozen=True)
 class Trace:
@@ -54,12 +69,14 @@ class Trace:
         return int(self.t.shape[0])
 
     def save(self, path: str | Path) -> Path:
-        """Write the trace as a compressed ``.npz`` at ``path``. Not atomic by itself: the
-        application writes it into a staging folder (:class:`~sphere_rotors.app.outputs.
-        OutputFolder`) that becomes the output folder in one rename."""
+        """Write the trace as a compressed ``.npz`` at ``path``, with a ``units`` entry
+        (:data:`TRACE_UNITS`). Not atomic by itself: the application writes it into a staging
+        folder (:class:`~sphere_rotors.app.outputs.OutputFolder`) that becomes the output folder
+        in one rename."""
         path = Path(path)
         with open(path, "wb") as fh:
-            np.savez_compressed(fh, **{f.name: getattr(self, f.name) for f in fields(self)})
+            np.savez_compressed(fh, **{f.name: getattr(self, f.name) for f in fields(self)},
+                                units=units_entry(TRACE_UNITS))  # fmt: skip
         return path
 
     @classmethod
