@@ -84,7 +84,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     print(f"status     {result.status.value}: {result.message}")
     ref = result.refinement
     refined = ref is not None and ref.plan is result.plan
-    if refined:
+    if refined and ref is not None:
         print(f"plan       1 refined segment ({ref.objective}) of {result.duration:.2f} s, "
               "refined from the steering plan:")  # fmt: skip
     for part in result.parts:

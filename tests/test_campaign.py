@@ -278,6 +278,8 @@ def test_interrupted_then_resumed_on_one_worker_gives_identical_rows(
         one.close()
         cluster.close()
     assert second.complete and second.skipped == 2 and second.computed == N_TINY - 2
+    assert sum(second.totals.values()) == N_TINY  # the first run's two rows counted too
+    assert sum(second.counts.values()) == N_TINY - 2
     assert len({w for w in read_results(out).column("worker").to_pylist()}) >= 2
     assert reproducible(read_results(out)) == reproducible(read_results(full_run[1]))
 
@@ -358,6 +360,11 @@ def test_the_command_resumes_a_complete_campaign_and_writes_the_report(full_run,
         assert (report.parent / name).stat().st_size > 0, name
     figures = json.loads((report.parent / "summary.json").read_text())
     rows = read_results(out).to_pylist()
+    # The counts are the campaign's (its rows), not this run's (which computed nothing).
+    for status in ("passed", "failed", "error"):
+        assert summary[status] == sum(r["status"] == status for r in rows), status
+    assert summary["rows"] == N_TINY and summary["error"] == len(BAD_K_CASES)
+    assert summary["this_run"] == {"computed": 0, "passed": 0, "failed": 0, "error": 0}
     assert figures["counts"]["error"] == len(BAD_K_CASES)
     assert figures["success_rate"] == sum(r["passed"] for r in rows) / N_TINY
     assert "| 0.5 | 2 | 0 | 0.00 |" in report.read_text()  # the invalid k never passes
@@ -376,3 +383,19 @@ def test_the_command_resumes_a_complete_campaign_and_writes_the_report(full_run,
         code = main(["campaign", str(spec_file), "--out", str(out), "--no-progress"])
     assert code == 2 and "spec changed" in err.getvalue()
     assert os.path.exists(out / "results.parquet")
+
+
+def test_messages_during_the_bar_get_a_line_of_their_own(monkeypatch):
+    """A message said while the progress bar is drawn (stdout and the bar's stderr on one
+    terminal) is not appended to the bar's line: the bar is cleared first and redrawn after."""
+    term = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", term)
+    bar = campaign.ProgressBar(4, initial=1)
+    bar.update("passed")
+    bar.write(lambda m: print(m, file=term), "resuming: 1 of 4 cases already done")
+    bar.update("failed")
+    bar.close()
+    text = term.getvalue()
+    assert "cases" in text  # the bar was drawn
+    pieces = [p.strip() for p in text.replace("\r", "\n").split("\n")]
+    assert "resuming: 1 of 4 cases already done" in pieces, text

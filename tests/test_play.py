@@ -16,8 +16,8 @@ from sphere_rotors.cli import main
 
 from .support import subprocess_env
 
-ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "trace.npz", "report.json", "report.md",
-             "recording.rrd", "run.json"}  # fmt: skip
+ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "commands.csv", "trace.npz", "report.json",
+             "report.md", "recording.rrd", "run.json"}  # fmt: skip
 #: A short motion (a few seconds of simulation) for the tests that need several runs.
 SHORT = """\
 name = "short"
@@ -60,9 +60,33 @@ def test_play_paper_scenario_writes_every_file(tmp_path, capsys):
     table = np.load(out / "plan.npz")
     assert table["t"][-1] == pytest.approx(plan["duration"])
     header = (out / "plan.csv").read_text().splitlines()[0].split(",")
-    assert header[:6] == ["t", "theta", "phi", "psi", "x", "y"]
+    assert header[:6] == ["t [s]", "theta [rad]", "phi [rad]", "psi [rad]", "x [m]", "y [m]"]
+    assert dict(table["units"].tolist())["qdot1"] == "rad/s"
+    _check_commands(out)
     assert "wrote" in capsys.readouterr().out
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left
+
+
+def _check_commands(out: Path) -> None:
+    """commands.csv holds the executed commands of trace.npz, with units, and its rotor angle
+    path is the one MuJoCo's rotors followed (the servo tracks it to a fraction of a mrad)."""
+    with np.load(out / "trace.npz") as z:
+        trace = {k: z[k] for k in ("t", "command", "rotor_angle", "units")}
+    assert dict(trace["units"].tolist())["rotor_angle"].startswith("rad")
+    lines = (out / "commands.csv").read_text().splitlines()
+    assert lines[0].split(",") == ["t [s]", "qdot_x [rad/s]", "qdot_y [rad/s]", "angle_x [rad]",
+                                   "angle_y [rad]", "ctrl_x [rad/s]", "ctrl_y [rad/s]",
+                                   "setpoint_x [rad]", "setpoint_y [rad]"]  # fmt: skip
+    cmd = np.loadtxt(lines[1:], delimiter=",")
+    n = cmd.shape[0]
+    assert n == trace["t"].shape[0] - 1  # one row per control step
+    np.testing.assert_array_equal(cmd[:, 0], trace["t"][:n])
+    np.testing.assert_array_equal(cmd[:, 1:3], trace["command"][:n])
+    measured = trace["rotor_angle"][:n]
+    assert np.ptp(measured, axis=0).min() > 10.0  # the rotors turn many times: not a trivial match
+    assert np.abs(cmd[:, 3:5] - measured).max() < 1e-3
+    # The servo set-point leads the angle (feed-forward): it is not what the rotors follow.
+    assert np.abs(cmd[:, 7:9] - measured).max() > 1e-2
 
 
 def test_unknown_scenario_exits_2_and_writes_nothing(tmp_path, capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 
+from sphere_rotors.app.markdown import clip
 from sphere_rotors.app.markdown import fmt as _fmt
 from sphere_rotors.app.report import report_markdown
 
@@ -56,3 +57,25 @@ def test_number_format():
     assert _fmt(1.2583e-06) == "1.26e-06"
     assert _fmt(144100) == "144100" and _fmt(0.0) == "0" and _fmt(float("nan")) == "-"
     assert _fmt(True) == "True" and _fmt(None) == "none"
+
+
+CAUSE = (
+    "rotor pair x torque 44.1 N m > forcerange 38 N m from t = 10.1 s for 2.35 s; "
+    "symptoms: error to plan 0.00213 > tolerance 0.001234 at t = 10.1 s, slip 4.6e-07 m/s"
+)
+NUMBER = re.compile(r"\d[\d.e+-]*")
+
+
+def test_a_clipped_cause_ends_at_a_clause_and_never_inside_a_number():
+    numbers = set(NUMBER.findall(CAUSE))
+    assert clip(CAUSE, len(CAUSE)) == CAUSE
+    for limit in range(20, len(CAUSE)):
+        short = clip(CAUSE, limit)
+        assert len(short) <= limit and short.endswith("…"), (limit, short)
+        assert CAUSE.startswith(short[:-1].rstrip()), (limit, short)
+        assert set(NUMBER.findall(short)) <= numbers, (limit, short)  # whole numbers only
+    # With room for the first clause, the cut falls at its end (the cause, not a stub).
+    assert (
+        clip(CAUSE, 100)
+        == "rotor pair x torque 44.1 N m > forcerange 38 N m from t = 10.1 s for 2.35 s …"
+    )

@@ -18,9 +18,12 @@ from sphere_rotors.app.video import (
     TraceRenderer,
     VideoOptions,
     _parallel_frames,
+    draw_legend,
     draw_overlay,
+    effective_timelapse,
     frame_count,
     frame_indices,
+    legend_entries,
     overlay_lines,
     render_frames,
     set_ffmpeg,
@@ -31,8 +34,9 @@ from sphere_rotors.simulation.pipeline import robot_for
 
 from .support import trace_from_plan
 
-#: A short, small video: 6 s of the plan at 4x, 10 fps, 160x120.
-OPTIONS = VideoOptions(fps=10.0, width=160, height=120, timelapse=4.0)
+#: A short, small video: 6 s of the plan at 4x, 10 fps, 160x120 (no minimum length: the
+#: stated time-lapse holds).
+OPTIONS = VideoOptions(fps=10.0, width=160, height=120, timelapse=4.0, min_seconds=0.0)
 CLIP_SECONDS = 6.0
 #: A rendered frame has texture (floor checker, robot): its pixel std is well above this.
 MIN_PIXEL_STD = 10.0
@@ -138,6 +142,7 @@ def test_overlay_names_time_part_and_iteration(setup):
     for i in (0, len(trace) // 2, len(trace) - 1):
         t_line, part_line = overlay_lines(trace, i)
         assert t_line == f"t = {trace.t[i]:.1f} s"
+        assert overlay_lines(trace, i, 0.625)[0] == f"t = {trace.t[i]:.1f} s (0.62x speed)"
         seg = trace.segment[i]
         part = parts[seg]
         if part in ("heading", "position"):
@@ -150,3 +155,58 @@ def test_overlay_names_time_part_and_iteration(setup):
     rows, cols = np.nonzero(changed)
     assert rows.max() < 60 and cols.max() < 150 and (out > 200).all(axis=2).sum() > 20
     assert not changed[70:].any()
+
+
+def test_a_short_motion_is_shown_slower_to_last_the_minimum_length():
+    opts = VideoOptions()  # 20 fps, time-lapse 6, at least 8 s
+    # The issue's case: a 5 s motion was 18 frames (0.9 s) at time-lapse 6.
+    assert frame_count(5.0, fps=opts.fps, timelapse=opts.timelapse) == 17
+    lapse = effective_timelapse(5.0, opts)
+    assert lapse == pytest.approx(5.0 / 8.0)
+    assert frame_count(5.0, fps=opts.fps, timelapse=lapse) == 8 * 20 + 1
+    # A long motion keeps the time-lapse (the paper's 132 s: 441 frames, 22 s of video).
+    assert effective_timelapse(132.0, opts) == 6.0
+    assert frame_count(132.0, fps=opts.fps, timelapse=6.0) == 441
+    assert effective_timelapse(5.0, dataclasses.replace(opts, min_seconds=0.0)) == 6.0
+    with pytest.raises(ValueError, match="min_seconds"):
+        VideoOptions(min_seconds=-1.0)
+
+
+def test_the_goal_marker_is_drawn_at_the_goal(setup):
+    """A yellow disc and pole where the goal is: the frame differs from one with the goal out of
+    view, in yellow pixels (red and green well above blue)."""
+    model, trace = setup
+    i = len(trace) // 2
+    x, y = trace.pos[i][:2]
+    near = np.array([0, 0, 0, x + 1.5, y])
+    far = np.array([0, 0, 0, x + 100.0, y + 100.0])
+    with TraceRenderer(model, trace, OPTIONS, goal=near) as r:
+        shown = r.frame(i).astype(int)
+    with TraceRenderer(model, trace, OPTIONS, goal=far) as r:
+        hidden = r.frame(i).astype(int)
+    changed = np.abs(shown - hidden).max(axis=2) > 50
+    r_, g_, b_ = (shown[changed][:, j] for j in range(3))
+    assert changed.sum() > 30
+    assert np.median(np.minimum(r_, g_) - b_) > 80
+
+
+def test_the_legend_names_the_path_colours_in_the_lower_left_corner(setup):
+    model, clip = setup
+    # The clip's first 6 s are heading iterations only: the legend lists what is shown.
+    assert [label for label, _ in legend_entries(clip)] == [
+        "heading iterations", "planned path: the lighter shade", "goal"]  # fmt: skip
+    sc = load_scenario("paper_k2.5")
+    whole = trace_from_plan(plan_motion(sc.start, sc.goal, model.planner_params, sc.planner).plan,
+                            dt=0.1)  # fmt: skip
+    entries = legend_entries(whole)
+    labels = [label for label, _ in entries]
+    assert labels[:3] == ["heading iterations", "position circle a, (43)-(44)",
+                          "position circle b, (45)-(46)"]  # fmt: skip
+    assert labels[-1] == "goal" and len(set(c for _, c in entries)) == len(entries)
+    frame = np.full((480, 640, 3), 128, np.uint8)
+    out = draw_legend(frame, entries)
+    changed = np.abs(out.astype(int) - frame).max(axis=2) > 0
+    rows, cols = np.nonzero(changed)
+    assert rows.min() > 240 and cols.max() < 320
+    for _, rgb in entries[:3]:  # each swatch in its colour
+        assert (np.abs(out.astype(int) - rgb).max(axis=2) == 0).sum() > 10

@@ -126,3 +126,93 @@ def test_live_viewer_error_names_the_cause(monkeypatch):
     with pytest.raises(ViewerError, match=r"code 3\): Error: no screen"):
         viewer.start()
     assert viewer.proc is None
+
+
+def _digests(folder: Path) -> dict[str, tuple[int, str]]:
+    """Every file of ``folder`` (hidden ones included): modification time and SHA-256."""
+    import hashlib
+
+    return {p.name: (p.stat().st_mtime_ns, hashlib.sha256(p.read_bytes()).hexdigest())
+            for p in sorted(folder.iterdir())}  # fmt: skip
+
+
+def _download(exe: list[str], source: str, folder: Path, deadline_s: float = 120.0) -> Path:
+    """What the gRPC proxy at ``source`` serves, saved by ``rerun download``. The download
+    follows the live stream and does not end by itself: it is stopped once its file has not
+    grown for 3 s."""
+    proc = subprocess.Popen([*exe, "download", source, "-o", str(folder)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        size, since, end = -1, time.monotonic(), time.monotonic() + deadline_s
+        while time.monotonic() < end and proc.poll() is None:
+            files = list(folder.glob("*.rrd"))
+            now = files[0].stat().st_size if files else -1
+            if now != size:
+                size, since = now, time.monotonic()
+            elif size > 0 and time.monotonic() - since > 3.0:
+                break
+            time.sleep(0.25)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    (path,) = folder.glob("*.rrd")
+    return path
+
+
+def test_view_serves_an_existing_run_without_touching_it(tmp_path, short):
+    """``view RUN`` runs nothing: the folder is left as it was (trace.npz included), the printed
+    link returns the viewer's page, and the recording its gRPC proxy serves is the folder's
+    (downloaded with ``rerun download`` and compared with ``rerun rrd compare``)."""
+    _needs_rerun()
+    exe = rerun_executable()
+    assert exe is not None
+    run = tmp_path / "run"
+    res = subprocess.run([sys.executable, str(SCRIPT), str(short), "--out", str(run),
+                          "--no-video", "--no-progress"], env=subprocess_env(),
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert (run / "recording.rrd").is_file(), res.stdout + res.stderr
+    before = _digests(run)
+    grpc = free_port()
+    cmd = [sys.executable, "-m", "sphere_rotors", "view", str(run), "--serve",
+           "--serve-seconds", "120", "--grpc-port", str(grpc)]  # fmt: skip
+    proc = subprocess.Popen(cmd, env=subprocess_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        head, match = [], None
+        for line in proc.stdout:
+            head.append(line)
+            match = LINK.search(line)
+            if match:
+                break
+        assert match, "no link printed: " + "".join(head)
+        assert any(line.startswith("run       short: ") for line in head), head
+        with urllib.request.urlopen(match.group(0), timeout=60) as page:
+            assert page.status == 200 and b"<html" in page.read().lower()
+        source = urllib.parse.unquote(match.group(2))
+        assert source == f"rerun+http://127.0.0.1:{grpc}/proxy"
+        served = _download(exe, source, tmp_path / "downloaded")
+        same = subprocess.run([*exe, "rrd", "compare", str(run / "recording.rrd"), str(served)],
+                              capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert same.returncode == 0, same.stdout[-1000:] + same.stderr[-1000:]
+        proc.send_signal(signal.SIGTERM)  # stopped like Ctrl-C, not after the 120 s
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0 and "web viewer stopped" in rest, (proc.returncode, rest[-2000:])
+    assert _digests(run) == before
+    assert not (tmp_path / ".previous").exists() and not (run / ".previous").exists()
+
+
+def test_view_of_a_folder_without_a_recording_exits_2(tmp_path, capsys):
+    from sphere_rotors.cli import main
+
+    (tmp_path / "report.json").write_text("{}", encoding="utf-8")
+    assert main(["view", str(tmp_path)]) == 2
+    assert "holds no recording.rrd" in capsys.readouterr().err
+    assert main(["view", str(tmp_path / "missing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["view", str(tmp_path / "report.json")]) == 2
+    assert "neither a run folder nor an .rrd" in capsys.readouterr().err

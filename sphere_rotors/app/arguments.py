@@ -70,6 +70,23 @@ def bounded_arg(lo: float, hi: float) -> Callable[[str], float]:
     return parse
 
 
+def seconds_arg(hi: float) -> Callable[[str], float]:
+    """A parser of a duration in ``[0, hi]`` seconds (0 allowed: "none")."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a number of seconds, got {text!r}"
+            ) from None
+        if not (math.isfinite(v) and 0 <= v <= hi):
+            raise argparse.ArgumentTypeError(f"{text} is outside the supported range [0, {hi:g}]")
+        return v
+
+    return parse
+
+
 def size_arg(text: str) -> tuple[int, int]:
     """``WIDTHxHEIGHT`` in even pixels within [16, 4096]."""
     try:

@@ -33,7 +33,7 @@ from typing import Any
 from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
-from .arguments import EXIT_FAILED, UsageError, bounded_arg, size_arg
+from .arguments import EXIT_FAILED, UsageError, bounded_arg, seconds_arg, size_arg
 from .atomic import atomic_path
 from .jsonio import json_text
 from .outputs import (
@@ -203,11 +203,13 @@ def play_scenario(
         if opts.video:
             t0 = time.perf_counter()
             video = write_video(folder.path("video.mp4"), run.robot, run.playback.trace,
-                                opts.video_options or VideoOptions(), progress=opts.progress)  # fmt: skip
+                                opts.video_options or VideoOptions(), progress=opts.progress,
+                                goal=scenario.goal)  # fmt: skip
             timings["video"] = time.perf_counter() - t0
             timings["video: rendering"] = video.render_seconds
             log(f"video     {video.frames} frames {video.width}x{video.height} "
-                f"@ {video.fps:g} fps in {video.total_seconds:.1f} s")  # fmt: skip
+                f"@ {video.fps:g} fps ({video.timelapse:.2g}x speed) in "
+                f"{video.total_seconds:.1f} s")  # fmt: skip
         timings["total"] = time.perf_counter() - wall
         folder.write("run.json", json_text({
             "scenario": scenario.name, "timings_seconds": timings,
@@ -236,6 +238,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     v.add_argument("--no-video", action="store_true", help="skip video.mp4")
     v.add_argument("--timelapse", type=bounded_arg(1e-2, 1e3), default=VideoOptions.timelapse,
                    help=f"simulated seconds per video second (default {VideoOptions.timelapse:g})")  # fmt: skip
+    v.add_argument("--min-video-seconds", type=seconds_arg(600.0),
+                   default=VideoOptions.min_seconds,
+                   help="shortest video: a shorter motion is shown slower than --timelapse "
+                        f"(default {VideoOptions.min_seconds:g}; 0: always --timelapse)")  # fmt: skip
     v.add_argument("--fps", type=bounded_arg(1.0, MAX_FPS), default=VideoOptions.fps,
                    help=f"video frame rate (default {VideoOptions.fps:g})")  # fmt: skip
     v.add_argument("--size", type=size_arg, default=(640, 480), help="video WxH (default 640x480)")
@@ -299,7 +305,8 @@ def run(args: argparse.Namespace) -> int:
     if (args.serve or args.spawn) and rerun_executable() is None:
         raise UsageError("--serve/--spawn need the Rerun viewer (the rerun-sdk wheel's `rerun`)")
     w, h = args.size
-    video = VideoOptions(fps=args.fps, width=w, height=h, timelapse=args.timelapse)
+    video = VideoOptions(fps=args.fps, width=w, height=h, timelapse=args.timelapse,
+                         min_seconds=args.min_video_seconds)  # fmt: skip
     # Human output goes to stderr when the recording or the JSON goes to stdout.
     stream = sys.stderr if args.stdout or args.json else sys.stdout
 

@@ -21,13 +21,13 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..simulation.robot import SimRobot
 from ..simulation.trace import Trace
 from .atomic import atomic_path
 from .recording import piece_kinds
-from .views import PART_COLOURS
+from .views import PART_COLOURS, PART_LABELS
 
 #: Largest number of trail segments (the simulated path is resampled by arc length to at most
 #: this many); the planned path gets half as many. Each is one GL line: software rendering pays
@@ -36,6 +36,11 @@ MAX_TRAIL = 600
 #: Line widths [px] of the simulated trail and of the planned path.
 TRAIL_WIDTH_PX = 3.0
 PLAN_WIDTH_PX = 1.5
+#: The goal marker: a flat disc on the floor and a pole above it, in a colour no path has.
+GOAL_RGBA = (1.0, 0.75, 0.0, 1.0)
+GOAL_DISC_RADIUS = 0.25  # [R]
+GOAL_POLE_HEIGHT = 1.5  # [R]
+N_GOAL_GEOMS = 2
 
 
 @dataclass(frozen=True)
@@ -50,7 +55,12 @@ class VideoOptions:
     width, height : int
         Frame size [px].
     timelapse : float
-        Simulated seconds per video second (1: real time).
+        Simulated seconds per video second (1: real time), for motions long enough to give
+        ``min_seconds`` of video at it (:func:`effective_timelapse`).
+    min_seconds : float
+        Shortest video [s]: a shorter motion is shown slower than ``timelapse`` so that it
+        lasts this long (a 5 s motion at time-lapse 6 would be an 18-frame, 0.9 s clip). 0 keeps
+        ``timelapse`` always. The overlay says the speed of every video.
     shadows, reflections : bool
         MuJoCo's shadow and reflection passes (off: about 8× faster software rendering).
     trail, planned_path : bool
@@ -79,6 +89,7 @@ class VideoOptions:
     width: int = 640
     height: int = 480
     timelapse: float = 6.0
+    min_seconds: float = 8.0
     shadows: bool = False
     reflections: bool = False
     trail: bool = True
@@ -103,6 +114,8 @@ class VideoOptions:
                 raise ValueError(
                     f"{name} must be an even number of pixels in [16, 4096], got {v!r}"
                 )
+        if not (math.isfinite(self.min_seconds) and 0 <= self.min_seconds <= 600):
+            raise ValueError(f"min_seconds must be in [0, 600], got {self.min_seconds!r}")
         if not isinstance(self.workers, int) or self.workers < 0:
             raise ValueError(f"workers must be a whole number >= 0, got {self.workers!r}")
         if self.distance is not None and not self.distance > 0:
@@ -116,6 +129,7 @@ class VideoInfo:
     path: Path
     frames: int
     fps: float
+    timelapse: float
     width: int
     height: int
     render_seconds: float
@@ -138,10 +152,32 @@ def frame_count(duration: float, *, fps: float, timelapse: float) -> int:
     return math.floor(duration * fps / timelapse + 1e-9) + 1
 
 
+def video_frame_indices(trace: Trace, options: VideoOptions) -> NDArray[np.intp]:
+    """:func:`frame_indices` of ``trace`` at its :func:`effective_timelapse`."""
+    t = np.asarray(trace.t, dtype=float)
+    duration = float(t[-1] - t[0]) if t.size else 0.0
+    lapse = effective_timelapse(duration, options)
+    return frame_indices(t, fps=options.fps, timelapse=lapse)
+
+
+def effective_timelapse(duration: float, options: VideoOptions) -> float:
+    """The time-lapse a video of a ``duration`` s motion is rendered at: ``options.timelapse``,
+    or slower where that would give less than ``options.min_seconds`` of video."""
+    if options.min_seconds <= 0 or duration <= 0:
+        return options.timelapse
+    return min(options.timelapse, duration / options.min_seconds)
+
+
 class TraceRenderer:
     """Renders frames of a trace: ``with TraceRenderer(robot, trace, opts) as r: r.frame(i)``."""
 
-    def __init__(self, robot: SimRobot, trace: Trace, options: VideoOptions | None = None):
+    def __init__(
+        self,
+        robot: SimRobot,
+        trace: Trace,
+        options: VideoOptions | None = None,
+        goal: ArrayLike | None = None,
+    ) -> None:
         self.options = opts = options or VideoOptions()
         # A copy: the frame buffer settings below must not change the robot's model.
         model = copy.copy(robot.model)
@@ -155,13 +191,16 @@ class TraceRenderer:
         self._free = robot.free_qpos
         self._rotors = robot.rotor_qpos
         self.R = robot.R
+        # The goal's (x, y): the scenario's, or where the plan ends.
+        end = np.asarray(trace.planned)[-1] if len(trace) else np.zeros(5)
+        self.goal = np.asarray(goal if goal is not None else end, dtype=float)[3:5]
         n_trail = min(len(trace), MAX_TRAIL) if opts.trail else 0
         n_plan = min(len(trace), MAX_TRAIL // 2) if opts.planned_path else 0
         self.renderer = mujoco.Renderer(
             model,
             height=opts.height,
             width=opts.width,
-            max_geom=2 * model.ngeom + n_trail + n_plan + 64,
+            max_geom=2 * model.ngeom + n_trail + n_plan + N_GOAL_GEOMS + 64,
         )
         flags = self.renderer.scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = opts.shadows
@@ -171,6 +210,7 @@ class TraceRenderer:
         self.camera.distance = opts.distance if opts.distance is not None else 6.0 * self.R
         self.camera.azimuth, self.camera.elevation = opts.azimuth, opts.elevation
         self._prepare_trail(n_trail, n_plan)
+        self.legend = legend_entries(trace)
         self._base = -1  # scene.ngeom of the model's own geoms; -1: user geoms not written yet
 
     # -- trail ------------------------------------------------------------------------------
@@ -216,8 +256,23 @@ class TraceRenderer:
                             np.zeros(9), np.asarray(rgba, dtype=np.float32))  # fmt: skip
         mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width, p0, p1)
 
+    def _goal_geoms(self, slot: int) -> int:
+        """The goal marker in ``slot`` and the next: a disc on the floor and a pole on it."""
+        scene, R = self.renderer.scene, self.R
+        x, y = self.goal
+        rgba = np.asarray(GOAL_RGBA, dtype=np.float32)
+        h = 0.5 * GOAL_POLE_HEIGHT * R
+        for g, size, z in (
+            (scene.geoms[slot], [GOAL_DISC_RADIUS * R, 0.004 * R, 0.0], 0.004 * R),
+            (scene.geoms[slot + 1], [0.02 * R, h, 0.0], h),
+        ):  # fmt: skip
+            mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.asarray(size, float),
+                                np.array([x, y, z]), np.eye(3).ravel(), rgba)  # fmt: skip
+        return slot + N_GOAL_GEOMS
+
     def _write_static_geoms(self, base: int) -> None:
-        """Slots: ``base`` the growing tip of the trail, then the planned path, then the trail."""
+        """Slots: ``base`` the growing tip of the trail, then the planned path, the goal marker,
+        then the trail."""
         z = np.zeros(3)
         self._connector(base, z, z, 1e-6, (0.0, 0.0, 0.0, 0.0))  # invisible until the trail starts
         slot = base + 1
@@ -225,6 +280,7 @@ class TraceRenderer:
             self._connector(slot, self._plan_pts[j], self._plan_pts[j + 1], self._plan_width,
                             self._plan_rgba[j])  # fmt: skip
             slot += 1
+        slot = self._goal_geoms(slot)
         for j in range(len(self._trail_idx) - 1):
             self._connector(slot, self._trail_pts[j], self._trail_pts[j + 1], self._trail_width,
                             self._trail_rgba[j])  # fmt: skip
@@ -259,7 +315,7 @@ class TraceRenderer:
         base = scene.ngeom
         if base != self._base:
             self._write_static_geoms(base)
-        ngeom = base + 1 + max(len(self._plan_idx) - 1, 0)
+        ngeom = base + 1 + max(len(self._plan_idx) - 1, 0) + N_GOAL_GEOMS
         if len(self._trail_idx):
             done = int(np.searchsorted(self._trail_idx, i, side="right")) - 1  # last point <= i
             ngeom += max(done, 0)
@@ -292,16 +348,18 @@ PART_NAMES = {
 }
 
 
-def overlay_lines(trace: Trace, i: int) -> tuple[str, str]:
-    """The two overlay lines of trace sample ``i``: the simulated time, and the manoeuvre part
-    with the steering iteration (1-based, of the part's count) and the circle of a figure eight.
+def overlay_lines(trace: Trace, i: int, timelapse: float | None = None) -> tuple[str, str]:
+    """The two overlay lines of trace sample ``i``: the simulated time (with the video's speed
+    when ``timelapse`` is given), and the manoeuvre part with the steering iteration (1-based,
+    of the part's count) and the circle of a figure eight.
 
-    >>> # e.g. ("t = 52.0 s", "position iteration 3/12, circle b")
+    >>> # e.g. ("t = 52.0 s (6x speed)", "position iteration 3/12, circle b")
     """
     t = float(trace.t[i])
+    head = f"t = {t:.1f} s" + ("" if timelapse is None else f" ({timelapse:.2g}x speed)")
     parts = np.asarray(trace.segment_part).astype(str)
     if not len(parts):
-        return f"t = {t:.1f} s", ""
+        return head, ""
     seg = int(np.clip(trace.segment[i], 0, len(parts) - 1))
     part = str(parts[seg])
     name = PART_NAMES.get(part, part)
@@ -311,7 +369,7 @@ def overlay_lines(trace: Trace, i: int) -> tuple[str, str]:
         name = f"{name} iteration {it}/{total}"
         if part == "position":
             name += ", circle " + ("a" if int(trace.piece[i]) == 0 else "b")
-    return f"t = {t:.1f} s", name
+    return head, name
 
 
 _FONTS: dict[int, object] = {}
@@ -326,6 +384,52 @@ def _font(size: int):
         except (TypeError, OSError):  # no FreeType: the bitmap font
             _FONTS[size] = ImageFont.load_default()
     return _FONTS[size]
+
+
+#: The legend's entries: the path colours of Fig. 6 (one entry for the three grey rolls).
+LEGEND_KINDS = ("heading", "position_a", "position_b", "trivial_start")
+LEGEND_LABELS = {**PART_LABELS, "trivial_start": "trivial rolls"}
+
+
+def legend_entries(trace: Trace) -> list[tuple[str, tuple[int, int, int]]]:
+    """(label, RGB) of the path colours the trace shows, then the faint planned path and the
+    goal marker."""
+    kinds = set(piece_kinds(trace).tolist()) if len(trace) else set()
+    grey = {"trivial_start", "trivial_end", "pole_roll"}
+    shown = [k for k in LEGEND_KINDS if k in kinds or (k == "trivial_start" and kinds & grey)]
+    out = [(LEGEND_LABELS[k], PART_COLOURS[k]) for k in shown]
+    out.append(("planned path: the lighter shade", (190, 190, 190)))
+    r, g, b = (round(255 * c) for c in GOAL_RGBA[:3])
+    out.append(("goal", (r, g, b)))
+    return out
+
+
+def draw_legend(
+    frame: NDArray[np.uint8], entries: list[tuple[str, tuple[int, int, int]]]
+) -> NDArray[np.uint8]:
+    """``frame`` with a legend of ``entries`` (a colour swatch and its label per line) in its
+    lower left corner on a dark translucent box."""
+    from PIL import Image, ImageDraw
+
+    h = frame.shape[0]
+    size = max(8, round(h / 36))
+    font = _font(size)
+    img = Image.fromarray(frame)
+    draw = ImageDraw.Draw(img, "RGBA")
+    pad, gap, swatch = round(size * 0.5), round(size * 0.25), round(size * 1.6)
+    boxes = [draw.textbbox((0, 0), label, font=font) for label, _ in entries]
+    line_h = max((b[3] for b in boxes), default=size)
+    width = swatch + pad + max((b[2] for b in boxes), default=0)
+    height = len(entries) * line_h + gap * max(len(entries) - 1, 0)
+    top = h - height - 2 * pad
+    draw.rectangle((0, top, width + 2 * pad, h), fill=(0, 0, 0, 140))
+    y = top + pad
+    for label, rgb in entries:
+        mid = y + line_h // 2
+        draw.rectangle((pad, mid - 1, pad + swatch, mid + 1), fill=(*rgb, 255))
+        draw.text((2 * pad + swatch, y), label, font=font, fill=(255, 255, 255, 255))
+        y += line_h + gap
+    return np.asarray(img)
 
 
 def draw_overlay(frame: NDArray[np.uint8], lines: tuple[str, ...]) -> NDArray[np.uint8]:
@@ -370,14 +474,16 @@ def render_workers(opts: VideoOptions, n_frames: int) -> int:
 def _frame_at(r: TraceRenderer, i: int) -> NDArray[np.uint8]:
     frame = r.frame(i)
     if r.options.overlay:
-        frame = draw_overlay(frame, overlay_lines(r.trace, i))
+        lapse = effective_timelapse(float(r.trace.t[-1] - r.trace.t[0]), r.options)
+        frame = draw_overlay(frame, overlay_lines(r.trace, i, lapse))
+        frame = draw_legend(frame, r.legend)
     return frame
 
 
-def _render_worker(conn, robot, trace, opts, indices) -> None:
+def _render_worker(conn, robot, trace, opts, indices, goal) -> None:
     """Worker process: render the frames ``indices`` in order and send their bytes."""
     try:
-        with TraceRenderer(robot, trace, opts) as r:
+        with TraceRenderer(robot, trace, opts, goal) as r:
             for i in indices:
                 conn.send_bytes(np.ascontiguousarray(_frame_at(r, int(i))).tobytes())
     except BaseException as e:  # reported to the parent (not a frame: its length differs)
@@ -386,7 +492,7 @@ def _render_worker(conn, robot, trace, opts, indices) -> None:
         conn.close()
 
 
-def _parallel_frames(robot, trace, opts, idx, workers) -> Iterator[NDArray[np.uint8]]:
+def _parallel_frames(robot, trace, opts, idx, workers, goal=None) -> Iterator[NDArray[np.uint8]]:
     """Frames ``idx`` rendered by ``workers`` processes, frame k by worker k mod ``workers``,
     collected in order."""
     import multiprocessing as mp
@@ -398,7 +504,7 @@ def _parallel_frames(robot, trace, opts, idx, workers) -> Iterator[NDArray[np.ui
     try:
         for w in range(workers):
             parent, child = ctx.Pipe(duplex=False)
-            p = ctx.Process(target=_render_worker, args=(child, robot, trace, opts, idx[w::workers]),
+            p = ctx.Process(target=_render_worker, args=(child, robot, trace, opts, idx[w::workers], goal),
                             daemon=True)  # fmt: skip
             p.start()
             child.close()
@@ -425,17 +531,19 @@ def render_frames(
     options: VideoOptions | None = None,
     *,
     progress: bool = False,
+    goal: ArrayLike | None = None,
 ) -> Iterator[NDArray[np.uint8]]:
-    """Yield the video's frames, (H, W, 3) uint8, one per :func:`frame_indices` entry, with the
-    overlay when ``options.overlay``; rendered by ``options.workers`` processes."""
+    """Yield the video's frames, (H, W, 3) uint8, one per :func:`video_frame_indices` entry,
+    with the overlay and the legend when ``options.overlay``; rendered by ``options.workers``
+    processes."""
     opts = options or VideoOptions()
-    idx = frame_indices(trace.t, fps=opts.fps, timelapse=opts.timelapse)
+    idx = video_frame_indices(trace, opts)
     workers = render_workers(opts, len(idx))
     if workers > 1:
-        yield from _progress(_parallel_frames(robot, trace, opts, idx, workers), progress,
+        yield from _progress(_parallel_frames(robot, trace, opts, idx, workers, goal), progress,
                              "rendering", total=len(idx))  # fmt: skip
         return
-    with TraceRenderer(robot, trace, opts) as r:
+    with TraceRenderer(robot, trace, opts, goal) as r:
         for i in _progress(idx, progress, "rendering"):
             yield _frame_at(r, int(i))
 
@@ -465,6 +573,7 @@ def write_video(
     options: VideoOptions | None = None,
     *,
     progress: bool = False,
+    goal: ArrayLike | None = None,
 ) -> VideoInfo:
     """Render ``trace`` to an H.264 MP4 at ``path`` (atomically: a temporary file is renamed).
 
@@ -476,6 +585,8 @@ def write_video(
     options : VideoOptions, optional
     progress : bool
         Show a tqdm progress bar.
+    goal : array_like, optional
+        The scenario's goal state (its x, y get the goal marker; default: where the plan ends).
     """
     import mediapy
 
@@ -490,7 +601,7 @@ def write_video(
     with atomic_path(path) as tmp:
         with mediapy.VideoWriter(tmp, shape=(opts.height, opts.width), fps=opts.fps, crf=opts.crf,
                                  ffmpeg_args=["-preset", opts.preset]) as writer:  # fmt: skip
-            frames = render_frames(robot, trace, opts, progress=progress)
+            frames = render_frames(robot, trace, opts, progress=progress, goal=goal)
             while True:
                 t0 = time.perf_counter()
                 frame = next(frames, None)
@@ -499,5 +610,7 @@ def write_video(
                     break
                 writer.add_image(frame)
                 n += 1
-    return VideoInfo(path=path, frames=n, fps=opts.fps, width=opts.width, height=opts.height,
-                     render_seconds=render, total_seconds=time.perf_counter() - wall)  # fmt: skip
+    lapse = effective_timelapse(float(trace.t[-1] - trace.t[0]), opts)
+    return VideoInfo(path=path, frames=n, fps=opts.fps, timelapse=lapse, width=opts.width,
+                     height=opts.height, render_seconds=render,
+                     total_seconds=time.perf_counter() - wall)  # fmt: skip

@@ -2,9 +2,9 @@
 
 ``OUT`` is a folder written by ``play`` (its ``recording.rrd`` is opened) or any ``.rrd`` file
 (a campaign's ``report/contact_paths.rrd``, say). The web viewer (``--serve``, the default) or
-the native one (``--spawn``) reads the recording; no file of the folder is written, moved or
-replaced (``play --serve`` instead runs the scenario again and keeps the run it replaces in
-``.previous/``).
+the native one (``--native``, alias ``--spawn`` as in ``play``) reads the recording; no file of
+the folder is written, moved or replaced (``play --serve`` instead runs the scenario again and
+keeps the run it replaces in ``.previous/``).
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     how = g.add_mutually_exclusive_group()
     how.add_argument("--serve", action="store_true",
                      help="serve the web viewer and print its link (the default)")  # fmt: skip
-    how.add_argument("--spawn", action="store_true",
+    how.add_argument("--native", "--spawn", dest="spawn", action="store_true",
                      help="open the native Rerun viewer on the recording (needs a display)")  # fmt: skip
     add_serve_arguments(g)
 

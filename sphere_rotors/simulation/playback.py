@@ -227,7 +227,7 @@ class PlanGrid:
             return ()
         mid = slice(1, 2 * self.n_plan, 2)
         s = self.sample
-        t = (np.arange(self.n_plan) + 0.5) * self.dt
+        t = (np.arange(self.n_plan, dtype=np.float64) + 0.5) * self.dt
         return limit_use(t, s.state[mid], s.rotor_speeds[mid] / self.time_scale,
                          robot.time_limits())  # fmt: skip
 
