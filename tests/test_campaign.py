@@ -399,3 +399,19 @@ def test_messages_during_the_bar_get_a_line_of_their_own(monkeypatch):
     assert "cases" in text  # the bar was drawn
     pieces = [p.strip() for p in text.replace("\r", "\n").split("\n")]
     assert "resuming: 1 of 4 cases already done" in pieces, text
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 1), (0, 10), (3, 10), (7, 10), (10, 10), (41, 57)])
+def test_the_success_interval_is_wilsons_score_interval(k, n):
+    """scipy's Wilson interval against Wilson's (1927) closed form at z = Φ⁻¹(0.975)."""
+    from scipy.stats import norm
+
+    from sphere_rotors.batch.report import wilson_interval
+
+    z, p = norm.ppf(0.975), k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(max(0.0, centre - half), abs=1e-12)
+    assert hi == pytest.approx(min(1.0, centre + half), abs=1e-12)
+    assert wilson_interval(0, 0) == (0.0, 1.0)

@@ -211,6 +211,27 @@ def test_contact_angles_and_quaternions_invert_orientation_matrix():
         np.testing.assert_allclose(matrix_from_quaternion(q), rot, atol=1e-14)
 
 
+def test_quaternions_are_mujocos():
+    """The (w, x, y, z) quaternions of the orientation matrices are MuJoCo's (mju_mat2Quat,
+    up to sign) and map back to the same matrices as mju_quat2Mat, in batches of any shape."""
+    import mujoco
+
+    rng = np.random.default_rng(SEED + 3)
+    ang = rng.uniform([-3, -1.5, -3], [3, 1.5, 3], (N_POINTS, 3))
+    rot = orientation_matrix(ang[:, 0], ang[:, 1], ang[:, 2])
+    quats = quaternion_from_matrix(rot.reshape(3, 4, 3, 3))
+    assert quats.shape == (3, 4, 4)
+    for r, q in zip(rot, quats.reshape(-1, 4), strict=True):
+        mq = np.zeros(4)
+        mujoco.mju_mat2Quat(mq, r.ravel())
+        np.testing.assert_allclose(q, mq if mq[0] >= 0 else -mq, atol=1e-14)
+        mm = np.zeros(9)
+        mujoco.mju_quat2Mat(mm, q)
+        np.testing.assert_allclose(matrix_from_quaternion(q), mm.reshape(3, 3), atol=1e-14)
+        # A quaternion that is not of unit length is normalised first (MuJoCo's is not).
+        np.testing.assert_allclose(matrix_from_quaternion(3.0 * q), r, atol=1e-14)
+
+
 # ------------------------------------------------------------------------------------------------
 # (4)-(5): Montana kinematics
 

@@ -235,7 +235,10 @@ def plot_binding(tp: TimePlan, path: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
     b = tp.binding
-    fig, ax = plt.subplots(figsize=(9, 3.2), dpi=110, layout="constrained")
+    # The strip of the binding limit gets its own axes above the curves, labelled, so that no
+    # tick label or legend shares its place.
+    fig, (top, ax) = plt.subplots(2, 1, figsize=(9, 3.4), dpi=110, sharex=True,
+                                  height_ratios=(1, 7), layout="constrained")  # fmt: skip
     colours = ("tab:red", "tab:blue", "tab:green")
     for i, (name, col) in enumerate(zip(LIMITS, colours, strict=True)):
         if b.t.size:
@@ -243,15 +246,15 @@ def plot_binding(tp: TimePlan, path: str | Path) -> Path:
     if b.t.size:
         act = b.active
         for i, col in enumerate(colours):
-            m = act == i
-            ax.fill_between(b.t, 1.02, 1.08, where=m, color=col, step="post", lw=0)
-    ax.set_ylim(0, 1.1)
-    # The strip above the curves is labelled on the axis, where a tick would be.
-    ax.set_yticks([0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.05],
-                  ["0", "0.2", "0.4", "0.6", "0.8", "1", "binding"])  # fmt: skip
+            top.fill_between(b.t, 0.0, 1.0, where=act == i, color=col, step="post", lw=0)
+    top.set_ylim(0, 1)
+    top.set_yticks([])
+    top.set_ylabel("binds", rotation=0, ha="right", va="center")
+    top.tick_params(axis="x", bottom=False)
+    ax.set_ylim(0, 1.05)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("demand / (margin × limit)")
-    ax.set_title(
+    top.set_title(
         f"{tp.law} time plan: {tp.executed_duration:.1f} s "
         f"(uniform factor {tp.uniform.scale:g}: {tp.uniform.scale * tp.source.duration:.1f} s)"
     )

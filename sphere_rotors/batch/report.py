@@ -18,7 +18,6 @@ otherwise; ϑ and ψ modulo 2π.
 from __future__ import annotations
 
 import io
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -38,8 +37,6 @@ STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
     Verdict.FAILED.value: (230, 120, 20),
     Verdict.ERROR.value: (200, 30, 30),
 }
-#: z of the 95 % two-sided normal quantile (Wilson interval).
-Z95 = 1.959963984540054
 #: Failing cases listed in report.md, and the longest cause shown (cut at a clause).
 MAX_LISTED = 25
 MAX_CAUSE = 200
@@ -50,15 +47,16 @@ def column(table: Any, name: str) -> NDArray[np.float64]:
     return np.array([np.nan if v is None else float(v) for v in table.column(name).to_pylist()])
 
 
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (0, 1 when n = 0)."""
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion, scipy's
+    (``binomtest(...).proportion_ci(method="wilson")``); (0, 1) when n = 0, where scipy has
+    no interval."""
     if n == 0:
         return 0.0, 1.0
-    p = successes / n
-    d = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / d
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, centre - half), min(1.0, centre + half)
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(successes), int(n)).proportion_ci(confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def binned_success(

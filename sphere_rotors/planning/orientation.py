@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 from .angles import nearest_branch
 
@@ -32,6 +33,8 @@ def orientation_matrix(theta: ArrayLike, phi: ArrayLike, psi: ArrayLike) -> NDAr
     The text of (1) shows ``cos ϑ cos ϕ`` as the third entry of n1; the product of the elementary
     rotations gives ``sin ϑ cos ϕ`` (checked symbolically in the tests).
     """
+    # Written out rather than scipy's Rotation.from_euler: the entries are those of (1)-(3), which
+    # the symbolic tests compare with the paper, and any broadcast shape of the angles is kept.
     st, ct = np.sin(theta), np.cos(theta)
     sp, cp = np.sin(phi), np.cos(phi)
     ss, cs = np.sin(psi), np.cos(psi)
@@ -69,6 +72,8 @@ def contact_angles_from_matrix(
         (ϑ, ϕ, ψ) with ϕ in [−π/2, π/2]. The chart is singular at ϕ = ±π/2 (contact point on the
         shell's ±y axis), where ϑ and ψ are not separately defined.
     """
+    # Not Rotation.as_euler: the chart is the paper's (ϑ, ϕ, ψ), unwrapped to the branch of a
+    # reference, and at ϕ = ±π/2 it returns values rather than scipy's gimbal-lock warning.
     rot = np.asarray(rot, dtype=float)
     # Third row of R is (sin ϑ cos ϕ, −sin ϕ, cos ϑ cos ϕ); second column is n2.
     phi = np.arcsin(np.clip(-rot[..., 2, 1], -1.0, 1.0))
@@ -82,64 +87,19 @@ def contact_angles_from_matrix(
 
 
 def matrix_from_quaternion(quat_wxyz: ArrayLike) -> NDArray[np.float64]:
-    """Rotation matrix from unit quaternions in MuJoCo's (w, x, y, z) order, shape (..., 3, 3)."""
+    """Rotation matrix from quaternions in MuJoCo's (w, x, y, z) order (normalised first),
+    shape (..., 3, 3); scipy's :class:`~scipy.spatial.transform.Rotation`."""
     q = np.asarray(quat_wxyz, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
+    flat = Rotation.from_quat(q.reshape(-1, 4), scalar_first=True).as_matrix()
+    return np.asarray(flat, dtype=np.float64).reshape((*q.shape[:-1], 3, 3))
 
 
 def quaternion_from_matrix(rot: ArrayLike) -> NDArray[np.float64]:
-    """Unit quaternion (w, x, y, z), w >= 0, from a rotation matrix (Shepperd's method)."""
+    """Unit quaternion (w, x, y, z) with w >= 0 from a rotation matrix, shape (..., 4); scipy's
+    :class:`~scipy.spatial.transform.Rotation` (canonical form)."""
     m = np.asarray(rot, dtype=float)
-    flat = m.reshape(-1, 3, 3)
-    out = np.empty((flat.shape[0], 4))
-    for i, r in enumerate(flat):
-        tr = r[0, 0] + r[1, 1] + r[2, 2]
-        cand = np.array([tr, r[0, 0], r[1, 1], r[2, 2]])
-        j = int(np.argmax(cand))
-        if j == 0:
-            s = 2.0 * np.sqrt(1.0 + tr)
-            q = [
-                0.25 * s,
-                (r[2, 1] - r[1, 2]) / s,
-                (r[0, 2] - r[2, 0]) / s,
-                (r[1, 0] - r[0, 1]) / s,
-            ]
-        elif j == 1:
-            s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-            q = [
-                (r[2, 1] - r[1, 2]) / s,
-                0.25 * s,
-                (r[0, 1] + r[1, 0]) / s,
-                (r[0, 2] + r[2, 0]) / s,
-            ]
-        elif j == 2:
-            s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-            q = [
-                (r[0, 2] - r[2, 0]) / s,
-                (r[0, 1] + r[1, 0]) / s,
-                0.25 * s,
-                (r[1, 2] + r[2, 1]) / s,
-            ]
-        else:
-            s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-            q = [
-                (r[1, 0] - r[0, 1]) / s,
-                (r[0, 2] + r[2, 0]) / s,
-                (r[1, 2] + r[2, 1]) / s,
-                0.25 * s,
-            ]
-        qa = np.asarray(q)
-        out[i] = qa if qa[0] >= 0 else -qa
-    return out.reshape((*m.shape[:-2], 4))
+    flat = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat(canonical=True, scalar_first=True)
+    return np.asarray(flat, dtype=np.float64).reshape((*m.shape[:-2], 4))
 
 
 def contact_angles_from_quaternion(
