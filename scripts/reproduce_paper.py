@@ -28,6 +28,7 @@ matplotlib.use("Agg")
 import itertools
 
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 import numpy as np
 
 from sphere_rotors import reproduction as rp
@@ -80,20 +81,20 @@ def fig_time_histories(run: rp.ExampleRun, part: str, title: str) -> plt.Figure:
     the same in both figures (:data:`COORD_COLOURS`)."""
     s = rp.sample_part(run.result, [part])
     t, x = s["t"], s["state"]
-    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, layout="constrained")
     for j, name in ((3, "x"), (4, "y")):
         a.plot(t, x[:, j], color=COORD_COLOURS[name], label=COORD_LABELS[name])
     a.set_ylabel("x, y [m]")
-    a.legend(loc="upper right", fontsize=9)
     a.grid(alpha=0.3)
     for j, name in ((2, "psi"), (0, "theta"), (1, "phi")):
         b.plot(t, x[:, j], color=COORD_COLOURS[name], label=COORD_LABELS[name])
     b.set_ylabel("ϑ, ϕ, ψ [rad]")
     b.set_xlabel("t [s] (plan time)")
-    b.legend(loc="upper right", fontsize=9)
     b.grid(alpha=0.3)
+    # Beside the axes: inside, a legend covers a curve somewhere over a whole part.
+    for ax in (a, b):
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, borderaxespad=0)
     a.set_title(title)
-    fig.tight_layout()
     return fig
 
 
@@ -151,7 +152,8 @@ def fig_contact_paths(run: rp.ExampleRun, title: str) -> plt.Figure:
     b.set_zlabel("shell z [m]", labelpad=2)
     b.tick_params(labelsize=8, pad=0)
     b.view_init(elev=-22, azim=-60)
-    b.legend(fontsize=8, loc="upper left")
+    # Under the 3-D axes, where no axis label is (in the upper left it covered "shell x [m]").
+    b.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, 0.02), ncol=2, frameon=False)
     b.set_title("contact point on the sphere (shell frame, lower hemisphere)")
     fig.tight_layout()
     return fig
@@ -214,12 +216,16 @@ def fig_refined_paths(runs: dict) -> plt.Figure:
     a.grid(alpha=0.3)
     a.legend(fontsize=7, loc="upper left")
     a.set_title("contact path on the plane (k = 2.5, T = 33 s)")
-    b.set_title("contact path on the sphere (shell frame)")
-    b.set_xlabel("shell x")
-    b.set_ylabel("shell y")
-    b.set_zlabel("shell z")
+    # Few, small ticks and the title lifted clear of them (the z ticks ran into it).
+    for setter in (b.set_xticks, b.set_yticks, b.set_zticks):
+        setter([-1, 0, 1])
+    b.tick_params(labelsize=8, pad=0)
+    b.set_xlabel("shell x [m]", labelpad=2)
+    b.set_ylabel("shell y [m]", labelpad=2)
+    b.set_zlabel("shell z [m]", labelpad=2)
     b.view_init(elev=-30, azim=-60)
-    b.set_box_aspect((1, 1, 1))
+    b.set_box_aspect((1, 1, 1), zoom=0.8)
+    b.set_title("contact path on the sphere (shell frame)", pad=2)
     fig.tight_layout()
     return fig
 
@@ -255,28 +261,38 @@ STATUS_MARKERS = {
 }
 
 
+#: Horizontal shift [η] between the open markers of neighbouring k in Fig. 8.
+ETA_DODGE = 0.006
+
+
 def fig_sweep(points: Sequence[rp.SweepPoint], cap: int, title: str) -> plt.Figure:
     """Fig. 8: iterations of the second part vs η per k; non-converged points marked by status."""
     fig, ax = plt.subplots(figsize=(7, 5))
     ks = sorted({p.k for p in points})
-    colours = plt.cm.viridis(np.linspace(0, 0.9, len(ks)))
-    for k, col in zip(ks, colours, strict=True):
+    # A qualitative palette: in viridis k = 0 and k = 2.5 were two close shades.
+    colours = [plt.cm.tab10(j) for j in (0, 1, 2, 3, 4, 5, 6, 8, 9)][: len(ks)]
+    if len(ks) > len(colours):
+        colours = list(plt.cm.tab20(np.linspace(0, 1, len(ks))))
+    for j, (k, col) in enumerate(zip(ks, colours, strict=True)):
         pts = sorted((p for p in points if p.k == k), key=lambda p: p.eta)
         conv = [p for p in pts if p.converged]
         ax.plot([p.eta for p in conv], [p.iterations for p in conv], "-o", color=col, ms=4,
                 label=f"k = {k:g}")  # fmt: skip
+        # Non-converged runs of several k often share η and the iteration count (the cap, or
+        # the iteration of divergence): each k is shifted by 0.006 in η (1/7 of the 0.04 grid).
+        dodge = (j - (len(ks) - 1) / 2) * ETA_DODGE
         for status, (m, _) in STATUS_MARKERS.items():
             if status == "converged":
                 continue
             bad = [p for p in pts if p.status == status]
             if bad:
-                ax.plot([p.eta for p in bad], [p.iterations for p in bad], m, color=col, ms=7,
-                        mfc="none", mew=1.5)  # fmt: skip
+                ax.plot([p.eta + dodge for p in bad], [p.iterations for p in bad], m, color=col,
+                        ms=7, mfc="none", mew=1.5)  # fmt: skip
     for status, (m, label) in STATUS_MARKERS.items():
         if status != "converged" and any(p.status == status for p in points):
             ax.plot([], [], m, color="k", mfc="none", label=f"not converged: {label}")
     ax.axhline(cap, color="0.6", ls=":", lw=1)
-    ax.set_xlabel("η")
+    ax.set_xlabel("η (open markers of different k shifted apart)")
     ax.set_ylabel("iterations of the second part")
     ax.set_title(title)
     ax.grid(alpha=0.3)
@@ -405,6 +421,13 @@ def fig_laws(laws: dict) -> plt.Figure:
                label=f"constant best η, k = {k:g}")  # fmt: skip
     b.set_xscale("log")
     b.set_yscale("log")
+    # Plain numbers on the log axes (matplotlib's default labels read "2×10¹").
+    plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")
+    for axis in (b.xaxis, b.yaxis):
+        axis.set_major_formatter(plain)
+        axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    b.yaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+    b.xaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
     b.set_xlabel("distance start–goal [m]")
     b.set_ylabel("motion duration [s]")
     b.set_title("over distance (missing: no η of the scan converges)")

@@ -209,3 +209,37 @@ def test_helpers_round_trip():
     t = np.linspace(0.0, 1.0, 1001)
     idx = decimation_indices(t, 30.0)
     assert idx[0] == 0 and idx[-1] == 1000 and len(idx) == 31
+
+
+def test_convergence_shows_on_the_opening_timeline_and_measures_on_a_log_scale(
+    tmp_path, trace, scenario
+):
+    """The convergence series is on ``sim_time`` too (the timeline the viewer opens on), one
+    point per steering iteration at its end: log₁₀ of the planner's error after it; a
+    realisability measure is log₁₀ of its series, its gate a line at log₁₀ of the report's."""
+    result = plan_motion(scenario.start, scenario.goal, planner_params(scenario), scenario.planner)
+    summary = result.to_dict()
+    err = np.abs(trace.state - trace.planned).max(axis=1)
+    rrd = write_recording(
+        tmp_path / "conv.rrd", trace, name=scenario.name, geometry=RobotGeometry.default(1.0),
+        scenario=scenario, goal=scenario.goal, plan_summary=summary,
+        report={"run_tolerance": 0.01}, measures={"error_to_plan": (trace.t, err)},
+    )  # fmt: skip
+    seg = np.asarray(trace.segment)
+    ends = np.asarray(trace.t)[np.flatnonzero(np.r_[seg[1:] != seg[:-1], True])]
+    parts = np.asarray(trace.segment_part).astype(str)
+    for part in ("heading", "position"):
+        (expected,) = [p["errors"] for p in summary["parts"] if p["name"] == part]
+        t, logv = _temporal(rrd, f"/plots/convergence/{part}", "Scalars:scalars")
+        assert len(t) == len(expected) == int((parts == part).sum()) > 3
+        np.testing.assert_allclose(logv[:, 0], np.log10(expected), atol=1e-12)
+        np.testing.assert_allclose(t, ends[parts == part], atol=1e-9)
+        # Each iteration's error is the distance left after it: it falls to the tolerance.
+        assert expected[-1] <= scenario.planner.tol < expected[0]
+    ip = decimation_indices(trace.t, 100.0)
+    t, logv = _temporal(rrd, "/plots/realisability/error_to_plan", "Scalars:scalars")
+    np.testing.assert_allclose(logv[:, 0], np.log10(err[ip]), atol=1e-12)
+    _, gate = _temporal(rrd, "/plots/realisability/error_to_plan/gate", "Scalars:scalars")
+    np.testing.assert_allclose(gate[:, 0], -2.0, atol=1e-12)
+    names = _static(rrd, "/plots/realisability/error_to_plan", "SeriesLines:names")
+    assert names == ["log₁₀ error to plan, largest coordinate [rad or m]"]

@@ -234,7 +234,7 @@ def run_campaign(
             bar.close()
             flush()
         seconds = time.perf_counter() - t0
-        rows = store.table(spec.cases)
+        rows = store.table(spec.cases, columns=["status"])
         complete = not interrupted and len(store.done() & set(range(spec.cases))) == spec.cases
         if complete:
             store.consolidate(spec.cases)

@@ -42,33 +42,45 @@ class ResultStore:
                  if (m := _PART.fullmatch(p.name))]  # fmt: skip
         return [p for _, p in sorted(found)]
 
-    def _read(self, path: Path):
+    def _check(self, path: Path) -> None:
+        """Refuse a part written for another spec (its footer's ``spec_hash``; the rows are not
+        read)."""
         import pyarrow.parquet as pq
 
-        t = pq.read_table(path)
-        meta = t.schema.metadata or {}
+        meta = pq.read_schema(path).metadata or {}
         got = meta.get(b"spec_hash", b"").decode()
         if got != self.hash:
             raise CampaignError(
                 f"{path}: written for another spec (hash {got[:12] or '?'}, this spec "
                 f"{self.hash[:12]}); use a new --out"
             )
-        # Columns in this version's order (a folder written by a version that ordered the
-        # option columns differently resumes: the names and types are the same).
-        names = arrow_schema().names
-        return t.select(names) if set(t.column_names) == set(names) else t
 
-    def table(self, cases: int | None = None):
-        """Every row, one per case id (sorted), optionally only ids below ``cases``."""
-        import pyarrow as pa
+    def _dataset(self):
+        """The consolidated file and the parts, in that order, as one ``pyarrow.dataset`` of
+        this version's schema (a folder written with the option columns in another order
+        resumes: the columns are matched by name); None when there are none."""
+        import pyarrow.dataset as ds
 
         files = [self.out / RESULTS_FILE] if (self.out / RESULTS_FILE).is_file() else []
         files += self._part_files()
-        schema = arrow_schema()
         if not files:
-            return schema.empty_table()
-        tables = [self._read(p) for p in files]
-        t = pa.concat_tables(tables, promote_options="default")
+            return None
+        for p in files:
+            self._check(p)
+        return ds.dataset([str(p) for p in files], schema=arrow_schema(), format="parquet")
+
+    def table(self, cases: int | None = None, columns: list[str] | None = None):
+        """Every row, one per case id (sorted), optionally only ids below ``cases`` and only
+        ``columns`` (read from the files: the others are not decoded)."""
+        import pyarrow as pa
+
+        data = self._dataset()
+        names = columns if columns is not None else arrow_schema().names
+        if data is None:
+            return arrow_schema().empty_table().select(names)
+        key = [c for c in ("case_id", "lost") if c not in names]
+        # Rows come in file order (later parts after earlier ones): the last row wins.
+        t = data.to_table(columns=[*names, *key])
         ids = t.column("case_id").to_pylist()
         lost = t.column("lost").to_pylist()
         keep: dict[int, int] = {}
@@ -79,11 +91,11 @@ class ResultStore:
             if prev is None or not is_lost or lost[prev]:
                 keep[cid] = j
         order = [keep[c] for c in sorted(keep)]
-        return t.take(pa.array(order, type=pa.int64()))
+        return t.take(pa.array(order, type=pa.int64())).select(names)
 
     def done(self) -> set[int]:
-        """Case ids with a row that is not lost."""
-        t = self.table()
+        """Case ids with a row that is not lost (only those two columns are read)."""
+        t = self.table(columns=["case_id", "lost"])
         return {c for c, lo in zip(t.column("case_id").to_pylist(), t.column("lost").to_pylist(),
                                    strict=True) if not lo}  # fmt: skip
 
