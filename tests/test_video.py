@@ -158,15 +158,16 @@ def test_overlay_names_time_part_and_iteration(setup):
 
 
 def test_a_short_motion_is_shown_slower_to_last_the_minimum_length():
-    opts = VideoOptions()  # 20 fps, time-lapse 6, at least 8 s
-    # The case: a 5 s motion was 18 frames (0.9 s) at time-lapse 6.
+    opts = VideoOptions()  # 20 fps, time-lapse 6, at least 5 s
+    # The case: a 5 s motion at time-lapse 6 was a clip of under a second.
     assert frame_count(5.0, fps=opts.fps, timelapse=opts.timelapse) == 17
     lapse = effective_timelapse(5.0, opts)
-    assert lapse == pytest.approx(5.0 / 8.0)
-    assert frame_count(5.0, fps=opts.fps, timelapse=lapse) == 8 * 20 + 1
-    # A long motion keeps the time-lapse (the paper's 132 s: 441 frames, 22 s of video).
-    assert effective_timelapse(132.0, opts) == 6.0
-    assert frame_count(132.0, fps=opts.fps, timelapse=6.0) == 441
+    assert lapse == pytest.approx(1.0)  # real time: 5 s of video
+    assert frame_count(5.0, fps=opts.fps, timelapse=lapse) == 5 * 20 + 1
+    assert effective_timelapse(2.0, opts) == pytest.approx(0.4)  # slow motion, 5 s of video
+    # A long motion keeps the time-lapse (the demo's 41 s: 137 frames, 6.8 s of video).
+    assert effective_timelapse(41.0, opts) == 6.0
+    assert frame_count(41.0, fps=opts.fps, timelapse=6.0) == 137
     assert effective_timelapse(5.0, dataclasses.replace(opts, min_seconds=0.0)) == 6.0
     with pytest.raises(ValueError, match="min_seconds"):
         VideoOptions(min_seconds=-1.0)

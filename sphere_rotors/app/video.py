@@ -59,7 +59,7 @@ class VideoOptions:
         ``min_seconds`` of video at it (:func:`effective_timelapse`).
     min_seconds : float
         Shortest video [s]: a shorter motion is shown slower than ``timelapse`` so that it
-        lasts this long (a 5 s motion at time-lapse 6 would be an 18-frame, 0.9 s clip). 0 keeps
+        lasts this long (a 5 s motion at time-lapse 6 would be a 17-frame, 0.85 s clip). 0 keeps
         ``timelapse`` always. The overlay says the speed of every video.
     shadows, reflections : bool
         MuJoCo's shadow and reflection passes (off: about 8× faster software rendering).
@@ -89,7 +89,7 @@ class VideoOptions:
     width: int = 640
     height: int = 480
     timelapse: float = 6.0
-    min_seconds: float = 8.0
+    min_seconds: float = 5.0
     shadows: bool = False
     reflections: bool = False
     trail: bool = True
