@@ -415,3 +415,18 @@ def test_the_success_interval_is_wilsons_score_interval(k, n):
     assert lo == pytest.approx(max(0.0, centre - half), abs=1e-12)
     assert hi == pytest.approx(min(1.0, centre + half), abs=1e-12)
     assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_every_numeric_column_carries_its_unit():
+    """The Parquet fields of the rows name their unit (field metadata ``unit``): every float
+    and list column, with the units of the state and of the options' declarations."""
+    from sphere_rotors.batch.rows import COLUMNS, arrow_schema
+
+    schema = arrow_schema()
+    kinds = dict(COLUMNS)
+    unit = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in schema}
+    assert [n for n, k in kinds.items() if k in ("float", "list") and not unit[n]] == []
+    assert unit["start_theta"] == "rad" and unit["goal_y"] == "m" and unit["path_x"] == "m"
+    assert unit["slip_max"] == "m/s" and unit["plan_duration"] == "s"
+    assert unit["planner_dT"] == "s" and unit["robot_R"] == "m" and unit["planner_eta"] == "1"
+    assert unit["case_id"] == "" and unit["status"] == ""  # labels and ids have none
