@@ -61,6 +61,13 @@ def test_viewer_url_points_the_web_viewer_at_the_grpc_proxy():
     assert query["url"] == ["rerun+http://127.0.0.1:9876/proxy"]
 
 
+def _stop_serving(proc: subprocess.Popen) -> None:
+    """Stop a serving command like Ctrl-C (SIGTERM): it exits 0 saying the viewer stopped."""
+    proc.send_signal(signal.SIGTERM)
+    rest, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and "web viewer stopped" in rest, (proc.returncode, rest[-2000:])
+
+
 def test_serve_prints_a_link_with_the_recording_and_serves_it(tmp_path, short):
     _needs_rerun()
     grpc = free_port()
@@ -85,14 +92,11 @@ def test_serve_prints_a_link_with_the_recording_and_serves_it(tmp_path, short):
         assert port_open("127.0.0.1", grpc)
         with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=60) as page:
             assert page.status == 200 and b"<html" in page.read().lower()
-        # Serving works: stop it like Ctrl-C instead of waiting the 20 s out.
-        proc.send_signal(signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=60)
+        _stop_serving(proc)  # serving works: stop it instead of waiting the 20 s out
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 0 and "web viewer stopped" in rest, (proc.returncode, rest[-2000:])
 
 
 @pytest.mark.skipif(
@@ -195,13 +199,11 @@ def test_view_serves_an_existing_run_without_touching_it(tmp_path, short):
         same = subprocess.run([*exe, "rrd", "compare", str(run / "recording.rrd"), str(served)],
                               capture_output=True, text=True, timeout=120)  # fmt: skip
         assert same.returncode == 0, same.stdout[-1000:] + same.stderr[-1000:]
-        proc.send_signal(signal.SIGTERM)  # stopped like Ctrl-C, not after the 120 s
-        rest, _ = proc.communicate(timeout=60)
+        _stop_serving(proc)  # not after the 120 s
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 0 and "web viewer stopped" in rest, (proc.returncode, rest[-2000:])
     assert _digests(run) == before
     assert not (tmp_path / ".previous").exists() and not (run / ".previous").exists()
 

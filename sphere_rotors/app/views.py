@@ -184,8 +184,9 @@ def blueprint(
                 rrb.Vertical(
                     rrb.TimeSeriesView(
                         origin="plots/convergence",
-                        name="log₁₀ of the planner's error after each steering iteration "
-                             "(green: heading [rad], red: position [m])",
+                        # Short: at 1280×800 a longer title is cut before its colour key.
+                        name="log₁₀ error after each iteration (green: heading [rad], "
+                             "red: position [m])",
                         **axis,
                     ),
                     name=TABS[3],
