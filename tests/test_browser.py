@@ -48,7 +48,7 @@ REGIONS = {
     "sphere": (0.02, 0.66, 0.57, 0.92),
     "plots": (0.62, 0.10, 0.98, 0.60),
 }
-SIMULATED_COLOUR = (230, 120, 20)  # recording._SIMULATED_COLOUR, the MuJoCo series
+SIMULATED_COLOUR = (230, 120, 20)  # plots._SIMULATED_COLOUR, the MuJoCo series
 
 
 def _colour_pixels(img: np.ndarray, region: tuple[float, ...], colour: tuple[int, int, int]) -> int:
