@@ -1,4 +1,4 @@
-"""Command line: ``sphere-rotors plan | analyze | validate | play | campaign``.
+"""Command line: ``sphere-rotors plan | analyze | validate | play | view | campaign``.
 
 Bad input prints ``error: ...`` naming the problem and exits with code 2; no tracebacks. A file
 that cannot be written (a full disk, an I/O error) prints ``error: ...`` naming it and exits with
@@ -73,7 +73,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from .planning.methods import plan_by_method
     from .planning.timing.options import TimingOptions
-    from .simulation.pipeline import planner_params, robot_for
+    from .simulation.pipeline import parameter_note, planner_params, robot_for
 
     sc = scenario_from_args(args)
     # The minimum-time motion needs the robot's limits; the hypothetical k = 0 has no robot.
@@ -81,18 +81,30 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     params = planner_params(sc, robot)
     limits = None if robot is None else robot.time_limits(TimingOptions.of(sc.simulation))
     result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits)
+    note = parameter_note(sc, params)
     if args.json:
         out = result.to_dict()
         out["scenario"] = sc.name
+        out["params_note"] = note
         print(json_text(out, indent=None), end="")
         return 0
     print(f"scenario   {sc.name}  ({params.label})")
+    print(f"robot      {note}")
     print(f"status     {result.status.value} ({result.method} motion): {result.message}")
+    ref = result.refinement
+    refined = ref is not None and ref.plan is result.plan
+    if refined and ref is not None:
+        print(f"plan       1 refined segment ({ref.objective}) of {result.duration:.2f} s, "
+              "refined from the steering plan:")  # fmt: skip
+    elif result.method == "optimal":
+        n = len(result.plan.segments)
+        print(f"plan       minimum-time motion of {result.duration:.2f} s ({n} segments); "
+              "the steering plan it started from:")  # fmt: skip
+        refined = True
     for part in result.parts:
         es = ", ".join(f"{v:+.6f}" for v in part.end_state)
-        print(
-            f"  {part.name:<14} {part.iterations:>3} iterations  {part.duration:8.2f} s  end ({es})"
-        )
+        print(f"  {'steering ' if refined else ''}{part.name:<14} {part.iterations:>3} "
+              f"iterations  {part.duration:8.2f} s  end ({es})")  # fmt: skip
     fs = ", ".join(f"{v:+.6f}" for v in result.final_state)
     print(f"final      ({fs})")
     print(f"error      {result.final_error:.3e} (largest per coordinate)")
@@ -134,7 +146,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand."""
-    from .app import play
+    from .app import play, view
     from .batch import campaign, validation
 
     parser = argparse.ArgumentParser(
@@ -168,6 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     play.add_arguments(s)
     s.set_defaults(func=play.run)
+
+    w = sub.add_parser(
+        "view", help="open an existing run folder (or .rrd) in the Rerun viewer, running nothing"
+    )
+    view.add_arguments(w)
+    w.set_defaults(func=view.run)
 
     c = sub.add_parser("campaign", help="a Monte Carlo campaign of scenarios on Dask (Parquet)")
     campaign.add_arguments(c)

@@ -278,6 +278,8 @@ def test_interrupted_then_resumed_on_one_worker_gives_identical_rows(
         one.close()
         cluster.close()
     assert second.complete and second.skipped == 2 and second.computed == N_TINY - 2
+    assert sum(second.totals.values()) == N_TINY  # the first run's two rows counted too
+    assert sum(second.counts.values()) == N_TINY - 2
     assert len({w for w in read_results(out).column("worker").to_pylist()}) >= 2
     assert reproducible(read_results(out)) == reproducible(read_results(full_run[1]))
 
@@ -358,6 +360,11 @@ def test_the_command_resumes_a_complete_campaign_and_writes_the_report(full_run,
         assert (report.parent / name).stat().st_size > 0, name
     figures = json.loads((report.parent / "summary.json").read_text())
     rows = read_results(out).to_pylist()
+    # The counts are the campaign's (its rows), not this run's (which computed nothing).
+    for status in ("passed", "failed", "error"):
+        assert summary[status] == sum(r["status"] == status for r in rows), status
+    assert summary["rows"] == N_TINY and summary["error"] == len(BAD_K_CASES)
+    assert summary["this_run"] == {"computed": 0, "passed": 0, "failed": 0, "error": 0}
     assert figures["counts"]["error"] == len(BAD_K_CASES)
     assert figures["success_rate"] == sum(r["passed"] for r in rows) / N_TINY
     assert "| 0.5 | 2 | 0 | 0.00 |" in report.read_text()  # the invalid k never passes
@@ -376,3 +383,50 @@ def test_the_command_resumes_a_complete_campaign_and_writes_the_report(full_run,
         code = main(["campaign", str(spec_file), "--out", str(out), "--no-progress"])
     assert code == 2 and "spec changed" in err.getvalue()
     assert os.path.exists(out / "results.parquet")
+
+
+def test_messages_during_the_bar_get_a_line_of_their_own(monkeypatch):
+    """A message said while the progress bar is drawn (stdout and the bar's stderr on one
+    terminal) is not appended to the bar's line: the bar is cleared first and redrawn after."""
+    term = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", term)
+    bar = campaign.ProgressBar(4, initial=1)
+    bar.update("passed")
+    bar.write(lambda m: print(m, file=term), "resuming: 1 of 4 cases already done")
+    bar.update("failed")
+    bar.close()
+    text = term.getvalue()
+    assert "cases" in text  # the bar was drawn
+    pieces = [p.strip() for p in text.replace("\r", "\n").split("\n")]
+    assert "resuming: 1 of 4 cases already done" in pieces, text
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 1), (0, 10), (3, 10), (7, 10), (10, 10), (41, 57)])
+def test_the_success_interval_is_wilsons_score_interval(k, n):
+    """scipy's Wilson interval against Wilson's (1927) closed form at z = Φ⁻¹(0.975)."""
+    from scipy.stats import norm
+
+    from sphere_rotors.batch.report import wilson_interval
+
+    z, p = norm.ppf(0.975), k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(max(0.0, centre - half), abs=1e-12)
+    assert hi == pytest.approx(min(1.0, centre + half), abs=1e-12)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_every_numeric_column_carries_its_unit():
+    """The Parquet fields of the rows name their unit (field metadata ``unit``): every float
+    and list column, with the units of the state and of the options' declarations."""
+    from sphere_rotors.batch.rows import COLUMNS, arrow_schema
+
+    schema = arrow_schema()
+    kinds = dict(COLUMNS)
+    unit = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in schema}
+    assert [n for n, k in kinds.items() if k in ("float", "list") and not unit[n]] == []
+    assert unit["start_theta"] == "rad" and unit["goal_y"] == "m" and unit["path_x"] == "m"
+    assert unit["slip_max"] == "m/s" and unit["plan_duration"] == "s"
+    assert unit["planner_dT"] == "s" and unit["robot_R"] == "m" and unit["planner_eta"] == "1"
+    assert unit["case_id"] == "" and unit["status"] == ""  # labels and ids have none

@@ -15,7 +15,9 @@ from typing import Any
 from ..planning.schema import Option, options_of
 from .scenario_files import ScenarioError, eval_expression
 
-#: Exit code for bad input (the README's rule).
+#: Exit codes (the README's rule): the work ran and its result failed (a run's checks, a
+#: scenario of ``validate``), and bad input (nothing was run).
+EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 
 
@@ -74,6 +76,23 @@ def path_arg(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError("expected a path, got an empty string")
     return Path(text)
+
+
+def seconds_arg(hi: float) -> Callable[[str], float]:
+    """A parser of a duration in ``[0, hi]`` seconds (0 allowed: "none")."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a number of seconds, got {text!r}"
+            ) from None
+        if not (math.isfinite(v) and 0 <= v <= hi):
+            raise argparse.ArgumentTypeError(f"{text} is outside the supported range [0, {hi:g}]")
+        return v
+
+    return parse
 
 
 def size_arg(text: str) -> tuple[int, int]:

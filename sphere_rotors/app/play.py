@@ -4,6 +4,7 @@ The folder (``--out``, default ``out/<scenario name>``) receives::
 
     plan.json        PlanResult.to_dict() (+ scenario, time scale); no wall-clock times
     plan.csv         the plan sampled on a uniform grid of plan time (also plan.npz)
+    commands.csv     the executed (time-planned) rotor commands at every control step
     trace.npz        the MuJoCo trace (Trace.save); trace_closed_loop.npz for closed-loop scenarios
     report.json      the verdict and the realisability checks (also report.md)
     recording.rrd    Rerun recording with its blueprint
@@ -32,15 +33,24 @@ from typing import Any
 from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
-from .arguments import UsageError, bounded_arg, path_arg, port_arg, positive_arg, size_arg
+from .arguments import EXIT_FAILED, UsageError, bounded_arg, path_arg, seconds_arg, size_arg
 from .atomic import atomic_path
 from .jsonio import json_text
-from .outputs import OutputError, OutputFolder, csv_text, npz_bytes, plan_table
+from .outputs import (
+    PLAN_UNITS,
+    OutputError,
+    OutputFolder,
+    commands_table,
+    csv_text,
+    npz_bytes,
+    plan_table,
+)
 from .recording import write_recording
 from .report import plot_binding, report_markdown
 from .scenario_files import Scenario, folder_name, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
-from .viewer import LiveViewer, WebViewer, check_serve_ports, rerun_executable
+from .view import add_serve_arguments, serve_recording
+from .viewer import LiveViewer, check_serve_ports, rerun_executable
 
 #: Largest video frame rate accepted [frames/s].
 MAX_FPS = 240.0
@@ -104,15 +114,16 @@ def plan_json(run: PipelineResult) -> dict:
 
 
 def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
-    """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz, trace.npz
-    (and trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
+    """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz (units in
+    the CSV header and the ``units`` entry), commands.csv, trace.npz (and trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
     report.md and binding.png (the limit that binds the time plan over time). Returns the plan
     summary and the report (for the recording)."""
     summary = plan_json(run)
     folder.write("plan.json", json_text(summary))
     table = plan_table(run.plan.plan)
-    folder.write("plan.csv", csv_text(table))
-    folder.write("plan.npz", npz_bytes(table))
+    folder.write("plan.csv", csv_text(table, PLAN_UNITS))
+    folder.write("plan.npz", npz_bytes(table, PLAN_UNITS))
+    folder.write("commands.csv", csv_text(*commands_table(run.playback)))
     run.playback.trace.save(folder.path("trace.npz"))
     if run.closed_loop is not None:
         run.closed_loop.trace.save(folder.path("trace_closed_loop.npz"))
@@ -194,11 +205,13 @@ def play_scenario(
         if opts.video:
             t0 = time.perf_counter()
             video = write_video(folder.path("video.mp4"), run.robot, run.playback.trace,
-                                opts.video_options or VideoOptions(), progress=opts.progress)  # fmt: skip
+                                opts.video_options or VideoOptions(), progress=opts.progress,
+                                goal=scenario.goal)  # fmt: skip
             timings["video"] = time.perf_counter() - t0
             timings["video: rendering"] = video.render_seconds
             log(f"video     {video.frames} frames {video.width}x{video.height} "
-                f"@ {video.fps:g} fps in {video.total_seconds:.1f} s")  # fmt: skip
+                f"@ {video.fps:g} fps ({video.timelapse:.2g}x speed) in "
+                f"{video.total_seconds:.1f} s")  # fmt: skip
         timings["total"] = time.perf_counter() - wall
         folder.write("run.json", json_text({
             "scenario": scenario.name, "timings_seconds": timings,
@@ -227,6 +240,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     v.add_argument("--no-video", action="store_true", help="skip video.mp4")
     v.add_argument("--timelapse", type=bounded_arg(1e-2, 1e3), default=VideoOptions.timelapse,
                    help=f"simulated seconds per video second (default {VideoOptions.timelapse:g})")  # fmt: skip
+    v.add_argument("--min-video-seconds", type=seconds_arg(600.0),
+                   default=VideoOptions.min_seconds,
+                   help="shortest video: a shorter motion is shown slower than --timelapse "
+                        f"(default {VideoOptions.min_seconds:g}; 0: always --timelapse)")  # fmt: skip
     v.add_argument("--fps", type=bounded_arg(1.0, MAX_FPS), default=VideoOptions.fps,
                    help=f"video frame rate (default {VideoOptions.fps:g})")  # fmt: skip
     v.add_argument("--size", type=size_arg, default=(640, 480), help="video WxH (default 640x480)")
@@ -234,6 +251,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-scale", type=bounded_arg(*scale),
                    help="playback time scale (default: the smallest that fits the model's limits)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (the verdict, its cause, the figures and the "
+                        "files) on stdout; messages go to stderr")  # fmt: skip
     g = p.add_argument_group(
         "Rerun viewer (the recording is always saved to <out>/recording.rrd; headless by default)"
     )
@@ -242,10 +262,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="open the native Rerun viewer first (on 127.0.0.1) and stream the recording into it")  # fmt: skip
     g.add_argument("--serve", action="store_true",
                    help="serve the web viewer on 127.0.0.1 only, until Ctrl-C (or --serve-seconds)")  # fmt: skip
-    g.add_argument("--web-port", type=port_arg, help="--serve: web viewer port (default: free)")
-    g.add_argument("--grpc-port", type=port_arg, help="--serve: gRPC port (default: free)")
-    g.add_argument("--serve-seconds", type=positive_arg,
-                   help="--serve: stop serving after this long (default: until Ctrl-C)")  # fmt: skip
+    add_serve_arguments(g)
     g.add_argument("--connect", action="store_true",
                    help="also stream the recording to a running viewer (default local one)")  # fmt: skip
     g.add_argument("--url", help="--connect: the viewer's gRPC URL")
@@ -268,36 +285,34 @@ def _check_save_path(save: Path | None) -> None:
         raise UsageError(f"--save {str(save)!r}: the folder {str(parent)!r} is not writable")
 
 
-def _serve(rrd: Path, args: argparse.Namespace, log: Callable[[str], None]) -> None:
-    with WebViewer(rrd, web_port=args.web_port, grpc_port=args.grpc_port) as viewer:
-        log(f"serving   {viewer.url} (bound to {viewer.bind} only); Ctrl-C to stop")
-        try:
-            deadline = None if args.serve_seconds is None else time.monotonic() + args.serve_seconds
-            while deadline is None or time.monotonic() < deadline:
-                if viewer.proc is None or viewer.proc.poll() is not None:
-                    log("the web viewer exited")
-                    break
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            log("stopping the web viewer")
-    log("web viewer stopped")
+def play_summary(res: PlayOutputs) -> dict:
+    """What ``play --json`` prints: the run's record (``report.json`` without the binding
+    series: the verdict, its cause, the symptoms and the figures), the output folder and its
+    files."""
+    return {**res.run.to_dict(series_points=0), "out": str(res.out),
+            "files": {name: str(path) for name, path in res.files.items()}}  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the ``play`` subcommand; bad input raises (the CLI prints ``error: ...``, exit 2)."""
+    """Run the ``play`` subcommand: exit 0 when the run passed its checks and gates, 1 when it
+    failed them (its files are written either way); bad input raises (the CLI prints
+    ``error: ...``, exit 2)."""
     scenario = load_scenario(args.scenario)  # ScenarioError -> exit 2, before anything is written
     out = args.out if args.out is not None else Path("out") / folder_name(scenario.name)
     if args.serve and args.spawn:
         raise UsageError("give either --serve or --spawn, not both")
+    if args.json and args.stdout:
+        raise UsageError("give either --json or --stdout, not both (both write to stdout)")
     _check_save_path(args.save)
     if (args.serve or args.spawn) and rerun_executable() is None:
         raise UsageError("--serve/--spawn need the Rerun viewer (the rerun-sdk wheel's `rerun`)")
     if args.serve:  # busy or equal ports are found before the run, not after it
         check_serve_ports(args.web_port, args.grpc_port)
     w, h = args.size
-    video = VideoOptions(fps=args.fps, width=w, height=h, timelapse=args.timelapse)
-    # Human output goes to stderr when the recording itself goes to stdout.
-    stream = sys.stderr if args.stdout else sys.stdout
+    video = VideoOptions(fps=args.fps, width=w, height=h, timelapse=args.timelapse,
+                         min_seconds=args.min_video_seconds)  # fmt: skip
+    # Human output goes to stderr when the recording or the JSON goes to stdout.
+    stream = sys.stderr if args.stdout or args.json else sys.stdout
 
     def log(msg: str) -> None:
         print(msg, file=stream, flush=True)
@@ -320,6 +335,8 @@ def run(args: argparse.Namespace) -> int:
     t = res.timings
     parts = ", ".join(f"{k} {v:.1f} s" for k, v in t.items() if k != "total")
     log(f"wrote     {res.out}/ ({', '.join(res.files)}) in {t['total']:.1f} s: {parts}")
+    verdict = res.run.verdict.value
+    log(f"verdict   {verdict}" + (f": {res.run.cause}" if res.run.cause else ""))
     if args.save is not None:
         with atomic_path(args.save) as tmp:
             shutil.copyfile(rrd, tmp)
@@ -330,6 +347,9 @@ def run(args: argparse.Namespace) -> int:
     if live is not None:
         log(f"viewer    streamed to the native viewer (pid {live.proc.pid if live.proc else '-'}); "
             "it stays open")  # fmt: skip
+    if args.json:
+        print(json_text(play_summary(res), indent=None), flush=True)
     if args.serve:
-        _serve(rrd, args, log)
-    return 0
+        serve_recording(rrd, web_port=args.web_port, grpc_port=args.grpc_port,
+                        seconds=args.serve_seconds, log=log)  # fmt: skip
+    return 0 if res.run.passed else EXIT_FAILED

@@ -17,8 +17,10 @@ Entity tree (nouns, one concept per path)::
     sphere/path/{planned,simulated}, sphere/contact
     plots/state/{theta,phi,psi,x,y}/{planned,simulated}
     plots/rotor_speed/{x,y}/{commanded,measured}
-    plots/realisability/<measure>            from the checks, when given
-    plots/convergence/{heading,position}     distance to the part's goal per steering iteration
+    plots/realisability/<measure>            log₁₀ of a check's series, when given
+    plots/realisability/<measure>/gate       log₁₀ of its gate (from the report)
+    plots/convergence/{heading,position}     log₁₀ of the planner's error after each iteration
+                                             (the plots/ entities: sphere_rotors.app.plots)
 
 Timelines: ``sim_time`` (duration) and ``iteration`` (sequence: index of the plan segment, i.e.
 trivial roll or steering iteration, counted over the whole plan). Colours follow Fig. 6: trivial
@@ -41,9 +43,16 @@ import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 
 from ..planning.orientation import contact_point_on_sphere
-from ..planning.state import STATE_NAMES, state_labels
+from ..planning.state import state_labels
 from ..simulation.robot import RobotGeometry
 from ..simulation.trace import Trace
+from .plots import (
+    ROTOR_NAMES,
+    decimation_indices,
+    log_convergence,
+    log_series,
+    log_series_styles,
+)
 from .views import PART_COLOURS, blueprint, description_markdown
 
 APP_ID = "sphere_rotors"
@@ -51,16 +60,10 @@ APP_ID = "sphere_rotors"
 _RECORDING_NAMESPACE = uuid.UUID("5d1c2a4e-8f43-4b1e-9a55-3c0f6f0e9b21")
 
 STATE_LABELS = state_labels()
-ROTOR_NAMES = ("x", "y")
 #: Default rate of the 3-D animation [Hz]; the paths are always logged complete.
 ANIMATION_RATE = 30.0
 #: Default rate of the time series [Hz] (None: every trace sample).
 PLOT_RATE: float | None = 100.0
-
-_PLANNED_COLOUR = (110, 110, 110)
-_SIMULATED_COLOUR = (230, 120, 20)
-_COMMANDED_COLOUR = (110, 110, 110)
-_MEASURED_COLOURS = ((220, 100, 20), (30, 120, 220))
 
 
 def recording_id_for(name: str) -> str:
@@ -128,16 +131,6 @@ def join_strips(strips: Sequence[ArrayLike]) -> NDArray[np.float64]:
     return np.concatenate(parts, axis=0)
 
 
-def decimation_indices(t: NDArray[np.float64], rate: float | None) -> NDArray[np.intp]:
-    """Indices of the samples nearest to a uniform grid of ``rate`` Hz (first and last kept)."""
-    n = t.shape[0]
-    if rate is None or n < 2:
-        return np.arange(n)
-    grid = np.arange(t[0], t[-1], 1.0 / rate)
-    idx = np.searchsorted(t, grid, side="left").clip(0, n - 1)
-    return np.unique(np.concatenate([idx, [n - 1]]))
-
-
 def plane_path(state: NDArray[np.float64]) -> NDArray[np.float64]:
     """Contact points on the plane (x, y, 0) from states (ϑ, ϕ, ψ, x, y)."""
     return np.column_stack([state[:, 3], state[:, 4], np.zeros(state.shape[0])])
@@ -183,7 +176,7 @@ def _log_static(rec: rr.RecordingStream, geo: RobotGeometry, extent: NDArray[np.
     _log_floor(rec, geo.R, extent)
     _log_shell(rec, geo)
     _log_sphere_view(rec, geo.R)
-    _log_series_styles(rec)
+    log_series_styles(rec)
 
 
 def _log_floor(rec: rr.RecordingStream, R: float, extent: NDArray[np.float64]) -> None:
@@ -321,39 +314,13 @@ def _log_sphere_view(rec: rr.RecordingStream, R: float) -> None:
         ),
         static=True,
     )
+    # The south pole's label would sit on the paths around it: shown on hover only.
     rec.log(
         "sphere/south_pole",
-        rr.Points3D(
-            [[0, 0, -R]], radii=0.03 * R, colors=(0, 0, 0), labels=["south pole ϑ = ϕ = 0"]
-        ),
+        rr.Points3D([[0, 0, -R]], radii=0.03 * R, colors=(0, 0, 0),
+                    labels=["south pole ϑ = ϕ = 0"], show_labels=False),
         static=True,
-    )
-
-
-def _log_series_styles(rec: rr.RecordingStream) -> None:
-    """Colours and names of the planned and simulated series."""
-    for n in STATE_NAMES:
-        rec.log(
-            f"plots/state/{n}/planned",
-            rr.SeriesLines(colors=_PLANNED_COLOUR, widths=1.5, names="planned"),
-            static=True,
-        )
-        rec.log(
-            f"plots/state/{n}/simulated",
-            rr.SeriesLines(colors=_SIMULATED_COLOUR, widths=1.5, names="MuJoCo"),
-            static=True,
-        )
-    for j, pair in enumerate(ROTOR_NAMES):
-        rec.log(
-            f"plots/rotor_speed/{pair}/commanded",
-            rr.SeriesLines(colors=_COMMANDED_COLOUR, widths=1.5, names="commanded"),
-            static=True,
-        )
-        rec.log(
-            f"plots/rotor_speed/{pair}/measured",
-            rr.SeriesLines(colors=_MEASURED_COLOURS[j], widths=1.5, names="measured"),
-            static=True,
-        )
+    )  # fmt: skip
 
 
 def _log_path(rec, path: str, points, kinds, keys, radius: float, colour_fn=None, label=None):
@@ -362,13 +329,6 @@ def _log_path(rec, path: str, points, kinds, keys, radius: float, colour_fn=None
         colours = [colour_fn(c) for c in colours]
     rec.log(path, rr.LineStrips3D(strips, radii=radius, colors=colours, labels=labels,
                                   show_labels=False), static=True)  # fmt: skip
-
-
-def _segment_end_states(trace: Trace) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-    """Index of the last trace sample of every segment present, and the planned state there."""
-    seg = np.asarray(trace.segment)
-    last = np.flatnonzero(np.r_[seg[1:] != seg[:-1], True])
-    return seg[last], np.asarray(trace.planned)[last]
 
 
 def _log_paths(
@@ -437,65 +397,6 @@ def _log_animation(rec: rr.RecordingStream, trace: Trace, R: float, rate: float)
         )  # fmt: skip
 
 
-def _log_series(
-    rec: rr.RecordingStream, trace: Trace,
-    measures: Mapping[str, tuple[ArrayLike, ArrayLike]] | None, rate: float | None,
-) -> None:  # fmt: skip
-    """Time series of the state, the rotor speeds and the realisability measures."""
-    t = np.asarray(trace.t, dtype=float)
-    ip = decimation_indices(t, rate)
-    index = [
-        rr.TimeColumn("sim_time", duration=t[ip]),
-        rr.TimeColumn("iteration", sequence=np.asarray(trace.segment)[ip]),
-    ]
-    series = []
-    for j, n in enumerate(STATE_NAMES):
-        series.append((f"plots/state/{n}/planned", np.asarray(trace.planned)[ip, j]))
-        series.append((f"plots/state/{n}/simulated", np.asarray(trace.state)[ip, j]))
-    for j, pair in enumerate(ROTOR_NAMES):
-        series.append((f"plots/rotor_speed/{pair}/commanded", np.asarray(trace.command)[ip, j]))
-        series.append((f"plots/rotor_speed/{pair}/measured", np.asarray(trace.rotor_speed)[ip, j]))
-    for entity, values in series:
-        rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
-    for name, (tm, vals) in (measures or {}).items():
-        tm, vals = np.asarray(tm, dtype=float), np.asarray(vals, dtype=float)
-        im = decimation_indices(tm, rate)
-        rec.log(f"plots/realisability/{name}", rr.SeriesLines(names=name, widths=1.5), static=True)
-        rec.send_columns(
-            f"plots/realisability/{name}",
-            indexes=[rr.TimeColumn("sim_time", duration=tm[im])],
-            columns=rr.Scalars.columns(scalars=vals[im]),
-        )
-
-
-def _log_convergence(rec: rr.RecordingStream, trace: Trace) -> None:
-    """Distance to the part's end state per steering iteration (the plan at segment ends)."""
-    seg_idx, end_planned = _segment_end_states(trace)
-    parts = np.asarray(trace.segment_part).astype(str)
-    if not len(parts):
-        return
-    part_of = parts[np.clip(seg_idx, 0, len(parts) - 1)]
-    for part, colour in (("heading", PART_COLOURS["heading"]),
-                         ("position", PART_COLOURS["position_a"])):  # fmt: skip
-        m = part_of == part
-        if not m.any():
-            continue
-        final = end_planned[m][-1]
-        if part == "heading":
-            err = np.abs(end_planned[m, 2] - final[2])
-        else:
-            err = np.hypot(end_planned[m, 3] - final[3], end_planned[m, 4] - final[4])
-        name = f"plots/convergence/{part}"
-        rec.log(name, rr.SeriesLines(colors=colour, widths=2.0,
-                                     names=f"{part}: distance to the part's end state"),
-                static=True)  # fmt: skip
-        rec.send_columns(
-            name,
-            indexes=[rr.TimeColumn("iteration", sequence=seg_idx[m])],
-            columns=rr.Scalars.columns(scalars=err),
-        )
-
-
 def log_run(
     rec: rr.RecordingStream,
     trace: Trace,
@@ -537,8 +438,8 @@ def log_run(
     rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
     _log_paths(rec, trace, R, goal, closed_loop)
     _log_animation(rec, trace, R, animation_rate)
-    _log_series(rec, trace, measures, plot_rate)
-    _log_convergence(rec, trace)
+    log_series(rec, trace, measures, plot_rate, report)
+    log_convergence(rec, trace, plan_summary)
 
 
 def path_extent(trace: Trace) -> NDArray[np.float64]:
@@ -547,11 +448,11 @@ def path_extent(trace: Trace) -> NDArray[np.float64]:
     return np.array([both.min(axis=0), both.max(axis=0)])
 
 
-def blueprint_for(trace: Trace, R: float = 1.0) -> rrb.Blueprint:
+def blueprint_for(trace: Trace, R: float = 1.0, *, active_tab: int = 0) -> rrb.Blueprint:
     """:func:`blueprint` of a run: the whole of its ``sim_time``, the camera on its paths."""
     t = np.asarray(trace.t, dtype=float)
     duration = float(t[-1]) if t.size else None
-    return blueprint(duration, path_extent(trace) if t.size else None, R)
+    return blueprint(duration, path_extent(trace) if t.size else None, R, active_tab=active_tab)
 
 
 def write_recording(

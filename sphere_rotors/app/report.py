@@ -40,7 +40,7 @@ _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physi
           "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
           "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
           "friction_gate", "mu", "friction_demand_max", "gates_passed", "final_state",
-          "force_gate", "actuator_force_max",
+          "force_gate", "actuator_force_max", "symptoms", "limits",
           } | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
 
 
@@ -57,8 +57,10 @@ def _verdict(r: dict) -> list[str]:
                  f"coordinate and the rolling was the reduced model's to within {fmt(ftol)} over "
                  "the whole run."]  # fmt: skip
     else:
-        lines = [f"**Verdict: FAILED** ({r.get('cause') or 'see the reasons below'})."]
-        lines += [f"- {reason}" for reason in r.get("reasons") or []]
+        lines = [f"**Verdict: FAILED**. Cause: {r.get('cause') or 'see the checks below'}."]
+        symptoms = r.get("symptoms") or r.get("reasons") or []
+        if symptoms:
+            lines += ["", "What MuJoCo measured:", "", *(f"- {s}" for s in symptoms)]
     if r.get("physically_possible") is False:
         lines += ["", "> **Physical caveat:** this robot is not physically possible as modelled: "
                       f"{r.get('physical_note', '')}"]  # fmt: skip
@@ -99,6 +101,27 @@ def _physics(r: dict) -> list[str]:
     if not rows:
         return []
     return ["## Physics checks", "", *table(("measure", "value", "unit"), rows, "lrl")]
+
+
+def _limits(r: dict) -> list[str]:
+    """What the played commands asked of each limit of the robot, against the limit itself."""
+    uses = [u for u in r.get("limits") or [] if isinstance(u, dict)]
+    if not uses:
+        return []
+    rows = []
+    for u in uses:
+        unit = f" {u['unit']}" if u.get("unit") else ""
+        over = ("-" if u.get("first_over") is None
+                else f"from t = {fmt(u['first_over'])} s for {fmt(u.get('seconds_over'))} s")  # fmt: skip
+        rows.append((u["limit"] + (f" (pair {u['pair']})" if u.get("pair") else ""),
+                     f"{fmt(u.get('peak'))}{unit}", f"{fmt(u.get('at'))} s",
+                     f"{fmt(u.get('allowed'))}{unit}", f"{fmt(u.get('bound'))}{unit}", over))  # fmt: skip
+    return ["## What the commands asked of the robot", "",
+            *table(("limit", "largest demand", "at", "allowed", "with the margin",
+                    "beyond the allowed"), rows, "lrrrrl"), "",
+            "Demands of the played commands on the reduced model with the robot's own k, c: "
+            "friction R|ω̇_h|/g against μ, rotor pair speed against ctrlrange, rotor pair torque "
+            "Jr|q̈ + ω̇| against forcerange; a time plan keeps to the margin's share of each."]  # fmt: skip
 
 
 def _playback(r: dict) -> list[str]:
@@ -190,7 +213,8 @@ def _other(r: dict) -> list[str]:
 
 #: The sections after the verdict, in order.
 _SECTIONS: tuple[Callable[[dict], list[str]], ...] = (
-    _facts, _errors, _physics, _playback, _model, _time_plan_and_gates, _closed_loop, _other,
+    _facts, _errors, _physics, _limits, _playback, _model, _time_plan_and_gates, _closed_loop,
+    _other,
 )  # fmt: skip
 
 
@@ -207,15 +231,18 @@ def report_markdown(report: dict, name: str) -> str:
 
 
 def plot_binding(tp: TimePlan, path: str | Path) -> Path:
-    """PNG of demand over limit for each limit along the executed motion, the binding one
-    marked; returns the path."""
+    """PNG of demand over the time plan's bound (margin × limit) for each limit along the
+    executed motion, with a strip above that marks which limit binds; returns the path."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     b = tp.binding
-    fig, ax = plt.subplots(figsize=(9, 3.2), dpi=110)
+    # The strip of the binding limit gets its own axes above the curves, labelled, so that no
+    # tick label or legend shares its place.
+    fig, (top, ax) = plt.subplots(2, 1, figsize=(9, 3.4), dpi=110, sharex=True,
+                                  height_ratios=(1, 7), layout="constrained")  # fmt: skip
     colours = ("tab:red", "tab:blue", "tab:green")
     for i, (name, col) in enumerate(zip(LIMITS, colours, strict=True)):
         if b.t.size:
@@ -223,17 +250,20 @@ def plot_binding(tp: TimePlan, path: str | Path) -> Path:
     if b.t.size:
         act = b.active
         for i, col in enumerate(colours):
-            m = act == i
-            ax.fill_between(b.t, 1.02, 1.08, where=m, color=col, step="post", lw=0)
-    ax.set_ylim(0, 1.1)
+            top.fill_between(b.t, 0.0, 1.0, where=act == i, color=col, step="post", lw=0)
+    top.set_ylim(0, 1)
+    top.set_yticks([])
+    top.set_ylabel("binds", rotation=0, ha="right", va="center")
+    top.tick_params(axis="x", bottom=False)
+    ax.set_ylim(0, 1.05)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("demand / limit")
-    ax.set_title(
+    ax.set_ylabel("demand / (margin × limit)")
+    top.set_title(
         f"{tp.law} time plan: {tp.executed_duration:.1f} s "
         f"(uniform factor {tp.uniform.scale:g}: {tp.uniform.scale * tp.source.duration:.1f} s)"
     )
-    ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
+    if b.t.size:
+        fig.legend(loc="outside right center", fontsize=8, title="limit", title_fontsize=8)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)

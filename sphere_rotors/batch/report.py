@@ -18,7 +18,6 @@ otherwise; ϑ and ψ modulo 2π.
 from __future__ import annotations
 
 import io
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..app.jsonio import json_text
-from ..app.markdown import fmt
+from ..app.markdown import clip, fmt
 from ..app.markdown import table as markdown_table
 from ..app.outputs import OutputFolder
 from ..planning.status import Verdict
@@ -38,10 +37,9 @@ STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
     Verdict.FAILED.value: (230, 120, 20),
     Verdict.ERROR.value: (200, 30, 30),
 }
-#: z of the 95 % two-sided normal quantile (Wilson interval).
-Z95 = 1.959963984540054
-#: Failing cases listed in report.md.
+#: Failing cases listed in report.md, and the longest cause shown (cut at a clause).
 MAX_LISTED = 25
+MAX_CAUSE = 200
 
 
 def column(table: Any, name: str) -> NDArray[np.float64]:
@@ -49,17 +47,19 @@ def column(table: Any, name: str) -> NDArray[np.float64]:
     return np.array([np.nan if v is None else float(v) for v in table.column(name).to_pylist()])
 
 
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (0, 1 when n = 0)."""
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion, scipy's
+    (``binomtest(...).proportion_ci(method="wilson")``); (0, 1) when n = 0, where scipy has
+    no interval."""
     if n == 0:
         return 0.0, 1.0
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(successes), int(n)).proportion_ci(confidence, method="wilson")
     p = successes / n
-    d = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / d
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
     # The interval holds p; rounding can put an end 1e-17 past it at p = 0 or 1 (a negative
     # error bar, which matplotlib refuses).
-    return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))
+    return min(p, max(0.0, float(ci.low))), max(p, min(1.0, float(ci.high)))
 
 
 def binned_success(
@@ -309,7 +309,7 @@ def report_markdown(table: Any, spec: Any = None) -> str:
         names, causes = table.column("name").to_pylist(), table.column("cause").to_pylist()
         ids = table.column("case_id").to_pylist()
         rows = [(ids[j], names[j], status[j],
-                 (causes[j] or "").replace("|", "\\|").replace("\n", " ")[:200])
+                 clip((causes[j] or "").replace("\n", " "), MAX_CAUSE).replace("|", "\\|"))
                 for j in bad[:MAX_LISTED]]  # fmt: skip
         lines += markdown_table(("case", "name", "status", "cause"), rows)
         if len(bad) > MAX_LISTED:

@@ -116,8 +116,15 @@ class ResultStore:
                 names.append(name)
         return pa.table(cols, names=names)
 
-    def table(self, cases: int | None = None):
-        """Every row, one per case id (sorted), optionally only ids below ``cases``."""
+    def table(self, cases: int | None = None, columns: list[str] | None = None):
+        """Every row, one per case id (sorted), optionally only ids below ``cases`` and only
+        ``columns``.
+
+        The files are read one at a time rather than as one ``pyarrow.dataset``: each is checked
+        on its own (its spec hash; a corrupt one is set aside, not the whole read failed) and
+        brought to this version's columns, which a dataset with a fixed schema cannot do for a
+        file that fails to open.
+        """
         import pyarrow as pa
 
         results = self.out / RESULTS_FILE
@@ -126,7 +133,8 @@ class ResultStore:
         schema = arrow_schema()
         tables = [t for p in files if (t := self._read(p)) is not None]
         if not tables:
-            return schema.empty_table()
+            empty = schema.empty_table()
+            return empty if columns is None else empty.select(columns)
         t = pa.concat_tables(tables, promote_options="default")
         ids = t.column("case_id").to_pylist()
         lost = t.column("lost").to_pylist()
@@ -138,7 +146,8 @@ class ResultStore:
             if prev is None or not is_lost or lost[prev]:
                 keep[cid] = j
         order = [keep[c] for c in sorted(keep)]
-        return t.take(pa.array(order, type=pa.int64()))
+        t = t.take(pa.array(order, type=pa.int64()))
+        return t if columns is None else t.select(columns)
 
     def done(self) -> set[int]:
         """Case ids with a row that is not lost."""

@@ -34,6 +34,7 @@ from ..planning.orientation import (
 from ..planning.plan import Plan, PlanSample
 from ..planning.state import unwrap_angles
 from ..planning.status import Status
+from ..planning.timing.demand import LimitUse, limit_use
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import TimePlan, time_plan
 from ..planning.timing.uniform import demand_of
@@ -97,6 +98,12 @@ class Playback:
     actuator_demand : float
         Largest unclamped |force| / forcerange of the run: at 1 or above the actuator saturated
         (status ``saturated``).
+    limits : tuple of LimitUse
+        What the played commands ask of each limit of the robot, against the limit itself
+        (:func:`~sphere_rotors.planning.timing.demand.limit_use`): the cause when a run fails.
+    ctrl : (nstep, 2)
+        The actuator controls sent at each step (the commands shaped by
+        :func:`shape_commands`; empty when nothing was sent).
     """
 
     status: Status
@@ -115,6 +122,8 @@ class Playback:
     actuator_force: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)),
                                                 repr=False)  # fmt: skip
     actuator_demand: float = 0.0
+    limits: tuple[LimitUse, ...] = field(default=(), repr=False)
+    ctrl: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
 
     @property
     def actuator_peak(self) -> float:
@@ -130,6 +139,11 @@ class Playback:
     @property
     def ok(self) -> bool:
         return self.status is Status.OK
+
+    @property
+    def exceeded_limits(self) -> tuple[LimitUse, ...]:
+        """The limits the played commands ask more of than the robot has."""
+        return tuple(u for u in self.limits if u.exceeded)
 
     @property
     def final_state(self) -> tuple[float, ...]:
@@ -227,6 +241,17 @@ class PlanGrid:
         rows = slice(0, 2 * n, 2)
         s = self.sample
         return s.state[rows], s.segment[rows].astype(np.intp), s.piece[rows].astype(np.intp)
+
+    def limit_use(self, robot: SimRobot) -> tuple[LimitUse, ...]:
+        """What the played commands ask of each of the robot's limits, at the step midpoints
+        (:func:`~sphere_rotors.planning.timing.demand.limit_use`)."""
+        if self.n_plan < 2:
+            return ()
+        mid = slice(1, 2 * self.n_plan, 2)
+        s = self.sample
+        t = (np.arange(self.n_plan, dtype=np.float64) + 0.5) * self.dt
+        return limit_use(t, s.state[mid], s.rotor_speeds[mid] / self.time_scale,
+                         robot.time_limits())  # fmt: skip
 
     def demand(self, plan: Plan, robot: SimRobot) -> dict:
         """What the played plan asks of the robot (see :func:`plan_demand`), from the grid."""
@@ -662,4 +687,5 @@ def play_plan(
         dt=robot.dt, actuator=robot.actuator, rest_height=robot.rest_height,
         demand=grid.demand(plan, robot), final_physics_state=states[-1].copy(), wall_seconds=wall,
         time_plan=tplan, actuator_force=forces, actuator_demand=demand,
+        limits=grid.limit_use(robot), ctrl=ctrl,
     )  # fmt: skip
