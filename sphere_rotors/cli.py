@@ -26,6 +26,7 @@ from .app.arguments import (
 )
 from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
+from .extras import MissingExtraError
 from .planning.params import ParameterError, RobotParams
 from .planning.planner_options import PlannerOptions
 from .planning.state import check_state
@@ -223,7 +224,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with sigterm_as_interrupt():
             return int(args.func(args) or 0)
-    except (ParameterError, ScenarioError, UsageError, ModelError, ViewerError, ValueError) as e:
+    except (ParameterError, ScenarioError, UsageError, ModelError, ViewerError, ValueError,
+            MissingExtraError) as e:  # fmt: skip
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..extras import require
 from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
@@ -288,6 +289,8 @@ def run(args: argparse.Namespace) -> int:
     if args.serve and args.spawn:
         raise UsageError("give either --serve or --spawn, not both")
     _check_save_path(args.save)
+    if not args.no_video:
+        require("video", "video.mp4 (or play --no-video)")
     if (args.serve or args.spawn) and rerun_executable() is None:
         raise UsageError("--serve/--spawn need the Rerun viewer (the rerun-sdk wheel's `rerun`)")
     w, h = args.size

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from ..extras import require
 from ..simulation.robot import SimRobot
 from ..simulation.trace import Trace
 from .atomic import atomic_path
@@ -452,6 +453,7 @@ def _progress(it, enabled: bool, desc: str, total: int | None = None):
 
 def set_ffmpeg() -> None:
     """Point mediapy at imageio-ffmpeg's bundled ffmpeg binary (no system ffmpeg needed)."""
+    require("video", "video.mp4")
     import imageio_ffmpeg
     import mediapy
 
@@ -477,6 +479,7 @@ def write_video(
     progress : bool
         Show a tqdm progress bar.
     """
+    require("video", "video.mp4")
     import mediapy
 
     opts = options or VideoOptions()

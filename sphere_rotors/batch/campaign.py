@@ -34,6 +34,7 @@ from typing import Any
 from ..app.arguments import UsageError
 from ..app.jsonio import json_text
 from ..app.scenario_files import parse_scenario, toml_text
+from ..extras import require
 from ..planning.status import Verdict
 from ..simulation.pipeline import run_pipeline
 from .engine import DEFAULT_RETRIES, ProgressBar, dask_client, run_on_dask
@@ -167,6 +168,7 @@ def run_campaign(
     retries : int
         Dask task retries.
     """
+    require("campaign", "a campaign")  # before anything is written
     say = say or (lambda _m: None)
     out = Path(out)
     if not (out.is_dir() and read_state(out) is not None):

@@ -10,6 +10,7 @@ import sys
 from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
 
+from ..extras import require
 from ..planning.status import Verdict
 
 #: Default port of a local cluster's dashboard (bound to 127.0.0.1; another is taken if busy).
@@ -40,6 +41,7 @@ def dask_client(
     ``LocalCluster`` of ``workers`` processes (default: the machine's cores) with one thread
     each, bound to 127.0.0.1, its dashboard on 127.0.0.1 (``dashboard=False``: none). Both are
     closed on exit. ``say`` receives the dashboard line."""
+    require("campaign", "the Dask engine")
     from dask.distributed import Client, LocalCluster
 
     say = say or (lambda _m: None)

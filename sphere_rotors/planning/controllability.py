@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..extras import require
 from .params import RobotParams
 
 #: Relative singular-value threshold for the numerical rank.
@@ -39,6 +40,7 @@ LENGTH = {"h1": 1, "h2": 1, "h3": 2, "h4": 3, "h5": 3, "h6": 4, "h7": 4, "h8": 4
 
 @functools.cache
 def _bracket_functions():
+    require("symbolic", "the controllability analysis")
     import sympy as sp  # only the analysis needs sympy
 
     th, ph, ps, x, y, k, R = sp.symbols("theta phi psi x y k R", real=True)
