@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup demo test validate campaign reproduce bench lint wheel-check clean
+.PHONY: setup demo test docs validate campaign reproduce bench lint wheel-check clean
 
 setup: $(STAMP)
 
@@ -19,8 +19,23 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python scripts/run_scenario.py paper_k2.5 --out $(OUT)/paper_k2.5
 
+# On every core (pytest-xdist); a module's tests stay on one worker, so that its module-scoped
+# fixtures (plans, playbacks) are computed once.
 test: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n auto --dist loadscope
+
+# The documentation site (docs/, mkdocs.yml) into $(OUT)/site: the API reference from the
+# docstrings, the CLI and option references from the code, the notebooks executed. Strict: any
+# warning fails the build.
+DOCS_STAMP := $(VENV)/.docs-installed
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	DISABLE_MKDOCS_2_WARNING=true NO_MKDOCS_2_WARNING=1 MUJOCO_GL=egl \
+	  SPHERE_ROTORS_EXAMPLE_OUT=$(abspath $(OUT))/docs-notebook \
+	  $(BIN)/mkdocs build --strict --site-dir $(abspath $(OUT))/site
 
 validate: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/sphere-rotors validate --out $(OUT)/validation
@@ -44,6 +59,8 @@ lint: $(STAMP)
 	$(BIN)/mypy sphere_rotors
 
 # A normal (wheel) install in a clean venv, used from an unrelated folder: the model must ship.
+# First without extras (plan, play --no-video, validate one scenario; the commands that need an
+# extra exit 2 naming it), then with the extras added to the same venv.
 WHEEL_DIR := $(OUT)/wheel-check
 wheel-check: $(STAMP)
 	rm -rf $(WHEEL_DIR) && mkdir -p $(WHEEL_DIR)/elsewhere
@@ -51,10 +68,24 @@ wheel-check: $(STAMP)
 	$(PYTHON) -m venv $(WHEEL_DIR)/venv
 	$(WHEEL_DIR)/venv/bin/python -m pip install --quiet $(WHEEL_DIR)/dist/*.whl
 	cd $(WHEEL_DIR)/elsewhere && ../venv/bin/sphere-rotors --version \
+	  && ../venv/bin/python -c "import importlib.util as u, sys; \
+	       found = [m for m in ('sympy', 'dask', 'distributed', 'mediapy', 'imageio_ffmpeg', 'bokeh') if u.find_spec(m)]; \
+	       sys.exit(f'installed without extras, yet found {found}' if found else 0)" \
 	  && ../venv/bin/python -c "from sphere_rotors.simulation.mjcf import robot_spec, compile_model; compile_model(robot_spec(k=4))" \
 	  && ../venv/bin/sphere-rotors plan paper_k2.5 --json > plan.json \
 	  && MUJOCO_GL=egl ../venv/bin/sphere-rotors play large_heading --no-video --no-progress --out play \
+	  && test -s play/recording.rrd && test -s play/report.json \
 	  && MUJOCO_GL=egl ../venv/bin/sphere-rotors validate large_heading --out validation
+	cd $(WHEEL_DIR)/elsewhere && for cmd in "analyze --state 0,0,0,0,0:symbolic" \
+	    "play large_heading --no-progress --out video:video" "campaign example --out c:campaign"; do \
+	  rc=0; MUJOCO_GL=egl ../venv/bin/sphere-rotors $${cmd%:*} 2> err.txt || rc=$$?; \
+	  if [ $$rc -ne 2 ] || ! grep -q "'$${cmd##*:}' extra" err.txt; then \
+	    echo "wheel-check: '$${cmd%:*}' without extras gave exit $$rc:"; cat err.txt; exit 1; fi; \
+	done; test ! -e video && test ! -e c
+	$(WHEEL_DIR)/venv/bin/python -m pip install --quiet "$$(ls $(WHEEL_DIR)/dist/*.whl)[video,campaign,symbolic]"
+	cd $(WHEEL_DIR)/elsewhere && ../venv/bin/python -c "from sphere_rotors.extras import require; \
+	       [require(x) for x in ('video', 'campaign', 'symbolic')]" \
+	  && ../venv/bin/sphere-rotors analyze --state 0,0,0,0,0 --json > analyze.json
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -269,7 +269,7 @@ def shape_commands(
     ``F = kp (∫u − q) + kv (u − q̇) + Jr (u̇ + ω̇_i)``: velocity and acceleration feed-forward
     within the one actuator, so its forcerange still bounds the whole pair torque. ``f`` is zero
     at the first and after the last step, so ``∫ctrl = ∫u`` over the run (the final rotor angles
-    are unchanged).
+    are unchanged). ``velocity`` actuators get ``u`` unchanged.
 
     Parameters
     ----------
@@ -279,8 +279,6 @@ def shape_commands(
         ``ω_i`` (body frame, x and y) at the same midpoints; None leaves out ``ω̇_i``.
     acceleration : bool
         False keeps only the velocity term ``τ1 u``.
-
-    ``velocity`` actuators get ``u`` unchanged.
     """
     tau1, tau2 = robot.servo_lead
     if commands.shape[0] < 2 or (tau1 == 0.0 and tau2 == 0.0):
