@@ -1,4 +1,5 @@
-"""examples/quickstart.ipynb runs from top to bottom (plan, play, check, video, recording)."""
+"""examples/quickstart.ipynb runs from top to bottom (plan, play, check, plot, video, recording in
+Rerun's notebook viewer), and is stored with its outputs."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from pathlib import Path
 import pytest
 
 NOTEBOOK = Path(__file__).resolve().parent.parent / "examples" / "quickstart.ipynb"
+#: The output type of a Jupyter widget (Rerun's notebook viewer is one).
+WIDGET = "application/vnd.jupyter.widget-view+json"
 #: Seconds per cell (the playback cell is the longest, a few seconds on two cores).
 CELL_TIMEOUT = 300
 
@@ -35,19 +38,30 @@ def test_quickstart_notebook_executes(tmp_path, monkeypatch):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]  # fmt: skip
     assert not errors, errors
-    leftover = []
-    for d in Path("/proc").iterdir() if Path("/proc/self").exists() else ():
-        if d.name.isdigit():
-            try:
-                cmdline = (d / "cmdline").read_bytes().decode(errors="replace")
-            except OSError:
-                continue
-            if "--serve-web" in cmdline and str(tmp_path) in cmdline:
-                leftover.append(d.name)
-    assert not leftover, f"the notebook's web viewer outlived it: {leftover}"
     assert "converged" in outputs and "passed: True" in outputs
-    assert "?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in outputs
     assert (tmp_path / "out" / "video.mp4").stat().st_size > 1000
     assert (tmp_path / "out" / "recording.rrd").stat().st_size > 1000
-    video = [o for c in nb.cells for o in c.get("outputs", []) if "text/html" in o.get("data", {})]
-    assert any("<video" in o["data"]["text/html"] for o in video), "the video is not inline"
+    data = [
+        o.get("data", {}) for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
+    ]
+    assert any("<video" in d.get("text/html", "") for d in data), "the video is not inline"
+    assert any("image/png" in d for d in data), "the plot is not inline"
+    # Rerun's notebook viewer (a Jupyter widget), not an IFrame of a web viewer.
+    assert any(WIDGET in d for d in data), "no Rerun notebook viewer"
+    assert not any("<iframe" in d.get("text/html", "") for d in data)
+
+
+def test_quickstart_notebook_is_stored_with_its_outputs():
+    """The repository's copy shows its results without running (plots, video, printed checks)."""
+    nbformat = pytest.importorskip("nbformat")
+    nb = nbformat.read(NOTEBOOK, as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.get("outputs") for c in code[1:]), "a cell has no stored output"
+    errors = [o for c in code for o in c.outputs if o.get("output_type") == "error"]
+    assert not errors, errors
+    data = [o.get("data", {}) for c in code for o in c.outputs]
+    assert any("image/png" in d for d in data) and any(
+        "<video" in d.get("text/html", "") for d in data
+    )
+    text = "".join(o.get("text", "") for c in code for o in c.outputs)
+    assert "converged" in text and "passed: True" in text
