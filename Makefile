@@ -19,10 +19,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python scripts/run_scenario.py paper_k2.5 --out $(OUT)/paper_k2.5
 
-# On every core (pytest-xdist); a module's tests stay on one worker, so that its module-scoped
-# fixtures (plans, playbacks) are computed once.
+# On every core (pytest-xdist); tests sharing a module-scoped fixture stay on one worker (see
+# tests/conftest.py), so that the fixture is computed once.
 test: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n auto --dist loadscope
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n auto --dist loadgroup
 
 # The documentation site (docs/, mkdocs.yml) into $(OUT)/site: the API reference from the
 # docstrings, the CLI and option references from the code, the notebooks executed. Strict: any
