@@ -8,16 +8,14 @@ come with extras (``pip install 'sphere_rotors[video,campaign]'``):
 - ``symbolic``: sympy; for ``analyze`` (the Lie brackets);
 - ``notebook``: rerun-notebook, ipykernel; for ``examples/*.ipynb``.
 
-Modules that use an extra import it through :func:`optional_import` (or check it first with
-:func:`require`), so that a missing one is a :class:`MissingExtraError` naming the extra (the
-command line prints it and exits with code 2) rather than a bare ``ModuleNotFoundError``.
+Code that uses an extra calls :func:`require` first (before any work), so that a missing one is a
+:class:`MissingExtraError` naming the extra (the command line prints it and exits with code 2)
+rather than a bare ``ModuleNotFoundError`` halfway through a run.
 """
 
 from __future__ import annotations
 
-import importlib
 import importlib.util
-from types import ModuleType
 
 #: Extra → the import names it provides (what :func:`require` checks).
 EXTRAS: dict[str, tuple[str, ...]] = {
@@ -63,19 +61,3 @@ def require(extra: str, purpose: str | None = None) -> None:
     for module in EXTRAS[extra]:
         if _missing(module):
             raise MissingExtraError(extra, module, purpose)
-
-
-def optional_import(module: str, extra: str, purpose: str | None = None) -> ModuleType:
-    """``importlib.import_module(module)``, or :class:`MissingExtraError` naming ``extra``.
-
-    Only a missing ``module`` itself (or a parent package of it) becomes the extra's error; an
-    ImportError raised inside an installed package is left as it is.
-    """
-    _check_extra(extra)
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as e:
-        top = module.split(".")[0]
-        if e.name is not None and (e.name == top or module.startswith(e.name)):
-            raise MissingExtraError(extra, module, purpose) from None
-        raise

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from sphere_rotors.cli import main
-from sphere_rotors.extras import EXTRAS, MissingExtraError, optional_import, require
+from sphere_rotors.extras import EXTRAS, MissingExtraError, require
 from sphere_rotors.planning import controllability
 
 
@@ -33,20 +33,6 @@ def test_require_names_the_extra_and_the_missing_module(monkeypatch):
     assert "pip install 'sphere_rotors[symbolic]'" in str(info.value)
     with pytest.raises(ValueError, match="unknown extra 'nope'"):
         require("nope")
-
-
-def test_optional_import_only_translates_the_missing_module_itself(monkeypatch, tmp_path):
-    assert optional_import("sympy", "symbolic").__name__ == "sympy"
-    _hide(monkeypatch, "sympy")
-    with pytest.raises(MissingExtraError, match=r"\[symbolic\]"):
-        optional_import("sympy", "symbolic")
-    # An installed package that fails to import something of its own keeps its own error.
-    (tmp_path / "broken_pkg_for_test.py").write_text("import not_a_module_anywhere_zz\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(ModuleNotFoundError) as info:
-        optional_import("broken_pkg_for_test", "symbolic")
-    assert not isinstance(info.value, MissingExtraError)
-    assert info.value.name == "not_a_module_anywhere_zz"
 
 
 def test_analyze_without_sympy_exits_2_naming_the_extra(monkeypatch, capsys):
