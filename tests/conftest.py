@@ -11,6 +11,11 @@ import pytest
 # MuJoCo reads MUJOCO_GL at import time; without a display only EGL (or OSMesa) works.
 if not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
+# Rerun's batcher cuts a recording into chunks every 200 ms of wall-clock time as well as by size,
+# so two runs of one scenario on a loaded machine (parallel workers) hold the same data in
+# different chunks and `rerun rrd compare` tells them apart. Tests cut by size only (subprocesses
+# inherit it); the data logged is unchanged.
+os.environ.setdefault("RERUN_FLUSH_TICK_SECS", "1e6")
 
 #: Fixture scopes wider than a test but narrower than the session: computed once per worker.
 SHARED_SCOPES = frozenset({"module", "class", "package"})
