@@ -30,6 +30,7 @@ from .app.arguments import (
 )
 from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
+from .extras import MissingExtraError
 from .planning.params import ParameterError, RobotParams
 from .planning.planner_options import PlannerOptions
 from .planning.schema import option_named
@@ -258,7 +259,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = int(args.func(args) or 0)
             sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
             return code
-    except (ParameterError, ScenarioError, UsageError, ModelError, ViewerError, ValueError) as e:
+    except (ParameterError, ScenarioError, UsageError, ModelError, ViewerError, ValueError,
+            MissingExtraError) as e:  # fmt: skip
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

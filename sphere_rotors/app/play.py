@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..extras import require
 from ..planning.schema import option_named
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
@@ -304,6 +305,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json and args.stdout:
         raise UsageError("give either --json or --stdout, not both (both write to stdout)")
     _check_save_path(args.save)
+    if not args.no_video:
+        require("video", "video.mp4 (or play --no-video)")
     if (args.serve or args.spawn) and rerun_executable() is None:
         raise UsageError("--serve/--spawn need the Rerun viewer (the rerun-sdk wheel's `rerun`)")
     if args.serve:  # busy or equal ports are found before the run, not after it

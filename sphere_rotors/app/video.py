@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..extras import require
 from ..simulation.robot import SimRobot
 from ..simulation.trace import Trace
 from .atomic import atomic_path
@@ -443,6 +444,7 @@ def _progress(it, enabled: bool, desc: str, total: int | None = None):
 
 def set_ffmpeg() -> None:
     """Point mediapy at imageio-ffmpeg's bundled ffmpeg binary (no system ffmpeg needed)."""
+    require("video", "video.mp4")
     import imageio_ffmpeg
     import mediapy
 
@@ -471,6 +473,7 @@ def write_video(
     goal : array_like, optional
         The scenario's goal state (its x, y get the goal marker; default: where the plan ends).
     """
+    require("video", "video.mp4")
     import mediapy
 
     opts = options or VideoOptions()

@@ -35,6 +35,7 @@ from typing import Any
 from ..app.arguments import UsageError, path_arg
 from ..app.jsonio import json_text
 from ..app.scenario_files import parse_scenario, toml_text
+from ..extras import require
 from ..planning.status import Verdict
 from ..simulation.pipeline import run_pipeline
 from .engine import DEFAULT_RETRIES, ProgressBar, check_scheduler, dask_client, run_on_dask
@@ -178,6 +179,7 @@ def run_campaign(
     retries : int
         Dask task retries.
     """
+    require("campaign", "a campaign")  # before anything is written
     quiet = say or (lambda _m: None)
     out = Path(out)
     if not (out.is_dir() and read_state(out) is not None):

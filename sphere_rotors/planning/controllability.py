@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..extras import require
 from .params import RobotParams
 from .state import MAX_ANGLE, MAX_POSITION, STATE_SYMBOLS
 
@@ -44,6 +45,7 @@ LENGTH = {"h1": 1, "h2": 1, "h3": 2, "h4": 3, "h5": 3, "h6": 4, "h7": 4, "h8": 4
 def symbolic_brackets():
     """``(symbols, names, matrix)``: the symbols (ϑ, ϕ, ψ, x, y, k, R), the bracket names of
     :data:`BRACKETS` and the sympy matrix whose columns are h1 ... h8 (c = 1)."""
+    require("symbolic", "the controllability analysis")
     import sympy as sp  # only the analysis needs sympy
 
     th, ph, ps, x, y, k, R = sp.symbols("theta phi psi x y k R", real=True)

@@ -346,7 +346,7 @@ def shape_commands(
     ``f(t_0)`` (:func:`servo_preload`, which :func:`play_plan` adds to the servo state ``act``), so
     the first step already applies the planned torque instead of building it up over the first
     steps (a transient that overshot the force margin, 0.954 of forcerange at step 0 against the
-    0.8 planned, and the friction demand to 0.58 μ).
+    0.8 planned, and the friction demand to 0.58 μ). ``velocity`` actuators get ``u`` unchanged.
 
     Parameters
     ----------
@@ -358,8 +358,6 @@ def shape_commands(
         False keeps only the velocity term ``τ1 u``.
     preload : bool
         Keep the lead at the first step (the set-point is pre-loaded with it).
-
-    ``velocity`` actuators get ``u`` unchanged.
     """
     tau1, tau2 = robot.servo_lead
     if commands.shape[0] < 2 or (tau1 == 0.0 and tau2 == 0.0):
