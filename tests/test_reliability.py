@@ -380,8 +380,9 @@ def test_10_out_of_range_settings_name_the_key(section, key, value, tmp_path, ca
 
 def test_11_a_failed_playback_writes_strict_json(tmp_path, scenarios, capsys):
     out = tmp_path / "run"
+    # The run fails (commands beyond the ctrlrange): exit 1, and its files are written.
     assert main(["play", str(scenarios["short"]), "--out", str(out), *QUICK,
-                 "--time-scale", "0.01"]) == 0  # fmt: skip
+                 "--time-scale", "0.01"]) == 1  # fmt: skip
     report = _strict_json(out / "report.json")
     assert report["passed"] is False and report["playback"]["status"] == "command_range"
     assert report["final_error"] == [None] * 5  # NaN is written as null

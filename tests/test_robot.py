@@ -3,6 +3,8 @@ is read from it, and a whole ``play`` run compiles the MJCF model at most twice.
 
 from __future__ import annotations
 
+import json
+
 import mujoco
 import pytest
 
@@ -61,7 +63,9 @@ def test_a_play_run_compiles_the_model_at_most_twice(compiles, tmp_path):
     path.write_text(SHORT)
     out = tmp_path / "run"
     code = main(["play", str(path), "--out", str(out), "--no-video", "--no-progress"])
-    assert code == 0
+    # The exit code is the run's verdict (1: it failed its checks), not a crash.
+    passed = json.loads((out / "report.json").read_text())["passed"]
+    assert code == (0 if passed else 1)
     assert len(compiles) <= MAX_COMPILES, compiles
     assert (out / "recording.rrd").is_file()
 
