@@ -121,7 +121,7 @@ class PipelineResult:
                 "final_error": res.final_error, "position_error": res.position_error,
                 "duration": res.duration, "iterations": {p.name: p.iterations for p in res.parts},
                 "warnings": list(res.warnings),
-                "optimal": None if res.optimal is None else res.optimal.to_dict(),
+                "optimal": None if res.optimal is None else res.optimal.to_dict(clock=False),
             },
             "checks_passed": self.checks.passed,
             **{k: v for k, v in self.checks.to_dict().items() if k != "passed"},

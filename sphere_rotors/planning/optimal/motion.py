@@ -149,15 +149,18 @@ class MotionResult:
     def final_error(self) -> float:
         return max(self.errors)
 
-    def to_dict(self) -> dict:
-        return {
+    def to_dict(self, *, clock: bool = True) -> dict:
+        """JSON-ready summary; ``clock=False`` leaves out the wall times (a reproducible record)."""
+        out = {
             "status": self.status.value, "method": self.method, "message": self.message,
             "final_state": list(self.final_state), "errors": list(self.errors),
             "final_error": self.final_error, "duration": self.duration,
             "lower_bound": self.lower_bound, "turns": self.turns, "starts": self.starts,
-            "iterations": self.iterations, "solver_seconds": self.solver_seconds,
-            "plan_seconds": self.plan_seconds,
+            "iterations": self.iterations,
         }  # fmt: skip
+        if clock:
+            out.update(solver_seconds=self.solver_seconds, plan_seconds=self.plan_seconds)
+        return out
 
 
 def bang_coast_bang(distance: float, accel: float, speed: float) -> float:
