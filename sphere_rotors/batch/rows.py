@@ -80,7 +80,8 @@ def _column_units() -> dict[str, str]:
               "slip_max": "m/s", "slip_rms": "m/s", "momentum_drift": "1 (relative)",
               "realisability_residual": "1", "friction_demand_max": "1 (horizontal/normal force)",
               "plan_iterations_heading": "iterations", "plan_iterations_position": "iterations",
-              "closed_loop_iterations": "iterations"}  # fmt: skip
+              "closed_loop_iterations": "iterations",
+              "actuator_force_max": "1 (of the actuator forcerange)"}  # fmt: skip
     return units
 
 
