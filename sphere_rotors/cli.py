@@ -26,9 +26,11 @@ from .app.arguments import (
 )
 from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
+from .planning.feedback import FeedbackOptions
 from .planning.params import ParameterError, RobotParams
 from .planning.planner_options import PlannerOptions
 from .planning.state import check_state
+from .simulation.faults import Faults
 from .simulation.settings import RobotSettings
 from .version import __version__
 
@@ -172,7 +174,8 @@ def choose_gl_backend() -> None:
 #: Options whose value may start with a minus sign (``--start -pi/2,0,0,0,0``): argparse would
 #: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
 VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--k", "--R", "--time-scale",
-                           "--timelapse", "--fps"}) | numeric_flags(RobotSettings, PlannerOptions)  # fmt: skip
+                           "--timelapse", "--fps"}) | numeric_flags(RobotSettings, PlannerOptions,
+                                                                    Faults, FeedbackOptions)  # fmt: skip
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
 
 

@@ -11,8 +11,10 @@ from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.status import Status
 from sphere_rotors.simulation.checks import check_run
-from sphere_rotors.simulation.closed_loop import steer_closed_loop
+from sphere_rotors.simulation.closed_loop import planner_for, steer_receding
+from sphere_rotors.simulation.faults import Faults
 from sphere_rotors.simulation.mjcf import ModelError, compile_model, load_spec
+from sphere_rotors.simulation.plant import PlantRun
 from sphere_rotors.simulation.playback import PlanGrid, play_plan, shape_commands
 from sphere_rotors.simulation.robot import build_robot
 
@@ -149,7 +151,9 @@ def test_closed_loop_reaches_the_goal_with_a_wrong_k_where_open_loop_misses(mode
     res = plan_motion(START, GOAL, wrong, OPTIONS)
     open_loop = play_plan(res.plan, model, time_scale=TIME_SCALE)
     open_err = np.abs(wrapped_difference(open_loop.final_state, GOAL)).max()
-    closed = steer_closed_loop(START, GOAL, model, wrong, OPTIONS, time_scale=TIME_SCALE)
+    # The receding-horizon loop (re-planning on the wrong model, LQR within each stretch).
+    run = PlantRun(model, Faults(), 0, START, GOAL)
+    closed = steer_receding(START, GOAL, planner_for(OPTIONS, wrong), model, run, tolerance=TOL)
     assert closed.converged, closed.message
-    assert max(closed.errors) <= TOL
+    assert max(closed.errors) <= TOL and closed.passed, closed.reasons
     assert open_err > 10 * TOL

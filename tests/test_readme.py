@@ -14,5 +14,5 @@ def test_readme_option_tables_are_generated_from_the_declarations():
     tables = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tables)
     text = tables.README.read_text(encoding="utf-8")
-    assert len(tables.BLOCK.findall(text)) == 3  # robot, planner, simulation
+    assert len(tables.BLOCK.findall(text)) == 5  # robot, planner, simulation, faults, feedback
     assert tables.with_tables(text) == text, "run scripts/option_tables.py --write"

@@ -25,14 +25,25 @@ import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from ..planning.feedback import FeedbackOptions
+from ..planning.params import ParameterError
 from ..planning.schema import option_named
+from ..simulation.faults import Faults
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
-from .arguments import UsageError, bounded_arg, port_arg, positive_arg, size_arg
+from .arguments import (
+    UsageError,
+    add_option_flags,
+    bounded_arg,
+    option_values,
+    port_arg,
+    positive_arg,
+    size_arg,
+)
 from .atomic import atomic_path
 from .jsonio import json_text
 from .outputs import OutputError, OutputFolder, csv_text, npz_bytes, plan_table
@@ -232,6 +243,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-scale", type=bounded_arg(*scale),
                    help="playback time scale (default: the smallest that fits the model's limits)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_option_flags(p.add_argument_group("faults (override the scenario's [faults])"), Faults)
+    add_option_flags(p.add_argument_group("feedback (override the scenario's [feedback]; used "
+                                          "with [simulation] closed_loop = true)"),
+                     FeedbackOptions)  # fmt: skip
     g = p.add_argument_group(
         "Rerun viewer (the recording is always saved to <out>/recording.rrd; headless by default)"
     )
@@ -250,6 +265,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--save", type=Path, help="also copy the recording to this .rrd path")
     g.add_argument("--stdout", action="store_true",
                    help="also write the recording to standard output (pipe into `rerun -`)")  # fmt: skip
+
+
+def with_flags(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    """``scenario`` with the ``[faults]`` and ``[feedback]`` options given as flags."""
+    changes = {}
+    for section, cls in (("faults", Faults), ("feedback", FeedbackOptions)):
+        given = option_values(args, cls)
+        if given:
+            try:
+                changes[section] = replace(getattr(scenario, section), **given)
+            except ParameterError as e:
+                raise UsageError(f"[{section}] {e}") from None
+    return replace(scenario, **changes) if changes else scenario
 
 
 def _check_save_path(save: Path | None) -> None:
@@ -284,6 +312,7 @@ def _serve(rrd: Path, args: argparse.Namespace, log: Callable[[str], None]) -> N
 def run(args: argparse.Namespace) -> int:
     """Run the ``play`` subcommand; bad input raises (the CLI prints ``error: ...``, exit 2)."""
     scenario = load_scenario(args.scenario)  # ScenarioError -> exit 2, before anything is written
+    scenario = with_flags(scenario, args)
     out = args.out if args.out is not None else Path("out") / folder_name(scenario.name)
     if args.serve and args.spawn:
         raise UsageError("give either --serve or --spawn, not both")

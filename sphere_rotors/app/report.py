@@ -40,7 +40,7 @@ _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physi
           "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
           "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
           "friction_gate", "mu", "friction_demand_max", "gates_passed", "final_state",
-          } | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
+          "open_loop_reached"} | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
 
 
 def _coordinates(label: str, values: Any) -> list[Any]:
@@ -157,11 +157,21 @@ def _closed_loop(r: dict) -> list[str]:
     cl = r.get("closed_loop")
     if not isinstance(cl, dict):
         return []
+    it = cl.get("iterations")
+    count = (f"{it.get('plans')} plans, {it.get('stretches')} stretches"
+             if isinstance(it, dict) else f"{it} iterations")  # fmt: skip
     lines = ["## Closed loop", "",
              f"- {'passed' if cl.get('passed') else 'failed'}: {cl.get('status')} "
-             f"({cl.get('message')}), {cl.get('iterations')} iterations"]  # fmt: skip
+             f"({cl.get('message')}), {count}"]  # fmt: skip
+    if "tracking_error" in cl:
+        lines.append(f"- gates: tracking error ≤ {fmt(cl.get('tracking_tolerance'))} at every "
+                     f"sample, slip {fmt(cl.get('slip_max'))} m/s, measured friction demand "
+                     f"{fmt(cl.get('friction_demand_max'))}: "
+                     f"{'passed' if cl.get('gates_passed') else 'failed'}")  # fmt: skip
     if "goal_error" in cl:
         rows = [_coordinates("error to goal", cl["goal_error"])]
+        if "tracking_error" in cl:
+            rows.append(_coordinates("tracking error (max)", cl["tracking_error"]))
         if "final_state" in cl:
             rows.append(_coordinates("final state", cl["final_state"]))
         lines += ["", *table(["", *STATE_SYMBOLS], rows, "l" + "r" * 5)]

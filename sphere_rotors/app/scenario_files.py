@@ -1,4 +1,5 @@
-"""Scenario files (TOML): robot, start and goal, planner options, simulation settings.
+"""Scenario files (TOML): robot, start and goal, planner options, simulation settings, faults
+and the closed loop's feedback.
 
 Format (every key optional except ``start`` and ``goal``; angles may be written as simple
 expressions of ``pi`` such as ``"3*pi/4"``)::
@@ -32,6 +33,9 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     run_tolerance = 1e-3     # gates (checks.gate_run): |MuJoCo − plan| at every sample,
     slip_tolerance = 1e-4    # slip speed [m/s], measured friction demand / μ
     friction_gate = 0.9
+
+    [faults]         # faults and disturbances (simulation.faults.Faults); default: none
+    [feedback]       # the closed loop (planning.feedback.FeedbackOptions)
 """
 
 from __future__ import annotations
@@ -46,10 +50,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ..planning.feedback import FeedbackOptions
 from ..planning.params import ParameterError, RobotParams
 from ..planning.planner_options import PlannerOptions
 from ..planning.schema import from_table
 from ..planning.state import check_state
+from ..simulation.faults import Faults
 from ..simulation.scenario import Scenario
 from ..simulation.settings import RobotSettings, SimulationSettings
 
@@ -178,7 +184,8 @@ def _section(cls: type, table: Any, where: str) -> Any:
         raise ScenarioError(f"[{where}] {e}") from None
 
 
-_TOP = {"name", "description", "start", "goal", "robot", "planner", "simulation"}
+_TOP = {"name", "description", "start", "goal", "robot", "planner", "simulation", "faults",
+        "feedback"}  # fmt: skip
 
 
 def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = None) -> Scenario:
@@ -210,7 +217,8 @@ def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = No
         name=nm, description=desc, start=_state(data["start"], "start"),
         goal=_state(data["goal"], "goal"), robot=robot,
         planner=_section(PlannerOptions, data.get("planner", {}), "planner"),
-        simulation=sim, path=path,
+        simulation=sim, path=path, faults=_section(Faults, data.get("faults", {}), "faults"),
+        feedback=_section(FeedbackOptions, data.get("feedback", {}), "feedback"),
     )  # fmt: skip
 
 

@@ -8,6 +8,9 @@ or nothing into one folder (:class:`~sphere_rotors.app.outputs.OutputFolder`):
 - ``summary.json``: the same figures as strict JSON;
 - ``success_vs_distance.png``, ``success_vs_k.png``, ``success_vs_friction.png``,
   ``errors.png`` and ``timings.png``;
+- for a campaign of closed-loop cases with drawn ``[faults]``: the open loop's rate beside the
+  closed loop's, and ``success_vs_fault_<name>.png`` for every fault whose level varies (both
+  loops, 95 % Wilson intervals);
 - ``contact_paths.rrd``: a Rerun recording overlaying every case's planned contact path on the
   plane and on the sphere (shell frame), coloured by the case's status.
 
@@ -42,6 +45,8 @@ STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
 Z95 = 1.959963984540054
 #: Failing cases listed in report.md.
 MAX_LISTED = 25
+#: Prefix of the fault columns (:data:`~sphere_rotors.batch.rows.COLUMN_PREFIXES`).
+FAULT_PREFIX = "fault_"
 
 
 def column(table: Any, name: str) -> NDArray[np.float64]:
@@ -146,7 +151,32 @@ def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
             "friction": binned_success(_friction(table), ok),
         },
     }
+    out.update(_faults_summary(table, ok))
     return out
+
+
+def _faults_summary(table: Any, ok: NDArray[np.bool_]) -> dict[str, Any]:
+    """For closed-loop cases: the open loop's rate (``open_loop_reached``: the plan played once
+    on the same faulted plant ended within tolerance of the goal) beside the closed loop's, and
+    both against the level of every fault that varies over the cases."""
+    names = set(table.column_names)
+    if "closed_loop_status" not in names or "open_loop_reached" not in names:
+        return {}
+    if all(v is None for v in table.column("closed_loop_status").to_pylist()):
+        return {}
+    opened = np.array([bool(v) for v in table.column("open_loop_reached").to_pylist()])
+    n, k = int(opened.size), int(opened.sum())
+    by: dict[str, dict[str, list[dict[str, float]]]] = {}
+    for name in sorted(c for c in names if c.startswith(FAULT_PREFIX)):
+        try:
+            x = column(table, name)
+        except (TypeError, ValueError):  # a text fault (the weak pair): not a level
+            continue
+        if np.unique(x[np.isfinite(x)]).size > 1:
+            by[name[len(FAULT_PREFIX) :]] = {"closed": binned_success(x, ok),
+                                             "open": binned_success(x, opened)}  # fmt: skip
+    return {"open_loop_rate": k / n if n else None, "open_loop_ci95": list(wilson_interval(k, n)),
+            "success_by_fault": by}  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -167,11 +197,20 @@ def _rgb(s: str) -> tuple[float, float, float]:
     return r / 255, g / 255, b / 255
 
 
-def success_figure(bins: Sequence[dict], *, xlabel: str, title: str) -> bytes:
-    """Success rate per bin with its 95 % Wilson interval and the bin's count."""
+def success_figure(bins: Sequence[dict], *, xlabel: str, title: str,
+                   open_bins: Sequence[dict] | None = None) -> bytes:  # fmt: skip
+    """Success rate per bin with its 95 % Wilson interval and the bin's count (with
+    ``open_bins``, the open loop's rate on the same cases beside it)."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    if open_bins:
+        x = np.array([(b["lo"] + b["hi"]) / 2 for b in open_bins])
+        rate = np.array([b["rate"] for b in open_bins])
+        lo = rate - np.array([b["ci_lo"] for b in open_bins])
+        hi = np.array([b["ci_hi"] for b in open_bins]) - rate
+        ax.errorbar(x, rate, yerr=[lo, hi], fmt="s--", color=(0.45, 0.45, 0.45), capsize=3,
+                    label="open loop, same cases (95 % Wilson interval)")  # fmt: skip
     if bins:
         x = np.array([(b["lo"] + b["hi"]) / 2 for b in bins])
         rate = np.array([b["rate"] for b in bins])
@@ -253,6 +292,28 @@ def _g(v: Any, spec: str = ".3g") -> str:
     return fmt(v, spec, missing="-")
 
 
+def _faults_markdown(s: dict) -> list[str]:
+    """The closed loop beside the open loop, overall and against every varying fault."""
+    if "open_loop_rate" not in s:
+        return []
+    lo, hi = s["open_loop_ci95"]
+    lines = ["## Closed loop beside open loop", "",
+             f"- closed loop (the verdict above): {_g(s['success_rate'], '.3f')} "
+             f"({s['success_ci95'][0]:.3f} – {s['success_ci95'][1]:.3f})",
+             f"- open loop on the same cases and faults (reached the goal within tolerance): "
+             f"{_g(s['open_loop_rate'], '.3f')} ({lo:.3f} – {hi:.3f})", ""]  # fmt: skip
+    for name, both in s["success_by_fault"].items():
+        fig = f"success_vs_fault_{name}"
+        lines += [f"### Against the fault `{name}`", "", f"![{fig}]({fig}.png)", ""]
+        rows = [(_g(c["lo"]) if c["lo"] == c["hi"] else f"{_g(c['lo'])} – {_g(c['hi'])}",
+                 c["n"], f"{c['rate']:.2f} ({c['ci_lo']:.2f} – {c['ci_hi']:.2f})",
+                 f"{o['rate']:.2f} ({o['ci_lo']:.2f} – {o['ci_hi']:.2f})")
+                for c, o in zip(both["closed"], both["open"], strict=True)]  # fmt: skip
+        lines += [*markdown_table([name, "cases", "closed loop (95 %)", "open loop (95 %)"],
+                                  rows), ""]  # fmt: skip
+    return lines
+
+
 def _bins_table(bins: Sequence[dict], name: str, unit: str) -> list[str]:
     rows = [(_g(b["lo"]) if b["lo"] == b["hi"] else f"{_g(b['lo'])} – {_g(b['hi'])}", b["n"],
              b["passed"], f"{b['rate']:.2f}", f"{b['ci_lo']:.2f} – {b['ci_hi']:.2f}")
@@ -299,6 +360,7 @@ def report_markdown(table: Any, spec: Any = None) -> str:
                                  ("friction", "friction μ", "-", "success_vs_friction")):  # fmt: skip
         lines += [f"## Success against {name}", "", f"![{fig}]({fig}.png)", ""]
         lines += [*_bins_table(s["success_by"][key], name, unit), ""]
+    lines += _faults_markdown(s)
     lines += ["## Distributions", "", "![errors](errors.png)", "", "![timings](timings.png)", ""]
     status = table.column("status").to_pylist()
     bad = [j for j, st in enumerate(status) if st != Verdict.PASSED.value]
@@ -425,6 +487,10 @@ def write_report(table: Any, out: str | Path, *, spec: Any = None,
         "errors": errors_figure(table),
         "timings": timings_figure(table),
     }  # fmt: skip
+    for name, both in s.get("success_by_fault", {}).items():
+        figures[f"success_vs_fault_{name}"] = success_figure(
+            both["closed"], open_bins=both["open"], xlabel=f"fault {name}",
+            title=f"Closed loop (and open loop) against {name}")  # fmt: skip
     with OutputFolder(out) as folder:
         for name, png in figures.items():
             folder.write(f"{name}.png", png)

@@ -16,7 +16,8 @@ from ..planning.status import Verdict
 from ..simulation.scenario import SECTIONS
 
 #: Prefixes of the option columns in a row, per section.
-COLUMN_PREFIXES = {"robot": "robot", "planner": "planner", "simulation": "sim"}
+COLUMN_PREFIXES = {"robot": "robot", "planner": "planner", "simulation": "sim", "faults": "fault",
+                   "feedback": "feedback"}  # fmt: skip
 #: Points of the planned contact path kept per case (the report's overlay).
 PATH_POINTS = 400
 #: Columns that are not reproducible (wall clock, where it ran).
@@ -51,6 +52,9 @@ def _schema_fields() -> list[tuple[str, str]]:
              ("gates_passed", "bool"), ("friction_demand_max", "float"),
              ("plan_warnings", "str"), ("closed_loop_status", "str"), ("closed_loop_iterations", "int"),
              ("closed_loop_goal_error", "float"), ("closed_loop_passed", "bool"),
+             ("closed_loop_tracking_error", "float"), ("closed_loop_gates_passed", "bool"),
+             ("closed_loop_duration", "float"), ("closed_loop_slip_max", "float"),
+             ("closed_loop_friction_demand_max", "float"), ("open_loop_reached", "bool"),
              ("path_theta", "list"), ("path_phi", "list"), ("path_x", "list"),
              ("path_y", "list")]  # fmt: skip
     cols += [(c, "str" if c == "worker" else "float") for c in TIMING_COLUMNS]
@@ -137,6 +141,7 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         "max_error": max(rec["max_error"]), "fidelity_error": max(rec["fidelity_error"]),
         "goal_error": max(goal), "goal_position_error": math.hypot(goal[3], goal[4]),
         "gates_passed": rec["gates_passed"], "plan_warnings": "; ".join(pl["warnings"]),
+        "open_loop_reached": rec["open_loop_reached"],
     }  # fmt: skip
     for key in ("slip_max", "slip_rms", "momentum_drift", "realisability_residual",
                 "friction_demand_max"):  # fmt: skip
@@ -145,9 +150,13 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         row[f"final_error_{n}"] = rec["final_error"][j]
     cl = rec.get("closed_loop")
     if cl is not None:
-        row.update(closed_loop_status=cl["status"], closed_loop_iterations=cl["iterations"],
-                   closed_loop_goal_error=max(cl["goal_error"]),
-                   closed_loop_passed=cl["passed"])  # fmt: skip
+        row.update(closed_loop_status=cl["status"],
+                   closed_loop_iterations=cl["iterations"]["plans"],
+                   closed_loop_goal_error=max(cl["goal_error"]), closed_loop_passed=cl["passed"],
+                   closed_loop_tracking_error=max(cl["tracking_error"]),
+                   closed_loop_gates_passed=cl["gates_passed"],
+                   closed_loop_duration=cl["duration"], closed_loop_slip_max=cl["slip_max"],
+                   closed_loop_friction_demand_max=cl["friction_demand_max"])  # fmt: skip
     row.update(_planned_path(plan))
     for stage, col in _STAGES.items():
         row[col] = timings.get(stage)

@@ -30,7 +30,7 @@ class CampaignError(ValueError):
 DISTRIBUTIONS = ("uniform", "loguniform", "choice", "grid")
 #: Keys of ``[goal]`` besides the state: the goal's position relative to the start, in polar form.
 GOAL_POLAR = ("distance", "bearing")
-_TOP = {"name", "description", "seed", "cases", "start", "goal", "robot", "planner", "simulation"}
+_TOP = {"name", "description", "seed", "cases", "start", "goal", *SECTIONS}
 #: Spec format version (in campaign.json).
 SPEC_VERSION = 1
 
@@ -217,7 +217,7 @@ class CampaignSpec:
             "start": start,
             "goal": goal,
         }
-        for s in ("robot", "planner", "simulation"):
+        for s in SECTIONS:
             if values[s]:
                 out[s] = dict(values[s])
         return out

@@ -1,69 +1,244 @@
-"""Closed-loop iterative steering with MuJoCo as the plant (Section III-B, one iteration at a time).
+"""The closed loop: receding-horizon re-planning from the measured state, feedback in between.
 
-Every iteration is the open-loop planner's own (:func:`~sphere_rotors.planning.steering.steering_iteration`,
-either step law) with the *planner's* parameters (possibly wrong), started from the state MuJoCo
-reached at the end of the previous iteration; the automatic law's acceptance test therefore runs
-on the planner's model, and MuJoCo executes the accepted step. When the measured state is off the
-south pole, a short geodesic roll brings it back first. State order (ϑ, ϕ, ψ, x, y).
+The iterative-steering feedback of Lucibello and Oriolo (the paper's own family: plan, apply to
+the real system, measure, plan again), with MuJoCo as the real system and three changes that make
+it hold with default options:
+
+1. **the same planner** the scenario uses plans from the *measured* state to the goal, and each
+   segment of its plan is timed time-optimally under the same limits
+   (:func:`~sphere_rotors.planning.timing.time_plan`; TOPP-RA rests between segments anyway), so
+   no rotor-speed jump is ever played;
+2. every executed stretch is tracked with time-varying LQR (:func:`~sphere_rotors.simulation.
+   tracking.track_plan`), so errors are corrected at the control rate, not once per iteration;
+3. **steps are sized on the plant's measured state**: after each stretch (whole segments, up to
+   ``horizon`` of executed time, ending at rest) the estimate, averaged over the rest, is compared
+   with the plan's prediction, and the largest error to the plan during the stretch is measured.
+   The loop keeps a step scale σ ∈ (0, 1] that it hands to the planner (:func:`planner_for`: the
+   steering laws' step bound, or the fraction of the way to the goal for planners that move in one
+   piece); σ × (budget / deviation)^(1/3) after every stretch whose deviation is informative (not a
+   geodesic roll, which is exact for any k), so the next steps' deviation stays within
+   ``step_margin × tracking_tolerance`` — the globally convergent scheme's trust region, tested
+   on the plant instead of on the planner's model. The plan goes on while the plant stays within
+   ``replan_tolerance`` of it and σ is what it was made with; otherwise the loop re-plans from the
+   measured state. It ends when the measured state is within the goal tolerance (a final
+   correction is simply the last re-plan).
+
+State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
-import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..planning.angles import nearest_branch
+from ..planning.feedback import FeedbackOptions
+from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
+from ..planning.planner import PlanResult, plan_motion
 from ..planning.planner_options import PlannerOptions
-from ..planning.quadrature import MIN_DEGREE
-from ..planning.state import check_state, wrapped_difference
+from ..planning.state import STATE_SYMBOLS, check_state, wrapped_difference
 from ..planning.status import Status
-from ..planning.steering.laws import steering_iteration
-from ..planning.steering.loop import iteration_budget
-from ..planning.timing.uniform import uniform_choice
-from ..planning.trivial import (
-    GeodesicRoll,
-    pole_target_xy,
-    roll_from_south_pole,
-    roll_to_south_pole,
-    south_pole_image,
-)
-from .playback import Playback, initial_physics_state, play_plan
+from ..planning.timing.options import TimingOptions
+from ..planning.timing.time_plan import time_plan
+from ..planning.trivial import south_pole_image
+from .checks import CheckReport, GateReport, check_run
+from .plant import PlantRun
+from .playback import Playback
 from .robot import SimRobot
-from .trace import Trace
+from .trace import Trace, concatenate
+from .tracking import track_plan
 
-#: Roll back to the south pole when hypot(ϑ, ϕ) measured exceeds this [rad].
-POLE_TOLERANCE = 1e-4
-#: Shortest roll [s of plan time], so that a tiny correction spans many control steps.
-MIN_ROLL_DURATION = 0.5
-#: Zero-command time after each iteration [s].
-ITERATION_TAIL = 0.05
+#: ``planner(state, target, tol)``: the scenario's planner and options, with the loop's ``tol``.
+Planner = Callable[[NDArray[np.float64], NDArray[np.float64], float], PlanResult]
+#: Plan parts that are exact for any k (geodesic rolls about a horizontal axis, Appendix): their
+#: deviation from the plan says nothing about the steps of the other parts.
+EXACT_PARTS = ("trivial_start", "trivial_end")
+#: Coordinate groups whose targets the loop chooses: the heading ψ and the position (x, y) of the
+#: south-pole images; ϑ, ϕ are reached by the exact rolls.
+GROUPS = ((2,), (3, 4))
+#: The groups a steering part moves (the paper's decomposition: heading first, then position);
+#: any other part (a refined or optimal motion) moves both.
+PART_GROUPS = {"heading": (0,), "position": (1,)}
+#: Planned motion below which a stretch's response is not measured [rad, m].
+MOTION_FLOOR = 1e-6
+#: Bounds of the response gain λ used for the target fraction 1/λ.
+GAIN_BOUNDS = (0.5, 10.0)
+#: A group's rule is updated from a stretch whose planned change in it is at least this many
+#: times the planner's tol, and no step cap is smaller.
+RULE_FLOOR = 4.0
+#: A momentum about the contact point measured at a rest is held by the rotors when it differs
+#: from the one held by more than Jr × this [rad/s].
+MOMENTUM_FLOOR = 0.05
+#: Largest growth of a step cap after one stretch (the deviation is only roughly proportional).
+MAX_GROWTH = 2.0
+#: The planner's ``tol`` for a plan to a nearer target: this fraction of the smallest step cap
+#: or of the distance to the target, whichever is smaller.
+COARSE = 0.2
+#: A stretch that ended within this fraction of ``replan_tolerance`` of its plan doubles the
+#: next stretch's horizon, up to ``MAX_HORIZON`` [s of plan time].
+CLEAN, MAX_HORIZON = 0.1, 64.0
+#: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
+#: factor) from the step the loop would now choose.
+RESCALE = 1.5
+
+
+def planner_for(options: PlannerOptions, params: RobotParams) -> Planner:
+    """The scenario's planner (:func:`~sphere_rotors.planning.planner.plan_motion` with ``options`` and the
+    planner's ``params``) as the closed loop calls it, with the loop's ``tol``."""
+
+    def plan(x: NDArray[np.float64], target: NDArray[np.float64], tol: float) -> PlanResult:
+        return plan_motion(x, target, params, replace(options, tol=tol))
+
+    return plan
 
 
 @dataclass(frozen=True)
-class ClosedLoopResult:
-    """Outcome of :func:`steer_closed_loop`.
+class StepRule:
+    """How far the next plan aims, from what the plant did (the loop's trust region).
+
+    Attributes
+    ----------
+    step : tuple
+        Largest planned change of ψ [rad] and of each of x, y [m] per plan.
+    gain : tuple
+        Measured response λ of ψ and of (x, y): the plant's motion along the planned one over the
+        planned one (1: as planned, 2: twice as far). A plan aims at 1/λ of the way (then
+        clipped to ``step``).
+    """
+
+    step: tuple[float, float]
+    gain: tuple[float, float] = (1.0, 1.0)
+
+    def target(self, x: NDArray[np.float64], goal: NDArray[np.float64], params: RobotParams,
+               tol: float) -> NDArray[np.float64]:  # fmt: skip
+        """The next plan's target.
+
+        In the south-pole images (Appendix, eqs. (60)-(65): the state at ϑ = ϕ = 0 that the
+        geodesic roll joins to a state; the rolls are exact, so this is where the steps are),
+        the difference ``d`` of ψ and of (x, y) between ``x`` and the goal is multiplied by 1/λ
+        (so that a plant moving λ times the plan lands on the goal's image) and clipped to
+        ``step``. When that changes nothing beyond ``tol``, the target is the goal itself;
+        otherwise it is the south-pole state ``image(x) + clip(d/λ)``.
+        """
+        here, there = south_pole_image(x, params), south_pole_image(goal, params)
+        d = wrapped_difference(there, here)
+        t = here.copy()
+        for g, cap, lam in zip(GROUPS, self.step, self.gain, strict=True):
+            frac = 1.0 / min(max(lam, GAIN_BOUNDS[0]), GAIN_BOUNDS[1])
+            for i in g:
+                t[i] = here[i] + max(-cap, min(cap, frac * float(d[i])))
+        return goal if np.abs(t - there)[2:].max() <= tol else t
+
+    def after(self, parts: set[str], start: NDArray, predicted: NDArray, measured: NDArray,
+              worst: float, budget: float, floor: float = MOTION_FLOOR) -> StepRule:  # fmt: skip
+        """The rule after a stretch of ``parts`` from ``start`` whose plan predicted
+        ``predicted``, that ended at ``measured`` and deviated ``worst`` from its plan on the way;
+        the deviation is charged to the groups the parts move. A group whose planned change is
+        below ``floor`` (near the goal, where the plant's response is lost in the rest) keeps its
+        rule; no step cap goes below ``floor``."""
+        dp, dm = wrapped_difference(predicted, start), wrapped_difference(measured, start)
+        sizes = [float(np.abs(dp[list(g)]).max()) for g in GROUPS]
+        moved = {j for p in parts - set(EXACT_PARTS) for j in PART_GROUPS.get(p, (0, 1))}
+        step, gain = list(self.step), list(self.gain)
+        for j, g in enumerate(GROUPS):
+            if j not in moved or sizes[j] < max(floor, MOTION_FLOOR):
+                continue
+            lam = float(np.dot(dm[list(g)], dp[list(g)]) / np.dot(dp[list(g)], dp[list(g)]))
+            gain[j] = min(max(lam, GAIN_BOUNDS[0]), GAIN_BOUNDS[1])
+            step[j] = max(floor, sizes[j] * _growth(worst, budget))
+        return StepRule((step[0], step[1]), (gain[0], gain[1]))
+
+
+def _growth(worst: float, budget: float) -> float:
+    """The factor on a step that deviated ``worst`` for the next to deviate about ``budget``.
+
+    The deviation grows with the step between linearly (a heading circle: both ∝ r²) and like
+    its 2/3 power (a figure eight moves (x, y) by ∝ r³ but swings ψ by ∝ r² on the way), so
+    growth assumes the first (budget/worst) and shrinking the second ((budget/worst)^{3/2}):
+    either way the next deviation stays within the budget.
+    """
+    ratio = budget / max(worst, 1e-300)
+    # Far below the budget the step may grow faster (√ratio keeps even a linear deviation below
+    # the budget): an exact model reaches full steps after a few stretches.
+    return min(ratio, max(MAX_GROWTH, math.sqrt(ratio))) if ratio >= 1.0 else ratio**1.5
+
+
+@dataclass(frozen=True)
+class StretchLog:
+    """One executed stretch of the closed loop.
+
+    Attributes
+    ----------
+    plan : int
+        Index of the plan it belongs to.
+    parts : str
+        The plan's parts it covers (``heading 0, heading 1``, ...).
+    duration : float
+        Executed time, rest included [s].
+    predicted, measured : tuple
+        The plan's state at the stretch's end and the estimate there.
+    deviation, worst, step : float
+        Largest coordinate of measured − predicted at the end, of the error to the plan during
+        the stretch, and of the predicted motion.
+    rule : StepRule
+        The step rule the plan was made with.
+    saturated : float
+        Share of feedback updates whose correction was clipped.
+    """
+
+    plan: int
+    parts: str
+    duration: float
+    predicted: tuple[float, ...]
+    measured: tuple[float, ...]
+    deviation: float
+    worst: float
+    step: float
+    rule: StepRule
+    saturated: float
+
+
+@dataclass(frozen=True)
+class FeedbackResult:
+    """Outcome of :func:`steer_receding` (the closed loop of a scenario).
 
     Attributes
     ----------
     status : Status
-        ``CONVERGED``, ``MAX_ITERATIONS`` or ``FAILED`` (a playback failed or a step could not be
-        integrated).
+        ``CONVERGED`` (the measured state reached the goal tolerance), ``MAX_ITERATIONS`` (plan
+        budget or step fraction exhausted) or ``FAILED`` (a playback or a time plan failed; the
+        message says which).
     message : str
     iterations : dict
-        Steering iterations per part (``heading``, ``position``) and ``pole_rolls``.
+        ``plans`` and ``stretches``.
     final_state : tuple
-        MuJoCo's state at the end.
+        MuJoCo's true state at the end.
     errors : tuple
-        |final_state − goal| per coordinate (ϑ, ψ modulo 2π).
+        |final_state − goal| per coordinate: the **error to the goal** (ϑ, ψ modulo 2π).
+    estimate : tuple
+        What the loop measured at the end (its estimate).
+    tracking_error : tuple
+        Largest |MuJoCo − plan being tracked| per coordinate over the run: the tracking error
+        the controller was asked to hold (``tracking_tolerance``).
+    gates : GateReport
+        Tracking error within ``tracking_tolerance`` at every sample, slip, measured friction
+        demand (:func:`~sphere_rotors.simulation.checks.gate_run` on the whole closed-loop run).
+    checks : CheckReport
+        The other figures of the run (fidelity, momentum drift, realisability residual).
+    tolerance : float
+        The goal tolerance.
+    stretches : tuple of StretchLog
     trace : Trace
-        The whole run (segments in the order they were played).
+        The whole run; ``planned`` is the plan being tracked at each sample.
+    playback : Playback
+        The whole run as one playback (for the recording and the checks).
     time_scale : float
+        NaN (each stretch is timed on its own).
     """
 
     status: Status
@@ -71,216 +246,259 @@ class ClosedLoopResult:
     iterations: dict
     final_state: tuple[float, ...]
     errors: tuple[float, ...]
+    estimate: tuple[float, ...]
+    tracking_error: tuple[float, ...]
+    gates: GateReport = field(repr=False)
+    checks: CheckReport = field(repr=False)
+    tolerance: float
+    stretches: tuple[StretchLog, ...] = field(repr=False)
     trace: Trace = field(repr=False)
-    time_scale: float
+    playback: Playback = field(repr=False)
+    time_scale: float = math.nan
 
     @property
     def converged(self) -> bool:
         return self.status is Status.CONVERGED
 
+    @property
+    def passed(self) -> bool:
+        """Converged, within the goal tolerance (true state) and every gate passed."""
+        return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed)
 
-def _min_roll(roll: GeodesicRoll, rate: float) -> GeodesicRoll:
-    duration = max(abs(roll.angle) / rate, MIN_ROLL_DURATION)
-    return GeodesicRoll(roll.kind, roll.start, roll.axis, roll.angle, duration, roll.R)
+    def summary(self) -> dict:
+        """The closed loop's figures for reports and validation rows (JSON-ready)."""
+        g, c = self.gates, self.checks
+        return {
+            "status": self.status.value, "message": self.message, "passed": self.passed,
+            "iterations": dict(self.iterations), "final_state": list(self.final_state),
+            "goal_error": list(self.errors), "estimate": list(self.estimate),
+            "tolerance": self.tolerance, "tracking_error": list(self.tracking_error),
+            "tracking_tolerance": g.run_tolerance, "gates_passed": g.passed,
+            "gate_reasons": list(g.reasons), "slip_max": g.slip_max,
+            "friction_demand_max": g.friction_demand_max, "mu": g.mu,
+            "fidelity_error": list(c.fidelity_error), "momentum_drift": c.momentum_drift,
+            "duration": float(self.trace.t[-1] - self.trace.t[0]), "steps": len(self.trace) - 1,
+        }  # fmt: skip
+
+    @property
+    def reasons(self) -> tuple[str, ...]:
+        """Why not passed (empty when passed)."""
+        out = [] if self.converged else [f"closed loop {self.status.value}: {self.message}"]
+        for name, e in zip(STATE_SYMBOLS, self.errors, strict=True):
+            if not e <= self.tolerance:
+                out.append(f"error to the goal in {name} {e:.3g} > tolerance {self.tolerance:g}")
+        return (*out, *self.gates.reasons)
 
 
-class _Runner:
-    """Plays one segment at a time, continuing the same MuJoCo state."""
+def _max_error(a: ArrayLike, b: ArrayLike) -> float:
+    return float(np.abs(wrapped_difference(a, b)).max())
 
-    def __init__(
-        self,
-        robot: SimRobot,
-        start: NDArray[np.float64],
-        goal: NDArray[np.float64],
-        params: RobotParams,
-        options: PlannerOptions,
-        time_scale: float | None,
-    ) -> None:
-        self.robot, self.params, self.options = robot, params, options
-        self.goal = goal
-        self.image = south_pole_image(goal, params)
-        self.data = mujoco.MjData(robot.model)
-        self.physics, _ = initial_physics_state(robot, start)
-        self.state = np.asarray(start, dtype=float)
-        self.t = 0.0
-        self.traces: list[Trace] = []
-        self.time_scale = time_scale
+
+class _Loop:
+    """The state of one closed-loop run."""
+
+    def __init__(self, nominal: SimRobot, run: PlantRun, options: FeedbackOptions,
+                 timing: TimingOptions, time_scale: float | None) -> None:  # fmt: skip
+        self.nominal, self.run, self.options = nominal, run, options
+        self.timing, self.time_scale = timing, time_scale
+        self.playbacks: list[Playback] = []
         self.failure: str | None = None
-        self.counts = {"heading": 0, "position": 0, "pole_rolls": 0}
-        self.rho: float | None = None  # the automatic law's step bound, carried across steps
-        self.degree = MIN_DEGREE
+        self.held = self.target_held = np.zeros(3)
 
-    # -- goals of the two parts, from the measured state
-
-    def psi_goal(self) -> float:
-        return float(nearest_branch(self.image[2], self.state[2]))
-
-    def xy_goal(self) -> NDArray[np.float64]:
-        return pole_target_xy(self.goal, self.state[2], self.params)
-
-    def error(self, part: str) -> float:
-        if part == "heading":
-            return abs(self.psi_goal() - self.state[2])
-        g = self.xy_goal()
-        return math.hypot(self.state[3] - g[0], self.state[4] - g[1])
-
-    def at_pole(self, tolerance: float) -> bool:
-        return math.hypot(self.state[0], self.state[1]) <= tolerance
-
-    # -- playing
-
-    def play(self, part: str, iteration: int, pieces: tuple) -> Playback:
-        seg = Segment(part=part, iteration=iteration, t0=0.0, pieces=pieces)
-        plan = Plan(self.params, tuple(map(float, self.state)), (seg,), self.options.timing)
-        scale = self.time_scale
-        if scale is None:  # each segment at the smallest uniform factor that fits
-            choice = uniform_choice(plan, self.robot.time_limits())
-            if not choice.fits:
-                self.failure = f"{part} iteration {iteration}: {choice.message}"
-            scale = choice.scale
-        pb = play_plan(
-            plan, self.robot, time_scale=scale, tail_time=ITERATION_TAIL,
-            initial_state=self.physics, t0=self.t, data=self.data,
-        )  # fmt: skip
-        self.traces.append(pb.trace)
-        self.physics = pb.final_physics_state
-        self.t = float(pb.trace.t[-1])
-        # Unwrap the measured angles next to the prediction.
-        meas = np.asarray(pb.trace.state[-1], dtype=float).copy()
-        pred = np.asarray(pb.trace.planned[-1])
-        for j in (0, 2):
-            meas[j] = nearest_branch(meas[j], pred[j])
-        self.state = meas
-        if pb.status is not Status.OK and self.failure is None:
-            self.failure = f"{part} iteration {iteration}: {pb.message}"
-        return pb
-
-    def roll(self, kind: str, roll: GeodesicRoll, iteration: int = 0) -> None:
-        self.play(kind, iteration, (_min_roll(roll, self.options.trivial_rate),))
-
-    def roll_to_pole(self) -> None:
-        roll = roll_to_south_pole(self.state, self.params, rate=self.options.trivial_rate)
-        self.roll("pole_roll", roll, self.counts["pole_rolls"])
-        self.counts["pole_rolls"] += 1
-
-    def iterate(self, part: str) -> float | None:
-        """One measured steering iteration of ``part``, planned on the planner's model, played
-        in MuJoCo; returns the error the planner's model predicted (None when none was
-        accepted)."""
-        steering = self.options.steering(part)
-        goal = self.psi_goal() if part == "heading" else self.xy_goal()
-        it = steering_iteration(self.state.copy(), goal, part, self.params, steering,
-                                rho=self.rho, degree=self.degree)  # fmt: skip
-        if not it.accepted:
-            self.failure = f"{part} iteration {self.counts[part]}: {it.message}"
+    def timed(self, plan: Plan, first: int, end: int) -> tuple[Plan, float] | None:
+        """Segments ``first`` to ``end`` of ``plan`` timed for execution (time-optimal, or the
+        uniform factor), as a plan from their start; None (and ``failure``) when infeasible."""
+        segs, t0 = plan.segments[first:end], plan.segments[first].t0
+        head = segs[0].pieces[0]
+        sub = Plan(plan.params, tuple(map(float, head.state(0.0))),
+                   tuple(Segment(g.part, g.iteration, g.t0 - t0, g.pieces) for g in segs),
+                   plan.timing)  # fmt: skip
+        tp = time_plan(
+            sub, self.nominal.time_limits(self.timing), self.timing.law, time_scale=self.time_scale
+        )
+        if not tp.ok:
+            names = ", ".join(f"{g.part} {g.iteration}" for g in segs)
+            self.failure = f"{names}: time plan {tp.message}"
             return None
-        self.play(part, self.counts[part], it.pieces)
-        self.rho, self.degree = it.next_rho, it.degree
-        self.counts[part] += 1
-        return it.error
+        return tp.plan, tp.time_scale
 
-    def steer(self, part: str, cap: int, pole_tolerance: float) -> tuple[Status, str] | None:
-        """Iterate ``part`` until its error is within tol; the cap's status when it is hit.
+    def execute(self, plan: Plan, scale: float) -> tuple[Playback, NDArray[np.float64], float]:
+        """Track ``plan`` then rest; the playback, the averaged estimate (chart state, ψ next to
+        the plan's end) and the share of clipped corrections. A momentum measured at the rest (a
+        push) is held by the rotors from the next stretch on."""
+        o = self.options
+        tr = track_plan(plan, self.nominal, self.run, o, feedback=o.feedback,
+                        tail_time=o.settle_time, time_scale=scale,
+                        momentum=(self.held, self.target_held))  # fmt: skip
+        self.held = self.target_held
+        if tr.momentum is not None:
+            floor = MOMENTUM_FLOOR * float(self.nominal.physical.Jr)
+            if np.linalg.norm(tr.momentum - self.held) > floor:
+                self.target_held = tr.momentum
+        self.playbacks.append(tr.playback)
+        if not tr.playback.ok:
+            self.failure = tr.playback.message
+        end = np.asarray(plan.final_state)
+        return tr.playback, self.measured(tr.estimate, end), tr.saturated
 
-        ``cap`` is the constant law's; the automatic law's budget is derived from its first step
-        (:func:`~sphere_rotors.planning.steering.iteration_budget`), as in the open-loop planner.
-        """
-        steering = self.options.steering(part)
-        self.rho = None
-        err0 = self.error(part)
-        while self.failure is None and self.error(part) >= self.options.tol:
-            if self.counts[part] >= cap:
-                return Status.MAX_ITERATIONS, f"{part}: iteration cap {cap} reached"
-            if not self.at_pole(pole_tolerance):
-                self.roll_to_pole()
-                if self.failure is not None:
-                    break
-            predicted = self.iterate(part)
-            if steering.eta_law == "auto" and self.counts[part] == 1 and predicted is not None:
-                cap = 1 + iteration_budget(predicted, err0 - predicted, steering)
-        return None
-
-    def trace(self) -> Trace:
-        parts: list[str] = []
-        iters: list[int] = []
-        seg: list[np.ndarray] = []
-        piece: list[np.ndarray] = []
-        arrays: dict[str, list[np.ndarray]] = {}
-        names = ("t", "state", "planned", "quat", "pos", "rotor_angle", "rotor_speed", "command")
-        for i, tr in enumerate(self.traces):
-            sl = slice(None) if i == 0 else slice(1, None)
-            for n in names:
-                arrays.setdefault(n, []).append(getattr(tr, n)[sl])
-            seg.append(tr.segment[sl] + len(parts))
-            piece.append(tr.piece[sl])
-            parts.extend(tr.segment_part.tolist())
-            iters.extend(tr.segment_iteration.tolist())
-        return Trace(
-            **{n: np.concatenate(v) for n, v in arrays.items()},
-            segment=np.concatenate(seg).astype(np.intp), piece=np.concatenate(piece).astype(np.intp),
-            segment_part=np.array(parts, dtype=np.str_), segment_iteration=np.array(iters, dtype=np.intp),
-        )  # fmt: skip
+    def measured(self, est: tuple[NDArray[np.float64], float, float] | None,
+                 near: NDArray[np.float64]) -> NDArray[np.float64]:  # fmt: skip
+        quat, x, y = self.run.estimate() if est is None else est
+        ang = contact_angles_from_quaternion(np.asarray(quat)[None], reference=near[None, :3])[0]
+        return np.array([ang[0], ang[1], ang[2], x, y])
 
 
-def steer_closed_loop(
+def steer_receding(
     start: ArrayLike,
     goal: ArrayLike,
-    robot: SimRobot,
-    params: RobotParams | None = None,
-    options: PlannerOptions | None = None,
+    planner: Planner,
+    nominal: SimRobot,
+    run: PlantRun,
+    options: FeedbackOptions | None = None,
     *,
+    tolerance: float = 1e-3,
+    planner_tol: float = 1e-3,
+    timing: TimingOptions | None = None,
     time_scale: float | None = None,
-    max_iterations: int | None = None,
-    pole_tolerance: float = POLE_TOLERANCE,
-) -> ClosedLoopResult:
-    """Steer the MuJoCo robot from ``start`` to ``goal`` re-planning every iteration.
+    fidelity_tolerance: float = 1e-3,
+    slip_tolerance: float = 1e-4,
+    friction_gate: float = 0.9,
+) -> FeedbackResult:
+    """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal``: plan, track, measure,
+    re-plan (see the module docstring).
 
     Parameters
     ----------
     start, goal : array_like, shape (5,)
-    robot : SimRobot
-        The plant.
-    params : RobotParams, optional
-        The planner's parameters (k may be deliberately wrong); default ``robot.planner_params``.
-    options : PlannerOptions
-        η, ΔT, tol, timing and trivial_rate as for the open-loop planner.
-    time_scale : float, optional
-        Real time per plan time of every played segment; None chooses one per segment.
-    max_iterations : int, optional
-        Iteration cap per part (default ``options.max_iterations``).
+    planner : callable
+        ``planner(state, target, tol) -> PlanResult``: the scenario's planner and options (with
+        the planner's model, possibly wrong).
+    nominal : SimRobot
+        The controller's robot (time limits, feed-forward, ctrlrange).
+    run : PlantRun
+        The plant and its faults; reset to ``start`` here.
+    options : FeedbackOptions
+    tolerance : float
+        Goal tolerance on the measured state, every coordinate [rad, m].
+    planner_tol : float
+        The scenario planner's ``tol``; the loop plans with ``min(planner_tol,
+        options.correction_tol × tolerance)``.
+    timing : TimingOptions
+        The time law and margins (the scenario's); ``time_scale`` forces a uniform factor.
+    fidelity_tolerance, slip_tolerance, friction_gate : float
+        As for the open-loop checks; the tracking gate is ``options.tracking_tolerance``.
     """
-    options = options or PlannerOptions()
-    params = robot.planner_params if params is None else params
+    o = options or FeedbackOptions()
     xs, xg = check_state("start", start), check_state("goal", goal)
-    cap = options.max_iterations if max_iterations is None else int(max_iterations)
-    run = _Runner(robot, xs, xg, params, options, time_scale)
+    tol = min(planner_tol, o.correction_tol * tolerance)
+    loop = _Loop(nominal, run, o, timing or TimingOptions(), time_scale)
+    run.reset(xs)
+    x = xs.copy()
+    budget = o.step_margin * o.tracking_tolerance
+    rule = plan_rule = StepRule((o.initial_step, o.initial_step))
+    plans = 0
+    logs: list[StretchLog] = []
     status, message = Status.CONVERGED, Status.CONVERGED.message
-
-    # 1. Roll to the south pole; 2. heading, then position, one measured iteration at a time.
-    if not run.at_pole(pole_tolerance):
-        run.roll("trivial_start", roll_to_south_pole(run.state, params, rate=options.trivial_rate))
-    for part in ("heading", "position"):
-        capped = run.steer(part, cap, pole_tolerance)
-        if capped is not None:
-            status, message = capped
-        if capped is not None or run.failure is not None:
+    plan: Plan | None = None
+    aimed = xg
+    seg, horizon = 0, o.horizon
+    while _max_error(x, xg) > tolerance:
+        if plan is None:
+            if plans >= o.max_replans:
+                status, message = Status.MAX_ITERATIONS, f"plan budget exhausted ({plans} plans)"
+                break
+            # A plan that moved nothing the goal needs (the rule aimed within the planner's tol):
+            # the final correction aims at the goal itself.
+            stuck = bool(logs) and logs[-1].step < tol
+            aimed = xg if stuck else rule.target(x, xg, nominal.planner_params, tol)
+            # A plan to a nearer target need not end precisely: its end is measured anyway.
+            far = min(*rule.step, _max_error(x, aimed))
+            result = planner(x, aimed, tol if aimed is xg else max(tol, COARSE * far))
+            plans += 1
+            plan, seg, plan_rule = result.plan, 0, rule
+            if not plan.segments:
+                status, message = Status.FAILED, f"plan {plans}: no motion ({result.message})"
+                break
+        # The stretch: whole segments up to the horizon (plan time), timed as one.
+        j, span = seg + 1, plan.segments[seg].duration
+        while j < len(plan.segments) and span < horizon:
+            span += plan.segments[j].duration
+            j += 1
+        timed = loop.timed(plan, seg, j)
+        if loop.failure is not None:
+            status, message = Status.FAILED, loop.failure
             break
+        sp, speed = timed  # type: ignore[misc]
+        predicted = np.asarray(sp.final_state)
+        pb, x, sat = loop.execute(sp, speed)
+        if loop.failure is not None:
+            status, message = Status.FAILED, loop.failure
+            break
+        dev = _max_error(x, predicted)
+        worst = float(np.abs(wrapped_difference(pb.trace.state, pb.trace.planned)).max())
+        logs.append(StretchLog(
+            plan=plans - 1, parts=", ".join(f"{g.part} {g.iteration}" for g in sp.segments),
+            duration=sp.duration * speed + o.settle_time, predicted=tuple(map(float, predicted)),
+            measured=tuple(map(float, x)), deviation=dev, worst=worst,
+            step=_max_error(predicted, sp.start), rule=plan_rule, saturated=sat,
+        ))  # fmt: skip
+        rule = rule.after({g.part for g in sp.segments}, np.asarray(sp.start), predicted, x,
+                          worst, budget, RULE_FLOOR * tol)  # fmt: skip
+        stale = aimed is not xg and _changed(plan_rule, rule)
+        # While the plant follows the plan closely, the stretches grow (fewer rests).
+        horizon = min(MAX_HORIZON, 2 * horizon) if dev <= CLEAN * o.replan_tolerance else o.horizon
+        if j >= len(plan.segments) or dev > o.replan_tolerance or stale:
+            plan = None  # finished, off the plan, or the steps should change: re-plan
+        else:
+            seg = j
+    return _result(loop, xs, xg, x, status, message, plans, logs, tolerance,
+                   fidelity_tolerance, slip_tolerance, friction_gate)  # fmt: skip
 
-    # 3. Roll to the goal's ϑ, ϕ.
-    if run.failure is None and status is Status.CONVERGED:
-        if not run.at_pole(pole_tolerance):
-            run.roll_to_pole()
-        roll = roll_from_south_pole(run.state, xg, params, rate=options.trivial_rate)
-        if run.failure is None and abs(roll.angle) > 1e-12:
-            run.roll("trivial_end", roll)
-    if run.failure is not None:
-        status, message = Status.FAILED, run.failure
-    final = tuple(float(v) for v in run.state)
+
+def join_playbacks(playbacks: list[Playback]) -> Playback:
+    """Consecutive playbacks of one MuJoCo run (each starting where the previous ended) as one;
+    its status is the first that is not ``ok``."""
+    first, last = playbacks[0], playbacks[-1]
+    bad = next((p for p in playbacks if not p.ok), None)
+    return Playback(
+        status=first.status if bad is None else bad.status,
+        message=first.message if bad is None else bad.message,
+        trace=concatenate([p.trace for p in playbacks]),
+        qpos=np.concatenate([p.qpos[(i > 0):] for i, p in enumerate(playbacks)]),
+        qvel=np.concatenate([p.qvel[(i > 0):] for i, p in enumerate(playbacks)]),
+        time_scale=math.nan, dt=first.dt, actuator=first.actuator, rest_height=first.rest_height,
+        demand=first.demand, final_physics_state=last.final_physics_state,
+        wall_seconds=sum(p.wall_seconds for p in playbacks),
+    )  # fmt: skip
+
+
+def _changed(a: StepRule, b: StepRule) -> bool:
+    """The rule's step or a gain moved by :data:`RESCALE` or more."""
+    pairs = (*zip(a.step, b.step, strict=True), *zip(a.gain, b.gain, strict=True))
+    return any(not 1.0 / RESCALE < q / p < RESCALE for p, q in pairs)
+
+
+def _result(loop: _Loop, xs, xg, x, status, message, plans, logs, tolerance,
+            fidelity_tolerance, slip_tolerance, friction_gate) -> FeedbackResult:  # fmt: skip
+    run, o = loop.run, loop.options
+    if not loop.playbacks:  # nothing to do: hold the start for the rest time, to have a run
+        loop.execute(Plan(loop.nominal.planner_params, tuple(map(float, xs)), ()), 1.0)
+    pb = join_playbacks(loop.playbacks)
+    plant = run.plant
+    checks = check_run(
+        pb, plant, tolerance=tolerance, fidelity_tolerance=fidelity_tolerance,
+        run_tolerance=o.tracking_tolerance, slip_tolerance=slip_tolerance,
+        friction_gate=friction_gate,
+    )  # fmt: skip
+    gates = checks.gates
+    if not pb.ok and status is not Status.FAILED:
+        status, message = Status.FAILED, pb.message
+    final = tuple(float(v) for v in pb.trace.state[-1])
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
-    if status is Status.CONVERGED and max(errors) > max(options.tol, 1e-12) * 10:
-        message = f"steered within tol; final roll left {max(errors):.3g}"
-    return ClosedLoopResult(
-        status=status, message=message, iterations=dict(run.counts), final_state=final,
-        errors=errors, trace=run.trace(),
-        time_scale=float("nan") if time_scale is None else float(time_scale),
+    return FeedbackResult(
+        status=status, message=message,
+        iterations={"plans": plans, "stretches": len(logs)},
+        final_state=final, errors=errors, estimate=tuple(map(float, x)),
+        tracking_error=gates.max_error, gates=gates, checks=checks, tolerance=tolerance,
+        stretches=tuple(logs), trace=pb.trace, playback=pb,
     )  # fmt: skip

@@ -1,5 +1,9 @@
 """The pipeline of one scenario: robot → plan → MuJoCo playback → checks (→ closed loop).
 
+The ``[faults]`` of the scenario act on the open loop and the closed loop alike: the plant is
+their variant of the robot (:func:`~sphere_rotors.simulation.plant.plant_for`) and the run-time
+faults act on every step of both runs.
+
 Data flows one way and nothing here writes files: :func:`run_pipeline` returns a
 :class:`PipelineResult` that the scenario script (``play``), the batch validation (``validate``)
 and the library's users consume alike, so they run the same steps and the same checks.
@@ -19,11 +23,13 @@ from ..planning.status import Verdict
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import REPORT_POINTS, time_plan_report
 from .checks import CheckReport, check_run
-from .closed_loop import ClosedLoopResult, steer_closed_loop
+from .closed_loop import FeedbackResult, planner_for, steer_receding
 from .mjcf import ModelError
+from .plant import PlantRun, plant_for
 from .playback import Playback, play_plan
 from .robot import SimRobot, build_robot
 from .scenario import Scenario
+from .tracking import play_open_loop
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]
@@ -37,17 +43,19 @@ class PipelineResult:
     ----------
     scenario : Scenario
     robot : SimRobot
-        The robot, built once.
+        The robot, built once: the planner's and the controller's nominal model.
     plan : PlanResult
         The planner's result (planned with ``robot.planner_params``).
     playback : Playback
         The open-loop MuJoCo run of the plan.
     checks : CheckReport
         Checks of the playback against the plan and the reduced model (with the series).
-    closed_loop : ClosedLoopResult or None
+    closed_loop : FeedbackResult or None
         The closed-loop run, for scenarios that ask for one.
     timings : dict
         Wall-clock seconds per stage (not reproducible).
+    plant : SimRobot or None
+        The robot MuJoCo simulated when ``[faults]`` changes it (None: ``robot`` itself).
     """
 
     scenario: Scenario
@@ -55,16 +63,16 @@ class PipelineResult:
     plan: PlanResult = field(repr=False)
     playback: Playback = field(repr=False)
     checks: CheckReport = field(repr=False)
-    closed_loop: ClosedLoopResult | None = field(default=None, repr=False)
+    closed_loop: FeedbackResult | None = field(default=None, repr=False)
     timings: dict[str, float] = field(default_factory=dict)
+    plant: SimRobot | None = field(default=None, repr=False)
 
     @property
     def closed_loop_passed(self) -> bool | None:
-        """The closed loop converged and ended within ``tolerance`` of the goal (None: no loop)."""
+        """The closed loop reached the goal within ``tolerance`` (MuJoCo's true state) with its
+        gates passed: tracking error, slip, friction demand (None: no loop)."""
         cl = self.closed_loop
-        if cl is None:
-            return None
-        return bool(cl.converged and max(cl.errors) <= self.scenario.simulation.tolerance)
+        return None if cl is None else cl.passed
 
     @property
     def passed(self) -> bool:
@@ -82,7 +90,7 @@ class PipelineResult:
             return ""
         cl = self.closed_loop
         if cl is not None:
-            return f"closed loop {cl.status.value}: {cl.message}; errors {cl.errors}"
+            return "; ".join(cl.reasons)
         plan = (
             [] if self.plan.converged else [f"plan {self.plan.status.value}: {self.plan.message}"]
         )
@@ -97,6 +105,14 @@ class PipelineResult:
         """|MuJoCo's final state − goal| per coordinate (ϑ, ψ modulo 2π)."""
         d = wrapped_difference(self.playback.final_state, self.scenario.goal)
         return [float(abs(v)) for v in d]
+
+    @property
+    def open_loop_reached(self) -> bool:
+        """The open loop (the plan played once, on the faulted plant) ended within ``tolerance``
+        of the goal in every coordinate with a clean playback: the open-loop figure a
+        robustness study sets beside the closed loop's ``passed``."""
+        tol = self.scenario.simulation.tolerance
+        return bool(self.playback.ok and max(self.goal_error) <= tol)
 
     def to_dict(self, *, series_points: int = REPORT_POINTS) -> dict:
         """The run as plain data (per-coordinate lists in the order ϑ, ϕ, ψ, x, y): the one
@@ -123,6 +139,7 @@ class PipelineResult:
             "checks_passed": self.checks.passed,
             **{k: v for k, v in self.checks.to_dict().items() if k != "passed"},
             "final_state": [float(v) for v in pb.final_state], "goal_error": self.goal_error,
+            "open_loop_reached": self.open_loop_reached,
             "playback": pb.summary(), "executed_duration": pb.executed_duration,
         }  # fmt: skip
         if pb.time_plan is not None:
@@ -131,14 +148,14 @@ class PipelineResult:
             "R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k, "c": mp.c,
             "planner_k": self.robot.planner_params.k,
         }  # fmt: skip
+        faults = self.scenario.faults
+        if not faults.nominal:
+            pp = (self.plant or self.robot).physical
+            rec["faults"] = faults.changed()
+            rec["plant"] = {"R": pp.R, "M": pp.M, "k": pp.k, "c": pp.c}
         cl = self.closed_loop
         if cl is not None:
-            rec["closed_loop"] = {
-                "status": cl.status.value, "message": cl.message, "iterations": cl.iterations,
-                "final_state": [float(v) for v in cl.final_state],
-                "goal_error": [float(v) for v in cl.errors], "passed": self.closed_loop_passed,
-                "steps": len(cl.trace) - 1,
-            }  # fmt: skip
+            rec["closed_loop"] = cl.summary()
         return rec
 
 
@@ -214,6 +231,9 @@ def run_pipeline(
     sim = scenario.simulation
     with _timed(timings, "robot"):
         robot = robot or robot_for(scenario)
+        plant = plant_for(scenario, robot)
+    faults = scenario.faults
+    seed = faults.noise_seed(scenario.name)
     with _timed(timings, "planning"):
         result = plan_motion(scenario.start, scenario.goal, robot.planner_params, scenario.planner)
     say(f"plan      {result.status.value}: {result.message}; {result.duration:.2f} s of motion, "
@@ -222,8 +242,13 @@ def run_pipeline(
     scale = time_scale if time_scale is not None else sim.time_scale
     step = None if progress is None else (lambda done, total: progress("playback", done, total))
     with _timed(timings, "playback"):
-        playback = play_plan(result.plan, robot, time_scale=scale, progress=step,
-                             timing=TimingOptions.of(sim))  # fmt: skip
+        if faults.nominal:
+            playback = play_plan(result.plan, robot, time_scale=scale, progress=step,
+                                 timing=TimingOptions.of(sim))  # fmt: skip
+        else:  # the same timing, on the faulted plant with the run-time faults
+            run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
+            playback = play_open_loop(result.plan, robot, run, time_scale=scale,
+                                      timing=TimingOptions.of(sim), progress=step)  # fmt: skip
     law = (f"time scale {playback.time_scale:g}" if playback.time_plan is None
            else playback.time_plan.message)  # fmt: skip
     say(f"playback  {playback.status.value}: {playback.message}; {len(playback.trace)} samples, "
@@ -231,7 +256,7 @@ def run_pipeline(
 
     with _timed(timings, "checks"):
         report = check_run(
-            playback, robot, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
+            playback, plant, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
             run_tolerance=sim.run_tolerance, slip_tolerance=sim.slip_tolerance,
             friction_gate=sim.friction_gate,
         )  # fmt: skip
@@ -242,14 +267,18 @@ def run_pipeline(
     closed = None
     if sim.closed_loop:
         with _timed(timings, "closed loop"):
-            # A time-optimal open loop plays at scale 1: the closed loop then takes, per
-            # iteration, the smallest uniform factor that fits.
-            closed = steer_closed_loop(
-                scenario.start, scenario.goal, robot, robot.planner_params, scenario.planner,
-                time_scale=playback.time_scale if playback.time_plan is None else None,
+            closed = steer_receding(
+                scenario.start, scenario.goal, planner_for(scenario.planner, robot.planner_params),
+                robot, PlantRun(plant, faults, seed, scenario.start, scenario.goal),
+                scenario.feedback, tolerance=sim.tolerance, planner_tol=scenario.planner.tol,
+                timing=TimingOptions.of(sim), time_scale=scale,
+                fidelity_tolerance=sim.fidelity_tolerance, slip_tolerance=sim.slip_tolerance,
+                friction_gate=sim.friction_gate,
             )  # fmt: skip
-        say(f"closed    {closed.status.value}: {closed.message}")
+        say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
+            f"plans, goal error {max(closed.errors):.2e}, tracking error "
+            f"{max(closed.tracking_error):.2e}")  # fmt: skip
     return PipelineResult(
         scenario=scenario, robot=robot, plan=result, playback=playback, checks=report,
-        closed_loop=closed, timings=timings,
+        closed_loop=closed, timings=timings, plant=None if plant is robot else plant,
     )  # fmt: skip

@@ -1,4 +1,5 @@
-"""A scenario: start and goal, and the settings of the robot, the planner and the simulation.
+"""A scenario: start and goal, and the settings of the robot, the planner, the simulation, its
+faults and the closed loop's feedback.
 
 Reading and writing scenario files (TOML) is the application's
 (:mod:`sphere_rotors.app.scenario_files`); the robot a scenario names is built by
@@ -10,7 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..planning.feedback import FeedbackOptions
 from ..planning.planner_options import PlannerOptions
+from .faults import Faults
 from .settings import RobotSettings, SimulationSettings
 
 
@@ -26,8 +29,11 @@ class Scenario:
     planner: PlannerOptions = field(default_factory=PlannerOptions)
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     path: Path | None = None
+    faults: Faults = field(default_factory=Faults)
+    feedback: FeedbackOptions = field(default_factory=FeedbackOptions)
 
 
 #: The option sections of a scenario, with their options classes (in file order).
 SECTIONS: dict[str, type] = {"robot": RobotSettings, "planner": PlannerOptions,
-                             "simulation": SimulationSettings}  # fmt: skip
+                             "simulation": SimulationSettings, "faults": Faults,
+                             "feedback": FeedbackOptions}  # fmt: skip

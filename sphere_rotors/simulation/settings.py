@@ -31,8 +31,9 @@ class SimulationSettings(TimingOptions):
     ``time_law`` and the margins) and the ones declared below. The gates' defaults are
     :data:`~sphere_rotors.simulation.checks.RUN_TOLERANCE` and the like (read from here)."""
 
-    closed_loop: bool = option(False, help="re-plan every iteration from the state MuJoCo "
-                               "reached (closed-loop steering)")  # fmt: skip
+    closed_loop: bool = option(False, help="also steer closed loop: receding-horizon "
+                               "re-planning from the measured state, LQR feedback within each "
+                               "stretch (see [feedback])")  # fmt: skip
     planner_k_scale: float = option(1.0, ge=1e-2, le=1e2,
                                     help="the planner uses the model's k × this (a deliberately "
                                     "wrong model)")  # fmt: skip

@@ -66,3 +66,27 @@ class Trace:
     def load(cls, path: str | Path) -> Trace:
         with np.load(path, allow_pickle=False) as z:
             return cls(**{f.name: z[f.name] for f in fields(cls)})
+
+
+def concatenate(traces: list[Trace]) -> Trace:
+    """The traces of consecutive runs (each starting where the previous ended) as one: the first
+    sample of every later trace is dropped, segment indices are renumbered."""
+    parts: list[str] = []
+    iters: list[int] = []
+    seg: list[np.ndarray] = []
+    piece: list[np.ndarray] = []
+    arrays: dict[str, list[np.ndarray]] = {}
+    names = ("t", "state", "planned", "quat", "pos", "rotor_angle", "rotor_speed", "command")
+    for i, tr in enumerate(traces):
+        sl = slice(None) if i == 0 else slice(1, None)
+        for n in names:
+            arrays.setdefault(n, []).append(getattr(tr, n)[sl])
+        seg.append(tr.segment[sl] + len(parts))
+        piece.append(tr.piece[sl])
+        parts.extend(tr.segment_part.tolist())
+        iters.extend(tr.segment_iteration.tolist())
+    return Trace(
+        **{n: np.concatenate(v) for n, v in arrays.items()},
+        segment=np.concatenate(seg).astype(np.intp), piece=np.concatenate(piece).astype(np.intp),
+        segment_part=np.array(parts, dtype=np.str_), segment_iteration=np.array(iters, dtype=np.intp),
+    )  # fmt: skip

@@ -1,0 +1,165 @@
+"""Faults and disturbances as data: the ``[faults]`` table of a scenario or a campaign spec.
+
+One frozen options class, :class:`Faults`, each field declared once with
+:func:`~sphere_rotors.planning.schema.option` (unit, default = no fault, supported range, help),
+so the TOML key, the CLI flag, the JSON echo, the campaign column and the README table all follow
+from it. MuJoCo-free: :mod:`sphere_rotors.simulation.plant` builds the faulted plant (an MjSpec
+variant) and applies the run-time faults step by step, for open-loop and closed-loop runs alike.
+State order (ϑ, ϕ, ψ, x, y).
+
+Three kinds of fault:
+
+- **plant parameters** (the MJCF robot differs from the planner's and the controller's nominal
+  model): k, c, R, mass, centre-of-mass offset, a weak or saturating rotor pair, a slower servo;
+- **run-time disturbances** (applied at every control step of the MuJoCo run): rotor command
+  noise, actuator lag, external pushes, a floor patch of another friction;
+- **state estimation** (what the closed loop sees; an open loop sees nothing): noise and delay.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+from typing import Any
+
+from ..planning.schema import Options, option, options_of
+
+#: Rotor pairs by name (the x pair's axis is the shell's n1, the y pair's n2).
+PAIRS = ("x", "y")
+
+
+@dataclass(frozen=True)
+class Faults(Options):
+    """Faults and disturbances of one run (the ``[faults]`` table); the defaults are no fault.
+
+    Attributes
+    ----------
+    plant_k_scale, plant_c_scale, plant_R_scale, plant_mass_scale : float
+        The MuJoCo plant's k (9), c (10), radius and total mass are the nominal model's × these.
+        The actuators (servo gains, force and speed ranges) stay the nominal ones. Mass alone
+        leaves k and c (and so the reduced model) unchanged; it shows through the torque the
+        rotors need.
+    com_offset_x, com_offset_y, com_offset_z : float
+        Offset of the robot's centre of mass from the sphere's centre along the shell axes n1,
+        n2, n3, as a fraction of R; gravity then exerts a torque the reduced model lacks.
+    weak_pair, weak_force, weak_speed
+        The rotor pair (``""``: none) whose force range and saturation speed are these fractions
+        of the nominal ones (MuJoCo clamps the command at the weak ctrlrange).
+    servo_bandwidth : float
+        The plant's rotor servo bandwidth as a fraction of the nominal one.
+    command_noise, actuator_lag
+        White noise on each rotor command at every step [rad/s]; a first-order lag [s].
+    push_impulse, push_time, push_bearing, push_duration, push_count, push_interval
+        ``push_count`` horizontal impulses at the shell's centre, direction ``push_bearing``
+        from the x axis, each spread over ``push_duration``, the first at ``push_time``.
+    patch_friction, patch_radius, patch_at
+        A disc of floor with another μ (none: no patch), its radius, and its centre as the
+        fraction of the way from the start's (x, y) to the goal's.
+    angle_noise, position_noise, estimate_delay, rate_noise
+        The state estimate the closed loop sees: orientation noise (a rotation vector, per
+        axis), position noise (per coordinate), its age, and the gyro's noise.
+    seed : int or None
+        Seed of the noise generator; none derives one from the scenario's name, so a run is
+        reproducible and the cases of a campaign draw different noise.
+    """
+
+    plant_k_scale: float = option(1.0, ge=0.25, le=4.0, group="plant",
+                                  help="plant k = nominal k × this")  # fmt: skip
+    plant_c_scale: float = option(1.0, ge=0.25, le=4.0, group="plant",
+                                  help="plant c = nominal c × this")  # fmt: skip
+    plant_R_scale: float = option(1.0, ge=0.5, le=2.0, group="plant",
+                                  help="plant radius = nominal R × this")  # fmt: skip
+    plant_mass_scale: float = option(1.0, ge=0.25, le=4.0, group="plant",
+                                     help="plant mass = nominal × this")  # fmt: skip
+    com_offset_x: float = option(0.0, ge=-0.2, le=0.2, unit="R", group="plant",
+                                 help="centre-of-mass offset along n1")  # fmt: skip
+    com_offset_y: float = option(0.0, ge=-0.2, le=0.2, unit="R", group="plant",
+                                 help="centre-of-mass offset along n2")  # fmt: skip
+    com_offset_z: float = option(0.0, ge=-0.2, le=0.2, unit="R", group="plant",
+                                 help="centre-of-mass offset along n3")  # fmt: skip
+    weak_pair: str = option("", choices=("", *PAIRS), group="plant",
+                            help='the weak rotor pair: "" (none), "x" or "y"')  # fmt: skip
+    weak_force: float = option(1.0, ge=0.01, le=1.0, group="plant",
+                               help="the weak pair's force range / the nominal")  # fmt: skip
+    weak_speed: float = option(1.0, ge=0.01, le=1.0, group="plant",
+                               help="the weak pair's saturation speed / the ctrlrange")  # fmt: skip
+    servo_bandwidth: float = option(1.0, ge=0.05, le=10.0, group="plant",
+                                    help="plant servo bandwidth / the nominal")  # fmt: skip
+    command_noise: float = option(0.0, ge=0.0, le=100.0, unit="rad/s", group="run time",
+                                  help="rotor command noise (std, every step)")  # fmt: skip
+    actuator_lag: float = option(0.0, ge=0.0, le=1.0, unit="s", group="run time",
+                                 help="first-order lag of the rotor commands")  # fmt: skip
+    push_impulse: float = option(0.0, ge=0.0, le=100.0, unit="N s", group="run time",
+                                 help="impulse of each push")  # fmt: skip
+    push_time: float = option(1.0, ge=0.0, le=1e4, unit="s", group="run time",
+                              help="time of the first push")  # fmt: skip
+    push_bearing: float = option(0.0, ge=-1e4, le=1e4, unit="rad", group="run time",
+                                 help="direction of the pushes (from the x axis)")  # fmt: skip
+    push_duration: float = option(0.02, ge=0.001, le=1.0, unit="s", group="run time",
+                                  help="duration of each push")  # fmt: skip
+    push_count: int = option(1, ge=1, le=1000, group="run time",
+                             help="number of pushes")  # fmt: skip
+    push_interval: float = option(1.0, ge=0.01, le=1e4, unit="s", group="run time",
+                                  help="time between pushes")  # fmt: skip
+    patch_friction: float | None = option(None, ge=1e-3, le=1e2, group="run time",
+                                          help="μ of a floor patch (none: no patch)")  # fmt: skip
+    patch_radius: float = option(0.5, ge=0.0, le=1e6, unit="m", group="run time",
+                                 help="radius of the patch")  # fmt: skip
+    patch_at: float = option(0.5, ge=0.0, le=1.0, group="run time",
+                             help="patch centre: fraction of the way start → goal")  # fmt: skip
+    angle_noise: float = option(0.0, ge=0.0, le=0.5, unit="rad", group="estimate",
+                                help="orientation estimate noise (std)")  # fmt: skip
+    position_noise: float = option(0.0, ge=0.0, le=1.0, unit="m", group="estimate",
+                                   help="position estimate noise (std)")  # fmt: skip
+    estimate_delay: float = option(0.0, ge=0.0, le=1.0, unit="s", group="estimate",
+                                   help="age of the state estimate")  # fmt: skip
+    rate_noise: float = option(0.0, ge=0.0, le=10.0, unit="rad/s", group="estimate",
+                               help="gyro noise (std)")  # fmt: skip
+    seed: int | None = option(None, ge=0, le=2**32 - 1, group="estimate",
+                              help="seed of the noise generator (none: from the scenario's "
+                              "name)")  # fmt: skip
+
+    # -- what kind of faults are present
+
+    @property
+    def plant_changed(self) -> bool:
+        """The MuJoCo plant differs from the nominal model (a variant must be built)."""
+        weak = self.weak_pair != "" and (self.weak_force < 1.0 or self.weak_speed < 1.0)
+        return weak or any(getattr(self, n) != _DEFAULTS[n] for n in PLANT_FIELDS)
+
+    @property
+    def runtime(self) -> bool:
+        """Something acts at every step (noise, lag, pushes, a patch): the run is stepped from
+        Python instead of ``mujoco.rollout``."""
+        return (
+            self.command_noise > 0
+            or self.actuator_lag > 0
+            or self.push_impulse > 0
+            or (self.patch_friction is not None and self.patch_radius > 0)
+        )
+
+    @property
+    def estimation(self) -> bool:
+        """The closed loop's state estimate is noisy or delayed."""
+        return (self.angle_noise > 0 or self.position_noise > 0 or self.estimate_delay > 0
+                or self.rate_noise > 0)  # fmt: skip
+
+    @property
+    def nominal(self) -> bool:
+        """No fault at all."""
+        return not (self.plant_changed or self.runtime or self.estimation)
+
+    def noise_seed(self, name: str) -> int:
+        """The generator's seed: ``seed``, or one derived from the scenario ``name``."""
+        return int(self.seed) if self.seed is not None else zlib.crc32(name.encode("utf-8"))
+
+    def changed(self) -> dict[str, Any]:
+        """The fields that differ from the defaults (JSON-ready), for reports."""
+        return {o.name: getattr(self, o.attr) for o in options_of(Faults)
+                if getattr(self, o.attr) != o.default}  # fmt: skip
+
+
+_DEFAULTS = {o.attr: o.default for o in options_of(Faults)}
+#: Fields that change the compiled plant model (besides a weak pair).
+PLANT_FIELDS = ("plant_k_scale", "plant_c_scale", "plant_R_scale", "plant_mass_scale",
+                "com_offset_x", "com_offset_y", "com_offset_z", "servo_bandwidth")  # fmt: skip

@@ -1,0 +1,271 @@
+"""A plan played in MuJoCo with the controller in the loop: feed-forward plus LQR feedback.
+
+The open-loop playback (:func:`~sphere_rotors.simulation.playback.play_plan`) hands the whole command
+sequence to ``mujoco.rollout``. Here MuJoCo is stepped from Python, one control step at a time,
+so that the command can depend on what the plant did: every ``control_period`` the controller
+reads the state estimate (:meth:`~sphere_rotors.simulation.plant.PlantRun.estimate`), forms the chart-free
+error to the plan (:func:`~sphere_rotors.planning.feedback.pose_error`) and sets the rotor-speed correction
+``δq = −K(t) e`` (:func:`~sphere_rotors.planning.feedback.tracking_gains`), bounded in size and rate and
+kept within the ctrlrange. The servo feed-forward of :func:`~sphere_rotors.simulation.playback.shape_commands`
+stays the plan's (computed once, with the nominal robot's k, c and servo gains); the correction is
+added to it, so ``∫ctrl`` is the planned rotor path plus ``∫δq``. The run-time faults act on every
+step. Without feedback and faults the result equals ``play_plan`` (tested). State order
+(ϑ, ϕ, ψ, x, y).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from ..planning.feedback import FeedbackOptions, pose_error, reference_poses, tracking_gains
+from ..planning.orientation import orientation_matrix
+from ..planning.plan import Plan
+from ..planning.status import Status
+from ..planning.timing.options import TimingOptions
+from ..planning.timing.time_plan import time_plan
+from .plant import PlantRun
+from .playback import (
+    ROLLOUT_CHUNK,
+    TAIL_TIME,
+    PlanGrid,
+    Playback,
+    _judge,
+    _range_violation,
+    _read_warnings,
+    shape_commands,
+    trace_from_states,
+)
+from .robot import SimRobot
+
+#: Time over which a change of the held momentum is ramped in [s].
+MOMENTUM_RAMP = 0.2
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """One plan played with the controller in the loop.
+
+    Attributes
+    ----------
+    playback : Playback
+        The run, as the open-loop playback reports one (``trace.planned`` is the plan tracked,
+        ``trace.command`` the plan's pair speeds plus the correction); the checks take it as is.
+    correction : (nstep, 2)
+        The feedback's rotor-speed correction δq per control step [rad/s] (zero without feedback).
+    saturated : float
+        Share of the feedback updates whose correction was clipped (size, rate or ctrlrange).
+    estimate : tuple or None
+        The state estimate (quaternion, x, y) averaged over the second half of the rest after
+        the plan, sampled at the control rate (None without a rest).
+    momentum : ndarray or None
+        The momentum estimate (:meth:`~sphere_rotors.simulation.plant.PlantRun.momentum`) averaged the same
+        way.
+    """
+
+    playback: Playback
+    correction: NDArray[np.float64] = field(repr=False)
+    saturated: float
+    estimate: tuple[NDArray[np.float64], float, float] | None = None
+    momentum: NDArray[np.float64] | None = None
+
+
+def track_plan(
+    plan: Plan,
+    nominal: SimRobot,
+    run: PlantRun,
+    options: FeedbackOptions,
+    *,
+    feedback: bool = True,
+    tail_time: float = TAIL_TIME,
+    time_scale: float = 1.0,
+    momentum: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    t0: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Tracking:
+    """Play ``plan`` at ``time_scale`` (real time per plan time; 1 for a time plan) on ``run``'s
+    plant from its current state, with LQR feedback when ``feedback``.
+
+    Parameters
+    ----------
+    plan : Plan
+        What to track; any plan (its ``sample`` gives the states and rotor speeds).
+    nominal : SimRobot
+        The controller's robot: its servo lead and k, c shape the feed-forward, its ctrlrange
+        bounds the command. The plant (``run.plant``) may differ (faults).
+    run : PlantRun
+        The MuJoCo run, continued from its current state.
+    options : FeedbackOptions
+        Gains' weights, control period and the correction's bounds.
+    feedback : bool
+        False plays the feed-forward alone (the open loop, with the same faults).
+    tail_time : float
+        Rest after the plan (the plan's final state held) [s].
+    momentum : (L_from, L_to), optional
+        Angular momentum about the contact point the rotors are to hold (world axes, from a
+        push: :meth:`~sphere_rotors.simulation.plant.PlantRun.momentum`), ramped from ``L_from`` to
+        ``L_to`` over :data:`MOMENTUM_RAMP`: the rotor speeds ``(n1·L, n2·L)/Jr`` along the plan
+        are added to its own, so that the shell moves as planned (6) with the rest of the
+        momentum in the rotors.
+    t0 : float, optional
+        Time of the first trace sample; default MuJoCo's clock.
+
+    Returns
+    -------
+    Tracking
+        Never raises for a bad run: a command beyond the ctrlrange is refused before the run
+        (status ``command_range``), an instability is the status ``unstable``.
+    """
+    plant, model, data = run.plant, run.model, run.data
+    dt = plant.dt
+    initial = run.physics_state()
+    grid = PlanGrid.of(plan, dt, time_scale, tail_time=tail_time, start_time=initial[0])
+    commands = grid.commands()
+    if momentum is not None and commands.size:
+        commands = commands + _holding(grid, nominal, momentum)
+    ctrl = (
+        shape_commands(nominal, commands, grid.shell_rates(nominal)) if commands.size else commands
+    )
+    n = grid.nstep
+    status, message = Status.OK, Status.OK.message
+    violation = _range_violation(nominal, ctrl, time_scale)
+    if violation is not None:
+        status, message, n = Status.COMMAND_RANGE, violation, 0
+    states = np.empty((n + 1, initial.size))
+    states[0] = initial
+    sent = np.zeros((n, 2))
+    per = max(1, round(options.control_period / dt))
+    gains = None
+    if feedback and n:
+        gains = tracking_gains(plan, options, n * dt, time_scale).K.reshape(-1, 14).tolist()
+    ref_state = grid.sample.state[0 : 2 * n + 1 : 2]
+    ref_q = reference_poses(ref_state).tolist() if gains is not None else []
+    ref_xy = ref_state[:, 3:5].tolist()
+    ffl = ctrl.tolist()
+    lim, cap = nominal.ctrl_limit, options.max_correction
+    h = per * dt
+    rate = options.correction_rate * h
+    ids = plant.actuator_ids
+    faulty = run.faults.runtime
+    d0 = d1 = 0.0
+    clipped = updates = 0
+    average_from = grid.n_plan + (n - grid.n_plan) // 2 if n > grid.n_plan else n
+    acc, count, held = np.zeros(6), 0, np.zeros(3)
+    for w in data.warning:
+        w.number = 0
+    wall = time.perf_counter()
+    for i in range(n):
+        update = i % per == 0
+        if update and (gains is not None or i >= average_from):
+            quat, x, y = run.estimate()
+            if i >= average_from:
+                sign = 1.0 if count == 0 or float(np.dot(acc[:4], quat)) >= 0 else -1.0
+                acc[:4] += sign * np.asarray(quat)
+                acc[4:] += (x, y)
+                held += run.momentum(nominal)
+                count += 1
+        if update and gains is not None:
+            e = pose_error(quat, x, y, ref_q[i], *ref_xy[i])
+            k = gains[min(i // per, len(gains) - 1)]
+            e0, e1, e2, e3, e4 = e
+            v0 = -(k[0] * e0 + k[1] * e1 + k[2] * e2 + k[3] * e3 + k[4] * e4 + k[5] * d0
+                   + k[6] * d1)  # fmt: skip
+            v1 = -(k[7] * e0 + k[8] * e1 + k[9] * e2 + k[10] * e3 + k[11] * e4 + k[12] * d0
+                   + k[13] * d1)  # fmt: skip
+            t0_, t1_ = d0 + v0 * h, d1 + v1 * h
+            n0, n1 = _bounded(d0, t0_, cap, rate), _bounded(d1, t1_, cap, rate)
+            updates += 1
+            clipped += n0 != t0_ or n1 != t1_
+            d0, d1 = n0, n1
+        f = ffl[i]
+        u0, u1 = f[0] + d0, f[1] + d1
+        if abs(u0) > lim or abs(u1) > lim:  # the correction yields to the ctrlrange
+            u0, u1 = max(-lim, min(lim, u0)), max(-lim, min(lim, u1))
+            d0, d1 = u0 - f[0], u1 - f[1]
+            clipped += 1
+        sent[i, 0], sent[i, 1] = d0, d1
+        if faulty:
+            u0, u1 = run.command(np.array([u0, u1]))
+            run.disturb()
+        data.ctrl[ids[0]], data.ctrl[ids[1]] = u0, u1
+        mujoco.mj_step(model, data)
+        run.physics_state(states[i + 1])
+        run.observe()
+        if progress is not None and (i + 1) % ROLLOUT_CHUNK == 0:
+            progress(i + 1, n)
+        if not math.isfinite(data.qpos[plant.free_qpos]):
+            states = states[: i + 2]
+            break
+    wall = time.perf_counter() - wall
+    if status is Status.OK:
+        status, message, states = _judge(plant, states, _read_warnings(data))
+    trace, qpos, qvel = trace_from_states(
+        plant, plan, grid, states, commands[: max(0, states.shape[0] - 1)] + sent[: states.shape[0] - 1],
+        t0=initial[0] if t0 is None else t0,
+    )  # fmt: skip
+    pb = Playback(
+        status=status, message=message, trace=trace, qpos=qpos, qvel=qvel, time_scale=time_scale,
+        dt=dt,
+        actuator=plant.actuator, rest_height=plant.rest_height,
+        demand=grid.demand(plan, nominal), final_physics_state=states[-1].copy(),
+        wall_seconds=wall,
+    )  # fmt: skip
+    est = None
+    if count:
+        est = (acc[:4] / np.linalg.norm(acc[:4]), float(acc[4] / count), float(acc[5] / count))
+    return Tracking(pb, sent[: states.shape[0] - 1], clipped / updates if updates else 0.0, est,
+                    held / count if count else None)  # fmt: skip
+
+
+def _holding(
+    grid: PlanGrid, nominal: SimRobot, momentum: tuple[NDArray[np.float64], NDArray[np.float64]]
+) -> NDArray[np.float64]:
+    """Rotor pair speeds (nstep, 2) that hold the momentum ``L`` (ramped from ``L_from`` to
+    ``L_to``) along the planned orientation: ``(n1·L, n2·L) / Jr`` (the part along n3 cannot be
+    held by rotors in the n1-n2 plane)."""
+    start, end = (np.asarray(m, dtype=float) for m in momentum)
+    s = grid.sample.state[1 : 2 * grid.nstep : 2]
+    rot = orientation_matrix(s[:, 0], s[:, 1], s[:, 2])
+    t = (np.arange(grid.nstep) + 0.5) * grid.dt
+    ramp = np.clip(t / MOMENTUM_RAMP, 0.0, 1.0)[:, None]
+    held = start + ramp * (end - start)
+    return np.einsum("nji,nj->ni", rot[:, :, :2], held) / float(nominal.physical.Jr)
+
+
+def _bounded(current: float, target: float, cap: float, rate: float) -> float:
+    """``target`` clipped to ±cap and moved from ``current`` by at most ``rate``."""
+    t = max(-cap, min(cap, target))
+    return max(current - rate, min(current + rate, t))
+
+
+def play_open_loop(
+    plan: Plan,
+    nominal: SimRobot,
+    run: PlantRun,
+    *,
+    time_scale: float | None = None,
+    timing: TimingOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Playback:
+    """The open-loop playback of :func:`~sphere_rotors.simulation.playback.play_plan` (the same timing: the
+    time-optimal one of ``nominal``'s limits, or the uniform ``time_scale``) on a faulted plant,
+    stepped with the run-time faults; without faults the two are equal (tested)."""
+    tplan = None
+    if time_scale is None:
+        timing = TimingOptions() if timing is None else timing
+        tplan = time_plan(plan, nominal.time_limits(timing), timing.law)
+        plan, time_scale = tplan.plan, tplan.time_scale
+    run.reset(plan.start)
+    pb = track_plan(plan, nominal, run, FeedbackOptions(), feedback=False, time_scale=time_scale,
+                    t0=0.0, progress=progress).playback  # fmt: skip
+    if tplan is not None and not tplan.ok and pb.ok:
+        pb = replace(
+            pb, status=Status.INFEASIBLE, message=f"time plan {tplan.law}: {tplan.message}"
+        )
+    return replace(pb, time_plan=tplan)

@@ -1,0 +1,144 @@
+"""The closed loop: receding-horizon re-planning from the measured state with feedback in
+between, with default planner options, and its gates (which can fail)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sphere_rotors.app.scenario_files import parse_scenario
+from sphere_rotors.planning.feedback import FeedbackOptions
+from sphere_rotors.planning.planner_options import PlannerOptions
+from sphere_rotors.planning.state import wrapped_difference
+from sphere_rotors.planning.status import Status
+from sphere_rotors.simulation.closed_loop import StepRule, _growth, planner_for, steer_receding
+from sphere_rotors.simulation.faults import Faults
+from sphere_rotors.simulation.pipeline import run_pipeline
+from sphere_rotors.simulation.plant import PlantRun
+from sphere_rotors.simulation.robot import build_robot
+
+START = [0.0, 0.0, 0.6, 0.4, 0.3]
+GOAL = [0.0, 0.0, 0.0, 0.0, 0.0]
+TOL = 1e-3
+
+
+def closed_loop(simulation=None, faults=None, feedback=None, planner=None):
+    data = {"name": "cl", "start": START, "goal": GOAL, "robot": {"k": 4.0},
+            "simulation": {"closed_loop": True, **(simulation or {})}}  # fmt: skip
+    for key, table in (("faults", faults), ("feedback", feedback), ("planner", planner)):
+        if table:
+            data[key] = table
+    return run_pipeline(parse_scenario(data))
+
+
+@pytest.fixture(scope="module")
+def wrong_k():
+    return closed_loop({"planner_k_scale": 1.3})
+
+
+def test_the_closed_loop_reaches_the_goal_with_default_planner_options(wrong_k):
+    run = wrong_k
+    cl = run.closed_loop
+    assert run.scenario.planner == PlannerOptions()  # no [planner] table
+    assert max(run.goal_error) > 0.05  # the open loop misses with k × 1.3
+    assert cl.status is Status.CONVERGED and cl.passed and run.passed, run.cause
+    assert max(cl.errors) <= TOL
+    # The two errors are reported apart: to the goal (true state) and to the plan tracked.
+    assert max(cl.tracking_error) <= FeedbackOptions().tracking_tolerance
+    assert max(cl.tracking_error) > 10 * max(cl.errors)
+    assert cl.gates.passed and cl.gates.slip_max < 1e-4
+    assert cl.iterations["plans"] > 1
+    # Its estimate is what it judged on; without estimate noise it is the true state averaged
+    # over the second half of the last rest (the robot creeps by micrometres meanwhile).
+    assert np.abs(wrapped_difference(cl.estimate, cl.final_state)).max() < 1e-5
+
+
+def test_every_stretch_is_timed_within_the_limits(wrong_k):
+    """No rotor-speed jump is played: the commands stay inside the ctrlrange and the friction
+    demand measured in MuJoCo within the gate (the old loop failed on −378 rad/s here)."""
+    run = wrong_k
+    cl = run.closed_loop
+    assert np.abs(cl.trace.command).max() <= run.robot.ctrl_limit
+    assert cl.gates.friction_demand_max <= run.scenario.simulation.friction_gate * run.robot.mu
+
+
+@pytest.mark.parametrize(
+    ("feedback", "simulation", "gate"),
+    [
+        # The loop sizes its steps to hold the tracking tolerance; a first step far too large
+        # for the planner's wrong k breaks it.
+        (
+            {"tracking_tolerance": 1e-3, "initial_step": 1.0},
+            {"planner_k_scale": 1.3},
+            "error to plan",
+        ),
+        ({}, {"friction_gate": 0.2}, "friction demand"),
+        ({}, {"slip_tolerance": 1e-9}, "slip"),
+    ],
+)
+def test_the_gates_under_feedback_can_fail(feedback, simulation, gate):
+    """Each gate of the closed loop, made strict enough, fails the run and says why, although
+    the goal is reached (a short exact-model run)."""
+    run = closed_loop(simulation, feedback=feedback)
+    cl = run.closed_loop
+    assert not run.passed and not cl.gates.passed
+    assert any(gate in r for r in cl.gates.reasons), cl.gates.reasons
+    assert gate in run.cause
+
+
+def test_the_goal_gate_can_fail():
+    run = closed_loop(feedback={"max_replans": 1, "initial_step": 0.01})
+    cl = run.closed_loop
+    assert cl.status is Status.MAX_ITERATIONS and not run.passed
+    assert "error to the goal" in run.cause and max(cl.errors) > TOL
+
+
+def test_a_push_is_absorbed_by_the_closed_loop_and_not_by_the_open_loop():
+    run = closed_loop(faults={"push_impulse": 1.0, "push_time": 1.0, "push_bearing": 1.0})
+    assert max(run.goal_error) > 0.05  # the open loop, pushed
+    assert run.closed_loop.passed, run.cause
+
+
+def test_noisy_estimates_are_reproducible():
+    faults = {"angle_noise": 2e-4, "position_noise": 2e-4, "seed": 4}
+    a, b = closed_loop(faults=faults), closed_loop(faults=faults)
+    assert np.array_equal(a.closed_loop.trace.state, b.closed_loop.trace.state)
+    assert a.closed_loop.passed, a.cause
+
+
+def test_the_step_rule_sizes_steps_on_the_measured_deviation():
+    budget = 0.1
+    assert _growth(budget / 1.5, budget) == pytest.approx(1.5)  # grow like the deviation,
+    assert _growth(budget / 4, budget) == pytest.approx(2.0)  # by at most 2 near the budget,
+    assert _growth(budget / 1e4, budget) == pytest.approx(100.0)  # by √ far below it
+    assert _growth(4 * budget, budget) == pytest.approx(4**-1.5)  # shrink like its 2/3 power
+    rule = StepRule((0.05, 0.05))
+    start = np.array([0.0, 0.0, 1.0, 0.0, 0.0])
+    predicted = np.array([0.0, 0.0, 0.95, 0.0, 0.0])
+    measured = np.array([0.0, 0.0, 0.90, 0.0, 0.0])  # twice the planned heading change
+    after = rule.after({"heading"}, start, predicted, measured, 0.075, budget)
+    assert after.gain[0] == pytest.approx(2.0) and after.gain[1] == 1.0
+    assert after.step[0] == pytest.approx(0.05 * 0.1 / 0.075) and after.step[1] == 0.05
+    # The next target aims at half the heading change (the plant doubles it), clipped.
+    from sphere_rotors.planning.params import RobotParams
+
+    p = RobotParams(R=1.0, k=4.0, c=0.05)
+    x, goal = np.array([0.0, 0.0, 0.5, 0.0, 0.0]), np.zeros(5)
+    t = after.target(x, goal, p, 1e-3)
+    assert t[2] == pytest.approx(0.5 - after.step[0])  # half the way, clipped to the cap
+    t = StepRule((1.0, 1.0), (2.0, 1.0)).target(x, goal, p, 1e-3)
+    assert t[2] == pytest.approx(0.5 - 0.25)  # half the way
+    assert StepRule((1.0, 1.0)).target(x, goal, p, 1e-3) is goal  # nothing to change
+    # Exact rolls tell nothing about the steps: the rule is unchanged by them.
+    assert rule.after({"trivial_start"}, start, predicted, measured, 0.05, budget) == rule
+
+
+def test_steer_receding_on_its_own():
+    robot = build_robot(k=4.0)
+    run = PlantRun(robot, Faults(), 0, START, GOAL)
+    planner = planner_for(PlannerOptions(), robot.planner_params)
+    res = steer_receding(START, GOAL, planner, robot, run, FeedbackOptions(initial_step=1.0))
+    assert res.passed and max(res.errors) <= TOL
+    assert math.isnan(res.time_scale)
