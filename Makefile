@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup demo test validate campaign reproduce bench lint wheel-check clean
+.PHONY: setup demo test validate campaign robustness closed-loop reproduce bench lint wheel-check clean
 
 setup: $(STAMP)
 
@@ -37,6 +37,15 @@ bench: $(STAMP)
 
 campaign: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign example --out $(OUT)/campaigns/example
+
+# The robustness study of issue 17 (200 closed-loop cases under faults; hours on 2 cores).
+# It resumes where it stopped: run it again to finish, or add LIMIT=N for N more cases.
+robustness: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign robustness --out $(OUT)/campaigns/robustness $(if $(LIMIT),--limit $(LIMIT))
+
+# The closed loop on the cases of issue 17 (default planner options), one row per case.
+closed-loop: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/python scripts/measure_closed_loop.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -197,6 +197,14 @@ def _rgb(s: str) -> tuple[float, float, float]:
     return r / 255, g / 255, b / 255
 
 
+def _error_bars(bins: Sequence[dict], rate: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    """Distances from the rates to their interval's ends, never negative (at a rate of 0 or 1
+    the Wilson bound equals the rate up to rounding, which matplotlib refuses)."""
+    lo = rate - np.array([b["ci_lo"] for b in bins])
+    hi = np.array([b["ci_hi"] for b in bins]) - rate
+    return np.maximum(lo, 0.0), np.maximum(hi, 0.0)
+
+
 def success_figure(bins: Sequence[dict], *, xlabel: str, title: str,
                    open_bins: Sequence[dict] | None = None) -> bytes:  # fmt: skip
     """Success rate per bin with its 95 % Wilson interval and the bin's count (with
@@ -207,15 +215,13 @@ def success_figure(bins: Sequence[dict], *, xlabel: str, title: str,
     if open_bins:
         x = np.array([(b["lo"] + b["hi"]) / 2 for b in open_bins])
         rate = np.array([b["rate"] for b in open_bins])
-        lo = rate - np.array([b["ci_lo"] for b in open_bins])
-        hi = np.array([b["ci_hi"] for b in open_bins]) - rate
+        lo, hi = _error_bars(open_bins, rate)
         ax.errorbar(x, rate, yerr=[lo, hi], fmt="s--", color=(0.45, 0.45, 0.45), capsize=3,
                     label="open loop, same cases (95 % Wilson interval)")  # fmt: skip
     if bins:
         x = np.array([(b["lo"] + b["hi"]) / 2 for b in bins])
         rate = np.array([b["rate"] for b in bins])
-        lo = rate - np.array([b["ci_lo"] for b in bins])
-        hi = np.array([b["ci_hi"] for b in bins]) - rate
+        lo, hi = _error_bars(bins, rate)
         ax.errorbar(x, rate, yerr=[lo, hi], fmt="o-", color=_rgb(Verdict.PASSED.value), capsize=3,
                     label="success rate (95 % Wilson interval)")  # fmt: skip
         for b, xi, r in zip(bins, x, rate, strict=True):
