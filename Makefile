@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python scripts/bench_planner.py --no-fail
 	$(BIN)/python scripts/bench_reach.py --no-fail
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_playback.py --no-fail
+	MUJOCO_GL=egl $(BIN)/python scripts/bench_feedback.py --no-fail
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_render.py --no-fail
 	MUJOCO_GL=egl $(BIN)/python scripts/bench_campaign.py --no-fail
 
