@@ -107,6 +107,7 @@ ERRORS = (
     ("plan_final_error", "plan vs goal (planner's own error)"),
     ("goal_error", "MuJoCo vs goal"),
     ("fidelity_error", "MuJoCo vs reduced model (fidelity)"),
+    ("closed_loop_goal_error", "closed loop: MuJoCo vs goal"),
 )
 
 
@@ -223,7 +224,8 @@ def success_figure(bins: Sequence[dict], *, xlabel: str, title: str,
         rate = np.array([b["rate"] for b in bins])
         lo, hi = _error_bars(bins, rate)
         ax.errorbar(x, rate, yerr=[lo, hi], fmt="o-", color=_rgb(Verdict.PASSED.value), capsize=3,
-                    label="success rate (95 % Wilson interval)")  # fmt: skip
+                    label=("closed loop" if open_bins else "success rate")
+                    + " (95 % Wilson interval)")  # fmt: skip
         for b, xi, r in zip(bins, x, rate, strict=True):
             ax.annotate(f"n={b['n']}", (xi, r), textcoords="offset points", xytext=(0, 8),
                         ha="center", fontsize=7)  # fmt: skip
