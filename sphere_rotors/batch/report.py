@@ -263,7 +263,8 @@ def errors_figure(table: Any) -> bytes:
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("log10 error [m or rad; R = 1]")
         ax.set_ylabel("cases")
-    axes.flat[-1].axis("off")
+    for ax in axes.flat[len(ERRORS) :]:
+        ax.axis("off")
     fig.suptitle("Error distributions (largest over ϑ, ϕ, ψ, x, y)")
     fig.tight_layout()
     return _png(fig)
