@@ -26,15 +26,27 @@ import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from ..extras import require
+from ..planning.feedback import FeedbackOptions
+from ..planning.params import ParameterError
 from ..planning.schema import option_named
+from ..simulation.faults import Faults
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
-from .arguments import EXIT_FAILED, UsageError, bounded_arg, path_arg, seconds_arg, size_arg
+from .arguments import (
+    EXIT_FAILED,
+    UsageError,
+    add_option_flags,
+    bounded_arg,
+    option_values,
+    path_arg,
+    seconds_arg,
+    size_arg,
+)
 from .atomic import atomic_path
 from .jsonio import json_text
 from .outputs import (
@@ -255,6 +267,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (the verdict, its cause, the figures and the "
                         "files) on stdout; messages go to stderr")  # fmt: skip
+    add_option_flags(p.add_argument_group("faults (override the scenario's [faults])"), Faults)
+    add_option_flags(p.add_argument_group("feedback (override the scenario's [feedback]; used "
+                                          "with [simulation] closed_loop = true)"),
+                     FeedbackOptions)  # fmt: skip
     g = p.add_argument_group(
         "Rerun viewer (the recording is always saved to <out>/recording.rrd; headless by default)"
     )
@@ -270,6 +286,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--save", type=path_arg, help="also copy the recording to this .rrd path")
     g.add_argument("--stdout", action="store_true",
                    help="also write the recording to standard output (pipe into `rerun -`)")  # fmt: skip
+
+
+def with_flags(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    """``scenario`` with the ``[faults]`` and ``[feedback]`` options given as flags."""
+    changes = {}
+    for section, cls in (("faults", Faults), ("feedback", FeedbackOptions)):
+        given = option_values(args, cls)
+        if given:
+            try:
+                changes[section] = replace(getattr(scenario, section), **given)
+            except ParameterError as e:
+                raise UsageError(f"[{section}] {e}") from None
+    return replace(scenario, **changes) if changes else scenario
 
 
 def _check_save_path(save: Path | None) -> None:
@@ -299,6 +328,7 @@ def run(args: argparse.Namespace) -> int:
     failed them (its files are written either way); bad input raises (the CLI prints
     ``error: ...``, exit 2)."""
     scenario = load_scenario(args.scenario)  # ScenarioError -> exit 2, before anything is written
+    scenario = with_flags(scenario, args)
     out = args.out if args.out is not None else Path("out") / folder_name(scenario.name)
     if args.serve and args.spawn:
         raise UsageError("give either --serve or --spawn, not both")

@@ -8,6 +8,9 @@ or nothing into one folder (:class:`~sphere_rotors.app.outputs.OutputFolder`):
 - ``summary.json``: the same figures as strict JSON;
 - ``success_vs_distance.png``, ``success_vs_k.png``, ``success_vs_friction.png``,
   ``errors.png`` and ``timings.png``;
+- for a campaign of closed-loop cases with drawn ``[faults]``: the open loop's rate beside the
+  closed loop's, and ``success_vs_fault_<name>.png`` for every fault whose level varies (both
+  loops, 95 % Wilson intervals);
 - ``contact_paths.rrd``: a Rerun recording overlaying every case's planned contact path on the
   plane and on the sphere (shell frame), coloured by the case's status.
 
@@ -40,6 +43,8 @@ STATUS_COLOURS: dict[str, tuple[int, int, int]] = {
 #: Failing cases listed in report.md, and the longest cause shown (cut at a clause).
 MAX_LISTED = 25
 MAX_CAUSE = 200
+#: Prefix of the fault columns (:data:`~sphere_rotors.batch.rows.COLUMN_PREFIXES`).
+FAULT_PREFIX = "fault_"
 
 
 def column(table: Any, name: str) -> NDArray[np.float64]:
@@ -104,6 +109,7 @@ ERRORS = (
     ("plan_final_error", "plan vs goal (planner's own error)"),
     ("goal_error", "MuJoCo vs goal"),
     ("fidelity_error", "MuJoCo vs reduced model (fidelity)"),
+    ("closed_loop_goal_error", "closed loop: MuJoCo vs goal"),
 )
 
 
@@ -148,7 +154,32 @@ def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
             "friction": binned_success(_friction(table), ok),
         },
     }
+    out.update(_faults_summary(table, ok))
     return out
+
+
+def _faults_summary(table: Any, ok: NDArray[np.bool_]) -> dict[str, Any]:
+    """For closed-loop cases: the open loop's rate (``open_loop_reached``: the plan played once
+    on the same faulted plant ended within tolerance of the goal) beside the closed loop's, and
+    both against the level of every fault that varies over the cases."""
+    names = set(table.column_names)
+    if "closed_loop_status" not in names or "open_loop_reached" not in names:
+        return {}
+    if all(v is None for v in table.column("closed_loop_status").to_pylist()):
+        return {}
+    opened = np.array([bool(v) for v in table.column("open_loop_reached").to_pylist()])
+    n, k = int(opened.size), int(opened.sum())
+    by: dict[str, dict[str, list[dict[str, float]]]] = {}
+    for name in sorted(c for c in names if c.startswith(FAULT_PREFIX)):
+        try:
+            x = column(table, name)
+        except (TypeError, ValueError):  # a text fault (the weak pair): not a level
+            continue
+        if np.unique(x[np.isfinite(x)]).size > 1:
+            by[name[len(FAULT_PREFIX) :]] = {"closed": binned_success(x, ok),
+                                             "open": binned_success(x, opened)}  # fmt: skip
+    return {"open_loop_rate": k / n if n else None, "open_loop_ci95": list(wilson_interval(k, n)),
+            "success_by_fault": by}  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -169,18 +200,34 @@ def _rgb(s: str) -> tuple[float, float, float]:
     return r / 255, g / 255, b / 255
 
 
-def success_figure(bins: Sequence[dict], *, xlabel: str, title: str) -> bytes:
-    """Success rate per bin with its 95 % Wilson interval and the bin's count."""
+def _error_bars(bins: Sequence[dict], rate: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    """Distances from the rates to their interval's ends, never negative (at a rate of 0 or 1
+    the Wilson bound equals the rate up to rounding, which matplotlib refuses)."""
+    lo = rate - np.array([b["ci_lo"] for b in bins])
+    hi = np.array([b["ci_hi"] for b in bins]) - rate
+    return np.maximum(lo, 0.0), np.maximum(hi, 0.0)
+
+
+def success_figure(bins: Sequence[dict], *, xlabel: str, title: str,
+                   open_bins: Sequence[dict] | None = None) -> bytes:  # fmt: skip
+    """Success rate per bin with its 95 % Wilson interval and the bin's count (with
+    ``open_bins``, the open loop's rate on the same cases beside it)."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    if open_bins:
+        x = np.array([(b["lo"] + b["hi"]) / 2 for b in open_bins])
+        rate = np.array([b["rate"] for b in open_bins])
+        lo, hi = _error_bars(open_bins, rate)
+        ax.errorbar(x, rate, yerr=[lo, hi], fmt="s--", color=(0.45, 0.45, 0.45), capsize=3,
+                    label="open loop, same cases (95 % Wilson interval)")  # fmt: skip
     if bins:
         x = np.array([(b["lo"] + b["hi"]) / 2 for b in bins])
         rate = np.array([b["rate"] for b in bins])
-        lo = rate - np.array([b["ci_lo"] for b in bins])
-        hi = np.array([b["ci_hi"] for b in bins]) - rate
+        lo, hi = _error_bars(bins, rate)
         ax.errorbar(x, rate, yerr=[lo, hi], fmt="o-", color=_rgb(Verdict.PASSED.value), capsize=3,
-                    label="success rate (95 % Wilson interval)")  # fmt: skip
+                    label=("closed loop" if open_bins else "success rate")
+                    + " (95 % Wilson interval)")  # fmt: skip
         for b, xi, r in zip(bins, x, rate, strict=True):
             ax.annotate(f"n={b['n']}", (xi, r), textcoords="offset points", xytext=(0, 8),
                         ha="center", fontsize=7)  # fmt: skip
@@ -218,7 +265,8 @@ def errors_figure(table: Any) -> bytes:
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("log10 error [m or rad; R = 1]")
         ax.set_ylabel("cases")
-    axes.flat[-1].axis("off")
+    for ax in axes.flat[len(ERRORS) :]:
+        ax.axis("off")
     fig.suptitle("Error distributions (largest over ϑ, ϕ, ψ, x, y)")
     fig.tight_layout()
     return _png(fig)
@@ -253,6 +301,28 @@ def timings_figure(table: Any) -> bytes:
 
 def _g(v: Any, spec: str = ".3g") -> str:
     return fmt(v, spec, missing="-")
+
+
+def _faults_markdown(s: dict) -> list[str]:
+    """The closed loop beside the open loop, overall and against every varying fault."""
+    if "open_loop_rate" not in s:
+        return []
+    lo, hi = s["open_loop_ci95"]
+    lines = ["## Closed loop beside open loop", "",
+             f"- closed loop (the verdict above): {_g(s['success_rate'], '.3f')} "
+             f"({s['success_ci95'][0]:.3f} – {s['success_ci95'][1]:.3f})",
+             f"- open loop on the same cases and faults (reached the goal within tolerance): "
+             f"{_g(s['open_loop_rate'], '.3f')} ({lo:.3f} – {hi:.3f})", ""]  # fmt: skip
+    for name, both in s["success_by_fault"].items():
+        fig = f"success_vs_fault_{name}"
+        lines += [f"### Against the fault `{name}`", "", f"![{fig}]({fig}.png)", ""]
+        rows = [(_g(c["lo"]) if c["lo"] == c["hi"] else f"{_g(c['lo'])} – {_g(c['hi'])}",
+                 c["n"], f"{c['rate']:.2f} ({c['ci_lo']:.2f} – {c['ci_hi']:.2f})",
+                 f"{o['rate']:.2f} ({o['ci_lo']:.2f} – {o['ci_hi']:.2f})")
+                for c, o in zip(both["closed"], both["open"], strict=True)]  # fmt: skip
+        lines += [*markdown_table([name, "cases", "closed loop (95 %)", "open loop (95 %)"],
+                                  rows), ""]  # fmt: skip
+    return lines
 
 
 def _bins_table(bins: Sequence[dict], name: str, unit: str) -> list[str]:
@@ -301,6 +371,7 @@ def report_markdown(table: Any, spec: Any = None) -> str:
                                  ("friction", "friction μ", "-", "success_vs_friction")):  # fmt: skip
         lines += [f"## Success against {name}", "", f"![{fig}]({fig}.png)", ""]
         lines += [*_bins_table(s["success_by"][key], name, unit), ""]
+    lines += _faults_markdown(s)
     lines += ["## Distributions", "", "![errors](errors.png)", "", "![timings](timings.png)", ""]
     status = table.column("status").to_pylist()
     bad = [j for j, st in enumerate(status) if st != Verdict.PASSED.value]
@@ -428,6 +499,10 @@ def write_report(table: Any, out: str | Path, *, spec: Any = None, recording: bo
         "errors": errors_figure(table),
         "timings": timings_figure(table),
     }  # fmt: skip
+    for name, both in s.get("success_by_fault", {}).items():
+        figures[f"success_vs_fault_{name}"] = success_figure(
+            both["closed"], open_bins=both["open"], xlabel=f"fault {name}",
+            title=f"Closed loop (and open loop) against {name}")  # fmt: skip
     with OutputFolder(out) as folder:
         for name, png in figures.items():
             folder.write(f"{name}.png", png)

@@ -37,7 +37,7 @@ class CampaignError(ValueError):
 DISTRIBUTIONS = ("uniform", "loguniform", "choice", "grid")
 #: Keys of ``[goal]`` besides the state: the goal's position relative to the start, in polar form.
 GOAL_POLAR = ("distance", "bearing")
-_TOP = {"name", "description", "seed", "cases", "start", "goal", "robot", "planner", "simulation"}
+_TOP = {"name", "description", "seed", "cases", "start", "goal", *SECTIONS}
 #: Spec format version (in campaign.json).
 SPEC_VERSION = 1
 #: Largest seed: a row stores it as a signed 64-bit integer (Parquet int64).
@@ -261,7 +261,7 @@ class CampaignSpec:
             "start": start,
             "goal": goal,
         }
-        for s in ("robot", "planner", "simulation"):
+        for s in SECTIONS:
             if values[s]:
                 out[s] = dict(values[s])
         return out
