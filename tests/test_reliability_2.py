@@ -322,6 +322,17 @@ def test_8_corrupt_parquet_files_are_set_aside_and_their_cases_recomputed(tmp_pa
     assert "set aside" in report and "results.parquet" in report
 
 
+def test_8_the_report_s_wilson_interval_holds_the_rate_at_0_and_1():
+    """The report of a campaign whose cases all errored crashed ("yerr must not contain negative
+    values"): the interval's lower end came out 5.6e-17 above p = 0."""
+    from sphere_rotors.batch.report import wilson_interval
+
+    for n in range(1, 500):
+        for k in (0, n // 3, n):
+            lo, hi = wilson_interval(k, n)
+            assert 0 <= lo <= k / n <= hi <= 1, (k, n, lo, hi)
+
+
 def test_8_an_unreadable_state_file_is_not_overwritten(tmp_path):
     out, spec_file = finished_folder(tmp_path)
     write(out / "campaign.json", '{"truncated": ')
