@@ -681,3 +681,17 @@ def test_14_a_local_cluster_that_fails_to_start_is_an_error_not_a_traceback(monk
     monkeypatch.setattr(dask.distributed, "LocalCluster", nanny_failed)
     with pytest.raises(EngineError, match=r"did not start.*Nanny failed"), dask_client(None, 1):
         pass
+
+
+def test_5_a_real_scheduler_passes_the_check_and_one_of_its_workers_does_not():
+    from dask.distributed import LocalCluster
+
+    from sphere_rotors.batch.engine import EngineError, check_scheduler
+
+    with LocalCluster(n_workers=1, processes=False, threads_per_worker=1, protocol="tcp://",
+                      host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cluster:  # fmt: skip
+        check_scheduler(cluster.scheduler_address)  # no exception: a Dask scheduler answered
+        worker = next(iter(cluster.workers.values())).address
+        with pytest.raises(EngineError, match="not a Dask scheduler"):
+            check_scheduler(worker)
