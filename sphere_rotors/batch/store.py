@@ -266,7 +266,7 @@ def locked(out: Path) -> Iterator[None]:
 
 def check_new_folder(out: Path) -> None:
     """Refuse a folder that exists and is not a campaign's (a lock file alone is allowed)."""
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
+    if out.exists() and not out.is_dir():
         raise CampaignError(f"--out {str(out)!r} exists and is not a folder")
     if out.exists() and any(p.name != ".lock" for p in out.iterdir()):
         raise CampaignError(
