@@ -240,7 +240,12 @@ def locked(out: Path) -> Iterator[None]:
     """One campaign process per folder: an advisory lock on ``out/.lock``, a file opened
     without following a link and never truncated (a link or anything that is not a regular
     file there is refused; a file that is there already is locked as it is)."""
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CampaignError(
+            f"--out {str(out)!r}: cannot create the folder ({e.strerror})"
+        ) from None
     path = out / ".lock"
     _regular(path, "lock file")
     try:
