@@ -322,6 +322,17 @@ def test_8_corrupt_parquet_files_are_set_aside_and_their_cases_recomputed(tmp_pa
     assert "set aside" in report and "results.parquet" in report
 
 
+def test_8_the_report_s_wilson_interval_holds_the_rate_at_0_and_1():
+    """The report of a campaign whose cases all errored crashed ("yerr must not contain negative
+    values"): the interval's lower end came out 5.6e-17 above p = 0."""
+    from sphere_rotors.batch.report import wilson_interval
+
+    for n in range(1, 500):
+        for k in (0, n // 3, n):
+            lo, hi = wilson_interval(k, n)
+            assert 0 <= lo <= k / n <= hi <= 1, (k, n, lo, hi)
+
+
 def test_8_an_unreadable_state_file_is_not_overwritten(tmp_path):
     out, spec_file = finished_folder(tmp_path)
     write(out / "campaign.json", '{"truncated": ')
@@ -670,3 +681,17 @@ def test_14_a_local_cluster_that_fails_to_start_is_an_error_not_a_traceback(monk
     monkeypatch.setattr(dask.distributed, "LocalCluster", nanny_failed)
     with pytest.raises(EngineError, match=r"did not start.*Nanny failed"), dask_client(None, 1):
         pass
+
+
+def test_5_a_real_scheduler_passes_the_check_and_one_of_its_workers_does_not():
+    from dask.distributed import LocalCluster
+
+    from sphere_rotors.batch.engine import EngineError, check_scheduler
+
+    with LocalCluster(n_workers=1, processes=False, threads_per_worker=1, protocol="tcp://",
+                      host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cluster:  # fmt: skip
+        check_scheduler(cluster.scheduler_address)  # no exception: a Dask scheduler answered
+        worker = next(iter(cluster.workers.values())).address
+        with pytest.raises(EngineError, match="not a Dask scheduler"):
+            check_scheduler(worker)

@@ -249,7 +249,12 @@ def locked(out: Path) -> Iterator[None]:
     """One campaign process per folder: an advisory lock on ``out/.lock``, a file opened
     without following a link and never truncated (a link or anything that is not a regular
     file there is refused; a file that is there already is locked as it is)."""
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CampaignError(
+            f"--out {str(out)!r}: cannot create the folder ({e.strerror})"
+        ) from None
     path = out / ".lock"
     _regular(path, "lock file")
     try:
@@ -275,7 +280,7 @@ def locked(out: Path) -> Iterator[None]:
 
 def check_new_folder(out: Path) -> None:
     """Refuse a folder that exists and is not a campaign's (a lock file alone is allowed)."""
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
+    if out.exists() and not out.is_dir():
         raise CampaignError(f"--out {str(out)!r} exists and is not a folder")
     if out.exists() and any(p.name != ".lock" for p in out.iterdir()):
         raise CampaignError(
