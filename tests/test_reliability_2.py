@@ -380,7 +380,8 @@ def test_a_folder_written_before_a_result_column_existed_resumes(tmp_path):
 # per part coerced to an integer).
 
 
-def test_closed_loop_iterations_is_the_count_of_steering_iterations():
+def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
+    """The receding-horizon loop reports {"plans", "stretches"}; the column is its plans."""
     from sphere_rotors.batch.rows import finish_row, outcome_columns
     from sphere_rotors.planning.params import RobotParams
     from sphere_rotors.planning.planner import plan_motion
@@ -391,20 +392,24 @@ def test_closed_loop_iterations_is_the_count_of_steering_iterations():
            "gates_passed": True, "final_error": five, "max_error": five, "fidelity_error": five,
            "goal_error": five, "slip_max": 0.0, "slip_rms": 0.0, "momentum_drift": 0.0,
            "realisability_residual": 0.0, "friction_demand_max": 0.0,
+           "actuator_force_max": 0.5, "open_loop_reached": True,
            "model": {"k": 2.5, "c": 0.05, "R": 1.0, "planner_k": 2.5},
-           "plan": {"status": "converged", "iterations": {"heading": 2, "position": 3},
+           "plan": {"status": "converged", "method": "steering",
+                    "iterations": {"heading": 2, "position": 3},
                     "duration": 1.0, "final_error": 0.0, "position_error": 0.0, "warnings": []},
            "playback": {"status": "completed", "time_scale": 1.0, "steps": 10},
-           "closed_loop": {"status": "converged", "iterations": {"heading": 2, "position": 4,
-                                                                 "pole_rolls": 1},
-                           "goal_error": five, "passed": True}}  # fmt: skip
+           "closed_loop": {"status": "converged", "iterations": {"plans": 6, "stretches": 9},
+                           "goal_error": five, "passed": True, "tracking_error": five,
+                           "gates_passed": True, "duration": 3.0, "slip_max": 0.0,
+                           "friction_demand_max": 0.1}}  # fmt: skip
     row = finish_row(outcome_columns(rec, plan, {}))
     assert row["closed_loop_iterations"] == 6
     assert row["closed_loop_status"] == "converged" and row["closed_loop_passed"] is True
     # every outcome column of a complete record is filled (what hid the bug: finish_row turns a
     # value of the wrong kind into null)
     empty = {k for k, v in row.items() if v is None} - {"error", "traceback"}
-    assert not {c for c in empty if not c.startswith(("robot_", "planner_", "sim_", "start_",
+    assert not {c for c in empty if not c.startswith(("robot_", "planner_", "sim_", "fault_",
+                                                      "feedback_", "start_",
                                                       "goal_", "t_", "seconds", "cpu_",
                                                       "worker", "case_id", "name", "seed",
                                                       "spec_hash", "distance",

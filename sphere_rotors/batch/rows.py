@@ -76,7 +76,8 @@ def _column_units() -> dict[str, str]:
               for o in options_of(cls) if o.kind in ("float", "int")}  # fmt: skip
     units |= {f"path_{n}": u for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True)}
     units |= dict.fromkeys(("final_error", "max_error", "fidelity_error", "goal_error",
-                            "plan_final_error", "closed_loop_goal_error"), _LARGEST)  # fmt: skip
+                            "plan_final_error", "closed_loop_goal_error",
+                            "closed_loop_tracking_error"), _LARGEST)  # fmt: skip
     units |= dict.fromkeys(TIMING_COLUMNS[:-1], "s")
     units |= {"distance": "m", "heading_change": "rad", "model_k": "1", "model_c": "1",
               "model_R": "m", "planner_k": "1", "plan_duration": "s", "plan_position_error": "m",
@@ -85,7 +86,9 @@ def _column_units() -> dict[str, str]:
               "realisability_residual": "1", "friction_demand_max": "1 (horizontal/normal force)",
               "plan_iterations_heading": "iterations", "plan_iterations_position": "iterations",
               "closed_loop_iterations": "iterations",
-              "actuator_force_max": "1 (of the actuator forcerange)"}  # fmt: skip
+              "actuator_force_max": "1 (of the actuator forcerange)",
+              "closed_loop_duration": "s", "closed_loop_slip_max": "m/s",
+              "closed_loop_friction_demand_max": "1 (horizontal/normal force)"}  # fmt: skip
     return units
 
 

@@ -77,6 +77,7 @@ def _bracket_functions():
     """The brackets as a numeric function of (sin, cos) of ϑ, ϕ, ψ, and k, R: on the singular
     line cos ϑ is then exactly 0 (cos of the double nearest π/2 is 6e-17, a direction that
     would count in the rank)."""
+    require("symbolic", "the controllability analysis")
     import sympy as sp
 
     symbols, names, mat = symbolic_brackets()

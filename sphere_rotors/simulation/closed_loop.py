@@ -276,6 +276,7 @@ class FeedbackResult:
             "tracking_tolerance": g.run_tolerance, "gates_passed": g.passed,
             "gate_reasons": list(g.reasons), "slip_max": g.slip_max,
             "friction_demand_max": g.friction_demand_max, "mu": g.mu,
+            "actuator_force_max": g.actuator_force_max,
             "fidelity_error": list(c.fidelity_error), "momentum_drift": c.momentum_drift,
             "duration": float(self.trace.t[-1] - self.trace.t[0]), "steps": len(self.trace) - 1,
         }  # fmt: skip
@@ -490,7 +491,12 @@ def _result(loop: _Loop, xs, xg, x, status, message, plans, logs, tolerance,
     checks = check_run(
         pb, plant, tolerance=tolerance, fidelity_tolerance=fidelity_tolerance,
         run_tolerance=o.tracking_tolerance, slip_tolerance=slip_tolerance,
-        friction_gate=friction_gate,
+        # The actuator force is measured and reported (actuator_force_max), not gated: in the
+        # closed loop a clamp (absorbing a push, say) is a disturbance the feedback corrects, and
+        # the error to the goal judges the outcome; open loop, a clamp means the plan was not
+        # followed, and there the gate stays. force_gate = 1 says so: the measured force is
+        # clamped to the forcerange, so at 1 the gate never fails (it is not a check here).
+        friction_gate=friction_gate, force_gate=1.0,
     )  # fmt: skip
     gates = checks.gates
     if not pb.ok and status is not Status.FAILED:

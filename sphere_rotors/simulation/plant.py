@@ -153,6 +153,11 @@ class PlantRun:
         self.observe()
         return state
 
+    def set_physics_state(self, state: NDArray[np.float64]) -> None:
+        """Put the plant in the full physics ``state`` (of :meth:`physics_state`); the solver's
+        warm start is kept."""
+        mujoco.mj_setState(self.model, self.data, np.asarray(state, dtype=float), _FULL)
+
     def physics_state(self, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         buf = np.empty(mujoco.mj_stateSize(self.model, _FULL)) if out is None else out
         mujoco.mj_getState(self.model, self.data, buf, _FULL)

@@ -40,8 +40,10 @@ from .playback import (
     _range_violation,
     _read_warnings,
     actuator_forces,
+    servo_preload,
     shape_commands,
     trace_from_states,
+    with_setpoint,
 )
 from .robot import SimRobot
 
@@ -130,14 +132,19 @@ def track_plan(
     commands = grid.commands()
     if momentum is not None and commands.size:
         commands = commands + _holding(grid, nominal, momentum)
-    ctrl = (
-        shape_commands(nominal, commands, grid.shell_rates(nominal)) if commands.size else commands
-    )
+    rates = grid.shell_rates(nominal) if commands.size else None
+    ctrl = shape_commands(nominal, commands, rates, preload=True) if commands.size else commands
     n = grid.nstep
     status, message = Status.OK, Status.OK.message
     violation = _range_violation(nominal, ctrl, time_scale)
     if violation is not None:
         status, message, n = Status.COMMAND_RANGE, violation, 0
+    elif commands.size:
+        # As play_plan does: the servo set-point starts with the feed-forward lead, so the
+        # first step applies the planned torque instead of building it up (a start-up transient
+        # that overshot the force margin).
+        initial = with_setpoint(nominal, initial, servo_preload(nominal, commands, rates))
+        run.set_physics_state(initial)
     states = np.empty((n + 1, initial.size))
     states[0] = initial
     sent = np.zeros((n, 2))
