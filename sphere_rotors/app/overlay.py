@@ -8,8 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..simulation.trace import Trace
-from .recording import piece_kinds
-from .views import PART_COLOURS, PART_LABELS
+from .views import PART_COLOURS, PART_LABELS, piece_kinds
 
 #: The goal marker's colour (a disc on the floor and a pole above it), one no path has.
 GOAL_RGBA = (1.0, 0.75, 0.0, 1.0)

@@ -53,7 +53,7 @@ from .plots import (
     log_series,
     log_series_styles,
 )
-from .views import PART_COLOURS, blueprint, description_markdown
+from .views import PART_COLOURS, blueprint, description_markdown, piece_kinds
 
 APP_ID = "sphere_rotors"
 #: Namespace of the deterministic recording ids (uuid5 of the scenario name).
@@ -73,17 +73,6 @@ def recording_id_for(name: str) -> str:
 
 # ----------------------------------------------------------------------------------------------
 # Pure helpers (tested)
-
-
-def piece_kinds(trace: Trace) -> NDArray[np.str_]:
-    """Kind of plan piece of every trace sample (see :data:`PART_COLOURS`)."""
-    parts = np.asarray(trace.segment_part).astype(str)
-    seg = np.clip(np.asarray(trace.segment), 0, max(len(parts) - 1, 0))
-    part = parts[seg] if len(parts) else np.full(len(trace), "trivial_start")
-    kinds = part.astype("<U13")
-    pos = part == "position"
-    kinds[pos] = np.where(np.asarray(trace.piece)[pos] == 0, "position_a", "position_b")
-    return kinds
 
 
 def runs(labels: ArrayLike) -> list[tuple[int, int]]:

@@ -28,8 +28,7 @@ from ..simulation.robot import SimRobot
 from ..simulation.trace import Trace
 from .atomic import atomic_path
 from .overlay import GOAL_RGBA, draw_legend, draw_overlay, legend_entries, overlay_lines
-from .recording import piece_kinds
-from .views import PART_COLOURS
+from .views import PART_COLOURS, piece_kinds
 
 #: Largest number of trail segments (the simulated path is resampled by arc length to at most
 #: this many); the planned path gets half as many. Each is one GL line: software rendering pays

@@ -10,11 +10,12 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..planning.schema import options_of
 from ..planning.state import STATE_NAMES, state_labels
 from ..simulation.scenario import SECTIONS
+from ..simulation.trace import Trace
 from .markdown import fmt, table
 
 #: Fig. 6 colours, RGB.
@@ -28,6 +29,19 @@ PART_COLOURS: dict[str, tuple[int, int, int]] = {
     "optimal": (230, 140, 20),
     "cruise": (150, 60, 200),
 }
+
+
+def piece_kinds(trace: Trace) -> NDArray[np.str_]:
+    """Kind of plan piece of every trace sample (see :data:`PART_COLOURS`)."""
+    parts = np.asarray(trace.segment_part).astype(str)
+    seg = np.clip(np.asarray(trace.segment), 0, max(len(parts) - 1, 0))
+    part = parts[seg] if len(parts) else np.full(len(trace), "trivial_start")
+    kinds = part.astype("<U13")
+    pos = part == "position"
+    kinds[pos] = np.where(np.asarray(trace.piece)[pos] == 0, "position_a", "position_b")
+    return kinds
+
+
 #: Labels of the piece kinds (legend in the description).
 PART_LABELS: dict[str, str] = {
     "trivial_start": "trivial roll to the south pole",
