@@ -96,6 +96,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     print(f"status     {result.status.value} ({result.method} motion): {result.message}")
     ref = result.refinement
     refined = ref is not None and ref.plan is result.plan
+    # A refined or minimum-time plan lists the steering parts it was made from.
     if refined and ref is not None:
         print(f"plan       1 refined segment ({ref.objective}) of {result.duration:.2f} s, "
               "refined from the steering plan:")  # fmt: skip
@@ -103,10 +104,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         n = len(result.plan.segments)
         print(f"plan       minimum-time motion of {result.duration:.2f} s ({n} segments); "
               "the steering plan it started from:")  # fmt: skip
-        refined = True
+    made_from = refined or result.method == "optimal"
     for part in result.parts:
         es = ", ".join(f"{v:+.6f}" for v in part.end_state)
-        print(f"  {'steering ' if refined else ''}{part.name:<14} {part.iterations:>3} "
+        print(f"  {'steering ' if made_from else ''}{part.name:<14} {part.iterations:>3} "
               f"iterations  {part.duration:8.2f} s  end ({es})")  # fmt: skip
     fs = ", ".join(f"{v:+.6f}" for v in result.final_state)
     print(f"final      ({fs})")

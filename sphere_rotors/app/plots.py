@@ -37,28 +37,16 @@ def decimation_indices(t: NDArray[np.float64], rate: float | None) -> NDArray[np
 
 def log_series_styles(rec: rr.RecordingStream) -> None:
     """Colours and names of the planned and simulated series."""
+
+    def style(path: str, colour: tuple[int, int, int], name: str) -> None:
+        rec.log(path, rr.SeriesLines(colors=colour, widths=1.5, names=name), static=True)
+
     for n in STATE_NAMES:
-        rec.log(
-            f"plots/state/{n}/planned",
-            rr.SeriesLines(colors=_PLANNED_COLOUR, widths=1.5, names="planned"),
-            static=True,
-        )
-        rec.log(
-            f"plots/state/{n}/simulated",
-            rr.SeriesLines(colors=_SIMULATED_COLOUR, widths=1.5, names="MuJoCo"),
-            static=True,
-        )
+        style(f"plots/state/{n}/planned", _PLANNED_COLOUR, "planned")
+        style(f"plots/state/{n}/simulated", _SIMULATED_COLOUR, "MuJoCo")
     for j, pair in enumerate(ROTOR_NAMES):
-        rec.log(
-            f"plots/rotor_speed/{pair}/commanded",
-            rr.SeriesLines(colors=_COMMANDED_COLOUR, widths=1.5, names="commanded"),
-            static=True,
-        )
-        rec.log(
-            f"plots/rotor_speed/{pair}/measured",
-            rr.SeriesLines(colors=_MEASURED_COLOURS[j], widths=1.5, names="measured"),
-            static=True,
-        )
+        style(f"plots/rotor_speed/{pair}/commanded", _COMMANDED_COLOUR, "commanded")
+        style(f"plots/rotor_speed/{pair}/measured", _MEASURED_COLOURS[j], "measured")
 
 
 def _segment_end_states(trace: Trace) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
