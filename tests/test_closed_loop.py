@@ -50,6 +50,17 @@ def test_the_closed_loop_reaches_the_goal_with_default_planner_options(wrong_k):
     assert max(cl.tracking_error) > 10 * max(cl.errors)
     assert cl.gates.passed and cl.gates.slip_max < 1e-4
     assert cl.iterations["plans"] > 1
+    # It re-plans with the scenario's planner: the minimum-time motion, a few parts at a time.
+    assert {g.split()[0] for s in cl.stretches for g in s.parts.split(", ")} <= {
+        "optimal",
+        "cruise",
+        "trivial_start",
+        "trivial_end",
+        "heading",
+        "position",
+    }
+    assert any(s.parts.startswith("optimal") for s in cl.stretches)
+    assert max(s.worst for s in cl.stretches) <= FeedbackOptions().tracking_tolerance
     # Its estimate is what it judged on; without estimate noise it is the true state averaged
     # over the second half of the last rest (the robot creeps by micrometres meanwhile).
     assert np.abs(wrapped_difference(cl.estimate, cl.final_state)).max() < 1e-5
@@ -65,23 +76,31 @@ def test_every_stretch_is_timed_within_the_limits(wrong_k):
 
 
 @pytest.mark.parametrize(
-    ("feedback", "simulation", "gate"),
+    ("feedback", "simulation", "gate", "planner"),
     [
-        # The loop sizes its steps to hold the tracking tolerance; a first step far too large
-        # for the planner's wrong k breaks it.
+        # The steering loop sizes its steps to hold the tracking tolerance; a first step far
+        # too large for the planner's wrong k breaks it.
         (
             {"tracking_tolerance": 1e-3, "initial_step": 1.0},
             {"planner_k_scale": 1.3},
             "error to plan",
+            {"method": "steering"},
         ),
-        ({}, {"friction_gate": 0.2}, "friction demand"),
-        ({}, {"slip_tolerance": 1e-9}, "slip"),
+        # The receding loop cuts its stretches to hold it, but never below one part.
+        (
+            {"tracking_tolerance": 1e-6, "max_replans": 2},
+            {"planner_k_scale": 1.3},
+            "error to plan",
+            None,
+        ),
+        ({}, {"friction_gate": 0.2}, "friction demand", None),
+        ({}, {"slip_tolerance": 1e-9}, "slip", None),
     ],
 )
-def test_the_gates_under_feedback_can_fail(feedback, simulation, gate):
-    """Each gate of the closed loop, made strict enough, fails the run and says why, although
-    the goal is reached (a short exact-model run)."""
-    run = closed_loop(simulation, feedback=feedback)
+def test_the_gates_under_feedback_can_fail(feedback, simulation, gate, planner):
+    """Each gate of the closed loop, made strict enough, fails the run and says why (a short
+    run)."""
+    run = closed_loop(simulation, feedback=feedback, planner=planner)
     cl = run.closed_loop
     assert not run.passed and not cl.gates.passed
     assert any(gate in r for r in cl.gates.reasons), cl.gates.reasons
@@ -89,7 +108,7 @@ def test_the_gates_under_feedback_can_fail(feedback, simulation, gate):
 
 
 def test_the_goal_gate_can_fail():
-    run = closed_loop(feedback={"max_replans": 1, "initial_step": 0.01})
+    run = closed_loop({"planner_k_scale": 1.3}, feedback={"max_replans": 1})
     cl = run.closed_loop
     assert cl.status is Status.MAX_ITERATIONS and not run.passed
     assert "error to the goal" in run.cause and max(cl.errors) > TOL

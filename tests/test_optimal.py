@@ -13,7 +13,12 @@ from scipy.integrate import solve_ivp
 
 from sphere_rotors.app.scenario_files import load_scenario
 from sphere_rotors.planning.model import pose_derivative
-from sphere_rotors.planning.optimal.motion import MotionOptions, bang_coast_bang, plan_fastest
+from sphere_rotors.planning.optimal.motion import (
+    MotionOptions,
+    bang_coast_bang,
+    plan_fastest,
+    split_plan,
+)
 from sphere_rotors.planning.optimal.rotor_path import chain
 from sphere_rotors.planning.orientation import orientation_matrix
 from sphere_rotors.planning.params import ParameterError, RobotParams
@@ -178,3 +183,22 @@ def test_bad_options_are_refused():
         MotionOptions(intervals=2)
     with pytest.raises(ParameterError, match="chart_margin"):
         MotionOptions(chart_margin=0.0)
+
+
+@pytest.mark.parametrize("span", [0.05, 0.3])
+def test_a_split_plan_is_the_same_motion_in_short_segments(paper, span):
+    """The closed loop executes a minimum-time plan a few short segments at a time: cut at knots
+    (and inside longer intervals), it is the same motion with the same rotor speeds, and every
+    segment is the model's solution from where the previous one ended (DOP853 replay)."""
+    plan = paper.plan
+    parts = split_plan(plan, span)
+    assert len(parts.segments) >= math.ceil(plan.duration / span)
+    assert max(s.duration for s in parts.segments) <= span * (1 + 1e-9)
+    assert parts.duration == pytest.approx(plan.duration, abs=1e-12)
+    t = np.linspace(0.0, plan.duration, 3001)
+    assert np.abs(parts.state(t) - plan.state(t)).max() <= 1e-12
+    assert np.abs(parts.rotor_speeds(t) - plan.rotor_speeds(t)).max() <= 1e-9
+    assert [s.part for s in parts.segments] == ["optimal"] * len(parts.segments)
+    assert replay_error(parts) <= REPLAY_TOL
+    with pytest.raises(ValueError, match="span"):
+        split_plan(plan, 0.0)

@@ -10,17 +10,27 @@ it hold with default options:
    no rotor-speed jump is ever played;
 2. every executed stretch is tracked with time-varying LQR (:func:`~sphere_rotors.simulation.
    tracking.track_plan`), so errors are corrected at the control rate, not once per iteration;
-3. **steps are sized on the plant's measured state**: after each stretch (whole segments, up to
-   ``horizon`` of executed time, ending at rest) the estimate, averaged over the rest, is compared
-   with the plan's prediction, and the largest error to the plan during the stretch is measured.
-   The loop keeps a step scale σ ∈ (0, 1] that it hands to the planner (:func:`planner_for`: the
-   steering laws' step bound, or the fraction of the way to the goal for planners that move in one
-   piece); σ × (budget / deviation)^(1/3) after every stretch whose deviation is informative (not a
-   geodesic roll, which is exact for any k), so the next steps' deviation stays within
-   ``step_margin × tracking_tolerance`` — the globally convergent scheme's trust region, tested
-   on the plant instead of on the planner's model. The plan goes on while the plant stays within
-   ``replan_tolerance`` of it and σ is what it was made with; otherwise the loop re-plans from the
-   measured state. It ends when the measured state is within the goal tolerance (a final
+3. **steps are sized on the plant's measured state**, in one of two ways (:class:`LoopPlanner`):
+
+   - with the minimum-time motion (the default ``method``), every plan goes from the measured
+     state to the goal (aimed at 1/λ of the way, λ the measured response, below) and is cut
+     into parts of :data:`PART` seconds (:func:`~sphere_rotors.planning.optimal.motion.
+     split_plan`). A stretch is as many parts as keep the expected deviation (the largest
+     recently measured deviation per unit of planned motion × the planned motion) within the
+     budget ``step_margin × tracking_tolerance``; the loop re-plans from the measured state
+     after every stretch that ended more than ``replan_tolerance`` off (a receding horizon);
+   - with the steering plan, after each stretch (whole segments, up to ``horizon`` of executed
+     time, ending at rest) the estimate, averaged over the rest, is compared with the plan's
+     prediction, and the largest error to the plan during the stretch is measured. The loop
+     keeps step caps that it hands to the planner as the target (:meth:`StepRule.target`);
+     each grows or shrinks by (budget / deviation) after every stretch whose deviation is
+     informative (not a geodesic roll, which is exact for any k), so the next steps' deviation
+     stays within the budget — the globally convergent scheme's trust region, tested on the
+     plant instead of on the planner's model. The plan goes on while the plant stays within
+     ``replan_tolerance`` of it and the caps are what it was made with; otherwise the loop
+     re-plans from the measured state.
+
+   It ends when the estimate is within :data:`GOAL_SHARE` of the goal tolerance (a final
    correction is simply the last re-plan).
 
 State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
@@ -36,13 +46,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..planning.feedback import FeedbackOptions
+from ..planning.methods import plan_by_method
+from ..planning.optimal.motion import split_plan
 from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
-from ..planning.planner import PlanResult, plan_motion
+from ..planning.planner import PlanResult
 from ..planning.planner_options import PlannerOptions
+from ..planning.schema import option_named
 from ..planning.state import STATE_SYMBOLS, check_state, wrapped_difference
 from ..planning.status import Status
+from ..planning.timing.limits import TimeLimits
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import time_plan
 from ..planning.trivial import south_pole_image
@@ -82,19 +96,60 @@ COARSE = 0.2
 #: A stretch that ended within this fraction of ``replan_tolerance`` of its plan doubles the
 #: next stretch's horizon, up to ``MAX_HORIZON`` [s of plan time].
 CLEAN, MAX_HORIZON = 0.1, 64.0
+#: The loop stops when its *estimate* is within this share of the goal tolerance: the estimate
+#: is noisy and late (faults), and the true state must be within the tolerance (a campaign case
+#: ended 1.07e-3 off with the estimate inside 1e-3).
+GOAL_SHARE = 0.75
+#: Plan time of the parts a minimum-time plan is cut into for the receding loop [s]: its
+#: stretches are whole parts, as many as keep the expected deviation within the budget.
+PART = 0.02
+#: Smallest deviation per unit of planned motion the receding loop assumes.
+RATIO_FLOOR = 1e-3
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
 
 
-def planner_for(options: PlannerOptions, params: RobotParams) -> Planner:
-    """The scenario's planner (:func:`~sphere_rotors.planning.planner.plan_motion` with ``options`` and the
-    planner's ``params``) as the closed loop calls it, with the loop's ``tol``."""
+@dataclass(frozen=True)
+class LoopPlanner:
+    """The scenario's planner as the closed loop calls it: ``planner(state, target, tol)``.
 
-    def plan(x: NDArray[np.float64], target: NDArray[np.float64], tol: float) -> PlanResult:
-        return plan_motion(x, target, params, replace(options, tol=tol))
+    :func:`~sphere_rotors.planning.methods.plan_by_method` with ``options`` (its ``method``: the
+    minimum-time motion by default, which needs the robot's ``limits``; or the steering plan)
+    and the planner's ``params``, so that the loop re-plans with the same planner as the open
+    loop, with the loop's ``tol`` (at most the option's largest value).
 
-    return plan
+    Attributes
+    ----------
+    options : PlannerOptions
+    params : RobotParams
+        The planner's model (possibly wrong: the plant is MuJoCo's).
+    limits : TimeLimits or None
+        The robot's limits with the timing margins; None plans the steering motion.
+    """
+
+    options: PlannerOptions
+    params: RobotParams
+    limits: TimeLimits | None = None
+
+    @property
+    def receding(self) -> bool:
+        """Whether it plans the minimum-time motion: one piece to the goal, which the loop
+        re-plans from the measured state after every executed part (receding horizon) instead
+        of stepping towards the goal by the steering laws' step rule."""
+        return self.options.method == "optimal" and self.limits is not None
+
+    def __call__(self, x: NDArray[np.float64], target: NDArray[np.float64],
+                 tol: float) -> PlanResult:  # fmt: skip
+        most = option_named(type(self.options), "tol").bounds[1]
+        return plan_by_method(x, target, self.params, replace(self.options, tol=min(tol, most)),
+                              self.limits)  # fmt: skip
+
+
+def planner_for(options: PlannerOptions, params: RobotParams,
+                limits: TimeLimits | None = None) -> LoopPlanner:  # fmt: skip
+    """The scenario's planner for the closed loop (:class:`LoopPlanner`)."""
+    return LoopPlanner(options, params, limits)
 
 
 @dataclass(frozen=True)
@@ -380,7 +435,8 @@ def steer_receding(
         The plant and its faults; reset to ``start`` here.
     options : FeedbackOptions
     tolerance : float
-        Goal tolerance on the measured state, every coordinate [rad, m].
+        Goal tolerance, every coordinate [rad, m]: the loop runs until its estimate is within
+        :data:`GOAL_SHARE` of it; the result judges the true state against it.
     planner_tol : float
         The scenario planner's ``tol``; the loop plans with ``min(planner_tol,
         options.correction_tol × tolerance)``.
@@ -391,6 +447,7 @@ def steer_receding(
     """
     o = options or FeedbackOptions()
     xs, xg = check_state("start", start), check_state("goal", goal)
+    receding = bool(getattr(planner, "receding", False))
     tol = min(planner_tol, o.correction_tol * tolerance)
     loop = _Loop(nominal, run, o, timing or TimingOptions(), time_scale)
     run.reset(xs)
@@ -403,7 +460,8 @@ def steer_receding(
     plan: Plan | None = None
     aimed = xg
     seg, horizon = 0, o.horizon
-    while _max_error(x, xg) > tolerance:
+    ratio = 1.0  # receding loop: the plant's deviation per unit of planned motion (measured)
+    while _max_error(x, xg) > GOAL_SHARE * tolerance:
         if plan is None:
             if plans >= o.max_replans:
                 status, message = Status.MAX_ITERATIONS, f"plan budget exhausted ({plans} plans)"
@@ -411,18 +469,27 @@ def steer_receding(
             # A plan that moved nothing the goal needs (the rule aimed within the planner's tol):
             # the final correction aims at the goal itself.
             stuck = bool(logs) and logs[-1].step < tol
-            aimed = xg if stuck else rule.target(x, xg, nominal.planner_params, tol)
+            # The minimum-time motion needs no step caps (its parts are cut short instead); the
+            # measured response still says how far to aim.
+            aim = StepRule((math.inf, math.inf), rule.gain) if receding else rule
+            aimed = xg if stuck else aim.target(x, xg, nominal.planner_params, tol)
             # A plan to a nearer target need not end precisely: its end is measured anyway.
-            far = min(*rule.step, _max_error(x, aimed))
+            far = min(*aim.step, _max_error(x, aimed))
             result = planner(x, aimed, tol if aimed is xg else max(tol, COARSE * far))
             plans += 1
             plan, seg, plan_rule = result.plan, 0, rule
+            if result.method == "optimal":  # executed a few parts at a time
+                plan = split_plan(plan, PART)
             if not plan.segments:
                 status, message = Status.FAILED, f"plan {plans}: no motion ({result.message})"
                 break
-        # The stretch: whole segments up to the horizon (plan time), timed as one.
+        # The stretch: whole segments up to the horizon (plan time), timed as one; a receding
+        # loop also stops where the planned motion would deviate beyond the budget.
         j, span = seg + 1, plan.segments[seg].duration
+        origin = np.asarray(plan.segments[seg].pieces[0].state(0.0))
         while j < len(plan.segments) and span < horizon:
+            if receding and ratio * _max_error(_segment_end(plan.segments[j]), origin) > budget:
+                break
             span += plan.segments[j].duration
             j += 1
         timed = loop.timed(plan, seg, j)
@@ -447,7 +514,15 @@ def steer_receding(
                           worst, budget, RULE_FLOOR * tol)  # fmt: skip
         stale = aimed is not xg and _changed(plan_rule, rule)
         # While the plant follows the plan closely, the stretches grow (fewer rests).
-        horizon = min(MAX_HORIZON, 2 * horizon) if dev <= CLEAN * o.replan_tolerance else o.horizon
+        clean = dev <= CLEAN * o.replan_tolerance
+        if receding:
+            # Deviation per planned motion, the largest recent one (it decays by half a stretch).
+            moved = logs[-1].step
+            if moved > RULE_FLOOR * tol:
+                ratio = max(worst / moved, 0.5 * ratio, RATIO_FLOOR)
+            horizon = min(MAX_HORIZON, 2 * horizon) if clean else o.horizon
+        else:
+            horizon = min(MAX_HORIZON, 2 * horizon) if clean else o.horizon
         if j >= len(plan.segments) or dev > o.replan_tolerance or stale:
             plan = None  # finished, off the plan, or the steps should change: re-plan
         else:
@@ -473,6 +548,11 @@ def join_playbacks(playbacks: list[Playback]) -> Playback:
         actuator_force=np.concatenate([p.actuator_force[(i > 0):] for i, p in enumerate(playbacks)]),
         actuator_demand=max(p.actuator_demand for p in playbacks),
     )  # fmt: skip
+
+
+def _segment_end(seg: Segment) -> NDArray[np.float64]:
+    last = seg.pieces[-1]
+    return np.asarray(last.state(last.duration), dtype=float)
 
 
 def _changed(a: StepRule, b: StepRule) -> bool:

@@ -321,8 +321,11 @@ def run_pipeline(
     closed = None
     if sim.closed_loop:
         with _timed(timings, "closed loop"):
+            planner = planner_for(
+                scenario.planner, robot.planner_params, robot.time_limits(TimingOptions.of(sim))
+            )
             closed = steer_receding(
-                scenario.start, scenario.goal, planner_for(scenario.planner, robot.planner_params),
+                scenario.start, scenario.goal, planner,
                 robot, PlantRun(plant, faults, seed, scenario.start, scenario.goal),
                 scenario.feedback, tolerance=sim.tolerance, planner_tol=scenario.planner.tol,
                 timing=TimingOptions.of(sim), time_scale=scale,

@@ -25,6 +25,7 @@ coefficients of every sub-interval.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -365,4 +366,36 @@ def chain(
         piece = RotorPath(kind, np.asarray(knots, float), np.asarray(speeds, float), params, pose)
         out.append(link(ref, piece))
         ref, pose = piece.end_angles, piece.end
+    return out
+
+
+def split(piece: RotorPath, span: float) -> list[RotorPath]:
+    """``piece`` cut into consecutive pieces of at most ``span`` seconds each, the same motion.
+
+    The cuts are at knots, with knots added (at the linearly interpolated speeds, so the
+    commanded speeds are unchanged) inside intervals longer than ``span``; each part is
+    integrated from the previous part's end pose. A receding-horizon loop executes a plan a
+    part at a time.
+    """
+    if not span > 0:
+        raise ValueError(f"span must be > 0, got {span}")
+    knots, speeds = piece.knots, piece.speeds
+    times = [knots[:1]]
+    for a, b in itertools.pairwise(knots):
+        m = max(1, math.ceil((b - a) / span - 1e-12))
+        times.append(np.linspace(a, b, m + 1)[1:])
+    t = np.concatenate(times)
+    q = np.stack([np.interp(t, knots, speeds[:, i]) for i in range(2)], -1)
+    cuts, last = [0], 0
+    for j in range(1, t.size):
+        if t[j] - t[cuts[-1]] > span * (1 + 1e-12):
+            cuts.append(j - 1)
+        last = j
+    cuts.append(last)
+    out: list[RotorPath] = []
+    pose, ref = piece.start, piece._ref[0]
+    for i0, i1 in itertools.pairwise(cuts):
+        part = RotorPath(piece.kind, t[i0 : i1 + 1] - t[i0], q[i0 : i1 + 1], piece.params, pose)
+        out.append(link(ref, part))
+        pose, ref = part.end, part.end_angles
     return out
