@@ -103,8 +103,9 @@ GOAL_SHARE = 0.75
 #: Plan time of the parts a minimum-time plan is cut into for the receding loop [s]: its
 #: stretches are whole parts, as many as keep the expected deviation within the budget.
 PART = 0.02
-#: Smallest deviation per unit of planned motion the receding loop assumes.
-RATIO_FLOOR = 1e-3
+#: Smallest deviation per unit of planned motion the receding loop assumes, and the factor by
+#: which its estimate may fall per stretch (it rises at once to what a stretch measured).
+RATIO_FLOOR, RATIO_DECAY = 1e-3, 0.8
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
@@ -144,6 +145,11 @@ class LoopPlanner:
         most = option_named(type(self.options), "tol").bounds[1]
         return plan_by_method(x, target, self.params, replace(self.options, tol=min(tol, most)),
                               self.limits)  # fmt: skip
+
+    def steering(self, x: NDArray[np.float64], target: NDArray[np.float64],
+                 tol: float) -> PlanResult:  # fmt: skip
+        """The steering plan with the same options (the fallback, sized by the step rule)."""
+        return replace(self, options=replace(self.options, method="steering"))(x, target, tol)
 
 
 def planner_for(options: PlannerOptions, params: RobotParams,
@@ -476,6 +482,13 @@ def steer_receding(
             # A plan to a nearer target need not end precisely: its end is measured anyway.
             far = min(*aim.step, _max_error(x, aimed))
             result = planner(x, aimed, tol if aimed is xg else max(tol, COARSE * far))
+            if receding and result.method != "optimal" and hasattr(planner, "steering"):
+                # The optimiser kept the steering plan (its fallback): a whole steering plan to
+                # the goal may hold a heading circle far beyond the budget, so the steering
+                # plan is made as the steering loop makes it, to a target within the step caps.
+                aimed = xg if stuck else rule.target(x, xg, nominal.planner_params, tol)
+                far = min(*rule.step, _max_error(x, aimed))
+                result = planner.steering(x, aimed, tol if aimed is xg else max(tol, COARSE * far))
             plans += 1
             plan, seg, plan_rule = result.plan, 0, rule
             if result.method == "optimal":  # executed a few parts at a time
@@ -516,10 +529,10 @@ def steer_receding(
         # While the plant follows the plan closely, the stretches grow (fewer rests).
         clean = dev <= CLEAN * o.replan_tolerance
         if receding:
-            # Deviation per planned motion, the largest recent one (it decays by half a stretch).
+            # Deviation per planned motion: the largest recent one.
             moved = logs[-1].step
             if moved > RULE_FLOOR * tol:
-                ratio = max(worst / moved, 0.5 * ratio, RATIO_FLOOR)
+                ratio = max(worst / moved, RATIO_DECAY * ratio, RATIO_FLOOR)
             horizon = min(MAX_HORIZON, 2 * horizon) if clean else o.horizon
         else:
             horizon = min(MAX_HORIZON, 2 * horizon) if clean else o.horizon
