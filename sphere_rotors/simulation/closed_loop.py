@@ -96,6 +96,9 @@ COARSE = 0.2
 #: A stretch that ended within this fraction of ``replan_tolerance`` of its plan doubles the
 #: next stretch's horizon, up to ``MAX_HORIZON`` [s of plan time].
 CLEAN, MAX_HORIZON = 0.1, 64.0
+#: Consecutive stretches of minimum-time plans that may fail their time plan (each followed by
+#: a new plan from the measured state) before the loop fails.
+MAX_UNTIMED = 3
 #: The loop stops when its *estimate* is within this share of the goal tolerance: the estimate
 #: is noisy and late (faults), and the true state must be within the tolerance (a campaign case
 #: ended 1.07e-3 off with the estimate inside 1e-3).
@@ -105,7 +108,7 @@ GOAL_SHARE = 0.75
 PART = 0.02
 #: Smallest deviation per unit of planned motion the receding loop assumes, and the factor by
 #: which its estimate may fall per stretch (it rises at once to what a stretch measured).
-RATIO_FLOOR, RATIO_DECAY = 1e-3, 0.8
+RATIO_FLOOR, RATIO_DECAY = 1e-3, 0.5
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
@@ -467,6 +470,7 @@ def steer_receding(
     aimed = xg
     seg, horizon = 0, o.horizon
     ratio = 1.0  # receding loop: the plant's deviation per unit of planned motion (measured)
+    untimed = 0  # receding loop: consecutive stretches that could not be timed
     while _max_error(x, xg) > GOAL_SHARE * tolerance:
         if plan is None:
             if plans >= o.max_replans:
@@ -506,9 +510,15 @@ def steer_receding(
             span += plan.segments[j].duration
             j += 1
         timed = loop.timed(plan, seg, j)
+        if loop.failure is not None and receding and untimed < MAX_UNTIMED:
+            # A few parts of a minimum-time plan that cannot be timed from rest (a stretch cut
+            # where the path turns sharply): plan again from here rather than give up.
+            loop.failure, plan, untimed = None, None, untimed + 1
+            continue
         if loop.failure is not None:
             status, message = Status.FAILED, loop.failure
             break
+        untimed = 0
         sp, speed = timed  # type: ignore[misc]
         predicted = np.asarray(sp.final_state)
         pb, x, sat = loop.execute(sp, speed)
