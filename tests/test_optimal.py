@@ -202,3 +202,15 @@ def test_a_split_plan_is_the_same_motion_in_short_segments(paper, span):
     assert replay_error(parts) <= REPLAY_TOL
     with pytest.raises(ValueError, match="span"):
         split_plan(plan, 0.0)
+
+
+def test_a_straight_roll_along_x_converges(default_robot):
+    """From the pole straight along x (an exactly symmetric problem) IPOPT stalls on every
+    unperturbed guess; the second round of perturbed guesses converges (it used to fall back to
+    a 334 s steering plan)."""
+    res = plan_fastest((0.0, 0.0, 0.0, 100.0, 0.0), ORIGIN, default_robot.planner_params,
+                       default_robot.time_limits())  # fmt: skip
+    assert res.converged and res.method == "optimal", res.message
+    assert res.starts > MotionOptions().starts  # the second round did it
+    assert max(res.errors) <= POLISH_TOL
+    assert res.duration <= 1.5 * res.lower_bound

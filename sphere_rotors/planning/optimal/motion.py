@@ -66,6 +66,8 @@ PHASE_SHARE = 0.25
 #: knots (up to 8 % measured) cost nothing; a plan far beyond them (26× once, a 45 ms phase)
 #: has a path TOPP can only follow by chattering, and is refused.
 DEMAND_SLACK = 1.25
+#: Perturbation (scaled rotor speed) and generator seed of the second round of guesses.
+SEED_PERTURBATION, SEED_PERTURBATION_SEED = 1e-2, 0
 #: Grading of a phase's intervals next to a cruise: lengths ∝ 1 / (GRADING + τ) (τ from the rest
 #: end), the last one 0.6 of a uniform interval.
 GRADING = 0.5
@@ -79,8 +81,8 @@ class MotionOptions(Options):
     intervals: int = option(16, ge=4, le=200, group="optimal",
                             help="collocation intervals per phase (two phases)")  # fmt: skip
     starts: int = option(3, ge=1, le=20, group="optimal",
-                         help="guesses tried at most (the first that converges within the time "
-                         "cap wins)")  # fmt: skip
+                         help="guesses per round, two rounds at most (the first that converges "
+                         "within the time cap wins)")  # fmt: skip
     time_cap: float = option(1.6, ge=1.0, le=100.0, group="optimal",
                              help="the total time may be at most time_cap × the rest-to-rest "
                              "lower bound + time_slack (beyond it lie detours)")  # fmt: skip
@@ -247,6 +249,19 @@ def _guesses(pb: _Problem, count: int):
                                  profile="land")  # fmt: skip
         yield (np.vstack([nA, nB]), np.vstack([mA, mB]), np.vstack([aA, aB]),
                np.array([T, T, 0.0]))  # fmt: skip
+
+
+def _seeds(pb: _Problem, count: int):
+    """The guesses of :func:`_guesses`, then the same guesses with the interior rotor speeds
+    perturbed (fixed seed, 0.01 of the limit): an exactly symmetric motion (a straight roll from
+    the pole along x, say) gives a guess on which IPOPT stalls (3 × 250 iterations), and any
+    perturbation of it converges. The caller stops at the first guess that converges."""
+    yield from _guesses(pb, count)
+    rng = np.random.default_rng(SEED_PERTURBATION_SEED)
+    for nodes, mids, acc, z in _guesses(pb, count):
+        nodes = nodes.copy()
+        nodes[1:-1, 6:8] += SEED_PERTURBATION * rng.standard_normal(nodes[1:-1, 6:8].shape)
+        yield nodes, mids, acc, z
 
 
 def _residuals(ends: NDArray, q_goal: NDArray, p_goal: NDArray, R: float) -> NDArray[np.float64]:
@@ -449,7 +464,7 @@ def plan_fastest(
     plan: Plan | None = None
     duration = math.nan
     why = "no guess converged within the time cap"
-    for seed in _guesses(pb, opts.starts):
+    for seed in _seeds(pb, opts.starts):
         tried += 1
         sol = solve(pb.n, pb.boundary.vector(turns), sc, seed, cruise=turns > 0,
                     time_cap=pb.time_cap, phase_cap=pb.time_cap, phase_min=phase_min,
