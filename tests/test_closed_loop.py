@@ -10,10 +10,11 @@ import pytest
 
 from sphere_rotors.app.scenario_files import parse_scenario
 from sphere_rotors.planning.feedback import FeedbackOptions
+from sphere_rotors.planning.methods import planner_for
 from sphere_rotors.planning.planner_options import PlannerOptions
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.status import Status
-from sphere_rotors.simulation.closed_loop import StepRule, _growth, planner_for, steer_receding
+from sphere_rotors.simulation.closed_loop import StepRule, _growth, steer_receding
 from sphere_rotors.simulation.faults import Faults
 from sphere_rotors.simulation.pipeline import run_pipeline
 from sphere_rotors.simulation.plant import PlantRun

@@ -17,9 +17,8 @@ from sphere_rotors.planning.optimal.motion import (
     MotionOptions,
     bang_coast_bang,
     plan_fastest,
-    split_plan,
 )
-from sphere_rotors.planning.optimal.rotor_path import chain
+from sphere_rotors.planning.optimal.rotor_path import chain, split_plan
 from sphere_rotors.planning.orientation import orientation_matrix
 from sphere_rotors.planning.params import ParameterError, RobotParams
 from sphere_rotors.planning.quality import plan_quality

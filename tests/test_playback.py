@@ -7,11 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from sphere_rotors.planning.methods import planner_for
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.status import Status
 from sphere_rotors.simulation.checks import check_run
-from sphere_rotors.simulation.closed_loop import planner_for, steer_receding
+from sphere_rotors.simulation.closed_loop import steer_receding
 from sphere_rotors.simulation.faults import Faults
 from sphere_rotors.simulation.mjcf import ModelError, compile_model, load_spec
 from sphere_rotors.simulation.plant import PlantRun

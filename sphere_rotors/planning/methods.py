@@ -14,14 +14,16 @@ message, the warnings and the JSON (``optimal``).
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
-from numpy.typing import ArrayLike
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .optimal.motion import MotionOptions, MotionResult, plan_fastest
 from .params import RobotParams
 from .planner import PartSummary, PlanResult, plan_motion
 from .planner_options import PlannerOptions
+from .schema import option_named
 from .status import Status
 from .timing.limits import TimeLimits
 
@@ -30,10 +32,8 @@ def _optimal_parts(motion: MotionResult) -> tuple[PartSummary, ...]:
     """One part per segment of the optimal plan (launch phase, cruise, landing phase)."""
     out = []
     for seg in motion.plan.segments:
-        last = seg.pieces[-1]
-        end = tuple(float(v) for v in last.state(last.duration))
         name = "cruise" if seg.part == "cruise" else ("launch", "landing")[min(seg.iteration, 1)]
-        out.append(PartSummary(name, 0, end, Status.CONVERGED, seg.t1 - seg.t0))
+        out.append(PartSummary(name, 0, seg.final_state, Status.CONVERGED, seg.t1 - seg.t0))
     return tuple(out)
 
 
@@ -88,3 +88,50 @@ def plan_by_method(
         plan_seconds=seconds, closest_state=mot.final_state, closest_errors=mot.errors,
         closest_time=mot.plan.duration, hint="", method="optimal", optimal=mot,
     )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class LoopPlanner:
+    """The scenario's planner as the closed loop calls it: ``planner(state, target, tol)``.
+
+    :func:`plan_by_method` with ``options`` (its ``method``: the
+    minimum-time motion by default, which needs the robot's ``limits``; or the steering plan)
+    and the planner's ``params``, so that the loop re-plans with the same planner as the open
+    loop, with the loop's ``tol`` (at most the option's largest value).
+
+    Attributes
+    ----------
+    options : PlannerOptions
+    params : RobotParams
+        The planner's model (possibly wrong: the plant is MuJoCo's).
+    limits : TimeLimits or None
+        The robot's limits with the timing margins; None plans the steering motion.
+    """
+
+    options: PlannerOptions
+    params: RobotParams
+    limits: TimeLimits | None = None
+
+    @property
+    def receding(self) -> bool:
+        """Whether it plans the minimum-time motion: one piece to the goal, which the loop
+        re-plans from the measured state after every executed part (receding horizon) instead
+        of stepping towards the goal by the steering laws' step rule."""
+        return self.options.method == "optimal" and self.limits is not None
+
+    def __call__(self, x: NDArray[np.float64], target: NDArray[np.float64],
+                 tol: float) -> PlanResult:  # fmt: skip
+        most = option_named(type(self.options), "tol").bounds[1]
+        return plan_by_method(x, target, self.params, replace(self.options, tol=min(tol, most)),
+                              self.limits)  # fmt: skip
+
+    def steering(self, x: NDArray[np.float64], target: NDArray[np.float64],
+                 tol: float) -> PlanResult:  # fmt: skip
+        """The steering plan with the same options (the fallback, sized by the step rule)."""
+        return replace(self, options=replace(self.options, method="steering"))(x, target, tol)
+
+
+def planner_for(options: PlannerOptions, params: RobotParams,
+                limits: TimeLimits | None = None) -> LoopPlanner:  # fmt: skip
+    """The scenario's planner for the closed loop (:class:`LoopPlanner`)."""
+    return LoopPlanner(options, params, limits)

@@ -75,6 +75,12 @@ class Segment:
     def t1(self) -> float:
         return self.t0 + self.duration
 
+    @property
+    def final_state(self) -> tuple[float, ...]:
+        """The state at the segment's end (its last piece's end)."""
+        last = self.pieces[-1]
+        return tuple(float(v) for v in last.state(last.duration))
+
     def _locate(self, nominal: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         ends = np.cumsum([p.duration for p in self.pieces])
         idx = np.minimum(np.searchsorted(ends, nominal, side="right"), len(self.pieces) - 1)
@@ -132,10 +138,7 @@ class Plan:
 
     @property
     def final_state(self) -> tuple[float, ...]:
-        if not self.segments:
-            return self.start
-        last = self.segments[-1].pieces[-1]
-        return tuple(float(v) for v in last.state(last.duration))
+        return self.segments[-1].final_state if self.segments else self.start
 
     def sample(self, t: ArrayLike, *, c: float | None = None) -> PlanSample:
         """Evaluate the plan at times ``t`` [s] (clipped to [0, duration]).

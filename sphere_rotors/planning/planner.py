@@ -321,8 +321,7 @@ def _closest(plan: Plan, goal: NDArray[np.float64]) -> tuple[tuple, tuple, float
     difference, ϑ and ψ modulo 2π)."""
     cands = [(0.0, np.asarray(plan.start, dtype=float))]
     for seg in plan.segments:
-        last = seg.pieces[-1]
-        cands.append((seg.t1, np.asarray(last.state(last.duration), dtype=float)))
+        cands.append((seg.t1, np.asarray(seg.final_state, dtype=float)))
     errs = [np.abs(wrapped_difference(x, goal)) for _, x in cands]
     j = min(range(len(cands)), key=lambda i: (float(errs[i].max()), -i))
     return (tuple(map(float, cands[j][1])), tuple(map(float, errs[j])), float(cands[j][0]))

@@ -10,12 +10,12 @@ it hold with default options:
    no rotor-speed jump is ever played;
 2. every executed stretch is tracked with time-varying LQR (:func:`~sphere_rotors.simulation.
    tracking.track_plan`), so errors are corrected at the control rate, not once per iteration;
-3. **steps are sized on the plant's measured state**, in one of two ways (:class:`LoopPlanner`):
+3. **steps are sized on the plant's measured state**, in one of two ways (:class:`~sphere_rotors.planning.methods.LoopPlanner`):
 
    - with the minimum-time motion (the default ``method``), every plan goes from the measured
      state to the goal (aimed at 1/λ of the way, λ the measured response, below) and is cut
      into parts of :data:`PART` seconds (:func:`~sphere_rotors.planning.optimal.motion.
-     split_plan`). A stretch is as many parts as keep the expected deviation (the largest
+     split_plan` in ``rotor_path``). A stretch is as many parts as keep the expected deviation (the largest
      recently measured deviation per unit of planned motion × the planned motion) within the
      budget ``step_margin × tracking_tolerance``; the loop re-plans from the measured state
      after every stretch that ended more than ``replan_tolerance`` off (a receding horizon);
@@ -40,23 +40,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..planning.feedback import FeedbackOptions
-from ..planning.methods import plan_by_method
-from ..planning.optimal.motion import split_plan
+from ..planning.optimal.rotor_path import split_plan
 from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
 from ..planning.planner import PlanResult
-from ..planning.planner_options import PlannerOptions
-from ..planning.schema import option_named
 from ..planning.state import STATE_SYMBOLS, check_state, wrapped_difference
 from ..planning.status import Status
-from ..planning.timing.limits import TimeLimits
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import time_plan
 from ..planning.trivial import south_pole_image
@@ -112,53 +108,6 @@ RATIO_FLOOR, RATIO_DECAY = 1e-3, 0.5
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
-
-
-@dataclass(frozen=True)
-class LoopPlanner:
-    """The scenario's planner as the closed loop calls it: ``planner(state, target, tol)``.
-
-    :func:`~sphere_rotors.planning.methods.plan_by_method` with ``options`` (its ``method``: the
-    minimum-time motion by default, which needs the robot's ``limits``; or the steering plan)
-    and the planner's ``params``, so that the loop re-plans with the same planner as the open
-    loop, with the loop's ``tol`` (at most the option's largest value).
-
-    Attributes
-    ----------
-    options : PlannerOptions
-    params : RobotParams
-        The planner's model (possibly wrong: the plant is MuJoCo's).
-    limits : TimeLimits or None
-        The robot's limits with the timing margins; None plans the steering motion.
-    """
-
-    options: PlannerOptions
-    params: RobotParams
-    limits: TimeLimits | None = None
-
-    @property
-    def receding(self) -> bool:
-        """Whether it plans the minimum-time motion: one piece to the goal, which the loop
-        re-plans from the measured state after every executed part (receding horizon) instead
-        of stepping towards the goal by the steering laws' step rule."""
-        return self.options.method == "optimal" and self.limits is not None
-
-    def __call__(self, x: NDArray[np.float64], target: NDArray[np.float64],
-                 tol: float) -> PlanResult:  # fmt: skip
-        most = option_named(type(self.options), "tol").bounds[1]
-        return plan_by_method(x, target, self.params, replace(self.options, tol=min(tol, most)),
-                              self.limits)  # fmt: skip
-
-    def steering(self, x: NDArray[np.float64], target: NDArray[np.float64],
-                 tol: float) -> PlanResult:  # fmt: skip
-        """The steering plan with the same options (the fallback, sized by the step rule)."""
-        return replace(self, options=replace(self.options, method="steering"))(x, target, tol)
-
-
-def planner_for(options: PlannerOptions, params: RobotParams,
-                limits: TimeLimits | None = None) -> LoopPlanner:  # fmt: skip
-    """The scenario's planner for the closed loop (:class:`LoopPlanner`)."""
-    return LoopPlanner(options, params, limits)
 
 
 @dataclass(frozen=True)
@@ -479,20 +428,17 @@ def steer_receding(
             # A plan that moved nothing the goal needs (the rule aimed within the planner's tol):
             # the final correction aims at the goal itself.
             stuck = bool(logs) and logs[-1].step < tol
+            towards = (x, xg, nominal.planner_params, tol, stuck)
             # The minimum-time motion needs no step caps (its parts are cut short instead); the
             # measured response still says how far to aim.
             aim = StepRule((math.inf, math.inf), rule.gain) if receding else rule
-            aimed = xg if stuck else aim.target(x, xg, nominal.planner_params, tol)
-            # A plan to a nearer target need not end precisely: its end is measured anyway.
-            far = min(*aim.step, _max_error(x, aimed))
-            result = planner(x, aimed, tol if aimed is xg else max(tol, COARSE * far))
-            if receding and result.method != "optimal" and hasattr(planner, "steering"):
+            aimed, result = _plan_towards(planner, aim, *towards)
+            fallback = getattr(planner, "steering", None)
+            if receding and result.method != "optimal" and fallback is not None:
                 # The optimiser kept the steering plan (its fallback): a whole steering plan to
                 # the goal may hold a heading circle far beyond the budget, so the steering
                 # plan is made as the steering loop makes it, to a target within the step caps.
-                aimed = xg if stuck else rule.target(x, xg, nominal.planner_params, tol)
-                far = min(*rule.step, _max_error(x, aimed))
-                result = planner.steering(x, aimed, tol if aimed is xg else max(tol, COARSE * far))
+                aimed, result = _plan_towards(fallback, rule, *towards)
             plans += 1
             plan, seg, plan_rule = result.plan, 0, rule
             if result.method == "optimal":  # executed a few parts at a time
@@ -505,7 +451,7 @@ def steer_receding(
         j, span = seg + 1, plan.segments[seg].duration
         origin = np.asarray(plan.segments[seg].pieces[0].state(0.0))
         while j < len(plan.segments) and span < horizon:
-            if receding and ratio * _max_error(_segment_end(plan.segments[j]), origin) > budget:
+            if receding and ratio * _max_error(plan.segments[j].final_state, origin) > budget:
                 break
             span += plan.segments[j].duration
             j += 1
@@ -573,9 +519,14 @@ def join_playbacks(playbacks: list[Playback]) -> Playback:
     )  # fmt: skip
 
 
-def _segment_end(seg: Segment) -> NDArray[np.float64]:
-    last = seg.pieces[-1]
-    return np.asarray(last.state(last.duration), dtype=float)
+def _plan_towards(planner: Planner, aim: StepRule, x: NDArray[np.float64],
+                  goal: NDArray[np.float64], params: RobotParams, tol: float,
+                  stuck: bool) -> tuple[NDArray[np.float64], PlanResult]:  # fmt: skip
+    """The target ``aim`` chooses from ``x`` (the goal itself when ``stuck``) and ``planner``'s
+    plan to it; a plan to a nearer target need not end precisely (its end is measured anyway)."""
+    target = goal if stuck else aim.target(x, goal, params, tol)
+    far = min(*aim.step, _max_error(x, target))
+    return target, planner(x, target, tol if target is goal else max(tol, COARSE * far))
 
 
 def _changed(a: StepRule, b: StepRule) -> bool:

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
-from ..planning.methods import plan_by_method
+from ..planning.methods import plan_by_method, planner_for
 from ..planning.params import RobotParams
 from ..planning.planner import PlanResult
 from ..planning.state import wrapped_difference
@@ -24,7 +24,7 @@ from ..planning.status import Verdict
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import REPORT_POINTS, time_plan_report
 from .checks import CheckReport, check_run
-from .closed_loop import FeedbackResult, planner_for, steer_receding
+from .closed_loop import FeedbackResult, steer_receding
 from .mjcf import ModelError
 from .plant import PlantRun, plant_for
 from .playback import Playback, play_plan

@@ -38,7 +38,7 @@ from ..status import Status
 from ..timing.limits import CONE_FACETS, TimeLimits
 from ..timing.retime import retime
 from ..timing.uniform import plan_demand
-from .rotor_path import Pose, RotorPath, RotorPathError, end_poses, link, qmul, split
+from .rotor_path import Pose, RotorPath, RotorPathError, end_poses, link, qmul
 from .seeds import Boundary, cruise_pose, phase_guess
 from .transcription import Scaling, Solution, solve
 
@@ -514,23 +514,3 @@ def plan_fastest(
            f"rest bound {lower:.3g} s over {L:.3g} m), {turns} cruise turns, guess {tried}, "
            f"{iterations} IPOPT iterations")  # fmt: skip
     return result(Status.CONVERGED, "optimal", msg, plan)
-
-
-def split_plan(plan: Plan, span: float) -> Plan:
-    """``plan`` with every minimum-time piece cut into segments of at most ``span`` seconds (the
-    same motion and timing; :func:`~sphere_rotors.planning.optimal.rotor_path.split`): the
-    closed loop executes, measures and re-plans a segment group at a time. Pieces of other kinds
-    (a steering fallback's) are kept as they are."""
-    segments, t = [], 0.0
-    for seg in plan.segments:
-        pieces = seg.pieces
-        bodies: list[tuple] = (
-            [(p,) for p in split(pieces[0], span)]
-            if len(pieces) == 1 and isinstance(pieces[0], RotorPath)
-            else [pieces]
-        )
-        for body in bodies:
-            segments.append(Segment(part=seg.part, iteration=seg.iteration, t0=t, pieces=body))
-            t += sum(p.duration for p in body)
-    return Plan(params=plan.params, start=plan.start, segments=tuple(segments),
-                timing=plan.timing)  # fmt: skip

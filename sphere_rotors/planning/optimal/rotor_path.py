@@ -37,6 +37,7 @@ from ..angles import nearest_branch
 from ..model import inputs_from_rotor_speeds
 from ..orientation import contact_angles_from_matrix, matrix_from_quaternion
 from ..params import RobotParams
+from ..plan import Plan, Segment
 from ..state import unwrap_angles
 
 #: Chebyshev degree of every sub-interval (17 Lobatto nodes).
@@ -386,12 +387,11 @@ def split(piece: RotorPath, span: float) -> list[RotorPath]:
         times.append(np.linspace(a, b, m + 1)[1:])
     t = np.concatenate(times)
     q = np.stack([np.interp(t, knots, speeds[:, i]) for i in range(2)], -1)
-    cuts, last = [0], 0
+    cuts = [0]
     for j in range(1, t.size):
         if t[j] - t[cuts[-1]] > span * (1 + 1e-12):
             cuts.append(j - 1)
-        last = j
-    cuts.append(last)
+    cuts.append(t.size - 1)
     out: list[RotorPath] = []
     pose, ref = piece.start, piece._ref[0]
     for i0, i1 in itertools.pairwise(cuts):
@@ -399,3 +399,23 @@ def split(piece: RotorPath, span: float) -> list[RotorPath]:
         out.append(link(ref, part))
         pose, ref = part.end, part.end_angles
     return out
+
+
+def split_plan(plan: Plan, span: float) -> Plan:
+    """``plan`` with every minimum-time piece cut into segments of at most ``span`` seconds (the
+    same motion and timing; :func:`split`): the
+    closed loop executes, measures and re-plans a segment group at a time. Pieces of other kinds
+    (a steering fallback's) are kept as they are."""
+    segments, t = [], 0.0
+    for seg in plan.segments:
+        pieces = seg.pieces
+        bodies: list[tuple] = (
+            [(p,) for p in split(pieces[0], span)]
+            if len(pieces) == 1 and isinstance(pieces[0], RotorPath)
+            else [pieces]
+        )
+        for body in bodies:
+            segments.append(Segment(part=seg.part, iteration=seg.iteration, t0=t, pieces=body))
+            t += sum(p.duration for p in body)
+    return Plan(params=plan.params, start=plan.start, segments=tuple(segments),
+                timing=plan.timing)  # fmt: skip
