@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -213,3 +216,34 @@ def test_a_straight_roll_along_x_converges(default_robot):
     assert res.starts > MotionOptions().starts  # the second round did it
     assert max(res.errors) <= POLISH_TOL
     assert res.duration <= 1.5 * res.lower_bound
+
+
+_BITS = """
+from sphere_rotors.planning.optimal.motion import plan_fastest
+from sphere_rotors.simulation.robot import build_robot
+robot = build_robot(k=4.0)
+r = plan_fastest([0.156, -0.055, -0.378, 0.0, 0.0], [0.0, 0.0, 0.0, -1.226, 0.323],
+                 robot.planner_params, robot.time_limits())
+print(r.plan.duration.hex(), *(float(v).hex() for v in r.plan.final_state))
+"""
+
+
+def _plan_bits(threads):
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+    }
+    if threads is not None:
+        env["OPENBLAS_NUM_THREADS"] = str(threads)
+    out = subprocess.run([sys.executable, "-c", _BITS], env=env, capture_output=True, text=True,
+                         check=True, timeout=300)  # fmt: skip
+    return out.stdout.split()
+
+
+def test_ipopt_runs_on_one_blas_thread_by_default():
+    # casadi's own OpenBLAS (under IPOPT's MUMPS) sums in another order on two threads; the
+    # closed loop amplifies the last-bit differences, so play and a campaign's Dask worker (one
+    # thread) would disagree. The default is one thread, a user's setting stands.
+    default = _plan_bits(None)
+    assert default == _plan_bits(1)
+    if (os.cpu_count() or 1) >= 2:  # two threads differ: the comparison can fail
+        assert default != _plan_bits(2)

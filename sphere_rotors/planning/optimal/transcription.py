@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -218,6 +219,11 @@ def _problem(n: int):
         **{f"ipopt.{k}": v for k, v in IPOPT.items()},
     }
     nlp: dict = {"x": wvec, "f": objective, "g": g, "p": ca.vertcat(S, Pm, W)}
+    # IPOPT's MUMPS calls casadi's own OpenBLAS, which reads its thread count once, when this
+    # loads it. Two threads sum in another order, and the closed loop amplifies the 1e-11
+    # differences: one thread, as in a campaign's Dask worker, so that `play` of a case gives
+    # its row. A user's own setting stands.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     solver = ca.nlpsol("fastest", "ipopt", nlp, opts)
     n_eq = sum(int(e.shape[0]) for e in equalities)
     return solver, n_eq, int(g.shape[0]), int(wvec.shape[0])
