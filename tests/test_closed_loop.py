@@ -14,7 +14,7 @@ from sphere_rotors.planning.methods import planner_for
 from sphere_rotors.planning.planner_options import PlannerOptions
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.status import Status
-from sphere_rotors.simulation.closed_loop import StepRule, _growth, steer_receding
+from sphere_rotors.simulation.closed_loop import APPROACH, StepRule, _growth, steer_receding
 from sphere_rotors.simulation.faults import Faults
 from sphere_rotors.simulation.pipeline import run_pipeline
 from sphere_rotors.simulation.plant import PlantRun
@@ -61,6 +61,16 @@ def test_the_closed_loop_reaches_the_goal_with_default_planner_options(wrong_k):
         "position",
     }
     assert any(s.parts.startswith("optimal") for s in cl.stretches)
+    # Within APPROACH of the goal it makes the final approach with steering plans (a
+    # minimum-time correction of a small error would roll a loop of about its square root).
+    first = {}
+    for i, s in enumerate(cl.stretches):
+        first.setdefault(s.plan, i)
+    late = [s for s in cl.stretches
+            if first[s.plan] > 0
+            and max(np.abs(wrapped_difference(cl.stretches[first[s.plan] - 1].measured, GOAL)))
+            <= APPROACH]  # fmt: skip
+    assert late and not any(s.parts.startswith("optimal") for s in late)
     assert max(s.worst for s in cl.stretches) <= FeedbackOptions().tracking_tolerance
     # Its estimate is what it judged on; without estimate noise it is the true state averaged
     # over the second half of the last rest (the robot creeps by micrometres meanwhile).

@@ -13,16 +13,19 @@ import pytest
 from sphere_rotors.app.scenario_files import ScenarioError, parse_scenario
 from sphere_rotors.batch.rows import input_columns
 from sphere_rotors.batch.spec import parse_spec
+from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.params import ParameterError
+from sphere_rotors.planning.plan import Plan
 from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.planning.planner_options import PlannerOptions
 from sphere_rotors.planning.schema import options_of
 from sphere_rotors.planning.timing.time_plan import time_plan
+from sphere_rotors.simulation.checks import measured_friction_demand
 from sphere_rotors.simulation.faults import PLANT_FIELDS, Faults
 from sphere_rotors.simulation.pipeline import robot_for
 from sphere_rotors.simulation.plant import PlantRun, plant_for
 from sphere_rotors.simulation.playback import play_plan
-from sphere_rotors.simulation.tracking import play_open_loop
+from sphere_rotors.simulation.tracking import play_open_loop, track_plan
 
 START = (0.0, 0.0, 0.3, 0.2, 0.1)
 GOAL = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -138,6 +141,30 @@ def test_a_push_changes_the_shell_velocity_by_the_impulse(nominal):
     vel = run.data.qvel[v : v + 2]
     assert vel[1] == pytest.approx(expected, rel=0.05)
     assert abs(vel[0]) < 1e-3 * expected
+
+
+def test_the_friction_demand_leaves_out_a_push(nominal):
+    """A push P at the centre of a resting sphere that rolls without slipping: the floor
+    supplies f = P (Jzz/R²) / (M + Jzz/R²) against it, not the whole M a."""
+    impulse, duration = 0.6, 0.02
+    f = Faults(push_impulse=impulse, push_time=0.05, push_bearing=math.pi / 2,
+               push_duration=duration)  # fmt: skip
+    run = PlantRun(nominal, f, 0, START, GOAL)
+    run.reset(START)
+    rest = Plan(nominal.planner_params, START, ())
+    pb = track_plan(rest, nominal, run, FeedbackOptions(), feedback=False, tail_time=0.2).playback
+    assert pb.push_force.shape == (len(pb.trace) - 1, 2)
+    t, ratio = measured_friction_demand(pb, nominal)
+    on = (t > 0.05 + 0.005) & (t < 0.05 + duration - 0.005)  # away from the push's edges
+    p = nominal.physical
+    push = impulse / duration
+    assert np.allclose(pb.push_force[on], [0.0, push], atol=1e-9 * push)
+    rolling = p.Jzz / p.R**2
+    floor = push * rolling / (p.M + rolling) / (p.M * nominal.gravity)
+    whole = push / (p.M + rolling) / nominal.gravity  # M a / M g: the push counted as friction
+    assert np.median(ratio[on]) == pytest.approx(floor, rel=0.05)
+    assert floor < 0.8 * whole  # the two differ: the test tells them apart
+    assert ratio[t > 0.1].max() < 0.05 * floor  # after the push: rolling freely
 
 
 def test_the_friction_patch(nominal):

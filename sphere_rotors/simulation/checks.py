@@ -510,9 +510,10 @@ def measured_friction_demand(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Horizontal over normal contact force on the shell, measured from MuJoCo's motion (f).
 
-    The only external forces on the shell subtree are the floor contact and gravity, so the
-    contact force over a step is ``M (Δv_com / Δt − g)``; with ``g`` vertical the ratio is
-    ``|Δv_h| / (|g| Δt + Δv_z)`` (mass-free). ``v_com`` is the shell's free-joint velocity when
+    The external forces on the shell subtree are the floor contact, gravity and a push's
+    horizontal force ``P`` (``playback.push_force``), so the contact force over a step is
+    ``M (Δv_com / Δt − g) − P``; with ``g`` vertical the ratio is
+    ``|Δv_h − P Δt / M| / (|g| Δt + Δv_z)`` (without a push, mass-free). ``v_com`` is the shell's free-joint velocity when
     the subtree's centre of mass is the shell's origin (``com_offset`` 0), else from
     ``mj_subtreeVel``. With MuJoCo's RK4 the velocity change over a step is the step's mean
     acceleration, so this is the mean contact force of each step. Cross-checked against
@@ -541,6 +542,10 @@ def measured_friction_demand(
             vel[i] = data.subtree_linvel[shell]
     dv = np.diff(vel, axis=0)
     dt = np.diff(np.asarray(tr.t))
+    push = np.asarray(playback.push_force)
+    if push.size:  # the push's share of the momentum change is not the floor's
+        mass = float(model.body_subtreemass[robot.shell_body])
+        dv[: len(push), :2] -= push[: len(dv)] * dt[: len(push), None] / mass
     normal = robot.gravity * dt + dv[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(normal > 0, np.hypot(dv[:, 0], dv[:, 1]) / normal, np.inf)

@@ -92,8 +92,8 @@ COARSE = 0.2
 #: A stretch that ended within this fraction of ``replan_tolerance`` of its plan doubles the
 #: next stretch's horizon, up to ``MAX_HORIZON`` [s of plan time].
 CLEAN, MAX_HORIZON = 0.1, 64.0
-#: Consecutive stretches of minimum-time plans that may fail their time plan (each followed by
-#: a new plan from the measured state) before the loop fails.
+#: Consecutive stretches of minimum-time plans whose next part alone fails its time plan (each
+#: followed by a new plan from the measured state, a steering plan) before the loop fails.
 MAX_UNTIMED = 3
 #: The loop stops when its *estimate* is within this share of the goal tolerance: the estimate
 #: is noisy and late (faults), and the true state must be within the tolerance (a campaign case
@@ -105,6 +105,12 @@ PART = 0.02
 #: Smallest deviation per unit of planned motion the receding loop assumes, and the factor by
 #: which its estimate may fall per stretch (it rises at once to what a stretch measured).
 RATIO_FLOOR, RATIO_DECAY = 1e-3, 0.5
+#: Error to the goal (every coordinate, measured) below which the receding loop makes its final
+#: approach as the steering loop does (step caps, steering plans): a rest-to-rest minimum-time
+#: plan that corrects an orientation error δ rolls a loop of about √δ (the system is
+#: nonholonomic), so with a deviation of a few per cent of the planned motion it cannot
+#: contract below a few 1e-3 (campaign case 0: 5e-3 off, the next minimum-time plan 0.1 away).
+APPROACH = 0.03
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
@@ -318,6 +324,8 @@ class _Loop:
         self.playbacks: list[Playback] = []
         self.failure: str | None = None
         self.held = self.target_held = np.zeros(3)
+        # The servos' set-point lead carried from one stretch to the next (track_plan's lead).
+        self.lead: NDArray[np.float64] | None = np.zeros(2)
 
     def timed(self, plan: Plan, first: int, end: int) -> tuple[Plan, float] | None:
         """Segments ``first`` to ``end`` of ``plan`` timed for execution (time-optimal, or the
@@ -343,8 +351,9 @@ class _Loop:
         o = self.options
         tr = track_plan(plan, self.nominal, self.run, o, feedback=o.feedback,
                         tail_time=o.settle_time, time_scale=scale,
-                        momentum=(self.held, self.target_held))  # fmt: skip
+                        momentum=(self.held, self.target_held), lead=self.lead)  # fmt: skip
         self.held = self.target_held
+        self.lead = tr.lead
         if tr.momentum is not None:
             floor = MOMENTUM_FLOOR * float(self.nominal.physical.Jr)
             if np.linalg.norm(tr.momentum - self.held) > floor:
@@ -429,12 +438,17 @@ def steer_receding(
             # the final correction aims at the goal itself.
             stuck = bool(logs) and logs[-1].step < tol
             towards = (x, xg, nominal.planner_params, tol, stuck)
+            fallback = getattr(planner, "steering", None)
+            if receding and fallback is not None and _max_error(x, xg) <= APPROACH:
+                receding, planner = False, fallback  # the final approach (APPROACH)
             # The minimum-time motion needs no step caps (its parts are cut short instead); the
             # measured response still says how far to aim.
             aim = StepRule((math.inf, math.inf), rule.gain) if receding else rule
-            aimed, result = _plan_towards(planner, aim, *towards)
-            fallback = getattr(planner, "steering", None)
-            if receding and result.method != "optimal" and fallback is not None:
+            # Not one part of the last minimum-time plan could be timed from here, and the same
+            # state gives the same plan: a steering plan instead (below).
+            if not (receding and untimed and fallback is not None):
+                aimed, result = _plan_towards(planner, aim, *towards)
+            if receding and fallback is not None and (untimed or result.method != "optimal"):
                 # The optimiser kept the steering plan (its fallback): a whole steering plan to
                 # the goal may hold a heading circle far beyond the budget, so the steering
                 # plan is made as the steering loop makes it, to a target within the step caps.
@@ -456,9 +470,13 @@ def steer_receding(
             span += plan.segments[j].duration
             j += 1
         timed = loop.timed(plan, seg, j)
+        while loop.failure is not None and receding and j - seg > 1:
+            # Parts of a minimum-time plan that cannot be timed from rest as one stretch (cut
+            # where the path turns sharply): fewer of them.
+            loop.failure, j = None, seg + (j - seg) // 2
+            timed = loop.timed(plan, seg, j)
         if loop.failure is not None and receding and untimed < MAX_UNTIMED:
-            # A few parts of a minimum-time plan that cannot be timed from rest (a stretch cut
-            # where the path turns sharply): plan again from here rather than give up.
+            # Not even its next part: plan again from here rather than give up.
             loop.failure, plan, untimed = None, None, untimed + 1
             continue
         if loop.failure is not None:
@@ -516,6 +534,9 @@ def join_playbacks(playbacks: list[Playback]) -> Playback:
         wall_seconds=sum(p.wall_seconds for p in playbacks),
         actuator_force=np.concatenate([p.actuator_force[(i > 0):] for i, p in enumerate(playbacks)]),
         actuator_demand=max(p.actuator_demand for p in playbacks),
+        push_force=(np.concatenate([p.push_force if p.push_force.size
+                                    else np.zeros((len(p.trace) - 1, 2)) for p in playbacks])
+                    if any(p.push_force.size for p in playbacks) else np.zeros((0, 2))),
     )  # fmt: skip
 
 

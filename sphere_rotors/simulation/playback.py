@@ -104,6 +104,9 @@ class Playback:
     ctrl : (nstep, 2)
         The actuator controls sent at each step (the commands shaped by
         :func:`shape_commands`; empty when nothing was sent).
+    push_force : (nstep, 2)
+        The horizontal force a push applied to the shell at each step [N] (``xfrc_applied``;
+        empty without pushes): the measured friction demand takes it out.
     """
 
     status: Status
@@ -124,6 +127,8 @@ class Playback:
     actuator_demand: float = 0.0
     limits: tuple[LimitUse, ...] = field(default=(), repr=False)
     ctrl: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    push_force: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)),
+                                            repr=False)  # fmt: skip
 
     @property
     def actuator_peak(self) -> float:
@@ -331,6 +336,7 @@ def shape_commands(
     *,
     acceleration: bool = True,
     preload: bool = False,
+    keep_end: bool = False,
 ) -> NDArray[np.float64]:
     """``ctrl`` that makes the ``intvelocity`` servos track the commanded rotor-angle path.
 
@@ -358,6 +364,10 @@ def shape_commands(
         False keeps only the velocity term ``τ1 u``.
     preload : bool
         Keep the lead at the first step (the set-point is pre-loaded with it).
+    keep_end : bool
+        Keep the lead after the last step (:func:`servo_lead_ends`): the servos go on at the
+        last speed. Removing a lead ``τ1 u`` in one step is a force step ``kv u``: a rotor pair
+        holding a push's momentum at 0.4 rad/s saturates its actuator for that step.
     """
     tau1, tau2 = robot.servo_lead
     if commands.shape[0] < 2 or (tau1 == 0.0 and tau2 == 0.0):
@@ -365,8 +375,8 @@ def shape_commands(
     lead = _lead(robot, commands, shell_rates, acceleration)
     if not preload:
         lead[0] = 0.0
-    zero = np.zeros((1, commands.shape[1]))
-    return commands + np.diff(np.vstack([lead, zero]), axis=0) / robot.dt
+    end = lead[-1:] if keep_end else np.zeros((1, commands.shape[1]))
+    return commands + np.diff(np.vstack([lead, end]), axis=0) / robot.dt
 
 
 def servo_preload(
@@ -378,10 +388,24 @@ def servo_preload(
 ) -> NDArray[np.float64]:
     """The set-point lead ``f(t_0)`` (2,) the ``intvelocity`` servos start from with
     ``shape_commands(..., preload=True)``; zeros for ``velocity`` actuators."""
+    return servo_lead_ends(robot, commands, shell_rates, acceleration=acceleration)[0]
+
+
+def servo_lead_ends(
+    robot: SimRobot,
+    commands: NDArray[np.float64],
+    shell_rates: NDArray[np.float64] | None = None,
+    *,
+    acceleration: bool = True,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The set-point lead (2,) at the first step (:func:`servo_preload`) and the one that
+    ``shape_commands(..., keep_end=True)`` leaves in the servos after the last step; zeros for
+    ``velocity`` actuators."""
     tau1, tau2 = robot.servo_lead
     if commands.shape[0] < 2 or (tau1 == 0.0 and tau2 == 0.0):
-        return np.zeros(commands.shape[1])
-    return _lead(robot, commands, shell_rates, acceleration)[0].copy()
+        return np.zeros(commands.shape[1]), np.zeros(commands.shape[1])
+    lead = _lead(robot, commands, shell_rates, acceleration)
+    return lead[0].copy(), lead[-1].copy()
 
 
 def with_setpoint(robot: SimRobot, state: NDArray[np.float64], lead: NDArray[np.float64]):

@@ -40,7 +40,7 @@ from .playback import (
     _range_violation,
     _read_warnings,
     actuator_forces,
-    servo_preload,
+    servo_lead_ends,
     shape_commands,
     trace_from_states,
     with_setpoint,
@@ -70,6 +70,9 @@ class Tracking:
     momentum : ndarray or None
         The momentum estimate (:meth:`~sphere_rotors.simulation.plant.PlantRun.momentum`) averaged the same
         way.
+    lead : ndarray or None
+        The servos' set-point lead at the end (2,), for the next stretch (``track_plan``'s
+        ``lead``); None when none was handed in.
     """
 
     playback: Playback
@@ -77,6 +80,7 @@ class Tracking:
     saturated: float
     estimate: tuple[NDArray[np.float64], float, float] | None = None
     momentum: NDArray[np.float64] | None = None
+    lead: NDArray[np.float64] | None = None
 
 
 def track_plan(
@@ -89,6 +93,7 @@ def track_plan(
     tail_time: float = TAIL_TIME,
     time_scale: float = 1.0,
     momentum: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    lead: NDArray[np.float64] | None = None,
     t0: float | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Tracking:
@@ -116,6 +121,13 @@ def track_plan(
         ``L_to`` over :data:`MOMENTUM_RAMP`: the rotor speeds ``(n1·L, n2·L)/Jr`` along the plan
         are added to its own, so that the shell moves as planned (6) with the rest of the
         momentum in the rotors.
+    lead : ndarray, optional
+        The set-point lead (2,) the servos carry from the previous stretch (its
+        ``Tracking.lead``). Given, only the difference to this plan's first lead is pre-loaded
+        and the lead at the end is kept (handed on) instead of removed: with a held momentum the
+        rotors spin at rest, and removing their lead ``τ1 u`` in one step is a force step
+        ``kv u`` (robustness cases on floors μ < 0.8 after a 0.2-0.5 N s push: the actuator at
+        its forcerange for a step at every stretch end, a friction demand 0.72 > 0.9 μ, slip).
     t0 : float, optional
         Time of the first trace sample; default MuJoCo's clock.
 
@@ -133,7 +145,9 @@ def track_plan(
     if momentum is not None and commands.size:
         commands = commands + _holding(grid, nominal, momentum)
     rates = grid.shell_rates(nominal) if commands.size else None
-    ctrl = shape_commands(nominal, commands, rates, preload=True) if commands.size else commands
+    ctrl = (shape_commands(nominal, commands, rates, preload=True, keep_end=lead is not None)
+            if commands.size else commands)  # fmt: skip
+    lead_out = lead
     n = grid.nstep
     status, message = Status.OK, Status.OK.message
     violation = _range_violation(nominal, ctrl, time_scale)
@@ -143,12 +157,17 @@ def track_plan(
         # As play_plan does: the servo set-point starts with the feed-forward lead, so the
         # first step applies the planned torque instead of building it up (a start-up transient
         # that overshot the force margin).
-        initial = with_setpoint(nominal, initial, servo_preload(nominal, commands, rates))
+        pre, end = servo_lead_ends(nominal, commands, rates)
+        if lead is not None:  # the servos already carry it; the next stretch gets this end
+            pre, lead_out = pre - lead, end
+        initial = with_setpoint(nominal, initial, pre)
         run.set_physics_state(initial)
     states = np.empty((n + 1, initial.size))
     states[0] = initial
     sent = np.zeros((n, 2))
     applied = np.zeros((n, 2))  # the controls MuJoCo received (for the actuator forces)
+    pushed = np.zeros((n, 2)) if run.pushes else None  # the push's force (friction demand)
+    xfrc = data.xfrc_applied[plant.shell_body]
     per = max(1, round(options.control_period / dt))
     gains = None
     if feedback and n:
@@ -202,6 +221,8 @@ def track_plan(
         if faulty:
             u0, u1 = run.command(np.array([u0, u1]))
             run.disturb()
+            if pushed is not None:
+                pushed[i, 0], pushed[i, 1] = xfrc[0], xfrc[1]
         data.ctrl[ids[0]], data.ctrl[ids[1]] = u0, u1
         applied[i, 0], applied[i, 1] = u0, u1
         mujoco.mj_step(model, data)
@@ -230,12 +251,13 @@ def track_plan(
         actuator=plant.actuator, rest_height=plant.rest_height,
         demand=grid.demand(plan, nominal), final_physics_state=states[-1].copy(),
         wall_seconds=wall, actuator_force=forces, actuator_demand=force_demand,
+        push_force=np.zeros((0, 2)) if pushed is None else pushed[: states.shape[0] - 1],
     )  # fmt: skip
     est = None
     if count:
         est = (acc[:4] / np.linalg.norm(acc[:4]), float(acc[4] / count), float(acc[5] / count))
     return Tracking(pb, sent[: states.shape[0] - 1], clipped / updates if updates else 0.0, est,
-                    held / count if count else None)  # fmt: skip
+                    held / count if count else None, lead_out)  # fmt: skip
 
 
 def _holding(
