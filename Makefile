@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup demo test docs validate campaign robustness closed-loop reproduce bench lint wheel-check clean
+.PHONY: setup demo test docs validate campaign robustness robustness-boundary closed-loop reproduce bench lint wheel-check clean
 
 setup: $(STAMP)
 
@@ -58,6 +58,10 @@ campaign: $(STAMP)
 # It resumes where it stopped: run it again to finish, or add LIMIT=N for N more cases.
 robustness: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign robustness --out $(OUT)/campaigns/robustness $(if $(LIMIT),--limit $(LIMIT))
+
+# Where its success falls off: command noise x push on a grid beyond the nominal levels (36 cases).
+robustness-boundary: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign robustness_boundary --out $(OUT)/campaigns/robustness_boundary $(if $(LIMIT),--limit $(LIMIT))
 
 # The closed loop on the cases of issue 17 (default planner options), one row per case.
 closed-loop: $(STAMP)

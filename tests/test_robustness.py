@@ -36,8 +36,21 @@ def test_the_shipped_robustness_campaign_draws_every_fault_with_default_planner_
         assert len(seen) > 1, name
     assert levels["weak_pair"] == {"", "x", "y"}
     # The drawn levels stay within the documented nominal ones (the spec's header).
-    assert max(levels["command_noise"]) <= 0.5 and max(levels["push_impulse"]) <= 0.5
+    assert max(levels["command_noise"]) <= 0.1 and max(levels["push_impulse"]) <= 0.5
     assert min(levels["plant_k_scale"]) >= 0.85 and max(levels["plant_k_scale"]) <= 1.15
+
+
+def test_the_boundary_campaign_crosses_noise_and_push_beyond_the_nominal_levels():
+    spec, nominal = load_spec("robustness_boundary"), load_spec("robustness")
+    grid = {k: v for _, k, v in spec.grid}
+    assert grid == {"command_noise": (0.1, 0.25, 0.5), "push_impulse": (0.5, 1.0, 2.0)}
+    assert spec.cases == 4 * spec.grid_size
+    # Every other entry is the robustness campaign's.
+    others = {(s, k): d for s, k, d in spec.entries if k not in grid}
+    assert others == {(s, k): d for s, k, d in nominal.entries if k not in grid}
+    for i in range(spec.cases):
+        sc = parse_scenario(spec.case(i))
+        assert sc.simulation.closed_loop and sc.planner == PlannerOptions()
 
 
 def _table(noise: np.ndarray, closed_ok: np.ndarray, open_ok: np.ndarray) -> pa.Table:
