@@ -165,6 +165,37 @@ def test_the_step_rule_sizes_steps_on_the_measured_deviation():
     assert rule.after({"trivial_start"}, start, predicted, measured, 0.05, budget) == rule
 
 
+def test_the_target_does_not_flip_as_the_plant_rolls_over_the_north_pole():
+    # A straight roll towards the goal from its image 30 m along x: half a turn on (the contact point at
+    # the north pole), the geodesic to the south pole turns back, and the plain image jumps by
+    # 2πR. The loop's target must not jump with it (it kept the 30 m k × 1.3 case rolling to and
+    # fro half a turn from the goal for 800 plans): the image taken is the one towards the goal.
+    from sphere_rotors.planning.params import RobotParams
+    from sphere_rotors.planning.trivial import GeodesicRoll, south_pole_image
+
+    p = RobotParams(R=1.0, k=4.0, c=0.05)
+    goal = np.zeros(5)
+    roll = GeodesicRoll(
+        "r", (0.0, 0.0, 0.5, 30.0, 0.0), np.array([0.0, -1.0, 0.0]), 2 * np.pi, 2 * np.pi, p.R
+    )  # fmt: skip  (1 rad/s: local time is the angle)
+    before, after = roll.state(np.pi - 0.01), roll.state(np.pi + 0.01)
+    plain = [south_pole_image(s, p)[3:5] for s in (before, after)]
+    assert np.linalg.norm(plain[1] - plain[0]) == pytest.approx(2 * np.pi, rel=1e-3)  # the jump
+    towards = [south_pole_image(s, p, towards=goal[3:5])[3:5] for s in (before, after)]
+    assert np.linalg.norm(towards[1] - towards[0]) < 0.05
+    assert np.linalg.norm(towards[0]) < np.linalg.norm(plain[0])  # the goal's side of the two
+    # The same orientation either way round: only the centre differs.
+    np.testing.assert_allclose(south_pole_image(before, p, towards=goal[3:5])[2],
+                               south_pole_image(before, p)[2])  # fmt: skip
+    rule = StepRule((math.inf, math.inf), (1.3, 1.3))  # the plant moves 1.3 × the plan
+    t0, t1 = (rule.target(s, goal, p, 1e-3) for s in (before, after))
+    assert np.linalg.norm(t1[3:5] - t0[3:5]) < 0.05
+    # In the lower hemisphere the plain image stands (the way round is undefined at the pole).
+    low = roll.state(0.3)
+    np.testing.assert_array_equal(south_pole_image(low, p, towards=(100.0, 0.0)),
+                                  south_pole_image(low, p))  # fmt: skip
+
+
 def test_steer_receding_on_its_own():
     robot = build_robot(k=4.0)
     run = PlantRun(robot, Faults(), 0, START, GOAL)

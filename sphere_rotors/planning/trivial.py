@@ -166,7 +166,31 @@ def pole_target_xy(goal: ArrayLike, psi: float, params: RobotParams) -> NDArray[
     return g[3:5] - roll_from_south_pole(pole, g, params, rate=1.0).end[3:5]
 
 
-def south_pole_image(goal: ArrayLike, params: RobotParams) -> NDArray[np.float64]:
+def south_pole_image(
+    goal: ArrayLike, params: RobotParams, *, towards: ArrayLike | None = None
+) -> NDArray[np.float64]:
     """The state (0, 0, ψ0, x0, y0) from which the second trivial manoeuvre reaches ``goal``,
-    eqs. (60)-(65) computed by rolling the goal to the south pole."""
-    return roll_to_south_pole(goal, params, rate=1.0).end
+    eqs. (60)-(65) computed by rolling the goal to the south pole.
+
+    Parameters
+    ----------
+    goal : array_like
+        State (ϑ, ϕ, ψ, x, y).
+    params : RobotParams
+    towards : array_like, optional
+        A point (x, y). When the contact point is in the upper hemisphere (α > π/2 in (61)),
+        the roll the other way round the same great circle (by α − 2π: the same orientation,
+        the centre 2πR further back) is taken if its image is nearer ``towards``. The geodesic
+        flips direction as the contact point crosses the north pole, so the plain image jumps by
+        2πR there; with ``towards`` the image is the one on the side of ``towards``.
+    """
+    roll = roll_to_south_pole(goal, params, rate=1.0)
+    image = roll.end
+    if towards is None or roll.angle <= 0.5 * math.pi:
+        return image
+    moved = image[3:5] - np.asarray(roll.start[3:5])  # R α along the rolling direction
+    other = image[3:5] - 2.0 * math.pi * params.R * moved / np.linalg.norm(moved)
+    aim = np.asarray(towards, dtype=float)
+    if np.linalg.norm(other - aim) < np.linalg.norm(image[3:5] - aim):
+        image[3:5] = other
+    return image

@@ -141,10 +141,16 @@ class StepRule:
         geodesic roll joins to a state; the rolls are exact, so this is where the steps are),
         the difference ``d`` of ψ and of (x, y) between ``x`` and the goal is multiplied by 1/λ
         (so that a plant moving λ times the plan lands on the goal's image) and clipped to
-        ``step``. When that changes nothing beyond ``tol``, the target is the goal itself;
-        otherwise it is the south-pole state ``image(x) + clip(d/λ)``.
+        ``step``; ``x``'s image is the one on the goal's side (``towards`` of
+        :func:`~sphere_rotors.planning.trivial.south_pole_image`). When that changes nothing
+        beyond ``tol``, the target is the goal itself; otherwise it is the south-pole state
+        ``image(x) + clip(d/λ)``.
         """
-        here, there = south_pole_image(x, params), south_pole_image(goal, params)
+        there = south_pole_image(goal, params)
+        # The way round to the south pole that heads for the goal: the plain image of a state
+        # near the north pole flips by 2πR between re-plans, and with λ ≠ 1 so does the target
+        # (by 2πR |1 − 1/λ|), which kept the 30 m case rolling to and fro half a turn away.
+        here = south_pole_image(x, params, towards=there[3:5])
         d = wrapped_difference(there, here)
         t = here.copy()
         for g, cap, lam in zip(GROUPS, self.step, self.gain, strict=True):
