@@ -513,11 +513,11 @@ def measured_friction_demand(
     The external forces on the shell subtree are the floor contact, gravity and a push's
     horizontal force ``P`` (``playback.push_force``), so the contact force over a step is
     ``M (Δv_com / Δt − g) − P``; with ``g`` vertical the ratio is
-    ``|Δv_h − P Δt / M| / (|g| Δt + Δv_z)`` (without a push, mass-free). ``v_com`` is the shell's free-joint velocity when
-    the subtree's centre of mass is the shell's origin (``com_offset`` 0), else from
-    ``mj_subtreeVel``. With MuJoCo's RK4 the velocity change over a step is the step's mean
-    acceleration, so this is the mean contact force of each step. Cross-checked against
-    ``mj_contactForce`` in the tests.
+    ``|Δv_h − P Δt / M| / (|g| Δt + Δv_z)`` (without a push, mass-free). ``v_com`` is the
+    shell's free-joint velocity when the subtree's centre of mass is the shell's origin
+    (``com_offset`` 0), else from ``mj_subtreeVel``. With MuJoCo's RK4 the velocity change over
+    a step is the step's mean acceleration, so this is the mean contact force of each step.
+    Cross-checked against ``mj_contactForce`` in the tests.
 
     Returns the step start times (N − 1,) and the ratios (N − 1,).
     """
@@ -545,7 +545,8 @@ def measured_friction_demand(
     push = np.asarray(playback.push_force)
     if push.size:  # the push's share of the momentum change is not the floor's
         mass = float(model.body_subtreemass[robot.shell_body])
-        dv[: len(push), :2] -= push[: len(dv)] * dt[: len(push), None] / mass
+        m = min(len(push), len(dv))
+        dv[:m, :2] -= push[:m] * dt[:m, None] / mass
     normal = robot.gravity * dt + dv[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(normal > 0, np.hypot(dv[:, 0], dv[:, 1]) / normal, np.inf)

@@ -450,14 +450,15 @@ def steer_receding(
             # The minimum-time motion needs no step caps (its parts are cut short instead); the
             # measured response still says how far to aim.
             aim = StepRule((math.inf, math.inf), rule.gain) if receding else rule
-            # Not one part of the last minimum-time plan could be timed from here, and the same
-            # state gives the same plan: a steering plan instead (below).
-            if not (receding and untimed and fallback is not None):
+            # A steering plan, made as the steering loop makes it (to a target within the step
+            # caps), when not one part of the last minimum-time plan could be timed from here
+            # (the same state gives the same plan), or when the optimiser kept its fallback (a
+            # whole steering plan to the goal may hold a heading circle far beyond the budget).
+            steer = receding and fallback is not None and untimed > 0
+            if not steer:
                 aimed, result = _plan_towards(planner, aim, *towards)
-            if receding and fallback is not None and (untimed or result.method != "optimal"):
-                # The optimiser kept the steering plan (its fallback): a whole steering plan to
-                # the goal may hold a heading circle far beyond the budget, so the steering
-                # plan is made as the steering loop makes it, to a target within the step caps.
+                steer = receding and fallback is not None and result.method != "optimal"
+            if steer:
                 aimed, result = _plan_towards(fallback, rule, *towards)
             plans += 1
             plan, seg, plan_rule = result.plan, 0, rule
