@@ -90,9 +90,11 @@ def test_every_stretch_is_timed_within_the_limits(wrong_k):
     ("feedback", "simulation", "gate", "planner"),
     [
         # The steering loop sizes its steps to hold the tracking tolerance; a first step far
-        # too large for the planner's wrong k breaks it.
+        # too large for the planner's wrong k breaks it. The violation is in the first stretch
+        # (t = 0.96 s): three plans show it (the full run takes 150 plans, a minute, to end at
+        # the goal with the same gate failed).
         (
-            {"tracking_tolerance": 1e-3, "initial_step": 1.0},
+            {"tracking_tolerance": 1e-3, "initial_step": 1.0, "max_replans": 3},
             {"planner_k_scale": 1.3},
             "error to plan",
             {"method": "steering"},

@@ -21,7 +21,7 @@ from sphere_rotors.planning.optimal.motion import (
     bang_coast_bang,
     plan_fastest,
 )
-from sphere_rotors.planning.optimal.rotor_path import chain, split_plan
+from sphere_rotors.planning.optimal.rotor_path import SplitPlan, chain, split_plan
 from sphere_rotors.planning.orientation import orientation_matrix
 from sphere_rotors.planning.params import ParameterError, RobotParams
 from sphere_rotors.planning.quality import plan_quality
@@ -206,6 +206,30 @@ def test_a_split_plan_is_the_same_motion_in_short_segments(paper, span):
         split_plan(plan, 0.0)
 
 
+def test_the_lazy_split_integrates_only_what_is_asked_and_gives_the_same_numbers(paper):
+    """SplitPlan (the closed loop's) cuts as split_plan does but integrates a part only when it
+    is first indexed, in order from the previous part's end: the segments it gives are
+    split_plan's to the last bit (times, knots, speeds, end states)."""
+    plan = paper.plan
+    eager = split_plan(plan, 0.02).segments
+    lazy = SplitPlan(plan, 0.02)
+    assert len(lazy) == len(eager) > 100
+    assert lazy.params is plan.params and lazy.start == plan.start and lazy.timing == plan.timing
+    cuts = list({id(body[0]): body[0] for *_, body in lazy._rows}.values())  # one per piece
+    assert len(cuts) == 2
+    assert all(not c.parts for c in cuts)  # nothing integrated yet
+    first = lazy[:3]
+    assert sum(len(c.parts) for c in cuts) == 3  # the first three parts, of the first piece
+    assert lazy[-1] is lazy[len(lazy) - 1] and first[0] is lazy[0]
+    with pytest.raises(IndexError):
+        lazy[len(lazy)]
+    for a, b in zip(lazy, eager, strict=True):
+        (pa,), (pb,) = a.pieces, b.pieces
+        assert (a.part, a.iteration, a.t0) == (b.part, b.iteration, b.t0)
+        assert np.array_equal(pa.knots, pb.knots) and np.array_equal(pa.speeds, pb.speeds)
+        assert a.final_state == b.final_state
+
+
 def test_a_straight_roll_along_x_converges(default_robot):
     """From the pole straight along x (an exactly symmetric problem) IPOPT stalls on every
     unperturbed guess; the second round of perturbed guesses converges (it used to fall back to
@@ -226,6 +250,35 @@ r = plan_fastest([0.156, -0.055, -0.378, 0.0, 0.0], [0.0, 0.0, 0.0, -1.226, 0.32
                  robot.planner_params, robot.time_limits())
 print(r.plan.duration.hex(), *(float(v).hex() for v in r.plan.final_state))
 """
+
+
+def test_a_reorientation_in_place_converges_under_the_relaxed_cap():
+    """Start and goal centres equal: the rest-to-rest bound is 0, so the plain cap is the slack
+    (2 s), while the reorientation needs 2.31 s. One guess per round: both rounds under the plain
+    cap fail, the first under the relaxed cap converges (it used to fall back to the steering
+    plan after 6 failed guesses); the plan is exact and its report has no ratio to a zero bound
+    (which raised ZeroDivisionError whenever an in-place motion converged)."""
+    robot = build_robot(k=2.5, c=0.02)
+    opts = MotionOptions(starts=1)
+    res = plan_fastest((0.0, 0.3, 0.05, 0.0, 0.0), ORIGIN, robot.planner_params,
+                       robot.time_limits(), opts)  # fmt: skip
+    assert res.converged and res.method == "optimal", res.message
+    assert res.lower_bound == 0.0 and res.starts == 3  # the relaxed round's first guess
+    assert opts.time_slack < res.duration <= 2 * opts.time_slack  # beyond the plain cap
+    assert max(res.errors) <= POLISH_TOL
+    assert replay_error(res.plan) <= REPLAY_TOL
+    assert "bound 0 s over 0 m" in res.message
+
+
+def test_plan_of_an_in_place_goal_on_the_command_line(capsys):
+    """The default robot's in-place goal converges under the plain cap (a perturbed guess); the
+    command printed a ZeroDivisionError traceback for it."""
+    from sphere_rotors.cli import main
+
+    code = main(["plan", "--start", "0.2,0,0,0,0", "--goal", "0,0,0,0,0", "--json"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert '"method": "optimal"' in out.out and "Traceback" not in out.err
 
 
 def _plan_bits(threads):

@@ -69,8 +69,11 @@ def serve_recording(
     """Serve ``rrd`` in the web viewer on 127.0.0.1 and print its link, until Ctrl-C, the
     viewer's exit or ``seconds``."""
     with WebViewer(rrd, web_port=web_port, grpc_port=grpc_port) as viewer:
-        log(f"serving   {viewer.url} (bound to {viewer.bind} only); Ctrl-C to stop")
+        # The link inside the try: a Ctrl-C (or SIGTERM) as soon as it is read stops the viewer
+        # cleanly; printed before it, the signal could land outside the handler (seen on a
+        # loaded machine: exit 130 "interrupted").
         try:
+            log(f"serving   {viewer.url} (bound to {viewer.bind} only); Ctrl-C to stop")
             deadline = None if seconds is None else time.monotonic() + seconds
             while deadline is None or time.monotonic() < deadline:
                 if viewer.proc is None or viewer.proc.poll() is not None:

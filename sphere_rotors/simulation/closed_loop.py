@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..planning.feedback import FeedbackOptions
-from ..planning.optimal.rotor_path import split_plan
+from ..planning.optimal.rotor_path import SplitPlan
 from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
@@ -333,7 +333,7 @@ class _Loop:
         # The servos' set-point lead carried from one stretch to the next (track_plan's lead).
         self.lead: NDArray[np.float64] | None = np.zeros(2)
 
-    def timed(self, plan: Plan, first: int, end: int) -> tuple[Plan, float] | None:
+    def timed(self, plan: Plan | SplitPlan, first: int, end: int) -> tuple[Plan, float] | None:
         """Segments ``first`` to ``end`` of ``plan`` timed for execution (time-optimal, or the
         uniform factor), as a plan from their start; None (and ``failure``) when infeasible."""
         segs, t0 = plan.segments[first:end], plan.segments[first].t0
@@ -430,7 +430,7 @@ def steer_receding(
     plans = 0
     logs: list[StretchLog] = []
     status, message = Status.CONVERGED, Status.CONVERGED.message
-    plan: Plan | None = None
+    plan: Plan | SplitPlan | None = None
     aimed = xg
     seg, horizon = 0, o.horizon
     ratio = 1.0  # receding loop: the plant's deviation per unit of planned motion (measured)
@@ -458,12 +458,12 @@ def steer_receding(
             if not steer:
                 aimed, result = _plan_towards(planner, aim, *towards)
                 steer = receding and fallback is not None and result.method != "optimal"
-            if steer:
+            if steer and fallback is not None:  # (steer implies a fallback)
                 aimed, result = _plan_towards(fallback, rule, *towards)
             plans += 1
             plan, seg, plan_rule = result.plan, 0, rule
             if result.method == "optimal":  # executed a few parts at a time
-                plan = split_plan(plan, PART)
+                plan = SplitPlan(plan, PART)  # its parts integrated as they are run
             if not plan.segments:
                 status, message = Status.FAILED, f"plan {plans}: no motion ({result.message})"
                 break

@@ -12,8 +12,9 @@ two optimised phases joined by a *cruise*, a straight roll at the rotor speed li
 (plus a free fraction), which is exact (a trivial manoeuvre of the Appendix: the momentum
 horizontal, constant rotor speeds) and leaves the orientation unchanged, so 100 m cost the same
 as 10. IPOPT solves the collocation from deterministic guesses
-(:mod:`~sphere_rotors.planning.optimal.seeds`); a cap on the total time keeps it from long detours. Its
-rotor speeds (linear between knots) are then integrated exactly, and Newton steps on the last
+(:mod:`~sphere_rotors.planning.optimal.seeds`); a cap on the total time keeps it from long
+detours (loosened once when no guess converges under it: a reorientation in place needs more
+than the cap). Its rotor speeds (linear between knots) are then integrated exactly, and Newton steps on the last
 phase's speeds put the end on the goal (the plan's states *are* the model's solution). The
 steering plan of :func:`~sphere_rotors.planning.planner.plan_motion` is computed first: it is the fallback
 when the optimiser fails or cannot be shown to be faster, and the result says which ran and why.
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -68,6 +69,10 @@ PHASE_SHARE = 0.25
 DEMAND_SLACK = 1.25
 #: Perturbation (scaled rotor speed) and generator seed of the second round of guesses.
 SEED_PERTURBATION, SEED_PERTURBATION_SEED = 1e-2, 0
+#: The third round's cap: the time slack times this. A reorientation in place (or nearly) has a
+#: rest-to-rest bound near 0, so its cap is about the slack (2 s), while it needs 2.2 - 2.9 s
+#: (measured on five in-place goals with the slack at 8 s): under the plain cap every guess fails.
+RELAXED_SLACK = 2.0
 #: Grading of a phase's intervals next to a cruise: lengths ∝ 1 / (GRADING + τ) (τ from the rest
 #: end), the last one 0.6 of a uniform interval.
 GRADING = 0.5
@@ -81,8 +86,9 @@ class MotionOptions(Options):
     intervals: int = option(16, ge=4, le=200, group="optimal",
                             help="collocation intervals per phase (two phases)")  # fmt: skip
     starts: int = option(3, ge=1, le=20, group="optimal",
-                         help="guesses per round, two rounds at most (the first that converges "
-                         "within the time cap wins)")  # fmt: skip
+                         help="guesses per round; two rounds (plain, perturbed) under the time cap, "
+                         "then two under the cap with twice the slack; the first that "
+                         "converges wins")  # fmt: skip
     time_cap: float = option(1.6, ge=1.0, le=100.0, group="optimal",
                              help="the total time may be at most time_cap × the rest-to-rest "
                              "lower bound + time_slack (beyond it lie detours)")  # fmt: skip
@@ -251,17 +257,28 @@ def _guesses(pb: _Problem, count: int):
                np.array([T, T, 0.0]))  # fmt: skip
 
 
-def _seeds(pb: _Problem, count: int):
+def _rounds(pb: _Problem, count: int):
     """The guesses of :func:`_guesses`, then the same guesses with the interior rotor speeds
     perturbed (fixed seed, 0.01 of the limit): an exactly symmetric motion (a straight roll from
     the pole along x, say) gives a guess on which IPOPT stalls (3 × 250 iterations), and any
-    perturbation of it converges. The caller stops at the first guess that converges."""
+    perturbation of it converges."""
     yield from _guesses(pb, count)
     rng = np.random.default_rng(SEED_PERTURBATION_SEED)
     for nodes, mids, acc, z in _guesses(pb, count):
         nodes = nodes.copy()
         nodes[1:-1, 6:8] += SEED_PERTURBATION * rng.standard_normal(nodes[1:-1, 6:8].shape)
         yield nodes, mids, acc, z
+
+
+def _seeds(pb: _Problem, count: int, relaxed: float):
+    """(guess, time cap) pairs: the two rounds of :func:`_rounds` under the problem's cap, then
+    the two again under the ``relaxed`` cap (a reorientation in place needs more than the plain
+    cap allows). The caller stops at the first guess that converges, so a motion that converges
+    under the plain cap is planned exactly as without the relaxed rounds."""
+    for seed in _rounds(pb, count):
+        yield seed, pb.time_cap
+    for seed in _rounds(replace(pb, time_cap=relaxed), count):
+        yield seed, relaxed
 
 
 def _residuals(ends: NDArray, q_goal: NDArray, p_goal: NDArray, R: float) -> NDArray[np.float64]:
@@ -464,11 +481,11 @@ def plan_fastest(
     plan: Plan | None = None
     duration = math.nan
     why = "no guess converged within the time cap"
-    for seed in _seeds(pb, opts.starts):
+    relaxed = opts.time_cap * lower + RELAXED_SLACK * opts.time_slack
+    for seed, cap in _seeds(pb, opts.starts, relaxed):
         tried += 1
         sol = solve(pb.n, pb.boundary.vector(turns), sc, seed, cruise=turns > 0,
-                    time_cap=pb.time_cap, phase_cap=pb.time_cap, phase_min=phase_min,
-                    grid=pb.grid)  # fmt: skip
+                    time_cap=cap, phase_cap=cap, phase_min=phase_min, grid=pb.grid)  # fmt: skip
         iterations += sol.iterations
         solver_seconds += sol.seconds
         if not sol.success:
@@ -510,7 +527,9 @@ def plan_fastest(
             if timed is not None and timed.duration <= duration:
                 return fallback(f"the optimal plan ({duration:.3g} s) is not faster than the "
                                 f"steering plan ({timed.duration:.3g} s)")  # fmt: skip
-    msg = (f"minimum-time plan: {duration:.3g} s of motion ({duration / lower:.2f}× the rest-to-"
-           f"rest bound {lower:.3g} s over {L:.3g} m), {turns} cruise turns, guess {tried}, "
+    # An in-place motion (start and goal centres equal) has a zero rest-to-rest bound.
+    ratio = f"{duration / lower:.2f}× " if lower > 0 else ""
+    msg = (f"minimum-time plan: {duration:.3g} s of motion ({ratio}the rest-to-rest bound "
+           f"{lower:.3g} s over {L:.3g} m), {turns} cruise turns, guess {tried}, "
            f"{iterations} IPOPT iterations")  # fmt: skip
     return result(Status.CONVERGED, "optimal", msg, plan)

@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import overload
 
 import numpy as np
 from numpy.polynomial import chebyshev as C
@@ -370,6 +372,48 @@ def chain(
     return out
 
 
+class _Cuts:
+    """The parts of one piece as :func:`split` cuts it: the knot table and the cuts are made at
+    once (no integration), each part is integrated when first asked for, from the previous
+    part's end pose (so in order)."""
+
+    def __init__(self, piece: RotorPath, span: float) -> None:
+        if not span > 0:
+            raise ValueError(f"span must be > 0, got {span}")
+        knots, speeds = piece.knots, piece.speeds
+        times = [knots[:1]]
+        for a, b in itertools.pairwise(knots):
+            m = max(1, math.ceil((b - a) / span - 1e-12))
+            times.append(np.linspace(a, b, m + 1)[1:])
+        t = np.concatenate(times)
+        cuts = [0]
+        for j in range(1, t.size):
+            if t[j] - t[cuts[-1]] > span * (1 + 1e-12):
+                cuts.append(j - 1)
+        cuts.append(t.size - 1)
+        self.piece, self.t = piece, t
+        self.q = np.stack([np.interp(t, knots, speeds[:, i]) for i in range(2)], -1)
+        self.bounds = list(itertools.pairwise(cuts))
+        self.parts: list[RotorPath] = []
+
+    def duration(self, k: int) -> float:
+        """Part ``k``'s duration, as its knots give it (without integrating it)."""
+        i0, i1 = self.bounds[k]
+        return float(self.t[i1] - self.t[i0])
+
+    def part(self, k: int) -> RotorPath:
+        while len(self.parts) <= k:
+            i0, i1 = self.bounds[len(self.parts)]
+            prev = self.parts[-1] if self.parts else None
+            pose = self.piece.start if prev is None else prev.end
+            ref = self.piece._ref[0] if prev is None else prev.end_angles
+            t, q = self.t, self.q
+            part = RotorPath(self.piece.kind, t[i0 : i1 + 1] - t[i0], q[i0 : i1 + 1],
+                             self.piece.params, pose)  # fmt: skip
+            self.parts.append(link(ref, part))
+        return self.parts[k]
+
+
 def split(piece: RotorPath, span: float) -> list[RotorPath]:
     """``piece`` cut into consecutive pieces of at most ``span`` seconds each, the same motion.
 
@@ -378,44 +422,66 @@ def split(piece: RotorPath, span: float) -> list[RotorPath]:
     integrated from the previous part's end pose. A receding-horizon loop executes a plan a
     part at a time.
     """
-    if not span > 0:
-        raise ValueError(f"span must be > 0, got {span}")
-    knots, speeds = piece.knots, piece.speeds
-    times = [knots[:1]]
-    for a, b in itertools.pairwise(knots):
-        m = max(1, math.ceil((b - a) / span - 1e-12))
-        times.append(np.linspace(a, b, m + 1)[1:])
-    t = np.concatenate(times)
-    q = np.stack([np.interp(t, knots, speeds[:, i]) for i in range(2)], -1)
-    cuts = [0]
-    for j in range(1, t.size):
-        if t[j] - t[cuts[-1]] > span * (1 + 1e-12):
-            cuts.append(j - 1)
-    cuts.append(t.size - 1)
-    out: list[RotorPath] = []
-    pose, ref = piece.start, piece._ref[0]
-    for i0, i1 in itertools.pairwise(cuts):
-        part = RotorPath(piece.kind, t[i0 : i1 + 1] - t[i0], q[i0 : i1 + 1], piece.params, pose)
-        out.append(link(ref, part))
-        pose, ref = part.end, part.end_angles
-    return out
+    cuts = _Cuts(piece, span)
+    return [cuts.part(k) for k in range(len(cuts.bounds))]
+
+
+class SplitPlan(Sequence[Segment]):
+    """The segments of :func:`split_plan` (``plan`` with every minimum-time piece cut into
+    segments of at most ``span`` seconds), each part integrated only when first indexed.
+
+    The closed loop executes a few of a plan's parts (20 ms each) before it re-plans: cutting
+    a 2.5 s plan integrates 125 parts, a 100 m one 1400, of which it mostly runs a handful. The
+    parts it does ask for are the same numbers :func:`split_plan` gives (same cuts, each
+    integrated from the previous part's end). ``params``, ``start`` and ``timing`` are the
+    plan's.
+    """
+
+    def __init__(self, plan: Plan, span: float) -> None:
+        self.params, self.start, self.timing = plan.params, plan.start, plan.timing
+        # Per segment of the result: (part, iteration, t0, its pieces or (cuts, index)).
+        self._rows: list[tuple[str, int, float, tuple | tuple[_Cuts, int]]] = []
+        self._made: dict[int, Segment] = {}
+        t = 0.0
+        for seg in plan.segments:
+            pieces = seg.pieces
+            if len(pieces) == 1 and isinstance(pieces[0], RotorPath):
+                cuts = _Cuts(pieces[0], span)
+                for k in range(len(cuts.bounds)):
+                    self._rows.append((seg.part, seg.iteration, t, (cuts, k)))
+                    t += cuts.duration(k)
+            else:
+                self._rows.append((seg.part, seg.iteration, t, pieces))
+                t += sum(p.duration for p in pieces)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    @overload
+    def __getitem__(self, i: int) -> Segment: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[Segment]: ...
+    def __getitem__(self, i: int | slice) -> Segment | list[Segment]:
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        i = range(len(self))[i]  # negative indices, and IndexError beyond the end
+        if i not in self._made:
+            part, iteration, t0, body = self._rows[i]
+            if len(body) == 2 and isinstance(body[0], _Cuts):
+                body = (body[0].part(body[1]),)
+            self._made[i] = Segment(part=part, iteration=iteration, t0=t0, pieces=body)
+        return self._made[i]
+
+    @property
+    def segments(self) -> SplitPlan:
+        return self
 
 
 def split_plan(plan: Plan, span: float) -> Plan:
     """``plan`` with every minimum-time piece cut into segments of at most ``span`` seconds (the
     same motion and timing; :func:`split`): the
-    closed loop executes, measures and re-plans a segment group at a time. Pieces of other kinds
-    (a steering fallback's) are kept as they are."""
-    segments, t = [], 0.0
-    for seg in plan.segments:
-        pieces = seg.pieces
-        bodies: list[tuple] = (
-            [(p,) for p in split(pieces[0], span)]
-            if len(pieces) == 1 and isinstance(pieces[0], RotorPath)
-            else [pieces]
-        )
-        for body in bodies:
-            segments.append(Segment(part=seg.part, iteration=seg.iteration, t0=t, pieces=body))
-            t += sum(p.duration for p in body)
-    return Plan(params=plan.params, start=plan.start, segments=tuple(segments),
+    closed loop executes, measures and re-plans a segment group at a time (it uses
+    :class:`SplitPlan`, which integrates only the parts it runs). Pieces of other kinds (a
+    steering fallback's) are kept as they are."""
+    return Plan(params=plan.params, start=plan.start, segments=tuple(SplitPlan(plan, span)),
                 timing=plan.timing)  # fmt: skip
