@@ -252,22 +252,25 @@ print(r.plan.duration.hex(), *(float(v).hex() for v in r.plan.final_state))
 """
 
 
-def test_a_reorientation_in_place_converges_under_the_relaxed_cap():
-    """Start and goal centres equal: the rest-to-rest bound is 0, so the plain cap is the slack
-    (2 s), while the reorientation needs 2.31 s. One guess per round: both rounds under the plain
-    cap fail, the first under the relaxed cap converges (it used to fall back to the steering
-    plan after 6 failed guesses); the plan is exact and its report has no ratio to a zero bound
-    (which raised ZeroDivisionError whenever an in-place motion converged)."""
+@pytest.mark.parametrize(("x", "guess"), [(1e-3, 3), (0.0, 1)])
+def test_a_reorientation_in_place_converges_under_the_relaxed_cap(x, guess):
+    """The reorientation needs 2.31 s; with the centres 1 mm apart the plain cap is 1.6 × 0.029
+    + 2 = 2.05 s: with one guess per round both rounds under it fail and the first under the
+    relaxed cap converges (it used to fall back to the steering plan after 6 failed guesses).
+    With the centres equal (a zero rest-to-rest bound) it starts under the relaxed cap. The plans
+    are exact, and the report has no ratio to a zero bound (which raised ZeroDivisionError
+    whenever an in-place motion converged)."""
     robot = build_robot(k=2.5, c=0.02)
     opts = MotionOptions(starts=1)
-    res = plan_fastest((0.0, 0.3, 0.05, 0.0, 0.0), ORIGIN, robot.planner_params,
+    res = plan_fastest((0.0, 0.3, 0.05, x, 0.0), ORIGIN, robot.planner_params,
                        robot.time_limits(), opts)  # fmt: skip
     assert res.converged and res.method == "optimal", res.message
-    assert res.lower_bound == 0.0 and res.starts == 3  # the relaxed round's first guess
-    assert opts.time_slack < res.duration <= 2 * opts.time_slack  # beyond the plain cap
+    plain_cap = opts.time_cap * res.lower_bound + opts.time_slack
+    assert res.starts == guess and plain_cap < res.duration <= 2 * opts.time_slack
+    assert (res.lower_bound == 0.0) == (x == 0.0)
     assert max(res.errors) <= POLISH_TOL
     assert replay_error(res.plan) <= REPLAY_TOL
-    assert "bound 0 s over 0 m" in res.message
+    assert ("× the rest-to-rest" in res.message) == (x > 0)
 
 
 def test_plan_of_an_in_place_goal_on_the_command_line(capsys):

@@ -410,8 +410,10 @@ def test_12_negative_values_reach_their_parser(capsys):
     code = main(["plan", "--start", "-0.5,0,0.2,0,0", "--goal", "0,0,0,0,0", "--k", "2.5",
                  "--c", "0.02", "--tol", "-1e-3"])  # fmt: skip
     assert code == 2 and "[planner] tol: -0.001 is outside" in capsys.readouterr().err
+    # The steering plan: this goal is a reorientation in place, which the default optimiser
+    # plans only in its relaxed rounds (15 s); the item is the parsing of negative values.
     assert main(["plan", "--start", "-0.5,0,0.2,0,0", "--goal", "0,0,0,0,0", "--k", "2.5",
-                 "--c", "0.02", "--json"]) == 0  # fmt: skip
+                 "--c", "0.02", "--method", "steering", "--json"]) == 0  # fmt: skip
 
 
 # 13. Bounded work.

@@ -69,7 +69,7 @@ PHASE_SHARE = 0.25
 DEMAND_SLACK = 1.25
 #: Perturbation (scaled rotor speed) and generator seed of the second round of guesses.
 SEED_PERTURBATION, SEED_PERTURBATION_SEED = 1e-2, 0
-#: The third round's cap: the time slack times this. A reorientation in place (or nearly) has a
+#: The relaxed rounds' cap: the time slack times this. A reorientation in place (or nearly) has a
 #: rest-to-rest bound near 0, so its cap is about the slack (2 s), while it needs 2.2 - 2.9 s
 #: (measured on five in-place goals with the slack at 8 s): under the plain cap every guess fails.
 RELAXED_SLACK = 2.0
@@ -270,13 +270,16 @@ def _rounds(pb: _Problem, count: int):
         yield nodes, mids, acc, z
 
 
-def _seeds(pb: _Problem, count: int, relaxed: float):
+def _seeds(pb: _Problem, count: int, relaxed: float, in_place: bool):
     """(guess, time cap) pairs: the two rounds of :func:`_rounds` under the problem's cap, then
     the two again under the ``relaxed`` cap (a reorientation in place needs more than the plain
     cap allows). The caller stops at the first guess that converges, so a motion that converges
-    under the plain cap is planned exactly as without the relaxed rounds."""
-    for seed in _rounds(pb, count):
-        yield seed, pb.time_cap
+    under the plain cap is planned exactly as without the relaxed rounds. ``in_place`` (start
+    and goal centres equal: the plain cap is the slack alone, shorter than any reorientation
+    measured) goes to the relaxed rounds at once."""
+    if not in_place:
+        for seed in _rounds(pb, count):
+            yield seed, pb.time_cap
     for seed in _rounds(replace(pb, time_cap=relaxed), count):
         yield seed, relaxed
 
@@ -482,7 +485,7 @@ def plan_fastest(
     duration = math.nan
     why = "no guess converged within the time cap"
     relaxed = opts.time_cap * lower + RELAXED_SLACK * opts.time_slack
-    for seed, cap in _seeds(pb, opts.starts, relaxed):
+    for seed, cap in _seeds(pb, opts.starts, relaxed, in_place=L == 0.0):
         tried += 1
         sol = solve(pb.n, pb.boundary.vector(turns), sc, seed, cruise=turns > 0,
                     time_cap=cap, phase_cap=cap, phase_min=phase_min, grid=pb.grid)  # fmt: skip
