@@ -31,6 +31,8 @@ Usage::
 
     MUJOCO_GL=egl python scripts/bench_motion.py                  # 1 pair per (L, k): 12 pairs
     MUJOCO_GL=egl python scripts/bench_motion.py --pairs 2 --skip steering,refined
+    MUJOCO_GL=egl python scripts/bench_motion.py --skip steering,refined,direct --cases \
+        L100_k2.5_0,L100_k4.4_0,L100_k10_0,paper --closed-loop --no-scenarios
 """
 
 from __future__ import annotations
@@ -318,6 +320,28 @@ def show(rows: list[Row]) -> None:
               + (f"  {r.why}" if r.why else ""))  # fmt: skip
 
 
+def closed_loop_rows(names: list[str], pairs: int, seed: int) -> None:
+    """The pairs ``names`` through the closed loop (``[simulation] closed_loop = true``, exact
+    model, default options): the pipeline's open loop and the loop on the same plant."""
+    from sphere_rotors.app.scenario_files import parse_scenario
+
+    print("\nopen-loop failures again through the closed loop (exact model, default options):")
+    for name, k, _L, s, g in cases(pairs, seed):
+        if name not in names:
+            continue
+        data = {"name": name, "start": list(s), "goal": list(g),
+                "simulation": {"closed_loop": True}}  # fmt: skip
+        if k != 4.4:  # 4.4: the shipped model (k = 4.40213), as in the bench above
+            data["robot"] = {"k": k}
+        wall = time.perf_counter()
+        run = run_pipeline(parse_scenario(data))
+        cl = run.closed_loop
+        print(f"  {name:<14} passed {run.passed}  error to goal {max(cl.errors):.2e} (open loop "
+              f"{max(run.goal_error):.2e})  tracking max {max(cl.tracking_error):.2e}  plans "
+              f"{cl.iterations['plans']}  stretches {cl.iterations['stretches']}  "
+              f"{time.perf_counter() - wall:.1f} s wall")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=1, help="random pairs per (L, k) cell")
@@ -326,6 +350,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-scenarios", action="store_true", help="skip the shipped scenarios")
     ap.add_argument("--no-fail", action="store_true", help="always exit 0")
     ap.add_argument("--cases", default="", help="comma-separated case names to run (default all)")
+    ap.add_argument("--closed-loop", action="store_true",
+                    help="run the random pairs whose open-loop run fails a gate again through the "
+                    "closed loop (exact model; not part of the bars)")  # fmt: skip
     args = ap.parse_args(argv)
     skip = {s for s in args.skip.split(",") if s}
     print(f"load average at the start: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (2 cores)")
@@ -401,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     reps = [m[c].replay for c in refs if math.isfinite(m[c].replay)]
     bar(max(reps) <= 1e-8, f"replay error (DOP853) max {max(reps):.2e} ≤ 1e-8")
+    if args.closed_loop:
+        closed_loop_rows([c for c in rand if not m[c].passed], args.pairs, args.seed)
     if not args.no_scenarios:
         print("\npeak actuator force / forcerange on the shipped scenarios (their own planner):")
         worst = 0.0
