@@ -14,10 +14,11 @@ horizontal, constant rotor speeds) and leaves the orientation unchanged, so 100 
 as 10. IPOPT solves the collocation from deterministic guesses
 (:mod:`~sphere_rotors.planning.optimal.seeds`); a cap on the total time keeps it from long
 detours (loosened once when no guess converges under it: a reorientation in place needs more
-than the cap). Its rotor speeds (linear between knots) are then integrated exactly, and Newton steps on the last
-phase's speeds put the end on the goal (the plan's states *are* the model's solution). The
-steering plan of :func:`~sphere_rotors.planning.planner.plan_motion` is computed first: it is the fallback
-when the optimiser fails or cannot be shown to be faster, and the result says which ran and why.
+than the cap). Its rotor speeds (linear between knots) are then integrated exactly, and Newton
+steps on the last phase's speeds put the end on the goal (the plan's states *are* the model's
+solution). The steering plan of :func:`~sphere_rotors.planning.planner.plan_motion` is computed
+first: it is the fallback when the optimiser fails or cannot be shown to be faster, and the
+result says which ran and why.
 """
 
 from __future__ import annotations
