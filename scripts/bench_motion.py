@@ -320,15 +320,14 @@ def show(rows: list[Row]) -> None:
               + (f"  {r.why}" if r.why else ""))  # fmt: skip
 
 
-def closed_loop_rows(names: list[str], pairs: int, seed: int) -> None:
-    """The pairs ``names`` through the closed loop (``[simulation] closed_loop = true``, exact
-    model, default options): the pipeline's open loop and the loop on the same plant."""
+def closed_loop_rows(chosen: list[tuple[str, float, float, tuple, tuple]]) -> None:
+    """The pairs ``chosen`` (rows of :func:`cases`) through the closed loop (``[simulation]
+    closed_loop = true``, exact model, default options): the pipeline's open loop and the loop
+    on the same plant."""
     from sphere_rotors.app.scenario_files import parse_scenario
 
     print("\nopen-loop failures again through the closed loop (exact model, default options):")
-    for name, k, _L, s, g in cases(pairs, seed):
-        if name not in names:
-            continue
+    for name, k, _L, s, g in chosen:
         data = {"name": name, "start": list(s), "goal": list(g),
                 "simulation": {"closed_loop": True}}  # fmt: skip
         if k != 4.4:  # 4.4: the shipped model (k = 4.40213), as in the bench above
@@ -367,9 +366,11 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[Row] = []
     refs: dict[str, float] = {}
     chosen = {c for c in args.cases.split(",") if c}
+    ran = {}
     for name, k, L, s, g in cases(args.pairs, args.seed):
         if chosen and name not in chosen:
             continue
+        ran[name] = (name, k, L, s, g)
         robot = paper_robot if name == "paper" else robots[k]
         pr = robot.params
         refs[name] = bang_coast_bang(L, robot.mu * robot.gravity,
@@ -429,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
     reps = [m[c].replay for c in refs if math.isfinite(m[c].replay)]
     bar(max(reps) <= 1e-8, f"replay error (DOP853) max {max(reps):.2e} ≤ 1e-8")
     if args.closed_loop:
-        closed_loop_rows([c for c in rand if not m[c].passed], args.pairs, args.seed)
+        closed_loop_rows([ran[c] for c in rand if not m[c].passed])
     if not args.no_scenarios:
         print("\npeak actuator force / forcerange on the shipped scenarios (their own planner):")
         worst = 0.0

@@ -2,8 +2,9 @@
 
 After a change to the planner or the closed loop, run the campaign into a new folder and compare
 it with the previous one: a case is *identical* when every compared column is equal (NaN equals
-NaN), else it is listed with its old and new values. Exit code 1 when a case differs, 2 on bad
-input (a folder without rows).
+NaN), else it is listed with its old and new values. Rows are read as the campaign reads them
+(``batch.store.read_results``: one per case, a lost row only where no other exists). Exit code 1
+when a case differs, 2 on bad input (not a campaign folder, or folders of different specs).
 
     .venv/bin/python scripts/compare_campaigns.py out/campaigns/robustness /tmp/robustness_new
 """
@@ -15,7 +16,8 @@ import math
 import sys
 from pathlib import Path
 
-import pyarrow.parquet as pq
+from sphere_rotors.batch.spec import CampaignError
+from sphere_rotors.batch.store import read_results
 
 #: The columns compared: the outcome and the figures a README quotes.
 COLUMNS = ("status", "passed", "plan_method", "plan_duration", "goal_error",
@@ -24,14 +26,8 @@ COLUMNS = ("status", "passed", "plan_method", "plan_duration", "goal_error",
 
 
 def rows(folder: Path) -> dict[int, dict]:
-    """Every row of a campaign folder (the consolidated file, then the parts), by case id."""
-    files = [folder / "results.parquet"] if (folder / "results.parquet").is_file() else []
-    files += sorted((folder / "results").glob("*.parquet"))
-    out: dict[int, dict] = {}
-    for f in files:
-        for r in pq.read_table(f).to_pylist():
-            out[r["case_id"]] = r
-    return out
+    """The campaign's rows in ``folder``, by case id."""
+    return {r["case_id"]: r for r in read_results(folder).to_pylist()}
 
 
 def _same(a: object, b: object) -> bool:
@@ -45,9 +41,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("old", type=Path)
     ap.add_argument("new", type=Path)
     args = ap.parse_args(argv)
-    a, b = rows(args.old), rows(args.new)
-    if not a or not b:
-        print(f"error: no rows in {args.old if not a else args.new}", file=sys.stderr)
+    try:
+        a, b = rows(args.old), rows(args.new)
+    except CampaignError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    hashes = [{r["spec_hash"] for r in x.values()} for x in (a, b)]
+    if hashes[0] != hashes[1]:
+        old, new = (", ".join(sorted(h)) for h in hashes)
+        print(f"error: the folders hold different specs ({old} and {new})", file=sys.stderr)
         return 2
     common = sorted(set(a) & set(b))
     changed = 0

@@ -215,7 +215,7 @@ def test_the_lazy_split_integrates_only_what_is_asked_and_gives_the_same_numbers
     lazy = SplitPlan(plan, 0.02)
     assert len(lazy) == len(eager) > 100
     assert lazy.params is plan.params and lazy.start == plan.start and lazy.timing == plan.timing
-    cuts = list({id(body[0]): body[0] for *_, body in lazy._rows}.values())  # one per piece
+    cuts = list({id(cut[0]): cut[0] for *_, cut in lazy._rows}.values())  # one per piece
     assert len(cuts) == 2
     assert all(not c.parts for c in cuts)  # nothing integrated yet
     first = lazy[:3]

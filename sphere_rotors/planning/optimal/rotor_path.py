@@ -439,8 +439,9 @@ class SplitPlan(Sequence[Segment]):
 
     def __init__(self, plan: Plan, span: float) -> None:
         self.params, self.start, self.timing = plan.params, plan.start, plan.timing
-        # Per segment of the result: (part, iteration, t0, its pieces or (cuts, index)).
-        self._rows: list[tuple[str, int, float, tuple | tuple[_Cuts, int]]] = []
+        # Per segment of the result: part, iteration, t0, and either its pieces (kept as they
+        # are) or the cuts of a minimum-time piece with the part's index in them.
+        self._rows: list[tuple[str, int, float, tuple, tuple[_Cuts, int] | None]] = []
         self._made: dict[int, Segment] = {}
         t = 0.0
         for seg in plan.segments:
@@ -448,10 +449,10 @@ class SplitPlan(Sequence[Segment]):
             if len(pieces) == 1 and isinstance(pieces[0], RotorPath):
                 cuts = _Cuts(pieces[0], span)
                 for k in range(len(cuts.bounds)):
-                    self._rows.append((seg.part, seg.iteration, t, (cuts, k)))
+                    self._rows.append((seg.part, seg.iteration, t, (), (cuts, k)))
                     t += cuts.duration(k)
             else:
-                self._rows.append((seg.part, seg.iteration, t, pieces))
+                self._rows.append((seg.part, seg.iteration, t, pieces, None))
                 t += sum(p.duration for p in pieces)
 
     def __len__(self) -> int:
@@ -466,10 +467,10 @@ class SplitPlan(Sequence[Segment]):
             return [self[j] for j in range(*i.indices(len(self)))]
         i = range(len(self))[i]  # negative indices, and IndexError beyond the end
         if i not in self._made:
-            part, iteration, t0, body = self._rows[i]
-            if len(body) == 2 and isinstance(body[0], _Cuts):
-                body = (body[0].part(body[1]),)
-            self._made[i] = Segment(part=part, iteration=iteration, t0=t0, pieces=body)
+            part, iteration, t0, pieces, cut = self._rows[i]
+            if cut is not None:
+                pieces = (cut[0].part(cut[1]),)
+            self._made[i] = Segment(part=part, iteration=iteration, t0=t0, pieces=pieces)
         return self._made[i]
 
     @property
