@@ -17,6 +17,9 @@ from sphere_rotors.app.scenario_files import (
 )
 from sphere_rotors.cli import main
 
+from .forked_cli import forkable, run_module
+from .support import subprocess_env
+
 PAPER = ["--start", "0,0,3*pi/4,2,2", "--goal", "0,0,0,0,0", "--k", "2.5", "--c", "0.1"]
 REQUIRED_KEYS = {"status", "converged", "start", "goal", "final_state", "final_error", "duration",
                  "plan_seconds", "parts"}  # fmt: skip
@@ -86,6 +89,35 @@ def test_bad_input_exits_2_with_a_message(args, needle, capsys):
     assert code == 2
     assert needle in err
     assert "Traceback" not in err
+
+
+def test_a_forked_command_is_a_fresh_interpreters(tmp_path):
+    """The tests' forked commands (tests/forked_cli.py) against ``python -m sphere_rotors``: the
+    same exit codes, output and messages; the working folder and the environment are the
+    request's."""
+    scenario = tmp_path / "mine.toml"
+    scenario.write_text('name = "mine"\nstart = [0, 0, 0.2, 0.1, 0.1]\ngoal = [0, 0, 0, 0, 0]\n'
+                        '[planner]\nmethod = "steering"\n', encoding="utf-8")  # fmt: skip
+    env = subprocess_env()
+    cases = [["plan", "mine.toml", "--json"], ["plan", "--start", "0,0,nan,2,2", "--goal", "0"]]
+    for args in cases:
+        fresh = subprocess.run([sys.executable, "-m", "sphere_rotors", *args], env=env, cwd=tmp_path,
+                               capture_output=True, text=True, timeout=120)  # fmt: skip
+        forked = run_module(args, env=env, cwd=tmp_path, timeout=120)
+        assert (forked.returncode, forked.stderr) == (fresh.returncode, fresh.stderr), args
+        if fresh.returncode == 0:
+            a, b = json.loads(fresh.stdout), json.loads(forked.stdout)
+            a.pop("plan_seconds"), b.pop("plan_seconds")  # wall time
+            assert a == b
+        else:
+            assert forked.stdout == fresh.stdout
+    assert [p.returncode for p in (forked, fresh)] == [2, 2]
+    # What a fork cannot give runs in a fresh interpreter: another import-time environment,
+    # Rerun's servers and viewers.
+    assert forkable(["plan"], env, env)
+    assert not forkable(["plan"], {**env, "MUJOCO_GL": "osmesa"}, env)
+    assert not forkable(["play", "x.toml", "--serve"], env, env)
+    assert not forkable(["view", "run"], env, env)
 
 
 def test_nan_on_the_command_line_is_rejected_without_traceback():

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from numpy.polynomial import chebyshev as C
 
 from sphere_rotors.planning.model import (
     angular_velocity,
@@ -16,7 +17,7 @@ from sphere_rotors.planning.model import (
 )
 from sphere_rotors.planning.orientation import orientation_matrix
 from sphere_rotors.planning.params import RobotParams
-from sphere_rotors.planning.quadrature import integrate_triangular
+from sphere_rotors.planning.quadrature import ChebyshevPath, clenshaw_at, integrate_triangular
 from sphere_rotors.planning.steering import Circle
 
 from .support import rk_states
@@ -114,3 +115,26 @@ def test_pose_derivative_consistent_with_H_and_momentum():
         xdot = control_matrix_H(s, p) @ q
         np.testing.assert_allclose(montana_matrix(s, p.R) @ w, xdot, atol=1e-12)
         np.testing.assert_allclose(xyd, xdot[3:], atol=1e-14)
+
+
+# ------------------------------------------------------------------------------------------------
+# The one-point evaluation
+
+
+def test_one_point_evaluation_is_numpys_to_the_last_bit():
+    """clenshaw_at repeats chebval's operations on Python floats: equal bits for random series
+    (3 to 4098 coefficients, decaying or not) at random points and both ends; a ChebyshevPath
+    evaluated at one time gives the row of an evaluation at many."""
+    rng = np.random.default_rng(SEED)
+    for n in (3, 4, 34, 257, 4098):
+        series = rng.normal(size=(5, n)) * np.exp(-rng.uniform(0, 40) * np.arange(n) / n)
+        for x in (-1.0, 1.0, *rng.uniform(-1, 1, 5)):
+            want = C.chebval(x, series.T)
+            assert np.array_equal(clenshaw_at(float(x), series.tolist()), want)
+        path = ChebyshevPath(2.7, series)
+        t = rng.uniform(0, 2.7, 9)
+        many = path(t)
+        assert many.shape == (9, 5)
+        for i, ti in enumerate(t):
+            assert np.array_equal(path(ti), many[i]) and path(ti).shape == (5,)
+            assert np.array_equal(path(np.array([ti])), many[i : i + 1])

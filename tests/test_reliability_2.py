@@ -25,6 +25,7 @@ from sphere_rotors.batch.rows import COLUMNS, arrow_schema, lost_row
 from sphere_rotors.batch.spec import parse_spec
 from sphere_rotors.batch.store import ResultStore, prepare_folder
 
+from .forked_cli import run_module
 from .support import strict_json, subprocess_env
 from .test_reliability import QUICK
 from .test_reliability import SHORT as AUDIT_SHORT
@@ -49,11 +50,10 @@ KEPT = "fabricated-row"
 
 def cli(*args: str, cwd: Path | None = None, timeout: float = 120, env: dict | None = None,
         **kw) -> subprocess.CompletedProcess:  # fmt: skip
-    """``python -m sphere_rotors ARGS`` in a subprocess; never a traceback on stderr."""
-    proc = subprocess.run(
-        [sys.executable, "-m", "sphere_rotors", *args], capture_output=True, text=True,
-        timeout=timeout, cwd=cwd, env={**subprocess_env(), **(env or {})}, **kw,
-    )  # fmt: skip
+    """``python -m sphere_rotors ARGS`` in a child process (forked from a warm interpreter:
+    :mod:`tests.forked_cli`); never a traceback on stderr."""
+    proc = run_module(args, cwd=cwd, env={**subprocess_env(), **(env or {})}, timeout=timeout,
+                      **kw)  # fmt: skip
     assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert "Traceback" not in proc.stdout, proc.stdout[-3000:]
     return proc

@@ -249,20 +249,24 @@ def integrate_reduced(
     return quats, xy
 
 
-def _rate(q: tuple, v: tuple, c: float, k: float) -> tuple[tuple, float, float]:
-    """Quaternion derivative ½ (0, ω) q and (ω_y, −ω_x) for rotor speeds ``v`` at ``q`` (ω from
-    the normalised q: a Runge-Kutta stage is off the unit sphere by O(h²), and the rotation's
-    formula must not turn that into an error of the same order)."""
-    w, x, y, z = q
+def _rate(
+    w: float, x: float, y: float, z: float, d1: float, d2: float, c: float, k: float
+) -> tuple[float, float, float, float, float, float]:
+    """Quaternion derivative ½ (0, ω) q and (ω_y, −ω_x) for rotor speeds ``(d1, d2)`` at
+    ``q = (w, x, y, z)`` (ω from the normalised q: a Runge-Kutta stage is off the unit sphere by
+    O(h²), and the rotation's formula must not turn that into an error of the same order).
+    Written out on floats: the checks take four of these per MuJoCo step."""
     nq = math.sqrt(w * w + x * x + y * y + z * z)
-    wx, wy, wz = _phi((w / nq, x / nq, y / nq, z / nq), v[0], v[1], c, k)
+    a, b, e, f = w / nq, x / nq, y / nq, z / nq
+    # ω = −c diag(1, 1, k) (d1 n1 + d2 n2), n1, n2 the first two columns of the rotation of q.
+    wx = -c * (d1 * (1 - 2 * (e * e + f * f)) + d2 * 2 * (b * e - a * f))
+    wy = -c * (d1 * 2 * (b * e + a * f) + d2 * (1 - 2 * (b * b + f * f)))
+    wz = -c * k * (d1 * 2 * (b * f - a * e) + d2 * 2 * (e * f + a * b))
     return (
-        (
-            0.5 * (-wx * x - wy * y - wz * z),
-            0.5 * (wx * w + wy * z - wz * y),
-            0.5 * (-wx * z + wy * w + wz * x),
-            0.5 * (wx * y - wy * x + wz * w),
-        ),
+        0.5 * (-wx * x - wy * y - wz * z),
+        0.5 * (wx * w + wy * z - wz * y),
+        0.5 * (-wx * z + wy * w + wz * x),
+        0.5 * (wx * y - wy * x + wz * w),
         wy,
         -wx,
     )
@@ -270,15 +274,23 @@ def _rate(q: tuple, v: tuple, c: float, k: float) -> tuple[tuple, float, float]:
 
 def _rk4_step(q: tuple, h: float, v0: tuple, vm: tuple, v1: tuple, c: float, k: float) -> tuple:
     """One classical Runge-Kutta step of the quaternion and the centre (per unit radius)."""
-    k1, x1, y1 = _rate(q, v0, c, k)
-    k2, x2, y2 = _rate(tuple(a + 0.5 * h * b for a, b in zip(q, k1, strict=True)), vm, c, k)
-    k3, x3, y3 = _rate(tuple(a + 0.5 * h * b for a, b in zip(q, k2, strict=True)), vm, c, k)
-    k4, x4, y4 = _rate(tuple(a + h * b for a, b in zip(q, k3, strict=True)), v1, c, k)
-    new = tuple(a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-                for a, b1, b2, b3, b4 in zip(q, k1, k2, k3, k4, strict=True))  # fmt: skip
-    nq = math.sqrt(sum(a * a for a in new))
-    return (tuple(a / nq for a in new), h / 6 * (x1 + 2 * x2 + 2 * x3 + x4),
-            h / 6 * (y1 + 2 * y2 + 2 * y3 + y4))  # fmt: skip
+    w, x, y, z = q
+    hh = 0.5 * h
+    a0, a1, a2, a3, x1, y1 = _rate(w, x, y, z, v0[0], v0[1], c, k)
+    b0, b1, b2, b3, x2, y2 = _rate(w + hh * a0, x + hh * a1, y + hh * a2, z + hh * a3,
+                                   vm[0], vm[1], c, k)  # fmt: skip
+    e0, e1, e2, e3, x3, y3 = _rate(w + hh * b0, x + hh * b1, y + hh * b2, z + hh * b3,
+                                   vm[0], vm[1], c, k)  # fmt: skip
+    f0, f1, f2, f3, x4, y4 = _rate(w + h * e0, x + h * e1, y + h * e2, z + h * e3,
+                                   v1[0], v1[1], c, k)  # fmt: skip
+    h6 = h / 6
+    n0 = w + h6 * (a0 + 2 * b0 + 2 * e0 + f0)
+    n1 = x + h6 * (a1 + 2 * b1 + 2 * e1 + f1)
+    n2 = y + h6 * (a2 + 2 * b2 + 2 * e2 + f2)
+    n3 = z + h6 * (a3 + 2 * b3 + 2 * e3 + f3)
+    nq = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+    return ((n0 / nq, n1 / nq, n2 / nq, n3 / nq), h6 * (x1 + 2 * x2 + 2 * x3 + x4),
+            h6 * (y1 + 2 * y2 + 2 * y3 + y4))  # fmt: skip
 
 
 def _phi(q: tuple, d1: float, d2: float, c: float, k: float) -> tuple[float, float, float]:
