@@ -1,11 +1,12 @@
 """``python -m sphere_rotors ARGS`` as a real child process, without paying its start-up.
 
 A fresh interpreter spends 1.2-1.6 s importing numpy, SciPy, MuJoCo, Rerun and the package
-before a command does anything, and the reliability tests run ~60 commands. Here one server
-process per test worker imports them once (single-threaded, nothing else started) and forks a
-copy of itself per command: the command runs in its own process (own pid, exit code, standard
-streams, working folder, environment and signal dispositions of a fresh ``python``), as before,
-but from a warm interpreter.
+before a command does anything, and the reliability tests run dozens of commands. Here one
+server process per test worker imports them once (it starts nothing; the only other threads are
+the libraries' own: OpenBLAS's pool, pyarrow's jemalloc, Rerun's runtime) and forks a copy of
+itself per command: the command runs in its own process (own pid, exit code, standard streams,
+working folder, environment and signal dispositions of a fresh ``python``), as before, but from
+a warm interpreter.
 
 What a fork cannot give is an environment read at import time; a request whose environment
 differs from the server's in such a variable (:data:`IMPORT_TIME_VARIABLES`) runs in a fresh
@@ -30,7 +31,7 @@ from collections.abc import Mapping, Sequence
 IMPORT_TIME_VARIABLES = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "OPENBLAS_NUM_THREADS",
                          "OMP_NUM_THREADS", "MKL_NUM_THREADS", "PYTHONPATH", "PYTHONHASHSEED",
                          "PYTHONWARNINGS", "PYTHONDONTWRITEBYTECODE", "RERUN_FLUSH_TICK_SECS",
-                         "RERUN_FLUSH_NUM_BYTES")  # fmt: skip
+                         "RERUN_FLUSH_NUM_BYTES", "MPLBACKEND")  # fmt: skip
 #: Commands that start Rerun's servers or viewer run in a fresh interpreter: Rerun starts its
 #: async runtime's threads when imported, and a fork keeps only the forking thread (files are
 #: written without that runtime; its servers need it).
