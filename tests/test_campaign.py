@@ -247,6 +247,7 @@ def test_a_case_file_replays_on_its_own_to_the_same_numbers(full_run):
     assert alone["plan"]["final_error"] == row["plan_final_error"]
 
 
+@pytest.mark.slow
 def test_interrupted_then_resumed_on_one_worker_gives_identical_rows(
     full_run, two_workers, tmp_path, monkeypatch
 ):
@@ -284,6 +285,7 @@ def test_interrupted_then_resumed_on_one_worker_gives_identical_rows(
     assert reproducible(read_results(out)) == reproducible(read_results(full_run[1]))
 
 
+@pytest.mark.slow
 def test_sigterm_to_the_command_keeps_the_finished_rows_and_the_rerun_completes(
     full_run, two_workers, tmp_path
 ):

@@ -127,6 +127,7 @@ def test_the_goal_gate_can_fail():
     assert "error to the goal" in run.cause and max(cl.errors) > TOL
 
 
+@pytest.mark.slow
 def test_a_push_is_absorbed_by_the_closed_loop_and_not_by_the_open_loop():
     run = closed_loop(faults={"push_impulse": 1.0, "push_time": 1.0, "push_bearing": 1.0})
     assert max(run.goal_error) > 0.05  # the open loop, pushed

@@ -295,6 +295,7 @@ def _plan_bits(threads):
     return out.stdout.split()
 
 
+@pytest.mark.slow
 def test_ipopt_runs_on_one_blas_thread_by_default():
     # casadi's own OpenBLAS (under IPOPT's MUMPS) sums in another order on two threads; the
     # closed loop amplifies the last-bit differences, so play and a campaign's Dask worker (one

@@ -154,6 +154,7 @@ LOOPBACK_V4 = "0100007F"
 LOOPBACK_V6 = "00000000000000000000000001000000"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc/net/tcp")
 def test_serve_binds_loopback_only_and_stops_with_the_script(tmp_path, short):
     if rerun_executable() is None:

@@ -45,6 +45,7 @@ def quick_run(tmp_path_factory):
     return code, out
 
 
+@pytest.mark.slow
 def test_quick_run_writes_everything(quick_run, capsys):
     code, out = quick_run
     assert code == 0

@@ -210,6 +210,7 @@ def test_auto_law_is_deterministic():
 # Seeded property test (the full count is scripts/bench_reach.py)
 
 
+@pytest.mark.slow
 def test_random_pairs_converge_and_are_honest():
     """4 pairs per (L, k) cell, L ∈ {1, 3, 10, 30}, k ∈ {0, 2.5, 4.4, 10}, default options: all
     64 converge; the rotor speeds, driven through ẋ = H(x) q̇ (solve_ivp DOP853, rtol 1e-13),

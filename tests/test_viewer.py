@@ -163,6 +163,7 @@ def _download(exe: list[str], source: str, folder: Path, deadline_s: float = 120
     return path
 
 
+@pytest.mark.slow
 def test_view_serves_an_existing_run_without_touching_it(tmp_path, short):
     """``view RUN`` runs nothing: the folder is left as it was (trace.npz included), the printed
     link returns the viewer's page, and the recording its gRPC proxy serves is the folder's
