@@ -18,12 +18,15 @@ from __future__ import annotations
 import atexit
 import os
 import pickle
+import runpy
 import signal
 import socket
 import struct
 import subprocess
 import sys
 import tempfile
+import threading
+import traceback
 from collections.abc import Mapping, Sequence
 
 #: Read when a module is imported (the GL backend, BLAS thread pools, Python's own start-up,
@@ -70,7 +73,7 @@ def _recv(sock: socket.socket, nfds: int = 0) -> tuple[object, list[int]]:
 
 def _child(args: list[str], cwd: str, env: dict[str, str], fds: list[int]) -> None:
     """In the forked process: become ``python -m sphere_rotors ARGS`` and never return."""
-    code = 1
+    code, interrupted = 1, False
     try:
         for target, fd in enumerate(fds):
             os.dup2(fd, target)
@@ -84,8 +87,6 @@ def _child(args: list[str], cwd: str, env: dict[str, str], fds: list[int]) -> No
         os.environ.update(env)
         sys.argv = [os.path.join(os.path.dirname(sys.modules["sphere_rotors"].__file__),
                                  "__main__.py"), *args]  # fmt: skip
-        import runpy
-
         try:
             runpy.run_module("sphere_rotors", run_name="__main__", alter_sys=True)
             code = 0
@@ -97,15 +98,10 @@ def _child(args: list[str], cwd: str, env: dict[str, str], fds: list[int]) -> No
             else:
                 print(e.code, file=sys.stderr)
                 code = 1
-        except KeyboardInterrupt:
-            # A fresh interpreter dies of the SIGINT it did not handle.
-            sys.stderr.flush()
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
-            os.kill(os.getpid(), signal.SIGINT)
-        except BaseException:
-            import traceback
-
+        except BaseException as e:
             traceback.print_exc()
+            # A fresh interpreter dies of the SIGINT it did not handle (after its shutdown).
+            interrupted = isinstance(e, KeyboardInterrupt)
             code = 1
         for stream in (sys.stdout, sys.stderr):
             try:
@@ -114,11 +110,11 @@ def _child(args: list[str], cwd: str, env: dict[str, str], fds: list[int]) -> No
                 pass
         # What interpreter shutdown runs: wait for non-daemon threads, then the atexit
         # functions (Rerun's flush, for one).
-        import atexit as _atexit
-        import threading
-
         threading._shutdown()  # type: ignore[attr-defined]
-        _atexit._run_exitfuncs()
+        atexit._run_exitfuncs()  # type: ignore[attr-defined]
+        if interrupted:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGINT)
     finally:
         os._exit(code)
 
@@ -175,14 +171,16 @@ class ForkServer:
             self.proc.kill()
             self.proc.wait()
 
-    def run(self, args: Sequence[str], *, cwd: str | os.PathLike | None = None,
-            env: Mapping[str, str], timeout: float | None = None,
-            input: str | None = None) -> subprocess.CompletedProcess:  # fmt: skip
+    def run(
+        self,
+        args: Sequence[str],
+        *,
+        cwd: str | os.PathLike | None = None,
+        env: Mapping[str, str],
+        timeout: float | None = None,
+    ) -> subprocess.CompletedProcess:
         with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err, \
-                tempfile.TemporaryFile() as inp:  # fmt: skip
-            if input is not None:
-                inp.write(input.encode())
-                inp.seek(0)
+                open(os.devnull, "rb") as inp:  # fmt: skip
             _send(self.sock, (list(args), os.fspath(cwd or os.getcwd()), dict(env)),
                   [inp.fileno(), out.fileno(), err.fileno()])  # fmt: skip
             (_, pid), _ = _recv(self.sock)  # type: ignore[misc]
@@ -213,10 +211,9 @@ def forkable(args: Sequence[str], env: Mapping[str, str], server_env: Mapping[st
 
 
 def run_module(args: Sequence[str], *, cwd: str | os.PathLike | None = None,
-               env: Mapping[str, str], timeout: float | None = None,
-               input: str | None = None) -> subprocess.CompletedProcess:  # fmt: skip
-    """``python -m sphere_rotors ARGS`` with ``env``: forked from this worker's server, or a
-    fresh interpreter when an import-time variable differs, for a command that serves or spawns
+               env: Mapping[str, str], timeout: float | None = None) -> subprocess.CompletedProcess:  # fmt: skip
+    """``python -m sphere_rotors ARGS`` with ``env`` (standard input empty): forked from this
+    worker's server, or a fresh interpreter when an import-time variable differs, for a command that serves or spawns
     a viewer, or when forking is switched off."""
     global _SERVER
     if os.environ.get("SPHERE_ROTORS_TEST_FORK", "1") != "0" and hasattr(os, "fork"):
@@ -224,10 +221,10 @@ def run_module(args: Sequence[str], *, cwd: str | os.PathLike | None = None,
             _SERVER = ForkServer(env)
             atexit.register(_SERVER.close)
         if forkable(args, env, _SERVER.env):
-            return _SERVER.run(args, cwd=cwd, env=env, timeout=timeout, input=input)
+            return _SERVER.run(args, cwd=cwd, env=env, timeout=timeout)
     return subprocess.run(
         [sys.executable, "-m", "sphere_rotors", *args], capture_output=True, text=True,
-        timeout=timeout, cwd=cwd, env=dict(env), input=input,
+        timeout=timeout, cwd=cwd, env=dict(env), stdin=subprocess.DEVNULL,
     )  # fmt: skip
 
 

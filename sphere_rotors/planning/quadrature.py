@@ -160,8 +160,8 @@ def clenshaw_at(x: float, series: list[list[float]]) -> list[float]:
 
     The operations of ``numpy.polynomial.chebyshev.chebval`` (Clenshaw's recurrence) in the same
     order on Python floats, so the values are the same to the last bit; at a single point numpy
-    spends most of its time creating arrays, and this is 2-7× faster (the Runge-Kutta replays
-    evaluate plans one time at a time).
+    spends most of its time creating arrays, and this is 6-7× faster on the paper case's series
+    (``scripts/bench_evaluation.py``; Runge-Kutta replays evaluate plans one time at a time).
     """
     x2 = 2 * x
     out = []

@@ -255,13 +255,9 @@ def _rate(
     """Quaternion derivative ½ (0, ω) q and (ω_y, −ω_x) for rotor speeds ``(d1, d2)`` at
     ``q = (w, x, y, z)`` (ω from the normalised q: a Runge-Kutta stage is off the unit sphere by
     O(h²), and the rotation's formula must not turn that into an error of the same order).
-    Written out on floats: the checks take four of these per MuJoCo step."""
+    Flat floats in and out: the checks take four of these per MuJoCo step."""
     nq = math.sqrt(w * w + x * x + y * y + z * z)
-    a, b, e, f = w / nq, x / nq, y / nq, z / nq
-    # ω = −c diag(1, 1, k) (d1 n1 + d2 n2), n1, n2 the first two columns of the rotation of q.
-    wx = -c * (d1 * (1 - 2 * (e * e + f * f)) + d2 * 2 * (b * e - a * f))
-    wy = -c * (d1 * 2 * (b * e + a * f) + d2 * (1 - 2 * (b * b + f * f)))
-    wz = -c * k * (d1 * 2 * (b * f - a * e) + d2 * 2 * (e * f + a * b))
+    wx, wy, wz = _phi((w / nq, x / nq, y / nq, z / nq), d1, d2, c, k)
     return (
         0.5 * (-wx * x - wy * y - wz * z),
         0.5 * (wx * w + wy * z - wz * y),
