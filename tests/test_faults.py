@@ -114,16 +114,17 @@ def test_weak_pair_and_servo_bandwidth(nominal):
 def test_command_noise_and_lag(nominal):
     f = Faults(command_noise=2.0, actuator_lag=0.05)
     run = PlantRun(nominal, f, 7, START, GOAL)
-    out = np.array([run.command(np.array([10.0, 0.0])) for _ in range(200)])
-    # The lag: about 1 − exp(−t/τ) of the step after t (noise aside); 200 steps = 4 τ.
+    # The lag: about 1 − exp(−t/τ) of the step after t (noise aside), over 4 τ.
     tau_steps = 0.05 / nominal.dt
+    steps = round(4 * tau_steps)
+    out = np.array([run.command(np.array([10.0, 0.0])) for _ in range(steps)])
     assert out[int(tau_steps), 0] == pytest.approx(10 * (1 - math.exp(-1)), abs=1.0)
     assert out[-1, 0] == pytest.approx(10.0, abs=1.0)
     noise_free = PlantRun(nominal, Faults(actuator_lag=0.05), 7, START, GOAL)
-    clean = np.array([noise_free.command(np.array([10.0, 0.0])) for _ in range(200)])
+    clean = np.array([noise_free.command(np.array([10.0, 0.0])) for _ in range(steps)])
     assert 0 < np.abs(out - clean).max() < 2.0  # filtered noise, smaller than its std
     again = PlantRun(nominal, f, 7, START, GOAL)
-    assert np.array_equal(out, [again.command(np.array([10.0, 0.0])) for _ in range(200)])
+    assert np.array_equal(out, [again.command(np.array([10.0, 0.0])) for _ in range(steps)])
 
 
 def test_a_push_changes_the_shell_velocity_by_the_impulse(nominal):

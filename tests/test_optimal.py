@@ -233,8 +233,10 @@ def test_the_lazy_split_integrates_only_what_is_asked_and_gives_the_same_numbers
 def test_a_straight_roll_along_x_converges(default_robot):
     """From the pole straight along x (an exactly symmetric problem) IPOPT stalls on every
     unperturbed guess; the second round of perturbed guesses converges (it used to fall back to
-    a 334 s steering plan)."""
-    res = plan_fastest((0.0, 0.0, 0.0, 100.0, 0.0), ORIGIN, default_robot.planner_params,
+    a 334 s steering plan). With the geometric k of the default model, where this was found (the
+    playback's k, 1.4e-6 lower about the contact point, converges on the first guess)."""
+    geometric = default_robot.physical.to_robot_params()
+    res = plan_fastest((0.0, 0.0, 0.0, 100.0, 0.0), ORIGIN, geometric,
                        default_robot.time_limits())  # fmt: skip
     assert res.converged and res.method == "optimal", res.message
     assert res.starts > MotionOptions().starts  # the second round did it

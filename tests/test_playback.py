@@ -16,7 +16,7 @@ from sphere_rotors.simulation.closed_loop import steer_receding
 from sphere_rotors.simulation.faults import Faults
 from sphere_rotors.simulation.mjcf import ModelError, compile_model, load_spec
 from sphere_rotors.simulation.plant import PlantRun
-from sphere_rotors.simulation.playback import PlanGrid, play_plan, shape_commands
+from sphere_rotors.simulation.playback import TAIL_TIME, PlanGrid, play_plan, shape_commands
 from sphere_rotors.simulation.robot import build_robot
 
 TOL = 1e-3
@@ -60,7 +60,8 @@ def test_playback_follows_the_plan_and_the_reduced_model(short_run, model, short
     assert max(rep.fidelity_error) <= FIDELITY_TOL
     assert rep.slip_max < 1e-4 and rep.momentum_drift < 1e-4 and rep.realisability_residual < 1e-4
     tr = short_run.trace
-    assert len(tr) == round(short_plan.duration * TIME_SCALE / short_run.dt) + 101
+    tail = round(TAIL_TIME / short_run.dt)
+    assert len(tr) == round(short_plan.duration * TIME_SCALE / short_run.dt) + tail + 1
     assert np.allclose(np.diff(tr.t), short_run.dt)
     # Starts at rest on the floor at the plan's start, without a drop.
     assert np.allclose(tr.state[0], START, atol=1e-9)
@@ -129,7 +130,7 @@ def test_rotor_speeds_beyond_the_actuator_range_fail_naming_the_cause(short_plan
 
 def test_an_unstable_simulation_is_a_failed_status(short_plan):
     unstable = build_robot(k=K)
-    unstable.model.opt.timestep = 0.5  # absurd: the contact stiffness needs about 1 ms
+    unstable.model.opt.timestep = 0.5  # absurd: the contact stiffness needs 1 ms or less
     run = play_plan(short_plan, unstable, time_scale=1.0, tail_time=0.0)
     assert run.status is Status.UNSTABLE, run.message
     assert "unstable" in run.message

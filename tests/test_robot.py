@@ -3,6 +3,7 @@ is read from it, and a whole ``play`` run compiles the MJCF model at most twice.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import mujoco
@@ -10,8 +11,12 @@ import pytest
 
 from sphere_rotors.app.scenario_files import load_scenario, parse_scenario
 from sphere_rotors.cli import main
+from sphere_rotors.planning.methods import plan_by_method
+from sphere_rotors.planning.planner import PlannerOptions
+from sphere_rotors.simulation.checks import check_run
 from sphere_rotors.simulation.mjcf import params_from_model
 from sphere_rotors.simulation.pipeline import planner_params, robot_for
+from sphere_rotors.simulation.playback import play_plan
 from sphere_rotors.simulation.robot import build_robot
 
 #: Compiles per built robot and per play run: the editing compile (variants are solved from it in
@@ -51,11 +56,49 @@ def compiles(monkeypatch):
 def test_building_a_robot_compiles_twice(compiles, kwargs):
     robot = build_robot(**kwargs)
     assert len(compiles) == MAX_COMPILES
-    # Everything the robot carries agrees with a fresh reading of its model.
+    # Everything the robot carries agrees with a fresh reading of its model: the geometric
+    # parameters, and the reduced model's about the measured contact point.
     again = params_from_model(robot.model)
-    assert (robot.params.k, robot.params.c, robot.R) == (again.k, again.c, again.R)
+    assert robot.physical == again
+    assert robot.params == again.to_robot_params(robot.contact_lever) == robot.planner_params
     for name, value in kwargs.items():
-        assert getattr(robot.params, name) == pytest.approx(value, rel=1e-9)
+        assert getattr(robot.physical, name) == pytest.approx(value, rel=1e-9)
+
+
+@pytest.mark.parametrize("k", [2.5, 10.0])
+def test_the_reduced_model_is_taken_about_the_contact_point(k):
+    """MuJoCo applies the rolling constraint at the middle of the penetration: the lever is
+    R − pen/2, and k, c follow from the inertia about that point (README of the model, step 12)."""
+    robot = build_robot(k=k)
+    R, Jzz, M = robot.physical.R, robot.physical.Jzz, robot.physical.M
+    pen = R - robot.rest_height
+    assert 1e-7 < pen < 1e-6
+    assert robot.contact_lever == pytest.approx(R - pen / 2, abs=1e-12)
+    p = robot.params
+    assert p.R == robot.contact_lever and p.Jxx == pytest.approx(Jzz + M * p.R**2, rel=1e-14)
+    assert p.k == pytest.approx(k - (k - 1) * pen / R, rel=1e-11)
+    assert p.c == pytest.approx(robot.physical.Jr / p.Jxx, rel=1e-14)
+    assert p.physically_realisable  # the slack of a soft contact, not a thin-shell violation
+
+
+@pytest.mark.slow
+def test_a_100_m_roll_follows_the_reduced_model_about_the_contact_point():
+    """The benchmark's 100 m pair at k = 10 (``bench_motion.py``, L100_k10_0), default options:
+    every gate passes. The same MuJoCo run checked against the reduced model with the geometric
+    R and k (3.6e-6 higher) misses the fidelity tolerance: the straight roll's neutral
+    instability turns that into millimetres."""
+    robot = build_robot(k=10.0)
+    start = (-0.8678204323722403, -1.0557652915816316, -0.24994636238997536, 0.0, 0.0)
+    goal = (0.4495567624633505, 1.1722367234875641, -1.5455202706477684, 58.70149304436138,
+            80.95761060186246)  # fmt: skip
+    res = plan_by_method(start, goal, robot.planner_params, PlannerOptions(), robot.time_limits())
+    assert res.method == "optimal", res.message
+    run = play_plan(res.plan, robot)
+    report = check_run(run, robot)
+    assert report.passed, report.reasons
+    assert max(report.fidelity_error) < 2e-4
+    geometric = dataclasses.replace(robot, params=robot.physical.to_robot_params())
+    assert max(check_run(run, geometric).fidelity_error) > 1e-3
 
 
 def test_a_play_run_compiles_the_model_at_most_twice(compiles, tmp_path):

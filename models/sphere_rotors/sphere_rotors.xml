@@ -3,9 +3,10 @@
        IEEE T-RO 2014). Masses, inertias, gains and solver settings are derived in README.md. -->
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
 
-  <!-- README steps 9-12: RK4 (first-order integrators drift the shell by cm), 1 ms, elliptic cone,
-       impratio 100 and 10 noslip iterations, chosen by measuring slip, penetration and spin drift. -->
-  <option timestep="0.001" integrator="RK4" cone="elliptic" impratio="100"
+  <!-- README steps 9-12: RK4 (first-order integrators drift the shell by cm), 0.5 ms (1 ms drifts a
+       100 m roll by 3 mm), elliptic cone, impratio 100 and 10 noslip iterations, chosen by
+       measuring slip, penetration and spin drift. -->
+  <option timestep="0.0005" integrator="RK4" cone="elliptic" impratio="100"
           noslip_iterations="10"/>
 
   <default>

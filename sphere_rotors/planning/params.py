@@ -8,6 +8,8 @@ from dataclasses import dataclass
 #: The smallest inertia ratio a mass distribution inside a sphere of radius R can have: all the mass
 #: on the surface (a thin shell), J = (2/3) M R^2, so k = 1 + M R^2 / J = 2.5.
 THIN_SHELL_K = 2.5
+#: Relative slack of the thin-shell bound for parameters taken about a soft contact point.
+REALISABLE_SLACK = 1e-5
 
 
 class ParameterError(ValueError):
@@ -110,8 +112,12 @@ class RobotParams:
 
     @property
     def physically_realisable(self) -> bool:
-        """True when some mass distribution inside the sphere has this k (k >= 2.5)."""
-        return self.k >= THIN_SHELL_K - 1e-12
+        """True when some mass distribution inside the sphere has this k (k >= 2.5).
+
+        A simulator's soft contact rolls the shell on a lever slightly shorter than R, which
+        lowers k about the contact point by ``(k - 1) pen / R`` (1.5 pen / R for a thin shell (pen, the
+        penetration: 4e-7 m on the shipped floor)), so k down to 2.5 (1 - 1e-5) still counts."""
+        return self.k >= THIN_SHELL_K * (1.0 - REALISABLE_SLACK)
 
     @property
     def label(self) -> str:

@@ -134,17 +134,32 @@ class ModelParams:
     physically_possible: bool
     note: str
 
-    def to_robot_params(self) -> RobotParams:
-        """The planner's parameters, with the physical quantities attached."""
+    def to_robot_params(self, lever: float | None = None) -> RobotParams:
+        """The planner's parameters, with the physical quantities attached.
+
+        Parameters
+        ----------
+        lever : float, optional
+            Distance from the centre to the point where the simulator applies the rolling
+            constraint [m]. MuJoCo's soft contact puts it half the penetration inside the sphere,
+            so the shell rolls on that radius and its inertia about the contact point is
+            ``Jzz + M lever^2``; R, Jxx, k and c are then taken about it. By default the
+            geometric radius.
+        """
+        if lever is None:
+            R, Jxx, source = self.R, self.Jxx, "mujoco model"
+        else:
+            R, Jxx = lever, self.Jzz + self.M * lever * lever
+            source = "mujoco model, about its contact point at rest"
         return RobotParams(
-            R=self.R,
-            k=self.k,
-            c=self.c,
+            R=R,
+            k=Jxx / self.Jzz,
+            c=self.Jr / Jxx,
             M=self.M,
             Jzz=self.Jzz,
-            Jxx=self.Jxx,
+            Jxx=Jxx,
             Jr=self.Jr,
-            source="mujoco model",
+            source=source,
         )
 
 

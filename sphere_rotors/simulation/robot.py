@@ -3,9 +3,9 @@
 It holds the compiled MJCF model and everything that is read from it: the reduced-model
 parameters (the model's own and the planner's, which may carry a deliberate k error), the
 addresses of the shell and rotor joints and actuators, the actuators' limits and servo gains, the
-friction coefficient and gravity, the measured resting height, and the geometry the recording and
-the video draw. Playback, checks, closed loop, recording and video take a :class:`SimRobot`; no
-other module compiles the model or reads its radius.
+friction coefficient and gravity, the measured resting height and contact point, and the geometry
+the recording and the video draw. Playback, checks, closed loop, recording and video take a
+:class:`SimRobot`; no other module compiles the model or reads its radius.
 """
 
 from __future__ import annotations
@@ -97,7 +97,11 @@ class SimRobot:
         Reduced-model quantities of the model (R, M, Jzz, Jxx, Jr, k, c) and whether its mass
         distribution can exist (``physically_possible``, ``note``).
     params : RobotParams
-        The model's own reduced-model parameters (the rotor controller's and the checks' view).
+        The model's own reduced-model parameters (the rotor controller's and the checks' view),
+        taken about the contact point MuJoCo realises at rest (``contact_lever``): its soft
+        contact rolls the shell on a radius half the penetration short of the geometric one,
+        which lowers k by ``2 (k - 1) (R - lever) / R`` (3.6e-6 at k = 10 on the shipped
+        floor), enough to bend a 100 m roll by millimetres (README, "Any distance").
     planner_params : RobotParams
         What the planner uses: ``params`` with k × ``planner_k_scale`` (a deliberately wrong
         model when the scale is not 1).
@@ -123,6 +127,9 @@ class SimRobot:
         ``velocity`` actuators (see :func:`sphere_rotors.simulation.playback.shape_commands`).
     rest_height : float
         Resting height of the centre on the floor, measured by letting the model settle [m].
+    contact_lever : float
+        Distance from the centre down to MuJoCo's contact point at rest, measured at the same
+        time (``R`` less half the penetration) [m].
     geometry : RobotGeometry
         What the recording and the video draw.
     """
@@ -145,6 +152,7 @@ class SimRobot:
     gravity: float
     servo_lead: tuple[float, float]
     rest_height: float
+    contact_lever: float
     geometry: RobotGeometry = field(repr=False)
 
     @property
@@ -174,7 +182,8 @@ class SimRobot:
     def from_model(cls, model: mujoco.MjModel, *, planner_k_scale: float = 1.0) -> SimRobot:
         """Read everything from a compiled model of the robot (no compile)."""
         physical = params_from_model(model)
-        params = physical.to_robot_params()
+        height, lever = _rest_contact(model)
+        params = physical.to_robot_params(lever)
         planner = params
         if planner_k_scale != 1.0:
             planner = RobotParams(
@@ -198,7 +207,7 @@ class SimRobot:
             mu=float(model.geom_friction[model.geom(SHELL_GEOM).id][0]),
             gravity=g if g > 0 else GRAVITY_FALLBACK,
             servo_lead=_servo_lead(model, ids[0], physical.Jr, integrator),
-            rest_height=_rest_height(model),
+            rest_height=height, contact_lever=lever,
             geometry=RobotGeometry.from_model(model),
         )  # fmt: skip
 
@@ -219,14 +228,19 @@ def _servo_lead(model: mujoco.MjModel, a: int, Jr: float, integrator: bool) -> t
     return kv / kp, Jr / kp
 
 
-def _rest_height(model: mujoco.MjModel, settle_time: float = SETTLE_TIME) -> float:
-    """Resting height of the shell centre on the floor, measured by letting the model settle."""
+def _rest_contact(model: mujoco.MjModel, settle_time: float = SETTLE_TIME) -> tuple[float, float]:
+    """Resting height of the shell centre on the floor and the distance from the centre down to
+    the contact point, measured by letting the model settle [m]."""
     data = mujoco.MjData(model)
     a = int(model.joint(FREE_JOINT).qposadr[0])
-    data.qpos[a + 2] = float(model.geom_size[model.geom(SHELL_GEOM).id][0])
+    shell = model.geom(SHELL_GEOM).id
+    R = float(model.geom_size[shell][0])
+    data.qpos[a + 2] = R
     for _ in range(max(1, round(settle_time / model.opt.timestep))):
         mujoco.mj_step(model, data)
-    return float(data.qpos[a + 2])
+    height = float(data.qpos[a + 2])
+    below = [height - float(c.pos[2]) for c in data.contact[: data.ncon] if shell in c.geom]
+    return height, (below[0] if below else R)
 
 
 def build_robot(
