@@ -115,8 +115,9 @@ class RobotParams:
         """True when some mass distribution inside the sphere has this k (k >= 2.5).
 
         A simulator's soft contact rolls the shell on a lever slightly shorter than R, which
-        lowers k about the contact point by ``(k - 1) pen / R`` (1.5 pen / R for a thin shell (pen, the
-        penetration: 4e-7 m on the shipped floor)), so k down to 2.5 (1 - 1e-5) still counts."""
+        lowers k about the contact point by ``(k - 1) pen / R``, pen being the penetration
+        (4e-7 m on the shipped floor; 1.5 pen / R for a thin shell), so k down to
+        2.5 (1 - 1e-5) still counts."""
         return self.k >= THIN_SHELL_K * (1.0 - REALISABLE_SLACK)
 
     @property

@@ -45,8 +45,8 @@ from .trace import Trace
 TAIL_TIME = 0.1
 #: Steps per rollout call (progress granularity; chunking does not change the result).
 ROLLOUT_CHUNK = 5000
-#: Longest simulation a playback runs [steps] (about an hour of simulated time at 1 ms): the
-#: trace of a longer one would not fit in memory comfortably.
+#: Longest simulation a playback runs [steps] (33 min of simulated time at the shipped 0.5 ms):
+#: the trace of a longer one would not fit in memory comfortably.
 MAX_STEPS = 4_000_000
 #: Blow-up bounds: shell speed [m/s per m of radius], angular speed [rad/s], height drift [R].
 MAX_SHELL_SPEED = 100.0
