@@ -405,12 +405,15 @@ def main(argv: list[str] | None = None) -> int:
 
     print("\nbars (the issue's):")
     m = {c: by[c, "motion"] for c in refs}
-    pp = m["paper"]
-    bar(
-        pp.passed and pp.executed <= 2.7,
-        f"paper case executed {pp.executed:.3f} s ≤ 2.7 s, every gate passed: {pp.passed}",
-    )
+    if "paper" in m:
+        pp = m["paper"]
+        bar(
+            pp.passed and pp.executed <= 2.7,
+            f"paper case executed {pp.executed:.3f} s ≤ 2.7 s, every gate passed: {pp.passed}",
+        )
     rand = [c for c in refs if c != "paper"]
+    if not rand:
+        return 0 if ok or args.no_fail else 1
     conv = [c for c in rand if m[c].status == "optimal"]
     bar(len(conv) == len(rand), f"random pairs converged (optimal plan): {len(conv)}/{len(rand)}")
     gates = [c for c in rand if m[c].passed]

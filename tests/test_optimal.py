@@ -231,17 +231,37 @@ def test_the_lazy_split_integrates_only_what_is_asked_and_gives_the_same_numbers
 
 
 def test_a_straight_roll_along_x_converges(default_robot):
-    """From the pole straight along x (an exactly symmetric problem) IPOPT stalls on every
-    unperturbed guess; the second round of perturbed guesses converges (it used to fall back to
-    a 334 s steering plan). With the geometric k of the default model, where this was found (the
-    playback's k, 1.4e-6 lower about the contact point, converges on the first guess)."""
-    geometric = default_robot.physical.to_robot_params()
-    res = plan_fastest((0.0, 0.0, 0.0, 100.0, 0.0), ORIGIN, geometric,
-                       default_robot.time_limits())  # fmt: skip
+    """From the pole straight along x (an exactly symmetric problem): over 3 m IPOPT stalls on
+    every unperturbed guess and the second round of perturbed guesses converges. Over 100 m it
+    used to fall back to a 334 s steering plan (then needed the second round; with the k about
+    the contact point the first guess converges)."""
+    lim = default_robot.time_limits()
+    near = plan_fastest((0.0, 0.0, 0.0, 3.0, 0.0), ORIGIN, default_robot.planner_params, lim)
+    assert near.converged and near.method == "optimal", near.message
+    assert near.starts == MotionOptions().starts + 1  # the second round did it
+    assert max(near.errors) <= POLISH_TOL
+    assert near.duration <= 3 * near.lower_bound + 2.0  # the issue's bar on executed time
+    far = plan_fastest((0.0, 0.0, 0.0, 100.0, 0.0), ORIGIN, default_robot.planner_params, lim)
+    assert far.converged and far.method == "optimal", far.message
+    assert max(far.errors) <= POLISH_TOL
+    assert far.duration <= 1.5 * far.lower_bound
+
+
+def test_a_split_with_a_turn_fewer_is_tried_second():
+    """bench_motion's pair L100_k10_2 (seed 16, three pairs per cell): every guess fails with
+    the 13 cruise turns the distance suggests (IPOPT's iteration limit, 12 guesses), and the
+    first guess with 12 converges; before the neighbour split was tried it fell back to a 721 s
+    steering plan."""
+    robot = build_robot(k=10.0)
+    start = (0.9692525789282536, -0.7005051355673135, -0.9846943861607733, 0.0, 0.0)
+    goal = (0.15747440188398132, -0.6226673758204204, 0.5835257438940635, 65.93738037578119,
+            75.18152611632426)  # fmt: skip
+    res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
     assert res.converged and res.method == "optimal", res.message
-    assert res.starts > MotionOptions().starts  # the second round did it
+    assert (res.turns, res.starts) == (12, 2)
     assert max(res.errors) <= POLISH_TOL
-    assert res.duration <= 1.5 * res.lower_bound
+    assert res.duration <= 1.1 * res.lower_bound
+    assert sum(s.part == "cruise" for s in res.plan.segments) == 1
 
 
 _BITS = """

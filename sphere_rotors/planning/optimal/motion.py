@@ -271,18 +271,37 @@ def _rounds(pb: _Problem, count: int):
         yield nodes, mids, acc, z
 
 
+def _with_turns(pb: _Problem, turns: int) -> _Problem:
+    """The same motion with another number of whole cruise turns (the phases cover the rest)."""
+    return replace(pb, turns=turns, local=pb.local + 2.0 * math.pi * (pb.turns - turns))
+
+
 def _seeds(pb: _Problem, count: int, relaxed: float, in_place: bool):
-    """(guess, time cap) pairs: the two rounds of :func:`_rounds` under the problem's cap, then
-    the two again under the ``relaxed`` cap (a reorientation in place needs more than the plain
-    cap allows). The caller stops at the first guess that converges, so a motion that converges
-    under the plain cap is planned exactly as without the relaxed rounds. ``in_place`` (start
-    and goal centres equal: the plain cap is the slack alone, shorter than any reorientation
-    measured) goes to the relaxed rounds at once."""
+    """(problem, guess, time cap) triples: the two rounds of :func:`_rounds` under the problem's
+    cap, then the two again under the ``relaxed`` cap (a reorientation in place needs more than
+    the plain cap allows). The caller stops at the first guess that converges, so a motion that
+    converges under the plain cap is planned exactly as without the relaxed rounds. ``in_place``
+    (start and goal centres equal: the plain cap is the slack alone, shorter than any
+    reorientation measured) goes to the relaxed rounds at once.
+
+    With two cruise turns or more, the second guess is the first one with a turn fewer: whether
+    IPOPT converges depends on how the distance is split between the cruise and the phases, not
+    on the guess's details (100 m pairs at k = 10: of six, one failed every guess with 13 turns
+    and converged at once with 12, three failed every guess with 12 and converged with 13), so
+    the neighbour is tried before the other guesses at the same split."""
     if not in_place:
-        for seed in _rounds(pb, count):
-            yield seed, pb.time_cap
-    for seed in _rounds(replace(pb, time_cap=relaxed), count):
-        yield seed, relaxed
+        rounds = _rounds(pb, count)
+        first = next(rounds, None)
+        if first is not None:
+            yield pb, first, pb.time_cap
+        if pb.turns >= 2:
+            fewer = _with_turns(pb, pb.turns - 1)
+            yield fewer, next(_guesses(fewer, 1)), fewer.time_cap
+        for seed in rounds:
+            yield pb, seed, pb.time_cap
+    loose = replace(pb, time_cap=relaxed)
+    for seed in _rounds(loose, count):
+        yield loose, seed, relaxed
 
 
 def _residuals(ends: NDArray, q_goal: NDArray, p_goal: NDArray, R: float) -> NDArray[np.float64]:
@@ -486,17 +505,18 @@ def plan_fastest(
     duration = math.nan
     why = "no guess converged within the time cap"
     relaxed = opts.time_cap * lower + RELAXED_SLACK * opts.time_slack
-    for seed, cap in _seeds(pb, opts.starts, relaxed, in_place=L == 0.0):
+    for problem, seed, cap in _seeds(pb, opts.starts, relaxed, in_place=L == 0.0):
         tried += 1
-        sol = solve(pb.n, pb.boundary.vector(turns), sc, seed, cruise=turns > 0,
-                    time_cap=cap, phase_cap=cap, phase_min=phase_min, grid=pb.grid)  # fmt: skip
+        sol = solve(problem.n, problem.boundary.vector(problem.turns), sc, seed,
+                    cruise=problem.turns > 0, time_cap=cap, phase_cap=cap, phase_min=phase_min,
+                    grid=problem.grid)  # fmt: skip
         iterations += sol.iterations
         solver_seconds += sol.seconds
         if not sol.success:
             why = f"no guess converged within the time cap (IPOPT: {sol.status})"
             continue
         try:
-            plan = _build(pb, sol)
+            plan = _build(problem, sol)
         except RotorPathError as e:
             why, plan = f"the optimal plan could not be integrated: {e}", None
         if plan is None:
@@ -506,7 +526,7 @@ def plan_fastest(
         if excess:
             why, plan = f"the polished plan exceeds the limits ({excess})", None
             continue
-        duration = plan.duration
+        duration, turns = plan.duration, problem.turns
         break
 
     def result(status: Status, method: str, message: str, chosen: Plan) -> MotionResult:
