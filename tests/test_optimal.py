@@ -238,7 +238,7 @@ def test_a_straight_roll_along_x_converges(default_robot):
     lim = default_robot.time_limits()
     near = plan_fastest((0.0, 0.0, 0.0, 3.0, 0.0), ORIGIN, default_robot.planner_params, lim)
     assert near.converged and near.method == "optimal", near.message
-    assert near.starts == MotionOptions().starts + 1  # the second round did it
+    assert near.starts == 4  # its three lateral bends, then the second round's first guess
     assert max(near.errors) <= POLISH_TOL
     assert near.duration <= 3 * near.lower_bound + 2.0  # the issue's bar on executed time
     far = plan_fastest((0.0, 0.0, 0.0, 100.0, 0.0), ORIGIN, default_robot.planner_params, lim)
@@ -262,6 +262,22 @@ def test_a_split_with_a_turn_fewer_is_tried_second():
     assert max(res.errors) <= POLISH_TOL
     assert res.duration <= 1.1 * res.lower_bound
     assert sum(s.part == "cruise" for s in res.plan.segments) == 1
+
+
+@pytest.mark.slow
+def test_the_fourth_cruise_junction_is_tried():
+    """bench_motion's pair L30_k10_5 (seed 16, six pairs per cell) fails every guess with the 2
+    cruise turns the distance suggests and with 1, and converges from the fourth junction
+    orientation (it fell back to the steering plan with three guesses per round)."""
+    robot = build_robot(k=10.0)
+    start = (0.42986711454000104, -0.25945113654188234, 1.907841052775523, 0.0, 0.0)
+    goal = (-0.9636772149828635, -1.161860494712012, -1.1218951160380666, 11.21370201795554,
+            -27.825400034006698)  # fmt: skip
+    res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
+    assert res.converged and res.method == "optimal", res.message
+    assert (res.turns, res.starts) == (2, 5)
+    assert max(res.errors) <= POLISH_TOL
+    assert res.duration <= 1.5 * res.lower_bound
 
 
 _BITS = """

@@ -86,9 +86,10 @@ class MotionOptions(Options):
 
     intervals: int = option(16, ge=4, le=200, group="optimal",
                             help="collocation intervals per phase (two phases)")  # fmt: skip
-    starts: int = option(3, ge=1, le=20, group="optimal",
-                         help="guesses per round; two rounds (plain, perturbed) under the time cap, "
-                         "then two under the cap with twice the slack; the first that "
+    starts: int = option(4, ge=1, le=20, group="optimal",
+                         help="guesses per round (at most the 4 cruise junctions with a cruise, "
+                         "the 3 lateral bends without); two rounds (plain, perturbed) under the "
+                         "time cap, then two under the cap with twice the slack; the first that "
                          "converges wins")  # fmt: skip
     time_cap: float = option(1.6, ge=1.0, le=100.0, group="optimal",
                              help="the total time may be at most time_cap × the rest-to-rest "
