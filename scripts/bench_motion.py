@@ -412,26 +412,29 @@ def main(argv: list[str] | None = None) -> int:
             f"paper case executed {pp.executed:.3f} s ≤ 2.7 s, every gate passed: {pp.passed}",
         )
     rand = [c for c in refs if c != "paper"]
-    if not rand:
-        return 0 if ok or args.no_fail else 1
-    conv = [c for c in rand if m[c].status == "optimal"]
-    bar(len(conv) == len(rand), f"random pairs converged (optimal plan): {len(conv)}/{len(rand)}")
-    gates = [c for c in rand if m[c].passed]
-    bar(len(gates) == len(rand), f"random pairs passing every MuJoCo gate: {len(gates)}/{len(rand)} "
-        f"(failed: {', '.join(c for c in rand if not m[c].passed) or 'none'})")  # fmt: skip
-    worst = max(m[c].executed / (3 * refs[c] + 2) for c in rand)
-    bar(worst <= 1.0, f"executed ≤ 3 T_ref + 2 s: worst {worst:.3f} of it; executed / T_ref "
-        f"median {statistics.median(m[c].executed / refs[c] for c in rand):.2f} (goal 1.5)")  # fmt: skip
-    lengths = {c: float(c.split("_")[0][1:]) for c in rand}
-    worst = max(m[c].rolling / (2 * lengths[c] + 2 * math.pi) for c in rand)
-    bar(worst <= 1.0, f"rolling ≤ 2L + 2πR: worst {worst:.3f} of it")
-    secs = [m[c].plan_seconds for c in rand]
-    bar(
-        statistics.median(secs) <= 0.5 and max(secs) <= 2.0,
-        f"time to plan median {statistics.median(secs):.3f} s ≤ 0.5, max {max(secs):.3f} s ≤ 2",
-    )
+    if rand:  # the random pairs' bars (none when --cases names only the paper case)
+        conv = [c for c in rand if m[c].status == "optimal"]
+        bar(
+            len(conv) == len(rand),
+            f"random pairs converged (optimal plan): {len(conv)}/{len(rand)}",
+        )
+        gates = [c for c in rand if m[c].passed]
+        bar(len(gates) == len(rand), f"random pairs passing every MuJoCo gate: {len(gates)}/{len(rand)} "
+            f"(failed: {', '.join(c for c in rand if not m[c].passed) or 'none'})")  # fmt: skip
+        worst = max(m[c].executed / (3 * refs[c] + 2) for c in rand)
+        bar(worst <= 1.0, f"executed ≤ 3 T_ref + 2 s: worst {worst:.3f} of it; executed / T_ref "
+            f"median {statistics.median(m[c].executed / refs[c] for c in rand):.2f} (goal 1.5)")  # fmt: skip
+        lengths = {c: float(c.split("_")[0][1:]) for c in rand}
+        worst = max(m[c].rolling / (2 * lengths[c] + 2 * math.pi) for c in rand)
+        bar(worst <= 1.0, f"rolling ≤ 2L + 2πR: worst {worst:.3f} of it")
+        secs = [m[c].plan_seconds for c in rand]
+        bar(
+            statistics.median(secs) <= 0.5 and max(secs) <= 2.0,
+            f"time to plan median {statistics.median(secs):.3f} s ≤ 0.5, max {max(secs):.3f} s ≤ 2",
+        )
     reps = [m[c].replay for c in refs if math.isfinite(m[c].replay)]
-    bar(max(reps) <= 1e-8, f"replay error (DOP853) max {max(reps):.2e} ≤ 1e-8")
+    if reps:
+        bar(max(reps) <= 1e-8, f"replay error (DOP853) max {max(reps):.2e} ≤ 1e-8")
     if args.closed_loop:
         closed_loop_rows([ran[c] for c in rand if not m[c].passed])
     if not args.no_scenarios:

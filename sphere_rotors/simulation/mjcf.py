@@ -146,11 +146,11 @@ class ModelParams:
             ``Jzz + M lever^2``; R, Jxx, k and c are then taken about it. By default the
             geometric radius.
         """
-        if lever is None:
-            R, Jxx, source = self.R, self.Jxx, "mujoco model"
-        else:
-            R, Jxx = lever, self.Jzz + self.M * lever * lever
-            source = "mujoco model, about its contact point at rest"
+        R = self.R if lever is None else lever
+        Jxx = self.Jzz + self.M * R * R  # as in params_from_model: the same bits for lever=None
+        source = (
+            "mujoco model" if lever is None else "mujoco model, about its contact point at rest"
+        )
         return RobotParams(
             R=R,
             k=Jxx / self.Jzz,

@@ -292,9 +292,7 @@ def _seeds(pb: _Problem, count: int, relaxed: float, in_place: bool):
     the neighbour is tried before the other guesses at the same split."""
     if not in_place:
         rounds = _rounds(pb, count)
-        first = next(rounds, None)
-        if first is not None:
-            yield pb, first, pb.time_cap
+        yield pb, next(rounds), pb.time_cap  # count >= 1: every round has a first guess
         if pb.turns >= 2:
             fewer = _with_turns(pb, pb.turns - 1)
             yield fewer, next(_guesses(fewer, 1)), fewer.time_cap
