@@ -123,7 +123,8 @@ def test_no_phase_shrinks_to_milliseconds():
     res = plan_by_method(sc.start, sc.goal, robot.planner_params, None, limits)
     assert res.method == "optimal", res.message
     lower = res.optimal.lower_bound  # type: ignore[attr-defined]
-    assert min(seg.t1 - seg.t0 for seg in res.plan.segments) >= 0.25 * lower - 1e-9
+    # IPOPT holds a bound to within its bound_relax_factor (1e-8, relative to max(1, |bound|)).
+    assert min(seg.t1 - seg.t0 for seg in res.plan.segments) >= 0.25 * lower - 1e-8
     demand = plan_demand(res.plan, limits)
     assert demand["friction"] <= 1.05 * limits.friction.bound  # (refused beyond 1.25)
     assert demand["speed"] <= 1.05 * limits.speed.bound

@@ -232,13 +232,13 @@ def test_the_lazy_split_integrates_only_what_is_asked_and_gives_the_same_numbers
 
 def test_a_straight_roll_along_x_converges(default_robot):
     """From the pole straight along x (an exactly symmetric problem): over 3 m IPOPT stalls on
-    every unperturbed guess and the second round of perturbed guesses converges. Over 100 m it
-    used to fall back to a 334 s steering plan (then needed the second round; with the k about
-    the contact point the first guess converges)."""
+    the straight guess and the first lateral bend converges (under the direct transcription
+    every unperturbed guess stalled and the second, perturbed round converged). Over 100 m it
+    used to fall back to a 334 s steering plan; it converges on its first guess."""
     lim = default_robot.time_limits()
     near = plan_fastest((0.0, 0.0, 0.0, 3.0, 0.0), ORIGIN, default_robot.planner_params, lim)
     assert near.converged and near.method == "optimal", near.message
-    assert near.starts == 4  # its three lateral bends, then the second round's first guess
+    assert near.starts == 2  # the straight guess, then the first lateral bend
     assert max(near.errors) <= POLISH_TOL
     assert near.duration <= 3 * near.lower_bound + 2.0  # the issue's bar on executed time
     far = plan_fastest((0.0, 0.0, 0.0, 100.0, 0.0), ORIGIN, default_robot.planner_params, lim)
@@ -248,14 +248,13 @@ def test_a_straight_roll_along_x_converges(default_robot):
 
 
 def test_a_split_with_a_turn_fewer_is_tried_second():
-    """bench_motion's pair L100_k10_2 (seed 16, three pairs per cell): every guess fails with
-    the 13 cruise turns the distance suggests (IPOPT's iteration limit, 12 guesses), and the
-    first guess with 12 converges; before the neighbour split was tried it fell back to a 721 s
-    steering plan."""
+    """bench_motion's pair L100_k10_5 (seed 16, six pairs per cell): the first guess with the 13
+    cruise turns the distance suggests hits IPOPT's iteration limit, and the first guess with 12
+    (the second guess) converges."""
     robot = build_robot(k=10.0)
-    start = (0.9692525789282536, -0.7005051355673135, -0.9846943861607733, 0.0, 0.0)
-    goal = (0.15747440188398132, -0.6226673758204204, 0.5835257438940635, 65.93738037578119,
-            75.18152611632426)  # fmt: skip
+    start = (-0.08523725328528986, 0.3435233324891611, 0.8057966306451072, 0.0, 0.0)
+    goal = (0.0957336919501659, 0.6611526478367333, 2.1749364928238997, -43.210749697110145,
+            90.18221061059491)  # fmt: skip
     res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
     assert res.converged and res.method == "optimal", res.message
     assert (res.turns, res.starts) == (12, 2)
@@ -264,20 +263,50 @@ def test_a_split_with_a_turn_fewer_is_tried_second():
     assert sum(s.part == "cruise" for s in res.plan.segments) == 1
 
 
-@pytest.mark.slow
-def test_the_fourth_cruise_junction_is_tried():
-    """bench_motion's pair L30_k10_5 (seed 16, six pairs per cell) fails every guess with the 2
-    cruise turns the distance suggests and with 1, and converges from the fourth junction
-    orientation (it fell back to the steering plan with three guesses per round)."""
+def test_each_cruise_junction_is_a_guess(monkeypatch):
+    """With a cruise, a round's guesses are the four junction orientations of
+    ``seeds.cruise_pose`` (under the direct transcription one 30 m pair at k = 10 needed the
+    fourth), all different, with the split of a turn fewer second; without a cruise, the three
+    lateral bends. Every solve is made to fail, so every guess of the four rounds is seen."""
+    from sphere_rotors.planning.optimal import motion
+    from sphere_rotors.planning.optimal.transcription import Solution
+
+    seen: list[tuple[int, np.ndarray]] = []
+
+    def failing(n, boundary, scaling, seed, **kw):
+        seen.append((int(boundary[-1]), seed[0][n, :4].copy()))  # (turns, junction quaternion)
+        return Solution(False, "spied", 0, 0.0, seed[0], seed[2], (1.0, 1.0), 0.0, math.nan)
+
+    monkeypatch.setattr(motion, "solve", failing)
     robot = build_robot(k=10.0)
-    start = (0.42986711454000104, -0.25945113654188234, 1.907841052775523, 0.0, 0.0)
-    goal = (-0.9636772149828635, -1.161860494712012, -1.1218951160380666, 11.21370201795554,
-            -27.825400034006698)  # fmt: skip
+    lim, start = robot.time_limits(), (0.43, -0.26, 1.91, 0.0, 0.0)
+    res = plan_fastest(start, (-0.96, -1.16, -1.12, 11.2, -27.8), robot.planner_params, lim)
+    assert res.method == "steering" and "spied" in res.message
+    turns = seen[0][0]
+    assert turns >= 2 and seen[1][0] == turns - 1
+    first = np.array([q for t, q in seen[:5] if t == turns])
+    assert first.shape == (4, 4)
+    overlap = np.abs(first @ first.T) / np.outer(*(2 * [np.linalg.norm(first, axis=1)]))
+    assert np.all(overlap[~np.eye(4, dtype=bool)] < 1 - 1e-6)
+    assert len(seen) == 1 + 4 + 3 * 4  # the neighbour, then four rounds of four
+    seen.clear()
+    plan_fastest(start, (-0.96, -1.16, -1.12, 1.2, -0.8), robot.planner_params, lim)
+    assert len(seen) == 4 * 3 and all(t == 0 for t, _ in seen)
+
+
+@pytest.mark.slow
+def test_the_third_lateral_bend_is_tried():
+    """bench_motion's pair L3_k2.5_10 (seed 16, twelve pairs per cell): the straight guess and
+    the first lateral bend hit IPOPT's iteration limit, the second bend converges."""
+    robot = build_robot(k=2.5)
+    start = (-1.1031810487101168, -0.9341482133909953, 2.3785796739251257, 0.0, 0.0)
+    goal = (-0.17230906812576108, -0.9791821473655626, 2.6701858971664274, 1.7064795267002304,
+            2.467372615749992)  # fmt: skip
     res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
     assert res.converged and res.method == "optimal", res.message
-    assert (res.turns, res.starts) == (2, 5)
+    assert (res.turns, res.starts) == (0, 3)
     assert max(res.errors) <= POLISH_TOL
-    assert res.duration <= 1.5 * res.lower_bound
+    assert res.duration <= 1.5 * res.lower_bound + 2.0
 
 
 _BITS = """
@@ -334,11 +363,12 @@ def _plan_bits(threads):
 
 
 @pytest.mark.slow
-def test_ipopt_runs_on_one_blas_thread_by_default():
-    # casadi's own OpenBLAS (under IPOPT's MUMPS) sums in another order on two threads; the
-    # closed loop amplifies the last-bit differences, so play and a campaign's Dask worker (one
-    # thread) would disagree. The default is one thread, a user's setting stands.
+def test_plans_do_not_depend_on_the_blas_threads():
+    # casadi's own OpenBLAS (under IPOPT's MUMPS) sums in another order on two threads, and the
+    # closed loop amplifies last-bit differences, so a plan must not depend on the thread count
+    # (play and a campaign's Dask worker would disagree). The default is one thread; with the
+    # quasi-Newton Hessian the factorizations stay below OpenBLAS's threading sizes, and one and
+    # two threads give the same bits (with exact Hessians they differed).
     default = _plan_bits(None)
     assert default == _plan_bits(1)
-    if (os.cpu_count() or 1) >= 2:  # two threads differ: the comparison can fail
-        assert default != _plan_bits(2)
+    assert default == _plan_bits(2)

@@ -262,8 +262,8 @@ def _guesses(pb: _Problem, count: int):
 def _rounds(pb: _Problem, count: int):
     """The guesses of :func:`_guesses`, then the same guesses with the interior rotor speeds
     perturbed (fixed seed, 0.01 of the limit): an exactly symmetric motion (a straight roll from
-    the pole along x, say) gives a guess on which IPOPT stalls (3 × 250 iterations), and any
-    perturbation of it converges."""
+    the pole along x, say) gives guesses on which IPOPT can stall (under the direct transcription
+    all three did, 3 × 250 iterations), and a perturbation of them converges."""
     yield from _guesses(pb, count)
     rng = np.random.default_rng(SEED_PERTURBATION_SEED)
     for nodes, mids, acc, z in _guesses(pb, count):
@@ -286,10 +286,11 @@ def _seeds(pb: _Problem, count: int, relaxed: float, in_place: bool):
     reorientation measured) goes to the relaxed rounds at once.
 
     With two cruise turns or more, the second guess is the first one with a turn fewer: whether
-    IPOPT converges depends on how the distance is split between the cruise and the phases, not
-    on the guess's details (100 m pairs at k = 10: of six, one failed every guess with 13 turns
-    and converged at once with 12, three failed every guess with 12 and converged with 13), so
-    the neighbour is tried before the other guesses at the same split."""
+    IPOPT converges depends on how the distance is split between the cruise and the phases more
+    than on the guess's details (100 m pairs at k = 10 under the direct transcription: of six,
+    one failed every guess with 13 turns and converged at once with 12, three failed every guess
+    with 12 and converged with 13), so the neighbour is tried before the other guesses at the
+    same split."""
     if not in_place:
         rounds = _rounds(pb, count)
         yield pb, next(rounds), pb.time_cap  # count >= 1: every round has a first guess

@@ -1,8 +1,9 @@
 r"""The minimum-time problem, transcribed: Hermite-Simpson collocation on the chart-free model.
 
-Unknowns, in scaled units: at every node the orientation quaternion (w, x, y, z), the centre
-``p/ρ`` and the rotor pair speeds ``v = q̇ / q̇max``; at every interval midpoint the quaternion and
-centre; per interval the rotor accelerations ``a = q̈ / A0`` (constant, so the speeds are linear
+Unknowns, in scaled units: at every node the orientation as the cascade of
+:mod:`~sphere_rotors.planning.optimal.rotor_path` (``R = Rz(θ) Q``: the quaternion Q and the
+spin θ, which is 0 where each phase starts), the centre ``p/ρ`` and the rotor pair speeds
+``v = q̇ / q̇max``; at every interval midpoint Q, θ and the centre; per interval the rotor accelerations ``a = q̈ / A0`` (constant, so the speeds are linear
 in time and exactly those the plan will command), ``A0 = torque limit / Jr``. Two phases of
 ``N`` intervals each, with durations ``T_A``, ``T_B``, meet at a *junction*; between them the
 robot may *cruise*: a roll at the junction's constant rotor speeds by ``2πn + δ`` (``n`` whole
@@ -20,7 +21,7 @@ margin ``|sin ϕ| ≤ cos(chart_margin)`` (the contact-coordinate chart, not the
 ϑ = ±π/2 is crossed freely); ``|v_i| ≤ 1`` at the nodes (then everywhere). Objective:
 ``T_A + T_B + cruise time`` plus a small smoothing term on the accelerations.
 
-The NLP is built once per process per size (CasADi, IPOPT with exact Hessians) with the robot's
+The NLP is built once per process per size (CasADi, IPOPT with a quasi-Newton Hessian) with the robot's
 numbers as parameters, and solved from a seed (:func:`interpolation_seed`).
 """
 
@@ -37,13 +38,20 @@ from numpy.typing import NDArray
 
 #: Sizes of the parameter vectors (see :func:`_problem`).
 N_BOUNDARY = 13
+#: Unknowns per node: the cascade's quaternion Q (4) and spin θ, the centre / ρ (2), v (2).
+NODE = 9
 N_ROBOT = 8
 #: The smoothing weight on Σ|Δa|² (scaled accelerations), relative to the time objective.
 SMOOTHING = 1e-4
 #: IPOPT iteration cap of one solve.
 MAX_ITERATIONS = 250
-#: IPOPT's settings.
-IPOPT: dict = {"tol": 1e-6, "acceptable_tol": 1e-4, "constr_viol_tol": 1e-8}
+#: IPOPT's settings. A quasi-Newton (L-BFGS) Hessian: the exact one is indefinite here, and its
+#: inertia corrections refactorise the KKT matrix up to a dozen times an iteration (45 ms an
+#: iteration on some guesses, against 5 typically). On the first guesses of 72 benchmark pairs
+#: L-BFGS converged on 72 (exact: 67) in 33 s of IPOPT (exact: 57 s); the planned durations of
+#: the 72 motions changed by a median of +0.1 % (from −20 % to +41 %: other local optima).
+IPOPT: dict = {"tol": 1e-6, "acceptable_tol": 1e-4, "constr_viol_tol": 1e-8,
+               "hessian_approximation": "limited-memory"}  # fmt: skip
 _EPS = 1e-9
 
 
@@ -145,8 +153,7 @@ def _problem(n: int):
     n1, n2 = _columns(ca, q)
     hv = v[0] * n1 + v[1] * n2  # R b / q̇max
     w = -rate * ca.vertcat(hv[0], hv[1], k * hv[2])
-    f = ca.Function("f", [q, v, P], [ca.vertcat(0.5 * _quat_product(ca, ca.vertcat(0, w), q),
-                                                 w[1], -w[0])])  # fmt: skip
+    f_full = ca.Function("f_full", [q, v, P], [ca.vertcat(w[1], -w[0])])  # centre velocity / ρ
     vd = accel * a
     hd = vd[0] * n1 + vd[1] * n2 + v[0] * ca.cross(w, n1) + v[1] * ca.cross(w, n2)
     wd = -rate * ca.vertcat(hd[0], hd[1], k * hd[2])
@@ -158,17 +165,34 @@ def _problem(n: int):
         ca.sumsqr(w) * h**2 - turn**2,  # resolution: the shell turns by ≤ turn per interval
     )
     G = ca.Function("G", [q, v, a, h, P], [limits])
-    x0, xm, x1 = ca.SX.sym("x0", 6), ca.SX.sym("xm", 6), ca.SX.sym("x1", 6)
+    # The collocated state is the cascade of rotor_path: R = Rz(θ) Q, Q̇ = Q [−rate v]×,
+    # θ̇ = rate (1 − k) (Q v)_z, ṗ/ρ = J Rz(θ) (−rate (Q v)_h). Its rates do not depend on the
+    # state through k (the direct form's ω does: at k = 10 a tilt of the momentum changes the
+    # spin tenfold), so the same grid is far more accurate: Hermite-Simpson's local error at
+    # |ω| h ≈ 1, k = 10, was 1e-2 in the quaternion (and the end's polish failed on it).
+    Q, th = ca.SX.sym("Q", 4), ca.SX.sym("th")
+    full = _quat_product(ca, ca.vertcat(ca.cos(th / 2), 0, 0, ca.sin(th / 2)), Q)
+    F = ca.Function("F", [Q, th], [full])
+    m1, m2 = _columns(ca, Q)
+    qv = v[0] * m1 + v[1] * m2  # Q b / q̇max
+    ct, st = ca.cos(th), ca.sin(th)
+    u = ca.vertcat(ct * qv[0] - st * qv[1], st * qv[0] + ct * qv[1])  # Rz(θ) (Q b)_h
+    xs = ca.vertcat(Q, th)
+    f = ca.Function("f", [xs, v, P], [ca.vertcat(
+        0.5 * _quat_product(ca, Q, ca.vertcat(0, -rate * v[0], -rate * v[1], 0)),
+        rate * (1 - k) * qv[2], -rate * u[1], rate * u[0])])  # fmt: skip
+    nx = 7
+    x0, xm, x1 = ca.SX.sym("x0", nx), ca.SX.sym("xm", nx), ca.SX.sym("x1", nx)
     v0 = ca.SX.sym("v0", 2)
     v1, vm = v0 + vd * h, v0 + 0.5 * vd * h
-    f0, fm, f1 = f(x0[:4], v0, P), f(xm[:4], vm, P), f(x1[:4], v1, P)
+    f0, fm, f1 = f(x0[:5], v0, P), f(xm[:5], vm, P), f(x1[:5], v1, P)
     D = ca.Function("D", [x0, xm, x1, v0, a, h, P],
                     [ca.vertcat(xm - 0.5 * (x0 + x1) - h / 8 * (f0 - f1),
                                 x1 - x0 - h / 6 * (f0 + 4 * fm + f1)), v1])  # fmt: skip
 
     M = 2 * n
-    X = ca.MX.sym("X", 8, M + 2)
-    XM = ca.MX.sym("XM", 6, M)
+    X = ca.MX.sym("X", NODE, M + 2)  # Q (4), θ, p/ρ (2), v (2)
+    XM = ca.MX.sym("XM", nx, M)
     U = ca.MX.sym("U", 2, M)
     Z = ca.MX.sym("Z", 3)  # T_A, T_B, δ
     S = ca.MX.sym("S", N_BOUNDARY)
@@ -177,13 +201,14 @@ def _problem(n: int):
     left = list(range(n)) + list(range(n + 1, M + 1))
     right = [i + 1 for i in left]
     hvec = ca.horzcat(Z[0] * W[:n].T, Z[1] * W[n:].T)
-    defects, vnext = D.map(M)(X[:6, left], XM, X[:6, right], X[6:, left], U, hvec, Pm)
-    Gm = G.map(M)
-    gl = Gm(X[:4, left], X[6:, left], U, hvec, Pm)
-    gr = Gm(X[:4, right], X[6:, right], U, hvec, Pm)
-    # The junction: node n of phase A, node n + 1 = start of phase B.
-    qj, vj = X[:4, n], X[6:, n]
-    w_j = f(qj, vj, Pm)[4:6]  # (ω_y, −ω_x): centre velocity / ρ
+    defects, vnext = D.map(M)(X[:nx, left], XM, X[:nx, right], X[nx:, left], U, hvec, Pm)
+    Gm, Fm = G.map(M), F.map(M + 2)
+    qfull = Fm(X[:4, :], X[4, :])  # the orientation at every node
+    gl = Gm(qfull[:, left], X[nx:, left], U, hvec, Pm)
+    gr = Gm(qfull[:, right], X[nx:, right], U, hvec, Pm)
+    # The junction: node n of phase A, node n + 1 = start of phase B (each phase starts at θ = 0).
+    qj, vj = qfull[:, n], X[nx:, n]
+    w_j = f_full(qj, vj, Pm)  # (ω_y, −ω_x): centre velocity / ρ
     speed = ca.sqrt(ca.sumsqr(w_j) + _EPS**2)
     axis = ca.vertcat(-w_j[1], w_j[0], 0) / speed  # (ω_x, ω_y, 0) / |ω_h|
     angle = 2 * ca.pi * S[12] + Z[2]
@@ -192,12 +217,13 @@ def _problem(n: int):
     hz = vj[0] * n1j[2] + vj[1] * n2j[2]
     cruise_time = angle / (Pm[1] * ca.sqrt(ca.sumsqr(vj) + _EPS**2))
     qg = S[6:10]
-    err = _quat_product(ca, ca.vertcat(qg[0], -qg[1], -qg[2], -qg[3]), X[:4, -1])
+    err = _quat_product(ca, ca.vertcat(qg[0], -qg[1], -qg[2], -qg[3]), qfull[:, -1])
     equalities = [
-        ca.vec(defects), ca.vec(X[6:, right] - vnext),
-        X[:4, n + 1] - _quat_product(ca, roll, qj), X[4:6, n + 1] - X[4:6, n] - angle * w_j / speed,
-        X[6:, n + 1] - vj,
-        X[:4, 0] - S[0:4], X[4:6, 0] - S[4:6], X[6:, 0], X[6:, -1], err[1:], X[4:6, -1] - S[10:12],
+        ca.vec(defects), ca.vec(X[nx:, right] - vnext),
+        X[:4, n + 1] - _quat_product(ca, roll, qj), X[4, n + 1],
+        X[5:7, n + 1] - X[5:7, n] - angle * w_j / speed, X[nx:, n + 1] - vj,
+        X[:4, 0] - S[0:4], X[4, 0], X[5:7, 0] - S[4:6], X[nx:, 0], X[nx:, -1], err[1:],
+        X[5:7, -1] - S[10:12],
     ]  # fmt: skip
     total = Z[0] + Z[1] + cruise_time
     inequalities = [
@@ -227,6 +253,16 @@ def _problem(n: int):
     solver = ca.nlpsol("fastest", "ipopt", nlp, opts)
     n_eq = sum(int(e.shape[0]) for e in equalities)
     return solver, n_eq, int(g.shape[0]), int(wvec.shape[0])
+
+
+def _whole(nodes: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Nodes (Q, θ, p/ρ, v) as (q, p/ρ, v), with the orientation ``q = qz(θ) Q``."""
+    h = 0.5 * nodes[:, 4]
+    Q = nodes[:, :4]
+    c, s = np.cos(h)[:, None], np.sin(h)[:, None]  # qz(θ) = (c, 0, 0, s)
+    q = np.concatenate([c * Q[:, :1] - s * Q[:, 3:4], c * Q[:, 1:2] - s * Q[:, 2:3],
+                        c * Q[:, 2:3] + s * Q[:, 1:2], c * Q[:, 3:4] + s * Q[:, :1]], axis=1)  # fmt: skip
+    return np.concatenate([q, nodes[:, 5:]], axis=1)
 
 
 def solve(
@@ -263,11 +299,15 @@ def solve(
     solver, n_eq, n_g, n_w = _problem(n)
     M = 2 * n
     nodes, mids, acc, z = seed
+    # The seed's orientations are the whole rotation: Q = q and θ = 0 (consistent at the phases'
+    # starts, where θ is 0; elsewhere a guess, like the rest of the seed).
+    nodes = np.insert(nodes, 4, 0.0, axis=1)
+    mids = np.insert(mids, 4, 0.0, axis=1)
     w0 = np.concatenate([nodes.ravel(), mids.ravel(), acc.ravel(), z])
     lbx, ubx = np.full(n_w, -np.inf), np.full(n_w, np.inf)
-    nX = 8 * (M + 2)
-    for j in (6, 7):
-        lbx[j:nX:8], ubx[j:nX:8] = -1.0, 1.0
+    nX = NODE * (M + 2)
+    for j in (NODE - 2, NODE - 1):
+        lbx[j:nX:NODE], ubx[j:nX:NODE] = -1.0, 1.0
     lbx[-3:-1], ubx[-3:-1] = phase_min, phase_cap
     lbx[-1], ubx[-1] = (-math.pi, math.pi) if cruise else (0.0, 0.0)
     w0 = np.clip(w0, lbx, ubx)
@@ -291,7 +331,8 @@ def solve(
     return Solution(
         success=ok and bool(np.all(np.isfinite(w))), status=status,
         iterations=int(stats.get("iter_count", 0)), seconds=seconds,
-        nodes=w[:nX].reshape(M + 2, 8), accel=w[nX + 6 * M : nX + 8 * M].reshape(M, 2),
+        nodes=_whole(w[:nX].reshape(M + 2, NODE)),
+        accel=w[nX + (NODE - 2) * M : nX + NODE * M].reshape(M, 2),
         durations=(float(w[-3]), float(w[-2])), delta=float(w[-1]),
         objective=float(np.asarray(out["f"]).ravel()[0]),
     )  # fmt: skip
