@@ -279,11 +279,16 @@ def _cascade(
     q = np.empty((*lead, J, 4))
     cur = np.broadcast_to(np.asarray(start.quat, dtype=float), (*lead, 4))
     cur = cur / np.linalg.norm(cur, axis=-1, keepdims=True)
-    ends = phi[..., -1, :]
+    # The products as 4 × 4 matrices acting on Q_i (q ⊗ p = M(p) q), built for all sub-intervals
+    # at once: the serial loop is then one small matmul per step (a qmul of slices cost 10×).
+    w, x, y, z = np.moveaxis(phi[..., -1, :], -1, 0)
+    right = np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
+                      np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], -2)  # fmt: skip
+    cur = cur[..., None]
     for j in range(J):
-        q[..., j, :] = cur
-        cur = qmul(cur, ends[..., j, :])
-        cur = cur / np.sqrt(np.sum(cur * cur, axis=-1, keepdims=True))
+        q[..., j, :] = cur[..., 0]
+        cur = right[..., j, :, :] @ cur
+        cur = cur / np.sqrt(np.sum(cur * cur, axis=-2, keepdims=True))
     Qg = rotate(q[..., None, :], g)  # Q_i g at the nodes (..., J, n+1, 3)
     dth = c * (1.0 - k) * rotate(q[..., None, :], G)[..., 2]  # θ − θ_i at the nodes
     th0 = np.cumsum(dth[..., -1], axis=-1) - dth[..., -1]
