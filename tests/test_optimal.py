@@ -248,16 +248,16 @@ def test_a_straight_roll_along_x_converges(default_robot):
 
 
 def test_a_split_with_a_turn_fewer_is_tried_second():
-    """bench_motion's pair L100_k10_5 (seed 16, six pairs per cell): the first guess with the 13
-    cruise turns the distance suggests hits IPOPT's iteration limit, and the first guess with 12
-    (the second guess) converges."""
-    robot = build_robot(k=10.0)
-    start = (-0.08523725328528986, 0.3435233324891611, 0.8057966306451072, 0.0, 0.0)
-    goal = (0.0957336919501659, 0.6611526478367333, 2.1749364928238997, -43.210749697110145,
-            90.18221061059491)  # fmt: skip
+    """bench_motion's pair L100_k2.5_7 (seed 16, twelve pairs per cell): the first guess with
+    the 14 cruise turns the distance suggests hits IPOPT's iteration limit, and the first guess
+    with 13 (the second guess) converges."""
+    robot = build_robot(k=2.5)
+    start = (0.41697431736728663, -0.7302543694185522, 0.5180396210416442, 0.0, 0.0)
+    goal = (-1.0229050398174147, -0.3077890713016106, -1.5865704684171835, -97.66352128027546,
+            -21.490384155179292)  # fmt: skip
     res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
     assert res.converged and res.method == "optimal", res.message
-    assert (res.turns, res.starts) == (12, 2)
+    assert (res.turns, res.starts) == (13, 2)
     assert max(res.errors) <= POLISH_TOL
     assert res.duration <= 1.1 * res.lower_bound
     assert sum(s.part == "cruise" for s in res.plan.segments) == 1
@@ -295,16 +295,17 @@ def test_each_cruise_junction_is_a_guess(monkeypatch):
 
 
 @pytest.mark.slow
-def test_the_third_lateral_bend_is_tried():
+def test_the_perturbed_round_is_tried():
     """bench_motion's pair L3_k2.5_10 (seed 16, twelve pairs per cell): the straight guess and
-    the first lateral bend hit IPOPT's iteration limit, the second bend converges."""
+    both lateral bends hit IPOPT's iteration limit; the first guess of the perturbed round
+    converges."""
     robot = build_robot(k=2.5)
     start = (-1.1031810487101168, -0.9341482133909953, 2.3785796739251257, 0.0, 0.0)
     goal = (-0.17230906812576108, -0.9791821473655626, 2.6701858971664274, 1.7064795267002304,
             2.467372615749992)  # fmt: skip
     res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
     assert res.converged and res.method == "optimal", res.message
-    assert (res.turns, res.starts) == (0, 3)
+    assert (res.turns, res.starts) == (0, 4)
     assert max(res.errors) <= POLISH_TOL
     assert res.duration <= 1.5 * res.lower_bound + 2.0
 

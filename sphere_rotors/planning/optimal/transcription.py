@@ -50,8 +50,12 @@ MAX_ITERATIONS = 250
 #: iteration on some guesses, against 5 typically). On the first guesses of 72 benchmark pairs
 #: L-BFGS converged on 72 (exact: 67) in 33 s of IPOPT (exact: 57 s); the planned durations of
 #: the 72 motions changed by a median of +0.1 % (from −20 % to +41 %: other local optima).
+#: Two updates in its memory (IPOPT's default is 6; each costs extra solves an iteration): the
+#: same first guesses converge on 73 of 73 in 23 s (6: 72 in 29 s), and the 72 motions are
+#: planned in a median 0.35 s (6: 0.45 s), none over 2 s (6: one), with 1.5 % less planned
+#: time in total.
 IPOPT: dict = {"tol": 1e-6, "acceptable_tol": 1e-4, "constr_viol_tol": 1e-8,
-               "hessian_approximation": "limited-memory"}  # fmt: skip
+               "hessian_approximation": "limited-memory", "limited_memory_max_history": 2}  # fmt: skip
 _EPS = 1e-9
 
 
