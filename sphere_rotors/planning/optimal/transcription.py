@@ -21,8 +21,8 @@ margin ``|sin ϕ| ≤ cos(chart_margin)`` (the contact-coordinate chart, not the
 ϑ = ±π/2 is crossed freely); ``|v_i| ≤ 1`` at the nodes (then everywhere). Objective:
 ``T_A + T_B + cruise time`` plus a small smoothing term on the accelerations.
 
-The NLP is built once per process per size (CasADi, IPOPT with a quasi-Newton Hessian) with the robot's
-numbers as parameters, and solved from a seed (:func:`interpolation_seed`).
+The NLP is built once per process per size (CasADi, IPOPT with a quasi-Newton Hessian) with the
+robot's numbers as parameters, and solved from a seed (:func:`interpolation_seed`).
 """
 
 from __future__ import annotations
