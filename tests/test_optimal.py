@@ -286,9 +286,10 @@ def test_each_cruise_junction_is_a_guess(monkeypatch):
     assert turns >= 2 and seen[1][0] == turns - 1
     first = np.array([q for t, q in seen[:5] if t == turns])
     assert first.shape == (4, 4)
-    overlap = np.abs(first @ first.T) / np.outer(*(2 * [np.linalg.norm(first, axis=1)]))
+    unit = first / np.linalg.norm(first, axis=1, keepdims=True)
+    overlap = np.abs(unit @ unit.T)  # |cos| of half the angle between two junction orientations
     assert np.all(overlap[~np.eye(4, dtype=bool)] < 1 - 1e-6)
-    assert len(seen) == 1 + 4 + 3 * 4  # the neighbour, then four rounds of four
+    assert len(seen) == 1 + 4 * 4  # the neighbour, then four rounds of four
     seen.clear()
     plan_fastest(start, (-0.96, -1.16, -1.12, 1.2, -0.8), robot.planner_params, lim)
     assert len(seen) == 4 * 3 and all(t == 0 for t, _ in seen)

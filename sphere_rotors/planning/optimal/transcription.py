@@ -3,8 +3,9 @@ r"""The minimum-time problem, transcribed: Hermite-Simpson collocation on the ch
 Unknowns, in scaled units: at every node the orientation as the cascade of
 :mod:`~sphere_rotors.planning.optimal.rotor_path` (``R = Rz(θ) Q``: the quaternion Q and the
 spin θ, which is 0 where each phase starts), the centre ``p/ρ`` and the rotor pair speeds
-``v = q̇ / q̇max``; at every interval midpoint Q, θ and the centre; per interval the rotor accelerations ``a = q̈ / A0`` (constant, so the speeds are linear
-in time and exactly those the plan will command), ``A0 = torque limit / Jr``. Two phases of
+``v = q̇ / q̇max``; at every interval midpoint Q, θ and the centre; per interval the rotor
+accelerations ``a = q̈ / A0`` (constant, so the speeds are linear in time and exactly those the
+plan will command), ``A0 = torque limit / Jr``. Two phases of
 ``N`` intervals each, with durations ``T_A``, ``T_B``, meet at a *junction*; between them the
 robot may *cruise*: a roll at the junction's constant rotor speeds by ``2πn + δ`` (``n`` whole
 turns, a parameter; ``δ`` ∈ [−π, π] free), which is exact when the rotors' momentum is
@@ -35,6 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+
+from .rotor_path import qmul
 
 #: Sizes of the parameter vectors (see :func:`_problem`).
 N_BOUNDARY = 13
@@ -185,7 +188,7 @@ def _problem(n: int):
     f = ca.Function("f", [xs, v, P], [ca.vertcat(
         0.5 * _quat_product(ca, Q, ca.vertcat(0, -rate * v[0], -rate * v[1], 0)),
         rate * (1 - k) * qv[2], -rate * u[1], rate * u[0])])  # fmt: skip
-    nx = 7
+    nx = NODE - 2  # the collocated state: Q, θ, p/ρ
     x0, xm, x1 = ca.SX.sym("x0", nx), ca.SX.sym("xm", nx), ca.SX.sym("x1", nx)
     v0 = ca.SX.sym("v0", 2)
     v1, vm = v0 + vd * h, v0 + 0.5 * vd * h
@@ -262,11 +265,8 @@ def _problem(n: int):
 def _whole(nodes: NDArray[np.float64]) -> NDArray[np.float64]:
     """Nodes (Q, θ, p/ρ, v) as (q, p/ρ, v), with the orientation ``q = qz(θ) Q``."""
     h = 0.5 * nodes[:, 4]
-    Q = nodes[:, :4]
-    c, s = np.cos(h)[:, None], np.sin(h)[:, None]  # qz(θ) = (c, 0, 0, s)
-    q = np.concatenate([c * Q[:, :1] - s * Q[:, 3:4], c * Q[:, 1:2] - s * Q[:, 2:3],
-                        c * Q[:, 2:3] + s * Q[:, 1:2], c * Q[:, 3:4] + s * Q[:, :1]], axis=1)  # fmt: skip
-    return np.concatenate([q, nodes[:, 5:]], axis=1)
+    spin = np.stack([np.cos(h), np.zeros_like(h), np.zeros_like(h), np.sin(h)], axis=1)
+    return np.concatenate([qmul(spin, nodes[:, :4]), nodes[:, 5:]], axis=1)
 
 
 def solve(
