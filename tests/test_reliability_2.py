@@ -700,3 +700,30 @@ def test_5_a_real_scheduler_passes_the_check_and_one_of_its_workers_does_not():
         worker = next(iter(cluster.workers.values())).address
         with pytest.raises(EngineError, match="not a Dask scheduler"):
             check_scheduler(worker)
+
+
+
+@pytest.mark.parametrize("quiet", [True, False])
+def test_a_closing_local_cluster_prints_no_traceback(capfd, monkeypatch, quiet):
+    """As its worker closes, a plugin logs an error with a traceback, as distributed does when a
+    heartbeat in flight meets the closing scheduler (the CI run of stop 29 failed on one)."""
+    from dask.distributed import WorkerPlugin
+
+    from sphere_rotors.batch import engine
+
+    class LogsWhileClosing(WorkerPlugin):
+        def teardown(self, worker):
+            import logging
+
+            try:
+                raise OSError("Stream is closed")
+            except OSError:
+                logging.getLogger("distributed.worker").exception("Failed during heartbeat.")
+
+    if not quiet:  # the check can fail: without the quieting, the plugin's traceback shows
+        monkeypatch.setattr(engine, "_quiet_shutdown", lambda: None)
+    with engine.dask_client(None, 1, dashboard=False) as client:
+        client.register_plugin(LogsWhileClosing(), name="logs-while-closing")
+        assert client.submit(sum, [1, 2], pure=False).result() == 3
+    err = capfd.readouterr().err
+    assert ("Traceback" in err) is not quiet, err[-2000:]

@@ -24,6 +24,31 @@ DEFAULT_RETRIES = 2
 SCHEDULER_TIMEOUT = 10.0
 
 
+#: Loggers a worker quiets once its work is done: while a local cluster closes, a heartbeat in
+#: flight may meet the scheduler's closed stream, and distributed logs that with a traceback.
+_SHUTDOWN_LOGGERS = ("distributed", "distributed.worker", "distributed.nanny", "distributed.core")
+
+
+def _quiet_shutdown() -> None:
+    """Run on each worker of a local cluster before it closes: its closing logs nothing."""
+    for name in _SHUTDOWN_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+@contextlib.contextmanager
+def _quiet_here() -> Iterator[None]:
+    """The same for this process (the scheduler and the nannies) while the cluster closes."""
+    loggers = [logging.getLogger(name) for name in _SHUTDOWN_LOGGERS]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+
+
 class EngineError(ValueError):
     """The Dask cluster cannot be used: a scheduler address that is malformed, closed or not a
     Dask scheduler, or a local cluster that did not start (the message says which)."""
@@ -157,9 +182,14 @@ def dask_client(
                 )
             yield client
         finally:
+            # Every result is in; the race of a heartbeat with the closing scheduler (a known
+            # distributed race, logged as an error with a traceback) would say otherwise.
+            with contextlib.suppress(Exception):
+                client.run(_quiet_shutdown)
             client.close()
     finally:
-        cluster.close()
+        with _quiet_here():
+            cluster.close()
 
 
 def run_on_dask(
