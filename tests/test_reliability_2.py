@@ -702,7 +702,6 @@ def test_5_a_real_scheduler_passes_the_check_and_one_of_its_workers_does_not():
             check_scheduler(worker)
 
 
-
 @pytest.mark.parametrize("quiet", [True, False])
 def test_a_closing_local_cluster_prints_no_traceback(capfd, monkeypatch, quiet):
     """As its worker closes, a plugin logs an error with a traceback, as distributed does when a
