@@ -17,7 +17,9 @@ the goal at the distance L in a random direction):
   they end (it has no exact polish).
 
 For each: the executed time in MuJoCo (``play_plan``: time-optimal timing under the default
-margins), whether every gate passed, rolling distance, rotor effort × T, peak rotor speed (of the
+margins; as in the pipeline, a run that fails by drifting alone is played again with LQR
+tracking and judged with its correction gated: ``drift`` is then the open loop's largest error to
+plan and ``δq max`` the largest correction [rad/s]), whether every gate passed, rolling distance, rotor effort × T, peak rotor speed (of the
 executed timing), time to plan (wall; the machine is shared, say so when quoting) and the replay
 error (the plan's rotor speeds integrated by DOP853, rtol 1e-12, on the pose ODE, against its
 ``final_state``). Ratios of ``motion`` to the others are printed per case and as medians, then
@@ -44,12 +46,13 @@ import os
 import statistics
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from sphere_rotors.app.scenario_files import load_scenario, shipped_scenarios
+from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.model import pose_derivative
 from sphere_rotors.planning.optimal.motion import MotionOptions, bang_coast_bang
@@ -62,9 +65,12 @@ from sphere_rotors.planning.quality import plan_quality
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.timing import FORCE_MARGIN, TimeLimits
 from sphere_rotors.simulation.checks import check_run
+from sphere_rotors.simulation.faults import Faults
 from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
+from sphere_rotors.simulation.plant import PlantRun
 from sphere_rotors.simulation.playback import play_plan
 from sphere_rotors.simulation.robot import SimRobot, build_robot
+from sphere_rotors.simulation.tracking import play_tracked
 
 METHODS = ("steering", "refined", "motion", "direct")
 DISTANCES = (3.0, 10.0, 30.0, 100.0)
@@ -88,6 +94,8 @@ class Row:
     goal_error: float = math.nan
     actuator: float = math.nan
     why: str = ""
+    open_loop: float = math.nan  # the open loop's largest error to plan when it drifted
+    correction: float = math.nan  # then the tracked run's largest LQR correction [rad/s]
 
 
 def replay_error(plan: Plan) -> float:
@@ -113,9 +121,17 @@ def replay_error(plan: Plan) -> float:
 
 
 def execute(row: Row, plan: Plan, robot: SimRobot, goal) -> Row:
-    """Play ``plan`` time-optimally in MuJoCo and fill in the measures."""
+    """Play ``plan`` time-optimally in MuJoCo and fill in the measures; as the pipeline does
+    with default options, an open loop that fails by drifting alone is played again with LQR
+    tracking and that run is judged (``[simulation] track_drift``)."""
     pb = play_plan(plan, robot)
     checks = check_run(pb, robot)
+    if checks.drift_only:
+        row.open_loop = max(checks.max_error)
+        run = PlantRun(robot, Faults(), 0, plan.start, goal)
+        pb = replace(play_tracked(plan, robot, run, FeedbackOptions()), limits=pb.limits)
+        checks = check_run(pb, robot)
+        row.correction = checks.gates.correction_max
     timed = pb.time_plan.plan if pb.time_plan is not None else plan
     q = plan_quality(timed)
     row.executed = pb.time_plan.executed_duration if pb.time_plan is not None else math.nan
@@ -312,11 +328,13 @@ def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng) -> list[Ro
 
 def show(rows: list[Row]) -> None:
     print(f"{'case':<14} {'method':<9} {'status':<22} {'plan s':>7} {'cpu s':>6} {'exec s':>8} {'gates':>5} "
-          f"{'rolling':>8} {'effort·T':>10} {'peak':>7} {'replay':>8} {'act.':>5}")  # fmt: skip
+          f"{'rolling':>8} {'effort·T':>10} {'peak':>7} {'replay':>8} {'act.':>5} "
+          f"{'drift':>8} {'δq max':>8}")  # fmt: skip
     for r in rows:
         print(f"{r.case:<14} {r.method:<9} {r.status[:22]:<22} {r.plan_seconds:7.3f} {r.cpu_seconds:6.3f} "
               f"{r.executed:8.3f} {('yes' if r.passed else 'no'):>5} {r.rolling:8.2f} "
-              f"{r.effort:10.3e} {r.peak:7.1f} {r.replay:8.1e} {r.actuator:5.3f}"
+              f"{r.effort:10.3e} {r.peak:7.1f} {r.replay:8.1e} {r.actuator:5.3f} "
+              f"{r.open_loop:8.1e} {r.correction:8.1e}"
               + (f"  {r.why}" if r.why else ""))  # fmt: skip
 
 

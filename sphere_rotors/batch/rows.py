@@ -50,7 +50,8 @@ def _schema_fields() -> list[tuple[str, str]]:
              ("goal_position_error", "float"), ("slip_max", "float"), ("slip_rms", "float"),
              ("momentum_drift", "float"), ("realisability_residual", "float"),
              ("gates_passed", "bool"), ("friction_demand_max", "float"),
-             ("actuator_force_max", "float"),
+             ("actuator_force_max", "float"), ("tracked", "bool"), ("correction_max", "float"),
+             ("open_loop_max_error", "float"),
              ("plan_warnings", "str"), ("closed_loop_status", "str"), ("closed_loop_iterations", "int"),
              ("closed_loop_goal_error", "float"), ("closed_loop_passed", "bool"),
              ("closed_loop_tracking_error", "float"), ("closed_loop_gates_passed", "bool"),
@@ -76,7 +77,7 @@ def _column_units() -> dict[str, str]:
               for o in options_of(cls) if o.kind in ("float", "int")}  # fmt: skip
     units |= {f"path_{n}": u for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True)}
     units |= dict.fromkeys(("final_error", "max_error", "fidelity_error", "goal_error",
-                            "plan_final_error", "closed_loop_goal_error",
+                            "plan_final_error", "closed_loop_goal_error", "open_loop_max_error",
                             "closed_loop_tracking_error"), _LARGEST)  # fmt: skip
     units |= dict.fromkeys(TIMING_COLUMNS[:-1], "s")
     units |= {"distance": "m", "heading_change": "rad", "model_k": "1", "model_c": "1",
@@ -86,7 +87,7 @@ def _column_units() -> dict[str, str]:
               "realisability_residual": "1", "friction_demand_max": "1 (horizontal/normal force)",
               "plan_iterations_heading": "iterations", "plan_iterations_position": "iterations",
               "closed_loop_iterations": "iterations",
-              "actuator_force_max": "1 (of the actuator forcerange)",
+              "actuator_force_max": "1 (of the actuator forcerange)", "correction_max": "rad/s",
               "closed_loop_duration": "s", "closed_loop_slip_max": "m/s",
               "closed_loop_friction_demand_max": "1 (horizontal/normal force)"}  # fmt: skip
     return units
@@ -178,7 +179,13 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         "goal_error": max(goal), "goal_position_error": math.hypot(goal[3], goal[4]),
         "gates_passed": rec["gates_passed"], "plan_warnings": "; ".join(pl["warnings"]),
         "open_loop_reached": rec["open_loop_reached"],
+        "tracked": pb.get("tracked", False),
     }  # fmt: skip
+    cmax = rec.get("correction_max")
+    if cmax is not None and math.isfinite(cmax):  # NaN: an open-loop run, nothing corrected
+        row["correction_max"] = cmax
+    if rec.get("open_loop") is not None:
+        row["open_loop_max_error"] = max(rec["open_loop"]["max_error"])
     for key in ("slip_max", "slip_rms", "momentum_drift", "realisability_residual",
                 "friction_demand_max", "actuator_force_max"):  # fmt: skip
         row[key] = rec[key]

@@ -34,13 +34,15 @@ RESIDUAL_FLOOR = 1e-2
 #: every sample, the slip speed of the contact point [m/s] and the measured friction demand as a
 #: fraction of μ (MuJoCo's contact force lies in its cone by construction, so a demand beyond μ
 #: shows as the ratio pinned at μ and as slip: the gate sits below μ), and the measured rotor
-#: actuator force as a fraction of forcerange (at 1 the actuator is clamped: saturated).
+#: actuator force as a fraction of forcerange (at 1 the actuator is clamped: saturated), and the
+#: largest LQR correction of a tracked run [rad/s].
 TOLERANCE = SimulationSettings.tolerance
 FIDELITY_TOLERANCE = SimulationSettings.fidelity_tolerance
 RUN_TOLERANCE = SimulationSettings.run_tolerance
 SLIP_TOLERANCE = SimulationSettings.slip_tolerance
 FRICTION_GATE = SimulationSettings.friction_gate
 FORCE_GATE = SimulationSettings.force_gate
+CORRECTION_GATE = SimulationSettings.correction_gate
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,9 @@ class CheckReport:
     brief : tuple of str
         The failed checks, one line each (the worst coordinate, the earliest time): the symptoms
         of a failed run in short.
+    drift_only : bool
+        The run failed on its error to plan alone (clean playback, fidelity, slip, friction,
+        force and correction within their bars): it drifted off a plan MuJoCo realises.
     """
 
     passed: bool
@@ -96,6 +101,7 @@ class CheckReport:
     gates: GateReport
     series: RealisabilitySeries | None = field(default=None, repr=False, compare=False)
     brief: tuple[str, ...] = ()
+    drift_only: bool = False
 
     @property
     def max_error(self) -> tuple[float, ...]:
@@ -159,7 +165,8 @@ class CheckReport:
             "fidelity_tolerance": self.fidelity_tolerance, "run_tolerance": g.run_tolerance,
             "slip_tolerance": g.slip_tolerance, "friction_gate": g.friction_gate, "mu": g.mu,
             "friction_demand_max": g.friction_demand_max, "force_gate": g.force_gate,
-            "actuator_force_max": g.actuator_force_max, "gates_passed": g.passed,
+            "actuator_force_max": g.actuator_force_max, "correction_gate": g.correction_gate,
+            "correction_max": g.correction_max, "gates_passed": g.passed,
         }  # fmt: skip
 
 
@@ -425,6 +432,7 @@ def check_run(
     slip_tolerance: float = SLIP_TOLERANCE,
     friction_gate: float = FRICTION_GATE,
     force_gate: float = FORCE_GATE,
+    correction_gate: float = CORRECTION_GATE,
 ) -> CheckReport:
     """Run checks (a)-(g) on a playback and its gates (:func:`gate_run`).
 
@@ -437,7 +445,7 @@ def check_run(
         Bars of (a) at the end of the run and of (b) over the run.
     params : RobotParams, optional
         Reduced-model parameters for (b) and (e); by default the robot's own (``robot.params``).
-    run_tolerance, slip_tolerance, friction_gate, force_gate : float
+    run_tolerance, slip_tolerance, friction_gate, force_gate, correction_gate : float
         The gates of :func:`gate_run`.
     """
     tr = playback.trace
@@ -456,7 +464,7 @@ def check_run(
             fidelity_tolerance=fidelity_tolerance,
             gates=gate_run(playback, robot, run_tolerance=run_tolerance,
                            slip_tolerance=slip_tolerance, friction_gate=friction_gate,
-                           force_gate=force_gate),
+                           force_gate=force_gate, correction_gate=correction_gate),
         )  # fmt: skip
 
     series = realisability_series(playback, robot, params=p, momentum_samples=momentum_samples)
@@ -478,16 +486,22 @@ def check_run(
 
     names = STATE_SYMBOLS  # the tolerances are in radians and radii (state.error_scale)
     brief = list(reasons)
+    failed = {}
     for label, errors, bar in (("final error to plan", final_error, tolerance),
                                ("model fidelity error", fidelity_error, fidelity_tolerance)):  # fmt: skip
         bad = [j for j, r in enumerate(in_radii(errors, p.R)) if not r <= bar]
+        failed[label] = bool(bad)
         reasons += [f"{label} in {names[j]} {errors[j]:.3g} > {bar:g}" for j in bad]
         if bad:
             brief.append(f"{_worst(label, errors, bad)} > {bar:g}")
     gates = gate_run(
         playback, robot, series, run_tolerance=run_tolerance, slip_tolerance=slip_tolerance,
-        friction_gate=friction_gate, force_gate=force_gate,
+        friction_gate=friction_gate, force_gate=force_gate, correction_gate=correction_gate,
     )  # fmt: skip
+    # Only the error to plan failed (at the end, during the run, or both): the run drifted off a
+    # plan MuJoCo otherwise realises (a long straight roll is neutrally unstable).
+    drift_only = (playback.ok and not failed["model fidelity error"]
+                  and (gates.only_drifted or (gates.passed and failed["final error to plan"])))  # fmt: skip
     reasons.extend(gates.reasons)
     brief.extend(gates.brief)
     return CheckReport(
@@ -495,6 +509,7 @@ def check_run(
         fidelity_error=fidelity_error, slip_rms=float(np.sqrt(np.mean(series.slip_speed**2))),
         momentum_drift=drift, momentum_scale=scale, realisability_residual=residual,
         tolerance=tolerance, fidelity_tolerance=fidelity_tolerance, gates=gates, series=series,
+        drift_only=drift_only,
     )  # fmt: skip
 
 
@@ -602,6 +617,11 @@ class GateReport:
         The actuator gate and the largest measured |actuator force| / forcerange.
     brief : tuple of str
         The failed gates, one line each.
+    drifted : int
+        How many coordinates left ``run_tolerance`` (the first ``drifted`` reasons).
+    correction_gate, correction_max : float
+        The bound on a tracked run's LQR correction and its largest |δq| [rad/s] (NaN: an
+        open-loop run, nothing corrected).
     """
 
     passed: bool
@@ -617,6 +637,14 @@ class GateReport:
     force_gate: float = FORCE_GATE
     actuator_force_max: float = math.nan
     brief: tuple[str, ...] = ()
+    drifted: int = 0
+    correction_gate: float = CORRECTION_GATE
+    correction_max: float = math.nan
+
+    @property
+    def only_drifted(self) -> bool:
+        """The error to plan is the only gate that failed."""
+        return self.drifted > 0 and len(self.reasons) == self.drifted
 
 
 def gate_run(
@@ -628,14 +656,19 @@ def gate_run(
     slip_tolerance: float = SLIP_TOLERANCE,
     friction_gate: float = FRICTION_GATE,
     force_gate: float = FORCE_GATE,
+    correction_gate: float = CORRECTION_GATE,
 ) -> GateReport:
     """A run passes only if, at every sample, the error to plan is within ``run_tolerance`` in
     every coordinate, the slip speed is below ``slip_tolerance`` [m/s], the friction demand
     measured in MuJoCo (:func:`measured_friction_demand`) is at most ``friction_gate · μ``, and
     the rotor actuators' force (MuJoCo's, every step: ``Playback.actuator_force``) is at most
-    ``force_gate · forcerange`` (a saturated actuator does not apply what the plan needs)."""
+    ``force_gate · forcerange`` (a saturated actuator does not apply what the plan needs). A
+    tracked run (``Playback.correction``) also keeps its LQR correction within
+    ``correction_gate`` [rad/s]: the feedback only takes out a drift, it does not make the
+    plan."""
     for name, val in (("run_tolerance", run_tolerance), ("slip_tolerance", slip_tolerance),
-                      ("friction_gate", friction_gate), ("force_gate", force_gate)):  # fmt: skip
+                      ("friction_gate", friction_gate), ("force_gate", force_gate),
+                      ("correction_gate", correction_gate)):  # fmt: skip
         if not (math.isfinite(val) and val > 0):
             raise ParameterError(f"{name} must be a positive number, got {val!r}")
     mu = robot.mu
@@ -644,7 +677,7 @@ def gate_run(
         nan5 = (math.nan,) * 5
         return GateReport(False, ("no samples",), nan5, math.nan, math.nan, math.nan, mu,
                           run_tolerance, slip_tolerance, friction_gate, force_gate,
-                          brief=("no samples",))  # fmt: skip
+                          brief=("no samples",), correction_gate=correction_gate)  # fmt: skip
     ser = realisability_series(playback, robot) if series is None else series
     err = ser.error_to_plan
     max_error = tuple(float(v) for v in err.max(axis=0))
@@ -685,12 +718,22 @@ def gate_run(
             f"rotor pair {pair} actuator force {peak:.3g} × forcerange > {force_gate:g} "
             f"(at t = {ser.t[i]:.3f} s)"
         )
-    brief += reasons[len(bad) :]  # slip, friction and force: one line each already
+    correction = playback.correction
+    cmax = math.nan
+    if correction is not None:
+        size = np.abs(correction).max(axis=1) if correction.size else np.zeros(1)
+        i = int(np.argmax(size))
+        cmax = float(size[i])
+        if not cmax <= correction_gate:
+            reasons.append(f"feedback correction {cmax:.3g} rad/s > {correction_gate:g} rad/s "
+                           f"(at t = {ser.t[i]:.3f} s)")  # fmt: skip
+    brief += reasons[len(bad) :]  # slip, friction, force, correction: one line each already
     return GateReport(
         passed=not reasons, reasons=tuple(reasons), max_error=max_error, slip_max=slip_max,
         friction_demand_max=fmax, friction_demand_t=ft, mu=mu, run_tolerance=run_tolerance,
         slip_tolerance=slip_tolerance, friction_gate=friction_gate, force_gate=force_gate,
-        actuator_force_max=peak, brief=tuple(brief),
+        actuator_force_max=peak, brief=tuple(brief), drifted=len(bad),
+        correction_gate=correction_gate, correction_max=cmax,
     )  # fmt: skip
 
 

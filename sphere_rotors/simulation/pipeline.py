@@ -1,5 +1,10 @@
 """The pipeline of one scenario: robot → plan → MuJoCo playback → checks (→ closed loop).
 
+An open-loop run that fails by drifting alone (every other gate passed) is played again with
+LQR tracking of the same plan and that run is judged, its correction gated
+(``[simulation] track_drift``, ``correction_gate``); the open loop's figures stay in the
+result.
+
 The ``[faults]`` of the scenario act on the open loop and the closed loop alike: the plant is
 their variant of the robot (:func:`~sphere_rotors.simulation.plant.plant_for`) and the run-time
 faults act on every step of both runs.
@@ -14,7 +19,9 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+
+import numpy as np
 
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.params import RobotParams
@@ -30,7 +37,8 @@ from .plant import PlantRun, plant_for
 from .playback import Playback, play_plan
 from .robot import SimRobot, build_robot
 from .scenario import Scenario
-from .tracking import play_open_loop
+from .settings import SimulationSettings
+from .tracking import play_open_loop, play_tracked
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]
@@ -48,7 +56,8 @@ class PipelineResult:
     plan : PlanResult
         The planner's result (planned with ``robot.planner_params``).
     playback : Playback
-        The open-loop MuJoCo run of the plan.
+        The MuJoCo run of the plan that is judged: the open loop, or the tracked run when the
+        open loop drifted (``open_loop``).
     checks : CheckReport
         Checks of the playback against the plan and the reduced model (with the series).
     closed_loop : FeedbackResult or None
@@ -57,6 +66,9 @@ class PipelineResult:
         Wall-clock seconds per stage (not reproducible).
     plant : SimRobot or None
         The robot MuJoCo simulated when ``[faults]`` changes it (None: ``robot`` itself).
+    open_loop : (Playback, CheckReport) or None
+        The open-loop run and its checks when it failed by drifting alone and the plan was
+        played again with LQR tracking (``[simulation] track_drift``); None otherwise.
     """
 
     scenario: Scenario
@@ -67,6 +79,12 @@ class PipelineResult:
     closed_loop: FeedbackResult | None = field(default=None, repr=False)
     timings: dict[str, float] = field(default_factory=dict)
     plant: SimRobot | None = field(default=None, repr=False)
+    open_loop: tuple[Playback, CheckReport] | None = field(default=None, repr=False)
+
+    @property
+    def tracked(self) -> bool:
+        """The judged run is the tracked one (the open loop drifted)."""
+        return self.open_loop is not None
 
     @property
     def closed_loop_passed(self) -> bool | None:
@@ -122,7 +140,9 @@ class PipelineResult:
         of the goal in every coordinate with a clean playback: the open-loop figure a
         robustness study sets beside the closed loop's ``passed``."""
         tol = self.scenario.simulation.tolerance
-        return bool(self.playback.ok and max(self.goal_error) <= tol)
+        pb = self.playback if self.open_loop is None else self.open_loop[0]
+        goal = wrapped_difference(pb.final_state, self.scenario.goal)
+        return bool(pb.ok and float(np.abs(goal).max()) <= tol)
 
     def to_dict(self, *, series_points: int = REPORT_POINTS) -> dict:
         """The run as plain data (per-coordinate lists in the order ϑ, ϕ, ψ, x, y): the one
@@ -158,6 +178,11 @@ class PipelineResult:
             "playback": pb.summary(), "executed_duration": pb.executed_duration,
             "limits": [u.to_dict() for u in pb.limits],
         }  # fmt: skip
+        if self.open_loop is not None:
+            ol = self.open_loop[1]
+            rec["open_loop"] = {"passed": ol.passed, "symptoms": list(ol.brief),
+                                "final_error": list(ol.final_error),
+                                "max_error": list(ol.max_error)}  # fmt: skip
         if pb.time_plan is not None:
             rec["time_plan"] = time_plan_report(pb.time_plan, max_points=series_points)
         rec["model"] = {
@@ -246,6 +271,21 @@ def plan_line(result: PlanResult) -> str:
             f"{result.duration:.2f} s of motion, {made}")  # fmt: skip
 
 
+def _checks(playback: Playback, plant: SimRobot, sim: SimulationSettings) -> CheckReport:
+    """The checks of one run with the scenario's bars."""
+    return check_run(
+        playback, plant, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
+        run_tolerance=sim.run_tolerance, slip_tolerance=sim.slip_tolerance,
+        friction_gate=sim.friction_gate, force_gate=sim.force_gate,
+        correction_gate=sim.correction_gate,
+    )  # fmt: skip
+
+
+def report_drift(report: CheckReport) -> str:
+    """The largest error to plan of a run, for a one-line message."""
+    return f"largest error to plan {max(report.max_error):.2e}"
+
+
 @contextlib.contextmanager
 def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
     t0 = time.perf_counter()
@@ -309,14 +349,27 @@ def run_pipeline(
         f"{law}")  # fmt: skip
 
     with _timed(timings, "checks"):
-        report = check_run(
-            playback, plant, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
-            run_tolerance=sim.run_tolerance, slip_tolerance=sim.slip_tolerance,
-            friction_gate=sim.friction_gate, force_gate=sim.force_gate,
-        )  # fmt: skip
+        report = _checks(playback, plant, sim)
     say(f"checks    {'passed' if report.passed else 'failed'}: final error to plan "
         f"{report.max_final_error:.2e}, slip {report.slip_max:.2e} m/s, momentum drift "
         f"{report.momentum_drift:.2e}")  # fmt: skip
+
+    open_loop = None
+    if sim.track_drift and not sim.closed_loop and report.drift_only:
+        # Every gate but the error to plan passed: MuJoCo realises the plan and the open loop
+        # drifted off it (neutrally unstable rolls). The same plan, tracked with LQR.
+        with _timed(timings, "playback"):
+            run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
+            tracked = play_tracked(result.plan, robot, run, scenario.feedback, time_scale=scale,
+                                   timing=TimingOptions.of(sim), progress=step)  # fmt: skip
+            tracked = replace(tracked, limits=playback.limits)
+        with _timed(timings, "checks"):
+            open_loop = (playback, report)
+            playback, report = tracked, _checks(tracked, plant, sim)
+        say(f"tracked   the open loop drifted ({report_drift(open_loop[1])}); with LQR "
+            f"tracking: {'passed' if report.passed else 'failed'}, final error to plan "
+            f"{report.max_final_error:.2e}, largest correction {report.gates.correction_max:.2e}"
+            " rad/s")  # fmt: skip
 
     closed = None
     if sim.closed_loop:
@@ -338,4 +391,5 @@ def run_pipeline(
     return PipelineResult(
         scenario=scenario, robot=robot, plan=result, playback=playback, checks=report,
         closed_loop=closed, timings=timings, plant=None if plant is robot else plant,
+        open_loop=open_loop,
     )  # fmt: skip

@@ -107,6 +107,9 @@ class Playback:
     push_force : (nstep, 2)
         The horizontal force a push applied to the shell at each step [N] (``xfrc_applied``;
         empty without pushes): the measured friction demand takes it out.
+    correction : (nstep, 2) or None
+        The LQR rotor-speed correction δq of a tracked run at each step [rad/s]
+        (:func:`~sphere_rotors.simulation.tracking.play_tracked`); None for an open-loop run.
     """
 
     status: Status
@@ -129,6 +132,7 @@ class Playback:
     ctrl: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
     push_force: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)),
                                             repr=False)  # fmt: skip
+    correction: NDArray[np.float64] | None = field(default=None, repr=False)
 
     @property
     def actuator_peak(self) -> float:
@@ -165,7 +169,7 @@ class Playback:
             "status": self.status.value, "message": self.message, "time_scale": self.time_scale,
             "steps": len(self.trace) - 1, "dt": self.dt, "actuator": self.actuator,
             "rest_height": self.rest_height, "actuator_peak": self.actuator_peak,
-            "actuator_demand": self.actuator_demand,
+            "actuator_demand": self.actuator_demand, "tracked": self.correction is not None,
         }  # fmt: skip
 
 

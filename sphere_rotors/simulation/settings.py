@@ -34,6 +34,10 @@ class SimulationSettings(TimingOptions):
     closed_loop: bool = option(False, help="also steer closed loop: receding-horizon "
                                "re-planning from the measured state, LQR feedback within each "
                                "stretch (see [feedback])")  # fmt: skip
+    track_drift: bool = option(True, help="when the open-loop run fails only by drifting off "
+                               "the plan (fidelity, slip, friction and force gates passed), play "
+                               "the plan again with the LQR tracking of [feedback] and judge that "
+                               "run (not with closed_loop)")  # fmt: skip
     planner_k_scale: float = option(1.0, ge=1e-2, le=1e2,
                                     help="the planner uses the model's k × this (a deliberately "
                                     "wrong model)")  # fmt: skip
@@ -64,6 +68,9 @@ class SimulationSettings(TimingOptions):
                                   help="largest friction demand measured in MuJoCo, as a "
                                   "fraction of μ (MuJoCo's contact force cannot leave its cone, "
                                   "so a demand beyond μ shows as the ratio pinned at μ)")  # fmt: skip
+    correction_gate: float = option(0.01, ge=1e-9, le=1e3, unit="rad/s", group="gates",
+                                    help="largest LQR rotor-speed correction of a tracked run "
+                                    "(the 100 m benchmark pairs need 2e-5)")  # fmt: skip
     force_gate: float = option(0.99, ge=1e-3, le=1.0, group="gates",
                                help="largest rotor actuator force measured in MuJoCo, as a "
                                "fraction of forcerange (at 1 the actuator is clamped: saturated)")  # fmt: skip

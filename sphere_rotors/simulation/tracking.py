@@ -293,14 +293,50 @@ def play_open_loop(
     """The open-loop playback of :func:`~sphere_rotors.simulation.playback.play_plan` (the same timing: the
     time-optimal one of ``nominal``'s limits, or the uniform ``time_scale``) on a faulted plant,
     stepped with the run-time faults; without faults the two are equal (tested)."""
+    return _play_timed(plan, nominal, run, None, time_scale, timing, progress)
+
+
+def play_tracked(
+    plan: Plan,
+    nominal: SimRobot,
+    run: PlantRun,
+    options: FeedbackOptions,
+    *,
+    time_scale: float | None = None,
+    timing: TimingOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Playback:
+    """:func:`play_open_loop` with the LQR feedback of ``options`` around the same time plan: the
+    plan itself is tracked from its start (no re-planning, no rests). A long straight roll is
+    neutrally unstable (a tilt δ of the rotors' momentum bends it by about ½ (k − 1) δ L²/R),
+    so at 100 m a 1e-7 mismatch of the open loop costs millimetres; the correction that takes
+    it out is in ``Playback.correction`` (its gate: ``[simulation] correction_gate``)."""
+    return _play_timed(plan, nominal, run, options, time_scale, timing, progress)
+
+
+def _play_timed(
+    plan: Plan,
+    nominal: SimRobot,
+    run: PlantRun,
+    options: FeedbackOptions | None,
+    time_scale: float | None,
+    timing: TimingOptions | None,
+    progress: Callable[[int, int], None] | None,
+) -> Playback:
+    """The time plan of ``plan`` played on ``run`` from its start; feedback when ``options``."""
     tplan = None
     if time_scale is None:
         timing = TimingOptions() if timing is None else timing
         tplan = time_plan(plan, nominal.time_limits(timing), timing.law)
         plan, time_scale = tplan.plan, tplan.time_scale
     run.reset(plan.start)
-    pb = track_plan(plan, nominal, run, FeedbackOptions(), feedback=False, time_scale=time_scale,
-                    t0=0.0, progress=progress).playback  # fmt: skip
+    tracked = track_plan(plan, nominal, run, options or FeedbackOptions(),
+                         feedback=options is not None and options.feedback,
+                         time_scale=time_scale, t0=0.0,
+                         progress=progress)  # fmt: skip
+    pb = tracked.playback
+    if options is not None:
+        pb = replace(pb, correction=tracked.correction)
     if tplan is not None and not tplan.ok and pb.ok:
         pb = replace(
             pb, status=Status.INFEASIBLE, message=f"time plan {tplan.law}: {tplan.message}"
