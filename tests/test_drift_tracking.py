@@ -85,3 +85,14 @@ def test_a_passing_open_loop_is_not_tracked():
     run = pipeline(START, GOAL)
     assert run.passed and not run.tracked and run.playback.correction is None
     assert not run.checks.drift_only
+
+
+def test_the_report_shows_the_open_loop_and_the_correction_gate(wrong_k):
+    from sphere_rotors.app.report import fmt, report_markdown
+
+    rec = json.loads(json.dumps(wrong_k.to_dict(series_points=0)))
+    text = report_markdown(rec, "drift")
+    assert "## Open loop" in text and "## Other" not in text
+    assert "LQR correction" in text
+    psi = wrong_k.open_loop[1].max_error[2]  # the open loop's own error, not the tracked run's
+    assert fmt(psi) in text.split("## Open loop")[1]

@@ -41,6 +41,7 @@ _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physi
           "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
           "friction_gate", "mu", "friction_demand_max", "gates_passed", "final_state",
           "force_gate", "actuator_force_max", "symptoms", "limits", "open_loop_reached",
+          "correction_gate", "correction_max", "open_loop",
           } | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
 
 
@@ -174,8 +175,33 @@ def _time_plan_and_gates(r: dict) -> list[str]:
                      f"{fmt(r.get('friction_demand_max'))} ≤ {fmt(r.get('friction_gate'))} μ "
                      f"(μ = {fmt(r.get('mu'))}), measured actuator force "
                      f"{fmt(r.get('actuator_force_max'))} ≤ {fmt(r.get('force_gate'))} × "
-                     f"forcerange: "
+                     f"forcerange{_correction(r)}: "
                      f"{'passed' if r.get('gates_passed') else 'failed'}")  # fmt: skip
+    return lines
+
+
+def _correction(r: dict) -> str:
+    """The correction gate's clause of a tracked run ("" for an open-loop one)."""
+    c = r.get("correction_max")
+    if not isinstance(c, int | float) or c != c:  # None (strict JSON) or NaN: open loop
+        return ""
+    return f", LQR correction {fmt(c)} ≤ {fmt(r.get('correction_gate'))} rad/s"
+
+
+def _open_loop(r: dict) -> list[str]:
+    """The open-loop run that drifted, when the judged run is the tracked one."""
+    ol = r.get("open_loop")
+    if not isinstance(ol, dict):
+        return []
+    lines = ["## Open loop", "",
+             "The open-loop run failed by its error to plan alone (every other gate passed), so "
+             "the run above is the same plan tracked with LQR ([simulation] track_drift)."]  # fmt: skip
+    lines += [f"- {s}" for s in ol.get("symptoms", [])]
+    rows = [_coordinates(label, ol[key]) for key, label in
+            (("final_error", "final error to plan"), ("max_error", "max error to plan"))
+            if key in ol]  # fmt: skip
+    if rows:
+        lines += ["", *table(["", *STATE_SYMBOLS], rows, "l" + "r" * 5)]
     return lines
 
 
@@ -223,8 +249,8 @@ def _other(r: dict) -> list[str]:
 
 #: The sections after the verdict, in order.
 _SECTIONS: tuple[Callable[[dict], list[str]], ...] = (
-    _facts, _errors, _physics, _limits, _playback, _model, _time_plan_and_gates, _closed_loop,
-    _other,
+    _facts, _errors, _physics, _limits, _playback, _model, _time_plan_and_gates, _open_loop,
+    _closed_loop, _other,
 )  # fmt: skip
 
 
