@@ -397,7 +397,10 @@ def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
            "plan": {"status": "converged", "method": "steering",
                     "iterations": {"heading": 2, "position": 3},
                     "duration": 1.0, "final_error": 0.0, "position_error": 0.0, "warnings": []},
-           "playback": {"status": "completed", "time_scale": 1.0, "steps": 10},
+           "playback": {"status": "completed", "time_scale": 1.0, "steps": 10, "tracked": True},
+           "correction_max": 2e-5,
+           "open_loop": {"passed": False, "symptoms": [], "final_error": five,
+                         "max_error": [0.0, 0.0, 0.0, 2e-3, 0.0]},
            "closed_loop": {"status": "converged", "iterations": {"plans": 6, "stretches": 9},
                            "goal_error": five, "passed": True, "tracking_error": five,
                            "gates_passed": True, "duration": 3.0, "slip_max": 0.0,
@@ -405,6 +408,7 @@ def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
     row = finish_row(outcome_columns(rec, plan, {}))
     assert row["closed_loop_iterations"] == 6
     assert row["closed_loop_status"] == "converged" and row["closed_loop_passed"] is True
+    assert row["tracked"] is True and row["open_loop_max_error"] == 2e-3
     # every outcome column of a complete record is filled (what hid the bug: finish_row turns a
     # value of the wrong kind into null)
     empty = {k for k, v in row.items() if v is None} - {"error", "traceback"}
