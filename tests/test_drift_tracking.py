@@ -96,3 +96,12 @@ def test_the_report_shows_the_open_loop_and_the_correction_gate(wrong_k):
     assert "LQR correction" in text
     psi = wrong_k.open_loop[1].max_error[2]  # the open loop's own error, not the tracked run's
     assert fmt(psi) in text.split("## Open loop")[1]
+
+
+def test_the_validation_table_says_the_run_was_tracked(wrong_k):
+    from sphere_rotors.batch.validation import result_row, table
+
+    row = json.loads(json.dumps(result_row(wrong_k)))
+    text = table([row])
+    assert "(tracked; open loop " in text
+    assert "open_loop" in row and row["playback"]["tracked"] is True

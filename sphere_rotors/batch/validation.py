@@ -112,12 +112,14 @@ def _cells(r: dict) -> list[str]:
         return max(r[key]) if key in r else None
 
     cl = r.get("closed_loop")
+    ol = r.get("open_loop")  # the judged run is the plan tracked: the open loop drifted
+    drift = "" if not ol else f" (tracked; open loop {num(max(ol['max_error']))})"
     pp = r.get("physically_possible")
     tp = r.get("time_plan")
     mu, fd = r.get("mu"), r.get("friction_demand_max")
     return [
         r["name"], "-" if pp is None else ("yes" if pp else f"no: {r.get('note', '')}"),
-        r["status"], num(worst("final_error")), num(worst("max_error")),
+        r["status"], num(worst("final_error")), num(worst("max_error")) + drift,
         num(worst("fidelity_error")), num(r.get("slip_max")),
         "-" if fd is None or not mu else num(fd / mu, ".3f"), num(r.get("momentum_drift")),
         f"uniform × {num(r.get('playback', {}).get('time_scale'), 'g')}" if tp is None
@@ -157,7 +159,8 @@ def _json_summary(r: dict) -> dict:
     keys = ("name", "physically_possible", "note", "passed", "status", "cause", "final_state",
             "max_error", "final_error", "goal_error", "fidelity_error", "slip_max", "slip_rms",
             "momentum_drift", "realisability_residual", "friction_demand_max", "mu",
-            "executed_duration", "playback", "closed_loop")  # fmt: skip
+            "executed_duration", "playback", "closed_loop", "open_loop",
+            "correction_max")  # fmt: skip
     out = {k: r[k] for k in keys if k in r}
     out["plan_final_state"] = r.get("plan", {}).get("final_state")
     return out
