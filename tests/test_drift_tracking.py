@@ -105,3 +105,18 @@ def test_the_validation_table_says_the_run_was_tracked(wrong_k):
     text = table([row])
     assert "(tracked; open loop " in text
     assert "open_loop" in row and row["playback"]["tracked"] is True
+
+
+def test_the_campaign_report_counts_the_tracked_cases():
+    import pyarrow as pa
+
+    from sphere_rotors.batch.report import report_markdown, summary
+    from sphere_rotors.batch.rows import arrow_schema, finish_row
+
+    rows = [finish_row({"case_id": i, "name": f"c{i}", "status": "passed", "passed": True,
+                        "plan_converged": True, "tracked": i < 2}) for i in range(5)]  # fmt: skip
+    table = pa.Table.from_pylist(rows, schema=arrow_schema())
+    assert summary(table)["tracked"] == 2
+    assert "2 judged tracked after an open-loop drift" in report_markdown(table)
+    old = table.drop_columns(["tracked"])  # a folder written before the column existed
+    assert summary(old)["tracked"] == 0

@@ -138,6 +138,13 @@ def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
         "rows": n,
         "counts": {s: int((status == s).sum()) for s in STATUS_COLOURS},
         "lost": int(sum(bool(v) for v in table.column("lost").to_pylist())),
+        # Judged on the plan tracked with LQR: their open loop drifted (a folder written before
+        # the column existed has none).
+        "tracked": (
+            int(sum(v is True for v in table.column("tracked").to_pylist()))
+            if "tracked" in table.column_names
+            else 0
+        ),
         "success_rate": k / n if n else None,
         "success_ci95": list(ci),
         "plan_converged_rate": float(plan_ok.mean()) if n else None,
@@ -343,7 +350,8 @@ def report_markdown(table: Any, spec: Any = None) -> str:
     c = s["counts"]
     lines += [
         f"- rows: {s['rows']} of {s['cases']} cases ({c['passed']} passed, {c['failed']} failed, "
-        f"{c['error']} errors; {s['lost']} lost to workers)",
+        f"{c['error']} errors; {s['lost']} lost to workers; {s['tracked']} judged tracked after "
+        "an open-loop drift)",
         f"- **success rate {_g(s['success_rate'], '.3f')}** (95 % Wilson interval "
         f"{s['success_ci95'][0]:.3f} – {s['success_ci95'][1]:.3f}); plan converged in "
         f"{_g(s['plan_converged_rate'], '.3f')} of the cases",
