@@ -120,3 +120,13 @@ def test_the_campaign_report_counts_the_tracked_cases():
     assert "2 judged tracked after an open-loop drift" in report_markdown(table)
     old = table.drop_columns(["tracked"])  # a folder written before the column existed
     assert summary(old)["tracked"] == 0
+
+
+def test_the_recording_description_says_the_run_shown_is_tracked(wrong_k):
+    from sphere_rotors.app.views import description_markdown
+
+    rec = json.loads(json.dumps(wrong_k.to_dict(series_points=0)))
+    text = description_markdown(report=rec)
+    assert "the run shown is the plan tracked with LQR" in text
+    rec.pop("open_loop")
+    assert "tracked with LQR" not in description_markdown(report=rec)

@@ -259,6 +259,11 @@ def description_markdown(
         for k, v in report.items():
             if isinstance(v, int | float | str | bool) or v is None:
                 lines.append(f"- {k}: {fmt(v, '.6g')}")
+        ol = report.get("open_loop")
+        if isinstance(ol, Mapping) and ol.get("max_error"):
+            lines.append(f"- open loop: drifted {fmt(max(ol['max_error']), '.3g')} from the plan "
+                         "(every other gate passed); the run shown is the plan tracked with "
+                         "LQR")  # fmt: skip
     lines += ["", "## Colours (Fig. 6)", ""]
     for kind in ("trivial_start", "heading", "position_a", "position_b", "optimal", "cruise"):
         r, g, b = PART_COLOURS[kind]
