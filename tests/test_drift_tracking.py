@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from sphere_rotors.app.scenario_files import parse_scenario
@@ -130,3 +131,10 @@ def test_the_recording_description_says_the_run_shown_is_tracked(wrong_k):
     assert "the run shown is the plan tracked with LQR" in text
     rec.pop("open_loop")
     assert "tracked with LQR" not in description_markdown(report=rec)
+
+
+def test_a_tracked_run_is_reproducible(wrong_k):
+    again = pipeline(START, GOAL, planner_k_scale=1.01)
+    assert again.tracked
+    assert np.array_equal(again.playback.trace.state, wrong_k.playback.trace.state)
+    assert np.array_equal(again.playback.correction, wrong_k.playback.correction)
