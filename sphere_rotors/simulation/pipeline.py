@@ -281,11 +281,6 @@ def _checks(playback: Playback, plant: SimRobot, sim: SimulationSettings) -> Che
     )  # fmt: skip
 
 
-def report_drift(report: CheckReport) -> str:
-    """The largest error to plan of a run, for a one-line message."""
-    return f"largest error to plan {max(report.max_error):.2e}"
-
-
 @contextlib.contextmanager
 def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
     t0 = time.perf_counter()
@@ -360,14 +355,17 @@ def run_pipeline(
         # drifted off it (neutrally unstable rolls). The same plan, tracked with LQR.
         with _timed(timings, "playback"):
             run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
-            tracked = play_tracked(result.plan, robot, run, scenario.feedback, time_scale=scale,
-                                   timing=TimingOptions.of(sim), progress=step)  # fmt: skip
-            tracked = replace(tracked, limits=playback.limits)
+            tp = playback.time_plan  # the open loop's (a drifting run's is ok), not made again
+            timed, at = (result.plan, scale) if tp is None else (tp.plan, tp.time_scale)
+            tracked = play_tracked(timed, robot, run, scenario.feedback, time_scale=at,
+                                   progress=step)  # fmt: skip
+            tracked = replace(tracked, limits=playback.limits, time_plan=tp)
         with _timed(timings, "checks"):
             open_loop = (playback, report)
             playback, report = tracked, _checks(tracked, plant, sim)
-        say(f"tracked   the open loop drifted ({report_drift(open_loop[1])}); with LQR "
-            f"tracking: {'passed' if report.passed else 'failed'}, final error to plan "
+        say(f"tracked   the open loop drifted (largest error to plan "
+            f"{max(open_loop[1].max_error):.2e}); with LQR tracking: "
+            f"{'passed' if report.passed else 'failed'}, final error to plan "
             f"{report.max_final_error:.2e}, largest correction {report.gates.correction_max:.2e}"
             " rad/s")  # fmt: skip
 
