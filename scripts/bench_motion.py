@@ -20,7 +20,10 @@ For each: the executed time in MuJoCo (``play_plan``: time-optimal timing under 
 margins; as in the pipeline, a run that fails by drifting alone is played again with LQR
 tracking and judged with its correction gated: ``drift`` is then the open loop's largest error to
 plan and ``δq max`` the largest correction [rad/s]), whether every gate passed, rolling distance, rotor effort × T, peak rotor speed (of the
-executed timing), time to plan (wall; the machine is shared, say so when quoting) and the replay
+executed timing), time to plan (wall; for ``motion`` the least of ``--repeats`` plans of the
+pair, 3 by default, which must come back identical, with the first one's beside it: on this
+shared virtual machine the same plan's time moves by up to 75 % from run to run, and the host's
+load only adds; the machine is shared, say so when quoting) and the replay
 error (the plan's rotor speeds integrated by DOP853, rtol 1e-12, on the pose ODE, against its
 ``final_state``). Ratios of ``motion`` to the others are printed per case and as medians, then
 the issue's bars with PASS/FAIL: paper case executed ≤ 2.7 s with every gate; random pairs every
@@ -94,6 +97,7 @@ class Row:
     goal_error: float = math.nan
     actuator: float = math.nan
     why: str = ""
+    first_seconds: float = math.nan  # the first of the repeated plans (plan_seconds: the least)
     open_loop: float = math.nan  # the open loop's largest error to plan when it drifted
     correction: float = math.nan  # then the tracked run's largest LQR correction [rad/s]
 
@@ -282,7 +286,7 @@ def cases(pairs: int, seed: int) -> list[tuple[str, float, float, tuple, tuple]]
     return out
 
 
-def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng) -> list[Row]:
+def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng, repeats=1) -> list[Row]:
     rows = []
     lim = robot.time_limits()
     p = robot.planner_params
@@ -308,10 +312,19 @@ def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng) -> list[Ro
             rows.append(execute(row, ref.plan, robot, goal))
     # The default: plan_by_method with default options (method "optimal"; it plans the steering
     # fallback itself, so its time includes the steering's).
-    wall, cpu = time.perf_counter(), time.process_time()
-    mot = plan_by_method(start, goal, p, PlannerOptions(), lim)
-    row = Row(name, "motion", mot.method, time.perf_counter() - wall,
-              time.process_time() - cpu)  # fmt: skip
+    # The time to plan is the least of ``repeats`` plans (timeit's rule: the host's noise only
+    # adds; the same plan must come back each time), the first one's kept beside it.
+    times = []
+    for i in range(repeats):
+        wall, cpu = time.perf_counter(), time.process_time()
+        again = plan_by_method(start, goal, p, PlannerOptions(), lim)
+        times.append((time.perf_counter() - wall, time.process_time() - cpu))
+        if i == 0:
+            mot = again
+        elif again.final_state != mot.final_state or again.plan.duration != mot.plan.duration:
+            raise SystemExit(f"{name}: planning is not reproducible (repeat {i})")
+    best = min(times)
+    row = Row(name, "motion", mot.method, best[0], best[1], first_seconds=times[0][0])
     row.replay = replay_error(mot.plan) if mot.method == "optimal" else math.nan
     rows.append(execute(row, mot.plan, robot, goal))
     if "direct" not in skip and L <= 30.0:
@@ -330,11 +343,11 @@ def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng) -> list[Ro
 
 
 def show(rows: list[Row]) -> None:
-    print(f"{'case':<14} {'method':<9} {'status':<22} {'plan s':>7} {'cpu s':>6} {'exec s':>8} {'gates':>5} "
+    print(f"{'case':<14} {'method':<9} {'status':<22} {'plan s':>7} {'first':>6} {'cpu s':>6} {'exec s':>8} {'gates':>5} "
           f"{'rolling':>8} {'effort·T':>10} {'peak':>7} {'replay':>8} {'act.':>5} "
           f"{'drift':>8} {'δq max':>8}")  # fmt: skip
     for r in rows:
-        print(f"{r.case:<14} {r.method:<9} {r.status[:22]:<22} {r.plan_seconds:7.3f} {r.cpu_seconds:6.3f} "
+        print(f"{r.case:<14} {r.method:<9} {r.status[:22]:<22} {r.plan_seconds:7.3f} {r.first_seconds:6.3f} {r.cpu_seconds:6.3f} "
               f"{r.executed:8.3f} {('yes' if r.passed else 'no'):>5} {r.rolling:8.2f} "
               f"{r.effort:10.3e} {r.peak:7.1f} {r.replay:8.1e} {r.actuator:5.3f} "
               f"{r.open_loop:8.1e} {r.correction:8.1e}"
@@ -370,6 +383,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-scenarios", action="store_true", help="skip the shipped scenarios")
     ap.add_argument("--no-fail", action="store_true", help="always exit 0")
     ap.add_argument("--cases", default="", help="comma-separated case names to run (default all)")
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="plans per pair for the time to plan (the least counts; default 3)",
+    )
     ap.add_argument("--closed-loop", action="store_true",
                     help="run the random pairs whose open-loop run fails a gate again through the "
                     "closed loop (exact model; not part of the bars)")  # fmt: skip
@@ -396,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
         pr = robot.params
         refs[name] = bang_coast_bang(L, robot.mu * robot.gravity,
                                      math.sqrt(2) * pr.R * pr.c * robot.ctrl_limit)  # fmt: skip
-        out = run_case(name, k, L, s, g, robot, skip, direct_cache, rng)
+        out = run_case(name, k, L, s, g, robot, skip, direct_cache, rng, max(1, args.repeats))
         rows.extend(out)
         show(out)
         sys.stdout.flush()
@@ -449,9 +468,12 @@ def main(argv: list[str] | None = None) -> int:
         worst = max(m[c].rolling / (2 * lengths[c] + 2 * math.pi) for c in rand)
         bar(worst <= 1.0, f"rolling ≤ 2L + 2πR: worst {worst:.3f} of it")
         secs = [m[c].plan_seconds for c in rand]
+        first = [m[c].first_seconds for c in rand]
         bar(
             statistics.median(secs) <= 0.5 and max(secs) <= 2.0,
-            f"time to plan median {statistics.median(secs):.3f} s ≤ 0.5, max {max(secs):.3f} s ≤ 2",
+            f"time to plan median {statistics.median(secs):.3f} s ≤ 0.5, max {max(secs):.3f} s ≤ 2 "
+            f"(least of {max(1, args.repeats)} plans; the first ones: median "
+            f"{statistics.median(first):.3f} s, max {max(first):.3f} s)",
         )
     reps = [m[c].replay for c in refs if math.isfinite(m[c].replay)]
     if reps:
