@@ -49,7 +49,7 @@ import os
 import statistics
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -133,10 +133,7 @@ def execute(row: Row, plan: Plan, robot: SimRobot, goal) -> Row:
     if checks.drift_only:
         row.open_loop = max(checks.max_error)
         run = PlantRun(robot, Faults(), 0, plan.start, goal)
-        tp = pb.time_plan  # the open loop's, as the pipeline reuses it
-        timed, at = (plan, None) if tp is None else (tp.plan, tp.time_scale)
-        tracked = play_tracked(timed, robot, run, FeedbackOptions(), time_scale=at)
-        pb = replace(tracked, limits=pb.limits, time_plan=tp)
+        pb = play_tracked(plan, pb, robot, run, FeedbackOptions())
         checks = check_run(pb, robot)
         row.correction = checks.gates.correction_max
     timed = pb.time_plan.plan if pb.time_plan is not None else plan

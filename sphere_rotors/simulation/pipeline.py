@@ -19,9 +19,7 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field, replace
-
-import numpy as np
+from dataclasses import dataclass, field
 
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.params import RobotParams
@@ -131,7 +129,10 @@ class PipelineResult:
     @property
     def goal_error(self) -> list[float]:
         """|MuJoCo's final state − goal| per coordinate (ϑ, ψ modulo 2π)."""
-        d = wrapped_difference(self.playback.final_state, self.scenario.goal)
+        return self._goal_error(self.playback)
+
+    def _goal_error(self, playback: Playback) -> list[float]:
+        d = wrapped_difference(playback.final_state, self.scenario.goal)
         return [float(abs(v)) for v in d]
 
     @property
@@ -141,8 +142,7 @@ class PipelineResult:
         robustness study sets beside the closed loop's ``passed``."""
         tol = self.scenario.simulation.tolerance
         pb = self.playback if self.open_loop is None else self.open_loop[0]
-        goal = wrapped_difference(pb.final_state, self.scenario.goal)
-        return bool(pb.ok and float(np.abs(goal).max()) <= tol)
+        return bool(pb.ok and max(self._goal_error(pb)) <= tol)
 
     def to_dict(self, *, series_points: int = REPORT_POINTS) -> dict:
         """The run as plain data (per-coordinate lists in the order ϑ, ϕ, ψ, x, y): the one
@@ -355,11 +355,8 @@ def run_pipeline(
         # drifted off it (neutrally unstable rolls). The same plan, tracked with LQR.
         with _timed(timings, "playback"):
             run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
-            tp = playback.time_plan  # the open loop's (a drifting run's is ok), not made again
-            timed, at = (result.plan, scale) if tp is None else (tp.plan, tp.time_scale)
-            tracked = play_tracked(timed, robot, run, scenario.feedback, time_scale=at,
+            tracked = play_tracked(result.plan, playback, robot, run, scenario.feedback,
                                    progress=step)  # fmt: skip
-            tracked = replace(tracked, limits=playback.limits, time_plan=tp)
         with _timed(timings, "checks"):
             open_loop = (playback, report)
             playback, report = tracked, _checks(tracked, plant, sim)

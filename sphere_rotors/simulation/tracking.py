@@ -298,20 +298,24 @@ def play_open_loop(
 
 def play_tracked(
     plan: Plan,
+    open_loop: Playback,
     nominal: SimRobot,
     run: PlantRun,
     options: FeedbackOptions,
     *,
-    time_scale: float | None = None,
-    timing: TimingOptions | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Playback:
-    """:func:`play_open_loop` with the LQR feedback of ``options`` around the same time plan: the
-    plan itself is tracked from its start (no re-planning, no rests). A long straight roll is
-    neutrally unstable (a tilt δ of the rotors' momentum bends it by about ½ (k − 1) δ L²/R),
-    so at 100 m a 1e-7 mismatch of the open loop costs millimetres; the correction that takes
-    it out is in ``Playback.correction`` (its gate: ``[simulation] correction_gate``)."""
-    return _play_timed(plan, nominal, run, options, time_scale, timing, progress)
+    """``plan`` as its open-loop playback ``open_loop`` played it (the same time plan or uniform
+    time scale, not made again), with the LQR feedback of ``options``: the plan itself is tracked
+    from its start (no re-planning, no rests). A long straight roll is neutrally unstable (a
+    tilt δ of the rotors' momentum bends it by about ½ (k − 1) δ L²/R), so at 100 m a 1e-7
+    mismatch of the open loop costs millimetres; the correction that takes it out is in
+    ``Playback.correction`` (its gate: ``[simulation] correction_gate``). The limits the
+    commands use are the open loop's (the same commands before the correction)."""
+    tp = open_loop.time_plan
+    timed, scale = (plan, open_loop.time_scale) if tp is None else (tp.plan, tp.time_scale)
+    tracked = _play_timed(timed, nominal, run, options, scale, None, progress)
+    return replace(tracked, limits=open_loop.limits, time_plan=tp)
 
 
 def _play_timed(
