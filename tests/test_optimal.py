@@ -250,7 +250,7 @@ def test_a_straight_roll_along_x_converges(default_robot):
 def test_a_split_with_a_turn_fewer_is_tried_second():
     """bench_motion's pair L100_k2.5_7 (seed 16, twelve pairs per cell): the first guess with
     the 14 cruise turns the distance suggests hits IPOPT's iteration limit, and the first guess
-    with 13 (the second guess) converges."""
+    with 13 (the second guess) converges. (With 15 it converges too, 18 % above the bound.)"""
     robot = build_robot(k=2.5)
     start = (0.41697431736728663, -0.7302543694185522, 0.5180396210416442, 0.0, 0.0)
     goal = (-1.0229050398174147, -0.3077890713016106, -1.5865704684171835, -97.66352128027546,
@@ -263,11 +263,28 @@ def test_a_split_with_a_turn_fewer_is_tried_second():
     assert sum(s.part == "cruise" for s in res.plan.segments) == 1
 
 
+def test_a_split_with_a_turn_more_is_tried_third():
+    """bench_motion's pair L100_k10_11 (seed 16, twelve pairs per cell): the first guesses with
+    13 turns and with 12 hit IPOPT's iteration limit (as do nine of the other twelve guesses, so
+    the plan took 6.1 s when this split came last), and that with 14, the third guess,
+    converges."""
+    robot = build_robot(k=10.0)
+    start = (-0.5877183484546972, -0.06711582162070062, 1.1248898282837656, 0.0, 0.0)
+    goal = (-0.47965464131284197, 1.0824777798134593, 2.1791125839501175, -39.93934979256464,
+            91.67795993665635)  # fmt: skip
+    res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
+    assert res.converged and res.method == "optimal", res.message
+    assert (res.turns, res.starts) == (14, 3)
+    assert max(res.errors) <= POLISH_TOL
+    assert res.duration <= 1.2 * res.lower_bound
+
+
 def test_each_cruise_junction_is_a_guess(monkeypatch):
     """With a cruise, a round's guesses are the four junction orientations of
     ``seeds.cruise_pose`` (under the direct transcription one 30 m pair at k = 10 needed the
-    fourth), all different, with the split of a turn fewer second; without a cruise, the three
-    lateral bends. Every solve is made to fail, so every guess of the four rounds is seen."""
+    fourth), all different, with the splits of a turn fewer and of a turn more second and third
+    (then the first guess perturbed); without a cruise, the three lateral bends. Every solve is
+    made to fail, so every guess of both rounds is seen."""
     from sphere_rotors.planning.optimal import motion
     from sphere_rotors.planning.optimal.transcription import Solution
 
@@ -283,13 +300,15 @@ def test_each_cruise_junction_is_a_guess(monkeypatch):
     res = plan_fastest(start, (-0.96, -1.16, -1.12, 11.2, -27.8), robot.planner_params, lim)
     assert res.method == "steering" and "spied" in res.message
     turns = seen[0][0]
-    assert turns >= 2 and seen[1][0] == turns - 1
-    first = np.array([q for t, q in seen[:5] if t == turns])
+    assert turns >= 2 and [t for t, _ in seen[:4]] == [turns, turns - 1, turns + 1, turns]
+    assert np.array_equal(seen[0][1], seen[3][1])  # the perturbation leaves the junction alone
+    assert all(t == turns for t, _ in seen[4:7])
+    first = np.array([seen[0][1]] + [q for _, q in seen[4:7]])
     assert first.shape == (4, 4)
     unit = first / np.linalg.norm(first, axis=1, keepdims=True)
     overlap = np.abs(unit @ unit.T)  # |cos| of half the angle between two junction orientations
     assert np.all(overlap[~np.eye(4, dtype=bool)] < 1 - 1e-6)
-    assert len(seen) == 1 + 4 * 4  # the neighbour, then four rounds of four
+    assert len(seen) == 2 + 4 * 4  # the two neighbours, then two rounds of eight
     seen.clear()
     plan_fastest(start, (-0.96, -1.16, -1.12, 1.2, -0.8), robot.planner_params, lim)
     assert len(seen) == 4 * 3 and all(t == 0 for t, _ in seen)
@@ -298,15 +317,15 @@ def test_each_cruise_junction_is_a_guess(monkeypatch):
 @pytest.mark.slow
 def test_the_perturbed_round_is_tried():
     """bench_motion's pair L3_k2.5_10 (seed 16, twelve pairs per cell): the straight guess and
-    both lateral bends hit IPOPT's iteration limit; the first guess of the perturbed round
-    converges."""
+    both lateral bends hit IPOPT's iteration limit, and the straight guess perturbed converges.
+    It is tried second: the plan takes one failed guess (250 iterations) instead of three."""
     robot = build_robot(k=2.5)
     start = (-1.1031810487101168, -0.9341482133909953, 2.3785796739251257, 0.0, 0.0)
     goal = (-0.17230906812576108, -0.9791821473655626, 2.6701858971664274, 1.7064795267002304,
             2.467372615749992)  # fmt: skip
     res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
     assert res.converged and res.method == "optimal", res.message
-    assert (res.turns, res.starts) == (0, 4)
+    assert (res.turns, res.starts) == (0, 2)
     assert max(res.errors) <= POLISH_TOL
     assert res.duration <= 1.5 * res.lower_bound + 2.0
 

@@ -126,13 +126,17 @@ def commands_table(playback: Playback) -> tuple[dict[str, np.ndarray], dict[str,
 def csv_text(cols: dict[str, np.ndarray], units: dict[str, str] | None = None) -> str:
     """CSV of named columns (floats written exactly, with ``repr``); the header names carry
     their unit from ``units`` as ``name [unit]``."""
+    names = list(cols)
+    # Column by column, one ``repr`` per float through ``map``: a play's commands table is 80k
+    # rows × 9 columns, and a per-cell dtype test and float() took 1.6 s of a 10 s play.
+    text = [list(map(repr if cols[k].dtype.kind == "f" else str, cols[k].tolist())) for k in names]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    names = list(cols)
     w.writerow([unit_name(n, (units or {}).get(n, "")) for n in names])
-    for i in range(len(cols[names[0]])):
-        w.writerow([repr(float(cols[k][i])) if cols[k].dtype.kind == "f" else str(cols[k][i])
-                    for k in names])  # fmt: skip
+    if all(cols[k].dtype.kind in "fiub" for k in names):  # numbers need no quoting
+        buf.write("".join(f"{line}\n" for line in map(",".join, zip(*text, strict=True))))
+    else:
+        w.writerows(zip(*text, strict=True))
     return buf.getvalue()
 
 

@@ -68,8 +68,11 @@ PHASE_SHARE = 0.25
 #: knots (up to 8 % measured) cost nothing; a plan far beyond them (26× once, a 45 ms phase)
 #: has a path TOPP can only follow by chattering, and is refused.
 DEMAND_SLACK = 1.25
-#: Perturbation (scaled rotor speed) and generator seed of the second round of guesses.
+#: Perturbation (scaled rotor speed) and generator seed of the perturbed guesses.
 SEED_PERTURBATION, SEED_PERTURBATION_SEED = 1e-2, 0
+#: Least distance [R] the two phases around a cruise roll for the split of a turn more to be
+#: tried (at k = 2.5 the room the phases keep is 6.26 R, so a turn more can leave them nothing).
+NEIGHBOUR_LOCAL = math.pi
 #: The relaxed rounds' cap: the time slack times this. A reorientation in place (or nearly) has a
 #: rest-to-rest bound near 0, so its cap is about the slack (2 s), while it needs 2.2 - 2.9 s
 #: (measured on five in-place goals with the slack at 8 s): under the plain cap every guess fails.
@@ -259,17 +262,49 @@ def _guesses(pb: _Problem, count: int):
                np.array([T, T, 0.0]))  # fmt: skip
 
 
-def _rounds(pb: _Problem, count: int):
-    """The guesses of :func:`_guesses`, then the same guesses with the interior rotor speeds
-    perturbed (fixed seed, 0.01 of the limit): an exactly symmetric motion (a straight roll from
-    the pole along x, say) gives guesses on which IPOPT can stall (under the direct transcription
-    all three did, 3 × 250 iterations), and a perturbation of them converges."""
-    yield from _guesses(pb, count)
+def _perturbed(guesses):
+    """The guesses with their interior rotor speeds perturbed (fixed seed, 0.01 of the limit):
+    an exactly symmetric motion (a straight roll from the pole along x, say) gives guesses on
+    which IPOPT can stall (under the direct transcription all three did, 3 × 250 iterations), and
+    a perturbation of them converges."""
     rng = np.random.default_rng(SEED_PERTURBATION_SEED)
-    for nodes, mids, acc, z in _guesses(pb, count):
+    for nodes, mids, acc, z in guesses:
         nodes = nodes.copy()
         nodes[1:-1, 6:8] += SEED_PERTURBATION * rng.standard_normal(nodes[1:-1, 6:8].shape)
         yield nodes, mids, acc, z
+
+
+def _rounds(pb: _Problem, count: int, neighbours: bool = False):
+    """(problem, guess) pairs: the first guess of :func:`_guesses`, its perturbed copy, then the
+    other guesses and their perturbed copies.
+
+    With ``neighbours`` and a cruise, the first guesses of the neighbouring splits come between
+    the first guess and its perturbed copy: that of a turn fewer (with two turns or more), then
+    that of a turn more (when it leaves the phases at least :data:`NEIGHBOUR_LOCAL` of rolling).
+    Whether IPOPT converges depends on how the distance is split between the cruise and the
+    phases more than on the guess's details. Measured on the 72 pairs at 30 and 100 m of
+    bench_motion (seed 16, twelve per cell), first guesses only: 62 splits with a turn fewer
+    converge and 68 with a turn more, but a turn fewer gives the faster motion (median 0.7 %
+    faster than the first guess's, a turn more 2.8 % slower); the one pair that failed with its
+    own split and a turn fewer (L100_k10_11) converged with a turn more (122 iterations), after
+    failing with nine of the other twelve guesses. Without a cruise, on the 73 pairs at 3 and
+    10 m, trying the perturbed copy second instead of after the two lateral bends took the
+    worst pair's solver time from 3.9 s to 1.6 s."""
+    guesses = _guesses(pb, count)
+    first = next(guesses)  # count >= 1: every round has a first guess
+    yield pb, first
+    if neighbours and pb.turns >= 2:
+        fewer = _with_turns(pb, pb.turns - 1)
+        yield fewer, next(_guesses(fewer, 1))
+    more = _with_turns(pb, pb.turns + 1)
+    if neighbours and pb.turns >= 1 and more.local >= NEIGHBOUR_LOCAL:
+        yield more, next(_guesses(more, 1))
+    perturbed = _perturbed(_guesses(pb, count))
+    yield pb, next(perturbed)
+    for seed in guesses:
+        yield pb, seed
+    for seed in perturbed:
+        yield pb, seed
 
 
 def _with_turns(pb: _Problem, turns: int) -> _Problem:
@@ -278,30 +313,18 @@ def _with_turns(pb: _Problem, turns: int) -> _Problem:
 
 
 def _seeds(pb: _Problem, count: int, relaxed: float, in_place: bool):
-    """(problem, guess, time cap) triples: the two rounds of :func:`_rounds` under the problem's
-    cap, then the two again under the ``relaxed`` cap (a reorientation in place needs more than
-    the plain cap allows). The caller stops at the first guess that converges, so a motion that
-    converges under the plain cap is planned exactly as without the relaxed rounds. ``in_place``
-    (start and goal centres equal: the plain cap is the slack alone, shorter than any
-    reorientation measured) goes to the relaxed rounds at once.
-
-    With two cruise turns or more, the second guess is the first one with a turn fewer: whether
-    IPOPT converges depends on how the distance is split between the cruise and the phases more
-    than on the guess's details (100 m pairs at k = 10 under the direct transcription: of six,
-    one failed every guess with 13 turns and converged at once with 12, three failed every guess
-    with 12 and converged with 13), so the neighbour is tried before the other guesses at the
-    same split."""
+    """(problem, guess, time cap) triples: the round of :func:`_rounds` (with the neighbouring
+    splits) under the problem's cap, then again under the ``relaxed`` cap (a reorientation in
+    place needs more than the plain cap allows). The caller stops at the first guess that
+    converges, so a motion that converges under the plain cap is planned exactly as without the
+    relaxed round. ``in_place`` (start and goal centres equal: the plain cap is the slack alone,
+    shorter than any reorientation measured) goes to the relaxed round at once."""
     if not in_place:
-        rounds = _rounds(pb, count)
-        yield pb, next(rounds), pb.time_cap  # count >= 1: every round has a first guess
-        if pb.turns >= 2:
-            fewer = _with_turns(pb, pb.turns - 1)
-            yield fewer, next(_guesses(fewer, 1)), fewer.time_cap
-        for seed in rounds:
-            yield pb, seed, pb.time_cap
+        for problem, seed in _rounds(pb, count, neighbours=True):
+            yield problem, seed, problem.time_cap
     loose = replace(pb, time_cap=relaxed)
-    for seed in _rounds(loose, count):
-        yield loose, seed, relaxed
+    for problem, seed in _rounds(loose, count):
+        yield problem, seed, relaxed
 
 
 def _residuals(ends: NDArray, q_goal: NDArray, p_goal: NDArray, R: float) -> NDArray[np.float64]:
