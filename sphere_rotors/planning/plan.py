@@ -36,6 +36,18 @@ class Piece(Protocol):
     def rotor_speeds(self, t: ArrayLike, c: float) -> NDArray[np.float64]: ...
 
 
+def piece_sample(
+    piece: Piece, t: NDArray[np.float64], c: float
+) -> tuple[NDArray, NDArray, NDArray]:
+    """State, inputs and rotor speeds of ``piece`` at local times ``t``: its ``sample`` when it
+    has one (a piece whose inputs follow from its state computes the state once), else its
+    three methods."""
+    sample = getattr(piece, "sample", None)
+    if sample is not None:
+        return sample(t, c)
+    return piece.state(t), piece.inputs(t), piece.rotor_speeds(t, c)
+
+
 def timing(law: str, s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Nominal progress and its rate for normalised real time ``s ∈ [0, 1]`` (remark 2)."""
     s = np.clip(s, 0.0, 1.0)
@@ -100,9 +112,8 @@ class Segment:
         for j, piece in enumerate(self.pieces):
             m = idx == j
             if m.any():
-                x[m] = piece.state(local[m])
-                u[m] = piece.inputs(local[m]) * rate[m, None]
-                q[m] = piece.rotor_speeds(local[m], c) * rate[m, None]
+                xs, us, qs = piece_sample(piece, local[m], c)
+                x[m], u[m], q[m] = xs, us * rate[m, None], qs * rate[m, None]
         return x, u, q, idx
 
 

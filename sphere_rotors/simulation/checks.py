@@ -319,7 +319,7 @@ def momentum_about_contact(
     data = mujoco.MjData(model)
     shell = robot.shell_body
     mass = float(model.body_subtreemass[shell])
-    out = np.empty((qpos.shape[0], 3))
+    out, arm, linvel = (np.empty((qpos.shape[0], 3)) for _ in range(3))
     for i in range(qpos.shape[0]):
         data.qpos[:] = qpos[i]
         data.qvel[:] = qvel[i]
@@ -329,9 +329,11 @@ def momentum_about_contact(
         mujoco.mj_subtreeVel(model, data)
         p = data.xpos[shell].copy()
         p[2] = 0.0
-        com = data.subtree_com[shell]
-        out[i] = data.subtree_angmom[shell] + mass * np.cross(com - p, data.subtree_linvel[shell])
-    return out
+        arm[i] = data.subtree_com[shell] - p
+        linvel[i] = data.subtree_linvel[shell]
+        out[i] = data.subtree_angmom[shell]
+    # One cross product over the samples (the same per-row operations; per sample it took 0.1 ms).
+    return out + mass * np.cross(arm, linvel)
 
 
 # ----------------------------------------------------------------------------------------------

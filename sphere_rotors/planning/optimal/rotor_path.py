@@ -206,6 +206,16 @@ class RotorPath:
         """u = (ϑ̇, ϕ̇) along the piece (first two rows of H; undefined at ϕ = ±π/2)."""
         return inputs_from_rotor_speeds(self.state(t), self.rotor_speeds(t, 1.0), 1.0)
 
+    def sample(self, t: ArrayLike, c: float) -> tuple[NDArray, NDArray, NDArray]:
+        """:meth:`state`, :meth:`inputs` and :meth:`rotor_speeds` at ``t``, the state computed
+        once (the same numbers as the three calls)."""
+        x = self.state(t)
+        return (
+            x,
+            inputs_from_rotor_speeds(x, self.rotor_speeds(t, 1.0), 1.0),
+            self.rotor_speeds(t, c),
+        )
+
 
 def _subintervals(
     knots: NDArray[np.float64], sp: NDArray[np.float64], params: RobotParams

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..orientation import orientation_matrix
 from ..params import RobotParams, check_finite
-from ..plan import Piece, Plan, Segment
+from ..plan import Piece, Plan, Segment, piece_sample
 from .limits import LIMITS, PathRates, TimeLimits
 
 #: Grid intervals per second of nominal time (and at least this many per piece).
@@ -322,6 +322,13 @@ class RetimedPiece:
     def rotor_speeds(self, t: ArrayLike, c: float) -> NDArray[np.float64]:
         s, sd, shape = self._local(t)
         return (self.source.rotor_speeds(s, c) * sd[:, None]).reshape(*shape, 2)
+
+    def sample(self, t: ArrayLike, c: float) -> tuple[NDArray, NDArray, NDArray]:
+        """The three at once, through the source's :func:`~..plan.piece_sample`."""
+        s, sd, shape = self._local(t)
+        x, u, q = piece_sample(self.source, s, c)
+        return (x.reshape(*shape, 5), (u * sd[:, None]).reshape(*shape, 2),
+                (q * sd[:, None]).reshape(*shape, 2))  # fmt: skip
 
 
 @dataclass(frozen=True)
