@@ -232,13 +232,13 @@ def test_the_lazy_split_integrates_only_what_is_asked_and_gives_the_same_numbers
 
 def test_a_straight_roll_along_x_converges(default_robot):
     """From the pole straight along x (an exactly symmetric problem): over 3 m IPOPT stalls on
-    the straight guess and the first lateral bend converges (under the direct transcription
-    every unperturbed guess stalled and the second, perturbed round converged). Over 100 m it
-    used to fall back to a 334 s steering plan; it converges on its first guess."""
+    the straight guess, and the same guess perturbed (the second guess) converges (under the
+    direct transcription every unperturbed guess stalled). Over 100 m it used to fall back to
+    a 334 s steering plan; it converges on its first guess."""
     lim = default_robot.time_limits()
     near = plan_fastest((0.0, 0.0, 0.0, 3.0, 0.0), ORIGIN, default_robot.planner_params, lim)
     assert near.converged and near.method == "optimal", near.message
-    assert near.starts == 2  # the straight guess, then the first lateral bend
+    assert near.starts == 2  # the straight guess, then the straight guess perturbed
     assert max(near.errors) <= POLISH_TOL
     assert near.duration <= 3 * near.lower_bound + 2.0  # the issue's bar on executed time
     far = plan_fastest((0.0, 0.0, 0.0, 100.0, 0.0), ORIGIN, default_robot.planner_params, lim)
