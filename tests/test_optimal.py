@@ -247,36 +247,36 @@ def test_a_straight_roll_along_x_converges(default_robot):
     assert far.duration <= 1.5 * far.lower_bound
 
 
-def test_a_split_with_a_turn_fewer_is_tried_second():
-    """bench_motion's pair L100_k2.5_7 (seed 16, twelve pairs per cell): the first guess with
-    the 14 cruise turns the distance suggests hits IPOPT's iteration limit, and the first guess
-    with 13 (the second guess) converges. (With 15 it converges too, 18 % above the bound.)"""
-    robot = build_robot(k=2.5)
-    start = (0.41697431736728663, -0.7302543694185522, 0.5180396210416442, 0.0, 0.0)
-    goal = (-1.0229050398174147, -0.3077890713016106, -1.5865704684171835, -97.66352128027546,
-            -21.490384155179292)  # fmt: skip
+@pytest.mark.parametrize(
+    ("k", "start", "goal", "turns", "starts", "bound"),
+    [
+        # L100_k2.5_7: the first guess with the 14 cruise turns the distance suggests hits
+        # IPOPT's iteration limit, and the first guess with 13 (the second guess) converges
+        # (with 15 it converges too, 18 % above the bound).
+        (2.5, (0.41697431736728663, -0.7302543694185522, 0.5180396210416442, 0.0, 0.0),
+         (-1.0229050398174147, -0.3077890713016106, -1.5865704684171835, -97.66352128027546,
+          -21.490384155179292), 13, 2, 1.1),
+        # L100_k10_11: the first guesses with 13 turns and with 12 hit the limit (as do nine of
+        # the other twelve guesses, so the plan took 6.1 s when this split came last), and that
+        # with 14, the third guess, converges.
+        (10.0, (-0.5877183484546972, -0.06711582162070062, 1.1248898282837656, 0.0, 0.0),
+         (-0.47965464131284197, 1.0824777798134593, 2.1791125839501175, -39.93934979256464,
+          91.67795993665635), 14, 3, 1.2),
+    ],
+    ids=["turn_fewer_second", "turn_more_third"],
+)  # fmt: skip
+def test_a_neighbouring_split_converges_where_the_first_guess_fails(
+    k, start, goal, turns, starts, bound
+):
+    """bench_motion's pairs (seed 16, twelve pairs per cell) whose first guess fails: the
+    splits with a cruise turn fewer, then a turn more, are tried next."""
+    robot = build_robot(k=k)
     res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
     assert res.converged and res.method == "optimal", res.message
-    assert (res.turns, res.starts) == (13, 2)
+    assert (res.turns, res.starts) == (turns, starts)
     assert max(res.errors) <= POLISH_TOL
-    assert res.duration <= 1.1 * res.lower_bound
+    assert res.duration <= bound * res.lower_bound
     assert sum(s.part == "cruise" for s in res.plan.segments) == 1
-
-
-def test_a_split_with_a_turn_more_is_tried_third():
-    """bench_motion's pair L100_k10_11 (seed 16, twelve pairs per cell): the first guesses with
-    13 turns and with 12 hit IPOPT's iteration limit (as do nine of the other twelve guesses, so
-    the plan took 6.1 s when this split came last), and that with 14, the third guess,
-    converges."""
-    robot = build_robot(k=10.0)
-    start = (-0.5877183484546972, -0.06711582162070062, 1.1248898282837656, 0.0, 0.0)
-    goal = (-0.47965464131284197, 1.0824777798134593, 2.1791125839501175, -39.93934979256464,
-            91.67795993665635)  # fmt: skip
-    res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
-    assert res.converged and res.method == "optimal", res.message
-    assert (res.turns, res.starts) == (14, 3)
-    assert max(res.errors) <= POLISH_TOL
-    assert res.duration <= 1.2 * res.lower_bound
 
 
 def test_each_cruise_junction_is_a_guess(monkeypatch):

@@ -204,17 +204,16 @@ class RotorPath:
 
     def inputs(self, t: ArrayLike) -> NDArray[np.float64]:
         """u = (ϑ̇, ϕ̇) along the piece (first two rows of H; undefined at ϕ = ±π/2)."""
-        return inputs_from_rotor_speeds(self.state(t), self.rotor_speeds(t, 1.0), 1.0)
+        return self._inputs(t, self.state(t))
 
     def sample(self, t: ArrayLike, c: float) -> tuple[NDArray, NDArray, NDArray]:
         """:meth:`state`, :meth:`inputs` and :meth:`rotor_speeds` at ``t``, the state computed
         once (the same numbers as the three calls)."""
         x = self.state(t)
-        return (
-            x,
-            inputs_from_rotor_speeds(x, self.rotor_speeds(t, 1.0), 1.0),
-            self.rotor_speeds(t, c),
-        )
+        return x, self._inputs(t, x), self.rotor_speeds(t, c)
+
+    def _inputs(self, t: ArrayLike, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return inputs_from_rotor_speeds(x, self.rotor_speeds(t, 1.0), 1.0)
 
 
 def _subintervals(
