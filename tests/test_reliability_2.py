@@ -209,12 +209,13 @@ def _closed_port() -> int:
         return s.getsockname()[1]  # closed again when the socket is
 
 
-def _scheduler_refused(tmp_path: Path, address: str, needle: str, seconds: float) -> None:
+def _scheduler_refused(tmp_path: Path, address: str, needle: str, seconds: float,
+                       *extra: str) -> subprocess.CompletedProcess:  # fmt: skip
     out = tmp_path / "out"
     t0 = time.monotonic()
     try:
         proc = cli("campaign", str(quick_spec(tmp_path)), "--out", str(out), "--scheduler",
-                   address, "--no-progress", timeout=60)  # fmt: skip
+                   address, "--no-progress", *extra, timeout=60)  # fmt: skip
     except subprocess.TimeoutExpired:
         pytest.fail(f"--scheduler {address}: still waiting after 60 s")
     took = time.monotonic() - t0
@@ -222,11 +223,31 @@ def _scheduler_refused(tmp_path: Path, address: str, needle: str, seconds: float
     assert needle in proc.stderr and "--scheduler" in proc.stderr, proc.stderr
     assert took < seconds, took
     assert not out.exists()
+    return proc
 
 
 def test_4_a_server_that_is_not_a_dask_scheduler_fails_fast(tmp_path):
+    """An HTTP server accepts the connection and never answers Dask's handshake: refused when
+    ``--scheduler-timeout`` runs out (2 s here; the default, 10 s, is the same code path)."""
     with http_server() as port:
-        _scheduler_refused(tmp_path, f"tcp://127.0.0.1:{port}", "not a Dask scheduler", 30)
+        proc = _scheduler_refused(tmp_path, f"tcp://127.0.0.1:{port}", "not a Dask scheduler",
+                                  30, "--scheduler-timeout", "2")  # fmt: skip
+    assert "no Dask handshake in 2 s" in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("command", ["campaign", "validate"])
+@pytest.mark.parametrize(("extra", "needle"), [
+    (["--scheduler-timeout", "2"], "--scheduler-timeout is for --scheduler"),
+    (["--scheduler", "tcp://127.0.0.1:8786", "--scheduler-timeout", "0"], "--scheduler-timeout"),
+    (["--scheduler", "tcp://127.0.0.1:8786", "--scheduler-timeout", "nan"], "--scheduler-timeout"),
+])  # fmt: skip
+def test_4_a_bad_scheduler_timeout_is_refused_before_anything_is_written(tmp_path, command,
+                                                                        extra, needle):  # fmt: skip
+    out = tmp_path / "out"
+    first = str(quick_spec(tmp_path)) if command == "campaign" else "paper_k2.5"
+    proc = cli(command, first, "--out", str(out), "--no-progress", *extra, timeout=60)
+    assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and not out.exists()
 
 
 @pytest.mark.parametrize(

@@ -38,7 +38,16 @@ from ..app.scenario_files import parse_scenario, toml_text
 from ..extras import require
 from ..planning.status import Verdict
 from ..simulation.pipeline import run_pipeline
-from .engine import DEFAULT_RETRIES, ProgressBar, check_scheduler, dask_client, run_on_dask
+from .engine import (
+    DEFAULT_RETRIES,
+    SCHEDULER_TIMEOUT,
+    ProgressBar,
+    add_timeout_argument,
+    check_scheduler,
+    dask_client,
+    run_on_dask,
+    scheduler_timeout,
+)
 from .rows import (
     PATH_POINTS,
     TIMING_COLUMNS,
@@ -164,6 +173,7 @@ def run_campaign(
     dashboard: bool = True,
     write_case_files: bool = True,
     say: Callable[[str], None] | None = None,
+    timeout: float = SCHEDULER_TIMEOUT,
 ) -> CampaignOutcome:
     """Run the cases of ``spec`` that ``out`` does not have yet; stream rows to ``out``.
 
@@ -178,6 +188,8 @@ def run_campaign(
         exit (an interrupt included).
     retries : int
         Dask task retries.
+    timeout : float
+        Seconds allowed to connect to ``scheduler``.
     """
     require("campaign", "a campaign")  # before anything is written
     quiet = say or (lambda _m: None)
@@ -229,7 +241,8 @@ def run_campaign(
         try:
             if payloads:
                 ctx = (contextlib.nullcontext(client) if client is not None else
-                       dask_client(scheduler, workers, dashboard=dashboard, say=say))  # fmt: skip
+                       dask_client(scheduler, workers, dashboard=dashboard, say=say,
+                                   timeout=timeout))  # fmt: skip
                 with ctx as cl:
                     t0 = time.perf_counter()
                     results = run_on_dask(cl, run_case, payloads, prefix="case", retries=retries)
@@ -282,6 +295,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("where it runs")
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of a running Dask scheduler (tcp://host:8786)")  # fmt: skip
+    add_timeout_argument(g)
     g.add_argument("--workers", type=int,
                    help="local cluster: worker processes (default: the machine's cores)")  # fmt: skip
     g.add_argument("--retries", type=int, default=DEFAULT_RETRIES,
@@ -310,6 +324,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler and args.workers:
         raise UsageError("--workers is for the local cluster; with --scheduler the cluster "
                          "decides")  # fmt: skip
+    timeout = scheduler_timeout(args.scheduler, args.scheduler_timeout)
     spec = load_spec(args.spec)
     if args.write_cases is not None:
         try:
@@ -320,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     out = args.out or DEFAULT_OUT / spec.name
     if args.scheduler is not None:  # a handshake, before anything is written
-        check_scheduler(args.scheduler)
+        check_scheduler(args.scheduler, timeout)
 
     def say(msg: str) -> None:
         print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
@@ -329,7 +344,7 @@ def run(args: argparse.Namespace) -> int:
     res = run_campaign(
         spec, out, scheduler=args.scheduler, workers=args.workers, limit=args.limit,
         batch=args.batch, retries=args.retries, progress=not args.no_progress,
-        dashboard=not args.no_dashboard, say=say,
+        dashboard=not args.no_dashboard, say=say, timeout=timeout,
     )  # fmt: skip
     report = None
     if not args.no_report and not res.interrupted:

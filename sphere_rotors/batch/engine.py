@@ -10,6 +10,7 @@ import sys
 from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
 
+from ..app.arguments import UsageError, bounded_arg
 from ..extras import require
 from ..planning.status import Verdict
 
@@ -20,8 +21,10 @@ DASHBOARD_PORT = 8787
 DEFAULT_RETRIES = 2
 
 
-#: Seconds allowed for a scheduler to answer the handshake (connect, identity).
+#: Seconds allowed for a scheduler to answer the handshake (connect, identity), by default
+#: (``--scheduler-timeout``); and the range that option accepts.
 SCHEDULER_TIMEOUT = 10.0
+SCHEDULER_TIMEOUT_RANGE = (0.1, 600.0)
 
 
 #: Loggers a worker quiets once its work is done: while a local cluster closes, a heartbeat in
@@ -116,6 +119,28 @@ def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT) -> None:
                           "give the scheduler's address")  # fmt: skip
 
 
+def add_timeout_argument(group: Any) -> None:
+    """``--scheduler-timeout SECONDS`` (``campaign`` and ``validate``)."""
+    lo, hi = SCHEDULER_TIMEOUT_RANGE
+    group.add_argument("--scheduler-timeout", type=bounded_arg(lo, hi), metavar="SECONDS",
+                       help="with --scheduler: seconds the scheduler has to answer the handshake "
+                       f"and the connection (default {SCHEDULER_TIMEOUT:g})")  # fmt: skip
+
+
+def scheduler_timeout(scheduler: str | None, timeout: float | None) -> float:
+    """The seconds a command gives ``scheduler`` (``--scheduler-timeout`` or the default).
+
+    Raises
+    ------
+    UsageError
+        A timeout without a scheduler: the local cluster starts here and waits for nobody.
+    """
+    if timeout is not None and scheduler is None:
+        raise UsageError("--scheduler-timeout is for --scheduler (a local cluster starts here; "
+                         "there is nobody to wait for)")  # fmt: skip
+    return SCHEDULER_TIMEOUT if timeout is None else timeout
+
+
 def _has_bokeh() -> bool:
     try:
         import bokeh  # noqa: F401
@@ -132,18 +157,20 @@ def dask_client(
     dashboard: bool = True,
     dashboard_port: int = DASHBOARD_PORT,
     say: Callable[[str], None] | None = None,
+    timeout: float = SCHEDULER_TIMEOUT,
 ) -> Iterator[Any]:
     """A ``dask.distributed.Client``: of the cluster at ``scheduler``, or of a new
     ``LocalCluster`` of ``workers`` processes (default: the machine's cores) with one thread
     each, bound to 127.0.0.1, its dashboard on 127.0.0.1 (``dashboard=False``: none). Both are
-    closed on exit. ``say`` receives the dashboard line."""
+    closed on exit. ``say`` receives the dashboard line; ``timeout`` is the seconds allowed to
+    connect to ``scheduler``."""
     require("campaign", "the Dask engine")
     from dask.distributed import Client, LocalCluster
 
     say = say or (lambda _m: None)
     if scheduler is not None:
         try:
-            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+            client = Client(scheduler, timeout=timeout)
         except (OSError, TimeoutError) as e:  # it went away since check_scheduler
             raise EngineError(f"--scheduler {scheduler!r}: cannot connect ({e})") from None
         try:

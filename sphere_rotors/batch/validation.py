@@ -23,6 +23,7 @@ from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_s
 from ..planning.state import STATE_NAMES
 from ..planning.status import Verdict
 from ..simulation.pipeline import PipelineResult, run_pipeline
+from . import engine
 from .engine import ProgressBar, check_scheduler, dask_client, run_on_dask
 
 DEFAULT_OUT = Path("out/validation")
@@ -69,11 +70,13 @@ def run_validation(
     jobs: int = DEFAULT_JOBS,
     scheduler: str | None = None,
     progress: bool = False,
+    timeout: float = engine.SCHEDULER_TIMEOUT,
 ) -> list[dict]:
     """Validate ``paths`` on the batch's Dask engine (:mod:`sphere_rotors.batch.engine`): a local
     cluster of ``jobs`` worker processes (each builds its own robot), or the cluster at
     ``scheduler``; one scenario or ``jobs == 1`` runs in this process. Results in the given
-    order; ``progress`` shows a bar with passed / failed counts and an ETA on stderr."""
+    order; ``progress`` shows a bar with passed / failed counts and an ETA on stderr; ``timeout``
+    is the seconds allowed to connect to ``scheduler``."""
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     results: list[dict] = [{} for _ in paths]
@@ -85,7 +88,7 @@ def run_validation(
                 bar.update(results[i]["status"])
             return results
         workers = None if scheduler else min(jobs, len(paths))
-        with dask_client(scheduler, workers, dashboard=False) as client:
+        with dask_client(scheduler, workers, dashboard=False, timeout=timeout) as client:
             for i, r, exc in run_on_dask(client, validate_scenario, paths, prefix="validate"):
                 if exc is not None:  # the task never returned (its workers died)
                     r = {"name": Path(paths[i]).stem, "path": str(paths[i]), "passed": False,
@@ -177,6 +180,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=DEFAULT_JOBS, help="worker processes (default 2)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on the Dask cluster at ADDRESS instead of local workers")  # fmt: skip
+    engine.add_timeout_argument(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -184,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``validate``: exit 0 when every scenario passes, 1 otherwise."""
     if args.jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+    timeout = engine.scheduler_timeout(args.scheduler, args.scheduler_timeout)
     paths = [str(resolve_scenario_path(s)) for s in args.scenarios] or [
         str(p) for p in shipped_scenarios()
     ]
@@ -197,10 +202,10 @@ def run(args: argparse.Namespace) -> int:
                 "(plan it with `sphere-rotors plan`)"
             )
     if args.scheduler is not None:  # a handshake, before the staging folder is made
-        check_scheduler(args.scheduler)
+        check_scheduler(args.scheduler, timeout)
     with OutputFolder(args.out) as folder:  # an unusable --out is found before the work
         results = run_validation(paths, jobs=args.jobs, scheduler=args.scheduler,
-                                 progress=not args.no_progress)  # fmt: skip
+                                 progress=not args.no_progress, timeout=timeout)  # fmt: skip
         for name, text in report_texts(results).items():
             folder.write(name, text)
         folder.commit()
