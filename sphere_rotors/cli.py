@@ -148,19 +148,18 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The parser of every subcommand."""
-    from .app import play, view
-    from .batch import campaign, validation
+#: The subcommands and their one-line help, in the order ``--help`` lists them.
+COMMANDS = {
+    "plan": "plan a state-to-state motion on the reduced model",
+    "analyze": "controllability analysis (Lie algebra rank) at a state",
+    "validate": "plan, play in MuJoCo and check every scenario",
+    "play": "plan, play in MuJoCo, check, and write data, recording and video",
+    "view": "open an existing run folder (or .rrd) in the Rerun viewer, running nothing",
+    "campaign": "a Monte Carlo campaign of scenarios on Dask (Parquet)",
+}
 
-    parser = argparse.ArgumentParser(
-        prog="sphere-rotors",
-        description="Motion planning for a spherical robot driven by two internal rotors "
-        "(Morinaga, Svinin, Yamamoto, IEEE T-RO 2014), validated in MuJoCo.",
-    )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("plan", help="plan a state-to-state motion on the reduced model")
+
+def _add_plan(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", help="scenario file or shipped scenario name")
     p.add_argument("--start", type=state_arg, help="start state ϑ,ϕ,ψ,x,y (e.g. 0,0,3*pi/4,2,2)")
     p.add_argument("--goal", type=state_arg, help="goal state ϑ,ϕ,ψ,x,y")
@@ -168,33 +167,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_plan)
 
-    a = sub.add_parser("analyze", help="controllability analysis (Lie algebra rank) at a state")
-    a.add_argument("--state", type=state_arg, required=True, help="state ϑ,ϕ,ψ,x,y")
-    a.add_argument("--k", type=float_arg, help="inertia ratio k (default 2.5)")
-    a.add_argument("--R", type=float_arg, help="radius (default 1)")
-    a.add_argument("--json", action="store_true", help="print one JSON object")
-    a.set_defaults(func=_cmd_analyze)
 
-    v = sub.add_parser("validate", help="plan, play in MuJoCo and check every scenario")
-    validation.add_arguments(v)
-    v.set_defaults(func=validation.run)
+def _add_analyze(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--state", type=state_arg, required=True, help="state ϑ,ϕ,ψ,x,y")
+    p.add_argument("--k", type=float_arg, help="inertia ratio k (default 2.5)")
+    p.add_argument("--R", type=float_arg, help="radius (default 1)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_analyze)
 
-    s = sub.add_parser(
-        "play", help="plan, play in MuJoCo, check, and write data, recording and video"
+
+def _add_command(name: str, p: argparse.ArgumentParser) -> None:
+    """The arguments of subcommand ``name`` (importing its module: Rerun for ``play``, the
+    campaign engine for ``campaign``)."""
+    if name == "plan":
+        _add_plan(p)
+        return
+    if name == "analyze":
+        _add_analyze(p)
+        return
+    if name == "validate":
+        from .batch import validation as module
+    elif name == "play":
+        from .app import play as module
+    elif name == "view":
+        from .app import view as module
+    else:
+        from .batch import campaign as module
+    module.add_arguments(p)
+    p.set_defaults(func=module.run)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand; with ``command``, only that one's arguments are built
+    (the others are listed, their modules not imported: ``plan`` starts without Rerun; ``""``
+    builds none, enough for ``--help``, ``--version`` and an unknown command's error)."""
+    parser = argparse.ArgumentParser(
+        prog="sphere-rotors",
+        description="Motion planning for a spherical robot driven by two internal rotors "
+        "(Morinaga, Svinin, Yamamoto, IEEE T-RO 2014), validated in MuJoCo.",
     )
-    play.add_arguments(s)
-    s.set_defaults(func=play.run)
-
-    w = sub.add_parser(
-        "view", help="open an existing run folder (or .rrd) in the Rerun viewer, running nothing"
-    )
-    view.add_arguments(w)
-    w.set_defaults(func=view.run)
-
-    c = sub.add_parser("campaign", help="a Monte Carlo campaign of scenarios on Dask (Parquet)")
-    campaign.add_arguments(c)
-    c.set_defaults(func=campaign.run)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, text in COMMANDS.items():
+        p = sub.add_parser(name, help=text)
+        if command is None or command == name:
+            _add_command(name, p)
     return parser
+
+
+def command_of(argv: Sequence[str]) -> str:
+    """The subcommand ``argv`` names: its first word that is not an option (the top level has
+    only ``-h`` and ``--version``, which take no value), or ``""`` when that is none of
+    :data:`COMMANDS`."""
+    word = next((a for a in argv if not a.startswith("-")), "")
+    return word if word in COMMANDS else ""
 
 
 def choose_gl_backend() -> None:
@@ -253,17 +279,16 @@ def sigterm_as_interrupt() -> Iterator[None]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sphere-rotors``; returns the exit code."""
     choose_gl_backend()
-    parser = build_parser()
-    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv))
-    from .app.viewer import ViewerError
-    from .simulation.mjcf import ModelError
+    words = join_negative_values(sys.argv[1:] if argv is None else argv)
+    args = build_parser(command_of(words)).parse_args(words)
+    from .app.viewer import ViewerError  # no heavy import (ModelError, a ValueError, needs one)
 
     try:
         with sigterm_as_interrupt():
             code = int(args.func(args) or 0)
             sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
             return code
-    except (ParameterError, ScenarioError, UsageError, ModelError, ViewerError, ValueError,
+    except (ParameterError, ScenarioError, UsageError, ViewerError, ValueError,
             MissingExtraError) as e:  # fmt: skip
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

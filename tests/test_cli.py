@@ -181,3 +181,32 @@ def test_malformed_toml_file(tmp_path, capsys):
     bad.write_text("start = [0, 0,\n")
     code, _, err = run_cli(["plan", str(bad)], capsys)
     assert code == 2 and "malformed TOML" in err
+
+
+_IMPORTED = """
+import json, sys
+from sphere_rotors.cli import main
+try:
+    code = main(sys.argv[1:])
+except SystemExit as e:  # argparse's --help and --version
+    code = e.code
+heavy = ("rerun", "pyarrow", "dask", "distributed", "mujoco", "matplotlib")
+print(json.dumps({"code": code, "loaded": [m for m in heavy if m in sys.modules]}), file=sys.stderr)
+"""
+
+
+@pytest.mark.parametrize(("args", "loaded"), [
+    (["--version"], set()),
+    (["plan", "--help"], set()),
+    (["plan", "paper_k2.5", "--json"], {"mujoco"}),  # the robot's limits, for the default motion
+    (["analyze", "--state", "0,0,0,0,0", "--json"], set()),
+])  # fmt: skip
+def test_a_command_imports_only_what_it_needs(args, loaded):
+    """Only the invoked subcommand's arguments are built: ``plan`` starts without Rerun, the
+    campaign engine or matplotlib (0.6-0.8 s of a fresh interpreter's start-up), ``--help``
+    and ``--version`` without MuJoCo. A fresh interpreter (the fork server has them all)."""
+    proc = subprocess.run([sys.executable, "-c", _IMPORTED, *args], capture_output=True,
+                          text=True, env=subprocess_env(), timeout=120)  # fmt: skip
+    report = json.loads(proc.stderr.strip().splitlines()[-1])
+    assert report["code"] == 0, proc.stderr
+    assert set(report["loaded"]) == loaded, report
