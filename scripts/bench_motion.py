@@ -78,6 +78,8 @@ from sphere_rotors.simulation.tracking import play_tracked
 METHODS = ("steering", "refined", "motion", "direct")
 DISTANCES = (3.0, 10.0, 30.0, 100.0)
 KS = (2.5, 4.4, 10.0)
+#: Seed of the random pairs (``cases``).
+SEED = 16
 PAPER = ((0.0, 0.0, 3 * math.pi / 4, 2.0, 2.0), (0.0, 0.0, 0.0, 0.0, 0.0))
 
 
@@ -375,7 +377,7 @@ def closed_loop_rows(chosen: list[tuple[str, float, float, tuple, tuple]]) -> No
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=1, help="random pairs per (L, k) cell")
-    ap.add_argument("--seed", type=int, default=16)
+    ap.add_argument("--seed", type=int, default=SEED)
     ap.add_argument("--skip", default="", help="comma-separated methods to leave out")
     ap.add_argument("--no-scenarios", action="store_true", help="skip the shipped scenarios")
     ap.add_argument("--no-fail", action="store_true", help="always exit 0")

@@ -5,6 +5,7 @@ reaches 100 m and every k, and falls back to the steering plan with a reason."""
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import os
 import subprocess
@@ -393,3 +394,23 @@ def test_plans_do_not_depend_on_the_blas_threads():
     default = _plan_bits(None)
     assert default == _plan_bits(1)
     assert default == _plan_bits(2)
+
+
+def test_the_guess_study_solves_each_guess_as_the_optimiser_would(tmp_path):
+    """``scripts/study_guesses.py`` (the measurement behind the guess order): on the paper case
+    its first guess is the one ``plan_fastest`` takes (the same iterations and duration), and
+    every solve of the JSON carries its outcome, iterations and, asked for, IPOPT's history."""
+    script = os.path.join(os.path.dirname(__file__), "..", "scripts", "study_guesses.py")
+    out = tmp_path / "guesses.json"
+    proc = subprocess.run([sys.executable, script, "--cases", "paper", "--guesses", "2",
+                           "--history", "--out", str(out)], capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "first guesses 1/1" in proc.stdout, proc.stdout
+    (pair,) = json.loads(out.read_text())["pairs"]
+    first, second = pair["guesses"]
+    robot = build_robot(k=2.5)  # the benchmark's robots
+    ref = plan_fastest(PAPER_START, ORIGIN, robot.planner_params, robot.time_limits())
+    assert ref.starts == 1 and first["plan"] and first["iterations"] == ref.iterations
+    assert first["duration"] == ref.duration
+    assert second["iterations"] > 0 and len(second["history"]["inf_pr"]) == second["iterations"] + 1

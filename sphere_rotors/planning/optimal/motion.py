@@ -465,6 +465,100 @@ def _excess(plan: Plan, limits: TimeLimits) -> str:
     return ", ".join(over)
 
 
+@dataclass(frozen=True)
+class PosedMotion:
+    """A motion posed for the optimiser (:func:`pose_motion`).
+
+    Attributes
+    ----------
+    problem : _Problem
+        The transcription's data: boundary, whole cruise turns, the phases' distance, time cap.
+    distance : float
+        Centre distance ``L`` [m].
+    lower_bound : float
+        Rest-to-rest time over ``L`` at the friction and speed limits [s].
+    accel, top : float
+        The friction polygon's largest centre acceleration [m/s²] and the centre speed bound
+        [m/s] the lower bound uses.
+    phase_min : float
+        Least duration of a phase [s].
+    relaxed_cap : float
+        The time cap of the relaxed rounds [s].
+    """
+
+    problem: _Problem = field(repr=False)
+    distance: float
+    lower_bound: float
+    accel: float
+    top: float
+    phase_min: float
+    relaxed_cap: float
+
+
+def pose_motion(
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+    params: RobotParams,
+    limits: TimeLimits,
+    opts: MotionOptions,
+) -> PosedMotion:
+    """The problem :func:`plan_fastest` solves from ``start`` to ``goal`` (checked states): the
+    scaling, the lower bound, the cruise's whole turns and the time caps."""
+    sc = scaling_of(params, limits, opts.chart_margin)
+    R = params.R
+    qs, ps = _pose(start, R)
+    qg, pg = _pose(goal, R)
+    span = pg - ps
+    L = float(np.linalg.norm(span)) * R
+    direction = span / np.linalg.norm(span) if L > 1e-12 else np.array([1.0, 0.0])
+    accel_true = limits.friction.bound * limits.friction.g  # [m/s²], the polygon's largest
+    top = math.sqrt(2.0) * sc.rate * R  # centre speed bound [m/s]
+    lower = bang_coast_bang(L, accel_true, top)
+    cruise_speed = CRUISE_SPEED * top
+    # Whole turns: the phases keep what they need to reach the cruise speed and stop again, with
+    # room to turn the orientation on the way (LAUNCH_ROOM × the bang-bang distance); the free
+    # fraction δ ∈ [−π, π] of the cruise takes up the rest.
+    room = LAUNCH_ROOM * cruise_speed**2 / (sc.friction * R)
+    turns = max(0, math.floor((L - room) / (2 * math.pi * R)))
+    pb = _Problem(start, goal, params, sc, limits.speed.bound, Boundary(qs, ps, qg, pg), turns,
+                  L / R - 2 * math.pi * turns, direction, opts.time_cap * lower + opts.time_slack,
+                  opts.intervals)  # fmt: skip
+    # Without a cruise the junction is any node of one rest-to-rest motion, so both phases may
+    # be asked to last a quarter of the lower bound without excluding the optimum; it keeps a
+    # phase from shrinking to a few milliseconds, where the end's polish would ask for
+    # accelerations far beyond the limits.
+    phase_min = PHASE_SHARE * lower if turns == 0 else 1e-3
+    relaxed = opts.time_cap * lower + RELAXED_SLACK * opts.time_slack
+    return PosedMotion(pb, L, lower, accel_true, top, phase_min, relaxed)
+
+
+def attempt(
+    problem: _Problem,
+    seed: tuple[NDArray, NDArray, NDArray, NDArray],
+    cap: float,
+    phase_min: float,
+    limits: TimeLimits,
+) -> tuple[Solution, Plan | None, str]:
+    """One guess of :func:`plan_fastest`: IPOPT from ``seed`` under the time ``cap``, then the
+    exact plan (:func:`_build`) within the limits (:func:`_excess`). Returns the solution, the
+    plan (None when this guess gives none) and why not."""
+    sol = solve(problem.n, problem.boundary.vector(problem.turns), problem.scaling, seed,
+                cruise=problem.turns > 0, time_cap=cap, phase_cap=cap, phase_min=phase_min,
+                grid=problem.grid)  # fmt: skip
+    if not sol.success:
+        return sol, None, f"no guess converged within the time cap (IPOPT: {sol.status})"
+    try:
+        plan = _build(problem, sol)
+    except RotorPathError as e:
+        return sol, None, f"the optimal plan could not be integrated: {e}"
+    if plan is None:
+        return sol, None, "the end of the optimal plan could not be polished onto the goal"
+    excess = _excess(plan, limits)
+    if excess:
+        return sol, None, f"the polished plan exceeds the limits ({excess})"
+    return sol, plan, ""
+
+
 def plan_fastest(
     start: ArrayLike,
     goal: ArrayLike,
@@ -498,56 +592,20 @@ def plan_fastest(
     opts = options or MotionOptions()
     xs, xg = check_state("start", start), check_state("goal", goal)
     steer = steering if steering is not None else plan_motion(xs, xg, params)
-    sc = scaling_of(params, limits, opts.chart_margin)
-    R = params.R
-    qs, ps = _pose(xs, R)
-    qg, pg = _pose(xg, R)
-    span = pg - ps
-    L = float(np.linalg.norm(span)) * R
-    direction = span / np.linalg.norm(span) if L > 1e-12 else np.array([1.0, 0.0])
-    accel_true = limits.friction.bound * limits.friction.g  # [m/s²], the polygon's largest
-    top = math.sqrt(2.0) * sc.rate * R  # centre speed bound [m/s]
-    lower = bang_coast_bang(L, accel_true, top)
-    cruise_speed = CRUISE_SPEED * top
-    # Whole turns: the phases keep what they need to reach the cruise speed and stop again, with
-    # room to turn the orientation on the way (LAUNCH_ROOM × the bang-bang distance); the free
-    # fraction δ ∈ [−π, π] of the cruise takes up the rest.
-    room = LAUNCH_ROOM * cruise_speed**2 / (sc.friction * R)
-    turns = max(0, math.floor((L - room) / (2 * math.pi * R)))
-    pb = _Problem(xs, xg, params, sc, limits.speed.bound, Boundary(qs, ps, qg, pg), turns,
-                  L / R - 2 * math.pi * turns, direction, opts.time_cap * lower + opts.time_slack,
-                  opts.intervals)  # fmt: skip
-    # Without a cruise the junction is any node of one rest-to-rest motion, so both phases may
-    # be asked to last a quarter of the lower bound without excluding the optimum; it keeps a
-    # phase from shrinking to a few milliseconds, where the end's polish would ask for
-    # accelerations far beyond the limits.
-    phase_min = PHASE_SHARE * lower if turns == 0 else 1e-3
+    posed = pose_motion(xs, xg, params, limits, opts)
+    pb, L, lower, turns = posed.problem, posed.distance, posed.lower_bound, posed.problem.turns
     tried = iterations = 0
     solver_seconds = 0.0
     plan: Plan | None = None
     duration = math.nan
     why = "no guess converged within the time cap"
-    relaxed = opts.time_cap * lower + RELAXED_SLACK * opts.time_slack
-    for problem, seed, cap in _seeds(pb, opts.starts, relaxed, in_place=L == 0.0):
+    for problem, seed, cap in _seeds(pb, opts.starts, posed.relaxed_cap, in_place=L == 0.0):
         tried += 1
-        sol = solve(problem.n, problem.boundary.vector(problem.turns), sc, seed,
-                    cruise=problem.turns > 0, time_cap=cap, phase_cap=cap, phase_min=phase_min,
-                    grid=problem.grid)  # fmt: skip
+        sol, plan, failure = attempt(problem, seed, cap, posed.phase_min, limits)
         iterations += sol.iterations
         solver_seconds += sol.seconds
-        if not sol.success:
-            why = f"no guess converged within the time cap (IPOPT: {sol.status})"
-            continue
-        try:
-            plan = _build(problem, sol)
-        except RotorPathError as e:
-            why, plan = f"the optimal plan could not be integrated: {e}", None
         if plan is None:
-            why = "the end of the optimal plan could not be polished onto the goal"
-            continue
-        excess = _excess(plan, limits)
-        if excess:
-            why, plan = f"the polished plan exceeds the limits ({excess})", None
+            why = failure
             continue
         duration, turns = plan.duration, problem.turns
         break
@@ -568,7 +626,7 @@ def plan_fastest(
     if not float(errs.max()) <= opts.tol:
         return fallback(f"the optimal plan ends {float(errs.max()):.2e} from the goal (> tol)")
     if steer.converged:
-        bound = _steering_bound(steer.plan, accel_true, top, duration)
+        bound = _steering_bound(steer.plan, posed.accel, posed.top, duration)
         if duration > bound:  # not certain from the bound: time the steering plan itself
             timed, _, _ = retime(steer.plan, limits)
             if timed is not None and timed.duration <= duration:

@@ -1,0 +1,118 @@
+"""Study the minimum-time optimiser's guesses: each guess of its order solved on its own.
+
+For every pair of ``bench_motion.py`` (the same seed and cells, ``--pairs`` per cell, and the
+paper case), the first ``--guesses`` guesses that
+:func:`sphere_rotors.planning.optimal.motion.plan_fastest` would try, in its order (the first
+guess; with a cruise the splits with a turn fewer and a turn more; the first guess perturbed;
+the other guesses; ...), are each solved by IPOPT from scratch under the cap the optimiser would
+use, and made into a plan as it would be (the end's polish, the limits between the knots):
+:func:`~sphere_rotors.planning.optimal.motion.attempt`. ``--time-cap F`` poses the problems with
+``MotionOptions(time_cap=F)`` instead of the default 1.6.
+
+Printed: each pair's guesses (``ok``: a plan; ``F``: IPOPT did not converge; ``np``: it did,
+but the plan could not be polished or exceeds the limits; then the iterations); then over all solves the share of
+first guesses that give a plan, the iteration percentiles of the converging solves (what a lower
+IPOPT iteration cap would cut: ``transcription.MAX_ITERATIONS`` is 250), the pairs that need
+more than one guess and what that costs (iterations before the first plan). ``--out`` writes
+every solve as JSON; with ``--history``, IPOPT's per-iteration ``inf_pr``, ``inf_du``, ``mu``
+and objective too (to look for an early sign of a solve that will fail).
+
+This is the measurement behind the guess order of ``optimal.motion._rounds``. Usage::
+
+    python scripts/study_guesses.py --pairs 12 --guesses 8 --out out/guesses.json --history
+    python scripts/study_guesses.py --pairs 12 --guesses 1 --time-cap 2.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from bench_motion import KS, SEED, cases
+
+from sphere_rotors.planning.optimal.motion import MotionOptions, _seeds, attempt, pose_motion
+from sphere_rotors.planning.optimal.transcription import _problem
+from sphere_rotors.planning.state import check_state
+from sphere_rotors.simulation.robot import build_robot
+
+
+def study_pair(start, goal, robot, options: MotionOptions, guesses: int, history: bool) -> list:
+    """The first ``guesses`` guesses of one pair, each solved on its own."""
+    limits = robot.time_limits()
+    xs, xg = check_state("start", start), check_state("goal", goal)
+    posed = pose_motion(xs, xg, robot.planner_params, limits, options)
+    order = _seeds(posed.problem, options.starts, posed.relaxed_cap,
+                   in_place=posed.distance == 0.0)  # fmt: skip
+    out = []
+    for problem, seed, cap in itertools.islice(order, guesses):
+        sol, plan, why = attempt(problem, seed, cap, posed.phase_min, limits)
+        row = {"turns": problem.turns, "cap": cap, "solved": sol.success, "plan": plan is not None,
+               "why": why, "status": sol.status, "iterations": sol.iterations,
+               "seconds": sol.seconds, "duration": plan.duration if plan is not None else None}  # fmt: skip
+        if history:
+            its = _problem(problem.n)[0].stats().get("iterations", {})
+            row["history"] = {k: [float(x) for x in its.get(k, [])]
+                              for k in ("inf_pr", "inf_du", "mu", "obj")}  # fmt: skip
+        out.append(row)
+    return out
+
+
+def summary(rows: list[dict]) -> list[str]:
+    """What the solves say about the order and an iteration cap."""
+    solves = [g for r in rows for g in r["guesses"]]
+    ok = np.array([g["iterations"] for g in solves if g["solved"]])
+    firsts = [r["guesses"][0]["plan"] for r in rows if r["guesses"]]
+    lines = [f"{len(rows)} pairs, {len(solves)} solves: {sum(g['plan'] for g in solves)} give a "
+             f"plan; first guesses {sum(firsts)}/{len(firsts)}"]  # fmt: skip
+    if ok.size:
+        p50, p90, p99 = np.percentile(ok, [50, 90, 99])
+        lines.append(f"iterations of converging solves: median {p50:.0f}, 90th percentile "
+                     f"{p90:.0f}, 99th {p99:.0f}, largest {ok.max()}")  # fmt: skip
+    for r in rows:
+        used = next((i for i, g in enumerate(r["guesses"]) if g["plan"]), None)
+        if used == 0:
+            continue
+        cost = sum(g["iterations"] for g in r["guesses"][: (used or len(r["guesses"])) + 1])
+        where = f"guess {used + 1}" if used is not None else "none of these"
+        lines.append(f"  {r['name']}: a plan from {where}, {cost} iterations up to it")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--pairs", type=int, default=1, help="pairs per (L, k) cell (default 1)")
+    ap.add_argument("--seed", type=int, default=SEED, help=f"pair seed (default {SEED})")
+    ap.add_argument("--guesses", type=int, default=8, help="guesses per pair, in order (8)")
+    ap.add_argument("--cases", help="only these pairs (comma-separated names, e.g. L100_k10_11)")
+    ap.add_argument("--time-cap", type=float, default=MotionOptions().time_cap,
+                    help="MotionOptions.time_cap of the posed problems (default 1.6)")  # fmt: skip
+    ap.add_argument("--history", action="store_true", help="keep IPOPT's per-iteration log")
+    ap.add_argument("--out", type=Path, help="write every solve as JSON here")
+    args = ap.parse_args(argv)
+    if args.pairs < 1 or args.guesses < 1:
+        ap.error("--pairs and --guesses must be at least 1")
+    options = MotionOptions(time_cap=args.time_cap)
+    wanted = set(args.cases.split(",")) if args.cases else None
+    robots = {k: build_robot(k=None if k == 4.4 else k) for k in KS}
+    rows = []
+    for name, k, L, start, goal in cases(args.pairs, args.seed):
+        if wanted is not None and name not in wanted:
+            continue
+        guesses = study_pair(start, goal, robots[k], options, args.guesses, args.history)
+        rows.append({"name": name, "k": k, "L": L, "guesses": guesses})
+        marks = " ".join(f"{'ok' if g['plan'] else 'np' if g['solved'] else 'F'} "
+                         f"{g['iterations']}" for g in guesses)  # fmt: skip
+        print(f"{name:<14} turns {guesses[0]['turns']:>2}  {marks}", flush=True)
+    print("\n".join(summary(rows)))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"time_cap": args.time_cap, "pairs": rows}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
