@@ -17,10 +17,16 @@ more than one guess and what that costs (iterations before the first plan). ``--
 every solve as JSON; with ``--history``, IPOPT's per-iteration ``inf_pr``, ``inf_du``, ``mu``
 and objective too (to look for an early sign of a solve that will fail).
 
+``--plans`` instead plans every pair with ``plan_fastest`` itself (the steering plan given, so
+that the time is the optimiser's; the least of ``--repeats``) and reports the time to plan,
+the guesses it took and their iterations, and the pairs over the issue's 2 s bar: how the
+tail of slow plans was measured on four samples (seeds 16-19).
+
 This is the measurement behind the guess order of ``optimal.motion._rounds``. Usage::
 
     python scripts/study_guesses.py --pairs 12 --guesses 8 --out out/guesses.json --history
     python scripts/study_guesses.py --pairs 12 --guesses 1 --time-cap 2.5
+    python scripts/study_guesses.py --pairs 12 --seed 17 --plans
 """
 
 from __future__ import annotations
@@ -28,14 +34,23 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import statistics
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 from bench_motion import KS, SEED, cases
 
-from sphere_rotors.planning.optimal.motion import MotionOptions, _seeds, attempt, pose_motion
+from sphere_rotors.planning.optimal.motion import (
+    MotionOptions,
+    _seeds,
+    attempt,
+    plan_fastest,
+    pose_motion,
+)
 from sphere_rotors.planning.optimal.transcription import _problem
+from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.planning.state import check_state
 from sphere_rotors.simulation.robot import build_robot
 
@@ -59,6 +74,36 @@ def study_pair(start, goal, robot, options: MotionOptions, guesses: int, history
                               for k in ("inf_pr", "inf_du", "mu", "obj")}  # fmt: skip
         out.append(row)
     return out
+
+
+#: The issue's bar on the time to plan one pair [s].
+PLAN_BAR = 2.0
+
+
+def plan_pair(start, goal, robot, options: MotionOptions, repeats: int) -> dict:
+    """``plan_fastest`` on one pair (the steering plan given): the least of ``repeats`` times
+    to plan, the guesses it tried and the IPOPT iterations in all."""
+    params, limits = robot.planner_params, robot.time_limits()
+    steering = plan_motion(start, goal, params)
+    seconds = []
+    for _ in range(repeats):
+        wall = time.perf_counter()
+        res = plan_fastest(start, goal, params, limits, options, steering=steering)
+        seconds.append(time.perf_counter() - wall)
+    return {"seconds": min(seconds), "method": res.method, "guesses": res.starts,
+            "iterations": res.iterations, "duration": res.duration}  # fmt: skip
+
+
+def plan_summary(rows: list[dict]) -> list[str]:
+    """Time to plan over the pairs and the tail beyond :data:`PLAN_BAR`."""
+    t = [r["plan"]["seconds"] for r in rows]
+    slow = [f"{r['name']} ({r['plan']['seconds']:.2f} s, {r['plan']['guesses']} guesses)"
+            for r in rows if r["plan"]["seconds"] > PLAN_BAR]  # fmt: skip
+    several = sum(r["plan"]["guesses"] > 1 for r in rows)
+    kept = sum(r["plan"]["method"] != "optimal" for r in rows)
+    return [f"{len(rows)} pairs: time to plan median {statistics.median(t):.3f} s, max "
+            f"{max(t):.3f} s; {several} took more than one guess; {kept} kept the steering plan",
+            f"over {PLAN_BAR:g} s: {', '.join(slow) or 'none'}"]  # fmt: skip
 
 
 def summary(rows: list[dict]) -> list[str]:
@@ -91,10 +136,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-cap", type=float, default=MotionOptions().time_cap,
                     help="MotionOptions.time_cap of the posed problems (default 1.6)")  # fmt: skip
     ap.add_argument("--history", action="store_true", help="keep IPOPT's per-iteration log")
+    ap.add_argument("--plans", action="store_true",
+                    help="plan each pair with plan_fastest instead: time to plan, guesses")  # fmt: skip
+    ap.add_argument("--repeats", type=int, default=1, help="with --plans: least of N (1)")
     ap.add_argument("--out", type=Path, help="write every solve as JSON here")
     args = ap.parse_args(argv)
-    if args.pairs < 1 or args.guesses < 1:
-        ap.error("--pairs and --guesses must be at least 1")
+    if min(args.pairs, args.guesses, args.repeats) < 1:
+        ap.error("--pairs, --guesses and --repeats must be at least 1")
     options = MotionOptions(time_cap=args.time_cap)
     wanted = set(args.cases.split(",")) if args.cases else None
     robots = {k: build_robot(k=None if k == 4.4 else k) for k in KS}
@@ -102,12 +150,18 @@ def main(argv: list[str] | None = None) -> int:
     for name, k, L, start, goal in cases(args.pairs, args.seed):
         if wanted is not None and name not in wanted:
             continue
+        if args.plans:
+            got = plan_pair(start, goal, robots[k], options, args.repeats)
+            rows.append({"name": name, "k": k, "L": L, "plan": got})
+            print(f"{name:<14} {got['seconds']:6.3f} s  {got['method']:<8} {got['guesses']} "
+                  f"guesses, {got['iterations']} iterations", flush=True)  # fmt: skip
+            continue
         guesses = study_pair(start, goal, robots[k], options, args.guesses, args.history)
         rows.append({"name": name, "k": k, "L": L, "guesses": guesses})
         marks = " ".join(f"{'ok' if g['plan'] else 'np' if g['solved'] else 'F'} "
                          f"{g['iterations']}" for g in guesses)  # fmt: skip
         print(f"{name:<14} turns {guesses[0]['turns']:>2}  {marks}", flush=True)
-    print("\n".join(summary(rows)))
+    print("\n".join(plan_summary(rows) if args.plans else summary(rows)))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"time_cap": args.time_cap, "pairs": rows}))

@@ -414,3 +414,10 @@ def test_the_guess_study_solves_each_guess_as_the_optimiser_would(tmp_path):
     assert ref.starts == 1 and first["plan"] and first["iterations"] == ref.iterations
     assert first["duration"] == ref.duration
     assert second["iterations"] > 0 and len(second["history"]["inf_pr"]) == second["iterations"] + 1
+    # --plans: plan_fastest itself, the same guess and iterations.
+    proc = subprocess.run([sys.executable, script, "--cases", "paper", "--plans"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert f"optimal  1 guesses, {ref.iterations} iterations" in proc.stdout, proc.stdout
+    assert "1 pairs: time to plan median" in proc.stdout
+    assert "0 kept the steering plan" in proc.stdout
