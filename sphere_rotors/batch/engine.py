@@ -21,8 +21,8 @@ DASHBOARD_PORT = 8787
 DEFAULT_RETRIES = 2
 
 
-#: Seconds allowed for a scheduler to answer the handshake (connect, identity), by default
-#: (``--scheduler-timeout``); and the range that option accepts.
+#: Seconds a scheduler has to answer the handshake (connect, identity) unless
+#: ``--scheduler-timeout`` says otherwise, and the range that option accepts.
 SCHEDULER_TIMEOUT = 10.0
 SCHEDULER_TIMEOUT_RANGE = (0.1, 600.0)
 
