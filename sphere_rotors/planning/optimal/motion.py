@@ -23,6 +23,7 @@ result says which ran and why.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -289,8 +290,10 @@ def _rounds(pb: _Problem, count: int, neighbours: bool = False):
     own split and a turn fewer (L100_k10_11) converged with a turn more (122 iterations), after
     failing with nine of the other twelve guesses. Without a cruise, on the 73 pairs at 3 and
     10 m, trying the perturbed copy second instead of after the two lateral bends took the
-    worst pair's solver time from 3.9 s to 1.6 s."""
-    guesses = _guesses(pb, count)
+    worst pair's solver time from 3.9 s to 1.6 s. Each guess is built once, when first asked
+    for (the perturbed copies are made from the same guesses: :func:`_perturbed` copies the
+    nodes it moves)."""
+    guesses, again = itertools.tee(_guesses(pb, count))
     first = next(guesses)  # count >= 1: every round has a first guess
     yield pb, first
     if neighbours and pb.turns >= 2:
@@ -299,7 +302,7 @@ def _rounds(pb: _Problem, count: int, neighbours: bool = False):
     more = _with_turns(pb, pb.turns + 1)
     if neighbours and pb.turns >= 1 and more.local >= NEIGHBOUR_LOCAL:
         yield more, next(_guesses(more, 1))
-    perturbed = _perturbed(_guesses(pb, count))
+    perturbed = _perturbed(again)
     yield pb, next(perturbed)
     for seed in guesses:
         yield pb, seed
