@@ -281,7 +281,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     choose_gl_backend()
     words = join_negative_values(sys.argv[1:] if argv is None else argv)
     args = build_parser(command_of(words)).parse_args(words)
-    from .app.viewer import ViewerError  # no heavy import (ModelError, a ValueError, needs one)
+    # The viewer module is light; the model builder's ModelError is a ValueError, caught as one
+    # without importing MuJoCo here.
+    from .app.viewer import ViewerError
 
     try:
         with sigterm_as_interrupt():
