@@ -54,6 +54,9 @@ from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.planning.state import check_state
 from sphere_rotors.simulation.robot import build_robot
 
+#: The issue's bar on the time to plan one pair [s].
+PLAN_BAR = 2.0
+
 
 def study_pair(start, goal, robot, options: MotionOptions, guesses: int, history: bool) -> list:
     """The first ``guesses`` guesses of one pair, each solved on its own."""
@@ -74,10 +77,6 @@ def study_pair(start, goal, robot, options: MotionOptions, guesses: int, history
                               for k in ("inf_pr", "inf_du", "mu", "obj")}  # fmt: skip
         out.append(row)
     return out
-
-
-#: The issue's bar on the time to plan one pair [s].
-PLAN_BAR = 2.0
 
 
 def plan_pair(start, goal, robot, options: MotionOptions, repeats: int) -> dict:
@@ -121,7 +120,8 @@ def summary(rows: list[dict]) -> list[str]:
         used = next((i for i, g in enumerate(r["guesses"]) if g["plan"]), None)
         if used == 0:
             continue
-        cost = sum(g["iterations"] for g in r["guesses"][: (used or len(r["guesses"])) + 1])
+        upto = len(r["guesses"]) if used is None else used + 1
+        cost = sum(g["iterations"] for g in r["guesses"][:upto])
         where = f"guess {used + 1}" if used is not None else "none of these"
         lines.append(f"  {r['name']}: a plan from {where}, {cost} iterations up to it")
     return lines
