@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import statistics
 import sys
 import time
@@ -49,6 +50,7 @@ from sphere_rotors.planning.optimal.motion import (
     plan_fastest,
     pose_motion,
 )
+from sphere_rotors.planning.optimal.speculation import WORKERS_ENV
 from sphere_rotors.planning.optimal.transcription import _problem
 from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.planning.state import check_state
@@ -80,29 +82,62 @@ def study_pair(start, goal, robot, options: MotionOptions, guesses: int, history
 
 
 def plan_pair(start, goal, robot, options: MotionOptions, repeats: int) -> dict:
-    """``plan_fastest`` on one pair (the steering plan given): the least of ``repeats`` times
-    to plan, the guesses it tried and the IPOPT iterations in all."""
+    """``plan_fastest`` on one pair (the steering plan given), alternately solving its guesses in
+    one process (``SPHERE_ROTORS_PLAN_WORKERS=1``: the baseline) and as by default (the next
+    guess solved ahead in a second process): the least of ``repeats`` times to plan of each, the
+    guesses tried, the IPOPT iterations in all, and whether both gave the same plan."""
     params, limits = robot.planner_params, robot.time_limits()
     steering = plan_motion(start, goal, params)
-    seconds = []
-    for _ in range(repeats):
-        wall = time.perf_counter()
-        res = plan_fastest(start, goal, params, limits, options, steering=steering)
-        seconds.append(time.perf_counter() - wall)
-    return {"seconds": min(seconds), "method": res.method, "guesses": res.starts,
+    default = os.environ.get(WORKERS_ENV)
+    seconds: dict[str, list[float]] = {"one": [], "default": []}
+    plans = {}
+    try:
+        for _ in range(repeats):
+            for mode in seconds:
+                if mode == "one":
+                    os.environ[WORKERS_ENV] = "1"
+                elif default is None:
+                    os.environ.pop(WORKERS_ENV, None)
+                else:
+                    os.environ[WORKERS_ENV] = default
+                wall = time.perf_counter()
+                res = plan_fastest(start, goal, params, limits, options, steering=steering)
+                seconds[mode].append(time.perf_counter() - wall)
+                plans.setdefault(mode, res)
+    finally:
+        if default is None:
+            os.environ.pop(WORKERS_ENV, None)
+        else:
+            os.environ[WORKERS_ENV] = default
+    one, res = plans["one"], plans["default"]
+    t = np.linspace(0.0, res.plan.duration, 64)
+    a, b = one.plan.sample(t), res.plan.sample(t)
+    same = (one.to_dict(clock=False) == res.to_dict(clock=False)
+            and np.array_equal(a.state, b.state) and np.array_equal(a.rotor_speeds, b.rotor_speeds))  # fmt: skip
+    return {"seconds": min(seconds["default"]), "seconds_one": min(seconds["one"]),
+            "same": bool(same), "method": res.method, "guesses": res.starts,
             "iterations": res.iterations, "duration": res.duration}  # fmt: skip
 
 
 def plan_summary(rows: list[dict]) -> list[str]:
-    """Time to plan over the pairs and the tail beyond :data:`PLAN_BAR`."""
+    """Time to plan over the pairs (by default and in one process), the tail beyond
+    :data:`PLAN_BAR`, and whether every plan was the same either way."""
     t = [r["plan"]["seconds"] for r in rows]
+    t1 = [r["plan"]["seconds_one"] for r in rows]
+    ratio = [a / b for a, b in zip(t, t1, strict=True)]
     slow = [f"{r['name']} ({r['plan']['seconds']:.2f} s, {r['plan']['guesses']} guesses)"
             for r in rows if r["plan"]["seconds"] > PLAN_BAR]  # fmt: skip
     several = sum(r["plan"]["guesses"] > 1 for r in rows)
     kept = sum(r["plan"]["method"] != "optimal" for r in rows)
+    differ = [r["name"] for r in rows if not r["plan"]["same"]]
     return [f"{len(rows)} pairs: time to plan median {statistics.median(t):.3f} s, max "
             f"{max(t):.3f} s; {several} took more than one guess; {kept} kept the steering plan",
-            f"over {PLAN_BAR:g} s: {', '.join(slow) or 'none'}"]  # fmt: skip
+            f"in one process (the baseline): median {statistics.median(t1):.3f} s, max "
+            f"{max(t1):.3f} s; ratio default / one process: median {statistics.median(ratio):.2f}, "
+            f"max-to-max {max(t) / max(t1):.2f}",
+            f"over {PLAN_BAR:g} s: {', '.join(slow) or 'none'}",
+            f"the same plan either way: {len(rows) - len(differ)} of {len(rows)}"
+            + (f" (differ: {', '.join(differ)})" if differ else "")]  # fmt: skip
 
 
 def summary(rows: list[dict]) -> list[str]:
@@ -147,14 +182,19 @@ def main(argv: list[str] | None = None) -> int:
     wanted = set(args.cases.split(",")) if args.cases else None
     robots = {k: build_robot(k=None if k == 4.4 else k) for k in KS}
     rows = []
+    if args.plans:  # the solver is built on first use: not in the first pair's time
+        paper = robots[2.5]
+        plan_fastest(*cases(1, args.seed)[0][3:], paper.planner_params, paper.time_limits(),
+                     options)  # fmt: skip
     for name, k, L, start, goal in cases(args.pairs, args.seed):
         if wanted is not None and name not in wanted:
             continue
         if args.plans:
             got = plan_pair(start, goal, robots[k], options, args.repeats)
             rows.append({"name": name, "k": k, "L": L, "plan": got})
-            print(f"{name:<14} {got['seconds']:6.3f} s  {got['method']:<8} {got['guesses']} "
-                  f"guesses, {got['iterations']} iterations", flush=True)  # fmt: skip
+            print(f"{name:<14} {got['seconds']:6.3f} s (one process {got['seconds_one']:6.3f} s)  "
+                  f"{got['method']:<8} {got['guesses']} guesses, {got['iterations']} iterations"
+                  + ("" if got["same"] else "  DIFFERENT PLANS"), flush=True)  # fmt: skip
             continue
         guesses = study_pair(start, goal, robots[k], options, args.guesses, args.history)
         rows.append({"name": name, "k": k, "L": L, "guesses": guesses})
@@ -162,10 +202,11 @@ def main(argv: list[str] | None = None) -> int:
                          f"{g['iterations']}" for g in guesses)  # fmt: skip
         print(f"{name:<14} turns {guesses[0]['turns']:>2}  {marks}", flush=True)
     print("\n".join(plan_summary(rows) if args.plans else summary(rows)))
+    differ = args.plans and not all(r["plan"]["same"] for r in rows)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"time_cap": args.time_cap, "pairs": rows}))
-    return 0
+    return 1 if differ else 0
 
 
 if __name__ == "__main__":

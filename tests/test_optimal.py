@@ -23,6 +23,7 @@ from sphere_rotors.planning.optimal.motion import (
     plan_fastest,
 )
 from sphere_rotors.planning.optimal.rotor_path import SplitPlan, chain, split_plan
+from sphere_rotors.planning.optimal.speculation import WORKERS_ENV
 from sphere_rotors.planning.orientation import orientation_matrix
 from sphere_rotors.planning.params import ParameterError, RobotParams
 from sphere_rotors.planning.quality import plan_quality
@@ -252,25 +253,25 @@ def test_a_straight_roll_along_x_converges(default_robot):
     ("k", "start", "goal", "turns", "starts", "bound"),
     [
         # L100_k2.5_7: the first guess with the 14 cruise turns the distance suggests hits
-        # IPOPT's iteration limit, and the first guess with 13 (the second guess) converges
-        # (with 15 it converges too, 18 % above the bound).
+        # IPOPT's iteration limit, and the first guess with 15 (the second guess) converges
+        # (with 13 it converges too).
         (2.5, (0.41697431736728663, -0.7302543694185522, 0.5180396210416442, 0.0, 0.0),
          (-1.0229050398174147, -0.3077890713016106, -1.5865704684171835, -97.66352128027546,
-          -21.490384155179292), 13, 2, 1.1),
+          -21.490384155179292), 15, 2, 1.2),
         # L100_k10_11: the first guesses with 13 turns and with 12 hit the limit (as do nine of
-        # the other twelve guesses, so the plan took 6.1 s when this split came last), and that
-        # with 14, the third guess, converges.
+        # the other twelve guesses, so the plan took 6.1 s when the split of 14 came last), and
+        # that with 14, now the second guess, converges.
         (10.0, (-0.5877183484546972, -0.06711582162070062, 1.1248898282837656, 0.0, 0.0),
          (-0.47965464131284197, 1.0824777798134593, 2.1791125839501175, -39.93934979256464,
-          91.67795993665635), 14, 3, 1.2),
+          91.67795993665635), 14, 2, 1.2),
     ],
-    ids=["turn_fewer_second", "turn_more_third"],
+    ids=["turn_more_second", "turn_more_second_where_fewer_fails"],
 )  # fmt: skip
 def test_a_neighbouring_split_converges_where_the_first_guess_fails(
     k, start, goal, turns, starts, bound
 ):
     """bench_motion's pairs (seed 16, twelve pairs per cell) whose first guess fails: the
-    splits with a cruise turn fewer, then a turn more, are tried next."""
+    splits with a cruise turn more, then a turn fewer, are tried next."""
     robot = build_robot(k=k)
     res = plan_fastest(start, goal, robot.planner_params, robot.time_limits())
     assert res.converged and res.method == "optimal", res.message
@@ -283,7 +284,7 @@ def test_a_neighbouring_split_converges_where_the_first_guess_fails(
 def test_each_cruise_junction_is_a_guess(monkeypatch):
     """With a cruise, a round's guesses are the four junction orientations of
     ``seeds.cruise_pose`` (under the direct transcription one 30 m pair at k = 10 needed the
-    fourth), all different, with the splits of a turn fewer and of a turn more second and third
+    fourth), all different, with the splits of a turn more and of a turn fewer second and third
     (then the first guess perturbed); without a cruise, the three lateral bends. Every solve is
     made to fail, so every guess of both rounds is seen."""
     from sphere_rotors.planning.optimal import motion
@@ -296,12 +297,15 @@ def test_each_cruise_junction_is_a_guess(monkeypatch):
         return Solution(False, "spied", 0, 0.0, seed[0], seed[2], (1.0, 1.0), 0.0, math.nan)
 
     monkeypatch.setattr(motion, "solve", failing)
+    # The spy records in this process: no guess solved ahead in a forked one (the order seen
+    # then is test_speculation's).
+    monkeypatch.setenv(WORKERS_ENV, "1")
     robot = build_robot(k=10.0)
     lim, start = robot.time_limits(), (0.43, -0.26, 1.91, 0.0, 0.0)
     res = plan_fastest(start, (-0.96, -1.16, -1.12, 11.2, -27.8), robot.planner_params, lim)
     assert res.method == "steering" and "spied" in res.message
     turns = seen[0][0]
-    assert turns >= 2 and [t for t, _ in seen[:4]] == [turns, turns - 1, turns + 1, turns]
+    assert turns >= 2 and [t for t, _ in seen[:4]] == [turns, turns + 1, turns - 1, turns]
     assert np.array_equal(seen[0][1], seen[3][1])  # the perturbation leaves the junction alone
     assert all(t == turns for t, _ in seen[4:7])
     first = np.array([seen[0][1]] + [q for _, q in seen[4:7]])

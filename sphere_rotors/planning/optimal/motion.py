@@ -14,7 +14,9 @@ horizontal, constant rotor speeds) and leaves the orientation unchanged, so 100 
 as 10. IPOPT solves the collocation from deterministic guesses
 (:mod:`~sphere_rotors.planning.optimal.seeds`); a cap on the total time keeps it from long
 detours (loosened once when no guess converges under it: a reorientation in place needs more
-than the cap). Its rotor speeds (linear between knots) are then integrated exactly, and Newton
+than the cap); the first guess that gives a plan is taken, while the next one is solved ahead
+in a second process (:mod:`~sphere_rotors.planning.optimal.speculation`: the same plan, sooner,
+when a guess fails). Its rotor speeds (linear between knots) are then integrated exactly, and Newton
 steps on the last phase's speeds put the end on the goal (the plan's states *are* the model's
 solution). The steering plan of :func:`~sphere_rotors.planning.planner.plan_motion` is computed
 first: it is the fallback when the optimiser fails or cannot be shown to be faster, and the
@@ -23,6 +25,7 @@ result says which ran and why.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import time
@@ -43,7 +46,8 @@ from ..timing.retime import retime
 from ..timing.uniform import plan_demand
 from .rotor_path import Pose, RotorPath, RotorPathError, end_poses, link, qmul
 from .seeds import Boundary, cruise_pose, phase_guess
-from .transcription import Scaling, Solution, solve
+from .speculation import plan_workers, solved_in_order
+from .transcription import Scaling, Solution, _problem, solve
 
 #: The friction disc inside the time planner's polygon (timing.CONE_FACETS): the plan must fit it.
 DISC = math.cos(math.pi / CONE_FACETS)
@@ -280,15 +284,17 @@ def _rounds(pb: _Problem, count: int, neighbours: bool = False):
     other guesses and their perturbed copies.
 
     With ``neighbours`` and a cruise, the first guesses of the neighbouring splits come between
-    the first guess and its perturbed copy: that of a turn fewer (with two turns or more), then
-    that of a turn more (when it leaves the phases at least :data:`NEIGHBOUR_LOCAL` of rolling).
-    Whether IPOPT converges depends on how the distance is split between the cruise and the
-    phases more than on the guess's details. Measured on the 72 pairs at 30 and 100 m of
+    the first guess and its perturbed copy: that of a turn more (when it leaves the phases at
+    least :data:`NEIGHBOUR_LOCAL` of rolling), then that of a turn fewer (with two turns or
+    more). Whether IPOPT converges depends on how the distance is split between the cruise and
+    the phases more than on the guess's details. Measured on the 72 pairs at 30 and 100 m of
     bench_motion (seed 16, twelve per cell), first guesses only: 62 splits with a turn fewer
-    converge and 68 with a turn more, but a turn fewer gives the faster motion (median 0.7 %
-    faster than the first guess's, a turn more 2.8 % slower); the one pair that failed with its
-    own split and a turn fewer (L100_k10_11) converged with a turn more (122 iterations), after
-    failing with nine of the other twelve guesses. Without a cruise, on the 73 pairs at 3 and
+    converge and 68 with a turn more; a turn fewer gives the faster motion (median 0.7 % faster
+    than the first guess's, a turn more 2.8 % slower), but the time to plan is what a failed
+    guess costs (250 iterations). On the 15 pairs of seeds 16, 18 and 19 (``study_guesses.py``)
+    with a cruise whose first guess gives no plan, a turn more gives one on 14 and a turn fewer
+    on 10: tried second, it takes the four pairs that needed three guesses (470-625 iterations)
+    to two (324-394). Without a cruise, on the 73 pairs at 3 and
     10 m, trying the perturbed copy second instead of after the two lateral bends took the
     worst pair's solver time from 3.9 s to 1.6 s. Each guess is built once, when first asked
     for (the perturbed copies are made from the same guesses: :func:`_perturbed` copies the
@@ -296,12 +302,12 @@ def _rounds(pb: _Problem, count: int, neighbours: bool = False):
     guesses, again = itertools.tee(_guesses(pb, count))
     first = next(guesses)  # count >= 1: every round has a first guess
     yield pb, first
-    if neighbours and pb.turns >= 2:
-        fewer = _with_turns(pb, pb.turns - 1)
-        yield fewer, next(_guesses(fewer, 1))
     more = _with_turns(pb, pb.turns + 1)
     if neighbours and pb.turns >= 1 and more.local >= NEIGHBOUR_LOCAL:
         yield more, next(_guesses(more, 1))
+    if neighbours and pb.turns >= 2:
+        fewer = _with_turns(pb, pb.turns - 1)
+        yield fewer, next(_guesses(fewer, 1))
     perturbed = _perturbed(again)
     yield pb, next(perturbed)
     for seed in guesses:
@@ -542,24 +548,40 @@ def attempt(
     phase_min: float,
     limits: TimeLimits,
 ) -> tuple[Solution, Plan | None, str]:
-    """One guess of :func:`plan_fastest`: IPOPT from ``seed`` under the time ``cap``, then the
-    exact plan (:func:`_build`) within the limits (:func:`_excess`). Returns the solution, the
-    plan (None when this guess gives none) and why not."""
-    sol = solve(problem.n, problem.boundary.vector(problem.turns), problem.scaling, seed,
-                cruise=problem.turns > 0, time_cap=cap, phase_cap=cap, phase_min=phase_min,
-                grid=problem.grid)  # fmt: skip
+    """One guess of :func:`plan_fastest`: IPOPT from ``seed`` under the time ``cap``
+    (:func:`solve_guess`), then the exact plan within the limits (:func:`finish`). Returns the
+    solution, the plan (None when this guess gives none) and why not."""
+    sol = solve_guess(problem, seed, cap, phase_min)
+    return (sol, *finish(problem, sol, limits))
+
+
+def solve_guess(
+    problem: _Problem,
+    seed: tuple[NDArray, NDArray, NDArray, NDArray],
+    cap: float,
+    phase_min: float,
+) -> Solution:
+    """IPOPT on the transcription of ``problem`` from ``seed`` under the time ``cap``."""
+    return solve(problem.n, problem.boundary.vector(problem.turns), problem.scaling, seed,
+                 cruise=problem.turns > 0, time_cap=cap, phase_cap=cap, phase_min=phase_min,
+                 grid=problem.grid)  # fmt: skip
+
+
+def finish(problem: _Problem, sol: Solution, limits: TimeLimits) -> tuple[Plan | None, str]:
+    """The exact plan of a solution (:func:`_build`) within the limits (:func:`_excess`), or
+    None and why not."""
     if not sol.success:
-        return sol, None, f"no guess converged within the time cap (IPOPT: {sol.status})"
+        return None, f"no guess converged within the time cap (IPOPT: {sol.status})"
     try:
         plan = _build(problem, sol)
     except RotorPathError as e:
-        return sol, None, f"the optimal plan could not be integrated: {e}"
+        return None, f"the optimal plan could not be integrated: {e}"
     if plan is None:
-        return sol, None, "the end of the optimal plan could not be polished onto the goal"
+        return None, "the end of the optimal plan could not be polished onto the goal"
     excess = _excess(plan, limits)
     if excess:
-        return sol, None, f"the polished plan exceeds the limits ({excess})"
-    return sol, plan, ""
+        return None, f"the polished plan exceeds the limits ({excess})"
+    return plan, ""
 
 
 def plan_fastest(
@@ -602,16 +624,28 @@ def plan_fastest(
     plan: Plan | None = None
     duration = math.nan
     why = "no guess converged within the time cap"
-    for problem, seed, cap in _seeds(pb, opts.starts, posed.relaxed_cap, in_place=L == 0.0):
-        tried += 1
-        sol, plan, failure = attempt(problem, seed, cap, posed.phase_min, limits)
-        iterations += sol.iterations
-        solver_seconds += sol.seconds
-        if plan is None:
-            why = failure
-            continue
-        duration, turns = plan.duration, problem.turns
-        break
+    seeds = _seeds(pb, opts.starts, posed.relaxed_cap, in_place=L == 0.0)
+    workers = plan_workers()
+    if workers > 1:
+        _problem(pb.n)  # the solver built here, once, before any child is forked
+
+    def solve_one(task: tuple[_Problem, tuple, float]) -> Solution:
+        problem, seed, cap = task
+        return solve_guess(problem, seed, cap, posed.phase_min)
+
+    # The guesses in order, the next solved ahead in a second process while one runs: the
+    # first that gives a plan is taken, as if they were solved one after another.
+    with contextlib.closing(solved_in_order(seeds, solve_one, workers)) as solved:
+        for (problem, _seed, _cap), sol in solved:
+            tried += 1
+            iterations += sol.iterations
+            solver_seconds += sol.seconds
+            plan, failure = finish(problem, sol, limits)
+            if plan is None:
+                why = failure
+                continue
+            duration, turns = plan.duration, problem.turns
+            break
 
     def result(status: Status, method: str, message: str, chosen: Plan) -> MotionResult:
         final = chosen.final_state

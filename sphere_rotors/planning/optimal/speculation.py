@@ -1,0 +1,228 @@
+"""Guesses solved ahead, in forked processes: the optimiser's result, sooner.
+
+:func:`~sphere_rotors.planning.optimal.motion.plan_fastest` tries its guesses one after another
+and keeps the first that gives a plan. Most first guesses converge (median 63 IPOPT iterations,
+90 % within 128 on the 1160 solves of ``scripts/study_guesses.py --pairs 12 --guesses 8``), but
+one that fails costs IPOPT's whole iteration cap (250 iterations, about 1.2 s), and a pair whose
+first two guesses fail took 2.2-2.8 s. :func:`solved_in_order` therefore solves the first guess
+here and starts the next one in a second process once the first has run :data:`AHEAD_AFTER`
+seconds without an answer; after a failed guess, the next ones run in forked processes, each
+started when the one before it has run :data:`AHEAD_AFTER` seconds.
+
+The answer does not depend on it. Solutions are handed over in the guesses' order, each exactly
+as this process would compute it (a forked child runs the same IPOPT on a copy of this process,
+and sends back the :class:`~sphere_rotors.planning.optimal.transcription.Solution`), and the
+caller still takes the first that gives a plan; a guess solved ahead and not needed is stopped.
+A child that dies or sends nothing is solved again here. Only the wall time changes. If this
+process is killed, a child still waiting to start exits at once (its pipe from here closes) and
+one solving exits when its solve ends (at most IPOPT's iteration cap, about 1.3 s).
+
+Used only where forking is safe and useful: with ``fork`` (POSIX), from the main thread (a Dask
+worker plans in a thread of its pool, whose other threads run other cases: it plans one guess
+after another), and with two CPUs or more. The child needs no lock another thread may hold
+(a viewer's, a BLAS pool's): it runs IPOPT, pickles the solution and writes it to a pipe. The environment variable :data:`WORKERS_ENV` sets the
+number of processes solving at a time: ``1`` is one after another in this process.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import pickle
+import select
+import signal
+import threading
+import time
+import warnings
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+from .transcription import Solution
+
+#: Environment variable: processes solving guesses at a time (1-8; default one per CPU, at most 2).
+WORKERS_ENV = "SPHERE_ROTORS_PLAN_WORKERS"
+#: Seconds a guess runs alone before the next one is started beside it. A converging first guess
+#: takes a median 0.3 s; waiting this long keeps the second process idle on most plans (it is
+#: forked at once and waits: a fork costs about 5 ms here, the copied pages as much again).
+AHEAD_AFTER = 0.5
+_MAX_WORKERS = 8
+
+T = TypeVar("T")
+
+
+def plan_workers() -> int:
+    """Processes that may solve guesses at a time (:data:`WORKERS_ENV`, else one per CPU, at
+    most 2; 1 where forking is unavailable or unsafe: no ``os.fork``, not the main thread).
+
+    Raises
+    ------
+    ValueError
+        When :data:`WORKERS_ENV` is set to anything but an integer from 1 to 8.
+    """
+    raw = os.environ.get(WORKERS_ENV, "").strip()
+    if raw:
+        try:
+            n = int(raw)
+        except ValueError:
+            n = 0
+        if not 1 <= n <= _MAX_WORKERS:
+            raise ValueError(f"{WORKERS_ENV}={raw!r}: expected an integer from 1 to "
+                             f"{_MAX_WORKERS} (processes solving guesses at a time)")  # fmt: skip
+    else:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        n = min(2, cpus or 1)
+    if not hasattr(os, "fork") or threading.current_thread() is not threading.main_thread():
+        return 1
+    return n
+
+
+@dataclass
+class _Child:
+    """A guess solved in a forked process: it waits until ``start_at`` (or a byte on its
+    ``go`` pipe), solves, writes the pickled solution to ``fd`` and exits."""
+
+    pid: int
+    fd: int
+    go: int
+    start_at: float
+    data: list[bytes] = field(default_factory=list)
+    done: bool = False
+    closed: bool = False
+
+    def start_now(self) -> None:
+        """Wake the child if it is still waiting."""
+        if self.start_at > time.perf_counter():
+            self.start_at = time.perf_counter()
+            try:
+                os.write(self.go, b"g")
+            except OSError:  # it has exited already
+                pass
+
+    def read(self) -> None:
+        """Read what is there (the child writes its solution, then exits: EOF)."""
+        chunk = os.read(self.fd, 1 << 16)
+        if chunk:
+            self.data.append(chunk)
+        else:
+            self.done = True
+
+    def solution(self) -> Solution | None:
+        """The child's solution once it has exited (None if it sent none)."""
+        self._close()
+        os.waitpid(self.pid, 0)
+        try:
+            sol = pickle.loads(b"".join(self.data))
+        except Exception:  # a child that died mid-write: solved again by the caller
+            return None
+        return sol if isinstance(sol, Solution) else None
+
+    def _close(self) -> None:
+        if not self.closed:
+            os.close(self.fd)
+            os.close(self.go)
+            self.closed = True
+
+    def stop(self) -> None:
+        self._close()
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        os.waitpid(self.pid, 0)
+
+
+def _fork(solve: Callable[[T], Solution], item: T, delay: float) -> _Child:
+    r, w = os.pipe()
+    go_r, go_w = os.pipe()
+    with warnings.catch_warnings():
+        # Python 3.12 warns of forking a process with threads: see the module notes.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        pid = os.fork()
+    if pid == 0:  # the child: wait, solve, send; exit without the parent's exit handlers
+        try:
+            gc.disable()  # a collection would write to every object: copies of the whole heap
+            os.close(r)
+            os.close(go_w)
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            if delay > 0:
+                ready, _, _ = select.select([go_r], [], [], delay)
+                if ready and not os.read(go_r, 1):  # EOF: the parent is gone
+                    return
+            data = pickle.dumps(solve(item), protocol=pickle.HIGHEST_PROTOCOL)
+            view = memoryview(data)
+            while view:
+                view = view[os.write(w, view) :]
+        finally:
+            os._exit(0)
+    os.close(w)
+    os.close(go_r)
+    return _Child(pid, r, go_w, time.perf_counter() + delay)
+
+
+def solved_in_order(
+    items: Iterable[T], solve: Callable[[T], Solution], workers: int
+) -> Iterator[tuple[T, Solution]]:
+    """``(item, solve(item))`` for each item in order, the later ones solved ahead.
+
+    Parameters
+    ----------
+    items : iterable
+        The guesses, in the order they are tried (read lazily: one is built when it is forked
+        off or solved).
+    solve : callable
+        A deterministic solve of one item.
+    workers : int
+        Solves at a time (:func:`plan_workers`); 1 solves each here when asked for.
+
+    Yields
+    ------
+    (item, Solution)
+        In the order of ``items``, each the solution ``solve(item)`` gives in this process. The
+        caller stops when it has what it needs; closing the generator (``contextlib.closing``)
+        stops the guesses solved ahead.
+    """
+    source = iter(items)
+    if workers <= 1:
+        for item in source:
+            yield item, solve(item)
+        return
+    running: deque[tuple[T, _Child]] = deque()
+    try:
+        first = next(source, None)
+        if first is None:
+            return
+        second = next(source, None)
+        if second is not None:  # waits AHEAD_AFTER, then runs beside the first
+            running.append((second, _fork(solve, second, AHEAD_AFTER)))
+        yield first, solve(first)  # here: most plans need no other guess
+        while True:
+            if not running:
+                item = next(source, None)
+                if item is None:
+                    return
+                running.append((item, _fork(solve, item, 0.0)))
+            head_item, head = running[0]
+            head.start_now()
+            while not head.done:
+                wait = None
+                if len(running) < workers:  # the next starts AHEAD_AFTER after the last
+                    wait = max(0.0, running[-1][1].start_at + AHEAD_AFTER - time.perf_counter())
+                ready, _, _ = select.select([c.fd for _, c in running if not c.done], [], [], wait)
+                for _, c in running:
+                    if c.fd in ready:
+                        c.read()
+                if not ready and len(running) < workers:
+                    item = next(source, None)
+                    if item is None:
+                        workers = len(running)  # nothing left to start
+                    else:
+                        running.append((item, _fork(solve, item, 0.0)))
+            running.popleft()
+            sol = head.solution()
+            yield head_item, sol if sol is not None else solve(head_item)
+    finally:
+        for _, c in running:
+            c.stop()
