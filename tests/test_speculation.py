@@ -4,6 +4,7 @@ answer is the one it gives solving its guesses one after another."""
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 
@@ -102,7 +103,8 @@ def test_the_worker_count_comes_from_the_environment(monkeypatch):
         with pytest.raises(ValueError, match=WORKERS_ENV):
             plan_workers()
     monkeypatch.delenv(WORKERS_ENV)
-    assert plan_workers() == min(2, len(os.sched_getaffinity(0)))
+    linux = sys.platform.startswith("linux")
+    assert plan_workers() == (min(2, len(os.sched_getaffinity(0))) if linux else 1)
     seen = []  # a thread (a Dask worker's pool) solves in its own process
     monkeypatch.setenv(WORKERS_ENV, "2")
     t = threading.Thread(target=lambda: seen.append(plan_workers()))

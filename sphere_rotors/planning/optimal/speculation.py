@@ -19,9 +19,11 @@ one solving exits when its solve ends (at most IPOPT's iteration cap, about 1.3 
 
 Used only where forking is safe and useful: with ``fork`` (POSIX), from the main thread (a Dask
 worker plans in a thread of its pool, whose other threads run other cases: it plans one guess
-after another), and with two CPUs or more. The child needs no lock another thread may hold
-(a viewer's, a BLAS pool's): it runs IPOPT, pickles the solution and writes it to a pipe. The environment variable :data:`WORKERS_ENV` sets the
-number of processes solving at a time: ``1`` is one after another in this process.
+after another), with two CPUs or more, and by default on Linux only (macOS's system libraries
+are not fork-safe). The child needs no lock another thread may hold (a viewer's, a BLAS
+pool's): it runs IPOPT, pickles the solution and writes it to a pipe. The environment variable
+:data:`WORKERS_ENV` sets the number of solves at a time: ``1`` is one after another in this
+process.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import os
 import pickle
 import select
 import signal
+import sys
 import threading
 import time
 import warnings
@@ -41,7 +44,8 @@ from typing import TypeVar
 
 from .transcription import Solution
 
-#: Environment variable: processes solving guesses at a time (1-8; default one per CPU, at most 2).
+#: Environment variable: processes solving guesses at a time (1-8; default on Linux one per CPU,
+#: at most 2, elsewhere 1).
 WORKERS_ENV = "SPHERE_ROTORS_PLAN_WORKERS"
 #: Seconds a guess runs alone before the next one is started beside it. A converging first guess
 #: takes a median 0.3 s; waiting this long keeps the second process idle on most plans (it is
@@ -53,8 +57,9 @@ T = TypeVar("T")
 
 
 def plan_workers() -> int:
-    """Processes that may solve guesses at a time (:data:`WORKERS_ENV`, else one per CPU, at
-    most 2; 1 where forking is unavailable or unsafe: no ``os.fork``, not the main thread).
+    """Processes that may solve guesses at a time (:data:`WORKERS_ENV`, else on Linux one per
+    CPU, at most 2, elsewhere 1; 1 where forking is unavailable or unsafe: no ``os.fork``, not
+    the main thread).
 
     Raises
     ------
@@ -70,9 +75,10 @@ def plan_workers() -> int:
         if not 1 <= n <= _MAX_WORKERS:
             raise ValueError(f"{WORKERS_ENV}={raw!r}: expected an integer from 1 to "
                              f"{_MAX_WORKERS} (processes solving guesses at a time)")  # fmt: skip
-    else:
-        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-        n = min(2, cpus or 1)
+    elif sys.platform.startswith("linux"):
+        n = min(2, len(os.sched_getaffinity(0)))
+    else:  # macOS's system libraries (Accelerate, the Objective-C runtime) do not survive a fork
+        n = 1
     if not hasattr(os, "fork") or threading.current_thread() is not threading.main_thread():
         return 1
     return n
