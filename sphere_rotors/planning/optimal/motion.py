@@ -141,7 +141,8 @@ class MotionResult:
     iterations : int
         IPOPT iterations over all guesses.
     solver_seconds, plan_seconds : float
-        Wall time in IPOPT and in all of :func:`plan_fastest`.
+        Wall time in IPOPT (summed over the guesses tried; those solved ahead overlap, so it
+        can exceed ``plan_seconds``) and in all of :func:`plan_fastest`.
     """
 
     status: Status
