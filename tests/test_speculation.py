@@ -3,7 +3,10 @@ answer is the one it gives solving its guesses one after another."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import select
+import signal
 import sys
 import threading
 import time
@@ -37,8 +40,8 @@ def forks(monkeypatch):
     pids: list[int] = []
     real = speculation._fork
 
-    def recording(solve, item, delay):
-        child = real(solve, item, delay)
+    def recording(*args):
+        child = real(*args)
         pids.append(child.pid)
         return child
 
@@ -167,3 +170,20 @@ def test_the_guesses_reach_the_caller_in_order_when_solved_ahead(monkeypatch, fo
     res = plan_fastest(*args)
     assert res.method == "steering" and "spied" in res.message
     assert len(ahead) == 2 + 4 * 4 and ahead == order and len(forks) == len(ahead) - 1
+
+
+def test_a_waiting_child_exits_when_the_parent_s_pipe_closes_despite_a_sibling():
+    """A guess waiting to start exits when its pipe from the parent closes (as when the parent
+    dies), even with a sibling forked after it: the sibling does not hold that pipe open."""
+    waiting = speculation._fork(_solution, 1, 60.0)
+    sibling = speculation._fork(lambda x: time.sleep(60) or _solution(x), 2, 0.0, [waiting])
+    try:
+        os.close(waiting.go)  # what the parent's death does to it
+        ready, _, _ = select.select([waiting.fd], [], [], 10.0)
+        assert ready and os.read(waiting.fd, 1) == b""  # it exited without a solution
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(waiting.pid, signal.SIGKILL)
+        os.close(waiting.fd)
+        os.waitpid(waiting.pid, 0)
+        sibling.stop()

@@ -139,7 +139,9 @@ class _Child:
         os.waitpid(self.pid, 0)
 
 
-def _fork(solve: Callable[[T], Solution], item: T, delay: float) -> _Child:
+def _fork(
+    solve: Callable[[T], Solution], item: T, delay: float, siblings: Iterable[_Child] = ()
+) -> _Child:
     r, w = os.pipe()
     go_r, go_w = os.pipe()
     with warnings.catch_warnings():
@@ -151,6 +153,12 @@ def _fork(solve: Callable[[T], Solution], item: T, delay: float) -> _Child:
             gc.disable()  # a collection would write to every object: copies of the whole heap
             os.close(r)
             os.close(go_w)
+            # The siblings' pipe ends this process holds: closed, so that a sibling waiting to
+            # start sees EOF when the parent dies, not only when this one exits too.
+            for c in siblings:
+                if not c.closed:
+                    os.close(c.fd)
+                    os.close(c.go)
             signal.signal(signal.SIGINT, signal.SIG_DFL)
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             if delay > 0:
@@ -209,7 +217,7 @@ def solved_in_order(
                 item = next(source, None)
                 if item is None:
                     return
-                running.append((item, _fork(solve, item, 0.0)))
+                running.append((item, _fork(solve, item, 0.0, [c for _, c in running])))
             head_item, head = running[0]
             head.start_now()
             while not head.done:
@@ -225,7 +233,7 @@ def solved_in_order(
                     if item is None:
                         workers = len(running)  # nothing left to start
                     else:
-                        running.append((item, _fork(solve, item, 0.0)))
+                        running.append((item, _fork(solve, item, 0.0, [c for _, c in running])))
             running.popleft()
             sol = head.solution()
             yield head_item, sol if sol is not None else solve(head_item)
