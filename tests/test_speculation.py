@@ -187,3 +187,20 @@ def test_a_waiting_child_exits_when_the_parent_s_pipe_closes_despite_a_sibling()
         os.close(waiting.fd)
         os.waitpid(waiting.pid, 0)
         sibling.stop()
+
+
+def test_descriptors_beyond_1024_are_waited_on(forks):
+    """A process with many files open (a campaign, a notebook) hands out pipe descriptors above
+    ``select``'s limit of 1024: the guesses are still solved ahead (``poll``)."""
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft < 1200:
+        pytest.skip(f"needs 1200 open files (limit {soft})")
+    held = [os.dup(0) for _ in range(1100)]
+    try:
+        got = list(solved_in_order(range(1, 4), _solution, workers=2))
+        assert [s.status for _, s in got] == ["s1", "s2", "s3"] and len(forks) == 2
+    finally:
+        for fd in held:
+            os.close(fd)

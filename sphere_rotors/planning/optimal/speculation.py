@@ -29,6 +29,7 @@ process.
 from __future__ import annotations
 
 import gc
+import math
 import os
 import pickle
 import select
@@ -139,6 +140,17 @@ class _Child:
         os.waitpid(self.pid, 0)
 
 
+def _readable(fds: list[int], timeout: float | None) -> set[int]:
+    """The ``fds`` with data or EOF to read, waiting up to ``timeout`` seconds (None: until one
+    has). ``poll``, not ``select``: a process with many files open (a campaign, a notebook) may
+    hand out descriptors beyond ``select``'s limit of 1024."""
+    poller = select.poll()
+    for fd in fds:
+        poller.register(fd, select.POLLIN)
+    ms = None if timeout is None else max(0, math.ceil(1000.0 * timeout))
+    return {fd for fd, _ in poller.poll(ms)}
+
+
 def _fork(
     solve: Callable[[T], Solution], item: T, delay: float, siblings: Iterable[_Child] = ()
 ) -> _Child:
@@ -162,8 +174,7 @@ def _fork(
             signal.signal(signal.SIGINT, signal.SIG_DFL)
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             if delay > 0:
-                ready, _, _ = select.select([go_r], [], [], delay)
-                if ready and not os.read(go_r, 1):  # EOF: the parent is gone
+                if _readable([go_r], delay) and not os.read(go_r, 1):  # EOF: the parent is gone
                     return
             data = pickle.dumps(solve(item), protocol=pickle.HIGHEST_PROTOCOL)
             view = memoryview(data)
@@ -224,7 +235,7 @@ def solved_in_order(
                 wait = None
                 if len(running) < workers:  # the next starts AHEAD_AFTER after the last
                     wait = max(0.0, running[-1][1].start_at + AHEAD_AFTER - time.perf_counter())
-                ready, _, _ = select.select([c.fd for _, c in running if not c.done], [], [], wait)
+                ready = _readable([c.fd for _, c in running if not c.done], wait)
                 for _, c in running:
                     if c.fd in ready:
                         c.read()
