@@ -81,6 +81,14 @@ def study_pair(start, goal, robot, options: MotionOptions, guesses: int, history
     return out
 
 
+def _set_workers(value: str | None) -> None:
+    """Set :data:`WORKERS_ENV` (None: unset, the default)."""
+    if value is None:
+        os.environ.pop(WORKERS_ENV, None)
+    else:
+        os.environ[WORKERS_ENV] = value
+
+
 def plan_pair(start, goal, robot, options: MotionOptions, repeats: int) -> dict:
     """``plan_fastest`` on one pair (the steering plan given), alternately solving its guesses in
     one process (``SPHERE_ROTORS_PLAN_WORKERS=1``: the baseline) and as by default (the next
@@ -94,21 +102,13 @@ def plan_pair(start, goal, robot, options: MotionOptions, repeats: int) -> dict:
     try:
         for _ in range(repeats):
             for mode in seconds:
-                if mode == "one":
-                    os.environ[WORKERS_ENV] = "1"
-                elif default is None:
-                    os.environ.pop(WORKERS_ENV, None)
-                else:
-                    os.environ[WORKERS_ENV] = default
+                _set_workers("1" if mode == "one" else default)
                 wall = time.perf_counter()
                 res = plan_fastest(start, goal, params, limits, options, steering=steering)
                 seconds[mode].append(time.perf_counter() - wall)
                 plans.setdefault(mode, res)
     finally:
-        if default is None:
-            os.environ.pop(WORKERS_ENV, None)
-        else:
-            os.environ[WORKERS_ENV] = default
+        _set_workers(default)
     one, res = plans["one"], plans["default"]
     t = np.linspace(0.0, res.plan.duration, 64)
     a, b = one.plan.sample(t), res.plan.sample(t)

@@ -14,6 +14,17 @@ from sphere_rotors.planning.orientation import orientation_matrix, quaternion_fr
 from sphere_rotors.planning.plan import Plan
 from sphere_rotors.simulation.trace import Trace
 
+#: bench_motion's pair L100_k10_11 (seed 16, twelve per cell; k = 10): start and goal. The
+#: first guesses with 13 and 12 cruise turns hit IPOPT's iteration limit; that with 14 converges.
+L100_K10_11 = (
+    (-0.5877183484546972, -0.06711582162070062, 1.1248898282837656, 0.0, 0.0),
+    (-0.47965464131284197, 1.0824777798134593, 2.1791125839501175, -39.93934979256464,
+     91.67795993665635),
+)  # fmt: skip
+#: A 30 m pair at k = 10 with a cruise of two turns or more (every guess of the order is seen
+#: when every solve fails): start and goal.
+CRUISE_PAIR_K10 = ((0.43, -0.26, 1.91, 0.0, 0.0), (-0.96, -1.16, -1.12, 11.2, -27.8))
+
 
 def trace_from_plan(plan: Plan, *, dt: float = 0.01, R: float | None = None) -> Trace:
     """A synthetic trace that follows the plan exactly (the reduced model's kinematics).

@@ -33,6 +33,8 @@ from sphere_rotors.planning.timing import time_plan
 from sphere_rotors.simulation.pipeline import robot_for
 from sphere_rotors.simulation.robot import build_robot
 
+from .support import CRUISE_PAIR_K10, L100_K10_11
+
 PAPER_START = (0.0, 0.0, 3 * math.pi / 4, 2.0, 2.0)
 ORIGIN = (0.0, 0.0, 0.0, 0.0, 0.0)
 #: The issue's bar: replay of the rotor speeds ends within this of ``final_state``.
@@ -261,9 +263,7 @@ def test_a_straight_roll_along_x_converges(default_robot):
         # L100_k10_11: the first guesses with 13 turns and with 12 hit the limit (as do nine of
         # the other twelve guesses, so the plan took 6.1 s when the split of 14 came last), and
         # that with 14, now the second guess, converges.
-        (10.0, (-0.5877183484546972, -0.06711582162070062, 1.1248898282837656, 0.0, 0.0),
-         (-0.47965464131284197, 1.0824777798134593, 2.1791125839501175, -39.93934979256464,
-          91.67795993665635), 14, 2, 1.2),
+        (10.0, *L100_K10_11, 14, 2, 1.2),
     ],
     ids=["turn_more_second", "turn_more_second_where_fewer_fails"],
 )  # fmt: skip
@@ -301,8 +301,8 @@ def test_each_cruise_junction_is_a_guess(monkeypatch):
     # then is test_speculation's).
     monkeypatch.setenv(WORKERS_ENV, "1")
     robot = build_robot(k=10.0)
-    lim, start = robot.time_limits(), (0.43, -0.26, 1.91, 0.0, 0.0)
-    res = plan_fastest(start, (-0.96, -1.16, -1.12, 11.2, -27.8), robot.planner_params, lim)
+    lim, (start, goal) = robot.time_limits(), CRUISE_PAIR_K10
+    res = plan_fastest(start, goal, robot.planner_params, lim)
     assert res.method == "steering" and "spied" in res.message
     turns = seen[0][0]
     assert turns >= 2 and [t for t, _ in seen[:4]] == [turns, turns + 1, turns - 1, turns]

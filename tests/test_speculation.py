@@ -21,6 +21,8 @@ from sphere_rotors.planning.optimal.speculation import WORKERS_ENV, plan_workers
 from sphere_rotors.planning.optimal.transcription import Solution
 from sphere_rotors.simulation.robot import build_robot
 
+from .support import CRUISE_PAIR_K10, L100_K10_11
+
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="forks")
 
 
@@ -128,10 +130,7 @@ def test_a_plan_solved_ahead_is_the_plan_solved_one_after_another(monkeypatch, f
     second converges. Solved ahead (the second in a forked process, every guess started at
     once) and one after another, the plans are the same to the bit."""
     robot = build_robot(k=10.0)
-    start = (-0.5877183484546972, -0.06711582162070062, 1.1248898282837656, 0.0, 0.0)
-    goal = (-0.47965464131284197, 1.0824777798134593, 2.1791125839501175, -39.93934979256464,
-            91.67795993665635)  # fmt: skip
-    args = (start, goal, robot.planner_params, robot.time_limits())
+    args = (*L100_K10_11, robot.planner_params, robot.time_limits())
     monkeypatch.setenv(WORKERS_ENV, "2")
     ahead = plan_fastest(*args)
     assert ahead.starts == 2 and len(forks) >= 1  # the second guess (at least) was forked
@@ -160,8 +159,7 @@ def test_the_guesses_reach_the_caller_in_order_when_solved_ahead(monkeypatch, fo
     monkeypatch.setattr(motion, "solve", failing)
     monkeypatch.setattr(motion, "finish", finish)
     robot = build_robot(k=10.0)
-    args = ((0.43, -0.26, 1.91, 0.0, 0.0), (-0.96, -1.16, -1.12, 11.2, -27.8),
-            robot.planner_params, robot.time_limits())  # fmt: skip
+    args = (*CRUISE_PAIR_K10, robot.planner_params, robot.time_limits())
     monkeypatch.setenv(WORKERS_ENV, "2")
     plan_fastest(*args)
     ahead = list(order)

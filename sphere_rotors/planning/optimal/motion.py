@@ -613,10 +613,17 @@ def plan_fastest(
     MotionResult
         Never raises for a hard problem: when no guess converges, the end cannot be polished, or
         the optimal plan is not faster, the steering plan is returned with the reason.
+
+    Raises
+    ------
+    ValueError
+        A bad start or goal, or a bad ``SPHERE_ROTORS_PLAN_WORKERS``
+        (:func:`~sphere_rotors.planning.optimal.speculation.plan_workers`).
     """
     wall = time.perf_counter()
     opts = options or MotionOptions()
     xs, xg = check_state("start", start), check_state("goal", goal)
+    workers = plan_workers()  # a bad SPHERE_ROTORS_PLAN_WORKERS is refused before any work
     steer = steering if steering is not None else plan_motion(xs, xg, params)
     posed = pose_motion(xs, xg, params, limits, opts)
     pb, L, lower, turns = posed.problem, posed.distance, posed.lower_bound, posed.problem.turns
@@ -626,9 +633,7 @@ def plan_fastest(
     duration = math.nan
     why = "no guess converged within the time cap"
     seeds = _seeds(pb, opts.starts, posed.relaxed_cap, in_place=L == 0.0)
-    workers = plan_workers()
-    if workers > 1:
-        _problem(pb.n)  # the solver built here, once, before any child is forked
+    _problem(pb.n)  # the solver (built once per process) before a guess is forked off
 
     def solve_one(task: tuple[_Problem, tuple, float]) -> Solution:
         problem, seed, cap = task

@@ -215,36 +215,40 @@ def solved_in_order(
             yield item, solve(item)
         return
     running: deque[tuple[T, _Child]] = deque()
+
+    def start(item: T, delay: float) -> None:
+        running.append((item, _fork(solve, item, delay, [c for _, c in running])))
+
     try:
         first = next(source, None)
         if first is None:
             return
         second = next(source, None)
         if second is not None:  # waits AHEAD_AFTER, then runs beside the first
-            running.append((second, _fork(solve, second, AHEAD_AFTER)))
+            start(second, AHEAD_AFTER)
         yield first, solve(first)  # here: most plans need no other guess
+        exhausted = False
         while True:
             if not running:
                 item = next(source, None)
                 if item is None:
                     return
-                running.append((item, _fork(solve, item, 0.0, [c for _, c in running])))
+                start(item, 0.0)
             head_item, head = running[0]
             head.start_now()
             while not head.done:
-                wait = None
-                if len(running) < workers:  # the next starts AHEAD_AFTER after the last
-                    wait = max(0.0, running[-1][1].start_at + AHEAD_AFTER - time.perf_counter())
-                ready = _readable([c.fd for _, c in running if not c.done], wait)
+                more = not exhausted and len(running) < workers
+                # The next starts AHEAD_AFTER after the last one started.
+                wait = max(0.0, running[-1][1].start_at + AHEAD_AFTER - time.perf_counter())
+                ready = _readable([c.fd for _, c in running if not c.done], wait if more else None)
                 for _, c in running:
                     if c.fd in ready:
                         c.read()
-                if not ready and len(running) < workers:
+                if not ready and more:
                     item = next(source, None)
-                    if item is None:
-                        workers = len(running)  # nothing left to start
-                    else:
-                        running.append((item, _fork(solve, item, 0.0, [c for _, c in running])))
+                    exhausted = item is None
+                    if not exhausted:
+                        start(item, 0.0)
             running.popleft()
             sol = head.solution()
             yield head_item, sol if sol is not None else solve(head_item)
