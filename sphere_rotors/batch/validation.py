@@ -24,7 +24,6 @@ from ..planning.state import STATE_NAMES
 from ..planning.status import Verdict
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from . import engine
-from .engine import ProgressBar, check_scheduler, dask_client, run_on_dask
 
 DEFAULT_OUT = Path("out/validation")
 DEFAULT_JOBS = 2
@@ -80,7 +79,7 @@ def run_validation(
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     results: list[dict] = [{} for _ in paths]
-    bar = ProgressBar(len(paths), desc="validate", unit="scenario", enabled=progress)
+    bar = engine.ProgressBar(len(paths), desc="validate", unit="scenario", enabled=progress)
     try:
         if scheduler is None and (jobs == 1 or len(paths) == 1):
             for i, p in enumerate(paths):
@@ -88,8 +87,10 @@ def run_validation(
                 bar.update(results[i]["status"])
             return results
         workers = None if scheduler else min(jobs, len(paths))
-        with dask_client(scheduler, workers, dashboard=False, timeout=timeout) as client:
-            for i, r, exc in run_on_dask(client, validate_scenario, paths, prefix="validate"):
+        with engine.dask_client(scheduler, workers, dashboard=False, timeout=timeout) as client:
+            for i, r, exc in engine.run_on_dask(
+                client, validate_scenario, paths, prefix="validate"
+            ):
                 if exc is not None:  # the task never returned (its workers died)
                     r = {"name": Path(paths[i]).stem, "path": str(paths[i]), "passed": False,
                      "status": Verdict.ERROR.value,
@@ -202,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
                 "(plan it with `sphere-rotors plan`)"
             )
     if args.scheduler is not None:  # a handshake, before the staging folder is made
-        check_scheduler(args.scheduler, timeout)
+        engine.check_scheduler(args.scheduler, timeout)
     with OutputFolder(args.out) as folder:  # an unusable --out is found before the work
         results = run_validation(paths, jobs=args.jobs, scheduler=args.scheduler,
                                  progress=not args.no_progress, timeout=timeout)  # fmt: skip
