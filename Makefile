@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup demo test docs validate campaign robustness robustness-boundary closed-loop reproduce bench lint wheel-check clean
+.PHONY: setup demo test test-quick docs validate campaign robustness robustness-boundary closed-loop reproduce bench lint wheel-check clean
 
 setup: $(STAMP)
 
@@ -23,6 +23,11 @@ demo: $(STAMP)
 # tests/conftest.py), so that the fixture is computed once.
 test: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n auto --dist loadgroup
+
+# The development loop: the suite without the tests marked slow (over about a second each on a
+# loaded 2-core machine) or browser. `make test` (and CI) runs them all.
+test-quick: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n auto --dist loadgroup -m "not slow and not browser"
 
 # The documentation site (docs/, mkdocs.yml) into $(OUT)/site: the API reference from the
 # docstrings, the CLI and option references from the code, the notebooks executed. Strict: any

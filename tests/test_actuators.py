@@ -57,6 +57,7 @@ def run(optimal, robot):
     return play_plan(optimal, robot)
 
 
+@pytest.mark.slow
 def test_startup_force_is_the_planned_one_and_within_the_margin(run, robot):
     """The steering plan's time plan asks for full torque from rest; with the set-point
     pre-loaded the first step applies it, and no step exceeds the margin (before: 0.954 of
@@ -96,6 +97,7 @@ def test_actuator_forces_are_mujocos(run, robot):
         assert np.allclose(data.actuator_force[ids], run.actuator_force[i], rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_a_saturated_run_is_not_ok_and_fails_its_gate(optimal, robot):
     """The optimal timing of the normal robot played on one whose actuators have a quarter of
     the force range: the actuators clamp, the playback says so, and the gate fails."""

@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import sphere_rotors
 from sphere_rotors.cli import main
 
@@ -185,6 +187,7 @@ def test_reading_a_scenario_leaves_mujoco_unimported():
     assert out.stdout.strip() == "False"
 
 
+@pytest.mark.slow
 def test_importing_the_package_leaves_the_environment_alone():
     code = (
         "import os, json; before = dict(os.environ); "

@@ -216,6 +216,7 @@ def full_run(two_workers, tmp_path_factory):
     return res, out
 
 
+@pytest.mark.slow
 def test_a_campaign_has_one_row_per_case_and_errors_are_rows(full_run):
     res, out = full_run
     assert res.complete and res.computed == N_TINY and not res.interrupted
@@ -237,6 +238,7 @@ def test_a_campaign_has_one_row_per_case_and_errors_are_rows(full_run):
     assert sum(r["status"] == "passed" for r in rows) >= 3  # the tiny motions do pass
 
 
+@pytest.mark.slow
 def test_a_case_file_replays_on_its_own_to_the_same_numbers(full_run):
     """The written case file, validated in this process, gives the campaign row's figures."""
     _, out = full_run
@@ -345,6 +347,7 @@ def _static_strips(path: Path, entity: str) -> list:
     raise AssertionError(f"no {entity} in {path}")
 
 
+@pytest.mark.slow
 def test_the_command_resumes_a_complete_campaign_and_writes_the_report(full_run, tmp_path):
     """A re-run of the finished campaign computes nothing (no cluster is started) and writes the
     report; a changed spec is refused with exit code 2."""

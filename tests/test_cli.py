@@ -52,6 +52,7 @@ def test_plan_json_has_the_documented_fields(capsys):
     assert data["parts"][1]["iterations"] > 0 and data["parts"][2]["iterations"] > 0
 
 
+@pytest.mark.slow
 def test_plan_is_reproducible(capsys):
     a = json.loads(run_cli(["plan", *PAPER, "--json"], capsys)[1])
     b = json.loads(run_cli(["plan", *PAPER, "--json"], capsys)[1])
@@ -91,6 +92,7 @@ def test_bad_input_exits_2_with_a_message(args, needle, capsys):
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_a_forked_command_is_a_fresh_interpreters(tmp_path):
     """The tests' forked commands (tests/forked_cli.py) against ``python -m sphere_rotors``: the
     same exit codes, output and messages; the working folder and the environment are the
@@ -120,6 +122,7 @@ def test_a_forked_command_is_a_fresh_interpreters(tmp_path):
     assert not forkable(["view", "run"], env, env)
 
 
+@pytest.mark.slow
 def test_nan_on_the_command_line_is_rejected_without_traceback():
     proc = subprocess.run(
         [sys.executable, "-m", "sphere_rotors", "plan", "--start", "0,0,nan,2,2",
@@ -130,6 +133,7 @@ def test_nan_on_the_command_line_is_rejected_without_traceback():
     assert "nan" in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_analyze_reports_rank_drop_on_the_singular_line(capsys):
     code, out, _ = run_cli(["analyze", "--state", "pi/2,0.1,0,0,0", "--json"], capsys)
     assert code == 0
@@ -195,6 +199,7 @@ print(json.dumps({"code": code, "loaded": [m for m in heavy if m in sys.modules]
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("args", "loaded"), [
     (["--version"], set()),
     (["plan", "--help"], set()),

@@ -39,6 +39,7 @@ def wrong_k():
     return closed_loop({"planner_k_scale": 1.3})
 
 
+@pytest.mark.slow
 def test_the_closed_loop_reaches_the_goal_with_default_planner_options(wrong_k):
     run = wrong_k
     cl = run.closed_loop
@@ -77,6 +78,7 @@ def test_the_closed_loop_reaches_the_goal_with_default_planner_options(wrong_k):
     assert np.abs(wrapped_difference(cl.estimate, cl.final_state)).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_every_stretch_is_timed_within_the_limits(wrong_k):
     """No rotor-speed jump is played: the commands stay inside the ctrlrange and the friction
     demand measured in MuJoCo within the gate (the old loop failed on −378 rad/s here)."""
@@ -86,6 +88,7 @@ def test_every_stretch_is_timed_within_the_limits(wrong_k):
     assert cl.gates.friction_demand_max <= run.scenario.simulation.friction_gate * run.robot.mu
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("feedback", "simulation", "gate", "planner"),
     [
@@ -120,6 +123,7 @@ def test_the_gates_under_feedback_can_fail(feedback, simulation, gate, planner):
     assert gate in run.cause
 
 
+@pytest.mark.slow
 def test_the_goal_gate_can_fail():
     run = closed_loop({"planner_k_scale": 1.3}, feedback={"max_replans": 1})
     cl = run.closed_loop
@@ -134,6 +138,7 @@ def test_a_push_is_absorbed_by_the_closed_loop_and_not_by_the_open_loop():
     assert run.closed_loop.passed, run.cause
 
 
+@pytest.mark.slow
 def test_noisy_estimates_are_reproducible():
     faults = {"angle_noise": 2e-4, "position_noise": 2e-4, "seed": 4}
     a, b = closed_loop(faults=faults), closed_loop(faults=faults)
@@ -199,6 +204,7 @@ def test_the_target_does_not_flip_as_the_plant_rolls_over_the_north_pole():
                                   south_pole_image(low, p))  # fmt: skip
 
 
+@pytest.mark.slow
 def test_steer_receding_on_its_own():
     robot = build_robot(k=4.0)
     run = PlantRun(robot, Faults(), 0, START, GOAL)

@@ -56,6 +56,7 @@ def wrong_k():
     return pipeline(START, GOAL, planner_k_scale=1.01)
 
 
+@pytest.mark.slow
 def test_the_tracking_does_not_hide_a_wrong_model(wrong_k):
     assert wrong_k.tracked
     assert wrong_k.open_loop[1].drift_only
@@ -74,6 +75,7 @@ def test_without_track_drift_the_open_loop_is_judged(wrong_k):
     assert "open_loop" not in run.to_dict(series_points=0)
 
 
+@pytest.mark.slow
 def test_a_run_that_fails_another_gate_is_not_tracked():
     # The same drift, and the force gate below the time plan's 0.8 force margin.
     run = pipeline(START, GOAL, planner_k_scale=1.01, force_gate=0.5)
@@ -133,6 +135,7 @@ def test_the_recording_description_says_the_run_shown_is_tracked(wrong_k):
     assert "tracked with LQR" not in description_markdown(report=rec)
 
 
+@pytest.mark.slow
 def test_a_tracked_run_is_reproducible(wrong_k):
     again = pipeline(START, GOAL, planner_k_scale=1.01)
     assert again.tracked

@@ -57,6 +57,7 @@ def test_the_default_is_no_fault_and_builds_no_variant(nominal):
     assert not Faults(weak_pair="x").plant_changed
 
 
+@pytest.mark.slow
 def test_open_loop_with_default_faults_equals_the_rollout(nominal, plan):
     """The stepped playback with no fault is the rollout playback, bit for bit."""
     pb = play_plan(plan, nominal)
@@ -199,6 +200,7 @@ def test_the_estimate_noise_and_delay(nominal):
     assert np.mean(angles) == pytest.approx(0.01 * math.sqrt(8 / math.pi), rel=0.1)
 
 
+@pytest.mark.slow
 def test_noisy_runs_are_reproducible(nominal, plan):
     sc = scenario(command_noise=1.0, seed=11)
     plant = plant_for(sc, nominal)
@@ -210,6 +212,7 @@ def test_noisy_runs_are_reproducible(nominal, plan):
     assert Faults().noise_seed("a") == Faults().noise_seed("a") != Faults().noise_seed("b")
 
 
+@pytest.mark.slow
 def test_a_plant_fault_moves_the_open_loop_off_its_plan(nominal, plan):
     sc = scenario(plant_k_scale=1.3)
     plant = plant_for(sc, nominal)

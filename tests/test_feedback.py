@@ -103,6 +103,7 @@ def _run(robot, plan, feedback, options=None):
     return track_plan(plan, robot, run, options or FeedbackOptions(), feedback=feedback)
 
 
+@pytest.mark.slow
 def test_feedback_beats_the_open_loop_on_a_k_error(wrong_k):
     """The plan made with k × 1.1 misses its own end by ~0.1 open loop; tracked with LQR at the
     control rate, the miss and the largest error to the plan on the way shrink (measured: the
@@ -121,6 +122,7 @@ def test_feedback_beats_the_open_loop_on_a_k_error(wrong_k):
     assert np.abs(wrapped_difference(stronger.state[-1], end)).max() < miss[0].max() / 10
 
 
+@pytest.mark.slow
 def test_the_correction_respects_its_bounds(wrong_k):
     robot, plan, _ = wrong_k
     o = FeedbackOptions(max_correction=2.0, correction_rate=5.0, angle_scale=0.01,

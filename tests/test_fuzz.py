@@ -159,6 +159,7 @@ def plan_argvs(draw) -> list[str]:
     return argv
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(plan_argvs())
 def test_plan_and_analyze_exit_0_or_2_and_write_nothing(argv):
@@ -267,6 +268,7 @@ def _finite(v) -> bool:
     return not isinstance(v, float) or math.isfinite(v)
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
 @given(spec_texts())

@@ -71,6 +71,7 @@ def greedy_slick_run(plan, slick):
     return play_plan(plan, slick, timing=TimingOptions(friction_margin=3.0))  # 3 μ
 
 
+@pytest.mark.slow
 def test_honest_run_passes_every_gate(honest_slick_run, slick):
     rep = check_run(honest_slick_run, slick)
     assert rep.passed, rep.reasons
@@ -80,6 +81,7 @@ def test_honest_run_passes_every_gate(honest_slick_run, slick):
     assert max(rep.max_error) <= RUN_TOLERANCE
 
 
+@pytest.mark.slow
 def test_run_tolerance_gate_fails_mid_run_where_the_final_error_passes(plan, model):
     """Without the servo feed-forward MuJoCo lags the plan mid-run and catches up at rest: the
     final error passes, the whole-run gate does not."""

@@ -45,6 +45,7 @@ def test_the_default_method_is_the_minimum_time_motion(default):
     assert data["options"]["method"] == "optimal"
 
 
+@pytest.mark.slow
 def test_it_is_never_slower_than_the_steering_plan(robot, default):
     """Both executed with the time-optimal timing under the same limits (the steering plan is
     the one the optimiser was compared with: the default planner options)."""
@@ -74,6 +75,7 @@ def test_without_limits_it_plans_the_steering_plan_and_says_so(robot):
     assert any("needs the robot's limits" in w for w in res.warnings)
 
 
+@pytest.mark.slow
 def test_a_fallback_keeps_the_steering_plan_and_says_why(robot):
     """A time cap at the rigorous lower bound leaves the optimiser nothing feasible: the plan is
     the steering plan, converged, with the optimiser's status ``fallback`` in the JSON."""

@@ -148,6 +148,7 @@ def test_the_plan_is_deterministic(paper, paper_robot):
     assert np.array_equal(again.plan.state(t), paper.plan.state(t))
 
 
+@pytest.mark.slow
 def test_hundred_metres_by_whole_turns(default_robot):
     start = (0.3, -0.2, 1.0, 0.0, 0.0)
     goal = (-0.5, 0.4, -2.0, 60.0, 80.0)
@@ -172,6 +173,7 @@ def test_any_k_of_the_mjcf_variants(k):
     assert max(abs(e) for e in wrapped_difference(res.plan.final_state, goal)) <= POLISH_TOL
 
 
+@pytest.mark.slow
 def test_falls_back_to_the_steering_plan_and_says_why(paper_robot):
     """A time cap at the rigorous lower bound leaves no feasible optimum: the steering plan is
     returned (converged) with the status ``fallback`` and the reason."""
@@ -234,6 +236,7 @@ def test_the_lazy_split_integrates_only_what_is_asked_and_gives_the_same_numbers
         assert a.final_state == b.final_state
 
 
+@pytest.mark.slow
 def test_a_straight_roll_along_x_converges(default_robot):
     """From the pole straight along x (an exactly symmetric problem): over 3 m IPOPT stalls on
     the straight guess, and the same guess perturbed (the second guess) converges (under the
@@ -251,6 +254,7 @@ def test_a_straight_roll_along_x_converges(default_robot):
     assert far.duration <= 1.5 * far.lower_bound
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("k", "start", "goal", "turns", "starts", "bound"),
     [
@@ -345,6 +349,7 @@ print(r.plan.duration.hex(), *(float(v).hex() for v in r.plan.final_state))
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("x", "guess"), [(1e-3, 3), (0.0, 1)])
 def test_a_reorientation_in_place_converges_under_the_relaxed_cap(x, guess):
     """The reorientation needs 2.31 s; with the centres 1 mm apart the plain cap is 1.6 × 0.029
@@ -400,6 +405,7 @@ def test_plans_do_not_depend_on_the_blas_threads():
     assert default == _plan_bits(2)
 
 
+@pytest.mark.slow
 def test_the_guess_study_solves_each_guess_as_the_optimiser_would(tmp_path):
     """``scripts/study_guesses.py`` (the measurement behind the guess order): on the paper case
     its first guess is the one ``plan_fastest`` takes (the same iterations and duration), and

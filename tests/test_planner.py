@@ -174,6 +174,7 @@ def wide():
 # The bar
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper_k25", "paper_k10", "general", "wide"])
 def test_plan_rotor_speeds_on_original_model_end_at_final_state(name, request):
     result = request.getfixturevalue(name)
@@ -186,6 +187,7 @@ def wide_quintic():
     return _plan(WIDE_START, WIDE_GOAL, 2.5, 0.4, timing="quintic")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper_k25_quintic", "wide_quintic"])
 def test_quintic_plan_rotor_speeds_end_at_final_state(name, request):
     result = request.getfixturevalue(name)
@@ -339,6 +341,7 @@ state_st = st.tuples(angle, angle, st.floats(-math.pi, math.pi), st.floats(-3, 3
 TOL = 1e-3
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
 @given(start=state_st, goal=state_st, eta=st.floats(0.2, 0.6), k=st.sampled_from([2.5, 5.0, 10.0]))
@@ -463,6 +466,7 @@ def test_parameter_error_is_value_error():
 # The hypothetical k = 0
 
 
+@pytest.mark.slow
 def test_kinematic_k0_converges_with_reversed_sigma():
     res = _plan(PAPER_START, PAPER_GOAL, 0.0, 0.6)
     assert res.converged

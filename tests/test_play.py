@@ -47,6 +47,7 @@ def short(tmp_path_factory) -> Path:
     return p
 
 
+@pytest.mark.slow
 def test_play_paper_scenario_writes_every_file(tmp_path, capsys):
     out = tmp_path / "paper"
     assert main(["play", "paper_k2.5", "--out", str(out), "--no-video", "--no-progress"]) == 0
@@ -118,6 +119,7 @@ def test_a_failing_run_leaves_no_half_written_files(tmp_path, short, monkeypatch
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_same_scenario_gives_the_same_data(tmp_path, short):
     outs = [tmp_path / "a", tmp_path / "b"]
     for out in outs:
@@ -199,6 +201,7 @@ def test_serve_binds_loopback_only_and_stops_with_the_script(tmp_path, short):
             assert not ("--serve-web" in cmdline and rrd in cmdline), f"viewer {d.name} left"
 
 
+@pytest.mark.slow
 def test_run_scenario_script_is_a_thin_wrapper(tmp_path):
     res = subprocess.run([sys.executable, str(SCRIPT), "nope", "--out", str(tmp_path / "x")],
                          env=subprocess_env(), capture_output=True, text=True, timeout=120)  # fmt: skip

@@ -52,6 +52,7 @@ def short_run(short_plan, model):
     return play_plan(short_plan, model, time_scale=TIME_SCALE)
 
 
+@pytest.mark.slow
 def test_playback_follows_the_plan_and_the_reduced_model(short_run, model, short_plan):
     assert short_run.ok, short_run.message
     rep = check_run(short_run, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
@@ -69,6 +70,7 @@ def test_playback_follows_the_plan_and_the_reduced_model(short_run, model, short
     assert np.abs(np.diff(tr.pos[:, 2])).max() < 1e-6
 
 
+@pytest.mark.slow
 def test_playback_is_reproducible(short_plan, model, short_run):
     again = play_plan(short_plan, model, time_scale=TIME_SCALE)
     assert np.array_equal(again.trace.state, short_run.trace.state)
@@ -82,6 +84,7 @@ def _rotor_lag(run) -> float:
     return float(np.abs(tr.rotor_angle - integral).max())
 
 
+@pytest.mark.slow
 def test_feedforward_removes_the_servo_lag(short_run, short_plan, model):
     """The shaped set-point (velocity + acceleration feed-forward) keeps the rotor angles on the
     commanded path, so MuJoCo follows the plan during the run, not only at its end."""
@@ -110,6 +113,7 @@ def test_shape_commands_keeps_the_integral_and_the_range(short_plan, model):
     assert shape_commands(velocity, cmd, rates) is cmd
 
 
+@pytest.mark.slow
 def test_checks_fail_on_a_wrong_model_and_a_sabotaged_command(short_run, short_plan, model, params):
     wrong = replace(params, k=params.k * 1.3)
     rep = check_run(short_run, model, params=wrong, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)

@@ -53,6 +53,7 @@ def paper():
     return steer, refine_plan(steer.plan, (0,) * 5, RefineOptions(objective="rotor_effort"))
 
 
+@pytest.mark.slow
 def test_paper_example_meets_the_bars(paper):
     steer, ref = paper
     assert ref.converged, ref.message
@@ -69,6 +70,7 @@ def test_paper_example_meets_the_bars(paper):
     assert np.abs(x[:, :2]).max() <= MAX_THETA
 
 
+@pytest.mark.slow
 def test_refined_plan_replays_on_the_original_model(paper):
     _, ref = paper
     t = np.linspace(0.0, ref.plan.duration, 12)
@@ -94,6 +96,7 @@ def test_rotor_speeds_start_and_end_at_zero_and_match_the_inputs(paper):
     assert np.abs(num - ref.plan.inputs(tt)).max() <= 1e-7
 
 
+@pytest.mark.slow
 def test_general_pair_with_trivial_parts_absorbed():
     steer = plan_motion(GENERAL_START, GENERAL_GOAL, PARAMS)
     ref = refine_plan(steer.plan, GENERAL_GOAL, RefineOptions(objective="rolling_distance",
@@ -114,6 +117,7 @@ def general():
     return steer, refine_plan(steer.plan, GENERAL_GOAL, RefineOptions(starts=QUICK_STARTS))
 
 
+@pytest.mark.slow
 def test_duration_scaling_and_minimum_duration(general):
     steer, ref = general
     q = ref.quality
@@ -135,6 +139,7 @@ def test_duration_scaling_and_minimum_duration(general):
     assert fast.quality.duration == pytest.approx(q.duration * q.peak_rotor_speed / limit, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_minimum_time_path_is_no_slower_than_the_effort_optimum(general):
     # The peak objective starts from the effort optimum and keeps it as a candidate, so its
     # minimum duration at a rotor speed limit can only be shorter; the limit is met exactly.
@@ -150,6 +155,7 @@ def test_minimum_time_path_is_no_slower_than_the_effort_optimum(general):
     assert np.abs(q).max() <= limit * (1 + 1e-9)
 
 
+@pytest.mark.slow
 def test_planner_option_and_json():
     opts = PlannerOptions(optimize="rotor_effort", max_theta=1.3)
     res = plan_motion(GENERAL_START, GENERAL_GOAL, PARAMS, opts)
@@ -182,6 +188,7 @@ def test_bad_options_name_the_field(kwargs, field):
         PlannerOptions(**kwargs)
 
 
+@pytest.mark.slow
 def test_cli_optimize(capsys):
     code = main(["plan", "--start", "0.5,-0.4,1,-1,0.5", "--goal", "0.4,-0.5,-2,1.5,-1",
                  "--k", "2.5", "--c", "0.02", "--optimize", "rolling_distance", "--json"])  # fmt: skip

@@ -85,6 +85,7 @@ def no_pipeline(monkeypatch):
 # 1. A failed write leaves the previous complete result; validate keeps its old report.
 
 
+@pytest.mark.slow
 def test_1_a_failed_commit_keeps_the_previous_run(tmp_path, scenarios, monkeypatch, capsys):
     out = tmp_path / "mix"
     assert main(["play", str(scenarios["short"]), "--out", str(out), *QUICK]) == 0
@@ -106,6 +107,7 @@ def test_1_a_failed_commit_keeps_the_previous_run(tmp_path, scenarios, monkeypat
     _no_staging(tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["play", "validate"])
 def test_1_a_read_only_file_in_the_way_mixes_nothing(tmp_path, scenarios, command, capsys):
     out = tmp_path / "v"
@@ -156,6 +158,7 @@ def test_2_the_default_folder_is_a_sanitised_name():
 # 3. A re-run replaces the run whole: nothing lost, nothing mixed.
 
 
+@pytest.mark.slow
 def test_3_a_rerun_keeps_the_earlier_video_and_mixes_nothing(tmp_path, scenarios, capsys):
     out = tmp_path / "run"
     video = ["--fps", "2", "--size", "64x48", "--no-progress"]
@@ -220,6 +223,7 @@ def test_4_an_unwritable_working_directory_is_found_before_the_work(scenarios, n
 # 5. Signals: no staging folder left; the web viewer dies with its parent, even on SIGKILL.
 
 
+@pytest.mark.slow
 def test_5_sigterm_during_rendering_leaves_no_staging_folder(tmp_path, scenarios):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "sphere_rotors", "play", str(scenarios["short"]), "--out",
@@ -245,6 +249,7 @@ def test_5_sigterm_during_rendering_leaves_no_staging_folder(tmp_path, scenarios
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no staging, no half a run
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_5_sigkill_of_play_serve_stops_the_web_viewer(tmp_path, scenarios):
     if rerun_executable() is None:

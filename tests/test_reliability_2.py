@@ -226,6 +226,7 @@ def _scheduler_refused(tmp_path: Path, address: str, needle: str, seconds: float
     return proc
 
 
+@pytest.mark.slow
 def test_4_a_server_that_is_not_a_dask_scheduler_fails_fast(tmp_path):
     """An HTTP server accepts the connection and never answers Dask's handshake: refused when
     ``--scheduler-timeout`` runs out (2 s here; the default, 10 s, is the same code path)."""
@@ -235,6 +236,7 @@ def test_4_a_server_that_is_not_a_dask_scheduler_fails_fast(tmp_path):
     assert "no Dask handshake in 2 s" in proc.stderr, proc.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["campaign", "validate"])
 @pytest.mark.parametrize(("extra", "needle"), [
     (["--scheduler-timeout", "2"], "--scheduler-timeout is for --scheduler"),
@@ -280,6 +282,7 @@ def test_6_a_million_cases_are_refused_before_anything_is_written(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_6_limit_writes_only_the_case_files_it_computes(tmp_path):
     out = tmp_path / "out"
     proc = cli("campaign", str(quick_spec(tmp_path, 100_000)), "--out", str(out), "--limit",
@@ -315,6 +318,7 @@ def test_7_distribution_bounds_outside_the_supported_range_are_refused(tmp_path,
 # 8. A corrupt part or results file is set aside, its cases recomputed, and the report says so.
 
 
+@pytest.mark.slow
 def test_8_corrupt_parquet_files_are_set_aside_and_their_cases_recomputed(tmp_path):
     spec_file = quick_spec(tmp_path, 6)
     spec = parse_spec(tomllib.loads(spec_file.read_text()), name="quick")
@@ -343,6 +347,7 @@ def test_8_corrupt_parquet_files_are_set_aside_and_their_cases_recomputed(tmp_pa
     assert "set aside" in report and "results.parquet" in report
 
 
+@pytest.mark.slow
 def test_8_the_report_s_wilson_interval_holds_the_rate_at_0_and_1():
     """The report of a campaign whose cases all errored crashed ("yerr must not contain negative
     values"): the interval's lower end came out 5.6e-17 above p = 0."""
@@ -473,6 +478,7 @@ def _mp_ranks(state, k, R):
                 rank(["h1", "h2", "h3", "h4", "h6"]))  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("R", "k"), [(1e3, 1e4), (1.0, 1e4), (1e-3, 1e4), (1e3, 0.0),
                                       (1e-3, 2.5), (1.0, 2.5)])  # fmt: skip
 def test_10_the_rank_agrees_with_a_60_digit_computation_over_the_ranges_of_R_and_k(R, k):
@@ -491,6 +497,7 @@ def test_10_the_rank_agrees_with_a_60_digit_computation_over_the_ranges_of_R_and
         assert got == _mp_ranks(st, k, R), (st, R, k)
 
 
+@pytest.mark.slow
 def test_10_analyze_at_large_k_and_R_is_controllable_and_applies_plan_s_bounds(capsys):
     from sphere_rotors.cli import main
 
@@ -518,6 +525,7 @@ def _listening():
         yield s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_9_busy_or_equal_serve_ports_are_refused_before_the_run(tmp_path):
     from sphere_rotors.app.viewer import rerun_executable
 
@@ -619,6 +627,7 @@ def test_13_a_name_longer_than_the_file_system_allows_is_an_error(tmp_path, comm
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_13_a_reader_that_closes_the_pipe_ends_the_command_quietly(tmp_path):
     proc = subprocess.run(f"{sys.executable} -m sphere_rotors plan paper_k2.5 | head -c 10",
                           shell=True, capture_output=True, text=True, timeout=120,
@@ -673,6 +682,7 @@ def test_14_an_empty_out_is_refused(tmp_path, command):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["quick.toml"]
 
 
+@pytest.mark.slow
 def test_14_a_killed_run_s_staging_folder_is_removed_by_the_next_run(tmp_path):
     """A run killed with SIGKILL leaves its staging folder; the next run on the same --out
     removes it, and leaves alone the one of a run that is still alive."""
@@ -727,6 +737,7 @@ def test_5_a_real_scheduler_passes_the_check_and_one_of_its_workers_does_not():
             check_scheduler(worker)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("quiet", [True, False])
 def test_a_closing_local_cluster_prints_no_traceback(capfd, monkeypatch, quiet):
     """As its worker closes, a plugin logs an error with a traceback, as distributed does when a

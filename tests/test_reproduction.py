@@ -62,6 +62,7 @@ def test_quick_run_writes_everything(quick_run, capsys):
     assert len(lines) == 1 + 2 * 3 * 5  # two sweep variants, 3 k × 5 η
 
 
+@pytest.mark.slow
 def test_data_json_parses_without_nan(quick_run):
     _, out = quick_run
     text = (out / "data.json").read_text(encoding="utf-8")
@@ -72,6 +73,7 @@ def test_data_json_parses_without_nan(quick_run):
     assert all(set(c) >= {"claim", "paper", "ours", "agree", "explanation"} for c in data["claims"])
 
 
+@pytest.mark.slow
 def test_paper_example_matches_direct_plan(quick_run):
     _, out = quick_run
     data = json.loads((out / "data.json").read_text(encoding="utf-8"))

@@ -103,6 +103,7 @@ def test_a_100_m_roll_follows_the_reduced_model_about_the_contact_point():
     assert max(check_run(run, geometric).fidelity_error) > 1e-3
 
 
+@pytest.mark.slow
 def test_a_play_run_compiles_the_model_at_most_twice(compiles, tmp_path):
     path = tmp_path / "short.toml"
     path.write_text(SHORT)

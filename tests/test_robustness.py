@@ -66,6 +66,7 @@ def _table(noise: np.ndarray, closed_ok: np.ndarray, open_ok: np.ndarray) -> pa.
     return pa.Table.from_pylist(rows, schema=arrow_schema())
 
 
+@pytest.mark.slow
 def test_the_report_sets_the_open_loop_beside_the_closed_loop_per_fault_level(tmp_path):
     """Made-up rows whose closed loop fails only at large noise and whose open loop fails
     everywhere but at small noise: the binned rates and intervals are those counts."""

@@ -125,6 +125,7 @@ def test_a_bad_worker_count_is_refused_on_the_command_line(monkeypatch, capsys):
     assert code == 2 and WORKERS_ENV in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_a_plan_solved_ahead_is_the_plan_solved_one_after_another(monkeypatch, forks):
     """bench_motion's L100_k10_11 (seed 16): the first guess fails (250 iterations) and the
     second converges. Solved ahead (the second in a forked process, every guess started at

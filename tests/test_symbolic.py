@@ -165,6 +165,7 @@ def gamma_symbolic(brackets):
 # (1)-(3): orientation and contact point
 
 
+@pytest.mark.slow
 def test_orientation_matrix_is_product_of_elementary_rotations(derivation):
     f = sp.lambdify((th, ph, ps), derivation["rot"], "numpy")
     rng = np.random.default_rng(SEED)
@@ -320,6 +321,7 @@ def test_fields_G_equal_H_times_T(derivation):
 # Lie brackets, rank and Γ (14)-(20)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", [0.0, 1.7, 2.5, 10.0])
 @pytest.mark.parametrize("psi0", [0.0, 0.7, -2.3, math.pi])
 def test_gamma_is_inverse_of_bracket_frame(gamma_symbolic, k, psi0):
@@ -407,6 +409,7 @@ def weighted_expansion(derivation, gamma_symbolic):
     return coeffs, z, p0
 
 
+@pytest.mark.slow
 def test_weighted_truncation_has_no_terms_below_degree_minus_one(weighted_expansion):
     """In privileged coordinates every component j has weighted order ≥ w_j − 1."""
     coeffs, _, _ = weighted_expansion

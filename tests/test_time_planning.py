@@ -69,6 +69,7 @@ def test_retimed_plan_is_a_plan_that_ends_where_the_source_ends(optimal, plans):
     assert np.abs(q).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_rotor_speeds_drive_the_original_model_along_the_path_to_the_final_state(model, plans):
     """solve_ivp (DOP853) of ẋ = H(x) q̇(t) with the re-timed rotor speeds, between the kinks of
     q̇ (the grid points, where s̈ jumps), lands on the final state; a coarse grid keeps it short

@@ -73,6 +73,7 @@ def test_closed_loop_scenario_reaches_the_goal_where_open_loop_misses(shipped):
     assert max(r["goal_error"]) > 1e-2  # the open-loop plan with k × 1.2 misses
 
 
+@pytest.mark.slow
 def test_reports_are_written(shipped):
     _, data, out = shipped
     saved = json.loads((out / "validation.json").read_text())
@@ -94,6 +95,7 @@ def test_unknown_scenario_exits_2_with_a_message(tmp_path, capsys):
     assert not (tmp_path / "v").exists()
 
 
+@pytest.mark.slow
 def test_batch_continues_after_a_failure_and_numbers_are_reproducible(tmp_path, capsys):
     short, broken = tmp_path / "short.toml", tmp_path / "broken.toml"
     short.write_text(SHORT)

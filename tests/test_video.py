@@ -112,6 +112,7 @@ def test_bad_options_are_rejected():
         VideoOptions(timelapse=-1)
 
 
+@pytest.mark.slow
 def test_frames_of_two_rendering_processes_equal_a_serial_render(setup):
     model, trace = setup
     opts = dataclasses.replace(OPTIONS, workers=1)

@@ -68,6 +68,7 @@ def _stop_serving(proc: subprocess.Popen) -> None:
     assert proc.returncode == 0 and "web viewer stopped" in rest, (proc.returncode, rest[-2000:])
 
 
+@pytest.mark.slow
 def test_serve_prints_a_link_with_the_recording_and_serves_it(tmp_path, short):
     _needs_rerun()
     grpc = free_port()
@@ -99,6 +100,7 @@ def test_serve_prints_a_link_with_the_recording_and_serves_it(tmp_path, short):
             proc.wait()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")),
     reason="a display is available: the native viewer would open",
