@@ -83,6 +83,13 @@ SEED = 16
 PAPER = ((0.0, 0.0, 3 * math.pi / 4, 2.0, 2.0), (0.0, 0.0, 0.0, 0.0, 0.0))
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its waited-for children: the guesses the optimiser
+    solves ahead run in forked processes (``planning.optimal.speculation``)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 @dataclass
 class Row:
     case: str
@@ -315,9 +322,9 @@ def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng, repeats=1)
     # adds; the same plan must come back each time), the first one's kept beside it.
     times = []
     for i in range(repeats):
-        wall, cpu = time.perf_counter(), time.process_time()
+        wall, cpu = time.perf_counter(), _cpu()
         again = plan_by_method(start, goal, p, PlannerOptions(), lim)
-        times.append((time.perf_counter() - wall, time.process_time() - cpu))
+        times.append((time.perf_counter() - wall, _cpu() - cpu))
         if i == 0:
             mot = again
         elif again.final_state != mot.final_state or again.plan.duration != mot.plan.duration:
