@@ -96,7 +96,7 @@ def cli_reference() -> None:
 
 def option_reference() -> None:
     """``options.md``: the scenario file's option tables, as ``scripts/option_tables.py`` makes
-    them for the README."""
+    them for the guides (``docs/guide/scenarios.md``, ``docs/guide/closed-loop.md``)."""
     import option_tables
 
     out = ["# Options", "",

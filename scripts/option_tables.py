@@ -1,10 +1,11 @@
-"""The README's option tables, generated from the options' declarations.
+"""The documentation's option tables, generated from the options' declarations.
 
     .venv/bin/python scripts/option_tables.py            # print the tables
-    .venv/bin/python scripts/option_tables.py --write    # put them into README.md in place
+    .venv/bin/python scripts/option_tables.py --write    # put them into the pages in place
 
-A table stands between ``<!-- options: SECTION -->`` and ``<!-- /options -->``;
-``tests/test_readme.py`` checks that the README's are the generated ones.
+A table stands between ``<!-- options: SECTION -->`` and ``<!-- /options -->`` in README.md or
+a page under docs/ (docs/guide/scenarios.md and docs/guide/closed-loop.md hold them);
+``tests/test_readme.py`` checks that they are the generated ones.
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from pathlib import Path
 from sphere_rotors.app.markdown import options_table
 from sphere_rotors.simulation.scenario import SECTIONS
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = ROOT / "docs"
 BLOCK = re.compile(r"(<!-- options: (\w+) -->\n)(.*?)(<!-- /options -->)", re.S)
 
 
@@ -32,17 +35,24 @@ def with_tables(text: str) -> str:
     return BLOCK.sub(lambda m: m.group(1) + generated[m.group(2)] + m.group(4), text)
 
 
+def pages() -> list[Path]:
+    """The Markdown files that may hold option tables: README.md and every page under docs/."""
+    return [README, *sorted(DOCS.rglob("*.md"))]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--write", action="store_true", help="update README.md in place")
+    ap.add_argument("--write", action="store_true", help="update the pages in place")
     args = ap.parse_args(argv)
     if not args.write:
         for name, text in tables().items():
             print(f"[{name}]\n\n{text}")
         return 0
-    text = README.read_text(encoding="utf-8")
-    README.write_text(with_tables(text), encoding="utf-8")
-    print(f"{README}: {len(BLOCK.findall(text))} option tables written")
+    for page in pages():
+        text = page.read_text(encoding="utf-8")
+        if BLOCK.search(text):
+            page.write_text(with_tables(text), encoding="utf-8")
+            print(f"{page}: {len(BLOCK.findall(text))} option tables written")
     return 0
 
 
