@@ -244,7 +244,7 @@ def test_the_faults_table_in_scenarios_and_campaign_specs():
 
 
 def test_every_fault_is_declared_with_its_help_and_a_finite_range():
-    """One declaration per field (planning.schema.option): the README table, the flags and the
+    """One declaration per field (planning.schema.option): the docs' table, the flags and the
     campaign columns are read from it; every numeric fault has a closed supported range."""
     opts = {o.attr: o for o in options_of(Faults)}
     assert set(PLANT_FIELDS) <= set(opts)

@@ -1,5 +1,5 @@
 """Hypothesis fuzz of the scenario loader, the campaign spec parser and the command-line parsers
-(plan, analyze, play, validate, campaign): exit codes 0/1/2 as the README says, never a
+(plan, analyze, play, validate, campaign): exit codes 0/1/2 as docs/guide/command-line.md says, never a
 traceback, nothing written outside --out, and every output file parses as strict JSON."""
 
 from __future__ import annotations

@@ -88,7 +88,7 @@ def test_a_100_m_roll_follows_the_reduced_model_about_the_contact_point():
     the reduced model with the geometric R and k (3.6e-6 higher) misses the fidelity tolerance:
     the straight roll's neutral instability turns that into centimetres. (Whether a 100 m open
     loop stays within 1e-3 of its plan depends on the plan's launch: L100_k10_0, this test's pair
-    until the optimiser changed, now ends 2.5e-3 off; README, "100 m in open loop".)"""
+    until the optimiser changed, now ends 2.5e-3 off; docs/guide/minimum-time.md, "Long rolls".)"""
     robot = build_robot(k=10.0)
     start = (-0.7874876523795419, -0.44470359561371053, -2.6517692937559634, 0.0, 0.0)
     goal = (-0.21705651501033962, -0.7783892548009197, -1.8319817774937441, 73.11328569421532,

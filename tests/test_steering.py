@@ -150,7 +150,7 @@ def test_bad_law_options_rejected(field, bad):
 
 
 def test_paper_numbers_unchanged_under_the_constant_law():
-    """The recorded Section III-C results of the constant law (README, reproduction report)."""
+    """The recorded Section III-C results of the constant law (docs/results.md, reproduction report)."""
     opts = PlannerOptions(eta=0.6, dT=1.0, tol=1e-3, max_iterations=100, eta_law="constant")
     res = plan_motion(PAPER_START, ORIGIN, RobotParams(R=1.0, k=2.5), opts)
     parts = {p.name: p for p in res.parts}
