@@ -25,8 +25,6 @@ SCRIPT = ROOT / "scripts" / "option_tables.py"
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```", re.S | re.M)
 #: A 7-40 digit hexadecimal word: what a commit hash looks like.
 HEX_WORD = re.compile(r"\b[0-9a-f]{7,40}\b")
-#: A DOI (its number is decimal, not a hash).
-DOI = re.compile(r"\b10\.\d{4,}/[^\s)]+")
 #: A Markdown link or image target.
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
@@ -70,7 +68,7 @@ def test_option_tables_are_generated_from_the_declarations():
 def test_readme_is_a_front_page():
     data = README.read_bytes()
     assert len(data) <= 15_000, f"README.md is {len(data)} bytes; move detail into docs/"
-    hashes = HEX_WORD.findall(DOI.sub("", data.decode("utf-8")))
+    hashes = HEX_WORD.findall(data.decode("utf-8"))
     assert not hashes, f"README.md cites commit hashes (or hash-like words): {hashes}"
 
 
@@ -81,7 +79,6 @@ def test_hash_check_can_fail():
         "20141002",
     ]
     assert not HEX_WORD.findall("631 tests in 343 s, 0.975 (0.943 - 0.989), 1e-12")
-    assert DOI.sub("", "doi:10.1109/TRO.2014.2307112 at abc1234") == "doi: at abc1234"
 
 
 def test_readme_links_resolve_and_its_pages_are_in_the_site():
