@@ -188,6 +188,7 @@ def test_serve_binds_loopback_only_and_stops_with_the_script(tmp_path, short):
             proc.wait()
     assert proc.returncode == 0, out.decode()[-2000:]
     assert b"127.0.0.1" in out and b"web viewer stopped" in out
+    assert b"may take up to a minute to load" in out and b"--native" in out
     time.sleep(0.5)
     assert not _listeners(web) and not _listeners(grpc), "the server outlived the script"
     # And no viewer process of this run is left.

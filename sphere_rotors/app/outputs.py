@@ -32,6 +32,7 @@ from ..simulation.playback import Playback
 from ..simulation.trace import units_entry
 from .atomic import umask
 from .jsonio import json_text
+from .untrusted import JSON_MAX_BYTES, read_regular
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"
@@ -162,10 +163,11 @@ def _owned(folder: Path) -> set[str] | None:
     when the folder holds something else."""
     entries = {p.name for p in folder.iterdir()}
     manifest = folder / MANIFEST
-    if manifest.is_file():
-        try:
-            owned = set(json.loads(manifest.read_text(encoding="utf-8"))["files"])
-        except (OSError, ValueError, KeyError, TypeError):
+    if manifest.is_file() or manifest.is_symlink():
+        try:  # a manifest that is not a regular file of the folder is not the project's
+            text = read_regular(manifest, limit=JSON_MAX_BYTES, inside=folder)
+            owned = set(json.loads(text)["files"])
+        except (OSError, ValueError, KeyError, TypeError, RecursionError):
             return None
         owned |= {MANIFEST, PREVIOUS}
     else:

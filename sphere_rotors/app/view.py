@@ -11,11 +11,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shlex
+import stat
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from .arguments import UsageError, port_arg, positive_arg
+from .untrusted import (
+    JSON_MAX_BYTES,
+    RECORDING_MAX_BYTES,
+    UntrustedFileError,
+    check_regular,
+    printable,
+    read_regular,
+)
 from .viewer import LiveViewer, WebViewer, rerun_executable
 
 #: The recording of a run folder (what ``play`` writes).
@@ -24,38 +35,80 @@ RECORDING = "recording.rrd"
 
 def recording_of(target: Path) -> Path:
     """The recording to open: ``target`` itself when it is an ``.rrd`` file, else the run
-    folder's ``recording.rrd``.
+    folder's ``recording.rrd``; returned resolved (links followed), after checking that it is a
+    regular file of at most :data:`~.untrusted.RECORDING_MAX_BYTES` and, in a run folder, that
+    it does not lead out of the folder.
 
     Raises
     ------
-    UsageError
-        When there is no such recording (the message says what was looked for).
+    UsageError, UntrustedFileError
+        When there is no such recording, or it is not to be read (the message says which file
+        and why).
     """
-    if target.is_file():
+    try:
+        st = os.stat(target)
+    except FileNotFoundError:
+        raise UsageError(f"{printable(repr(str(target)))} does not exist (give a folder written "
+                         "by `play`)") from None  # fmt: skip
+    except OSError as e:
+        raise UsageError(f"{printable(str(target))}: {e.strerror}") from None
+    if not stat.S_ISDIR(st.st_mode):
         if target.suffix != ".rrd":
-            raise UsageError(f"{str(target)!r} is neither a run folder nor an .rrd recording")
-        return target
-    if not target.is_dir():
-        raise UsageError(f"{str(target)!r} does not exist (give a folder written by `play`)")
+            raise UsageError(f"{printable(repr(str(target)))} is neither a run folder nor an .rrd "
+                             "recording")  # fmt: skip
+        return check_regular(target, limit=RECORDING_MAX_BYTES)
     rrd = target / RECORDING
-    if not rrd.is_file():
+    if not os.path.lexists(rrd):
         raise UsageError(
-            f"{str(target)!r} holds no {RECORDING}: not a run folder of `sphere-rotors play` "
-            "(run it first, or give the path of an .rrd file)"
+            f"{printable(repr(str(target)))} holds no {RECORDING}: not a run folder of "
+            "`sphere-rotors play` (run it first, or give the path of an .rrd file)"
         )
-    return rrd
+    return check_regular(rrd, limit=RECORDING_MAX_BYTES, inside=target)
+
+
+#: The run's report, read for the line :func:`run_line` prints.
+REPORT = "report.json"
 
 
 def run_line(folder: Path) -> str | None:
-    """One line on the run in ``folder`` from its ``report.json`` (read only), or None."""
-    try:
-        rec = json.loads((folder / "report.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    """One line on the run in ``folder`` from its ``report.json`` (read only, at most
+    :data:`~.untrusted.JSON_MAX_BYTES`, inside the folder), or None when there is none; its
+    strings printed with their control characters escaped (:func:`~.untrusted.printable`).
+
+    Raises
+    ------
+    UntrustedFileError
+        When the report is not a regular file (a FIFO, a device), is too large or is a link out
+        of the folder.
+    """
+    path = folder / REPORT
+    if not os.path.lexists(path):
         return None
+    try:
+        rec = json.loads(read_regular(path, limit=JSON_MAX_BYTES, inside=folder))
+    except (OSError, ValueError, RecursionError) as e:
+        if isinstance(e, UntrustedFileError):
+            raise
+        why = e.strerror if isinstance(e, OSError) else "not JSON"
+        return f"run       {printable(str(path))}: unreadable ({why})"
     if not isinstance(rec, dict):
         return None
-    cause = f": {rec['cause']}" if rec.get("cause") else ""
-    return f"run       {rec.get('scenario', folder.name)}: {rec.get('status', '?')}{cause}"
+    cause = f": {printable(rec['cause'])}" if rec.get("cause") else ""
+    name = printable(rec.get("scenario", folder.name))
+    return f"run       {name}: {printable(rec.get('status', '?'))}{cause}"
+
+
+def slow_web_viewer_note(rrd: Path) -> str:
+    """What ``view`` and ``play --serve`` print before serving: the web viewer renders with
+    WebGL, which a browser without a GPU runs in software (about 45 s to draw the run's views
+    in headless Chromium with SwiftShader, see tests/test_browser.py), and the native viewer's
+    command for the same recording."""
+    target = rrd.parent if rrd.name == RECORDING else rrd
+    shown = shlex.quote(printable(target if target.is_absolute() or str(target)[:1] != "-"
+                                  else f"./{target}"))  # fmt: skip
+    return ("note      the web viewer may take up to a minute to load in a browser that renders "
+            "in software (no GPU); the native viewer opens at once: "
+            f"sphere-rotors view {shown} --native")  # fmt: skip
 
 
 def serve_recording(
@@ -68,6 +121,7 @@ def serve_recording(
 ) -> None:
     """Serve ``rrd`` in the web viewer on 127.0.0.1 and print its link, until Ctrl-C, the
     viewer's exit or ``seconds``."""
+    log(slow_web_viewer_note(rrd))
     with WebViewer(rrd, web_port=web_port, grpc_port=grpc_port) as viewer:
         # The link inside the try: a Ctrl-C (or SIGTERM) as soon as it is read stops the viewer
         # cleanly; printed before it, the signal could land outside the handler (seen on a
@@ -109,20 +163,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``view``: 0 when the viewer ran, 2 on a missing recording or a viewer that cannot
     start (the CLI prints ``error: ...``)."""
-    rrd = recording_of(Path(args.target))
+    target = Path(args.target)
+    rrd = recording_of(target)
+    line = run_line(target if target.is_dir() else target.parent)
     if rerun_executable() is None:
         raise UsageError("view needs the Rerun viewer (the rerun-sdk wheel's `rerun`)")
 
     def log(msg: str) -> None:
         print(msg, flush=True)
 
-    line = run_line(rrd.parent)
     if line:
         log(line)
-    log(f"recording {rrd}")
+    log(f"recording {printable(rrd)}")
     if args.spawn:
         live = LiveViewer(paths=[rrd]).start()  # ViewerError (no display, ...) -> exit 2
-        log(f"viewer    native Rerun viewer on {rrd.name} (pid {live.proc.pid if live.proc else '-'}); "
+        log(f"viewer    native Rerun viewer on {printable(rrd.name)} (pid {live.proc.pid if live.proc else '-'}); "
             "it stays open")  # fmt: skip
         return 0
     serve_recording(rrd, web_port=args.web_port, grpc_port=args.grpc_port,

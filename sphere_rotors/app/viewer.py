@@ -23,6 +23,8 @@ import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
 
+from .untrusted import argument_path
+
 #: Loopback only: the viewer serves the recording, not the network.
 LOOPBACK = "127.0.0.1"
 
@@ -126,8 +128,10 @@ class WebViewer:
         check_serve_ports(web_port, grpc_port)
         self.web_port = web_port or free_port(self.bind)
         self.grpc_port = grpc_port or free_port(self.bind)
-        self.cmd = [*exe, "--serve-web", str(path), "--bind", self.bind,
-                    "--web-viewer-port", str(self.web_port), "--port", str(self.grpc_port)]  # fmt: skip
+        # The path absolute and after "--": a file named like an option ("--save=zz") or a
+        # URL is never read as one.
+        self.cmd = [*exe, "--serve-web", "--bind", self.bind, "--web-viewer-port",
+                    str(self.web_port), "--port", str(self.grpc_port), "--", argument_path(path)]  # fmt: skip
         self.proc: subprocess.Popen | None = None
 
     @property
@@ -214,8 +218,8 @@ class LiveViewer:
         self.bind = LOOPBACK
         self.grpc_port = grpc_port or free_port(self.bind)
         wait = [] if paths else ["--expect-data-soon"]
-        self.cmd = [*exe, *map(str, paths), "--port", str(self.grpc_port), "--bind", self.bind,
-                    *wait]  # fmt: skip
+        self.cmd = [*exe, "--port", str(self.grpc_port), "--bind", self.bind, *wait,
+                    *(["--", *map(argument_path, paths)] if paths else [])]  # fmt: skip
         self.proc: subprocess.Popen | None = None
 
     @property

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from ..app.atomic import atomic_path, write_atomic
 from ..app.jsonio import json_text
+from ..app.untrusted import JSON_MAX_BYTES, read_regular
 from ..version import __version__
 from .rows import arrow_schema
 from .spec import SPEC_VERSION, CampaignError, CampaignSpec
@@ -234,10 +235,8 @@ def read_state(out: Path) -> dict | None:
     if not _regular(p, "state file"):
         return None
     try:
-        fd = os.open(p, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
-        with os.fdopen(fd, encoding="utf-8") as fh:
-            state = json.loads(fh.read())
-    except (OSError, ValueError) as e:
+        state = json.loads(read_regular(p, limit=JSON_MAX_BYTES, inside=out))
+    except (OSError, ValueError, RecursionError) as e:
         raise CampaignError(f"{p}: unreadable ({e}); it is left as it is") from None
     if not isinstance(state, dict) or not isinstance(state.get("spec_hash"), str):
         raise CampaignError(f"{p}: not a campaign state file (no spec_hash); it is left as it is")
