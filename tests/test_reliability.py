@@ -101,7 +101,7 @@ def test_1_a_failed_commit_keeps_the_previous_run(tmp_path, scenarios, monkeypat
     capsys.readouterr()
     # a message and exit code 1, no traceback (issue 19, item 12)
     assert main(["play", str(scenarios["short2"]), "--out", str(out), *QUICK]) == 1
-    assert "error: No space left on device" in capsys.readouterr().err
+    assert f"error: {out}: No space left on device" in capsys.readouterr().err
     monkeypatch.undo()
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
     _no_staging(tmp_path)

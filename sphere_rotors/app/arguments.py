@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..planning.schema import Option, options_of
+from ..planning.schema import Option, number_text, options_of
 from .scenario_files import ScenarioError, eval_expression
 
 #: Exit codes (the README's rule): the work ran and its result failed (a run's checks, a
@@ -64,7 +64,8 @@ def bounded_arg(lo: float, hi: float) -> Callable[[str], float]:
         v = positive_arg(text)
         if not lo <= v <= hi:
             raise argparse.ArgumentTypeError(
-                f"{v:g} is outside the supported range [{lo:g}, {hi:g}]"
+                f"{number_text(v)} is outside the supported range [{number_text(lo)}, "
+                f"{number_text(hi)}]"
             )
         return v
 
@@ -89,7 +90,9 @@ def seconds_arg(hi: float) -> Callable[[str], float]:
                 f"expected a number of seconds, got {text!r}"
             ) from None
         if not (math.isfinite(v) and 0 <= v <= hi):
-            raise argparse.ArgumentTypeError(f"{text} is outside the supported range [0, {hi:g}]")
+            raise argparse.ArgumentTypeError(
+                f"{text} is outside the supported range [0, {number_text(hi)}]"
+            )
         return v
 
     return parse

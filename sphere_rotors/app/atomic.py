@@ -17,9 +17,23 @@ def umask() -> int:
 
 
 @contextlib.contextmanager
+def names_file(path: str | Path) -> Iterator[None]:
+    """An :class:`OSError` of the block that names no file (a ``write`` that found the disk
+    full, ENOSPC, or the file too large, EFBIG) names ``path``: the command line prints
+    ``error: FILE: reason``."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename is None:
+            e.filename = str(path)
+        raise
+
+
+@contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success it becomes ``path`` with the usual
-    permissions (0666 & ~umask; ``mkstemp`` makes 0600 files), on failure it is removed."""
+    permissions (0666 & ~umask; ``mkstemp`` makes 0600 files), on failure it is removed (an
+    :class:`OSError` of the block that names no file names ``path``, :func:`names_file`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(
@@ -27,7 +41,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     )
     os.close(fd)
     try:
-        yield Path(tmp)
+        with names_file(path):
+            yield Path(tmp)
         os.chmod(tmp, 0o666 & ~umask())
         os.replace(tmp, path)
     finally:

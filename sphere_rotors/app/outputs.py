@@ -22,6 +22,7 @@ import shutil
 import stat
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ from ..planning.plan import Plan
 from ..planning.state import STATE_NAMES, STATE_UNITS
 from ..simulation.playback import Playback
 from ..simulation.trace import units_entry
-from .atomic import umask
+from .atomic import names_file, umask
 from .jsonio import json_text
 from .untrusted import JSON_MAX_BYTES, read_regular
 
@@ -283,10 +284,17 @@ class OutputFolder:
             self.files.append(name)
         return self.stage / name
 
+    @contextlib.contextmanager
+    def writing(self, name: str) -> Iterator[Path]:
+        """:meth:`path` for a writer of the block: an :class:`OSError` of the block that names
+        no file (the disk full, the file too large) names ``out/name``."""
+        with names_file(self.out / name):
+            yield self.path(name)
+
     def write(self, name: str, data: bytes | str) -> Path:
         """Write one file of the output."""
-        p = self.path(name)
-        p.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
+        with self.writing(name) as p:
+            p.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
         return p
 
     def commit(self) -> dict[str, Path]:
@@ -298,7 +306,8 @@ class OutputFolder:
         missing = [n for n in self.files if not (self.stage / n).is_file()]
         if missing:
             raise OutputError(f"internal: staged files missing: {missing}")
-        (self.stage / MANIFEST).write_text(json_text({"files": sorted(self.files)}), "utf-8")
+        with names_file(self.out / MANIFEST):
+            (self.stage / MANIFEST).write_text(json_text({"files": sorted(self.files)}), "utf-8")
         mode = 0o666 & ~umask()
         for p in self.stage.iterdir():
             os.chmod(p, mode)
@@ -309,9 +318,11 @@ class OutputFolder:
             self.out.rmdir()  # an empty folder holds no run to keep
             had_previous = False
         if had_previous:
-            os.replace(self.out, previous)
+            with names_file(self.out):
+                os.replace(self.out, previous)
         try:
-            os.replace(self.stage, self.out)
+            with names_file(self.out):
+                os.replace(self.stage, self.out)
         except BaseException:
             if had_previous:  # put the previous complete result back
                 os.replace(previous, self.out)

@@ -137,12 +137,15 @@ def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
     folder.write("plan.csv", csv_text(table, PLAN_UNITS))
     folder.write("plan.npz", npz_bytes(table, PLAN_UNITS))
     folder.write("commands.csv", csv_text(*commands_table(run.playback)))
-    run.playback.trace.save(folder.path("trace.npz"))
+    with folder.writing("trace.npz") as p:
+        run.playback.trace.save(p)
     if run.closed_loop is not None:
-        run.closed_loop.trace.save(folder.path("trace_closed_loop.npz"))
+        with folder.writing("trace_closed_loop.npz") as p:
+            run.closed_loop.trace.save(p)
     report = run.to_dict()
     if run.playback.time_plan is not None:
-        plot_binding(run.playback.time_plan, folder.path("binding.png"))
+        with folder.writing("binding.png") as p:
+            plot_binding(run.playback.time_plan, p)
     folder.write("report.json", json_text(report))
     folder.write("report.md", report_markdown(report, run.scenario.name))
     return {"plan": summary, "report": report}

@@ -36,6 +36,15 @@ _KEY = "sphere_rotors.option"
 KINDS = ("bool", "int", "str", "float")
 
 
+def number_text(v: float) -> str:
+    """A number in a message, unrounded: the shortest text that reads back as ``v`` (``repr``),
+    without a trailing ``.0``, so that 4.0000001 is never shown as "4" next to a bound of 4."""
+    if isinstance(v, int | np.integer) and not isinstance(v, bool):
+        return str(int(v))
+    text = repr(float(v))
+    return text[:-2] if text.endswith(".0") else text
+
+
 @dataclass(frozen=True)
 class Declaration:
     """What :func:`option` records for a field (its type and attribute come from the class)."""
@@ -108,12 +117,12 @@ class Option:
         if lo is None and hi is None:
             return ""
         if hi is None:
-            return f"{'>' if self.gt is not None else '≥'} {lo:g}"
+            return f"{'>' if self.gt is not None else '≥'} {number_text(lo)}"
         if lo is None:
-            return f"{'<' if self.lt is not None else '≤'} {hi:g}"
+            return f"{'<' if self.lt is not None else '≤'} {number_text(hi)}"
         left = "(" if self.gt is not None else "["
         right = ")" if self.lt is not None else "]"
-        return f"{left}{lo:g}, {hi:g}{right}"
+        return f"{left}{number_text(lo)}, {number_text(hi)}{right}"
 
     def check(self, value: Any) -> None:
         """Raise :class:`ParameterError` naming the option when ``value`` is not allowed."""
@@ -143,13 +152,14 @@ class Option:
         high_ok = (self.lt is None or v < self.lt) and (self.le is None or v <= self.le)
         if low_ok and high_ok:
             return
-        shown = f"{v:g}" if math.isfinite(v) else str(value)
+        shown = number_text(value) if math.isfinite(v) else str(value)
         if self.gt is None and self.lt is None:  # a supported range
             if self.ge is not None and self.le is not None:
                 raise ParameterError(
                     f"{self.name}: {shown} is outside the supported range {self.interval}"
                 )
-            bound = f"at least {self.ge:g}" if self.ge is not None else f"at most {self.le:g}"
+            bound = (f"at least {number_text(self.ge)}" if self.ge is not None
+                     else f"at most {number_text(self.le)}")  # fmt: skip
             raise ParameterError(f"{self.name} must be {bound}, got {shown}")
         if self.gt == 0 and self.ge is None and self.lt is None and self.le is None:
             raise ParameterError(f"{self.name} must be positive, got {shown}")

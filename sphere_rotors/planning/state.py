@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .angles import TWO_PI, wrap_angle
 from .params import ParameterError
+from .schema import number_text
 
 #: Field names, in state order (CSV columns, JSON keys, Rerun entity names).
 STATE_NAMES: tuple[str, ...] = ("theta", "phi", "psi", "x", "y")
@@ -72,7 +73,9 @@ def check_state(name: str, state: ArrayLike) -> NDArray[np.float64]:
             raise ParameterError(f"{name} {label} must be finite, got {v}")
         bound, unit = (MAX_ANGLE, "rad") if i < 3 else (MAX_POSITION, "m")
         if abs(v) > bound:
-            raise ParameterError(f"{name} {label} = {v:g} is beyond ±{bound:g} {unit}")
+            raise ParameterError(
+                f"{name} {label} = {number_text(v)} is beyond ±{number_text(bound)} {unit}"
+            )
     if abs(math.cos(s[0]) * math.cos(s[1])) < SINGULAR_MARGIN:
         raise ParameterError(
             f"{name} is on the singular line: cos ϑ cos ϕ = {math.cos(s[0]) * math.cos(s[1]):.2e} "
