@@ -102,8 +102,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
               "refined from the steering plan:")  # fmt: skip
     elif result.method == "optimal":
         n = len(result.plan.segments)
-        print(f"plan       minimum-time motion of {result.duration:.2f} s ({n} segments); "
-              "the steering plan it started from:")  # fmt: skip
+        made = "; the steering plan it started from:" if result.parts else ""
+        print(f"plan       minimum-time motion of {result.duration:.2f} s ({n} segments){made}")
     made_from = refined or result.method == "optimal"
     for part in result.parts:
         es = ", ".join(f"{v:+.6f}" for v in part.end_state)

@@ -124,7 +124,9 @@ def convergence_series(
     seg = np.asarray(trace.segment)
     t_end = np.asarray(trace.t)[np.flatnonzero(np.r_[seg[1:] != seg[:-1], True])]
     errors = {p["name"]: p.get("errors") or [] for p in (plan_summary or {}).get("parts", [])}
-    out = {}
+    out: dict[str, tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]] = {}
+    if not len(parts):  # an empty plan (the start is the goal): no iteration
+        return out
     for part in CONVERGENCE:
         m = (seg_idx < len(parts)) & (parts[np.clip(seg_idx, 0, max(len(parts) - 1, 0))] == part)
         if not len(parts) or not m.any():

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .optimal.motion import MotionOptions, MotionResult, plan_fastest
 from .params import RobotParams
-from .planner import PartSummary, PlanResult, plan_motion
+from .planner import AT_GOAL, PartSummary, PlanResult, plan_motion
 from .planner_options import PlannerOptions
 from .schema import option_named
 from .status import Status
@@ -72,6 +72,8 @@ def plan_by_method(
     steer = plan_motion(start, goal, params, options)
     if options.method == "steering":
         return steer
+    if steer.message == AT_GOAL:  # the empty plan is the fastest too: nothing to optimise
+        return replace(steer, method="optimal")
     if limits is None:
         why = "optimal motion not run: it needs the robot's limits (no robot for this scenario)"
         return replace(steer, message=f"{steer.message}; {why}",

@@ -226,6 +226,8 @@ def plan_motion(
                 f"{', '.join(unused)}: used by eta_law = 'constant' only (the automatic law "
                 "chooses η at every iteration; see eta_max, max_radius, contraction)"
             )
+    if max(in_radii(np.abs(wrapped_difference(xs, xg)), params.R)) <= options.tol:
+        return at_goal(xs, xg, params, options, warnings=tuple(warnings), wall=wall)
     t = 0.0
 
     # 1. First trivial manoeuvre.
@@ -314,6 +316,34 @@ def plan_motion(
     if options.optimize is not None and result.converged:
         result = _refined(result, wall)
     return result
+
+
+#: The message of a plan whose start is its goal (:func:`at_goal`).
+AT_GOAL = "the start is the goal (within tol): the plan is empty, of zero length"
+
+
+def at_goal(
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+    params: RobotParams,
+    options: PlannerOptions,
+    *,
+    warnings: tuple[str, ...] = (),
+    wall: float | None = None,
+    method: str = "steering",
+) -> PlanResult:
+    """The converged result of a start that is its goal within ``tol`` (radians and radii, as
+    the planner's convergence test): an empty plan of zero length (no segment, nothing to
+    execute), whatever the method; no part is listed (none ran)."""
+    plan = Plan(params=params, start=tuple(map(float, start)), segments=(), timing=options.timing)
+    errors = tuple(float(abs(e)) for e in wrapped_difference(plan.final_state, goal))
+    return PlanResult(
+        status=Status.CONVERGED, message=AT_GOAL, start=plan.start,
+        goal=tuple(map(float, goal)), plan=plan, parts=(), final_state=plan.final_state,
+        errors=errors, options=options, warnings=warnings, closest_state=plan.start,
+        closest_errors=errors, closest_time=0.0, method=method,
+        plan_seconds=0.0 if wall is None else time.perf_counter() - wall,
+    )  # fmt: skip
 
 
 def _closest(plan: Plan, goal: NDArray[np.float64]) -> tuple[tuple, tuple, float]:
