@@ -17,6 +17,7 @@ import signal
 import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from .app.arguments import (
@@ -26,6 +27,7 @@ from .app.arguments import (
     float_arg,
     numeric_flags,
     option_values,
+    path_arg,
     state_arg,
 )
 from .app.jsonio import json_text
@@ -85,6 +87,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     limits = None if robot is None else robot.time_limits(TimingOptions.of(sc.simulation))
     result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits)
     note = parameter_note(sc, params)
+    if args.export is not None:
+        from .app.atomic import write_atomic
+        from .planning.replay import replay_export
+
+        write_atomic(args.export, json_text(replay_export(result)))
     if args.json:
         out = result.to_dict()
         out["scenario"] = sc.name
@@ -165,7 +172,17 @@ def _add_plan(p: argparse.ArgumentParser) -> None:
     p.add_argument("--goal", type=state_arg, help="goal state ϑ,ϕ,ψ,x,y")
     _add_scenario_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--export", type=export_arg, metavar="FILE",
+                   help="also write the plan's exact controls (plan_exact.json, docs/replay.md)")  # fmt: skip
     p.set_defaults(func=_cmd_plan)
+
+
+def export_arg(text: str) -> Path:
+    """``plan --export FILE``: a path that is not a folder (checked before the planning)."""
+    path = path_arg(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder: give the file to write")
+    return path
 
 
 def _add_analyze(p: argparse.ArgumentParser) -> None:

@@ -16,7 +16,7 @@ from sphere_rotors.cli import main
 
 from .support import subprocess_env
 
-ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "commands.csv", "trace.npz", "report.json",
+ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "plan_exact.json", "commands.csv", "trace.npz", "report.json",
              "report.md", "recording.rrd", "run.json"}  # fmt: skip
 #: A short motion (a few seconds of simulation) for the tests that need several runs.
 SHORT = """\

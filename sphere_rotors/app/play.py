@@ -4,6 +4,7 @@ The folder (``--out``, default ``out/<scenario name>``) receives::
 
     plan.json        PlanResult.to_dict() (+ scenario, time scale); no wall-clock times
     plan.csv         the plan sampled on a uniform grid of plan time (also plan.npz)
+    plan_exact.json  the plan's exact controls, to replay it (docs/replay.md)
     commands.csv     the executed (time-planned) rotor commands at every control step
     trace.npz        the MuJoCo trace (Trace.save); trace_closed_loop.npz for closed-loop scenarios
     report.json      the verdict and the realisability checks (also report.md)
@@ -33,6 +34,7 @@ from typing import Any
 from ..extras import require
 from ..planning.feedback import FeedbackOptions
 from ..planning.params import ParameterError
+from ..planning.replay import replay_export
 from ..planning.schema import option_named
 from ..simulation.faults import Faults
 from ..simulation.pipeline import PipelineResult, run_pipeline
@@ -128,7 +130,8 @@ def plan_json(run: PipelineResult) -> dict:
 
 def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
     """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz (units in
-    the CSV header and the ``units`` entry), commands.csv, trace.npz (and trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
+    the CSV header and the ``units`` entry), plan_exact.json (the exact controls,
+    :func:`~sphere_rotors.planning.replay.replay_export`), commands.csv, trace.npz (and trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
     report.md and binding.png (the limit that binds the time plan over time). Returns the plan
     summary and the report (for the recording)."""
     summary = plan_json(run)
@@ -136,6 +139,7 @@ def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
     table = plan_table(run.plan.plan)
     folder.write("plan.csv", csv_text(table, PLAN_UNITS))
     folder.write("plan.npz", npz_bytes(table, PLAN_UNITS))
+    folder.write("plan_exact.json", json_text(replay_export(run.plan)))  # docs/replay.md
     folder.write("commands.csv", csv_text(*commands_table(run.playback)))
     with folder.writing("trace.npz") as p:
         run.playback.trace.save(p)

@@ -117,6 +117,7 @@ class Option:
         if lo is None and hi is None:
             return ""
         if hi is None:
+            assert lo is not None
             return f"{'>' if self.gt is not None else '≥'} {number_text(lo)}"
         if lo is None:
             return f"{'<' if self.lt is not None else '≤'} {number_text(hi)}"
@@ -158,8 +159,9 @@ class Option:
                 raise ParameterError(
                     f"{self.name}: {shown} is outside the supported range {self.interval}"
                 )
-            bound = (f"at least {number_text(self.ge)}" if self.ge is not None
-                     else f"at most {number_text(self.le)}")  # fmt: skip
+            end = self.ge if self.ge is not None else self.le
+            assert end is not None
+            bound = f"{'at least' if self.ge is not None else 'at most'} {number_text(end)}"
             raise ParameterError(f"{self.name} must be {bound}, got {shown}")
         if self.gt == 0 and self.ge is None and self.lt is None and self.le is None:
             raise ParameterError(f"{self.name} must be positive, got {shown}")
