@@ -32,6 +32,7 @@ from .app.arguments import (
 )
 from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
+from .app.untrusted import printable
 from .extras import MissingExtraError
 from .planning.feedback import FeedbackOptions
 from .planning.params import ParameterError, RobotParams
@@ -309,7 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return code
     except (ParameterError, ScenarioError, UsageError, ViewerError, ValueError,
             MissingExtraError) as e:  # fmt: skip
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {printable(e, lines=True)}", file=sys.stderr)  # names from files too
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -319,7 +320,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BROKEN_PIPE
     except OSError as e:  # the disk is full, a device failed: no traceback
         where = f"{e.filename}: " if e.filename else ""
-        print(f"error: {where}{e.strerror or e}", file=sys.stderr)
+        print(f"error: {printable(where)}{e.strerror or e}", file=sys.stderr)
         return EXIT_FAILED
 
 

@@ -9,6 +9,7 @@ import os
 import shlex
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from sphere_rotors.app.untrusted import (
     printable,
     read_regular,
 )
-from sphere_rotors.app.view import run_line
+from sphere_rotors.app.view import recording_of, run_line
 from sphere_rotors.app.viewer import LiveViewer, WebViewer, rerun_executable
 from sphere_rotors.cli import main
 
@@ -66,19 +67,50 @@ def test_view_refuses_a_4_gib_sparse_report(tmp_path, capsys):
     assert "report.json: 4.0 GiB, larger than the 16 MiB" in err
 
 
+def _within(seconds: float, fifo: Path, call):
+    """``call()`` in a thread; a call still blocked after ``seconds`` (on a FIFO's open) is
+    released by opening the FIFO's other end, and fails the test."""
+    box: dict = {}
+
+    def run():
+        try:
+            box["value"] = call()
+        except Exception as e:  # handed to the test
+            box["error"] = e
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    t.join(seconds)
+    if t.is_alive():
+        fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)  # the reader waits: this succeeds
+        os.close(fd)
+        t.join(5)
+        pytest.fail(f"blocked on the FIFO {fifo} for {seconds} s")
+    return box
+
+
 def test_view_refuses_fifos_without_hanging(tmp_path):
-    """A FIFO report or recording is refused at once (the subprocess's deadline catches a
-    hang: on c85190e ``view`` blocked on the report's open forever)."""
+    """A FIFO report or recording is refused at once (on c85190e ``view`` blocked on the
+    report's open forever)."""
     run = _run_folder(tmp_path)
     os.mkfifo(run / "report.json")
-    res = _view(str(run), cwd=tmp_path)
-    assert res.returncode == 2, res.stderr
-    assert "report.json: a FIFO, not a regular file" in res.stderr
+    box = _within(10, run / "report.json", lambda: main(["view", str(run)]))
+    assert box.get("value") == 2, box
     (run / "report.json").unlink()
     (run / "recording.rrd").unlink()
     os.mkfifo(run / "recording.rrd")
-    res = _view(str(run), cwd=tmp_path)
-    assert res.returncode == 2 and "recording.rrd: a FIFO" in res.stderr, res.stderr
+    box = _within(10, run / "recording.rrd", lambda: recording_of(run))
+    assert isinstance(box.get("error"), UntrustedFileError), box
+    assert "recording.rrd: a FIFO, not a regular file" in str(box["error"])
+
+
+@pytest.mark.slow
+def test_view_of_a_fifo_report_exits_2_in_a_subprocess(tmp_path):
+    run = _run_folder(tmp_path)
+    os.mkfifo(run / "report.json")
+    res = _view(str(run), cwd=tmp_path)  # its deadline catches a hang
+    assert res.returncode == 2, res.stderr
+    assert "report.json: a FIFO, not a regular file" in res.stderr
 
 
 def test_view_is_not_led_out_of_the_folder_by_links(tmp_path, capsys):
@@ -184,3 +216,16 @@ def test_serving_notes_the_slow_software_web_viewer_and_the_native_command():
     assert "may take up to a minute to load" in note and "software" in note
     assert note.endswith("sphere-rotors view ./-x --native")
     assert slow_web_viewer_note(Path("/a b/c.rrd")).endswith("view '/a b/c.rrd' --native")
+
+
+@pytest.mark.slow
+def test_error_messages_escape_names_from_a_folder(tmp_path, capsys):
+    """A foreign file named with a terminal escape in an output folder: the refusal names it
+    escaped (every ``error:`` line goes through :func:`printable`)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / f"x{ANSI}").write_text("", encoding="utf-8")
+    assert main(["play", "paper_k2.5", "--out", str(out), "--no-video", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "holds files sphere-rotors did not write" in err and "\\x1b[31mred" in err, err
+    assert "\x1b" not in err and "\x07" not in err and "\u202e" not in err

@@ -33,7 +33,7 @@ from ..simulation.playback import Playback
 from ..simulation.trace import units_entry
 from .atomic import names_file, umask
 from .jsonio import json_text
-from .untrusted import JSON_MAX_BYTES, read_regular
+from .untrusted import JSON_MAX_BYTES, printable, read_regular
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"
@@ -183,7 +183,7 @@ def check_output_folder(out: Path) -> None:
         if not out.is_dir() or out.is_symlink():
             raise OutputError(f"--out {str(out)!r} exists and is not a folder")
         if _owned(out) is None:
-            foreign = sorted(p.name for p in out.iterdir())[:5]
+            foreign = sorted(printable(p.name) for p in out.iterdir())[:5]
             raise OutputError(
                 f"--out {str(out)!r} holds files sphere-rotors did not write ({', '.join(foreign)}"
                 "...): choose an empty or new folder"

@@ -93,15 +93,16 @@ def read_regular(path: Path, *, limit: int, inside: Path | None = None) -> bytes
         os.close(fd)
 
 
-def printable(text: object) -> str:
+def printable(text: object, *, lines: bool = False) -> str:
     """``str(text)`` with every control or format character (C0, DEL, C1: the terminal's escape
     sequences; Unicode's invisible format characters such as bidirectional overrides) written
-    as a Python escape (``\\x1b``, ``\\u202e``), so that it prints as what it is."""
+    as a Python escape (``\\x1b``, ``\\u202e``), so that it prints as what it is; with
+    ``lines``, newlines are kept (a message of several lines)."""
     s = str(text)
     if s.isprintable():
         return s
-    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii")
-                   for ch in s)  # fmt: skip
+    return "".join(ch if ch.isprintable() or (lines and ch == "\n")
+                   else ch.encode("unicode_escape").decode("ascii") for ch in s)  # fmt: skip
 
 
 def argument_path(path: Path) -> str:
