@@ -229,3 +229,11 @@ def test_error_messages_escape_names_from_a_folder(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "holds files sphere-rotors did not write" in err and "\\x1b[31mred" in err, err
     assert "\x1b" not in err and "\x07" not in err and "\u202e" not in err
+
+
+def test_a_huge_scenario_file_is_refused_unread(tmp_path, capsys):
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as fh:
+        fh.truncate(3 * 2**30)  # sparse; on c85190e read whole into memory
+    assert main(["plan", str(big)]) == 2
+    assert "big.toml: 3.0 GiB, larger than the 1 MiB" in capsys.readouterr().err

@@ -60,6 +60,7 @@ from ..planning.state import check_state
 from ..simulation.faults import Faults
 from ..simulation.scenario import Scenario
 from ..simulation.settings import RobotSettings, SimulationSettings
+from .untrusted import UntrustedFileError, read_regular
 
 SCENARIO_DIR = Path(str(resources.files("sphere_rotors.app") / "scenarios"))
 
@@ -255,10 +256,20 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     raise ScenarioError(f"no scenario file or shipped scenario {text!r} (shipped: {names})")
 
 
+#: The largest scenario or campaign spec file read [bytes] (the shipped ones are under 4 kB).
+TOML_MAX_BYTES = 2**20
+
+
 def read_toml_text(path: Path) -> str:
-    """The text of a TOML file; a UTF-8 byte-order mark (which TOML does not allow, and
-    ``tomllib`` reports as "Invalid statement (line 1, column 1)") is named."""
-    text = path.read_text(encoding="utf-8")
+    """The text of a TOML file: a regular file (no FIFO or device) of at most
+    :data:`TOML_MAX_BYTES`, else a :class:`ScenarioError` naming it; a UTF-8 byte-order mark
+    (which TOML does not allow, and ``tomllib`` reports as "Invalid statement (line 1,
+    column 1)") is named."""
+    try:
+        raw = read_regular(path, limit=TOML_MAX_BYTES)
+    except UntrustedFileError as e:
+        raise ScenarioError(str(e)) from None
+    text = raw.decode("utf-8")
     if text.startswith("\ufeff"):
         raise ScenarioError(
             f"{path}: starts with a UTF-8 byte-order mark (BOM), which TOML does not allow; "
