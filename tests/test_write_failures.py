@@ -20,19 +20,8 @@ from sphere_rotors.app.outputs import OutputFolder
 from sphere_rotors.cli import main
 
 from .support import subprocess_env
+from .test_viewer import SHORT
 
-SHORT = """\
-name = "short"
-start = [0, 0, 0.4, 0.3, 0.2]
-goal = [0, 0, 0, 0, 0]
-
-[planner]
-tol = 1e-2
-
-[simulation]
-tolerance = 1e-2
-fidelity_tolerance = 1e-2
-"""
 QUICK = ["--no-video", "--no-progress"]
 
 
