@@ -30,6 +30,7 @@ def _outside(o) -> list[float]:
         out.append(float(np.nextafter(o.le, math.inf)))
     if o.kind == "float" and o.ge is not None:
         out.append(float(np.nextafter(o.ge, -math.inf)))
+    out += [float(b) for b in (o.gt, o.lt) if o.kind == "float" and b is not None and b != 0]
     return out
 
 
@@ -45,6 +46,11 @@ def test_a_value_next_to_a_bound_is_shown_as_outside_it(cls):
             m = re.search(SHOWN, str(e.value))
             assert m, str(e.value)
             assert float(m.group(1)) == v, (str(e.value), v)  # reads back as the value itself
+            # The bounds shown are the bounds (π/4 is not shown as 0.785398).
+            bounds = {b for b in (o.gt, o.ge, o.lt, o.le) if b is not None}
+            shown = re.search(r"[\[(](-?[0-9.e+-]+), (-?[0-9.e+-]+)[\])]", str(e.value))
+            if shown and len(bounds) == 2:
+                assert {float(shown.group(1)), float(shown.group(2))} == bounds, str(e.value)
             checked += 1
     assert checked or cls in (TimingOptions, MotionOptions)
 
@@ -53,6 +59,7 @@ def test_number_text_is_unrounded_and_plain():
     assert number_text(4.0000001) == "4.0000001"
     assert number_text(4.0) == "4" and number_text(7) == "7" and number_text(0.25) == "0.25"
     assert number_text(1e-09) == "1e-09" and number_text(-0.1) == "-0.1"
+    assert number_text(1e6) == "1e+06" and number_text(1000000.0000001) == "1000000.0000001"
     x = float(np.nextafter(100.0, 200.0))
     assert float(number_text(x)) == x
 
@@ -67,5 +74,5 @@ def test_the_plant_scale_range_message_from_the_command_line(capsys, tmp_path):
 
 
 def test_state_bounds_show_the_value_unrounded():
-    with pytest.raises(ParameterError, match=r"x = 1000000.0000001 is beyond ±1000000 m"):
+    with pytest.raises(ParameterError, match=r"x = 1000000.0000001 is beyond ±1e\+06 m"):
         check_state("start", [0, 0, 0, 1000000.0000001, 0])

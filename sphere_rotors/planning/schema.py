@@ -37,12 +37,13 @@ KINDS = ("bool", "int", "str", "float")
 
 
 def number_text(v: float) -> str:
-    """A number in a message, unrounded: the shortest text that reads back as ``v`` (``repr``),
-    without a trailing ``.0``, so that 4.0000001 is never shown as "4" next to a bound of 4."""
+    """A number in a message, unrounded: ``:g`` when that reads back as ``v`` (``4``,
+    ``0.25``, ``1e+06``), else the shortest text that does (``repr``), so that 4.0000001 is
+    never shown as "4" next to a bound of 4."""
     if isinstance(v, int | np.integer) and not isinstance(v, bool):
         return str(int(v))
-    text = repr(float(v))
-    return text[:-2] if text.endswith(".0") else text
+    short = f"{float(v):g}"
+    return short if float(short) == float(v) else repr(float(v))
 
 
 @dataclass(frozen=True)
@@ -111,19 +112,25 @@ class Option:
 
     @property
     def interval(self) -> str:
-        """The bounds as text: ``[0.01, 100]``, ``(0, 1]``, ``> 0``, ``≥ 2`` (empty: none)."""
+        """The bounds as text for tables and help: ``[0.01, 100]``, ``(0, 1]``, ``> 0``, ``≥ 2``
+        (empty: none), six significant digits (π/4 is ``0.785398``)."""
+        return self.interval_text(lambda v: f"{v:g}")
+
+    def interval_text(self, number: Callable[[float], str] = number_text) -> str:
+        """:attr:`interval` with ``number`` formatting the bounds (default: unrounded, as the
+        range messages show them, :func:`number_text`)."""
         lo = self.gt if self.gt is not None else self.ge
         hi = self.lt if self.lt is not None else self.le
         if lo is None and hi is None:
             return ""
         if hi is None:
             assert lo is not None
-            return f"{'>' if self.gt is not None else '≥'} {number_text(lo)}"
+            return f"{'>' if self.gt is not None else '≥'} {number(lo)}"
         if lo is None:
-            return f"{'<' if self.lt is not None else '≤'} {number_text(hi)}"
+            return f"{'<' if self.lt is not None else '≤'} {number(hi)}"
         left = "(" if self.gt is not None else "["
         right = ")" if self.lt is not None else "]"
-        return f"{left}{number_text(lo)}, {number_text(hi)}{right}"
+        return f"{left}{number(lo)}, {number(hi)}{right}"
 
     def check(self, value: Any) -> None:
         """Raise :class:`ParameterError` naming the option when ``value`` is not allowed."""
@@ -157,7 +164,7 @@ class Option:
         if self.gt is None and self.lt is None:  # a supported range
             if self.ge is not None and self.le is not None:
                 raise ParameterError(
-                    f"{self.name}: {shown} is outside the supported range {self.interval}"
+                    f"{self.name}: {shown} is outside the supported range {self.interval_text()}"
                 )
             end = self.ge if self.ge is not None else self.le
             assert end is not None
@@ -165,7 +172,7 @@ class Option:
             raise ParameterError(f"{self.name} must be {bound}, got {shown}")
         if self.gt == 0 and self.ge is None and self.lt is None and self.le is None:
             raise ParameterError(f"{self.name} must be positive, got {shown}")
-        raise ParameterError(f"{self.name} must be in {self.interval}, got {shown}")
+        raise ParameterError(f"{self.name} must be in {self.interval_text()}, got {shown}")
 
 
 def option(
