@@ -86,3 +86,31 @@ def test_play_over_the_file_size_limit_prints_error_file_reason(tmp_path):
     assert m, res.stderr[-2000:]
     assert pathlib.Path(m.group(1)).parent == out, m.group(1)
     assert "Traceback" not in res.stderr and not out.exists()
+
+
+@pytest.mark.slow
+def test_a_recording_over_the_file_size_limit_fails_the_run(tmp_path):
+    """Rerun's own file sink logged EFBIG and went on (c85190e: exit 0, a truncated
+    recording.rrd in the run); the recording is written by the project, the error named."""
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT, encoding="utf-8")
+    cmd = [sys.executable, "-m", "sphere_rotors", "play", str(scenario), *QUICK, "--out"]
+    env = {**subprocess_env(), "PYTHONDONTWRITEBYTECODE": "1"}
+    first = subprocess.run([*cmd, str(tmp_path / "free")], env=env, capture_output=True,
+                           text=True, timeout=600)  # fmt: skip
+    assert first.returncode == 0, first.stderr[-2000:]
+    sizes = {p.name: p.stat().st_size for p in (tmp_path / "free").iterdir()}
+    others = max(v for k, v in sizes.items() if k != "recording.rrd")
+    assert sizes["recording.rrd"] > others, sizes  # the limit below stops the recording only
+    limit = (sizes["recording.rrd"] + others) // 2
+
+    def limited() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    out = tmp_path / "out"
+    res = subprocess.run([*cmd, str(out)], env=env, preexec_fn=limited, capture_output=True,
+                         text=True, timeout=600)  # fmt: skip
+    assert res.returncode == 1, res.stdout[-2000:] + res.stderr[-2000:]
+    assert f"error: {out / 'recording.rrd'}: File too large" in res.stderr, res.stderr[-2000:]
+    assert not out.exists()

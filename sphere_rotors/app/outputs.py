@@ -271,7 +271,12 @@ class OutputFolder:
                 with contextlib.suppress(OSError):
                     (self.stage / OWNER).unlink()
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, kind: object, exc: object, tb: object) -> None:
+        if isinstance(exc, OSError) and self.stage is not None and exc.filename:
+            # A file that could not be written is named by its place in --out (the staging
+            # folder is removed here).
+            with contextlib.suppress(ValueError, TypeError):
+                exc.filename = str(self.out / Path(exc.filename).relative_to(self.stage))
         self._release()
         if self.stage is not None and self.stage.exists():
             shutil.rmtree(self.stage, ignore_errors=True)

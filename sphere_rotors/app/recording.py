@@ -46,6 +46,7 @@ from ..planning.orientation import contact_point_on_sphere
 from ..planning.state import state_labels
 from ..simulation.robot import RobotGeometry
 from ..simulation.trace import Trace
+from .atomic import names_file
 from .plots import (
     ROTOR_NAMES,
     decimation_indices,
@@ -462,14 +463,18 @@ def write_recording(
     path = Path(path)
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(name), send_properties=False)
     bp = blueprint_for(trace, geometry.R)
-    if connect_url is None:
-        rec.save(path, default_blueprint=bp)
-    else:
-        rec.set_sinks(rr.FileSink(path), rr.GrpcSink(connect_url or None), default_blueprint=bp)
+    # Into memory, then written here: Rerun's file sink reports a full disk or a file over the
+    # size limit only as a log line (the run would pass with a truncated recording).
+    stream = rec.binary_stream()
+    grpc = [] if connect_url is None else [rr.GrpcSink(connect_url or None)]
+    rec.set_sinks(stream, *grpc, default_blueprint=bp)
     try:
         rec.send_recording_name(name)
         log_run(rec, trace, geometry=geometry, **kwargs)
-    finally:
         rec.flush()
+        data = stream.read(flush=True)
+    finally:
         rec.disconnect()
+    with names_file(path):
+        path.write_bytes(data)
     return path
