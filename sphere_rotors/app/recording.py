@@ -30,10 +30,11 @@ rolls grey, heading iterations green, the first position circle (43)-(44) red, t
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -463,18 +464,33 @@ def write_recording(
     path = Path(path)
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(name), send_properties=False)
     bp = blueprint_for(trace, geometry.R)
-    # Into memory, then written here: Rerun's file sink reports a full disk or a file over the
-    # size limit only as a log line (the run would pass with a truncated recording).
-    stream = rec.binary_stream()
     grpc = [] if connect_url is None else [rr.GrpcSink(connect_url or None)]
-    rec.set_sinks(stream, *grpc, default_blueprint=bp)
-    try:
+    with recording_file(rec, path, default_blueprint=bp, also=grpc):
         rec.send_recording_name(name)
         log_run(rec, trace, geometry=geometry, **kwargs)
+    return path
+
+
+@contextlib.contextmanager
+def recording_file(
+    rec: rr.RecordingStream,
+    path: str | Path,
+    *,
+    default_blueprint: rrb.Blueprint,
+    also: Sequence[rr.GrpcSink] = (),
+) -> Iterator[None]:
+    """What ``rec`` logs in the block is written to ``path`` when the block ends (and streamed
+    to the sinks ``also`` as it is logged). The recording goes to memory and this process
+    writes the file: Rerun's file sink reports a full disk or a file over the size limit only
+    as a log line, and the run would pass with a truncated recording; here the OSError names
+    ``path`` (:func:`~.atomic.names_file`)."""
+    stream = rec.binary_stream()
+    rec.set_sinks(stream, *also, default_blueprint=default_blueprint)
+    try:
+        yield
         rec.flush()
         data = stream.read(flush=True)
     finally:
         rec.disconnect()
     with names_file(path):
-        path.write_bytes(data)
-    return path
+        Path(path).write_bytes(data)

@@ -411,7 +411,14 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from ..app.recording import APP_ID, great_circle, plane_path, recording_id_for, sphere_path
+    from ..app.recording import (
+        APP_ID,
+        great_circle,
+        plane_path,
+        recording_file,
+        recording_id_for,
+        sphere_path,
+    )
 
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(f"campaign:{name}"),
                              send_properties=False)  # fmt: skip
@@ -424,8 +431,7 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
         ),
         collapse_panels=True,
     )
-    rec.save(path, default_blueprint=bp)
-    try:
+    with recording_file(rec, path, default_blueprint=bp):
         rec.send_recording_name(f"campaign {name}")
         status = table.column("status").to_pylist()
         names = table.column("name").to_pylist()
@@ -476,9 +482,6 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
         )  # fmt: skip
         rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN),
                 static=True)  # fmt: skip
-    finally:
-        rec.flush()
-        rec.disconnect()
     return Path(path)
 
 
