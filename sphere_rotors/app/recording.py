@@ -484,12 +484,12 @@ def recording_file(
     writes the file: Rerun's file sink reports a full disk or a file over the size limit only
     as a log line, and the run would pass with a truncated recording; here the OSError names
     ``path`` (:func:`~.atomic.names_file`)."""
-    stream = rec.binary_stream()
+    stream = rr.binary_stream(recording=rec)
     rec.set_sinks(stream, *also, default_blueprint=default_blueprint)
     try:
         yield
         rec.flush()
-        data = stream.read(flush=True)
+        data = stream.read(flush=True) or b""
     finally:
         rec.disconnect()
     with names_file(path):
