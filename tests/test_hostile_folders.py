@@ -237,3 +237,21 @@ def test_a_huge_scenario_file_is_refused_unread(tmp_path, capsys):
         fh.truncate(3 * 2**30)  # sparse; on c85190e read whole into memory
     assert main(["plan", str(big)]) == 2
     assert "big.toml: 3.0 GiB, larger than the 1 MiB" in capsys.readouterr().err
+
+
+def test_dangling_and_looping_links_and_long_fields(tmp_path, capsys):
+    run = _run_folder(tmp_path)
+    (run / "recording.rrd").unlink()
+    (run / "recording.rrd").symlink_to("missing.rrd")
+    assert main(["view", str(run)]) == 2
+    assert "recording.rrd: No such file or directory" in capsys.readouterr().err
+    (run / "recording.rrd").unlink()
+    (run / "recording.rrd").symlink_to("recording.rrd")  # a loop
+    assert main(["view", str(run)]) == 2
+    assert "recording.rrd: Too many levels of symbolic links" in capsys.readouterr().err
+    (run / "recording.rrd").unlink()
+    (run / "recording.rrd").write_bytes(b"x")
+    (run / "report.json").write_text(json.dumps({"scenario": "s" * 10**6, "status": "x"}),
+                                     encoding="utf-8")  # fmt: skip
+    line = run_line(run)
+    assert line is not None and len(line) < 400 and "s…: x" in line

@@ -37,9 +37,8 @@ def check_regular(path: Path, *, limit: int, inside: Path | None = None) -> Path
     Raises
     ------
     UntrustedFileError
-        Naming the file and what is wrong with it.
-    FileNotFoundError
-        When it does not exist.
+        Naming the file and what is wrong with it (also when it does not exist or cannot be
+        looked at).
     """
     real = Path(os.path.realpath(path))
     if inside is not None:
@@ -48,7 +47,10 @@ def check_regular(path: Path, *, limit: int, inside: Path | None = None) -> Path
             raise UntrustedFileError(f"{printable(str(path))}: a link that leads out of "
                                      f"{printable(str(inside))} (to {printable(str(real))}); "
                                      "not read")  # fmt: skip
-    st = os.stat(real)
+    try:
+        st = os.stat(real)
+    except OSError as e:  # a dangling link, a loop of links, a folder that cannot be searched
+        raise UntrustedFileError(f"{printable(str(path))}: {e.strerror}; not read") from None
     _check_stat(path, st, limit)
     return real
 
@@ -72,9 +74,9 @@ def read_regular(path: Path, *, limit: int, inside: Path | None = None) -> bytes
     Raises
     ------
     UntrustedFileError
-        Not a regular file, too large, or outside ``inside``.
+        Not a regular file, too large, outside ``inside``, or missing.
     OSError
-        When it cannot be opened or read (FileNotFoundError when it does not exist).
+        When it cannot be opened or read (no permission, say).
     """
     real = check_regular(path, limit=limit, inside=inside)
     fd = os.open(real, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | os.O_NOCTTY)
@@ -93,12 +95,15 @@ def read_regular(path: Path, *, limit: int, inside: Path | None = None) -> bytes
         os.close(fd)
 
 
-def printable(text: object, *, lines: bool = False) -> str:
+def printable(text: object, *, lines: bool = False, limit: int | None = None) -> str:
     """``str(text)`` with every control or format character (C0, DEL, C1: the terminal's escape
     sequences; Unicode's invisible format characters such as bidirectional overrides) written
     as a Python escape (``\\x1b``, ``\\u202e``), so that it prints as what it is; with
-    ``lines``, newlines are kept (a message of several lines)."""
+    ``lines``, newlines are kept (a message of several lines); with ``limit``, at most that
+    many characters of the text are shown (then ``…``)."""
     s = str(text)
+    if limit is not None and len(s) > limit:
+        return printable(s[:limit], lines=lines) + "…"
     if s.isprintable():
         return s
     return "".join(ch if ch.isprintable() or (lines and ch == "\n")

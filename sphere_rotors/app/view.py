@@ -56,18 +56,27 @@ def recording_of(target: Path) -> Path:
         if target.suffix != ".rrd":
             raise UsageError(f"{printable(repr(str(target)))} is neither a run folder nor an .rrd "
                              "recording")  # fmt: skip
-        return check_regular(target, limit=RECORDING_MAX_BYTES)
+        return _readable(target, check_regular(target, limit=RECORDING_MAX_BYTES))
     rrd = target / RECORDING
     if not os.path.lexists(rrd):
         raise UsageError(
             f"{printable(repr(str(target)))} holds no {RECORDING}: not a run folder of "
             "`sphere-rotors play` (run it first, or give the path of an .rrd file)"
         )
-    return check_regular(rrd, limit=RECORDING_MAX_BYTES, inside=target)
+    return _readable(rrd, check_regular(rrd, limit=RECORDING_MAX_BYTES, inside=target))
 
 
-#: The run's report, read for the line :func:`run_line` prints.
+def _readable(path: Path, real: Path) -> Path:
+    """``real`` when this process may read it (the viewer would fail later, less clearly)."""
+    if not os.access(real, os.R_OK):
+        raise UsageError(f"{printable(str(path))}: no permission to read it")
+    return real
+
+
+#: The run's report, read for the line :func:`run_line` prints ...
 REPORT = "report.json"
+#: ... with at most this many characters of each of its fields.
+FIELD_CHARS = 300
 
 
 def run_line(folder: Path) -> str | None:
@@ -93,9 +102,9 @@ def run_line(folder: Path) -> str | None:
         return f"run       {printable(str(path))}: unreadable ({why})"
     if not isinstance(rec, dict):
         return None
-    cause = f": {printable(rec['cause'])}" if rec.get("cause") else ""
-    name = printable(rec.get("scenario", folder.name))
-    return f"run       {name}: {printable(rec.get('status', '?'))}{cause}"
+    cause = f": {printable(rec['cause'], limit=FIELD_CHARS)}" if rec.get("cause") else ""
+    name = printable(rec.get("scenario", folder.name), limit=FIELD_CHARS)
+    return f"run       {name}: {printable(rec.get('status', '?'), limit=FIELD_CHARS)}{cause}"
 
 
 def slow_web_viewer_note(rrd: Path) -> str:
