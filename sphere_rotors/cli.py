@@ -17,6 +17,7 @@ import signal
 import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from .app.arguments import (
@@ -26,10 +27,12 @@ from .app.arguments import (
     float_arg,
     numeric_flags,
     option_values,
+    path_arg,
     state_arg,
 )
 from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
+from .app.untrusted import printable
 from .extras import MissingExtraError
 from .planning.feedback import FeedbackOptions
 from .planning.params import ParameterError, RobotParams
@@ -85,6 +88,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     limits = None if robot is None else robot.time_limits(TimingOptions.of(sc.simulation))
     result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits)
     note = parameter_note(sc, params)
+    if args.export is not None:
+        from .app.atomic import write_atomic
+        from .planning.replay import replay_export
+
+        write_atomic(args.export, json_text(replay_export(result)))
     if args.json:
         out = result.to_dict()
         out["scenario"] = sc.name
@@ -102,8 +110,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
               "refined from the steering plan:")  # fmt: skip
     elif result.method == "optimal":
         n = len(result.plan.segments)
-        print(f"plan       minimum-time motion of {result.duration:.2f} s ({n} segments); "
-              "the steering plan it started from:")  # fmt: skip
+        made = "; the steering plan it started from:" if result.parts else ""
+        print(f"plan       minimum-time motion of {result.duration:.2f} s ({n} segments){made}")
     made_from = refined or result.method == "optimal"
     for part in result.parts:
         es = ", ".join(f"{v:+.6f}" for v in part.end_state)
@@ -165,7 +173,17 @@ def _add_plan(p: argparse.ArgumentParser) -> None:
     p.add_argument("--goal", type=state_arg, help="goal state ϑ,ϕ,ψ,x,y")
     _add_scenario_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--export", type=export_arg, metavar="FILE",
+                   help="also write the plan's exact controls (plan_exact.json, docs/replay.md)")  # fmt: skip
     p.set_defaults(func=_cmd_plan)
+
+
+def export_arg(text: str) -> Path:
+    """``plan --export FILE``: a path that is not a folder (checked before the planning)."""
+    path = path_arg(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder: give the file to write")
+    return path
 
 
 def _add_analyze(p: argparse.ArgumentParser) -> None:
@@ -292,7 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return code
     except (ParameterError, ScenarioError, UsageError, ViewerError, ValueError,
             MissingExtraError) as e:  # fmt: skip
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {printable(e, lines=True)}", file=sys.stderr)  # names from files too
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -302,7 +320,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BROKEN_PIPE
     except OSError as e:  # the disk is full, a device failed: no traceback
         where = f"{e.filename}: " if e.filename else ""
-        print(f"error: {where}{e.strerror or e}", file=sys.stderr)
+        print(f"error: {printable(where)}{e.strerror or e}", file=sys.stderr)
         return EXIT_FAILED
 
 

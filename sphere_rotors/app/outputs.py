@@ -22,6 +22,7 @@ import shutil
 import stat
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +31,9 @@ from ..planning.plan import Plan
 from ..planning.state import STATE_NAMES, STATE_UNITS
 from ..simulation.playback import Playback
 from ..simulation.trace import units_entry
-from .atomic import umask
+from .atomic import names_file, umask
 from .jsonio import json_text
+from .untrusted import JSON_MAX_BYTES, printable, read_regular
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"
@@ -162,10 +164,11 @@ def _owned(folder: Path) -> set[str] | None:
     when the folder holds something else."""
     entries = {p.name for p in folder.iterdir()}
     manifest = folder / MANIFEST
-    if manifest.is_file():
-        try:
-            owned = set(json.loads(manifest.read_text(encoding="utf-8"))["files"])
-        except (OSError, ValueError, KeyError, TypeError):
+    if manifest.is_file() or manifest.is_symlink():
+        try:  # a manifest that is not a regular file of the folder is not the project's
+            text = read_regular(manifest, limit=JSON_MAX_BYTES, inside=folder)
+            owned = set(json.loads(text)["files"])
+        except (OSError, ValueError, KeyError, TypeError, RecursionError):
             return None
         owned |= {MANIFEST, PREVIOUS}
     else:
@@ -180,7 +183,7 @@ def check_output_folder(out: Path) -> None:
         if not out.is_dir() or out.is_symlink():
             raise OutputError(f"--out {str(out)!r} exists and is not a folder")
         if _owned(out) is None:
-            foreign = sorted(p.name for p in out.iterdir())[:5]
+            foreign = sorted(printable(p.name) for p in out.iterdir())[:5]
             raise OutputError(
                 f"--out {str(out)!r} holds files sphere-rotors did not write ({', '.join(foreign)}"
                 "...): choose an empty or new folder"
@@ -268,7 +271,12 @@ class OutputFolder:
                 with contextlib.suppress(OSError):
                     (self.stage / OWNER).unlink()
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, kind: object, exc: object, tb: object) -> None:
+        if isinstance(exc, OSError) and self.stage is not None and exc.filename:
+            # A file that could not be written is named by its place in --out (the staging
+            # folder is removed here).
+            with contextlib.suppress(ValueError, TypeError):
+                exc.filename = str(self.out / Path(exc.filename).relative_to(self.stage))
         self._release()
         if self.stage is not None and self.stage.exists():
             shutil.rmtree(self.stage, ignore_errors=True)
@@ -281,10 +289,17 @@ class OutputFolder:
             self.files.append(name)
         return self.stage / name
 
+    @contextlib.contextmanager
+    def writing(self, name: str) -> Iterator[Path]:
+        """:meth:`path` for a writer of the block: an :class:`OSError` of the block that names
+        no file (the disk full, the file too large) names ``out/name``."""
+        with names_file(self.out / name):
+            yield self.path(name)
+
     def write(self, name: str, data: bytes | str) -> Path:
         """Write one file of the output."""
-        p = self.path(name)
-        p.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
+        with self.writing(name) as p:
+            p.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
         return p
 
     def commit(self) -> dict[str, Path]:
@@ -296,7 +311,8 @@ class OutputFolder:
         missing = [n for n in self.files if not (self.stage / n).is_file()]
         if missing:
             raise OutputError(f"internal: staged files missing: {missing}")
-        (self.stage / MANIFEST).write_text(json_text({"files": sorted(self.files)}), "utf-8")
+        with names_file(self.out / MANIFEST):
+            (self.stage / MANIFEST).write_text(json_text({"files": sorted(self.files)}), "utf-8")
         mode = 0o666 & ~umask()
         for p in self.stage.iterdir():
             os.chmod(p, mode)
@@ -307,9 +323,11 @@ class OutputFolder:
             self.out.rmdir()  # an empty folder holds no run to keep
             had_previous = False
         if had_previous:
-            os.replace(self.out, previous)
+            with names_file(self.out):
+                os.replace(self.out, previous)
         try:
-            os.replace(self.stage, self.out)
+            with names_file(self.out):
+                os.replace(self.stage, self.out)
         except BaseException:
             if had_previous:  # put the previous complete result back
                 os.replace(previous, self.out)

@@ -36,6 +36,16 @@ _KEY = "sphere_rotors.option"
 KINDS = ("bool", "int", "str", "float")
 
 
+def number_text(v: float) -> str:
+    """A number in a message, unrounded: ``:g`` when that reads back as ``v`` (``4``,
+    ``0.25``, ``1e+06``), else the shortest text that does (``repr``), so that 4.0000001 is
+    never shown as "4" next to a bound of 4."""
+    if isinstance(v, int | np.integer) and not isinstance(v, bool):
+        return str(int(v))
+    short = f"{float(v):g}"
+    return short if float(short) == float(v) else repr(float(v))
+
+
 @dataclass(frozen=True)
 class Declaration:
     """What :func:`option` records for a field (its type and attribute come from the class)."""
@@ -102,18 +112,25 @@ class Option:
 
     @property
     def interval(self) -> str:
-        """The bounds as text: ``[0.01, 100]``, ``(0, 1]``, ``> 0``, ``≥ 2`` (empty: none)."""
+        """The bounds as text for tables and help: ``[0.01, 100]``, ``(0, 1]``, ``> 0``, ``≥ 2``
+        (empty: none), six significant digits (π/4 is ``0.785398``)."""
+        return self.interval_text(lambda v: f"{v:g}")
+
+    def interval_text(self, number: Callable[[float], str] = number_text) -> str:
+        """:attr:`interval` with ``number`` formatting the bounds (default: unrounded, as the
+        range messages show them, :func:`number_text`)."""
         lo = self.gt if self.gt is not None else self.ge
         hi = self.lt if self.lt is not None else self.le
         if lo is None and hi is None:
             return ""
         if hi is None:
-            return f"{'>' if self.gt is not None else '≥'} {lo:g}"
+            assert lo is not None
+            return f"{'>' if self.gt is not None else '≥'} {number(lo)}"
         if lo is None:
-            return f"{'<' if self.lt is not None else '≤'} {hi:g}"
+            return f"{'<' if self.lt is not None else '≤'} {number(hi)}"
         left = "(" if self.gt is not None else "["
         right = ")" if self.lt is not None else "]"
-        return f"{left}{lo:g}, {hi:g}{right}"
+        return f"{left}{number(lo)}, {number(hi)}{right}"
 
     def check(self, value: Any) -> None:
         """Raise :class:`ParameterError` naming the option when ``value`` is not allowed."""
@@ -143,17 +160,19 @@ class Option:
         high_ok = (self.lt is None or v < self.lt) and (self.le is None or v <= self.le)
         if low_ok and high_ok:
             return
-        shown = f"{v:g}" if math.isfinite(v) else str(value)
+        shown = number_text(value) if math.isfinite(v) else str(value)
         if self.gt is None and self.lt is None:  # a supported range
             if self.ge is not None and self.le is not None:
                 raise ParameterError(
-                    f"{self.name}: {shown} is outside the supported range {self.interval}"
+                    f"{self.name}: {shown} is outside the supported range {self.interval_text()}"
                 )
-            bound = f"at least {self.ge:g}" if self.ge is not None else f"at most {self.le:g}"
+            end = self.ge if self.ge is not None else self.le
+            assert end is not None
+            bound = f"{'at least' if self.ge is not None else 'at most'} {number_text(end)}"
             raise ParameterError(f"{self.name} must be {bound}, got {shown}")
         if self.gt == 0 and self.ge is None and self.lt is None and self.le is None:
             raise ParameterError(f"{self.name} must be positive, got {shown}")
-        raise ParameterError(f"{self.name} must be in {self.interval}, got {shown}")
+        raise ParameterError(f"{self.name} must be in {self.interval_text()}, got {shown}")
 
 
 def option(
