@@ -1,4 +1,4 @@
-# Two entry points (see README): `make demo` runs the paper's scenario end to end,
+# Two entry points (see README): `make demo` runs the paper's example beside the minimum-time motion,
 # `make test` runs the test suite. Both create the virtual environment first.
 PYTHON ?= python3
 VENV ?= .venv
@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/python scripts/run_scenario.py paper_k2.5 --out $(OUT)/paper_k2.5
+	MUJOCO_GL=egl $(BIN)/sphere-rotors demo --out $(OUT)/demo
 
 # On every core (pytest-xdist); tests sharing a module-scoped fixture stay on one worker (see
 # tests/conftest.py), so that the fixture is computed once.

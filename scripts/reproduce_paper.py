@@ -25,7 +25,6 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import itertools
 
 import matplotlib.pyplot as plt
 import matplotlib.ticker
@@ -34,19 +33,15 @@ import numpy as np
 from sphere_rotors import reproduction as rp
 from sphere_rotors.app.atomic import write_atomic
 from sphere_rotors.app.jsonio import json_text
-from sphere_rotors.app.recording import PART_COLOURS as _PART_RGB
+from sphere_rotors.app.paths_figure import contact_paths_figure
 from sphere_rotors.batch.engine import dask_client
 from sphere_rotors.planning.orientation import contact_point_on_sphere
 
-#: Manoeuvre parts in the colours of the Rerun views and the video (Fig. 6: heading green,
-#: position circles red and blue, trivial rolls grey).
-PART_COLOURS = {k: tuple(c / 255 for c in rgb) for k, rgb in _PART_RGB.items()}
 #: One colour per coordinate in every figure (Figs. 4, 5 and the η scan); none of them is a
 #: part colour of Figs. 6-7.
 COORD_COLOURS = {"theta": "#7b3294", "phi": "#e08214", "psi": "#1b9e9e", "x": "#8c510a",
                  "y": "#2166ac"}  # fmt: skip
 COORD_LABELS = {"theta": "ϑ", "phi": "ϕ", "psi": "ψ", "x": "x", "y": "y"}
-SINGULAR_COLOUR = (200 / 255, 0.0, 200 / 255)  # the Rerun sphere view's singular circle
 QUICK_KS = (0.0, 2.5, 10.0)
 QUICK_ETAS = (0.2, 0.4, 0.6, 0.8, 0.96)
 QUICK_SCAN = tuple(round(0.3 + 0.1 * j, 2) for j in range(8))
@@ -98,65 +93,12 @@ def fig_time_histories(run: rp.ExampleRun, part: str, title: str) -> plt.Figure:
     return fig
 
 
-def _coloured(ax, xs: np.ndarray, ys: np.ndarray, kinds: np.ndarray, *zs: np.ndarray,
-              lw: float = 1.0) -> None:  # fmt: skip
-    """Plot a path piecewise by kind (breaking the line where the kind changes)."""
-    change = np.flatnonzero(kinds[1:] != kinds[:-1]) + 1
-    bounds = [0, *change.tolist(), len(kinds)]
-    for i0, i1 in itertools.pairwise(bounds):
-        j1 = min(i1 + 1, len(kinds))
-        args = [xs[i0:j1], ys[i0:j1]] + [z[i0:j1] for z in zs]
-        ax.plot(*args, color=PART_COLOURS.get(kinds[i0], "k"), lw=lw)
-
-
 def fig_contact_paths(run: rp.ExampleRun, title: str) -> plt.Figure:
-    """Figs. 6-7: the contact point on the plane (left) and on the sphere in the shell frame
-    (right: the lower hemisphere, where the path is, with the singular great circle ϑ = ±π/2,
-    the shell's equator, drawn as in the Rerun sphere view)."""
-    s = rp.sample_part(run.result, ["heading", "position"])
-    x, kinds = s["state"], s["kind"]
-    fig = plt.figure(figsize=(12, 5.6))
-    fig.suptitle(title)
-    a = fig.add_subplot(1, 2, 1)
-    _coloured(a, x[:, 3], x[:, 4], kinds)
-    a.plot([rp.PAPER_START[3]], [rp.PAPER_START[4]], "ko", ms=4, label="start")
-    a.plot([0.0], [0.0], "k*", ms=9, label="goal")
-    for kind, label in (("heading", "part 1 (heading)"), ("position_a", "part 2: (43)-(44)"),
-                        ("position_b", "part 2: (45)-(46)")):  # fmt: skip
-        a.plot([], [], color=PART_COLOURS[kind], label=label)
-    a.set_aspect("equal", adjustable="datalim")
-    a.set_xlabel("x [m]")
-    a.set_ylabel("y [m]")
-    a.grid(alpha=0.3)
-    a.legend(fontsize=8, loc="lower right")
-    a.set_title("contact point on the plane")
-    b = fig.add_subplot(1, 2, 2, projection="3d")
-    c = contact_point_on_sphere(x[:, 0], x[:, 1], 1.0)
-    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 37), np.linspace(np.pi / 2, np.pi, 10))
-    b.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v), color="0.82",
-                     lw=0.4)  # fmt: skip
-    w = np.linspace(0, 2 * np.pi, 181)
-    b.plot(np.cos(w), np.sin(w), 0 * w, color=SINGULAR_COLOUR, lw=2.0,
-           label="singular great circle ϑ = ±π/2")  # fmt: skip
-    b.plot([0], [0], [-1], "k.", ms=6, label="south pole ϑ = ϕ = 0")
-    _coloured(b, c[:, 0], c[:, 1], kinds, c[:, 2], lw=1.4)
-    b.set_xlim(-1, 1)
-    b.set_ylim(-1, 1)
-    b.set_zlim(-1, 0)
-    b.set_box_aspect((2, 2, 1))
-    for setter in (b.set_xticks, b.set_yticks):
-        setter([-1, 0, 1])
-    b.set_zticks([-1, -0.5, 0])
-    b.set_xlabel("shell x [m]", labelpad=2)
-    b.set_ylabel("shell y [m]", labelpad=2)
-    b.set_zlabel("shell z [m]", labelpad=2)
-    b.tick_params(labelsize=8, pad=0)
-    b.view_init(elev=-22, azim=-60)
-    # Under the 3-D axes, where no axis label is (in the upper left it covered "shell x [m]").
-    b.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, 0.02), ncol=2, frameon=False)
-    b.set_title("contact point on the sphere (shell frame, lower hemisphere)")
-    fig.tight_layout()
-    return fig
+    """Figs. 6-7: the contact point on the plane and on the sphere in the shell frame, over the
+    nontrivial manoeuvre (:func:`~sphere_rotors.app.paths_figure.contact_paths_figure`, the
+    figure every run folder's ``paths.png`` is)."""
+    return contact_paths_figure(run.result.plan, title, goal=rp.PAPER_GOAL,
+                                parts=("heading", "position"))  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------

@@ -19,6 +19,8 @@ from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from .app.arguments import (
     EXIT_BAD_INPUT,
     UsageError,
@@ -33,9 +35,10 @@ from .app.scenario_files import Scenario, ScenarioError, load_scenario
 from .extras import MissingExtraError
 from .planning.feedback import FeedbackOptions
 from .planning.params import ParameterError, RobotParams
+from .planning.planner import PLANNER_LABELS, PlanResult
 from .planning.planner_options import PlannerOptions
 from .planning.schema import option_named
-from .planning.state import check_state
+from .planning.state import STATE_SYMBOLS, branch_shift, check_state
 from .simulation.faults import Faults
 from .simulation.settings import RobotSettings
 from .version import __version__
@@ -93,24 +96,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         return 0
     print(f"scenario   {sc.name}  ({params.label})")
     print(f"robot      {note}")
-    print(f"status     {result.status.value} ({result.method} motion): {result.message}")
-    ref = result.refinement
-    refined = ref is not None and ref.plan is result.plan
-    # A refined or minimum-time plan lists the steering parts it was made from.
-    if refined and ref is not None:
-        print(f"plan       1 refined segment ({ref.objective}) of {result.duration:.2f} s, "
-              "refined from the steering plan:")  # fmt: skip
-    elif result.method == "optimal":
-        n = len(result.plan.segments)
-        print(f"plan       minimum-time motion of {result.duration:.2f} s ({n} segments); "
-              "the steering plan it started from:")  # fmt: skip
-    made_from = refined or result.method == "optimal"
-    for part in result.parts:
-        es = ", ".join(f"{v:+.6f}" for v in part.end_state)
-        print(f"  {'steering ' if made_from else ''}{part.name:<14} {part.iterations:>3} "
-              f"iterations  {part.duration:8.2f} s  end ({es})")  # fmt: skip
-    fs = ", ".join(f"{v:+.6f}" for v in result.final_state)
-    print(f"final      ({fs})")
+    print(f"status     {result.status.value} by {PLANNER_LABELS[result.planner]}: {result.message}")
+    _print_parts(result)
     print(f"error      {result.final_error:.3e} (largest per coordinate)")
     print(
         f"duration   {result.duration:.2f} s of motion, planned in {result.plan_seconds * 1e3:.1f} ms"
@@ -121,6 +108,39 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     for w in result.warnings:
         print(f"warning    {w}")
     return 0
+
+
+def _print_parts(result: PlanResult) -> None:
+    """The plan's parts and its final state, for ``plan``. A minimum-time motion lists its own
+    parts (launch, cruise, landing); a refined plan the steering parts it was refined from.
+    Angles are printed in the goal's branch (a plan reaches the goal modulo 2π), saying so."""
+    ref = result.refinement
+    refined = ref is not None and ref.plan is result.plan
+    optimal = result.method == "optimal"
+    if refined and ref is not None:
+        print(f"plan       1 refined segment ({ref.objective}) of {result.duration:.2f} s, "
+              "refined from the steering plan:")  # fmt: skip
+    elif optimal:
+        n = len(result.parts)
+        print(f"plan       minimum-time motion of {result.duration:.2f} s in {n} parts:")
+    shift = branch_shift(result.final_state, result.goal)
+
+    def state(values: Sequence[float]) -> str:
+        return ", ".join(f"{v:+.6f}" for v in np.asarray(values) + shift)
+
+    for part in result.parts:
+        its = " " * 14 if optimal else f"{part.iterations:>3} iterations"
+        print(f"  {'steering ' if refined else ''}{part.name:<14} {its}  {part.duration:8.2f} s  "
+              f"end ({state(part.end_state)})")  # fmt: skip
+    print(f"final      ({state(result.final_state)})")
+    if shift.any():
+        own = []
+        for j in np.flatnonzero(shift):
+            raw, k = result.final_state[j], -round(shift[j] / (2 * np.pi))
+            turns = f"{'+' if k > 0 else '−'} {'' if abs(k) == 1 else abs(k)}2π"
+            own.append(f"{STATE_SYMBOLS[j]} = {raw:+.6f} = {raw - 2 * np.pi * k:+.6f} {turns}")
+        print(f"angles     printed in the goal's branch: the plan ends at {', '.join(own)} (it "
+              "reaches the goal modulo 2π; --json gives its own values)")  # fmt: skip
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
@@ -156,6 +176,7 @@ COMMANDS = {
     "play": "plan, play in MuJoCo, check, and write data, recording and video",
     "view": "open an existing run folder (or .rrd) in the Rerun viewer, running nothing",
     "campaign": "a Monte Carlo campaign of scenarios on Dask (Parquet)",
+    "demo": "the paper's example beside the minimum-time motion, both played and checked",
 }
 
 
@@ -191,6 +212,8 @@ def _add_command(name: str, p: argparse.ArgumentParser) -> None:
         from .app import play as module
     elif name == "view":
         from .app import view as module
+    elif name == "demo":
+        from .app import demo as module
     else:
         from .batch import campaign as module
     module.add_arguments(p)

@@ -232,6 +232,7 @@ class OutputFolder:
         self.out = Path(out)
         self.stage: Path | None = None
         self.files: list[str] = []
+        self.folders: list[str] = []
         self.committed = False
         #: Paths that could not be removed after the commit (e.g. an immutable file in the run
         #: before the previous one); the new run is complete regardless.
@@ -281,6 +282,15 @@ class OutputFolder:
             self.files.append(name)
         return self.stage / name
 
+    def folder(self, name: str) -> Path:
+        """Where a sub-folder of the output goes (inside the staging folder; not created): one
+        run folder of several, itself written all or nothing (``OutputFolder(folder.folder(n))``),
+        committed with the rest."""
+        assert self.stage is not None, "use OutputFolder as a context manager"
+        if name not in self.folders:
+            self.folders.append(name)
+        return self.stage / name
+
     def write(self, name: str, data: bytes | str) -> Path:
         """Write one file of the output."""
         p = self.path(name)
@@ -294,12 +304,15 @@ class OutputFolder:
         assert self.stage is not None
         check_output_folder(self.out)  # nothing foreign appeared meanwhile
         missing = [n for n in self.files if not (self.stage / n).is_file()]
+        missing += [n for n in self.folders if not (self.stage / n).is_dir()]
         if missing:
             raise OutputError(f"internal: staged files missing: {missing}")
-        (self.stage / MANIFEST).write_text(json_text({"files": sorted(self.files)}), "utf-8")
+        names = sorted(self.files + self.folders)
+        (self.stage / MANIFEST).write_text(json_text({"files": names}), "utf-8")
         mode = 0o666 & ~umask()
         for p in self.stage.iterdir():
-            os.chmod(p, mode)
+            if not p.is_dir():  # a sub-folder keeps the mode its own commit gave it
+                os.chmod(p, mode)
         previous = self.stage / PREVIOUS
         self._release()
         had_previous = self.out.exists()
@@ -320,4 +333,4 @@ class OutputFolder:
             shutil.rmtree(older, ignore_errors=True)
             if older.exists():
                 self.leftovers.append(older)
-        return {n: self.out / n for n in self.files}
+        return {n: self.out / n for n in self.files + self.folders}

@@ -7,6 +7,8 @@ The folder (``--out``, default ``out/<scenario name>``) receives::
     commands.csv     the executed (time-planned) rotor commands at every control step
     trace.npz        the MuJoCo trace (Trace.save); trace_closed_loop.npz for closed-loop scenarios
     report.json      the verdict and the realisability checks (also report.md)
+    binding.png      the limit that binds the time plan over the motion
+    paths.png        the contact path on the plane and on the sphere by manoeuvre part (Fig. 6)
     recording.rrd    Rerun recording with its blueprint
     video.mp4        off-screen MuJoCo video (unless --no-video)
     run.json         wall-clock timings, versions and the command line (not reproducible)
@@ -33,7 +35,9 @@ from typing import Any
 from ..extras import require
 from ..planning.feedback import FeedbackOptions
 from ..planning.params import ParameterError
+from ..planning.planner import PLANNER_LABELS
 from ..planning.schema import option_named
+from ..planning.timing.time_plan import motion_seconds
 from ..simulation.faults import Faults
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
@@ -58,6 +62,8 @@ from .outputs import (
     npz_bytes,
     plan_table,
 )
+from .paths_figure import write_paths_png
+from .progress import progress_bar
 from .recording import write_recording
 from .report import plot_binding, report_markdown
 from .scenario_files import Scenario, folder_name, load_scenario
@@ -126,11 +132,19 @@ def plan_json(run: PipelineResult) -> dict:
     return out
 
 
+def paths_title(run: PipelineResult) -> str:
+    """The title of ``paths.png``: the scenario, its planner and the planned and executed
+    motion times."""
+    return (f"{run.scenario.name}: {PLANNER_LABELS[run.plan.planner]}, planned "
+            f"{run.plan.duration:.2f} s, executed {motion_seconds(run.motion_duration)} s in MuJoCo")  # fmt: skip
+
+
 def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
     """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz (units in
     the CSV header and the ``units`` entry), commands.csv, trace.npz (and trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
-    report.md and binding.png (the limit that binds the time plan over time). Returns the plan
-    summary and the report (for the recording)."""
+    report.md, binding.png (the limit that binds the time plan over time) and paths.png (the
+    contact path on the plane and on the sphere, coloured by manoeuvre part, as Fig. 6).
+    Returns the plan summary and the report (for the recording)."""
     summary = plan_json(run)
     folder.write("plan.json", json_text(summary))
     table = plan_table(run.plan.plan)
@@ -143,6 +157,8 @@ def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
     report = run.to_dict()
     if run.playback.time_plan is not None:
         plot_binding(run.playback.time_plan, folder.path("binding.png"))
+    write_paths_png(run.plan.plan, folder.path("paths.png"), paths_title(run),
+                    goal=run.scenario.goal, simulated=run.playback.trace.state)  # fmt: skip
     folder.write("report.json", json_text(report))
     folder.write("report.md", report_markdown(report, run.scenario.name))
     return {"plan": summary, "report": report}
@@ -150,13 +166,13 @@ def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
 
 @contextlib.contextmanager
 def _step_bar(*, enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]:
-    """A tqdm bar fed by ``progress(stage, done, total)`` callbacks (None when disabled)."""
+    """A progress bar (:func:`~sphere_rotors.app.progress.progress_bar`: plain lines when
+    stderr is not a terminal) fed by ``progress(stage, done, total)`` callbacks (None when
+    disabled)."""
     if not enabled:
         yield None
         return
-    from tqdm import tqdm
-
-    with tqdm(desc="playback", unit="step", unit_scale=True, leave=False, disable=None) as bar:
+    with progress_bar(desc="playback", unit="step", unit_scale=True, leave=False) as bar:
 
         def progress(stage: str, done: int, total: int) -> None:
             bar.set_description(stage)

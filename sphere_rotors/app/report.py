@@ -12,9 +12,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..planning.planner import PLANNER_LABELS
 from ..planning.state import STATE_SYMBOLS, STATE_UNITS
 from ..planning.timing.limits import LIMITS
-from ..planning.timing.time_plan import TimePlan
+from ..planning.timing.time_plan import LAW_LABELS, TimePlan, motion_seconds
 from .atomic import write_atomic
 from .markdown import fmt, table
 
@@ -38,7 +39,7 @@ _MODEL_UNITS = {"R": "m", "M": "kg", "Jzz": "kg m²", "Jxx": "kg m²", "Jr": "kg
 #: Keys the sections below write (the others go to "Other").
 _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physical_note", "plan",
           "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
-          "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
+          "closed_loop", "time_plan", "executed_duration", "motion_duration", "run_tolerance", "slip_tolerance",
           "friction_gate", "mu", "friction_demand_max", "gates_passed", "final_state",
           "force_gate", "actuator_force_max", "symptoms", "limits", "open_loop_reached",
           "correction_gate", "correction_max", "open_loop",
@@ -72,17 +73,19 @@ def _facts(r: dict) -> list[str]:
     """One sentence: the plan's status, the playback's and how it was timed."""
     pb = r.get("playback") or {}
     plan = r.get("plan") or {}
-    method = f" ({plan['method']} motion)" if "method" in plan else ""
-    facts = [f"plan {plan['status']}{method}"] if "status" in plan else []
+    by = PLANNER_LABELS.get(plan.get("planner", ""))
+    facts = [f"plan {plan['status']}" + (f" by {by}" if by else "")] if "status" in plan else []
     if pb:
         facts.append(f"playback {pb.get('status')} ({pb.get('message')})")
         tp = r.get("time_plan")
+        motion = r.get("motion_duration")
+        motion = "" if motion is None else f" ({_motion(motion)} s of motion)"
         if isinstance(tp, dict) and tp.get("law") == "optimal":
-            facts.append(f"executed with the time-optimal timing of the path "
-                         f"({fmt(tp.get('executed_duration'))} s of motion)")  # fmt: skip
+            facts.append(f"executed with the time-optimal timing of the path{motion}")
         elif pb.get("time_scale") is not None:
-            facts.append(f"played {fmt(pb['time_scale'])}× slower than planned")
-    return ["; ".join(facts).capitalize() + "."] if facts else []
+            facts.append(f"played {fmt(pb['time_scale'])}× slower than planned{motion}")
+    text = "; ".join(facts)
+    return [text[:1].upper() + text[1:] + "."] if facts else []
 
 
 def _errors(r: dict) -> list[str]:
@@ -162,8 +165,8 @@ def _time_plan_and_gates(r: dict) -> list[str]:
     if isinstance(tp, dict):
         uni = tp.get("uniform") or {}
         shares = tp.get("binding_shares") or {}
-        lines += ["## Time plan and gates", "", f"- {tp.get('law')} timing: {tp.get('message')}",
-                  f"- executed: {fmt(tp.get('executed_duration'))} s of motion (uniform factor "
+        lines += ["## Time plan and gates", "", f"- {LAW_LABELS.get(tp.get('law'), tp.get('law'))} timing: {tp.get('message')}",
+                  f"- executed: {_motion(tp.get('executed_duration'))} s of motion (uniform factor "
                   f"{fmt(uni.get('scale'))}: {fmt(uni.get('duration'))} s)"]  # fmt: skip
         if shares:
             lines.append("- binding limit, share of the time: "
@@ -178,6 +181,11 @@ def _time_plan_and_gates(r: dict) -> list[str]:
                      f"forcerange{_correction(r)}: "
                      f"{'passed' if r.get('gates_passed') else 'failed'}")  # fmt: skip
     return lines
+
+
+def _motion(seconds: Any) -> str:
+    """Seconds of motion as every report prints them (``-`` when missing)."""
+    return motion_seconds(seconds) if isinstance(seconds, int | float) else "-"
 
 
 def _correction(r: dict) -> str:
@@ -295,7 +303,7 @@ def plot_binding(tp: TimePlan, path: str | Path) -> Path:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("demand / (margin × limit)")
     top.set_title(
-        f"{tp.law} time plan: {tp.executed_duration:.1f} s "
+        f"{LAW_LABELS.get(tp.law, tp.law)} time plan: {motion_seconds(tp.executed_duration)} s "
         f"(uniform factor {tp.uniform.scale:g}: {tp.uniform.scale * tp.source.duration:.1f} s)"
     )
     if b.t.size:

@@ -55,7 +55,7 @@ from typing import Any
 from ..planning.feedback import FeedbackOptions
 from ..planning.params import ParameterError, RobotParams
 from ..planning.planner_options import PlannerOptions
-from ..planning.schema import from_table
+from ..planning.schema import from_table, unknown_keys
 from ..planning.state import check_state
 from ..simulation.faults import Faults
 from ..simulation.scenario import Scenario
@@ -192,11 +192,9 @@ _TOP = {"name", "description", "start", "goal", "robot", "planner", "simulation"
 
 def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = None) -> Scenario:
     """Validate a scenario given as a dict (the parsed TOML)."""
-    unknown = sorted(set(data) - _TOP)
+    unknown = unknown_keys(data, sorted(_TOP))
     if unknown:
-        raise ScenarioError(
-            f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_TOP))}"
-        )
+        raise ScenarioError(unknown)
     for key in ("start", "goal"):
         if key not in data:
             raise ScenarioError(f"missing '{key}' (a list of 5 values ϑ, ϕ, ψ, x, y)")

@@ -28,6 +28,7 @@ from ..simulation.robot import SimRobot
 from ..simulation.trace import Trace
 from .atomic import atomic_path
 from .overlay import GOAL_RGBA, draw_legend, draw_overlay, legend_entries, overlay_lines
+from .progress import progress_bar
 from .views import PART_COLOURS, piece_kinds
 
 #: Largest number of trail segments (the simulated path is resampled by arc length to at most
@@ -434,11 +435,9 @@ def render_frames(
 def _progress(it, enabled: bool, desc: str, total: int | None = None):
     if not enabled:
         return it
-    from tqdm import tqdm
-
-    # disable=None: no bar when stderr is not a terminal (logs, CI).
-    return tqdm(it, desc=desc, unit="frame", leave=False, dynamic_ncols=True, disable=None,
-                total=total)  # fmt: skip
+    # Plain lines now and then when stderr is not a terminal (logs, CI).
+    return progress_bar(it, desc=desc, unit="frame", leave=False, dynamic_ncols=True,
+                        total=total)  # fmt: skip
 
 
 def set_ffmpeg() -> None:

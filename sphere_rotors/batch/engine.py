@@ -11,6 +11,7 @@ from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
 
 from ..app.arguments import UsageError, bounded_arg
+from ..app.progress import progress_bar
 from ..extras import require
 from ..planning.status import Verdict
 
@@ -252,15 +253,15 @@ def run_on_dask(
 
 
 class ProgressBar:
-    """A tqdm bar (on stderr) with passed / failed / error counts and tqdm's ETA."""
+    """A tqdm bar (on stderr) with passed / failed / error counts and tqdm's ETA; periodic
+    plain lines when stderr is not a terminal (:func:`~sphere_rotors.app.progress.progress_bar`)."""
 
     def __init__(self, total: int, *, initial: int = 0, desc: str = "cases", unit: str = "case",
                  enabled: bool = True) -> None:  # fmt: skip
-        from tqdm import tqdm
-
         self.counts = {v.value: 0 for v in Verdict}
-        self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, file=sys.stderr,
-                        disable=not enabled, dynamic_ncols=True, smoothing=0.05)  # fmt: skip
+        self.bar = progress_bar(total=total, initial=initial, desc=desc, unit=unit,
+                                file=sys.stderr, enabled=enabled, dynamic_ncols=True,
+                                smoothing=0.05)  # fmt: skip
         self.bar.set_postfix(self.counts, refresh=False)
 
     def update(self, status: str) -> None:

@@ -4,7 +4,8 @@ From the rows of :mod:`sphere_rotors.batch.campaign` (a pyarrow Table, one row p
 or nothing into one folder (:class:`~sphere_rotors.app.outputs.OutputFolder`):
 
 - ``report.md``: counts, success rate with its 95 % Wilson interval, error and timing quantiles,
-  success by distance, k and friction, the failing cases with their causes;
+  success by distance, k and friction, the cases per planner, the failing cases with their
+  planner and cause;
 - ``summary.json``: the same figures as strict JSON;
 - ``success_vs_distance.png``, ``success_vs_k.png``, ``success_vs_friction.png``,
   ``errors.png`` and ``timings.png``;
@@ -21,6 +22,7 @@ otherwise; ϑ and ψ modulo 2π.
 from __future__ import annotations
 
 import io
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,7 @@ from ..app.jsonio import json_text
 from ..app.markdown import clip, fmt
 from ..app.markdown import table as markdown_table
 from ..app.outputs import OutputFolder
+from ..planning.planner import PLANNERS
 from ..planning.status import Verdict
 
 #: Colours of the case statuses (RGB), in the figures and the recording.
@@ -124,6 +127,14 @@ def _friction(table: Any) -> NDArray[np.float64]:
     return column(table, "sim_friction")
 
 
+def _planners(table: Any) -> list[str]:
+    """The planner of every case (``steering`` or ``minimum_time``; from ``plan_method`` in a
+    folder written before the ``planner`` column existed; ``-`` where no plan was made)."""
+    if "planner" in table.column_names:
+        return [v or "-" for v in table.column("planner").to_pylist()]
+    return [PLANNERS.get(v, "-") if v else "-" for v in table.column("plan_method").to_pylist()]
+
+
 def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
     """The figures of the report (JSON-ready)."""
     status = np.array(table.column("status").to_pylist(), dtype=object)
@@ -148,6 +159,7 @@ def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
         "success_rate": k / n if n else None,
         "success_ci95": list(ci),
         "plan_converged_rate": float(plan_ok.mean()) if n else None,
+        "planners": dict(sorted(Counter(_planners(table)).items())),
         "errors": {c: _quantiles(column(table, c)) for c, _ in ERRORS},
         "timings": {
             "case_seconds": _quantiles(column(table, "seconds")),
@@ -355,6 +367,8 @@ def report_markdown(table: Any, spec: Any = None) -> str:
         f"- **success rate {_g(s['success_rate'], '.3f')}** (95 % Wilson interval "
         f"{s['success_ci95'][0]:.3f} – {s['success_ci95'][1]:.3f}); plan converged in "
         f"{_g(s['plan_converged_rate'], '.3f')} of the cases",
+        "- planner (the plan played): "
+        + ", ".join(f"{name} {count}" for name, count in s["planners"].items()),
         "- a case passes when the plan converged and MuJoCo passed the checks of `validate` "
         "(error to plan at the end and over the run, the reduced model's fidelity, slip, "
         "friction demand); a closed-loop case when the closed loop reached the goal",
@@ -387,10 +401,11 @@ def report_markdown(table: Any, spec: Any = None) -> str:
     if bad:
         names, causes = table.column("name").to_pylist(), table.column("cause").to_pylist()
         ids = table.column("case_id").to_pylist()
-        rows = [(ids[j], names[j], status[j],
+        planners = _planners(table)
+        rows = [(ids[j], names[j], planners[j], status[j],
                  clip((causes[j] or "").replace("\n", " "), MAX_CAUSE).replace("|", "\\|"))
                 for j in bad[:MAX_LISTED]]  # fmt: skip
-        lines += markdown_table(("case", "name", "status", "cause"), rows)
+        lines += markdown_table(("case", "name", "planner", "status", "cause"), rows)
         if len(bad) > MAX_LISTED:
             lines.append(f"\n… and {len(bad) - MAX_LISTED} more (see results.parquet).")
     else:

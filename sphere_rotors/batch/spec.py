@@ -24,7 +24,7 @@ from ..app.scenario_files import (
     toml_text,
 )
 from ..planning.params import ParameterError
-from ..planning.schema import option_named, options_of
+from ..planning.schema import nearest_key, option_named, options_of, unknown_keys
 from ..planning.state import MAX_ANGLE, MAX_POSITION, STATE_NAMES
 from ..simulation.scenario import SECTIONS
 
@@ -119,9 +119,10 @@ def parse_distribution(v: Any, kind: str, where: str) -> Distribution:
         except ScenarioError as e:
             raise CampaignError(str(e)) from None
     if len(v) != 1 or next(iter(v)) not in DISTRIBUTIONS:
+        near = nearest_key(str(next(iter(v))), DISTRIBUTIONS) if len(v) == 1 else None
         raise CampaignError(
             f"{where}: a distribution is a table with one key of {', '.join(DISTRIBUTIONS)}, "
-            f"got {v!r}"
+            f"got {v!r}" + ("" if near is None else f" (did you mean {near!r}?)")
         )
     dist, arg = next(iter(v.items()))
     if not isinstance(arg, list) or not arg:
@@ -269,11 +270,9 @@ class CampaignSpec:
 
 def parse_spec(data: dict, *, name: str = "campaign", path: Path | None = None) -> CampaignSpec:
     """Validate a campaign spec given as a dict (the parsed TOML)."""
-    unknown = sorted(set(data) - _TOP)
+    unknown = unknown_keys(data, sorted(_TOP))
     if unknown:
-        raise CampaignError(
-            f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_TOP))}"
-        )
+        raise CampaignError(unknown)
     nm = data.get("name", name)
     if not isinstance(nm, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", nm):
         raise CampaignError(f"name: letters, digits, '_', '-', '.' only, got {nm!r}")
@@ -291,11 +290,9 @@ def parse_spec(data: dict, *, name: str = "campaign", path: Path | None = None) 
         table = data.get(section, {})
         if not isinstance(table, dict):
             raise CampaignError(f"[{section}] must be a table")
-        bad = sorted(set(table) - set(kinds))
+        bad = unknown_keys(table, kinds)
         if bad:
-            raise CampaignError(
-                f"[{section}]: unknown key(s) {', '.join(bad)}; allowed: {', '.join(kinds)}"
-            )
+            raise CampaignError(f"[{section}]: {bad}")
         if section == "goal" and set(GOAL_POLAR) & set(table) and {"x", "y"} & set(table):
             raise CampaignError("[goal]: give x, y or distance, bearing (relative to the start)")
         order = list(kinds) if section in ("start", "goal") else sorted(table)

@@ -22,6 +22,7 @@ from ..app.outputs import OutputFolder
 from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
 from ..planning.state import STATE_NAMES
 from ..planning.status import Verdict
+from ..planning.timing.time_plan import LAW_LABELS, motion_seconds
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from . import engine
 
@@ -36,7 +37,8 @@ def result_row(run: PipelineResult) -> dict:
     (:meth:`~sphere_rotors.simulation.pipeline.PipelineResult.to_dict`, without the binding
     series), the scenario under ``name`` and the physical note under ``note``."""
     rec = run.to_dict(series_points=0)
-    return {"name": rec.pop("scenario"), "note": rec.pop("physical_note"), **rec}
+    return {"name": rec.pop("scenario"), "planner": run.plan.planner,
+            "note": rec.pop("physical_note"), **rec}  # fmt: skip
 
 
 def validate_scenario(path: str) -> dict:
@@ -103,9 +105,9 @@ def run_validation(
 
 
 #: Columns of the validation table.
-TABLE_HEADER = ("scenario", "physically possible", "status", "final error", "max error",
-                "fidelity", "slip max [m/s]", "friction demand / μ", "momentum drift", "time law",
-                "motion [s]", "closed loop", "cause")  # fmt: skip
+TABLE_HEADER = ("scenario", "planner", "physically possible", "status", "final error",
+                "max error", "fidelity", "slip max [m/s]", "friction demand / μ",
+                "momentum drift", "timing", "motion [s]", "closed loop", "cause")  # fmt: skip
 
 
 def _cells(r: dict) -> list[str]:
@@ -121,13 +123,16 @@ def _cells(r: dict) -> list[str]:
     pp = r.get("physically_possible")
     tp = r.get("time_plan")
     mu, fd = r.get("mu"), r.get("friction_demand_max")
+    motion = r.get("motion_duration")
     return [
-        r["name"], "-" if pp is None else ("yes" if pp else f"no: {r.get('note', '')}"),
+        r["name"], r.get("planner", "-"),
+        "-" if pp is None else ("yes" if pp else f"no: {r.get('note', '')}"),
         r["status"], num(worst("final_error")), num(worst("max_error")) + drift,
         num(worst("fidelity_error")), num(r.get("slip_max")),
         "-" if fd is None or not mu else num(fd / mu, ".3f"), num(r.get("momentum_drift")),
         f"uniform × {num(r.get('playback', {}).get('time_scale'), 'g')}" if tp is None
-        else tp["law"], num(r.get("executed_duration"), ".1f"),
+        else LAW_LABELS.get(tp["law"], tp["law"]),
+        "-" if motion is None else motion_seconds(motion),
         "-" if not cl else f"{cl['status']} {num(max(cl['goal_error']))}",
         clip(r.get("cause", ""), 160),
     ]  # fmt: skip
@@ -145,7 +150,10 @@ def report_texts(results: list[dict]) -> dict[str, str]:
     md = (
         "# MuJoCo validation\n\nPer coordinate (ϑ, ϕ, ψ, x, y), ϑ and ψ modulo 2π; largest shown. "
         "final/max error: MuJoCo vs the plan's prediction; fidelity: MuJoCo vs the reduced model "
-        "driven by MuJoCo's rotor angles.\n\n" + table(results) + "\n"
+        "driven by MuJoCo's rotor angles. planner: the paper's steering planner (Fig. 3) or the "
+        "minimum-time planner; timing: how the planned path was played (time-optimal: the "
+        "fastest timing of that path within the robot's limits; uniform × f: f times slower than "
+        "planned); motion: seconds of the executed motion.\n\n" + table(results) + "\n"
     )
     return {"validation.json": json_text(payload, indent=1), "validation.md": md}
 
@@ -160,10 +168,10 @@ def write_reports(results: list[dict], out_dir: Path) -> tuple[Path, Path]:
 
 
 def _json_summary(r: dict) -> dict:
-    keys = ("name", "physically_possible", "note", "passed", "status", "cause", "final_state",
-            "max_error", "final_error", "goal_error", "fidelity_error", "slip_max", "slip_rms",
-            "momentum_drift", "realisability_residual", "friction_demand_max", "mu",
-            "executed_duration", "playback", "closed_loop", "open_loop",
+    keys = ("name", "planner", "physically_possible", "note", "passed", "status", "cause",
+            "final_state", "max_error", "final_error", "goal_error", "fidelity_error", "slip_max",
+            "slip_rms", "momentum_drift", "realisability_residual", "friction_demand_max", "mu",
+            "motion_duration", "executed_duration", "playback", "closed_loop", "open_loop",
             "correction_max")  # fmt: skip
     out = {k: r[k] for k in keys if k in r}
     out["plan_final_state"] = r.get("plan", {}).get("final_state")

@@ -36,6 +36,11 @@ from .trivial import (
 
 #: Rolls shorter than this [rad] are skipped.
 MIN_ROLL = 1e-12
+#: The planner that made a plan, by the result's ``method``: its name in every report, JSON
+#: object and campaign row (``planner``), and how a reader is told which it is.
+PLANNERS = {"steering": "steering", "optimal": "minimum_time"}
+PLANNER_LABELS = {"steering": "the paper's steering planner (Fig. 3)",
+                  "minimum_time": "the minimum-time planner"}  # fmt: skip
 
 
 class MotionReport(Protocol):
@@ -107,6 +112,12 @@ class PlanResult:
         return self.status is Status.CONVERGED
 
     @property
+    def planner(self) -> str:
+        """``"steering"`` (the paper's strategy, Fig. 3, refined or not) or ``"minimum_time"``
+        (:data:`PLANNERS`): the plan's maker, under the name the reports use."""
+        return PLANNERS.get(self.method, self.method)
+
+    @property
     def final_error(self) -> float:
         return max(self.errors)
 
@@ -134,6 +145,7 @@ class PlanResult:
             "status": self.status.value,
             "converged": self.converged,
             "method": self.method,
+            "planner": self.planner,
             "message": self.message,
             "start": list(self.start),
             "goal": list(self.goal),

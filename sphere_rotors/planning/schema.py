@@ -21,9 +21,10 @@ robot or would make a run unbounded); ``gt``/``lt`` make an open end of a mathem
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -233,6 +234,39 @@ def to_dict(instance: Any, *, echo_only: bool = False) -> dict[str, Any]:
             if o.echo or not echo_only}  # fmt: skip
 
 
+def nearest_key(key: str, allowed: Iterable[str]) -> str | None:
+    """The allowed key ``key`` was most likely meant to be: one it starts with (``tolerance`` for
+    ``tol``, which a similarity ratio of 0.5 would not find), else the closest by
+    :func:`difflib.get_close_matches`; None when none is close."""
+    names = list(allowed)
+    prefixes = [a for a in names if len(a) >= 3 and key.lower().startswith(a.lower())]
+    if prefixes:
+        return max(prefixes, key=len)
+    close = difflib.get_close_matches(key, names, n=1)
+    return close[0] if close else None
+
+
+def unknown_keys(given: Iterable[str], allowed: Iterable[str]) -> str | None:
+    """The message for the keys of ``given`` that are not in ``allowed`` (each with the nearest
+    allowed key, :func:`nearest_key`, and then the allowed ones), or None when there are none.
+
+    The one wording of an unknown key in a scenario file, a campaign spec or an options table.
+
+    >>> unknown_keys(["tolerance"], ["eta", "tol"])
+    "unknown key(s) tolerance (did you mean 'tol'?); allowed: eta, tol"
+    """
+    names = list(allowed)
+    unknown = sorted(set(given) - set(names))
+    if not unknown:
+        return None
+
+    def one(key: str) -> str:
+        near = nearest_key(key, names)
+        return key if near is None else f"{key} (did you mean {near!r}?)"
+
+    return f"unknown key(s) {', '.join(map(one, unknown))}; allowed: {', '.join(names)}"
+
+
 def from_table(cls: type, table: Mapping[str, Any], *, number: Callable[[Any, str], float]) -> Any:
     """An options instance from a table of ``{name: value}`` (a scenario file's section).
 
@@ -242,9 +276,9 @@ def from_table(cls: type, table: Mapping[str, Any], *, number: Callable[[Any, st
     option.
     """
     known = {o.name: o for o in options_of(cls)}
-    unknown = sorted(set(table) - set(known))
+    unknown = unknown_keys(table, known)
     if unknown:
-        raise ParameterError(f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(known)}")
+        raise ParameterError(unknown)
     kwargs: dict[str, Any] = {}
     for key, value in table.items():
         o = known[key]

@@ -89,6 +89,18 @@ def wrapped_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     return d
 
 
+def branch_shift(state: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
+    """What to add to ``state`` (shape (5,)) to put its ϑ and ψ on the branch of ``reference``:
+    the multiples of 2π nearest to their differences, zeros for ϕ, x, y. A plan reaches the goal
+    modulo 2π (ψ = 1.5 − 2π for a goal ψ = 1.5 when that turn is shorter); printed shifted, the
+    two read alike."""
+    d = np.asarray(reference, dtype=float) - np.asarray(state, dtype=float)
+    out = np.zeros(d.shape)
+    for j in CIRCLE_ANGLES:
+        out[j] = TWO_PI * np.round(d[j] / TWO_PI)
+    return out
+
+
 def unwrap_angles(angles: ArrayLike, reference: ArrayLike | None = None) -> NDArray[np.float64]:
     """Unwrap ϑ and ψ along a trajectory of samples, shape (N, 3) (ϑ, ϕ, ψ) or (N, 5).
 

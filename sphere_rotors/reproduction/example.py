@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 from numpy.typing import NDArray
 
+from ..app.paths_figure import sample_pieces
 from ..planning.nilpotent import gamma_matrix
 from ..planning.params import RobotParams
 from ..planning.planner import PlannerOptions, PlanResult, plan_motion
@@ -366,21 +367,7 @@ def sample_part(
 ) -> dict[str, NDArray[np.float64]]:
     """Sample the plan over the segments of the given parts (for the figures).
 
-    Returns t, state (N, 5) and the piece kind of every sample.
+    Returns t, state (N, 5) and the piece kind of every sample
+    (:func:`~sphere_rotors.app.paths_figure.sample_pieces`).
     """
-    segs = [s for s in result.plan.segments if s.part in parts]
-    if not segs:
-        return {"t": np.zeros(0), "state": np.zeros((0, 5)), "kind": np.zeros(0, dtype=object)}
-    ts, kinds = [], []
-    for seg in segs:
-        t0 = seg.t0
-        for piece in seg.pieces:
-            n = max(2, math.ceil(piece.duration * per_second) + 1)
-            tt = np.linspace(t0, t0 + piece.duration, n)
-            # Stay inside the piece so sample() does not pick the next one at the boundary.
-            tt[-1] = np.nextafter(tt[-1], -np.inf)
-            ts.append(tt)
-            kinds.append(np.full(n, piece.kind, dtype=object))
-            t0 += piece.duration
-    t = np.concatenate(ts)
-    return {"t": t, "state": result.plan.sample(t).state, "kind": np.concatenate(kinds)}
+    return sample_pieces(result.plan, parts, per_second)

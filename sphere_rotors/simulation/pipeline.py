@@ -23,11 +23,11 @@ from dataclasses import dataclass, field
 
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.params import RobotParams
-from ..planning.planner import PlanResult
+from ..planning.planner import PLANNER_LABELS, PlanResult
 from ..planning.state import wrapped_difference
 from ..planning.status import Verdict
 from ..planning.timing.options import TimingOptions
-from ..planning.timing.time_plan import REPORT_POINTS, time_plan_report
+from ..planning.timing.time_plan import REPORT_POINTS, motion_seconds, time_plan_report
 from .checks import CheckReport, check_run
 from .closed_loop import FeedbackResult, steer_receding
 from .mjcf import ModelError
@@ -40,6 +40,13 @@ from .tracking import play_open_loop, play_tracked
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]
+
+
+def motion_duration(plan: PlanResult, playback: Playback) -> float:
+    """Seconds of the motion ``playback`` executed of ``plan`` (:attr:`PipelineResult.motion_duration`)."""
+    if playback.time_plan is not None:
+        return playback.time_plan.executed_duration
+    return plan.duration * playback.time_scale
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,15 @@ class PipelineResult:
     timings: dict[str, float] = field(default_factory=dict)
     plant: SimRobot | None = field(default=None, repr=False)
     open_loop: tuple[Playback, CheckReport] | None = field(default=None, repr=False)
+
+    @property
+    def motion_duration(self) -> float:
+        """Seconds of the executed motion: the plan as MuJoCo played it (its time plan's
+        duration, or the plan's own times a given uniform time scale), without the zero-command
+        tail the playback simulates after it (the record's ``executed_duration`` includes that
+        tail). The motion time of ``play``, ``validate`` and the demo, printed with
+        :func:`~sphere_rotors.planning.timing.time_plan.motion_seconds`."""
+        return motion_duration(self.plan, self.playback)
 
     @property
     def tracked(self) -> bool:
@@ -164,7 +180,8 @@ class PipelineResult:
             "cause": self.cause, "physically_possible": mp.physically_possible,
             "physical_note": mp.note,
             "plan": {
-                "status": res.status.value, "method": res.method, "message": res.message,
+                "status": res.status.value, "method": res.method, "planner": res.planner,
+                "message": res.message,
                 "final_state": [float(v) for v in res.final_state],
                 "final_error": res.final_error, "position_error": res.position_error,
                 "duration": res.duration, "iterations": {p.name: p.iterations for p in res.parts},
@@ -176,6 +193,7 @@ class PipelineResult:
             "final_state": [float(v) for v in pb.final_state], "goal_error": self.goal_error,
             "open_loop_reached": self.open_loop_reached,
             "playback": pb.summary(), "executed_duration": pb.executed_duration,
+            "motion_duration": self.motion_duration,
             "limits": [u.to_dict() for u in pb.limits],
         }  # fmt: skip
         if self.open_loop is not None:
@@ -267,7 +285,7 @@ def plan_line(result: PlanResult) -> str:
         made = f"1 refined segment (refined from the steering plan of {its or 'no'} iterations)"
     if result.method == "optimal":
         made = f"{n} segment{'s' if n != 1 else ''} of the minimum-time motion"
-    return (f"{result.status.value} ({result.method}): {result.message}; "
+    return (f"{result.status.value} by {PLANNER_LABELS[result.planner]}: {result.message}; "
             f"{result.duration:.2f} s of motion, {made}")  # fmt: skip
 
 
@@ -338,8 +356,10 @@ def run_pipeline(
             run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
             playback = play_open_loop(result.plan, robot, run, time_scale=scale,
                                       timing=TimingOptions.of(sim), progress=step)  # fmt: skip
-    law = (f"time scale {playback.time_scale:g}" if playback.time_plan is None
-           else playback.time_plan.message)  # fmt: skip
+    tp = playback.time_plan
+    law = tp.message if tp is not None else f"uniform time scale {playback.time_scale:g}"
+    if tp is None or tp.law != "optimal" or not tp.ok:  # else its message says it
+        law += f"; {motion_seconds(motion_duration(result, playback))} s of motion"
     say(f"playback  {playback.status.value}: {playback.message}; {len(playback.trace)} samples, "
         f"{law}")  # fmt: skip
 

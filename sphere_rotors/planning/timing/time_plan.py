@@ -69,6 +69,17 @@ class TimePlan:
         return self.plan.duration * self.time_scale
 
 
+#: How a report names a time law: ``optimal`` is the time-optimal timing of the path (TOPP-RA),
+#: not the minimum-time planner; ``uniform`` the plan slowed down by one factor.
+LAW_LABELS = {"optimal": "time-optimal", "uniform": "uniform"}
+
+
+def motion_seconds(seconds: float) -> str:
+    """Seconds of executed motion as every report prints them (``play``, ``validate``, the
+    reports, the demo): three decimals, a millisecond (two control steps of 0.5 ms)."""
+    return f"{seconds:.3f}"
+
+
 def time_plan(
     plan: Plan,
     limits: TimeLimits,
@@ -133,7 +144,7 @@ def time_plan(
         return TimePlan("optimal", Status.INFEASIBLE, msg, cause, plan, uni.scale, plan,
                         lim, series, uni)  # fmt: skip
     msg = (
-        f"time-optimal: {retimed.duration:.4g} s of motion (uniform factor {uni.scale:g}: "
+        f"time-optimal: {motion_seconds(retimed.duration)} s of motion (uniform factor {uni.scale:g}: "
         f"{uni.scale * plan.duration:.4g} s)"
     )
     return TimePlan("optimal", Status.OK, msg, None, retimed, 1.0, plan, lim, series, uni)
