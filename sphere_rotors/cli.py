@@ -213,7 +213,7 @@ def _add_command(name: str, p: argparse.ArgumentParser) -> None:
     elif name == "view":
         from .app import view as module
     elif name == "demo":
-        from .app import demo as module
+        from .app import demo as module  # type: ignore[no-redef]
     else:
         from .batch import campaign as module
     module.add_arguments(p)

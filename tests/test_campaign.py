@@ -22,6 +22,7 @@ from sphere_rotors.app.scenario_files import load_scenario, parse_scenario, toml
 from sphere_rotors.batch import campaign
 from sphere_rotors.batch.campaign import read_results, run_campaign
 from sphere_rotors.batch.engine import run_on_dask
+from sphere_rotors.batch.report import report_markdown
 from sphere_rotors.batch.rows import TIMING_COLUMNS
 from sphere_rotors.batch.spec import CampaignError, case_rng, load_spec, parse_spec
 from sphere_rotors.batch.store import ResultStore
@@ -236,6 +237,14 @@ def test_a_campaign_has_one_row_per_case_and_errors_are_rows(full_run):
             d = math.hypot(r["goal_x"] - r["start_x"], r["goal_y"] - r["start_y"])
             assert r["distance"] == pytest.approx(d, abs=1e-15)
     assert sum(r["status"] == "passed" for r in rows) >= 3  # the tiny motions do pass
+    # The planner column: the plan that was played, by the name the reports use.
+    for r in rows:
+        expected = {"optimal": "minimum_time", "steering": "steering", None: None}
+        assert r["planner"] == expected[r["plan_method"]], r
+    assert {r["planner"] for r in rows if r["status"] != "error"} <= {"steering", "minimum_time"}
+    md = report_markdown(table)
+    assert "| case | name | planner | status | cause |" in md
+    assert "- planner (the plan played): " in md
 
 
 @pytest.mark.slow

@@ -87,6 +87,33 @@ def test_reports_are_written(shipped):
     assert not [p for p in out.parent.iterdir() if p.name.endswith((".staging", ".old"))]
 
 
+@pytest.mark.slow
+def test_rows_and_table_carry_the_planner_the_timing_and_the_motion_time(shipped):
+    """Each --json row names its planner (the paper scenarios keep the steering planner, the
+    others get the minimum-time one); the table has a planner column, calls the time-optimal
+    timing so (not "optimal", which is the minimum-time planner's word), and prints the motion
+    time (without the zero-command tail) as play does."""
+    from sphere_rotors.planning.timing.time_plan import motion_seconds
+
+    _, data, out = shipped
+    rows = {r["name"]: r for r in data["scenarios"]}
+    for name, r in rows.items():
+        expected = "steering" if name.startswith("paper_") else "minimum_time"
+        assert r["planner"] == expected, name
+        assert r["motion_duration"] < r["executed_duration"]
+    md = (out / "validation.md").read_text().splitlines()
+    header = [c.strip() for c in next(x for x in md if x.startswith("| scenario")).split("|")]
+    assert header[1:3] == ["scenario", "planner"] and "timing" in header
+    assert "time law" not in header
+    for line in md:
+        cells = [c.strip() for c in line.split("|")]
+        if len(cells) > 3 and cells[1] in rows:
+            r = rows[cells[1]]
+            assert cells[2] == r["planner"]
+            assert cells[header.index("timing")] == "time-optimal"
+            assert cells[header.index("motion [s]")] == motion_seconds(r["motion_duration"])
+
+
 def test_unknown_scenario_exits_2_with_a_message(tmp_path, capsys):
     code = main(["validate", "no_such_scenario", "--out", str(tmp_path / "v")])
     _, err = capsys.readouterr()

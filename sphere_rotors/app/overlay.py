@@ -40,6 +40,9 @@ def overlay_lines(trace: Trace, i: int, timelapse: float | None = None) -> tuple
     seg = int(np.clip(trace.segment[i], 0, len(parts) - 1))
     part = str(parts[seg])
     name = PART_NAMES.get(part, part)
+    if part == "optimal":  # the minimum-time motion's launch (iteration 0) and landing
+        it = int(np.asarray(trace.segment_iteration)[seg])
+        name = f"{name}: {'launch' if it == 0 else 'landing'}"
     if part in ("heading", "position"):
         total = int((parts == part).sum())
         it = int(np.asarray(trace.segment_iteration)[seg]) + 1
@@ -64,7 +67,7 @@ def _font(size: int):
 
 
 #: The legend's entries: the path colours of Fig. 6 (one entry for the three grey rolls).
-LEGEND_KINDS = ("heading", "position_a", "position_b", "trivial_start")
+LEGEND_KINDS = ("heading", "position_a", "position_b", "optimal", "cruise", "trivial_start")
 LEGEND_LABELS = {**PART_LABELS, "trivial_start": "trivial rolls"}
 
 

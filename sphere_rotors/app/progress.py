@@ -52,12 +52,12 @@ class PlainProgress:
         self.total = total
         self.desc = desc
         self.unit = unit
-        self.n = initial
+        self.n: float = initial
         self.postfix = ""
         self.file = file if file is not None else sys.stderr
         self._clock = clock
         self._start = self._last = clock()
-        self._last_n = initial
+        self._last_n: float = initial
         self.closed = False
 
     def _line(self, done: bool = False) -> str:
@@ -77,7 +77,7 @@ class PlainProgress:
         self.n += n
         now = self._clock()
         since = now - self._last
-        tenth = bool(self.total) and (self.n - self._last_n) >= STEP * self.total  # type: ignore[operator]
+        tenth = bool(self.total) and (self.n - self._last_n) >= STEP * (self.total or 0)
         if since >= MAX_SECONDS or (tenth and since >= MIN_SECONDS):
             self._say(self._line())
             self._last, self._last_n = now, self.n
