@@ -291,3 +291,17 @@ def test_the_video_of_a_minimum_time_motion_names_and_shows_its_parts():
     assert names == {"minimum-time motion: launch", "minimum-time motion: landing"}
     entries = dict(legend_entries(trace))
     assert entries[PART_LABELS["optimal"]] == PART_COLOURS["optimal"]
+
+
+def test_the_campaign_report_names_the_planner_of_older_rows_too():
+    """Rows written before the planner column (no column, or nulls after a resume) get it from
+    plan_method; a case that made no plan gets ``-``."""
+    import pyarrow as pa
+
+    from sphere_rotors.batch.report import _planners
+
+    methods = ["optimal", "steering", None]
+    old = pa.table({"plan_method": methods})
+    assert _planners(old) == ["minimum_time", "steering", "-"]
+    resumed = pa.table({"plan_method": methods, "planner": [None, "steering", None]})
+    assert _planners(resumed) == ["minimum_time", "steering", "-"]

@@ -128,11 +128,12 @@ def _friction(table: Any) -> NDArray[np.float64]:
 
 
 def _planners(table: Any) -> list[str]:
-    """The planner of every case (``steering`` or ``minimum_time``; from ``plan_method`` in a
-    folder written before the ``planner`` column existed; ``-`` where no plan was made)."""
-    if "planner" in table.column_names:
-        return [v or "-" for v in table.column("planner").to_pylist()]
-    return [PLANNERS.get(v, "-") if v else "-" for v in table.column("plan_method").to_pylist()]
+    """The planner of every case (``steering`` or ``minimum_time``; from ``plan_method`` where a
+    folder written before the ``planner`` column has none; ``-`` where no plan was made)."""
+    methods = table.column("plan_method").to_pylist()
+    given = (table.column("planner").to_pylist() if "planner" in table.column_names
+             else [None] * len(methods))  # fmt: skip
+    return [p or PLANNERS.get(m or "", "-") for p, m in zip(given, methods, strict=True)]
 
 
 def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
