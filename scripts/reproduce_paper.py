@@ -33,7 +33,7 @@ import numpy as np
 from sphere_rotors import reproduction as rp
 from sphere_rotors.app.atomic import write_atomic
 from sphere_rotors.app.jsonio import json_text
-from sphere_rotors.app.paths_figure import contact_paths_figure
+from sphere_rotors.app.paths_figure import contact_paths_figure, style_plane
 from sphere_rotors.batch.engine import dask_client
 from sphere_rotors.planning.orientation import contact_point_on_sphere
 
@@ -152,12 +152,7 @@ def fig_refined_paths(runs: dict) -> plt.Figure:
         b.plot(c[:, 0], c[:, 1], c[:, 2], color=colour, ls=ls, lw=1.0)
     a.plot([rp.PAPER_START[3]], [rp.PAPER_START[4]], "ko", ms=4)
     a.plot([0.0], [0.0], "k*", ms=8)
-    a.set_aspect("equal", adjustable="datalim")
-    a.set_xlabel("x [m]")
-    a.set_ylabel("y [m]")
-    a.grid(alpha=0.3)
-    a.legend(fontsize=7, loc="upper left")
-    a.set_title("contact path on the plane (k = 2.5, T = 33 s)")
+    style_plane(a, "contact path on the plane (k = 2.5, T = 33 s)", fontsize=7, loc="upper left")
     # Few, small ticks and the title lifted clear of them (the z ticks ran into it).
     for setter in (b.set_xticks, b.set_yticks, b.set_zticks):
         setter([-1, 0, 1])

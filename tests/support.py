@@ -106,3 +106,10 @@ def subprocess_env() -> dict[str, str]:
     """The environment for a child ``python -m sphere_rotors``: this one, with headless EGL
     unless the caller chose a GL backend."""
     return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+
+def scenario_file(tmp_path_factory, text: str, name: str = "short"):
+    """A scenario file ``<name>.toml`` holding ``text`` in a fresh temporary folder."""
+    p = tmp_path_factory.mktemp("scenario") / f"{name}.toml"
+    p.write_text(text, encoding="utf-8")
+    return p

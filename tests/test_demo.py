@@ -16,6 +16,8 @@ from sphere_rotors.app.scenario_files import ScenarioError, parse_scenario
 from sphere_rotors.app.views import PART_COLOURS, PART_LABELS
 from sphere_rotors.cli import main
 
+from .support import scenario_file
+
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: A short motion (the minimum-time default; a few seconds of simulation).
 SHORT = """\
@@ -43,13 +45,6 @@ def has_colour(pixels: np.ndarray, rgb: tuple[float, ...], tol: int = 12, least:
     """At least ``least`` pixels within ``tol`` of ``rgb`` (0-255 or 0-1 components)."""
     target = np.array([c * 255 if max(rgb) <= 1 else c for c in rgb])
     return int((np.abs(pixels.astype(int) - target).max(axis=-1) <= tol).sum()) >= least
-
-
-@pytest.fixture(scope="module")
-def short(tmp_path_factory) -> Path:
-    p = tmp_path_factory.mktemp("scenario") / "short.toml"
-    p.write_text(SHORT, encoding="utf-8")
-    return p
 
 
 # ----------------------------------------------------------------------------------------------
@@ -112,8 +107,9 @@ def test_the_demo_refuses_a_foreign_folder_before_any_work(tmp_path, capsys):
 
 
 @pytest.fixture(scope="module")
-def played(short, tmp_path_factory) -> Path:
+def played(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("played") / "run"
+    short = scenario_file(tmp_path_factory, SHORT)
     assert main(["play", str(short), "--out", str(out), "--no-video", "--no-progress"]) == 0
     return out
 
@@ -176,7 +172,7 @@ def test_plan_of_the_paper_example_says_it_is_the_papers_steering_planner(capsys
     assert "goal's branch" not in text  # ψ = 3π/4 → 0 needs no shift
 
 
-def test_one_motion_time_for_play_validate_and_the_report(short):
+def test_one_motion_time_for_play_validate_and_the_report(tmp_path_factory):
     """play's log, validate's table and report.md print the same motion time, from one quantity
     (the time plan's executed motion, without the zero-command tail) and one format."""
     from sphere_rotors.app.report import report_markdown
@@ -186,7 +182,7 @@ def test_one_motion_time_for_play_validate_and_the_report(short):
     from sphere_rotors.simulation.pipeline import run_pipeline
 
     lines: list[str] = []
-    run = run_pipeline(load_scenario(short), log=lines.append)
+    run = run_pipeline(load_scenario(scenario_file(tmp_path_factory, SHORT)), log=lines.append)
     tp = run.playback.time_plan
     assert tp is not None and run.motion_duration == tp.executed_duration
     assert run.motion_duration < run.playback.executed_duration  # the tail is not motion

@@ -14,7 +14,7 @@ import pytest
 from sphere_rotors.app.viewer import free_port, rerun_executable
 from sphere_rotors.cli import main
 
-from .support import subprocess_env
+from .support import scenario_file, subprocess_env
 
 ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "commands.csv", "trace.npz", "report.json",
              "report.md", "recording.rrd", "run.json"}  # fmt: skip
@@ -42,9 +42,7 @@ DATA_FILES = ("plan.json", "plan.csv", "report.json", "report.md")
 
 @pytest.fixture(scope="module")
 def short(tmp_path_factory) -> Path:
-    p = tmp_path_factory.mktemp("scenario") / "short.toml"
-    p.write_text(SHORT, encoding="utf-8")
-    return p
+    return scenario_file(tmp_path_factory, SHORT)
 
 
 @pytest.mark.slow

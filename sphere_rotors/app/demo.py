@@ -42,6 +42,7 @@ from .paths_figure import (
     coloured_path,
     png_bytes,
     sample_pieces,
+    style_plane,
 )
 from .play import PlayOptions, PlayOutputs, play_scenario
 from .scenario_files import Scenario, load_scenario
@@ -154,11 +155,8 @@ def comparison_png(results: dict[str, PlayOutputs]) -> bytes:
                         ("position_b", "position circle b"), ("launch", "launch"),
                         ("landing", "landing")):  # fmt: skip
         a.plot([], [], color=FIGURE_COLOURS[kind], lw=1, label=f"  part: {label}")
-    a.set_aspect("equal", adjustable="datalim")
-    a.set(xlabel="x [m]", ylabel="y [m]",
-          title="planned contact paths on the plane, by manoeuvre part")  # fmt: skip
-    a.grid(alpha=0.3)
-    a.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
+    style_plane(a, "planned contact paths on the plane, by manoeuvre part", fontsize=7,
+                loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)  # fmt: skip
     for sign in (-1, 1):
         b.axhline(sign * math.pi / 2, color=SINGULAR_COLOUR, ls="--", lw=0.8)
     for ax in (b, c):

@@ -89,6 +89,17 @@ def coloured_path(ax: Any, xs: NDArray, ys: NDArray, kinds: NDArray, *zs: NDArra
         ax.plot(*args, color=FIGURE_COLOURS.get(kinds[i0], "k"), lw=lw)
 
 
+def style_plane(ax: Any, title: str, *, fontsize: float = 8, **legend: Any) -> None:
+    """The plane's axes as every contact-path figure has them: one scale for x and y, in
+    metres, a grid, the legend (``legend``: its placement, default the best place), the title."""
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=fontsize, **(legend or {"loc": "best"}))
+    ax.set_title(title)
+
+
 def contact_paths_figure(
     plan: Plan,
     title: str,
@@ -140,12 +151,7 @@ def contact_paths_figure(
     for kind, label in FIGURE_LABELS.items():
         if kind in present or (kind == "trivial_start" and present & set(_GREY)):
             a.plot([], [], color=FIGURE_COLOURS[kind], label=label)
-    a.set_aspect("equal", adjustable="datalim")
-    a.set_xlabel("x [m]")
-    a.set_ylabel("y [m]")
-    a.grid(alpha=0.3)
-    a.legend(fontsize=8, loc="best")
-    a.set_title("contact point on the plane")
+    style_plane(a, "contact point on the plane")
     b = fig.add_subplot(1, 2, 2, projection="3d")
     c = contact_point_on_sphere(x[:, 0], x[:, 1], 1.0)
     # The lower hemisphere, raised as far as the path goes above the equator (a minimum-time
