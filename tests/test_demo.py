@@ -301,3 +301,35 @@ def test_the_campaign_report_names_the_planner_of_older_rows_too():
     assert _planners(old) == ["minimum_time", "steering", "-"]
     resumed = pa.table({"plan_method": methods, "planner": [None, "steering", None]})
     assert _planners(resumed) == ["minimum_time", "steering", "-"]
+
+
+def test_an_output_folder_holds_run_folders_committed_with_it(tmp_path):
+    """The demo's folder: two run folders, each written all or nothing, inside one folder
+    written all or nothing; a second demo replaces the first whole (kept in .previous/), and a
+    demo that fails leaves the first one as it was."""
+    from sphere_rotors.app.outputs import OutputFolder
+
+    out = tmp_path / "demo"
+
+    def demo(text: str, fail: bool = False) -> None:
+        with OutputFolder(out) as folder:
+            for name in ("steering", "minimum_time"):
+                with OutputFolder(folder.folder(name)) as run:
+                    run.write("report.md", f"{name} {text}")
+                    run.commit()
+            if fail:
+                raise RuntimeError("interrupted")
+            folder.write("summary.md", text)
+            folder.commit()
+
+    demo("first")
+    demo("second")
+    assert (out / "summary.md").read_text() == "second"
+    assert (out / "steering" / "report.md").read_text() == "steering second"
+    assert (out / ".previous" / "minimum_time" / "report.md").read_text() == "minimum_time first"
+    manifest = json.loads((out / ".sphere_rotors.json").read_text())["files"]
+    assert manifest == ["minimum_time", "steering", "summary.md"]
+    with pytest.raises(RuntimeError):
+        demo("third", fail=True)
+    assert (out / "steering" / "report.md").read_text() == "steering second"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]  # no staging left
