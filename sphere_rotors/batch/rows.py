@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..planning.plan import Plan
+from ..planning.planner import PLANNERS
 from ..planning.schema import options_of
 from ..planning.state import STATE_NAMES, STATE_UNITS, wrapped_difference
 from ..planning.status import Verdict
@@ -170,7 +171,7 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         "model_k": model["k"], "model_c": model["c"], "model_R": model["R"],
         "planner_k": model["planner_k"], "plan_status": pl["status"],
         "plan_converged": pl["status"] == "converged", "plan_method": pl.get("method"),
-        "planner": pl.get("planner"),
+        "planner": pl.get("planner") or PLANNERS.get(pl.get("method") or ""),
         "plan_iterations_heading": pl["iterations"].get("heading", 0),
         "plan_iterations_position": pl["iterations"].get("position", 0),
         "plan_duration": pl["duration"], "plan_final_error": pl["final_error"],
