@@ -165,8 +165,7 @@ def _time_plan_and_gates(r: dict) -> list[str]:
     if isinstance(tp, dict):
         uni = tp.get("uniform") or {}
         shares = tp.get("binding_shares") or {}
-        law = str(tp.get("law"))
-        lines += ["## Time plan and gates", "", f"- {LAW_LABELS.get(law, law)} timing: {tp.get('message')}",
+        lines += ["## Time plan and gates", "", f"- timing: {tp.get('message')}",
                   f"- executed: {_motion(tp.get('executed_duration'))} s of motion (uniform factor "
                   f"{fmt(uni.get('scale'))}: {fmt(uni.get('duration'))} s)"]  # fmt: skip
         if shares:
