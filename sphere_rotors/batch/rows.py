@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..planning.plan import Plan
+from ..planning.planner import PLANNERS
 from ..planning.schema import options_of
 from ..planning.state import STATE_NAMES, STATE_UNITS, wrapped_difference
 from ..planning.status import Verdict
@@ -40,6 +41,7 @@ def _schema_fields() -> list[tuple[str, str]]:
              ("model_k", "float"), ("model_c", "float"), ("model_R", "float"),
              ("planner_k", "float"),
              ("plan_status", "str"), ("plan_converged", "bool"), ("plan_method", "str"),
+             ("planner", "str"),
              ("plan_iterations_heading", "int"), ("plan_iterations_position", "int"),
              ("plan_duration", "float"), ("plan_final_error", "float"),
              ("plan_position_error", "float"),
@@ -169,6 +171,7 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         "model_k": model["k"], "model_c": model["c"], "model_R": model["R"],
         "planner_k": model["planner_k"], "plan_status": pl["status"],
         "plan_converged": pl["status"] == "converged", "plan_method": pl.get("method"),
+        "planner": pl.get("planner") or PLANNERS.get(pl.get("method") or ""),
         "plan_iterations_heading": pl["iterations"].get("heading", 0),
         "plan_iterations_position": pl["iterations"].get("position", 0),
         "plan_duration": pl["duration"], "plan_final_error": pl["final_error"],
