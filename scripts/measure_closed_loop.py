@@ -27,20 +27,20 @@ from sphere_rotors.app.scenario_files import parse_scenario
 from sphere_rotors.simulation.pipeline import run_pipeline
 
 NEAR = ([0, 0, 1.5, 1, 1], [0, 0, 0, 0, 0])
-#: name: (start, goal, [simulation] keys beyond closed_loop = true)
-CASES: dict[str, tuple[list, list, dict]] = {
-    "k0.5": (*NEAR, {"planner_k_scale": 0.5}),
-    "k0.7": (*NEAR, {"planner_k_scale": 0.7}),
-    "k1.3": (*NEAR, {"planner_k_scale": 1.3}),
-    "k1.6": (*NEAR, {"planner_k_scale": 1.6}),
-    "k1.2_mu0.6": (*NEAR, {"planner_k_scale": 1.2, "friction": 0.6}),
-    "k1.3_mu0.6": (*NEAR, {"planner_k_scale": 1.3, "friction": 0.6}),
-    "k0.5_mu0.5": (*NEAR, {"planner_k_scale": 0.5, "friction": 0.5}),
-    "30m_k1.3": ([0, 0, 0.5, 30, 0], [0, 0, 0, 0, 0], {"planner_k_scale": 1.3}),
-    "100m": ([0, 0, 0, 100, 0], [0, 0, 0, 0, 0], {}),
+#: name: (start, goal, planner k scale ([simulation] planner_k_scale), μ ([robot] friction))
+CASES: dict[str, tuple[list, list, float, float | None]] = {
+    "k0.5": (*NEAR, 0.5, None),
+    "k0.7": (*NEAR, 0.7, None),
+    "k1.3": (*NEAR, 1.3, None),
+    "k1.6": (*NEAR, 1.6, None),
+    "k1.2_mu0.6": (*NEAR, 1.2, 0.6),
+    "k1.3_mu0.6": (*NEAR, 1.3, 0.6),
+    "k0.5_mu0.5": (*NEAR, 0.5, 0.5),
+    "30m_k1.3": ([0, 0, 0.5, 30, 0], [0, 0, 0, 0, 0], 1.3, None),
+    "100m": ([0, 0, 0, 100, 0], [0, 0, 0, 0, 0], 1.0, None),
     # Others like them: off the pole at both ends, a larger heading change.
-    "k1.3_off_pole": ([0.4, -0.3, 2.5, 2, -1], [-0.2, 0.3, 0, 0, 0], {"planner_k_scale": 1.3}),
-    "k0.7_3m": ([0, 0, -1.0, -2, 2.2], [0, 0, 0.5, 0, 0], {"planner_k_scale": 0.7}),
+    "k1.3_off_pole": ([0.4, -0.3, 2.5, 2, -1], [-0.2, 0.3, 0, 0, 0], 1.3, None),
+    "k0.7_3m": ([0, 0, -1.0, -2, 2.2], [0, 0, 0.5, 0, 0], 0.7, None),
 }
 
 
@@ -63,9 +63,11 @@ def main() -> int:
           f"{'friction':>8s} {'plans':>5s} {'motion s':>8s} {'wall s':>7s} {'open-loop goal':>14s}")  # fmt: skip
     failed = 0
     for name in names:
-        start, goal, sim = CASES[name]
+        start, goal, k_scale, mu = CASES[name]
         data = {"name": f"cl_{name}", "start": start, "goal": goal,
-                "simulation": {"closed_loop": True, **sim}}  # fmt: skip
+                "simulation": {"closed_loop": True, "planner_k_scale": k_scale}}  # fmt: skip
+        if mu is not None:
+            data["robot"] = {"friction": mu}
         if planner:
             data["planner"] = planner
         wall = time.perf_counter()

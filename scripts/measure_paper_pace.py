@@ -40,7 +40,7 @@ def main() -> None:
         r, s = sc.robot, sc.simulation
         model = robot_for(sc)
         res = plan_motion(sc.start, sc.goal, model.planner_params, sc.planner)
-        spec = robot_spec(k=r.k, c=r.c, R=r.R, friction=args.mu, actuator=s.actuator)
+        spec = robot_spec(k=r.k, c=r.c, R=r.R, mu=args.mu, actuator=s.actuator)
         for act in spec.actuators:
             act.ctrlrange = [-1e5, 1e5]
             act.forcerange = [-1e6, 1e6]

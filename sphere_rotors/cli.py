@@ -15,6 +15,7 @@ import os
 import re
 import signal
 import sys
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from typing import Any
@@ -276,6 +277,23 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+@contextlib.contextmanager
+def deprecations_on_stderr() -> Iterator[None]:
+    """A :class:`FutureWarning` (a scenario key in its old section, say) printed as a
+    ``warning: ...`` line on stderr, without Python's file and line; other warnings as usual."""
+    with warnings.catch_warnings():
+        usual = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):  # type: ignore[no-untyped-def]
+            if issubclass(category, FutureWarning):
+                print(f"warning: {message}", file=sys.stderr)
+            else:
+                usual(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sphere-rotors``; returns the exit code."""
     choose_gl_backend()
@@ -286,7 +304,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .app.viewer import ViewerError
 
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(), deprecations_on_stderr():
             code = int(args.func(args) or 0)
             sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
             return code

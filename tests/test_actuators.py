@@ -121,7 +121,7 @@ def test_a_saturated_run_is_not_ok_and_fails_its_gate(optimal, robot):
 
 
 def test_floor_friction_leaves_the_force_range():
-    default, slick = build_robot(), build_robot(friction=0.3)
+    default, slick = build_robot(), build_robot(mu=0.3)
     assert slick.mu == pytest.approx(0.3)
     assert slick.force_limit == pytest.approx(default.force_limit)
 

@@ -45,6 +45,7 @@ bearing = { uniform = ["-pi", "pi"] }
 
 [robot]
 k = { grid = [3.0, 4.0, 0.5] }
+friction = { uniform = [0.9, 1.1] }
 
 [planner]
 eta_law = "constant"
@@ -55,7 +56,6 @@ timing = "quintic"
 [simulation]
 time_scale = 3
 tolerance = 1e-2
-friction = { uniform = [0.9, 1.1] }
 """
 N_TINY = 6
 BAD_K_CASES = {2, 5}
@@ -93,12 +93,34 @@ def test_a_case_depends_on_the_seed_and_its_id_only():
         c = spec.case(i)
         assert c == more.case(i) == shuffled.case(i)
         assert c["start"][2] != other.case(i)["start"][2]
-        assert -0.2 <= c["start"][2] <= 0.2 and 0.9 <= c["simulation"]["friction"] <= 1.1
+        assert -0.2 <= c["start"][2] <= 0.2 and 0.9 <= c["robot"]["friction"] <= 1.1
         d = math.hypot(c["goal"][3] - c["start"][3], c["goal"][4] - c["start"][4])
         assert 0.05 - 1e-12 <= d <= 0.15 + 1e-12
         assert c["robot"]["k"] == (3.0, 4.0, 0.5)[i % 3]  # the grid, cycled
         assert c["planner"]["eta"] in (0.8, 0.9)
     assert spec.hash == more.hash != other.hash  # raising `cases` extends the same campaign
+
+
+def test_a_spec_with_the_old_simulation_friction_gives_the_same_campaign():
+    # The key moved to [robot]; the old spelling loads (with a warning), and either spelling
+    # keeps the hash (a folder resumes) and the draws (friction drawn in its old place, after
+    # the planner's keys), so the cases are the very same.
+    data = tomllib.loads(TINY)
+    old = {**data, "robot": {"k": data["robot"]["k"]},
+           "simulation": {**data["simulation"], "friction": data["robot"]["friction"]}}  # fmt: skip
+    with pytest.warns(FutureWarning, match=r"\[simulation\] friction is deprecated"):
+        before = parse_spec(old)
+    after = tiny_spec()
+    assert before.hash == after.hash
+    assert [before.case(i) for i in range(N_TINY)] == [after.case(i) for i in range(N_TINY)]
+    assert [(s, k) for s, k, _ in after.entries][-3:] == [
+        ("robot", "friction"),
+        ("simulation", "time_scale"),
+        ("simulation", "tolerance"),
+    ]
+    both = {**data, "simulation": {"friction": 1.0}}
+    with pytest.raises(CampaignError, match=r"both given"):
+        parse_spec(both)
 
 
 def test_case_files_read_back_as_the_same_scenario(tmp_path):
@@ -120,7 +142,7 @@ def test_case_files_read_back_as_the_same_scenario(tmp_path):
         ({"robot": {"q": 1.0}}, "q"),
         ({"planner": {"max_iterations": {"uniform": [1, 5]}}}, "max_iterations"),
         ({"planner": {"eta": {"normal": [0.5, 0.1]}}}, "eta"),
-        ({"simulation": {"friction": {"uniform": [2.0, 1.0]}}}, "friction"),
+        ({"robot": {"friction": {"uniform": [2.0, 1.0]}}}, "friction"),
         ({"seed": -1}, "seed"),
         ({"goal": {"x": 1.0, "distance": 1.0}}, "goal"),
     ],

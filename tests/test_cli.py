@@ -168,7 +168,7 @@ BASE = {"start": [0, 0, "3*pi/4", 2, 2], "goal": [0, 0, 0, 0, 0]}
         ({"planner": {"max_iterations": 2.5}}, "expected an integer"),
         ({"start": [0, 0, 0, 1]}, "list of 5"),
         ({"goal": [0, "pi/2", 0, 0, 0]}, "singular line"),
-        ({"simulation": {"friction": -1}}, "friction"),
+        ({"robot": {"friction": -1}}, "friction"),
         ({"planner": {"timing": "cubic"}}, "timing"),
         ({"start": [0, 0, "__import__('os')", 0, 0]}, "not a number"),
     ],
@@ -178,6 +178,25 @@ def test_bad_scenarios_name_the_problem(change, needle):
     with pytest.raises(ScenarioError, match=None) as info:
         parse_scenario(data)
     assert needle in str(info.value)
+
+
+def test_friction_is_read_in_robot_and_the_old_simulation_spelling_still_loads(tmp_path, capsys):
+    new = parse_scenario({**BASE, "robot": {"friction": 0.7}})
+    assert new.robot.mu == 0.7 and not hasattr(new.simulation, "friction")
+    with pytest.warns(FutureWarning, match=r"\[simulation\] friction is deprecated: write it as "
+                      r"\[robot\] friction"):  # fmt: skip
+        old = parse_scenario({**BASE, "simulation": {"friction": 0.7, "tolerance": 0.01}})
+    assert old.robot == new.robot and old.simulation.tolerance == 0.01
+    with pytest.raises(ScenarioError, match=r"both given: keep \[robot\] friction only"):
+        parse_scenario({**BASE, "robot": {"friction": 0.7}, "simulation": {"friction": 0.7}})
+    # On the command line: the file's name and the new key on stderr, and the run goes on.
+    f = tmp_path / "old.toml"
+    f.write_text('start = [0, 0, 0.2, 0.1, 0.1]\ngoal = [0, 0, 0, 0, 0]\n'
+                 '[simulation]\nfriction = 0.7\n[planner]\nmethod = "steering"\n')  # fmt: skip
+    code, out, err = run_cli(["plan", str(f), "--json"], capsys)
+    assert code == 0 and json.loads(out)["status"] == "converged"
+    assert err.startswith("warning: old.toml: [simulation] friction is deprecated: write it as "
+                          "[robot] friction")  # fmt: skip
 
 
 def test_malformed_toml_file(tmp_path, capsys):

@@ -49,7 +49,7 @@ STATES = st.one_of(
     st.just([0, 0, 0.2, 0.1, 0.1]), st.just([0, 0, "3*pi/4", 2, 2]), VALUES,
 )  # fmt: skip
 SECTION_KEYS = {
-    "robot": ["k", "c", "R", "mass"],
+    "robot": ["k", "c", "R", "friction", "mass"],
     "planner": ["eta", "dT", "tol", "max_iterations", "timing", "max_step", "wrap_heading", "nope"],
     "simulation": ["closed_loop", "planner_k_scale", "friction", "tolerance", "time_scale",
                    "actuator", "colour"],
@@ -221,7 +221,7 @@ def test_play_and_validate_write_only_inside_out_and_strict_json(data):
 SPEC_KEYS = {
     "start": ["theta", "phi", "psi", "x", "y", "z"],
     "goal": ["psi", "x", "y", "distance", "bearing"],
-    "robot": ["k", "c", "R"],
+    "robot": ["k", "c", "R", "friction"],
     "planner": ["eta", "tol", "timing", "max_iterations", "refine_duration", "nope"],
     "simulation": ["friction", "tolerance", "closed_loop", "actuator"],
 }  # fmt: skip

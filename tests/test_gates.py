@@ -47,7 +47,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def slick(model):
-    spec = robot_spec(k=K, friction=SLICK_MU)
+    spec = robot_spec(k=K, mu=SLICK_MU)
     for act in spec.actuators:
         act.forcerange = model.model.actuator_forcerange[0].copy()
     return SimRobot.from_model(compile_model(spec))

@@ -174,7 +174,7 @@ def test_uniform_law_and_infeasibility_are_statuses(plans, model):
     assert bad.status is Status.INFEASIBLE and bad.binding_limit in LIMITS
     # No candidate fits (a ten-thousandth of the friction, and of the torque limit the MJCF
     # derives from it): not silently "ok", and the message names the binding limit.
-    slippery = build_robot(k=K, friction=1e-4)
+    slippery = build_robot(k=K, mu=1e-4)
     none = time_plan(src, slippery.time_limits(), "uniform")
     assert none.status is Status.INFEASIBLE and none.binding_limit in LIMITS
     assert none.binding_limit in none.message

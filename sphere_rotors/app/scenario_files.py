@@ -9,10 +9,11 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     start = [0, 0, "3*pi/4", 2, 2]      # (ϑ, ϕ, ψ, x, y)
     goal  = [0, 0, 0, 0, 0]
 
-    [robot]          # k and c override the MJCF model's values (variants built in code)
+    [robot]          # k, c, R and friction override the MJCF model's values (variants built in code)
     k = 2.5
     c = 0.05
     R = 1.0
+    friction = 1.0           # μ of the shell-floor contact (was [simulation] friction)
 
     [planner]        # see PlannerOptions
     method = "optimal"       # or "steering" (the paper's strategy alone)
@@ -25,7 +26,6 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     [simulation]     # MuJoCo playback, see SimulationSettings
     closed_loop = false
     planner_k_scale = 1.0    # planner's k = model k × this (to test robustness)
-    friction = 1.0
     tolerance = 1e-3
     time_law = "optimal"     # or "uniform"; planning.timing
     friction_margin = 0.5    # fractions of μ, ctrlrange, forcerange the timing may use
@@ -48,6 +48,7 @@ import math
 import operator
 import re
 import tomllib
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -59,7 +60,7 @@ from ..planning.schema import from_table
 from ..planning.state import check_state
 from ..simulation.faults import Faults
 from ..simulation.scenario import Scenario
-from ..simulation.settings import RobotSettings, SimulationSettings
+from ..simulation.settings import MOVED_KEYS, RobotSettings, SimulationSettings, moved_key_message
 
 SCENARIO_DIR = Path(str(resources.files("sphere_rotors.app") / "scenarios"))
 
@@ -190,13 +191,38 @@ _TOP = {"name", "description", "start", "goal", "robot", "planner", "simulation"
         "feedback"}  # fmt: skip
 
 
+def move_deprecated_keys(data: dict, where: str = "") -> dict:
+    """``data`` (a scenario or campaign spec as parsed) with every key written in its old
+    section (:data:`~sphere_rotors.simulation.settings.MOVED_KEYS`) moved to its new one, each
+    with a :class:`FutureWarning` naming the new key (``where``: the file, for the message); the
+    same key in both sections is a :class:`ScenarioError`. ``data`` itself is not changed."""
+    out = dict(data)
+    for (old_s, key), (new_s, new_key) in MOVED_KEYS.items():
+        old = out.get(old_s)
+        if not isinstance(old, dict) or key not in old:
+            continue
+        new = out.get(new_s, {})
+        if not isinstance(new, dict):
+            continue  # reported as "[robot] must be a table" by the section's own check
+        if new_key in new:
+            raise ScenarioError(f"[{old_s}] {key} and [{new_s}] {new_key} both given: keep "
+                                f"[{new_s}] {new_key} only")  # fmt: skip
+        out[old_s] = {k: v for k, v in old.items() if k != key}
+        out[new_s] = {**new, new_key: old[key]}
+        msg = moved_key_message((old_s, key), (new_s, new_key))
+        warnings.warn(f"{where}: {msg}" if where else msg, FutureWarning, stacklevel=3)
+    return out
+
+
 def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = None) -> Scenario:
-    """Validate a scenario given as a dict (the parsed TOML)."""
+    """Validate a scenario given as a dict (the parsed TOML); a key in its old section
+    (:func:`move_deprecated_keys`) is read in its new one, with a deprecation warning."""
     unknown = sorted(set(data) - _TOP)
     if unknown:
         raise ScenarioError(
             f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_TOP))}"
         )
+    data = move_deprecated_keys(data, "" if path is None else path.name)
     for key in ("start", "goal"):
         if key not in data:
             raise ScenarioError(f"missing '{key}' (a list of 5 values ϑ, ϕ, ψ, x, y)")

@@ -121,7 +121,9 @@ def _k(table: Any) -> NDArray[np.float64]:
 
 
 def _friction(table: Any) -> NDArray[np.float64]:
-    return column(table, "sim_friction")
+    """μ of every case: the spec's (when it gives one), else the model's (when it was built)."""
+    given = column(table, "robot_friction")
+    return np.where(np.isfinite(given), given, column(table, "model_mu"))
 
 
 def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:

@@ -38,7 +38,7 @@ def _schema_fields() -> list[tuple[str, str]]:
     cols += [("status", "str"), ("passed", "bool"), ("lost", "bool"), ("cause", "str"),
              ("error", "str"), ("traceback", "str"),
              ("model_k", "float"), ("model_c", "float"), ("model_R", "float"),
-             ("planner_k", "float"),
+             ("model_mu", "float"), ("planner_k", "float"),
              ("plan_status", "str"), ("plan_converged", "bool"), ("plan_method", "str"),
              ("plan_iterations_heading", "int"), ("plan_iterations_position", "int"),
              ("plan_duration", "float"), ("plan_final_error", "float"),
@@ -81,7 +81,7 @@ def _column_units() -> dict[str, str]:
                             "closed_loop_tracking_error"), _LARGEST)  # fmt: skip
     units |= dict.fromkeys(TIMING_COLUMNS[:-1], "s")
     units |= {"distance": "m", "heading_change": "rad", "model_k": "1", "model_c": "1",
-              "model_R": "m", "planner_k": "1", "plan_duration": "s", "plan_position_error": "m",
+              "model_R": "m", "model_mu": "1", "planner_k": "1", "plan_duration": "s", "plan_position_error": "m",
               "time_scale": "1", "steps": "steps", "goal_position_error": "m",
               "slip_max": "m/s", "slip_rms": "m/s", "momentum_drift": "1 (relative)",
               "realisability_residual": "1", "friction_demand_max": "1 (horizontal/normal force)",
@@ -167,7 +167,7 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
     row: dict[str, Any] = {
         "status": rec["status"], "passed": rec["passed"], "lost": False, "cause": rec["cause"],
         "model_k": model["k"], "model_c": model["c"], "model_R": model["R"],
-        "planner_k": model["planner_k"], "plan_status": pl["status"],
+        "model_mu": rec["mu"], "planner_k": model["planner_k"], "plan_status": pl["status"],
         "plan_converged": pl["status"] == "converged", "plan_method": pl.get("method"),
         "plan_iterations_heading": pl["iterations"].get("heading", 0),
         "plan_iterations_position": pl["iterations"].get("position", 0),

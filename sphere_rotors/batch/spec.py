@@ -19,6 +19,7 @@ from ..app.atomic import write_atomic
 from ..app.scenario_files import (
     ScenarioError,
     eval_expression,
+    move_deprecated_keys,
     parse_scenario,
     read_toml_text,
     toml_text,
@@ -27,6 +28,7 @@ from ..planning.params import ParameterError
 from ..planning.schema import option_named, options_of
 from ..planning.state import MAX_ANGLE, MAX_POSITION, STATE_NAMES
 from ..simulation.scenario import SECTIONS
+from ..simulation.settings import MOVED_KEYS
 
 
 class CampaignError(ValueError):
@@ -172,10 +174,38 @@ def check_values(section: str, key: str, dist: Distribution) -> None:
             raise CampaignError(f"{where}: {e}") from None
 
 
+#: Where a moved key (:data:`~sphere_rotors.simulation.settings.MOVED_KEYS`) was first declared:
+#: (new section, key) → (old section, key).
+_FIRST_PLACE = {new: old for old, new in MOVED_KEYS.items()}
+
+
+def _first_spelling(data: dict) -> dict:
+    """``data`` with every moved key back in the section it was first declared in: a spec's hash
+    and draw order do not depend on which spelling it uses, so its cases stay the same and its
+    campaign folder resumes across the move."""
+    out = dict(data)
+    for (new_s, key), (old_s, old_key) in _FIRST_PLACE.items():
+        table = out.get(new_s)
+        if isinstance(table, dict) and key in table:
+            out[new_s] = {k: v for k, v in table.items() if k != key}
+            if not out[new_s]:
+                del out[new_s]
+            out[old_s] = {**out.get(old_s, {}), old_key: table[key]}
+    return out
+
+
+def _draw_place(section: str, key: str, position: int) -> tuple[int, int | str]:
+    """The sort key of a spec entry in the canonical draw order: sections in file order, start
+    and goal keys in state order, other keys by name; a moved key in its first place."""
+    section, key = _FIRST_PLACE.get((section, key), (section, key))
+    return list(SECTION_KINDS).index(section), position if section in ("start", "goal") else key
+
+
 def spec_hash(data: dict) -> str:
     """SHA-256 of the spec's canonical JSON without ``cases`` (raising ``cases`` extends a
-    campaign: case ``i`` depends on the seed and ``i`` only)."""
-    body = {k: v for k, v in data.items() if k != "cases"}
+    campaign: case ``i`` depends on the seed and ``i`` only), moved keys in their first place
+    (:func:`_first_spelling`)."""
+    body = {k: v for k, v in _first_spelling(data).items() if k != "cases"}
     try:
         text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
     except (TypeError, ValueError) as e:
@@ -286,9 +316,13 @@ def parse_spec(data: dict, *, name: str = "campaign", path: Path | None = None) 
     if seed > MAX_SEED:
         raise CampaignError(f"seed: at most 2**63 - 1 = {MAX_SEED} (a row stores it as a 64-bit "
                             f"integer), got {seed}")  # fmt: skip
-    entries: list[tuple[str, str, Distribution]] = []
+    try:
+        tables = move_deprecated_keys(data, "" if path is None else path.name)
+    except ScenarioError as e:
+        raise CampaignError(str(e)) from None
+    placed: list[tuple[tuple[int, int | str], tuple[str, str, Distribution]]] = []
     for section, kinds in SECTION_KINDS.items():
-        table = data.get(section, {})
+        table = tables.get(section, {})
         if not isinstance(table, dict):
             raise CampaignError(f"[{section}] must be a table")
         bad = sorted(set(table) - set(kinds))
@@ -298,13 +332,13 @@ def parse_spec(data: dict, *, name: str = "campaign", path: Path | None = None) 
             )
         if section == "goal" and set(GOAL_POLAR) & set(table) and {"x", "y"} & set(table):
             raise CampaignError("[goal]: give x, y or distance, bearing (relative to the start)")
-        order = list(kinds) if section in ("start", "goal") else sorted(table)
-        for key in order:
+        for i, key in enumerate(kinds):
             if key in table:
                 where = f"[{section}] {key}"
                 dist = parse_distribution(table[key], kinds[key], where)
                 check_values(section, key, dist)
-                entries.append((section, key, dist))
+                placed.append((_draw_place(section, key, i), (section, key, dist)))
+    entries = [e for _, e in sorted(placed, key=lambda p: p[0])]
     grid = math.prod(len(d.values) for _, _, d in entries if d.kind == "grid")
     has_grid = any(d.kind == "grid" for _, _, d in entries)
     cases = data.get("cases", grid if has_grid else None)

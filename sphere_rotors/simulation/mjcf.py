@@ -1,4 +1,4 @@
-"""The MuJoCo model of the robot: load it, vary k, c, R, friction and actuator, read parameters."""
+"""The MuJoCo model of the robot: load it, vary k, c, R, friction μ and actuator, read parameters."""
 
 from __future__ import annotations
 
@@ -480,7 +480,7 @@ def _set_actuators(
     spec: mujoco.MjSpec,
     actuator: str,
     inertia: tuple[float, float, float],
-    friction: float,
+    mu: float,
     bandwidth: float,
     damping_ratio: float,
 ) -> None:
@@ -488,7 +488,7 @@ def _set_actuators(
     friction coefficient the motors are sized for."""
     Jxx, Jr, R = inertia
     gravity = float(np.linalg.norm(spec.option.gravity))
-    limit = FORCE_FRACTION * friction * gravity * Jxx / R
+    limit = FORCE_FRACTION * mu * gravity * Jxx / R
     for name in ACTUATORS:
         act = spec.actuator(name)
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -511,7 +511,7 @@ def robot_spec(
     k: float | None = None,
     c: float | None = None,
     R: float | None = None,
-    friction: float | None = None,
+    mu: float | None = None,
     actuator: str = "intvelocity",
     bandwidth: float = DEFAULT_BANDWIDTH,
     damping_ratio: float = DEFAULT_DAMPING_RATIO,
@@ -528,8 +528,8 @@ def robot_spec(
         Rotor ratio ``Jr / Jxx`` (after ``k`` is applied).
     R : float, optional
         Sphere radius [m]; the geometry scales at constant masses, so k and c are kept.
-    friction : float, optional
-        Sliding friction coefficient of the shell-floor contact (the floor's only: the actuators'
+    mu : float, optional
+        Sliding friction coefficient μ of the shell-floor contact (the floor's only: the actuators'
         force range stays the one of the μ = 1 model, :data:`ACTUATOR_MU`).
     actuator : {"intvelocity", "velocity"}
         ``intvelocity``: ``kp = Jr w^2``, ``kv = 2 zeta w Jr`` on the integrated command;
@@ -542,7 +542,7 @@ def robot_spec(
     k = _check_positive("k", k)
     c = _check_positive("c", c)
     R = _check_positive("R", R)
-    friction = _check_positive("friction", friction)
+    mu = _check_positive("mu", mu)
     bandwidth = float(_check_positive("bandwidth", bandwidth) or 0.0)
     damping_ratio = float(_check_positive("damping_ratio", damping_ratio) or 0.0)
     if k is not None and k <= 1.0:
@@ -553,11 +553,11 @@ def robot_spec(
     if R is not None:
         current = float(spec.geom(SHELL_GEOM).size[0])
         _scale(spec, R / current)
-    if friction is not None:
+    if mu is not None:
         for name in (SHELL_GEOM, FLOOR_GEOM):
             geom = spec.geom(name)
             if geom is not None:
-                geom.friction = [friction, geom.friction[1], geom.friction[2]]
+                geom.friction = [mu, geom.friction[1], geom.friction[2]]
     # The one compile of the editing: inertias and gains are solved from it in closed form.
     base = compile_model(spec)
     radius = float(spec.geom(SHELL_GEOM).size[0])

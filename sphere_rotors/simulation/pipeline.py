@@ -201,8 +201,8 @@ class PipelineResult:
 
 
 def robot_for(scenario: Scenario) -> SimRobot:
-    """The robot of a scenario: its ``[robot]`` k, c, R and ``[simulation]`` friction, actuator
-    and planner k error.
+    """The robot of a scenario: its ``[robot]`` k, c, R and friction μ, and its ``[simulation]``
+    actuator and planner k error.
 
     Raises
     ------
@@ -217,7 +217,7 @@ def robot_for(scenario: Scenario) -> SimRobot:
             "distribution has it, so there is no MuJoCo model"
         )
     return build_robot(
-        k=r.k, c=r.c, R=r.R, friction=s.friction, actuator=s.actuator,
+        k=r.k, c=r.c, R=r.R, mu=r.mu, actuator=s.actuator,
         planner_k_scale=s.planner_k_scale,
     )  # fmt: skip
 

@@ -51,7 +51,7 @@ def plant_for(scenario: Scenario, nominal: SimRobot) -> SimRobot:
         k=p.k * f.plant_k_scale if inertia_changed else r.k,
         c=p.c * f.plant_c_scale if inertia_changed else r.c,
         R=p.R * f.plant_R_scale if f.plant_R_scale != 1.0 else r.R,
-        friction=sim.friction, actuator=sim.actuator,
+        mu=r.mu, actuator=sim.actuator,
     )  # fmt: skip
     bodies = [spec.body(SHELL_BODY), *spec.body(SHELL_BODY).find_all(mujoco.mjtObj.mjOBJ_BODY)]
     if f.plant_mass_scale != 1.0:

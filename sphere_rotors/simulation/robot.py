@@ -248,7 +248,7 @@ def build_robot(
     k: float | None = None,
     c: float | None = None,
     R: float | None = None,
-    friction: float | None = None,
+    mu: float | None = None,
     actuator: str = "intvelocity",
     planner_k_scale: float = 1.0,
 ) -> SimRobot:
@@ -260,5 +260,5 @@ def build_robot(
     ModelError
         If the variant cannot be built (the message names the parameter).
     """
-    spec = robot_spec(k=k, c=c, R=R, friction=friction, actuator=actuator)
+    spec = robot_spec(k=k, c=c, R=R, mu=mu, actuator=actuator)
     return SimRobot.from_model(compile_model(spec), planner_k_scale=planner_k_scale)

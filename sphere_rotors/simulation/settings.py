@@ -23,6 +23,23 @@ class RobotSettings(Options):
                              help="rotor ratio Jr/Jxx")  # fmt: skip
     R: float | None = option(None, ge=1e-3, le=1e3, unit="m",
                              help="radius of the sphere")  # fmt: skip
+    mu: float | None = option(None, ge=1e-3, le=1e2, name="friction",
+                              help="μ, the sliding friction coefficient of the shell-floor "
+                              "contact (the model's: 1)")  # fmt: skip
+
+
+#: Keys that moved from one section to another: (old section, key) → (new section, key). A file
+#: that still has the old spelling loads, with a deprecation message naming the new key
+#: (:func:`moved_key_message`).
+MOVED_KEYS: dict[tuple[str, str], tuple[str, str]] = {
+    ("simulation", "friction"): ("robot", "friction")
+}
+
+
+def moved_key_message(old: tuple[str, str], new: tuple[str, str]) -> str:
+    """The deprecation message of a key written in its old section."""
+    return (f"[{old[0]}] {old[1]} is deprecated: write it as [{new[0]}] {new[1]} (it is read as "
+            "that now)")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -41,9 +58,6 @@ class SimulationSettings(TimingOptions):
     planner_k_scale: float = option(1.0, ge=1e-2, le=1e2,
                                     help="the planner uses the model's k × this (a deliberately "
                                     "wrong model)")  # fmt: skip
-    friction: float = option(1.0, ge=1e-3, le=1e2,
-                             help="μ, the sliding friction coefficient of the shell-floor "
-                             "contact")  # fmt: skip
     tolerance: float = option(
         1e-3,
         ge=1e-12,

@@ -199,7 +199,7 @@ def scaling_of(params: RobotParams, limits: TimeLimits, chart_margin: float) -> 
     a0 = limits.torque.bound / Jr
     return Scaling(
         k=params.k, rate=params.c * limits.speed.bound, accel=a0 / limits.speed.bound,
-        friction=limits.friction.bound * limits.friction.g / params.R * DISC, inv_torque=1.0 / a0,
+        roll_accel=limits.friction.bound * limits.friction.g / params.R * DISC, inv_torque=1.0 / a0,
         chart_cos2=math.cos(chart_margin) ** 2, turn=INTERVAL_TURN,
     )  # fmt: skip
 
@@ -244,7 +244,7 @@ def _guesses(pb: _Problem, count: int):
     zero = np.zeros(2)
     if pb.turns == 0:
         length = float(np.linalg.norm(b.p_goal - b.p_start)) * pb.params.R
-        T = min(1.0 + 2.0 * math.sqrt(length / (sc.friction * pb.params.R)), 0.9 * pb.time_cap)
+        T = min(1.0 + 2.0 * math.sqrt(length / (sc.roll_accel * pb.params.R)), 0.9 * pb.time_cap)
         for lateral in (0.0, 0.3, -0.3)[:count]:
             nodes, mids, acc = phase_guess(b.q_start, b.p_start, zero, b.q_goal, b.p_goal, zero,
                                            T, np.full(2 * n, 0.5 / n), sc, profile="rest",
@@ -528,7 +528,7 @@ def pose_motion(
     # Whole turns: the phases keep what they need to reach the cruise speed and stop again, with
     # room to turn the orientation on the way (LAUNCH_ROOM × the bang-bang distance); the free
     # fraction δ ∈ [−π, π] of the cruise takes up the rest.
-    room = LAUNCH_ROOM * cruise_speed**2 / (sc.friction * R)
+    room = LAUNCH_ROOM * cruise_speed**2 / (sc.roll_accel * R)
     turns = max(0, math.floor((L - room) / (2 * math.pi * R)))
     pb = _Problem(start, goal, params, sc, limits.speed.bound, Boundary(qs, ps, qg, pg), turns,
                   L / R - 2 * math.pi * turns, direction, opts.time_cap * lower + opts.time_slack,

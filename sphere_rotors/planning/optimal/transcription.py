@@ -74,9 +74,9 @@ class Scaling:
         ``c q̇max``: the shell's angular speed per unit scaled rotor speed [rad/s].
     accel : float
         ``A0 / q̇max``: scaled rotor speed gained per second at unit scaled acceleration [1/s].
-    friction : float
-        Largest horizontal angular acceleration ``friction_margin μ g / R`` (times the disc
-        factor) [rad/s²].
+    roll_accel : float
+        Largest horizontal angular acceleration |ω̇_h| the friction cone allows,
+        ``friction_margin μ g / R`` (times the disc factor) [rad/s²].
     inv_torque : float
         ``1 / A0`` [s²/rad], for ``n_i · ω̇`` in the torque ratio.
     chart_cos2 : float
@@ -88,13 +88,13 @@ class Scaling:
     k: float
     rate: float
     accel: float
-    friction: float
+    roll_accel: float
     inv_torque: float
     chart_cos2: float
     turn: float
 
     def vector(self) -> NDArray[np.float64]:
-        return np.array([self.k, self.rate, self.accel, self.friction, self.inv_torque,
+        return np.array([self.k, self.rate, self.accel, self.roll_accel, self.inv_torque,
                          SMOOTHING, self.chart_cos2, self.turn])  # fmt: skip
 
 
