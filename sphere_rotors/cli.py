@@ -76,14 +76,13 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from .planning.methods import plan_by_method
-    from .planning.timing.options import TimingOptions
     from .simulation.pipeline import parameter_note, planner_params, robot_for
 
     sc = scenario_from_args(args)
     # The minimum-time motion needs the robot's limits; the hypothetical k = 0 has no robot.
     robot = robot_for(sc) if sc.robot.k != 0.0 else None
     params = planner_params(sc, robot)
-    limits = None if robot is None else robot.time_limits(TimingOptions.of(sc.simulation))
+    limits = None if robot is None else robot.time_limits(sc.simulation)
     result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits)
     note = parameter_note(sc, params)
     if args.json:

@@ -35,6 +35,7 @@ from sphere_rotors.simulation.playback import (
     with_setpoint,
 )
 from sphere_rotors.simulation.robot import SimRobot, build_robot
+from sphere_rotors.simulation.settings import GateOptions
 
 PAPER_START = (0.0, 0.0, 3 * math.pi / 4, 2.0, 2.0)
 ORIGIN = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -115,7 +116,7 @@ def test_a_saturated_run_is_not_ok_and_fails_its_gate(optimal, robot):
     assert not check_run(pb, weak).passed
     # A gate below a healthy run's peak fails it on that alone.
     healthy = play_plan(optimal, robot)
-    g = gate_run(healthy, robot, force_gate=0.5 * healthy.actuator_peak)
+    g = gate_run(healthy, robot, GateOptions(force_gate=0.5 * healthy.actuator_peak))
     assert len(g.reasons) == 1 and "actuator force" in g.reasons[0]
     assert gate_run(healthy, robot).passed and FORCE_GATE < 1.0
 

@@ -30,6 +30,7 @@ from sphere_rotors.simulation.playback import (
     with_setpoint,
 )
 from sphere_rotors.simulation.robot import SimRobot, build_robot
+from sphere_rotors.simulation.settings import GateOptions
 
 START = (0.0, 0.0, 0.3, 0.1, 0.1)
 GOAL = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -92,7 +93,7 @@ def test_run_tolerance_gate_fails_mid_run_where_the_final_error_passes(plan, mod
     assert not rep.passed
     assert any("during the run" in r for r in rep.reasons), rep.reasons
     # With a run tolerance above the lag the same run passes.
-    loose = check_run(pb, model, run_tolerance=10 * max(rep.max_error))
+    loose = check_run(pb, model, GateOptions(run_tolerance=10 * max(rep.max_error)))
     assert loose.passed, loose.reasons
 
 
@@ -111,7 +112,7 @@ def test_friction_gate_fails_when_demand_exceeds_mu(greedy_slick_run, slick):
 def test_friction_gate_alone_can_fail(honest_slick_run, slick):
     """A gate below the run's measured demand fails it and nothing else."""
     fd = gate_run(honest_slick_run, slick).friction_demand_max
-    gates = gate_run(honest_slick_run, slick, friction_gate=0.5 * fd / SLICK_MU)
+    gates = gate_run(honest_slick_run, slick, GateOptions(friction_gate=0.5 * fd / SLICK_MU))
     assert len(gates.reasons) == 1 and "friction demand" in gates.reasons[0]
 
 
@@ -151,7 +152,7 @@ def test_measured_demand_is_the_contact_force_of_mujoco(plan, model):
 
 def test_gate_bounds_are_checked():
     with pytest.raises(ParameterError, match="run_tolerance"):
-        gate_run(None, None, run_tolerance=0.0)
+        GateOptions(run_tolerance=0.0)
 
 
 def test_simulation_keys_have_the_documented_defaults_and_reject_bad_values():

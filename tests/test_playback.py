@@ -18,9 +18,11 @@ from sphere_rotors.simulation.mjcf import ModelError, compile_model, load_spec
 from sphere_rotors.simulation.plant import PlantRun
 from sphere_rotors.simulation.playback import TAIL_TIME, PlanGrid, play_plan, shape_commands
 from sphere_rotors.simulation.robot import build_robot
+from sphere_rotors.simulation.settings import GateOptions
 
 TOL = 1e-3
 FIDELITY_TOL = 1e-3
+BARS = GateOptions(tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
 #: A short manoeuvre (a few heading and position iterations) from the south pole.
 START = (0.0, 0.0, 0.5, 0.3, 0.2)
 GOAL = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -55,7 +57,7 @@ def short_run(short_plan, model):
 @pytest.mark.slow
 def test_playback_follows_the_plan_and_the_reduced_model(short_run, model, short_plan):
     assert short_run.ok, short_run.message
-    rep = check_run(short_run, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    rep = check_run(short_run, model, BARS)
     assert rep.passed, rep.reasons
     assert max(rep.final_error) <= TOL
     assert max(rep.fidelity_error) <= FIDELITY_TOL
@@ -90,8 +92,8 @@ def test_feedforward_removes_the_servo_lag(short_run, short_plan, model):
     commanded path, so MuJoCo follows the plan during the run, not only at its end."""
     plain = play_plan(short_plan, model, time_scale=TIME_SCALE, feedforward=False)
     assert plain.ok and short_run.ok
-    with_ff = check_run(short_run, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
-    without = check_run(plain, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    with_ff = check_run(short_run, model, BARS)
+    without = check_run(plain, model, BARS)
     assert max(with_ff.max_error) < 1e-4
     assert max(with_ff.max_error) < 0.05 * max(without.max_error)
     assert _rotor_lag(short_run) < 0.05 * _rotor_lag(plain)
@@ -116,12 +118,12 @@ def test_shape_commands_keeps_the_integral_and_the_range(short_plan, model):
 @pytest.mark.slow
 def test_checks_fail_on_a_wrong_model_and_a_sabotaged_command(short_run, short_plan, model, params):
     wrong = replace(params, k=params.k * 1.3)
-    rep = check_run(short_run, model, params=wrong, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    rep = check_run(short_run, model, BARS, params=wrong)
     assert not rep.passed and any("fidelity" in r for r in rep.reasons)
     # Commands for the wrong rotor ratio: MuJoCo ends away from the plan's prediction.
     sabotaged = replace(short_plan, params=replace(params, c=params.c * 0.8))
     run = play_plan(sabotaged, model, time_scale=TIME_SCALE)
-    rep = check_run(run, model, tolerance=TOL, fidelity_tolerance=FIDELITY_TOL)
+    rep = check_run(run, model, BARS)
     assert not rep.passed and any("final error" in r for r in rep.reasons)
 
 
@@ -159,7 +161,9 @@ def test_closed_loop_reaches_the_goal_with_a_wrong_k_where_open_loop_misses(mode
     open_err = np.abs(wrapped_difference(open_loop.final_state, GOAL)).max()
     # The receding-horizon loop (re-planning on the wrong model, LQR within each stretch).
     run = PlantRun(model, Faults(), 0, START, GOAL)
-    closed = steer_receding(START, GOAL, planner_for(OPTIONS, wrong), model, run, tolerance=TOL)
+    closed = steer_receding(
+        START, GOAL, planner_for(OPTIONS, wrong), model, run, gates=GateOptions(tolerance=TOL)
+    )
     assert closed.converged, closed.message
     assert max(closed.errors) <= TOL and closed.passed, closed.reasons
     assert open_err > 10 * TOL

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..planning.orientation import contact_angles_from_quaternion, matrix_from_quaternion
-from ..planning.params import ParameterError, RobotParams
+from ..planning.params import RobotParams
 from ..planning.state import (
     STATE_SYMBOLS,
     error_scale,
@@ -23,7 +23,7 @@ from ..planning.state import (
 )
 from .playback import Playback
 from .robot import SimRobot
-from .settings import SimulationSettings
+from .settings import GateOptions, SimulationSettings
 
 #: Samples of the angular momentum check (evenly spaced over the run, end included).
 MOMENTUM_SAMPLES = 1500
@@ -425,16 +425,10 @@ def realisability_series(
 def check_run(
     playback: Playback,
     robot: SimRobot,
+    gates: GateOptions | None = None,
     *,
-    tolerance: float = TOLERANCE,
-    fidelity_tolerance: float = FIDELITY_TOLERANCE,
     params: RobotParams | None = None,
     momentum_samples: int = MOMENTUM_SAMPLES,
-    run_tolerance: float = RUN_TOLERANCE,
-    slip_tolerance: float = SLIP_TOLERANCE,
-    friction_gate: float = FRICTION_GATE,
-    force_gate: float = FORCE_GATE,
-    correction_gate: float = CORRECTION_GATE,
 ) -> CheckReport:
     """Run checks (a)-(g) on a playback and its gates (:func:`gate_run`).
 
@@ -443,13 +437,15 @@ def check_run(
     playback : Playback
     robot : SimRobot
         The robot that was simulated.
-    tolerance, fidelity_tolerance : float
-        Bars of (a) at the end of the run and of (b) over the run.
+    gates : GateOptions, optional
+        The bars: ``tolerance`` of (a) at the end of the run, ``fidelity_tolerance`` of (b) over
+        the run, and those of :func:`gate_run` (default: the defaults; a scenario's are
+        ``GateOptions.of(scenario.simulation)``).
     params : RobotParams, optional
         Reduced-model parameters for (b) and (e); by default the robot's own (``robot.params``).
-    run_tolerance, slip_tolerance, friction_gate, force_gate, correction_gate : float
-        The gates of :func:`gate_run`.
     """
+    bars = GateOptions() if gates is None else gates
+    tolerance, fidelity_tolerance = bars.tolerance, bars.fidelity_tolerance
     tr = playback.trace
     p = robot.params if params is None else params
     reasons: list[str] = []
@@ -463,10 +459,7 @@ def check_run(
             brief=tuple(reasons or ["no samples"]), final_error=nan5,
             fidelity_error=nan5, slip_rms=math.nan, momentum_drift=math.nan,
             momentum_scale=math.nan, realisability_residual=math.nan, tolerance=tolerance,
-            fidelity_tolerance=fidelity_tolerance,
-            gates=gate_run(playback, robot, run_tolerance=run_tolerance,
-                           slip_tolerance=slip_tolerance, friction_gate=friction_gate,
-                           force_gate=force_gate, correction_gate=correction_gate),
+            fidelity_tolerance=fidelity_tolerance, gates=gate_run(playback, robot, bars),
         )  # fmt: skip
 
     series = realisability_series(playback, robot, params=p, momentum_samples=momentum_samples)
@@ -496,10 +489,7 @@ def check_run(
         reasons += [f"{label} in {names[j]} {errors[j]:.3g} > {bar:g}" for j in bad]
         if bad:
             brief.append(f"{_worst(label, errors, bad)} > {bar:g}")
-    gates = gate_run(
-        playback, robot, series, run_tolerance=run_tolerance, slip_tolerance=slip_tolerance,
-        friction_gate=friction_gate, force_gate=force_gate, correction_gate=correction_gate,
-    )  # fmt: skip
+    gates = gate_run(playback, robot, bars, series=series)
     # Only the error to plan failed (at the end, during the run, or both): the run drifted off a
     # plan MuJoCo otherwise realises (a long straight roll is neutrally unstable).
     drift_only = (playback.ok and not failed["model fidelity error"]
@@ -652,13 +642,9 @@ class GateReport:
 def gate_run(
     playback: Playback,
     robot: SimRobot,
-    series: RealisabilitySeries | None = None,
+    gates: GateOptions | None = None,
     *,
-    run_tolerance: float = RUN_TOLERANCE,
-    slip_tolerance: float = SLIP_TOLERANCE,
-    friction_gate: float = FRICTION_GATE,
-    force_gate: float = FORCE_GATE,
-    correction_gate: float = CORRECTION_GATE,
+    series: RealisabilitySeries | None = None,
 ) -> GateReport:
     """A run passes only if, at every sample, the error to plan is within ``run_tolerance`` in
     every coordinate, the slip speed is below ``slip_tolerance`` [m/s], the friction demand
@@ -667,12 +653,13 @@ def gate_run(
     ``force_gate · forcerange`` (a saturated actuator does not apply what the plan needs). A
     tracked run (``Playback.correction``) also keeps its LQR correction within
     ``correction_gate`` [rad/s]: the feedback only takes out a drift, it does not make the
-    plan."""
-    for name, val in (("run_tolerance", run_tolerance), ("slip_tolerance", slip_tolerance),
-                      ("friction_gate", friction_gate), ("force_gate", force_gate),
-                      ("correction_gate", correction_gate)):  # fmt: skip
-        if not (math.isfinite(val) and val > 0):
-            raise ParameterError(f"{name} must be a positive number, got {val!r}")
+    plan. The bars are ``gates``' (:class:`~sphere_rotors.simulation.settings.GateOptions`,
+    validated when made; default: the defaults); ``series``: the run's measures, if already
+    computed (:func:`realisability_series`)."""
+    bars = GateOptions() if gates is None else gates
+    run_tolerance, slip_tolerance = bars.run_tolerance, bars.slip_tolerance
+    friction_gate, force_gate = bars.friction_gate, bars.force_gate
+    correction_gate = bars.correction_gate
     mu = robot.mu
     reasons: list[str] = []
     if len(playback.trace) < 2:

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -54,12 +54,12 @@ from ..planning.planner import PlanResult
 from ..planning.state import STATE_SYMBOLS, check_state, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
-from ..planning.timing.time_plan import time_plan
 from ..planning.trivial import south_pole_image
 from .checks import CheckReport, GateReport, check_run
 from .plant import PlantRun
 from .playback import Playback
 from .robot import SimRobot
+from .settings import GateOptions
 from .trace import Trace, concatenate
 from .tracking import track_plan
 
@@ -341,9 +341,7 @@ class _Loop:
         sub = Plan(plan.params, tuple(map(float, head.state(0.0))),
                    tuple(Segment(g.part, g.iteration, g.t0 - t0, g.pieces) for g in segs),
                    plan.timing)  # fmt: skip
-        tp = time_plan(
-            sub, self.nominal.time_limits(self.timing), self.timing.law, time_scale=self.time_scale
-        )
+        tp = self.nominal.time_plan(sub, self.timing, time_scale=self.time_scale)
         if not tp.ok:
             names = ", ".join(f"{g.part} {g.iteration}" for g in segs)
             self.failure = f"{names}: time plan {tp.message}"
@@ -385,13 +383,10 @@ def steer_receding(
     run: PlantRun,
     options: FeedbackOptions | None = None,
     *,
-    tolerance: float = 1e-3,
+    gates: GateOptions | None = None,
     planner_tol: float = 1e-3,
     timing: TimingOptions | None = None,
     time_scale: float | None = None,
-    fidelity_tolerance: float = 1e-3,
-    slip_tolerance: float = 1e-4,
-    friction_gate: float = 0.9,
 ) -> FeedbackResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal``: plan, track, measure,
     re-plan (see the module docstring).
@@ -407,18 +402,22 @@ def steer_receding(
     run : PlantRun
         The plant and its faults; reset to ``start`` here.
     options : FeedbackOptions
-    tolerance : float
-        Goal tolerance, every coordinate [rad, m]: the loop runs until its estimate is within
-        :data:`GOAL_SHARE` of it; the result judges the true state against it.
+    gates : GateOptions, optional
+        The scenario's bars (``GateOptions.of(scenario.simulation)``; default: the defaults).
+        ``tolerance`` is the goal tolerance, every coordinate [rad, m]: the loop runs until its
+        estimate is within :data:`GOAL_SHARE` of it; the result judges the true state against
+        it. The whole run is judged by the checks and gates of the open loop, with two changes:
+        the tracking gate is ``options.tracking_tolerance`` (instead of ``run_tolerance``), and
+        the actuator force is measured but not gated (see :func:`_result`).
     planner_tol : float
         The scenario planner's ``tol``; the loop plans with ``min(planner_tol,
         options.correction_tol × tolerance)``.
     timing : TimingOptions
         The time law and margins (the scenario's); ``time_scale`` forces a uniform factor.
-    fidelity_tolerance, slip_tolerance, friction_gate : float
-        As for the open-loop checks; the tracking gate is ``options.tracking_tolerance``.
     """
     o = options or FeedbackOptions()
+    bars = GateOptions() if gates is None else gates
+    tolerance = bars.tolerance
     xs, xg = check_state("start", start), check_state("goal", goal)
     receding = bool(getattr(planner, "receding", False))
     tol = min(planner_tol, o.correction_tol * tolerance)
@@ -521,8 +520,7 @@ def steer_receding(
             plan = None  # finished, off the plan, or the steps should change: re-plan
         else:
             seg = j
-    return _result(loop, xs, xg, x, status, message, plans, logs, tolerance,
-                   fidelity_tolerance, slip_tolerance, friction_gate)  # fmt: skip
+    return _result(loop, xs, xg, x, status, message, plans, logs, bars)
 
 
 def join_playbacks(playbacks: list[Playback]) -> Playback:
@@ -563,23 +561,21 @@ def _changed(a: StepRule, b: StepRule) -> bool:
     return any(not 1.0 / RESCALE < q / p < RESCALE for p, q in pairs)
 
 
-def _result(loop: _Loop, xs, xg, x, status, message, plans, logs, tolerance,
-            fidelity_tolerance, slip_tolerance, friction_gate) -> FeedbackResult:  # fmt: skip
+def _result(loop: _Loop, xs, xg, x, status, message, plans, logs,
+            bars: GateOptions) -> FeedbackResult:  # fmt: skip
     run, o = loop.run, loop.options
     if not loop.playbacks:  # nothing to do: hold the start for the rest time, to have a run
         loop.execute(Plan(loop.nominal.planner_params, tuple(map(float, xs)), ()), 1.0)
     pb = join_playbacks(loop.playbacks)
     plant = run.plant
-    checks = check_run(
-        pb, plant, tolerance=tolerance, fidelity_tolerance=fidelity_tolerance,
-        run_tolerance=o.tracking_tolerance, slip_tolerance=slip_tolerance,
-        # The actuator force is measured and reported (actuator_force_max), not gated: in the
-        # closed loop a clamp (absorbing a push, say) is a disturbance the feedback corrects, and
-        # the error to the goal judges the outcome; open loop, a clamp means the plan was not
-        # followed, and there the gate stays. force_gate = 1 says so: the measured force is
-        # clamped to the forcerange, so at 1 the gate never fails (it is not a check here).
-        friction_gate=friction_gate, force_gate=1.0,
-    )  # fmt: skip
+    # The tracking error is gated at the feedback's tracking_tolerance. The actuator force is
+    # measured and reported (actuator_force_max), not gated: in the closed loop a clamp
+    # (absorbing a push, say) is a disturbance the feedback corrects, and the error to the goal
+    # judges the outcome; open loop, a clamp means the plan was not followed, and there the gate
+    # stays. force_gate = 1 says so: the measured force is clamped to the forcerange, so at 1 the
+    # gate never fails (it is not a check here).
+    checks = check_run(pb, plant, replace(bars, run_tolerance=o.tracking_tolerance, force_gate=1.0))
+    tolerance = bars.tolerance
     gates = checks.gates
     if not pb.ok and status is not Status.FAILED:
         status, message = Status.FAILED, pb.message

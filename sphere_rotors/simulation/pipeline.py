@@ -35,7 +35,7 @@ from .plant import PlantRun, plant_for
 from .playback import Playback, play_plan
 from .robot import SimRobot, build_robot
 from .scenario import Scenario
-from .settings import SimulationSettings
+from .settings import GateOptions
 from .tracking import play_open_loop, play_tracked
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
@@ -271,16 +271,6 @@ def plan_line(result: PlanResult) -> str:
             f"{result.duration:.2f} s of motion, {made}")  # fmt: skip
 
 
-def _checks(playback: Playback, plant: SimRobot, sim: SimulationSettings) -> CheckReport:
-    """The checks of one run with the scenario's bars."""
-    return check_run(
-        playback, plant, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
-        run_tolerance=sim.run_tolerance, slip_tolerance=sim.slip_tolerance,
-        friction_gate=sim.friction_gate, force_gate=sim.force_gate,
-        correction_gate=sim.correction_gate,
-    )  # fmt: skip
-
-
 @contextlib.contextmanager
 def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
     t0 = time.perf_counter()
@@ -317,15 +307,17 @@ def run_pipeline(
     say = log or (lambda _msg: None)
     timings: dict[str, float] = {}
     sim = scenario.simulation
+    timing, gates = TimingOptions.of(sim), GateOptions.of(sim)
     with _timed(timings, "robot"):
         robot = robot or robot_for(scenario)
         plant = plant_for(scenario, robot)
     faults = scenario.faults
     seed = faults.noise_seed(scenario.name)
     say(f"robot     {parameter_note(scenario, robot.planner_params)}")
+    limits = robot.time_limits(timing)
     with _timed(timings, "planning"):
         result = plan_by_method(scenario.start, scenario.goal, robot.planner_params,
-                                scenario.planner, robot.time_limits(TimingOptions.of(sim)))  # fmt: skip
+                                scenario.planner, limits)  # fmt: skip
     say(f"plan      {plan_line(result)}")
 
     scale = time_scale if time_scale is not None else sim.time_scale
@@ -333,18 +325,18 @@ def run_pipeline(
     with _timed(timings, "playback"):
         if faults.nominal:
             playback = play_plan(result.plan, robot, time_scale=scale, progress=step,
-                                 timing=TimingOptions.of(sim))  # fmt: skip
+                                 timing=timing)  # fmt: skip
         else:  # the same timing, on the faulted plant with the run-time faults
             run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
             playback = play_open_loop(result.plan, robot, run, time_scale=scale,
-                                      timing=TimingOptions.of(sim), progress=step)  # fmt: skip
+                                      timing=timing, progress=step)  # fmt: skip
     law = (f"time scale {playback.time_scale:g}" if playback.time_plan is None
            else playback.time_plan.message)  # fmt: skip
     say(f"playback  {playback.status.value}: {playback.message}; {len(playback.trace)} samples, "
         f"{law}")  # fmt: skip
 
     with _timed(timings, "checks"):
-        report = _checks(playback, plant, sim)
+        report = check_run(playback, plant, gates)
     say(f"checks    {'passed' if report.passed else 'failed'}: final error to plan "
         f"{report.max_final_error:.2e}, slip {report.slip_max:.2e} m/s, momentum drift "
         f"{report.momentum_drift:.2e}")  # fmt: skip
@@ -359,7 +351,7 @@ def run_pipeline(
                                    progress=step)  # fmt: skip
         with _timed(timings, "checks"):
             open_loop = (playback, report)
-            playback, report = tracked, _checks(tracked, plant, sim)
+            playback, report = tracked, check_run(tracked, plant, gates)
         say(f"tracked   the open loop drifted (largest error to plan "
             f"{max(open_loop[1].max_error):.2e}); with LQR tracking: "
             f"{'passed' if report.passed else 'failed'}, final error to plan "
@@ -369,16 +361,12 @@ def run_pipeline(
     closed = None
     if sim.closed_loop:
         with _timed(timings, "closed loop"):
-            planner = planner_for(
-                scenario.planner, robot.planner_params, robot.time_limits(TimingOptions.of(sim))
-            )
+            planner = planner_for(scenario.planner, robot.planner_params, limits)
             closed = steer_receding(
                 scenario.start, scenario.goal, planner,
                 robot, PlantRun(plant, faults, seed, scenario.start, scenario.goal),
-                scenario.feedback, tolerance=sim.tolerance, planner_tol=scenario.planner.tol,
-                timing=TimingOptions.of(sim), time_scale=scale,
-                fidelity_tolerance=sim.fidelity_tolerance, slip_tolerance=sim.slip_tolerance,
-                friction_gate=sim.friction_gate,
+                scenario.feedback, gates=gates, planner_tol=scenario.planner.tol,
+                timing=timing, time_scale=scale,
             )  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "

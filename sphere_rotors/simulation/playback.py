@@ -36,7 +36,7 @@ from ..planning.state import unwrap_angles
 from ..planning.status import Status
 from ..planning.timing.demand import LimitUse, limit_use
 from ..planning.timing.options import TimingOptions
-from ..planning.timing.time_plan import TimePlan, time_plan
+from ..planning.timing.time_plan import TimePlan
 from ..planning.timing.uniform import demand_of
 from .robot import SimRobot
 from .trace import Trace
@@ -657,8 +657,7 @@ def play_plan(
         raise TypeError(f"plan must be a Plan, got {type(plan).__name__}")
     tplan = None
     if time_scale is None:
-        timing = TimingOptions() if timing is None else timing
-        tplan = time_plan(plan, robot.time_limits(timing), timing.law)
+        tplan = robot.time_plan(plan, timing)
         plan, time_scale = tplan.plan, tplan.time_scale
     scale = float(time_scale)
     if not math.isfinite(scale) or scale <= 0:

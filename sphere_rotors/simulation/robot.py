@@ -12,14 +12,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from ..planning.params import RobotParams
+from ..planning.plan import Plan
 from ..planning.timing.limits import FrictionCone, RotorSpeedLimit, RotorTorqueLimit, TimeLimits
 from ..planning.timing.options import TimingOptions
+from ..planning.timing.time_plan import TimePlan, time_plan
 from .mjcf import (
     ACTUATORS,
     FREE_JOINT,
@@ -165,11 +168,12 @@ class SimRobot:
         """The model's timestep (= the control step) [s]."""
         return float(self.model.opt.timestep)
 
-    def time_limits(self, options: TimingOptions | None = None) -> TimeLimits:
+    def time_limits(self, options: Any = None) -> TimeLimits:
         """The limits of time planning on this robot: its friction μ, the ``ctrlrange`` and
         ``forcerange`` of the rotor actuators (the tightest), gravity and rotor inertia, with the
-        margins of ``options`` (default :class:`~sphere_rotors.planning.timing.TimingOptions`)."""
-        opts = TimingOptions() if options is None else options
+        margins of ``options``: :class:`~sphere_rotors.planning.timing.TimingOptions` or any
+        options holding them, such as a scenario's ``[simulation]`` (default: the defaults)."""
+        opts = TimingOptions() if options is None else TimingOptions.of(options)
         p = self.params
         return TimeLimits(
             friction=FrictionCone(mu=self.mu, margin=opts.friction_margin, R=p.R, g=self.gravity),
@@ -177,6 +181,14 @@ class SimRobot:
             torque=RotorTorqueLimit(forcerange=self.force_limit, margin=opts.force_margin, Jr=p.Jr),
             robot=p,
         )
+
+    def time_plan(self, plan: Plan, timing: Any = None, *,
+                  time_scale: float | None = None) -> TimePlan:  # fmt: skip
+        """``plan`` timed for execution on this robot: ``timing``'s law under :meth:`time_limits`
+        with its margins (:func:`~sphere_rotors.planning.timing.time_plan`; ``timing`` as for
+        :meth:`time_limits`, ``time_scale`` forces a uniform factor)."""
+        opts = TimingOptions() if timing is None else TimingOptions.of(timing)
+        return time_plan(plan, self.time_limits(opts), opts.law, time_scale=time_scale)
 
     @classmethod
     def from_model(cls, model: mujoco.MjModel, *, planner_k_scale: float = 1.0) -> SimRobot:

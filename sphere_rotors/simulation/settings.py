@@ -7,8 +7,9 @@ imports MuJoCo, which reads ``MUJOCO_GL`` when it is first imported.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
-from ..planning.schema import Options, option
+from ..planning.schema import Options, inherit, option, subset
 from ..planning.timing.options import TimingOptions
 from .actuators import ACTUATOR_TYPES
 
@@ -88,3 +89,23 @@ class SimulationSettings(TimingOptions):
     force_gate: float = option(0.99, ge=1e-3, le=1.0, group="gates",
                                help="largest rotor actuator force measured in MuJoCo, as a "
                                "fraction of forcerange (at 1 the actuator is clamped: saturated)")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class GateOptions(Options):
+    """The bars a MuJoCo run is judged by (the ``[simulation]`` keys of the same names, declared
+    there): the checks' at the end of the run and of the reduced model's fidelity, and the
+    gates' at every sample (:func:`~sphere_rotors.simulation.checks.gate_run`)."""
+
+    tolerance: float = inherit(SimulationSettings, "tolerance")
+    fidelity_tolerance: float = inherit(SimulationSettings, "fidelity_tolerance")
+    run_tolerance: float = inherit(SimulationSettings, "run_tolerance")
+    slip_tolerance: float = inherit(SimulationSettings, "slip_tolerance")
+    friction_gate: float = inherit(SimulationSettings, "friction_gate")
+    force_gate: float = inherit(SimulationSettings, "force_gate")
+    correction_gate: float = inherit(SimulationSettings, "correction_gate")
+
+    @classmethod
+    def of(cls, settings: Any) -> GateOptions:
+        """The bars of any options holding them (a scenario's ``[simulation]``)."""
+        return subset(settings, cls)

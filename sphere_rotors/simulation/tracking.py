@@ -29,7 +29,6 @@ from ..planning.orientation import orientation_matrix
 from ..planning.plan import Plan
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
-from ..planning.timing.time_plan import time_plan
 from .plant import PlantRun
 from .playback import (
     ROLLOUT_CHUNK,
@@ -330,8 +329,7 @@ def _play_timed(
     """The time plan of ``plan`` played on ``run`` from its start; feedback when ``options``."""
     tplan = None
     if time_scale is None:
-        timing = TimingOptions() if timing is None else timing
-        tplan = time_plan(plan, nominal.time_limits(timing), timing.law)
+        tplan = nominal.time_plan(plan, timing)
         plan, time_scale = tplan.plan, tplan.time_scale
     run.reset(plan.start)
     tracked = track_plan(plan, nominal, run, options or FeedbackOptions(),
