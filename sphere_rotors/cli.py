@@ -33,6 +33,7 @@ from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
 from .extras import MissingExtraError
 from .planning.feedback import FeedbackOptions
+from .planning.motion_options import MotionOptions
 from .planning.params import ParameterError, RobotParams
 from .planning.planner_options import PlannerOptions
 from .planning.schema import option_named
@@ -41,10 +42,15 @@ from .simulation.faults import Faults
 from .simulation.settings import RobotSettings
 from .version import __version__
 
+#: The ``[optimal]`` flags carry the section's name: ``--optimal-tol`` is not the planner's ``--tol``.
+OPTIMAL = "optimal"
+
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     add_option_flags(p.add_argument_group("robot (override the scenario / model)"), RobotSettings)
     add_option_flags(p.add_argument_group("planner (override the scenario)"), PlannerOptions)
+    add_option_flags(p.add_argument_group("minimum-time optimiser of method optimal (override the "
+                                          "scenario's [optimal])"), MotionOptions, prefix=OPTIMAL)  # fmt: skip
 
 
 def _overridden(options: Any, changes: dict[str, Any], section: str) -> Any:
@@ -71,6 +77,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return replace(
         sc, robot=_overridden(sc.robot, option_values(args, RobotSettings), "robot"),
         planner=_overridden(sc.planner, option_values(args, PlannerOptions), "planner"),
+        optimal=_overridden(sc.optimal, option_values(args, MotionOptions, prefix=OPTIMAL),
+                            "optimal"),
     )  # fmt: skip
 
 
@@ -83,7 +91,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     robot = robot_for(sc) if sc.robot.k != 0.0 else None
     params = planner_params(sc, robot)
     limits = None if robot is None else robot.time_limits(sc.simulation)
-    result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits)
+    result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits, motion=sc.optimal)
     note = parameter_note(sc, params)
     if args.json:
         out = result.to_dict()
@@ -236,7 +244,8 @@ def choose_gl_backend() -> None:
 #: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
 VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--k", "--R", "--time-scale",
                            "--timelapse", "--fps"}) | numeric_flags(RobotSettings, PlannerOptions,
-                                                                    Faults, FeedbackOptions)  # fmt: skip
+                                                                    Faults, FeedbackOptions) \
+    | numeric_flags(MotionOptions, prefix=OPTIMAL)  # fmt: skip
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
 
 

@@ -457,3 +457,21 @@ def test_every_numeric_column_carries_its_unit():
     assert unit["slip_max"] == "m/s" and unit["plan_duration"] == "s"
     assert unit["planner_dT"] == "s" and unit["robot_R"] == "m" and unit["planner_eta"] == "1"
     assert unit["case_id"] == "" and unit["status"] == ""  # labels and ids have none
+
+
+def test_the_optimiser_options_are_spec_keys_and_columns():
+    from sphere_rotors.batch.rows import COLUMN_UNITS, COLUMNS, input_columns
+
+    data = tomllib.loads(TINY)
+    spec = parse_spec({**data, "optimal": {"time_cap": {"uniform": [1.5, 2.5]}}})
+    kinds = dict(COLUMNS)
+    assert kinds["optimal_time_cap"] == "float" and kinds["optimal_intervals"] == "int"
+    assert COLUMN_UNITS["optimal_time_slack"] == "s"
+    case = {"case_id": 0, "seed": spec.seed, "scenario": spec.case(0)}
+    row = input_columns(case)
+    assert 1.5 <= row["optimal_time_cap"] <= 2.5 and row["optimal_intervals"] == 16
+    assert parse_scenario(spec.case(0)).optimal.time_cap == row["optimal_time_cap"]
+    # The new section draws after the others it follows: the earlier draws are unchanged.
+    assert [spec.case(i)["start"] for i in range(N_TINY)] == [
+        tiny_spec().case(i)["start"] for i in range(N_TINY)
+    ]

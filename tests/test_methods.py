@@ -130,3 +130,45 @@ def test_no_phase_shrinks_to_milliseconds():
     demand = plan_demand(res.plan, limits)
     assert demand["friction"] <= 1.05 * limits.friction.bound  # (refused beyond 1.25)
     assert demand["speed"] <= 1.05 * limits.speed.bound
+
+
+class _Seen(Exception):
+    """What the optimiser was called with (raised by a stand-in for plan_fastest)."""
+
+
+def _record_motion(monkeypatch):
+    from sphere_rotors.planning import methods
+
+    def fake(start, goal, params, limits, motion=None, *, steering=None):
+        raise _Seen(motion)
+
+    monkeypatch.setattr(methods, "plan_fastest", fake)
+
+
+def test_the_loop_planner_carries_the_optimiser_options(monkeypatch):
+    from sphere_rotors.planning.methods import planner_for
+    from sphere_rotors.planning.params import RobotParams
+
+    _record_motion(monkeypatch)
+    mine = MotionOptions(intervals=12, time_cap=2.0)
+    planner = planner_for(PlannerOptions(), RobotParams(R=1.0, k=2.5, c=0.1), object(), mine)
+    with pytest.raises(_Seen) as seen:
+        planner(np.array(START), np.array(GOAL), 1e-3)
+    assert seen.value.args[0] is mine
+
+
+def test_the_optimal_section_and_flags_reach_the_optimiser(monkeypatch, capsys):
+    from sphere_rotors.app.scenario_files import ScenarioError, parse_scenario
+    from sphere_rotors.cli import main
+
+    base = {"start": list(START), "goal": list(GOAL)}
+    sc = parse_scenario({**base, "optimal": {"time_cap": 2.0, "intervals": 12}})
+    assert sc.optimal == MotionOptions(time_cap=2.0, intervals=12)
+    assert parse_scenario(base).optimal == MotionOptions()
+    with pytest.raises(ScenarioError, match=r"\[optimal\] time_cap"):
+        parse_scenario({**base, "optimal": {"time_cap": 0.5}})
+    _record_motion(monkeypatch)
+    with pytest.raises(_Seen) as seen:
+        main(["plan", "paper_k2.5", "--method", "optimal", "--optimal-intervals", "12",
+              "--optimal-tol", "1e-4", "--tol", "1e-2"])  # fmt: skip
+    assert seen.value.args[0] == MotionOptions(intervals=12, tol=1e-4)  # not the planner's tol

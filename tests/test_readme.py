@@ -14,5 +14,6 @@ def test_readme_option_tables_are_generated_from_the_declarations():
     tables = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tables)
     text = tables.README.read_text(encoding="utf-8")
-    assert len(tables.BLOCK.findall(text)) == 5  # robot, planner, simulation, faults, feedback
+    # One table per scenario section (robot, planner, optimal, simulation, faults, feedback).
+    assert sorted(m[1] for m in tables.BLOCK.findall(text)) == sorted(tables.SECTIONS)
     assert tables.with_tables(text) == text, "run scripts/option_tables.py --write"

@@ -125,9 +125,15 @@ def port_arg(text: str) -> int:
 # Flags of the options classes, from their declarations
 
 
-def option_flag(o: Option) -> str:
-    """The flag of an option: ``--eta-law`` for ``eta_law`` (``--dT`` for ``dT``)."""
-    return "--" + o.name.replace("_", "-")
+def option_flag(o: Option, prefix: str = "") -> str:
+    """The flag of an option: ``--eta-law`` for ``eta_law`` (``--dT`` for ``dT``); with a
+    ``prefix`` (a section's name, for a section whose names the others also use),
+    ``--optimal-tol`` for ``tol``."""
+    return "--" + (f"{prefix}_" if prefix else "").replace("_", "-") + o.name.replace("_", "-")
+
+
+def _dest(o: Option, prefix: str) -> str:
+    return f"{prefix}_{o.attr}" if prefix else o.attr
 
 
 def option_help(o: Option) -> str:
@@ -138,27 +144,28 @@ def option_help(o: Option) -> str:
     return f"{head} ({'; '.join(f for f in facts if f)})"
 
 
-def add_option_flags(group: Any, cls: type) -> None:
+def add_option_flags(group: Any, cls: type, *, prefix: str = "") -> None:
     """One flag per option of ``cls`` (an argparse parser or group): the kind gives the parser
     (numbers and expressions of pi, integers, choices, ``--x/--no-x``); the default is None, so
-    that only what was given overrides the scenario."""
+    that only what was given overrides the scenario. ``prefix``: see :func:`option_flag`."""
     for o in options_of(cls):
-        kw: dict[str, Any] = {"dest": o.attr, "default": None, "help": option_help(o)}
+        kw: dict[str, Any] = {"dest": _dest(o, prefix), "default": None, "help": option_help(o)}
         if o.kind == "bool":
             kw["action"] = argparse.BooleanOptionalAction
         elif o.kind == "str":
             kw["choices"] = o.choices
         else:
             kw["type"] = int if o.kind == "int" else float_arg
-        group.add_argument(option_flag(o), **kw)
+        group.add_argument(option_flag(o, prefix), **kw)
 
 
-def option_values(args: argparse.Namespace, cls: type) -> dict[str, Any]:
+def option_values(args: argparse.Namespace, cls: type, *, prefix: str = "") -> dict[str, Any]:
     """The options of ``cls`` given on the command line (attribute → value)."""
-    return {o.attr: v for o in options_of(cls) if (v := getattr(args, o.attr, None)) is not None}
+    return {o.attr: v for o in options_of(cls)
+            if (v := getattr(args, _dest(o, prefix), None)) is not None}  # fmt: skip
 
 
-def numeric_flags(*classes: type) -> frozenset[str]:
+def numeric_flags(*classes: type, prefix: str = "") -> frozenset[str]:
     """The flags of the numeric options of ``classes`` (their values may start with a minus)."""
-    return frozenset(option_flag(o) for cls in classes for o in options_of(cls)
+    return frozenset(option_flag(o, prefix) for cls in classes for o in options_of(cls)
                      if o.kind in ("int", "float"))  # fmt: skip

@@ -23,6 +23,12 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     max_iterations = 100
     timing = "linear"        # or "quintic"
 
+    [optimal]        # the minimum-time optimiser of method "optimal", see MotionOptions
+    time_cap = 1.6
+    time_slack = 2.0
+    intervals = 16
+    starts = 4
+
     [simulation]     # MuJoCo playback, see SimulationSettings
     closed_loop = false
     planner_k_scale = 1.0    # planner's k = model k × this (to test robustness)
@@ -54,6 +60,7 @@ from pathlib import Path
 from typing import Any
 
 from ..planning.feedback import FeedbackOptions
+from ..planning.motion_options import MotionOptions
 from ..planning.params import ParameterError, RobotParams
 from ..planning.planner_options import PlannerOptions
 from ..planning.schema import from_table
@@ -187,8 +194,8 @@ def _section(cls: type, table: Any, where: str) -> Any:
         raise ScenarioError(f"[{where}] {e}") from None
 
 
-_TOP = {"name", "description", "start", "goal", "robot", "planner", "simulation", "faults",
-        "feedback"}  # fmt: skip
+_TOP = {"name", "description", "start", "goal", "robot", "planner", "optimal", "simulation",
+        "faults", "feedback"}  # fmt: skip
 
 
 def move_deprecated_keys(data: dict, where: str = "") -> dict:
@@ -247,6 +254,7 @@ def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = No
         planner=_section(PlannerOptions, data.get("planner", {}), "planner"),
         simulation=sim, path=path, faults=_section(Faults, data.get("faults", {}), "faults"),
         feedback=_section(FeedbackOptions, data.get("feedback", {}), "feedback"),
+        optimal=_section(MotionOptions, data.get("optimal", {}), "optimal"),
     )  # fmt: skip
 
 

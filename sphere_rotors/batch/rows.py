@@ -16,8 +16,8 @@ from ..planning.status import Verdict
 from ..simulation.scenario import SECTIONS
 
 #: Prefixes of the option columns in a row, per section.
-COLUMN_PREFIXES = {"robot": "robot", "planner": "planner", "simulation": "sim", "faults": "fault",
-                   "feedback": "feedback"}  # fmt: skip
+COLUMN_PREFIXES = {"robot": "robot", "planner": "planner", "optimal": "optimal",
+                   "simulation": "sim", "faults": "fault", "feedback": "feedback"}  # fmt: skip
 #: Points of the planned contact path kept per case (the report's overlay).
 PATH_POINTS = 400
 #: Columns that are not reproducible (wall clock, where it ran).

@@ -60,7 +60,7 @@ def plan_by_method(
         The robot's limits with the timing margins; without them the minimum-time motion cannot
         be posed and the steering plan is returned (saying so).
     motion : MotionOptions, optional
-        The optimiser's own options.
+        The optimiser's own options (a scenario's ``[optimal]``; default: the defaults).
 
     Returns
     -------
@@ -106,11 +106,14 @@ class LoopPlanner:
         The planner's model (possibly wrong: the plant is MuJoCo's).
     limits : TimeLimits or None
         The robot's limits with the timing margins; None plans the steering motion.
+    motion : MotionOptions or None
+        The minimum-time optimiser's options (the scenario's ``[optimal]``; None: the defaults).
     """
 
     options: PlannerOptions
     params: RobotParams
     limits: TimeLimits | None = None
+    motion: MotionOptions | None = None
 
     @property
     def receding(self) -> bool:
@@ -123,7 +126,7 @@ class LoopPlanner:
                  tol: float) -> PlanResult:  # fmt: skip
         most = option_named(type(self.options), "tol").bounds[1]
         return plan_by_method(x, target, self.params, replace(self.options, tol=min(tol, most)),
-                              self.limits)  # fmt: skip
+                              self.limits, motion=self.motion)  # fmt: skip
 
     def steering(self, x: NDArray[np.float64], target: NDArray[np.float64],
                  tol: float) -> PlanResult:  # fmt: skip
@@ -131,7 +134,7 @@ class LoopPlanner:
         return replace(self, options=replace(self.options, method="steering"))(x, target, tol)
 
 
-def planner_for(options: PlannerOptions, params: RobotParams,
-                limits: TimeLimits | None = None) -> LoopPlanner:  # fmt: skip
+def planner_for(options: PlannerOptions, params: RobotParams, limits: TimeLimits | None = None,
+                motion: MotionOptions | None = None) -> LoopPlanner:  # fmt: skip
     """The scenario's planner for the closed loop (:class:`LoopPlanner`)."""
-    return LoopPlanner(options, params, limits)
+    return LoopPlanner(options, params, limits, motion)

@@ -317,7 +317,7 @@ def run_pipeline(
     limits = robot.time_limits(timing)
     with _timed(timings, "planning"):
         result = plan_by_method(scenario.start, scenario.goal, robot.planner_params,
-                                scenario.planner, limits)  # fmt: skip
+                                scenario.planner, limits, motion=scenario.optimal)  # fmt: skip
     say(f"plan      {plan_line(result)}")
 
     scale = time_scale if time_scale is not None else sim.time_scale
@@ -361,7 +361,8 @@ def run_pipeline(
     closed = None
     if sim.closed_loop:
         with _timed(timings, "closed loop"):
-            planner = planner_for(scenario.planner, robot.planner_params, limits)
+            planner = planner_for(scenario.planner, robot.planner_params, limits,
+                                  scenario.optimal)  # fmt: skip
             closed = steer_receding(
                 scenario.start, scenario.goal, planner,
                 robot, PlantRun(plant, faults, seed, scenario.start, scenario.goal),

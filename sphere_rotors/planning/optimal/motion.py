@@ -34,11 +34,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..motion_options import MotionOptions
 from ..orientation import orientation_matrix, quaternion_from_matrix
 from ..params import ParameterError, RobotParams
 from ..plan import Plan, Segment
 from ..planner import PlanResult, plan_motion
-from ..schema import Options, option
 from ..state import check_state, wrapped_difference
 from ..status import Status
 from ..timing.limits import CONE_FACETS, TimeLimits
@@ -85,30 +85,6 @@ RELAXED_SLACK = 2.0
 #: Grading of a phase's intervals next to a cruise: lengths ∝ 1 / (GRADING + τ) (τ from the rest
 #: end), the last one 0.6 of a uniform interval.
 GRADING = 0.5
-
-
-@dataclass(frozen=True)
-class MotionOptions(Options):
-    """Options of :func:`plan_fastest` (declared with the options schema; the planner's
-    ``method`` chooses whether it runs)."""
-
-    intervals: int = option(16, ge=4, le=200, group="optimal",
-                            help="collocation intervals per phase (two phases)")  # fmt: skip
-    starts: int = option(4, ge=1, le=20, group="optimal",
-                         help="guesses per round (at most the 4 cruise junctions with a cruise, "
-                         "the 3 lateral bends without); two rounds (plain, perturbed) under the "
-                         "time cap, then two under the cap with twice the slack; the first that "
-                         "converges wins")  # fmt: skip
-    time_cap: float = option(1.6, ge=1.0, le=100.0, group="optimal",
-                             help="the total time may be at most time_cap × the rest-to-rest "
-                             "lower bound + time_slack (beyond it lie detours)")  # fmt: skip
-    time_slack: float = option(2.0, ge=0.0, le=1e3, unit="s", group="optimal",
-                               help="see time_cap")  # fmt: skip
-    chart_margin: float = option(0.1, gt=0.0, lt=0.5, unit="rad", group="optimal",
-                                 help="|ϕ| ≤ π/2 − this: keeps the path off the contact chart's "
-                                 "own singular points (not a margin on ϑ: ϑ = ±π/2 is crossed)")  # fmt: skip
-    tol: float = option(1e-3, gt=0.0, le=1.0, group="optimal",
-                        help="largest accepted final error per coordinate (ϑ, ψ modulo 2π)")  # fmt: skip
 
 
 @dataclass(frozen=True)
