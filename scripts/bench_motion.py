@@ -140,7 +140,7 @@ def execute(row: Row, plan: Plan, robot: SimRobot, goal) -> Row:
     pb = play_plan(plan, robot)
     checks = check_run(pb, robot)
     if checks.drift_only:
-        row.open_loop = max(checks.max_error)
+        row.open_loop = max(checks.gates.max_error)
         run = PlantRun(robot, Faults(), 0, plan.start, goal)
         pb = play_tracked(plan, pb, robot, run, FeedbackOptions())
         checks = check_run(pb, robot)
@@ -496,8 +496,8 @@ def main(argv: list[str] | None = None) -> int:
             ck = run.checks
             print(f"  {sc.name:<24} {run.playback.actuator_peak:.4f}  passed {run.passed}  "
                   f"{run.plan.method:<8} executed {run.playback.executed_duration:7.2f} s  max "
-                  f"error to plan {max(ck.max_error):.1e}  friction {ck.friction_demand_max:.3f}"
-                  f" μ  slip {ck.slip_max:.1e} m/s")  # fmt: skip
+                  f"error to plan {max(ck.gates.max_error):.1e}  friction {ck.gates.friction_demand_max:.3f}"
+                  f" μ  slip {ck.gates.slip_max:.1e} m/s")  # fmt: skip
         bar(worst <= FORCE_MARGIN * 1.01, f"peak actuator force {worst:.4f} ≤ {FORCE_MARGIN} + 1 %")
     return 0 if ok or args.no_fail else 1
 

@@ -11,7 +11,10 @@ value, NumPy archives (``.npz``) array by array, CSV (``.csv``) cell by cell, Pa
 Numbers count as equal only when they are bitwise equal (NaN equals NaN); strings, booleans and
 nulls must be equal. Keys whose values are wall-clock or the environment (``--ignore``: timings,
 versions) are skipped, and ``--rename OLD=NEW`` pairs a key or column of the old tree with its new
-name (``sim_friction=robot_friction``). Prints the files and numbers compared, the largest
+name (``sim_friction=robot_friction``), ``--moved OLD.KEY=NEW.KEY`` a key that moved from one
+table to another (``simulation.friction=robot.friction``, in JSON and TOML), and ``--added KEY``
+a key or column only the new tree has (counted, not a difference). Scenario files (``.toml``)
+are compared value by value too. Prints the files and numbers compared, the largest
 absolute difference and every difference (the first ``--show``). Exit code 0 when identical, 1
 when something differs, 2 on bad input.
 """
@@ -23,6 +26,7 @@ import csv
 import json
 import math
 import sys
+import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +38,7 @@ import numpy as np
 IGNORE = ("timings_seconds", "plan_seconds", "playback_wall_seconds", "wall_seconds", "seconds",
           "cpu_seconds", "t_robot", "t_planning", "t_playback", "t_checks", "t_closed_loop",
           "worker", "python", "platform", "versions", "sphere_rotors", "started", "finished",
-          "elapsed", "wall", "solver_seconds", "argv")  # fmt: skip
+          "elapsed", "wall", "solver_seconds", "argv", "timings")  # fmt: skip
 #: Files that are not outputs to compare (logs, pictures, recordings).
 SKIP_SUFFIXES = (".png", ".rrd", ".mp4", ".html", ".log", ".md", ".err", ".lock", ".out")
 
@@ -49,6 +53,9 @@ class Tally:
     max_diff: float = 0.0
     diffs: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
+    added: int = 0
+    moved: dict[tuple[str, str], tuple[str, str]] = field(default_factory=dict)
+    allowed: set[str] = field(default_factory=set)
 
     def number(self, where: str, a: float, b: float) -> None:
         self.numbers += 1
@@ -70,10 +77,24 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
 
 
+def _move(t: Tally, d: dict) -> dict:
+    """``d`` with the moved keys (``--moved``) in their new tables."""
+    out = dict(d)
+    for (os_, ok), (ns, nk) in t.moved.items():
+        old = out.get(os_)
+        if isinstance(old, dict) and ok in old:
+            out[os_] = {k: v for k, v in old.items() if k != ok}
+            if not out[os_]:
+                del out[os_]
+            out[ns] = {**out.get(ns, {}), nk: old[ok]}
+    return out
+
+
 def compare_values(t: Tally, where: str, a: Any, b: Any, ignore: set[str],
                    rename: dict[str, str]) -> None:  # fmt: skip
     """Compare two JSON-like values recursively."""
     if isinstance(a, dict) and isinstance(b, dict):
+        a = _move(t, a)
         for k, va in a.items():
             if k in ignore:
                 continue
@@ -83,7 +104,8 @@ def compare_values(t: Tally, where: str, a: Any, b: Any, ignore: set[str],
                 continue
             compare_values(t, f"{where}/{k}", va, b[kb], ignore, rename)
         extra = set(b) - {rename.get(k, k) for k in a} - ignore
-        t.missing += [f"{where}/{k} (new only)" for k in sorted(extra)]
+        t.added += len(extra & t.allowed)
+        t.missing += [f"{where}/{k} (new only)" for k in sorted(extra - t.allowed)]
         return
     if isinstance(a, list | tuple) and isinstance(b, list | tuple):
         if len(a) != len(b):
@@ -140,6 +162,9 @@ def compare_file(t: Tally, rel: str, a: Path, b: Path, ignore: set[str],
                     t.missing.append(f"{rel}:{k}")
                     continue
                 compare_arrays(t, f"{rel}:{k}", za[k], zb[k])
+    elif a.suffix == ".toml":
+        ta, tb = tomllib.loads(a.read_text()), tomllib.loads(b.read_text())
+        compare_values(t, rel, ta, tb, ignore, rename)
     elif a.suffix == ".csv":
         with a.open() as fa, b.open() as fb:
             ra, rb = list(csv.reader(fa)), list(csv.reader(fb))
@@ -170,9 +195,10 @@ def files_of(root: Path) -> Iterator[Path]:
             yield p
 
 
-def compare_trees(old: Path, new: Path, ignore: set[str], rename: dict[str, str]) -> Tally:
+def compare_trees(old: Path, new: Path, ignore: set[str], rename: dict[str, str],
+                  t: Tally | None = None) -> Tally:  # fmt: skip
     """Compare every file of ``old`` with its twin in ``new``."""
-    t = Tally()
+    t = Tally() if t is None else t
     for a in files_of(old):
         rel = str(a.relative_to(old))
         b = new / rel
@@ -207,6 +233,10 @@ def main(argv: list[str] | None = None) -> int:
         metavar="OLD=NEW",
         help="a key or column of the old tree and its name in the new one",
     )
+    ap.add_argument("--moved", action="append", default=[], metavar="OLD.KEY=NEW.KEY",
+                    help="a key that moved between tables")  # fmt: skip
+    ap.add_argument("--added", action="append", default=[], metavar="KEY",
+                    help="a key or column only the new tree has")  # fmt: skip
     ap.add_argument("--show", type=int, default=40, help="differences printed (default 40)")
     args = ap.parse_args(argv)
     for p in (args.old, args.new):
@@ -218,10 +248,17 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print("error: --rename takes OLD=NEW", file=sys.stderr)
         return 2
-    t = compare_trees(args.old, args.new, set(IGNORE) | set(args.ignore), rename)
+    try:
+        moved = {tuple(o.split(".", 1)): tuple(n.split(".", 1))
+                 for o, n in (m.split("=", 1) for m in args.moved)}  # fmt: skip
+    except ValueError:
+        print("error: --moved takes OLD.KEY=NEW.KEY", file=sys.stderr)
+        return 2
+    tally = Tally(moved=moved, allowed=set(args.added))  # type: ignore[arg-type]
+    t = compare_trees(args.old, args.new, set(IGNORE) | set(args.ignore), rename, tally)
     print(f"{t.files} files, {t.numbers} numbers and {t.values} other values compared; "
           f"largest |difference| {t.max_diff:.3g}; {len(t.diffs)} differences, "
-          f"{len(t.missing)} keys or files in one tree only")  # fmt: skip
+          f"{len(t.missing)} keys or files in one tree only, {t.added} added keys")  # fmt: skip
     for line in t.diffs[: args.show]:
         print("  differs:", line)
     for line in t.missing[: args.show]:

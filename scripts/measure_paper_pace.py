@@ -53,7 +53,7 @@ def main() -> None:
         uni = time_plan(res.plan, model.time_limits(), "uniform")
         print(
             f"| {sc.name} | {round(wide.params.k, 3):g} | {np.max(ratio):.2f} | {est['friction']:.2f} | "
-            f"{rep.slip_max:.1e} | {np.abs(pb.trace.rotor_speed).max():.0f} | "
+            f"{rep.gates.slip_max:.1e} | {np.abs(pb.trace.rotor_speed).max():.0f} | "
             f"{opt.executed_duration:.1f} | {uni.executed_duration:.0f} ({uni.time_scale:g}) |"
         )
 

@@ -72,7 +72,7 @@ def test_startup_force_is_the_planned_one_and_within_the_margin(run, robot):
     assert run.actuator_peak <= PEAK
     report = check_run(run, robot)
     assert report.passed, report.reasons
-    assert report.actuator_force_max == pytest.approx(run.actuator_peak)
+    assert report.gates.actuator_force_max == pytest.approx(run.actuator_peak)
 
 
 def test_actuator_forces_are_mujocos(run, robot):

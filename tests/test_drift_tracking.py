@@ -41,7 +41,7 @@ def test_a_100_m_roll_that_drifts_open_loop_passes_tracked():
     assert max(open_loop.fidelity_error) < 1e-3  # MuJoCo realises the plan: it drifted
     assert run.passed, run.checks.reasons
     assert 0.0 < run.checks.gates.correction_max < 1e-4  # 2.2e-5 rad/s when measured
-    assert max(run.checks.max_error) < 1e-4
+    assert max(run.checks.gates.max_error) < 1e-4
     rec = json.loads(json.dumps(run.to_dict(series_points=0)))
     assert rec["playback"]["tracked"] is True
     assert rec["open_loop"]["passed"] is False
@@ -71,7 +71,9 @@ def test_without_track_drift_the_open_loop_is_judged(wrong_k):
     assert not run.tracked and run.open_loop is None
     assert run.playback.correction is None
     assert not run.passed
-    assert run.checks.max_error == wrong_k.open_loop[1].max_error  # the same open-loop run
+    assert (
+        run.checks.gates.max_error == wrong_k.open_loop[1].gates.max_error
+    )  # the same open-loop run
     assert "open_loop" not in run.to_dict(series_points=0)
 
 
@@ -97,7 +99,9 @@ def test_the_report_shows_the_open_loop_and_the_correction_gate(wrong_k):
     text = report_markdown(rec, "drift")
     assert "## Open loop" in text and "## Other" not in text
     assert "LQR correction" in text
-    psi = wrong_k.open_loop[1].max_error[2]  # the open loop's own error, not the tracked run's
+    psi = wrong_k.open_loop[1].gates.max_error[
+        2
+    ]  # the open loop's own error, not the tracked run's
     assert fmt(psi) in text.split("## Open loop")[1]
 
 

@@ -76,10 +76,10 @@ def greedy_slick_run(plan, slick):
 def test_honest_run_passes_every_gate(honest_slick_run, slick):
     rep = check_run(honest_slick_run, slick)
     assert rep.passed, rep.reasons
-    assert rep.gates_passed
-    assert rep.friction_demand_max <= FRICTION_GATE * SLICK_MU
-    assert rep.slip_max <= SLIP_TOLERANCE
-    assert max(rep.max_error) <= RUN_TOLERANCE
+    assert rep.gates.passed
+    assert rep.gates.friction_demand_max <= FRICTION_GATE * SLICK_MU
+    assert rep.gates.slip_max <= SLIP_TOLERANCE
+    assert max(rep.gates.max_error) <= RUN_TOLERANCE
 
 
 @pytest.mark.slow
@@ -89,11 +89,11 @@ def test_run_tolerance_gate_fails_mid_run_where_the_final_error_passes(plan, mod
     pb = play_plan(plan, model, time_scale=2.5, feedforward=False)
     rep = check_run(pb, model)
     assert max(rep.final_error) <= rep.tolerance
-    assert max(rep.max_error) > RUN_TOLERANCE
+    assert max(rep.gates.max_error) > RUN_TOLERANCE
     assert not rep.passed
     assert any("during the run" in r for r in rep.reasons), rep.reasons
     # With a run tolerance above the lag the same run passes.
-    loose = check_run(pb, model, GateOptions(run_tolerance=10 * max(rep.max_error)))
+    loose = check_run(pb, model, GateOptions(run_tolerance=10 * max(rep.gates.max_error)))
     assert loose.passed, loose.reasons
 
 

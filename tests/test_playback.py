@@ -61,7 +61,11 @@ def test_playback_follows_the_plan_and_the_reduced_model(short_run, model, short
     assert rep.passed, rep.reasons
     assert max(rep.final_error) <= TOL
     assert max(rep.fidelity_error) <= FIDELITY_TOL
-    assert rep.slip_max < 1e-4 and rep.momentum_drift < 1e-4 and rep.realisability_residual < 1e-4
+    assert (
+        rep.gates.slip_max < 1e-4
+        and rep.momentum_drift < 1e-4
+        and rep.realisability_residual < 1e-4
+    )
     tr = short_run.trace
     tail = round(TAIL_TIME / short_run.dt)
     assert len(tr) == round(short_plan.duration * TIME_SCALE / short_run.dt) + tail + 1
@@ -94,8 +98,8 @@ def test_feedforward_removes_the_servo_lag(short_run, short_plan, model):
     assert plain.ok and short_run.ok
     with_ff = check_run(short_run, model, BARS)
     without = check_run(plain, model, BARS)
-    assert max(with_ff.max_error) < 1e-4
-    assert max(with_ff.max_error) < 0.05 * max(without.max_error)
+    assert max(with_ff.gates.max_error) < 1e-4
+    assert max(with_ff.gates.max_error) < 0.05 * max(without.gates.max_error)
     assert _rotor_lag(short_run) < 0.05 * _rotor_lag(plain)
     # Same final rotor angles: the lead telescopes out.
     assert np.allclose(short_run.trace.rotor_angle[-1], plain.trace.rotor_angle[-1], atol=1e-8)

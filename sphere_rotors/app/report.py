@@ -12,20 +12,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..planning.results import figure_of, figures_of
 from ..planning.state import STATE_SYMBOLS, STATE_UNITS
 from ..planning.timing.limits import LIMITS
 from ..planning.timing.time_plan import TimePlan
+from ..simulation.reports import CheckReport
 from .atomic import write_atomic
 from .markdown import fmt, table
 
-#: Figures of the physics checks with their label and unit, in the order they are listed.
-_MEASURES = (
-    ("slip_max", "slip speed of the contact point, max", "m/s"),
-    ("slip_rms", "slip speed of the contact point, rms", "m/s"),
-    ("momentum_drift", "angular momentum drift about the contact point (relative)", "1"),
-    ("momentum_scale", "momentum scale (largest rotor momentum)", "kg m²/s"),
-    ("realisability_residual", "realisability residual n3·Jω ⁄ ‖Jω‖, max", "1"),
-)
+#: Figures of the physics checks with their label and unit (the checks' declarations), in the
+#: order they are listed.
+_MEASURES = tuple((f.key, f.help, f.unit) for f in (figure_of(CheckReport, k) for k in (
+    "slip_max", "slip_rms", "momentum_drift", "momentum_scale", "realisability_residual")))  # fmt: skip
 #: Per-coordinate rows of the error table.
 _COORD_ROWS = (
     ("final_error", "final error to plan"),
@@ -37,12 +35,9 @@ _MODEL_UNITS = {"R": "m", "M": "kg", "Jzz": "kg m²", "Jxx": "kg m²", "Jr": "kg
                 "c": "1", "planner_k": "1"}  # fmt: skip
 #: Keys the sections below write (the others go to "Other").
 _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physical_note", "plan",
-          "checks_passed", "reasons", "tolerance", "fidelity_tolerance", "playback", "model",
-          "closed_loop", "time_plan", "executed_duration", "run_tolerance", "slip_tolerance",
-          "friction_gate", "mu", "friction_demand_max", "gates_passed", "final_state",
-          "force_gate", "actuator_force_max", "symptoms", "limits", "open_loop_reached",
-          "correction_gate", "correction_max", "open_loop",
-          } | {k for k, _, _ in _MEASURES} | {k for k, _ in _COORD_ROWS}  # fmt: skip
+          "checks_passed", "playback", "model", "closed_loop", "time_plan", "executed_duration",
+          "final_state", "limits", "open_loop_reached", "open_loop",
+          } | {f.key for f in figures_of(CheckReport)} | {k for k, _ in _COORD_ROWS}  # fmt: skip
 
 
 def _coordinates(label: str, values: Any) -> list[Any]:

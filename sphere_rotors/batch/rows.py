@@ -10,9 +10,11 @@ from typing import Any
 import numpy as np
 
 from ..planning.plan import Plan
+from ..planning.results import figure_of
 from ..planning.schema import options_of
 from ..planning.state import STATE_NAMES, STATE_UNITS, wrapped_difference
 from ..planning.status import Verdict
+from ..simulation.reports import CheckReport, GateReport
 from ..simulation.scenario import SECTIONS
 
 #: Prefixes of the option columns in a row, per section.
@@ -23,6 +25,11 @@ PATH_POINTS = 400
 #: Columns that are not reproducible (wall clock, where it ran).
 TIMING_COLUMNS = ("seconds", "cpu_seconds", "t_robot", "t_planning", "t_playback", "t_checks",
                   "t_closed_loop", "worker")  # fmt: skip
+#: Figures of the checks a row holds as they are (their units are the checks' declarations).
+CHECK_COLUMNS = ("slip_max", "slip_rms", "momentum_drift", "realisability_residual",
+                 "friction_demand_max", "actuator_force_max", "correction_max")  # fmt: skip
+#: Figures of the closed loop's gates a row holds, as ``closed_loop_<figure>``.
+CLOSED_LOOP_GATES = ("slip_max", "friction_demand_max")
 _STAGES = {"robot": "t_robot", "planning": "t_planning", "playback": "t_playback",
            "checks": "t_checks", "closed loop": "t_closed_loop"}  # fmt: skip
 
@@ -81,15 +88,13 @@ def _column_units() -> dict[str, str]:
                             "closed_loop_tracking_error"), _LARGEST)  # fmt: skip
     units |= dict.fromkeys(TIMING_COLUMNS[:-1], "s")
     units |= {"distance": "m", "heading_change": "rad", "model_k": "1", "model_c": "1",
-              "model_R": "m", "model_mu": "1", "planner_k": "1", "plan_duration": "s", "plan_position_error": "m",
-              "time_scale": "1", "steps": "steps", "goal_position_error": "m",
-              "slip_max": "m/s", "slip_rms": "m/s", "momentum_drift": "1 (relative)",
-              "realisability_residual": "1", "friction_demand_max": "1 (horizontal/normal force)",
-              "plan_iterations_heading": "iterations", "plan_iterations_position": "iterations",
-              "closed_loop_iterations": "iterations",
-              "actuator_force_max": "1 (of the actuator forcerange)", "correction_max": "rad/s",
-              "closed_loop_duration": "s", "closed_loop_slip_max": "m/s",
-              "closed_loop_friction_demand_max": "1 (horizontal/normal force)"}  # fmt: skip
+              "model_R": "m", "model_mu": "1", "planner_k": "1", "plan_duration": "s",
+              "plan_position_error": "m", "time_scale": "1", "steps": "steps",
+              "goal_position_error": "m", "plan_iterations_heading": "iterations",
+              "plan_iterations_position": "iterations", "closed_loop_iterations": "iterations",
+              "closed_loop_duration": "s"}  # fmt: skip
+    units |= {k: figure_of(CheckReport, k).unit for k in CHECK_COLUMNS}
+    units |= {f"closed_loop_{k}": figure_of(GateReport, k).unit for k in CLOSED_LOOP_GATES}
     return units
 
 
@@ -186,8 +191,7 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
         row["correction_max"] = cmax
     if rec.get("open_loop") is not None:
         row["open_loop_max_error"] = max(rec["open_loop"]["max_error"])
-    for key in ("slip_max", "slip_rms", "momentum_drift", "realisability_residual",
-                "friction_demand_max", "actuator_force_max"):  # fmt: skip
+    for key in CHECK_COLUMNS[:-1]:  # correction_max: above
         row[key] = rec[key]
     for j, n in enumerate(STATE_NAMES):
         row[f"final_error_{n}"] = rec["final_error"][j]
@@ -198,8 +202,8 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
                    closed_loop_goal_error=max(cl["goal_error"]), closed_loop_passed=cl["passed"],
                    closed_loop_tracking_error=max(cl["tracking_error"]),
                    closed_loop_gates_passed=cl["gates_passed"],
-                   closed_loop_duration=cl["duration"], closed_loop_slip_max=cl["slip_max"],
-                   closed_loop_friction_demand_max=cl["friction_demand_max"])  # fmt: skip
+                   closed_loop_duration=cl["duration"])  # fmt: skip
+        row.update({f"closed_loop_{k}": cl[k] for k in CLOSED_LOOP_GATES})
     row.update(_planned_path(plan))
     for stage, col in _STAGES.items():
         row[col] = timings.get(stage)

@@ -1,12 +1,15 @@
 """Checks of one MuJoCo run: plan vs MuJoCo, reduced model vs MuJoCo, slip, momentum, realisability.
 
+The reports they give, :class:`~sphere_rotors.simulation.reports.CheckReport` and
+:class:`~sphere_rotors.simulation.reports.GateReport`, are declared in
+:mod:`sphere_rotors.simulation.reports` (MuJoCo-free) and exported here too.
+
 State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are taken modulo 2π.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -22,6 +25,7 @@ from ..planning.state import (
     wrapped_difference,
 )
 from .playback import Playback
+from .reports import CheckReport, GateReport, RealisabilitySeries
 from .robot import SimRobot
 from .settings import GateOptions, SimulationSettings
 
@@ -43,131 +47,6 @@ SLIP_TOLERANCE = SimulationSettings.slip_tolerance
 FRICTION_GATE = SimulationSettings.friction_gate
 FORCE_GATE = SimulationSettings.force_gate
 CORRECTION_GATE = SimulationSettings.correction_gate
-
-
-@dataclass(frozen=True)
-class CheckReport:
-    """Checks of one run. Per-coordinate tuples are in the order (ϑ, ϕ, ψ, x, y).
-
-    Attributes
-    ----------
-    passed : bool
-        Playback ok, every ``final_error`` ≤ ``tolerance``, every ``fidelity_error`` ≤
-        ``fidelity_tolerance``, and the gates of :func:`gate_run` (error to plan over the whole
-        run, slip, friction demand measured in MuJoCo) passed.
-    reasons : tuple of str
-        Why not (empty when passed), per check and coordinate.
-    final_error : tuple
-        |MuJoCo − plan| at the end (a); the largest over the run is the gates' ``max_error``.
-    fidelity_error : tuple
-        Largest |MuJoCo − reduced model driven by MuJoCo's rotor angle increments| (b).
-    slip_rms : float
-        Rms horizontal speed of the shell's contact point [m/s] (c); the largest is the gates'.
-    momentum_drift : float
-        Largest |L_p(t) − L_p(0)| of the angular momentum about the contact point, over
-        ``momentum_scale`` (d).
-    momentum_scale : float
-        Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
-    realisability_residual : float
-        Largest |n3 · Jω| / |Jω| (e), where |Jω| is above 1 % of its maximum.
-    tolerance, fidelity_tolerance : float
-        The bars of (a) at the end and of (b) over the run.
-    gates : GateReport
-        The gates (:func:`gate_run`): error to plan at every sample, slip, measured friction
-        demand (f), measured actuator force (g), with their bounds; their figures are also read
-        through this report (``max_error``, ``slip_max``, ``friction_demand_max``,
-        ``actuator_force_max``, ``mu``, ``gates_passed``, ...).
-    series : RealisabilitySeries or None
-        The per-sample measures behind the figures (None for a run without samples); not part of
-        :meth:`to_dict`.
-    brief : tuple of str
-        The failed checks, one line each (the worst coordinate, the earliest time): the symptoms
-        of a failed run in short.
-    drift_only : bool
-        The run failed on its error to plan alone (clean playback, fidelity, slip, friction,
-        force and correction within their bars): it drifted off a plan MuJoCo realises.
-    """
-
-    passed: bool
-    reasons: tuple[str, ...]
-    final_error: tuple[float, ...]
-    fidelity_error: tuple[float, ...]
-    slip_rms: float
-    momentum_drift: float
-    momentum_scale: float
-    realisability_residual: float
-    tolerance: float
-    fidelity_tolerance: float
-    gates: GateReport
-    series: RealisabilitySeries | None = field(default=None, repr=False, compare=False)
-    brief: tuple[str, ...] = ()
-    drift_only: bool = False
-
-    @property
-    def max_error(self) -> tuple[float, ...]:
-        return self.gates.max_error
-
-    @property
-    def slip_max(self) -> float:
-        return self.gates.slip_max
-
-    @property
-    def friction_demand_max(self) -> float:
-        return self.gates.friction_demand_max
-
-    @property
-    def mu(self) -> float:
-        return self.gates.mu
-
-    @property
-    def run_tolerance(self) -> float:
-        return self.gates.run_tolerance
-
-    @property
-    def slip_tolerance(self) -> float:
-        return self.gates.slip_tolerance
-
-    @property
-    def friction_gate(self) -> float:
-        return self.gates.friction_gate
-
-    @property
-    def force_gate(self) -> float:
-        return self.gates.force_gate
-
-    @property
-    def actuator_force_max(self) -> float:
-        return self.gates.actuator_force_max
-
-    @property
-    def gates_passed(self) -> bool:
-        return self.gates.passed
-
-    @property
-    def max_final_error(self) -> float:
-        return max(self.final_error)
-
-    @property
-    def max_fidelity_error(self) -> float:
-        return max(self.fidelity_error)
-
-    def to_dict(self) -> dict:
-        """The figures as JSON-ready values (tuples as lists; the series left out), the gates'
-        among them."""
-        g = self.gates
-        return {
-            "passed": self.passed, "reasons": list(self.reasons), "symptoms": list(self.brief),
-            "final_error": list(self.final_error), "max_error": list(g.max_error),
-            "fidelity_error": list(self.fidelity_error), "slip_max": g.slip_max,
-            "slip_rms": self.slip_rms, "momentum_drift": self.momentum_drift,
-            "momentum_scale": self.momentum_scale,
-            "realisability_residual": self.realisability_residual, "tolerance": self.tolerance,
-            "fidelity_tolerance": self.fidelity_tolerance, "run_tolerance": g.run_tolerance,
-            "slip_tolerance": g.slip_tolerance, "friction_gate": g.friction_gate, "mu": g.mu,
-            "friction_demand_max": g.friction_demand_max, "force_gate": g.force_gate,
-            "actuator_force_max": g.actuator_force_max, "correction_gate": g.correction_gate,
-            "correction_max": g.correction_max, "gates_passed": g.passed,
-        }  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -340,48 +219,6 @@ def momentum_about_contact(
 # The report
 
 
-@dataclass(frozen=True)
-class RealisabilitySeries:
-    """Per-sample realisability measures (c)-(e) and the error to plan (a) of one run.
-
-    Attributes
-    ----------
-    t : (N,)
-        Trace times [s].
-    error_to_plan : (N, 5)
-        |MuJoCo − plan| per coordinate (ϑ, ψ modulo 2π).
-    slip_speed : (N,)
-        Horizontal speed of the contact point [m/s].
-    momentum_t, momentum_drift : (M,)
-        Subsample times and |L_p(t) − L_p(0)| / ``momentum_scale``.
-    momentum_scale : float
-        Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
-    residual_t, residual : (K,)
-        |n3 · Jω| / |Jω| where |Jω| is above ``RESIDUAL_FLOOR`` of its maximum.
-    """
-
-    t: NDArray[np.float64]
-    error_to_plan: NDArray[np.float64]
-    slip_speed: NDArray[np.float64]
-    momentum_t: NDArray[np.float64]
-    momentum_drift: NDArray[np.float64]
-    momentum_scale: float
-    residual_t: NDArray[np.float64]
-    residual: NDArray[np.float64]
-
-    def measures(self) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
-        """``{name: (t, values)}`` for the recording: error to plan (largest coordinate), slip
-        speed, realisability residual and, when there was rotor momentum, its drift."""
-        out = {
-            "error_to_plan": (self.t, self.error_to_plan.max(axis=1)),
-            "slip_speed": (self.t, self.slip_speed),
-            "realisability_residual": (self.residual_t, self.residual),
-        }
-        if self.momentum_scale > 0:
-            out["momentum_drift"] = (self.momentum_t, self.momentum_drift)
-        return out
-
-
 def realisability_series(
     playback: Playback,
     robot: SimRobot,
@@ -489,18 +326,18 @@ def check_run(
         reasons += [f"{label} in {names[j]} {errors[j]:.3g} > {bar:g}" for j in bad]
         if bad:
             brief.append(f"{_worst(label, errors, bad)} > {bar:g}")
-    gates = gate_run(playback, robot, bars, series=series)
+    gated = gate_run(playback, robot, bars, series=series)
     # Only the error to plan failed (at the end, during the run, or both): the run drifted off a
     # plan MuJoCo otherwise realises (a long straight roll is neutrally unstable).
     drift_only = (playback.ok and not failed["model fidelity error"]
-                  and (gates.only_drifted or (gates.passed and failed["final error to plan"])))  # fmt: skip
-    reasons.extend(gates.reasons)
-    brief.extend(gates.brief)
+                  and (gated.only_drifted or (gated.passed and failed["final error to plan"])))  # fmt: skip
+    reasons.extend(gated.reasons)
+    brief.extend(gated.brief)
     return CheckReport(
         passed=not reasons, reasons=tuple(reasons), brief=tuple(brief), final_error=final_error,
         fidelity_error=fidelity_error, slip_rms=float(np.sqrt(np.mean(series.slip_speed**2))),
         momentum_drift=drift, momentum_scale=scale, realisability_residual=residual,
-        tolerance=tolerance, fidelity_tolerance=fidelity_tolerance, gates=gates, series=series,
+        tolerance=tolerance, fidelity_tolerance=fidelity_tolerance, gates=gated, series=series,
         drift_only=drift_only,
     )  # fmt: skip
 
@@ -584,59 +421,6 @@ def contact_friction_ratio(robot: SimRobot, data: mujoco.MjData) -> float:
         world = frame.T @ f6[:3]
         total += world if con.geom2 == shell else -world  # the force on the shell
     return float(np.hypot(total[0], total[1]) / total[2]) if total[2] > 0 else math.nan
-
-
-@dataclass(frozen=True)
-class GateReport:
-    """The gates of one run.
-
-    Attributes
-    ----------
-    passed : bool
-    reasons : tuple of str
-        Which gate failed, where and by how much.
-    max_error : tuple
-        Largest |MuJoCo − plan| per coordinate over the whole run.
-    slip_max : float
-        Largest slip speed [m/s].
-    friction_demand_max, friction_demand_t : float
-        Largest measured friction demand (horizontal / normal contact force) and when [s].
-    mu : float
-        The shell-floor friction coefficient.
-    run_tolerance, slip_tolerance, friction_gate : float
-        The bounds.
-    force_gate, actuator_force_max : float
-        The actuator gate and the largest measured |actuator force| / forcerange.
-    brief : tuple of str
-        The failed gates, one line each.
-    drifted : int
-        How many coordinates left ``run_tolerance`` (the first ``drifted`` reasons).
-    correction_gate, correction_max : float
-        The bound on a tracked run's LQR correction and its largest |δq| [rad/s] (NaN: an
-        open-loop run, nothing corrected).
-    """
-
-    passed: bool
-    reasons: tuple[str, ...]
-    max_error: tuple[float, ...]
-    slip_max: float
-    friction_demand_max: float
-    friction_demand_t: float
-    mu: float
-    run_tolerance: float
-    slip_tolerance: float
-    friction_gate: float
-    force_gate: float = FORCE_GATE
-    actuator_force_max: float = math.nan
-    brief: tuple[str, ...] = ()
-    drifted: int = 0
-    correction_gate: float = CORRECTION_GATE
-    correction_max: float = math.nan
-
-    @property
-    def only_drifted(self) -> bool:
-        """The error to plan is the only gate that failed."""
-        return self.drifted > 0 and len(self.reasons) == self.drifted
 
 
 def gate_run(

@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,13 +52,15 @@ from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
 from ..planning.planner import PlanResult
+from ..planning.results import Figure, Outcome, figure_of, figures_dict
 from ..planning.state import STATE_SYMBOLS, check_state, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
 from ..planning.trivial import south_pole_image
-from .checks import CheckReport, GateReport, check_run
+from .checks import check_run
 from .plant import PlantRun
 from .playback import Playback
+from .reports import CheckReport, GateReport
 from .robot import SimRobot
 from .settings import GateOptions
 from .trace import Trace, concatenate
@@ -229,8 +232,8 @@ class StretchLog:
 
 
 @dataclass(frozen=True)
-class FeedbackResult:
-    """Outcome of :func:`steer_receding` (the closed loop of a scenario).
+class FeedbackResult(Outcome):
+    """Outcome of :func:`steer_receding`, the closed loop (:meth:`summary`: its :data:`FIGURES`).
 
     Attributes
     ----------
@@ -241,10 +244,9 @@ class FeedbackResult:
     message : str
     iterations : dict
         ``plans`` and ``stretches``.
-    final_state : tuple
-        MuJoCo's true state at the end.
-    errors : tuple
-        |final_state − goal| per coordinate: the **error to the goal** (ϑ, ψ modulo 2π).
+    final_state, errors : tuple
+        MuJoCo's true state at the end, and the **error to the goal** |final_state − goal| per
+        coordinate (ϑ, ψ modulo 2π).
     estimate : tuple
         What the loop measured at the end (its estimate).
     tracking_error : tuple
@@ -258,19 +260,13 @@ class FeedbackResult:
     tolerance : float
         The goal tolerance.
     stretches : tuple of StretchLog
-    trace : Trace
-        The whole run; ``planned`` is the plan being tracked at each sample.
-    playback : Playback
-        The whole run as one playback (for the recording and the checks).
+    trace, playback : Trace, Playback
+        The whole run (``planned``: the plan tracked at each sample), as one playback too.
     time_scale : float
         NaN (each stretch is timed on its own).
     """
 
-    status: Status
-    message: str
     iterations: dict
-    final_state: tuple[float, ...]
-    errors: tuple[float, ...]
     estimate: tuple[float, ...]
     tracking_error: tuple[float, ...]
     gates: GateReport = field(repr=False)
@@ -282,29 +278,43 @@ class FeedbackResult:
     time_scale: float = math.nan
 
     @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
-
-    @property
     def passed(self) -> bool:
         """Converged, within the goal tolerance (true state) and every gate passed."""
         return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed)
 
+    @property
+    def duration(self) -> float:
+        return float(self.trace.t[-1] - self.trace.t[0])
+
+    @property
+    def steps(self) -> int:
+        return len(self.trace) - 1
+
+    #: The closed loop's figures, for reports and validation rows.
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="how the loop ended"), Figure("message", help="why"),
+        figure_of(GateReport, "passed", help="the goal reached within tolerance, gates passed"),
+        Figure("iterations", help="plans made and stretches executed"),
+        Figure("final_state", "rad, m", "MuJoCo's true state at the end"),
+        Figure("goal_error", "rad, m", "error to the goal per coordinate", source="errors"),
+        Figure("estimate", "rad, m", "the loop's estimate of the state at the end"),
+        Figure("tolerance", "rad, m", "goal tolerance, every coordinate"),
+        Figure("tracking_error", "rad, m", "largest |MuJoCo − plan tracked| per coordinate"),
+        figure_of(GateReport, "run_tolerance", key="tracking_tolerance",
+                  source="gates.run_tolerance", help="bar of the tracking error"),
+        *(figure_of(GateReport, k, key=key, source=f"gates.{k}") for k, key in (
+            ("passed", "gates_passed"), ("reasons", "gate_reasons"), ("slip_max", "slip_max"),
+            ("friction_demand_max", "friction_demand_max"), ("mu", "mu"),
+            ("actuator_force_max", "actuator_force_max"))),
+        *(figure_of(CheckReport, k, source=f"checks.{k}") for k in ("fidelity_error",
+                                                                    "momentum_drift")),
+        Figure("duration", "s", "seconds of the whole run"),
+        Figure("steps", "steps", "control steps of the whole run"),
+    )  # fmt: skip
+
     def summary(self) -> dict:
-        """The closed loop's figures for reports and validation rows (JSON-ready)."""
-        g, c = self.gates, self.checks
-        return {
-            "status": self.status.value, "message": self.message, "passed": self.passed,
-            "iterations": dict(self.iterations), "final_state": list(self.final_state),
-            "goal_error": list(self.errors), "estimate": list(self.estimate),
-            "tolerance": self.tolerance, "tracking_error": list(self.tracking_error),
-            "tracking_tolerance": g.run_tolerance, "gates_passed": g.passed,
-            "gate_reasons": list(g.reasons), "slip_max": g.slip_max,
-            "friction_demand_max": g.friction_demand_max, "mu": g.mu,
-            "actuator_force_max": g.actuator_force_max,
-            "fidelity_error": list(c.fidelity_error), "momentum_drift": c.momentum_drift,
-            "duration": float(self.trace.t[-1] - self.trace.t[0]), "steps": len(self.trace) - 1,
-        }  # fmt: skip
+        """The closed loop's figures (:data:`FIGURES`), JSON-ready."""
+        return figures_dict(self)
 
     @property
     def reasons(self) -> tuple[str, ...]:

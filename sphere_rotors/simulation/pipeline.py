@@ -182,7 +182,7 @@ class PipelineResult:
             ol = self.open_loop[1]
             rec["open_loop"] = {"passed": ol.passed, "symptoms": list(ol.brief),
                                 "final_error": list(ol.final_error),
-                                "max_error": list(ol.max_error)}  # fmt: skip
+                                "max_error": list(ol.gates.max_error)}  # fmt: skip
         if pb.time_plan is not None:
             rec["time_plan"] = time_plan_report(pb.time_plan, max_points=series_points)
         rec["model"] = {
@@ -338,7 +338,7 @@ def run_pipeline(
     with _timed(timings, "checks"):
         report = check_run(playback, plant, gates)
     say(f"checks    {'passed' if report.passed else 'failed'}: final error to plan "
-        f"{report.max_final_error:.2e}, slip {report.slip_max:.2e} m/s, momentum drift "
+        f"{report.max_final_error:.2e}, slip {report.gates.slip_max:.2e} m/s, momentum drift "
         f"{report.momentum_drift:.2e}")  # fmt: skip
 
     open_loop = None
@@ -353,7 +353,7 @@ def run_pipeline(
             open_loop = (playback, report)
             playback, report = tracked, check_run(tracked, plant, gates)
         say(f"tracked   the open loop drifted (largest error to plan "
-            f"{max(open_loop[1].max_error):.2e}); with LQR tracking: "
+            f"{max(open_loop[1].gates.max_error):.2e}); with LQR tracking: "
             f"{'passed' if report.passed else 'failed'}, final error to plan "
             f"{report.max_final_error:.2e}, largest correction {report.gates.correction_max:.2e}"
             " rad/s")  # fmt: skip

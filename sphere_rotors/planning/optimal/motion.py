@@ -30,6 +30,7 @@ import itertools
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,6 +40,7 @@ from ..orientation import orientation_matrix, quaternion_from_matrix
 from ..params import ParameterError, RobotParams
 from ..plan import Plan, Segment
 from ..planner import PlanResult, plan_motion
+from ..results import Figure, Outcome, figures_dict
 from ..state import check_state, wrapped_difference
 from ..status import Status
 from ..timing.limits import CONE_FACETS, TimeLimits
@@ -88,8 +90,8 @@ GRADING = 0.5
 
 
 @dataclass(frozen=True)
-class MotionResult:
-    """Outcome of :func:`plan_fastest`.
+class MotionResult(Outcome):
+    """Outcome of :func:`plan_fastest`; its plain data (:meth:`to_dict`) is its :data:`FIGURES`.
 
     Attributes
     ----------
@@ -121,13 +123,9 @@ class MotionResult:
         can exceed ``plan_seconds``) and in all of :func:`plan_fastest`.
     """
 
-    status: Status
     method: str
-    message: str
     plan: Plan = field(repr=False)
     steering: PlanResult = field(repr=False)
-    final_state: tuple[float, ...]
-    errors: tuple[float, ...]
     duration: float
     lower_bound: float
     turns: int
@@ -136,26 +134,26 @@ class MotionResult:
     solver_seconds: float
     plan_seconds: float
 
-    @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
-
-    @property
-    def final_error(self) -> float:
-        return max(self.errors)
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="converged: the minimum-time plan; fallback: the steering plan"),
+        Figure("method", help="the plan kept: optimal or steering"),
+        Figure("message", help="what ran, or why the optimal plan was not taken"),
+        Figure("final_state", "rad, m", "end of the plan"),
+        Figure("errors", "rad, m", "|end − goal| per coordinate"),
+        Figure("final_error", "rad, m", "largest error per coordinate"),
+        Figure("duration", "s", "duration of the optimal plan's own timing"),
+        Figure("lower_bound", "s", "rest-to-rest time over the distance at the limits"),
+        Figure("turns", help="whole turns of the cruise"),
+        Figure("starts", help="guesses tried"),
+        Figure("iterations", help="IPOPT iterations over all guesses"),
+        Figure("solver_seconds", "s", "wall time in IPOPT", clock=True),
+        Figure("plan_seconds", "s", "wall time of plan_fastest", clock=True),
+    )  # fmt: skip
 
     def to_dict(self, *, clock: bool = True) -> dict:
-        """JSON-ready summary; ``clock=False`` leaves out the wall times (a reproducible record)."""
-        out = {
-            "status": self.status.value, "method": self.method, "message": self.message,
-            "final_state": list(self.final_state), "errors": list(self.errors),
-            "final_error": self.final_error, "duration": self.duration,
-            "lower_bound": self.lower_bound, "turns": self.turns, "starts": self.starts,
-            "iterations": self.iterations,
-        }  # fmt: skip
-        if clock:
-            out.update(solver_seconds=self.solver_seconds, plan_seconds=self.plan_seconds)
-        return out
+        """JSON-ready summary (:data:`FIGURES`); ``clock=False`` leaves out the wall times (a
+        reproducible record)."""
+        return figures_dict(self, clock=clock)
 
 
 def bang_coast_bang(distance: float, accel: float, speed: float) -> float:
@@ -632,9 +630,11 @@ def plan_fastest(
     def result(status: Status, method: str, message: str, chosen: Plan) -> MotionResult:
         final = chosen.final_state
         errs = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
-        return MotionResult(status, method, message, chosen, steer, final, errs, duration, lower,
-                            turns, tried, iterations, solver_seconds,
-                            time.perf_counter() - wall)  # fmt: skip
+        return MotionResult(status=status, method=method, message=message, plan=chosen,
+                            steering=steer, final_state=final, errors=errs, duration=duration,
+                            lower_bound=lower, turns=turns, starts=tried, iterations=iterations,
+                            solver_seconds=solver_seconds,
+                            plan_seconds=time.perf_counter() - wall)  # fmt: skip
 
     def fallback(reason: str) -> MotionResult:
         return result(Status.FALLBACK, "steering", f"steering plan kept: {reason}", steer.plan)
