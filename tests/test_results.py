@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from sphere_rotors.planning.optimal.motion import MotionResult
+from sphere_rotors.planning.quality import PlanQuality
 from sphere_rotors.planning.results import Figure, Outcome, figure_of, figures_of, plain
 from sphere_rotors.planning.status import Status
+from sphere_rotors.planning.timing.demand import LimitUse
 from sphere_rotors.simulation.closed_loop import FeedbackResult
 from sphere_rotors.simulation.reports import CheckReport, GateReport
 
@@ -45,7 +47,18 @@ def _motion() -> MotionResult:
                         plan_seconds=0.7)  # type: ignore[arg-type]  # fmt: skip
 
 
-RESULTS = {"gates": _gates, "checks": _checks, "closed loop": _feedback, "optimal": _motion}
+def _quality() -> PlanQuality:
+    return PlanQuality(rolling_distance=1.0, rotor_effort=2.0, peak_rotor_speed=3.0, duration=4.0,
+                       singular_distance=0.5, max_abs_theta=0.1, max_abs_phi=0.2)  # fmt: skip
+
+
+def _limit() -> LimitUse:
+    return LimitUse(limit="torque", pair="x", peak=42.2, at=10.7, allowed=38.0, bound=30.4,
+                    first_over=9.9, seconds_over=0.78)  # fmt: skip
+
+
+RESULTS = {"gates": _gates, "checks": _checks, "closed loop": _feedback, "optimal": _motion,
+           "quality": _quality, "limit use": _limit}  # fmt: skip
 
 
 def _plain_data(result):
@@ -84,6 +97,10 @@ def test_the_check_reports_keys_and_order_are_those_the_files_have():
         "tolerance", "tracking_error", "tracking_tolerance", "gates_passed", "gate_reasons",
         "slip_max", "friction_demand_max", "mu", "actuator_force_max", "fidelity_error",
         "momentum_drift", "duration", "steps"]  # fmt: skip
+    assert list(_limit().to_dict()) == [
+        "limit", "pair", "peak", "at", "allowed", "bound", "first_over", "seconds_over", "unit",
+        "exceeded", "text"]  # fmt: skip
+    assert _limit().to_dict()["text"] == _limit().sentence() and _limit().to_dict()["exceeded"]
     fb = _feedback().summary()
     assert fb["duration"] == 2.75 and fb["steps"] == 2 and fb["status"] == "converged"
     assert list(_motion().to_dict(clock=False))[-1] == "iterations"

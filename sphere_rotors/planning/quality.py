@@ -7,14 +7,16 @@ refined by a bounded scalar search, so no coarse global grid smears a short piec
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from itertools import pairwise
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
 from .plan import Plan, Segment, timing
+from .results import Figure, figures_dict
 
 #: Gauss-Legendre nodes per piece: the pieces are smooth (circles, rolls, trigonometric series).
 GAUSS_NODES = 64
@@ -52,8 +54,18 @@ class PlanQuality:
     max_abs_theta: float
     max_abs_phi: float
 
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("rolling_distance", "m", "length of the contact path on the plane"),
+        Figure("rotor_effort", "rad²", "∫ (q̇1² + q̇2²) dt times the duration"),
+        Figure("peak_rotor_speed", "rad/s", "largest rotor speed at the plan's own pace"),
+        Figure("duration", "s", "duration of the motion"),
+        Figure("singular_distance", "rad", "closest approach to the singular great circle"),
+        Figure("max_abs_theta", "rad", "largest |ϑ| reached"),
+        Figure("max_abs_phi", "rad", "largest |ϕ| reached"),
+    )
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        return figures_dict(self)
 
 
 def _real_piece_bounds(seg: Segment, law: str) -> NDArray[np.float64]:

@@ -17,13 +17,15 @@ estimate (:func:`~sphere_rotors.planning.timing.uniform.plan_demand`) bounds the
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..model import angular_velocity
 from ..orientation import orientation_matrix
+from ..results import Figure, figures_dict
 from .limits import TimeLimits
 
 #: How each limit is named in a report: (quantity, unit, the robot's value's name).
@@ -90,10 +92,28 @@ class LimitUse:
             text += f", beyond it from t = {self.first_over:.3f} s for {self.seconds_over:.3g} s"
         return text
 
+    @property
+    def text(self) -> str:
+        """:meth:`sentence`."""
+        return self.sentence()
+
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("limit", help="friction, speed or torque"),
+        Figure("pair", help="the rotor pair of a speed or torque peak"),
+        Figure("peak", help="the largest demand (in unit)"),
+        Figure("at", "s", "when it happens, in played time"),
+        Figure("allowed", help="the robot's limit itself: μ, ctrlrange or forcerange (in unit)"),
+        Figure("bound", help="the margin's share of it a time plan keeps to (in unit)"),
+        Figure("first_over", "s", "first time the demand exceeds allowed (None: never)"),
+        Figure("seconds_over", "s", "how long the demand exceeds allowed"),
+        Figure("unit", help="unit of peak, allowed and bound"),
+        Figure("exceeded", help="the motion asks for more than the robot has"),
+        Figure("text", help="the limit in one sentence"),
+    )
+
     def to_dict(self) -> dict:
-        """JSON-ready, with the unit and the sentence."""
-        return {**asdict(self), "unit": self.unit, "exceeded": self.exceeded,
-                "text": self.sentence()}  # fmt: skip
+        """JSON-ready (:data:`FIGURES`), with the unit and the sentence."""
+        return figures_dict(self)
 
 
 def _use(limit: str, t: NDArray, values: NDArray, allowed: float, bound: float,
