@@ -15,10 +15,11 @@ import os
 import re
 import signal
 import sys
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -37,6 +38,7 @@ from .app.scenario_files import Scenario, ScenarioError, load_scenario
 from .app.untrusted import printable
 from .extras import MissingExtraError
 from .planning.feedback import FeedbackOptions
+from .planning.motion_options import MotionOptions
 from .planning.params import ParameterError, RobotParams
 from .planning.planner import PLANNER_LABELS, PlanResult
 from .planning.planner_options import PlannerOptions
@@ -46,10 +48,15 @@ from .simulation.faults import Faults
 from .simulation.settings import RobotSettings
 from .version import __version__
 
+#: The ``[optimal]`` flags carry the section's name: ``--optimal-tol`` is not the planner's ``--tol``.
+OPTIMAL = "optimal"
+
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     add_option_flags(p.add_argument_group("robot (override the scenario / model)"), RobotSettings)
     add_option_flags(p.add_argument_group("planner (override the scenario)"), PlannerOptions)
+    add_option_flags(p.add_argument_group("minimum-time optimiser of method optimal (override the "
+                                          "scenario's [optimal])"), MotionOptions, prefix=OPTIMAL)  # fmt: skip
 
 
 def _overridden(options: Any, changes: dict[str, Any], section: str) -> Any:
@@ -76,20 +83,21 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return replace(
         sc, robot=_overridden(sc.robot, option_values(args, RobotSettings), "robot"),
         planner=_overridden(sc.planner, option_values(args, PlannerOptions), "planner"),
+        optimal=_overridden(sc.optimal, option_values(args, MotionOptions, prefix=OPTIMAL),
+                            "optimal"),
     )  # fmt: skip
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from .planning.methods import plan_by_method
-    from .planning.timing.options import TimingOptions
     from .simulation.pipeline import parameter_note, planner_params, robot_for
 
     sc = scenario_from_args(args)
     # The minimum-time motion needs the robot's limits; the hypothetical k = 0 has no robot.
     robot = robot_for(sc) if sc.robot.k != 0.0 else None
     params = planner_params(sc, robot)
-    limits = None if robot is None else robot.time_limits(TimingOptions.of(sc.simulation))
-    result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits)
+    limits = None if robot is None else robot.time_limits(sc.simulation)
+    result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits, motion=sc.optimal)
     note = parameter_note(sc, params)
     if args.export is not None:
         from .app.atomic import write_atomic
@@ -279,7 +287,8 @@ def choose_gl_backend() -> None:
 #: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
 VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--k", "--R", "--time-scale",
                            "--timelapse", "--fps"}) | numeric_flags(RobotSettings, PlannerOptions,
-                                                                    Faults, FeedbackOptions)  # fmt: skip
+                                                                    Faults, FeedbackOptions) \
+    | numeric_flags(MotionOptions, prefix=OPTIMAL)  # fmt: skip
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
 
 
@@ -319,6 +328,24 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+@contextlib.contextmanager
+def deprecations_on_stderr() -> Iterator[None]:
+    """A :class:`FutureWarning` (a scenario key in its old section, say) printed as a
+    ``warning: ...`` line on stderr, without Python's file and line; other warnings as usual."""
+    with warnings.catch_warnings():
+        usual = warnings.showwarning
+
+        def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                 file: TextIO | None = None, line: str | None = None) -> None:  # fmt: skip
+            if issubclass(category, FutureWarning):
+                print(f"warning: {message}", file=sys.stderr)
+            else:
+                usual(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sphere-rotors``; returns the exit code."""
     choose_gl_backend()
@@ -329,7 +356,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .app.viewer import ViewerError
 
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(), deprecations_on_stderr():
             code = int(args.func(args) or 0)
             sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
             return code

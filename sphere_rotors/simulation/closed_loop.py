@@ -40,7 +40,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,15 +52,17 @@ from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
 from ..planning.planner import PlanResult
+from ..planning.results import Figure, Outcome, figure_of, figures_dict
 from ..planning.state import STATE_SYMBOLS, check_state, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
-from ..planning.timing.time_plan import time_plan
 from ..planning.trivial import south_pole_image
-from .checks import CheckReport, GateReport, check_run
+from .checks import check_run
 from .plant import PlantRun
 from .playback import Playback
+from .reports import CheckReport, GateReport
 from .robot import SimRobot
+from .settings import GateOptions
 from .trace import Trace, concatenate
 from .tracking import track_plan
 
@@ -229,8 +232,8 @@ class StretchLog:
 
 
 @dataclass(frozen=True)
-class FeedbackResult:
-    """Outcome of :func:`steer_receding` (the closed loop of a scenario).
+class FeedbackResult(Outcome):
+    """Outcome of :func:`steer_receding`, the closed loop (:meth:`summary`: its :data:`FIGURES`).
 
     Attributes
     ----------
@@ -241,10 +244,9 @@ class FeedbackResult:
     message : str
     iterations : dict
         ``plans`` and ``stretches``.
-    final_state : tuple
-        MuJoCo's true state at the end.
-    errors : tuple
-        |final_state − goal| per coordinate: the **error to the goal** (ϑ, ψ modulo 2π).
+    final_state, errors : tuple
+        MuJoCo's true state at the end, and the **error to the goal** |final_state − goal| per
+        coordinate (ϑ, ψ modulo 2π).
     estimate : tuple
         What the loop measured at the end (its estimate).
     tracking_error : tuple
@@ -258,19 +260,13 @@ class FeedbackResult:
     tolerance : float
         The goal tolerance.
     stretches : tuple of StretchLog
-    trace : Trace
-        The whole run; ``planned`` is the plan being tracked at each sample.
-    playback : Playback
-        The whole run as one playback (for the recording and the checks).
+    trace, playback : Trace, Playback
+        The whole run (``planned``: the plan tracked at each sample), as one playback too.
     time_scale : float
         NaN (each stretch is timed on its own).
     """
 
-    status: Status
-    message: str
     iterations: dict
-    final_state: tuple[float, ...]
-    errors: tuple[float, ...]
     estimate: tuple[float, ...]
     tracking_error: tuple[float, ...]
     gates: GateReport = field(repr=False)
@@ -282,29 +278,43 @@ class FeedbackResult:
     time_scale: float = math.nan
 
     @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
-
-    @property
     def passed(self) -> bool:
         """Converged, within the goal tolerance (true state) and every gate passed."""
         return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed)
 
+    @property
+    def duration(self) -> float:
+        return float(self.trace.t[-1] - self.trace.t[0])
+
+    @property
+    def steps(self) -> int:
+        return len(self.trace) - 1
+
+    #: The closed loop's figures, for reports and validation rows.
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="how the loop ended"), Figure("message", help="why"),
+        figure_of(GateReport, "passed", help="the goal reached within tolerance, gates passed"),
+        Figure("iterations", help="plans made and stretches executed"),
+        Figure("final_state", "rad, m", "MuJoCo's true state at the end"),
+        Figure("goal_error", "rad, m", "error to the goal per coordinate", source="errors"),
+        Figure("estimate", "rad, m", "the loop's estimate of the state at the end"),
+        Figure("tolerance", "rad, m", "goal tolerance, every coordinate"),
+        Figure("tracking_error", "rad, m", "largest |MuJoCo − plan tracked| per coordinate"),
+        figure_of(GateReport, "run_tolerance", key="tracking_tolerance",
+                  source="gates.run_tolerance", help="bar of the tracking error"),
+        *(figure_of(GateReport, k, key=key, source=f"gates.{k}") for k, key in (
+            ("passed", "gates_passed"), ("reasons", "gate_reasons"), ("slip_max", "slip_max"),
+            ("friction_demand_max", "friction_demand_max"), ("mu", "mu"),
+            ("actuator_force_max", "actuator_force_max"))),
+        *(figure_of(CheckReport, k, source=f"checks.{k}") for k in ("fidelity_error",
+                                                                    "momentum_drift")),
+        Figure("duration", "s", "seconds of the whole run"),
+        Figure("steps", "steps", "control steps of the whole run"),
+    )  # fmt: skip
+
     def summary(self) -> dict:
-        """The closed loop's figures for reports and validation rows (JSON-ready)."""
-        g, c = self.gates, self.checks
-        return {
-            "status": self.status.value, "message": self.message, "passed": self.passed,
-            "iterations": dict(self.iterations), "final_state": list(self.final_state),
-            "goal_error": list(self.errors), "estimate": list(self.estimate),
-            "tolerance": self.tolerance, "tracking_error": list(self.tracking_error),
-            "tracking_tolerance": g.run_tolerance, "gates_passed": g.passed,
-            "gate_reasons": list(g.reasons), "slip_max": g.slip_max,
-            "friction_demand_max": g.friction_demand_max, "mu": g.mu,
-            "actuator_force_max": g.actuator_force_max,
-            "fidelity_error": list(c.fidelity_error), "momentum_drift": c.momentum_drift,
-            "duration": float(self.trace.t[-1] - self.trace.t[0]), "steps": len(self.trace) - 1,
-        }  # fmt: skip
+        """The closed loop's figures (:data:`FIGURES`), JSON-ready."""
+        return figures_dict(self)
 
     @property
     def reasons(self) -> tuple[str, ...]:
@@ -341,9 +351,7 @@ class _Loop:
         sub = Plan(plan.params, tuple(map(float, head.state(0.0))),
                    tuple(Segment(g.part, g.iteration, g.t0 - t0, g.pieces) for g in segs),
                    plan.timing)  # fmt: skip
-        tp = time_plan(
-            sub, self.nominal.time_limits(self.timing), self.timing.law, time_scale=self.time_scale
-        )
+        tp = self.nominal.time_plan(sub, self.timing, time_scale=self.time_scale)
         if not tp.ok:
             names = ", ".join(f"{g.part} {g.iteration}" for g in segs)
             self.failure = f"{names}: time plan {tp.message}"
@@ -385,13 +393,10 @@ def steer_receding(
     run: PlantRun,
     options: FeedbackOptions | None = None,
     *,
-    tolerance: float = 1e-3,
+    gates: GateOptions | None = None,
     planner_tol: float = 1e-3,
     timing: TimingOptions | None = None,
     time_scale: float | None = None,
-    fidelity_tolerance: float = 1e-3,
-    slip_tolerance: float = 1e-4,
-    friction_gate: float = 0.9,
 ) -> FeedbackResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal``: plan, track, measure,
     re-plan (see the module docstring).
@@ -407,18 +412,22 @@ def steer_receding(
     run : PlantRun
         The plant and its faults; reset to ``start`` here.
     options : FeedbackOptions
-    tolerance : float
-        Goal tolerance, every coordinate [rad, m]: the loop runs until its estimate is within
-        :data:`GOAL_SHARE` of it; the result judges the true state against it.
+    gates : GateOptions, optional
+        The scenario's bars (``GateOptions.of(scenario.simulation)``; default: the defaults).
+        ``tolerance`` is the goal tolerance, every coordinate [rad, m]: the loop runs until its
+        estimate is within :data:`GOAL_SHARE` of it; the result judges the true state against
+        it. The whole run is judged by the checks and gates of the open loop, with two changes:
+        the tracking gate is ``options.tracking_tolerance`` (instead of ``run_tolerance``), and
+        the actuator force is measured but not gated (see :func:`_result`).
     planner_tol : float
         The scenario planner's ``tol``; the loop plans with ``min(planner_tol,
         options.correction_tol × tolerance)``.
     timing : TimingOptions
         The time law and margins (the scenario's); ``time_scale`` forces a uniform factor.
-    fidelity_tolerance, slip_tolerance, friction_gate : float
-        As for the open-loop checks; the tracking gate is ``options.tracking_tolerance``.
     """
     o = options or FeedbackOptions()
+    bars = GateOptions() if gates is None else gates
+    tolerance = bars.tolerance
     xs, xg = check_state("start", start), check_state("goal", goal)
     receding = bool(getattr(planner, "receding", False))
     tol = min(planner_tol, o.correction_tol * tolerance)
@@ -521,8 +530,7 @@ def steer_receding(
             plan = None  # finished, off the plan, or the steps should change: re-plan
         else:
             seg = j
-    return _result(loop, xs, xg, x, status, message, plans, logs, tolerance,
-                   fidelity_tolerance, slip_tolerance, friction_gate)  # fmt: skip
+    return _result(loop, xs, xg, x, status, message, plans, logs, bars)
 
 
 def join_playbacks(playbacks: list[Playback]) -> Playback:
@@ -563,23 +571,21 @@ def _changed(a: StepRule, b: StepRule) -> bool:
     return any(not 1.0 / RESCALE < q / p < RESCALE for p, q in pairs)
 
 
-def _result(loop: _Loop, xs, xg, x, status, message, plans, logs, tolerance,
-            fidelity_tolerance, slip_tolerance, friction_gate) -> FeedbackResult:  # fmt: skip
+def _result(loop: _Loop, xs, xg, x, status, message, plans, logs,
+            bars: GateOptions) -> FeedbackResult:  # fmt: skip
     run, o = loop.run, loop.options
     if not loop.playbacks:  # nothing to do: hold the start for the rest time, to have a run
         loop.execute(Plan(loop.nominal.planner_params, tuple(map(float, xs)), ()), 1.0)
     pb = join_playbacks(loop.playbacks)
     plant = run.plant
-    checks = check_run(
-        pb, plant, tolerance=tolerance, fidelity_tolerance=fidelity_tolerance,
-        run_tolerance=o.tracking_tolerance, slip_tolerance=slip_tolerance,
-        # The actuator force is measured and reported (actuator_force_max), not gated: in the
-        # closed loop a clamp (absorbing a push, say) is a disturbance the feedback corrects, and
-        # the error to the goal judges the outcome; open loop, a clamp means the plan was not
-        # followed, and there the gate stays. force_gate = 1 says so: the measured force is
-        # clamped to the forcerange, so at 1 the gate never fails (it is not a check here).
-        friction_gate=friction_gate, force_gate=1.0,
-    )  # fmt: skip
+    # The tracking error is gated at the feedback's tracking_tolerance. The actuator force is
+    # measured and reported (actuator_force_max), not gated: in the closed loop a clamp
+    # (absorbing a push, say) is a disturbance the feedback corrects, and the error to the goal
+    # judges the outcome; open loop, a clamp means the plan was not followed, and there the gate
+    # stays. force_gate = 1 says so: the measured force is clamped to the forcerange, so at 1 the
+    # gate never fails (it is not a check here).
+    checks = check_run(pb, plant, replace(bars, run_tolerance=o.tracking_tolerance, force_gate=1.0))
+    tolerance = bars.tolerance
     gates = checks.gates
     if not pb.ok and status is not Status.FAILED:
         status, message = Status.FAILED, pb.message

@@ -7,8 +7,9 @@ imports MuJoCo, which reads ``MUJOCO_GL`` when it is first imported.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
-from ..planning.schema import Options, option
+from ..planning.schema import Options, inherit, option, subset
 from ..planning.timing.options import TimingOptions
 from .actuators import ACTUATOR_TYPES
 
@@ -23,6 +24,23 @@ class RobotSettings(Options):
                              help="rotor ratio Jr/Jxx")  # fmt: skip
     R: float | None = option(None, ge=1e-3, le=1e3, unit="m",
                              help="radius of the sphere")  # fmt: skip
+    mu: float | None = option(None, ge=1e-3, le=1e2, name="friction",
+                              help="μ, the sliding friction coefficient of the shell-floor "
+                              "contact (the model's: 1)")  # fmt: skip
+
+
+#: Keys that moved from one section to another: (old section, key) → (new section, key). A file
+#: that still has the old spelling loads, with a deprecation message naming the new key
+#: (:func:`moved_key_message`).
+MOVED_KEYS: dict[tuple[str, str], tuple[str, str]] = {
+    ("simulation", "friction"): ("robot", "friction")
+}
+
+
+def moved_key_message(old: tuple[str, str], new: tuple[str, str]) -> str:
+    """The deprecation message of a key written in its old section."""
+    return (f"[{old[0]}] {old[1]} is deprecated: write it as [{new[0]}] {new[1]} (it is read as "
+            "that now)")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -41,9 +59,6 @@ class SimulationSettings(TimingOptions):
     planner_k_scale: float = option(1.0, ge=1e-2, le=1e2,
                                     help="the planner uses the model's k × this (a deliberately "
                                     "wrong model)")  # fmt: skip
-    friction: float = option(1.0, ge=1e-3, le=1e2,
-                             help="μ, the sliding friction coefficient of the shell-floor "
-                             "contact")  # fmt: skip
     tolerance: float = option(
         1e-3,
         ge=1e-12,
@@ -74,3 +89,23 @@ class SimulationSettings(TimingOptions):
     force_gate: float = option(0.99, ge=1e-3, le=1.0, group="gates",
                                help="largest rotor actuator force measured in MuJoCo, as a "
                                "fraction of forcerange (at 1 the actuator is clamped: saturated)")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class GateOptions(Options):
+    """The bars a MuJoCo run is judged by (the ``[simulation]`` keys of the same names, declared
+    there): the checks' at the end of the run and of the reduced model's fidelity, and the
+    gates' at every sample (:func:`~sphere_rotors.simulation.checks.gate_run`)."""
+
+    tolerance: float = inherit(SimulationSettings, "tolerance")
+    fidelity_tolerance: float = inherit(SimulationSettings, "fidelity_tolerance")
+    run_tolerance: float = inherit(SimulationSettings, "run_tolerance")
+    slip_tolerance: float = inherit(SimulationSettings, "slip_tolerance")
+    friction_gate: float = inherit(SimulationSettings, "friction_gate")
+    force_gate: float = inherit(SimulationSettings, "force_gate")
+    correction_gate: float = inherit(SimulationSettings, "correction_gate")
+
+    @classmethod
+    def of(cls, settings: Any) -> GateOptions:
+        """The bars of any options holding them (a scenario's ``[simulation]``)."""
+        return subset(settings, cls)
