@@ -80,7 +80,10 @@ def sample_pieces(
 
 def coloured_path(ax: Any, xs: NDArray, ys: NDArray, kinds: NDArray, *zs: NDArray,
               lw: float = 1.0) -> None:  # fmt: skip
-    """Plot a path piecewise by kind (breaking the line where the kind changes)."""
+    """Plot a path piecewise by kind (breaking the line where the kind changes); an empty path
+    (a plan of zero length: the start is the goal) draws nothing."""
+    if len(kinds) == 0:
+        return
     change = np.flatnonzero(kinds[1:] != kinds[:-1]) + 1
     bounds = [0, *change.tolist(), len(kinds)]
     for i0, i1 in itertools.pairwise(bounds):
