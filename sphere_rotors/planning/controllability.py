@@ -12,12 +12,14 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..extras import require
 from .params import RobotParams
+from .results import Figure, figures_dict
 from .state import MAX_ANGLE, MAX_POSITION, STATE_SYMBOLS
 
 #: Relative singular-value threshold for the numerical rank (of the equilibrated matrix).
@@ -166,16 +168,19 @@ class ControllabilityReport:
     degree_of_nonholonomy: int
     controllable: bool
 
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("state", "rad, m", "the state analysed (ϑ, ϕ, ψ, x, y)"),
+        Figure("on_singular_line", help="ϑ = ±π/2"),
+        Figure("rank_g1_to_g5", help="rank of h1 ... h5", source="rank_g12345"),
+        Figure("rank_with_h6", help="rank of h1 ... h4, h6 = [h1, h4]"),
+        Figure("growth_vector", help="dimensions of the spans of brackets of length ≤ s"),
+        Figure("degree_of_nonholonomy", help="the first s with n_s = 5"),
+        Figure("controllable", help="the Lie algebra rank condition holds"),
+    )
+
     def to_dict(self) -> dict:
-        return {
-            "state": list(self.state),
-            "on_singular_line": self.on_singular_line,
-            "rank_g1_to_g5": self.rank_g12345,
-            "rank_with_h6": self.rank_with_h6,
-            "growth_vector": list(self.growth_vector),
-            "degree_of_nonholonomy": self.degree_of_nonholonomy,
-            "controllable": self.controllable,
-        }
+        """JSON-ready summary (:data:`FIGURES`)."""
+        return figures_dict(self)
 
 
 def analyze(state: ArrayLike, params: RobotParams) -> ControllabilityReport:

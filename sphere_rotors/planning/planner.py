@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -22,6 +22,7 @@ from .plan import Plan, Segment
 from .planner_options import CONSTANT_LAW_DEFAULTS, PlannerOptions
 from .quality import PlanQuality, plan_quality
 from .refine import RefineResult, refine_plan
+from .results import Figure, Outcome, figure_of, figures_dict
 from .schema import to_dict
 from .state import check_state, in_radii, wrapped_difference
 from .status import Status
@@ -71,10 +72,34 @@ class PartSummary:
     duration: float
     steering: PartResult | None = field(default=None, repr=False)
 
+    @property
+    def step_errors(self) -> list[float]:
+        """The part error after each steering iteration (empty for a roll)."""
+        return [it.error for it in self.steering.iterations] if self.steering else []
+
+    @property
+    def budget(self) -> int | None:
+        return self.steering.budget if self.steering else None
+
+    @property
+    def rejected(self) -> int | None:
+        return self.steering.rejected if self.steering else None
+
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("name", help="trivial_start, heading, position or trivial_end"),
+        Figure("iterations", "iterations", "steering iterations"),
+        Figure("end_state", "rad, m", "state at the part's end"),
+        Figure("status", help="how the part ended"),
+        Figure("duration", "s", "plan time of the part"),
+        Figure("errors", "rad or m", "part error after each iteration", source="step_errors"),
+        Figure("budget", "iterations", "iteration cap the part ran with"),
+        Figure("rejected", "iterations", "candidate iterations integrated and rejected"),
+    )
+
 
 @dataclass(frozen=True)
-class PlanResult:
-    """Outcome of :func:`plan_motion`.
+class PlanResult(Outcome):
+    """Outcome of :func:`plan_motion`; its plain data (:meth:`to_dict`) is its :data:`FIGURES`.
 
     ``final_error`` is the largest per-coordinate difference to the goal (ϑ and ψ compared modulo
     2π); ``errors`` has the five of them in state order. Best effort on failure: ``closest_state``
@@ -88,14 +113,10 @@ class PlanResult:
     result whenever it ran (with ``method = "steering"`` it says why the steering plan was kept).
     """
 
-    status: Status
-    message: str
     start: tuple[float, ...]
     goal: tuple[float, ...]
     plan: Plan = field(repr=False)
     parts: tuple[PartSummary, ...]
-    final_state: tuple[float, ...]
-    errors: tuple[float, ...]
     plan_seconds: float
     options: PlannerOptions
     warnings: tuple[str, ...] = ()
@@ -108,18 +129,10 @@ class PlanResult:
     optimal: MotionReport | None = field(default=None, repr=False)
 
     @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
-
-    @property
     def planner(self) -> str:
         """``"steering"`` (the paper's strategy, Fig. 3, refined or not) or ``"minimum_time"``
         (:data:`PLANNERS`): the plan's maker, under the name the reports use."""
         return PLANNERS.get(self.method, self.method)
-
-    @property
-    def final_error(self) -> float:
-        return max(self.errors)
 
     @property
     def position_error(self) -> float:
@@ -139,51 +152,73 @@ class PlanResult:
         """Steering iterations of the plan (both parts)."""
         return sum(p.iterations for p in self.parts)
 
-    def to_dict(self) -> dict:
-        """JSON-ready summary (the ``plan --json`` output)."""
+    @property
+    def part_iterations(self) -> dict[str, int]:
+        """Steering iterations per part, by name."""
+        return {p.name: p.iterations for p in self.parts}
+
+    @property
+    def params_figures(self) -> dict[str, float]:
+        """The plan's R, k and c."""
+        return {"R": self.plan.params.R, "k": self.plan.params.k, "c": self.plan.params.c}
+
+    @property
+    def closest(self) -> dict:
+        """Where the plan came closest to the goal: state, errors, largest error, position
+        distance and plan time."""
         return {
-            "status": self.status.value,
-            "converged": self.converged,
-            "method": self.method,
-            "planner": self.planner,
-            "message": self.message,
-            "start": list(self.start),
-            "goal": list(self.goal),
-            "final_state": list(self.final_state),
-            "final_error": self.final_error,
-            "errors": list(self.errors),
-            "duration": self.duration,
-            "plan_seconds": self.plan_seconds,
-            "params": {"R": self.plan.params.R, "k": self.plan.params.k, "c": self.plan.params.c},
-            "hint": self.hint,
-            "closest": {
-                "state": list(self.closest_state),
-                "errors": list(self.closest_errors),
-                "error": self.closest_error,
-                "position_distance": math.hypot(*self.closest_errors[3:5])
-                if self.closest_errors
-                else self.position_error,
-                "time": self.closest_time,
-            },
-            "options": to_dict(self.options, echo_only=True),
-            "parts": [
-                {
-                    "name": p.name,
-                    "iterations": p.iterations,
-                    "end_state": list(p.end_state),
-                    "status": p.status.value,
-                    "duration": p.duration,
-                    "errors": [it.error for it in p.steering.iterations] if p.steering else [],
-                    "budget": p.steering.budget if p.steering else None,
-                    "rejected": p.steering.rejected if p.steering else None,
-                }
-                for p in self.parts
-            ],
-            "warnings": list(self.warnings),
-            "quality": self.quality().to_dict(),
-            "refinement": None if self.refinement is None else self.refinement.to_dict(),
-            "optimal": None if self.optimal is None else self.optimal.to_dict(),
-        }
+            "state": list(self.closest_state), "errors": list(self.closest_errors),
+            "error": self.closest_error,
+            "position_distance": math.hypot(*self.closest_errors[3:5])
+            if self.closest_errors else self.position_error,
+            "time": self.closest_time,
+        }  # fmt: skip
+
+    @property
+    def echoed_options(self) -> dict:
+        """The options the plan was made with, as the scenario file has them."""
+        return to_dict(self.options, echo_only=True)
+
+    @property
+    def optimal_record(self) -> dict | None:
+        """The optimiser's figures without its wall times (a reproducible record)."""
+        return None if self.optimal is None else self.optimal.to_dict(clock=False)
+
+    #: The ``plan --json`` output, in order.
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        figure_of(Outcome, "status"), figure_of(Outcome, "converged"),
+        Figure("method", help="what made the plan: steering or optimal"),
+        Figure("planner", help="the plan's maker under the reports' name"),
+        figure_of(Outcome, "message"),
+        Figure("start", "rad, m", "start state"), Figure("goal", "rad, m", "goal state"),
+        figure_of(Outcome, "final_state"), figure_of(Outcome, "final_error"),
+        figure_of(Outcome, "errors"),
+        Figure("duration", "s", "plan time of the motion"),
+        Figure("plan_seconds", "s", "wall time of planning", clock=True),
+        Figure("params", help="the plan's R, k and c", source="params_figures"),
+        Figure("hint", help="an option that would help (empty when converged)"),
+        Figure("closest", help="where the plan came closest to the goal"),
+        Figure("options", help="the planner's options", source="echoed_options"),
+        Figure("parts", help="the plan's parts, in order"),
+        Figure("warnings", help="what the planner warned of"),
+        Figure("quality", help="quality measures of the plan", source="quality()"),
+        Figure("refinement", help="the refinement, when it ran"),
+        Figure("optimal", help="the minimum-time optimiser, when it ran"),
+    )  # fmt: skip
+    _F: ClassVar[dict[str, Figure]] = {f.key: f for f in FIGURES}
+    #: The plan in a run's record (report.json's ``plan``), in order.
+    RECORD: ClassVar[tuple[Figure, ...]] = (
+        _F["status"], _F["method"], _F["planner"], _F["message"], _F["final_state"],
+        _F["final_error"], Figure("position_error", "m", "distance to the goal's position"),
+        _F["duration"], Figure("iterations", "iterations", "steering iterations per part",
+                               source="part_iterations"),
+        _F["warnings"], Figure("optimal", help=_F["optimal"].help, source="optimal_record"),
+    )  # fmt: skip
+    del _F
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (the ``plan --json`` output, :data:`FIGURES`)."""
+        return figures_dict(self)
 
     def quality(self) -> PlanQuality:
         """Quality measures of the plan (:func:`~sphere_rotors.planning.quality.plan_quality`)."""

@@ -43,6 +43,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -54,6 +55,7 @@ from .plan import Plan, Segment
 from .quadrature import ChebyshevPath, QuadratureError, integrate_triangular, unit_integration
 from .quality import PlanQuality, plan_quality
 from .refine_options import RefineOptions
+from .results import Figure, figures_dict
 from .state import in_radii
 from .status import Status
 
@@ -137,22 +139,25 @@ class RefineResult:
     iterations: int
     best_start: int = -1  # the guess that won: 0 is the fit of the steering plan
 
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="converged: the refined plan is taken"),
+        Figure("message", help="why, in a sentence"),
+        Figure("objective", help="the measure minimised"),
+        Figure("final_error", "rad, m", "largest error per coordinate of the refined end"),
+        Figure("seconds", "s", "wall time of the refinement", clock=True),
+        Figure("starts_tried", help="guesses tried"),
+        Figure("iterations", "iterations", "solver iterations over all guesses"),
+        Figure("best_start", help="the guess that won (0: the fit of the steering plan)"),
+        Figure("initial_quality", help="the steering plan's quality measures"),
+    )
+
     @property
     def converged(self) -> bool:
         return self.status is Status.CONVERGED
 
     def to_dict(self) -> dict:
-        return {
-            "status": self.status.value,
-            "message": self.message,
-            "objective": self.objective,
-            "final_error": self.final_error,
-            "seconds": self.seconds,
-            "starts_tried": self.starts_tried,
-            "iterations": self.iterations,
-            "best_start": self.best_start,
-            "initial_quality": self.initial_quality.to_dict(),
-        }
+        """JSON-ready summary (:data:`FIGURES`)."""
+        return figures_dict(self)
 
 
 class _Ritz:

@@ -31,7 +31,9 @@ from __future__ import annotations
 import dataclasses
 import enum
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
+
+import numpy as np
 
 from .status import Status
 
@@ -49,9 +51,12 @@ class Figure:
     help : str
         What it is, in a few words (the report's label).
     source : str
-        Where it is read on the result: a dotted path of attributes (default ``key``).
+        Where it is read on the result: a dotted path of attributes (default ``key``); a name
+        ending in ``()`` is a method, called.
     clock : bool
         A wall-clock time (not reproducible: left out of a reproducible record).
+    optional : bool
+        Left out of the plain data when its value is None (a part only some runs have).
     """
 
     key: str
@@ -59,18 +64,31 @@ class Figure:
     help: str = ""
     source: str = ""
     clock: bool = False
+    optional: bool = False
+
+    def value(self, result: Any) -> Any:
+        """The figure's value on ``result``, as it is there."""
+        value = result
+        for name in (self.source or self.key).split("."):
+            if name.endswith("()"):
+                value = getattr(value, name[:-2])()
+            else:
+                value = getattr(value, name)
+        return value
 
     def read(self, result: Any) -> Any:
         """The figure's value on ``result``, as plain data (:func:`plain`)."""
-        value = result
-        for name in (self.source or self.key).split("."):
-            value = getattr(value, name)
-        return plain(value)
+        return plain(self.value(result))
 
 
 def plain(value: Any) -> Any:
-    """``value`` as JSON-ready data: tuples as lists (recursively), enumerations as their value,
-    dicts copied; numbers, strings, booleans and None as they are."""
+    """``value`` as JSON-ready data: a declared result as its figures (:func:`figures_dict`),
+    tuples and arrays as lists (recursively), enumerations as their value, dicts copied;
+    numbers, strings, booleans and None as they are."""
+    if hasattr(type(value), "FIGURES"):
+        return figures_dict(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
     if isinstance(value, enum.Enum):
         return value.value
     if isinstance(value, tuple | list):
@@ -93,10 +111,26 @@ def figure_of(cls: type, name: str, **changes: Any) -> Figure:
     raise KeyError(f"{cls.__name__} declares no figure {name!r}")
 
 
-def figures_dict(result: Any, *, clock: bool = True) -> dict[str, Any]:
-    """``{key: value}`` of every declared figure of ``result``, in declaration order
-    (``clock=False``: without the wall-clock times)."""
-    return {f.key: f.read(result) for f in figures_of(type(result)) if clock or not f.clock}
+def figures_under(cls: type, path: str, *, skip: tuple[str, ...] = ()) -> tuple[Figure, ...]:
+    """The figures of result class ``cls``, read through the attribute ``path`` of a result that
+    holds one (``figures_under(CheckReport, "checks")``), without those named in ``skip``."""
+    return tuple(dataclasses.replace(f, source=f"{path}.{f.source or f.key}")
+                 for f in figures_of(cls) if f.key not in skip)  # fmt: skip
+
+
+def figures_dict(
+    result: Any, *, clock: bool = True, figures: tuple[Figure, ...] | None = None
+) -> dict[str, Any]:
+    """``{key: value}`` of every declared figure of ``result`` (or of ``figures``), in
+    declaration order (``clock=False``: without the wall-clock times; an optional figure whose
+    value is None is left out)."""
+    out = {}
+    for f in figures_of(type(result)) if figures is None else figures:
+        if clock or not f.clock:
+            value = f.read(result)
+            if value is not None or not f.optional:
+                out[f.key] = value
+    return out
 
 
 def units_of(cls: type, prefix: str = "") -> dict[str, str]:
@@ -124,6 +158,16 @@ class Outcome:
     message: str
     final_state: tuple[float, ...]
     errors: tuple[float, ...]
+
+    #: The outcome's figures, for the results that report them (:func:`figure_of`).
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="how it ended"),
+        Figure("converged", help="it ended converged"),
+        Figure("message", help="why, in a sentence"),
+        Figure("final_state", "rad, m", "the state it ended at"),
+        Figure("errors", "rad, m", "|final state − goal| per coordinate"),
+        Figure("final_error", "rad, m", "largest error per coordinate"),
+    )
 
     @property
     def converged(self) -> bool:

@@ -20,10 +20,12 @@ import contextlib
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.params import RobotParams
 from ..planning.planner import PLANNER_LABELS, PlanResult
+from ..planning.results import Figure, figure_of, figures_dict, figures_under
 from ..planning.state import wrapped_difference
 from ..planning.status import Verdict
 from ..planning.timing.options import TimingOptions
@@ -160,6 +162,81 @@ class PipelineResult:
         pb = self.playback if self.open_loop is None else self.open_loop[0]
         return bool(pb.ok and max(self._goal_error(pb)) <= tol)
 
+    @property
+    def plan_record(self) -> dict:
+        """The plan's figures a run's record keeps (:data:`PlanResult.RECORD`)."""
+        return figures_dict(self.plan, figures=PlanResult.RECORD)
+
+    @property
+    def open_loop_record(self) -> dict | None:
+        """The open loop's verdict and errors, when the plan was played again tracked."""
+        if self.open_loop is None:
+            return None
+        ol = self.open_loop[1]
+        return {"passed": ol.passed, "symptoms": list(ol.brief),
+                "final_error": list(ol.final_error), "max_error": list(ol.gates.max_error)}  # fmt: skip
+
+    @property
+    def time_plan_record(self) -> dict | None:
+        """The playback's time plan (its binding series thinned to the report's points)."""
+        tp = self.playback.time_plan
+        return None if tp is None else time_plan_report(tp, max_points=REPORT_POINTS)
+
+    @property
+    def model_record(self) -> dict[str, float]:
+        """The simulated model's parameters and the planner's k."""
+        mp = self.robot.physical
+        return {"R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k,
+                "c": mp.c, "planner_k": self.robot.planner_params.k}  # fmt: skip
+
+    @property
+    def faults_record(self) -> dict | None:
+        """The faults that differ from nominal (None: a nominal run)."""
+        faults = self.scenario.faults
+        return None if faults.nominal else faults.changed()
+
+    @property
+    def plant_record(self) -> dict[str, float] | None:
+        """The faulted plant's R, M, k and c (None: a nominal run)."""
+        if self.scenario.faults.nominal:
+            return None
+        pp = (self.plant or self.robot).physical
+        return {"R": pp.R, "M": pp.M, "k": pp.k, "c": pp.c}
+
+    #: The run's record (report.json), in order; the optional parts only when the run has them.
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("scenario", help="the scenario's name", source="scenario.name"),
+        Figure("passed", help="the verdict"),
+        Figure("status", help="passed or failed", source="verdict"),
+        Figure("cause", help="why the run failed (empty when it passed)"),
+        Figure("physically_possible", help="the model's mass distribution exists",
+               source="robot.physical.physically_possible"),
+        Figure("physical_note", help="why not, when not", source="robot.physical.note"),
+        Figure("plan", help="the planner's result", source="plan_record"),
+        figure_of(CheckReport, "passed", key="checks_passed", source="checks.passed"),
+        *figures_under(CheckReport, "checks", skip=("passed",)),
+        Figure("final_state", "rad, m", "MuJoCo's final state", source="playback.final_state"),
+        Figure("goal_error", "rad, m", "|MuJoCo's final state − goal| per coordinate"),
+        Figure("open_loop_reached", help="the open loop ended within tolerance of the goal"),
+        Figure("playback", help="the MuJoCo run's figures"),
+        Figure("executed_duration", "s", "seconds simulated, with the zero-command tail",
+               source="playback.executed_duration"),
+        Figure("motion_duration", "s", "seconds of the executed motion"),
+        Figure("limits", help="what the played commands asked of each limit",
+               source="playback.limits"),
+        Figure("open_loop", help="the open loop, when the plan was played again tracked",
+               source="open_loop_record", optional=True),
+        Figure("time_plan", help="the execution timing", source="time_plan_record",
+               optional=True),
+        Figure("model", help="the simulated model's parameters", source="model_record"),
+        Figure("faults", help="the faults that differ from nominal", source="faults_record",
+               optional=True),
+        Figure("plant", help="the faulted plant's parameters", source="plant_record",
+               optional=True),
+        Figure("closed_loop", help="the closed loop, for a scenario that asks for one",
+               optional=True),
+    )  # fmt: skip
+
     def to_dict(self, *, series_points: int = REPORT_POINTS) -> dict:
         """The run as plain data (per-coordinate lists in the order ϑ, ϕ, ψ, x, y): the one
         serialisation of a run, which ``play`` writes as report.json, ``validate`` as its rows
@@ -174,47 +251,9 @@ class PipelineResult:
         parameters and the closed loop. Floats are as computed (NaN included: strict JSON
         writes null).
         """
-        res, pb, mp = self.plan, self.playback, self.robot.physical
-        rec: dict = {
-            "scenario": self.scenario.name, "passed": self.passed, "status": self.verdict.value,
-            "cause": self.cause, "physically_possible": mp.physically_possible,
-            "physical_note": mp.note,
-            "plan": {
-                "status": res.status.value, "method": res.method, "planner": res.planner,
-                "message": res.message,
-                "final_state": [float(v) for v in res.final_state],
-                "final_error": res.final_error, "position_error": res.position_error,
-                "duration": res.duration, "iterations": {p.name: p.iterations for p in res.parts},
-                "warnings": list(res.warnings),
-                "optimal": None if res.optimal is None else res.optimal.to_dict(clock=False),
-            },
-            "checks_passed": self.checks.passed,
-            **{k: v for k, v in self.checks.to_dict().items() if k != "passed"},
-            "final_state": [float(v) for v in pb.final_state], "goal_error": self.goal_error,
-            "open_loop_reached": self.open_loop_reached,
-            "playback": pb.summary(), "executed_duration": pb.executed_duration,
-            "motion_duration": self.motion_duration,
-            "limits": [u.to_dict() for u in pb.limits],
-        }  # fmt: skip
-        if self.open_loop is not None:
-            ol = self.open_loop[1]
-            rec["open_loop"] = {"passed": ol.passed, "symptoms": list(ol.brief),
-                                "final_error": list(ol.final_error),
-                                "max_error": list(ol.gates.max_error)}  # fmt: skip
-        if pb.time_plan is not None:
-            rec["time_plan"] = time_plan_report(pb.time_plan, max_points=series_points)
-        rec["model"] = {
-            "R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k, "c": mp.c,
-            "planner_k": self.robot.planner_params.k,
-        }  # fmt: skip
-        faults = self.scenario.faults
-        if not faults.nominal:
-            pp = (self.plant or self.robot).physical
-            rec["faults"] = faults.changed()
-            rec["plant"] = {"R": pp.R, "M": pp.M, "k": pp.k, "c": pp.c}
-        cl = self.closed_loop
-        if cl is not None:
-            rec["closed_loop"] = cl.summary()
+        rec = figures_dict(self)
+        if "time_plan" in rec and series_points != REPORT_POINTS:
+            rec["time_plan"] = time_plan_report(self.playback.time_plan, max_points=series_points)
         return rec
 
 

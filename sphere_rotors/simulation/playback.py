@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -32,6 +33,7 @@ from ..planning.orientation import (
     quaternion_from_matrix,
 )
 from ..planning.plan import Plan, PlanSample
+from ..planning.results import Figure, figures_dict
 from ..planning.state import unwrap_angles
 from ..planning.status import Status
 from ..planning.timing.demand import LimitUse, limit_use
@@ -163,14 +165,33 @@ class Playback:
         """Seconds simulated (the plan's motion and the zero-command tail)."""
         return (len(self.trace) - 1) * self.dt
 
+    @property
+    def steps(self) -> int:
+        """Control steps simulated."""
+        return len(self.trace) - 1
+
+    @property
+    def tracked(self) -> bool:
+        """An LQR-tracked run (not the open loop)."""
+        return self.correction is not None
+
+    #: The playback's figures, for reports and validation rows.
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="ok, command_range, unstable or saturated"),
+        Figure("message", help="the cause of a failure"),
+        Figure("time_scale", "1", "real time / plan time"),
+        Figure("steps", "steps", "control steps simulated"),
+        Figure("dt", "s", "control step"),
+        Figure("actuator", help="intvelocity or velocity"),
+        Figure("rest_height", "m", "measured resting height of the centre"),
+        Figure("actuator_peak", "1", "largest |actuator force| / forcerange (clamped)"),
+        Figure("actuator_demand", "1", "largest unclamped |force| / forcerange"),
+        Figure("tracked", help="the run was tracked by LQR (the open loop drifted)"),
+    )
+
     def summary(self) -> dict:
-        """The playback's figures for reports and validation rows (JSON-ready)."""
-        return {
-            "status": self.status.value, "message": self.message, "time_scale": self.time_scale,
-            "steps": len(self.trace) - 1, "dt": self.dt, "actuator": self.actuator,
-            "rest_height": self.rest_height, "actuator_peak": self.actuator_peak,
-            "actuator_demand": self.actuator_demand, "tracked": self.correction is not None,
-        }  # fmt: skip
+        """The playback's figures (:data:`FIGURES`), JSON-ready."""
+        return figures_dict(self)
 
 
 # ----------------------------------------------------------------------------------------------
