@@ -17,6 +17,7 @@ from ..planning.results import figure_of, figures_of
 from ..planning.state import STATE_SYMBOLS, STATE_UNITS
 from ..planning.timing.limits import LIMITS
 from ..planning.timing.time_plan import LAW_LABELS, TimePlan, motion_seconds
+from ..simulation.pipeline import PipelineResult
 from ..simulation.reports import CheckReport
 from .atomic import write_atomic
 from .markdown import fmt, table
@@ -25,6 +26,7 @@ from .markdown import fmt, table
 #: order they are listed.
 _MEASURES = tuple((f.key, f.help, f.unit) for f in (figure_of(CheckReport, k) for k in (
     "slip_max", "slip_rms", "momentum_drift", "momentum_scale", "realisability_residual")))  # fmt: skip
+_SLIP_UNIT = figure_of(CheckReport, "slip_max").unit
 #: Per-coordinate rows of the error table.
 _COORD_ROWS = (
     ("final_error", "final error to plan"),
@@ -32,8 +34,7 @@ _COORD_ROWS = (
     ("fidelity_error", "model fidelity (max)"),
     ("goal_error", "error to goal"),
 )
-_MODEL_UNITS = {"R": "m", "M": "kg", "Jzz": "kg m²", "Jxx": "kg m²", "Jr": "kg m²", "k": "1",
-                "c": "1", "planner_k": "1"}  # fmt: skip
+_MODEL_UNITS = {f.key: f.unit for f in PipelineResult.MODEL}
 #: Keys the sections below write (the others go to "Other").
 _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physical_note", "plan",
           "checks_passed", "playback", "model", "closed_loop", "time_plan", "executed_duration", "motion_duration",
@@ -221,7 +222,7 @@ def _closed_loop(r: dict) -> list[str]:
              f"({cl.get('message')}), {count}"]  # fmt: skip
     if "tracking_error" in cl:
         lines.append(f"- gates: tracking error ≤ {fmt(cl.get('tracking_tolerance'))} at every "
-                     f"sample, slip {fmt(cl.get('slip_max'))} m/s, measured friction demand "
+                     f"sample, slip {fmt(cl.get('slip_max'))} {_SLIP_UNIT}, measured friction demand "
                      f"{fmt(cl.get('friction_demand_max'))}: "
                      f"{'passed' if cl.get('gates_passed') else 'failed'}")  # fmt: skip
     if "goal_error" in cl:

@@ -5,17 +5,20 @@ flattened) and the timings; the Parquet schema of the rows."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..planning.plan import Plan
-from ..planning.planner import PLANNERS
-from ..planning.results import figure_of
+from ..planning.planner import PlanResult
+from ..planning.results import figures_of
 from ..planning.schema import options_of
 from ..planning.state import STATE_NAMES, STATE_UNITS, wrapped_difference
 from ..planning.status import Verdict
-from ..simulation.reports import CheckReport, GateReport
+from ..simulation.closed_loop import FeedbackResult
+from ..simulation.pipeline import PipelineResult
+from ..simulation.playback import Playback
 from ..simulation.scenario import SECTIONS
 
 #: Prefixes of the option columns in a row, per section.
@@ -26,13 +29,113 @@ PATH_POINTS = 400
 #: Columns that are not reproducible (wall clock, where it ran).
 TIMING_COLUMNS = ("seconds", "cpu_seconds", "t_robot", "t_planning", "t_playback", "t_checks",
                   "t_closed_loop", "worker")  # fmt: skip
-#: Figures of the checks a row holds as they are (their units are the checks' declarations).
-CHECK_COLUMNS = ("slip_max", "slip_rms", "momentum_drift", "realisability_residual",
-                 "friction_demand_max", "actuator_force_max", "correction_max")  # fmt: skip
-#: Figures of the closed loop's gates a row holds, as ``closed_loop_<figure>``.
-CLOSED_LOOP_GATES = ("slip_max", "friction_demand_max")
 _STAGES = {"robot": "t_robot", "planning": "t_planning", "playback": "t_playback",
            "checks": "t_checks", "closed loop": "t_closed_loop"}  # fmt: skip
+#: Errors that are the largest over the five coordinates (R = 1 units).
+_LARGEST = "rad or m (largest over ϑ, ϕ, ψ, x, y)"
+
+
+@dataclass(frozen=True)
+class Column:
+    """One outcome column of a row, read from the run's record
+    (:meth:`~sphere_rotors.simulation.pipeline.PipelineResult.to_dict`).
+
+    ``path`` is the dotted path of the value in the record (default: the column's name), and
+    ``reduce`` what a row keeps of it (:data:`REDUCTIONS`: ``max`` over the coordinates, ...).
+    A value the record does not have is left out (None in the row), unless ``default`` is set.
+    The unit is the declared figure's (:data:`RECORD_FIGURES`), or the reduction's, or ``unit``.
+    """
+
+    name: str
+    kind: str
+    path: str = ""
+    reduce: str = ""
+    unit: str | None = None
+    default: Any = None
+
+    def read(self, rec: dict) -> Any:
+        """The column's value in ``rec`` (None: none)."""
+        value: Any = rec
+        for key in (self.path or self.name).split("."):
+            if not isinstance(value, dict) or key not in value:
+                return self.default
+            value = value[key]
+        return value if value is None or not self.reduce else REDUCTIONS[self.reduce](value)
+
+    def figure_unit(self) -> str:
+        """The unit of the column (empty: not a number, or none)."""
+        if self.kind not in ("float", "int"):
+            return ""
+        if self.unit is not None:
+            return self.unit
+        if self.reduce in REDUCED_UNITS:
+            return REDUCED_UNITS[self.reduce]
+        if self.reduce.startswith("at"):
+            return STATE_UNITS[int(self.reduce[2:])]
+        path = (self.path or self.name).split(".")
+        section, key = (path[0], path[1]) if len(path) > 1 else ("", path[0])
+        return next((f.unit for f in RECORD_FIGURES[section] if f.key == key), "")
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+#: What a row keeps of a record's value.
+REDUCTIONS: dict[str, Any] = {
+    "max": max, "hypot": lambda v: math.hypot(v[3], v[4]), "join": "; ".join,
+    "converged": lambda status: status == "converged", "finite": _finite,
+    **{f"at{j}": (lambda v, j=j: v[j]) for j in range(len(STATE_NAMES))},
+}  # fmt: skip
+#: The unit of a reduced value.
+REDUCED_UNITS = {"max": _LARGEST, "hypot": "m"}
+#: The declared figures of the record's sections (their units are the columns').
+RECORD_FIGURES = {"": figures_of(PipelineResult), "plan": PlanResult.RECORD,
+                  "playback": figures_of(Playback), "closed_loop": figures_of(FeedbackResult),
+                  "model": PipelineResult.MODEL}  # fmt: skip
+
+#: The outcome columns of a row, in column order.
+OUTCOME: tuple[Column, ...] = (
+    Column("status", "str"), Column("passed", "bool"), Column("lost", "bool", default=False),
+    Column("cause", "str"), Column("error", "str"), Column("traceback", "str"),
+    *(Column(f"model_{k}", "float", f"model.{k}") for k in ("k", "c", "R")),
+    Column("model_mu", "float", "mu"), Column("planner_k", "float", "model.planner_k"),
+    Column("plan_status", "str", "plan.status"),
+    Column("plan_converged", "bool", "plan.status", "converged"),
+    Column("plan_method", "str", "plan.method"), Column("planner", "str", "plan.planner"),
+    *(Column(f"plan_iterations_{p}", "int", f"plan.iterations.{p}", default=0)
+      for p in ("heading", "position")),
+    Column("plan_duration", "float", "plan.duration"),
+    Column("plan_final_error", "float", "plan.final_error", unit=_LARGEST),
+    Column("plan_position_error", "float", "plan.position_error"),
+    Column("playback_status", "str", "playback.status"),
+    Column("time_scale", "float", "playback.time_scale"),
+    Column("steps", "int", "playback.steps"), Column("checks_passed", "bool"),
+    Column("final_error", "float", reduce="max"),
+    *(Column(f"final_error_{n}", "float", "final_error", f"at{j}")
+      for j, n in enumerate(STATE_NAMES)),
+    Column("max_error", "float", reduce="max"), Column("fidelity_error", "float", reduce="max"),
+    Column("goal_error", "float", reduce="max"),
+    Column("goal_position_error", "float", "goal_error", "hypot"),
+    *(Column(k, "float") for k in ("slip_max", "slip_rms", "momentum_drift",
+                                   "realisability_residual")),
+    Column("gates_passed", "bool"), Column("friction_demand_max", "float"),
+    Column("actuator_force_max", "float"),
+    Column("tracked", "bool", "playback.tracked", default=False),
+    Column("correction_max", "float", reduce="finite"),  # NaN: an open loop, nothing corrected
+    Column("open_loop_max_error", "float", "open_loop.max_error", "max"),
+    Column("plan_warnings", "str", "plan.warnings", "join"),
+    Column("closed_loop_status", "str", "closed_loop.status"),
+    Column("closed_loop_iterations", "int", "closed_loop.iterations.plans", unit="iterations"),
+    Column("closed_loop_goal_error", "float", "closed_loop.goal_error", "max"),
+    Column("closed_loop_passed", "bool", "closed_loop.passed"),
+    Column("closed_loop_tracking_error", "float", "closed_loop.tracking_error", "max"),
+    Column("closed_loop_gates_passed", "bool", "closed_loop.gates_passed"),
+    Column("closed_loop_duration", "float", "closed_loop.duration"),
+    *(Column(f"closed_loop_{k}", "float", f"closed_loop.{k}") for k in ("slip_max",
+                                                                        "friction_demand_max")),
+    Column("open_loop_reached", "bool"),
+)  # fmt: skip
 
 
 def _schema_fields() -> list[tuple[str, str]]:
@@ -43,60 +146,26 @@ def _schema_fields() -> list[tuple[str, str]]:
     cols += [("distance", "float"), ("heading_change", "float")]
     cols += [(f"{COLUMN_PREFIXES[s]}_{o.name}", o.kind) for s, cls in SECTIONS.items()
              for o in options_of(cls)]  # fmt: skip
-    cols += [("status", "str"), ("passed", "bool"), ("lost", "bool"), ("cause", "str"),
-             ("error", "str"), ("traceback", "str"),
-             ("model_k", "float"), ("model_c", "float"), ("model_R", "float"),
-             ("model_mu", "float"), ("planner_k", "float"),
-             ("plan_status", "str"), ("plan_converged", "bool"), ("plan_method", "str"),
-             ("planner", "str"),
-             ("plan_iterations_heading", "int"), ("plan_iterations_position", "int"),
-             ("plan_duration", "float"), ("plan_final_error", "float"),
-             ("plan_position_error", "float"),
-             ("playback_status", "str"), ("time_scale", "float"), ("steps", "int"),
-             ("checks_passed", "bool"), ("final_error", "float")]  # fmt: skip
-    cols += [(f"final_error_{n}", "float") for n in STATE_NAMES]
-    cols += [("max_error", "float"), ("fidelity_error", "float"), ("goal_error", "float"),
-             ("goal_position_error", "float"), ("slip_max", "float"), ("slip_rms", "float"),
-             ("momentum_drift", "float"), ("realisability_residual", "float"),
-             ("gates_passed", "bool"), ("friction_demand_max", "float"),
-             ("actuator_force_max", "float"), ("tracked", "bool"), ("correction_max", "float"),
-             ("open_loop_max_error", "float"),
-             ("plan_warnings", "str"), ("closed_loop_status", "str"), ("closed_loop_iterations", "int"),
-             ("closed_loop_goal_error", "float"), ("closed_loop_passed", "bool"),
-             ("closed_loop_tracking_error", "float"), ("closed_loop_gates_passed", "bool"),
-             ("closed_loop_duration", "float"), ("closed_loop_slip_max", "float"),
-             ("closed_loop_friction_demand_max", "float"), ("open_loop_reached", "bool"),
-             ("path_theta", "list"), ("path_phi", "list"), ("path_x", "list"),
-             ("path_y", "list")]  # fmt: skip
+    cols += [(c.name, c.kind) for c in OUTCOME]
+    cols += [(f"path_{n}", "list") for n in ("theta", "phi", "x", "y")]
     cols += [(c, "str" if c == "worker" else "float") for c in TIMING_COLUMNS]
     return cols
 
 
 #: (column, kind) of every row, in column order.
 COLUMNS: tuple[tuple[str, str], ...] = tuple(_schema_fields())
-#: Errors that are the largest over the five coordinates (R = 1 units).
-_LARGEST = "rad or m (largest over ϑ, ϕ, ψ, x, y)"
 
 
 def _column_units() -> dict[str, str]:
     """The unit of every numeric column of a row ("1": a ratio)."""
-    units = {f"{w}_{n}": u for w in ("start", "goal", "final_error")
+    units = {f"{w}_{n}": u for w in ("start", "goal")
              for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True)}  # fmt: skip
     units |= {f"{COLUMN_PREFIXES[s]}_{o.name}": o.unit or "1" for s, cls in SECTIONS.items()
               for o in options_of(cls) if o.kind in ("float", "int")}  # fmt: skip
     units |= {f"path_{n}": u for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True)}
-    units |= dict.fromkeys(("final_error", "max_error", "fidelity_error", "goal_error",
-                            "plan_final_error", "closed_loop_goal_error", "open_loop_max_error",
-                            "closed_loop_tracking_error"), _LARGEST)  # fmt: skip
     units |= dict.fromkeys(TIMING_COLUMNS[:-1], "s")
-    units |= {"distance": "m", "heading_change": "rad", "model_k": "1", "model_c": "1",
-              "model_R": "m", "model_mu": "1", "planner_k": "1", "plan_duration": "s",
-              "plan_position_error": "m", "time_scale": "1", "steps": "steps",
-              "goal_position_error": "m", "plan_iterations_heading": "iterations",
-              "plan_iterations_position": "iterations", "closed_loop_iterations": "iterations",
-              "closed_loop_duration": "s"}  # fmt: skip
-    units |= {k: figure_of(CheckReport, k).unit for k in CHECK_COLUMNS}
-    units |= {f"closed_loop_{k}": figure_of(GateReport, k).unit for k in CLOSED_LOOP_GATES}
+    units |= {"distance": "m", "heading_change": "rad"}
+    units |= {c.name: unit for c in OUTCOME if (unit := c.figure_unit())}
     return units
 
 
@@ -169,44 +238,11 @@ def outcome_columns(rec: dict, plan: Plan, timings: dict[str, float]) -> dict[st
     (:meth:`~sphere_rotors.simulation.pipeline.PipelineResult.to_dict`) flattened, errors as the
     largest over the coordinates, the planned contact path of ``plan`` and the stage
     ``timings``."""
-    pl, pb, model = rec["plan"], rec["playback"], rec["model"]
-    goal = rec["goal_error"]
-    row: dict[str, Any] = {
-        "status": rec["status"], "passed": rec["passed"], "lost": False, "cause": rec["cause"],
-        "model_k": model["k"], "model_c": model["c"], "model_R": model["R"],
-        "model_mu": rec["mu"], "planner_k": model["planner_k"], "plan_status": pl["status"],
-        "plan_converged": pl["status"] == "converged", "plan_method": pl.get("method"),
-        "planner": pl.get("planner") or PLANNERS.get(pl.get("method") or ""),
-        "plan_iterations_heading": pl["iterations"].get("heading", 0),
-        "plan_iterations_position": pl["iterations"].get("position", 0),
-        "plan_duration": pl["duration"], "plan_final_error": pl["final_error"],
-        "plan_position_error": pl["position_error"],
-        "playback_status": pb["status"], "time_scale": pb["time_scale"], "steps": pb["steps"],
-        "checks_passed": rec["checks_passed"], "final_error": max(rec["final_error"]),
-        "max_error": max(rec["max_error"]), "fidelity_error": max(rec["fidelity_error"]),
-        "goal_error": max(goal), "goal_position_error": math.hypot(goal[3], goal[4]),
-        "gates_passed": rec["gates_passed"], "plan_warnings": "; ".join(pl["warnings"]),
-        "open_loop_reached": rec["open_loop_reached"],
-        "tracked": pb.get("tracked", False),
-    }  # fmt: skip
-    cmax = rec.get("correction_max")
-    if cmax is not None and math.isfinite(cmax):  # NaN: an open-loop run, nothing corrected
-        row["correction_max"] = cmax
-    if rec.get("open_loop") is not None:
-        row["open_loop_max_error"] = max(rec["open_loop"]["max_error"])
-    for key in CHECK_COLUMNS[:-1]:  # correction_max: above
-        row[key] = rec[key]
-    for j, n in enumerate(STATE_NAMES):
-        row[f"final_error_{n}"] = rec["final_error"][j]
-    cl = rec.get("closed_loop")
-    if cl is not None:
-        row.update(closed_loop_status=cl["status"],
-                   closed_loop_iterations=cl["iterations"]["plans"],
-                   closed_loop_goal_error=max(cl["goal_error"]), closed_loop_passed=cl["passed"],
-                   closed_loop_tracking_error=max(cl["tracking_error"]),
-                   closed_loop_gates_passed=cl["gates_passed"],
-                   closed_loop_duration=cl["duration"])  # fmt: skip
-        row.update({f"closed_loop_{k}": cl[k] for k in CLOSED_LOOP_GATES})
+    row: dict[str, Any] = {}
+    for column in OUTCOME:
+        value = column.read(rec)
+        if value is not None:
+            row[column.name] = value
     row.update(_planned_path(plan))
     for stage, col in _STAGES.items():
         row[col] = timings.get(stage)

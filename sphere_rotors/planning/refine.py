@@ -55,7 +55,7 @@ from .plan import Plan, Segment
 from .quadrature import ChebyshevPath, QuadratureError, integrate_triangular, unit_integration
 from .quality import PlanQuality, plan_quality
 from .refine_options import RefineOptions
-from .results import Figure, figures_dict
+from .results import Ended, Figure, figures_dict
 from .state import in_radii
 from .status import Status
 
@@ -121,14 +121,12 @@ class RefinedPiece:
 
 
 @dataclass(frozen=True)
-class RefineResult:
+class RefineResult(Ended):
     """Outcome of :func:`refine_plan`.
 
     ``plan`` is the refined plan when ``status`` is converged, else the plan given (unchanged).
     """
 
-    status: Status
-    message: str
     plan: Plan = field(repr=False)
     quality: PlanQuality
     initial_quality: PlanQuality
@@ -150,10 +148,6 @@ class RefineResult:
         Figure("best_start", help="the guess that won (0: the fit of the steering plan)"),
         Figure("initial_quality", help="the steering plan's quality measures"),
     )
-
-    @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
 
     def to_dict(self) -> dict:
         """JSON-ready summary (:data:`FIGURES`)."""

@@ -139,8 +139,28 @@ def units_of(cls: type, prefix: str = "") -> dict[str, str]:
 
 
 @dataclass(frozen=True)
-class Outcome:
-    """What every solver or loop result says first: how it ended and where.
+class Ended:
+    """How a solver, a loop or one of their parts ended.
+
+    Attributes
+    ----------
+    status : Status
+        How it ended (:class:`~sphere_rotors.planning.status.Status`).
+    message : str
+        Why, in a sentence.
+    """
+
+    status: Status
+    message: str
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+
+@dataclass(frozen=True)
+class Outcome(Ended):
+    """What every solver or loop result says first: how it ended (:class:`Ended`) and where.
 
     Attributes
     ----------
@@ -154,8 +174,6 @@ class Outcome:
         |final_state − goal| per coordinate (ϑ, ψ modulo 2π).
     """
 
-    status: Status
-    message: str
     final_state: tuple[float, ...]
     errors: tuple[float, ...]
 
@@ -168,10 +186,6 @@ class Outcome:
         Figure("errors", "rad, m", "|final state − goal| per coordinate"),
         Figure("final_error", "rad, m", "largest error per coordinate"),
     )
-
-    @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
 
     @property
     def final_error(self) -> float:

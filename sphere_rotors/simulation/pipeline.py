@@ -182,12 +182,21 @@ class PipelineResult:
         tp = self.playback.time_plan
         return None if tp is None else time_plan_report(tp, max_points=REPORT_POINTS)
 
+    #: The simulated model's parameters in the record (``model``), and the planner's k.
+    MODEL: ClassVar[tuple[Figure, ...]] = (
+        *(Figure(key, unit, help, source=f"robot.physical.{key}") for key, unit, help in (
+            ("R", "m", "shell radius"), ("M", "kg", "total mass"),
+            ("Jzz", "kg m²", "inertia about the vertical axis"),
+            ("Jxx", "kg m²", "inertia about a horizontal axis"),
+            ("Jr", "kg m²", "rotor axial inertia"), ("k", "1", "inertia ratio k"),
+            ("c", "1", "rotor ratio c = Jr / Jxx"))),
+        Figure("planner_k", "1", "the planner's k", source="robot.planner_params.k"),
+    )  # fmt: skip
+
     @property
     def model_record(self) -> dict[str, float]:
-        """The simulated model's parameters and the planner's k."""
-        mp = self.robot.physical
-        return {"R": mp.R, "M": mp.M, "Jzz": mp.Jzz, "Jxx": mp.Jxx, "Jr": mp.Jr, "k": mp.k,
-                "c": mp.c, "planner_k": self.robot.planner_params.k}  # fmt: skip
+        """The simulated model's parameters and the planner's k (:data:`MODEL`)."""
+        return figures_dict(self, figures=self.MODEL)
 
     @property
     def faults_record(self) -> dict | None:

@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..params import RobotParams
 from ..quadrature import MIN_DEGREE
+from ..results import Ended
 from ..schema import option_named
 from ..status import Status
 from .laws import (
@@ -35,7 +36,7 @@ MAX_BUDGET = 20_000
 
 
 @dataclass(frozen=True)
-class PartResult:
+class PartResult(Ended):
     """Result of one steering part: status, iteration log and end state.
 
     ``budget`` is the iteration cap the part ran with (``max_iterations`` for the constant law,
@@ -45,8 +46,6 @@ class PartResult:
     """
 
     name: str
-    status: Status
-    message: str
     start_state: tuple[float, ...]
     end_state: tuple[float, ...]
     error: float
@@ -55,10 +54,6 @@ class PartResult:
     budget: int = 0
     rejected: int = 0
     eta_law: str = option_named(SteeringOptions, "eta_law").default
-
-    @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
 
 
 def iteration_budget(
