@@ -190,5 +190,7 @@ def test_validate_rows_lead_with_physical_possibility(tmp_path):
     assert row["time_plan"]["law"] == "optimal"
     assert row["friction_demand_max"] <= FRICTION_GATE * row["mu"]
     head, _, line = table([row]).splitlines()
-    assert head.split("|")[2].strip() == "physically possible"
-    assert line.split("|")[2].strip().startswith("no: ")
+    names = [c.strip() for c in head.split("|")]
+    # The scenario, then its planner, then the physical possibility: the verdict's context first.
+    assert names[1:4] == ["scenario", "planner", "physically possible"], names
+    assert line.split("|")[3].strip().startswith("no: ")

@@ -418,7 +418,7 @@ def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
            "gates_passed": True, "final_error": five, "max_error": five, "fidelity_error": five,
            "goal_error": five, "slip_max": 0.0, "slip_rms": 0.0, "momentum_drift": 0.0,
            "realisability_residual": 0.0, "friction_demand_max": 0.0,
-           "actuator_force_max": 0.5, "open_loop_reached": True,
+           "actuator_force_max": 0.5, "open_loop_reached": True, "mu": 1.0,
            "model": {"k": 2.5, "c": 0.05, "R": 1.0, "planner_k": 2.5},
            "plan": {"status": "converged", "method": "steering",
                     "iterations": {"heading": 2, "position": 3},
