@@ -439,7 +439,7 @@ def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
     # value of the wrong kind into null)
     empty = {k for k, v in row.items() if v is None} - {"error", "traceback"}
     assert not {c for c in empty if not c.startswith(("robot_", "planner_", "sim_", "fault_",
-                                                      "feedback_", "start_",
+                                                      "feedback_", "optimal_", "start_",
                                                       "goal_", "t_", "seconds", "cpu_",
                                                       "worker", "case_id", "name", "seed",
                                                       "spec_hash", "distance",
