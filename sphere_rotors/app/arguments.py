@@ -15,7 +15,7 @@ from typing import Any
 from ..planning.schema import Option, number_text, options_of
 from .scenario_files import ScenarioError, eval_expression
 
-#: Exit codes (the README's rule): the work ran and its result failed (a run's checks, a
+#: Exit codes (docs/guide/command-line.md): the work ran and its result failed (a run's checks, a
 #: scenario of ``validate``), and bad input (nothing was run).
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2

@@ -1,6 +1,6 @@
 """Numbers and tables as people read them: the one formatter of every Markdown report (the run
 report, the validation table, the campaign report, the recording's description, the
-reproduction report and the README's option tables)."""
+reproduction report and the option tables of the docs)."""
 
 from __future__ import annotations
 
@@ -68,8 +68,8 @@ def table(header: Sequence[Any], rows: Iterable[Sequence[Any]], align: str = "")
 
 
 def options_table(cls: type) -> list[str]:
-    """The Markdown table of an options class, read from its declarations (the README's option
-    tables are these; ``scripts/option_tables.py`` writes them)."""
+    """The Markdown table of an options class, read from its declarations (the option tables of
+    the docs are these; ``scripts/option_tables.py`` writes them)."""
     rows = []
     for o in options_of(cls):
         kind = f"{o.kind} or none" if o.optional else o.kind

@@ -11,7 +11,7 @@ with :func:`option` (or :func:`inherit`, which reuses another class's declaratio
 Constructing an instance validates every field against its declaration (:func:`check`): the
 message names the option and the bound. The same declarations give the scenario file's table
 (:func:`from_table`), the JSON echo (:func:`to_dict`), and, in the application and batch layers,
-the command-line flags, the README's option tables and the campaign's columns.
+the command-line flags, the docs' option tables and the campaign's columns.
 
 Bounds: ``ge``/``le`` make a closed *supported range* (values outside are not meaningful for this
 robot or would make a run unbounded); ``gt``/``lt`` make an open end of a mathematical domain

@@ -2,7 +2,7 @@
 
 One frozen options class, :class:`Faults`, each field declared once with
 :func:`~sphere_rotors.planning.schema.option` (unit, default = no fault, supported range, help),
-so the TOML key, the CLI flag, the JSON echo, the campaign column and the README table all follow
+so the TOML key, the CLI flag, the JSON echo, the campaign column and the docs' table all follow
 from it. MuJoCo-free: :mod:`sphere_rotors.simulation.plant` builds the faulted plant (an MjSpec
 variant) and applies the run-time faults step by step, for open-loop and closed-loop runs alike.
 State order (ϑ, ϕ, ψ, x, y).

@@ -37,10 +37,10 @@ ROTOR_BODIES: dict[str, tuple[str, str]] = {
 }
 ACTUATORS: tuple[str, str] = ("rotor_x_motor", "rotor_y_motor")
 
-#: Servo bandwidth [rad/s] and damping ratio of the rotor actuators (README step 8).
+#: Servo bandwidth [rad/s] and damping ratio of the rotor actuators (model README step 8).
 DEFAULT_BANDWIDTH = 300.0
 DEFAULT_DAMPING_RATIO = 0.7
-#: Actuator force limit as a fraction of the no-slip torque mu g Jxx / R (README step 8).
+#: Actuator force limit as a fraction of the no-slip torque mu g Jxx / R (model README step 8).
 FORCE_FRACTION = 0.5
 #: The friction coefficient the actuators are sized for (the shipped model's μ = 1): the force
 #: range is a property of the motors, so a variant's floor friction does not change it.
@@ -336,7 +336,7 @@ def _scale(spec: mujoco.MjSpec, s: float) -> None:
 
 @dataclass(frozen=True)
 class _Rotor:
-    """One rotor of the compiled base model: what the inertia solve needs (README step 14)."""
+    """One rotor of the compiled base model: what the inertia solve needs (model README step 14)."""
 
     name: str
     xmat: np.ndarray  # body frame in world axes
@@ -412,7 +412,7 @@ def _valid_inertia(inertia: np.ndarray, scale: float) -> bool:
 def _set_inertias(
     spec: mujoco.MjSpec, base: mujoco.MjModel, k: float | None, c: float | None
 ) -> tuple[float, float]:
-    """Solve the shell and rotor inertias for the requested k and/or c (README step 14).
+    """Solve the shell and rotor inertias for the requested k and/or c (model README step 14).
 
     Total mass, rotor positions and the rotors' width term are kept; with ``c`` the rotors' axial
     inertia is set. The shell's inertia and COM absorb the rest, so the composite stays isotropic
@@ -484,7 +484,7 @@ def _set_actuators(
     bandwidth: float,
     damping_ratio: float,
 ) -> None:
-    """Rotor servo gains and the torque limit (README step 8) from ``(Jxx, Jr, R)`` and the
+    """Rotor servo gains and the torque limit (model README step 8) from ``(Jxx, Jr, R)`` and the
     friction coefficient the motors are sized for."""
     Jxx, Jr, R = inertia
     gravity = float(np.linalg.norm(spec.option.gravity))

@@ -78,7 +78,7 @@ def _nominal_actuators(spec: mujoco.MjSpec, nominal: SimRobot, f: Faults) -> Non
     for pair, name in zip(("x", "y"), ACTUATORS, strict=True):
         act, a = spec.actuator(name), m.actuator(name).id
         gain, bias = m.actuator_gainprm[a].copy(), m.actuator_biasprm[a].copy()
-        # intvelocity: kp = Jr ω², kv = 2 ζ ω Jr; velocity: kv = Jr ω (README step 8).
+        # intvelocity: kp = Jr ω², kv = 2 ζ ω Jr; velocity: kv = Jr ω (model README step 8).
         integrator = m.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_INTEGRATOR
         gain[0] *= b * b if integrator else b
         bias[1] *= b * b

@@ -104,7 +104,7 @@ class SimRobot:
         taken about the contact point MuJoCo realises at rest (``contact_lever``): its soft
         contact rolls the shell on a radius half the penetration short of the geometric one,
         which lowers k by ``2 (k - 1) (R - lever) / R`` (3.6e-6 at k = 10 on the shipped
-        floor), enough to bend a 100 m roll by millimetres (README, "100 m in open loop").
+        floor), enough to bend a 100 m roll by millimetres (docs/guide/minimum-time.md).
     planner_params : RobotParams
         What the planner uses: ``params`` with k × ``planner_k_scale`` (a deliberately wrong
         model when the scale is not 1).
