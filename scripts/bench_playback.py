@@ -20,7 +20,8 @@ from sphere_rotors.app.scenario_files import shipped_scenarios
 from sphere_rotors.batch.validation import run_validation
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.simulation.checks import check_run
-from sphere_rotors.simulation.playback import PlanGrid, initial_physics_state, play_plan
+from sphere_rotors.simulation.commands import PlanGrid
+from sphere_rotors.simulation.playback import initial_physics_state, play_plan
 from sphere_rotors.simulation.robot import build_robot
 
 PLAYBACK_BAR = 1.5

@@ -22,7 +22,7 @@ that the time is the optimiser's; the least of ``--repeats``) and reports the ti
 the guesses it took and their iterations, and the pairs over the issue's 2 s bar: how the
 tail of slow plans was measured on four samples (seeds 16-19).
 
-This is the measurement behind the guess order of ``optimal.motion._rounds``. Usage::
+This is the measurement behind the guess order of ``optimal.posing._rounds``. Usage::
 
     python scripts/study_guesses.py --pairs 12 --guesses 8 --out out/guesses.json --history
     python scripts/study_guesses.py --pairs 12 --guesses 1 --time-cap 2.5
@@ -43,13 +43,8 @@ from pathlib import Path
 import numpy as np
 from bench_motion import KS, SEED, cases
 
-from sphere_rotors.planning.optimal.motion import (
-    MotionOptions,
-    _seeds,
-    attempt,
-    plan_fastest,
-    pose_motion,
-)
+from sphere_rotors.planning.optimal.motion import MotionOptions, attempt, plan_fastest
+from sphere_rotors.planning.optimal.posing import guess_rounds, pose_motion
 from sphere_rotors.planning.optimal.speculation import WORKERS_ENV
 from sphere_rotors.planning.optimal.transcription import _problem
 from sphere_rotors.planning.planner import plan_motion
@@ -65,7 +60,7 @@ def study_pair(start, goal, robot, options: MotionOptions, guesses: int, history
     limits = robot.time_limits()
     xs, xg = check_state("start", start), check_state("goal", goal)
     posed = pose_motion(xs, xg, robot.planner_params, limits, options)
-    order = _seeds(posed.problem, options.starts, posed.relaxed_cap,
+    order = guess_rounds(posed.problem, options.starts, posed.relaxed_cap,
                    in_place=posed.distance == 0.0)  # fmt: skip
     out = []
     for problem, seed, cap in itertools.islice(order, guesses):

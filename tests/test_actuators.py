@@ -23,17 +23,10 @@ from sphere_rotors.planning.params import RobotParams
 from sphere_rotors.planning.status import Status
 from sphere_rotors.planning.timing import FORCE_MARGIN, time_plan
 from sphere_rotors.simulation.checks import FORCE_GATE, check_run, gate_run, integrate_reduced
+from sphere_rotors.simulation.commands import PlanGrid, servo_preload, shape_commands, with_setpoint
 from sphere_rotors.simulation.mjcf import compile_model, robot_spec
 from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
-from sphere_rotors.simulation.playback import (
-    PlanGrid,
-    initial_physics_state,
-    play_plan,
-    servo_preload,
-    shape_commands,
-    simulate,
-    with_setpoint,
-)
+from sphere_rotors.simulation.playback import initial_physics_state, play_plan, simulate
 from sphere_rotors.simulation.robot import SimRobot, build_robot
 from sphere_rotors.simulation.settings import GateOptions
 

@@ -19,16 +19,9 @@ from sphere_rotors.simulation.checks import (
     gate_run,
     measured_friction_demand,
 )
+from sphere_rotors.simulation.commands import PlanGrid, servo_preload, shape_commands, with_setpoint
 from sphere_rotors.simulation.mjcf import compile_model, robot_spec
-from sphere_rotors.simulation.playback import (
-    PlanGrid,
-    initial_physics_state,
-    play_plan,
-    servo_preload,
-    shape_commands,
-    simulate,
-    with_setpoint,
-)
+from sphere_rotors.simulation.playback import initial_physics_state, play_plan, simulate
 from sphere_rotors.simulation.robot import SimRobot, build_robot
 from sphere_rotors.simulation.settings import GateOptions
 

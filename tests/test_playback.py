@@ -13,10 +13,11 @@ from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.status import Status
 from sphere_rotors.simulation.checks import check_run
 from sphere_rotors.simulation.closed_loop import steer_receding
+from sphere_rotors.simulation.commands import TAIL_TIME, PlanGrid, shape_commands
 from sphere_rotors.simulation.faults import Faults
 from sphere_rotors.simulation.mjcf import ModelError, compile_model, load_spec
 from sphere_rotors.simulation.plant import PlantRun
-from sphere_rotors.simulation.playback import TAIL_TIME, PlanGrid, play_plan, shape_commands
+from sphere_rotors.simulation.playback import play_plan
 from sphere_rotors.simulation.robot import build_robot
 from sphere_rotors.simulation.settings import GateOptions
 

@@ -146,7 +146,7 @@ def test_a_plan_solved_ahead_is_the_plan_solved_one_after_another(monkeypatch, f
 
 def test_the_guesses_reach_the_caller_in_order_when_solved_ahead(monkeypatch, forks):
     """Every guess fails at once (a spy for IPOPT): with the guesses forked off, the caller
-    still sees all of them, in the order of ``_seeds``."""
+    still sees all of them, in the order of ``posing.guess_rounds``."""
     order = []
     real_finish = motion.finish
 

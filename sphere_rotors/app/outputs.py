@@ -101,7 +101,7 @@ def commands_table(playback: Playback) -> tuple[dict[str, np.ndarray], dict[str,
     pair angle path the plan asks for, for a position-controlled rotor), and for the simulated
     ``intvelocity`` servos ``ctrl_x``, ``ctrl_y`` (the speed command MuJoCo received: ``qdot``
     plus the velocity and acceleration feed-forward of
-    :func:`~sphere_rotors.simulation.playback.shape_commands`) and ``setpoint_x``,
+    :func:`~sphere_rotors.simulation.commands.shape_commands`) and ``setpoint_x``,
     ``setpoint_y`` (their integral, the servo's position set-point at the step's start).
     """
     ctrl = playback.ctrl

@@ -127,7 +127,7 @@ class SimRobot:
         |g| [m/s²].
     servo_lead : (float, float)
         Set-point lead ``(kv / kp, Jr / kp)`` [s, s²] of ``intvelocity`` servos, (0, 0) for
-        ``velocity`` actuators (see :func:`sphere_rotors.simulation.playback.shape_commands`).
+        ``velocity`` actuators (see :func:`sphere_rotors.simulation.commands.shape_commands`).
     rest_height : float
         Resting height of the centre on the floor, measured by letting the model settle [m].
     contact_lever : float

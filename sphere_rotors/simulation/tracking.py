@@ -6,7 +6,7 @@ so that the command can depend on what the plant did: every ``control_period`` t
 reads the state estimate (:meth:`~sphere_rotors.simulation.plant.PlantRun.estimate`), forms the chart-free
 error to the plan (:func:`~sphere_rotors.planning.feedback.pose_error`) and sets the rotor-speed correction
 ``δq = −K(t) e`` (:func:`~sphere_rotors.planning.feedback.tracking_gains`), bounded in size and rate and
-kept within the ctrlrange. The servo feed-forward of :func:`~sphere_rotors.simulation.playback.shape_commands`
+kept within the ctrlrange. The servo feed-forward of :func:`~sphere_rotors.simulation.commands.shape_commands`
 stays the plan's (computed once, with the nominal robot's k, c and servo gains); the correction is
 added to it, so ``∫ctrl`` is the planned rotor path plus ``∫δq``. The run-time faults act on every
 step. Without feedback and faults the result equals ``play_plan`` (tested). State order
@@ -29,20 +29,22 @@ from ..planning.orientation import orientation_matrix
 from ..planning.plan import Plan
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
+from .commands import (
+    TAIL_TIME,
+    PlanGrid,
+    actuator_forces,
+    servo_lead_ends,
+    shape_commands,
+    with_setpoint,
+)
 from .plant import PlantRun
 from .playback import (
     ROLLOUT_CHUNK,
-    TAIL_TIME,
-    PlanGrid,
     Playback,
     _judge,
     _range_violation,
     _read_warnings,
-    actuator_forces,
-    servo_lead_ends,
-    shape_commands,
     trace_from_states,
-    with_setpoint,
 )
 from .robot import SimRobot
 
