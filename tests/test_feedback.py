@@ -144,3 +144,23 @@ def test_the_gains_vanish_without_a_cost_and_grow_with_it(wrong_k):
                                                 position_scale=1e3), plan.duration)  # fmt: skip
     strong = tracking_gains(plan, FeedbackOptions(angle_scale=0.01, position_scale=0.01), 2.0)
     assert np.abs(weak.K[:, :, :5]).max() < np.abs(strong.K[:, :, :5]).max() / 100
+
+
+def test_the_one_quaternion_product_is_the_rotations_composition_for_floats_arrays_and_symbols():
+    """``quaternion_product`` (floats), ``qmul`` (arrays) and the NLP's CasADi product are one
+    product, the composition of the rotations (scipy's, w first)."""
+    import casadi as ca
+
+    from sphere_rotors.planning.optimal.rotor_path import qmul
+    from sphere_rotors.planning.optimal.transcription import _quat_product
+    from sphere_rotors.planning.orientation import quaternion_product
+
+    ra, rb = Rotation.random(2, random_state=3)
+    a, b = ra.as_quat(scalar_first=True), rb.as_quat(scalar_first=True)
+    composed = (ra * rb).as_quat(scalar_first=True)
+    plain = np.array(quaternion_product(tuple(map(float, a)), tuple(map(float, b))))
+    np.testing.assert_allclose(plain, composed, atol=1e-15)
+    batched = qmul(np.stack([a, b]), np.stack([b, a]))
+    assert np.array_equal(batched[0], plain)
+    sym = ca.DM(_quat_product(ca, ca.DM(a), ca.DM(b))).full().ravel()
+    assert np.array_equal(sym, plain)

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from .orientation import orientation_matrix
+from .orientation import orientation_matrix, quaternion_product
 from .params import RobotParams
 from .plan import Plan
 from .schema import Options, option
@@ -237,11 +237,7 @@ def pose_error(
     offset. Plain floats: it runs once per control update."""
     w1, x1, y1, z1 = (float(v) for v in quat)
     w2, x2, y2, z2 = (float(v) for v in ref_quat)
-    # q ⊗ conj(q_ref)
-    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
-    vx = -w1 * x2 + x1 * w2 - y1 * z2 + z1 * y2
-    vy = -w1 * y2 + x1 * z2 + y1 * w2 - z1 * x2
-    vz = -w1 * z2 - x1 * y2 + y1 * x2 + z1 * w2
+    w, vx, vy, vz = quaternion_product((w1, x1, y1, z1), (w2, -x2, -y2, -z2))  # q ⊗ conj(q_ref)
     if w < 0.0:
         w, vx, vy, vz = -w, -vx, -vy, -vz
     s = math.sqrt(vx * vx + vy * vy + vz * vz)

@@ -102,6 +102,20 @@ def quaternion_from_matrix(rot: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(flat, dtype=np.float64).reshape((*m.shape[:-2], 4))
 
 
+def quaternion_product(a, b):
+    """The Hamilton product ``a ⊗ b`` of two (w, x, y, z) quaternions, given and returned as
+    their four components: plain floats, arrays (broadcast) or CasADi symbols alike, so the
+    product is written once for the per-sample loops, the batched integrations and the NLP."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return (
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    )
+
+
 def contact_angles_from_quaternion(
     quat_wxyz: ArrayLike, *, reference: ArrayLike | None = None
 ) -> NDArray[np.float64]:

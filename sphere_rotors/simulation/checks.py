@@ -15,7 +15,11 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..planning.orientation import contact_angles_from_quaternion, matrix_from_quaternion
+from ..planning.orientation import (
+    contact_angles_from_quaternion,
+    matrix_from_quaternion,
+    quaternion_product,
+)
 from ..planning.params import RobotParams
 from ..planning.state import (
     STATE_SYMBOLS,
@@ -60,14 +64,7 @@ def _qmul_rotvec(rx: float, ry: float, rz: float, q: tuple) -> tuple:
         cw, s = 1.0, 0.5
     else:
         cw, s = math.cos(0.5 * a), math.sin(0.5 * a) / a
-    bx, by, bz = s * rx, s * ry, s * rz
-    w, x, y, z = q
-    return (
-        cw * w - bx * x - by * y - bz * z,
-        cw * x + bx * w + by * z - bz * y,
-        cw * y - bx * z + by * w + bz * x,
-        cw * z + bx * y - by * x + bz * w,
-    )
+    return quaternion_product((cw, s * rx, s * ry, s * rz), q)
 
 
 def integrate_reduced(

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..angles import nearest_branch
 from ..model import inputs_from_rotor_speeds
-from ..orientation import contact_angles_from_matrix, matrix_from_quaternion
+from ..orientation import contact_angles_from_matrix, matrix_from_quaternion, quaternion_product
 from ..params import RobotParams
 from ..plan import Plan, Segment
 from ..state import unwrap_angles
@@ -68,14 +68,12 @@ class RotorPathError(RuntimeError):
 
 
 def qmul(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Hamilton product of (w, x, y, z) quaternions, broadcast over leading axes."""
-    w1, x1, y1, z1 = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    w2, x2, y2, z2 = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    """Hamilton product of (w, x, y, z) quaternions, broadcast over leading axes
+    (:func:`~sphere_rotors.planning.orientation.quaternion_product`)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    out[..., 1] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
-    out[..., 2] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
-    out[..., 3] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    product = quaternion_product([a[..., i] for i in range(4)], [b[..., i] for i in range(4)])
+    for i, component in enumerate(product):
+        out[..., i] = component
     return out
 
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from ..orientation import quaternion_product
 from .rotor_path import qmul
 
 #: Sizes of the parameter vectors (see :func:`_problem`).
@@ -135,10 +136,9 @@ class Solution:
 
 
 def _quat_product(ca, a, b):
-    w1, x1, y1, z1 = a[0], a[1], a[2], a[3]
-    w2, x2, y2, z2 = b[0], b[1], b[2], b[3]
-    return ca.vertcat(w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)  # fmt: skip
+    """``a ⊗ b`` of two CasADi 4-vectors
+    (:func:`~sphere_rotors.planning.orientation.quaternion_product`)."""
+    return ca.vertcat(*quaternion_product([a[i] for i in range(4)], [b[i] for i in range(4)]))
 
 
 def _columns(ca, q):
