@@ -22,7 +22,7 @@ from sphere_rotors.planning.orientation import (
 from sphere_rotors.planning.params import RobotParams
 from sphere_rotors.planning.status import Status
 from sphere_rotors.planning.timing import FORCE_MARGIN, time_plan
-from sphere_rotors.simulation.checks import FORCE_GATE, check_run, gate_run, integrate_reduced
+from sphere_rotors.simulation.checks import check_run, gate_run, integrate_reduced
 from sphere_rotors.simulation.commands import PlanGrid, servo_preload, shape_commands, with_setpoint
 from sphere_rotors.simulation.mjcf import compile_model, robot_spec
 from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
@@ -111,7 +111,7 @@ def test_a_saturated_run_is_not_ok_and_fails_its_gate(optimal, robot):
     healthy = play_plan(optimal, robot)
     g = gate_run(healthy, robot, GateOptions(force_gate=0.5 * healthy.actuator_peak))
     assert len(g.reasons) == 1 and "actuator force" in g.reasons[0]
-    assert gate_run(healthy, robot).passed and FORCE_GATE < 1.0
+    assert gate_run(healthy, robot).passed and GateOptions().force_gate < 1.0
 
 
 def test_floor_friction_leaves_the_force_range():

@@ -11,9 +11,6 @@ from sphere_rotors.planning.params import ParameterError
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.timing import TimingOptions
 from sphere_rotors.simulation.checks import (
-    FRICTION_GATE,
-    RUN_TOLERANCE,
-    SLIP_TOLERANCE,
     check_run,
     contact_friction_ratio,
     gate_run,
@@ -24,6 +21,9 @@ from sphere_rotors.simulation.mjcf import compile_model, robot_spec
 from sphere_rotors.simulation.playback import initial_physics_state, play_plan, simulate
 from sphere_rotors.simulation.robot import SimRobot, build_robot
 from sphere_rotors.simulation.settings import GateOptions
+
+#: The default bars of the checks and gates.
+BARS = GateOptions()
 
 START = (0.0, 0.0, 0.3, 0.1, 0.1)
 GOAL = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -70,9 +70,9 @@ def test_honest_run_passes_every_gate(honest_slick_run, slick):
     rep = check_run(honest_slick_run, slick)
     assert rep.passed, rep.reasons
     assert rep.gates.passed
-    assert rep.gates.friction_demand_max <= FRICTION_GATE * SLICK_MU
-    assert rep.gates.slip_max <= SLIP_TOLERANCE
-    assert max(rep.gates.max_error) <= RUN_TOLERANCE
+    assert rep.gates.friction_demand_max <= BARS.friction_gate * SLICK_MU
+    assert rep.gates.slip_max <= BARS.slip_tolerance
+    assert max(rep.gates.max_error) <= BARS.run_tolerance
 
 
 @pytest.mark.slow
@@ -82,7 +82,7 @@ def test_run_tolerance_gate_fails_mid_run_where_the_final_error_passes(plan, mod
     pb = play_plan(plan, model, time_scale=2.5, feedforward=False)
     rep = check_run(pb, model)
     assert max(rep.final_error) <= rep.tolerance
-    assert max(rep.gates.max_error) > RUN_TOLERANCE
+    assert max(rep.gates.max_error) > BARS.run_tolerance
     assert not rep.passed
     assert any("during the run" in r for r in rep.reasons), rep.reasons
     # With a run tolerance above the lag the same run passes.
@@ -92,13 +92,13 @@ def test_run_tolerance_gate_fails_mid_run_where_the_final_error_passes(plan, mod
 
 def test_slip_gate_fails_when_the_motion_needs_more_than_the_friction(greedy_slick_run, slick):
     gates = gate_run(greedy_slick_run, slick)
-    assert gates.slip_max > 100 * SLIP_TOLERANCE
+    assert gates.slip_max > 100 * BARS.slip_tolerance
     assert any(r.startswith("slip") for r in gates.reasons), gates.reasons
 
 
 def test_friction_gate_fails_when_demand_exceeds_mu(greedy_slick_run, slick):
     gates = gate_run(greedy_slick_run, slick)
-    assert not gates.friction_demand_max <= FRICTION_GATE * SLICK_MU
+    assert not gates.friction_demand_max <= BARS.friction_gate * SLICK_MU
     assert any("friction demand" in r for r in gates.reasons), gates.reasons
 
 
@@ -151,12 +151,9 @@ def test_gate_bounds_are_checked():
 def test_simulation_keys_have_the_documented_defaults_and_reject_bad_values():
     from sphere_rotors.app.scenario_files import ScenarioError, SimulationSettings, parse_scenario
     from sphere_rotors.planning import timing as time_planning
-    from sphere_rotors.simulation import checks
 
     s = SimulationSettings()
-    assert (s.run_tolerance, s.slip_tolerance, s.friction_gate) == (
-        checks.RUN_TOLERANCE, checks.SLIP_TOLERANCE, checks.FRICTION_GATE,
-    )  # fmt: skip
+    assert GateOptions.of(s) == BARS  # the default settings' bars are the gates' defaults
     assert time_planning.TimingOptions.of(s) == time_planning.TimingOptions()
     base = {"start": [0, 0, 0.5, 0.3, 0.2], "goal": [0, 0, 0, 0, 0]}
     uni = parse_scenario(base | {"simulation": {"time_law": "uniform", "friction_margin": 0.3}})
@@ -181,7 +178,7 @@ def test_validate_rows_lead_with_physical_possibility(tmp_path):
     assert row["status"] == "passed", row.get("cause")
     assert row["physically_possible"] is False and "second moment" in row["note"]
     assert row["time_plan"]["law"] == "optimal"
-    assert row["friction_demand_max"] <= FRICTION_GATE * row["mu"]
+    assert row["friction_demand_max"] <= BARS.friction_gate * row["mu"]
     head, _, line = table([row]).splitlines()
     names = [c.strip() for c in head.split("|")]
     # The scenario, then its planner, then the physical possibility: the verdict's context first.

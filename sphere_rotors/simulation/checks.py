@@ -31,26 +31,12 @@ from ..planning.state import (
 from .playback import Playback
 from .reports import CheckReport, GateReport, RealisabilitySeries
 from .robot import SimRobot
-from .settings import GateOptions, SimulationSettings
+from .settings import GateOptions
 
 #: Samples of the angular momentum check (evenly spaced over the run, end included).
 MOMENTUM_SAMPLES = 1500
 #: |Jω| below this fraction of its maximum is not used to normalise the realisability residual.
 RESIDUAL_FLOOR = 1e-2
-#: The bars of the checks and of the gates (:func:`gate_run`), declared with the settings:
-#: |MuJoCo − plan| at the end and the reduced model's fidelity over the run, |MuJoCo − plan| at
-#: every sample, the slip speed of the contact point [m/s] and the measured friction demand as a
-#: fraction of μ (MuJoCo's contact force lies in its cone by construction, so a demand beyond μ
-#: shows as the ratio pinned at μ and as slip: the gate sits below μ), and the measured rotor
-#: actuator force as a fraction of forcerange (at 1 the actuator is clamped: saturated), and the
-#: largest LQR correction of a tracked run [rad/s].
-TOLERANCE = SimulationSettings.tolerance
-FIDELITY_TOLERANCE = SimulationSettings.fidelity_tolerance
-RUN_TOLERANCE = SimulationSettings.run_tolerance
-SLIP_TOLERANCE = SimulationSettings.slip_tolerance
-FRICTION_GATE = SimulationSettings.friction_gate
-FORCE_GATE = SimulationSettings.force_gate
-CORRECTION_GATE = SimulationSettings.correction_gate
 
 
 # ----------------------------------------------------------------------------------------------

@@ -46,8 +46,8 @@ def moved_key_message(old: tuple[str, str], new: tuple[str, str]) -> str:
 @dataclass(frozen=True)
 class SimulationSettings(TimingOptions):
     """``[simulation]``: MuJoCo playback and validation settings: the timing options (inherited:
-    ``time_law`` and the margins) and the ones declared below. The gates' defaults are
-    :data:`~sphere_rotors.simulation.checks.RUN_TOLERANCE` and the like (read from here)."""
+    ``time_law`` and the margins) and the ones declared below. The bars of the checks and gates
+    are :class:`GateOptions` (declared here)."""
 
     closed_loop: bool = option(False, help="also steer closed loop: receding-horizon "
                                "re-planning from the measured state, LQR feedback within each "
@@ -95,7 +95,13 @@ class SimulationSettings(TimingOptions):
 class GateOptions(Options):
     """The bars a MuJoCo run is judged by (the ``[simulation]`` keys of the same names, declared
     there): the checks' at the end of the run and of the reduced model's fidelity, and the
-    gates' at every sample (:func:`~sphere_rotors.simulation.checks.gate_run`)."""
+    gates' at every sample (:func:`~sphere_rotors.simulation.checks.gate_run`): |MuJoCo − plan| at
+    the end and the reduced model's fidelity over the run, |MuJoCo − plan| at every sample, the
+    slip speed of the contact point [m/s], the measured friction demand as a fraction of μ
+    (MuJoCo's contact force lies in its cone by construction, so a demand beyond μ shows as the
+    ratio pinned at μ and as slip: the gate sits below μ), the measured rotor actuator force as a
+    fraction of forcerange (at 1 the actuator is clamped: saturated) and the largest LQR
+    correction of a tracked run [rad/s]."""
 
     tolerance: float = inherit(SimulationSettings, "tolerance")
     fidelity_tolerance: float = inherit(SimulationSettings, "fidelity_tolerance")
