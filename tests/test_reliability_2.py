@@ -420,7 +420,7 @@ def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
            "realisability_residual": 0.0, "friction_demand_max": 0.0,
            "actuator_force_max": 0.5, "open_loop_reached": True, "mu": 1.0,
            "model": {"k": 2.5, "c": 0.05, "R": 1.0, "planner_k": 2.5},
-           "plan": {"status": "converged", "method": "steering",
+           "plan": {"status": "converged", "method": "steering", "planner": "steering",
                     "iterations": {"heading": 2, "position": 3},
                     "duration": 1.0, "final_error": 0.0, "position_error": 0.0, "warnings": []},
            "playback": {"status": "completed", "time_scale": 1.0, "steps": 10, "tracked": True},

@@ -160,14 +160,11 @@ class Ended:
 
 @dataclass(frozen=True)
 class Outcome(Ended):
-    """What every solver or loop result says first: how it ended (:class:`Ended`) and where.
+    """What every solver or loop result says first: how it ended (:class:`Ended`: ``status``,
+    ``message``) and where.
 
     Attributes
     ----------
-    status : Status
-        How it ended (:class:`~sphere_rotors.planning.status.Status`).
-    message : str
-        Why, in a sentence.
     final_state : tuple
         The state it ended at (ϑ, ϕ, ψ, x, y).
     errors : tuple
