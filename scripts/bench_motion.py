@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from sphere_rotors.app.scenario_files import load_scenario, shipped_scenarios
+from sphere_rotors.io.scenario_files import load_scenario, shipped_scenarios
 from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.model import pose_derivative
@@ -364,7 +364,7 @@ def closed_loop_rows(chosen: list[tuple[str, float, float, tuple, tuple]]) -> No
     """The pairs ``chosen`` (rows of :func:`cases`) through the closed loop (``[simulation]
     closed_loop = true``, exact model, default options): the pipeline's open loop and the loop
     on the same plant."""
-    from sphere_rotors.app.scenario_files import parse_scenario
+    from sphere_rotors.io.scenario_files import parse_scenario
 
     print("\nopen-loop failures again through the closed loop (exact model, default options):")
     for name, k, _L, s, g in chosen:

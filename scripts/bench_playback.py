@@ -16,8 +16,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sphere_rotors.app.scenario_files import shipped_scenarios
 from sphere_rotors.batch.validation import run_validation
+from sphere_rotors.io.scenario_files import shipped_scenarios
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.simulation.checks import check_run
 from sphere_rotors.simulation.commands import PlanGrid

@@ -39,8 +39,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sphere_rotors.app.scenario_files import load_scenario
 from sphere_rotors.app.video import TraceRenderer, VideoOptions, frame_indices, render_workers
+from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.simulation.pipeline import robot_for
 from sphere_rotors.simulation.playback import play_plan

@@ -23,7 +23,7 @@ import tomllib
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from sphere_rotors.app.scenario_files import parse_scenario
+from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.simulation.pipeline import run_pipeline
 
 NEAR = ([0, 0, 1.5, 1, 1], [0, 0, 0, 0, 0])

@@ -17,7 +17,7 @@ import argparse
 
 import numpy as np
 
-from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.planning.timing import TimingOptions, plan_demand, time_plan
 from sphere_rotors.simulation.checks import check_run, measured_friction_demand

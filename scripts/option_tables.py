@@ -15,7 +15,7 @@ import re
 import sys
 from pathlib import Path
 
-from sphere_rotors.app.markdown import options_table
+from sphere_rotors.io.markdown import options_table
 from sphere_rotors.simulation.scenario import SECTIONS
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -31,10 +31,10 @@ import matplotlib.ticker
 import numpy as np
 
 from sphere_rotors import reproduction as rp
-from sphere_rotors.app.atomic import write_atomic
-from sphere_rotors.app.jsonio import json_text
 from sphere_rotors.app.paths_figure import contact_paths_figure, style_plane
 from sphere_rotors.batch.engine import dask_client
+from sphere_rotors.io.atomic import write_atomic
+from sphere_rotors.io.jsonio import json_text
 from sphere_rotors.planning.orientation import contact_point_on_sphere
 
 #: One colour per coordinate in every figure (Figs. 4, 5 and the η scan); none of them is a

@@ -5,7 +5,7 @@ Spherical Rolling Robot Driven by Two Internal Rotors", IEEE T-RO 30(4), 2014, w
 physics validation. State order everywhere: (ϑ, ϕ, ψ, x, y).
 """
 
-from .app.scenario_files import Scenario, ScenarioError, load_scenario
+from .io.scenario_files import Scenario, ScenarioError, load_scenario
 from .planning.params import ParameterError, RobotParams
 from .planning.plan import Plan, PlanSample
 from .planning.planner import PlannerOptions, PlanResult, plan_motion

@@ -23,7 +23,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from .app.arguments import (
+from .extras import MissingExtraError
+from .io.arguments import (
     EXIT_BAD_INPUT,
     UsageError,
     add_option_flags,
@@ -33,10 +34,9 @@ from .app.arguments import (
     path_arg,
     state_arg,
 )
-from .app.jsonio import json_text
-from .app.scenario_files import Scenario, ScenarioError, load_scenario
-from .app.untrusted import printable
-from .extras import MissingExtraError
+from .io.jsonio import json_text
+from .io.scenario_files import Scenario, ScenarioError, load_scenario
+from .io.untrusted import printable
 from .planning.feedback import FeedbackOptions
 from .planning.motion_options import MotionOptions
 from .planning.params import ParameterError, RobotParams
@@ -100,7 +100,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits, motion=sc.optimal)
     note = parameter_note(sc, params)
     if args.export is not None:
-        from .app.atomic import write_atomic
+        from .io.atomic import write_atomic
         from .planning.replay import replay_export
 
         write_atomic(args.export, json_text(replay_export(result)))

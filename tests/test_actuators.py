@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.optimal.motion import plan_fastest
 from sphere_rotors.planning.optimal.rotor_path import chain
 from sphere_rotors.planning.orientation import (

@@ -23,11 +23,12 @@ ALLOWED = {
     "base": {"base"},
     "planning": {"base", "planning"},
     "simulation": {"base", "planning", "simulation"},
-    "app": {"base", "planning", "simulation", "app"},
-    "batch": {"base", "planning", "simulation", "app", "batch"},
-    "top": {"base", "planning", "simulation", "app", "batch", "top"},
+    "io": {"base", "planning", "simulation", "io"},
+    "app": {"base", "planning", "simulation", "io", "app"},
+    "batch": {"base", "planning", "simulation", "io", "app", "batch"},
+    "top": {"base", "planning", "simulation", "io", "app", "batch", "top"},
     # The reproduction study stands outside the library: it may use it, nothing imports it.
-    "reproduction": {"base", "planning", "simulation", "app", "batch", "reproduction"},
+    "reproduction": {"base", "planning", "simulation", "io", "app", "batch", "reproduction"},
 }
 #: Top-level modules that are not a layer of their own.
 BASE_MODULES = {"version", "extras"}
@@ -121,15 +122,15 @@ def test_layers_import_only_downwards():
 
 
 def test_the_layer_rule_catches_an_upward_import():
-    """The check itself: an injected import of the application by the planning core is found."""
+    """The check itself: an injected import of the file foundation by the planning core is found."""
     graph = {m: (set(i), set(o)) for m, (i, o) in GRAPH.items()}
-    graph["planning.plan"][0].add("app.jsonio")
-    assert layer_violations(graph) == ["planning.plan (planning) imports app.jsonio (app)"]
+    graph["planning.plan"][0].add("io.jsonio")
+    assert layer_violations(graph) == ["planning.plan (planning) imports io.jsonio (io)"]
 
 
 def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
     subpackages = {m.split(".")[0] for m in MODULES if "." in m}
-    assert {"planning", "simulation", "app", "batch"} <= subpackages
+    assert {"planning", "simulation", "io", "app", "batch"} <= subpackages
     loose = {m for m in MODULES if "." not in m} - {"", "cli", "__main__", *BASE_MODULES,
                                                       *subpackages}  # fmt: skip
     assert not loose, f"modules outside the layers: {sorted(loose)}"

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from sphere_rotors.app.recording import PART_COLOURS, write_recording
-from sphere_rotors.app.scenario_files import load_scenario
 from sphere_rotors.app.viewer import WebViewer, rerun_executable
+from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.simulation.pipeline import planner_params
 from sphere_rotors.simulation.robot import RobotGeometry

@@ -18,7 +18,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from sphere_rotors.app.scenario_files import load_scenario, parse_scenario, toml_text
 from sphere_rotors.batch import campaign
 from sphere_rotors.batch.campaign import read_results, run_campaign
 from sphere_rotors.batch.engine import run_on_dask
@@ -28,6 +27,7 @@ from sphere_rotors.batch.spec import CampaignError, case_rng, load_spec, parse_s
 from sphere_rotors.batch.store import ResultStore
 from sphere_rotors.batch.validation import validate_scenario
 from sphere_rotors.cli import main
+from sphere_rotors.io.scenario_files import load_scenario, parse_scenario, toml_text
 
 #: Tiny motions (a few position iterations at tol 1e-2, fixed time scale) so that a case takes
 #: about a second of MuJoCo. k's grid puts 0.5 (not a valid k: (0, 1] is excluded) on every

@@ -9,13 +9,13 @@ import sys
 
 import pytest
 
-from sphere_rotors.app.scenario_files import (
+from sphere_rotors.cli import main
+from sphere_rotors.io.scenario_files import (
     ScenarioError,
     load_scenario,
     parse_scenario,
     shipped_scenarios,
 )
-from sphere_rotors.cli import main
 
 from .forked_cli import forkable, run_module
 from .support import subprocess_env

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sphere_rotors.app.scenario_files import parse_scenario
+from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.methods import planner_for
 from sphere_rotors.planning.planner_options import PlannerOptions

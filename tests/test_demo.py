@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphere_rotors.app.scenario_files import ScenarioError, parse_scenario
 from sphere_rotors.app.views import PART_COLOURS, PART_LABELS
 from sphere_rotors.cli import main
+from sphere_rotors.io.scenario_files import ScenarioError, parse_scenario
 
 from .support import scenario_file
 
@@ -176,8 +176,8 @@ def test_one_motion_time_for_play_validate_and_the_report(tmp_path_factory):
     """play's log, validate's table and report.md print the same motion time, from one quantity
     (the time plan's executed motion, without the zero-command tail) and one format."""
     from sphere_rotors.app.report import report_markdown
-    from sphere_rotors.app.scenario_files import load_scenario
     from sphere_rotors.batch.validation import TABLE_HEADER, _cells, result_row
+    from sphere_rotors.io.scenario_files import load_scenario
     from sphere_rotors.planning.timing.time_plan import motion_seconds
     from sphere_rotors.simulation.pipeline import run_pipeline
 
@@ -307,7 +307,7 @@ def test_an_output_folder_holds_run_folders_committed_with_it(tmp_path):
     """The demo's folder: two run folders, each written all or nothing, inside one folder
     written all or nothing; a second demo replaces the first whole (kept in .previous/), and a
     demo that fails leaves the first one as it was."""
-    from sphere_rotors.app.outputs import OutputFolder
+    from sphere_rotors.io.outputs import OutputFolder
 
     out = tmp_path / "demo"
 

@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from sphere_rotors.app.scenario_files import parse_scenario
+from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.simulation.pipeline import run_pipeline
 
 #: The benchmark's pair L100_k10_0 (``bench_motion.py``, first draw of seed 16).

@@ -10,9 +10,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from sphere_rotors.app.scenario_files import ScenarioError, parse_scenario
 from sphere_rotors.batch.rows import input_columns
 from sphere_rotors.batch.spec import parse_spec
+from sphere_rotors.io.scenario_files import ScenarioError, parse_scenario
 from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.params import ParameterError
 from sphere_rotors.planning.plan import Plan

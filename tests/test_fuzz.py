@@ -16,8 +16,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sphere_rotors.app.scenario_files import Scenario, ScenarioError, load_scenario
 from sphere_rotors.cli import main
+from sphere_rotors.io.scenario_files import Scenario, ScenarioError, load_scenario
 
 from .support import strict_json
 
@@ -276,8 +276,8 @@ def test_a_campaign_spec_is_refused_with_a_reason_or_gives_finite_valid_cases(te
     """Parsing refuses with a CampaignError naming the problem, or every case drawn (the first,
     the last and a middle one) is a finite scenario dict that the TOML writer writes and the
     scenario parser reads back or refuses with a ScenarioError (an error row, not a crash)."""
-    from sphere_rotors.app.scenario_files import parse_scenario, toml_text
     from sphere_rotors.batch.spec import CampaignError, load_spec
+    from sphere_rotors.io.scenario_files import parse_scenario, toml_text
 
     spec = _loaded(text, load_spec, CampaignError)
     if spec is None:

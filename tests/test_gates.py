@@ -149,7 +149,7 @@ def test_gate_bounds_are_checked():
 
 
 def test_simulation_keys_have_the_documented_defaults_and_reject_bad_values():
-    from sphere_rotors.app.scenario_files import ScenarioError, SimulationSettings, parse_scenario
+    from sphere_rotors.io.scenario_files import ScenarioError, SimulationSettings, parse_scenario
     from sphere_rotors.planning import timing as time_planning
 
     s = SimulationSettings()

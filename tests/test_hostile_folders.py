@@ -15,15 +15,15 @@ from pathlib import Path
 
 import pytest
 
-from sphere_rotors.app.untrusted import (
+from sphere_rotors.app.view import recording_of, run_line
+from sphere_rotors.app.viewer import LiveViewer, WebViewer, rerun_executable
+from sphere_rotors.cli import main
+from sphere_rotors.io.untrusted import (
     JSON_MAX_BYTES,
     UntrustedFileError,
     printable,
     read_regular,
 )
-from sphere_rotors.app.view import recording_of, run_line
-from sphere_rotors.app.viewer import LiveViewer, WebViewer, rerun_executable
-from sphere_rotors.cli import main
 
 from .support import subprocess_env
 

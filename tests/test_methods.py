@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.optimal.motion import MotionOptions
 from sphere_rotors.planning.params import ParameterError
@@ -158,8 +158,8 @@ def test_the_loop_planner_carries_the_optimiser_options(monkeypatch):
 
 
 def test_the_optimal_section_and_flags_reach_the_optimiser(monkeypatch, capsys):
-    from sphere_rotors.app.scenario_files import ScenarioError, parse_scenario
     from sphere_rotors.cli import main
+    from sphere_rotors.io.scenario_files import ScenarioError, parse_scenario
 
     base = {"start": list(START), "goal": list(GOAL)}
     sc = parse_scenario({**base, "optimal": {"time_cap": 2.0, "intervals": 12}})

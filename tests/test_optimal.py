@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sphere_rotors.app.scenario_files import load_scenario
+from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.model import pose_derivative
 from sphere_rotors.planning.optimal.motion import (
     MotionOptions,

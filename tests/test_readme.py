@@ -149,7 +149,7 @@ def test_a_wrong_command_would_be_caught():
 
 
 def test_the_example_scenario_file_is_a_valid_scenario():
-    from sphere_rotors.app.scenario_files import parse_scenario
+    from sphere_rotors.io.scenario_files import parse_scenario
 
     text = _block_with(DOCS / "guide" / "scenarios.md", "toml", 'name = "paper_k2.5"')
     scenario = parse_scenario(tomllib.loads(text))
@@ -158,7 +158,7 @@ def test_the_example_scenario_file_is_a_valid_scenario():
 
 
 def test_the_faults_example_is_a_valid_scenario():
-    from sphere_rotors.app.scenario_files import parse_scenario
+    from sphere_rotors.io.scenario_files import parse_scenario
 
     text = _block_with(DOCS / "guide" / "closed-loop.md", "toml", "[faults]")
     data = tomllib.loads(text) | {"start": [0, 0, 0, 1, 0], "goal": [0, 0, 0, 0, 0]}

@@ -21,8 +21,8 @@ from sphere_rotors.app.recording import (
     write_recording,
     xyzw_from_wxyz,
 )
-from sphere_rotors.app.scenario_files import load_scenario
 from sphere_rotors.app.viewer import rerun_executable
+from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.simulation.pipeline import planner_params
 from sphere_rotors.simulation.robot import RobotGeometry

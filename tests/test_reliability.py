@@ -15,15 +15,15 @@ from pathlib import Path
 import pytest
 
 import sphere_rotors.app.play as play
-from sphere_rotors.app.outputs import MANIFEST, PREVIOUS
-from sphere_rotors.app.scenario_files import (
+from sphere_rotors.app.viewer import free_port, port_open, rerun_executable
+from sphere_rotors.cli import main
+from sphere_rotors.io.outputs import MANIFEST, PREVIOUS
+from sphere_rotors.io.scenario_files import (
     ScenarioError,
     folder_name,
     load_scenario,
     parse_scenario,
 )
-from sphere_rotors.app.viewer import free_port, port_open, rerun_executable
-from sphere_rotors.cli import main
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 
 from .support import strict_json, subprocess_env

@@ -589,8 +589,8 @@ def test_12_a_full_disk_while_writing_the_run_is_an_error_and_changes_nothing(
 ):
     import errno
 
-    from sphere_rotors.app import outputs
     from sphere_rotors.cli import main
+    from sphere_rotors.io import outputs
 
     scenario = write(tmp_path / "short.toml", SHORT)
     out = tmp_path / "out"
@@ -686,10 +686,10 @@ def test_14_an_empty_out_is_refused(tmp_path, command):
 def test_14_a_killed_run_s_staging_folder_is_removed_by_the_next_run(tmp_path):
     """A run killed with SIGKILL leaves its staging folder; the next run on the same --out
     removes it, and leaves alone the one of a run that is still alive."""
-    from sphere_rotors.app.outputs import OutputFolder
+    from sphere_rotors.io.outputs import OutputFolder
 
     out = tmp_path / "out"
-    stage = ("from sphere_rotors.app.outputs import OutputFolder; import os, sys, time; "
+    stage = ("from sphere_rotors.io.outputs import OutputFolder; import os, sys, time; "
              f"f = OutputFolder({str(out)!r}).__enter__(); f.write('video.mp4', b'x' * 100000); "
              "print(f.stage, flush=True); ")  # fmt: skip
     alive = subprocess.Popen([sys.executable, "-c", stage + "time.sleep(60)"],

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphere_rotors.app.jsonio import json_text
-from sphere_rotors.app.scenario_files import Scenario, load_scenario
+from sphere_rotors.io.jsonio import json_text
+from sphere_rotors.io.scenario_files import Scenario, load_scenario
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.model import control_matrix_H
 from sphere_rotors.planning.params import RobotParams

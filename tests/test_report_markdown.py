@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import re
 
-from sphere_rotors.app.markdown import clip
-from sphere_rotors.app.markdown import fmt as _fmt
 from sphere_rotors.app.report import report_markdown
+from sphere_rotors.io.markdown import clip
+from sphere_rotors.io.markdown import fmt as _fmt
 
 REPORT = {
     "scenario": "s", "passed": False, "cause": "final error above tolerance",

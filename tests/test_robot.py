@@ -9,8 +9,8 @@ import json
 import mujoco
 import pytest
 
-from sphere_rotors.app.scenario_files import load_scenario, parse_scenario
 from sphere_rotors.cli import main
+from sphere_rotors.io.scenario_files import load_scenario, parse_scenario
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.planner import PlannerOptions
 from sphere_rotors.simulation.checks import check_run

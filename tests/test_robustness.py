@@ -7,10 +7,10 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from sphere_rotors.app.scenario_files import parse_scenario
 from sphere_rotors.batch.report import report_markdown, summary, wilson_interval, write_report
 from sphere_rotors.batch.rows import arrow_schema, finish_row
 from sphere_rotors.batch.spec import load_spec
+from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.planning.planner_options import PlannerOptions
 from sphere_rotors.simulation.faults import Faults
 

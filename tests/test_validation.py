@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from sphere_rotors.app.scenario_files import load_scenario, shipped_scenarios
 from sphere_rotors.batch.validation import TIMING_KEYS, validate_scenario, write_reports
 from sphere_rotors.cli import main
+from sphere_rotors.io.scenario_files import load_scenario, shipped_scenarios
 
 PAPER = "paper_k2.5"
 PAPER_TOL = 1e-3
@@ -149,7 +149,7 @@ def test_batch_continues_after_a_failure_and_numbers_are_reproducible(tmp_path, 
 def test_a_report_that_cannot_be_written_keeps_the_previous_one(tmp_path, monkeypatch):
     import os
 
-    import sphere_rotors.app.outputs as outputs
+    import sphere_rotors.io.outputs as outputs
 
     row = {"name": "x", "passed": True, "status": "passed", "final_error": [0.0] * 5,
            "max_error": [0.0] * 5}  # fmt: skip

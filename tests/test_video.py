@@ -13,7 +13,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sphere_rotors.app.scenario_files import load_scenario
 from sphere_rotors.app.video import (
     TraceRenderer,
     VideoOptions,
@@ -29,6 +28,7 @@ from sphere_rotors.app.video import (
     set_ffmpeg,
     write_video,
 )
+from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.simulation.pipeline import robot_for
 

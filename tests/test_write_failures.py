@@ -15,9 +15,9 @@ import sys
 
 import pytest
 
-from sphere_rotors.app.atomic import write_atomic
-from sphere_rotors.app.outputs import OutputFolder
 from sphere_rotors.cli import main
+from sphere_rotors.io.atomic import write_atomic
+from sphere_rotors.io.outputs import OutputFolder
 
 from .support import subprocess_env
 from .test_viewer import SHORT

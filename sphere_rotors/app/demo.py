@@ -28,14 +28,15 @@ from typing import Any
 import numpy as np
 
 from ..extras import require
+from ..io.arguments import EXIT_FAILED, UsageError, path_arg
+from ..io.jsonio import json_text
+from ..io.markdown import table
+from ..io.outputs import OutputError, OutputFolder
+from ..io.scenario_files import Scenario, load_scenario
 from ..planning.planner import PLANNER_LABELS
 from ..planning.planner_options import PlannerOptions
 from ..planning.state import STATE_NAMES
 from ..planning.timing.time_plan import motion_seconds
-from .arguments import EXIT_FAILED, UsageError, path_arg
-from .jsonio import json_text
-from .markdown import table
-from .outputs import OutputError, OutputFolder
 from .paths_figure import (
     FIGURE_COLOURS,
     SINGULAR_COLOUR,
@@ -45,7 +46,6 @@ from .paths_figure import (
     style_plane,
 )
 from .play import PlayOptions, PlayOutputs, play_scenario
-from .scenario_files import Scenario, load_scenario
 from .video import VideoOptions
 
 DEFAULT_OUT = Path("out/demo")

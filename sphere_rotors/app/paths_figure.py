@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..io.atomic import write_atomic
 from ..planning.orientation import contact_point_on_sphere
 from ..planning.plan import Plan
-from .atomic import write_atomic
 from .views import PART_COLOURS
 
 #: Colours (RGB 0-1) of the kinds a figure draws: the views' piece kinds, and the minimum-time

@@ -14,7 +14,7 @@ The folder (``--out``, default ``out/<scenario name>``) receives::
     video.mp4        off-screen MuJoCo video (unless --no-video)
     run.json         wall-clock timings, versions and the command line (not reproducible)
 
-The folder is written all or nothing (:class:`~sphere_rotors.app.outputs.OutputFolder`): a failed or
+The folder is written all or nothing (:class:`~sphere_rotors.io.outputs.OutputFolder`): a failed or
 interrupted run leaves the previous complete result in place. Same scenario → same data
 (run.json aside).
 """
@@ -34,16 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from ..extras import require
-from ..planning.feedback import FeedbackOptions
-from ..planning.params import ParameterError
-from ..planning.planner import PLANNER_LABELS
-from ..planning.replay import replay_export
-from ..planning.schema import option_named
-from ..planning.timing.time_plan import motion_seconds
-from ..simulation.faults import Faults
-from ..simulation.pipeline import PipelineResult, run_pipeline
-from ..simulation.settings import SimulationSettings
-from .arguments import (
+from ..io.arguments import (
     EXIT_FAILED,
     UsageError,
     add_option_flags,
@@ -53,9 +44,9 @@ from .arguments import (
     seconds_arg,
     size_arg,
 )
-from .atomic import atomic_path
-from .jsonio import json_text
-from .outputs import (
+from ..io.atomic import atomic_path
+from ..io.jsonio import json_text
+from ..io.outputs import (
     PLAN_UNITS,
     OutputError,
     OutputFolder,
@@ -64,11 +55,20 @@ from .outputs import (
     npz_bytes,
     plan_table,
 )
+from ..io.scenario_files import Scenario, folder_name, load_scenario
+from ..planning.feedback import FeedbackOptions
+from ..planning.params import ParameterError
+from ..planning.planner import PLANNER_LABELS
+from ..planning.replay import replay_export
+from ..planning.schema import option_named
+from ..planning.timing.time_plan import motion_seconds
+from ..simulation.faults import Faults
+from ..simulation.pipeline import PipelineResult, run_pipeline
+from ..simulation.settings import SimulationSettings
 from .paths_figure import write_paths_png
 from .progress import progress_bar
 from .recording import write_recording
 from .report import plot_binding, report_markdown
-from .scenario_files import Scenario, folder_name, load_scenario
 from .video import VideoInfo, VideoOptions, write_video
 from .view import add_serve_arguments, serve_recording
 from .viewer import LiveViewer, check_serve_ports, rerun_executable

@@ -43,11 +43,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 
+from ..io.atomic import names_file
 from ..planning.orientation import contact_point_on_sphere
 from ..planning.state import state_labels
 from ..simulation.robot import RobotGeometry
 from ..simulation.trace import Trace
-from .atomic import names_file
 from .plots import (
     ROTOR_NAMES,
     decimation_indices,

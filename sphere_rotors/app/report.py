@@ -1,7 +1,7 @@
 """The run report: ``report.md`` from the run's record (``PipelineResult.to_dict()``, also
 ``report.json``), section by section, and the figure of the limit that binds the time plan.
 
-Numbers carry units and at most four significant digits (:func:`~sphere_rotors.app.markdown.fmt`);
+Numbers carry units and at most four significant digits (:func:`~sphere_rotors.io.markdown.fmt`);
 keys the report does not know are listed at the end as they are.
 """
 
@@ -12,6 +12,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..io.atomic import write_atomic
+from ..io.markdown import fmt, table
 from ..planning.planner import PLANNER_LABELS
 from ..planning.results import figure_of, figures_of
 from ..planning.state import STATE_SYMBOLS, STATE_UNITS
@@ -19,8 +21,6 @@ from ..planning.timing.limits import LIMITS
 from ..planning.timing.time_plan import LAW_LABELS, TimePlan, motion_seconds
 from ..simulation.pipeline import PipelineResult
 from ..simulation.reports import CheckReport
-from .atomic import write_atomic
-from .markdown import fmt, table
 
 #: Figures of the physics checks with their label and unit (the checks' declarations), in the
 #: order they are listed.

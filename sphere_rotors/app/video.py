@@ -24,9 +24,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..extras import require
+from ..io.atomic import atomic_path
 from ..simulation.robot import SimRobot
 from ..simulation.trace import Trace
-from .atomic import atomic_path
 from .overlay import GOAL_RGBA, draw_legend, draw_overlay, legend_entries, overlay_lines
 from .progress import progress_bar
 from .views import PART_COLOURS, piece_kinds

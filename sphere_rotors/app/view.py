@@ -18,8 +18,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from .arguments import UsageError, port_arg, positive_arg
-from .untrusted import (
+from ..io.arguments import UsageError, port_arg, positive_arg
+from ..io.untrusted import (
     JSON_MAX_BYTES,
     RECORDING_MAX_BYTES,
     UntrustedFileError,

@@ -23,7 +23,7 @@ import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
 
-from .untrusted import argument_path
+from ..io.untrusted import argument_path
 
 #: Loopback only: the viewer serves the recording, not the network.
 LOOPBACK = "127.0.0.1"

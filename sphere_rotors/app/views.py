@@ -12,11 +12,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 
+from ..io.markdown import fmt, table
 from ..planning.schema import options_of
 from ..planning.state import STATE_NAMES, state_labels
 from ..simulation.scenario import SECTIONS
 from ..simulation.trace import Trace
-from .markdown import fmt, table
 
 #: Fig. 6 colours, RGB.
 PART_COLOURS: dict[str, tuple[int, int, int]] = {

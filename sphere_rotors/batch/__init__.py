@@ -1,1 +1,1 @@
-"""Layer 4, many runs at once: the Dask engine, campaigns and batch validation."""
+"""Layer 5, many runs at once: the Dask engine, campaigns and batch validation."""

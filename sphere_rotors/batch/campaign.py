@@ -32,10 +32,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..app.arguments import UsageError, path_arg
-from ..app.jsonio import json_text
-from ..app.scenario_files import parse_scenario, toml_text
 from ..extras import require
+from ..io.arguments import UsageError, path_arg
+from ..io.jsonio import json_text
+from ..io.scenario_files import parse_scenario, toml_text
 from ..planning.status import Verdict
 from ..simulation.pipeline import run_pipeline
 from .engine import (

@@ -10,9 +10,9 @@ import sys
 from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
 
-from ..app.arguments import UsageError, bounded_arg
 from ..app.progress import progress_bar
 from ..extras import require
+from ..io.arguments import UsageError, bounded_arg
 from ..planning.status import Verdict
 
 #: Default port of a local cluster's dashboard (bound to 127.0.0.1; another is taken if busy).

@@ -1,7 +1,7 @@
 """The report of a campaign: success rates, error and timing distributions, the cases' contact paths.
 
 From the rows of :mod:`sphere_rotors.batch.campaign` (a pyarrow Table, one row per case) it writes, all
-or nothing into one folder (:class:`~sphere_rotors.app.outputs.OutputFolder`):
+or nothing into one folder (:class:`~sphere_rotors.io.outputs.OutputFolder`):
 
 - ``report.md``: counts, success rate with its 95 % Wilson interval, error and timing quantiles,
   success by distance, k and friction, the cases per planner, the failing cases with their
@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..app.jsonio import json_text
-from ..app.markdown import clip, fmt
-from ..app.markdown import table as markdown_table
-from ..app.outputs import OutputFolder
+from ..io.jsonio import json_text
+from ..io.markdown import clip, fmt
+from ..io.markdown import table as markdown_table
+from ..io.outputs import OutputFolder
 from ..planning.planner import PLANNERS
 from ..planning.status import Verdict
 

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ..app.atomic import write_atomic
-from ..app.scenario_files import (
+from ..io.atomic import write_atomic
+from ..io.scenario_files import (
     ScenarioError,
     eval_expression,
     move_deprecated_keys,
@@ -265,7 +265,7 @@ class CampaignSpec:
 
     def case(self, case_id: int) -> dict:
         """The scenario dict of case ``case_id`` (the TOML of :func:`toml_text`; parse it with
-        :func:`sphere_rotors.app.scenario_files.parse_scenario`)."""
+        :func:`sphere_rotors.io.scenario_files.parse_scenario`)."""
         if not 0 <= case_id < self.cases:
             raise CampaignError(f"case id {case_id} outside 0..{self.cases - 1}")
         rng = case_rng(self.seed, case_id)

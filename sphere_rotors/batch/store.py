@@ -13,9 +13,9 @@ import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from ..app.atomic import atomic_path, write_atomic
-from ..app.jsonio import json_text
-from ..app.untrusted import JSON_MAX_BYTES, read_regular
+from ..io.atomic import atomic_path, write_atomic
+from ..io.jsonio import json_text
+from ..io.untrusted import JSON_MAX_BYTES, read_regular
 from ..version import __version__
 from .rows import arrow_schema
 from .spec import SPEC_VERSION, CampaignError, CampaignSpec

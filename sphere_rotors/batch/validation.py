@@ -14,12 +14,12 @@ import time
 import traceback
 from pathlib import Path
 
-from ..app.arguments import UsageError, path_arg
-from ..app.jsonio import json_text
-from ..app.markdown import clip, fmt
-from ..app.markdown import table as markdown_table
-from ..app.outputs import OutputFolder
-from ..app.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
+from ..io.arguments import UsageError, path_arg
+from ..io.jsonio import json_text
+from ..io.markdown import clip, fmt
+from ..io.markdown import table as markdown_table
+from ..io.outputs import OutputFolder
+from ..io.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
 from ..planning.state import STATE_NAMES
 from ..planning.status import Verdict
 from ..planning.timing.time_plan import LAW_LABELS, motion_seconds

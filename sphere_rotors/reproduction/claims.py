@@ -8,7 +8,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ..app.markdown import fmt, table
+from ..io.markdown import fmt, table
 from .example import (
     PAPER_ETA,
     PAPER_HEADING_ITERATIONS,

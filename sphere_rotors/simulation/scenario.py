@@ -2,7 +2,7 @@
 optimiser), the simulation, its faults and the closed loop's feedback.
 
 Reading and writing scenario files (TOML) is the application's
-(:mod:`sphere_rotors.app.scenario_files`); the robot a scenario names is built by
+(:mod:`sphere_rotors.io.scenario_files`); the robot a scenario names is built by
 :func:`sphere_rotors.simulation.pipeline.robot_for`.
 """
 

@@ -71,7 +71,7 @@ class Trace:
     def save(self, path: str | Path) -> Path:
         """Write the trace as a compressed ``.npz`` at ``path``, with a ``units`` entry
         (:data:`TRACE_UNITS`). Not atomic by itself: the application writes it into a staging
-        folder (:class:`~sphere_rotors.app.outputs.OutputFolder`) that becomes the output folder
+        folder (:class:`~sphere_rotors.io.outputs.OutputFolder`) that becomes the output folder
         in one rename."""
         path = Path(path)
         with open(path, "wb") as fh:
