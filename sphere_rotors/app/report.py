@@ -26,7 +26,9 @@ from ..simulation.reports import CheckReport
 #: order they are listed.
 _MEASURES = tuple((f.key, f.help, f.unit) for f in (figure_of(CheckReport, k) for k in (
     "slip_max", "slip_rms", "momentum_drift", "momentum_scale", "realisability_residual")))  # fmt: skip
+#: Units of the gates' bars the text names (their declarations).
 _SLIP_UNIT = figure_of(CheckReport, "slip_max").unit
+_CORRECTION_UNIT = figure_of(CheckReport, "correction_gate").unit
 #: Per-coordinate rows of the error table.
 _COORD_ROWS = (
     ("final_error", "final error to plan"),
@@ -170,7 +172,7 @@ def _time_plan_and_gates(r: dict) -> list[str]:
         lines.append("- binding limit over time: binding.png (series in report.json)")
     if "friction_demand_max" in r:
         lines.append(f"- gates: error to plan ≤ {fmt(r.get('run_tolerance'))} at every sample, "
-                     f"slip ≤ {fmt(r.get('slip_tolerance'))} m/s, measured friction demand "
+                     f"slip ≤ {fmt(r.get('slip_tolerance'))} {_SLIP_UNIT}, measured friction demand "
                      f"{fmt(r.get('friction_demand_max'))} ≤ {fmt(r.get('friction_gate'))} μ "
                      f"(μ = {fmt(r.get('mu'))}), measured actuator force "
                      f"{fmt(r.get('actuator_force_max'))} ≤ {fmt(r.get('force_gate'))} × "
@@ -189,7 +191,7 @@ def _correction(r: dict) -> str:
     c = r.get("correction_max")
     if not isinstance(c, int | float) or c != c:  # None (strict JSON) or NaN: open loop
         return ""
-    return f", LQR correction {fmt(c)} ≤ {fmt(r.get('correction_gate'))} rad/s"
+    return f", LQR correction {fmt(c)} ≤ {fmt(r.get('correction_gate'))} {_CORRECTION_UNIT}"
 
 
 def _open_loop(r: dict) -> list[str]:

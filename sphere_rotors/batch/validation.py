@@ -20,10 +20,12 @@ from ..io.markdown import clip, fmt
 from ..io.markdown import table as markdown_table
 from ..io.outputs import OutputFolder
 from ..io.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
+from ..planning.results import figure_of
 from ..planning.state import STATE_NAMES
 from ..planning.status import Verdict
 from ..planning.timing.time_plan import LAW_LABELS, motion_seconds
 from ..simulation.pipeline import PipelineResult, run_pipeline
+from ..simulation.reports import CheckReport
 from . import engine
 
 DEFAULT_OUT = Path("out/validation")
@@ -104,9 +106,11 @@ def run_validation(
     return results
 
 
+#: The slip's unit (its declaration).
+_SLIP_UNIT = figure_of(CheckReport, "slip_max").unit
 #: Columns of the validation table.
 TABLE_HEADER = ("scenario", "planner", "physically possible", "status", "final error",
-                "max error", "fidelity", "slip max [m/s]", "friction demand / μ",
+                "max error", "fidelity", f"slip max [{_SLIP_UNIT}]", "friction demand / μ",
                 "momentum drift", "timing", "motion [s]", "closed loop", "cause")  # fmt: skip
 
 
