@@ -22,12 +22,22 @@ PACKAGE = Path(sphere_rotors.__file__).resolve().parent
 ALLOWED = {
     "base": {"base"},
     "planning": {"base", "planning"},
-    "simulation": {"base", "planning", "simulation"},
-    "app": {"base", "planning", "simulation", "app"},
-    "batch": {"base", "planning", "simulation", "app", "batch"},
-    "top": {"base", "planning", "simulation", "app", "batch", "top"},
+    # The state estimator (sensors to estimate): the planning core's model, no MuJoCo.
+    "estimation": {"base", "planning", "estimation"},
+    "simulation": {"base", "planning", "estimation", "simulation"},
+    "app": {"base", "planning", "estimation", "simulation", "app"},
+    "batch": {"base", "planning", "estimation", "simulation", "app", "batch"},
+    "top": {"base", "planning", "estimation", "simulation", "app", "batch", "top"},
     # The reproduction study stands outside the library: it may use it, nothing imports it.
-    "reproduction": {"base", "planning", "simulation", "app", "batch", "reproduction"},
+    "reproduction": {
+        "base",
+        "planning",
+        "estimation",
+        "simulation",
+        "app",
+        "batch",
+        "reproduction",
+    },
 }
 #: Top-level modules that are not a layer of their own.
 BASE_MODULES = {"version", "extras"}
@@ -137,7 +147,7 @@ def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
 
 def test_the_planning_core_touches_no_mujoco_viewer_cluster_or_file():
     for m, (_, outside) in GRAPH.items():
-        if layer(m) != "planning":
+        if layer(m) not in ("planning", "estimation"):
             continue
         assert not outside & PLANNING_FORBIDDEN_IMPORTS, (m, outside & PLANNING_FORBIDDEN_IMPORTS)
         for node in ast.walk(ast.parse(MODULES[m].read_text(encoding="utf-8"))):
