@@ -40,7 +40,7 @@ def main() -> None:
         r, s = sc.robot, sc.simulation
         model = robot_for(sc)
         res = plan_motion(sc.start, sc.goal, model.planner_params, sc.planner)
-        spec = robot_spec(k=r.k, c=r.c, R=r.R, friction=args.mu, actuator=s.actuator)
+        spec = robot_spec(k=r.k, c=r.c, R=r.R, mu=args.mu, actuator=s.actuator)
         for act in spec.actuators:
             act.ctrlrange = [-1e5, 1e5]
             act.forcerange = [-1e6, 1e6]
@@ -53,7 +53,7 @@ def main() -> None:
         uni = time_plan(res.plan, model.time_limits(), "uniform")
         print(
             f"| {sc.name} | {round(wide.params.k, 3):g} | {np.max(ratio):.2f} | {est['friction']:.2f} | "
-            f"{rep.slip_max:.1e} | {np.abs(pb.trace.rotor_speed).max():.0f} | "
+            f"{rep.gates.slip_max:.1e} | {np.abs(pb.trace.rotor_speed).max():.0f} | "
             f"{opt.executed_duration:.1f} | {uni.executed_duration:.0f} ({uni.time_scale:g}) |"
         )
 

@@ -15,9 +15,13 @@ import os
 import re
 import signal
 import sys
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
-from typing import Any
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
 
 from .app.arguments import (
     EXIT_BAD_INPUT,
@@ -26,24 +30,33 @@ from .app.arguments import (
     float_arg,
     numeric_flags,
     option_values,
+    path_arg,
     state_arg,
 )
 from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
+from .app.untrusted import printable
 from .extras import MissingExtraError
 from .planning.feedback import FeedbackOptions
+from .planning.motion_options import MotionOptions
 from .planning.params import ParameterError, RobotParams
+from .planning.planner import PLANNER_LABELS, PlanResult
 from .planning.planner_options import PlannerOptions
 from .planning.schema import option_named
-from .planning.state import check_state
+from .planning.state import STATE_SYMBOLS, branch_shift, check_state
 from .simulation.faults import Faults
 from .simulation.settings import RobotSettings
 from .version import __version__
+
+#: The ``[optimal]`` flags carry the section's name: ``--optimal-tol`` is not the planner's ``--tol``.
+OPTIMAL = "optimal"
 
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     add_option_flags(p.add_argument_group("robot (override the scenario / model)"), RobotSettings)
     add_option_flags(p.add_argument_group("planner (override the scenario)"), PlannerOptions)
+    add_option_flags(p.add_argument_group("minimum-time optimiser of method optimal (override the "
+                                          "scenario's [optimal])"), MotionOptions, prefix=OPTIMAL)  # fmt: skip
 
 
 def _overridden(options: Any, changes: dict[str, Any], section: str) -> Any:
@@ -70,21 +83,27 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return replace(
         sc, robot=_overridden(sc.robot, option_values(args, RobotSettings), "robot"),
         planner=_overridden(sc.planner, option_values(args, PlannerOptions), "planner"),
+        optimal=_overridden(sc.optimal, option_values(args, MotionOptions, prefix=OPTIMAL),
+                            "optimal"),
     )  # fmt: skip
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from .planning.methods import plan_by_method
-    from .planning.timing.options import TimingOptions
     from .simulation.pipeline import parameter_note, planner_params, robot_for
 
     sc = scenario_from_args(args)
     # The minimum-time motion needs the robot's limits; the hypothetical k = 0 has no robot.
     robot = robot_for(sc) if sc.robot.k != 0.0 else None
     params = planner_params(sc, robot)
-    limits = None if robot is None else robot.time_limits(TimingOptions.of(sc.simulation))
-    result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits)
+    limits = None if robot is None else robot.time_limits(sc.simulation)
+    result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits, motion=sc.optimal)
     note = parameter_note(sc, params)
+    if args.export is not None:
+        from .app.atomic import write_atomic
+        from .planning.replay import replay_export
+
+        write_atomic(args.export, json_text(replay_export(result)))
     if args.json:
         out = result.to_dict()
         out["scenario"] = sc.name
@@ -93,24 +112,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         return 0
     print(f"scenario   {sc.name}  ({params.label})")
     print(f"robot      {note}")
-    print(f"status     {result.status.value} ({result.method} motion): {result.message}")
-    ref = result.refinement
-    refined = ref is not None and ref.plan is result.plan
-    # A refined or minimum-time plan lists the steering parts it was made from.
-    if refined and ref is not None:
-        print(f"plan       1 refined segment ({ref.objective}) of {result.duration:.2f} s, "
-              "refined from the steering plan:")  # fmt: skip
-    elif result.method == "optimal":
-        n = len(result.plan.segments)
-        print(f"plan       minimum-time motion of {result.duration:.2f} s ({n} segments); "
-              "the steering plan it started from:")  # fmt: skip
-    made_from = refined or result.method == "optimal"
-    for part in result.parts:
-        es = ", ".join(f"{v:+.6f}" for v in part.end_state)
-        print(f"  {'steering ' if made_from else ''}{part.name:<14} {part.iterations:>3} "
-              f"iterations  {part.duration:8.2f} s  end ({es})")  # fmt: skip
-    fs = ", ".join(f"{v:+.6f}" for v in result.final_state)
-    print(f"final      ({fs})")
+    print(f"status     {result.status.value} by {PLANNER_LABELS[result.planner]}: {result.message}")
+    _print_parts(result)
     print(f"error      {result.final_error:.3e} (largest per coordinate)")
     print(
         f"duration   {result.duration:.2f} s of motion, planned in {result.plan_seconds * 1e3:.1f} ms"
@@ -121,6 +124,41 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     for w in result.warnings:
         print(f"warning    {w}")
     return 0
+
+
+def _print_parts(result: PlanResult) -> None:
+    """The plan's parts and its final state, for ``plan``. A minimum-time motion lists its own
+    parts (launch, cruise, landing); a refined plan the steering parts it was refined from.
+    Angles are printed in the goal's branch (a plan reaches the goal modulo 2π), saying so."""
+    ref = result.refinement
+    refined = ref is not None and ref.plan is result.plan
+    optimal = result.method == "optimal"
+    if refined and ref is not None:
+        print(f"plan       1 refined segment ({ref.objective}) of {result.duration:.2f} s, "
+              "refined from the steering plan:")  # fmt: skip
+    elif optimal and result.parts:
+        n = len(result.parts)
+        print(f"plan       minimum-time motion of {result.duration:.2f} s in {n} parts:")
+    elif optimal:  # start == goal within tol: an empty plan
+        print("plan       none: the start is the goal within tol")
+    shift = branch_shift(result.final_state, result.goal)
+
+    def state(values: Sequence[float]) -> str:
+        return ", ".join(f"{v:+.6f}" for v in np.asarray(values) + shift)
+
+    for part in result.parts:
+        its = " " * 14 if optimal else f"{part.iterations:>3} iterations"
+        print(f"  {'steering ' if refined else ''}{part.name:<14} {its}  {part.duration:8.2f} s  "
+              f"end ({state(part.end_state)})")  # fmt: skip
+    print(f"final      ({state(result.final_state)})")
+    if shift.any():
+        own = []
+        for j in np.flatnonzero(shift):
+            raw, k = result.final_state[j], -round(shift[j] / (2 * np.pi))
+            turns = f"{'+' if k > 0 else '−'} {'' if abs(k) == 1 else abs(k)}2π"
+            own.append(f"{STATE_SYMBOLS[j]} = {raw:+.6f} = {raw - 2 * np.pi * k:+.6f} {turns}")
+        print(f"angles     printed in the goal's branch: the plan ends at {', '.join(own)} (it "
+              "reaches the goal modulo 2π; --json gives its own values)")  # fmt: skip
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
@@ -156,6 +194,7 @@ COMMANDS = {
     "play": "plan, play in MuJoCo, check, and write data, recording and video",
     "view": "open an existing run folder (or .rrd) in the Rerun viewer, running nothing",
     "campaign": "a Monte Carlo campaign of scenarios on Dask (Parquet)",
+    "demo": "the paper's example beside the minimum-time motion, both played and checked",
 }
 
 
@@ -165,7 +204,17 @@ def _add_plan(p: argparse.ArgumentParser) -> None:
     p.add_argument("--goal", type=state_arg, help="goal state ϑ,ϕ,ψ,x,y")
     _add_scenario_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--export", type=export_arg, metavar="FILE",
+                   help="also write the plan's exact controls (plan_exact.json, docs/replay.md)")  # fmt: skip
     p.set_defaults(func=_cmd_plan)
+
+
+def export_arg(text: str) -> Path:
+    """``plan --export FILE``: a path that is not a folder (checked before the planning)."""
+    path = path_arg(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder: give the file to write")
+    return path
 
 
 def _add_analyze(p: argparse.ArgumentParser) -> None:
@@ -191,6 +240,8 @@ def _add_command(name: str, p: argparse.ArgumentParser) -> None:
         from .app import play as module
     elif name == "view":
         from .app import view as module
+    elif name == "demo":
+        from .app import demo as module  # type: ignore[no-redef]
     else:
         from .batch import campaign as module
     module.add_arguments(p)
@@ -236,7 +287,8 @@ def choose_gl_backend() -> None:
 #: take such a value for an option, so it is joined to its option (``--start=-pi/2,...``).
 VALUE_OPTIONS = frozenset({"--start", "--goal", "--state", "--k", "--R", "--time-scale",
                            "--timelapse", "--fps"}) | numeric_flags(RobotSettings, PlannerOptions,
-                                                                    Faults, FeedbackOptions)  # fmt: skip
+                                                                    Faults, FeedbackOptions) \
+    | numeric_flags(MotionOptions, prefix=OPTIMAL)  # fmt: skip
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.|\(|pi)")
 
 
@@ -276,6 +328,24 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+@contextlib.contextmanager
+def deprecations_on_stderr() -> Iterator[None]:
+    """A :class:`FutureWarning` (a scenario key in its old section, say) printed as a
+    ``warning: ...`` line on stderr, without Python's file and line; other warnings as usual."""
+    with warnings.catch_warnings():
+        usual = warnings.showwarning
+
+        def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                 file: TextIO | None = None, line: str | None = None) -> None:  # fmt: skip
+            if issubclass(category, FutureWarning):
+                print(f"warning: {message}", file=sys.stderr)
+            else:
+                usual(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sphere-rotors``; returns the exit code."""
     choose_gl_backend()
@@ -286,13 +356,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .app.viewer import ViewerError
 
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(), deprecations_on_stderr():
             code = int(args.func(args) or 0)
             sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
             return code
     except (ParameterError, ScenarioError, UsageError, ViewerError, ValueError,
             MissingExtraError) as e:  # fmt: skip
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {printable(e, lines=True)}", file=sys.stderr)  # names from files too
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -302,7 +372,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BROKEN_PIPE
     except OSError as e:  # the disk is full, a device failed: no traceback
         where = f"{e.filename}: " if e.filename else ""
-        print(f"error: {where}{e.strerror or e}", file=sys.stderr)
+        print(f"error: {printable(where)}{e.strerror or e}", file=sys.stderr)
         return EXIT_FAILED
 
 

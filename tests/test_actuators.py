@@ -35,6 +35,7 @@ from sphere_rotors.simulation.playback import (
     with_setpoint,
 )
 from sphere_rotors.simulation.robot import SimRobot, build_robot
+from sphere_rotors.simulation.settings import GateOptions
 
 PAPER_START = (0.0, 0.0, 3 * math.pi / 4, 2.0, 2.0)
 ORIGIN = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -71,7 +72,7 @@ def test_startup_force_is_the_planned_one_and_within_the_margin(run, robot):
     assert run.actuator_peak <= PEAK
     report = check_run(run, robot)
     assert report.passed, report.reasons
-    assert report.actuator_force_max == pytest.approx(run.actuator_peak)
+    assert report.gates.actuator_force_max == pytest.approx(run.actuator_peak)
 
 
 def test_actuator_forces_are_mujocos(run, robot):
@@ -115,13 +116,13 @@ def test_a_saturated_run_is_not_ok_and_fails_its_gate(optimal, robot):
     assert not check_run(pb, weak).passed
     # A gate below a healthy run's peak fails it on that alone.
     healthy = play_plan(optimal, robot)
-    g = gate_run(healthy, robot, force_gate=0.5 * healthy.actuator_peak)
+    g = gate_run(healthy, robot, GateOptions(force_gate=0.5 * healthy.actuator_peak))
     assert len(g.reasons) == 1 and "actuator force" in g.reasons[0]
     assert gate_run(healthy, robot).passed and FORCE_GATE < 1.0
 
 
 def test_floor_friction_leaves_the_force_range():
-    default, slick = build_robot(), build_robot(friction=0.3)
+    default, slick = build_robot(), build_robot(mu=0.3)
     assert slick.mu == pytest.approx(0.3)
     assert slick.force_limit == pytest.approx(default.force_limit)
 

@@ -14,9 +14,9 @@ import pytest
 from sphere_rotors.app.viewer import free_port, rerun_executable
 from sphere_rotors.cli import main
 
-from .support import subprocess_env
+from .support import scenario_file, subprocess_env
 
-ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "commands.csv", "trace.npz", "report.json",
+ALL_FILES = {"plan.json", "plan.csv", "plan.npz", "plan_exact.json", "commands.csv", "trace.npz", "report.json",
              "report.md", "recording.rrd", "run.json"}  # fmt: skip
 #: A short motion (a few seconds of simulation) for the tests that need several runs.
 SHORT = """\
@@ -42,9 +42,7 @@ DATA_FILES = ("plan.json", "plan.csv", "report.json", "report.md")
 
 @pytest.fixture(scope="module")
 def short(tmp_path_factory) -> Path:
-    p = tmp_path_factory.mktemp("scenario") / "short.toml"
-    p.write_text(SHORT, encoding="utf-8")
-    return p
+    return scenario_file(tmp_path_factory, SHORT)
 
 
 @pytest.mark.slow
@@ -188,6 +186,7 @@ def test_serve_binds_loopback_only_and_stops_with_the_script(tmp_path, short):
             proc.wait()
     assert proc.returncode == 0, out.decode()[-2000:]
     assert b"127.0.0.1" in out and b"web viewer stopped" in out
+    assert b"may take up to a minute to load" in out and b"--native" in out
     time.sleep(0.5)
     assert not _listeners(web) and not _listeners(grpc), "the server outlived the script"
     # And no viewer process of this run is left.

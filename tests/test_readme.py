@@ -61,8 +61,9 @@ def test_option_tables_are_generated_from_the_declarations():
         text = page.read_text(encoding="utf-8")
         sections += [m.group(2) for m in tables.BLOCK.finditer(text)]
         assert tables.with_tables(text) == text, f"{page}: run scripts/option_tables.py --write"
-    # Every section's table stands once in the pages: robot, planner, simulation, faults, feedback.
-    assert sorted(sections) == sorted(tables.SECTIONS) and len(sections) == 5
+    # Every section's table stands once in the pages: robot, planner, optimal, simulation, faults,
+    # feedback.
+    assert sorted(sections) == sorted(tables.SECTIONS) and len(sections) == 6
 
 
 def test_readme_is_a_front_page():

@@ -9,10 +9,11 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     start = [0, 0, "3*pi/4", 2, 2]      # (ϑ, ϕ, ψ, x, y)
     goal  = [0, 0, 0, 0, 0]
 
-    [robot]          # k and c override the MJCF model's values (variants built in code)
+    [robot]          # k, c, R and friction override the MJCF model's values (variants built in code)
     k = 2.5
     c = 0.05
     R = 1.0
+    friction = 1.0           # μ of the shell-floor contact (was [simulation] friction)
 
     [planner]        # see PlannerOptions
     method = "optimal"       # or "steering" (the paper's strategy alone)
@@ -22,10 +23,15 @@ expressions of ``pi`` such as ``"3*pi/4"``)::
     max_iterations = 100
     timing = "linear"        # or "quintic"
 
+    [optimal]        # the minimum-time optimiser of method "optimal", see MotionOptions
+    time_cap = 1.6
+    time_slack = 2.0
+    intervals = 16
+    starts = 4
+
     [simulation]     # MuJoCo playback, see SimulationSettings
     closed_loop = false
     planner_k_scale = 1.0    # planner's k = model k × this (to test robustness)
-    friction = 1.0
     tolerance = 1e-3
     time_law = "optimal"     # or "uniform"; planning.timing
     friction_margin = 0.5    # fractions of μ, ctrlrange, forcerange the timing may use
@@ -48,18 +54,21 @@ import math
 import operator
 import re
 import tomllib
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from ..planning.feedback import FeedbackOptions
+from ..planning.motion_options import MotionOptions
 from ..planning.params import ParameterError, RobotParams
 from ..planning.planner_options import PlannerOptions
-from ..planning.schema import from_table
+from ..planning.schema import from_table, unknown_keys
 from ..planning.state import check_state
 from ..simulation.faults import Faults
 from ..simulation.scenario import Scenario
-from ..simulation.settings import RobotSettings, SimulationSettings
+from ..simulation.settings import MOVED_KEYS, RobotSettings, SimulationSettings, moved_key_message
+from .untrusted import UntrustedFileError, read_regular
 
 SCENARIO_DIR = Path(str(resources.files("sphere_rotors.app") / "scenarios"))
 
@@ -186,17 +195,40 @@ def _section(cls: type, table: Any, where: str) -> Any:
         raise ScenarioError(f"[{where}] {e}") from None
 
 
-_TOP = {"name", "description", "start", "goal", "robot", "planner", "simulation", "faults",
-        "feedback"}  # fmt: skip
+_TOP = {"name", "description", "start", "goal", "robot", "planner", "optimal", "simulation",
+        "faults", "feedback"}  # fmt: skip
+
+
+def move_deprecated_keys(data: dict, where: str = "") -> dict:
+    """``data`` (a scenario or campaign spec as parsed) with every key written in its old
+    section (:data:`~sphere_rotors.simulation.settings.MOVED_KEYS`) moved to its new one, each
+    with a :class:`FutureWarning` naming the new key (``where``: the file, for the message); the
+    same key in both sections is a :class:`ScenarioError`. ``data`` itself is not changed."""
+    out = dict(data)
+    for (old_s, key), (new_s, new_key) in MOVED_KEYS.items():
+        old = out.get(old_s)
+        if not isinstance(old, dict) or key not in old:
+            continue
+        new = out.get(new_s, {})
+        if not isinstance(new, dict):
+            continue  # reported as "[robot] must be a table" by the section's own check
+        if new_key in new:
+            raise ScenarioError(f"[{old_s}] {key} and [{new_s}] {new_key} both given: keep "
+                                f"[{new_s}] {new_key} only")  # fmt: skip
+        out[old_s] = {k: v for k, v in old.items() if k != key}
+        out[new_s] = {**new, new_key: old[key]}
+        msg = moved_key_message((old_s, key), (new_s, new_key))
+        warnings.warn(f"{where}: {msg}" if where else msg, FutureWarning, stacklevel=3)
+    return out
 
 
 def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = None) -> Scenario:
-    """Validate a scenario given as a dict (the parsed TOML)."""
-    unknown = sorted(set(data) - _TOP)
+    """Validate a scenario given as a dict (the parsed TOML); a key in its old section
+    (:func:`move_deprecated_keys`) is read in its new one, with a deprecation warning."""
+    unknown = unknown_keys(data, sorted(_TOP))
     if unknown:
-        raise ScenarioError(
-            f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_TOP))}"
-        )
+        raise ScenarioError(unknown)
+    data = move_deprecated_keys(data, "" if path is None else path.name)
     for key in ("start", "goal"):
         if key not in data:
             raise ScenarioError(f"missing '{key}' (a list of 5 values ϑ, ϕ, ψ, x, y)")
@@ -221,6 +253,7 @@ def parse_scenario(data: dict, *, name: str = "scenario", path: Path | None = No
         planner=_section(PlannerOptions, data.get("planner", {}), "planner"),
         simulation=sim, path=path, faults=_section(Faults, data.get("faults", {}), "faults"),
         feedback=_section(FeedbackOptions, data.get("feedback", {}), "feedback"),
+        optimal=_section(MotionOptions, data.get("optimal", {}), "optimal"),
     )  # fmt: skip
 
 
@@ -255,10 +288,20 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
     raise ScenarioError(f"no scenario file or shipped scenario {text!r} (shipped: {names})")
 
 
+#: The largest scenario or campaign spec file read [bytes] (the shipped ones are under 4 kB).
+TOML_MAX_BYTES = 2**20
+
+
 def read_toml_text(path: Path) -> str:
-    """The text of a TOML file; a UTF-8 byte-order mark (which TOML does not allow, and
-    ``tomllib`` reports as "Invalid statement (line 1, column 1)") is named."""
-    text = path.read_text(encoding="utf-8")
+    """The text of a TOML file: a regular file (no FIFO or device) of at most
+    :data:`TOML_MAX_BYTES`, else a :class:`ScenarioError` naming it; a UTF-8 byte-order mark
+    (which TOML does not allow, and ``tomllib`` reports as "Invalid statement (line 1,
+    column 1)") is named."""
+    try:
+        raw = read_regular(path, limit=TOML_MAX_BYTES)
+    except UntrustedFileError as e:
+        raise ScenarioError(str(e)) from None
+    text = raw.decode("utf-8")
     if text.startswith("\ufeff"):
         raise ScenarioError(
             f"{path}: starts with a UTF-8 byte-order mark (BOM), which TOML does not allow; "
