@@ -15,7 +15,8 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from sphere_rotors.estimation.eskf import ErrorStateFilter, FilterOptions
-from sphere_rotors.estimation.run import accuracy, run_filter
+from sphere_rotors.estimation.estimator import Estimator, Reading
+from sphere_rotors.estimation.run import accuracy, estimator_accuracy, run_filter
 from sphere_rotors.estimation.sensors import (
     DEG,
     AttitudeSpec,
@@ -203,9 +204,9 @@ def test_the_covariance_is_consistent(truth):
     assert min(nis_ok.values()) >= m_runs - 1, nis_ok
     # Overconfident: the filter believes the attitude sensors three times better than they are.
     meas = measure(truth, suite, 100)
-    told = dataclasses.replace(meas, attitude=tuple(dataclasses.replace(a, noise=a.noise / 3)
-                                                    for a in meas.attitude))  # fmt: skip
-    run = run_filter(told, suite, 1.0, opts)
+    told = dataclasses.replace(suite, attitude=tuple(dataclasses.replace(a, noise=a.noise / 3)
+                                                     for a in suite.attitude))  # fmt: skip
+    run = run_filter(meas, told, 1.0, opts)
     assert not _nis_inside(run.nis_attitude, 3)
     assert np.mean(accuracy(run, truth, meas).nees[every::every]) > hi
 
@@ -275,3 +276,78 @@ def test_bad_filter_input_names_the_argument():
     with pytest.raises(ValueError, match="seed"):
         measure(Truth(np.array([0.0, 1.0]), np.stack([np.eye(3)] * 2), np.zeros((2, 2))),
                 issue_suite(), -1)  # fmt: skip
+
+
+def _campaign_suite(attitude_deg: float, position_m: float) -> SensorSuite:
+    """One attitude estimate and motion capture's position at issue 34's campaign levels, each
+    at its own rate and 20 ms late, and the MPU-6050-class gyro (0.05 °/s, bias ≤ 0.5 °/s)."""
+    return SensorSuite(GyroSpec(rate=200.0),
+                       (AttitudeSpec(rate=100.0, delay=0.02, noise=attitude_deg * DEG),),
+                       PositionSpec(rate=50.0, delay=0.02, noise=position_m))  # fmt: skip
+
+
+@pytest.mark.parametrize(("attitude_deg", "position_m"), [(0.5, 0.2e-3), (2.5, 1e-3)])
+def test_the_accuracy_at_the_campaign_levels(truth, attitude_deg, position_m):
+    """At both ends of the campaign's ranges (attitude 0.5-2.5°, position 0.2-1 mm), 3 seeds,
+    from the end of the 2 s rest on (the motion and the rest after it), the filter's defaults:
+
+    - the attitude error's RMS is below a quarter of the raw sensor's (measured 1/13-1/16);
+    - the position error's RMS below 0.75 × the raw sensor's (measured 0.39-0.69: motion
+      capture is already good, the rolling constraint with a real floor's slip density adds
+      less);
+    - the bias ends within 0.1 °/s of the truth (it starts up to 0.5 °/s off);
+    - the mean NEES (8 for a consistent filter) within [2, 10]: neither overconfident nor
+      uselessly conservative (measured 3.8-6.9);
+    - the 99th percentile of each error is within :meth:`AccuracyReport.tolerance` (3 × RMS),
+      so that a goal tolerance of that size is one the estimate can judge."""
+    suite = _campaign_suite(attitude_deg, position_m)
+    rep = estimator_accuracy(truth, suite, 1.0, range(3), after=2.0)
+    assert rep.runs == 3
+    assert rep.attitude_rms < 0.25 * rep.raw_attitude_rms, rep
+    assert rep.raw_position_rms is not None
+    assert rep.position_rms < 0.75 * rep.raw_position_rms, rep
+    assert rep.bias_error < 0.1 * DEG, rep.bias_error / DEG
+    assert 2.0 <= rep.nees_mean <= 10.0, rep.nees_mean
+    tol_att, tol_pos = rep.tolerance()
+    assert rep.attitude_p99 <= tol_att and rep.position_p99 <= tol_pos, rep
+    # The raw figures are the specs' (per-axis std × √3, × √2): the comparison is fair.
+    assert rep.raw_attitude_rms == pytest.approx(attitude_deg * DEG * math.sqrt(3), rel=0.1)
+    assert rep.raw_position_rms == pytest.approx(position_m * math.sqrt(2), rel=0.1)
+
+
+def test_the_estimator_predicts_between_gyro_samples():
+    """``Estimator.update(readings, time)`` at a time between gyro samples gives the estimate
+    propagated there with the last rate, as if a gyro sample had ended at that time; the filter
+    itself stays at its gyro time."""
+    suite = issue_suite()
+    w = np.array([0.3, -0.2, 0.5])
+    a = Estimator(suite, 1.0, t0=0.0, state=(0.1, 0.2, 0.3, 0.0, 0.0))
+    b = Estimator(suite, 1.0, t0=0.0, state=(0.1, 0.2, 0.3, 0.0, 0.0))
+    a.update([Reading("gyro", 0.005, w)], 0.005)
+    b.update([Reading("gyro", 0.005, w)], 0.005)
+    mid = a.update([], 0.0075)
+    assert a.time == 0.005 and mid.t == 0.0075
+    ref = b.update([Reading("gyro", 0.0075, w)], 0.0075)
+    np.testing.assert_allclose(mid.rotation, ref.rotation, atol=1e-14)
+    np.testing.assert_allclose(mid.state, ref.state, atol=1e-14)
+    np.testing.assert_allclose(mid.error_covariance, ref.error_covariance, atol=1e-16)
+    # And it moved: the prediction is not the filter's last estimate.
+    assert np.abs(mid.state - a.filter.estimate().state).max() > 1e-4
+
+
+def test_bad_readings_name_the_problem():
+    est = Estimator(issue_suite(), 1.0, t0=0.0, state=np.zeros(5))
+    with pytest.raises(ValueError, match="kind"):
+        Reading("magnetometer", 0.0, np.zeros(3))
+    with pytest.raises(ValueError, match="stamp"):
+        Reading("gyro", float("nan"), np.zeros(3))
+    with pytest.raises(ValueError, match="sensor 5"):
+        est.update([Reading("attitude", 0.0, np.eye(3), sensor=5)], 0.0)
+    with pytest.raises(ValueError, match="before"):
+        est.update([Reading("gyro", 0.01, np.zeros(3))], 0.005)
+    with pytest.raises(ValueError, match="state"):
+        Estimator(issue_suite(), 1.0, t0=0.0, state=(0.0, np.inf, 0.0, 0.0, 0.0))
+    no_position = SensorSuite(position=None)
+    est = Estimator(no_position, 1.0, t0=0.0, state=np.zeros(5))
+    with pytest.raises(ValueError, match="no position sensor"):
+        est.update([Reading("position", 0.0, np.zeros(2))], 0.0)

@@ -213,15 +213,30 @@ class ErrorStateFilter:
 
     def estimate(self) -> Estimate:
         """The current estimate in the contact coordinates, with its covariance."""
-        s = self._state
+        return self._output(self._state, self.time)
+
+    def predicted(self, t: float) -> Estimate:
+        """The estimate at ``t`` ≥ the filter's time, propagated with the last gyro rate (held)
+        and without changing the filter: the state a controller acts on between gyro samples."""
+        t = check_finite("t", t)
+        if t < self.time - _EPS:
+            raise ParameterError(f"t = {t} is before the filter's time {self.time}")
+        if t <= self.time + _EPS or not self._past:
+            return self.estimate()
+        s = self._state.copy()
+        rate = self._past[-1].rate
+        assert rate is not None
+        self._predict(s, rate, t - self.time)
+        return self._output(s, t)
+
+    def _output(self, s: _Nominal, t: float) -> Estimate:
         angles = contact_angles_from_matrix(s.rot, reference=self._reference)
         self._reference = angles
         x = np.array([*angles, *s.p])
         jac = np.zeros((5, 8))
         jac[:3, ATT] = montana_matrix(x, self.radius)[:3]
         jac[3:, POS] = np.eye(2)
-        return Estimate(self.time, x, jac @ s.cov @ jac.T, s.rot.copy(), s.b.copy(),
-                        s.cov.copy())  # fmt: skip
+        return Estimate(t, x, jac @ s.cov @ jac.T, s.rot.copy(), s.b.copy(), s.cov.copy())
 
     # -- inputs
 

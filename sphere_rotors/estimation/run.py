@@ -1,7 +1,7 @@
 """Running the filter over recorded measurements, and its accuracy against the truth.
 
 :func:`run_filter` feeds a :class:`~sphere_rotors.estimation.sensors.Measurements` record to an
-:class:`~sphere_rotors.estimation.eskf.ErrorStateFilter` as a robot would receive it: the gyro
+:class:`~sphere_rotors.estimation.estimator.Estimator` as a robot would receive it: the gyro
 steps the filter, and every attitude or position sample is handed over when it *arrives*
 (stamp + delay), with its stamp. :func:`accuracy` compares the estimate with the truth and with
 the raw measurements' own error.
@@ -16,9 +16,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from ..planning.orientation import contact_angles_from_matrix
 from ..planning.params import ParameterError
-from .eskf import ErrorStateFilter, Estimate, FilterOptions, nees
-from .sensors import Measurements, SensorSuite, Truth
+from .eskf import Estimate, FilterOptions, nees
+from .estimator import Estimator, Reading
+from .sensors import Measurements, SensorSuite, Truth, measure
 
 #: Arrival times closer than this to a gyro time count as arrived by then [s].
 _EPS = 1e-9
@@ -36,9 +38,10 @@ class FilterRun:
     rotation, bias, error_covariance : ndarray, shape (K + 1, 3, 3), (K + 1, 3), (K + 1, 8, 8)
     dropped : int
         Measurements older than the filter's history window.
-    propagate_cpu, update_cpu : float
-        Mean CPU time of one gyro propagation and of one measurement update (re-propagation
-        of a delayed one included) [s].
+    step_cpu : float
+        Mean CPU time of one :meth:`~sphere_rotors.estimation.estimator.Estimator.update`: a
+        gyro interval and the corrections that arrived in it (re-propagation of delayed ones
+        included) [s].
     nis_attitude, nis_position : ndarray
         NIS of every attitude (χ² with 3 degrees of freedom) and position (2) measurement
         applied, in the order received.
@@ -51,8 +54,7 @@ class FilterRun:
     bias: NDArray[np.float64]
     error_covariance: NDArray[np.float64]
     dropped: int
-    propagate_cpu: float
-    update_cpu: float
+    step_cpu: float
     nis_attitude: NDArray[np.float64]
     nis_position: NDArray[np.float64]
 
@@ -69,7 +71,8 @@ def run_filter(meas: Measurements, suite: SensorSuite, radius: float,
 
     The filter starts from the first sample of the most accurate attitude sensor and of the
     position sensor (both stamped at the start, the robot at rest), which are then not used
-    again.
+    again. The noise model is ``suite``'s (a suite other than the one ``meas`` was drawn for
+    is a mis-told filter).
 
     Parameters
     ----------
@@ -85,53 +88,50 @@ def run_filter(meas: Measurements, suite: SensorSuite, radius: float,
     o = options if options is not None else FilterOptions()
     g = meas.gyro
     t0 = float(g.t[0])
-    best = min(range(len(meas.attitude)), key=lambda i: meas.attitude[i].noise)
+    best = min(range(len(suite.attitude)), key=lambda i: suite.attitude[i].noise)
     first = meas.attitude[best]
     if abs(first.stamp[0] - t0) > _EPS:
         raise ParameterError("the first attitude sample must be stamped at the first gyro time")
     if meas.position is not None:
-        p0, p_std = meas.position.value[0], meas.position.noise
+        p0 = meas.position.value[0]
     elif position is not None:
-        p0, p_std = np.asarray(position, dtype=float), o.position_prior
+        p0 = np.asarray(position, dtype=float)
     else:
         raise ParameterError("position: the start is needed when there is no position sensor")
-    filt = ErrorStateFilter(suite, radius, o, t0=t0, rotation=first.value[0], position=p0,
-                            rotation_std=first.noise, position_std=p_std)  # fmt: skip
-    events: list[tuple[float, float, int, str, NDArray[np.float64], float]] = []
+    x0 = np.array([*contact_angles_from_matrix(first.value[0]), *p0])
+    # The initial std's are the specs' (Estimator's defaults).
+    est = Estimator(suite, radius, t0=t0, state=x0, options=o)
+    events: list[tuple[float, int, Reading]] = []
     for s, stream in enumerate(meas.attitude):
         for j in range(1 if s == best else 0, stream.stamp.size):
-            events.append((stream.arrival[j], stream.stamp[j], s, "attitude", stream.value[j],
-                           stream.noise))  # fmt: skip
+            events.append((stream.arrival[j], s, Reading("attitude", stream.stamp[j],
+                                                         stream.value[j], s)))  # fmt: skip
     if meas.position is not None:
         ps = meas.position
         for j in range(1, ps.stamp.size):
-            events.append((ps.arrival[j], ps.stamp[j], -1, "position", ps.value[j], ps.noise))
-    events.sort(key=lambda e: (e[0], e[1], e[2]))
+            events.append((ps.arrival[j], -1, Reading("position", ps.stamp[j], ps.value[j])))
+    events.sort(key=lambda e: (e[0], e[2].stamp, e[1]))
     n = g.t.size
-    out = [filt.estimate()]
-    cpu_p = cpu_u = 0.0
-    nu, e = 0, 0
+    out = [est.filter.estimate()]
+    cpu, e = 0.0, 0
     for k in range(n - 1):
-        c0 = time.process_time()
-        filt.propagate(float(g.t[k + 1]), g.rate[k])
-        c1 = time.process_time()
-        cpu_p += c1 - c0
-        while e < len(events) and events[e][0] <= g.t[k + 1] + _EPS:
-            _, stamp, _, kind, value, noise = events[e]
-            if kind == "attitude":
-                filt.update_attitude(min(stamp, filt.time), value, noise)
-            else:
-                filt.update_position(min(stamp, filt.time), value, noise)
+        t1 = float(g.t[k + 1])
+        batch = [Reading("gyro", t1, g.rate[k])]
+        while e < len(events) and events[e][0] <= t1 + _EPS:
+            r = events[e][2]
+            # An arrival within _EPS after t1 is applied at t1 (its stamp no later).
+            batch.append(Reading(r.kind, min(r.stamp, t1), r.value, r.sensor))
             e += 1
-            nu += 1
-        cpu_u += time.process_time() - c1
-        out.append(filt.estimate())
+        c0 = time.process_time()
+        out.append(est.update(batch, t1))
+        cpu += time.process_time() - c0
+    filt = est.filter
     return FilterRun(
         t=np.array([x.t for x in out]), state=np.array([x.state for x in out]),
         covariance=np.array([x.covariance for x in out]),
         rotation=np.array([x.rotation for x in out]), bias=np.array([x.bias for x in out]),
         error_covariance=np.array([x.error_covariance for x in out]), dropped=filt.dropped,
-        propagate_cpu=cpu_p / max(n - 1, 1), update_cpu=cpu_u / max(nu, 1),
+        step_cpu=cpu / max(n - 1, 1),
         nis_attitude=np.array([v for _, k, v in filt.innovations if k == "attitude"]),
         nis_position=np.array([v for _, k, v in filt.innovations if k == "position"]),
     )  # fmt: skip
@@ -197,4 +197,85 @@ def accuracy(run: FilterRun, truth: Truth, meas: Measurements, *, after: float =
         raw_attitude_rms=tuple(float(np.sqrt(np.mean(_angles(s.value, s.true) ** 2)))
                                for s in meas.attitude),
         raw_position_rms=raw_p, nees=nees_all,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class AccuracyReport:
+    """The estimator's accuracy at one sensor suite's levels over seeded runs on one truth:
+    the figures a closed loop's goal tolerance follows from.
+
+    Attributes
+    ----------
+    runs : int
+    attitude_rms, position_rms : float
+        RMS over every run and sample (from ``after`` on) of the error angle [rad] and distance
+        [m] of the estimate against the truth.
+    attitude_p99, position_p99 : float
+        Their 99th percentiles.
+    raw_attitude_rms : float
+        The most accurate attitude sensor's own RMS error angle [rad].
+    raw_position_rms : float or None
+        The position sensor's RMS error distance [m].
+    bias_error : float
+        Largest per-axis bias error at the end, over the runs [rad/s].
+    nees_mean : float
+        Mean NEES of the 8-dimensional error state over runs and samples (8 for a consistent
+        filter).
+    step_cpu : float
+        Mean CPU time of one estimator update [s].
+    """
+
+    runs: int
+    attitude_rms: float
+    position_rms: float
+    attitude_p99: float
+    position_p99: float
+    raw_attitude_rms: float
+    raw_position_rms: float | None
+    bias_error: float
+    nees_mean: float
+    step_cpu: float
+
+    def tolerance(self, factor: float = 3.0) -> tuple[float, float]:
+        """A goal tolerance the estimate can judge: ``factor`` × the RMS error, as (attitude
+        angle [rad], centre distance [m]). Below the estimator's accuracy a goal test on the
+        estimate passes or fails by noise."""
+        if not (factor > 0 and np.isfinite(factor)):
+            raise ParameterError(f"factor must be positive and finite, got {factor!r}")
+        return factor * self.attitude_rms, factor * self.position_rms
+
+
+def estimator_accuracy(truth: Truth, suite: SensorSuite, radius: float, seeds: ArrayLike,
+                       options: FilterOptions | None = None, *,
+                       after: float = 0.0) -> AccuracyReport:  # fmt: skip
+    """Run the estimator on ``truth`` with the measurements of ``suite`` drawn for each seed,
+    and report its accuracy (:class:`AccuracyReport`) over the samples from ``after`` seconds
+    after the start on (a robot waits at rest while its estimate settles)."""
+    seeds = [int(s) for s in np.atleast_1d(np.asarray(seeds))]
+    if not seeds:
+        raise ParameterError("seeds: at least one is needed")
+    ang, dist, raw_a, raw_p, bias, ne, cpu = [], [], [], [], [], [], []
+    for seed in seeds:
+        meas = measure(truth, suite, seed)
+        run = run_filter(meas, suite, radius, options, position=truth.xy[0])
+        acc = accuracy(run, truth, meas, after=after)
+        rot, xy = truth.at(run.t)
+        keep = run.t >= run.t[0] + after
+        ang.append(_angles(rot, run.rotation)[keep])
+        dist.append(np.linalg.norm(xy - run.state[:, 3:], axis=-1)[keep])
+        raw_a.append(min(acc.raw_attitude_rms))
+        raw_p.append(acc.raw_position_rms)
+        bias.append(acc.bias_error)
+        ne.append(acc.nees[keep])
+        cpu.append(run.step_cpu)
+    a, d = np.concatenate(ang), np.concatenate(dist)
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
+    return AccuracyReport(
+        runs=len(seeds), attitude_rms=rms(a), position_rms=rms(d),
+        attitude_p99=float(np.quantile(a, 0.99)), position_p99=float(np.quantile(d, 0.99)),
+        raw_attitude_rms=rms(raw_a),
+        raw_position_rms=None if raw_p[0] is None else rms([float(p) for p in raw_p]),
+        bias_error=max(bias), nees_mean=float(np.mean(np.concatenate(ne))),
+        step_cpu=float(np.mean(cpu)),
     )  # fmt: skip
