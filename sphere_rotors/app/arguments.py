@@ -25,17 +25,28 @@ class UsageError(ValueError):
     """Bad command-line input (exit code 2)."""
 
 
-def state_arg(text: str) -> tuple[float, ...]:
-    """Five comma-separated numbers or expressions of pi: ``ϑ,ϕ,ψ,x,y``."""
+def _numbers_arg(text: str, names: str) -> tuple[float, ...]:
+    """Comma-separated numbers or expressions of pi, one per name of ``names`` (``ϑ,ϕ,ψ,x,y``)."""
     parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 5 or any(not p for p in parts):
+    n = len(names.split(","))
+    if len(parts) != n or any(not p for p in parts):
         raise argparse.ArgumentTypeError(
-            f"expected 5 comma-separated values ϑ,ϕ,ψ,x,y (none empty), got {text!r}"
+            f"expected {n} comma-separated values {names} (none empty), got {text!r}"
         )
     try:
         return tuple(eval_expression(p, f"value {i + 1}") for i, p in enumerate(parts))
     except ScenarioError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def state_arg(text: str) -> tuple[float, ...]:
+    """Five comma-separated numbers or expressions of pi: ``ϑ,ϕ,ψ,x,y``."""
+    return _numbers_arg(text, "ϑ,ϕ,ψ,x,y")
+
+
+def vector_arg(text: str) -> tuple[float, ...]:
+    """A vector option's three comma-separated numbers: ``x,y,z``."""
+    return _numbers_arg(text, "x,y,z")
 
 
 def float_arg(text: str) -> float:
@@ -157,6 +168,8 @@ def add_option_flags(group: Any, cls: type, *, prefix: str = "") -> None:
             kw["action"] = argparse.BooleanOptionalAction
         elif o.kind == "str":
             kw["choices"] = o.choices
+        elif o.kind == "vector":
+            kw["type"], kw["metavar"] = vector_arg, "X,Y,Z"
         else:
             kw["type"] = int if o.kind == "int" else float_arg
         group.add_argument(option_flag(o, prefix), **kw)
@@ -171,4 +184,4 @@ def option_values(args: argparse.Namespace, cls: type, *, prefix: str = "") -> d
 def numeric_flags(*classes: type, prefix: str = "") -> frozenset[str]:
     """The flags of the numeric options of ``classes`` (their values may start with a minus)."""
     return frozenset(option_flag(o, prefix) for cls in classes for o in options_of(cls)
-                     if o.kind in ("int", "float"))  # fmt: skip
+                     if o.kind in ("int", "float", "vector"))  # fmt: skip

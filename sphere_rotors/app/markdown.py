@@ -76,6 +76,8 @@ def options_table(cls: type) -> list[str]:
         choices = " \\| ".join(f"`{c}`" for c in o.choices) if o.choices else ""
         help_ = (f"{o.group}: {o.help}" if o.group else o.help).replace("|", "\\|")
         shown = str(o.default).lower() if o.kind == "bool" else o.default
+        if o.kind == "vector" and o.default is not None:
+            shown = "[" + ", ".join(f"{v:g}" for v in o.default) + "]"
         default = "none" if o.default is None else f"`{shown}`"
         rows.append((f"`{o.name}`", kind, default, choices or o.interval, o.unit, help_))
     return table(("key", "type", "default", "values", "unit", "meaning"), rows)

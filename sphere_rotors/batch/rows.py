@@ -21,6 +21,24 @@ from ..simulation.scenario import SECTIONS
 #: Prefixes of the option columns in a row, per section.
 COLUMN_PREFIXES = {"robot": "robot", "planner": "planner", "optimal": "optimal",
                    "simulation": "sim", "faults": "fault", "feedback": "feedback"}  # fmt: skip
+#: Suffixes of the columns of a vector option (``robot_com_offset_x``, ...).
+VECTOR_AXES = ("x", "y", "z")
+
+
+def option_columns() -> list[tuple[str, Any, str, int | None]]:
+    """(column, option, section, component) of every option column: one per scalar option
+    (component None), one float column per component of a vector option."""
+    out: list[tuple[str, Any, str, int | None]] = []
+    for s, cls in SECTIONS.items():
+        for o in options_of(cls):
+            name = f"{COLUMN_PREFIXES[s]}_{o.name}"
+            if o.kind == "vector":
+                out += [(f"{name}_{a}", o, s, i) for i, a in enumerate(VECTOR_AXES)]
+            else:
+                out.append((name, o, s, None))
+    return out
+
+
 #: Points of the planned contact path kept per case (the report's overlay).
 PATH_POINTS = 400
 #: Columns that are not reproducible (wall clock, where it ran).
@@ -41,8 +59,7 @@ def _schema_fields() -> list[tuple[str, str]]:
     cols += [(f"start_{n}", "float") for n in STATE_NAMES]
     cols += [(f"goal_{n}", "float") for n in STATE_NAMES]
     cols += [("distance", "float"), ("heading_change", "float")]
-    cols += [(f"{COLUMN_PREFIXES[s]}_{o.name}", o.kind) for s, cls in SECTIONS.items()
-             for o in options_of(cls)]  # fmt: skip
+    cols += [(c, o.kind if i is None else "float") for c, o, _, i in option_columns()]
     cols += [("status", "str"), ("passed", "bool"), ("lost", "bool"), ("cause", "str"),
              ("error", "str"), ("traceback", "str"),
              ("model_k", "float"), ("model_c", "float"), ("model_R", "float"),
@@ -82,8 +99,8 @@ def _column_units() -> dict[str, str]:
     """The unit of every numeric column of a row ("1": a ratio)."""
     units = {f"{w}_{n}": u for w in ("start", "goal", "final_error")
              for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True)}  # fmt: skip
-    units |= {f"{COLUMN_PREFIXES[s]}_{o.name}": o.unit or "1" for s, cls in SECTIONS.items()
-              for o in options_of(cls) if o.kind in ("float", "int")}  # fmt: skip
+    units |= {c: o.unit or "1" for c, o, _, _ in option_columns()
+              if o.kind in ("float", "int", "vector")}  # fmt: skip
     units |= {f"path_{n}": u for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True)}
     units |= dict.fromkeys(("final_error", "max_error", "fidelity_error", "goal_error",
                             "plan_final_error", "closed_loop_goal_error", "open_loop_max_error",
@@ -150,10 +167,11 @@ def input_columns(case: dict) -> dict[str, Any]:
         row["heading_change"] = abs(float(d[2]))
     except (TypeError, ValueError):
         pass
-    for section, cls in SECTIONS.items():
-        given = sc.get(section, {})
-        for o in options_of(cls):
-            row[f"{COLUMN_PREFIXES[section]}_{o.name}"] = given.get(o.name, o.default)
+    for column, o, section, i in option_columns():
+        v = sc.get(section, {}).get(o.name, o.default)
+        if i is not None:  # a vector's component (None where the value is not a vector)
+            v = v[i] if isinstance(v, list | tuple) and len(v) > i else None
+        row[column] = v
     return row
 
 

@@ -25,7 +25,7 @@ from ..app.scenario_files import (
     toml_text,
 )
 from ..planning.params import ParameterError
-from ..planning.schema import nearest_key, option_named, options_of, unknown_keys
+from ..planning.schema import VECTOR_SIZE, nearest_key, option_named, options_of, unknown_keys
 from ..planning.state import MAX_ANGLE, MAX_POSITION, STATE_NAMES
 from ..simulation.scenario import SECTIONS
 from ..simulation.settings import MOVED_KEYS
@@ -100,6 +100,10 @@ def _value(v: Any, kind: str, where: str) -> Any:
         if not math.isfinite(x):
             raise CampaignError(f"{where}: must be finite, got {x}")
         return x
+    if kind == "vector":  # a list, as a scenario file writes it
+        if not isinstance(v, list) or len(v) != VECTOR_SIZE:
+            raise CampaignError(f"{where}: expected a list of {VECTOR_SIZE} numbers, got {v!r}")
+        return [_value(x, "float", f"{where}[{i}]") for i, x in enumerate(v)]
     if kind == "int":
         if isinstance(v, bool) or not isinstance(v, int):
             raise CampaignError(f"{where}: expected an integer, got {v!r}")
@@ -129,13 +133,13 @@ def parse_distribution(v: Any, kind: str, where: str) -> Distribution:
     dist, arg = next(iter(v.items()))
     if not isinstance(arg, list) or not arg:
         raise CampaignError(f"{where}: {dist} needs a non-empty list, got {arg!r}")
+    if dist in ("uniform", "loguniform") and kind != "float":
+        raise CampaignError(f"{where}: {dist} needs a real-valued key; use choice or grid")
     try:
         vals = tuple(_value(a, kind, f"{where}.{dist}[{j}]") for j, a in enumerate(arg))
     except ScenarioError as e:
         raise CampaignError(str(e)) from None
     if dist in ("uniform", "loguniform"):
-        if kind != "float":
-            raise CampaignError(f"{where}: {dist} needs a real-valued key; use choice or grid")
         if len(vals) != 2 or vals[0] > vals[1]:
             raise CampaignError(f"{where}: {dist} = [lo, hi] with lo <= hi, got {arg!r}")
         if dist == "loguniform" and vals[0] <= 0:

@@ -34,7 +34,9 @@ from .params import ParameterError, check_finite
 
 #: Key of the declaration in a dataclass field's metadata.
 _KEY = "sphere_rotors.option"
-KINDS = ("bool", "int", "str", "float")
+KINDS = ("bool", "int", "str", "float", "vector")
+#: Length of a ``vector`` option (a point or direction in 3-space, such as a body-frame offset).
+VECTOR_SIZE = 3
 
 
 def number_text(v: float) -> str:
@@ -74,7 +76,9 @@ class Option:
     name : str
         The option's name in scenario files, flags, columns and messages (usually ``attr``).
     kind : str
-        ``bool``, ``int``, ``str`` or ``float`` (from the field's annotation).
+        ``bool``, ``int``, ``str``, ``float`` or ``vector`` (from the field's annotation; a
+        vector, annotated ``tuple[float, float, float]``, is :data:`VECTOR_SIZE` numbers, each
+        within the bounds).
     optional : bool
         ``None`` is allowed (the annotation includes ``None``).
     default : Any
@@ -148,6 +152,16 @@ class Option:
             if self.choices is not None and value not in self.choices:
                 raise ParameterError(f"{name} must be one of {self.choices}, got {value!r}")
             return
+        if self.kind == "vector":
+            if (isinstance(value, str | bytes | Mapping) or not isinstance(value, Iterable)
+                    or len(items := list(value)) != VECTOR_SIZE):  # fmt: skip
+                raise ParameterError(f"{name} must be {VECTOR_SIZE} numbers (x, y, z), got "
+                                     f"{value!r}")  # fmt: skip
+            for i, x in enumerate(items):
+                if isinstance(x, bool | np.bool_):
+                    raise ParameterError(f"{name}[{i}] must be a number, got {x!r}")
+                self._check_bounds(check_finite(f"{name}[{i}]", x), x)
+            return
         if self.kind == "int":
             if isinstance(value, bool) or not isinstance(value, int | np.integer):
                 raise ParameterError(f"{name} must be an integer, got {value!r}")
@@ -208,6 +222,8 @@ def inherit(cls: type, attr: str, **changes: Any) -> Any:
 def _kind(annotation: Any) -> tuple[str, bool]:
     """(kind, optional) of a field annotation such as ``"float | None"``."""
     text = str(annotation)
+    if "tuple" in text:
+        return "vector", "None" in text
     kind = next(k for k in KINDS if k in text)
     return kind, "None" in text
 
@@ -289,8 +305,9 @@ def unknown_keys(given: Iterable[str], allowed: Iterable[str]) -> str | None:
 def from_table(cls: type, table: Mapping[str, Any], *, number: Callable[[Any, str], float]) -> Any:
     """An options instance from a table of ``{name: value}`` (a scenario file's section).
 
-    Values must have their option's kind: ``true``/``false``, an integer, a string, or a number
-    (converted by ``number(value, name)``, which may accept expressions). Unknown names, values of
+    Values must have their option's kind: ``true``/``false``, an integer, a string, a number
+    (converted by ``number(value, name)``, which may accept expressions), or a list of
+    :data:`VECTOR_SIZE` numbers for a vector. Unknown names, values of
     the wrong kind and values outside their range raise :class:`ParameterError` naming the
     option.
     """
@@ -310,6 +327,11 @@ def from_table(cls: type, table: Mapping[str, Any], *, number: Callable[[Any, st
         elif o.kind == "str":
             if not isinstance(value, str):
                 raise ParameterError(f"{key}: expected a string, got {value!r}")
+        elif o.kind == "vector":
+            if not isinstance(value, list) or len(value) != VECTOR_SIZE:
+                raise ParameterError(f"{key}: expected a list of {VECTOR_SIZE} numbers "
+                                     f"[x, y, z], got {value!r}")  # fmt: skip
+            value = tuple(number(v, f"{key}[{i}]") for i, v in enumerate(value))
         else:
             value = number(value, key)
         kwargs[o.attr] = value
@@ -330,6 +352,9 @@ class Options:
 
     def __post_init__(self) -> None:
         check(self)
+        for o in options_of(type(self)):  # a vector given as any sequence is kept as a tuple
+            if o.kind == "vector" and (v := getattr(self, o.attr)) is not None:
+                object.__setattr__(self, o.attr, tuple(float(x) for x in v))
         self.check_combination()
 
     def check_combination(self) -> None:

@@ -20,12 +20,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .faults import Faults
-from .mjcf import ACTUATORS, SHELL_BODY, compile_model, robot_spec
+from .mass_offset import move_com
+from .mjcf import ACTUATORS, SHELL_BODY, ModelError, compile_model, robot_spec
 from .playback import initial_physics_state
 from .robot import SimRobot
 from .scenario import Scenario
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+#: Relative difference (of R) between the scenario's and the built robot's CoM offsets allowed.
+_COM_TOL = 1e-9
 
 
 def plant_for(scenario: Scenario, nominal: SimRobot) -> SimRobot:
@@ -42,10 +45,19 @@ def plant_for(scenario: Scenario, nominal: SimRobot) -> SimRobot:
     ModelError
         When the variant cannot be built (the message names the parameter).
     """
-    f = scenario.faults
+    f, r = scenario.faults, scenario.robot
+    # The nominal robot carries [robot] com_offset (build_robot builds it in); one built without
+    # it would simulate a balanced robot for an unbalanced scenario, silently.
+    d = math.sqrt(sum(x * x for x in r.com_offset))
+    if abs(nominal.physical.com_offset - d) > _COM_TOL * nominal.physical.R:
+        raise ModelError(
+            f"[robot] com_offset = {list(r.com_offset)} m, but the robot was built with its centre "
+            f"of mass {nominal.physical.com_offset:.6g} m from the centre: build it with "
+            "build_robot(com_offset=...)"
+        )
     if not f.plant_changed:
         return nominal
-    r, sim, p = scenario.robot, scenario.simulation, nominal.physical
+    sim, p = scenario.simulation, nominal.physical
     inertia_changed = f.plant_k_scale != 1.0 or f.plant_c_scale != 1.0
     spec = robot_spec(
         k=p.k * f.plant_k_scale if inertia_changed else r.k,
@@ -53,6 +65,7 @@ def plant_for(scenario: Scenario, nominal: SimRobot) -> SimRobot:
         R=p.R * f.plant_R_scale if f.plant_R_scale != 1.0 else r.R,
         mu=r.mu, actuator=sim.actuator,
     )  # fmt: skip
+    move_com(spec, r.com_offset)  # the nominal robot's (zero: untouched)
     bodies = [spec.body(SHELL_BODY), *spec.body(SHELL_BODY).find_all(mujoco.mjtObj.mjOBJ_BODY)]
     if f.plant_mass_scale != 1.0:
         for body in bodies:

@@ -23,6 +23,7 @@ from ..planning.plan import Plan
 from ..planning.timing.limits import FrictionCone, RotorSpeedLimit, RotorTorqueLimit, TimeLimits
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import TimePlan, time_plan
+from .mass_offset import move_com
 from .mjcf import (
     ACTUATORS,
     FREE_JOINT,
@@ -261,11 +262,14 @@ def build_robot(
     c: float | None = None,
     R: float | None = None,
     mu: float | None = None,
+    com_offset: tuple[float, float, float] | None = None,
     actuator: str = "intvelocity",
     planner_k_scale: float = 1.0,
 ) -> SimRobot:
     """Build the robot: the shipped MJCF scene, edited in code to the requested parameters
-    (:func:`sphere_rotors.simulation.mjcf.robot_spec`), compiled once more, and read once.
+    (:func:`sphere_rotors.simulation.mjcf.robot_spec`; ``com_offset``, the centre of mass
+    from the sphere's centre in the shell frame [m], by
+    :func:`~sphere_rotors.simulation.mass_offset.move_com`), compiled once more, and read once.
 
     Raises
     ------
@@ -273,4 +277,6 @@ def build_robot(
         If the variant cannot be built (the message names the parameter).
     """
     spec = robot_spec(k=k, c=c, R=R, mu=mu, actuator=actuator)
+    if com_offset is not None:
+        move_com(spec, com_offset)
     return SimRobot.from_model(compile_model(spec), planner_k_scale=planner_k_scale)

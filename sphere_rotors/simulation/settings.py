@@ -6,12 +6,18 @@ imports MuJoCo, which reads ``MUJOCO_GL`` when it is first imported.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..planning.schema import Options, inherit, option, subset
+from ..planning.params import ParameterError
+from ..planning.schema import Options, inherit, number_text, option, subset
 from ..planning.timing.options import TimingOptions
 from .actuators import ACTUATOR_TYPES
+
+#: The shipped model's shell radius [m] (``models/sphere_rotors``; a test reads it from MuJoCo):
+#: the bound of ``[robot] com_offset`` when the scenario does not set ``R``.
+MODEL_R = 1.0
 
 
 @dataclass(frozen=True)
@@ -27,6 +33,21 @@ class RobotSettings(Options):
     mu: float | None = option(None, ge=1e-3, le=1e2, name="friction",
                               help="μ, the sliding friction coefficient of the shell-floor "
                               "contact (the model's: 1)")  # fmt: skip
+    com_offset: tuple[float, float, float] = option(
+        (0.0, 0.0, 0.0), ge=-1e3, le=1e3, unit="m",
+        help="centre of mass of the robot relative to the shell's centre, shell frame "
+        "(n1, n2, n3); inside the shell, |d| < R")  # fmt: skip
+
+    def check_combination(self) -> None:
+        """The centre of mass must lie inside the shell: ``|com_offset| < R`` (R the scenario's,
+        else the shipped model's :data:`MODEL_R`)."""
+        d = math.sqrt(sum(x * x for x in self.com_offset))
+        radius = MODEL_R if self.R is None else self.R
+        if d >= radius:
+            raise ParameterError(
+                f"com_offset: |d| = {number_text(d)} m puts the centre of mass outside the shell "
+                f"(radius R = {number_text(radius)} m); it must be < R"
+            )
 
 
 #: Keys that moved from one section to another: (old section, key) → (new section, key). A file
