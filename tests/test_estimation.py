@@ -298,8 +298,8 @@ def test_the_accuracy_at_the_campaign_levels(truth, attitude_deg, position_m):
     - the bias ends within 0.1 °/s of the truth (it starts up to 0.5 °/s off);
     - the mean NEES (8 for a consistent filter) within [2, 10]: neither overconfident nor
       uselessly conservative (measured 3.8-6.9);
-    - the 99th percentile of each error is within :meth:`AccuracyReport.tolerance` (3 × RMS),
-      so that a goal tolerance of that size is one the estimate can judge."""
+    - the tolerance it states (:meth:`AccuracyReport.tolerance`, the 99th percentiles) holds
+      on 2 other seeds: at most 3 % of their samples' errors exceed it (1 % expected)."""
     suite = _campaign_suite(attitude_deg, position_m)
     rep = estimator_accuracy(truth, suite, 1.0, range(3), after=2.0)
     assert rep.runs == 3
@@ -309,7 +309,9 @@ def test_the_accuracy_at_the_campaign_levels(truth, attitude_deg, position_m):
     assert rep.bias_error < 0.1 * DEG, rep.bias_error / DEG
     assert 2.0 <= rep.nees_mean <= 10.0, rep.nees_mean
     tol_att, tol_pos = rep.tolerance()
-    assert rep.attitude_p99 <= tol_att and rep.position_p99 <= tol_pos, rep
+    other = estimator_accuracy(truth, suite, 1.0, range(10, 12), after=2.0)
+    assert np.mean(other.attitude_errors > tol_att) <= 0.03
+    assert np.mean(other.position_errors > tol_pos) <= 0.03
     # The raw figures are the specs' (per-axis std × √3, × √2): the comparison is fair.
     assert rep.raw_attitude_rms == pytest.approx(attitude_deg * DEG * math.sqrt(3), rel=0.1)
     assert rep.raw_position_rms == pytest.approx(position_m * math.sqrt(2), rel=0.1)

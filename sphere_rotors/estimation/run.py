@@ -10,7 +10,7 @@ the raw measurements' own error.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -224,6 +224,8 @@ class AccuracyReport:
         filter).
     step_cpu : float
         Mean CPU time of one estimator update [s].
+    attitude_errors, position_errors : ndarray
+        Every sample's error angle [rad] and distance [m], runs one after the other.
     """
 
     runs: int
@@ -236,14 +238,17 @@ class AccuracyReport:
     bias_error: float
     nees_mean: float
     step_cpu: float
+    attitude_errors: NDArray[np.float64] = field(repr=False)
+    position_errors: NDArray[np.float64] = field(repr=False)
 
-    def tolerance(self, factor: float = 3.0) -> tuple[float, float]:
-        """A goal tolerance the estimate can judge: ``factor`` × the RMS error, as (attitude
-        angle [rad], centre distance [m]). Below the estimator's accuracy a goal test on the
-        estimate passes or fails by noise."""
-        if not (factor > 0 and np.isfinite(factor)):
-            raise ParameterError(f"factor must be positive and finite, got {factor!r}")
-        return factor * self.attitude_rms, factor * self.position_rms
+    def tolerance(self, margin: float = 1.0) -> tuple[float, float]:
+        """What the estimate adds to a goal test: the 99th percentiles of its error × ``margin``,
+        as (attitude angle [rad], centre distance [m]). A goal test on the estimate within
+        ``tol`` leaves the true state within ``tol`` + this 99 % of the time, so the verdict on
+        the truth is judged at that sum; a ``tol`` below it is passed or failed by noise."""
+        if not (margin > 0 and np.isfinite(margin)):
+            raise ParameterError(f"margin must be positive and finite, got {margin!r}")
+        return margin * self.attitude_p99, margin * self.position_p99
 
 
 def estimator_accuracy(truth: Truth, suite: SensorSuite, radius: float, seeds: ArrayLike,
@@ -277,5 +282,5 @@ def estimator_accuracy(truth: Truth, suite: SensorSuite, radius: float, seeds: A
         raw_attitude_rms=rms(raw_a),
         raw_position_rms=None if raw_p[0] is None else rms([float(p) for p in raw_p]),
         bias_error=max(bias), nees_mean=float(np.mean(np.concatenate(ne))),
-        step_cpu=float(np.mean(cpu)),
+        step_cpu=float(np.mean(cpu)), attitude_errors=a, position_errors=d,
     )  # fmt: skip
