@@ -51,9 +51,10 @@ def plant_for(scenario: Scenario, nominal: SimRobot) -> SimRobot:
     d = math.sqrt(sum(x * x for x in r.com_offset))
     if abs(nominal.physical.com_offset - d) > _COM_TOL * nominal.physical.R:
         raise ModelError(
-            f"[robot] com_offset = {list(r.com_offset)} m, but the robot was built with its centre "
-            f"of mass {nominal.physical.com_offset:.6g} m from the centre: build it with "
-            "build_robot(com_offset=...)"
+            f"[robot] com_offset = {list(r.com_offset)} m, but the robot to simulate has its "
+            f"centre of mass {nominal.physical.com_offset:.6g} m from the centre (built without "
+            "the offset; build_robot(com_offset=...) builds it in): refused rather than simulate "
+            "another robot"
         )
     if not f.plant_changed:
         return nominal
