@@ -37,7 +37,7 @@ def test_a_100_m_roll_that_drifts_open_loop_passes_tracked():
     playback, open_loop = run.open_loop
     assert playback.correction is None  # the open loop: nothing corrected
     assert not open_loop.passed and open_loop.drift_only
-    assert max(open_loop.max_error) > 1e-3  # 2.5e-3 when measured
+    assert max(open_loop.gates.max_error) > 1e-3  # 2.5e-3 when measured
     assert max(open_loop.fidelity_error) < 1e-3  # MuJoCo realises the plan: it drifted
     assert run.passed, run.checks.reasons
     assert 0.0 < run.checks.gates.correction_max < 1e-4  # 2.2e-5 rad/s when measured
@@ -45,7 +45,7 @@ def test_a_100_m_roll_that_drifts_open_loop_passes_tracked():
     rec = json.loads(json.dumps(run.to_dict(series_points=0)))
     assert rec["playback"]["tracked"] is True
     assert rec["open_loop"]["passed"] is False
-    assert max(rec["open_loop"]["max_error"]) == pytest.approx(max(open_loop.max_error))
+    assert max(rec["open_loop"]["max_error"]) == pytest.approx(max(open_loop.gates.max_error))
     assert rec["correction_max"] == run.checks.gates.correction_max
     assert not run.open_loop_reached  # the open loop's own goal error, not the tracked run's
 
