@@ -16,6 +16,7 @@ from scipy.stats import chi2
 
 from sphere_rotors.estimation.eskf import ErrorStateFilter, FilterOptions
 from sphere_rotors.estimation.estimator import Estimator, Reading
+from sphere_rotors.estimation.online import SensorStream
 from sphere_rotors.estimation.run import accuracy, estimator_accuracy, run_filter
 from sphere_rotors.estimation.sensors import (
     DEG,
@@ -353,3 +354,47 @@ def test_bad_readings_name_the_problem():
     est = Estimator(no_position, 1.0, t0=0.0, state=np.zeros(5))
     with pytest.raises(ValueError, match="no position sensor"):
         est.update([Reading("position", 0.0, np.zeros(2))], 0.0)
+
+
+def test_the_online_sensors_feed_the_estimator_step_by_step(truth):
+    """SensorStream sampled at MuJoCo's 0.5 ms steps along the played motion, each step's
+    readings handed to Estimator.update: every reading has arrived (stamp + delay ≤ now) and
+    none is stamped after the filter's time; each sensor gives its rate; the estimate is as
+    good as offline (attitude RMS below a quarter of the raw error, position below 0.75 ×,
+    the bias within 0.1 °/s); the same seed gives the same readings."""
+    suite = _campaign_suite(2.5, 1e-3)
+    dt = 5e-4
+    times = np.arange(truth.t[0], truth.t[-1], dt)
+    rots, xys = truth.at(times)
+    stream = SensorStream(suite, seed=3, t0=times[0])
+    est = Estimator(suite, 1.0, t0=times[0], state=(*contact_angles_from_matrix(rots[0]), *xys[0]))
+    counts = {"gyro": 0, "attitude": 0, "position": 0}
+    delays = {"attitude": suite.attitude[0].delay, "position": suite.position.delay}
+    ang, dist, first = [], [], []
+    for i, (t, rot, xy) in enumerate(zip(times, rots, xys, strict=True)):
+        readings = stream.sample(t, rot, xy)
+        if i < 100:
+            first += readings
+        for r in readings:
+            counts[r.kind] += 1
+            assert r.stamp + delays.get(r.kind, 0.0) <= t + 1e-9
+        e = est.update(readings, t)
+        if t >= times[0] + 2.0:  # after the rest, as the offline figures
+            ang.append(np.linalg.norm(log_so3(rot @ e.rotation.T)))
+            dist.append(np.linalg.norm(xy - e.state[3:]))
+    span = times[-1] - times[0]
+    for kind, spec in (("gyro", suite.gyro), ("attitude", suite.attitude[0]),
+                       ("position", suite.position)):  # fmt: skip
+        assert abs(counts[kind] - span * spec.rate) <= spec.rate * 0.03, (kind, counts[kind])
+    raw_att, raw_pos = 2.5 * DEG * math.sqrt(3), 1e-3 * math.sqrt(2)
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
+    assert rms(ang) < 0.25 * raw_att, rms(ang) / DEG
+    assert rms(dist) < 0.75 * raw_pos, rms(dist)
+    assert np.abs(est.filter.estimate().bias - stream.bias).max() < 0.1 * DEG
+    again = SensorStream(suite, seed=3, t0=times[0])
+    replay = [r for t, rot, xy in zip(times[:100], rots[:100], xys[:100], strict=True)
+              for r in again.sample(t, rot, xy)]  # fmt: skip
+    assert len(replay) == len(first) > 0
+    for a, b in zip(first, replay, strict=True):
+        assert a.kind == b.kind and a.stamp == b.stamp
+        np.testing.assert_array_equal(a.value, b.value)
