@@ -187,6 +187,7 @@ def _run(model, robot, start, seconds):
     return contact_angles_from_quaternion(data.qpos[a + 3 : a + 7], reference=start[:3])
 
 
+@pytest.mark.slow
 def test_mujoco_rests_at_the_rest_attitude():
     """A shell with a 4.9 mm offset (rotors held) placed at rest_attitude stays there for 3 s
     (1e-6 rad); placed balanced-upright it rolls away; with the shell's rotation damped it

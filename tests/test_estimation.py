@@ -89,6 +89,7 @@ def issue_run(truth):
     return suite, meas, run, accuracy(run, truth, meas)
 
 
+@pytest.mark.slow
 def test_the_estimate_is_well_below_the_raw_measurement_error(issue_run, truth):
     """Issue 34's worst levels (BNO085 3.5°, mocap 0.5° and 1 mm, 20 ms delay, MPU-6050 gyro
     with a 0.5 °/s bias): the filtered attitude's RMS error is below half of the best attitude
@@ -139,6 +140,7 @@ def _feed(meas, suite, *, use_stamps: bool, until: float):
     return f
 
 
+@pytest.mark.slow
 def test_delayed_measurements_are_handled_exactly(truth):
     """Measurements 20, 5 and 12 ms late (so arriving out of their stamps' order), re-propagated
     from their stamps, give the same estimate as the same measurements processed on time in
@@ -175,6 +177,7 @@ def _nis_inside(values: np.ndarray, dof: int) -> bool:
     return bool(lo < values.mean() < hi)
 
 
+@pytest.mark.slow
 def test_the_covariance_is_consistent(truth):
     """Monte Carlo over 12 seeds at issue 34's worst levels, against the MuJoCo truth.
 
@@ -212,6 +215,7 @@ def test_the_covariance_is_consistent(truth):
     assert np.mean(accuracy(run, truth, meas).nees[every::every]) > hi
 
 
+@pytest.mark.slow
 def test_the_rolling_constraint_links_rotation_and_position(truth):
     """Without a position sensor, the centre follows from the gyro through the rolling
     constraint (a few mm after 1.5 m); a random-walk model instead loses it."""
@@ -226,6 +230,7 @@ def test_the_rolling_constraint_links_rotation_and_position(truth):
     assert walked.position_max > 1.0, walked.position_max
 
 
+@pytest.mark.slow
 def test_same_seed_same_numbers(truth):
     suite = issue_suite(delay=0.01)
     a, b = measure(truth, suite, 7), measure(truth, suite, 7)
@@ -287,6 +292,7 @@ def _campaign_suite(attitude_deg: float, position_m: float) -> SensorSuite:
                        PositionSpec(rate=50.0, delay=0.02, noise=position_m))  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("attitude_deg", "position_m"), [(0.5, 0.2e-3), (2.5, 1e-3)])
 def test_the_accuracy_at_the_campaign_levels(truth, attitude_deg, position_m):
     """At both ends of the campaign's ranges (attitude 0.5-2.5°, position 0.2-1 mm), 3 seeds,
@@ -356,6 +362,7 @@ def test_bad_readings_name_the_problem():
         est.update([Reading("position", 0.0, np.zeros(2))], 0.0)
 
 
+@pytest.mark.slow
 def test_the_online_sensors_feed_the_estimator_step_by_step(truth):
     """SensorStream sampled at MuJoCo's 0.5 ms steps along the played motion, each step's
     readings handed to Estimator.update: every reading has arrived (stamp + delay ≤ now) and
