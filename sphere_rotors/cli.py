@@ -13,9 +13,8 @@ import argparse
 import contextlib
 import os
 import re
-import signal
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -31,6 +30,7 @@ from .app.arguments import (
 from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
 from .extras import MissingExtraError
+from .interrupts import EXIT_INTERRUPTED, stop_requested, stopping_on_signals
 from .planning.feedback import FeedbackOptions
 from .planning.params import ParameterError, RobotParams
 from .planning.planner_options import PlannerOptions
@@ -257,53 +257,60 @@ def join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops any subcommand like Ctrl-C (KeyboardInterrupt, exit 130), so that staging
-    folders are removed, viewers stopped and a campaign's finished rows written."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``sphere-rotors``; returns the exit code."""
+    """Entry point of ``sphere-rotors``; returns the exit code.
+
+    SIGINT and SIGTERM stop any subcommand from the first instruction on (parsing and the heavy
+    imports included): exit 130 and "interrupted" on stderr, without a traceback, whatever the
+    signal cut short (:mod:`sphere_rotors.interrupts`); staging folders are removed, viewers,
+    workers and forked guesses stopped, and a campaign's finished rows written on the way out.
+    """
+    with stopping_on_signals(program=argv is None):
+        try:
+            code = _run(argv)
+        except BaseException as e:
+            code = _exit_code(e)
+        if stop_requested():  # even if something on the way swallowed the KeyboardInterrupt
+            code = EXIT_INTERRUPTED
+        if code == EXIT_INTERRUPTED:
+            with contextlib.suppress(OSError, ValueError):
+                print("interrupted", file=sys.stderr, flush=True)
+        return code
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    """The subcommand ``argv`` names, run: its exit code."""
     choose_gl_backend()
     words = join_negative_values(sys.argv[1:] if argv is None else argv)
     args = build_parser(command_of(words)).parse_args(words)
+    code = int(args.func(args) or 0)
+    sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
+    return code
+
+
+def _exit_code(e: BaseException) -> int:
+    """The exit code of a command that raised ``e`` (printing its error), or ``e`` raised again
+    (a bug: its traceback; ``SystemExit``: argparse's own exit)."""
     # The viewer module is light; the model builder's ModelError is a ValueError, caught as one
     # without importing MuJoCo here.
     from .app.viewer import ViewerError
 
-    try:
-        with sigterm_as_interrupt():
-            code = int(args.func(args) or 0)
-            sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
-            return code
-    except (ParameterError, ScenarioError, UsageError, ViewerError, ValueError,
-            MissingExtraError) as e:  # fmt: skip
+    if isinstance(e, KeyboardInterrupt) or stop_requested():
+        # Anything raised while a signal unwinds the run (an import cut short and tried again
+        # by a clean-up, say) is the signal's doing, not a failure of its own.
+        return EXIT_INTERRUPTED
+    if isinstance(e, (ParameterError, ScenarioError, UsageError, ViewerError, ValueError,
+                      MissingExtraError)):  # fmt: skip
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
+    if isinstance(e, BrokenPipeError):
         _drop_stdout()
         return EXIT_BROKEN_PIPE
-    except OSError as e:  # the disk is full, a device failed: no traceback
+    if isinstance(e, OSError):  # the disk is full, a device failed: no traceback
         where = f"{e.filename}: " if e.filename else ""
         print(f"error: {where}{e.strerror or e}", file=sys.stderr)
         return EXIT_FAILED
+    raise e
 
 
 #: Exit codes besides 0 and :data:`EXIT_BAD_INPUT` (see the module docstring).

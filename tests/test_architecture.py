@@ -30,7 +30,7 @@ ALLOWED = {
     "reproduction": {"base", "planning", "simulation", "app", "batch", "reproduction"},
 }
 #: Top-level modules that are not a layer of their own.
-BASE_MODULES = {"version", "extras"}
+BASE_MODULES = {"version", "extras", "interrupts"}
 #: What the paper's mathematics may not touch: MuJoCo, the viewer and video, the cluster, the
 #: result store, and files.
 PLANNING_FORBIDDEN_IMPORTS = {"mujoco", "rerun", "mediapy", "dask", "distributed", "pyarrow",

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..interrupts import raise_if_stopped
 from ..planning.plan import Plan
 from ..planning.state import STATE_NAMES, STATE_UNITS
 from ..simulation.playback import Playback
@@ -292,6 +293,7 @@ class OutputFolder:
         into the new folder's ``.previous/``, then the new folder takes its place (two renames;
         on failure the previous run is put back). Returns the final paths."""
         assert self.stage is not None
+        raise_if_stopped()  # after a signal nothing complete-looking is put in place
         check_output_folder(self.out)  # nothing foreign appeared meanwhile
         missing = [n for n in self.files if not (self.stage / n).is_file()]
         if missing:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import sys
 from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
@@ -29,7 +30,8 @@ SCHEDULER_TIMEOUT_RANGE = (0.1, 600.0)
 
 #: Loggers a worker quiets once its work is done: while a local cluster closes, a heartbeat in
 #: flight may meet the scheduler's closed stream, and distributed logs that with a traceback.
-_SHUTDOWN_LOGGERS = ("distributed", "distributed.worker", "distributed.nanny", "distributed.core")
+_SHUTDOWN_LOGGERS = ("distributed", "distributed.worker", "distributed.nanny", "distributed.core",
+                     "distributed.scheduler")  # fmt: skip
 
 
 def _quiet_shutdown() -> None:
@@ -50,6 +52,18 @@ def _quiet_here() -> Iterator[None]:
     finally:
         for lg, level in zip(loggers, levels, strict=True):
             lg.setLevel(level)
+
+
+def _kill_workers(cluster: Any) -> None:
+    """SIGKILL the worker processes of a local cluster (after an interrupt). A worker busy in a
+    compiled solve does not answer its nanny, which would wait 4 s for it before killing it:
+    killed first, the cluster closes in about 0.1 s."""
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        proc = getattr(getattr(nanny, "process", None), "process", None)
+        pid = getattr(proc, "pid", None)
+        if pid:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.kill(pid, signal.SIGKILL)
 
 
 class EngineError(ValueError):
@@ -194,6 +208,7 @@ def dask_client(
             f"the local Dask cluster did not start ({type(e).__name__}: {str(e)[:200]}); "
             "rerun the same command"
         ) from None
+    interrupted = False
     try:
         client = Client(cluster)
         try:
@@ -208,14 +223,20 @@ def dask_client(
                     "(install bokeh for it)"
                 )
             yield client
+        except KeyboardInterrupt:  # stop now: the tasks running are given up
+            interrupted = True
+            raise
         finally:
             # Every result is in; the race of a heartbeat with the closing scheduler (a known
             # distributed race, logged as an error with a traceback) would say otherwise.
-            with contextlib.suppress(Exception):
-                client.run(_quiet_shutdown)
+            if not interrupted:
+                with contextlib.suppress(Exception):
+                    client.run(_quiet_shutdown)
             client.close()
     finally:
         with _quiet_here():
+            if interrupted:
+                _kill_workers(cluster)
             cluster.close()
 
 

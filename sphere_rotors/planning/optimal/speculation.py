@@ -17,6 +17,12 @@ A child that dies or sends nothing is solved again here. Only the wall time chan
 process is killed, a child still waiting to start exits at once (its pipe from here closes) and
 one solving exits when its solve ends (at most IPOPT's iteration cap, about 1.3 s).
 
+Interrupts: a child takes SIGINT and SIGTERM with the default action (it dies at once); one
+that died of either (a Ctrl-C reaches the whole process group) stops the plan here with
+``KeyboardInterrupt``, as the signal in this process does, and every child is then killed and
+reaped before it propagates. The signals are held while a child is forked and registered, so
+that none can be left untracked.
+
 Used only where forking is safe and useful: with ``fork`` (POSIX), from the main thread (a Dask
 worker plans in a thread of its pool, whose other threads run other cases: it plans one guess
 after another), with two CPUs or more, and by default on Linux only (macOS's system libraries
@@ -28,6 +34,7 @@ process.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
 import os
@@ -43,6 +50,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import TypeVar
 
+from ...interrupts import STOP_SIGNALS
 from .transcription import Solution
 
 #: Environment variable: processes solving guesses at a time (1-8; default on Linux one per CPU,
@@ -116,9 +124,17 @@ class _Child:
             self.done = True
 
     def solution(self) -> Solution | None:
-        """The child's solution once it has exited (None if it sent none)."""
+        """The child's solution once it has exited (None if it sent none).
+
+        Raises
+        ------
+        KeyboardInterrupt
+            When the child died of SIGINT or SIGTERM.
+        """
         self._close()
-        os.waitpid(self.pid, 0)
+        _, status = os.waitpid(self.pid, 0)
+        if os.WIFSIGNALED(status) and os.WTERMSIG(status) in STOP_SIGNALS:
+            raise KeyboardInterrupt
         try:
             sol = pickle.loads(b"".join(self.data))
         except Exception:  # a child that died mid-write: solved again by the caller
@@ -151,9 +167,26 @@ def _readable(fds: list[int], timeout: float | None) -> set[int]:
     return {fd for fd, _ in poller.poll(ms)}
 
 
+@contextlib.contextmanager
+def _signals_held() -> Iterator[set[int | signal.Signals]]:
+    """SIGINT and SIGTERM held (blocked, delivered on exit) in the block; yields the mask to
+    restore (a forked child restores it itself)."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield old
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _fork(
-    solve: Callable[[T], Solution], item: T, delay: float, siblings: Iterable[_Child] = ()
+    solve: Callable[[T], Solution],
+    item: T,
+    delay: float,
+    siblings: Iterable[_Child] = (),
+    mask: Iterable[int | signal.Signals] | None = None,
 ) -> _Child:
+    """A child solving ``item`` after ``delay`` seconds. Called with the stop signals held
+    (:func:`_signals_held`), the child restores ``mask`` once it takes them by default."""
     r, w = os.pipe()
     go_r, go_w = os.pipe()
     with warnings.catch_warnings():
@@ -171,8 +204,10 @@ def _fork(
                 if not c.closed:
                     os.close(c.fd)
                     os.close(c.go)
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            for s in STOP_SIGNALS:
+                signal.signal(s, signal.SIG_DFL)
+            if mask is not None:  # a signal held meanwhile ends it here
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             if delay > 0:
                 if _readable([go_r], delay) and not os.read(go_r, 1):  # EOF: the parent is gone
                     return
@@ -217,7 +252,8 @@ def solved_in_order(
     running: deque[tuple[T, _Child]] = deque()
 
     def start(item: T, delay: float) -> None:
-        running.append((item, _fork(solve, item, delay, [c for _, c in running])))
+        with _signals_held() as mask:  # a signal now is taken once the child is registered
+            running.append((item, _fork(solve, item, delay, [c for _, c in running], mask)))
 
     try:
         first = next(source, None)

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from ...interrupts import solve_interruptibly
 from .rotor_path import qmul
 
 #: Sizes of the parameter vectors (see :func:`_problem`).
@@ -257,7 +258,8 @@ def _problem(n: int):
     # differences: one thread, as in a campaign's Dask worker, so that `play` of a case gives
     # its row. A user's own setting stands.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    solver = ca.nlpsol("fastest", "ipopt", nlp, opts)
+    # CasADi checks signals while it builds and solves, and swallows what the handler raises.
+    solver = solve_interruptibly(ca.nlpsol, "fastest", "ipopt", nlp, opts)
     n_eq = sum(int(e.shape[0]) for e in equalities)
     return solver, n_eq, int(g.shape[0]), int(wvec.shape[0])
 
@@ -325,8 +327,8 @@ def solve(
     ubg[rows] = np.tile([1.0, 1.0, 1.0, 0.0, 0.0], 2 * M)
     wall = time.perf_counter()
     weights = np.full(M, 1.0 / n) if grid is None else np.asarray(grid, dtype=float)
-    out = solver(x0=w0, p=np.concatenate([boundary, scaling.vector(), weights]), lbx=lbx, ubx=ubx,
-                 lbg=lbg, ubg=ubg)  # fmt: skip
+    out = solve_interruptibly(solver, x0=w0, p=np.concatenate([boundary, scaling.vector(), weights]),
+                              lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)  # fmt: skip
     seconds = time.perf_counter() - wall
     stats = solver.stats()
     w = np.asarray(out["x"]).ravel()

@@ -1,0 +1,138 @@
+"""Interrupts: SIGINT and SIGTERM stop a run, and no compiled solver swallows them.
+
+The command line runs every subcommand under :func:`stopping_on_signals`: the first SIGINT or
+SIGTERM raises ``KeyboardInterrupt`` where the program is (exit 130, "interrupted"), and marks
+the run stopped (:func:`stop_requested`), so that an output folder refuses to commit
+(:func:`raise_if_stopped`) even if a library swallowed the exception; later signals are only
+noted, so that the clean-up (staging folders removed, viewers, workers and forked guesses
+stopped) runs to its end.
+
+CasADi checks Python's signals during an IPOPT solve (``PyErr_CheckSignals``); a signal handler
+that raises (Python's SIGINT handler raises ``KeyboardInterrupt``, the command line's SIGTERM
+handler too) stops the solve at once, but CasADi catches the exception, and IPOPT returns the
+status ``NonIpopt_Exception_Thrown`` as if the guess had failed: the planner would take the next
+guess and finish with a different plan. :func:`solve_interruptibly` runs a solver call with the
+handlers of SIGINT and SIGTERM wrapped so that the exception they raise is kept, and raises it
+again once the call returns. Every compiled solver the project calls goes through it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
+
+R = TypeVar("R")
+
+#: The signals that stop a run.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: The exit code of an interrupted command (128 + SIGINT, what a shell reports for Ctrl-C).
+EXIT_INTERRUPTED = 130
+
+#: The stop signals received under :func:`stopping_on_signals` (empty: none).
+_received: list[int] = []
+
+
+def stop_requested() -> bool:
+    """Whether a stop signal arrived while :func:`stopping_on_signals` was in force."""
+    return bool(_received)
+
+
+def raise_if_stopped() -> None:
+    """Raise ``KeyboardInterrupt`` when a stop signal has arrived: called before a result is
+    committed, so that nothing complete-looking is written after a signal."""
+    if _received:
+        raise KeyboardInterrupt
+
+
+def _note_only(signum: int, frame: Any) -> None:
+    _received.append(signum)
+
+
+def _stop(signum: int, frame: Any) -> None:
+    first = not _received
+    _received.append(signum)
+    if first:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def stopping_on_signals(*, program: bool = False) -> Iterator[None]:
+    """SIGINT and SIGTERM stop the block: the first raises ``KeyboardInterrupt``, later ones are
+    noted only (see the module notes). On exit the previous handlers come back, except with
+    ``program`` (the process ends after the block: its shutdown must not be interrupted either),
+    where signals are noted only from then on. Outside the main thread, nothing is installed.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+    _received.clear()
+    for s in STOP_SIGNALS:
+        signal.signal(s, _stop)
+    try:
+        yield
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, _note_only if program else old)
+        if not program:
+            _received.clear()
+
+
+@contextlib.contextmanager
+def _kept_signal_exceptions() -> Iterator[list[BaseException]]:
+    """While the block runs, the exception a Python handler of :data:`STOP_SIGNALS` raises is
+    appended to the yielded list (and raised as before). Outside the main thread (where no
+    handler runs) nothing is wrapped."""
+    kept: list[BaseException] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield kept
+        return
+    previous = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+
+    def wrap(old: Callable[[int, Any], Any]) -> Callable[[int, Any], Any]:
+        def noted(signum: int, frame: Any) -> Any:
+            try:
+                return old(signum, frame)
+            except BaseException as e:
+                kept.append(e)
+                raise
+
+        return noted
+
+    for s, old in previous.items():
+        if callable(old):  # SIG_DFL ends the process by itself; SIG_IGN is the user's choice
+            signal.signal(s, wrap(old))
+    try:
+        yield kept
+    finally:
+        for s, old in previous.items():
+            if callable(old):
+                signal.signal(s, old)
+
+
+def solve_interruptibly(solver: Callable[..., R], /, *args: Any, **kwargs: Any) -> R:
+    """``solver(*args, **kwargs)``, raising again what a signal handler raised during the call.
+
+    Use it for every call into a compiled solver that catches exceptions (CasADi's ``nlpsol``
+    and its construction): a Ctrl-C (``KeyboardInterrupt``) or the command line's SIGTERM stops
+    the run instead of passing for a failed solve.
+
+    Raises
+    ------
+    KeyboardInterrupt (or whatever the handler raised)
+        When SIGINT or SIGTERM arrived during the call; the solver's own result or error is
+        dropped.
+    """
+    with _kept_signal_exceptions() as kept:
+        try:
+            out = solver(*args, **kwargs)
+        except Exception:
+            if kept:  # the solver's error is the signal's consequence
+                raise kept[0] from None
+            raise
+    if kept:
+        raise kept[0]
+    return out

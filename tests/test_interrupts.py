@@ -1,0 +1,218 @@
+"""SIGINT and SIGTERM while an IPOPT solve is in progress stop the command (issue 36).
+
+Each command runs as a real process with ``tests/probe_site`` on its ``PYTHONPATH``: its
+``sitecustomize`` wraps CasADi's ``nlpsol`` so that chosen solves cannot converge and announce
+their first iteration with a file (its name holds the solving process's pid). The signal is sent
+once that file exists, so it lands inside IPOPT's loop, in this process, in a forked guess or in
+a Dask worker. What must hold: exit 130, "interrupted" on stderr, no traceback, no result that
+looks complete, and no process of the run left 1 s after it ended (every process the command
+started carries a token in its environment, looked for in ``/proc``).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+import sphere_rotors
+from sphere_rotors.interrupts import solve_interruptibly
+from tests.support import subprocess_env
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+ROOT = Path(sphere_rotors.__file__).resolve().parents[1]
+PROBE_SITE = Path(__file__).resolve().parent / "probe_site"
+#: A 3 m motion at the default model: the minimum-time method runs IPOPT.
+SCENARIO = 'name = "probe"\nstart = [0, 0, 0.5, 3, 1]\ngoal = [0, 0, 0, 0, 0]\n'
+TOKEN_VARIABLE = "SPHERE_ROTORS_INTERRUPT_TEST_TOKEN"
+
+
+def _processes_with(token: str) -> list[int]:
+    """The live processes whose environment holds ``token``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            env = (entry / "environ").read_bytes()
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if f"{TOKEN_VARIABLE}={token}".encode() in env and state != "Z":
+            found.append(int(entry.name))
+    return found
+
+
+def _is_tracker(pid: int) -> bool:
+    try:
+        return b"multiprocessing.resource_tracker" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
+def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT,
+                    to: str = "command", parent: str = "long", child: str = "plain",
+                    workers: str = "1") -> tuple[subprocess.CompletedProcess, Path]:  # fmt: skip
+    """Run ``sphere-rotors ARGS`` (cwd ``tmp_path``), send ``sig`` once a probed solve is in its
+    loop, and wait for the end. ``to``: ``"command"`` (its pid), ``"solver"`` (the process whose
+    solve announced itself: a forked guess, a Dask worker) or ``"group"`` (as Ctrl-C in a
+    terminal does). Checks that no process of the run is left 1 s after it ended; returns the
+    completed process and the announcing file."""
+    # Within 1 s of the signal, every process the command started is gone (a Dask worker busy in
+    # a solve used to be waited for 4 s by its nanny), and 1 s after the command ended, all.
+    probe = tmp_path / "probe"
+    probe.mkdir()
+    token = uuid.uuid4().hex
+    env = {**subprocess_env(), "PYTHONPATH": os.pathsep.join([str(ROOT), str(PROBE_SITE)]),
+           "PROBE_DIR": str(probe), "PROBE_PARENT": parent, "PROBE_CHILD": child,
+           "SPHERE_ROTORS_PLAN_WORKERS": workers, TOKEN_VARIABLE: token}  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "sphere_rotors", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 180
+        marker = None
+        while marker is None and time.monotonic() < deadline and proc.poll() is None:
+            marker = next(probe.glob("solving-*"), None)
+            time.sleep(0.02)
+        assert marker is not None, proc.communicate(timeout=60)
+        solver_pid = int(marker.name.split("-")[1])
+        assert proc.poll() is None
+        sent = time.monotonic()
+        if to == "group":
+            os.killpg(proc.pid, sig)
+        else:
+            os.kill(solver_pid if to == "solver" else proc.pid, sig)
+        # The processes the command started (but multiprocessing's resource tracker, which
+        # exits with its parent), watched until 1 s after the command ended.
+        last_child = sent
+        ended: float | None = None
+        while ended is None or time.monotonic() < ended + 1.0:
+            if ended is None and proc.poll() is not None:
+                ended = time.monotonic()
+            if [p for p in _processes_with(token) if p != proc.pid and not _is_tracker(p)]:
+                last_child = time.monotonic()
+            assert time.monotonic() < sent + 60, "the command did not end"
+            time.sleep(0.02)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    left = _processes_with(token)
+    for pid in left:  # not to leak them into the other tests
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"processes of the run left 1 s after it ended: {left}"
+    assert last_child - sent <= 1.0, (
+        f"its processes lived {last_child - sent:.2f} s after the signal"
+    )
+    return subprocess.CompletedProcess(args, proc.returncode, out.decode(), err.decode()), marker
+
+
+def assert_interrupted(res: subprocess.CompletedProcess) -> None:
+    assert res.returncode == 130, (res.returncode, res.stdout[-2000:], res.stderr[-3000:])
+    assert "interrupted" in res.stderr.splitlines()
+    assert "Traceback" not in res.stderr, res.stderr
+
+
+def _scenario(tmp_path: Path) -> str:
+    path = tmp_path / "probe.toml"
+    path.write_text(SCENARIO)
+    return str(path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_plan_stops_inside_the_solve(tmp_path, sig):
+    """Before the fix, CasADi swallowed the KeyboardInterrupt: the first guess counted as failed,
+    the second was solved, and ``plan`` printed a complete plan with exit 0."""
+    res, _ = interrupted_run(tmp_path, ["plan", "--start", "0,0,0.5,3,1", "--goal", "0,0,0,0,0"],
+                             sig=sig, parent="long,plain")  # fmt: skip
+    assert_interrupted(res)
+    assert res.stdout == ""  # no plan printed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_play_stops_inside_the_solve_and_writes_no_run(tmp_path, sig):
+    scenario = _scenario(tmp_path)
+    res, _ = interrupted_run(tmp_path, ["play", scenario, "--out", "run", "--no-video",
+                                        "--no-progress"], sig=sig, parent="long,plain")  # fmt: skip
+    assert_interrupted(res)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["probe", "probe.toml"]  # no staging
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("to", ["solver", "command", "group"])
+def test_a_forked_guess_interrupted_stops_the_plan(tmp_path, to):
+    """The first guess fails at once; the second, solved in a forked process, is in its loop
+    when the signal reaches it (alone, or the parent alone, or both as Ctrl-C does)."""
+    res, marker = interrupted_run(tmp_path, ["plan", "--start", "0,0,0.5,3,1", "--goal",
+                                             "0,0,0,0,0"], parent="fail", child="long",
+                                  workers="2", to=to)  # fmt: skip
+    assert_interrupted(res)
+    assert res.stdout == ""
+    assert not os.path.exists(f"/proc/{marker.name.split('-')[1]}")  # the guess was reaped
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_validate_stops_inside_the_solve_and_writes_no_report(tmp_path, jobs):
+    scenario = _scenario(tmp_path)
+    res, _ = interrupted_run(tmp_path, ["validate", scenario, scenario, "--jobs", jobs, "--out",
+                                        "val", "--no-progress"], sig=signal.SIGTERM,
+                             parent="long,plain")  # fmt: skip
+    assert_interrupted(res)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["probe", "probe.toml"]
+
+
+CAMPAIGN = """
+name = "probe"
+seed = 3
+cases = 2
+
+[goal]
+distance = { uniform = [2.0, 3.0] }
+bearing = { uniform = ["-pi", "pi"] }
+"""
+
+
+@pytest.mark.slow
+def test_a_campaign_stops_inside_a_worker_s_solve_and_records_no_row(tmp_path):
+    spec = tmp_path / "probe.toml"
+    spec.write_text(CAMPAIGN)
+    res, _ = interrupted_run(tmp_path, ["campaign", str(spec), "--out", "camp", "--workers", "1",
+                                        "--batch", "1", "--no-progress", "--no-dashboard"],
+                             to="group", parent="long,plain")  # fmt: skip
+    assert_interrupted(res)
+    camp = tmp_path / "camp"
+    assert not (camp / "results.parquet").exists() and not (camp / "report").exists()
+    assert not list(camp.glob("results/*.parquet"))  # no row: the case in progress is not done
+
+
+def test_solve_interruptibly_raises_what_the_handler_raised_during_the_call():
+    """The mechanism without a process: a handler that raises inside a call that swallows every
+    exception (as CasADi does) still stops the caller; one that does not raise changes nothing."""
+
+    def swallowing() -> str:
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except BaseException:  # what CasADi's interface does with the handler's exception
+            return "returned as if failed"
+        return "no signal"
+
+    with pytest.raises(KeyboardInterrupt):
+        solve_interruptibly(swallowing)
+    old = signal.signal(signal.SIGINT, lambda s, f: None)
+    try:
+        assert solve_interruptibly(swallowing) == "no signal"
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert signal.getsignal(signal.SIGINT) is old
