@@ -16,7 +16,7 @@ import re
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .app.arguments import (
     EXIT_BAD_INPUT,
@@ -39,6 +39,9 @@ from .planning.state import check_state
 from .simulation.faults import Faults
 from .simulation.settings import RobotSettings
 from .version import __version__
+
+if TYPE_CHECKING:
+    from .planning.planner import PlanResult
 
 
 def _add_scenario_options(p: argparse.ArgumentParser) -> None:
@@ -90,7 +93,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         out["scenario"] = sc.name
         out["params_note"] = note
         print(json_text(out, indent=None), end="")
-        return 0
+        return plan_exit_code(result)
     print(f"scenario   {sc.name}  ({params.label})")
     print(f"robot      {note}")
     print(f"status     {result.status.value} ({result.method} motion): {result.message}")
@@ -120,7 +123,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
           f"peak rotor speed {q.peak_rotor_speed:.4g} rad/s, max |ϑ| {q.max_abs_theta:.4f}")  # fmt: skip
     for w in result.warnings:
         print(f"warning    {w}")
-    return 0
+    return plan_exit_code(result)
+
+
+def plan_exit_code(result: PlanResult) -> int:
+    """``plan``'s verdict, that of ``play`` and ``validate`` on the same plan: 0 when the plan
+    converged, :data:`EXIT_FAILED` when it did not (the plan is printed either way)."""
+    return 0 if result.converged else EXIT_FAILED
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
@@ -157,6 +166,10 @@ COMMANDS = {
     "view": "open an existing run folder (or .rrd) in the Rerun viewer, running nothing",
     "campaign": "a Monte Carlo campaign of scenarios on Dask (Parquet)",
 }
+
+
+#: The subcommands that plan (and read ``SPHERE_ROTORS_PLAN_WORKERS``).
+PLANNING_COMMANDS = frozenset({"plan", "validate", "play", "campaign"})
 
 
 def _add_plan(p: argparse.ArgumentParser) -> None:
@@ -283,6 +296,10 @@ def _run(argv: Sequence[str] | None) -> int:
     choose_gl_backend()
     words = join_negative_values(sys.argv[1:] if argv is None else argv)
     args = build_parser(command_of(words)).parse_args(words)
+    if args.command in PLANNING_COMMANDS:
+        from .planning.optimal.speculation import plan_workers
+
+        plan_workers()  # a bad SPHERE_ROTORS_PLAN_WORKERS is bad input, whatever the method
     code = int(args.func(args) or 0)
     sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
     return code

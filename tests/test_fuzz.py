@@ -162,13 +162,14 @@ def plan_argvs(draw) -> list[str]:
 @pytest.mark.slow
 @SETTINGS
 @given(plan_argvs())
-def test_plan_and_analyze_exit_0_or_2_and_write_nothing(argv):
+def test_plan_and_analyze_exit_0_1_or_2_and_write_nothing(argv):
+    """0: done; 1: ``plan``'s plan did not converge (printed all the same); 2: bad input."""
     with tempfile.TemporaryDirectory() as tmp:
         code, out, err = _run(argv, tmp)
-        assert code in (0, 2), (argv, code, err[-500:])
+        assert code in ((0, 1, 2) if argv[0] == "plan" else (0, 2)), (argv, code, err[-500:])
         assert "Traceback" not in err
         assert os.listdir(tmp) == []
-        if code == 0 and "--json" in argv:
+        if code in (0, 1) and "--json" in argv:
             strict_json(out)
         if code == 2:
             assert "error" in err

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .optimal.motion import MotionOptions, MotionResult, plan_fastest
+from .optimal.speculation import plan_workers
 from .params import RobotParams
 from .planner import PartSummary, PlanResult, plan_motion
 from .planner_options import PlannerOptions
@@ -66,8 +67,15 @@ def plan_by_method(
     -------
     PlanResult
         ``method`` says which plan it holds. Never raises for a hard problem.
+
+    Raises
+    ------
+    ValueError
+        A bad ``SPHERE_ROTORS_PLAN_WORKERS``, whatever the method
+        (:func:`~sphere_rotors.planning.optimal.speculation.plan_workers`).
     """
     wall = time.perf_counter()
+    plan_workers()  # read by the optimal method only, refused by every one
     options = options or PlannerOptions()
     steer = plan_motion(start, goal, params, options)
     if options.method == "steering":
