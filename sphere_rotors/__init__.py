@@ -5,6 +5,12 @@ Spherical Rolling Robot Driven by Two Internal Rotors", IEEE T-RO 30(4), 2014, w
 physics validation. State order everywhere: (ϑ, ϕ, ψ, x, y).
 """
 
+# ruff: noqa: E402 (the handlers first)
+# First: a Ctrl-C or SIGTERM while the command line starts (the imports below) ends it cleanly.
+from .interrupts import exit_at_once_while_starting
+
+exit_at_once_while_starting()
+
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
 from .planning.params import ParameterError, RobotParams
 from .planning.plan import Plan, PlanSample

@@ -5,7 +5,10 @@ SIGTERM raises ``KeyboardInterrupt`` where the program is (exit 130, "interrupte
 the run stopped (:func:`stop_requested`), so that an output folder refuses to commit
 (:func:`raise_if_stopped`) even if a library swallowed the exception; later signals are only
 noted, so that the clean-up (staging folders removed, viewers, workers and forked guesses
-stopped) runs to its end.
+stopped) runs to its end. Before that, while the program starts (a second of imports: numpy,
+SciPy, the package; MuJoCo comes later, under the command's handlers),
+:func:`exit_at_once_while_starting` makes either signal end the program at once with the same
+code and message: nothing has been started or written yet.
 
 CasADi checks Python's signals during an IPOPT solve (``PyErr_CheckSignals``); a signal handler
 that raises (Python's SIGINT handler raises ``KeyboardInterrupt``, the command line's SIGTERM
@@ -19,7 +22,10 @@ again once the call returns. Every compiled solver the project calls goes throug
 from __future__ import annotations
 
 import contextlib
+import itertools
+import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
@@ -35,6 +41,34 @@ EXIT_INTERRUPTED = 130
 _received: list[int] = []
 
 
+#: How the program is started: the console script, or ``python -m sphere_rotors``.
+PROGRAM_NAMES = ("sphere-rotors", "sphere-rotors.exe", "sphere-rotors-script.py")
+
+
+def _started_as_the_program() -> bool:
+    """Whether this interpreter runs the command line (and is importing the package for it)."""
+    if sys.argv and os.path.basename(sys.argv[0]) in PROGRAM_NAMES:
+        return True
+    argv = list(getattr(sys, "orig_argv", ()))  # while ``-m`` locates the module, argv[0] is "-m"
+    return any(a == "-m" and b == "sphere_rotors" for a, b in itertools.pairwise(argv))
+
+
+def _exit_now(signum: int, frame: Any) -> None:
+    os.write(2, b"interrupted\n")
+    os._exit(EXIT_INTERRUPTED)
+
+
+def exit_at_once_while_starting() -> None:
+    """When this interpreter was started as the command line, SIGINT and SIGTERM end it at once
+    with :data:`EXIT_INTERRUPTED` and "interrupted" until the command installs its own handlers
+    (:func:`stopping_on_signals`): called first thing by the package's ``__init__``. Anywhere
+    else (a library user, a test) it does nothing."""
+    if threading.current_thread() is not threading.main_thread() or not _started_as_the_program():
+        return
+    for s in STOP_SIGNALS:
+        signal.signal(s, _exit_now)
+
+
 def stop_requested() -> bool:
     """Whether a stop signal arrived while :func:`stopping_on_signals` was in force."""
     return bool(_received)
@@ -45,6 +79,13 @@ def raise_if_stopped() -> None:
     committed, so that nothing complete-looking is written after a signal."""
     if _received:
         raise KeyboardInterrupt
+
+
+def stop_handled() -> None:
+    """The signal received was the expected end of what ran (Ctrl-C ends ``--serve``), handled
+    by catching its ``KeyboardInterrupt``: the command goes on and ends normally, and the next
+    signal stops it again."""
+    _received.clear()
 
 
 def _note_only(signum: int, frame: Any) -> None:

@@ -59,7 +59,8 @@ def _is_tracker(pid: int) -> bool:
 
 def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT,
                     to: str = "command", parent: str = "long", child: str = "plain",
-                    workers: str = "1") -> tuple[subprocess.CompletedProcess, Path]:  # fmt: skip
+                    workers: str = "1", hold: str = "",
+                    marker: str = "solving") -> tuple[subprocess.CompletedProcess, Path]:  # fmt: skip
     """Run ``sphere-rotors ARGS`` (cwd ``tmp_path``), send ``sig`` once a probed solve is in its
     loop, and wait for the end. ``to``: ``"command"`` (its pid), ``"solver"`` (the process whose
     solve announced itself: a forked guess, a Dask worker) or ``"group"`` (as Ctrl-C in a
@@ -72,18 +73,18 @@ def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT
     token = uuid.uuid4().hex
     env = {**subprocess_env(), "PYTHONPATH": os.pathsep.join([str(ROOT), str(PROBE_SITE)]),
            "PROBE_DIR": str(probe), "PROBE_PARENT": parent, "PROBE_CHILD": child,
-           "SPHERE_ROTORS_PLAN_WORKERS": workers, TOKEN_VARIABLE: token}  # fmt: skip
+           "SPHERE_ROTORS_PLAN_WORKERS": workers, TOKEN_VARIABLE: token, "PROBE_HOLD": hold}  # fmt: skip
     proc = subprocess.Popen([sys.executable, "-m", "sphere_rotors", *args], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)  # fmt: skip
     try:
         deadline = time.monotonic() + 180
-        marker = None
-        while marker is None and time.monotonic() < deadline and proc.poll() is None:
-            marker = next(probe.glob("solving-*"), None)
+        found = None
+        while found is None and time.monotonic() < deadline and proc.poll() is None:
+            found = next(probe.glob(f"{marker}-*"), None)
             time.sleep(0.02)
-        assert marker is not None, proc.communicate(timeout=60)
-        solver_pid = int(marker.name.split("-")[1])
+        assert found is not None, proc.communicate(timeout=60)
+        solver_pid = int(found.name.split("-")[1])
         assert proc.poll() is None
         sent = time.monotonic()
         if to == "group":
@@ -113,7 +114,7 @@ def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT
     assert last_child - sent <= 1.0, (
         f"its processes lived {last_child - sent:.2f} s after the signal"
     )
-    return subprocess.CompletedProcess(args, proc.returncode, out.decode(), err.decode()), marker
+    return subprocess.CompletedProcess(args, proc.returncode, out.decode(), err.decode()), found
 
 
 def assert_interrupted(res: subprocess.CompletedProcess) -> None:
@@ -195,6 +196,25 @@ def test_a_campaign_stops_inside_a_worker_s_solve_and_records_no_row(tmp_path):
     camp = tmp_path / "camp"
     assert not (camp / "results.parquet").exists() and not (camp / "report").exists()
     assert not list(camp.glob("results/*.parquet"))  # no row: the case in progress is not done
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize(
+    ("command", "module"),
+    [("plan", "scipy.spatial"), ("plan", "mujoco"), ("play", "mujoco")],
+    ids=["plan-package-import", "plan-mujoco-import", "play-mujoco-import"],
+)
+def test_a_signal_during_start_up_imports_exits_130(tmp_path, sig, command, module):
+    """While the package is imported (SciPy: before main runs) or MuJoCo is (the command's
+    first work): SIGINT gave a KeyboardInterrupt traceback and rc -2, SIGTERM a silent -15 or an
+    ImportError traceback when a clean-up imported the module cut short again."""
+    args = (["plan", "--start", "0,0,0.5,3,1", "--goal", "0,0,0,0,0"] if command == "plan"
+            else ["play", _scenario(tmp_path), "--out", "run", "--no-video"])  # fmt: skip
+    res, _ = interrupted_run(tmp_path, args, sig=sig, hold=module, marker="importing")
+    assert_interrupted(res)
+    assert res.stdout == ""
+    assert not (tmp_path / "run").exists()
 
 
 def test_solve_interruptibly_raises_what_the_handler_raised_during_the_call():

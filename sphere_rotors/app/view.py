@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from ..interrupts import stop_handled
 from .arguments import UsageError, port_arg, positive_arg
 from .viewer import LiveViewer, WebViewer, rerun_executable
 
@@ -80,7 +81,8 @@ def serve_recording(
                     log("the web viewer exited")
                     break
                 time.sleep(0.2)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # the way to end serving: not an interrupted command
+            stop_handled()
             log("stopping the web viewer")
     log("web viewer stopped")
 

@@ -14,11 +14,16 @@ when it builds, so any version of the package is probed alike). A solver's call 
 ``PROBE_PARENT`` lists the kinds of this process's solves in order (the last repeats;
 default ``plain``), ``PROBE_CHILD`` the kind of every solve in a forked guess (default
 ``plain``).
+
+``PROBE_HOLD=MODULE``: the first import of MODULE writes ``$PROBE_DIR/importing-PID`` and then
+waits (a minute, in Python), so that a signal lands inside that import.
 """
 
 from __future__ import annotations
 
 import os
+import sys
+import time
 from pathlib import Path
 
 if os.environ.get("PROBE_DIR"):
@@ -99,5 +104,20 @@ def _nlpsol(name: str, plugin: str, nlp: dict, opts: dict | None = None) -> _Pro
     return _Probed(name, plugin, nlp, dict(opts or {}))
 
 
+class _Hold:
+    """A finder that finds nothing: it holds the import of ``PROBE_HOLD`` once."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
+        if name == self.name:
+            self.name = ""
+            (Path(os.environ["PROBE_DIR"]) / f"importing-{os.getpid()}").write_text(name)
+            time.sleep(60)
+
+
 if ca is not None:
     ca.nlpsol = _nlpsol
+    if os.environ.get("PROBE_HOLD"):
+        sys.meta_path.insert(0, _Hold(os.environ["PROBE_HOLD"]))
