@@ -1,6 +1,6 @@
 """``plan``, ``play`` and ``validate`` give the same verdict for the same failure, and a bad
 ``SPHERE_ROTORS_PLAN_WORKERS`` is bad input whatever the method (issue 36; the table is
-docs/cli-exit-codes.md)."""
+docs/guide/command-line.md)."""
 
 from __future__ import annotations
 

@@ -30,6 +30,7 @@ from sphere_rotors.simulation.playback import (
     with_setpoint,
 )
 from sphere_rotors.simulation.robot import SimRobot, build_robot
+from sphere_rotors.simulation.settings import GateOptions
 
 START = (0.0, 0.0, 0.3, 0.1, 0.1)
 GOAL = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -47,7 +48,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def slick(model):
-    spec = robot_spec(k=K, friction=SLICK_MU)
+    spec = robot_spec(k=K, mu=SLICK_MU)
     for act in spec.actuators:
         act.forcerange = model.model.actuator_forcerange[0].copy()
     return SimRobot.from_model(compile_model(spec))
@@ -75,10 +76,10 @@ def greedy_slick_run(plan, slick):
 def test_honest_run_passes_every_gate(honest_slick_run, slick):
     rep = check_run(honest_slick_run, slick)
     assert rep.passed, rep.reasons
-    assert rep.gates_passed
-    assert rep.friction_demand_max <= FRICTION_GATE * SLICK_MU
-    assert rep.slip_max <= SLIP_TOLERANCE
-    assert max(rep.max_error) <= RUN_TOLERANCE
+    assert rep.gates.passed
+    assert rep.gates.friction_demand_max <= FRICTION_GATE * SLICK_MU
+    assert rep.gates.slip_max <= SLIP_TOLERANCE
+    assert max(rep.gates.max_error) <= RUN_TOLERANCE
 
 
 @pytest.mark.slow
@@ -88,11 +89,11 @@ def test_run_tolerance_gate_fails_mid_run_where_the_final_error_passes(plan, mod
     pb = play_plan(plan, model, time_scale=2.5, feedforward=False)
     rep = check_run(pb, model)
     assert max(rep.final_error) <= rep.tolerance
-    assert max(rep.max_error) > RUN_TOLERANCE
+    assert max(rep.gates.max_error) > RUN_TOLERANCE
     assert not rep.passed
     assert any("during the run" in r for r in rep.reasons), rep.reasons
     # With a run tolerance above the lag the same run passes.
-    loose = check_run(pb, model, run_tolerance=10 * max(rep.max_error))
+    loose = check_run(pb, model, GateOptions(run_tolerance=10 * max(rep.gates.max_error)))
     assert loose.passed, loose.reasons
 
 
@@ -111,7 +112,7 @@ def test_friction_gate_fails_when_demand_exceeds_mu(greedy_slick_run, slick):
 def test_friction_gate_alone_can_fail(honest_slick_run, slick):
     """A gate below the run's measured demand fails it and nothing else."""
     fd = gate_run(honest_slick_run, slick).friction_demand_max
-    gates = gate_run(honest_slick_run, slick, friction_gate=0.5 * fd / SLICK_MU)
+    gates = gate_run(honest_slick_run, slick, GateOptions(friction_gate=0.5 * fd / SLICK_MU))
     assert len(gates.reasons) == 1 and "friction demand" in gates.reasons[0]
 
 
@@ -151,7 +152,7 @@ def test_measured_demand_is_the_contact_force_of_mujoco(plan, model):
 
 def test_gate_bounds_are_checked():
     with pytest.raises(ParameterError, match="run_tolerance"):
-        gate_run(None, None, run_tolerance=0.0)
+        GateOptions(run_tolerance=0.0)
 
 
 def test_simulation_keys_have_the_documented_defaults_and_reject_bad_values():

@@ -36,6 +36,11 @@ from .trivial import (
 
 #: Rolls shorter than this [rad] are skipped.
 MIN_ROLL = 1e-12
+#: The planner that made a plan, by the result's ``method``: its name in every report, JSON
+#: object and campaign row (``planner``), and how a reader is told which it is.
+PLANNERS = {"steering": "steering", "optimal": "minimum_time"}
+PLANNER_LABELS = {"steering": "the paper's steering planner (Fig. 3)",
+                  "minimum_time": "the minimum-time planner"}  # fmt: skip
 
 
 class MotionReport(Protocol):
@@ -107,6 +112,12 @@ class PlanResult:
         return self.status is Status.CONVERGED
 
     @property
+    def planner(self) -> str:
+        """``"steering"`` (the paper's strategy, Fig. 3, refined or not) or ``"minimum_time"``
+        (:data:`PLANNERS`): the plan's maker, under the name the reports use."""
+        return PLANNERS.get(self.method, self.method)
+
+    @property
     def final_error(self) -> float:
         return max(self.errors)
 
@@ -134,6 +145,7 @@ class PlanResult:
             "status": self.status.value,
             "converged": self.converged,
             "method": self.method,
+            "planner": self.planner,
             "message": self.message,
             "start": list(self.start),
             "goal": list(self.goal),
@@ -226,6 +238,8 @@ def plan_motion(
                 f"{', '.join(unused)}: used by eta_law = 'constant' only (the automatic law "
                 "chooses η at every iteration; see eta_max, max_radius, contraction)"
             )
+    if max(in_radii(np.abs(wrapped_difference(xs, xg)), params.R)) <= options.tol:
+        return at_goal(xs, xg, params, options, warnings=tuple(warnings), wall=wall)
     t = 0.0
 
     # 1. First trivial manoeuvre.
@@ -314,6 +328,34 @@ def plan_motion(
     if options.optimize is not None and result.converged:
         result = _refined(result, wall)
     return result
+
+
+#: The message of a plan whose start is its goal (:func:`at_goal`).
+AT_GOAL = "the start is the goal (within tol): the plan is empty, of zero length"
+
+
+def at_goal(
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+    params: RobotParams,
+    options: PlannerOptions,
+    *,
+    warnings: tuple[str, ...] = (),
+    wall: float | None = None,
+    method: str = "steering",
+) -> PlanResult:
+    """The converged result of a start that is its goal within ``tol`` (radians and radii, as
+    the planner's convergence test): an empty plan of zero length (no segment, nothing to
+    execute), whatever the method; no part is listed (none ran)."""
+    plan = Plan(params=params, start=tuple(map(float, start)), segments=(), timing=options.timing)
+    errors = tuple(float(abs(e)) for e in wrapped_difference(plan.final_state, goal))
+    return PlanResult(
+        status=Status.CONVERGED, message=AT_GOAL, start=plan.start,
+        goal=tuple(map(float, goal)), plan=plan, parts=(), final_state=plan.final_state,
+        errors=errors, options=options, warnings=warnings, closest_state=plan.start,
+        closest_errors=errors, closest_time=0.0, method=method,
+        plan_seconds=0.0 if wall is None else time.perf_counter() - wall,
+    )  # fmt: skip
 
 
 def _closest(plan: Plan, goal: NDArray[np.float64]) -> tuple[tuple, tuple, float]:
