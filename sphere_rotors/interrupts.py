@@ -16,7 +16,17 @@ handler too) stops the solve at once, but CasADi catches the exception, and IPOP
 status ``NonIpopt_Exception_Thrown`` as if the guess had failed: the planner would take the next
 guess and finish with a different plan. :func:`solve_interruptibly` runs a solver call with the
 handlers of SIGINT and SIGTERM wrapped so that the exception they raise is kept, and raises it
-again once the call returns. Every compiled solver the project calls goes through it.
+again once the call returns. Every compiled solver the project calls goes through it, and it
+makes no assumption on what the solver does with the exception (measured with CasADi 3.8 on a
+small NLP, tests/test_interrupts.py): IPOPT stops and returns ``NonIpopt_Exception_Thrown``;
+``sqpmethod`` stops and raises a ``RuntimeError`` naming ``KeyboardInterrupt``; FATROP takes it
+for a failed evaluation and solves on to its own end (35 s for the 3000-stage test problem).
+So, in the command line's process (:func:`stopping_on_signals` with ``program``), a watchdog
+thread learns of every stop signal from the interpreter's wake-up file descriptor (written by
+the C-level handler even while the solver holds the main thread and runs no Python handler) and,
+when a solver call in progress has not returned :data:`STOP_GRACE` seconds after the signal,
+ends the process as SIGKILL would (the processes it started killed first, staging folders left
+for the next run to remove), with :data:`EXIT_INTERRUPTED` and "interrupted".
 """
 
 from __future__ import annotations
@@ -36,6 +46,10 @@ R = TypeVar("R")
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: The exit code of an interrupted command (128 + SIGINT, what a shell reports for Ctrl-C).
 EXIT_INTERRUPTED = 130
+
+#: How long a solver call may go on after a stop signal before the command line's process ends
+#: itself (s): IPOPT and sqpmethod return within a millisecond of it, FATROP solves on.
+STOP_GRACE = 0.5
 
 #: The stop signals received under :func:`stopping_on_signals` (empty: none).
 _received: list[int] = []
@@ -104,7 +118,8 @@ def stopping_on_signals(*, program: bool = False) -> Iterator[None]:
     """SIGINT and SIGTERM stop the block: the first raises ``KeyboardInterrupt``, later ones are
     noted only (see the module notes). On exit the previous handlers come back, except with
     ``program`` (the process ends after the block: its shutdown must not be interrupted either),
-    where signals are noted only from then on. Outside the main thread, nothing is installed.
+    where signals are noted only from then on, and where a solver call that goes on after a
+    signal ends the process (the watchdog). Outside the main thread, nothing is installed.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -113,6 +128,8 @@ def stopping_on_signals(*, program: bool = False) -> Iterator[None]:
     _received.clear()
     for s in STOP_SIGNALS:
         signal.signal(s, _stop)
+    if program:  # the process ends after the block: it may end itself (see the module notes)
+        _start_watchdog()
     try:
         yield
     finally:
@@ -154,12 +171,106 @@ def _kept_signal_exceptions() -> Iterator[list[BaseException]]:
                 signal.signal(s, old)
 
 
+#: Solver calls in progress in the main thread (a count, a call number), guarded by the lock.
+_calls = {"depth": 0, "number": 0}
+_calls_changed = threading.Condition()
+#: The watchdog's wake-up pipe once started (the process's own: not started again in a fork).
+_watchdog: dict[str, int] = {}
+
+
+def _descendants() -> list[int]:
+    """The live processes started by this one, children first (Linux: ``/proc``; else none)."""
+    parent_of: dict[int, int] = {}
+    with contextlib.suppress(OSError):
+        for entry in os.scandir("/proc"):
+            if entry.name.isdigit():
+                with contextlib.suppress(OSError, IndexError, ValueError):
+                    with open(f"/proc/{entry.name}/stat", "rb") as f:
+                        parent_of[int(entry.name)] = int(f.read().rsplit(b")", 1)[1].split()[1])
+    found, frontier = [], [os.getpid()]
+    while frontier:
+        kids = [p for p, pp in parent_of.items() if pp in frontier and p not in found]
+        found += kids
+        frontier = kids
+    return found
+
+
+def _end_now() -> None:
+    """End the process at once, as SIGKILL would, but with the interrupt's code and message: the
+    processes it started are killed first (none may outlive it)."""
+    for pid in _descendants():
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    with contextlib.suppress(OSError):
+        os.write(2, b"interrupted\n")
+    os._exit(EXIT_INTERRUPTED)
+
+
+def _watch(fd: int) -> None:
+    """The watchdog's loop: each stop signal read from the wake-up pipe gives the solver call in
+    progress :data:`STOP_GRACE` seconds to return (see the module notes)."""
+    while True:
+        try:
+            data = os.read(fd, 64)
+        except InterruptedError:
+            continue
+        except OSError:
+            return
+        if not data:
+            return
+        if not any(b in STOP_SIGNALS for b in data):
+            continue
+        with _calls_changed:
+            if not _calls["depth"]:
+                continue  # the Python handler stops the run, in Python
+            number = _calls["number"]
+            if not _calls_changed.wait_for(
+                lambda n=number: _calls["depth"] == 0 or _calls["number"] != n, STOP_GRACE
+            ):
+                _end_now()
+
+
+def _start_watchdog() -> None:
+    """Start the watchdog in this process (the main thread's), once."""
+    if _watchdog.get("pid") == os.getpid():
+        return
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    try:
+        signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    except ValueError:  # not the main thread
+        os.close(r)
+        os.close(w)
+        return
+    _watchdog.update(pid=os.getpid(), read=r, write=w)
+    threading.Thread(target=_watch, args=(r,), name="stop-watchdog", daemon=True).start()
+
+
+@contextlib.contextmanager
+def _a_solver_call() -> Iterator[None]:
+    """The block is a solver call, watched (in the main thread only: no handler runs elsewhere)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    with _calls_changed:
+        _calls["depth"] += 1
+        _calls["number"] += 1
+    try:
+        yield
+    finally:
+        with _calls_changed:
+            _calls["depth"] -= 1
+            _calls_changed.notify_all()
+
+
 def solve_interruptibly(solver: Callable[..., R], /, *args: Any, **kwargs: Any) -> R:
     """``solver(*args, **kwargs)``, raising again what a signal handler raised during the call.
 
-    Use it for every call into a compiled solver that catches exceptions (CasADi's ``nlpsol``
-    and its construction): a Ctrl-C (``KeyboardInterrupt``) or the command line's SIGTERM stops
-    the run instead of passing for a failed solve.
+    Use it for every call into a compiled solver (CasADi's ``nlpsol`` with any plugin, any
+    CasADi ``Function``, and their construction): a Ctrl-C (``KeyboardInterrupt``) or the
+    command line's SIGTERM stops the run instead of passing for a failed solve, whatever the
+    solver does with the exception (returns a status, raises its own error, or solves on: then,
+    in the command line, the watchdog ends the process :data:`STOP_GRACE` s after the signal).
 
     Raises
     ------
@@ -167,7 +278,7 @@ def solve_interruptibly(solver: Callable[..., R], /, *args: Any, **kwargs: Any) 
         When SIGINT or SIGTERM arrived during the call; the solver's own result or error is
         dropped.
     """
-    with _kept_signal_exceptions() as kept:
+    with _kept_signal_exceptions() as kept, _a_solver_call():
         try:
             out = solver(*args, **kwargs)
         except Exception:

@@ -22,13 +22,14 @@ from pathlib import Path
 import pytest
 
 import sphere_rotors
-from sphere_rotors.interrupts import solve_interruptibly
+from sphere_rotors.interrupts import STOP_GRACE, solve_interruptibly
 from tests.support import subprocess_env
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
 ROOT = Path(sphere_rotors.__file__).resolve().parents[1]
 PROBE_SITE = Path(__file__).resolve().parent / "probe_site"
+SMALL_NLP = PROBE_SITE / "small_nlp.py"
 #: A 3 m motion at the default model: the minimum-time method runs IPOPT.
 SCENARIO = 'name = "probe"\nstart = [0, 0, 0.5, 3, 1]\ngoal = [0, 0, 0, 0, 0]\n'
 TOKEN_VARIABLE = "SPHERE_ROTORS_INTERRUPT_TEST_TOKEN"
@@ -50,11 +51,15 @@ def _processes_with(token: str) -> list[int]:
     return found
 
 
-def _is_tracker(pid: int) -> bool:
+def _command_line(pid: int) -> str:
     try:
-        return b"multiprocessing.resource_tracker" in Path(f"/proc/{pid}/cmdline").read_bytes()
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:120]
     except OSError:
-        return False
+        return ""
+
+
+def _is_tracker(pid: int) -> bool:
+    return "multiprocessing.resource_tracker" in _command_line(pid)
 
 
 def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT,
@@ -93,13 +98,15 @@ def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT
             os.kill(solver_pid if to == "solver" else proc.pid, sig)
         # The processes the command started (but multiprocessing's resource tracker, which
         # exits with its parent), watched until 1 s after the command ended.
-        last_child = sent
+        last_child, seen = sent, {}
         ended: float | None = None
         while ended is None or time.monotonic() < ended + 1.0:
             if ended is None and proc.poll() is not None:
                 ended = time.monotonic()
-            if [p for p in _processes_with(token) if p != proc.pid and not _is_tracker(p)]:
+            alive = [p for p in _processes_with(token) if p != proc.pid and not _is_tracker(p)]
+            if alive:
                 last_child = time.monotonic()
+                seen.update((p, _command_line(p)) for p in alive if p not in seen)
             assert time.monotonic() < sent + 60, "the command did not end"
             time.sleep(0.02)
         out, err = proc.communicate(timeout=60)
@@ -112,7 +119,7 @@ def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT
         os.kill(pid, signal.SIGKILL)
     assert not left, f"processes of the run left 1 s after it ended: {left}"
     assert last_child - sent <= 1.0, (
-        f"its processes lived {last_child - sent:.2f} s after the signal"
+        f"its processes lived {last_child - sent:.2f} s after the signal: {seen}"
     )
     return subprocess.CompletedProcess(args, proc.returncode, out.decode(), err.decode()), found
 
@@ -236,3 +243,38 @@ def test_solve_interruptibly_raises_what_the_handler_raised_during_the_call():
     finally:
         signal.signal(signal.SIGINT, old)
     assert signal.getsignal(signal.SIGINT) is old
+
+
+#: CasADi's solvers as the project uses them (IPOPT) or will (FATROP, sqpmethod: replanning).
+SOLVERS = [("ipopt", signal.SIGINT), ("sqpmethod", signal.SIGINT), ("fatrop", signal.SIGINT),
+           ("fatrop", signal.SIGTERM)]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("plugin", "sig"), SOLVERS, ids=["ipopt", "sqpmethod", "fatrop", "fatrop-SIGTERM"]
+)
+def test_every_casadi_solver_is_stopped_mid_solve(plugin, sig):
+    """The wrapper makes no assumption on the solver: IPOPT returns a status, sqpmethod raises
+    its own RuntimeError, and FATROP takes the interrupt for a failed evaluation and solved on
+    to its own end (about 2 s more) before the watchdog ended the process."""
+    env = {**subprocess_env(), "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, str(SMALL_NLP), plugin], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline() == b"solving\n"
+        time.sleep(0.2)  # inside the solver's loop (IPOPT, sqpmethod: minutes; FATROP: 2 s)
+        assert proc.poll() is None
+        sent = time.monotonic()
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=60)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    res = subprocess.CompletedProcess([plugin], proc.returncode, out.decode(), err.decode())
+    assert_interrupted(res)
+    assert "returned" not in res.stdout
+    assert took < STOP_GRACE + 0.7, f"{plugin} went on {took:.2f} s after the signal"
