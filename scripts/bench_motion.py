@@ -55,6 +55,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from sphere_rotors.app.scenario_files import load_scenario, shipped_scenarios
+from sphere_rotors.interrupts import solve_interruptibly
 from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.model import pose_derivative
@@ -221,12 +222,13 @@ class Direct:
         self.neq = sum(int(e.shape[0]) for e in eq)
         self.nin = sum(int(e.shape[0]) for e in ineq)
         wv = ca.vertcat(ca.vec(X), ca.vec(U), T)
-        self.solver = ca.nlpsol("direct", "ipopt", {"x": wv, "f": T + 1e-4 * ca.sumsqr(U),
-                                                    "g": ca.vertcat(*eq, *ineq),
-                                                    "p": ca.vertcat(S, Pm)},
-                                {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes",
-                                 "expand": True, "ipopt.max_iter": 1000, "ipopt.tol": 1e-6,
-                                 "ipopt.max_cpu_time": 60.0})  # fmt: skip
+        nlp = {"x": wv, "f": T + 1e-4 * ca.sumsqr(U), "g": ca.vertcat(*eq, *ineq),
+               "p": ca.vertcat(S, Pm)}  # fmt: skip
+        self.solver = solve_interruptibly(
+            ca.nlpsol, "direct", "ipopt", nlp,
+            {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "expand": True,
+             "ipopt.max_iter": 1000, "ipopt.tol": 1e-6, "ipopt.max_cpu_time": 60.0},
+        )  # fmt: skip
         self.nw = int(wv.shape[0])
 
     def solve(self, start, goal, params, limits: TimeLimits, rng) -> tuple[Plan | None, str]:
@@ -258,8 +260,9 @@ class Direct:
             s = np.linspace(0.0, 1.0, n + 1)[:, None]
             X[:, 4:6] = S[4:6] + s * (S[10:12] - S[4:6])
             U = np.zeros((n, 2)) if guess == 0 else 0.3 * rng.standard_normal((n, 2))
-            sol = self.solver(x0=np.concatenate([X.ravel(), U.ravel(), [T0]]),
-                              p=np.concatenate([S, P]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)  # fmt: skip
+            sol = solve_interruptibly(self.solver, x0=np.concatenate([X.ravel(), U.ravel(), [T0]]),
+                                      p=np.concatenate([S, P]), lbx=lbx, ubx=ubx, lbg=lbg,
+                                      ubg=ubg)  # fmt: skip
             if not self.solver.stats()["success"]:
                 continue
             w = np.asarray(sol["x"]).ravel()

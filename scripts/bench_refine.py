@@ -30,6 +30,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from sphere_rotors.interrupts import solve_interruptibly
 from sphere_rotors.planning.model import rotor_speeds_from_inputs, state_derivative
 from sphere_rotors.planning.params import RobotParams
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
@@ -94,8 +95,8 @@ class ColdSolver:
             J += li
             g.append(X[:, i + 1] - xn)
         w = ca.vertcat(ca.vec(X), ca.vec(U))
-        self.solver = ca.nlpsol(
-            "dms", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g), "p": P},
+        self.solver = solve_interruptibly(
+            ca.nlpsol, "dms", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g), "p": P},
             {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": 3000, "ipopt.tol": 1e-8},
         )  # fmt: skip
         nX = 5 * (N_SHOOTING + 1)
@@ -107,8 +108,8 @@ class ColdSolver:
     def solve(self, start, goal, guess_X, guess_U) -> tuple[ColdResult, np.ndarray, np.ndarray]:
         w0 = np.concatenate([guess_X.T.ravel(), guess_U.T.ravel()])
         t, c0 = time.perf_counter(), time.process_time()
-        sol = self.solver(x0=w0, p=np.concatenate([start, goal]), lbx=self.lbx, ubx=self.ubx,
-                          lbg=0.0, ubg=0.0)  # fmt: skip
+        sol = solve_interruptibly(self.solver, x0=w0, p=np.concatenate([start, goal]),
+                                  lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)  # fmt: skip
         dt, cpu = time.perf_counter() - t, time.process_time() - c0
         ok = self.solver.stats()["success"]
         w = np.asarray(sol["x"]).ravel()

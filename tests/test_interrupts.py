@@ -11,6 +11,7 @@ started carries a token in its environment, looked for in ``/proc``).
 
 from __future__ import annotations
 
+import ast
 import os
 import signal
 import subprocess
@@ -278,3 +279,43 @@ def test_every_casadi_solver_is_stopped_mid_solve(plugin, sig):
     assert_interrupted(res)
     assert "returned" not in res.stdout
     assert took < STOP_GRACE + 0.7, f"{plugin} went on {took:.2f} s after the signal"
+
+
+#: CasADi's factories of solvers (each built solver is a Function that catches exceptions).
+SOLVER_FACTORIES = {"nlpsol", "qpsol", "conic", "rootfinder", "integrator"}
+
+
+def _direct_solver_calls(path: Path) -> list[str]:
+    """The calls in ``path`` of a CasADi solver factory or solver not made through
+    ``solve_interruptibly``. A solver is a name bound to a factory's result, or one whose
+    ``.stats()`` is read (CasADi's solvers have them)."""
+    tree = ast.parse(path.read_text())
+    solvers: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            if node.func.attr == "stats" and not node.args:
+                solvers.add(ast.unparse(node.func.value))
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call):
+            made = [ast.unparse(node.value.func), *map(ast.unparse, node.value.args[:1])]
+            if any(m.split(".")[-1] in SOLVER_FACTORIES for m in made):
+                solvers.update(ast.unparse(t) for t in node.targets)
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            name = ast.unparse(node.func)
+            direct_factory = name.startswith(("ca.", "casadi.")) and (
+                name.split(".")[-1] in SOLVER_FACTORIES
+            )
+            if direct_factory or name in solvers:
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {name}(...)")
+    return found
+
+
+def test_every_casadi_solver_call_goes_through_the_wrapper():
+    """The package and its scripts build and call their CasADi solvers through
+    ``solve_interruptibly`` (at c85190e, transcription.py called ``ca.nlpsol`` and its solver
+    directly)."""
+    files = sorted([*(ROOT / "sphere_rotors").rglob("*.py"), *(ROOT / "scripts").rglob("*.py")])
+    using = [f for f in files if "casadi" in f.read_text()]
+    assert any(f.name == "transcription.py" for f in using)  # the search finds the planner's
+    assert [c for f in using for c in _direct_solver_calls(f)] == []
