@@ -1,10 +1,12 @@
 """Command line: ``sphere-rotors plan | analyze | validate | play | view | campaign``.
 
-Bad input prints ``error: ...`` naming the problem and exits with code 2; no tracebacks. A file
-that cannot be written (a full disk, an I/O error) prints ``error: ...`` naming it and exits with
-code 1 (the output folders are written all or nothing, so nothing half-written is left); an
-interrupt (Ctrl-C, SIGTERM) exits with 130; a standard output closed by the reader (``| head``)
-ends the command quietly with 141 (128 + SIGPIPE, what a shell reports for such a pipe).
+The exit code is the verdict (the table: docs/guide/command-line.md): 0 done, 1 failed (``plan``,
+``play`` and ``validate`` alike for a plan that did not converge). Bad input prints ``error: ...``
+naming the problem and exits with code 2; no tracebacks. A file that cannot be written (a full
+disk, an I/O error) prints ``error: ...`` naming it and exits with code 1 (the output folders are
+written all or nothing, so nothing half-written is left); an interrupt (Ctrl-C, SIGTERM) exits
+with 130; a standard output closed by the reader (``| head``) ends the command quietly with 141
+(128 + SIGPIPE, what a shell reports for such a pipe).
 """
 
 from __future__ import annotations
