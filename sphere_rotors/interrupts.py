@@ -25,8 +25,9 @@ So, in the command line's process (:func:`stopping_on_signals` with ``program``)
 thread learns of every stop signal from the interpreter's wake-up file descriptor (written by
 the C-level handler even while the solver holds the main thread and runs no Python handler) and,
 when a solver call in progress has not returned :data:`STOP_GRACE` seconds after the signal,
-ends the process as SIGKILL would (the processes it started killed first, staging folders left
-for the next run to remove), with :data:`EXIT_INTERRUPTED` and "interrupted".
+ends the process as SIGKILL would, but with :data:`EXIT_INTERRUPTED` and "interrupted", the
+processes it started killed first and the staging folders in progress removed
+(:func:`removed_if_ended`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -176,6 +178,21 @@ _calls = {"depth": 0, "number": 0}
 _calls_changed = threading.Condition()
 #: The watchdog's wake-up pipe once started (the process's own: not started again in a fork).
 _watchdog: dict[str, int] = {}
+#: The folders the watchdog removes if it ends the process (staging folders of runs in progress).
+_remove_if_ended: dict[int, str] = {}
+_counter = itertools.count()
+
+
+def removed_if_ended(path: str | os.PathLike[str]) -> Callable[[], None]:
+    """Have ``path`` (a folder of partial results) removed if the watchdog ends the process;
+    returns the function that cancels it (call it once the folder is committed or removed)."""
+    key = next(_counter)
+    _remove_if_ended[key] = os.fspath(path)
+
+    def cancel() -> None:
+        _remove_if_ended.pop(key, None)
+
+    return cancel
 
 
 def _descendants() -> list[int]:
@@ -197,10 +214,13 @@ def _descendants() -> list[int]:
 
 def _end_now() -> None:
     """End the process at once, as SIGKILL would, but with the interrupt's code and message: the
-    processes it started are killed first (none may outlive it)."""
+    processes it started are killed first (none may outlive it), and the partial folders
+    registered (:func:`removed_if_ended`) removed."""
     for pid in _descendants():
         with contextlib.suppress(OSError):
             os.kill(pid, signal.SIGKILL)
+    for path in list(_remove_if_ended.values()):
+        shutil.rmtree(path, ignore_errors=True)
     with contextlib.suppress(OSError):
         os.write(2, b"interrupted\n")
     os._exit(EXIT_INTERRUPTED)

@@ -65,13 +65,14 @@ def _is_tracker(pid: int) -> bool:
 
 def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT,
                     to: str = "command", parent: str = "long", child: str = "plain",
-                    workers: str = "1", hold: str = "",
-                    marker: str = "solving") -> tuple[subprocess.CompletedProcess, Path]:  # fmt: skip
+                    workers: str = "1", hold: str = "", marker: str = "solving",
+                    markers: int = 1) -> tuple[subprocess.CompletedProcess, Path]:  # fmt: skip
     """Run ``sphere-rotors ARGS`` (cwd ``tmp_path``), send ``sig`` once a probed solve is in its
     loop, and wait for the end. ``to``: ``"command"`` (its pid), ``"solver"`` (the process whose
     solve announced itself: a forked guess, a Dask worker) or ``"group"`` (as Ctrl-C in a
-    terminal does). Checks that no process of the run is left 1 s after it ended; returns the
-    completed process and the announcing file."""
+    terminal does); with ``markers`` = 2, once two processes announce a solve (the parent's and a
+    forked guess's), the signal goes to the first announced. Checks that no process of the run is
+    left 1 s after it ended; returns the completed process and the announcing file."""
     # Within 1 s of the signal, every process the command started is gone (a Dask worker busy in
     # a solve used to be waited for 4 s by its nanny), and 1 s after the command ended, all.
     probe = tmp_path / "probe"
@@ -87,7 +88,8 @@ def interrupted_run(tmp_path: Path, args: list[str], *, sig: int = signal.SIGINT
         deadline = time.monotonic() + 180
         found = None
         while found is None and time.monotonic() < deadline and proc.poll() is None:
-            found = next(probe.glob(f"{marker}-*"), None)
+            announced = sorted(probe.glob(f"{marker}-*"), key=lambda p: p.stat().st_mtime)
+            found = announced[0] if len(announced) >= markers else None
             time.sleep(0.02)
         assert found is not None, proc.communicate(timeout=60)
         solver_pid = int(found.name.split("-")[1])
@@ -194,16 +196,39 @@ bearing = { uniform = ["-pi", "pi"] }
 
 
 @pytest.mark.slow
-def test_a_campaign_stops_inside_a_worker_s_solve_and_records_no_row(tmp_path):
+@pytest.mark.parametrize(("to", "sig"), [("group", signal.SIGINT), ("command", signal.SIGTERM)],
+                         ids=["SIGINT-group", "SIGTERM-command"])  # fmt: skip
+def test_a_campaign_stops_inside_a_worker_s_solve_and_records_no_row(tmp_path, to, sig):
     spec = tmp_path / "probe.toml"
     spec.write_text(CAMPAIGN)
     res, _ = interrupted_run(tmp_path, ["campaign", str(spec), "--out", "camp", "--workers", "1",
                                         "--batch", "1", "--no-progress", "--no-dashboard"],
-                             to="group", parent="long,plain")  # fmt: skip
+                             to=to, sig=sig, parent="long,plain")  # fmt: skip
     assert_interrupted(res)
     camp = tmp_path / "camp"
     assert not (camp / "results.parquet").exists() and not (camp / "report").exists()
     assert not list(camp.glob("results/*.parquet"))  # no row: the case in progress is not done
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["plan", "play"])
+def test_a_solver_that_solves_on_after_the_signal_is_ended_with_its_forked_guess(tmp_path,
+                                                                               command):  # fmt: skip
+    """A solver that takes the interrupt for a failed evaluation and solves on (FATROP does; the
+    probe's *deaf* solver for two minutes), while a forked guess is in IPOPT's loop: the
+    watchdog ends the command 0.5 s after SIGTERM, its guess killed, its staging folder gone."""
+    args = (["plan", "--start", "0,0,0.5,3,1", "--goal", "0,0,0,0,0"] if command == "plan"
+            else ["play", _scenario(tmp_path), "--out", "run", "--no-video", "--no-progress"])  # fmt: skip
+    started = time.monotonic()
+    res, marker = interrupted_run(tmp_path, args, sig=signal.SIGTERM, parent="deaf",
+                                  child="long", workers="2", markers=2)  # fmt: skip
+    assert_interrupted(res)
+    assert res.stdout == "" if command == "plan" else "verdict" not in res.stdout
+    assert len(list(marker.parent.glob("solving-*"))) == 2  # the command's and its guess's
+    assert time.monotonic() - started < 60  # the deaf solve lasts 120 s
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["probe", *(["probe.toml"] if command == "play" else [])]
+    )  # no run, no staging folder
 
 
 @pytest.mark.slow

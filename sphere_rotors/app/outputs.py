@@ -22,12 +22,12 @@ import shutil
 import stat
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 
-from ..interrupts import raise_if_stopped
+from ..interrupts import raise_if_stopped, removed_if_ended
 from ..planning.plan import Plan
 from ..planning.state import STATE_NAMES, STATE_UNITS
 from ..simulation.playback import Playback
@@ -242,6 +242,7 @@ class OutputFolder:
         #: before the previous one); the new run is complete regardless.
         self.leftovers: list[Path] = []
         self._owner: int | None = None
+        self._forget: Callable[[], None] = lambda: None
 
     def __enter__(self) -> OutputFolder:
         check_output_folder(self.out)
@@ -253,6 +254,7 @@ class OutputFolder:
                     prefix=f".{self.out.name}.", suffix=".staging", dir=self.out.parent
                 )
             )
+            self._forget = removed_if_ended(self.stage)  # by a process ended mid-solve too
             self._owner = os.open(self.stage / OWNER, os.O_RDWR | os.O_CREAT | os.O_EXCL
                                   | os.O_CLOEXEC, 0o600)  # fmt: skip
             fcntl.flock(self._owner, fcntl.LOCK_EX)
@@ -282,6 +284,7 @@ class OutputFolder:
         self._release()
         if self.stage is not None and self.stage.exists():
             shutil.rmtree(self.stage, ignore_errors=True)
+        self._forget()
 
     def path(self, name: str) -> Path:
         """Where to write the file ``name`` (inside the staging folder); it becomes part of the

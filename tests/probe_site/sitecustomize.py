@@ -9,6 +9,8 @@ when it builds, so any version of the package is probed alike). A solver's call 
   cap), running for minutes unless stopped; its iteration callback writes the file
   ``$PROBE_DIR/solving-PID`` at its first iteration (so the signal lands in the C++ loop);
 - *fail*: one iteration (a failed guess, at once);
+- *deaf*: a solver that takes a signal's exception for a failed evaluation and solves on (as
+  FATROP does), for two minutes, in Python: it writes ``$PROBE_DIR/solving-PID`` first;
 - *plain*: the package's own solver.
 
 ``PROBE_PARENT`` lists the kinds of this process's solves in order (the last repeats;
@@ -21,6 +23,7 @@ waits (a minute, in Python), so that a signal lands inside that import.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -91,6 +94,14 @@ class _Probed:
 
     def __call__(self, **args):
         kind = self._kind()
+        if kind == "deaf":
+            self.last = self.fail
+            (Path(os.environ["PROBE_DIR"]) / f"solving-{os.getpid()}").write_text("solving")
+            end = time.monotonic() + 120
+            while time.monotonic() < end:
+                with contextlib.suppress(KeyboardInterrupt):  # a failed evaluation: solve on
+                    time.sleep(0.01)
+            return self.fail(**args)
         self.last = getattr(self, kind)
         if kind == "long":
             self.callback.written = False
