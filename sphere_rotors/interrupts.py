@@ -20,7 +20,8 @@ again once the call returns. Every compiled solver the project calls goes throug
 makes no assumption on what the solver does with the exception (measured with CasADi 3.8 on a
 small NLP, tests/test_interrupts.py): IPOPT stops and returns ``NonIpopt_Exception_Thrown``;
 ``sqpmethod`` stops and raises a ``RuntimeError`` naming ``KeyboardInterrupt``; FATROP takes it
-for a failed evaluation and solves on to its own end (35 s for the 3000-stage test problem).
+for a failed evaluation and solves on to its own end (2 s more on the 300-stage test problem,
+35 s on a 3000-stage one).
 So, in the command line's process (:func:`stopping_on_signals` with ``program``), a watchdog
 thread learns of every stop signal from the interpreter's wake-up file descriptor (written by
 the C-level handler even while the solver holds the main thread and runs no Python handler) and,
@@ -173,7 +174,8 @@ def _kept_signal_exceptions() -> Iterator[list[BaseException]]:
                 signal.signal(s, old)
 
 
-#: Solver calls in progress in the main thread (a count, a call number), guarded by the lock.
+#: Solver calls in progress in the main thread (how deep, and the last one's number), changed
+#: under the condition below.
 _calls = {"depth": 0, "number": 0}
 _calls_changed = threading.Condition()
 #: The watchdog's wake-up pipe once started (the process's own: not started again in a fork).
