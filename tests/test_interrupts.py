@@ -161,24 +161,30 @@ def test_play_stops_inside_the_solve_and_writes_no_run(tmp_path, sig):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("to", ["solver", "command", "group"])
-def test_a_forked_guess_interrupted_stops_the_plan(tmp_path, to):
+@pytest.mark.parametrize(("command", "to"), [("plan", "solver"), ("plan", "command"),
+                                             ("plan", "group"), ("play", "group")])  # fmt: skip
+def test_a_forked_guess_interrupted_stops_the_plan(tmp_path, command, to):
     """The first guess fails at once; the second, solved in a forked process, is in its loop
     when the signal reaches it (alone, or the parent alone, or both as Ctrl-C does)."""
-    res, marker = interrupted_run(tmp_path, ["plan", "--start", "0,0,0.5,3,1", "--goal",
-                                             "0,0,0,0,0"], parent="fail", child="long",
-                                  workers="2", to=to)  # fmt: skip
+    args = (["plan", "--start", "0,0,0.5,3,1", "--goal", "0,0,0,0,0"] if command == "plan"
+            else ["play", _scenario(tmp_path), "--out", "run", "--no-video", "--no-progress"])  # fmt: skip
+    res, marker = interrupted_run(tmp_path, args, parent="fail", child="long", workers="2",
+                                  to=to)  # fmt: skip
     assert_interrupted(res)
-    assert res.stdout == ""
+    assert res.stdout == "" if command == "plan" else "verdict" not in res.stdout
     assert not os.path.exists(f"/proc/{marker.name.split('-')[1]}")  # the guess was reaped
+    assert not (tmp_path / "run").exists()
+    assert not list(tmp_path.glob(".run.*"))  # no staging folder
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("jobs", ["1", "2"])
-def test_validate_stops_inside_the_solve_and_writes_no_report(tmp_path, jobs):
+@pytest.mark.parametrize(("jobs", "sig"), [("1", signal.SIGTERM), ("1", signal.SIGINT),
+                                           ("2", signal.SIGTERM)],
+                         ids=["1-SIGTERM", "1-SIGINT", "2-SIGTERM"])  # fmt: skip
+def test_validate_stops_inside_the_solve_and_writes_no_report(tmp_path, jobs, sig):
     scenario = _scenario(tmp_path)
     res, _ = interrupted_run(tmp_path, ["validate", scenario, scenario, "--jobs", jobs, "--out",
-                                        "val", "--no-progress"], sig=signal.SIGTERM,
+                                        "val", "--no-progress"], sig=sig,
                              parent="long,plain")  # fmt: skip
     assert_interrupted(res)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["probe", "probe.toml"]
@@ -231,23 +237,31 @@ def test_a_solver_that_solves_on_after_the_signal_is_ended_with_its_forked_guess
     )  # no run, no staging folder
 
 
+#: (command, a module it imports while it starts): the package's imports (SciPy, before main
+#: runs) and each command's heavy one.
+START_UP = {"plan-package-import": ("plan", "scipy.spatial"), "plan-mujoco-import": ("plan", "mujoco"),
+            "play-mujoco-import": ("play", "mujoco"), "validate-mujoco-import": ("validate", "mujoco"),
+            "campaign-dask-import": ("campaign", "distributed")}  # fmt: skip
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize(
-    ("command", "module"),
-    [("plan", "scipy.spatial"), ("plan", "mujoco"), ("play", "mujoco")],
-    ids=["plan-package-import", "plan-mujoco-import", "play-mujoco-import"],
-)
+@pytest.mark.parametrize(("command", "module"), START_UP.values(), ids=START_UP.keys())
 def test_a_signal_during_start_up_imports_exits_130(tmp_path, sig, command, module):
     """While the package is imported (SciPy: before main runs) or MuJoCo is (the command's
     first work): SIGINT gave a KeyboardInterrupt traceback and rc -2, SIGTERM a silent -15 or an
     ImportError traceback when a clean-up imported the module cut short again."""
-    args = (["plan", "--start", "0,0,0.5,3,1", "--goal", "0,0,0,0,0"] if command == "plan"
-            else ["play", _scenario(tmp_path), "--out", "run", "--no-video"])  # fmt: skip
+    spec = tmp_path / "spec.toml"
+    spec.write_text(CAMPAIGN)
+    args = {"plan": ["plan", "--start", "0,0,0.5,3,1", "--goal", "0,0,0,0,0"],
+            "play": ["play", _scenario(tmp_path), "--out", "run", "--no-video"],
+            "validate": ["validate", _scenario(tmp_path), "--jobs", "1", "--out", "run"],
+            "campaign": ["campaign", str(spec), "--out", "run", "--workers", "1"]}[command]  # fmt: skip
     res, _ = interrupted_run(tmp_path, args, sig=sig, hold=module, marker="importing")
     assert_interrupted(res)
     assert res.stdout == ""
-    assert not (tmp_path / "run").exists()
+    assert not (tmp_path / "run").exists() or command == "campaign"
+    assert not list(tmp_path.glob("run/results/*.parquet"))  # a campaign: no row
 
 
 def test_solve_interruptibly_raises_what_the_handler_raised_during_the_call():
