@@ -1,10 +1,12 @@
 """Command line: ``sphere-rotors plan | analyze | validate | play | view | campaign``.
 
-Bad input prints ``error: ...`` naming the problem and exits with code 2; no tracebacks. A file
-that cannot be written (a full disk, an I/O error) prints ``error: ...`` naming it and exits with
-code 1 (the output folders are written all or nothing, so nothing half-written is left); an
-interrupt (Ctrl-C, SIGTERM) exits with 130; a standard output closed by the reader (``| head``)
-ends the command quietly with 141 (128 + SIGPIPE, what a shell reports for such a pipe).
+The exit code is the verdict (the table: docs/guide/command-line.md): 0 done, 1 failed (``plan``,
+``play`` and ``validate`` alike for a plan that did not converge). Bad input prints ``error: ...``
+naming the problem and exits with code 2; no tracebacks. A file that cannot be written (a full
+disk, an I/O error) prints ``error: ...`` naming it and exits with code 1 (the output folders are
+written all or nothing, so nothing half-written is left); an interrupt (Ctrl-C, SIGTERM) exits
+with 130; a standard output closed by the reader (``| head``) ends the command quietly with 141
+(128 + SIGPIPE, what a shell reports for such a pipe).
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ import argparse
 import contextlib
 import os
 import re
-import signal
 import sys
 import warnings
 from collections.abc import Iterator, Sequence
@@ -37,6 +38,7 @@ from .app.jsonio import json_text
 from .app.scenario_files import Scenario, ScenarioError, load_scenario
 from .app.untrusted import printable
 from .extras import MissingExtraError
+from .interrupts import EXIT_INTERRUPTED, stop_requested, stopping_on_signals
 from .planning.feedback import FeedbackOptions
 from .planning.motion_options import MotionOptions
 from .planning.params import ParameterError, RobotParams
@@ -109,7 +111,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         out["scenario"] = sc.name
         out["params_note"] = note
         print(json_text(out, indent=None), end="")
-        return 0
+        return plan_exit_code(result)
     print(f"scenario   {sc.name}  ({params.label})")
     print(f"robot      {note}")
     print(f"status     {result.status.value} by {PLANNER_LABELS[result.planner]}: {result.message}")
@@ -123,7 +125,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
           f"peak rotor speed {q.peak_rotor_speed:.4g} rad/s, max |ϑ| {q.max_abs_theta:.4f}")  # fmt: skip
     for w in result.warnings:
         print(f"warning    {w}")
-    return 0
+    return plan_exit_code(result)
+
+
+def plan_exit_code(result: PlanResult) -> int:
+    """``plan``'s verdict, that of ``play`` and ``validate`` on the same plan: 0 when the plan
+    converged, :data:`EXIT_FAILED` when it did not (the plan is printed either way)."""
+    return 0 if result.converged else EXIT_FAILED
 
 
 def _print_parts(result: PlanResult) -> None:
@@ -196,6 +204,10 @@ COMMANDS = {
     "campaign": "a Monte Carlo campaign of scenarios on Dask (Parquet)",
     "demo": "the paper's example beside the minimum-time motion, both played and checked",
 }
+
+
+#: The subcommands that plan (and read ``SPHERE_ROTORS_PLAN_WORKERS``).
+PLANNING_COMMANDS = frozenset({"plan", "validate", "play", "campaign"})
 
 
 def _add_plan(p: argparse.ArgumentParser) -> None:
@@ -310,25 +322,6 @@ def join_negative_values(argv: Sequence[str]) -> list[str]:
 
 
 @contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops any subcommand like Ctrl-C (KeyboardInterrupt, exit 130), so that staging
-    folders are removed, viewers stopped and a campaign's finished rows written."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
-@contextlib.contextmanager
 def deprecations_on_stderr() -> Iterator[None]:
     """A :class:`FutureWarning` (a scenario key in its old section, say) printed as a
     ``warning: ...`` line on stderr, without Python's file and line; other warnings as usual."""
@@ -347,33 +340,64 @@ def deprecations_on_stderr() -> Iterator[None]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``sphere-rotors``; returns the exit code."""
+    """Entry point of ``sphere-rotors``; returns the exit code.
+
+    SIGINT and SIGTERM stop any subcommand from the first instruction on (parsing and the heavy
+    imports included): exit 130 and "interrupted" on stderr, without a traceback, whatever the
+    signal cut short (:mod:`sphere_rotors.interrupts`); staging folders are removed, viewers,
+    workers and forked guesses stopped, and a campaign's finished rows written on the way out.
+    """
+    with stopping_on_signals(program=argv is None):
+        try:
+            code = _run(argv)
+        except BaseException as e:
+            code = _exit_code(e)
+        if stop_requested():  # even if something on the way swallowed the KeyboardInterrupt
+            code = EXIT_INTERRUPTED
+        if code == EXIT_INTERRUPTED:
+            with contextlib.suppress(OSError, ValueError):
+                print("interrupted", file=sys.stderr, flush=True)
+        return code
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    """The subcommand ``argv`` names, run: its exit code."""
     choose_gl_backend()
     words = join_negative_values(sys.argv[1:] if argv is None else argv)
     args = build_parser(command_of(words)).parse_args(words)
+    if args.command in PLANNING_COMMANDS:
+        from .planning.optimal.speculation import plan_workers
+
+        plan_workers()  # a bad SPHERE_ROTORS_PLAN_WORKERS is bad input, whatever the method
+    with deprecations_on_stderr():
+        code = int(args.func(args) or 0)
+    sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
+    return code
+
+
+def _exit_code(e: BaseException) -> int:
+    """The exit code of a command that raised ``e`` (printing its error), or ``e`` raised again
+    (a bug: its traceback; ``SystemExit``: argparse's own exit)."""
     # The viewer module is light; the model builder's ModelError is a ValueError, caught as one
     # without importing MuJoCo here.
     from .app.viewer import ViewerError
 
-    try:
-        with sigterm_as_interrupt(), deprecations_on_stderr():
-            code = int(args.func(args) or 0)
-            sys.stdout.flush()  # a closed pipe is found here, not in the interpreter's exit
-            return code
-    except (ParameterError, ScenarioError, UsageError, ViewerError, ValueError,
-            MissingExtraError) as e:  # fmt: skip
+    if isinstance(e, KeyboardInterrupt) or stop_requested():
+        # Anything raised while a signal unwinds the run (an import cut short and tried again
+        # by a clean-up, say) is the signal's doing, not a failure of its own.
+        return EXIT_INTERRUPTED
+    if isinstance(e, (ParameterError, ScenarioError, UsageError, ViewerError, ValueError,
+                      MissingExtraError)):  # fmt: skip
         print(f"error: {printable(e, lines=True)}", file=sys.stderr)  # names from files too
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
+    if isinstance(e, BrokenPipeError):
         _drop_stdout()
         return EXIT_BROKEN_PIPE
-    except OSError as e:  # the disk is full, a device failed: no traceback
+    if isinstance(e, OSError):  # the disk is full, a device failed: no traceback
         where = f"{e.filename}: " if e.filename else ""
         print(f"error: {printable(where)}{e.strerror or e}", file=sys.stderr)
         return EXIT_FAILED
+    raise e
 
 
 #: Exit codes besides 0 and :data:`EXIT_BAD_INPUT` (see the module docstring).
