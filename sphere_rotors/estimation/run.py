@@ -260,7 +260,8 @@ def estimator_accuracy(truth: Truth, suite: SensorSuite, radius: float, seeds: A
     seeds = [int(s) for s in np.atleast_1d(np.asarray(seeds))]
     if not seeds:
         raise ParameterError("seeds: at least one is needed")
-    ang, dist, raw_a, raw_p, bias, ne, cpu = [], [], [], [], [], [], []
+    ang, dist, ne = [], [], []
+    raw_a, raw_p, bias, cpu = [], [], [], []
     for seed in seeds:
         meas = measure(truth, suite, seed)
         run = run_filter(meas, suite, radius, options, position=truth.xy[0])
@@ -270,7 +271,8 @@ def estimator_accuracy(truth: Truth, suite: SensorSuite, radius: float, seeds: A
         ang.append(_angles(rot, run.rotation)[keep])
         dist.append(np.linalg.norm(xy - run.state[:, 3:], axis=-1)[keep])
         raw_a.append(min(acc.raw_attitude_rms))
-        raw_p.append(acc.raw_position_rms)
+        if acc.raw_position_rms is not None:
+            raw_p.append(acc.raw_position_rms)
         bias.append(acc.bias_error)
         ne.append(acc.nees[keep])
         cpu.append(run.step_cpu)
@@ -280,7 +282,7 @@ def estimator_accuracy(truth: Truth, suite: SensorSuite, radius: float, seeds: A
         runs=len(seeds), attitude_rms=rms(a), position_rms=rms(d),
         attitude_p99=float(np.quantile(a, 0.99)), position_p99=float(np.quantile(d, 0.99)),
         raw_attitude_rms=rms(raw_a),
-        raw_position_rms=None if raw_p[0] is None else rms([float(p) for p in raw_p]),
+        raw_position_rms=None if suite.position is None else rms(raw_p),
         bias_error=max(bias), nees_mean=float(np.mean(np.concatenate(ne))),
         step_cpu=float(np.mean(cpu)), attitude_errors=a, position_errors=d,
     )  # fmt: skip

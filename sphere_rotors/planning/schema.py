@@ -352,7 +352,8 @@ class Options:
 
     def __post_init__(self) -> None:
         check(self)
-        for o in options_of(type(self)):  # a vector given as any sequence is kept as a tuple
+        cls: type = type(self)
+        for o in options_of(cls):  # a vector given as any sequence is kept as a tuple
             if o.kind == "vector" and (v := getattr(self, o.attr)) is not None:
                 object.__setattr__(self, o.attr, tuple(float(x) for x in v))
         self.check_combination()
