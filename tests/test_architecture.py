@@ -22,16 +22,28 @@ PACKAGE = Path(sphere_rotors.__file__).resolve().parent
 ALLOWED = {
     "base": {"base"},
     "planning": {"base", "planning"},
-    "simulation": {"base", "planning", "simulation"},
-    "io": {"base", "planning", "simulation", "io"},
-    "app": {"base", "planning", "simulation", "io", "app"},
-    "batch": {"base", "planning", "simulation", "io", "app", "batch"},
-    "top": {"base", "planning", "simulation", "io", "app", "batch", "top"},
+    # The state estimator (sensors to estimate): the planning core's model, no MuJoCo.
+    "estimation": {"base", "planning", "estimation"},
+    "simulation": {"base", "planning", "estimation", "simulation"},
+    # The file foundation (scenario files, output folders, JSON, tables) below the front ends.
+    "io": {"base", "planning", "estimation", "simulation", "io"},
+    "app": {"base", "planning", "estimation", "simulation", "io", "app"},
+    "batch": {"base", "planning", "estimation", "simulation", "io", "app", "batch"},
+    "top": {"base", "planning", "estimation", "simulation", "io", "app", "batch", "top"},
     # The reproduction study stands outside the library: it may use it, nothing imports it.
-    "reproduction": {"base", "planning", "simulation", "io", "app", "batch", "reproduction"},
+    "reproduction": {
+        "base",
+        "planning",
+        "estimation",
+        "simulation",
+        "io",
+        "app",
+        "batch",
+        "reproduction",
+    },
 }
 #: Top-level modules that are not a layer of their own.
-BASE_MODULES = {"version", "extras"}
+BASE_MODULES = {"version", "extras", "interrupts"}
 #: What the paper's mathematics may not touch: MuJoCo, the viewer and video, the cluster, the
 #: result store, and files.
 PLANNING_FORBIDDEN_IMPORTS = {"mujoco", "rerun", "mediapy", "dask", "distributed", "pyarrow",
@@ -138,7 +150,7 @@ def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
 
 def test_the_planning_core_touches_no_mujoco_viewer_cluster_or_file():
     for m, (_, outside) in GRAPH.items():
-        if layer(m) != "planning":
+        if layer(m) not in ("planning", "estimation"):
             continue
         assert not outside & PLANNING_FORBIDDEN_IMPORTS, (m, outside & PLANNING_FORBIDDEN_IMPORTS)
         for node in ast.walk(ast.parse(MODULES[m].read_text(encoding="utf-8"))):

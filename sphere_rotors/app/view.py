@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from ..interrupts import stop_handled
 from ..io.arguments import UsageError, port_arg, positive_arg
 from ..io.untrusted import (
     JSON_MAX_BYTES,
@@ -143,7 +144,8 @@ def serve_recording(
                     log("the web viewer exited")
                     break
                 time.sleep(0.2)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # the way to end serving: not an interrupted command
+            stop_handled()
             log("stopping the web viewer")
     log("web viewer stopped")
 
