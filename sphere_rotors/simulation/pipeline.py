@@ -261,8 +261,9 @@ class PipelineResult:
         writes null).
         """
         rec = figures_dict(self)
-        if "time_plan" in rec and series_points != REPORT_POINTS:
-            rec["time_plan"] = time_plan_report(self.playback.time_plan, max_points=series_points)
+        tp = self.playback.time_plan  # in the record when there is one (an optional figure)
+        if tp is not None and series_points != REPORT_POINTS:
+            rec["time_plan"] = time_plan_report(tp, max_points=series_points)
         return rec
 
 
