@@ -149,9 +149,19 @@ def _columns(ca, q):
     return n1, n2
 
 
-@functools.lru_cache(maxsize=4)
-def _problem(n: int):
-    """The NLP of two phases of ``n`` intervals, built once (a few tenths of a second)."""
+@functools.lru_cache(maxsize=1)
+def model_functions():
+    """The model's pieces as CasADi functions of the robot's numbers ``P`` (:meth:`Scaling.vector`),
+    shared by every transcription (this one and the stage-wise re-plan,
+    :mod:`~sphere_rotors.planning.optimal.replan`).
+
+    Returns
+    -------
+    f_full : Function (q, v, P) -> centre velocity / ρ
+    G : Function (q, v, a, h, P) -> the limits' ratios (friction, two torques, chart, turn)
+    F : Function (Q, θ) -> the whole orientation ``qz(θ) Q``
+    D : Function (x0, xm, x1, v0, a, h, P) -> (Hermite-Simpson defects (14), v1)
+    """
     import casadi as ca
 
     P = ca.SX.sym("P", N_ROBOT)
@@ -196,7 +206,16 @@ def _problem(n: int):
     D = ca.Function("D", [x0, xm, x1, v0, a, h, P],
                     [ca.vertcat(xm - 0.5 * (x0 + x1) - h / 8 * (f0 - f1),
                                 x1 - x0 - h / 6 * (f0 + 4 * fm + f1)), v1])  # fmt: skip
+    return f_full, G, F, D
 
+
+@functools.lru_cache(maxsize=4)
+def _problem(n: int):
+    """The NLP of two phases of ``n`` intervals, built once (a few tenths of a second)."""
+    import casadi as ca
+
+    f_full, G, F, D = model_functions()
+    nx = NODE - 2  # the collocated state: Q, θ, p/ρ
     M = 2 * n
     X = ca.MX.sym("X", NODE, M + 2)  # Q (4), θ, p/ρ (2), v (2)
     XM = ca.MX.sym("XM", nx, M)
