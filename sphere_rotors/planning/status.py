@@ -30,6 +30,8 @@ class Status(enum.Enum):
     INFEASIBLE = "infeasible"
     # Closed loop: a playback failed or a step could not be integrated.
     FAILED = "failed"
+    # A re-plan (planning/optimal/replan): its compute budget ran out before it converged.
+    OVER_BUDGET = "over_budget"
 
     @property
     def message(self) -> str:
@@ -49,6 +51,7 @@ _MESSAGES = {
     Status.SATURATED: "a rotor actuator reached its force limit (the servo could not follow)",
     Status.INFEASIBLE: "no timing of the path satisfies the robot's limits",
     Status.FAILED: "a playback failed or a step could not be integrated",
+    Status.OVER_BUDGET: "the compute budget ran out before the solver converged",
 }
 
 
