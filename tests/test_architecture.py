@@ -22,12 +22,14 @@ PACKAGE = Path(sphere_rotors.__file__).resolve().parent
 ALLOWED = {
     "base": {"base"},
     "planning": {"base", "planning"},
-    "simulation": {"base", "planning", "simulation"},
-    "app": {"base", "planning", "simulation", "app"},
-    "batch": {"base", "planning", "simulation", "app", "batch"},
-    "top": {"base", "planning", "simulation", "app", "batch", "top"},
+    # The controller (what would run on the robot) uses the planning core and nothing above it.
+    "control": {"base", "planning", "control"},
+    "simulation": {"base", "planning", "control", "simulation"},
+    "app": {"base", "planning", "control", "simulation", "app"},
+    "batch": {"base", "planning", "control", "simulation", "app", "batch"},
+    "top": {"base", "planning", "control", "simulation", "app", "batch", "top"},
     # The reproduction study stands outside the library: it may use it, nothing imports it.
-    "reproduction": {"base", "planning", "simulation", "app", "batch", "reproduction"},
+    "reproduction": {"base", "planning", "control", "simulation", "app", "batch", "reproduction"},
 }
 #: Top-level modules that are not a layer of their own.
 BASE_MODULES = {"version", "extras"}
@@ -127,6 +129,15 @@ def test_the_layer_rule_catches_an_upward_import():
     assert layer_violations(graph) == ["planning.plan (planning) imports app.jsonio (app)"]
 
 
+def test_the_layer_rule_keeps_the_controller_off_the_simulation():
+    """The controller must run on a robot: an import of the simulation (MuJoCo) is found."""
+    graph = {m: (set(i), set(o)) for m, (i, o) in GRAPH.items()}
+    graph["control.controller"][0].add("simulation.plant")
+    assert layer_violations(graph) == [
+        "control.controller (control) imports simulation.plant (simulation)"
+    ]
+
+
 def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
     subpackages = {m.split(".")[0] for m in MODULES if "." in m}
     assert {"planning", "simulation", "app", "batch"} <= subpackages
@@ -136,8 +147,9 @@ def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
 
 
 def test_the_planning_core_touches_no_mujoco_viewer_cluster_or_file():
+    """Nor does the controller layer (it is to run on the robot's computer)."""
     for m, (_, outside) in GRAPH.items():
-        if layer(m) != "planning":
+        if layer(m) not in ("planning", "control"):
             continue
         assert not outside & PLANNING_FORBIDDEN_IMPORTS, (m, outside & PLANNING_FORBIDDEN_IMPORTS)
         for node in ast.walk(ast.parse(MODULES[m].read_text(encoding="utf-8"))):

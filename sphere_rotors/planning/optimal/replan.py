@@ -380,15 +380,21 @@ def replan(
     warm = guess is not None
     g0 = guess if guess is not None else cold_guess(xs, qdot, xg, params, limits, opts, mo)
     nlp_g = _nlp(n)
-    solver = _solver(n, opts.solver, warm and opts.solver != "ipopt-lbfgs", opts.max_iterations,
-                     float(opts.budget))  # fmt: skip
+    solver = _solver(n, opts.solver, warm, opts.max_iterations, float(opts.budget))
     args = {"x0": np.clip(g0.w, pr.lbx, pr.ubx), "p": pr.p, "lbx": pr.lbx, "ubx": pr.ubx,
             "lbg": nlp_g[2], "ubg": nlp_g[3]}  # fmt: skip
     if warm and g0.lam_g is not None:
         args["lam_g0"] = g0.lam_g
     if warm and g0.lam_x is not None:
         args["lam_x0"] = g0.lam_x
-    out, stats, cpu = call_solver(solver, args)
+    began = time.process_time()
+    try:
+        out, stats, cpu = call_solver(solver, args)
+    except RuntimeError as e:  # a QP plugin's own failure (OSQP: "not quasidefinite")
+        last = str(e).strip().splitlines()[-1]
+        out = {"x": np.full(g0.w.size, np.nan), "f": np.nan, "lam_x": np.zeros(g0.w.size),
+               "lam_g": np.zeros(nlp_g[2].size)}  # fmt: skip
+        stats, cpu = {"return_status": f"solver error: {last}"}, time.process_time() - began
     w = np.asarray(out["x"]).ravel()
     status, message = _status(stats, cpu, opts, w)
     return ReplanResult(
@@ -487,6 +493,28 @@ def _shift_duals(lam_x: NDArray, lam_g: NDArray, src: NDArray, n: int, ratio: fl
         ng_new[oj + NX : oj + d] = lam_g[oi + NX : oi + d]
         ng_new[oj + d : oj + d + 10] = ratio * lam_g[oi + d : oi + d + 10]
     return nx_new, ng_new
+
+
+@functools.lru_cache(maxsize=16)
+def _constraints(n: int):
+    import casadi as ca
+
+    nlp = _nlp(n)[0]
+    return ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
+
+
+def violation(result: ReplanResult, params: RobotParams, limits: TimeLimits,
+              motion: MotionOptions | None = None) -> float:  # fmt: skip
+    """Largest violation of the re-plan's constraints and bounds at its solution (scaled units):
+    how far a real-time iteration's point is from feasible."""
+    n = result.intervals
+    _, _, lbg, ubg = _nlp(n)
+    pr = _pose_replan(np.asarray(result.start), np.asarray(result.speeds), np.asarray(result.goal),
+                      params, limits, motion or MotionOptions(), n)  # fmt: skip
+    w = result.guess.w
+    g = np.asarray(_constraints(n)(w, pr.p)).ravel()
+    over = np.concatenate([lbg - g, g - ubg, pr.lbx - w, w - pr.ubx])
+    return float(max(0.0, np.nanmax(over)))
 
 
 def plan_of(result: ReplanResult, params: RobotParams, limits: TimeLimits,
