@@ -22,6 +22,7 @@ import shutil
 import stat
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +31,9 @@ from ..planning.plan import Plan
 from ..planning.state import STATE_NAMES, STATE_UNITS
 from ..simulation.playback import Playback
 from ..simulation.trace import units_entry
-from .atomic import umask
+from .atomic import names_file, umask
 from .jsonio import json_text
+from .untrusted import JSON_MAX_BYTES, printable, read_regular
 
 #: The manifest of an output folder: the names of the files the project wrote there.
 MANIFEST = ".sphere_rotors.json"
@@ -162,10 +164,11 @@ def _owned(folder: Path) -> set[str] | None:
     when the folder holds something else."""
     entries = {p.name for p in folder.iterdir()}
     manifest = folder / MANIFEST
-    if manifest.is_file():
-        try:
-            owned = set(json.loads(manifest.read_text(encoding="utf-8"))["files"])
-        except (OSError, ValueError, KeyError, TypeError):
+    if manifest.is_file() or manifest.is_symlink():
+        try:  # a manifest that is not a regular file of the folder is not the project's
+            text = read_regular(manifest, limit=JSON_MAX_BYTES, inside=folder)
+            owned = set(json.loads(text)["files"])
+        except (OSError, ValueError, KeyError, TypeError, RecursionError):
             return None
         owned |= {MANIFEST, PREVIOUS}
     else:
@@ -180,7 +183,7 @@ def check_output_folder(out: Path) -> None:
         if not out.is_dir() or out.is_symlink():
             raise OutputError(f"--out {str(out)!r} exists and is not a folder")
         if _owned(out) is None:
-            foreign = sorted(p.name for p in out.iterdir())[:5]
+            foreign = sorted(printable(p.name) for p in out.iterdir())[:5]
             raise OutputError(
                 f"--out {str(out)!r} holds files sphere-rotors did not write ({', '.join(foreign)}"
                 "...): choose an empty or new folder"
@@ -232,6 +235,7 @@ class OutputFolder:
         self.out = Path(out)
         self.stage: Path | None = None
         self.files: list[str] = []
+        self.folders: list[str] = []
         self.committed = False
         #: Paths that could not be removed after the commit (e.g. an immutable file in the run
         #: before the previous one); the new run is complete regardless.
@@ -268,7 +272,12 @@ class OutputFolder:
                 with contextlib.suppress(OSError):
                     (self.stage / OWNER).unlink()
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, kind: object, exc: object, tb: object) -> None:
+        if isinstance(exc, OSError) and self.stage is not None and exc.filename:
+            # A file that could not be written is named by its place in --out (the staging
+            # folder is removed here).
+            with contextlib.suppress(ValueError, TypeError):
+                exc.filename = str(self.out / Path(exc.filename).relative_to(self.stage))
         self._release()
         if self.stage is not None and self.stage.exists():
             shutil.rmtree(self.stage, ignore_errors=True)
@@ -281,10 +290,26 @@ class OutputFolder:
             self.files.append(name)
         return self.stage / name
 
+    @contextlib.contextmanager
+    def writing(self, name: str) -> Iterator[Path]:
+        """:meth:`path` for a writer of the block: an :class:`OSError` of the block that names
+        no file (the disk full, the file too large) names ``out/name``."""
+        with names_file(self.out / name):
+            yield self.path(name)
+
+    def folder(self, name: str) -> Path:
+        """Where a sub-folder of the output goes (inside the staging folder; not created): one
+        run folder of several, itself written all or nothing (``OutputFolder(folder.folder(n))``),
+        committed with the rest."""
+        assert self.stage is not None, "use OutputFolder as a context manager"
+        if name not in self.folders:
+            self.folders.append(name)
+        return self.stage / name
+
     def write(self, name: str, data: bytes | str) -> Path:
         """Write one file of the output."""
-        p = self.path(name)
-        p.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
+        with self.writing(name) as p:
+            p.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
         return p
 
     def commit(self) -> dict[str, Path]:
@@ -294,12 +319,16 @@ class OutputFolder:
         assert self.stage is not None
         check_output_folder(self.out)  # nothing foreign appeared meanwhile
         missing = [n for n in self.files if not (self.stage / n).is_file()]
+        missing += [n for n in self.folders if not (self.stage / n).is_dir()]
         if missing:
             raise OutputError(f"internal: staged files missing: {missing}")
-        (self.stage / MANIFEST).write_text(json_text({"files": sorted(self.files)}), "utf-8")
+        names = sorted(self.files + self.folders)
+        with names_file(self.out / MANIFEST):
+            (self.stage / MANIFEST).write_text(json_text({"files": names}), "utf-8")
         mode = 0o666 & ~umask()
         for p in self.stage.iterdir():
-            os.chmod(p, mode)
+            if not p.is_dir():  # a sub-folder keeps the mode its own commit gave it
+                os.chmod(p, mode)
         previous = self.stage / PREVIOUS
         self._release()
         had_previous = self.out.exists()
@@ -307,9 +336,11 @@ class OutputFolder:
             self.out.rmdir()  # an empty folder holds no run to keep
             had_previous = False
         if had_previous:
-            os.replace(self.out, previous)
+            with names_file(self.out):
+                os.replace(self.out, previous)
         try:
-            os.replace(self.stage, self.out)
+            with names_file(self.out):
+                os.replace(self.stage, self.out)
         except BaseException:
             if had_previous:  # put the previous complete result back
                 os.replace(previous, self.out)
@@ -320,4 +351,4 @@ class OutputFolder:
             shutil.rmtree(older, ignore_errors=True)
             if older.exists():
                 self.leftovers.append(older)
-        return {n: self.out / n for n in self.files}
+        return {n: self.out / n for n in self.files + self.folders}

@@ -4,7 +4,8 @@ From the rows of :mod:`sphere_rotors.batch.campaign` (a pyarrow Table, one row p
 or nothing into one folder (:class:`~sphere_rotors.app.outputs.OutputFolder`):
 
 - ``report.md``: counts, success rate with its 95 % Wilson interval, error and timing quantiles,
-  success by distance, k and friction, the failing cases with their causes;
+  success by distance, k and friction, the cases per planner, the failing cases with their
+  planner and cause;
 - ``summary.json``: the same figures as strict JSON;
 - ``success_vs_distance.png``, ``success_vs_k.png``, ``success_vs_friction.png``,
   ``errors.png`` and ``timings.png``;
@@ -21,6 +22,7 @@ otherwise; ϑ and ψ modulo 2π.
 from __future__ import annotations
 
 import io
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,7 @@ from ..app.jsonio import json_text
 from ..app.markdown import clip, fmt
 from ..app.markdown import table as markdown_table
 from ..app.outputs import OutputFolder
+from ..planning.planner import PLANNERS
 from ..planning.status import Verdict
 
 #: Colours of the case statuses (RGB), in the figures and the recording.
@@ -121,7 +124,18 @@ def _k(table: Any) -> NDArray[np.float64]:
 
 
 def _friction(table: Any) -> NDArray[np.float64]:
-    return column(table, "sim_friction")
+    """μ of every case: the spec's (when it gives one), else the model's (when it was built)."""
+    given = column(table, "robot_friction")
+    return np.where(np.isfinite(given), given, column(table, "model_mu"))
+
+
+def _planners(table: Any) -> list[str]:
+    """The planner of every case (``steering`` or ``minimum_time``; from ``plan_method`` where a
+    folder written before the ``planner`` column has none; ``-`` where no plan was made)."""
+    methods = table.column("plan_method").to_pylist()
+    given = (table.column("planner").to_pylist() if "planner" in table.column_names
+             else [None] * len(methods))  # fmt: skip
+    return [p or PLANNERS.get(m or "", "-") for p, m in zip(given, methods, strict=True)]
 
 
 def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
@@ -148,6 +162,7 @@ def summary(table: Any, *, cases: int | None = None) -> dict[str, Any]:
         "success_rate": k / n if n else None,
         "success_ci95": list(ci),
         "plan_converged_rate": float(plan_ok.mean()) if n else None,
+        "planners": dict(sorted(Counter(_planners(table)).items())),
         "errors": {c: _quantiles(column(table, c)) for c, _ in ERRORS},
         "timings": {
             "case_seconds": _quantiles(column(table, "seconds")),
@@ -355,6 +370,8 @@ def report_markdown(table: Any, spec: Any = None) -> str:
         f"- **success rate {_g(s['success_rate'], '.3f')}** (95 % Wilson interval "
         f"{s['success_ci95'][0]:.3f} – {s['success_ci95'][1]:.3f}); plan converged in "
         f"{_g(s['plan_converged_rate'], '.3f')} of the cases",
+        "- planner (the plan played): "
+        + ", ".join(f"{name} {count}" for name, count in s["planners"].items()),
         "- a case passes when the plan converged and MuJoCo passed the checks of `validate` "
         "(error to plan at the end and over the run, the reduced model's fidelity, slip, "
         "friction demand); a closed-loop case when the closed loop reached the goal",
@@ -387,10 +404,11 @@ def report_markdown(table: Any, spec: Any = None) -> str:
     if bad:
         names, causes = table.column("name").to_pylist(), table.column("cause").to_pylist()
         ids = table.column("case_id").to_pylist()
-        rows = [(ids[j], names[j], status[j],
+        planners = _planners(table)
+        rows = [(ids[j], names[j], planners[j], status[j],
                  clip((causes[j] or "").replace("\n", " "), MAX_CAUSE).replace("|", "\\|"))
                 for j in bad[:MAX_LISTED]]  # fmt: skip
-        lines += markdown_table(("case", "name", "status", "cause"), rows)
+        lines += markdown_table(("case", "name", "planner", "status", "cause"), rows)
         if len(bad) > MAX_LISTED:
             lines.append(f"\n… and {len(bad) - MAX_LISTED} more (see results.parquet).")
     else:
@@ -411,7 +429,14 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from ..app.recording import APP_ID, great_circle, plane_path, recording_id_for, sphere_path
+    from ..app.recording import (
+        APP_ID,
+        great_circle,
+        plane_path,
+        recording_file,
+        recording_id_for,
+        sphere_path,
+    )
 
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id_for(f"campaign:{name}"),
                              send_properties=False)  # fmt: skip
@@ -424,8 +449,7 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
         ),
         collapse_panels=True,
     )
-    rec.save(path, default_blueprint=bp)
-    try:
+    with recording_file(rec, path, default_blueprint=bp):
         rec.send_recording_name(f"campaign {name}")
         status = table.column("status").to_pylist()
         names = table.column("name").to_pylist()
@@ -476,9 +500,6 @@ def contact_paths_recording(table: Any, path: str | Path, *, name: str = "campai
         )  # fmt: skip
         rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN),
                 static=True)  # fmt: skip
-    finally:
-        rec.flush()
-        rec.disconnect()
     return Path(path)
 
 

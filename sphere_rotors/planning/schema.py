@@ -21,9 +21,10 @@ robot or would make a run unbounded); ``gt``/``lt`` make an open end of a mathem
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -34,6 +35,16 @@ from .params import ParameterError, check_finite
 #: Key of the declaration in a dataclass field's metadata.
 _KEY = "sphere_rotors.option"
 KINDS = ("bool", "int", "str", "float")
+
+
+def number_text(v: float) -> str:
+    """A number in a message, unrounded: ``:g`` when that reads back as ``v`` (``4``,
+    ``0.25``, ``1e+06``), else the shortest text that does (``repr``), so that 4.0000001 is
+    never shown as "4" next to a bound of 4."""
+    if isinstance(v, int | np.integer) and not isinstance(v, bool):
+        return str(int(v))
+    short = f"{float(v):g}"
+    return short if float(short) == float(v) else repr(float(v))
 
 
 @dataclass(frozen=True)
@@ -102,18 +113,25 @@ class Option:
 
     @property
     def interval(self) -> str:
-        """The bounds as text: ``[0.01, 100]``, ``(0, 1]``, ``> 0``, ``≥ 2`` (empty: none)."""
+        """The bounds as text for tables and help: ``[0.01, 100]``, ``(0, 1]``, ``> 0``, ``≥ 2``
+        (empty: none), six significant digits (π/4 is ``0.785398``)."""
+        return self.interval_text(lambda v: f"{v:g}")
+
+    def interval_text(self, number: Callable[[float], str] = number_text) -> str:
+        """:attr:`interval` with ``number`` formatting the bounds (default: unrounded, as the
+        range messages show them, :func:`number_text`)."""
         lo = self.gt if self.gt is not None else self.ge
         hi = self.lt if self.lt is not None else self.le
         if lo is None and hi is None:
             return ""
         if hi is None:
-            return f"{'>' if self.gt is not None else '≥'} {lo:g}"
+            assert lo is not None
+            return f"{'>' if self.gt is not None else '≥'} {number(lo)}"
         if lo is None:
-            return f"{'<' if self.lt is not None else '≤'} {hi:g}"
+            return f"{'<' if self.lt is not None else '≤'} {number(hi)}"
         left = "(" if self.gt is not None else "["
         right = ")" if self.lt is not None else "]"
-        return f"{left}{lo:g}, {hi:g}{right}"
+        return f"{left}{number(lo)}, {number(hi)}{right}"
 
     def check(self, value: Any) -> None:
         """Raise :class:`ParameterError` naming the option when ``value`` is not allowed."""
@@ -143,17 +161,19 @@ class Option:
         high_ok = (self.lt is None or v < self.lt) and (self.le is None or v <= self.le)
         if low_ok and high_ok:
             return
-        shown = f"{v:g}" if math.isfinite(v) else str(value)
+        shown = number_text(value) if math.isfinite(v) else str(value)
         if self.gt is None and self.lt is None:  # a supported range
             if self.ge is not None and self.le is not None:
                 raise ParameterError(
-                    f"{self.name}: {shown} is outside the supported range {self.interval}"
+                    f"{self.name}: {shown} is outside the supported range {self.interval_text()}"
                 )
-            bound = f"at least {self.ge:g}" if self.ge is not None else f"at most {self.le:g}"
+            end = self.ge if self.ge is not None else self.le
+            assert end is not None
+            bound = f"{'at least' if self.ge is not None else 'at most'} {number_text(end)}"
             raise ParameterError(f"{self.name} must be {bound}, got {shown}")
         if self.gt == 0 and self.ge is None and self.lt is None and self.le is None:
             raise ParameterError(f"{self.name} must be positive, got {shown}")
-        raise ParameterError(f"{self.name} must be in {self.interval}, got {shown}")
+        raise ParameterError(f"{self.name} must be in {self.interval_text()}, got {shown}")
 
 
 def option(
@@ -233,6 +253,39 @@ def to_dict(instance: Any, *, echo_only: bool = False) -> dict[str, Any]:
             if o.echo or not echo_only}  # fmt: skip
 
 
+def nearest_key(key: str, allowed: Iterable[str]) -> str | None:
+    """The allowed key ``key`` was most likely meant to be: one it starts with (``tolerance`` for
+    ``tol``, which a similarity ratio of 0.5 would not find), else the closest by
+    :func:`difflib.get_close_matches`; None when none is close."""
+    names = list(allowed)
+    prefixes = [a for a in names if len(a) >= 3 and key.lower().startswith(a.lower())]
+    if prefixes:
+        return max(prefixes, key=len)
+    close = difflib.get_close_matches(key, names, n=1)
+    return close[0] if close else None
+
+
+def unknown_keys(given: Iterable[str], allowed: Iterable[str]) -> str | None:
+    """The message for the keys of ``given`` that are not in ``allowed`` (each with the nearest
+    allowed key, :func:`nearest_key`, and then the allowed ones), or None when there are none.
+
+    The one wording of an unknown key in a scenario file, a campaign spec or an options table.
+
+    >>> unknown_keys(["tolerance"], ["eta", "tol"])
+    "unknown key(s) tolerance (did you mean 'tol'?); allowed: eta, tol"
+    """
+    names = list(allowed)
+    unknown = sorted(set(given) - set(names))
+    if not unknown:
+        return None
+
+    def one(key: str) -> str:
+        near = nearest_key(key, names)
+        return key if near is None else f"{key} (did you mean {near!r}?)"
+
+    return f"unknown key(s) {', '.join(map(one, unknown))}; allowed: {', '.join(names)}"
+
+
 def from_table(cls: type, table: Mapping[str, Any], *, number: Callable[[Any, str], float]) -> Any:
     """An options instance from a table of ``{name: value}`` (a scenario file's section).
 
@@ -242,9 +295,9 @@ def from_table(cls: type, table: Mapping[str, Any], *, number: Callable[[Any, st
     option.
     """
     known = {o.name: o for o in options_of(cls)}
-    unknown = sorted(set(table) - set(known))
+    unknown = unknown_keys(table, known)
     if unknown:
-        raise ParameterError(f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(known)}")
+        raise ParameterError(unknown)
     kwargs: dict[str, Any] = {}
     for key, value in table.items():
         o = known[key]

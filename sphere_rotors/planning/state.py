@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .angles import TWO_PI, wrap_angle
 from .params import ParameterError
+from .schema import number_text
 
 #: Field names, in state order (CSV columns, JSON keys, Rerun entity names).
 STATE_NAMES: tuple[str, ...] = ("theta", "phi", "psi", "x", "y")
@@ -72,7 +73,9 @@ def check_state(name: str, state: ArrayLike) -> NDArray[np.float64]:
             raise ParameterError(f"{name} {label} must be finite, got {v}")
         bound, unit = (MAX_ANGLE, "rad") if i < 3 else (MAX_POSITION, "m")
         if abs(v) > bound:
-            raise ParameterError(f"{name} {label} = {v:g} is beyond ±{bound:g} {unit}")
+            raise ParameterError(
+                f"{name} {label} = {number_text(v)} is beyond ±{number_text(bound)} {unit}"
+            )
     if abs(math.cos(s[0]) * math.cos(s[1])) < SINGULAR_MARGIN:
         raise ParameterError(
             f"{name} is on the singular line: cos ϑ cos ϕ = {math.cos(s[0]) * math.cos(s[1]):.2e} "
@@ -87,6 +90,18 @@ def wrapped_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     for j in CIRCLE_ANGLES:
         d[..., j] = wrap_angle(d[..., j])
     return d
+
+
+def branch_shift(state: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
+    """What to add to ``state`` (shape (5,)) to put its ϑ and ψ on the branch of ``reference``:
+    the multiples of 2π nearest to their differences, zeros for ϕ, x, y. A plan reaches the goal
+    modulo 2π (ψ = 1.5 − 2π for a goal ψ = 1.5 when that turn is shorter); printed shifted, the
+    two read alike."""
+    d = np.asarray(reference, dtype=float) - np.asarray(state, dtype=float)
+    out = np.zeros(d.shape)
+    for j in CIRCLE_ANGLES:
+        out[j] = TWO_PI * np.round(d[j] / TWO_PI)
+    return out
 
 
 def unwrap_angles(angles: ArrayLike, reference: ArrayLike | None = None) -> NDArray[np.float64]:

@@ -23,11 +23,11 @@ from dataclasses import dataclass, field
 
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.params import RobotParams
-from ..planning.planner import PlanResult
+from ..planning.planner import PLANNER_LABELS, PlanResult
 from ..planning.state import wrapped_difference
 from ..planning.status import Verdict
 from ..planning.timing.options import TimingOptions
-from ..planning.timing.time_plan import REPORT_POINTS, time_plan_report
+from ..planning.timing.time_plan import REPORT_POINTS, motion_seconds, time_plan_report
 from .checks import CheckReport, check_run
 from .closed_loop import FeedbackResult, steer_receding
 from .mjcf import ModelError
@@ -35,11 +35,18 @@ from .plant import PlantRun, plant_for
 from .playback import Playback, play_plan
 from .robot import SimRobot, build_robot
 from .scenario import Scenario
-from .settings import SimulationSettings
+from .settings import GateOptions
 from .tracking import play_open_loop, play_tracked
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]
+
+
+def motion_duration(plan: PlanResult, playback: Playback) -> float:
+    """Seconds of the motion ``playback`` executed of ``plan`` (:attr:`PipelineResult.motion_duration`)."""
+    if playback.time_plan is not None:
+        return playback.time_plan.executed_duration
+    return plan.duration * playback.time_scale
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,15 @@ class PipelineResult:
     timings: dict[str, float] = field(default_factory=dict)
     plant: SimRobot | None = field(default=None, repr=False)
     open_loop: tuple[Playback, CheckReport] | None = field(default=None, repr=False)
+
+    @property
+    def motion_duration(self) -> float:
+        """Seconds of the executed motion: the plan as MuJoCo played it (its time plan's
+        duration, or the plan's own times a given uniform time scale), without the zero-command
+        tail the playback simulates after it (the record's ``executed_duration`` includes that
+        tail). The motion time of ``play``, ``validate`` and the demo, printed with
+        :func:`~sphere_rotors.planning.timing.time_plan.motion_seconds`."""
+        return motion_duration(self.plan, self.playback)
 
     @property
     def tracked(self) -> bool:
@@ -164,7 +180,8 @@ class PipelineResult:
             "cause": self.cause, "physically_possible": mp.physically_possible,
             "physical_note": mp.note,
             "plan": {
-                "status": res.status.value, "method": res.method, "message": res.message,
+                "status": res.status.value, "method": res.method, "planner": res.planner,
+                "message": res.message,
                 "final_state": [float(v) for v in res.final_state],
                 "final_error": res.final_error, "position_error": res.position_error,
                 "duration": res.duration, "iterations": {p.name: p.iterations for p in res.parts},
@@ -176,13 +193,14 @@ class PipelineResult:
             "final_state": [float(v) for v in pb.final_state], "goal_error": self.goal_error,
             "open_loop_reached": self.open_loop_reached,
             "playback": pb.summary(), "executed_duration": pb.executed_duration,
+            "motion_duration": self.motion_duration,
             "limits": [u.to_dict() for u in pb.limits],
         }  # fmt: skip
         if self.open_loop is not None:
             ol = self.open_loop[1]
             rec["open_loop"] = {"passed": ol.passed, "symptoms": list(ol.brief),
                                 "final_error": list(ol.final_error),
-                                "max_error": list(ol.max_error)}  # fmt: skip
+                                "max_error": list(ol.gates.max_error)}  # fmt: skip
         if pb.time_plan is not None:
             rec["time_plan"] = time_plan_report(pb.time_plan, max_points=series_points)
         rec["model"] = {
@@ -201,8 +219,8 @@ class PipelineResult:
 
 
 def robot_for(scenario: Scenario) -> SimRobot:
-    """The robot of a scenario: its ``[robot]`` k, c, R and ``[simulation]`` friction, actuator
-    and planner k error.
+    """The robot of a scenario: its ``[robot]`` k, c, R and friction μ, and its ``[simulation]``
+    actuator and planner k error.
 
     Raises
     ------
@@ -217,7 +235,7 @@ def robot_for(scenario: Scenario) -> SimRobot:
             "distribution has it, so there is no MuJoCo model"
         )
     return build_robot(
-        k=r.k, c=r.c, R=r.R, friction=s.friction, actuator=s.actuator,
+        k=r.k, c=r.c, R=r.R, mu=r.mu, actuator=s.actuator,
         planner_k_scale=s.planner_k_scale,
     )  # fmt: skip
 
@@ -267,18 +285,8 @@ def plan_line(result: PlanResult) -> str:
         made = f"1 refined segment (refined from the steering plan of {its or 'no'} iterations)"
     if result.method == "optimal":
         made = f"{n} segment{'s' if n != 1 else ''} of the minimum-time motion"
-    return (f"{result.status.value} ({result.method}): {result.message}; "
+    return (f"{result.status.value} by {PLANNER_LABELS[result.planner]}: {result.message}; "
             f"{result.duration:.2f} s of motion, {made}")  # fmt: skip
-
-
-def _checks(playback: Playback, plant: SimRobot, sim: SimulationSettings) -> CheckReport:
-    """The checks of one run with the scenario's bars."""
-    return check_run(
-        playback, plant, tolerance=sim.tolerance, fidelity_tolerance=sim.fidelity_tolerance,
-        run_tolerance=sim.run_tolerance, slip_tolerance=sim.slip_tolerance,
-        friction_gate=sim.friction_gate, force_gate=sim.force_gate,
-        correction_gate=sim.correction_gate,
-    )  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -317,15 +325,17 @@ def run_pipeline(
     say = log or (lambda _msg: None)
     timings: dict[str, float] = {}
     sim = scenario.simulation
+    timing, gates = TimingOptions.of(sim), GateOptions.of(sim)
     with _timed(timings, "robot"):
         robot = robot or robot_for(scenario)
         plant = plant_for(scenario, robot)
     faults = scenario.faults
     seed = faults.noise_seed(scenario.name)
     say(f"robot     {parameter_note(scenario, robot.planner_params)}")
+    limits = robot.time_limits(timing)
     with _timed(timings, "planning"):
         result = plan_by_method(scenario.start, scenario.goal, robot.planner_params,
-                                scenario.planner, robot.time_limits(TimingOptions.of(sim)))  # fmt: skip
+                                scenario.planner, limits, motion=scenario.optimal)  # fmt: skip
     say(f"plan      {plan_line(result)}")
 
     scale = time_scale if time_scale is not None else sim.time_scale
@@ -333,20 +343,22 @@ def run_pipeline(
     with _timed(timings, "playback"):
         if faults.nominal:
             playback = play_plan(result.plan, robot, time_scale=scale, progress=step,
-                                 timing=TimingOptions.of(sim))  # fmt: skip
+                                 timing=timing)  # fmt: skip
         else:  # the same timing, on the faulted plant with the run-time faults
             run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
             playback = play_open_loop(result.plan, robot, run, time_scale=scale,
-                                      timing=TimingOptions.of(sim), progress=step)  # fmt: skip
-    law = (f"time scale {playback.time_scale:g}" if playback.time_plan is None
-           else playback.time_plan.message)  # fmt: skip
+                                      timing=timing, progress=step)  # fmt: skip
+    tp = playback.time_plan
+    law = tp.message if tp is not None else f"uniform time scale {playback.time_scale:g}"
+    if tp is None or tp.law != "optimal" or not tp.ok:  # else its message says it
+        law += f"; {motion_seconds(motion_duration(result, playback))} s of motion"
     say(f"playback  {playback.status.value}: {playback.message}; {len(playback.trace)} samples, "
         f"{law}")  # fmt: skip
 
     with _timed(timings, "checks"):
-        report = _checks(playback, plant, sim)
+        report = check_run(playback, plant, gates)
     say(f"checks    {'passed' if report.passed else 'failed'}: final error to plan "
-        f"{report.max_final_error:.2e}, slip {report.slip_max:.2e} m/s, momentum drift "
+        f"{report.max_final_error:.2e}, slip {report.gates.slip_max:.2e} m/s, momentum drift "
         f"{report.momentum_drift:.2e}")  # fmt: skip
 
     open_loop = None
@@ -359,9 +371,9 @@ def run_pipeline(
                                    progress=step)  # fmt: skip
         with _timed(timings, "checks"):
             open_loop = (playback, report)
-            playback, report = tracked, _checks(tracked, plant, sim)
+            playback, report = tracked, check_run(tracked, plant, gates)
         say(f"tracked   the open loop drifted (largest error to plan "
-            f"{max(open_loop[1].max_error):.2e}); with LQR tracking: "
+            f"{max(open_loop[1].gates.max_error):.2e}); with LQR tracking: "
             f"{'passed' if report.passed else 'failed'}, final error to plan "
             f"{report.max_final_error:.2e}, largest correction {report.gates.correction_max:.2e}"
             " rad/s")  # fmt: skip
@@ -369,16 +381,13 @@ def run_pipeline(
     closed = None
     if sim.closed_loop:
         with _timed(timings, "closed loop"):
-            planner = planner_for(
-                scenario.planner, robot.planner_params, robot.time_limits(TimingOptions.of(sim))
-            )
+            planner = planner_for(scenario.planner, robot.planner_params, limits,
+                                  scenario.optimal)  # fmt: skip
             closed = steer_receding(
                 scenario.start, scenario.goal, planner,
                 robot, PlantRun(plant, faults, seed, scenario.start, scenario.goal),
-                scenario.feedback, tolerance=sim.tolerance, planner_tol=scenario.planner.tol,
-                timing=TimingOptions.of(sim), time_scale=scale,
-                fidelity_tolerance=sim.fidelity_tolerance, slip_tolerance=sim.slip_tolerance,
-                friction_gate=sim.friction_gate,
+                scenario.feedback, gates=gates, planner_tol=scenario.planner.tol,
+                timing=timing, time_scale=scale,
             )  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "

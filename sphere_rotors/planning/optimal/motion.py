@@ -30,15 +30,17 @@ import itertools
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..motion_options import MotionOptions
 from ..orientation import orientation_matrix, quaternion_from_matrix
 from ..params import ParameterError, RobotParams
 from ..plan import Plan, Segment
 from ..planner import PlanResult, plan_motion
-from ..schema import Options, option
+from ..results import Figure, Outcome, figures_dict
 from ..state import check_state, wrapped_difference
 from ..status import Status
 from ..timing.limits import CONE_FACETS, TimeLimits
@@ -88,32 +90,8 @@ GRADING = 0.5
 
 
 @dataclass(frozen=True)
-class MotionOptions(Options):
-    """Options of :func:`plan_fastest` (declared with the options schema; the planner's
-    ``method`` chooses whether it runs)."""
-
-    intervals: int = option(16, ge=4, le=200, group="optimal",
-                            help="collocation intervals per phase (two phases)")  # fmt: skip
-    starts: int = option(4, ge=1, le=20, group="optimal",
-                         help="guesses per round (at most the 4 cruise junctions with a cruise, "
-                         "the 3 lateral bends without); two rounds (plain, perturbed) under the "
-                         "time cap, then two under the cap with twice the slack; the first that "
-                         "converges wins")  # fmt: skip
-    time_cap: float = option(1.6, ge=1.0, le=100.0, group="optimal",
-                             help="the total time may be at most time_cap × the rest-to-rest "
-                             "lower bound + time_slack (beyond it lie detours)")  # fmt: skip
-    time_slack: float = option(2.0, ge=0.0, le=1e3, unit="s", group="optimal",
-                               help="see time_cap")  # fmt: skip
-    chart_margin: float = option(0.1, gt=0.0, lt=0.5, unit="rad", group="optimal",
-                                 help="|ϕ| ≤ π/2 − this: keeps the path off the contact chart's "
-                                 "own singular points (not a margin on ϑ: ϑ = ±π/2 is crossed)")  # fmt: skip
-    tol: float = option(1e-3, gt=0.0, le=1.0, group="optimal",
-                        help="largest accepted final error per coordinate (ϑ, ψ modulo 2π)")  # fmt: skip
-
-
-@dataclass(frozen=True)
-class MotionResult:
-    """Outcome of :func:`plan_fastest`.
+class MotionResult(Outcome):
+    """Outcome of :func:`plan_fastest`; its plain data (:meth:`to_dict`) is its :data:`FIGURES`.
 
     Attributes
     ----------
@@ -145,13 +123,9 @@ class MotionResult:
         can exceed ``plan_seconds``) and in all of :func:`plan_fastest`.
     """
 
-    status: Status
     method: str
-    message: str
     plan: Plan = field(repr=False)
     steering: PlanResult = field(repr=False)
-    final_state: tuple[float, ...]
-    errors: tuple[float, ...]
     duration: float
     lower_bound: float
     turns: int
@@ -160,26 +134,26 @@ class MotionResult:
     solver_seconds: float
     plan_seconds: float
 
-    @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
-
-    @property
-    def final_error(self) -> float:
-        return max(self.errors)
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="converged: the minimum-time plan; fallback: the steering plan"),
+        Figure("method", help="the plan kept: optimal or steering"),
+        Figure("message", help="what ran, or why the optimal plan was not taken"),
+        Figure("final_state", "rad, m", "end of the plan"),
+        Figure("errors", "rad, m", "|end − goal| per coordinate"),
+        Figure("final_error", "rad, m", "largest error per coordinate"),
+        Figure("duration", "s", "duration of the optimal plan's own timing"),
+        Figure("lower_bound", "s", "rest-to-rest time over the distance at the limits"),
+        Figure("turns", help="whole turns of the cruise"),
+        Figure("starts", help="guesses tried"),
+        Figure("iterations", help="IPOPT iterations over all guesses"),
+        Figure("solver_seconds", "s", "wall time in IPOPT", clock=True),
+        Figure("plan_seconds", "s", "wall time of plan_fastest", clock=True),
+    )  # fmt: skip
 
     def to_dict(self, *, clock: bool = True) -> dict:
-        """JSON-ready summary; ``clock=False`` leaves out the wall times (a reproducible record)."""
-        out = {
-            "status": self.status.value, "method": self.method, "message": self.message,
-            "final_state": list(self.final_state), "errors": list(self.errors),
-            "final_error": self.final_error, "duration": self.duration,
-            "lower_bound": self.lower_bound, "turns": self.turns, "starts": self.starts,
-            "iterations": self.iterations,
-        }  # fmt: skip
-        if clock:
-            out.update(solver_seconds=self.solver_seconds, plan_seconds=self.plan_seconds)
-        return out
+        """JSON-ready summary (:data:`FIGURES`); ``clock=False`` leaves out the wall times (a
+        reproducible record)."""
+        return figures_dict(self, clock=clock)
 
 
 def bang_coast_bang(distance: float, accel: float, speed: float) -> float:
@@ -199,7 +173,7 @@ def scaling_of(params: RobotParams, limits: TimeLimits, chart_margin: float) -> 
     a0 = limits.torque.bound / Jr
     return Scaling(
         k=params.k, rate=params.c * limits.speed.bound, accel=a0 / limits.speed.bound,
-        friction=limits.friction.bound * limits.friction.g / params.R * DISC, inv_torque=1.0 / a0,
+        roll_accel=limits.friction.bound * limits.friction.g / params.R * DISC, inv_torque=1.0 / a0,
         chart_cos2=math.cos(chart_margin) ** 2, turn=INTERVAL_TURN,
     )  # fmt: skip
 
@@ -244,7 +218,7 @@ def _guesses(pb: _Problem, count: int):
     zero = np.zeros(2)
     if pb.turns == 0:
         length = float(np.linalg.norm(b.p_goal - b.p_start)) * pb.params.R
-        T = min(1.0 + 2.0 * math.sqrt(length / (sc.friction * pb.params.R)), 0.9 * pb.time_cap)
+        T = min(1.0 + 2.0 * math.sqrt(length / (sc.roll_accel * pb.params.R)), 0.9 * pb.time_cap)
         for lateral in (0.0, 0.3, -0.3)[:count]:
             nodes, mids, acc = phase_guess(b.q_start, b.p_start, zero, b.q_goal, b.p_goal, zero,
                                            T, np.full(2 * n, 0.5 / n), sc, profile="rest",
@@ -528,7 +502,7 @@ def pose_motion(
     # Whole turns: the phases keep what they need to reach the cruise speed and stop again, with
     # room to turn the orientation on the way (LAUNCH_ROOM × the bang-bang distance); the free
     # fraction δ ∈ [−π, π] of the cruise takes up the rest.
-    room = LAUNCH_ROOM * cruise_speed**2 / (sc.friction * R)
+    room = LAUNCH_ROOM * cruise_speed**2 / (sc.roll_accel * R)
     turns = max(0, math.floor((L - room) / (2 * math.pi * R)))
     pb = _Problem(start, goal, params, sc, limits.speed.bound, Boundary(qs, ps, qg, pg), turns,
                   L / R - 2 * math.pi * turns, direction, opts.time_cap * lower + opts.time_slack,
@@ -656,9 +630,11 @@ def plan_fastest(
     def result(status: Status, method: str, message: str, chosen: Plan) -> MotionResult:
         final = chosen.final_state
         errs = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
-        return MotionResult(status, method, message, chosen, steer, final, errs, duration, lower,
-                            turns, tried, iterations, solver_seconds,
-                            time.perf_counter() - wall)  # fmt: skip
+        return MotionResult(status=status, method=method, message=message, plan=chosen,
+                            steering=steer, final_state=final, errors=errs, duration=duration,
+                            lower_bound=lower, turns=turns, starts=tried, iterations=iterations,
+                            solver_seconds=solver_seconds,
+                            plan_seconds=time.perf_counter() - wall)  # fmt: skip
 
     def fallback(reason: str) -> MotionResult:
         return result(Status.FALLBACK, "steering", f"steering plan kept: {reason}", steer.plan)
