@@ -311,7 +311,7 @@ def cold_guess(start: ArrayLike, speeds: ArrayLike, goal: ArrayLike, params: Rob
     pr = _pose_replan(xs, speeds, xg, params, limits, mo, n)
     sc = pr.scaling
     length = float(np.linalg.norm(pr.goal[4:6] - pr.x0[4:6])) * params.R
-    T = min(1.0 + 2.0 * math.sqrt(length / (sc.friction * params.R)), 0.9 * pr.cap)
+    T = min(1.0 + 2.0 * math.sqrt(length / (sc.roll_accel * params.R)), 0.9 * pr.cap)
     v0 = pr.x0[6:8]
     profile = "land" if float(np.abs(v0).max()) > 0.05 else "rest"
     nodes, mids, acc = phase_guess(pr.x0[:4], pr.x0[4:6], v0, pr.goal[:4], pr.goal[4:6],
