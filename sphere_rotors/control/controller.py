@@ -38,10 +38,14 @@ class Measurement:
         The estimated shell state (ϑ, ϕ, ψ, x, y).
     speeds : tuple of 2 floats
         The measured rotor pair speeds q̇1, q̇2 [rad/s].
+    quaternion : tuple of 4 floats, optional
+        The estimated shell orientation (w, x, y, z) the state was read from (chart-free
+        feedback uses it; default: from ``state``).
     """
 
     state: tuple[float, ...]
     speeds: tuple[float, float]
+    quaternion: tuple[float, ...] | None = None
 
 
 @runtime_checkable

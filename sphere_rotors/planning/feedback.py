@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from .optimal.replan import SOLVERS
 from .orientation import orientation_matrix
 from .params import RobotParams
 from .plan import Plan
@@ -78,7 +79,22 @@ class FeedbackOptions(Options):
     correction_tol : float
         The planner's ``tol`` in the loop: at most this fraction of the goal tolerance.
     max_replans : int
-        Largest number of plans in one closed-loop run.
+        Largest number of plans in one closed-loop run (the ``stop`` loop).
+    loop : str
+        ``realtime``: the real-time controller (:mod:`sphere_rotors.control.realtime`: re-plans
+        from the moving state at ``replan_period``, warm-started, each within ``budget``, its
+        compute time charged as latency; LQR along the current plan); ``stop``: the
+        stop-and-replan loop (every stretch timed from rest and followed by ``settle_time`` of
+        rest; :func:`~sphere_rotors.simulation.closed_loop.steer_receding`).
+    replan_period : float
+        Time between two re-plans of the real-time loop [s].
+    budget : float
+        CPU seconds one re-plan may take (solve, exact plan, gains); its plan takes effect this
+        long after its measurement, or not at all when it took longer (an overrun) [s].
+    solver : str
+        The re-plans' solver (:data:`~sphere_rotors.planning.optimal.replan.SOLVERS`).
+    replan_intervals : int
+        Collocation intervals of one re-plan.
     """
 
     feedback: bool = option(True, help="LQR feedback within every stretch")
@@ -115,7 +131,15 @@ class FeedbackOptions(Options):
     step_margin: float = option(0.5, ge=0.01, le=1.0, help="share of the tolerance a step may use")
     settle_time: float = option(0.1, unit="s", ge=0.0, le=10.0, help="rest after every stretch")
     correction_tol: float = option(0.5, ge=1e-3, le=1.0, help="planner tol / goal tolerance")
-    max_replans: int = option(1000, ge=1, le=100_000, help="largest number of plans")
+    max_replans: int = option(1000, ge=1, le=100_000, help="largest number of plans (stop loop)")
+    loop: str = option("stop", choices=("stop", "realtime"),
+                       help="the real-time controller, or the stop-and-replan loop")  # fmt: skip
+    replan_period: float = option(0.1, unit="s", ge=0.01, le=10.0,
+                                  help="time between re-plans (real-time loop)")  # fmt: skip
+    budget: float = option(0.05, unit="CPU s", gt=0.0, le=60.0,
+                           help="compute budget of one re-plan, charged as latency")  # fmt: skip
+    solver: str = option("ipopt", choices=SOLVERS, help="the re-plans' solver")
+    replan_intervals: int = option(24, ge=4, le=200, help="collocation intervals of a re-plan")
 
     def weights(self) -> tuple[NDArray[np.float64], ...]:
         """``Q`` (5, 5), ``R`` (2, 2) on δq, ``R_v`` (2, 2) on its rate, and the end weights

@@ -40,8 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-from typing import ClassVar
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -52,18 +51,17 @@ from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.plan import Plan, Segment
 from ..planning.planner import PlanResult
-from ..planning.results import Figure, Outcome, figure_of, figures_dict
-from ..planning.state import STATE_SYMBOLS, check_state, wrapped_difference
+from ..planning.state import check_state, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
 from ..planning.trivial import south_pole_image
 from .checks import check_run
+from .loop_result import FeedbackResult
 from .plant import PlantRun
 from .playback import Playback
-from .reports import CheckReport, GateReport
 from .robot import SimRobot
 from .settings import GateOptions
-from .trace import Trace, concatenate
+from .trace import concatenate
 from .tracking import track_plan
 
 #: ``planner(state, target, tol)``: the scenario's planner and options, with the loop's ``tol``.
@@ -229,101 +227,6 @@ class StretchLog:
     step: float
     rule: StepRule
     saturated: float
-
-
-@dataclass(frozen=True)
-class FeedbackResult(Outcome):
-    """Outcome of :func:`steer_receding`, the closed loop (:meth:`summary`: its :data:`FIGURES`).
-
-    Attributes
-    ----------
-    status : Status
-        ``CONVERGED`` (the measured state reached the goal tolerance), ``MAX_ITERATIONS`` (plan
-        budget or step fraction exhausted) or ``FAILED`` (a playback or a time plan failed; the
-        message says which).
-    message : str
-    iterations : dict
-        ``plans`` and ``stretches``.
-    final_state, errors : tuple
-        MuJoCo's true state at the end, and the **error to the goal** |final_state − goal| per
-        coordinate (ϑ, ψ modulo 2π).
-    estimate : tuple
-        What the loop measured at the end (its estimate).
-    tracking_error : tuple
-        Largest |MuJoCo − plan being tracked| per coordinate over the run: the tracking error
-        the controller was asked to hold (``tracking_tolerance``).
-    gates : GateReport
-        Tracking error within ``tracking_tolerance`` at every sample, slip, measured friction
-        demand (:func:`~sphere_rotors.simulation.checks.gate_run` on the whole closed-loop run).
-    checks : CheckReport
-        The other figures of the run (fidelity, momentum drift, realisability residual).
-    tolerance : float
-        The goal tolerance.
-    stretches : tuple of StretchLog
-    trace, playback : Trace, Playback
-        The whole run (``planned``: the plan tracked at each sample), as one playback too.
-    time_scale : float
-        NaN (each stretch is timed on its own).
-    """
-
-    iterations: dict
-    estimate: tuple[float, ...]
-    tracking_error: tuple[float, ...]
-    gates: GateReport = field(repr=False)
-    checks: CheckReport = field(repr=False)
-    tolerance: float
-    stretches: tuple[StretchLog, ...] = field(repr=False)
-    trace: Trace = field(repr=False)
-    playback: Playback = field(repr=False)
-    time_scale: float = math.nan
-
-    @property
-    def passed(self) -> bool:
-        """Converged, within the goal tolerance (true state) and every gate passed."""
-        return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed)
-
-    @property
-    def duration(self) -> float:
-        return float(self.trace.t[-1] - self.trace.t[0])
-
-    @property
-    def steps(self) -> int:
-        return len(self.trace) - 1
-
-    #: The closed loop's figures, for reports and validation rows.
-    FIGURES: ClassVar[tuple[Figure, ...]] = (
-        Figure("status", help="how the loop ended"), Figure("message", help="why"),
-        figure_of(GateReport, "passed", help="the goal reached within tolerance, gates passed"),
-        Figure("iterations", help="plans made and stretches executed"),
-        Figure("final_state", "rad, m", "MuJoCo's true state at the end"),
-        Figure("goal_error", "rad, m", "error to the goal per coordinate", source="errors"),
-        Figure("estimate", "rad, m", "the loop's estimate of the state at the end"),
-        Figure("tolerance", "rad, m", "goal tolerance, every coordinate"),
-        Figure("tracking_error", "rad, m", "largest |MuJoCo − plan tracked| per coordinate"),
-        figure_of(GateReport, "run_tolerance", key="tracking_tolerance",
-                  source="gates.run_tolerance", help="bar of the tracking error"),
-        *(figure_of(GateReport, k, key=key, source=f"gates.{k}") for k, key in (
-            ("passed", "gates_passed"), ("reasons", "gate_reasons"), ("slip_max", "slip_max"),
-            ("friction_demand_max", "friction_demand_max"), ("mu", "mu"),
-            ("actuator_force_max", "actuator_force_max"))),
-        *(figure_of(CheckReport, k, source=f"checks.{k}") for k in ("fidelity_error",
-                                                                    "momentum_drift")),
-        Figure("duration", "s", "seconds of the whole run"),
-        Figure("steps", "steps", "control steps of the whole run"),
-    )  # fmt: skip
-
-    def summary(self) -> dict:
-        """The closed loop's figures (:data:`FIGURES`), JSON-ready."""
-        return figures_dict(self)
-
-    @property
-    def reasons(self) -> tuple[str, ...]:
-        """Why not passed (empty when passed)."""
-        out = [] if self.converged else [f"closed loop {self.status.value}: {self.message}"]
-        for name, e in zip(STATE_SYMBOLS, self.errors, strict=True):
-            if not e <= self.tolerance:
-                out.append(f"error to the goal in {name} {e:.3g} > tolerance {self.tolerance:g}")
-        return (*out, *self.gates.reasons)
 
 
 def _max_error(a: ArrayLike, b: ArrayLike) -> float:

@@ -29,10 +29,12 @@ from ..planning.status import Verdict
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import REPORT_POINTS, motion_seconds, time_plan_report
 from .checks import CheckReport, check_run
-from .closed_loop import FeedbackResult, steer_receding
+from .closed_loop import steer_receding
+from .loop_result import FeedbackResult
 from .mjcf import ModelError
 from .plant import PlantRun, plant_for
 from .playback import Playback, play_plan
+from .realtime import steer_realtime
 from .robot import SimRobot, build_robot
 from .scenario import Scenario
 from .settings import GateOptions
@@ -383,12 +385,15 @@ def run_pipeline(
         with _timed(timings, "closed loop"):
             planner = planner_for(scenario.planner, robot.planner_params, limits,
                                   scenario.optimal)  # fmt: skip
-            closed = steer_receding(
-                scenario.start, scenario.goal, planner,
-                robot, PlantRun(plant, faults, seed, scenario.start, scenario.goal),
-                scenario.feedback, gates=gates, planner_tol=scenario.planner.tol,
-                timing=timing, time_scale=scale,
-            )  # fmt: skip
+            plant_run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
+            common = {"gates": gates, "planner_tol": scenario.planner.tol, "timing": timing,
+                      "time_scale": scale}  # fmt: skip
+            if scenario.feedback.loop == "realtime":
+                closed = steer_realtime(scenario.start, scenario.goal, planner, robot, plant_run,
+                                        scenario.feedback, motion=scenario.optimal, **common)  # fmt: skip
+            else:
+                closed = steer_receding(scenario.start, scenario.goal, planner, robot, plant_run,
+                                        scenario.feedback, **common)  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "
             f"{max(closed.tracking_error):.2e}")  # fmt: skip

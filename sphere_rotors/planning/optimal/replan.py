@@ -518,11 +518,13 @@ def violation(result: ReplanResult, params: RobotParams, limits: TimeLimits,
 
 
 def plan_of(result: ReplanResult, params: RobotParams, limits: TimeLimits,
-            motion: MotionOptions | None = None) -> tuple[Plan | None, str]:  # fmt: skip
+            motion: MotionOptions | None = None, *, polish: bool = True,
+            ) -> tuple[Plan | None, str]:  # fmt: skip
     """The exact plan of a re-plan: its node rotor speeds (linear between the knots, the first
     the measured ones, the last 0) integrated exactly from the start, the interior polished by
     Newton onto the goal (:func:`~sphere_rotors.planning.optimal.motion._polish`, as the default
-    planner's phases are), or None and why not."""
+    planner's phases are), or None and why not. ``polish=False`` keeps the solver's speeds and
+    any end error (a re-plan in mid-course, which the next re-plans correct anyway)."""
     mo = motion or MotionOptions()
     n = result.intervals
     nodes, _, _, T = unpack(result.guess.w, n)
@@ -534,7 +536,8 @@ def plan_of(result: ReplanResult, params: RobotParams, limits: TimeLimits,
     start = Pose.of_matrix(orientation_matrix(*xs[:3]), xs[3:5])
     q_goal, p_goal = _pose(np.asarray(result.goal), 1.0)
     try:
-        polished = _polish(start, knots, speeds, q_goal, p_goal, params, 0.01 * qmax)
+        polished = _polish(start, knots, speeds, q_goal, p_goal, params, 0.01 * qmax) if polish \
+            else speeds  # fmt: skip
         if polished is None:
             return None, "the re-plan's end could not be polished onto the goal"
         piece = link(xs, RotorPath("optimal", knots, polished, params, start))
@@ -543,6 +546,6 @@ def plan_of(result: ReplanResult, params: RobotParams, limits: TimeLimits,
     plan = Plan(params=params, start=tuple(map(float, xs)),
                 segments=(Segment(part="optimal", iteration=0, t0=0.0, pieces=(piece,)),))  # fmt: skip
     err = float(np.abs(wrapped_difference(plan.final_state, result.goal)).max())
-    if not err <= mo.tol:
+    if polish and not err <= mo.tol:
         return None, f"the re-plan ends {err:.2e} from the goal (> tol)"
     return plan, ""

@@ -1,0 +1,421 @@
+"""The real-time controller: warm re-plans from the moving state within a compute budget, and
+time-varying LQR along the current plan between them.
+
+What a model-predictive controller on the robot's computer would do, behind the
+:class:`~sphere_rotors.control.controller.Controller` interface (``step(measurement, time) ->
+rotor speed command``), knowing nothing of MuJoCo:
+
+- **The current plan** is played from its start time ``t0``: the command is its rotor speeds a
+  servo lead ahead (``lead``, the first-order lead of the nominal servos) plus the LQR correction
+  ``δq`` (:func:`~sphere_rotors.planning.feedback.tracking_gains`: the correction's rate is the
+  input, bounded in size and rate), at every control period (``control_period``, 5 ms: 200 Hz).
+- **Re-plans** at a fixed rate (``replan_period``), never on noise: at a measurement at time t the
+  state at ``t + budget`` is predicted (the reduced model (12) driven by the speeds the
+  controller will command until then), and the minimum-time motion from that moving state (and
+  those rotor speeds) to rest at the goal is solved
+  (:func:`~sphere_rotors.planning.optimal.replan.replan`), warm-started from the last solve shifted
+  to ``t + budget``. Its compute time (solve, exact plan, gains: ``time.process_time``) is charged
+  as latency: the new plan takes effect at ``t + budget``, the moment it was planned from, and
+  only if its compute time is within the budget; otherwise (an *overrun*) the current plan keeps
+  running, and the record says so. The plant never waits.
+- **The end**: once the current plan has ended and ``settle_time`` has passed, the controller
+  averages its estimate over the second half of that rest; within ``goal_share`` of the goal
+  tolerance it is done. Otherwise it corrects from that rest (a *correction*, counted): with
+  ``corrector`` (the scenario's planner and time plan, from rest: a small error is better
+  steered than rolled by a minimum-time motion), else with a re-plan. A correction is not
+  budgeted (the robot rests meanwhile, held by the feedback at the plan's end); its plan takes
+  effect its measured compute time after the measurement.
+- **Failure seen early**: ``MAX_MISSES`` re-plans in a row that give no plan, or more than
+  ``MAX_CORRECTIONS`` corrections, end the run with a cause.
+
+State order (ϑ, ϕ, ψ, x, y); rotor pair speeds (q̇1, q̇2) in rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..planning.feedback import FeedbackOptions, pose_error, reference_poses, tracking_gains
+from ..planning.model import inputs_from_rotor_speeds, state_derivative
+from ..planning.optimal.motion import MotionOptions
+from ..planning.optimal.replan import (
+    ReplanError,
+    ReplanOptions,
+    ReplanResult,
+    plan_of,
+    replan,
+    shifted_guess,
+    violation,
+)
+from ..planning.params import RobotParams
+from ..planning.plan import Plan
+from ..planning.state import check_state, wrapped_difference
+from ..planning.status import Status
+from ..planning.timing.limits import TimeLimits
+from .controller import Measurement
+
+#: Re-plans in a row that failed (no plan; an overrun is not one) after which the run fails.
+MAX_MISSES = 10
+#: Corrections from rest at the end after which the run fails.
+MAX_CORRECTIONS = 5
+#: A re-plan is not started within this much real time of the current plan's end [s]: a
+#: re-plan of a few tenths of a second is ill-conditioned, and the plan is nearly done.
+SETTLE = 0.3
+#: Rolling one re-plan's grid can hold: ``REACH`` × intervals × R (the default planner's turn is
+#: at most 1 rad per interval, and a motion speeds up and slows down); farther from the goal the
+#: current plan is tracked without re-planning.
+REACH = 0.4
+#: Share of the budget the solver may use (the exact plan and the gains take the rest).
+SOLVE_SHARE = 0.7
+#: A solve stopped by its budget or its iteration cap still gives a plan when its point violates
+#: the constraints by at most this (scaled units; the plan is integrated exactly and polished onto
+#: the goal anyway): a real-time iteration's use of an unfinished solve.
+FEASIBLE = 1e-3
+#: A re-plan's gains cover this much real time (a receding LQR window; longer only when the
+#: plan outlives it) [s].
+WINDOW = 0.6
+#: A re-plan whose motion ends within this is polished onto the goal [s].
+POLISH_WITHIN = 1.0
+#: Sub-steps of the prediction over the latency (RK4 on (12)).
+PREDICT_STEPS = 4
+
+
+@dataclass(frozen=True)
+class ReplanRecord:
+    """One re-plan of :class:`RealtimeController`.
+
+    Attributes
+    ----------
+    time, effective : float
+        Measurement time, and when its plan takes (or would have taken) effect [s].
+    status : Status
+        The solve's status (``over_budget`` for an overrun).
+    cpu_seconds : float
+        Compute time: the solve, the exact plan and the gains [CPU s].
+    iterations : int
+    warm, taken, correction : bool
+        Warm-started; its plan became the current plan; made from rest at the end.
+    message : str
+    """
+
+    time: float
+    effective: float
+    status: Status
+    cpu_seconds: float
+    iterations: int
+    warm: bool
+    taken: bool
+    correction: bool
+    message: str
+
+    @property
+    def overrun(self) -> bool:
+        return self.status is Status.OVER_BUDGET
+
+
+class _Track:
+    """A plan as the feedback plays it: per control period its reference, gains, feed-forward."""
+
+    def __init__(self, plan: Plan, scale: float, t0: float, o: FeedbackOptions,
+                 lead: float, window: float = math.inf) -> None:  # fmt: skip
+        self.plan, self.scale, self.t0, self.options, self.lead = plan, scale, t0, o, lead
+        h = o.control_period
+        self.end = plan.duration * scale
+        self.full = self.end + o.settle_time + h
+        self.span = min(window, self.full)
+        self._build()
+
+    def _build(self) -> None:
+        """Gains, reference and feed-forward over ``span`` of real time from the plan's start:
+        the gains of a window end on its terminal weight (a receding LQR), and a plan that
+        outlives its window is rebuilt whole (:meth:`index`)."""
+        plan, scale, o, lead = self.plan, self.scale, self.options, self.lead
+        h = o.control_period
+        gains = tracking_gains(plan, o, self.span, scale).K
+        m = gains.shape[0]
+        tt = np.arange(m) * h
+        s = plan.sample(np.minimum(tt / scale, plan.duration))
+        self.ref = s.state
+        self.ref_q = reference_poses(s.state).tolist()
+        ahead = (tt + 0.5 * h + lead) / scale
+        ff = plan.rotor_speeds(np.minimum(ahead, plan.duration)) / scale
+        ff[ahead >= plan.duration] = 0.0
+        self.ff = ff.tolist()
+        self.K = gains.reshape(m, 14).tolist()
+        self.h = h
+
+    def index(self, t: float) -> int:
+        j = max(0, int((t - self.t0) / self.h + 1e-6))
+        if j >= len(self.K) and self.span < self.full:  # outlived its window: the whole plan
+            self.span = self.full
+            self._build()
+        return min(j, len(self.K) - 1)
+
+    def feedforward(self, t: float) -> NDArray[np.float64]:
+        j = self.index(t)  # first: it may rebuild ``ff``
+        return np.asarray(self.ff[j])
+
+
+class RealtimeController:
+    """The real-time controller of the module docstring.
+
+    Parameters
+    ----------
+    plan : Plan
+        The first plan (from rest at the start, timed for execution), played at ``scale``.
+    scale : float
+        Real time per plan time of ``plan`` (its time plan's factor; re-plans play at 1).
+    goal : array_like, shape (5,)
+    params, limits :
+        The planner's model (possibly wrong) and the robot's limits with the timing margins.
+    options : FeedbackOptions
+        Feedback weights and bounds, ``replan_period``, ``budget``, ``solver``,
+        ``replan_intervals``, ``settle_time``.
+    motion : MotionOptions
+        Chart margin and time caps of the re-plans; its ``tol`` is the re-plans' end tolerance.
+    tolerance : float
+        The goal tolerance; done when the estimate is within ``goal_share`` of it.
+    lead : float
+        Servo lead [s]: the feed-forward is the plan's speed this much ahead.
+    ctrl_limit : float
+        Largest |command| [rad/s].
+    corrector : callable, optional
+        ``corrector(state) -> (plan, scale)`` or None: a plan from rest at ``state`` to the goal,
+        timed for execution (played at ``scale``), for the corrections at the end.
+    """
+
+    def __init__(self, plan: Plan, scale: float, goal, params: RobotParams, limits: TimeLimits,
+                 options: FeedbackOptions, motion: MotionOptions, *, tolerance: float,
+                 goal_share: float = 0.75, lead: float = 0.0,
+                 ctrl_limit: float = math.inf,
+                 corrector: Callable[[NDArray[np.float64]], tuple[Plan, float] | None]
+                 | None = None) -> None:  # fmt: skip
+        self.goal = check_state("goal", goal)
+        self.params, self.limits, self.options, self.motion = params, limits, options, motion
+        self.tolerance, self.goal_share, self.lead = tolerance, goal_share, lead
+        self.ctrl_limit, self.corrector = ctrl_limit, corrector
+        self.replan_options = ReplanOptions(solver=options.solver,
+                                            intervals=options.replan_intervals,
+                                            budget=SOLVE_SHARE * options.budget)  # fmt: skip
+        self.records: list[ReplanRecord] = []
+        self.cpu_seconds = 0.0  # everything step() computed
+        self.finished = False
+        self.failure: str | None = None
+        self.plans = 1
+        self.corrections = 0
+        self._misses = 0
+        self._track = _Track(plan, scale, 0.0, options, lead)
+        self._pending: tuple[_Track, float] | None = None
+        self._last: tuple[ReplanResult, float] | None = None  # the last solve, its start time
+        self._tried = -math.inf
+        self._d = np.zeros(2)
+        self._rest: list[NDArray[np.float64]] = []
+        self._ref = self._track.ref[0]
+        self._prepare(plan)
+        self.estimate: NDArray[np.float64] | None = None  # the averaged estimate at the last rest
+
+    def _prepare(self, plan: Plan) -> None:
+        """Before the motion: the re-plan from rest at the start (the first warm start's source,
+        its clock at 0) and the warm solver built and run once (what a robot does at boot)."""
+        x0 = np.asarray(plan.start)
+        cold = replace(self.replan_options, budget=math.inf)
+        first = replan(x0, np.zeros(2), self.goal, self.params, self.limits, cold,
+                       motion=self.motion)  # fmt: skip
+        if first.converged:
+            self._last = (first, 0.0)
+            replan(x0, np.zeros(2), self.goal, self.params, self.limits, self.replan_options,
+                   guess=shifted_guess(first, 0.0), motion=self.motion)  # fmt: skip
+
+    @property
+    def reference(self) -> NDArray[np.float64]:
+        """The current plan's state at the last step (what the feedback tracks)."""
+        return self._ref
+
+    @property
+    def overruns(self) -> int:
+        return sum(r.overrun for r in self.records)
+
+    def step(self, measurement: Measurement, time_: float) -> NDArray[np.float64]:
+        """The rotor speed command for ``time_`` (to hold for one control period)."""
+        began = time.process_time()
+        try:
+            return self._step(measurement, time_)
+        finally:
+            self.cpu_seconds += time.process_time() - began
+
+    def _step(self, m: Measurement, t: float) -> NDArray[np.float64]:
+        o = self.options
+        if self._pending is not None and t >= self._pending[1] - 1e-9:
+            self._track, self._pending = self._pending[0], None
+            self._d[:] = 0.0  # the new plan starts from the speeds commanded (correction in)
+            self._rest.clear()
+        tr = self._track
+        j = tr.index(t)
+        self._ref = tr.ref[j]
+        x = np.asarray(m.state, dtype=float)
+        quat = m.quaternion if m.quaternion is not None else reference_poses(x[None])[0]
+        e = pose_error(quat, x[3], x[4], tr.ref_q[j], *tr.ref[j][3:5])
+        k = tr.K[j]
+        z = (*e, self._d[0], self._d[1])
+        h, cap, rate = o.control_period, o.max_correction, o.correction_rate * o.control_period
+        for i in range(2):
+            v = -sum(k[7 * i + c] * z[c] for c in range(7))
+            target = max(-cap, min(cap, self._d[i] + v * h))
+            self._d[i] = max(self._d[i] - rate, min(self._d[i] + rate, target))
+        ff = np.asarray(tr.ff[j])
+        u = np.clip(ff + self._d, -self.ctrl_limit, self.ctrl_limit)
+        self._d = u - ff
+        after = t - tr.t0 - tr.end  # time since the plan's end
+        if after >= 0.0 and self._pending is None:
+            self._at_rest(x, after, t)
+        elif self._due(t, x):
+            self._replan(x, np.asarray(m.speeds, dtype=float), t, correction=False)
+        return u
+
+    def _due(self, t: float, x: NDArray[np.float64]) -> bool:
+        tr, o = self._track, self.options
+        if self._pending is not None or t - self._tried < o.replan_period - 1e-9:
+            return False
+        if tr.t0 + tr.end - t < SETTLE + o.budget:
+            return False
+        far = float(np.hypot(*(x[3:5] - self.goal[3:5])))
+        return far <= REACH * o.replan_intervals * self.params.R
+
+    def _at_rest(self, x: NDArray[np.float64], after: float, t: float) -> None:
+        """After the plan's end: average the estimate over the rest's second half; done within
+        the goal share, else a correction (a re-plan from rest)."""
+        o = self.options
+        if after >= 0.5 * o.settle_time:
+            self._rest.append(x)
+        if after < o.settle_time or self.finished:
+            return
+        est = np.mean(self._rest, axis=0) if self._rest else x
+        self._rest.clear()
+        err = float(np.abs(wrapped_difference(est, self.goal)).max())
+        self.estimate = est
+        if err <= self.goal_share * self.tolerance:
+            self.finished = True
+            return
+        if self.corrections >= MAX_CORRECTIONS:
+            self.finished = True
+            self.failure = (f"{self.corrections} corrections from rest and still {err:.3g} from "
+                            f"the goal (> {self.goal_share:g} × tolerance {self.tolerance:g})")  # fmt: skip
+            return
+        if t - self._tried < o.replan_period - 1e-9:
+            return
+        if self.corrector is not None:
+            self._correct(est, t)
+        else:
+            self._replan(est, np.zeros(2), t, correction=True)
+
+    def _correct(self, x: NDArray[np.float64], t: float) -> None:
+        """A correction from rest with ``corrector``; in effect its compute time after ``t``."""
+        self._tried = t
+        began = time.process_time()
+        try:
+            got = self.corrector(x)  # type: ignore[misc]
+            why = "" if got is not None else "the corrector gave no plan"
+        except Exception as err:  # a planner's failure is a miss, not a crash of the loop
+            got, why = None, f"the corrector failed: {err}"
+        cpu = time.process_time() - began
+        if got is not None:
+            plan, scale = got
+            self._pending = (_Track(plan, scale, t + cpu, self.options, self.lead), t + cpu)
+        self._log(ReplanRecord(t, t + cpu, Status.CONVERGED if got else Status.FAILED, cpu, 0,
+                               False, got is not None, True, why), why)  # fmt: skip
+
+    def _log(self, record: ReplanRecord, why: str) -> None:
+        self.records.append(record)
+        if record.taken:
+            self.plans += 1
+            self.corrections += record.correction
+            self._misses = 0
+        elif not record.overrun:  # an overrun leaves a good plan running: not a miss
+            self._misses += 1
+            if self._misses >= MAX_MISSES:
+                self.finished = True
+                self.failure = f"{self._misses} re-plans in a row gave no plan (last: {why})"
+
+    def _predict(self, x: NDArray[np.float64], q: NDArray[np.float64], t: float,
+                 lag: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:  # fmt: skip
+        """The state and rotor speeds at ``t + lag``: (12) driven by the measured speeds blended
+        into what the controller will command (feed-forward plus the held correction)."""
+        tr = self._track
+        steps = PREDICT_STEPS
+        dt = lag / steps
+        c = self.params.c
+
+        def speed(s: float) -> NDArray[np.float64]:
+            w = min(1.0, s / max(lag, 1e-12))
+            return (1 - w) * q + w * (tr.feedforward(t + s) + self._d)
+
+        def f(s: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
+            return state_derivative(y, inputs_from_rotor_speeds(y, speed(s), c), self.params)
+
+        y = x.copy()
+        for i in range(steps):
+            s = i * dt
+            k1 = f(s, y)
+            k2 = f(s + dt / 2, y + dt / 2 * k1)
+            k3 = f(s + dt / 2, y + dt / 2 * k2)
+            k4 = f(s + dt, y + dt * k3)
+            y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return y, speed(lag)
+
+    def _replan(self, x: NDArray[np.float64], q: NDArray[np.float64], t: float, *,
+                correction: bool) -> None:  # fmt: skip
+        o = self.options
+        self._tried = t
+        began = time.process_time()
+        lag = o.budget
+        xp, qp = (x, q) if correction else self._predict(x, q, t, lag)
+        qmax = self.limits.speed.bound
+        qp = np.clip(qp, -qmax, qmax)
+        guess = None
+        if self._last is not None:
+            last, t_last = self._last
+            # At rest, the last correction's iterate (an overrun) is continued where it is.
+            again = correction and bool(self.records) and self.records[-1].correction
+            elapsed = 0.0 if again else t + lag - t_last
+            if 0.0 <= elapsed < last.duration - 1e-3:
+                try:
+                    guess = shifted_guess(last, elapsed, xp, qp)
+                except ReplanError:
+                    guess = None
+        res = replan(xp, qp, self.goal, self.params, self.limits, self.replan_options,
+                     guess=guess, motion=self.motion)  # fmt: skip
+        finite = bool(np.all(np.isfinite(res.guess.w)))
+        if finite and res.status in (Status.CONVERGED, Status.OVER_BUDGET):
+            self._last = (res, t + lag)  # an overrun's iterate still warm-starts the next
+        taken, why, status = False, res.message, res.status
+        usable = res.converged or (
+            res.status in (Status.OVER_BUDGET, Status.MAX_ITERATIONS)
+            and np.all(np.isfinite(res.guess.w))
+            and violation(res, self.params, self.limits, self.motion) <= FEASIBLE
+        )
+        if usable:
+            # Polished onto the goal only where it ends soon (the last re-plans, corrections).
+            near = correction or res.duration <= POLISH_WITHIN
+            plan, reason = plan_of(res, self.params, self.limits, self.motion, polish=near)
+            if plan is None:
+                status, why = Status.FAILED, reason
+            else:
+                track = _Track(plan, 1.0, t + lag, o, self.lead, WINDOW)
+                cpu = time.process_time() - began
+                if cpu > o.budget:
+                    status = Status.OVER_BUDGET
+                    why = f"{res.message}; with the plan and gains {cpu:.3g} CPU s > the budget"
+                else:
+                    self._pending, taken = (track, t + lag), True
+                    if not res.converged:
+                        status = Status.CONVERGED
+                        why = f"{res.message}; its point taken (feasible within {FEASIBLE:g})"
+        cpu = time.process_time() - began
+        self._log(ReplanRecord(t, t + lag, status, cpu, res.iterations, res.warm, taken,
+                               correction, why), why)  # fmt: skip

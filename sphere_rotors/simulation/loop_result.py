@@ -1,0 +1,195 @@
+"""The closed loop's result, shared by the real-time loop (:mod:`~sphere_rotors.simulation.
+realtime`) and the stop-and-replan loop (:mod:`~sphere_rotors.simulation.closed_loop`).
+
+State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from ..planning.results import Figure, Outcome, figure_of, figures_dict
+from ..planning.state import STATE_SYMBOLS
+from .playback import Playback
+from .reports import CheckReport, GateReport
+from .trace import Trace
+
+
+@dataclass(frozen=True)
+class FeedbackResult(Outcome):
+    """Outcome of the closed loop (:func:`~sphere_rotors.simulation.realtime.steer_realtime` or
+    :func:`~sphere_rotors.simulation.closed_loop.steer_receding`) (:meth:`summary`: its :data:`FIGURES`).
+
+    Attributes
+    ----------
+    status : Status
+        ``CONVERGED`` (the measured state reached the goal tolerance), ``MAX_ITERATIONS`` (plan
+        budget or step fraction exhausted) or ``FAILED`` (a playback or a time plan failed; the
+        message says which).
+    message : str
+    iterations : dict
+        ``plans`` and ``stretches``.
+    final_state, errors : tuple
+        MuJoCo's true state at the end, and the **error to the goal** |final_state − goal| per
+        coordinate (ϑ, ψ modulo 2π).
+    estimate : tuple
+        What the loop measured at the end (its estimate).
+    tracking_error : tuple
+        Largest |MuJoCo − plan being tracked| per coordinate over the run: the tracking error
+        the controller was asked to hold (``tracking_tolerance``).
+    gates : GateReport
+        Tracking error within ``tracking_tolerance`` at every sample, slip, measured friction
+        demand (:func:`~sphere_rotors.simulation.checks.gate_run` on the whole closed-loop run).
+    checks : CheckReport
+        The other figures of the run (fidelity, momentum drift, realisability residual).
+    tolerance : float
+        The goal tolerance.
+    stretches : tuple of StretchLog
+        The stop-and-replan loop's stretches (empty for the real-time loop).
+    trace, playback : Trace, Playback
+        The whole run (``planned``: the plan tracked at each sample), as one playback too.
+    time_scale : float
+        NaN (each stretch is timed on its own).
+    loop : str
+        ``realtime`` or ``stop`` (``[feedback] loop``).
+    replans : tuple of ReplanRecord
+        The real-time loop's re-plans (measurement time, compute time, iterations, overrun,
+        taken), in order.
+    controller_cpu : float
+        CPU seconds of the controller during the motion (every ``step``: feedback and re-plans).
+    plan_cpu : float
+        CPU seconds of the first plan (from rest, before the robot moves).
+    open_loop_time : float
+        Executed time of the open-loop minimum-time plan for the same start and goal (its time
+        plan) [s].
+    budget : float
+        The compute budget of one re-plan [CPU s].
+    corrections : int
+        Re-plans made from rest at the end (the robot stopped short of the goal).
+    """
+
+    iterations: dict
+    estimate: tuple[float, ...]
+    tracking_error: tuple[float, ...]
+    gates: GateReport = field(repr=False)
+    checks: CheckReport = field(repr=False)
+    tolerance: float
+    stretches: tuple = field(repr=False)
+    trace: Trace = field(repr=False)
+    playback: Playback = field(repr=False)
+    time_scale: float = math.nan
+    loop: str = "stop"
+    replans: tuple = field(default=(), repr=False)
+    controller_cpu: float = math.nan
+    plan_cpu: float = math.nan
+    open_loop_time: float = math.nan
+    budget: float = math.nan
+    corrections: int = 0
+
+    @property
+    def passed(self) -> bool:
+        """Converged, within the goal tolerance (true state) and every gate passed."""
+        return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed)
+
+    @property
+    def duration(self) -> float:
+        return float(self.trace.t[-1] - self.trace.t[0])
+
+    @property
+    def steps(self) -> int:
+        return len(self.trace) - 1
+
+    def _replan_cpu(self, q: float) -> float:
+        cpu = [r.cpu_seconds for r in self.replans]
+        return 1e3 * float(np.percentile(cpu, q)) if cpu else math.nan
+
+    @property
+    def replan_ms_median(self) -> float:
+        return self._replan_cpu(50)
+
+    @property
+    def replan_ms_p99(self) -> float:
+        return self._replan_cpu(99)
+
+    @property
+    def replan_iterations_median(self) -> float:
+        its = [r.iterations for r in self.replans]
+        return float(np.median(its)) if its else math.nan
+
+    @property
+    def overruns(self) -> int:
+        return sum(r.overrun for r in self.replans)
+
+    @property
+    def realtime_factor(self) -> float:
+        """Controller CPU / executed motion time (≤ 1: it keeps up with the robot on one core)."""
+        return self.controller_cpu / self.duration if self.duration > 0 else math.nan
+
+    @property
+    def time_ratio(self) -> float:
+        """Executed time / the open-loop minimum time for the same start and goal."""
+        ol = self.open_loop_time
+        return self.duration / ol if ol > 0 else math.nan
+
+    @property
+    def replan_log(self) -> list[dict]:
+        """Each re-plan as plain data (times [s], cpu [ms])."""
+        return [{"time": r.time, "effective": r.effective, "status": r.status.value,
+                 "cpu_ms": 1e3 * r.cpu_seconds, "iterations": r.iterations, "warm": r.warm,
+                 "taken": r.taken, "correction": r.correction, "message": r.message}
+                for r in self.replans]  # fmt: skip
+
+    #: The closed loop's figures, for reports and validation rows.
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="how the loop ended"), Figure("message", help="why"),
+        figure_of(GateReport, "passed", help="the goal reached within tolerance, gates passed"),
+        Figure("iterations", help="plans made and stretches executed"),
+        Figure("final_state", "rad, m", "MuJoCo's true state at the end"),
+        Figure("goal_error", "rad, m", "error to the goal per coordinate", source="errors"),
+        Figure("estimate", "rad, m", "the loop's estimate of the state at the end"),
+        Figure("tolerance", "rad, m", "goal tolerance, every coordinate"),
+        Figure("tracking_error", "rad, m", "largest |MuJoCo − plan tracked| per coordinate"),
+        figure_of(GateReport, "run_tolerance", key="tracking_tolerance",
+                  source="gates.run_tolerance", help="bar of the tracking error"),
+        *(figure_of(GateReport, k, key=key, source=f"gates.{k}") for k, key in (
+            ("passed", "gates_passed"), ("reasons", "gate_reasons"), ("slip_max", "slip_max"),
+            ("friction_demand_max", "friction_demand_max"), ("mu", "mu"),
+            ("actuator_force_max", "actuator_force_max"))),
+        *(figure_of(CheckReport, k, source=f"checks.{k}") for k in ("fidelity_error",
+                                                                    "momentum_drift")),
+        Figure("duration", "s", "seconds of the whole run"),
+        Figure("steps", "steps", "control steps of the whole run"),
+        Figure("loop", help="the real-time loop or the stop-and-replan loop"),
+        Figure("replans", "", "re-plans: times, CPU ms, iterations, status",
+               source="replan_log", clock=True),
+        Figure("replan_ms_median", "ms", "median compute time of a re-plan", clock=True),
+        Figure("replan_ms_p99", "ms", "99th percentile compute time of a re-plan", clock=True),
+        Figure("replan_iterations_median", "iterations", "median solver iterations of a re-plan",
+               clock=True),
+        Figure("overruns", "re-plans", "re-plans over the compute budget (plan not taken)",
+               clock=True),
+        Figure("budget", "CPU s", "compute budget of one re-plan"),
+        Figure("controller_cpu", "CPU s", "controller CPU during the motion", clock=True),
+        Figure("plan_cpu", "CPU s", "CPU of the first plan, before the motion", clock=True),
+        Figure("realtime_factor", "1", "controller CPU / executed motion time", clock=True),
+        Figure("open_loop_time", "s", "open-loop minimum time, same start and goal"),
+        Figure("time_ratio", "1", "executed time / open-loop minimum time"),
+        Figure("corrections", "re-plans", "re-plans from rest at the end"),
+    )  # fmt: skip
+
+    def summary(self) -> dict:
+        """The closed loop's figures (:data:`FIGURES`), JSON-ready."""
+        return figures_dict(self)
+
+    @property
+    def reasons(self) -> tuple[str, ...]:
+        """Why not passed (empty when passed)."""
+        out = [] if self.converged else [f"closed loop {self.status.value}: {self.message}"]
+        for name, e in zip(STATE_SYMBOLS, self.errors, strict=True):
+            if not e <= self.tolerance:
+                out.append(f"error to the goal in {name} {e:.3g} > tolerance {self.tolerance:g}")
+        return (*out, *self.gates.reasons)
