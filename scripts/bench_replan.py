@@ -92,9 +92,11 @@ class Stats:
     t_error: list[float] = field(default_factory=list)
 
 
-def problems(every: float, rng: np.random.Generator):
-    """(case, robot, [(t, state, speeds)]) along each case's open-loop plan."""
+def problems(every: float, rng: np.random.Generator, names: tuple[str, ...] | None = None):
+    """(case, robot, [(t, state, speeds)]) along each case's open-loop plan (of ``names``)."""
     for name, scenario, start in CASES:
+        if names is not None and name not in names:
+            continue
         robot = build_robot() if scenario == "default" else robot_for(load_scenario(scenario))
         p, lim = robot.planner_params, robot.time_limits()
         res = plan_fastest(start, ORIGIN, p, lim)
@@ -112,15 +114,22 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--every", type=float, default=0.1, help="re-plan period [s]")
     ap.add_argument("--intervals", type=int, default=24)
+    ap.add_argument("--cases", default=",".join(c[0] for c in CASES),
+                    help="comma-separated cases (default: all)")  # fmt: skip
     args = ap.parse_args(argv)
+    names = tuple(args.cases.split(","))
+    unknown = set(names) - {c[0] for c in CASES}
+    if unknown:
+        ap.error(f"unknown case(s) {sorted(unknown)}; known: {', '.join(c[0] for c in CASES)}")
     rng = np.random.default_rng(SEED)
     stats = {label: Stats() for label, *_ in CANDIDATES}
-    print(f"# scripts/bench_replan.py --every {args.every} --intervals {args.intervals}")
+    print(f"# scripts/bench_replan.py --every {args.every} --intervals {args.intervals} "
+          f"--cases {args.cases}")  # fmt: skip
     print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.machine()}, "
           f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}, python {sys.version.split()[0]}, "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")  # fmt: skip
     n_problems = 0
-    for name, robot, start, open_loop, todo in problems(args.every, rng):
+    for name, robot, start, open_loop, todo in problems(args.every, rng, names):
         p, lim = robot.planner_params, robot.time_limits()
 
         def solve(x, q, solver, it, guess=None, p=p, lim=lim) -> ReplanResult:

@@ -20,11 +20,11 @@ rotor speed command``), knowing nothing of MuJoCo:
   running, and the record says so. The plant never waits.
 - **The end**: once the current plan has ended and ``settle_time`` has passed, the controller
   averages its estimate over the second half of that rest; within ``goal_share`` of the goal
-  tolerance it is done. Otherwise it corrects from that rest (a *correction*, counted): with
-  ``corrector`` (the scenario's planner and time plan, from rest: a small error is better
-  steered than rolled by a minimum-time motion), else with a re-plan. A correction is not
-  budgeted (the robot rests meanwhile, held by the feedback at the plan's end); its plan takes
-  effect its measured compute time after the measurement.
+  tolerance it is done. Otherwise, with ``handover``, it hands the final approach from that rest
+  over (``handed_over``: the simulation runs the stop-and-replan loop's final approach from
+  there, whose step rules steer a small error on a wrong model; a minimum-time correction of
+  a small error rolls a loop of about its square root); without, it re-plans from that rest (a
+  *correction*, counted).
 - **Failure seen early**: ``MAX_MISSES`` re-plans in a row that give no plan, or more than
   ``MAX_CORRECTIONS`` corrections, end the run with a cause.
 
@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -72,14 +71,14 @@ SETTLE = 0.3
 #: current plan is tracked without re-planning.
 REACH = 0.4
 #: Share of the budget the solver may use (the exact plan and the gains take the rest).
-SOLVE_SHARE = 0.7
+SOLVE_SHARE = 0.6
 #: A solve stopped by its budget or its iteration cap still gives a plan when its point violates
 #: the constraints by at most this (scaled units; the plan is integrated exactly and polished onto
 #: the goal anyway): a real-time iteration's use of an unfinished solve.
 FEASIBLE = 1e-3
 #: A re-plan's gains cover this much real time (a receding LQR window; longer only when the
 #: plan outlives it) [s].
-WINDOW = 0.6
+WINDOW = 0.4
 #: A re-plan whose motion ends within this is polished onto the goal [s].
 POLISH_WITHIN = 1.0
 #: Sub-steps of the prediction over the latency (RK4 on (12)).
@@ -185,21 +184,19 @@ class RealtimeController:
         Servo lead [s]: the feed-forward is the plan's speed this much ahead.
     ctrl_limit : float
         Largest |command| [rad/s].
-    corrector : callable, optional
-        ``corrector(state) -> (plan, scale)`` or None: a plan from rest at ``state`` to the goal,
-        timed for execution (played at ``scale``), for the corrections at the end.
+    handover : bool
+        At rest off the goal, finish with ``handed_over`` instead of correcting.
     """
 
     def __init__(self, plan: Plan, scale: float, goal, params: RobotParams, limits: TimeLimits,
                  options: FeedbackOptions, motion: MotionOptions, *, tolerance: float,
                  goal_share: float = 0.75, lead: float = 0.0,
-                 ctrl_limit: float = math.inf,
-                 corrector: Callable[[NDArray[np.float64]], tuple[Plan, float] | None]
-                 | None = None) -> None:  # fmt: skip
+                 ctrl_limit: float = math.inf, handover: bool = False) -> None:  # fmt: skip
         self.goal = check_state("goal", goal)
         self.params, self.limits, self.options, self.motion = params, limits, options, motion
         self.tolerance, self.goal_share, self.lead = tolerance, goal_share, lead
-        self.ctrl_limit, self.corrector = ctrl_limit, corrector
+        self.ctrl_limit, self.handover = ctrl_limit, handover
+        self.handed_over = False
         self.replan_options = ReplanOptions(solver=options.solver,
                                             intervals=options.replan_intervals,
                                             budget=SOLVE_SHARE * options.budget)  # fmt: skip
@@ -307,28 +304,10 @@ class RealtimeController:
             self.failure = (f"{self.corrections} corrections from rest and still {err:.3g} from "
                             f"the goal (> {self.goal_share:g} × tolerance {self.tolerance:g})")  # fmt: skip
             return
-        if t - self._tried < o.replan_period - 1e-9:
-            return
-        if self.corrector is not None:
-            self._correct(est, t)
-        else:
+        if self.handover:
+            self.finished = self.handed_over = True
+        elif t - self._tried >= o.replan_period - 1e-9:
             self._replan(est, np.zeros(2), t, correction=True)
-
-    def _correct(self, x: NDArray[np.float64], t: float) -> None:
-        """A correction from rest with ``corrector``; in effect its compute time after ``t``."""
-        self._tried = t
-        began = time.process_time()
-        try:
-            got = self.corrector(x)  # type: ignore[misc]
-            why = "" if got is not None else "the corrector gave no plan"
-        except Exception as err:  # a planner's failure is a miss, not a crash of the loop
-            got, why = None, f"the corrector failed: {err}"
-        cpu = time.process_time() - began
-        if got is not None:
-            plan, scale = got
-            self._pending = (_Track(plan, scale, t + cpu, self.options, self.lead), t + cpu)
-        self._log(ReplanRecord(t, t + cpu, Status.CONVERGED if got else Status.FAILED, cpu, 0,
-                               False, got is not None, True, why), why)  # fmt: skip
 
     def _log(self, record: ReplanRecord, why: str) -> None:
         self.records.append(record)

@@ -300,6 +300,7 @@ def steer_receding(
     planner_tol: float = 1e-3,
     timing: TimingOptions | None = None,
     time_scale: float | None = None,
+    resume: Playback | None = None,
 ) -> FeedbackResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal``: plan, track, measure,
     re-plan (see the module docstring).
@@ -327,6 +328,10 @@ def steer_receding(
         options.correction_tol × tolerance)``.
     timing : TimingOptions
         The time law and margins (the scenario's); ``time_scale`` forces a uniform factor.
+    resume : Playback, optional
+        The run so far (the real-time loop's, :mod:`~sphere_rotors.simulation.realtime`): the
+        plant is not reset, ``start`` is the estimate where it stopped, and the result's run
+        begins with ``resume``.
     """
     o = options or FeedbackOptions()
     bars = GateOptions() if gates is None else gates
@@ -335,7 +340,10 @@ def steer_receding(
     receding = bool(getattr(planner, "receding", False))
     tol = min(planner_tol, o.correction_tol * tolerance)
     loop = _Loop(nominal, run, o, timing or TimingOptions(), time_scale)
-    run.reset(xs)
+    if resume is None:
+        run.reset(xs)
+    else:
+        loop.playbacks.append(resume)
     x = xs.copy()
     budget = o.step_margin * o.tracking_tolerance
     rule = plan_rule = StepRule((o.initial_step, o.initial_step))

@@ -69,7 +69,8 @@ class FeedbackResult(Outcome):
     budget : float
         The compute budget of one re-plan [CPU s].
     corrections : int
-        Re-plans made from rest at the end (the robot stopped short of the goal).
+        Plans made from rest at the end (the robot stopped short of the goal): the final
+        approach's (the stop-and-replan loop's, from where the real-time loop stopped).
     """
 
     iterations: dict
@@ -178,7 +179,7 @@ class FeedbackResult(Outcome):
         Figure("realtime_factor", "1", "controller CPU / executed motion time", clock=True),
         Figure("open_loop_time", "s", "open-loop minimum time, same start and goal"),
         Figure("time_ratio", "1", "executed time / open-loop minimum time"),
-        Figure("corrections", "re-plans", "re-plans from rest at the end"),
+        Figure("corrections", "plans", "plans from rest at the end (final approach)"),
     )  # fmt: skip
 
     def summary(self) -> dict:

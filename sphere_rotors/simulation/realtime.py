@@ -35,12 +35,11 @@ from ..control.realtime import RealtimeController
 from ..planning.feedback import FeedbackOptions
 from ..planning.optimal.motion import MotionOptions
 from ..planning.orientation import contact_angles_from_quaternion
-from ..planning.plan import Plan
 from ..planning.state import check_state, unwrap_angles, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
 from .checks import check_run
-from .closed_loop import APPROACH, GOAL_SHARE, Planner, _max_error
+from .closed_loop import GOAL_SHARE, Planner, steer_receding
 from .loop_result import FeedbackResult
 from .plant import PlantRun
 from .playback import PlanGrid, Playback, _judge, _read_warnings, actuator_forces
@@ -90,22 +89,10 @@ def steer_realtime(
     plan, scale = tp.plan, tp.time_scale
     open_loop_time = plan.duration * scale
 
-    def corrector(x: np.ndarray) -> tuple[Plan, float] | None:
-        """From rest near the goal: the steering plan (as the stop loop's final approach,
-        within APPROACH), else the scenario's planner; timed as the first plan."""
-        fallback = getattr(planner, "steering", None)
-        near = fallback is not None and _max_error(x, xg) <= APPROACH
-        res = (fallback if near else planner)(x, xg, tol)  # type: ignore[operator]
-        if not res.plan.segments:
-            return None
-        timed = nominal.time_plan(res.plan, tim, time_scale=time_scale)
-        return (timed.plan, timed.time_scale) if timed.ok else None
-
     ctrl = RealtimeController(plan, scale, xg, nominal.planner_params, limits, o, mo,
                               tolerance=tolerance, goal_share=GOAL_SHARE,
                               lead=float(nominal.servo_lead[0]),
-                              ctrl_limit=float(nominal.ctrl_limit),
-                              corrector=corrector)  # fmt: skip
+                              ctrl_limit=float(nominal.ctrl_limit), handover=True)  # fmt: skip
     plant, model, data = run.plant, run.model, run.data
     dt = plant.dt
     per = max(1, round(o.control_period / dt))
@@ -171,6 +158,30 @@ def steer_realtime(
                    ctrl.plans)  # fmt: skip
     if not pb.ok and status is not Status.FAILED:
         status, message = Status.FAILED, pb.message
+    timed = {"replans": tuple(ctrl.records), "plan_cpu": plan_cpu, "budget": o.budget,
+             "open_loop_time": open_loop_time, "loop": "realtime"}  # fmt: skip
+    if ctrl.handed_over and status is Status.CONVERGED:
+        # The final approach from rest: the stop-and-replan loop's, its planning CPU charged to
+        # the controller (not as latency: the robot rests while it plans).
+        est = ctrl.estimate if ctrl.estimate is not None else np.asarray(planned[-1])
+        cpu = [0.0]
+
+        def charged(x, target, tol_):
+            began = time.process_time()
+            try:
+                return planner(x, target, tol_)
+            finally:
+                cpu[0] += time.process_time() - began
+
+        rest = steer_receding(est, xg, charged, nominal, run, o, gates=bars,
+                              planner_tol=planner_tol, timing=tim, time_scale=time_scale,
+                              resume=pb)  # fmt: skip
+        approach = rest.iterations["plans"]
+        return replace(rest, **timed, controller_cpu=ctrl.cpu_seconds + cpu[0],
+                       corrections=approach,
+                       iterations={"plans": ctrl.plans + approach,
+                                   "stretches": rest.iterations["stretches"],
+                                   "replans": len(ctrl.records)})  # fmt: skip
     checks = check_run(pb, plant, replace(bars, run_tolerance=o.tracking_tolerance, force_gate=1.0))
     final = tuple(float(v) for v in pb.trace.state[-1])
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
@@ -180,9 +191,8 @@ def steer_realtime(
         iterations={"plans": ctrl.plans, "stretches": 0, "replans": len(ctrl.records)},
         final_state=final, errors=errors, estimate=tuple(map(float, est)),
         tracking_error=checks.gates.max_error, gates=checks.gates, checks=checks,
-        tolerance=tolerance, stretches=(), trace=pb.trace, playback=pb, loop="realtime",
-        replans=tuple(ctrl.records), controller_cpu=ctrl.cpu_seconds, plan_cpu=plan_cpu,
-        open_loop_time=open_loop_time, budget=o.budget, corrections=ctrl.corrections,
+        tolerance=tolerance, stretches=(), trace=pb.trace, playback=pb,
+        controller_cpu=ctrl.cpu_seconds, corrections=ctrl.corrections, **timed,
     )  # fmt: skip
 
 

@@ -1,0 +1,125 @@
+"""The real-time closed loop (``[feedback] loop = "realtime"``, issue 33): its options in the one
+schema, bad input refused naming the option, and MuJoCo driving the real-time controller, whose
+plans take effect one budget after their measurement and never when over the budget."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sphere_rotors.app.scenario_files import parse_scenario
+from sphere_rotors.cli import main
+from sphere_rotors.control import Controller, RealtimeController
+from sphere_rotors.planning.feedback import FeedbackOptions
+from sphere_rotors.planning.optimal.replan import SOLVERS
+from sphere_rotors.planning.params import ParameterError
+from sphere_rotors.planning.status import Status
+from sphere_rotors.simulation.pipeline import run_pipeline
+
+START = [0.0, 0.0, 0.6, 0.4, 0.3]
+GOAL = [0.0, 0.0, 0.0, 0.0, 0.0]
+
+
+def realtime(**feedback):
+    data = {"name": "rt", "start": START, "goal": GOAL, "simulation": {"closed_loop": True},
+            "feedback": {"loop": "realtime", **feedback}}  # fmt: skip
+    return run_pipeline(parse_scenario(data))
+
+
+def test_the_stop_and_replan_loop_stays_the_default():
+    o = FeedbackOptions()
+    assert o.loop == "stop"
+    assert 0.0 < o.budget <= 0.05 and o.solver in SOLVERS
+
+
+@pytest.mark.parametrize(
+    ("value", "words"),
+    [(0.0, r"budget must be in \(0, 60\]"), (-0.01, r"budget must be in \(0, 60\]"),
+     (math.nan, "budget.* finite"), ("fast", "budget.*'fast'")],
+)  # fmt: skip
+def test_a_budget_that_is_not_a_positive_number_is_refused(value, words):
+    with pytest.raises(ParameterError, match=words):
+        FeedbackOptions(budget=value)  # type: ignore[arg-type]
+
+
+def test_an_unknown_solver_or_loop_is_refused_naming_the_option():
+    with pytest.raises(ParameterError, match=r"solver must be one of .*'fatrop'.*got 'snopt'"):
+        FeedbackOptions(solver="snopt")
+    with pytest.raises(ParameterError, match=r"loop must be one of .*got 'fast'"):
+        FeedbackOptions(loop="fast")
+
+
+@pytest.mark.parametrize(
+    ("body", "words"),
+    [("budget = 0", "[feedback] budget must be in (0, 60], got 0"),
+     ('budget = "soon"', "[feedback] budget: 'soon' is not a number"),
+     ('solver = "snopt"', "[feedback] solver must be one of"),
+     ('loop = "fast"', "[feedback] loop must be one of")],
+)  # fmt: skip
+def test_bad_realtime_options_exit_2_from_the_command_line(body, words, capsys, tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(f'name = "s"\nstart = [0, 0, 0.4, 0.3, 0.2]\ngoal = [0, 0, 0, 0, 0]\n'
+                        f"[feedback]\n{body}\n", encoding="utf-8")  # fmt: skip
+    assert main(["plan", str(scenario)]) == 2
+    assert words in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", [["--budget", "-1"], ["--budget", "abc"], ["--solver", "x"]])
+def test_bad_realtime_flags_exit_2(flag, capsys, tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('name = "s"\nstart = [0, 0, 0.4, 0.3, 0.2]\ngoal = [0, 0, 0, 0, 0]\n',
+                        encoding="utf-8")  # fmt: skip
+    try:  # argparse refuses a bad choice itself (SystemExit), the schema a bad value (2)
+        code = main(["play", str(scenario), "--no-video", "--out", str(tmp_path / "o"), *flag])
+    except SystemExit as e:
+        code = e.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert flag[0] in err or f"[feedback] {flag[0][2:]}" in err, err
+
+
+def test_the_realtime_controller_is_a_controller():
+    assert issubclass(RealtimeController, Controller)
+
+
+@pytest.fixture(scope="module")
+def run():
+    return realtime()
+
+
+@pytest.mark.slow
+def test_the_realtime_loop_reaches_the_goal_and_reports_its_timing(run):
+    cl = run.closed_loop
+    assert cl.loop == "realtime" and cl.passed and run.passed, cl.reasons
+    moving = [r for r in cl.replans if not r.correction]
+    assert moving, "no re-plan from the moving state"
+    budget = FeedbackOptions().budget
+    for r in moving:
+        # Planned from the state predicted one budget ahead, in effect then and only then.
+        assert r.effective == pytest.approx(r.time + budget)
+        assert not (r.taken and r.overrun)
+        assert r.cpu_seconds <= budget or not r.taken
+    assert cl.overruns == sum(r.status is Status.OVER_BUDGET for r in cl.replans)
+    assert cl.iterations["plans"] == 1 + sum(r.taken for r in cl.replans)
+    summary = cl.summary()
+    for key in ("replan_ms_median", "replan_ms_p99", "overruns", "realtime_factor",
+                "time_ratio", "open_loop_time", "controller_cpu"):  # fmt: skip
+        assert key in summary, key
+    assert math.isfinite(cl.time_ratio) and cl.time_ratio > 0.5
+    assert cl.controller_cpu > 0 and math.isfinite(cl.realtime_factor)
+
+
+@pytest.mark.slow
+def test_over_budget_replans_leave_the_current_plan_running():
+    """A budget no solve fits in: every moving re-plan overruns, none is taken, and the first
+    plan (from rest, made before the motion) is tracked to the goal all the same."""
+    cl = realtime(budget=1e-5).closed_loop
+    moving = [r for r in cl.replans if not r.correction]
+    assert moving and all(r.overrun and not r.taken for r in moving)
+    assert cl.overruns == len(moving)
+    assert cl.converged, cl.message
+    # Only corrections from rest (if any) changed the plan.
+    assert cl.iterations["plans"] == 1 + sum(r.taken for r in cl.replans if r.correction)
+    np.testing.assert_array_less(cl.errors, cl.tolerance)
