@@ -10,6 +10,7 @@ loop's error to the goal beside it.
     .venv/bin/python scripts/measure_closed_loop.py               # every case
     .venv/bin/python scripts/measure_closed_loop.py k0.5 100m     # some of them
     .venv/bin/python scripts/measure_closed_loop.py --planner 'optimize = "rotor_effort"'
+    .venv/bin/python scripts/measure_closed_loop.py --feedback 'loop = "realtime"'
 """
 
 from __future__ import annotations
@@ -52,6 +53,11 @@ def main() -> int:
         default="",
         help="a [planner] table body (TOML), e.g. 'optimize = \"rotor_effort\"'",
     )
+    ap.add_argument(
+        "--feedback",
+        default="",
+        help="a [feedback] table body (TOML), e.g. 'loop = \"realtime\"'",
+    )
     ap.add_argument("--json", action="store_true", help="one JSON object per case")
     args = ap.parse_args()
     names = args.cases or list(CASES)
@@ -59,6 +65,7 @@ def main() -> int:
     if unknown:
         ap.error(f"unknown case(s) {unknown}; known: {', '.join(CASES)}")
     planner = tomllib.loads(args.planner) if args.planner else {}
+    feedback = tomllib.loads(args.feedback) if args.feedback else {}
     print(f"{'case':15s} {'passed':6s} {'goal error':>10s} {'tracking':>9s} {'slip':>8s} "
           f"{'friction':>8s} {'plans':>5s} {'motion s':>8s} {'wall s':>7s} {'open-loop goal':>14s}")  # fmt: skip
     failed = 0
@@ -70,6 +77,8 @@ def main() -> int:
             data["robot"] = {"friction": mu}
         if planner:
             data["planner"] = planner
+        if feedback:
+            data["feedback"] = feedback
         wall = time.perf_counter()
         run = run_pipeline(parse_scenario(data))
         wall = time.perf_counter() - wall

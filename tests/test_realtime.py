@@ -123,3 +123,13 @@ def test_over_budget_replans_leave_the_current_plan_running():
     # Only corrections from rest (if any) changed the plan.
     assert cl.iterations["plans"] == 1 + sum(r.taken for r in cl.replans if r.correction)
     np.testing.assert_array_less(cl.errors, cl.tolerance)
+
+
+@pytest.mark.slow
+def test_a_loop_that_loses_its_plan_ends_at_once_with_the_cause():
+    """An error to the plan beyond the tracking gate fails the run anyway: it ends there."""
+    tol = 1e-7
+    cl = realtime(tracking_tolerance=tol).closed_loop
+    assert cl.status is Status.FAILED and "lost its plan" in cl.message, cl.message
+    assert cl.duration < 0.1 * cl.open_loop_time
+    assert not cl.passed

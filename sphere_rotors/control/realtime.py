@@ -25,8 +25,9 @@ rotor speed command``), knowing nothing of MuJoCo:
   there, whose step rules steer a small error on a wrong model; a minimum-time correction of
   a small error rolls a loop of about its square root); without, it re-plans from that rest (a
   *correction*, counted).
-- **Failure seen early**: ``MAX_MISSES`` re-plans in a row that give no plan, or more than
-  ``MAX_CORRECTIONS`` corrections, end the run with a cause.
+- **Failure seen early**: an estimate farther from the plan than ``tracking_tolerance`` (the
+  tracking gate: the run has failed already), ``MAX_MISSES`` re-plans in a row that give no
+  plan, or more than ``MAX_CORRECTIONS`` corrections end the run at once with a cause.
 
 State order (ϑ, ϕ, ψ, x, y); rotor pair speeds (q̇1, q̇2) in rad/s.
 """
@@ -258,6 +259,12 @@ class RealtimeController:
         x = np.asarray(m.state, dtype=float)
         quat = m.quaternion if m.quaternion is not None else reference_poses(x[None])[0]
         e = pose_error(quat, x[3], x[4], tr.ref_q[j], *tr.ref[j][3:5])
+        lost = max(abs(v) for v in e)
+        if lost > o.tracking_tolerance and not self.finished:
+            # Beyond the tracking gate the run has failed already: end it at once, with why.
+            self.finished = True
+            self.failure = (f"error to the plan {lost:.3g} > tracking_tolerance "
+                            f"{o.tracking_tolerance:g} at t = {t:.3g} s: the loop lost its plan")  # fmt: skip
         k = tr.K[j]
         z = (*e, self._d[0], self._d[1])
         h, cap, rate = o.control_period, o.max_correction, o.correction_rate * o.control_period
