@@ -18,6 +18,7 @@ Usage::
 
     SPHERE_ROTORS_PLAN_WORKERS=1 nice python scripts/bench_realtime.py --cases 10
     python scripts/bench_realtime.py --cases 3 --no-solvers --solver fatrop --budget 0.05
+    python scripts/bench_realtime.py --replan-period 0.05 --replan-intervals 12
 """
 
 from __future__ import annotations
@@ -87,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loop", choices=("realtime", "stop"), default="realtime")
     ap.add_argument("--solver", choices=SOLVERS, default=FeedbackOptions().solver)
     ap.add_argument("--budget", type=float, default=FeedbackOptions().budget, help="CPU s")
+    ap.add_argument("--replan-period", type=float, default=FeedbackOptions().replan_period)
+    ap.add_argument("--replan-intervals", type=int, default=FeedbackOptions().replan_intervals)
     ap.add_argument("--no-solvers", action="store_true", help="skip the solver comparison")
     ap.add_argument("--solver-cases", default="L1.5",
                     help="bench_replan cases, comma-separated (paper, L1.5, L5)")  # fmt: skip
@@ -99,11 +102,13 @@ def main(argv: list[str] | None = None) -> int:
           f"SPHERE_ROTORS_PLAN_WORKERS={os.environ['SPHERE_ROTORS_PLAN_WORKERS']}")  # fmt: skip
     if not args.no_solvers:
         print("\n## Solver comparison (scripts/bench_replan.py)")
-        bench_replan.main(["--intervals", str(FeedbackOptions().replan_intervals),
+        bench_replan.main(["--intervals", str(args.replan_intervals),
+                           "--every", str(args.replan_period),
                            "--cases", args.solver_cases])  # fmt: skip
     feedback = {"loop": args.loop}
     if args.loop == "realtime":
-        feedback.update(solver=args.solver, budget=args.budget)
+        feedback.update(solver=args.solver, budget=args.budget, replan_period=args.replan_period,
+                        replan_intervals=args.replan_intervals)  # fmt: skip
     spec = load_spec(CAMPAIGN_DIR / "robustness.toml")
     print(f"\n## Closed loop ({feedback}) on robustness cases 0-{args.cases - 1}")
     print(f"{'case':>4s} {'faults':6s} {'passed':6s} {'motion s':>8s} {'open s':>6s} "

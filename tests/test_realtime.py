@@ -102,7 +102,8 @@ def test_the_realtime_loop_reaches_the_goal_and_reports_its_timing(run):
         assert not (r.taken and r.overrun)
         assert r.cpu_seconds <= budget or not r.taken
     assert cl.overruns == sum(r.status is Status.OVER_BUDGET for r in cl.replans)
-    assert cl.iterations["plans"] == 1 + sum(r.taken for r in cl.replans)
+    # The first plan, the re-plans taken, and the final approach's plans from rest (if any).
+    assert cl.iterations["plans"] == 1 + sum(r.taken for r in cl.replans) + cl.corrections
     summary = cl.summary()
     for key in ("replan_ms_median", "replan_ms_p99", "overruns", "realtime_factor",
                 "time_ratio", "open_loop_time", "controller_cpu"):  # fmt: skip
@@ -120,8 +121,8 @@ def test_over_budget_replans_leave_the_current_plan_running():
     assert moving and all(r.overrun and not r.taken for r in moving)
     assert cl.overruns == len(moving)
     assert cl.converged, cl.message
-    # Only corrections from rest (if any) changed the plan.
-    assert cl.iterations["plans"] == 1 + sum(r.taken for r in cl.replans if r.correction)
+    # Only the final approach from rest (if any) changed the plan.
+    assert cl.iterations["plans"] == 1 + cl.corrections
     np.testing.assert_array_less(cl.errors, cl.tolerance)
 
 

@@ -213,6 +213,7 @@ class RealtimeController:
         self._last: tuple[ReplanResult, float] | None = None  # the last solve, its start time
         self._tried = -math.inf
         self._d = np.zeros(2)
+        self._u = np.zeros(2)  # the last command
         self._rest: list[NDArray[np.float64]] = []
         self._ref = self._track.ref[0]
         self._prepare(plan)
@@ -251,8 +252,14 @@ class RealtimeController:
         o = self.options
         if self._pending is not None and t >= self._pending[1] - 1e-9:
             self._track, self._pending = self._pending[0], None
-            self._d[:] = 0.0  # the new plan starts from the speeds commanded (correction in)
             self._rest.clear()
+            # The command stays continuous: the new plan's feed-forward differs from the last
+            # command by the prediction's error and the old correction, which is carried into
+            # the correction (rate-bounded, steered to 0) instead of stepping the servos.
+            tr = self._track
+            ff0 = np.asarray(tr.ff[tr.index(t)])
+            cap = o.max_correction
+            self._d = np.clip(self._u - ff0, -cap, cap)
         tr = self._track
         j = tr.index(t)
         self._ref = tr.ref[j]
@@ -275,6 +282,7 @@ class RealtimeController:
         ff = np.asarray(tr.ff[j])
         u = np.clip(ff + self._d, -self.ctrl_limit, self.ctrl_limit)
         self._d = u - ff
+        self._u = u
         after = t - tr.t0 - tr.end  # time since the plan's end
         if after >= 0.0 and self._pending is None:
             self._at_rest(x, after, t)
