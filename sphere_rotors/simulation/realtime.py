@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -158,7 +159,7 @@ def steer_realtime(
                    ctrl.plans)  # fmt: skip
     if not pb.ok and status is not Status.FAILED:
         status, message = Status.FAILED, pb.message
-    timed = {"replans": tuple(ctrl.records), "plan_cpu": plan_cpu, "budget": o.budget,
+    timed: dict[str, Any] = {"replans": tuple(ctrl.records), "plan_cpu": plan_cpu, "budget": o.budget,
              "open_loop_time": open_loop_time, "loop": "realtime"}  # fmt: skip
     if ctrl.handed_over and status is Status.CONVERGED:
         # The final approach from rest: the stop-and-replan loop's, its planning CPU charged to
