@@ -42,7 +42,7 @@ from sphere_rotors.app.scenario_files import parse_scenario
 from sphere_rotors.batch.spec import CAMPAIGN_DIR, load_spec
 from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.optimal.replan import SOLVERS
-from sphere_rotors.simulation.pipeline import run_pipeline
+from sphere_rotors.simulation.pipeline import motion_duration, run_pipeline
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_replan
@@ -61,9 +61,9 @@ def run_case(case: dict, faults: bool, feedback: dict) -> dict:
     cl = run.closed_loop
     assert cl is not None
     open_loop = cl.open_loop_time
-    if not math.isfinite(open_loop):  # the stop loop: the open loop's executed motion
+    if not math.isfinite(open_loop):  # the stop loop: the open loop's motion (its time plan)
         pb = run.open_loop[0] if run.open_loop is not None else run.playback
-        open_loop = float(pb.trace.t[-1] - pb.trace.t[0])
+        open_loop = motion_duration(run.plan, pb)
     cpu = [r.cpu_seconds for r in cl.replans if not r.correction]
     return {
         "passed": bool(run.passed), "cause": "" if run.passed else "; ".join(cl.reasons)[:90],
