@@ -134,12 +134,3 @@ def test_a_loop_that_loses_its_plan_ends_at_once_with_the_cause():
     assert cl.status is Status.FAILED and "lost its plan" in cl.message, cl.message
     assert cl.duration < 0.1 * cl.open_loop_time
     assert not cl.passed
-
-
-def test_the_stop_loops_summary_keeps_its_figures():
-    """The real-time figures are the real-time loop's: the stop loop's record is unchanged."""
-    from sphere_rotors.simulation.loop_result import FeedbackResult
-
-    keys = [f.key for f in FeedbackResult.FIGURES]
-    assert set(FeedbackResult.REALTIME) <= set(keys)
-    assert keys.index("loop") == len(keys) - len(FeedbackResult.REALTIME)  # appended, in order

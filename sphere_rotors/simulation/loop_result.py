@@ -182,20 +182,9 @@ class FeedbackResult(Outcome):
         Figure("corrections", "plans", "plans from rest at the end (final approach)"),
     )  # fmt: skip
 
-    #: Figures of the real-time loop only (left out of the stop loop's summary, unchanged).
-    REALTIME: ClassVar[tuple[str, ...]] = (
-        "loop", "replans", "replan_ms_median", "replan_ms_p99", "replan_iterations_median",
-        "overruns", "budget", "controller_cpu", "plan_cpu", "realtime_factor", "open_loop_time",
-        "time_ratio", "corrections")  # fmt: skip
-
     def summary(self) -> dict:
-        """The closed loop's figures (:data:`FIGURES`; the stop loop's without
-        :data:`REALTIME`), JSON-ready."""
-        out = figures_dict(self)
-        if self.loop == "stop":
-            for key in self.REALTIME:
-                out.pop(key, None)
-        return out
+        """The closed loop's figures (:data:`FIGURES`), JSON-ready."""
+        return figures_dict(self)
 
     @property
     def reasons(self) -> tuple[str, ...]:
