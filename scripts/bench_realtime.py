@@ -42,6 +42,7 @@ from sphere_rotors.app.scenario_files import parse_scenario
 from sphere_rotors.batch.spec import CAMPAIGN_DIR, load_spec
 from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.optimal.replan import SOLVERS
+from sphere_rotors.simulation.loop_result import RealtimeResult
 from sphere_rotors.simulation.pipeline import motion_duration, run_pipeline
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -60,16 +61,20 @@ def run_case(case: dict, faults: bool, feedback: dict) -> dict:
     wall = time.perf_counter() - wall
     cl = run.closed_loop
     assert cl is not None
-    open_loop = cl.open_loop_time
-    if not math.isfinite(open_loop):  # the stop loop: the open loop's motion (its time plan)
+    rt = cl if isinstance(cl, RealtimeResult) else None
+    if rt is not None:
+        open_loop = rt.open_loop_time
+    else:  # the stop loop: the open loop's motion (its time plan)
         pb = run.open_loop[0] if run.open_loop is not None else run.playback
         open_loop = motion_duration(run.plan, pb)
-    cpu = [r.cpu_seconds for r in cl.replans if not r.correction]
+    cpu = [r.cpu_seconds for r in rt.replans if not r.correction] if rt is not None else []
     return {
         "passed": bool(run.passed), "cause": "" if run.passed else "; ".join(cl.reasons)[:90],
         "motion": cl.duration, "open_loop": open_loop, "ratio": cl.duration / open_loop,
-        "rtf": cl.realtime_factor, "plans": cl.iterations["plans"], "replan_cpu": cpu,
-        "overruns": cl.overruns, "corrections": cl.corrections, "wall": wall,
+        "rtf": rt.realtime_factor if rt is not None else math.nan,
+        "plans": cl.iterations["plans"], "replan_cpu": cpu,
+        "overruns": rt.overruns if rt is not None else 0,
+        "corrections": rt.corrections if rt is not None else 0, "wall": wall,
     }  # fmt: skip
 
 

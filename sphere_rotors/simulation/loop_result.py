@@ -7,8 +7,8 @@ State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import ClassVar
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -22,7 +22,8 @@ from .trace import Trace
 @dataclass(frozen=True)
 class FeedbackResult(Outcome):
     """Outcome of the closed loop (:func:`~sphere_rotors.simulation.realtime.steer_realtime` or
-    :func:`~sphere_rotors.simulation.closed_loop.steer_receding`) (:meth:`summary`: its :data:`FIGURES`).
+    :func:`~sphere_rotors.simulation.closed_loop.steer_receding`) (:meth:`summary`: its :data:`FIGURES`;
+    the real-time loop's is a :class:`RealtimeResult`).
 
     Attributes
     ----------
@@ -54,8 +55,77 @@ class FeedbackResult(Outcome):
         The whole run (``planned``: the plan tracked at each sample), as one playback too.
     time_scale : float
         NaN (each stretch is timed on its own).
+    """
+
+    iterations: dict
+    estimate: tuple[float, ...]
+    tracking_error: tuple[float, ...]
+    gates: GateReport = field(repr=False)
+    checks: CheckReport = field(repr=False)
+    tolerance: float
+    stretches: tuple = field(repr=False)
+    trace: Trace = field(repr=False)
+    playback: Playback = field(repr=False)
+    time_scale: float = math.nan
+
+    @property
+    def passed(self) -> bool:
+        """Converged, within the goal tolerance (true state) and every gate passed."""
+        return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed)
+
+    @property
+    def duration(self) -> float:
+        return float(self.trace.t[-1] - self.trace.t[0])
+
+    @property
+    def steps(self) -> int:
+        return len(self.trace) - 1
+
+    #: The closed loop's figures, for reports and validation rows.
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("status", help="how the loop ended"), Figure("message", help="why"),
+        figure_of(GateReport, "passed", help="the goal reached within tolerance, gates passed"),
+        Figure("iterations", help="plans made and stretches executed"),
+        Figure("final_state", "rad, m", "MuJoCo's true state at the end"),
+        Figure("goal_error", "rad, m", "error to the goal per coordinate", source="errors"),
+        Figure("estimate", "rad, m", "the loop's estimate of the state at the end"),
+        Figure("tolerance", "rad, m", "goal tolerance, every coordinate"),
+        Figure("tracking_error", "rad, m", "largest |MuJoCo − plan tracked| per coordinate"),
+        figure_of(GateReport, "run_tolerance", key="tracking_tolerance",
+                  source="gates.run_tolerance", help="bar of the tracking error"),
+        *(figure_of(GateReport, k, key=key, source=f"gates.{k}") for k, key in (
+            ("passed", "gates_passed"), ("reasons", "gate_reasons"), ("slip_max", "slip_max"),
+            ("friction_demand_max", "friction_demand_max"), ("mu", "mu"),
+            ("actuator_force_max", "actuator_force_max"))),
+        *(figure_of(CheckReport, k, source=f"checks.{k}") for k in ("fidelity_error",
+                                                                    "momentum_drift")),
+        Figure("duration", "s", "seconds of the whole run"),
+        Figure("steps", "steps", "control steps of the whole run"),
+    )  # fmt: skip
+
+    def summary(self) -> dict:
+        """The closed loop's figures (:data:`FIGURES`), JSON-ready."""
+        return figures_dict(self)
+
+    @property
+    def reasons(self) -> tuple[str, ...]:
+        """Why not passed (empty when passed)."""
+        out = [] if self.converged else [f"closed loop {self.status.value}: {self.message}"]
+        for name, e in zip(STATE_SYMBOLS, self.errors, strict=True):
+            if not e <= self.tolerance:
+                out.append(f"error to the goal in {name} {e:.3g} > tolerance {self.tolerance:g}")
+        return (*out, *self.gates.reasons)
+
+
+@dataclass(frozen=True)
+class RealtimeResult(FeedbackResult):
+    """Outcome of :func:`~sphere_rotors.simulation.realtime.steer_realtime`: the closed loop's
+    figures and the real-time controller's (:data:`FIGURES`).
+
+    Attributes
+    ----------
     loop : str
-        ``realtime`` or ``stop`` (``[feedback] loop``).
+        ``realtime`` (``[feedback] loop``).
     replans : tuple of ReplanRecord
         The real-time loop's re-plans (measurement time, compute time, iterations, overrun,
         taken), in order.
@@ -73,17 +143,7 @@ class FeedbackResult(Outcome):
         approach's (the stop-and-replan loop's, from where the real-time loop stopped).
     """
 
-    iterations: dict
-    estimate: tuple[float, ...]
-    tracking_error: tuple[float, ...]
-    gates: GateReport = field(repr=False)
-    checks: CheckReport = field(repr=False)
-    tolerance: float
-    stretches: tuple = field(repr=False)
-    trace: Trace = field(repr=False)
-    playback: Playback = field(repr=False)
-    time_scale: float = math.nan
-    loop: str = "stop"
+    loop: str = "realtime"
     replans: tuple = field(default=(), repr=False)
     controller_cpu: float = math.nan
     plan_cpu: float = math.nan
@@ -91,18 +151,10 @@ class FeedbackResult(Outcome):
     budget: float = math.nan
     corrections: int = 0
 
-    @property
-    def passed(self) -> bool:
-        """Converged, within the goal tolerance (true state) and every gate passed."""
-        return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed)
-
-    @property
-    def duration(self) -> float:
-        return float(self.trace.t[-1] - self.trace.t[0])
-
-    @property
-    def steps(self) -> int:
-        return len(self.trace) - 1
+    @classmethod
+    def of(cls, base: FeedbackResult, **extra: Any) -> RealtimeResult:
+        """``base``'s fields with ``extra`` (a stop loop's result made a real-time one)."""
+        return cls(**{f.name: getattr(base, f.name) for f in fields(FeedbackResult)} | extra)
 
     def _replan_cpu(self, q: float) -> float:
         cpu = [r.cpu_seconds for r in self.replans]
@@ -144,26 +196,8 @@ class FeedbackResult(Outcome):
                  "taken": r.taken, "correction": r.correction, "message": r.message}
                 for r in self.replans]  # fmt: skip
 
-    #: The closed loop's figures, for reports and validation rows.
     FIGURES: ClassVar[tuple[Figure, ...]] = (
-        Figure("status", help="how the loop ended"), Figure("message", help="why"),
-        figure_of(GateReport, "passed", help="the goal reached within tolerance, gates passed"),
-        Figure("iterations", help="plans made and stretches executed"),
-        Figure("final_state", "rad, m", "MuJoCo's true state at the end"),
-        Figure("goal_error", "rad, m", "error to the goal per coordinate", source="errors"),
-        Figure("estimate", "rad, m", "the loop's estimate of the state at the end"),
-        Figure("tolerance", "rad, m", "goal tolerance, every coordinate"),
-        Figure("tracking_error", "rad, m", "largest |MuJoCo − plan tracked| per coordinate"),
-        figure_of(GateReport, "run_tolerance", key="tracking_tolerance",
-                  source="gates.run_tolerance", help="bar of the tracking error"),
-        *(figure_of(GateReport, k, key=key, source=f"gates.{k}") for k, key in (
-            ("passed", "gates_passed"), ("reasons", "gate_reasons"), ("slip_max", "slip_max"),
-            ("friction_demand_max", "friction_demand_max"), ("mu", "mu"),
-            ("actuator_force_max", "actuator_force_max"))),
-        *(figure_of(CheckReport, k, source=f"checks.{k}") for k in ("fidelity_error",
-                                                                    "momentum_drift")),
-        Figure("duration", "s", "seconds of the whole run"),
-        Figure("steps", "steps", "control steps of the whole run"),
+        *FeedbackResult.FIGURES,
         Figure("loop", help="the real-time loop or the stop-and-replan loop"),
         Figure("replans", "", "re-plans: times, CPU ms, iterations, status",
                source="replan_log", clock=True),
@@ -181,16 +215,3 @@ class FeedbackResult(Outcome):
         Figure("time_ratio", "1", "executed time / open-loop minimum time"),
         Figure("corrections", "plans", "plans from rest at the end (final approach)"),
     )  # fmt: skip
-
-    def summary(self) -> dict:
-        """The closed loop's figures (:data:`FIGURES`), JSON-ready."""
-        return figures_dict(self)
-
-    @property
-    def reasons(self) -> tuple[str, ...]:
-        """Why not passed (empty when passed)."""
-        out = [] if self.converged else [f"closed loop {self.status.value}: {self.message}"]
-        for name, e in zip(STATE_SYMBOLS, self.errors, strict=True):
-            if not e <= self.tolerance:
-                out.append(f"error to the goal in {name} {e:.3g} > tolerance {self.tolerance:g}")
-        return (*out, *self.gates.reasons)

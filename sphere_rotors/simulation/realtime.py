@@ -41,7 +41,7 @@ from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
 from .checks import check_run
 from .closed_loop import GOAL_SHARE, Planner, steer_receding
-from .loop_result import FeedbackResult
+from .loop_result import RealtimeResult
 from .plant import PlantRun
 from .playback import PlanGrid, Playback, _judge, _read_warnings, actuator_forces
 from .robot import SimRobot
@@ -65,7 +65,7 @@ def steer_realtime(
     timing: TimingOptions | None = None,
     time_scale: float | None = None,
     motion: MotionOptions | None = None,
-) -> FeedbackResult:
+) -> RealtimeResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal`` with the real-time controller
     (the module docstring); the arguments are those of
     :func:`~sphere_rotors.simulation.closed_loop.steer_receding`, with ``motion`` the re-plans'
@@ -178,7 +178,7 @@ def steer_realtime(
                               planner_tol=planner_tol, timing=tim, time_scale=time_scale,
                               resume=pb)  # fmt: skip
         approach = rest.iterations["plans"]
-        return replace(rest, **timed, controller_cpu=ctrl.cpu_seconds + cpu[0],
+        return RealtimeResult.of(rest, **timed, controller_cpu=ctrl.cpu_seconds + cpu[0],
                        corrections=approach,
                        iterations={"plans": ctrl.plans + approach,
                                    "stretches": rest.iterations["stretches"],
@@ -187,7 +187,7 @@ def steer_realtime(
     final = tuple(float(v) for v in pb.trace.state[-1])
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, xg))
     est = ctrl.estimate if ctrl.estimate is not None else np.asarray(planned[-1])
-    return FeedbackResult(
+    return RealtimeResult(
         status=status, message=message,
         iterations={"plans": ctrl.plans, "stretches": 0, "replans": len(ctrl.records)},
         final_state=final, errors=errors, estimate=tuple(map(float, est)),
@@ -230,10 +230,10 @@ def _playback(plant: SimRobot, nominal: SimRobot, plan, grid: PlanGrid, states, 
     )  # fmt: skip
 
 
-def _empty(nominal, run, xs, xg, o, bars, why, plan_cpu) -> FeedbackResult:
+def _empty(nominal, run, xs, xg, o, bars, why, plan_cpu) -> RealtimeResult:
     """A failed run with nothing executed (the first plan could not be made): the start held."""
     from .closed_loop import _Loop, _result
 
     loop = _Loop(nominal, run, o, TimingOptions(), None)
     res = _result(loop, xs, xg, xs, Status.FAILED, why, 0, [], bars)
-    return replace(res, loop="realtime", plan_cpu=plan_cpu, budget=o.budget)
+    return RealtimeResult.of(res, plan_cpu=plan_cpu, budget=o.budget)
