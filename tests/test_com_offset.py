@@ -149,6 +149,23 @@ def test_the_plant_carries_the_offset_and_keeps_k_and_c():
         build_robot(com_offset=(0.0, 0.0, 1.0))
 
 
+@pytest.mark.parametrize("command", ["plan", "play"])
+def test_a_valid_offset_is_refused_until_the_planner_models_it(tmp_path, capsys, command):
+    """The planner's model has no gravity torque yet: a plan for the balanced robot would be
+    played and judged on an unbalanced one (or planned ignoring the offset), so a run with a
+    non-zero [robot] com_offset is exit 2, naming the option and the plant fault to use."""
+    f = tmp_path / "offset.toml"
+    f.write_text("start = [0, 0, 0, 0, 0]\ngoal = [0, 0, 0, 0.2, 0]\n[robot]\n"
+                 "com_offset = [0.001, 0, 0]\n")  # fmt: skip
+    out = tmp_path / "out"
+    args = [command, str(f)] + (["--no-video", "--out", str(out)] if command == "play" else [])
+    code = main(args)
+    _, err = capsys.readouterr()
+    assert code == 2, err
+    assert "com_offset" in err and "[faults] com_offset_x" in err and "Traceback" not in err
+    assert not out.exists()
+
+
 def test_a_robot_built_without_the_scenarios_offset_is_refused():
     """plant_for: the scenario asks for an offset the nominal robot was not built with (a
     balanced robot would be simulated for it, silently)."""

@@ -234,6 +234,15 @@ def robot_for(scenario: Scenario) -> SimRobot:
             f"scenario {scenario.name!r} has k = 0 (the hypothetical kinematic case): no mass "
             "distribution has it, so there is no MuJoCo model"
         )
+    if any(r.com_offset):
+        # The planner's model and the feedback do not have the gravity torque of an offset yet
+        # (issue 34): a plan for the balanced robot played on an unbalanced one would be judged
+        # as if it were the robot's own plan.
+        raise ModelError(
+            f"[robot] com_offset = {list(r.com_offset)} m: the planner's model does not include "
+            "the gravity torque of a centre-of-mass offset yet, so a run with one is refused; an "
+            "offset the planner is not told is the plant fault [faults] com_offset_x/_y/_z"
+        )
     return build_robot(
         k=r.k, c=r.c, R=r.R, mu=r.mu, actuator=s.actuator,
         planner_k_scale=s.planner_k_scale,
