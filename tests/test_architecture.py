@@ -22,17 +22,29 @@ PACKAGE = Path(sphere_rotors.__file__).resolve().parent
 ALLOWED = {
     "base": {"base"},
     "planning": {"base", "planning"},
-    # The controller (what would run on the robot) uses the planning core and nothing above it.
-    "control": {"base", "planning", "control"},
-    "simulation": {"base", "planning", "control", "simulation"},
-    "app": {"base", "planning", "control", "simulation", "app"},
-    "batch": {"base", "planning", "control", "simulation", "app", "batch"},
-    "top": {"base", "planning", "control", "simulation", "app", "batch", "top"},
+    # The state estimator (sensors to estimate): the planning core's model, no MuJoCo.
+    "estimation": {"base", "planning", "estimation"},
+    # The controller (what would run on the robot) uses the planning core, the estimator and
+    # nothing above them.
+    "control": {"base", "planning", "estimation", "control"},
+    "simulation": {"base", "planning", "estimation", "control", "simulation"},
+    "app": {"base", "planning", "estimation", "control", "simulation", "app"},
+    "batch": {"base", "planning", "estimation", "control", "simulation", "app", "batch"},
+    "top": {"base", "planning", "estimation", "control", "simulation", "app", "batch", "top"},
     # The reproduction study stands outside the library: it may use it, nothing imports it.
-    "reproduction": {"base", "planning", "control", "simulation", "app", "batch", "reproduction"},
+    "reproduction": {
+        "base",
+        "planning",
+        "estimation",
+        "control",
+        "simulation",
+        "app",
+        "batch",
+        "reproduction",
+    },
 }
 #: Top-level modules that are not a layer of their own.
-BASE_MODULES = {"version", "extras"}
+BASE_MODULES = {"version", "extras", "interrupts"}
 #: What the paper's mathematics may not touch: MuJoCo, the viewer and video, the cluster, the
 #: result store, and files.
 PLANNING_FORBIDDEN_IMPORTS = {"mujoco", "rerun", "mediapy", "dask", "distributed", "pyarrow",
@@ -149,7 +161,7 @@ def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
 def test_the_planning_core_touches_no_mujoco_viewer_cluster_or_file():
     """Nor does the controller layer (it is to run on the robot's computer)."""
     for m, (_, outside) in GRAPH.items():
-        if layer(m) not in ("planning", "control"):
+        if layer(m) not in ("planning", "estimation", "control"):
             continue
         assert not outside & PLANNING_FORBIDDEN_IMPORTS, (m, outside & PLANNING_FORBIDDEN_IMPORTS)
         for node in ast.walk(ast.parse(MODULES[m].read_text(encoding="utf-8"))):

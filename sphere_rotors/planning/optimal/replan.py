@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ...interrupts import solve_interruptibly
 from ..orientation import orientation_matrix
 from ..params import RobotParams
 from ..plan import Plan, Segment
@@ -240,14 +241,14 @@ def _solver(n: int, name: str, warm: bool, max_iterations: int, budget: float):
             ipopt.update(WARM)
         if math.isfinite(budget):
             ipopt["max_cpu_time"] = float(budget)
-        return ca.nlpsol(
-            f"replan_{name.replace('-', '_')}", "ipopt", nlp, {**common, "ipopt": ipopt}
+        return solve_interruptibly(
+            ca.nlpsol, f"replan_{name.replace('-', '_')}", "ipopt", nlp, {**common, "ipopt": ipopt}
         )
     if name == "fatrop":
         opts = {**common, "structure_detection": "auto", "equality": eq,
                 "fatrop": {"print_level": 0, "max_iter": max_iterations, "tol": IPOPT["tol"],
                            **({"mu_init": 1e-4, "bound_push": 1e-7} if warm else {})}}  # fmt: skip
-        return ca.nlpsol("replan_fatrop", "fatrop", nlp, opts)
+        return solve_interruptibly(ca.nlpsol, "replan_fatrop", "fatrop", nlp, opts)
     qp = name.split("-", 1)[1]
     qp_opts: dict = {}
     if qp == "osqp":
@@ -258,14 +259,14 @@ def _solver(n: int, name: str, warm: bool, max_iterations: int, budget: float):
             "print_iteration": False, "print_status": False, "convexify_strategy": "regularize",
             "tol_pr": 1e-8, "tol_du": IPOPT["tol"], "error_on_fail": False,
             "qpsol_options": {**qp_opts, "error_on_fail": False}}  # fmt: skip
-    return ca.nlpsol(f"replan_sqp_{qp}", "sqpmethod", nlp, opts)
+    return solve_interruptibly(ca.nlpsol, f"replan_sqp_{qp}", "sqpmethod", nlp, opts)
 
 
 def call_solver(solver, args: dict) -> tuple[dict, dict, float]:
-    """One solver call: its outputs, its statistics and its CPU seconds (a single place where the
-    solver runs, so that it can be wrapped, e.g. for interrupts)."""
+    """One solver call: its outputs, its statistics and its CPU seconds; a Ctrl-C or SIGTERM
+    during it stops the run (:func:`~sphere_rotors.interrupts.solve_interruptibly`)."""
     cpu = time.process_time()
-    out = solver(**args)
+    out = solve_interruptibly(solver, **args)
     return out, solver.stats(), time.process_time() - cpu
 
 
@@ -500,7 +501,8 @@ def _constraints(n: int):
     import casadi as ca
 
     nlp = _nlp(n)[0]
-    return ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
+    g = solve_interruptibly(ca.Function, "g", [nlp["x"], nlp["p"]], [nlp["g"]])
+    return solve_interruptibly(g.expand)
 
 
 def violation(result: ReplanResult, params: RobotParams, limits: TimeLimits,
