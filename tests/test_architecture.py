@@ -24,17 +24,21 @@ ALLOWED = {
     "planning": {"base", "planning"},
     # The state estimator (sensors to estimate): the planning core's model, no MuJoCo.
     "estimation": {"base", "planning", "estimation"},
-    "simulation": {"base", "planning", "estimation", "simulation"},
+    # The controller (what would run on the robot) uses the planning core, the estimator and
+    # nothing above them.
+    "control": {"base", "planning", "estimation", "control"},
+    "simulation": {"base", "planning", "estimation", "control", "simulation"},
     # The file foundation (scenario files, output folders, JSON, tables) below the front ends.
-    "io": {"base", "planning", "estimation", "simulation", "io"},
-    "app": {"base", "planning", "estimation", "simulation", "io", "app"},
-    "batch": {"base", "planning", "estimation", "simulation", "io", "app", "batch"},
-    "top": {"base", "planning", "estimation", "simulation", "io", "app", "batch", "top"},
+    "io": {"base", "planning", "estimation", "control", "simulation", "io"},
+    "app": {"base", "planning", "estimation", "control", "simulation", "io", "app"},
+    "batch": {"base", "planning", "estimation", "control", "simulation", "io", "app", "batch"},
+    "top": {"base", "planning", "estimation", "control", "simulation", "io", "app", "batch", "top"},
     # The reproduction study stands outside the library: it may use it, nothing imports it.
     "reproduction": {
         "base",
         "planning",
         "estimation",
+        "control",
         "simulation",
         "io",
         "app",
@@ -140,6 +144,15 @@ def test_the_layer_rule_catches_an_upward_import():
     assert layer_violations(graph) == ["planning.plan (planning) imports io.jsonio (io)"]
 
 
+def test_the_layer_rule_keeps_the_controller_off_the_simulation():
+    """The controller must run on a robot: an import of the simulation (MuJoCo) is found."""
+    graph = {m: (set(i), set(o)) for m, (i, o) in GRAPH.items()}
+    graph["control.controller"][0].add("simulation.plant")
+    assert layer_violations(graph) == [
+        "control.controller (control) imports simulation.plant (simulation)"
+    ]
+
+
 def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
     subpackages = {m.split(".")[0] for m in MODULES if "." in m}
     assert {"planning", "simulation", "io", "app", "batch"} <= subpackages
@@ -149,8 +162,9 @@ def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():
 
 
 def test_the_planning_core_touches_no_mujoco_viewer_cluster_or_file():
+    """Nor does the controller layer (it is to run on the robot's computer)."""
     for m, (_, outside) in GRAPH.items():
-        if layer(m) not in ("planning", "estimation"):
+        if layer(m) not in ("planning", "estimation", "control"):
             continue
         assert not outside & PLANNING_FORBIDDEN_IMPORTS, (m, outside & PLANNING_FORBIDDEN_IMPORTS)
         for node in ast.walk(ast.parse(MODULES[m].read_text(encoding="utf-8"))):
