@@ -234,18 +234,14 @@ class Direct:
     def solve(self, start, goal, params, limits: TimeLimits, rng) -> tuple[Plan | None, str]:
         n = self.n
         R = params.R
-        a0 = limits.torque.bound / limits.robot.Jr
+        a0 = limits.torque.accel
         P = np.array([params.k, params.c * limits.speed.bound, a0 / limits.speed.bound,
-                      limits.friction.bound * limits.friction.g / R * math.cos(math.pi / 32), 1 / a0, 0.0])  # fmt: skip
+                      limits.friction.roll_accel(R), 1 / a0, 0.0])  # fmt: skip
         qs = quaternion_from_matrix(orientation_matrix(*start[:3]))
         qg = quaternion_from_matrix(orientation_matrix(*goal[:3]))
         S = np.concatenate([qs, np.asarray(start[3:5]) / R, qg, np.asarray(goal[3:5]) / R])
         L = float(np.hypot(*(np.asarray(goal[3:5]) - start[3:5])))
-        T0 = (
-            1.5
-            * bang_coast_bang(L, limits.friction.bound * limits.friction.g, math.sqrt(2) * R * P[1])
-            + 1.0
-        )
+        T0 = 1.5 * bang_coast_bang(L, limits.friction.centre_accel, math.sqrt(2) * R * P[1]) + 1.0
         lbx, ubx = np.full(self.nw, -np.inf), np.full(self.nw, np.inf)
         nX = 8 * (n + 1)
         for j in (6, 7):

@@ -19,13 +19,11 @@ from numpy.typing import NDArray
 
 from ..motion_options import MotionOptions
 from ..orientation import orientation_matrix, quaternion_from_matrix
-from ..params import ParameterError, RobotParams
-from ..timing.limits import CONE_FACETS, TimeLimits
+from ..params import RobotParams
+from ..timing.limits import TimeLimits
 from .seeds import Boundary, cruise_pose, phase_guess
 from .transcription import Scaling
 
-#: The friction disc inside the time planner's polygon (timing.CONE_FACETS): the plan must fit it.
-DISC = math.cos(math.pi / CONE_FACETS)
 #: Fraction of the top rotor speed the cruise of a guess runs at.
 CRUISE_SPEED = 0.95
 #: Largest rotation of the shell per collocation interval [rad]: Hermite-Simpson's error grows
@@ -60,14 +58,12 @@ def bang_coast_bang(distance: float, accel: float, speed: float) -> float:
 
 
 def scaling_of(params: RobotParams, limits: TimeLimits, chart_margin: float) -> Scaling:
-    """The problem's units from the planner's parameters and the limits (with margins)."""
-    Jr = limits.robot.Jr
-    if Jr is None or not Jr > 0:
-        raise ParameterError("the limits' robot has no rotor inertia Jr (needed for the torque)")
-    a0 = limits.torque.bound / Jr
+    """The problem's units from the planner's parameters and the bounds the limit classes give
+    (with margins): q̇max, A0 and the friction disc (:mod:`~sphere_rotors.planning.timing.limits`)."""
+    qmax, a0 = limits.speed.bound, limits.torque.accel
     return Scaling(
-        k=params.k, rate=params.c * limits.speed.bound, accel=a0 / limits.speed.bound,
-        roll_accel=limits.friction.bound * limits.friction.g / params.R * DISC, inv_torque=1.0 / a0,
+        k=params.k, rate=params.c * qmax, accel=a0 / qmax,
+        roll_accel=limits.friction.roll_accel(params.R), inv_torque=1.0 / a0,
         chart_cos2=math.cos(chart_margin) ** 2, turn=INTERVAL_TURN,
     )  # fmt: skip
 
@@ -252,7 +248,7 @@ def pose_motion(
     span = pg - ps
     L = float(np.linalg.norm(span)) * R
     direction = span / np.linalg.norm(span) if L > 1e-12 else np.array([1.0, 0.0])
-    accel_true = limits.friction.bound * limits.friction.g  # [m/s²], the polygon's largest
+    accel_true = limits.friction.centre_accel  # [m/s²], the polygon's largest
     top = math.sqrt(2.0) * sc.rate * R  # centre speed bound [m/s]
     lower = bang_coast_bang(L, accel_true, top)
     cruise_speed = CRUISE_SPEED * top

@@ -66,7 +66,10 @@ _EPS = 1e-9
 
 @dataclass(frozen=True)
 class Scaling:
-    """The robot's numbers in the problem's units (all positive).
+    """The robot's numbers in the problem's units (all positive), built by
+    :func:`~sphere_rotors.planning.optimal.posing.scaling_of` from the bounds the time planner's
+    limit classes give (:mod:`~sphere_rotors.planning.timing.limits`: q̇max, A0, the friction
+    disc), so TOPP-RA and the NLP respect the same limits.
 
     Attributes
     ----------
@@ -78,7 +81,8 @@ class Scaling:
         ``A0 / q̇max``: scaled rotor speed gained per second at unit scaled acceleration [1/s].
     roll_accel : float
         Largest horizontal angular acceleration |ω̇_h| the friction cone allows,
-        ``friction_margin μ g / R`` (times the disc factor) [rad/s²].
+        ``friction_margin μ g / R`` (times the disc factor) [rad/s²]
+        (:meth:`~sphere_rotors.planning.timing.limits.FrictionCone.roll_accel`).
     inv_torque : float
         ``1 / A0`` [s²/rad], for ``n_i · ω̇`` in the torque ratio.
     chart_cos2 : float

@@ -3,6 +3,7 @@ robot's limits (TOPP-RA over one object per limit), or the uniform slow-down."""
 
 from .limits import (
     CONE_FACETS,
+    DISC,
     LIMITS,
     FrictionCone,
     PathRates,
@@ -19,6 +20,7 @@ __all__ = [
     "ACTIVE_RATIO",
     "CONE_FACETS",
     "DEMAND_STEP",
+    "DISC",
     "FORCE_MARGIN",
     "FRICTION_MARGIN",
     "GRID_DENSITY",

@@ -5,8 +5,12 @@ angular velocity (6) is ``ω = w(s) ṡ``, so ``ω̇ = w s̈ + w' ṡ²``: every
 (s̈, ṡ²). Each class computes its own: the friction cone and the rotor torque are second-order
 constraints ``a s̈ + b ṡ² ≤ g`` (rows of an LP), the rotor speed bounds ṡ² (as toppra's
 velocity constraints do). Each also gives its demand/limit ratio along a timing and its demand
-under a uniform slow-down. The numbers come from the robot (its friction, ``ctrlrange``,
-``forcerange``, gravity and rotor inertia), times the margins; nothing here knows MuJoCo.
+under a uniform slow-down, and the bound the minimum-time NLP
+(:mod:`~sphere_rotors.planning.optimal`) scales by: the cone's :meth:`FrictionCone.roll_accel`,
+the speed's :attr:`~RotorSpeedLimit.bound` q̇max, the torque's :attr:`~RotorTorqueLimit.accel`
+A0 (its ``Scaling`` reads these, so each limit is declared here once). The numbers come from the
+robot (its friction, ``ctrlrange``, ``forcerange``, gravity and rotor inertia), times the margins;
+nothing here knows MuJoCo.
 """
 
 from __future__ import annotations
@@ -23,6 +27,9 @@ from ..params import ParameterError, RobotParams
 
 #: Facets of the polygon inside the friction disc (conservative by 1 − cos(π/N) = 0.5 %).
 CONE_FACETS = 32
+#: Radius of the disc inscribed in that polygon over the friction disc's: the NLP bounds the
+#: contact force by this disc, so that its plans fit the polygon.
+DISC = math.cos(math.pi / CONE_FACETS)
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,17 @@ class FrictionCone:
     def value(self) -> float:
         return self.mu
 
+    @property
+    def centre_accel(self) -> float:
+        """The largest horizontal acceleration of the centre, ``margin μ g`` [m/s²] (the
+        polygon's vertices)."""
+        return self.bound * self.g
+
+    def roll_accel(self, R: float) -> float:
+        """The NLP's bound on the horizontal angular acceleration of a shell of radius ``R``,
+        ``|ω̇_h| ≤ margin μ g / R · DISC`` [rad/s²] (the disc inscribed in the polygon)."""
+        return self.centre_accel / R * DISC
+
     def rows(self, r: PathRates, s: PathRates) -> Rows:
         """``a s̈ + b ṡ² ≤ g``, one row per facet, at the grid points of rates ``r`` and slopes
         ``s`` (one side)."""
@@ -97,7 +115,7 @@ class FrictionCone:
         # Centre acceleration / g = (R/g)(ω̇y, −ω̇x); its norm bounded by the polygon.
         acc_a = (self.R / self.g) * np.stack([r.w[:, 1], -r.w[:, 0]], -1)
         acc_b = (self.R / self.g) * np.stack([s.w[:, 1], -s.w[:, 0]], -1)
-        g = np.full(CONE_FACETS, self.bound * math.cos(math.pi / CONE_FACETS))
+        g = np.full(CONE_FACETS, self.bound * DISC)
         return acc_a @ dirs.T, acc_b @ dirs.T, g
 
     def ratio(self, r: PathRates, s: PathRates, u: NDArray, x: NDArray) -> NDArray[np.float64]:
@@ -167,6 +185,15 @@ class RotorTorqueLimit:
     @property
     def value(self) -> float:
         return self.forcerange
+
+    @property
+    def accel(self) -> float:
+        """``A0 = bound / Jr`` [rad/s²]: the rotor acceleration the torque allows (relative to the
+        shell), the NLP's unit of acceleration."""
+        if self.Jr is None or not self.Jr > 0:
+            raise ParameterError(f"robot.Jr is {self.Jr}: the torque limit needs a positive "
+                                 "rotor inertia")  # fmt: skip
+        return self.bound / self.Jr
 
     def rows(self, r: PathRates, s: PathRates) -> Rows:
         """``± Jr (body' s̈ + body'' ṡ²) ≤ bound`` for both pairs (one side)."""
