@@ -20,7 +20,7 @@ from ..io.markdown import clip, fmt
 from ..io.markdown import table as markdown_table
 from ..io.outputs import OutputFolder
 from ..io.scenario_files import load_scenario, resolve_scenario_path, shipped_scenarios
-from ..planning.results import figure_of
+from ..planning.results import figure_of, summary_keys
 from ..planning.state import STATE_NAMES
 from ..planning.status import Verdict
 from ..planning.timing.time_plan import LAW_LABELS, motion_seconds
@@ -32,6 +32,10 @@ DEFAULT_OUT = Path("out/validation")
 DEFAULT_JOBS = 2
 #: Keys of a result that are timings (not reproducible).
 TIMING_KEYS = ("seconds",)
+
+
+#: Keys a validation row has before the run's record: the scenario, the planner, the physical note.
+ROW_KEYS = ("name", "planner", "note")
 
 
 def result_row(run: PipelineResult) -> dict:
@@ -171,13 +175,13 @@ def write_reports(results: list[dict], out_dir: Path) -> tuple[Path, Path]:
     return files["validation.json"], files["validation.md"]
 
 
+#: Keys of a row's summary (``validate --json``): the row's own, then the run's declared summary
+#: figures (:func:`~sphere_rotors.planning.results.summary_keys`).
+SUMMARY_KEYS = (*ROW_KEYS, *summary_keys(PipelineResult))
+
+
 def _json_summary(r: dict) -> dict:
-    keys = ("name", "planner", "physically_possible", "note", "passed", "status", "cause",
-            "final_state", "max_error", "final_error", "goal_error", "fidelity_error", "slip_max",
-            "slip_rms", "momentum_drift", "realisability_residual", "friction_demand_max", "mu",
-            "motion_duration", "executed_duration", "playback", "closed_loop", "open_loop",
-            "correction_max")  # fmt: skip
-    out = {k: r[k] for k in keys if k in r}
+    out = {k: r[k] for k in SUMMARY_KEYS if k in r}
     out["plan_final_state"] = r.get("plan", {}).get("final_state")
     return out
 

@@ -57,6 +57,9 @@ class Figure:
         A wall-clock time (not reproducible: left out of a reproducible record).
     optional : bool
         Left out of the plain data when its value is None (a part only some runs have).
+    in_summary : bool
+        In a run's summary (``validate --json``, :func:`summary_keys`): its verdict and its
+        measured figures, not the bars, reasons and large parts of the full record.
     """
 
     key: str
@@ -65,6 +68,7 @@ class Figure:
     source: str = ""
     clock: bool = False
     optional: bool = False
+    in_summary: bool = False
 
     def value(self, result: Any) -> Any:
         """The figure's value on ``result``, as it is there."""
@@ -131,6 +135,11 @@ def figures_dict(
             if value is not None or not f.optional:
                 out[f.key] = value
     return out
+
+
+def summary_keys(cls: type) -> tuple[str, ...]:
+    """The keys of the figures of ``cls`` in a run's summary (``in_summary=True``), in order."""
+    return tuple(f.key for f in figures_of(cls) if f.in_summary)
 
 
 def units_of(cls: type, prefix: str = "") -> dict[str, str]:
