@@ -76,7 +76,7 @@ def _plan() -> PlanResult:
 
 
 def _part() -> PartSummary:
-    return PartSummary("trivial_start", 0, FIVE, Status.CONVERGED, 1.5)
+    return PartSummary.exact("trivial_start", FIVE, 1.5)
 
 
 def _refine() -> RefineResult:

@@ -92,7 +92,7 @@ def test_auto_iteration_contracts_within_the_step_bound(part, k):
     rho = None
     for _ in range(4):
         it = steering_iteration(s, goal, part, p, o, rho=rho)
-        assert it.accepted, it.message
+        assert it.accepted, it.refused
         e = part_error(part, s, goal)
         assert it.error <= (1.0 - o.contraction * it.eta) * e
         assert 0.0 < it.eta <= o.eta_max
@@ -130,7 +130,7 @@ def test_auto_never_takes_a_circle_to_the_singular_line():
     p = RobotParams(R=1.0, k=0.0)
     s = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
     const = steering_iteration(s, 3.0, "heading", p, SteeringOptions(eta=1.0, eta_law="constant"))
-    assert const.status is Status.SINGULAR and not const.pieces
+    assert const.refused.status is Status.SINGULAR and not const.pieces
     auto = steering_iteration(s, 3.0, "heading", p, SteeringOptions())
     assert auto.accepted and max(auto.excursion) <= 2 * SteeringOptions().max_radius + 1e-12
 

@@ -34,7 +34,7 @@ def _optimal_parts(motion: MotionResult) -> tuple[PartSummary, ...]:
     out = []
     for seg in motion.plan.segments:
         name = "cruise" if seg.part == "cruise" else ("launch", "landing")[min(seg.iteration, 1)]
-        out.append(PartSummary(name, 0, seg.final_state, Status.CONVERGED, seg.t1 - seg.t0))
+        out.append(PartSummary.exact(name, seg.final_state, seg.t1 - seg.t0))
     return tuple(out)
 
 

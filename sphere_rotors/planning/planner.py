@@ -22,7 +22,7 @@ from .plan import Plan, Segment
 from .planner_options import CONSTANT_LAW_DEFAULTS, PlannerOptions
 from .quality import PlanQuality, plan_quality
 from .refine import RefineResult, refine_plan
-from .results import Figure, Outcome, figure_of, figures_dict
+from .results import Ended, Figure, Outcome, figure_of, figures_dict
 from .schema import to_dict
 from .state import check_state, in_radii, wrapped_difference
 from .status import Status
@@ -62,15 +62,22 @@ class MotionReport(Protocol):
 
 
 @dataclass(frozen=True)
-class PartSummary:
-    """One part of the plan, in order: its name, iteration count, end state and status."""
+class PartSummary(Ended):
+    """One part of the plan, in order: how it ended (:class:`Ended`: ``status``, ``message``),
+    its name, iteration count, end state and plan time; the steering part's result, if any."""
 
     name: str
     iterations: int
     end_state: tuple[float, ...]
-    status: Status
     duration: float
     steering: PartResult | None = field(default=None, repr=False)
+
+    @classmethod
+    def exact(cls, name: str, end_state: tuple[float, ...], duration: float) -> PartSummary:
+        """A part without iterations (a roll, a segment of the optimal plan): it ends where it
+        was computed to, converged."""
+        return cls(name=name, iterations=0, end_state=end_state, status=Status.CONVERGED,
+                   message=Status.CONVERGED.message, duration=duration)  # fmt: skip
 
     @property
     def step_errors(self) -> list[float]:
@@ -284,7 +291,7 @@ def plan_motion(
         segments.append(_roll_segment(roll, "trivial_start", t))
         t += roll.duration
         state = roll.end
-    parts.append(PartSummary("trivial_start", 0, tuple(map(float, state)), Status.CONVERGED, t))
+    parts.append(PartSummary.exact("trivial_start", tuple(map(float, state)), t))
 
     # 2. Nontrivial manoeuvre towards the south-pole image of the goal.
     image = south_pole_image(xg, params)
@@ -313,9 +320,10 @@ def plan_motion(
             t = seg.t1
         state = np.asarray(res.end_state)
         warnings.extend(f"{name}: {w}" for w in res.warnings)
-        parts.append(
-            PartSummary(name, len(res.iterations), res.end_state, res.status, t - t_part, res)
-        )
+        done = PartSummary(name=name, iterations=len(res.iterations), end_state=res.end_state,
+                           status=res.status, message=res.message, duration=t - t_part,
+                           steering=res)  # fmt: skip
+        parts.append(done)
         if not res.converged:
             status = res.status
             break
@@ -328,9 +336,7 @@ def plan_motion(
             segments.append(_roll_segment(roll, "trivial_end", t))
             t += roll.duration
             state = roll.end
-        parts.append(
-            PartSummary("trivial_end", 0, tuple(map(float, state)), Status.CONVERGED, t - t_part)
-        )
+        parts.append(PartSummary.exact("trivial_end", tuple(map(float, state)), t - t_part))
 
     plan = Plan(params=params, start=tuple(map(float, xs)), segments=tuple(segments),
                 timing=options.timing)  # fmt: skip

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..params import ParameterError, RobotParams, check_finite
 from ..quadrature import MIN_DEGREE, QuadratureError
+from ..results import Ended
 from ..status import Status
 from .circles import Circle, CirclePiece, integrate_iteration
 from .options import HALF_PI, SteeringOptions
@@ -258,12 +259,11 @@ class Iteration:
     ----------
     part : str
         ``"heading"`` or ``"position"``.
-    status : Status or None
-        ``None`` when a step was produced (``accepted``); otherwise why not: ``SINGULAR`` (constant
-        law: the circle would reach the singular line) or ``DIVERGED`` (automatic law: no step of
-        any size down to ``max_radius`` · 0.7⁶⁰ decreased the error by the required factor).
-    message : str
-        Why not, when ``status`` is set; empty otherwise.
+    refused : Ended or None
+        ``None`` when a step was produced (``accepted``); otherwise how the part ends here and why
+        (:class:`~sphere_rotors.planning.results.Ended`): ``SINGULAR`` (constant law: the circle
+        would reach the singular line) or ``DIVERGED`` (automatic law: no step of any size down
+        to ``max_radius`` · 0.7⁶⁰ decreased the error by the required factor).
     start_state, end_state : tuple of float
         Where the iteration starts and where the original model (12) goes under its circles
         (``end_state == start_state`` when no step was produced).
@@ -293,8 +293,7 @@ class Iteration:
     """
 
     part: str
-    status: Status | None
-    message: str
+    refused: Ended | None
     start_state: tuple[float, ...]
     end_state: tuple[float, ...]
     error_before: float
@@ -315,7 +314,7 @@ class Iteration:
 
     @property
     def accepted(self) -> bool:
-        return self.status is None
+        return self.refused is None
 
     def log(self, index: int) -> IterationLog:
         """The iteration as an entry of :attr:`PartResult.iterations`."""
@@ -423,8 +422,9 @@ def steering_iteration(
     def result(status, message, eta, rho_used, next_rho, cand, pieces, end, new_err, rej, deg):
         circles, sub, target, theta, sigma, ok = cand
         exc = tuple(max(c.excursion[j] for c in circles) for j in range(2))
+        refused = None if status is None else Ended(status=status, message=message)
         return Iteration(
-            part=part, status=status, message=message, start_state=start, end_state=state_tuple(end),
+            part=part, refused=refused, start_state=start, end_state=state_tuple(end),
             error_before=float(err), error=float(new_err), eta=float(eta), rho=float(rho_used),
             next_rho=float(next_rho), subgoal=state_tuple(sub), target=state_tuple(target), circles=circles,
             pieces=pieces, theta=float(theta), sigma=float(sigma), excursion=exc,

@@ -135,10 +135,9 @@ def _run_part(
             warnings.append(
                 f"iteration {i}: eta = {options.eta} violates the paper's hemisphere bound"
             )
-        if not it.accepted:
-            status = it.status  # type: ignore[assignment]
-            warnings.append(f"iteration {i}: {it.message}")
-            message = it.message
+        if it.refused is not None:
+            status, message = it.refused.status, it.refused.message
+            warnings.append(f"iteration {i}: {message}")
             break
         logs.append(it.log(i))
         if not constant and i == 0:

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..params import check_positive
 from ..plan import Plan
+from ..results import Ended
 from ..schema import option_named
 from ..status import Status
 from .limits import LIMITS, TimeLimits
@@ -22,16 +23,14 @@ REPORT_POINTS = 4000
 
 
 @dataclass(frozen=True)
-class TimePlan:
-    """A plan with its execution timing.
+class TimePlan(Ended):
+    """A plan with its execution timing: how the timing ended (:class:`Ended`: ``status`` ``ok``
+    or ``infeasible``; the ``message`` names the binding limit when infeasible) and the timing.
 
     Attributes
     ----------
     law : str
         ``"optimal"`` or ``"uniform"``.
-    status : Status
-    message : str
-        Names the binding limit when infeasible.
     binding_limit : str or None
         The limit that makes the plan infeasible (or, for a uniform law, that sets the factor).
     plan : Plan
@@ -49,8 +48,6 @@ class TimePlan:
     """
 
     law: str
-    status: Status
-    message: str
     binding_limit: str | None
     plan: Plan = field(repr=False)
     time_scale: float
@@ -133,21 +130,27 @@ def time_plan(
                 if fits
                 else f"uniform factor {scale:g} given, but {worst} needs {uni.factors[worst]:.3g}"
             )
-            return TimePlan("uniform", status, msg, None if fits else worst, plan, scale, plan,
-                            lim, empty, uni)  # fmt: skip
+            return TimePlan(law="uniform", status=status, message=msg,
+                            binding_limit=None if fits else worst, plan=plan, time_scale=scale,
+                            source=plan, limits=lim, binding=empty, uniform=uni)  # fmt: skip
         status = Status.OK if uni.fits else Status.INFEASIBLE
-        return TimePlan("uniform", status, uni.message, None if uni.fits else uni.binding, plan,
-                        uni.scale, plan, lim, empty, uni)  # fmt: skip
+        return TimePlan(law="uniform", status=status, message=uni.message,
+                        binding_limit=None if uni.fits else uni.binding, plan=plan,
+                        time_scale=uni.scale, source=plan, limits=lim, binding=empty,
+                        uniform=uni)  # fmt: skip
     retimed, series, cause = retime(plan, lim, density=density)
     if retimed is None:
         msg = f"{Status.INFEASIBLE.message}: {cause} binds"
-        return TimePlan("optimal", Status.INFEASIBLE, msg, cause, plan, uni.scale, plan,
-                        lim, series, uni)  # fmt: skip
+        return TimePlan(law="optimal", status=Status.INFEASIBLE, message=msg, binding_limit=cause,
+                        plan=plan, time_scale=uni.scale, source=plan, limits=lim, binding=series,
+                        uniform=uni)  # fmt: skip
     msg = (
         f"time-optimal: {motion_seconds(retimed.duration)} s of motion (uniform factor {uni.scale:g}: "
         f"{uni.scale * plan.duration:.4g} s)"
     )
-    return TimePlan("optimal", Status.OK, msg, None, retimed, 1.0, plan, lim, series, uni)
+    return TimePlan(law="optimal", status=Status.OK, message=msg, binding_limit=None,
+                    plan=retimed, time_scale=1.0, source=plan, limits=lim, binding=series,
+                    uniform=uni)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
