@@ -26,8 +26,8 @@ from ..simulation.reports import CheckReport
 #: order they are listed.
 _MEASURES = tuple((f.key, f.help, f.unit) for f in (figure_of(CheckReport, k) for k in (
     "slip_max", "slip_rms", "momentum_drift", "momentum_scale", "realisability_residual")))  # fmt: skip
-#: Units of the gates' bars the text names (their declarations).
-_SLIP_UNIT = figure_of(CheckReport, "slip_max").unit
+#: The slip's figure (key and unit) and the unit of the correction's bar (their declarations).
+_SLIP = figure_of(CheckReport, "slip_max")
 _CORRECTION_UNIT = figure_of(CheckReport, "correction_gate").unit
 #: Per-coordinate rows of the error table.
 _COORD_ROWS = (
@@ -172,7 +172,7 @@ def _time_plan_and_gates(r: dict) -> list[str]:
         lines.append("- binding limit over time: binding.png (series in report.json)")
     if "friction_demand_max" in r:
         lines.append(f"- gates: error to plan ≤ {fmt(r.get('run_tolerance'))} at every sample, "
-                     f"slip ≤ {fmt(r.get('slip_tolerance'))} {_SLIP_UNIT}, measured friction demand "
+                     f"slip ≤ {fmt(r.get('slip_tolerance'))} {_SLIP.unit}, measured friction demand "
                      f"{fmt(r.get('friction_demand_max'))} ≤ {fmt(r.get('friction_gate'))} μ "
                      f"(μ = {fmt(r.get('mu'))}), measured actuator force "
                      f"{fmt(r.get('actuator_force_max'))} ≤ {fmt(r.get('force_gate'))} × "
@@ -224,7 +224,7 @@ def _closed_loop(r: dict) -> list[str]:
              f"({cl.get('message')}), {count}"]  # fmt: skip
     if "tracking_error" in cl:
         lines.append(f"- gates: tracking error ≤ {fmt(cl.get('tracking_tolerance'))} at every "
-                     f"sample, slip {fmt(cl.get('slip_max'))} {_SLIP_UNIT}, measured friction demand "
+                     f"sample, slip {fmt(cl.get(_SLIP.key))} {_SLIP.unit}, measured friction demand "
                      f"{fmt(cl.get('friction_demand_max'))}: "
                      f"{'passed' if cl.get('gates_passed') else 'failed'}")  # fmt: skip
     if "goal_error" in cl:

@@ -110,11 +110,11 @@ def run_validation(
     return results
 
 
-#: The slip's unit (its declaration).
-_SLIP_UNIT = figure_of(CheckReport, "slip_max").unit
+#: The slip's figure (its declaration: key and unit).
+_SLIP = figure_of(CheckReport, "slip_max")
 #: Columns of the validation table.
 TABLE_HEADER = ("scenario", "planner", "physically possible", "status", "final error",
-                "max error", "fidelity", f"slip max [{_SLIP_UNIT}]", "friction demand / μ",
+                "max error", "fidelity", f"slip max [{_SLIP.unit}]", "friction demand / μ",
                 "momentum drift", "timing", "motion [s]", "closed loop", "cause")  # fmt: skip
 
 
@@ -136,7 +136,7 @@ def _cells(r: dict) -> list[str]:
         r["name"], r.get("planner", "-"),
         "-" if pp is None else ("yes" if pp else f"no: {r.get('note', '')}"),
         r["status"], num(worst("final_error")), num(worst("max_error")) + drift,
-        num(worst("fidelity_error")), num(r.get("slip_max")),
+        num(worst("fidelity_error")), num(r.get(_SLIP.key)),
         "-" if fd is None or not mu else num(fd / mu, ".3f"), num(r.get("momentum_drift")),
         f"uniform × {num(r.get('playback', {}).get('time_scale'), 'g')}" if tp is None
         else LAW_LABELS.get(tp["law"], tp["law"]),

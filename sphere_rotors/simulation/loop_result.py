@@ -94,9 +94,9 @@ class FeedbackResult(Outcome):
         figure_of(GateReport, "run_tolerance", key="tracking_tolerance",
                   source="gates.run_tolerance", help="bar of the tracking error"),
         *(figure_of(GateReport, k, key=key, source=f"gates.{k}") for k, key in (
-            ("passed", "gates_passed"), ("reasons", "gate_reasons"), ("slip_max", "slip_max"),
-            ("friction_demand_max", "friction_demand_max"), ("mu", "mu"),
-            ("actuator_force_max", "actuator_force_max"))),
+            ("passed", "gates_passed"), ("reasons", "gate_reasons"))),
+        *(figure_of(GateReport, k, source=f"gates.{k}") for k in (
+            "slip_max", "friction_demand_max", "mu", "actuator_force_max")),
         *(figure_of(CheckReport, k, source=f"checks.{k}") for k in ("fidelity_error",
                                                                     "momentum_drift")),
         Figure("duration", "s", "seconds of the whole run"),
