@@ -31,9 +31,13 @@ ALLOWED = {
     # The file foundation (scenario files, output folders, JSON, tables) below the front ends.
     "io": {"base", "planning", "estimation", "control", "simulation", "io"},
     "app": {"base", "planning", "estimation", "control", "simulation", "io", "app"},
+    # The batch layer stands on the file foundation (io) for its files and progress; it sits
+    # above the front ends only for the campaign's Rerun recording of contact paths, which is
+    # drawn with the recording's own helpers (app.recording, imported when it is made).
     "batch": {"base", "planning", "estimation", "control", "simulation", "io", "app", "batch"},
     "top": {"base", "planning", "estimation", "control", "simulation", "io", "app", "batch", "top"},
-    # The reproduction study stands outside the library: it may use it, nothing imports it.
+    # The reproduction study stands outside the library: it may use it, nothing imports it (it
+    # samples the plans as the path figures do, app.paths_figure.sample_pieces).
     "reproduction": {
         "base",
         "planning",
@@ -151,6 +155,18 @@ def test_the_layer_rule_keeps_the_controller_off_the_simulation():
     assert layer_violations(graph) == [
         "control.controller (control) imports simulation.plant (simulation)"
     ]
+
+
+#: What the batch layer and the reproduction read of the front ends (``app``), and nothing more:
+#: their files and progress come from the file foundation (``io``).
+FRONT_ENDS_USED = {"batch": {"app.recording"}, "reproduction": {"app.paths_figure"}}
+
+
+def test_batch_and_reproduction_read_of_the_front_ends_only_what_is_named():
+    used = {top: sorted(d for m, (inside, _) in GRAPH.items() if layer(m) == top
+                        for d in inside if layer(d) == "app")
+            for top in FRONT_ENDS_USED}  # fmt: skip
+    assert {top: set(ds) for top, ds in used.items()} == FRONT_ENDS_USED, used
 
 
 def test_there_are_at_least_three_subpackages_and_every_module_is_in_one():

@@ -230,7 +230,7 @@ def test_an_unknown_campaign_key_suggests_the_nearest_allowed_one():
 def test_progress_off_a_terminal_is_plain_periodic_lines():
     """Not a terminal: whole lines (no carriage return), one per tenth at most every 2 s, one at
     least every 30 s, and one at the end; a terminal gets tqdm's bar."""
-    from sphere_rotors.app.progress import PlainProgress, progress_bar
+    from sphere_rotors.io.progress import PlainProgress, progress_bar
 
     now = [0.0]
     log = io.StringIO()

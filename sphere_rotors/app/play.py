@@ -55,6 +55,7 @@ from ..io.outputs import (
     npz_bytes,
     plan_table,
 )
+from ..io.progress import progress_bar
 from ..io.scenario_files import Scenario, folder_name, load_scenario
 from ..planning.feedback import FeedbackOptions
 from ..planning.params import ParameterError
@@ -66,7 +67,6 @@ from ..simulation.faults import Faults
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
 from .paths_figure import write_paths_png
-from .progress import progress_bar
 from .recording import write_recording
 from .report import plot_binding, report_markdown
 from .video import VideoInfo, VideoOptions, write_video
@@ -175,7 +175,7 @@ def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
 
 @contextlib.contextmanager
 def _step_bar(*, enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]:
-    """A progress bar (:func:`~sphere_rotors.app.progress.progress_bar`: plain lines when
+    """A progress bar (:func:`~sphere_rotors.io.progress.progress_bar`: plain lines when
     stderr is not a terminal) fed by ``progress(stage, done, total)`` callbacks (None when
     disabled)."""
     if not enabled:

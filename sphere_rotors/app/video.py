@@ -25,10 +25,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..extras import require
 from ..io.atomic import atomic_path
+from ..io.progress import progress_bar
 from ..simulation.robot import SimRobot
 from ..simulation.trace import Trace
 from .overlay import GOAL_RGBA, draw_legend, draw_overlay, legend_entries, overlay_lines
-from .progress import progress_bar
 from .views import PART_COLOURS, piece_kinds
 
 #: Largest number of trail segments (the simulated path is resampled by arc length to at most

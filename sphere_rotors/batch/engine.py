@@ -11,9 +11,9 @@ import sys
 from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
 
-from ..app.progress import progress_bar
 from ..extras import require
 from ..io.arguments import UsageError, bounded_arg
+from ..io.progress import progress_bar
 from ..planning.status import Verdict
 
 #: Default port of a local cluster's dashboard (bound to 127.0.0.1; another is taken if busy).
@@ -275,7 +275,7 @@ def run_on_dask(
 
 class ProgressBar:
     """A tqdm bar (on stderr) with passed / failed / error counts and tqdm's ETA; periodic
-    plain lines when stderr is not a terminal (:func:`~sphere_rotors.app.progress.progress_bar`)."""
+    plain lines when stderr is not a terminal (:func:`~sphere_rotors.io.progress.progress_bar`)."""
 
     def __init__(self, total: int, *, initial: int = 0, desc: str = "cases", unit: str = "case",
                  enabled: bool = True) -> None:  # fmt: skip
