@@ -23,8 +23,8 @@ from ..planning.optimal.replan import (
 )
 from ..planning.params import RobotParams
 from ..planning.plan import Plan
+from ..planning.results import Ended
 from ..planning.state import check_state
-from ..planning.status import Status
 from ..planning.timing.limits import TimeLimits
 
 
@@ -62,17 +62,16 @@ class Controller(Protocol):
 
 
 @dataclass(frozen=True)
-class ReplanLog:
-    """One re-plan of :class:`ReplanController`: when, how it ended, its cost, whether it was
-    warm-started and whether its plan was taken."""
+class ReplanLog(Ended):
+    """One re-plan of :class:`ReplanController`: how it ended
+    (:class:`~sphere_rotors.planning.results.Ended`; the message says why its plan was not
+    taken), when, its cost, whether it was warm-started and whether its plan was taken."""
 
     time: float
-    status: Status
     cpu_seconds: float
     iterations: int
     warm: bool
     taken: bool
-    message: str
 
 
 @dataclass
@@ -160,5 +159,6 @@ class ReplanController:
             else:
                 why = reason
         self._cold_next = not taken
-        self.log.append(ReplanLog(time, res.status, res.cpu_seconds, res.iterations, res.warm,
-                                  taken, why))  # fmt: skip
+        self.log.append(ReplanLog(time=time, status=res.status, cpu_seconds=res.cpu_seconds,
+                                  iterations=res.iterations, warm=res.warm, taken=taken,
+                                  message=why))  # fmt: skip

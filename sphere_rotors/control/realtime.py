@@ -55,6 +55,7 @@ from ..planning.optimal.replan import (
 )
 from ..planning.params import RobotParams
 from ..planning.plan import Plan
+from ..planning.results import Ended
 from ..planning.state import check_state, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.limits import TimeLimits
@@ -87,8 +88,9 @@ PREDICT_STEPS = 4
 
 
 @dataclass(frozen=True)
-class ReplanRecord:
-    """One re-plan of :class:`RealtimeController`.
+class ReplanRecord(Ended):
+    """One re-plan of :class:`RealtimeController`: how it ended
+    (:class:`~sphere_rotors.planning.results.Ended`), when, its cost and what became of it.
 
     Attributes
     ----------
@@ -106,13 +108,11 @@ class ReplanRecord:
 
     time: float
     effective: float
-    status: Status
     cpu_seconds: float
     iterations: int
     warm: bool
     taken: bool
     correction: bool
-    message: str
 
     @property
     def overrun(self) -> bool:
@@ -411,5 +411,7 @@ class RealtimeController:
                         status = Status.CONVERGED
                         why = f"{res.message}; its point taken (feasible within {FEASIBLE:g})"
         cpu = time.process_time() - began
-        self._log(ReplanRecord(t, t + lag, status, cpu, res.iterations, res.warm, taken,
-                               correction, why), why)  # fmt: skip
+        record = ReplanRecord(time=t, effective=t + lag, status=status, cpu_seconds=cpu,
+                              iterations=res.iterations, warm=res.warm, taken=taken,
+                              correction=correction, message=why)  # fmt: skip
+        self._log(record, why)

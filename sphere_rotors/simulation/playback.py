@@ -34,7 +34,7 @@ from ..planning.orientation import (
     quaternion_from_matrix,
 )
 from ..planning.plan import Plan
-from ..planning.results import Figure, figures_dict
+from ..planning.results import Ended, Figure, figures_dict
 from ..planning.state import unwrap_angles
 from ..planning.status import Status
 from ..planning.timing.demand import LimitUse
@@ -67,14 +67,15 @@ _WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADCT
 
 
 @dataclass(frozen=True)
-class Playback:
+class Playback(Ended):
     """One MuJoCo run of a plan.
 
     Attributes
     ----------
     status, message : Status, str
-        ``Status.OK``, ``COMMAND_RANGE`` or ``UNSTABLE``; ``message`` names the cause of a
-        failure (which command, which warning, which bound).
+        How it ended (:class:`~sphere_rotors.planning.results.Ended`): ``Status.OK``,
+        ``COMMAND_RANGE`` or ``UNSTABLE``; ``message`` names the cause of a failure (which
+        command, which warning, which bound).
     trace : Trace
         Samples at every control step, including t = 0 (N = nstep + 1). ``command[i]`` is the
         control held over ``[t[i], t[i+1])`` (0 for the last sample). ``planned`` is the plan at
@@ -120,8 +121,6 @@ class Playback:
         (:func:`~sphere_rotors.simulation.tracking.play_tracked`); None for an open-loop run.
     """
 
-    status: Status
-    message: str
     trace: Trace = field(repr=False)
     qpos: NDArray[np.float64] = field(repr=False)
     qvel: NDArray[np.float64] = field(repr=False)

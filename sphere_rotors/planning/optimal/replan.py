@@ -43,6 +43,7 @@ from ...interrupts import solve_interruptibly
 from ..orientation import orientation_matrix
 from ..params import RobotParams
 from ..plan import Plan, Segment
+from ..results import Ended
 from ..state import check_state, wrapped_difference
 from ..status import Status
 from ..timing.limits import TimeLimits
@@ -119,8 +120,9 @@ class Guess:
 
 
 @dataclass(frozen=True)
-class ReplanResult:
-    """Outcome of :func:`replan`.
+class ReplanResult(Ended):
+    """Outcome of :func:`replan`: how the solve ended
+    (:class:`~sphere_rotors.planning.results.Ended`) and what it found.
 
     Attributes
     ----------
@@ -146,8 +148,6 @@ class ReplanResult:
         The shell radius [m] and the rotor speed limit [rad/s] of the problem's scaling.
     """
 
-    status: Status
-    message: str
     solver: str
     warm: bool
     iterations: int
@@ -161,10 +161,6 @@ class ReplanResult:
     intervals: int
     radius: float
     qmax: float
-
-    @property
-    def converged(self) -> bool:
-        return self.status is Status.CONVERGED
 
 
 def _layout(n: int) -> tuple[int, NDArray[np.intp], NDArray[np.intp]]:
