@@ -4,7 +4,7 @@ For each scenario: its plan played at time scale 1 (ΔT = 1 s per circle, the sc
 law, no slow-down) on its model with a friction coefficient far above the need (``--mu``) and
 actuator ranges opened wide, so the contact sticks and the actuators do not saturate. The needed
 μ is the largest horizontal over normal contact force measured in MuJoCo
-(:func:`sphere_rotors.simulation.checks.measured_friction_demand`), next to the plan-based estimate
+(:func:`sphere_rotors.simulation.measures.measured_friction_demand`), next to the plan-based estimate
 (``playback.plan_demand``). Then the executed motion time of the time-optimal and the uniform
 laws with the default margins.
 
@@ -20,7 +20,8 @@ import numpy as np
 from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.planning.timing import TimingOptions, plan_demand, time_plan
-from sphere_rotors.simulation.checks import check_run, measured_friction_demand
+from sphere_rotors.simulation.checks import check_run
+from sphere_rotors.simulation.measures import measured_friction_demand
 from sphere_rotors.simulation.mjcf import compile_model, robot_spec
 from sphere_rotors.simulation.pipeline import robot_for
 from sphere_rotors.simulation.playback import play_plan

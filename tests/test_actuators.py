@@ -20,9 +20,10 @@ from sphere_rotors.planning.orientation import (
     quaternion_from_matrix,
 )
 from sphere_rotors.planning.params import RobotParams
+from sphere_rotors.planning.reduced_rollout import integrate_reduced
 from sphere_rotors.planning.status import Status
 from sphere_rotors.planning.timing import FORCE_MARGIN, time_plan
-from sphere_rotors.simulation.checks import check_run, gate_run, integrate_reduced
+from sphere_rotors.simulation.checks import check_run, gate_run
 from sphere_rotors.simulation.commands import PlanGrid, servo_preload, shape_commands, with_setpoint
 from sphere_rotors.simulation.mjcf import compile_model, robot_spec
 from sphere_rotors.simulation.pipeline import robot_for, run_pipeline

@@ -20,8 +20,8 @@ from sphere_rotors.planning.planner import plan_motion
 from sphere_rotors.planning.planner_options import PlannerOptions
 from sphere_rotors.planning.schema import options_of
 from sphere_rotors.planning.timing.time_plan import time_plan
-from sphere_rotors.simulation.checks import measured_friction_demand
 from sphere_rotors.simulation.faults import PLANT_FIELDS, Faults
+from sphere_rotors.simulation.measures import measured_friction_demand
 from sphere_rotors.simulation.pipeline import robot_for
 from sphere_rotors.simulation.plant import PlantRun, plant_for
 from sphere_rotors.simulation.playback import play_plan

@@ -10,13 +10,9 @@ import pytest
 from sphere_rotors.planning.params import ParameterError
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.timing import TimingOptions
-from sphere_rotors.simulation.checks import (
-    check_run,
-    contact_friction_ratio,
-    gate_run,
-    measured_friction_demand,
-)
+from sphere_rotors.simulation.checks import check_run, gate_run
 from sphere_rotors.simulation.commands import PlanGrid, servo_preload, shape_commands, with_setpoint
+from sphere_rotors.simulation.measures import contact_friction_ratio, measured_friction_demand
 from sphere_rotors.simulation.mjcf import compile_model, robot_spec
 from sphere_rotors.simulation.playback import initial_physics_state, play_plan, simulate
 from sphere_rotors.simulation.robot import SimRobot, build_robot

@@ -1,6 +1,9 @@
-"""Checks of one MuJoCo run: plan vs MuJoCo, reduced model vs MuJoCo, slip, momentum, realisability.
+"""Checks of one MuJoCo run: plan vs MuJoCo, reduced model vs MuJoCo, slip, momentum, realisability,
+and the gates a run must pass.
 
-The reports they give, :class:`~sphere_rotors.simulation.reports.CheckReport` and
+The measures they judge are taken in :mod:`sphere_rotors.simulation.measures` (MuJoCo's bodies and
+contacts) and :mod:`sphere_rotors.planning.reduced_rollout` (the reduced model over MuJoCo's rotor
+angles). The reports they give, :class:`~sphere_rotors.simulation.reports.CheckReport` and
 :class:`~sphere_rotors.simulation.reports.GateReport`, are declared in
 :mod:`sphere_rotors.simulation.reports` (MuJoCo-free) and exported here too.
 
@@ -11,16 +14,11 @@ from __future__ import annotations
 
 import math
 
-import mujoco
 import numpy as np
-from numpy.typing import NDArray
 
-from ..planning.orientation import (
-    contact_angles_from_quaternion,
-    matrix_from_quaternion,
-    quaternion_product,
-)
+from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
+from ..planning.reduced_rollout import integrate_reduced
 from ..planning.state import (
     STATE_SYMBOLS,
     error_scale,
@@ -28,218 +26,11 @@ from ..planning.state import (
     unwrap_angles,
     wrapped_difference,
 )
+from .measures import MOMENTUM_SAMPLES, measured_friction_demand, realisability_series
 from .playback import Playback
 from .reports import CheckReport, GateReport, RealisabilitySeries
 from .robot import SimRobot
 from .settings import GateOptions
-
-#: Samples of the angular momentum check (evenly spaced over the run, end included).
-MOMENTUM_SAMPLES = 1500
-#: |Jω| below this fraction of its maximum is not used to normalise the realisability residual.
-RESIDUAL_FLOOR = 1e-2
-
-
-# ----------------------------------------------------------------------------------------------
-# (b) the reduced model driven by measured rotor increments
-
-
-def _qmul_rotvec(rx: float, ry: float, rz: float, q: tuple) -> tuple:
-    """exp(rotation vector r) ⊗ q for a (w, x, y, z) quaternion q (world-frame rotation)."""
-    a = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if a < 1e-12:
-        cw, s = 1.0, 0.5
-    else:
-        cw, s = math.cos(0.5 * a), math.sin(0.5 * a) / a
-    return quaternion_product((cw, s * rx, s * ry, s * rz), q)
-
-
-def integrate_reduced(
-    quat0: NDArray[np.float64],
-    xy0: NDArray[np.float64],
-    dq: NDArray[np.float64],
-    params: RobotParams,
-    *,
-    speeds: NDArray[np.float64] | None = None,
-    dt: NDArray[np.float64] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    r"""Integrate the chart-free reduced model over rotor angle increments ``dq`` (N, 2).
-
-    Without ``speeds``: explicit midpoint on the increments (second order),
-
-    .. math:: R_{n+1} = \exp(Ω(φ_n)) R_n, \quad φ_n = −c\,\mathrm{diag}(1, 1, k)
-              (Δq_1 n_1 + Δq_2 n_2)|_{R_{n+1/2}}, \quad Δ(x, y) = R (φ_y, −φ_x)
-
-    with ``R_{n+1/2} = exp(Ω(φ_n^0 / 2)) R_n``. Its error grows with the rotation per step cubed
-    times the number of steps (1e-2 m over a 100 m run at 6 m/s in 1 ms steps).
-
-    With the rotor ``speeds`` (N + 1, 2) at the samples and the step lengths ``dt`` (N,): the rotor
-    angles within a step are the cubic Hermite curve through the samples' angles and speeds (so
-    its increment is ``dq`` exactly), and the model is integrated by classical Runge-Kutta
-    (fourth order: ~1e-9 over the same run).
-
-    Returns quaternions (N + 1, 4) in (w, x, y, z) order and centre positions (N + 1, 2).
-    """
-    c, k, radius = params.c, params.k, params.R
-    n = dq.shape[0]
-    quats = np.empty((n + 1, 4))
-    xy = np.empty((n + 1, 2))
-    q = tuple(float(v) for v in quat0 / np.linalg.norm(quat0))
-    x, y = float(xy0[0]), float(xy0[1])
-    quats[0], xy[0] = q, (x, y)
-    d1s, d2s = dq[:, 0].tolist(), dq[:, 1].tolist()
-    steps_ok = dt is not None and bool(np.all(np.asarray(dt) > 0) and np.all(np.isfinite(dt)))
-    if speeds is not None and dt is not None and steps_ok:  # (a reset clock: the midpoint rule)
-        v1s, v2s = speeds[:, 0].tolist(), speeds[:, 1].tolist()
-        hs = np.asarray(dt, dtype=float).tolist()
-        for i in range(n):
-            h = hs[i]
-            a1, a2, b1, b2 = v1s[i], v2s[i], v1s[i + 1], v2s[i + 1]
-            # Hermite cubic: q̇ at the midpoint from the increment and the end speeds.
-            m1 = 1.5 * d1s[i] / h - 0.25 * (a1 + b1)
-            m2 = 1.5 * d2s[i] / h - 0.25 * (a2 + b2)
-            q, dx, dy = _rk4_step(q, h, (a1, a2), (m1, m2), (b1, b2), c, k)
-            x += radius * dx
-            y += radius * dy
-            quats[i + 1] = q
-            xy[i + 1, 0], xy[i + 1, 1] = x, y
-        return quats, xy
-    for i in range(n):
-        d1, d2 = d1s[i], d2s[i]
-        phx, phy, phz = _phi(q, d1, d2, c, k)
-        qm = _qmul_rotvec(0.5 * phx, 0.5 * phy, 0.5 * phz, q)
-        phx, phy, phz = _phi(qm, d1, d2, c, k)
-        q = _qmul_rotvec(phx, phy, phz, q)
-        nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        q = (q[0] / nq, q[1] / nq, q[2] / nq, q[3] / nq)
-        x += radius * phy
-        y -= radius * phx
-        quats[i + 1] = q
-        xy[i + 1, 0], xy[i + 1, 1] = x, y
-    return quats, xy
-
-
-def _rate(
-    w: float, x: float, y: float, z: float, d1: float, d2: float, c: float, k: float
-) -> tuple[float, float, float, float, float, float]:
-    """Quaternion derivative ½ (0, ω) q and (ω_y, −ω_x) for rotor speeds ``(d1, d2)`` at
-    ``q = (w, x, y, z)`` (ω from the normalised q: a Runge-Kutta stage is off the unit sphere by
-    O(h²), and the rotation's formula must not turn that into an error of the same order).
-    Flat floats in and out: the checks take four of these per MuJoCo step."""
-    nq = math.sqrt(w * w + x * x + y * y + z * z)
-    wx, wy, wz = _phi((w / nq, x / nq, y / nq, z / nq), d1, d2, c, k)
-    return (
-        0.5 * (-wx * x - wy * y - wz * z),
-        0.5 * (wx * w + wy * z - wz * y),
-        0.5 * (-wx * z + wy * w + wz * x),
-        0.5 * (wx * y - wy * x + wz * w),
-        wy,
-        -wx,
-    )
-
-
-def _rk4_step(q: tuple, h: float, v0: tuple, vm: tuple, v1: tuple, c: float, k: float) -> tuple:
-    """One classical Runge-Kutta step of the quaternion and the centre (per unit radius)."""
-    w, x, y, z = q
-    hh = 0.5 * h
-    a0, a1, a2, a3, x1, y1 = _rate(w, x, y, z, v0[0], v0[1], c, k)
-    b0, b1, b2, b3, x2, y2 = _rate(w + hh * a0, x + hh * a1, y + hh * a2, z + hh * a3,
-                                   vm[0], vm[1], c, k)  # fmt: skip
-    e0, e1, e2, e3, x3, y3 = _rate(w + hh * b0, x + hh * b1, y + hh * b2, z + hh * b3,
-                                   vm[0], vm[1], c, k)  # fmt: skip
-    f0, f1, f2, f3, x4, y4 = _rate(w + h * e0, x + h * e1, y + h * e2, z + h * e3,
-                                   v1[0], v1[1], c, k)  # fmt: skip
-    h6 = h / 6
-    n0 = w + h6 * (a0 + 2 * b0 + 2 * e0 + f0)
-    n1 = x + h6 * (a1 + 2 * b1 + 2 * e1 + f1)
-    n2 = y + h6 * (a2 + 2 * b2 + 2 * e2 + f2)
-    n3 = z + h6 * (a3 + 2 * b3 + 2 * e3 + f3)
-    nq = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
-    return ((n0 / nq, n1 / nq, n2 / nq, n3 / nq), h6 * (x1 + 2 * x2 + 2 * x3 + x4),
-            h6 * (y1 + 2 * y2 + 2 * y3 + y4))  # fmt: skip
-
-
-def _phi(q: tuple, d1: float, d2: float, c: float, k: float) -> tuple[float, float, float]:
-    w, x, y, z = q
-    # n1 and n2: first two columns of the rotation matrix of q.
-    hx = d1 * (1 - 2 * (y * y + z * z)) + d2 * 2 * (x * y - w * z)
-    hy = d1 * 2 * (x * y + w * z) + d2 * (1 - 2 * (x * x + z * z))
-    hz = d1 * 2 * (x * z - w * y) + d2 * 2 * (y * z + w * x)
-    return -c * hx, -c * hy, -c * k * hz
-
-
-# ----------------------------------------------------------------------------------------------
-# (d) angular momentum about the contact point from MuJoCo's bodies
-
-
-def momentum_about_contact(
-    robot: SimRobot, qpos: NDArray[np.float64], qvel: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Total angular momentum (M, 3) of the shell subtree about the contact point on the floor,
-    from ``mj_subtreeVel`` (``subtree_angmom`` about the subtree centre of mass, plus
-    ``M (com − p) × v_com``). p is the centre's projection onto the floor plane z = 0."""
-    model = robot.model
-    data = mujoco.MjData(model)
-    shell = robot.shell_body
-    mass = float(model.body_subtreemass[shell])
-    out, arm, linvel = (np.empty((qpos.shape[0], 3)) for _ in range(3))
-    for i in range(qpos.shape[0]):
-        data.qpos[:] = qpos[i]
-        data.qvel[:] = qvel[i]
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        mujoco.mj_comVel(model, data)
-        mujoco.mj_subtreeVel(model, data)
-        p = data.xpos[shell].copy()
-        p[2] = 0.0
-        arm[i] = data.subtree_com[shell] - p
-        linvel[i] = data.subtree_linvel[shell]
-        out[i] = data.subtree_angmom[shell]
-    # One cross product over the samples (the same per-row operations; per sample it took 0.1 ms).
-    return out + mass * np.cross(arm, linvel)
-
-
-# ----------------------------------------------------------------------------------------------
-# The report
-
-
-def realisability_series(
-    playback: Playback,
-    robot: SimRobot,
-    *,
-    params: RobotParams | None = None,
-    momentum_samples: int = MOMENTUM_SAMPLES,
-) -> RealisabilitySeries:
-    """Per-sample measures (a), (c), (d), (e) of a playback with at least two samples."""
-    tr = playback.trace
-    p = robot.params if params is None else params
-    n = len(tr)
-    err = np.abs(wrapped_difference(tr.state, tr.planned))
-
-    # (c) slip of the contact point: v_c − ω × (ρ e_z), horizontal part.
-    v = robot.free_dof
-    rot = matrix_from_quaternion(tr.quat)
-    w_world = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
-    vc = playback.qvel[:, v : v + 3]
-    rho = tr.pos[:, 2]
-    slip = np.hypot(vc[:, 0] - rho * w_world[:, 1], vc[:, 1] + rho * w_world[:, 0])
-
-    # (d) angular momentum about the contact point, from MuJoCo's own bodies.
-    idx = np.unique(np.linspace(0, n - 1, min(n, momentum_samples)).round().astype(int))
-    L = momentum_about_contact(robot, playback.qpos[idx], playback.qvel[idx])
-    h = tr.rotor_speed[:, 0, None] * rot[:, :, 0] + tr.rotor_speed[:, 1, None] * rot[:, :, 1]
-    scale = float(robot.physical.Jr * np.linalg.norm(h, axis=1).max())
-    drift = np.linalg.norm(L - L[0], axis=1) / scale if scale > 0 else np.zeros(idx.size)
-
-    # (e) realisability n3 · Jω / |Jω| with J = diag(Jxx, Jxx, Jzz) about the contact point.
-    jw = w_world * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])
-    norm = np.linalg.norm(jw, axis=1)
-    mask = norm > RESIDUAL_FLOOR * norm.max() if norm.max() > 0 else np.zeros(n, bool)
-    resid = np.abs(np.einsum("ni,ni->n", rot[:, :, 2], jw))[mask] / norm[mask]
-    return RealisabilitySeries(
-        t=np.asarray(tr.t), error_to_plan=err, slip_speed=slip, momentum_t=np.asarray(tr.t)[idx],
-        momentum_drift=drift, momentum_scale=scale, residual_t=np.asarray(tr.t)[mask],
-        residual=resid,
-    )  # fmt: skip
 
 
 def check_run(
@@ -338,72 +129,6 @@ def _worst(label: str, errors: tuple[float, ...], bad: list[int]) -> str:
 # Momentum drift is not among them: the angular momentum about the contact point is conserved
 # also while the shell slides (only the contact force acts there, and it passes through the
 # contact point), so the drift checks MuJoCo's conservation law, not the rolling.
-
-
-def measured_friction_demand(
-    playback: Playback, robot: SimRobot
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Horizontal over normal contact force on the shell, measured from MuJoCo's motion (f).
-
-    The external forces on the shell subtree are the floor contact, gravity and a push's
-    horizontal force ``P`` (``playback.push_force``), so the contact force over a step is
-    ``M (Δv_com / Δt − g) − P``; with ``g`` vertical the ratio is
-    ``|Δv_h − P Δt / M| / (|g| Δt + Δv_z)`` (without a push, mass-free). ``v_com`` is the
-    shell's free-joint velocity when the subtree's centre of mass is the shell's origin
-    (``com_offset`` 0), else from ``mj_subtreeVel``. With MuJoCo's RK4 the velocity change over
-    a step is the step's mean acceleration, so this is the mean contact force of each step.
-    Cross-checked against ``mj_contactForce`` in the tests.
-
-    Returns the step start times (N − 1,) and the ratios (N − 1,).
-    """
-    tr = playback.trace
-    if len(tr) < 2:
-        return np.zeros(0), np.zeros(0)
-    model, mp = robot.model, robot.physical
-    v = robot.free_dof
-    if mp.com_offset <= 1e-12 * mp.R:
-        vel = playback.qvel[:, v : v + 3]
-    else:
-        data = mujoco.MjData(model)
-        shell = robot.shell_body
-        vel = np.empty((len(tr), 3))
-        for i in range(len(tr)):
-            data.qpos[:] = playback.qpos[i]
-            data.qvel[:] = playback.qvel[i]
-            mujoco.mj_kinematics(model, data)
-            mujoco.mj_comPos(model, data)
-            mujoco.mj_comVel(model, data)
-            mujoco.mj_subtreeVel(model, data)
-            vel[i] = data.subtree_linvel[shell]
-    dv = np.diff(vel, axis=0)
-    dt = np.diff(np.asarray(tr.t))
-    push = np.asarray(playback.push_force)
-    if push.size:  # the push's share of the momentum change is not the floor's
-        mass = float(model.body_subtreemass[robot.shell_body])
-        m = min(len(push), len(dv))
-        dv[:m, :2] -= push[:m] * dt[:m, None] / mass
-    normal = robot.gravity * dt + dv[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(normal > 0, np.hypot(dv[:, 0], dv[:, 1]) / normal, np.inf)
-    return np.asarray(tr.t)[:-1], ratio
-
-
-def contact_friction_ratio(robot: SimRobot, data: mujoco.MjData) -> float:
-    """Horizontal over normal force of the shell-floor contacts at ``data``'s current solve
-    (``mj_contactForce``, after ``mj_forward`` or ``mj_step``); NaN without contact."""
-    model = robot.model
-    shell = robot.shell_geom
-    total = np.zeros(3)
-    f6 = np.zeros(6)
-    for i in range(data.ncon):
-        con = data.contact[i]
-        if shell not in (con.geom1, con.geom2):
-            continue
-        mujoco.mj_contactForce(model, data, i, f6)
-        frame = np.asarray(con.frame).reshape(3, 3)  # rows: normal, tangents (world)
-        world = frame.T @ f6[:3]
-        total += world if con.geom2 == shell else -world  # the force on the shell
-    return float(np.hypot(total[0], total[1]) / total[2]) if total[2] > 0 else math.nan
 
 
 def gate_run(

@@ -1,0 +1,160 @@
+"""What a MuJoCo run is measured by, from MuJoCo's own bodies and contacts: the angular momentum
+about the contact point, the per-sample realisability series (error to plan, slip, momentum drift,
+realisability residual) and the friction demand of the floor contact.
+
+The checks and gates of a run (:mod:`sphere_rotors.simulation.checks`) judge these measures.
+State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are taken modulo 2π.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from ..planning.orientation import matrix_from_quaternion
+from ..planning.params import RobotParams
+from ..planning.state import wrapped_difference
+from .playback import Playback
+from .reports import RealisabilitySeries
+from .robot import SimRobot
+
+#: Samples of the angular momentum check (evenly spaced over the run, end included).
+MOMENTUM_SAMPLES = 1500
+#: |Jω| below this fraction of its maximum is not used to normalise the realisability residual.
+RESIDUAL_FLOOR = 1e-2
+
+
+def momentum_about_contact(
+    robot: SimRobot, qpos: NDArray[np.float64], qvel: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Total angular momentum (M, 3) of the shell subtree about the contact point on the floor,
+    from ``mj_subtreeVel`` (``subtree_angmom`` about the subtree centre of mass, plus
+    ``M (com − p) × v_com``). p is the centre's projection onto the floor plane z = 0."""
+    model = robot.model
+    data = mujoco.MjData(model)
+    shell = robot.shell_body
+    mass = float(model.body_subtreemass[shell])
+    out, arm, linvel = (np.empty((qpos.shape[0], 3)) for _ in range(3))
+    for i in range(qpos.shape[0]):
+        data.qpos[:] = qpos[i]
+        data.qvel[:] = qvel[i]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_comVel(model, data)
+        mujoco.mj_subtreeVel(model, data)
+        p = data.xpos[shell].copy()
+        p[2] = 0.0
+        arm[i] = data.subtree_com[shell] - p
+        linvel[i] = data.subtree_linvel[shell]
+        out[i] = data.subtree_angmom[shell]
+    # One cross product over the samples (the same per-row operations; per sample it took 0.1 ms).
+    return out + mass * np.cross(arm, linvel)
+
+
+def realisability_series(
+    playback: Playback,
+    robot: SimRobot,
+    *,
+    params: RobotParams | None = None,
+    momentum_samples: int = MOMENTUM_SAMPLES,
+) -> RealisabilitySeries:
+    """Per-sample measures (a), (c), (d), (e) of a playback with at least two samples."""
+    tr = playback.trace
+    p = robot.params if params is None else params
+    n = len(tr)
+    err = np.abs(wrapped_difference(tr.state, tr.planned))
+
+    # (c) slip of the contact point: v_c − ω × (ρ e_z), horizontal part.
+    v = robot.free_dof
+    rot = matrix_from_quaternion(tr.quat)
+    w_world = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
+    vc = playback.qvel[:, v : v + 3]
+    rho = tr.pos[:, 2]
+    slip = np.hypot(vc[:, 0] - rho * w_world[:, 1], vc[:, 1] + rho * w_world[:, 0])
+
+    # (d) angular momentum about the contact point, from MuJoCo's own bodies.
+    idx = np.unique(np.linspace(0, n - 1, min(n, momentum_samples)).round().astype(int))
+    L = momentum_about_contact(robot, playback.qpos[idx], playback.qvel[idx])
+    h = tr.rotor_speed[:, 0, None] * rot[:, :, 0] + tr.rotor_speed[:, 1, None] * rot[:, :, 1]
+    scale = float(robot.physical.Jr * np.linalg.norm(h, axis=1).max())
+    drift = np.linalg.norm(L - L[0], axis=1) / scale if scale > 0 else np.zeros(idx.size)
+
+    # (e) realisability n3 · Jω / |Jω| with J = diag(Jxx, Jxx, Jzz) about the contact point.
+    jw = w_world * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])
+    norm = np.linalg.norm(jw, axis=1)
+    mask = norm > RESIDUAL_FLOOR * norm.max() if norm.max() > 0 else np.zeros(n, bool)
+    resid = np.abs(np.einsum("ni,ni->n", rot[:, :, 2], jw))[mask] / norm[mask]
+    return RealisabilitySeries(
+        t=np.asarray(tr.t), error_to_plan=err, slip_speed=slip, momentum_t=np.asarray(tr.t)[idx],
+        momentum_drift=drift, momentum_scale=scale, residual_t=np.asarray(tr.t)[mask],
+        residual=resid,
+    )  # fmt: skip
+
+
+def measured_friction_demand(
+    playback: Playback, robot: SimRobot
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Horizontal over normal contact force on the shell, measured from MuJoCo's motion (f).
+
+    The external forces on the shell subtree are the floor contact, gravity and a push's
+    horizontal force ``P`` (``playback.push_force``), so the contact force over a step is
+    ``M (Δv_com / Δt − g) − P``; with ``g`` vertical the ratio is
+    ``|Δv_h − P Δt / M| / (|g| Δt + Δv_z)`` (without a push, mass-free). ``v_com`` is the
+    shell's free-joint velocity when the subtree's centre of mass is the shell's origin
+    (``com_offset`` 0), else from ``mj_subtreeVel``. With MuJoCo's RK4 the velocity change over
+    a step is the step's mean acceleration, so this is the mean contact force of each step.
+    Cross-checked against ``mj_contactForce`` in the tests.
+
+    Returns the step start times (N − 1,) and the ratios (N − 1,).
+    """
+    tr = playback.trace
+    if len(tr) < 2:
+        return np.zeros(0), np.zeros(0)
+    model, mp = robot.model, robot.physical
+    v = robot.free_dof
+    if mp.com_offset <= 1e-12 * mp.R:
+        vel = playback.qvel[:, v : v + 3]
+    else:
+        data = mujoco.MjData(model)
+        shell = robot.shell_body
+        vel = np.empty((len(tr), 3))
+        for i in range(len(tr)):
+            data.qpos[:] = playback.qpos[i]
+            data.qvel[:] = playback.qvel[i]
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            mujoco.mj_comVel(model, data)
+            mujoco.mj_subtreeVel(model, data)
+            vel[i] = data.subtree_linvel[shell]
+    dv = np.diff(vel, axis=0)
+    dt = np.diff(np.asarray(tr.t))
+    push = np.asarray(playback.push_force)
+    if push.size:  # the push's share of the momentum change is not the floor's
+        mass = float(model.body_subtreemass[robot.shell_body])
+        m = min(len(push), len(dv))
+        dv[:m, :2] -= push[:m] * dt[:m, None] / mass
+    normal = robot.gravity * dt + dv[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(normal > 0, np.hypot(dv[:, 0], dv[:, 1]) / normal, np.inf)
+    return np.asarray(tr.t)[:-1], ratio
+
+
+def contact_friction_ratio(robot: SimRobot, data: mujoco.MjData) -> float:
+    """Horizontal over normal force of the shell-floor contacts at ``data``'s current solve
+    (``mj_contactForce``, after ``mj_forward`` or ``mj_step``); NaN without contact."""
+    model = robot.model
+    shell = robot.shell_geom
+    total = np.zeros(3)
+    f6 = np.zeros(6)
+    for i in range(data.ncon):
+        con = data.contact[i]
+        if shell not in (con.geom1, con.geom2):
+            continue
+        mujoco.mj_contactForce(model, data, i, f6)
+        frame = np.asarray(con.frame).reshape(3, 3)  # rows: normal, tangents (world)
+        world = frame.T @ f6[:3]
+        total += world if con.geom2 == shell else -world  # the force on the shell
+    return float(np.hypot(total[0], total[1]) / total[2]) if total[2] > 0 else math.nan
