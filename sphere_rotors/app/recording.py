@@ -485,7 +485,11 @@ def recording_file(
     as a log line, and the run would pass with a truncated recording; here the OSError names
     ``path`` (:func:`~.atomic.names_file`)."""
     stream = rr.binary_stream(recording=rec)
-    rec.set_sinks(stream, *also, default_blueprint=default_blueprint)
+    rec.set_sinks(stream, *also)
+    # The memory stream opens with the recording's header, before any blueprint: a viewer that
+    # reads it builds its own blueprint first and keeps it active over a merely default one
+    # (the web viewer showed its heuristic grid), so ours is sent as the active one too.
+    rec.send_blueprint(default_blueprint, make_active=True, make_default=True)
     try:
         yield
         rec.flush()
