@@ -230,6 +230,20 @@ def test_reading_a_scenario_leaves_mujoco_unimported():
     assert out.stdout.strip() == "False"
 
 
+def test_reading_a_scenario_leaves_the_optimiser_unimported():
+    """The options of the optimiser and of the real-time loop's solvers live apart from it
+    (``planning/motion_options.py``): reading a scenario or starting the command line does not
+    import ``planning.optimal`` (0.50 -> 0.42 s to import the scenario module, medians of 8)."""
+    code = (
+        "import sys, sphere_rotors, sphere_rotors.cli; "
+        "sphere_rotors.load_scenario('paper_k2.5'); "
+        "print(any(m.startswith('sphere_rotors.planning.optimal') for m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)  # fmt: skip
+    assert out.stdout.strip() == "False"
+
+
 @pytest.mark.slow
 def test_importing_the_package_leaves_the_environment_alone():
     code = (

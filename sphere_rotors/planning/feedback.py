@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from .optimal.replan import SOLVERS
+from .motion_options import SOLVERS
 from .orientation import orientation_matrix, quaternion_product
 from .params import RobotParams
 from .plan import Plan
@@ -92,7 +92,7 @@ class FeedbackOptions(Options):
         CPU seconds one re-plan may take (solve, exact plan, gains); its plan takes effect this
         long after its measurement, or not at all when it took longer (an overrun) [s].
     solver : str
-        The re-plans' solver (:data:`~sphere_rotors.planning.optimal.replan.SOLVERS`).
+        The re-plans' solver (:data:`~sphere_rotors.planning.motion_options.SOLVERS`).
     replan_intervals : int
         Collocation intervals of one re-plan.
     """

@@ -10,6 +10,10 @@ from dataclasses import dataclass
 
 from .schema import Options, option
 
+#: The solvers a re-plan of the real-time loop can use
+#: (:mod:`sphere_rotors.planning.optimal.replan`; ``[feedback] solver``).
+SOLVERS = ("ipopt", "ipopt-lbfgs", "fatrop", "sqp-qrqp", "sqp-osqp", "sqp-hpipm")
+
 
 @dataclass(frozen=True)
 class MotionOptions(Options):

@@ -23,7 +23,7 @@ grid (the turn per interval is bounded as in the default planner).
 Warm starts (:func:`shifted_guess`): the previous solution shifted to the new start time, its
 primal values interpolated onto the new grid and its multipliers carried stage by stage; IPOPT
 then runs with ``warm_start_init_point`` and an exact Hessian (an L-BFGS Hessian forgets its
-memory between solves). Solvers (:data:`SOLVERS`): IPOPT with the exact Hessian, IPOPT with
+memory between solves). Solvers (:data:`~sphere_rotors.planning.motion_options.SOLVERS`): IPOPT with the exact Hessian, IPOPT with
 L-BFGS (the default planner's setting), FATROP, and CasADi's ``sqpmethod`` with the ``qrqp`` QP
 (one iteration of it is a real-time iteration). A compute budget (CPU seconds) ends a solve
 with the status ``over_budget`` instead of an exception.
@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...interrupts import solve_interruptibly
+from ..motion_options import SOLVERS
 from ..orientation import orientation_matrix
 from ..params import RobotParams
 from ..plan import Plan, Segment
@@ -53,8 +54,6 @@ from .rotor_path import Pose, RotorPath, RotorPathError, link, qmul
 from .seeds import phase_guess
 from .transcription import IPOPT, MAX_ITERATIONS, NODE, Scaling, _quat_product, model_functions
 
-#: The solvers a re-plan can use.
-SOLVERS = ("ipopt", "ipopt-lbfgs", "fatrop", "sqp-qrqp", "sqp-osqp", "sqp-hpipm")
 #: Stage state: node (Q, θ, p/ρ, v), T, previous scaled acceleration.
 NX = NODE + 3
 #: Stage control: scaled acceleration, midpoint (Q, θ, p/ρ), interval end (Q, θ, p/ρ).
