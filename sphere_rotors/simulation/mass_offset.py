@@ -13,15 +13,14 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .mjcf import SHELL_BODY, SHELL_GEOM, ModelError, compile_model
-
-
-def _about_com(model: mujoco.MjModel, b: int) -> np.ndarray:
-    """Inertia of body ``b`` about its centre of mass, in its body frame."""
-    flat = np.zeros(9)
-    mujoco.mju_quat2Mat(flat, model.body_iquat[b])
-    rot = flat.reshape(3, 3)
-    return rot @ np.diag(model.body_inertia[b]) @ rot.T
+from .mjcf import (
+    SHELL_BODY,
+    SHELL_GEOM,
+    ModelError,
+    body_inertia_matrix,
+    compile_model,
+    full_inertia,
+)
 
 
 def move_com(spec: mujoco.MjSpec, offset: ArrayLike) -> None:
@@ -55,7 +54,7 @@ def move_com(spec: mujoco.MjSpec, offset: ArrayLike) -> None:
     old = rot.T @ (data.xipos[shell] - centre)  # the shell body's centre of mass
     new = old + (d - com) * total / m
     par = lambda p: m * (p @ p * np.eye(3) - np.outer(p, p))  # noqa: E731
-    inertia = _about_com(model, shell) + par(old) - par(new)
+    inertia = body_inertia_matrix(model, shell) + par(old) - par(new)
     eig = np.linalg.eigvalsh(inertia)
     if eig[0] <= 0 or eig[0] + eig[1] < eig[2] * (1 - 1e-12):
         raise ModelError(f"com_offset = {d.tolist()} m: the shell's mass cannot be moved so far "
@@ -65,5 +64,4 @@ def move_com(spec: mujoco.MjSpec, offset: ArrayLike) -> None:
     body.ipos = list(new + rot.T @ (centre - data.xpos[shell]))  # from the body's origin
     body.iquat = [1.0, 0.0, 0.0, 0.0]
     body.inertia = [0.0, 0.0, 0.0]
-    i = inertia
-    body.fullinertia = [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
+    body.fullinertia = full_inertia(inertia)

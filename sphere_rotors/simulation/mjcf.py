@@ -295,12 +295,13 @@ def _shell_subtree_spec(spec: mujoco.MjSpec) -> list[mujoco.MjsBody]:
     return [shell, *shell.find_all(mujoco.mjtObj.mjOBJ_BODY)]
 
 
-def _full(inertia: np.ndarray) -> list[float]:
+def full_inertia(inertia: np.ndarray) -> list[float]:
+    """A symmetric 3×3 inertia as MjSpec's ``fullinertia`` (Ixx, Iyy, Izz, Ixy, Ixz, Iyz)."""
     i = inertia
     return [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
 
 
-def _body_inertia_matrix(model: mujoco.MjModel, b: int) -> np.ndarray:
+def body_inertia_matrix(model: mujoco.MjModel, b: int) -> np.ndarray:
     """Inertia of body ``b`` about its centre of mass, in its body frame."""
     flat = np.zeros(9)
     mujoco.mju_quat2Mat(flat, model.body_iquat[b])
@@ -355,7 +356,7 @@ def _rotors(model: mujoco.MjModel, data: mujoco.MjData) -> list[_Rotor]:
             out.append(
                 _Rotor(
                     name=name, xmat=data.xmat[b].reshape(3, 3).copy(), xipos=data.xipos[b].copy(),
-                    mass=float(model.body_mass[b]), inertia=_body_inertia_matrix(model, b),
+                    mass=float(model.body_mass[b]), inertia=body_inertia_matrix(model, b),
                     axis=model.jnt_axis[j] / np.linalg.norm(model.jnt_axis[j]),
                     armature=float(model.dof_armature[model.jnt_dofadr[j]]),
                 )
@@ -460,14 +461,14 @@ def _set_inertias(
         body.mass = mass
         body.iquat = [1.0, 0.0, 0.0, 0.0]
         body.inertia = [0.0, 0.0, 0.0]
-        body.fullinertia = _full(rotor_inertia)
+        body.fullinertia = full_inertia(rotor_inertia)
     body = spec.body(SHELL_BODY)
     body.explicitinertial = True
     body.mass = m_shell
     body.ipos = list(ipos)
     body.iquat = [1.0, 0.0, 0.0, 0.0]
     body.inertia = [0.0, 0.0, 0.0]
-    body.fullinertia = _full(inertia)
+    body.fullinertia = full_inertia(inertia)
     # Jr of a pair: both rotors' axial inertias (their COMs lie on the hinge line) and armatures.
     axial_of = [
         float(r.axis @ ri @ r.axis) + r.armature for r, (_, ri) in zip(rotors, new, strict=True)
