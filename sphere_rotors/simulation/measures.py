@@ -9,6 +9,7 @@ State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ are taken modulo 2π.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import mujoco
 import numpy as np
@@ -27,17 +28,14 @@ MOMENTUM_SAMPLES = 1500
 RESIDUAL_FLOOR = 1e-2
 
 
-def momentum_about_contact(
+def _subtree_states(
     robot: SimRobot, qpos: NDArray[np.float64], qvel: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Total angular momentum (M, 3) of the shell subtree about the contact point on the floor,
-    from ``mj_subtreeVel`` (``subtree_angmom`` about the subtree centre of mass, plus
-    ``M (com − p) × v_com``). p is the centre's projection onto the floor plane z = 0."""
+) -> Iterator[tuple[int, mujoco.MjData]]:
+    """(sample, data) with ``data`` at each sample's ``qpos``/``qvel`` and MuJoCo's subtree
+    quantities computed (``mj_kinematics``, ``mj_comPos``, ``mj_comVel``, ``mj_subtreeVel``):
+    the shell subtree's centre of mass, linear velocity and angular momentum."""
     model = robot.model
     data = mujoco.MjData(model)
-    shell = robot.shell_body
-    mass = float(model.body_subtreemass[shell])
-    out, arm, linvel = (np.empty((qpos.shape[0], 3)) for _ in range(3))
     for i in range(qpos.shape[0]):
         data.qpos[:] = qpos[i]
         data.qvel[:] = qvel[i]
@@ -45,6 +43,19 @@ def momentum_about_contact(
         mujoco.mj_comPos(model, data)
         mujoco.mj_comVel(model, data)
         mujoco.mj_subtreeVel(model, data)
+        yield i, data
+
+
+def momentum_about_contact(
+    robot: SimRobot, qpos: NDArray[np.float64], qvel: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Total angular momentum (M, 3) of the shell subtree about the contact point on the floor,
+    from ``mj_subtreeVel`` (``subtree_angmom`` about the subtree centre of mass, plus
+    ``M (com − p) × v_com``). p is the centre's projection onto the floor plane z = 0."""
+    shell = robot.shell_body
+    mass = float(robot.model.body_subtreemass[shell])
+    out, arm, linvel = (np.empty((qpos.shape[0], 3)) for _ in range(3))
+    for i, data in _subtree_states(robot, qpos, qvel):
         p = data.xpos[shell].copy()
         p[2] = 0.0
         arm[i] = data.subtree_com[shell] - p
@@ -118,16 +129,9 @@ def measured_friction_demand(
     if mp.com_offset <= 1e-12 * mp.R:
         vel = playback.qvel[:, v : v + 3]
     else:
-        data = mujoco.MjData(model)
         shell = robot.shell_body
         vel = np.empty((len(tr), 3))
-        for i in range(len(tr)):
-            data.qpos[:] = playback.qpos[i]
-            data.qvel[:] = playback.qvel[i]
-            mujoco.mj_kinematics(model, data)
-            mujoco.mj_comPos(model, data)
-            mujoco.mj_comVel(model, data)
-            mujoco.mj_subtreeVel(model, data)
+        for i, data in _subtree_states(robot, playback.qpos[: len(tr)], playback.qvel):
             vel[i] = data.subtree_linvel[shell]
     dv = np.diff(vel, axis=0)
     dt = np.diff(np.asarray(tr.t))
