@@ -56,7 +56,8 @@ def test_an_unknown_solver_or_loop_is_refused_naming_the_option():
     [("budget = 0", "[feedback] budget must be in (0, 60], got 0"),
      ('budget = "soon"', "[feedback] budget: 'soon' is not a number"),
      ('solver = "snopt"', "[feedback] solver must be one of"),
-     ('loop = "fast"', "[feedback] loop must be one of")],
+     ('loop = "fast"', "[feedback] loop must be one of"),
+     ("replan_deviation = -0.1", "[feedback] replan_deviation: -0.1 is outside the supported range [0, 1000]")],
 )  # fmt: skip
 def test_bad_realtime_options_exit_2_from_the_command_line(body, words, capsys, tmp_path):
     scenario = tmp_path / "s.toml"
@@ -86,7 +87,44 @@ def test_the_realtime_controller_is_a_controller():
 
 @pytest.fixture(scope="module")
 def run():
-    return realtime()
+    return realtime(replan_deviation=0.0)  # a re-plan every period, tracked or not
+
+
+@pytest.mark.slow
+def test_a_plan_that_is_tracked_is_not_replanned():
+    """Without faults the first plan is tracked within the default ``replan_deviation``: no
+    re-plan, and the motion takes the open loop's time plus the rest at the end."""
+    cl = realtime().closed_loop
+    assert cl.passed, cl.reasons
+    assert not cl.replans and cl.iterations["plans"] == 1
+    rest = FeedbackOptions().settle_time
+    assert cl.duration <= cl.open_loop_time + rest + 0.01, (cl.duration, cl.open_loop_time)
+
+
+@pytest.mark.slow
+def test_a_model_too_wrong_to_track_brakes_to_rest_and_hands_over():
+    """With the planner's k half the plant's, the error to the plan passes BRAKE_SHARE of the
+    tracking gate: the rotors are braked to rest at the brake's deceleration, and the
+    stop-and-replan loop takes over (stretches from rest) instead of the run ending."""
+    from sphere_rotors.control.realtime import BRAKE_SHARE
+
+    data = {"name": "rt", "start": [0, 0, 1.5, 1, 1], "goal": GOAL,
+            "simulation": {"closed_loop": True, "planner_k_scale": 0.5},
+            "feedback": {"loop": "realtime", "max_replans": 3}}  # fmt: skip
+    cl = run_pipeline(parse_scenario(data)).closed_loop
+    assert "braked to rest" in cl.fallback and f"{BRAKE_SHARE:g} × tracking_tolerance" in \
+        cl.fallback, cl.fallback  # fmt: skip
+    assert "lost its plan" not in cl.message
+    assert cl.iterations["stretches"] >= 1  # the stop loop ran
+    # The brake: from the fallback's time the command falls to 0 in steps no larger than the
+    # brake's deceleration allows, and the rotors come to rest before the hand-over.
+    t_brake = float(cl.fallback.split("at t = ")[1].split(" s")[0])
+    tr = cl.trace
+    i = int(np.searchsorted(tr.t, t_brake))
+    mag = np.abs(tr.command[i:]).max(axis=1)
+    stop = int(np.argmax(mag == 0.0))
+    assert stop > 0 and mag[stop] == 0.0
+    assert np.all(np.diff(mag[: stop + 1]) <= 1e-9)
 
 
 @pytest.mark.slow

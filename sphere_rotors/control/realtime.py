@@ -9,9 +9,13 @@ rotor speed command``), knowing nothing of MuJoCo:
   servo lead ahead (``lead``, the first-order lead of the nominal servos) plus the LQR correction
   ``δq`` (:func:`~sphere_rotors.planning.feedback.tracking_gains`: the correction's rate is the
   input, bounded in size and rate), at every control period (``control_period``, 5 ms: 200 Hz).
-- **Re-plans** at a fixed rate (``replan_period``), never on noise: at a measurement at time t the
-  state at ``t + budget`` is predicted (the reduced model (12) driven by the speeds the
-  controller will command until then), and the minimum-time motion from that moving state (and
+- **Re-plans** at most every ``replan_period``, and only when the mean error to the plan over
+  the last period exceeds ``replan_deviation`` (the noise averaged out: a plan that is tracked
+  is kept; 0 re-plans every period): at a measurement at time t the state at ``t + budget`` is
+  predicted (the reduced model (12) driven by the rotor speeds the servos will deliver until
+  then: the plan's, not the led feed-forward, plus the held correction; the led speeds put the
+  prediction 8 × 10⁻³ rad off in ψ at the end of a 1.5 m motion without faults, these 1 × 10⁻³),
+  and the minimum-time motion from that moving state (and
   those rotor speeds) to rest at the goal is solved
   (:func:`~sphere_rotors.planning.optimal.replan.replan`), warm-started from the last solve shifted
   to ``t + budget``. Its compute time (solve, exact plan, gains: ``time.process_time``) is charged
@@ -25,6 +29,11 @@ rotor speed command``), knowing nothing of MuJoCo:
   there, whose step rules steer a small error on a wrong model; a minimum-time correction of
   a small error rolls a loop of about its square root); without, it re-plans from that rest (a
   *correction*, counted).
+- **A model too wrong to re-plan in motion** (an error to the plan beyond ``BRAKE_SHARE`` of
+  ``tracking_tolerance``), with ``handover``: the rotors are braked to rest
+  (:meth:`RealtimeController.brake_accel`; no plan is tracked, the reference is the
+  one-period prediction), the estimate averaged at rest, and the stop-and-replan loop takes
+  over from there (``fallback`` says why and when).
 - **Failure seen early**: an estimate farther from the plan than ``tracking_tolerance`` (the
   tracking gate: the run has failed already), ``MAX_MISSES`` re-plans in a row that give no
   plan, or more than ``MAX_CORRECTIONS`` corrections end the run at once with a cause.
@@ -85,6 +94,11 @@ WINDOW = 0.4
 POLISH_WITHIN = 1.0
 #: Sub-steps of the prediction over the latency (RK4 on (12)).
 PREDICT_STEPS = 4
+#: With ``handover``, an error to the plan beyond this share of ``tracking_tolerance`` brakes
+#: the robot to rest and hands it over (the gate itself is not reached).
+BRAKE_SHARE = 0.25
+#: Rotor speeds below this are at rest for the brake [rad/s].
+STILL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -147,6 +161,9 @@ class _Track:
         ff = plan.rotor_speeds(np.minimum(ahead, plan.duration)) / scale
         ff[ahead >= plan.duration] = 0.0
         self.ff = ff.tolist()
+        sp = plan.rotor_speeds(np.minimum(tt / scale, plan.duration)) / scale
+        sp[tt / scale >= plan.duration] = 0.0
+        self.speed = sp.tolist()
         self.K = gains.reshape(m, 14).tolist()
         self.h = h
 
@@ -160,6 +177,14 @@ class _Track:
     def feedforward(self, t: float) -> NDArray[np.float64]:
         j = self.index(t)  # first: it may rebuild ``ff``
         return np.asarray(self.ff[j])
+
+    def speeds(self, t: float) -> NDArray[np.float64]:
+        """The plan's rotor speeds at real time ``t`` (not led: what the servos deliver when the
+        feed-forward leads them by their lag), 0 after its end."""
+        j = self.index(t)  # first: it may rebuild ``speed``
+        f = min(max((t - self.t0) / self.h - j, 0.0), 1.0)
+        a, b = self.speed[j], self.speed[min(j + 1, len(self.speed) - 1)]
+        return np.array([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])])
 
 
 class RealtimeController:
@@ -215,6 +240,12 @@ class RealtimeController:
         self._d = np.zeros(2)
         self._u = np.zeros(2)  # the last command
         self._rest: list[NDArray[np.float64]] = []
+        # Errors to the plan since the last re-plan: their mean (the noise averaged out) decides
+        # whether one is needed (``replan_deviation``).
+        self._errors: list[tuple[float, ...]] = []
+        self.fallback = ""  # why the controller braked and handed over, if it did
+        self._brake: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None
+        self._still = math.inf
         self._ref = self._track.ref[0]
         self._prepare(plan)
         self.estimate: NDArray[np.float64] | None = None  # the averaged estimate at the last rest
@@ -250,6 +281,9 @@ class RealtimeController:
 
     def _step(self, m: Measurement, t: float) -> NDArray[np.float64]:
         o = self.options
+        if self._brake is not None:  # no plan any more: the brake to rest
+            return self._braking(np.asarray(m.state, dtype=float),
+                                 np.asarray(m.speeds, dtype=float), t)  # fmt: skip
         if self._pending is not None and t >= self._pending[1] - 1e-9:
             self._track, self._pending = self._pending[0], None
             self._rest.clear()
@@ -267,11 +301,21 @@ class RealtimeController:
         quat = m.quaternion if m.quaternion is not None else reference_poses(x[None])[0]
         e = pose_error(quat, x[3], x[4], tr.ref_q[j], *tr.ref[j][3:5])
         lost = max(abs(v) for v in e)
+        self._errors.append(e)
         if lost > o.tracking_tolerance and not self.finished:
             # Beyond the tracking gate the run has failed already: end it at once, with why.
             self.finished = True
             self.failure = (f"error to the plan {lost:.3g} > tracking_tolerance "
                             f"{o.tracking_tolerance:g} at t = {t:.3g} s: the loop lost its plan")  # fmt: skip
+        if self.handover and lost > BRAKE_SHARE * o.tracking_tolerance and not self.finished:
+            # The model is too wrong for re-plans from the moving state to keep up: brake to
+            # rest, then the stop-and-replan loop (which steers a wrong model) finishes.
+            self.fallback = (f"error to the plan {lost:.3g} > {BRAKE_SHARE:g} × "
+                             f"tracking_tolerance at t = {t:.3g} s: braked to rest, the "
+                             "stop-and-replan loop took over")  # fmt: skip
+            self._brake = (x.copy(), self._u.copy(), t)
+            self._pending = None
+            return self._braking(x, np.asarray(m.speeds, dtype=float), t)
         k = tr.K[j]
         z = (*e, self._d[0], self._d[1])
         h, cap, rate = o.control_period, o.max_correction, o.correction_rate * o.control_period
@@ -290,6 +334,38 @@ class RealtimeController:
             self._replan(x, np.asarray(m.speeds, dtype=float), t, correction=False)
         return u
 
+    def _braking(self, x: NDArray[np.float64], q: NDArray[np.float64],
+                 t: float) -> NDArray[np.float64]:  # fmt: skip
+        """The brake: the command ramps to 0 at :meth:`brake_accel`. No plan is tracked, so its
+        reference (what the trace's tracking gate judges) is the one-period prediction: (12)
+        driven by the last command from the last estimate (a model as wrong as k × 0.5 drifts
+        a whole plan's length off over a brake; one period tells the model's error per step).
+        At rest for ``settle_time``, the estimate averaged over its second half, handed over."""
+        last, u, t_last = self._brake
+        a = self.brake_accel() * self.options.control_period
+        ref = _rk4(last, u, max(t - t_last, 0.0), self.params)  # the last period's command
+        u = np.sign(u) * np.maximum(np.abs(u) - a, 0.0)
+        self._brake = (x.copy(), u, t)
+        self._ref, self._u, self._d = ref, u, np.zeros(2)
+        if np.any(u != 0.0) or np.abs(q).max() > STILL:
+            self._rest.clear()
+            self._still = t
+            return u
+        after = t - self._still
+        if after >= 0.5 * self.options.settle_time:
+            self._rest.append(x)
+        if after >= self.options.settle_time:
+            self.estimate = np.mean(self._rest, axis=0) if self._rest else x
+            self.finished = self.handed_over = True
+        return u
+
+    def brake_accel(self) -> float:
+        """Rotor deceleration of the brake [rad/s²]: 0.8 of the smaller of the torque limit's and
+        the friction cone's (the shell's rate is about ``c`` × the rotors' in (11))."""
+        lim = self.limits
+        roll = lim.friction.roll_accel(self.params.R) / self.params.c
+        return 0.8 * min(lim.torque.accel, roll)
+
     def _due(self, t: float, x: NDArray[np.float64]) -> bool:
         tr, o = self._track, self.options
         if self._pending is not None or t - self._tried < o.replan_period - 1e-9:
@@ -297,7 +373,13 @@ class RealtimeController:
         if tr.t0 + tr.end - t < SETTLE + o.budget:
             return False
         far = float(np.hypot(*(x[3:5] - self.goal[3:5])))
-        return far <= REACH * o.replan_intervals * self.params.R
+        if far > REACH * o.replan_intervals * self.params.R:
+            return False
+        if o.replan_deviation > 0.0:
+            window = self._errors[-max(1, round(o.replan_period / o.control_period)) :]
+            mean = np.abs(np.mean(window, axis=0)).max() if window else 0.0
+            return bool(mean > o.replan_deviation)
+        return True
 
     def _at_rest(self, x: NDArray[np.float64], after: float, t: float) -> None:
         """After the plan's end: average the estimate over the rest's second half; done within
@@ -347,7 +429,7 @@ class RealtimeController:
 
         def speed(s: float) -> NDArray[np.float64]:
             w = min(1.0, s / max(lag, 1e-12))
-            return (1 - w) * q + w * (tr.feedforward(t + s) + self._d)
+            return (1 - w) * q + w * (tr.speeds(t + s) + self._d)
 
         def f(s: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
             return state_derivative(y, inputs_from_rotor_speeds(y, speed(s), c), self.params)
@@ -366,6 +448,7 @@ class RealtimeController:
                 correction: bool) -> None:  # fmt: skip
         o = self.options
         self._tried = t
+        self._errors.clear()
         began = time.process_time()
         lag = o.budget
         xp, qp = (x, q) if correction else self._predict(x, q, t, lag)
@@ -415,3 +498,19 @@ class RealtimeController:
                               iterations=res.iterations, warm=res.warm, taken=taken,
                               correction=correction, message=why)  # fmt: skip
         self._log(record, why)
+
+
+def _rk4(x: NDArray[np.float64], q: NDArray[np.float64], dt: float,
+         params: RobotParams) -> NDArray[np.float64]:  # fmt: skip
+    """One RK4 step of (12) over ``dt`` with the rotor speeds ``q`` held."""
+    if dt <= 0.0:
+        return x
+
+    def f(y: NDArray[np.float64]) -> NDArray[np.float64]:
+        return state_derivative(y, inputs_from_rotor_speeds(y, q, params.c), params)
+
+    k1 = f(x)
+    k2 = f(x + dt / 2 * k1)
+    k3 = f(x + dt / 2 * k2)
+    k4 = f(x + dt * k3)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)

@@ -140,6 +140,10 @@ class FeedbackOptions(Options):
                            help="compute budget of one re-plan, charged as latency")  # fmt: skip
     solver: str = option("ipopt", choices=SOLVERS, help="the re-plans' solver")
     replan_intervals: int = option(24, ge=4, le=200, help="collocation intervals of a re-plan")
+    replan_deviation: float = option(
+        0.002, unit="rad, m", ge=0.0, le=1e3,
+        help="re-plan when the mean error to the plan over a period exceeds this (0: always)",
+    )  # fmt: skip
 
     def weights(self) -> tuple[NDArray[np.float64], ...]:
         """``Q`` (5, 5), ``R`` (2, 2) on δq, ``R_v`` (2, 2) on its rate, and the end weights

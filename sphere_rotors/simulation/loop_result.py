@@ -141,6 +141,9 @@ class RealtimeResult(FeedbackResult):
     corrections : int
         Plans made from rest at the end (the robot stopped short of the goal): the final
         approach's (the stop-and-replan loop's, from where the real-time loop stopped).
+    fallback : str
+        Why the controller braked to rest in mid-motion and handed over to the stop-and-replan
+        loop ("": it did not).
     """
 
     loop: str = "realtime"
@@ -150,6 +153,7 @@ class RealtimeResult(FeedbackResult):
     open_loop_time: float = math.nan
     budget: float = math.nan
     corrections: int = 0
+    fallback: str = ""
 
     @classmethod
     def of(cls, base: FeedbackResult, **extra: Any) -> RealtimeResult:
@@ -214,4 +218,5 @@ class RealtimeResult(FeedbackResult):
         Figure("open_loop_time", "s", "open-loop minimum time, same start and goal"),
         Figure("time_ratio", "1", "executed time / open-loop minimum time"),
         Figure("corrections", "plans", "plans from rest at the end (final approach)"),
+        Figure("fallback", help="why the controller braked and handed over mid-motion"),
     )  # fmt: skip

@@ -161,7 +161,8 @@ def steer_realtime(
     if not pb.ok and status is not Status.FAILED:
         status, message = Status.FAILED, pb.message
     timed: dict[str, Any] = {"replans": tuple(ctrl.records), "plan_cpu": plan_cpu, "budget": o.budget,
-             "open_loop_time": open_loop_time, "loop": "realtime"}  # fmt: skip
+             "open_loop_time": open_loop_time, "loop": "realtime",
+             "fallback": ctrl.fallback}  # fmt: skip
     if ctrl.handed_over and status is Status.CONVERGED:
         # The final approach from rest: the stop-and-replan loop's, its planning CPU charged to
         # the controller (not as latency: the robot rests while it plans).
