@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -68,6 +69,7 @@ from ..planning.results import Ended
 from ..planning.state import check_state, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.limits import TimeLimits
+from .adapt import fit_model
 from .controller import Measurement
 
 #: Re-plans in a row that failed (no plan; an overrun is not one) after which the run fails.
@@ -96,9 +98,11 @@ POLISH_WITHIN = 1.0
 PREDICT_STEPS = 4
 #: With ``handover``, an error to the plan beyond this share of ``tracking_tolerance`` brakes
 #: the robot to rest and hands it over (the gate itself is not reached).
-BRAKE_SHARE = 0.25
+BRAKE_SHARE = 0.5
 #: Rotor speeds below this are at rest for the brake [rad/s].
 STILL = 1e-3
+#: The model is fitted to the measurements of this much real time (``adapt_model``) [s].
+ADAPT_WINDOW = 0.3
 
 
 @dataclass(frozen=True)
@@ -244,6 +248,12 @@ class RealtimeController:
         # whether one is needed (``replan_deviation``).
         self._errors: list[tuple[float, ...]] = []
         self.fallback = ""  # why the controller braked and handed over, if it did
+        # The measurements of the last ADAPT_WINDOW: the model's (k, c) fitted to them.
+        self.nominal_params = params
+        self.fits = 0
+        self._seen: deque[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = deque(
+            maxlen=max(3, round(ADAPT_WINDOW / options.control_period) + 1)
+        )
         self._brake: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None
         self._still = math.inf
         self._ref = self._track.ref[0]
@@ -302,12 +312,15 @@ class RealtimeController:
         e = pose_error(quat, x[3], x[4], tr.ref_q[j], *tr.ref[j][3:5])
         lost = max(abs(v) for v in e)
         self._errors.append(e)
+        self._seen.append((t, x, np.asarray(m.speeds, dtype=float)))
         if lost > o.tracking_tolerance and not self.finished:
             # Beyond the tracking gate the run has failed already: end it at once, with why.
             self.finished = True
             self.failure = (f"error to the plan {lost:.3g} > tracking_tolerance "
                             f"{o.tracking_tolerance:g} at t = {t:.3g} s: the loop lost its plan")  # fmt: skip
-        if self.handover and lost > BRAKE_SHARE * o.tracking_tolerance and not self.finished:
+        if (self.handover and lost > BRAKE_SHARE * o.tracking_tolerance and not self.finished
+                and self._pending is None):  # fmt: skip
+            # (a re-plan about to take effect starts from the state it predicted: wait for it)
             # The model is too wrong for re-plans from the moving state to keep up: brake to
             # rest, then the stop-and-replan loop (which steers a wrong model) finishes.
             self.fallback = (f"error to the plan {lost:.3g} > {BRAKE_SHARE:g} × "
@@ -451,6 +464,11 @@ class RealtimeController:
         self._errors.clear()
         began = time.process_time()
         lag = o.budget
+        if o.adapt_model and len(self._seen) == self._seen.maxlen:
+            ts, xs, qs = (np.asarray(v) for v in zip(*self._seen, strict=True))
+            fitted = fit_model(ts, xs, qs, self.params, self.nominal_params)
+            if fitted is not None:
+                self.params, self.fits = fitted, self.fits + 1
         xp, qp = (x, q) if correction else self._predict(x, q, t, lag)
         qmax = self.limits.speed.bound
         qp = np.clip(qp, -qmax, qmax)

@@ -144,6 +144,7 @@ class FeedbackOptions(Options):
         0.002, unit="rad, m", ge=0.0, le=1e3,
         help="re-plan when the mean error to the plan over a period exceeds this (0: always)",
     )  # fmt: skip
+    adapt_model: bool = option(True, help="fit the planner's k and c to the motion (real-time)")
 
     def weights(self) -> tuple[NDArray[np.float64], ...]:
         """``Q`` (5, 5), ``R`` (2, 2) on δq, ``R_v`` (2, 2) on its rate, and the end weights

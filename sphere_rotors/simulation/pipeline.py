@@ -31,7 +31,7 @@ from ..planning.status import Verdict
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import REPORT_POINTS, motion_seconds, time_plan_report
 from .checks import CheckReport, check_run
-from .closed_loop import steer_receding
+from .closed_loop import Planner, steer_receding
 from .loop_result import FeedbackResult
 from .mjcf import ModelError
 from .plant import PlantRun, plant_for
@@ -449,8 +449,13 @@ def run_pipeline(
             common = {"gates": gates, "planner_tol": scenario.planner.tol, "timing": timing,
                       "time_scale": scale}  # fmt: skip
             if scenario.feedback.loop == "realtime":
+
+                def planner_with(params: RobotParams) -> Planner:
+                    return planner_for(scenario.planner, params, limits, scenario.optimal)
+
                 closed = steer_realtime(scenario.start, scenario.goal, planner, robot, plant_run,
-                                        scenario.feedback, motion=scenario.optimal, **common)  # fmt: skip
+                                        scenario.feedback, motion=scenario.optimal,
+                                        planner_with=planner_with, **common)  # fmt: skip
             else:
                 closed = steer_receding(scenario.start, scenario.goal, planner, robot, plant_run,
                                         scenario.feedback, **common)  # fmt: skip

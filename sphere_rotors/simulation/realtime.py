@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -36,6 +37,7 @@ from ..control.realtime import RealtimeController
 from ..planning.feedback import FeedbackOptions
 from ..planning.optimal.motion import MotionOptions
 from ..planning.orientation import contact_angles_from_quaternion
+from ..planning.params import RobotParams
 from ..planning.state import check_state, unwrap_angles, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
@@ -66,11 +68,14 @@ def steer_realtime(
     timing: TimingOptions | None = None,
     time_scale: float | None = None,
     motion: MotionOptions | None = None,
+    planner_with: Callable[[RobotParams], Planner] | None = None,
 ) -> RealtimeResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal`` with the real-time controller
     (the module docstring); the arguments are those of
     :func:`~sphere_rotors.simulation.closed_loop.steer_receding`, with ``motion`` the re-plans'
-    minimum-time options (the scenario's ``[optimal]``)."""
+    minimum-time options (the scenario's ``[optimal]``), and ``planner_with(params)`` the
+    scenario's planner on another model: the final approach plans with the model the
+    controller fitted to the motion (``adapt_model``), if it fitted one."""
     o = options or FeedbackOptions()
     bars = GateOptions() if gates is None else gates
     tolerance = bars.tolerance
@@ -169,10 +174,14 @@ def steer_realtime(
         est = ctrl.estimate if ctrl.estimate is not None else np.asarray(planned[-1])
         cpu = [0.0]
 
+        final = planner
+        if planner_with is not None and ctrl.fits:
+            final = planner_with(ctrl.params)
+
         def charged(x, target, tol_):
             began = time.process_time()
             try:
-                return planner(x, target, tol_)
+                return final(x, target, tol_)
             finally:
                 cpu[0] += time.process_time() - began
 
