@@ -22,13 +22,19 @@ def speeds(t: np.ndarray) -> np.ndarray:
     return np.stack([40 * np.sin(3 * t) + 10, 60 * np.cos(2 * t)], -1)
 
 
-def motion(x0, duration=0.3, n=61, params=TRUE):
+def one_pair(t: np.ndarray) -> np.ndarray:
+    """The first pair alone: from ϑ = 0 the shell rolls in ϕ only and k turns no heading."""
+    t = np.asarray(t, dtype=float)
+    return np.stack([40 + 0 * t, 0 * t], -1)
+
+
+def motion(x0, duration=0.3, n=61, params=TRUE, drive=speeds):
     def f(t, x):
-        return state_derivative(x, inputs_from_rotor_speeds(x, speeds(t), params.c), params)
+        return state_derivative(x, inputs_from_rotor_speeds(x, drive(t), params.c), params)
 
     t = np.linspace(0.0, duration, n)
     sol = solve_ivp(f, (0.0, duration), x0, t_eval=t, rtol=1e-11, atol=1e-12)
-    return t, sol.y.T, speeds(t)
+    return t, sol.y.T, drive(t)
 
 
 @pytest.mark.parametrize("x0", [[0.4, -0.3, 0.5, 0.0, 0.0], [-0.6, 0.5, -2.0, 1.0, 2.0]])
@@ -63,7 +69,20 @@ def test_no_fit_without_motion_or_near_the_singular_line():
 
 def test_the_fit_stays_within_range_of_the_nominal_model():
     t, x, q = motion([0.4, -0.3, 0.5, 0.0, 0.0])
-    nominal = replace(TRUE, k=TRUE.k / 4, c=TRUE.c / 10)
+    nominal = replace(TRUE, k=TRUE.k / 4)
     fit = fit_model(t, x, q, nominal, nominal)
-    assert fit is not None
-    assert fit.c == pytest.approx(nominal.c * 3) and fit.k == pytest.approx(nominal.k * 3)
+    assert fit is not None and fit.k == pytest.approx(nominal.k * 3)
+    nominal = replace(TRUE, c=TRUE.c / 10)
+    fit = fit_model(t, x, q, nominal, nominal)
+    assert fit is not None and fit.c == pytest.approx(nominal.c * 3)
+
+
+def test_k_is_held_where_the_motion_does_not_show_it():
+    """Rolling in ϕ alone from ϑ = 0: the heading k turns is 0, so k stays the model's and c is
+    fitted from the rolling."""
+    t, x, q = motion([0.0, 0.0, 0.5, 0.0, 0.0], drive=one_pair)
+    assert np.ptp(x[:, 1]) > 0.1 and np.ptp(x[:, 2]) < 1e-9  # it rolled; no heading turned
+    wrong = replace(TRUE, k=2.0, c=1.3 * TRUE.c)
+    fit = fit_model(t, x, q, wrong, wrong)
+    assert fit is not None and fit.k == 2.0
+    assert fit.c == pytest.approx(TRUE.c, rel=1e-3)

@@ -212,3 +212,25 @@ def test_steer_receding_on_its_own():
     res = steer_receding(START, GOAL, planner, robot, run, FeedbackOptions(initial_step=1.0))
     assert res.passed and max(res.errors) <= TOL
     assert math.isnan(res.time_scale)
+
+
+@pytest.mark.slow
+def test_a_loop_that_cycles_fails_after_the_stall_window():
+    """A planner that aims by turns at two points off the goal (the error to the goal cycles
+    between theirs): with ``stall`` = 3 the loop fails after 3 plans without progress, naming
+    it; without ``stall`` only the plan budget would end it."""
+    robot = build_robot(k=4.0)
+    run = PlantRun(robot, Faults(), 0, START, GOAL)
+    inner = planner_for(PlannerOptions(), robot.planner_params)
+    points = (np.array([0.0, 0.0, 0.3, 0.2, 0.1]), np.array([0.0, 0.0, 0.5, 0.3, 0.3]))
+    calls = [0]
+
+    def cycling(x, target, tol):
+        calls[0] += 1
+        return inner(x, points[calls[0] % 2], tol)
+
+    o = FeedbackOptions(initial_step=1.0, max_replans=40)
+    res = steer_receding(START, GOAL, cycling, robot, run, o, stall=3)
+    assert res.status is Status.FAILED and "no progress in 3 plans" in res.message, res.message
+    assert "cycles or diverges" in res.message
+    assert res.iterations["plans"] <= 3 + 3  # the window after the best error, not the budget

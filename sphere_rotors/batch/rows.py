@@ -16,7 +16,7 @@ from ..planning.results import figures_of
 from ..planning.schema import options_of
 from ..planning.state import STATE_NAMES, STATE_UNITS, wrapped_difference
 from ..planning.status import Verdict
-from ..simulation.closed_loop import FeedbackResult
+from ..simulation.loop_result import RealtimeResult
 from ..simulation.pipeline import PipelineResult
 from ..simulation.playback import Playback
 from ..simulation.scenario import SECTIONS
@@ -109,7 +109,7 @@ REDUCTIONS: dict[str, Any] = {
 REDUCED_UNITS = {"max": _LARGEST, "hypot": "m"}
 #: The declared figures of the record's sections (their units are the columns').
 RECORD_FIGURES = {"": figures_of(PipelineResult), "plan": PlanResult.RECORD,
-                  "playback": figures_of(Playback), "closed_loop": figures_of(FeedbackResult),
+                  "playback": figures_of(Playback), "closed_loop": figures_of(RealtimeResult),
                   "model": PipelineResult.MODEL}  # fmt: skip
 
 #: The outcome columns of a row, in column order.
@@ -152,6 +152,13 @@ OUTCOME: tuple[Column, ...] = (
     Column("closed_loop_duration", "float", "closed_loop.duration"),
     *(Column(f"closed_loop_{k}", "float", f"closed_loop.{k}") for k in ("slip_max",
                                                                         "friction_demand_max")),
+    # The real-time loop's (None for the stop-and-replan loop).
+    Column("closed_loop_loop", "str", "closed_loop.loop", default="stop"),
+    *(Column(f"closed_loop_{k}", "float", f"closed_loop.{k}")
+      for k in ("time_ratio", "realtime_factor", "replan_ms_median", "replan_ms_p99",
+                "controller_cpu")),
+    Column("closed_loop_overruns", "int", "closed_loop.overruns"),
+    Column("closed_loop_fallback", "str", "closed_loop.fallback"),
     Column("open_loop_reached", "bool"),
 )  # fmt: skip
 

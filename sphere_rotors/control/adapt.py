@@ -16,7 +16,10 @@ integrals over a window of measured states and rotor encoder speeds (trapezoids;
 averages the estimate's noise out). Least squares in ``θ = (c, c k)``, pulled toward the
 current model with a weight (the prior), give the fitted model. The window must have moved
 (its integrals above :data:`MIN_MOTION`) and stay off the singular line (``|cos ϑ|``,
-``|cos ϕ|`` above :data:`MIN_COS`): else no fit. State order (ϑ, ϕ, ψ, x, y).
+``|cos ϕ|`` above :data:`MIN_COS`): else no fit. k shows only in the heading turned by
+``c k ∫ (sec ϕ tan ϑ a_2 − sin ϕ a_1)``, which vanishes near ϑ = ϕ = 0: below
+:data:`MIN_MOTION` of it k is held and c alone fitted (a campaign case's k went 4.1 → 10.2 on
+such a window). State order (ϑ, ϕ, ψ, x, y).
 """
 
 from __future__ import annotations
@@ -77,15 +80,24 @@ def fit_model(times: NDArray[np.float64], states: NDArray[np.float64],
         return None
     d = x[-1] - x[0]
     R = current.R
-    #     c      c k
-    A = np.array([[f[0], 0.0], [f[1], 0.0], [f[2], f[3]], [f[4], 0.0], [f[5], 0.0]])
-    b = np.array([d[0], d[1], d[2], d[3] / R, d[4] / R])
-    centre = np.array([current.c, current.c * current.k])
     w = np.sqrt(prior)
-    theta = np.linalg.lstsq(np.vstack([A, w * np.eye(2)]), np.concatenate([b, w * centre]),
-                            rcond=None)[0]  # fmt: skip
-    c = float(np.clip(theta[0], nominal.c / RANGE, nominal.c * RANGE))
-    k = float(np.clip(theta[1] / c, max(1.0 + 1e-3, nominal.k / RANGE), nominal.k * RANGE))
+    if abs(current.c * f[3]) >= MIN_MOTION:
+        #     c      c k
+        A = np.array([[f[0], 0.0], [f[1], 0.0], [f[2], f[3]], [f[4], 0.0], [f[5], 0.0]])
+        b = np.array([d[0], d[1], d[2], d[3] / R, d[4] / R])
+        centre = np.array([current.c, current.c * current.k])
+        theta = np.linalg.lstsq(np.vstack([A, w * np.eye(2)]), np.concatenate([b, w * centre]),
+                                rcond=None)[0]  # fmt: skip
+        c_fit, k_fit = float(theta[0]), float(theta[1] / theta[0])
+    else:
+        # Too little heading change that k makes (ϑ, ϕ near 0): k is not seen; c alone, from
+        # every row, k held (the ψ row with its k part known).
+        a_c = np.array([f[0], f[1], f[2] + current.k * f[3], f[4], f[5]])
+        b = np.array([d[0], d[1], d[2], d[3] / R, d[4] / R])
+        c_fit = float((a_c @ b + prior * current.c) / (a_c @ a_c + prior))
+        k_fit = current.k
+    c = float(np.clip(c_fit, nominal.c / RANGE, nominal.c * RANGE))
+    k = float(np.clip(k_fit, max(1.0 + 1e-3, nominal.k / RANGE), nominal.k * RANGE))
     if not (np.isfinite(c) and np.isfinite(k)):
         return None
     return replace(current, c=c, k=k)

@@ -99,8 +99,6 @@ PREDICT_STEPS = 4
 #: With ``handover``, an error to the plan beyond this share of ``tracking_tolerance`` brakes
 #: the robot to rest and hands it over (the gate itself is not reached).
 BRAKE_SHARE = 0.5
-#: Rotor speeds below this are at rest for the brake [rad/s].
-STILL = 1e-3
 #: The model is fitted to the measurements of this much real time (``adapt_model``) [s].
 ADAPT_WINDOW = 0.3
 
@@ -360,7 +358,7 @@ class RealtimeController:
         u = np.sign(u) * np.maximum(np.abs(u) - a, 0.0)
         self._brake = (x.copy(), u, t)
         self._ref, self._u, self._d = ref, u, np.zeros(2)
-        if np.any(u != 0.0) or np.abs(q).max() > STILL:
+        if np.any(u != 0.0):  # (the encoders never read 0 under command noise: the command)
             self._rest.clear()
             self._still = t
             return u

@@ -112,6 +112,9 @@ RATIO_FLOOR, RATIO_DECAY = 1e-3, 0.5
 #: nonholonomic), so with a deviation of a few per cent of the planned motion it cannot
 #: contract below a few 1e-3 (campaign case 0: 5e-3 off, the next minimum-time plan 0.1 away).
 APPROACH = 0.03
+#: With ``stall``: the plans of a window must bring the error to the goal below this × the best
+#: before them, or the loop fails (it cycles or diverges).
+STALL_PROGRESS = 0.9
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
@@ -301,6 +304,7 @@ def steer_receding(
     timing: TimingOptions | None = None,
     time_scale: float | None = None,
     resume: Playback | None = None,
+    stall: int = 0,
 ) -> FeedbackResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal``: plan, track, measure,
     re-plan (see the module docstring).
@@ -332,6 +336,10 @@ def steer_receding(
         The run so far (the real-time loop's, :mod:`~sphere_rotors.simulation.realtime`): the
         plant is not reset, ``start`` is the estimate where it stopped, and the result's run
         begins with ``resume``.
+    stall : int
+        With ``stall`` > 0, a loop whose error to the goal at the start of its last ``stall``
+        plans came no lower than :data:`STALL_PROGRESS` × its best before them fails there
+        (it cycles or diverges); 0: only the plan budget ends it.
     """
     o = options or FeedbackOptions()
     bars = GateOptions() if gates is None else gates
@@ -355,11 +363,21 @@ def steer_receding(
     seg, horizon = 0, o.horizon
     ratio = 1.0  # receding loop: the plant's deviation per unit of planned motion (measured)
     untimed = 0  # receding loop: consecutive stretches that could not be timed
+    begun: list[float] = []  # the error to the goal at the start of every plan
     while _max_error(x, xg) > GOAL_SHARE * tolerance:
         if plan is None:
             if plans >= o.max_replans:
                 status, message = Status.MAX_ITERATIONS, f"plan budget exhausted ({plans} plans)"
                 break
+            begun.append(_max_error(x, xg))
+            if stall and len(begun) > stall:
+                best, recent = min(begun[:-stall]), begun[-stall:]
+                if min(recent) > STALL_PROGRESS * best:
+                    status = Status.FAILED
+                    message = (f"no progress in {stall} plans: the error to the goal stayed in "
+                               f"[{min(recent):.3g}, {max(recent):.3g}], best before "
+                               f"{best:.3g} (the loop cycles or diverges)")  # fmt: skip
+                    break
             # A plan that moved nothing the goal needs (the rule aimed within the planner's tol):
             # the final correction aims at the goal itself.
             stuck = bool(logs) and logs[-1].step < tol
