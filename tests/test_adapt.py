@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sphere_rotors.control.adapt import fit_model
+from sphere_rotors.control.adapt import RANGE, STEP, fit_model
 from sphere_rotors.planning.model import inputs_from_rotor_speeds, state_derivative
 from sphere_rotors.planning.params import RobotParams
 
@@ -37,12 +37,27 @@ def motion(x0, duration=0.3, n=61, params=TRUE, drive=speeds):
     return t, sol.y.T, drive(t)
 
 
+def refit(t, x, q, current, nominal, times=4):
+    """Fits in a row on the same window (the controller fits every re-plan; one moves the model
+    by at most STEP)."""
+    for _ in range(times):
+        current = fit_model(t, x, q, current, nominal)
+        assert current is not None
+    return current
+
+
+def test_one_fit_moves_the_model_by_at_most_step():
+    t, x, q = motion([0.4, -0.3, 0.5, 0.0, 0.0])
+    wrong = replace(TRUE, k=0.5 * TRUE.k)
+    fit = fit_model(t, x, q, wrong, wrong)
+    assert fit is not None and fit.k == pytest.approx(STEP * wrong.k)
+
+
 @pytest.mark.parametrize("x0", [[0.4, -0.3, 0.5, 0.0, 0.0], [-0.6, 0.5, -2.0, 1.0, 2.0]])
 def test_a_wrong_model_is_fitted_to_the_true_one(x0):
     t, x, q = motion(x0)
     wrong = replace(TRUE, k=0.5 * TRUE.k, c=1.2 * TRUE.c)
-    fit = fit_model(t, x, q, wrong, wrong)
-    assert fit is not None
+    fit = refit(t, x, q, wrong, wrong)
     assert fit.k == pytest.approx(TRUE.k, rel=2e-3)
     assert fit.c == pytest.approx(TRUE.c, rel=2e-3)
     assert fit.R == TRUE.R  # only k and c are fitted
@@ -70,11 +85,9 @@ def test_no_fit_without_motion_or_near_the_singular_line():
 def test_the_fit_stays_within_range_of_the_nominal_model():
     t, x, q = motion([0.4, -0.3, 0.5, 0.0, 0.0])
     nominal = replace(TRUE, k=TRUE.k / 4)
-    fit = fit_model(t, x, q, nominal, nominal)
-    assert fit is not None and fit.k == pytest.approx(nominal.k * 3)
+    assert refit(t, x, q, nominal, nominal).k == pytest.approx(nominal.k * RANGE)
     nominal = replace(TRUE, c=TRUE.c / 10)
-    fit = fit_model(t, x, q, nominal, nominal)
-    assert fit is not None and fit.c == pytest.approx(nominal.c * 3)
+    assert refit(t, x, q, nominal, nominal).c == pytest.approx(nominal.c * RANGE)
 
 
 def test_k_is_held_where_the_motion_does_not_show_it():
@@ -83,6 +96,6 @@ def test_k_is_held_where_the_motion_does_not_show_it():
     t, x, q = motion([0.0, 0.0, 0.5, 0.0, 0.0], drive=one_pair)
     assert np.ptp(x[:, 1]) > 0.1 and np.ptp(x[:, 2]) < 1e-9  # it rolled; no heading turned
     wrong = replace(TRUE, k=2.0, c=1.3 * TRUE.c)
-    fit = fit_model(t, x, q, wrong, wrong)
-    assert fit is not None and fit.k == 2.0
+    fit = refit(t, x, q, wrong, wrong)
+    assert fit.k == 2.0
     assert fit.c == pytest.approx(TRUE.c, rel=1e-3)

@@ -134,16 +134,18 @@ def test_the_realtime_loop_reaches_the_goal_and_reports_its_timing(run):
     moving = [r for r in cl.replans if not r.correction]
     assert moving, "no re-plan from the moving state"
     budget = FeedbackOptions().budget
+    cap = FeedbackOptions().replan_iterations
+    assert cap > 0  # the budget as an iteration cap: reproducible
     for r in moving:
         # Planned from the state predicted one budget ahead, in effect then and only then.
         assert r.effective == pytest.approx(r.time + budget)
-        assert not (r.taken and r.overrun)
-        assert r.cpu_seconds <= budget or not r.taken
-    assert cl.overruns == sum(r.status is Status.OVER_BUDGET for r in cl.replans)
+        assert not r.overrun and r.iterations <= cap
+    # Over the budget on this machine: counted, not acted on.
+    assert cl.late == sum(r.cpu_seconds > budget for r in cl.replans)
     # The first plan, the re-plans taken, and the final approach's plans from rest (if any).
     assert cl.iterations["plans"] == 1 + sum(r.taken for r in cl.replans) + cl.corrections
     summary = cl.summary()
-    for key in ("replan_ms_median", "replan_ms_p99", "overruns", "realtime_factor",
+    for key in ("replan_ms_median", "replan_ms_p99", "overruns", "late", "realtime_factor",
                 "time_ratio", "open_loop_time", "controller_cpu"):  # fmt: skip
         assert key in summary, key
     assert math.isfinite(cl.time_ratio) and cl.time_ratio > 0.5
@@ -152,9 +154,10 @@ def test_the_realtime_loop_reaches_the_goal_and_reports_its_timing(run):
 
 @pytest.mark.slow
 def test_over_budget_replans_leave_the_current_plan_running():
-    """A budget no solve fits in: every moving re-plan overruns, none is taken, and the first
-    plan (from rest, made before the motion) is tracked to the goal all the same."""
-    cl = realtime(budget=1e-5).closed_loop
+    """With the budget as measured CPU (``replan_iterations = 0``), a budget no solve fits in:
+    every moving re-plan overruns, none is taken, and the first plan (from rest, made before
+    the motion) is tracked to the goal all the same."""
+    cl = realtime(budget=1e-5, replan_iterations=0, replan_deviation=0.0).closed_loop
     moving = [r for r in cl.replans if not r.correction]
     assert moving and all(r.overrun and not r.taken for r in moving)
     assert cl.overruns == len(moving)
@@ -172,3 +175,14 @@ def test_a_loop_that_loses_its_plan_ends_at_once_with_the_cause():
     assert cl.status is Status.FAILED and "lost its plan" in cl.message, cl.message
     assert cl.duration < 0.1 * cl.open_loop_time
     assert not cl.passed
+
+
+@pytest.mark.slow
+def test_the_realtime_loop_is_reproducible():
+    """With the budget as an iteration cap (the default) the same scenario gives the same run,
+    whatever the machine's load: the measured CPU is reported, never acted on."""
+    a, b = (realtime(replan_deviation=0.0).closed_loop for _ in range(2))
+    assert a.replans and len(a.replans) == len(b.replans)
+    assert [r.taken for r in a.replans] == [r.taken for r in b.replans]
+    np.testing.assert_array_equal(a.trace.state, b.trace.state)
+    assert a.final_state == b.final_state

@@ -18,7 +18,7 @@ current model with a weight (the prior), give the fitted model. The window must 
 (its integrals above :data:`MIN_MOTION`) and stay off the singular line (``|cos ϑ|``,
 ``|cos ϕ|`` above :data:`MIN_COS`): else no fit. k shows only in the heading turned by
 ``c k ∫ (sec ϕ tan ϑ a_2 − sin ϕ a_1)``, which vanishes near ϑ = ϕ = 0: below
-:data:`MIN_MOTION` of it k is held and c alone fitted (a campaign case's k went 4.1 → 10.2 on
+:data:`MIN_MOTION` of it k is held and c alone fitted from the other rows (a campaign case's k went 4.1 → 10.2 on
 such a window). State order (ϑ, ϕ, ψ, x, y).
 """
 
@@ -38,6 +38,8 @@ MIN_MOTION = 0.05
 MIN_COS = 0.2
 #: Fitted parameters stay within this factor of the nominal ones (and k > 1, (12)).
 RANGE = 3.0
+#: One fit changes k or c by at most this factor.
+STEP = 1.5
 
 
 def fit_model(times: NDArray[np.float64], states: NDArray[np.float64],
@@ -81,7 +83,7 @@ def fit_model(times: NDArray[np.float64], states: NDArray[np.float64],
     d = x[-1] - x[0]
     R = current.R
     w = np.sqrt(prior)
-    if abs(current.c * f[3]) >= MIN_MOTION:
+    if abs(current.k * current.c * f[3]) >= MIN_MOTION:
         #     c      c k
         A = np.array([[f[0], 0.0], [f[1], 0.0], [f[2], f[3]], [f[4], 0.0], [f[5], 0.0]])
         b = np.array([d[0], d[1], d[2], d[3] / R, d[4] / R])
@@ -91,11 +93,15 @@ def fit_model(times: NDArray[np.float64], states: NDArray[np.float64],
         c_fit, k_fit = float(theta[0]), float(theta[1] / theta[0])
     else:
         # Too little heading change that k makes (ϑ, ϕ near 0): k is not seen; c alone, from
-        # every row, k held (the ψ row with its k part known).
-        a_c = np.array([f[0], f[1], f[2] + current.k * f[3], f[4], f[5]])
-        b = np.array([d[0], d[1], d[2], d[3] / R, d[4] / R])
+        # the rows without k (ψ's would carry k's error into c).
+        a_c = np.array([f[0], f[1], f[4], f[5]])
+        b = np.array([d[0], d[1], d[3] / R, d[4] / R])
         c_fit = float((a_c @ b + prior * current.c) / (a_c @ a_c + prior))
         k_fit = current.k
+    # One window moves the model by at most STEP (a window's noise or an unmodelled fault must
+    # not throw it far), and never beyond RANGE of the nominal one.
+    c_fit = float(np.clip(c_fit, current.c / STEP, current.c * STEP))
+    k_fit = float(np.clip(k_fit, current.k / STEP, current.k * STEP))
     c = float(np.clip(c_fit, nominal.c / RANGE, nominal.c * RANGE))
     k = float(np.clip(k_fit, max(1.0 + 1e-3, nominal.k / RANGE), nominal.k * RANGE))
     if not (np.isfinite(c) and np.isfinite(k)):

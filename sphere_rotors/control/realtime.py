@@ -63,6 +63,7 @@ from ..planning.optimal.replan import (
     shifted_guess,
     violation,
 )
+from ..planning.optimal.transcription import MAX_ITERATIONS
 from ..planning.params import RobotParams
 from ..planning.plan import Plan
 from ..planning.results import Ended
@@ -225,9 +226,15 @@ class RealtimeController:
         self.tolerance, self.goal_share, self.lead = tolerance, goal_share, lead
         self.ctrl_limit, self.handover = ctrl_limit, handover
         self.handed_over = False
-        self.replan_options = ReplanOptions(solver=options.solver,
-                                            intervals=options.replan_intervals,
-                                            budget=SOLVE_SHARE * options.budget)  # fmt: skip
+        # The budget as an iteration cap (reproducible: the same run gives the same plans), or
+        # as the measured CPU (a solve over its share stops; a plan later than the budget is
+        # not taken: what a robot's computer would do, but the outcome then depends on the
+        # machine's load).
+        cap = options.replan_iterations
+        self.replan_options = ReplanOptions(
+            solver=options.solver, intervals=options.replan_intervals,
+            budget=math.inf if cap else SOLVE_SHARE * options.budget,
+            max_iterations=cap or MAX_ITERATIONS)  # fmt: skip
         self.records: list[ReplanRecord] = []
         self.cpu_seconds = 0.0  # everything step() computed
         self.finished = False
@@ -262,7 +269,7 @@ class RealtimeController:
         """Before the motion: the re-plan from rest at the start (the first warm start's source,
         its clock at 0) and the warm solver built and run once (what a robot does at boot)."""
         x0 = np.asarray(plan.start)
-        cold = replace(self.replan_options, budget=math.inf)
+        cold = replace(self.replan_options, budget=math.inf, max_iterations=MAX_ITERATIONS)
         first = replan(x0, np.zeros(2), self.goal, self.params, self.limits, cold,
                        motion=self.motion)  # fmt: skip
         if first.converged:
@@ -501,7 +508,7 @@ class RealtimeController:
             else:
                 track = _Track(plan, 1.0, t + lag, o, self.lead, WINDOW)
                 cpu = time.process_time() - began
-                if cpu > o.budget:
+                if cpu > o.budget and not o.replan_iterations:
                     status = Status.OVER_BUDGET
                     why = f"{res.message}; with the plan and gains {cpu:.3g} CPU s > the budget"
                 else:

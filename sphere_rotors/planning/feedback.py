@@ -145,6 +145,10 @@ class FeedbackOptions(Options):
         help="re-plan when the mean error to the plan over a period exceeds this (0: always)",
     )  # fmt: skip
     adapt_model: bool = option(True, help="fit the planner's k and c to the motion (real-time)")
+    replan_iterations: int = option(
+        10, ge=0, le=10_000,
+        help="a re-plan's solver iterations (its budget, reproducible; 0: the measured CPU)",
+    )  # fmt: skip
 
     def weights(self) -> tuple[NDArray[np.float64], ...]:
         """``Q`` (5, 5), ``R`` (2, 2) on δq, ``R_v`` (2, 2) on its rate, and the end weights

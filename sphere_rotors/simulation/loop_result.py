@@ -182,6 +182,13 @@ class RealtimeResult(FeedbackResult):
         return sum(r.overrun for r in self.replans)
 
     @property
+    def late(self) -> int:
+        """Re-plans whose measured CPU exceeded the budget (with ``replan_iterations`` they are
+        taken all the same: on this machine they would have come late)."""
+        b = self.budget
+        return sum(r.cpu_seconds > b for r in self.replans) if b == b else 0
+
+    @property
     def realtime_factor(self) -> float:
         """Controller CPU / executed motion time (≤ 1: it keeps up with the robot on one core)."""
         return self.controller_cpu / self.duration if self.duration > 0 else math.nan
@@ -210,6 +217,8 @@ class RealtimeResult(FeedbackResult):
         Figure("replan_iterations_median", "iterations", "median solver iterations of a re-plan",
                clock=True),
         Figure("overruns", "re-plans", "re-plans over the compute budget (plan not taken)",
+               clock=True),
+        Figure("late", "re-plans", "re-plans whose measured CPU exceeded the budget",
                clock=True),
         Figure("budget", "CPU s", "compute budget of one re-plan"),
         Figure("controller_cpu", "CPU s", "controller CPU during the motion", clock=True),
