@@ -46,6 +46,7 @@ os.environ.setdefault("SPHERE_ROTORS_PLAN_WORKERS", "1")
 
 import numpy as np
 
+from sphere_rotors.compiled import BUILDS
 from sphere_rotors.io.scenario_files import load_scenario
 from sphere_rotors.planning.optimal.motion import plan_fastest
 from sphere_rotors.planning.optimal.replan import (
@@ -68,18 +69,29 @@ CASES = (
 )
 SEED = 33
 STATE_SIGMA, SPEED_SIGMA = 1e-3, 0.5
-#: (label, solver, max_iterations, warm)
+#: (label, warm, ReplanOptions fields): the solvers on CasADi's virtual machine ("VM", the
+#: setting before the compiled functions), then on the functions compiled with the system C
+#: compiler ("C": ReplanOptions.compiled, the default; uncompiled where there is no compiler).
+VM = {"compiled": False}
 CANDIDATES = (
-    ("ipopt exact  cold", "ipopt", 250, False),
-    ("ipopt exact  warm", "ipopt", 250, True),
-    ("ipopt lbfgs  cold", "ipopt-lbfgs", 250, False),
-    ("ipopt lbfgs  warm", "ipopt-lbfgs", 250, True),
-    ("fatrop       cold", "fatrop", 250, False),
-    ("fatrop       warm", "fatrop", 250, True),
-    ("sqp hpipm    warm", "sqp-hpipm", 50, True),
-    ("sqp hpipm    rti", "sqp-hpipm", 1, True),
-    ("sqp osqp     rti", "sqp-osqp", 1, True),
+    ("ipopt exact  cold VM", False, {"solver": "ipopt", **VM}),
+    ("ipopt exact  warm VM", True, {"solver": "ipopt", **VM}),
+    ("ipopt lbfgs  warm VM", True, {"solver": "ipopt-lbfgs", **VM}),
+    ("fatrop       cold VM", False, {"solver": "fatrop", **VM}),
+    ("fatrop       warm VM", True, {"solver": "fatrop", **VM}),
+    ("ipopt exact  cold C", False, {"solver": "ipopt"}),
+    ("ipopt exact  warm C", True, {"solver": "ipopt"}),
+    ("ipopt lbfgs  warm C", True, {"solver": "ipopt-lbfgs"}),
+    ("fatrop       cold C", False, {"solver": "fatrop"}),
+    ("fatrop       warm C", True, {"solver": "fatrop"}),
+    ("ipopt exact  warm C 1e-5", True, {"solver": "ipopt", "tol": 1e-5}),
+    ("fatrop       warm C 1e-5", True, {"solver": "fatrop", "tol": 1e-5}),
+    ("sqp hpipm    warm C", True, {"solver": "sqp-hpipm", "max_iterations": 50}),
+    ("sqp hpipm    rti C", True, {"solver": "sqp-hpipm", "max_iterations": 1}),
+    ("sqp osqp     rti C", True, {"solver": "sqp-osqp", "max_iterations": 1}),
 )
+#: The same candidate on the virtual machine, for the "vs VM" column.
+BASELINE = {lab: lab.split(" C")[0] + " VM" for lab, *_ in CANDIDATES if " C" in lab}
 REFERENCE = CANDIDATES[0][0]
 
 
@@ -123,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown case(s) {sorted(unknown)}; known: {', '.join(c[0] for c in CASES)}")
     rng = np.random.default_rng(SEED)
     stats = {label: Stats() for label, *_ in CANDIDATES}
+    built: dict[str, tuple[float, float]] = {}
     print(f"# scripts/bench_replan.py --every {args.every} --intervals {args.intervals} "
           f"--cases {args.cases}")  # fmt: skip
     print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.machine()}, "
@@ -132,20 +145,16 @@ def main(argv: list[str] | None = None) -> int:
     for name, robot, start, open_loop, todo in problems(args.every, rng, names):
         p, lim = robot.planner_params, robot.time_limits()
 
-        def solve(x, q, solver, it, guess=None, p=p, lim=lim) -> ReplanResult:
-            opts = ReplanOptions(solver=solver, intervals=args.intervals, max_iterations=it)
+        def solve(x, q, fields, guess=None, p=p, lim=lim) -> ReplanResult:
+            opts = ReplanOptions(intervals=args.intervals, **fields)
             return replan(x, q, ORIGIN, p, lim, opts, guess=guess)
 
-        base = solve(np.asarray(start), np.zeros(2), "ipopt", 250)
-        # Build (and warm up) every solver before anything is timed.
-        for _, solver, it, warm in CANDIDATES:
-            solve(
-                np.asarray(start),
-                np.zeros(2),
-                solver,
-                it,
-                shifted_guess(base, 0.0) if warm else None,
-            )
+        base = solve(np.asarray(start), np.zeros(2), VM)
+        # Build (and warm up) every solver before anything is timed; compilations are timed.
+        for label, warm, fields in CANDIDATES:
+            wall, child = time.monotonic(), os.times().children_user
+            solve(np.asarray(start), np.zeros(2), fields, shifted_guess(base, 0.0) if warm else None)  # fmt: skip
+            built[label] = (time.monotonic() - wall, os.times().children_user - child)
         print(f"# {name}: open loop {open_loop.method} {open_loop.plan.duration:.3f} s; "
               f"re-plan from rest {base.duration:.3f} s ({base.status.value}); {len(todo)} re-plans")  # fmt: skip
         previous = {label: base for label, *_ in CANDIDATES}
@@ -153,16 +162,17 @@ def main(argv: list[str] | None = None) -> int:
         for _t, x, q in todo:
             n_problems += 1
             results = {}
-            for label, solver, it, warm in CANDIDATES:
+            for label, warm, fields in CANDIDATES:
                 guess = None
                 if warm:
                     try:
                         guess = shifted_guess(previous[label], args.every, x, q)
                     except ReplanError:  # that plan ended within the period: the reference's
                         guess = shifted_guess(ref_prev, args.every, x, q)
-                results[label] = solve(x, q, solver, it, guess)
+                results[label] = solve(x, q, fields, guess)
             ref = results[REFERENCE]
-            for label, _, it, _ in CANDIDATES:
+            for label, _, fields in CANDIDATES:
+                it = fields.get("max_iterations", 250)
                 r = results[label]
                 s = stats[label]
                 viol = violation(r, p, lim) if np.all(np.isfinite(r.guess.w)) else math.inf
@@ -178,18 +188,29 @@ def main(argv: list[str] | None = None) -> int:
                 previous[label] = r if ok else ref_prev
             ref_prev = ref if ref.converged else ref_prev
     ref_median = statistics.median(stats[REFERENCE].cpu)
+    print("# solvers built (the first case): wall s / compiler CPU s (a child process, not in "
+          "process_time); 0 compiler CPU: uncompiled or loaded from the cache")  # fmt: skip
+    for label, (wall, child) in built.items():
+        if wall > 1.0:
+            print(f"#   {label}: {wall:.1f} / {child:.1f}")
+    builds = ", ".join(f"{k} {'cached' if b.cached else f'compiled {b.seconds:.1f} s'}"
+                       for k, b in BUILDS.items()) or "none (no compiler)"  # fmt: skip
+    print(f"# compiled libraries: {builds}")
     print(
         f"# {n_problems} re-plans; CPU of the solver call; p99 of {n_problems} is about their "
-        "largest; ratio = median / the reference's median (ipopt exact cold)"
+        f"largest; ratio = median / the reference's median ({REFERENCE}); vs VM = median / the "
+        "same candidate's on CasADi's virtual machine"
     )
-    print(f"{'candidate':20s} {'median ms':>9s} {'p99 ms':>8s} {'ratio':>6s} {'iters':>6s} "
-          f"{'success':>8s} {'viol med':>9s} {'|ΔT|/T med':>10s}")  # fmt: skip
+    print(f"{'candidate':26s} {'median ms':>9s} {'p99 ms':>8s} {'ratio':>6s} {'vs VM':>6s} "
+          f"{'iters':>6s} {'success':>8s} {'viol med':>9s} {'|ΔT|/T med':>10s}")  # fmt: skip
     for label, *_ in CANDIDATES:
         s = stats[label]
         med = statistics.median(s.cpu)
         p99 = float(np.percentile(s.cpu, 99))
         te = statistics.median(s.t_error) if s.t_error else math.nan
-        print(f"{label:20s} {1e3 * med:9.1f} {1e3 * p99:8.1f} {med / ref_median:6.2f} "
+        vm = BASELINE.get(label)
+        vs = f"{med / statistics.median(stats[vm].cpu):6.2f}" if vm in stats else f"{'-':>6s}"
+        print(f"{label:26s} {1e3 * med:9.1f} {1e3 * p99:8.1f} {med / ref_median:6.2f} {vs} "
               f"{statistics.median(s.iterations):6.0f} {sum(s.ok):3d}/{len(s.ok):<4d} "
               f"{statistics.median(s.violation):9.1e} {te:10.1e}")  # fmt: skip
     return 0

@@ -51,7 +51,7 @@ ALLOWED = {
     },
 }
 #: Top-level modules that are not a layer of their own.
-BASE_MODULES = {"version", "extras", "interrupts"}
+BASE_MODULES = {"version", "extras", "interrupts", "compiled"}
 #: What the paper's mathematics may not touch: MuJoCo, the viewer and video, the cluster, the
 #: result store, and files.
 PLANNING_FORBIDDEN_IMPORTS = {"mujoco", "rerun", "mediapy", "dask", "distributed", "pyarrow",

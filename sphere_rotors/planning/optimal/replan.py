@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ...compiled import compiled_nlpsol
 from ...interrupts import solve_interruptibly
 from ..motion_options import SOLVERS
 from ..orientation import orientation_matrix
@@ -90,18 +91,31 @@ class ReplanOptions:
     budget : float
         CPU seconds one solve may take (``inf``: no limit). IPOPT stops itself at it
         (``max_cpu_time``); the other solvers are judged after the solve.
+    tol : float
+        The solver's convergence tolerance (IPOPT, FATROP ``tol``; sqpmethod ``tol_du``).
+    compiled : bool
+        Evaluate the NLP's functions as machine code compiled with the system C compiler and
+        cached on disk (:func:`~sphere_rotors.compiled.compiled_nlpsol`: the same solution to
+        rounding, 1.5-2 × faster); without a compiler, or False, CasADi's virtual machine.
     """
 
     solver: str = "ipopt"
     intervals: int = 24
     max_iterations: int = MAX_ITERATIONS
     budget: float = math.inf
+    tol: float = IPOPT["tol"]
+    compiled: bool = True
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise ReplanError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
         if not (isinstance(self.intervals, int) and 4 <= self.intervals <= 200):
             raise ReplanError(f"intervals must be an integer in [4, 200], got {self.intervals!r}")
+        t = self.tol
+        if isinstance(t, bool) or not isinstance(t, int | float) or not 0 < t < 1:
+            raise ReplanError(f"tol must be a number in (0, 1), got {self.tol!r}")
+        if not isinstance(self.compiled, bool):
+            raise ReplanError(f"compiled must be true or false, got {self.compiled!r}")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
             raise ReplanError(f"max_iterations must be an integer ≥ 1, got {self.max_iterations!r}")
         b = self.budget
@@ -222,29 +236,32 @@ def _conj_product(ca, a, b):
     return _quat_product(ca, ca.vertcat(a[0], -a[1], -a[2], -a[3]), b)
 
 
-@functools.lru_cache(maxsize=16)
-def _solver(n: int, name: str, warm: bool, max_iterations: int, budget: float):
-    """The CasADi solver of :func:`_nlp` for ``name``, built once per process per setting."""
+@functools.lru_cache(maxsize=32)
+def _solver(n: int, name: str, warm: bool, max_iterations: int, budget: float,
+            tol: float = IPOPT["tol"], compiled: bool = False):  # fmt: skip
+    """The CasADi solver of :func:`_nlp` for ``name``, built once per process per setting
+    (``compiled``: on the functions compiled to machine code where a C compiler is found)."""
     import casadi as ca
+
+    def nlpsol(*args):
+        return compiled_nlpsol(*args) if compiled else solve_interruptibly(ca.nlpsol, *args)
 
     nlp, eq, _, _ = _nlp(n)
     common = {"print_time": 0, "expand": True}
     if name.startswith("ipopt"):
-        ipopt = {**IPOPT, "print_level": 0, "sb": "yes", "max_iter": max_iterations}
+        ipopt = {**IPOPT, "print_level": 0, "sb": "yes", "max_iter": max_iterations, "tol": tol}
         if name == "ipopt":  # the exact Hessian: a warm start keeps its value
             del ipopt["hessian_approximation"], ipopt["limited_memory_max_history"]
         if warm:
             ipopt.update(WARM)
         if math.isfinite(budget):
             ipopt["max_cpu_time"] = float(budget)
-        return solve_interruptibly(
-            ca.nlpsol, f"replan_{name.replace('-', '_')}", "ipopt", nlp, {**common, "ipopt": ipopt}
-        )
+        return nlpsol(f"replan_{name.replace('-', '_')}", "ipopt", nlp, {**common, "ipopt": ipopt})
     if name == "fatrop":
         opts = {**common, "structure_detection": "auto", "equality": eq,
-                "fatrop": {"print_level": 0, "max_iter": max_iterations, "tol": IPOPT["tol"],
+                "fatrop": {"print_level": 0, "max_iter": max_iterations, "tol": tol,
                            **({"mu_init": 1e-4, "bound_push": 1e-7} if warm else {})}}  # fmt: skip
-        return solve_interruptibly(ca.nlpsol, "replan_fatrop", "fatrop", nlp, opts)
+        return nlpsol("replan_fatrop", "fatrop", nlp, opts)
     qp = name.split("-", 1)[1]
     qp_opts: dict = {}
     if qp == "osqp":
@@ -253,9 +270,9 @@ def _solver(n: int, name: str, warm: bool, max_iterations: int, budget: float):
         qp_opts = {"print_iter": False, "print_header": False, "print_info": False}
     opts = {**common, "qpsol": qp, "max_iter": max_iterations, "print_header": False,
             "print_iteration": False, "print_status": False, "convexify_strategy": "regularize",
-            "tol_pr": 1e-8, "tol_du": IPOPT["tol"], "error_on_fail": False,
+            "tol_pr": 1e-8, "tol_du": tol, "error_on_fail": False,
             "qpsol_options": {**qp_opts, "error_on_fail": False}}  # fmt: skip
-    return solve_interruptibly(ca.nlpsol, f"replan_sqp_{qp}", "sqpmethod", nlp, opts)
+    return nlpsol(f"replan_sqp_{qp}", "sqpmethod", nlp, opts)
 
 
 def call_solver(solver, args: dict) -> tuple[dict, dict, float]:
@@ -377,7 +394,8 @@ def replan(
     warm = guess is not None
     g0 = guess if guess is not None else cold_guess(xs, qdot, xg, params, limits, opts, mo)
     nlp_g = _nlp(n)
-    solver = _solver(n, opts.solver, warm, opts.max_iterations, float(opts.budget))
+    solver = _solver(n, opts.solver, warm, opts.max_iterations, float(opts.budget),
+                     float(opts.tol), opts.compiled)  # fmt: skip
     args = {"x0": np.clip(g0.w, pr.lbx, pr.ubx), "p": pr.p, "lbx": pr.lbx, "ubx": pr.ubx,
             "lbg": nlp_g[2], "ubg": nlp_g[3]}  # fmt: skip
     if warm and g0.lam_g is not None:
