@@ -62,7 +62,9 @@ def test_the_compiled_solver_finds_the_uncompiled_solution_and_its_library_is_ca
 
 
 @pytest.mark.parametrize("how", ["no compiler", "switched off", "compiler fails"])
-def test_without_a_working_compiler_the_solver_is_the_uncompiled_one(how, monkeypatch, capfd, cache):
+def test_without_a_working_compiler_the_solver_is_the_uncompiled_one(
+    how, monkeypatch, capfd, cache
+):
     if how == "no compiler":
         monkeypatch.setattr(compiled.shutil, "which", lambda _cmd: None)
         assert compiled.compiler() is None
