@@ -159,10 +159,13 @@ def _locked(path: Path):
 
 
 def _agree(plain: Any, fast: Any) -> bool:
-    """Whether both solvers' Jacobian and Hessian agree at a fixed point."""
+    """Whether both solvers have the same functions and these agree at a fixed point."""
     import numpy as np
 
-    for f in ("nlp_jac_g", "nlp_hess_l"):
+    names = plain.get_function()
+    if sorted(fast.get_function()) != sorted(names):
+        return False
+    for f in names:
         a, b = plain.get_function(f), fast.get_function(f)
         if a.n_in() != b.n_in() or a.n_out() != b.n_out():
             return False

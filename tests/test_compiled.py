@@ -115,3 +115,14 @@ def test_a_compiled_replan_is_the_uncompiled_one(solver):
     assert out[True].iterations == out[False].iterations
     np.testing.assert_allclose(out[True].guess.w, out[False].guess.w, rtol=0, atol=1e-9)
     assert abs(out[True].duration - out[False].duration) <= 1e-10
+
+
+@needs_compiler
+@pytest.mark.parametrize("solver", rp.SOLVERS)
+def test_every_replan_solver_is_built_on_compiled_functions(solver):
+    """Each plugin needs its own set of functions (IPOPT's L-BFGS no Hessian, sqpmethod ``nlp_fg``
+    and ``nlp_jac_fg``): all of them compiled."""
+    built = rp._solver(4, solver, True, rp.MAX_ITERATIONS, math.inf, 1e-6, True)
+    kinds = {f: built.get_function(f).class_name() for f in built.get_function()}
+    assert "nlp_hess_l" in kinds or solver == "ipopt-lbfgs"
+    assert set(kinds.values()) == {"External"}, kinds
