@@ -18,16 +18,22 @@ Solvers: IPOPT with the exact Hessian (the reference: ``ipopt cold``), IPOPT wit
 default planner's setting), FATROP (structure detection on the stage-wise order), CasADi's
 ``sqpmethod`` with HPIPM or OSQP, run to convergence (50 iterations at most) and as one real-time
 iteration (``rti``: ``max_iter`` 1; its point is judged by its constraint violation and the error
-of its T against the reference). CPU seconds of the solver call (``time.process_time``), in one
-process, with the solvers built before the timing starts.
+of its T against the reference); each on CasADi's virtual machine (``VM``, ``compiled=False``)
+and on its functions compiled with the system C compiler (``C``, the default,
+``sphere_rotors/compiled.py``), also with ``tol`` 1e-5 and an iteration cap of 40. CPU seconds
+of the solver call (``time.process_time``), in one process, with the solvers built before the
+timing starts; the build's wall time and the compiler's CPU (a child process) are printed once
+(0 when the library was in the cache).
 
 Printed per candidate: median and p99 CPU time [ms], the ratio of the median to the reference's
-median (same process), median iterations, success (the solver's own word, and for ``rti`` a
-violation ≤ 1e-3), the median violation, and the median |T − T_ref| / T_ref.
+median (same process), the ratio to the same candidate on the VM, median iterations, success
+(the solver's own word, and for ``rti`` a violation ≤ 1e-3), the median violation, and the median
+|T − T_ref| / T_ref.
 
 Usage::
 
     OPENBLAS_NUM_THREADS=1 SPHERE_ROTORS_PLAN_WORKERS=1 nice python scripts/bench_replan.py
+    python scripts/bench_replan.py --cases L1.5 --only fatrop,"ipopt exact" --intervals 16
 """
 
 from __future__ import annotations
@@ -86,6 +92,7 @@ CANDIDATES = (
     ("fatrop       warm C", True, {"solver": "fatrop"}),
     ("ipopt exact  warm C 1e-5", True, {"solver": "ipopt", "tol": 1e-5}),
     ("fatrop       warm C 1e-5", True, {"solver": "fatrop", "tol": 1e-5}),
+    ("fatrop       warm C it40", True, {"solver": "fatrop", "max_iterations": 40}),
     ("sqp hpipm    warm C", True, {"solver": "sqp-hpipm", "max_iterations": 50}),
     ("sqp hpipm    rti C", True, {"solver": "sqp-hpipm", "max_iterations": 1}),
     ("sqp osqp     rti C", True, {"solver": "sqp-osqp", "max_iterations": 1}),
@@ -128,13 +135,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--intervals", type=int, default=24)
     ap.add_argument("--cases", default=",".join(c[0] for c in CASES),
                     help="comma-separated cases (default: all)")  # fmt: skip
+    ap.add_argument("--only", default="", help="comma-separated words: the candidates whose "
+                    "label has one of them, and the reference (default: all)")  # fmt: skip
     args = ap.parse_args(argv)
+    words = [w for w in args.only.split(",") if w]
+    candidates = tuple(c for i, c in enumerate(CANDIDATES)
+                       if i == 0 or not words or any(w in c[0] for w in words))  # fmt: skip
     names = tuple(args.cases.split(","))
     unknown = set(names) - {c[0] for c in CASES}
     if unknown:
         ap.error(f"unknown case(s) {sorted(unknown)}; known: {', '.join(c[0] for c in CASES)}")
     rng = np.random.default_rng(SEED)
-    stats = {label: Stats() for label, *_ in CANDIDATES}
+    stats = {label: Stats() for label, *_ in candidates}
     built: dict[str, tuple[float, float]] = {}
     print(f"# scripts/bench_replan.py --every {args.every} --intervals {args.intervals} "
           f"--cases {args.cases}")  # fmt: skip
@@ -151,18 +163,18 @@ def main(argv: list[str] | None = None) -> int:
 
         base = solve(np.asarray(start), np.zeros(2), VM)
         # Build (and warm up) every solver before anything is timed; compilations are timed.
-        for label, warm, fields in CANDIDATES:
+        for label, warm, fields in candidates:
             wall, child = time.monotonic(), os.times().children_user
             solve(np.asarray(start), np.zeros(2), fields, shifted_guess(base, 0.0) if warm else None)  # fmt: skip
             built[label] = (time.monotonic() - wall, os.times().children_user - child)
         print(f"# {name}: open loop {open_loop.method} {open_loop.plan.duration:.3f} s; "
               f"re-plan from rest {base.duration:.3f} s ({base.status.value}); {len(todo)} re-plans")  # fmt: skip
-        previous = {label: base for label, *_ in CANDIDATES}
+        previous = {label: base for label, *_ in candidates}
         ref_prev = base
         for _t, x, q in todo:
             n_problems += 1
             results = {}
-            for label, warm, fields in CANDIDATES:
+            for label, warm, fields in candidates:
                 guess = None
                 if warm:
                     try:
@@ -171,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
                         guess = shifted_guess(ref_prev, args.every, x, q)
                 results[label] = solve(x, q, fields, guess)
             ref = results[REFERENCE]
-            for label, _, fields in CANDIDATES:
+            for label, _, fields in candidates:
                 it = fields.get("max_iterations", 250)
                 r = results[label]
                 s = stats[label]
@@ -203,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"{'candidate':26s} {'median ms':>9s} {'p99 ms':>8s} {'ratio':>6s} {'vs VM':>6s} "
           f"{'iters':>6s} {'success':>8s} {'viol med':>9s} {'|ΔT|/T med':>10s}")  # fmt: skip
-    for label, *_ in CANDIDATES:
+    for label, *_ in candidates:
         s = stats[label]
         med = statistics.median(s.cpu)
         p99 = float(np.percentile(s.cpu, 99))
