@@ -3,16 +3,18 @@
 A solver built by ``nlpsol`` from an expanded (SX) problem evaluates its functions (the
 constraints, their Jacobian, the Hessian of the Lagrangian) in CasADi's virtual machine. Of a
 warm re-plan's 50 ms (:mod:`~sphere_rotors.planning.optimal.replan`, 24 stages), 20-30 ms were
-those evaluations, 1 ms a Hessian; compiled with ``-O1`` one takes 0.2 ms.
+those evaluations, 1.1 ms a Hessian; compiled with ``-O1`` one takes 0.2-0.4 ms (more under
+load: its 5 MB of machine code stream through a cache shared with other processes).
 :func:`compiled_nlpsol` builds the solver as usual, writes the C code of its functions
 (CasADi's code generator, the set ``generate_dependencies`` writes), compiles it into a shared
 library and builds the same solver on that library (``nlpsol(name, plugin, library)``).
 
 The library is cached in a folder under the user's cache (``$XDG_CACHE_HOME`` or ``~/.cache``,
 ``sphere_rotors/casadi``), named by a hash of the C code, the compiler and its flags, so a
-compilation is paid once per machine (40-80 s for a 24-stage re-plan's 10 MB of C, in a child
-process) and a later process only loads it (milliseconds). It is written under a temporary
-name and renamed, so concurrent processes never load half a file.
+compilation is paid once per machine and solver plugin (a 24-stage re-plan's 8-10 MB of C:
+25-45 s of compiler CPU in a child process, 40-150 s of wall time on a loaded 2-core machine)
+and a later process only loads it. One process compiles (a file lock), into a temporary name
+renamed when done, so concurrent processes never load half a file.
 
 Where anything is missing or goes wrong (no compiler on ``PATH``, ``SPHERE_ROTORS_COMPILE=0``, a
 failed compilation, a library that does not load or evaluates differently from the uncompiled
@@ -36,8 +38,8 @@ from typing import Any
 
 from .interrupts import solve_interruptibly
 
-#: The compiler's optimisation: ``-O1`` evaluates a re-plan's Hessian in 0.2 ms (``-O0``
-#: 0.4 ms; ``-O2`` compiles 1.5 × longer for a few per cent).
+#: The compiler's optimisation: with ``-O1`` a 24-stage re-plan's Hessian takes 0.21 ms and
+#: compiles in 41-94 s; ``-O0`` 0.34 ms, 21 s; ``-Os`` 195 s (one FATROP library, load 4-10).
 FLAGS: tuple[str, ...] = ("-O1",)
 #: ``SPHERE_ROTORS_COMPILE=0`` keeps every solver uncompiled.
 SWITCH = "SPHERE_ROTORS_COMPILE"

@@ -26,7 +26,8 @@ then runs with ``warm_start_init_point`` and an exact Hessian (an L-BFGS Hessian
 memory between solves). Solvers (:data:`~sphere_rotors.planning.motion_options.SOLVERS`): IPOPT with the exact Hessian, IPOPT with
 L-BFGS (the default planner's setting), FATROP, and CasADi's ``sqpmethod`` with the ``qrqp`` QP
 (one iteration of it is a real-time iteration). A compute budget (CPU seconds) ends a solve
-with the status ``over_budget`` instead of an exception.
+with the status ``over_budget`` instead of an exception. The solvers run on the NLP's functions
+compiled to machine code where a C compiler is found (:mod:`~sphere_rotors.compiled`).
 """
 
 from __future__ import annotations
@@ -96,7 +97,9 @@ class ReplanOptions:
     compiled : bool
         Evaluate the NLP's functions as machine code compiled with the system C compiler and
         cached on disk (:func:`~sphere_rotors.compiled.compiled_nlpsol`: the same solution to
-        rounding, 1.5-2 × faster); without a compiler, or False, CasADi's virtual machine.
+        rounding; a warm FATROP solve 0.56 × the CPU at moderate load, IPOPT 0.88 ×, both
+        about 1 × on a saturated machine); without a compiler, or False, CasADi's virtual
+        machine.
     """
 
     solver: str = "ipopt"
