@@ -234,7 +234,7 @@ class RealtimeController:
         self.replan_options = ReplanOptions(
             solver=options.solver, intervals=options.replan_intervals,
             budget=math.inf if cap else SOLVE_SHARE * options.budget,
-            max_iterations=cap or MAX_ITERATIONS)  # fmt: skip
+            max_iterations=cap or MAX_ITERATIONS, compiled=options.compiled)  # fmt: skip
         self.records: list[ReplanRecord] = []
         self.cpu_seconds = 0.0  # everything step() computed
         self.finished = False

@@ -145,6 +145,9 @@ class FeedbackOptions(Options):
         help="re-plan when the mean error to the plan over a period exceeds this (0: always)",
     )  # fmt: skip
     adapt_model: bool = option(True, help="fit the planner's k and c to the motion (real-time)")
+    compiled: bool = option(
+        False, help="re-plans on machine code from the C compiler (first build 40-150 s)"
+    )
     replan_iterations: int = option(
         10, ge=0, le=10_000,
         help="a re-plan's solver iterations (its budget, reproducible; 0: the measured CPU)",

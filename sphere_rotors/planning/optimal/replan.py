@@ -98,7 +98,8 @@ class ReplanOptions:
         Evaluate the NLP's functions as machine code compiled with the system C compiler and
         cached on disk (:func:`~sphere_rotors.compiled.compiled_nlpsol`: the same solution to
         rounding; a warm FATROP solve 0.56 × the CPU at moderate load, IPOPT 0.88 ×, both
-        about 1 × on a saturated machine); without a compiler, or False, CasADi's virtual
+        about 1 × on a saturated machine; the first build compiles for 40-150 s, so it is
+        opt-in: ``[feedback] compiled``); without a compiler, or False, CasADi's virtual
         machine.
     """
 
@@ -107,7 +108,7 @@ class ReplanOptions:
     max_iterations: int = MAX_ITERATIONS
     budget: float = math.inf
     tol: float = IPOPT["tol"]
-    compiled: bool = True
+    compiled: bool = False
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
