@@ -118,6 +118,13 @@ class SensorStream:
             heapq.heappush(self._pending, item)
         return out
 
+    @property
+    def next_time(self) -> float:
+        """The earliest time a call can sample a sensor or hand over a reading [s] (a caller
+        stepping faster than the sensors need not call before then)."""
+        due = min(self._due.values())
+        return min(due, self._pending[0][0]) if self._pending else due
+
     def _next(self, key: str, t: float, rate: float) -> float:
         """The next due time after ``t`` on the sensor's grid of period 1/rate."""
         due = self._due[key]

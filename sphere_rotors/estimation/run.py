@@ -9,8 +9,10 @@ the raw measurements' own error.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -18,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from ..planning.orientation import contact_angles_from_matrix
 from ..planning.params import ParameterError
+from ..planning.results import Figure
 from .eskf import Estimate, FilterOptions, nees
 from .estimator import Estimator, Reading
 from .sensors import Measurements, SensorSuite, Truth, measure
@@ -249,6 +252,48 @@ class AccuracyReport:
         if not (margin > 0 and np.isfinite(margin)):
             raise ParameterError(f"margin must be positive and finite, got {margin!r}")
         return margin * self.attitude_p99, margin * self.position_p99
+
+    @property
+    def samples(self) -> int:
+        return int(self.attitude_errors.size)
+
+    #: The figures a result states (a closed loop's ``estimator``), JSON-ready.
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("samples", "estimates", "estimates compared with the truth"),
+        Figure("attitude_rms", "rad", "RMS error angle of the estimate"),
+        Figure("attitude_p99", "rad", "99th percentile error angle"),
+        Figure("position_rms", "m", "RMS error distance of the estimate"),
+        Figure("position_p99", "m", "99th percentile error distance"),
+        Figure("raw_attitude_rms", "rad", "the attitude sensor's own RMS error angle"),
+        Figure("raw_position_rms", "m", "the position sensor's own RMS error distance",
+               optional=True),
+        Figure("bias_error", "rad/s", "largest per-axis gyro bias error at the end"),
+        Figure("nees_mean", "1", "mean NEES of the 8-dimensional error state (8: consistent)"),
+        Figure("tolerance", "rad, m", "what the estimate adds to a goal test (p99 angle, "
+               "distance)", source="tolerance()"),
+        Figure("step_cpu", "s", "mean CPU of one estimator update", clock=True),
+    )  # fmt: skip
+
+
+def accuracy_of(attitude_errors: ArrayLike, position_errors: ArrayLike, *,
+                raw_attitude: ArrayLike, raw_position: ArrayLike | None, bias_error: float,
+                nees_values: ArrayLike, step_cpu: float, runs: int = 1) -> AccuracyReport:  # fmt: skip
+    """An :class:`AccuracyReport` from errors gathered elsewhere (a closed loop's estimates
+    against MuJoCo's truth): the error angles [rad] and distances [m] of the estimates, the
+    raw readings' own error angles and distances, the bias error at the end, the NEES values."""
+    a, d = np.asarray(attitude_errors, float), np.asarray(position_errors, float)
+    if a.size == 0 or a.shape != d.shape:
+        raise ParameterError("accuracy: at least one estimate, as many angles as distances")
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v)))) if np.size(v) else math.nan  # noqa: E731
+    ne = np.asarray(nees_values, float)
+    return AccuracyReport(
+        runs=runs, attitude_rms=rms(a), position_rms=rms(d),
+        attitude_p99=float(np.quantile(a, 0.99)), position_p99=float(np.quantile(d, 0.99)),
+        raw_attitude_rms=rms(raw_attitude),
+        raw_position_rms=None if raw_position is None else rms(raw_position),
+        bias_error=float(bias_error), nees_mean=float(np.mean(ne)) if ne.size else math.nan,
+        step_cpu=float(step_cpu), attitude_errors=a, position_errors=d,
+    )  # fmt: skip
 
 
 def estimator_accuracy(truth: Truth, suite: SensorSuite, radius: float, seeds: ArrayLike,

@@ -507,5 +507,5 @@ def _result(loop: _Loop, xs, xg, x, status, message, plans, logs,
         iterations={"plans": plans, "stretches": len(logs)},
         final_state=final, errors=errors, estimate=tuple(map(float, x)),
         tracking_error=gates.max_error, gates=gates, checks=checks, tolerance=tolerance,
-        stretches=tuple(logs), trace=pb.trace, playback=pb,
+        stretches=tuple(logs), trace=pb.trace, playback=pb, estimator=run.estimator_accuracy(),
     )  # fmt: skip

@@ -13,19 +13,31 @@ Three kinds of fault:
   model): k, c, R, mass, centre-of-mass offset, a weak or saturating rotor pair, a slower servo;
 - **run-time disturbances** (applied at every control step of the MuJoCo run): rotor command
   noise, actuator lag, external pushes, a floor patch of another friction;
-- **state estimation** (what the closed loop sees; an open loop sees nothing): noise and delay.
+- **state estimation** (what the closed loop sees; an open loop sees nothing): either the raw
+  path (``estimator = "none"``: the true pose, delayed, plus white noise) or a sensor suite
+  (gyro with bias, attitude and position sensors at their own rates and delays) fused by the
+  error-state Kalman filter of :mod:`sphere_rotors.estimation` (``estimator = "eskf"``).
 """
 
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import dataclass
 from typing import Any
 
+from ..planning.params import ParameterError
 from ..planning.schema import Options, option, options_of
 
 #: Rotor pairs by name (the x pair's axis is the shell's n1, the y pair's n2).
 PAIRS = ("x", "y")
+#: What produces the closed loop's estimate: the raw path or the filter.
+ESTIMATORS = ("none", "eskf")
+#: The sensors' default levels (issue 34; sources in :mod:`sphere_rotors.estimation.sensors`,
+#: not imported here so that reading a scenario stays light): a BNO085's game rotation vector,
+#: dynamic (2.5°); an MPU-6050's rate noise (0.05 °/s) and a residual bias ≤ 0.5 °/s; motion
+#: capture's position (1 mm); a 20 ms delay.
+_DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
@@ -58,6 +70,24 @@ class Faults(Options):
     angle_noise, position_noise, estimate_delay, rate_noise
         The state estimate the closed loop sees: orientation noise (a rotation vector, per
         axis), position noise (per coordinate), its age, and the gyro's noise.
+    estimator : str
+        ``"none"`` (the raw path above) or ``"eskf"``: the closed loop's pose and shell rate
+        come from the error-state filter fed by the sensors below, sampled on the true MuJoCo
+        pose (the raw fields above must then be 0).
+    attitude_noise, attitude_rate, attitude_delay
+        The attitude sensor (a fused IMU's orientation): rotation-vector error per axis (std)
+        [rad], output rate [Hz], delay from sampling to the filter [s].
+    gyro_noise, gyro_bias, gyro_bias_walk, gyro_rate
+        The rate gyro: white noise of one sample per axis [rad/s], largest initial bias per
+        axis (drawn uniformly within ±) [rad/s], density of its random walk [rad/s/√s], sample
+        rate [Hz].
+    xy_noise, xy_rate, xy_delay
+        The position sensor of the centre (motion capture): error per coordinate (std) [m],
+        rate [Hz], delay [s]. The noises' lower bound (1e-6) keeps the filter's measurement
+        model regular.
+    sensor_settle : float
+        Time the robot rests at its start with the sensors and the filter running before the
+        loop starts [s] (a robot waits while its estimate settles; MuJoCo is not stepped).
     seed : int or None
         Seed of the noise generator; none derives one from the scenario's name, so a run is
         reproducible and the cases of a campaign draw different noise.
@@ -115,9 +145,45 @@ class Faults(Options):
                                    help="age of the state estimate")  # fmt: skip
     rate_noise: float = option(0.0, ge=0.0, le=10.0, unit="rad/s", group="estimate",
                                help="gyro noise (std)")  # fmt: skip
+    estimator: str = option("none", choices=ESTIMATORS, group="sensors",
+                            help='the closed loop\'s estimate: "none" (raw) or "eskf"')  # fmt: skip
+    attitude_noise: float = option(2.5 * _DEG, ge=1e-6, le=0.5, unit="rad", group="sensors",
+                                   help="attitude sensor error (std, per axis)")  # fmt: skip
+    attitude_rate: float = option(100.0, ge=1.0, le=1e4, unit="Hz", group="sensors",
+                                  help="attitude sensor output rate")  # fmt: skip
+    attitude_delay: float = option(0.02, ge=0.0, le=1.0, unit="s", group="sensors",
+                                   help="attitude sensor delay")  # fmt: skip
+    gyro_noise: float = option(0.05 * _DEG, ge=0.0, le=1.0, unit="rad/s", group="sensors",
+                               help="gyro white noise of one sample (std, per axis)")  # fmt: skip
+    gyro_bias: float = option(0.5 * _DEG, ge=0.0, le=1.0, unit="rad/s", group="sensors",
+                              help="gyro's largest initial bias per axis")  # fmt: skip
+    gyro_bias_walk: float = option(1e-4, ge=0.0, le=1.0, unit="rad/s/√s", group="sensors",
+                                   help="density of the gyro bias random walk")  # fmt: skip
+    gyro_rate: float = option(200.0, ge=1.0, le=1e4, unit="Hz", group="sensors",
+                              help="gyro sample rate")  # fmt: skip
+    xy_noise: float = option(1e-3, ge=1e-6, le=1.0, unit="m", group="sensors",
+                             help="position sensor error (std, per coordinate)")  # fmt: skip
+    xy_rate: float = option(100.0, ge=1.0, le=1e4, unit="Hz", group="sensors",
+                            help="position sensor rate")  # fmt: skip
+    xy_delay: float = option(0.02, ge=0.0, le=1.0, unit="s", group="sensors",
+                             help="position sensor delay")  # fmt: skip
+    sensor_settle: float = option(2.0, ge=0.0, le=60.0, unit="s", group="sensors",
+                                  help="rest with the filter running before the loop")  # fmt: skip
     seed: int | None = option(None, ge=0, le=2**32 - 1, group="estimate",
                               help="seed of the noise generator (none: from the scenario's "
                               "name)")  # fmt: skip
+
+    def check_combination(self) -> None:
+        """The filter replaces the raw path: its noise and delay fields must then be 0 (else
+        the loop would see the filter's estimate and not the noise asked for)."""
+        if self.estimator == "eskf":
+            raw = [n for n in RAW_ESTIMATE_FIELDS if getattr(self, n) != 0]
+            if raw:
+                raise ParameterError(
+                    f"{', '.join(raw)}: the raw estimate's noise and delay apply with "
+                    'estimator = "none"; with "eskf" the sensors\' levels (attitude_noise, '
+                    "gyro_noise, xy_noise, ...) apply: set them to 0"
+                )
 
     # -- what kind of faults are present
 
@@ -142,7 +208,12 @@ class Faults(Options):
     def estimation(self) -> bool:
         """The closed loop's state estimate is noisy or delayed."""
         return (self.angle_noise > 0 or self.position_noise > 0 or self.estimate_delay > 0
-                or self.rate_noise > 0)  # fmt: skip
+                or self.rate_noise > 0 or self.filtered)  # fmt: skip
+
+    @property
+    def filtered(self) -> bool:
+        """The closed loop's estimate is the filter's (``estimator = "eskf"``)."""
+        return self.estimator == "eskf"
 
     @property
     def nominal(self) -> bool:
@@ -158,8 +229,15 @@ class Faults(Options):
         return {o.name: getattr(self, o.attr) for o in options_of(Faults)
                 if getattr(self, o.attr) != o.default}  # fmt: skip
 
+    @property
+    def sensor_delay(self) -> float:
+        """The largest delay of the filter's sensors [s]."""
+        return max(self.attitude_delay, self.xy_delay)
+
 
 _DEFAULTS = {o.attr: o.default for o in options_of(Faults)}
+#: The raw estimate path's fields (``estimator = "none"``).
+RAW_ESTIMATE_FIELDS = ("angle_noise", "position_noise", "estimate_delay", "rate_noise")
 #: Fields that change the compiled plant model (besides a weak pair).
 PLANT_FIELDS = ("plant_k_scale", "plant_c_scale", "plant_R_scale", "plant_mass_scale",
                 "com_offset_x", "com_offset_y", "com_offset_z", "servo_bandwidth")  # fmt: skip

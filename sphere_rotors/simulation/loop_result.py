@@ -12,6 +12,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..estimation.run import AccuracyReport
 from ..planning.results import Figure, Outcome, figure_of, figures_dict
 from ..planning.state import STATE_SYMBOLS
 from .playback import Playback
@@ -55,6 +56,10 @@ class FeedbackResult(Outcome):
         The whole run (``planned``: the plan tracked at each sample), as one playback too.
     time_scale : float
         NaN (each stretch is timed on its own).
+    estimator : AccuracyReport or None
+        With ``[faults] estimator = "eskf"``: every estimate the loop was handed against
+        MuJoCo's truth at that moment (RMS and 99th percentile error angle and distance, the
+        sensors' own, and the goal-test tolerance that follows); None on the raw path.
     """
 
     iterations: dict
@@ -67,6 +72,7 @@ class FeedbackResult(Outcome):
     trace: Trace = field(repr=False)
     playback: Playback = field(repr=False)
     time_scale: float = math.nan
+    estimator: AccuracyReport | None = field(default=None, repr=False)
 
     @property
     def passed(self) -> bool:
@@ -101,6 +107,8 @@ class FeedbackResult(Outcome):
                                                                     "momentum_drift")),
         Figure("duration", "s", "seconds of the whole run"),
         Figure("steps", "steps", "control steps of the whole run"),
+        Figure("estimator", "", "the filter's estimates against the truth (estimator = eskf)",
+               optional=True),
     )  # fmt: skip
 
     def summary(self) -> dict:

@@ -17,9 +17,10 @@ and the library's users consume alike, so they run the same steps and the same c
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
 from ..planning.methods import plan_by_method, planner_for
@@ -454,9 +455,18 @@ def run_pipeline(
             else:
                 closed = steer_receding(scenario.start, scenario.goal, planner, robot, plant_run,
                                         scenario.feedback, **common)  # fmt: skip
+            # The estimator's accuracy over the whole run (the real-time loop's result is built
+            # in a module of its own; the stop loop's already has it).
+            closed = replace(closed, estimator=plant_run.estimator_accuracy())
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "
             f"{max(closed.tracking_error):.2e}")  # fmt: skip
+        if closed.estimator is not None:
+            e = closed.estimator
+            say(f"estimator eskf: error angle RMS {e.attitude_rms:.2e} rad (p99 "
+                f"{e.attitude_p99:.2e}), distance RMS {e.position_rms:.2e} m (p99 "
+                f"{e.position_p99:.2e}) over {e.samples} estimates; sensors' own "
+                f"{e.raw_attitude_rms:.2e} rad, {e.raw_position_rms or math.nan:.2e} m")  # fmt: skip
     return PipelineResult(
         scenario=scenario, robot=robot, plan=result, playback=playback, checks=report,
         closed_loop=closed, timings=timings, plant=None if plant is robot else plant,

@@ -5,7 +5,8 @@ robot_spec` builds every variant) and compiled once per scenario (:func:`plant_f
 faults act step by step on one MuJoCo run (:class:`PlantRun`): command noise and lag on the
 ``ctrl`` sent, pushes through ``xfrc_applied``, a floor patch through the shell's friction (the
 shell's geom has contact priority, so its μ is the contact's), and the state estimate a closed
-loop receives (noise and delay). All noise comes from one seeded generator per run, so a run is
+loop receives: noise and delay, or (``estimator = "eskf"``) the filter's estimate from the
+sensors sampled on the true pose (:class:`~sphere_rotors.simulation.sensing.FilteredPose`). All noise comes from one seeded generator per run, so a run is
 reproducible. State order (ϑ, ϕ, ψ, x, y); quaternions (w, x, y, z).
 """
 
@@ -19,12 +20,14 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from ..estimation.run import AccuracyReport
 from .faults import Faults
 from .mass_offset import move_com
 from .mjcf import ACTUATORS, SHELL_BODY, ModelError, compile_model, robot_spec
 from .playback import initial_physics_state
 from .robot import SimRobot
 from .scenario import Scenario
+from .sensing import FilteredPose
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 #: Relative difference (of R) between the scenario's and the built robot's CoM offsets allowed.
@@ -154,6 +157,10 @@ class PlantRun:
             collections.deque(maxlen=self.delay_steps + 1)
         )
         self.warmstart: NDArray[np.float64] | None = None
+        #: The sensors and the filter (``estimator = "eskf"``); None: the raw path. The
+        #: controller's radius is the nominal one (the plant's is the nominal × plant_R_scale).
+        self.filter = (FilteredPose(faults, seed, plant.physical.R / faults.plant_R_scale)
+                       if faults.filtered else None)  # fmt: skip
 
     # -- state
 
@@ -164,6 +171,8 @@ class PlantRun:
         self.data.qacc_warmstart[:] = warm
         self._sent[:] = 0.0
         self._poses.clear()
+        if self.filter is not None:
+            self.filter.start(self.data.time, *self._true_pose())
         self.observe()
         return state
 
@@ -178,14 +187,25 @@ class PlantRun:
         return buf
 
     def observe(self) -> None:
-        """Record the true pose for a delayed estimate (called after every step)."""
-        if self.delay_steps:
+        """Record the true pose for a delayed estimate, or hand it to the sensors (called after
+        every step)."""
+        if self.filter is not None:
+            if not self.filter.started:  # a run not reset: the sensors start here
+                self.filter.start(self.data.time, *self._true_pose())
+            elif self.data.time >= self.filter.next_time - 1e-9:
+                self.filter.observe(self.data.time, *self._true_pose())
+        elif self.delay_steps:
             q, a = self.data.qpos, self.plant.free_qpos
             self._poses.append((q[a + 3 : a + 7].copy(), float(q[a]), float(q[a + 1])))
 
     def estimate(self) -> tuple[NDArray[np.float64], float, float]:
         """The pose the controller sees: the true one ``estimate_delay`` ago (or the earliest
-        recorded), with the estimate noise: orientation exp(ε) ⊗ q, position + δ."""
+        recorded), with the estimate noise: orientation exp(ε) ⊗ q, position + δ; or the
+        filter's estimate (``estimator = "eskf"``)."""
+        if self.filter is not None:
+            if not self.filter.started:
+                self.observe()
+            return self.filter.estimate(self.data.time, *self._true_pose())
         if self.delay_steps:
             quat, x, y = self._poses[0]
         else:
@@ -202,20 +222,34 @@ class PlantRun:
     def momentum(self, nominal: SimRobot) -> NDArray[np.float64]:
         """The angular momentum about the contact point the controller estimates (world axes):
         ``L = J ω + Jr (q̇1 n1 + q̇2 n2)`` from the gyro (the shell's angular velocity, with
-        ``rate_noise``) and the rotor encoders, with the *nominal* robot's inertias
+        ``rate_noise``; with the filter, its orientation and the last gyro sample less its bias
+        estimate) and the rotor encoders, with the *nominal* robot's inertias
         (J = diag(Jxx, Jxx, Jzz) about the contact point). Zero on every motion of the reduced
         model (6); a push leaves it non-zero for good (nothing but the contact acts there)."""
-        q, v, p = self.data.qpos, self.data.qvel, nominal.physical
-        a, d = self.plant.free_qpos, self.plant.free_dof
-        flat = np.empty(9)
-        mujoco.mju_quat2Mat(flat, q[a + 3 : a + 7])
-        rot = flat.reshape(3, 3)
-        w = rot @ v[d + 3 : d + 6]
+        v, p = self.data.qvel, nominal.physical
+        if self.filter is not None:
+            if not self.filter.started:
+                self.observe()
+            rot, w = self.filter.shell_rate()
+        else:
+            rot = self._true_pose()[0]
+            w = rot @ v[self.plant.free_dof + 3 : self.plant.free_dof + 6]
         if self.faults.rate_noise > 0:
             w = w + self._estimate_rng.normal(0.0, self.faults.rate_noise, 3)
         speeds = v[self.plant.rotor_dof].mean(axis=1)
         h = speeds[0] * rot[:, 0] + speeds[1] * rot[:, 1]
         return np.array([p.Jxx, p.Jxx, p.Jzz]) * w + p.Jr * h
+
+    def _true_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """MuJoCo's shell orientation ``[n1 | n2 | n3]`` and centre (x, y) now."""
+        q, a = self.data.qpos, self.plant.free_qpos
+        flat = np.empty(9)
+        mujoco.mju_quat2Mat(flat, q[a + 3 : a + 7])
+        return flat.reshape(3, 3), np.array([q[a], q[a + 1]])
+
+    def estimator_accuracy(self) -> AccuracyReport | None:
+        """The filter's estimates handed out so far against the truth (None: the raw path)."""
+        return None if self.filter is None else self.filter.accuracy()
 
     # -- one step
 

@@ -1,0 +1,178 @@
+"""The closed loop's estimate from sensors and the filter (``[faults] estimator = "eskf"``).
+
+:class:`FilteredPose` stands between the MuJoCo plant and the controller as a robot's sensors
+and state estimator would: the true pose of every simulator step is handed to a
+:class:`~sphere_rotors.estimation.online.SensorStream` (the ``[faults]`` sensor suite: a gyro
+with bias, an attitude sensor, a position sensor, each at its own rate and delay), whose
+readings feed an :class:`~sphere_rotors.estimation.estimator.Estimator` (the error-state filter
+on SO(3) × R² with the gyro bias). The controller reads the filter's estimate, predicted to
+its time, and the shell rate from the last gyro sample less the estimated bias.
+
+Every estimate handed out is compared with the truth of that moment, so the run states the
+estimator's accuracy (:meth:`FilteredPose.accuracy`: RMS and 99th percentile error angle and
+distance, and the goal-test tolerance that follows). Seeded: the same seed and the same steps
+give the same estimates, bit for bit. State order (ϑ, ϕ, ψ, x, y).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..estimation.eskf import FilterOptions, nees
+from ..estimation.estimator import Estimator, Reading
+from ..estimation.online import SensorStream
+from ..estimation.run import AccuracyReport, accuracy_of
+from ..estimation.sensors import AttitudeSpec, GyroSpec, PositionSpec, SensorSuite
+from ..estimation.so3 import exp_so3, log_so3
+from ..planning.orientation import contact_angles_from_matrix, quaternion_from_matrix
+from .faults import Faults
+
+#: Two times closer than this are the same [s] (the stream's own tolerance).
+_EPS = 1e-9
+#: The filter's history window beyond the largest sensor delay [s] (FilterOptions.history
+#: must exceed every delay, else delayed readings are dropped).
+_HISTORY_MARGIN = 0.1
+
+
+def sensor_suite(faults: Faults) -> SensorSuite:
+    """The sensor suite of ``faults``' ``[faults]`` sensor fields."""
+    f = faults
+    return SensorSuite(
+        gyro=GyroSpec(rate=f.gyro_rate, noise=f.gyro_noise, bias=f.gyro_bias,
+                      bias_walk=f.gyro_bias_walk),
+        attitude=(AttitudeSpec(rate=f.attitude_rate, delay=f.attitude_delay,
+                               noise=f.attitude_noise),),
+        position=PositionSpec(rate=f.xy_rate, delay=f.xy_delay, noise=f.xy_noise),
+    )  # fmt: skip
+
+
+class FilteredPose:
+    """The sensors and the filter of one closed-loop run (module docstring).
+
+    Parameters
+    ----------
+    faults : Faults
+        With ``estimator = "eskf"``: its sensor fields give the suite.
+    seed : int
+        The run's seed (:meth:`Faults.noise_seed`); the sensors and the first readings draw
+        from child sequences of their own, apart from the plant's command and estimate noise.
+    radius : float
+        The controller's shell radius (the rolling constraint of the filter's propagation).
+    """
+
+    def __init__(self, faults: Faults, seed: int, radius: float) -> None:
+        self.faults = faults
+        self.suite = sensor_suite(faults)
+        self.options = FilterOptions(history=faults.sensor_delay + _HISTORY_MARGIN)
+        self.radius = float(radius)
+        # Spawn keys 0 and 1 are the plant's command and estimate generators (PlantRun).
+        sensors, first = (np.random.SeedSequence(seed, spawn_key=(k,)) for k in (2, 3))
+        self._stream_seed = int(sensors.generate_state(1)[0])
+        self._first_rng = np.random.default_rng(first)
+        self.stream: SensorStream | None = None
+        self.estimator: Estimator | None = None
+        self._gyro = np.zeros(3)
+        self._last = -math.inf  # the last time the sensors were handed the truth
+        self._truth: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        self._ang: list[float] = []
+        self._dist: list[float] = []
+        self._nees: list[float] = []
+        self._raw_ang: list[float] = []
+        self._raw_dist: list[float] = []
+        self._cpu, self._updates = 0.0, 0
+
+    @property
+    def started(self) -> bool:
+        return self.estimator is not None
+
+    @property
+    def next_time(self) -> float:
+        """The next simulator time at which :meth:`observe` has something to do [s]."""
+        return -math.inf if self.stream is None else self.stream.next_time
+
+    def start(self, t: float, rotation: NDArray[np.float64], xy: NDArray[np.float64]) -> None:
+        """Start the sensors and the filter with the robot at rest at ``(rotation, xy)`` at
+        time ``t``: the filter starts ``sensor_settle`` earlier from a first attitude and
+        position reading (drawn at the sensors' noise), and runs over that rest sampled on the
+        gyro's grid (the robot waits while its estimate settles; MuJoCo is not stepped)."""
+        f = self.faults
+        t0 = float(t) - f.sensor_settle
+        self.stream = SensorStream(self.suite, self._stream_seed, t0=t0)
+        rng = self._first_rng
+        first = exp_so3(rng.normal(0.0, f.attitude_noise, 3)) @ rotation
+        xy0 = np.asarray(xy, float) + rng.normal(0.0, f.xy_noise, 2)
+        state = np.array([*contact_angles_from_matrix(first), *xy0])
+        self.estimator = Estimator(self.suite, self.radius, t0=t0, state=state,
+                                   options=self.options)  # fmt: skip
+        self._truth.clear()
+        self._last = -math.inf
+        steps = math.floor(f.sensor_settle * f.gyro_rate - _EPS)
+        for k in range(steps + 1):
+            tk = t0 + k / f.gyro_rate
+            if tk < t - _EPS:
+                self.observe(tk, rotation, xy)
+        self.observe(float(t), rotation, xy)
+
+    def observe(self, t: float, rotation: NDArray[np.float64], xy: NDArray[np.float64]) -> None:
+        """Hand the true pose at simulator time ``t`` to the sensors; the readings that arrive
+        update the filter (call at every step; a step before :attr:`next_time` does nothing)."""
+        assert self.stream is not None and self.estimator is not None
+        if t < self.stream.next_time - _EPS or t <= self._last + _EPS:
+            return
+        self._last = t
+        readings = self.stream.sample(t, rotation, xy)
+        # The truth at each sampling time, for the raw readings' own error when they arrive.
+        self._truth[t] = (np.array(rotation, float), np.array(xy, float))
+        for r in readings:
+            self._raw_error(r)
+            if r.kind == "gyro":
+                self._gyro = r.value
+        if readings:
+            cpu = time.process_time()
+            self.estimator.update(readings, t)
+            self._cpu += time.process_time() - cpu
+            self._updates += 1
+        horizon = t - self.faults.sensor_delay - 2 * _HISTORY_MARGIN
+        for old in [s for s in self._truth if s < horizon]:
+            del self._truth[old]
+
+    def _raw_error(self, r: Reading) -> None:
+        truth = self._truth.get(r.stamp)
+        if truth is None or r.kind == "gyro":
+            return
+        if r.kind == "attitude":
+            self._raw_ang.append(float(np.linalg.norm(log_so3(r.value @ truth[0].T))))
+        else:
+            self._raw_dist.append(float(np.linalg.norm(r.value - truth[1])))
+
+    def estimate(self, t: float, rotation: NDArray[np.float64],
+                 xy: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, float]:  # fmt: skip
+        """The pose the controller sees at ``t`` (quaternion w, x, y, z; x; y): the filter's,
+        predicted from its last gyro sample; compared with the truth ``(rotation, xy)``."""
+        assert self.estimator is not None and self.stream is not None
+        est = self.estimator.filter.predicted(t)
+        rot, p = est.rotation, est.state[3:]
+        self._ang.append(float(np.linalg.norm(log_so3(rotation @ rot.T))))
+        self._dist.append(float(np.linalg.norm(np.asarray(xy) - p)))
+        self._nees.append(nees(est, rotation, xy, self.stream.bias))
+        return quaternion_from_matrix(rot), float(p[0]), float(p[1])
+
+    def shell_rate(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The estimated orientation ``[n1 | n2 | n3]`` and the shell's angular velocity in
+        world axes, ``R̂ (ω_gyro − b̂)`` from the last gyro sample [rad/s]."""
+        assert self.estimator is not None
+        est = self.estimator.filter.estimate()
+        return est.rotation, est.rotation @ (self._gyro - est.bias)
+
+    def accuracy(self) -> AccuracyReport | None:
+        """The estimates handed out so far against the truth (None: none yet)."""
+        if not self._ang or self.estimator is None or self.stream is None:
+            return None
+        bias = float(np.abs(self.stream.bias - self.estimator.filter.estimate().bias).max())
+        return accuracy_of(self._ang, self._dist, raw_attitude=self._raw_ang,
+                           raw_position=self._raw_dist, bias_error=bias, nees_values=self._nees,
+                           step_cpu=self._cpu / max(self._updates, 1))  # fmt: skip
