@@ -321,13 +321,8 @@ def estimator_accuracy(truth: Truth, suite: SensorSuite, radius: float, seeds: A
         bias.append(acc.bias_error)
         ne.append(acc.nees[keep])
         cpu.append(run.step_cpu)
-    a, d = np.concatenate(ang), np.concatenate(dist)
-    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
-    return AccuracyReport(
-        runs=len(seeds), attitude_rms=rms(a), position_rms=rms(d),
-        attitude_p99=float(np.quantile(a, 0.99)), position_p99=float(np.quantile(d, 0.99)),
-        raw_attitude_rms=rms(raw_a),
-        raw_position_rms=None if suite.position is None else rms(raw_p),
-        bias_error=max(bias), nees_mean=float(np.mean(np.concatenate(ne))),
-        step_cpu=float(np.mean(cpu)), attitude_errors=a, position_errors=d,
-    )  # fmt: skip
+    # Each run's raw RMS: their RMS is the raw RMS over runs of equal length.
+    return accuracy_of(np.concatenate(ang), np.concatenate(dist), raw_attitude=raw_a,
+                       raw_position=None if suite.position is None else raw_p,
+                       bias_error=max(bias), nees_values=np.concatenate(ne),
+                       step_cpu=float(np.mean(cpu)), runs=len(seeds))  # fmt: skip
