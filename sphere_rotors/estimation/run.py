@@ -257,7 +257,8 @@ class AccuracyReport:
     def samples(self) -> int:
         return int(self.attitude_errors.size)
 
-    #: The figures a result states (a closed loop's ``estimator``), JSON-ready.
+    #: The figures a result states (a closed loop's ``estimator``), JSON-ready; reproducible
+    #: (``step_cpu``, a clock, is left out: a nested result's clock figures are not marked).
     FIGURES: ClassVar[tuple[Figure, ...]] = (
         Figure("samples", "estimates", "estimates compared with the truth"),
         Figure("attitude_rms", "rad", "RMS error angle of the estimate"),
@@ -271,7 +272,6 @@ class AccuracyReport:
         Figure("nees_mean", "1", "mean NEES of the 8-dimensional error state (8: consistent)"),
         Figure("tolerance", "rad, m", "what the estimate adds to a goal test (p99 angle, "
                "distance)", source="tolerance()"),
-        Figure("step_cpu", "s", "mean CPU of one estimator update", clock=True),
     )  # fmt: skip
 
 
