@@ -11,7 +11,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from sphere_rotors.app.report import report_markdown
 from sphere_rotors.cli import main
+from sphere_rotors.io.markdown import fmt
 from sphere_rotors.io.scenario_files import ScenarioError, parse_scenario
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.simulation.faults import Faults
@@ -142,6 +144,10 @@ def test_the_closed_loop_on_the_filter_is_reproducible_and_judged_on_the_truth()
     assert e.position_rms < e.raw_position_rms
     rec = ca.summary()["estimator"]
     assert rec["tolerance"] == [e.attitude_p99, e.position_p99]
+    # The run's report states the accuracy and the tolerance that follows.
+    md = report_markdown(a.to_dict(), "eskf_loop")
+    assert f"error angle RMS {fmt(e.attitude_rms)} rad (p99 {fmt(e.attitude_p99)})" in md
+    assert f"adds up to {fmt(e.attitude_p99)} rad and {fmt(e.position_p99)} m" in md
     # The goal test is on the estimate, the verdict on MuJoCo's state.
     true_error = np.abs(wrapped_difference(ca.trace.state[-1], [0, 0, 0, 0.3, 0]))
     assert np.array_equal(np.asarray(ca.errors), true_error)

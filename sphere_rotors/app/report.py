@@ -234,6 +234,18 @@ def _closed_loop(r: dict) -> list[str]:
         if "final_state" in cl:
             rows.append(_coordinates("final state", cl["final_state"]))
         lines += ["", *table(["", *STATE_SYMBOLS], rows, "l" + "r" * 5)]
+    est = cl.get("estimator")
+    if isinstance(est, dict):
+        tol = est.get("tolerance") or [None, None]
+        lines += ["", f"- estimator (eskf), {est.get('samples')} estimates against the truth: "
+                  f"error angle RMS {fmt(est.get('attitude_rms'))} rad (p99 "
+                  f"{fmt(est.get('attitude_p99'))}), distance RMS {fmt(est.get('position_rms'))} "
+                  f"m (p99 {fmt(est.get('position_p99'))}); the sensors' own "
+                  f"{fmt(est.get('raw_attitude_rms'))} rad, {fmt(est.get('raw_position_rms'))} m; "
+                  f"gyro bias error {fmt(est.get('bias_error'))} rad/s, mean NEES "
+                  f"{fmt(est.get('nees_mean'))} (8: consistent)",
+                  f"- a goal test on the estimate adds up to {fmt(tol[0])} rad and {fmt(tol[1])} m "
+                  f"(p99) to the true error; goal tolerance {fmt(cl.get('tolerance'))}"]  # fmt: skip
     return lines
 
 
