@@ -15,6 +15,7 @@ distance) against the sensors' own.
 
     .venv/bin/python scripts/measure_estimator_loop.py                 # every case, both paths
     .venv/bin/python scripts/measure_estimator_loop.py 0.8m --paths eskf --seeds 1 2 3
+    .venv/bin/python scripts/measure_estimator_loop.py --loop realtime
 """
 
 from __future__ import annotations
@@ -49,6 +50,8 @@ def main() -> int:
     ap.add_argument("cases", nargs="*", help=f"some of: {', '.join(CASES)} (default: all)")
     ap.add_argument("--paths", nargs="+", default=list(PATHS), choices=list(PATHS))
     ap.add_argument("--seeds", nargs="+", type=int, default=[1])
+    ap.add_argument("--loop", default="stop", choices=("stop", "realtime"),
+                    help="[feedback] loop (default: the stop loop)")  # fmt: skip
     ap.add_argument("--json", action="store_true", help="one JSON object per run")
     args = ap.parse_args()
     names = args.cases or list(CASES)
@@ -63,7 +66,7 @@ def main() -> int:
         for path in args.paths:
             for seed in args.seeds:
                 data = {"name": f"estimator_{name}_{path}", "start": start, "goal": goal,
-                        "simulation": {"closed_loop": True},
+                        "simulation": {"closed_loop": True}, "feedback": {"loop": args.loop},
                         "faults": PATHS[path] | {"seed": seed}}  # fmt: skip
                 wall = time.perf_counter()
                 run = run_pipeline(parse_scenario(data))

@@ -121,6 +121,19 @@ def test_the_filter_starts_on_a_run_that_was_not_reset(nominal):
     assert np.isfinite([*quat, x, y]).all() and run.filter is not None and run.filter.started
 
 
+def test_a_plant_set_back_in_time_is_refused(nominal):
+    run = PlantRun(nominal, ESKF, 2, START, GOAL)
+    state = run.reset(START)
+    for _ in range(40):
+        mujoco.mj_step(run.model, run.data)
+        run.observe()
+    run.set_physics_state(state)  # back to t = 0 without a reset
+    with pytest.raises(ValueError, match="before the sensors' last"):
+        run.observe()
+    run.reset(START)  # a reset starts the sensors again
+    assert np.isfinite(run.estimate()[0]).all()
+
+
 def test_the_suite_follows_the_faults_fields():
     s = sensor_suite(replace(ESKF, gyro_rate=400.0, attitude_delay=0.01, xy_noise=5e-4))
     assert s.gyro.rate == 400.0 and s.attitude[0].delay == 0.01 and s.position.noise == 5e-4

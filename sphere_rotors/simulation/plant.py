@@ -192,7 +192,7 @@ class PlantRun:
         if self.filter is not None:
             if not self.filter.started:  # a run not reset: the sensors start here
                 self.filter.start(self.data.time, *self._true_pose())
-            elif self.data.time >= self.filter.next_time - 1e-9:
+            elif self.filter.due(self.data.time):
                 self.filter.observe(self.data.time, *self._true_pose())
         elif self.delay_steps:
             q, a = self.data.qpos, self.plant.free_qpos

@@ -89,10 +89,10 @@ class FilteredPose:
     def started(self) -> bool:
         return self.estimator is not None
 
-    @property
-    def next_time(self) -> float:
-        """The next simulator time at which :meth:`observe` has something to do [s]."""
-        return -math.inf if self.stream is None else self.stream.next_time
+    def due(self, t: float) -> bool:
+        """:meth:`observe` has something to do at simulator time ``t`` (a sensor is due, a
+        reading arrives, or the time went back, which it refuses)."""
+        return self.stream is None or t >= self.stream.next_time - _EPS or t < self._last - _EPS
 
     def start(self, t: float, rotation: NDArray[np.float64], xy: NDArray[np.float64]) -> None:
         """Start the sensors and the filter with the robot at rest at ``(rotation, xy)`` at
@@ -121,6 +121,10 @@ class FilteredPose:
         """Hand the true pose at simulator time ``t`` to the sensors; the readings that arrive
         update the filter (call at every step; a step before :attr:`next_time` does nothing)."""
         assert self.stream is not None and self.estimator is not None
+        if t < self._last - _EPS:  # a plant state set back in time: the sensors cannot be
+            raise ValueError(  # rewound (PlantRun.reset starts them again)
+                f"simulator time {t:.9g} s is before the sensors' last {self._last:.9g} s"
+            )
         if t < self.stream.next_time - _EPS or t <= self._last + _EPS:
             return
         self._last = t
