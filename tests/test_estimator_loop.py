@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sphere_rotors.app.report import report_markdown
+from sphere_rotors.batch.rows import outcome_columns
 from sphere_rotors.cli import main
 from sphere_rotors.io.markdown import fmt
 from sphere_rotors.io.scenario_files import ScenarioError, parse_scenario
@@ -161,10 +162,18 @@ def test_the_closed_loop_on_the_filter_is_reproducible_and_judged_on_the_truth()
     md = report_markdown(a.to_dict(), "eskf_loop")
     assert f"error angle RMS {fmt(e.attitude_rms)} rad (p99 {fmt(e.attitude_p99)})" in md
     assert f"adds up to {fmt(e.attitude_p99)} rad and {fmt(e.position_p99)} m" in md
+    # A campaign row has them as columns.
+    row = outcome_columns(a.to_dict(), a.plan.plan, {})
+    assert row["closed_loop_estimator_attitude_p99"] == e.attitude_p99
+    assert row["closed_loop_estimator_position_rms"] == e.position_rms
     # The goal test is on the estimate, the verdict on MuJoCo's state.
     true_error = np.abs(wrapped_difference(ca.trace.state[-1], [0, 0, 0, 0.3, 0]))
     assert np.array_equal(np.asarray(ca.errors), true_error)
     assert not np.array_equal(np.asarray(ca.estimate), np.asarray(ca.final_state))
     # The raw path's record has no estimator part.
-    raw = _closed_loop({"angle_noise": 1e-4, "seed": 3}).closed_loop
+    raw_run = _closed_loop({"angle_noise": 1e-4, "seed": 3})
+    raw = raw_run.closed_loop
     assert raw.estimator is None and "estimator" not in raw.summary()
+    assert "closed_loop_estimator_attitude_rms" not in outcome_columns(
+        raw_run.to_dict(), raw_run.plan.plan, {}
+    )

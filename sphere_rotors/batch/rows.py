@@ -152,6 +152,10 @@ OUTCOME: tuple[Column, ...] = (
     Column("closed_loop_duration", "float", "closed_loop.duration"),
     *(Column(f"closed_loop_{k}", "float", f"closed_loop.{k}") for k in ("slip_max",
                                                                         "friction_demand_max")),
+    # The filter's accuracy against the truth (estimator = "eskf"; none on the raw path).
+    *(Column(f"closed_loop_estimator_{k}", "float", f"closed_loop.estimator.{k}", unit=u)
+      for k, u in (("attitude_rms", "rad"), ("attitude_p99", "rad"), ("position_rms", "m"),
+                   ("position_p99", "m"))),
     Column("open_loop_reached", "bool"),
 )  # fmt: skip
 
