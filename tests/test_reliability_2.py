@@ -430,7 +430,9 @@ def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
            "closed_loop": {"status": "converged", "iterations": {"plans": 6, "stretches": 9},
                            "goal_error": five, "passed": True, "tracking_error": five,
                            "gates_passed": True, "duration": 3.0, "slip_max": 0.0,
-                           "friction_demand_max": 0.1}}  # fmt: skip
+                           "friction_demand_max": 0.1,
+                           "estimator": {"attitude_rms": 1e-3, "attitude_p99": 2e-3,
+                                         "position_rms": 1e-4, "position_p99": 2e-4}}}  # fmt: skip
     row = finish_row(outcome_columns(rec, plan, {}))
     assert row["closed_loop_iterations"] == 6
     assert row["closed_loop_status"] == "converged" and row["closed_loop_passed"] is True
