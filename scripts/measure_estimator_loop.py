@@ -16,6 +16,7 @@ distance) against the sensors' own.
     .venv/bin/python scripts/measure_estimator_loop.py                 # every case, both paths
     .venv/bin/python scripts/measure_estimator_loop.py 0.8m --paths eskf --seeds 1 2 3
     .venv/bin/python scripts/measure_estimator_loop.py --loop realtime
+    .venv/bin/python scripts/measure_estimator_loop.py --paths eskf --tolerance 0.012
 """
 
 from __future__ import annotations
@@ -52,6 +53,8 @@ def main() -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[1])
     ap.add_argument("--loop", default="stop", choices=("stop", "realtime"),
                     help="[feedback] loop (default: the stop loop)")  # fmt: skip
+    ap.add_argument("--tolerance", type=float,
+                    help="[simulation] tolerance, the goal tolerance (default: the default)")  # fmt: skip
     ap.add_argument("--json", action="store_true", help="one JSON object per run")
     args = ap.parse_args()
     names = args.cases or list(CASES)
@@ -68,6 +71,8 @@ def main() -> int:
                 data = {"name": f"estimator_{name}_{path}", "start": start, "goal": goal,
                         "simulation": {"closed_loop": True}, "feedback": {"loop": args.loop},
                         "faults": PATHS[path] | {"seed": seed}}  # fmt: skip
+                if args.tolerance is not None:
+                    data["simulation"]["tolerance"] = args.tolerance
                 wall = time.perf_counter()
                 run = run_pipeline(parse_scenario(data))
                 wall = time.perf_counter() - wall
