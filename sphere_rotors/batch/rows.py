@@ -159,6 +159,10 @@ OUTCOME: tuple[Column, ...] = (
                 "controller_cpu")),
     Column("closed_loop_overruns", "int", "closed_loop.overruns"),
     Column("closed_loop_fallback", "str", "closed_loop.fallback"),
+    # The filter's accuracy against the truth (estimator = "eskf"; none on the raw path).
+    *(Column(f"closed_loop_estimator_{k}", "float", f"closed_loop.estimator.{k}", unit=u)
+      for k, u in (("attitude_rms", "rad"), ("attitude_p99", "rad"), ("position_rms", "m"),
+                   ("position_p99", "m"))),
     Column("open_loop_reached", "bool"),
 )  # fmt: skip
 
