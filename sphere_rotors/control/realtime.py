@@ -491,9 +491,12 @@ class RealtimeController:
         res = replan(xp, qp, self.goal, self.params, self.limits, self.replan_options,
                      guess=guess, motion=self.motion)  # fmt: skip
         finite = bool(np.all(np.isfinite(res.guess.w)))
-        if finite and res.status in (Status.CONVERGED, Status.OVER_BUDGET):
+        status = res.status
+        if o.replan_iterations and status is Status.MAX_ITERATIONS:
+            status = Status.OVER_BUDGET  # the cap is the budget: an overrun, not a failure
+        if finite and status in (Status.CONVERGED, Status.OVER_BUDGET):
             self._last = (res, t + lag)  # an overrun's iterate still warm-starts the next
-        taken, why, status = False, res.message, res.status
+        taken, why = False, res.message
         usable = res.converged or (
             res.status in (Status.OVER_BUDGET, Status.MAX_ITERATIONS)
             and np.all(np.isfinite(res.guess.w))
