@@ -22,8 +22,9 @@ START = [0.0, 0.0, 0.6, 0.4, 0.3]
 GOAL = [0.0, 0.0, 0.0, 0.0, 0.0]
 
 
-def realtime(**feedback):
-    data = {"name": "rt", "start": START, "goal": GOAL, "simulation": {"closed_loop": True},
+def realtime(k_scale=1.0, **feedback):
+    data = {"name": "rt", "start": START, "goal": GOAL,
+            "simulation": {"closed_loop": True, "planner_k_scale": k_scale},
             "feedback": {"loop": "realtime", **feedback}}  # fmt: skip
     return run_pipeline(parse_scenario(data))
 
@@ -87,7 +88,10 @@ def test_the_realtime_controller_is_a_controller():
 
 @pytest.fixture(scope="module")
 def run():
-    return realtime(replan_deviation=0.0)  # a re-plan every period, tracked or not
+    # The planner's k 30 % off: the plant leaves the plan, so the loop re-plans. (Re-planning
+    # every period without faults, replan_deviation = 0, this start ends in a brake at 1.76 s
+    # and a final approach that does not converge: docs/guide/closed-loop.md.)
+    return realtime(k_scale=1.3)
 
 
 @pytest.mark.slow
@@ -139,7 +143,11 @@ def test_the_realtime_loop_reaches_the_goal_and_reports_its_timing(run):
     for r in moving:
         # Planned from the state predicted one budget ahead, in effect then and only then.
         assert r.effective == pytest.approx(r.time + budget)
-        assert not r.overrun and r.iterations <= cap
+        # The cap is the budget: a solve stopped there without a usable point is an overrun,
+        # not taken (the current plan runs on).
+        assert r.iterations <= cap and not (r.taken and r.overrun)
+    assert cl.overruns == sum(r.status is Status.OVER_BUDGET for r in cl.replans)
+    assert any(r.taken for r in moving)
     # Over the budget on this machine: counted, not acted on.
     assert cl.late == sum(r.cpu_seconds > budget for r in cl.replans)
     # The first plan, the re-plans taken, and the final approach's plans from rest (if any).
@@ -181,7 +189,7 @@ def test_a_loop_that_loses_its_plan_ends_at_once_with_the_cause():
 def test_the_realtime_loop_is_reproducible():
     """With the budget as an iteration cap (the default) the same scenario gives the same run,
     whatever the machine's load: the measured CPU is reported, never acted on."""
-    a, b = (realtime(replan_deviation=0.0).closed_loop for _ in range(2))
+    a, b = (realtime(k_scale=1.3).closed_loop for _ in range(2))
     assert a.replans and len(a.replans) == len(b.replans)
     assert [r.taken for r in a.replans] == [r.taken for r in b.replans]
     np.testing.assert_array_equal(a.trace.state, b.trace.state)

@@ -337,15 +337,18 @@ class RealtimeController:
         k = tr.K[j]
         z = (*e, self._d[0], self._d[1])
         h, cap, rate = o.control_period, o.max_correction, o.correction_rate * o.control_period
+        after = t - tr.t0 - tr.end  # time since the plan's end
         for i in range(2):
             v = -sum(k[7 * i + c] * z[c] for c in range(7))
-            target = max(-cap, min(cap, self._d[i] + v * h))
+            # After the plan's end the correction is ramped out: a rest with the rotors still
+            # (at rest the linearisation steers 2 of 5 directions; a held correction rolls the
+            # shell on, and the final approach then measures a momentum that is not there).
+            target = 0.0 if after >= 0.0 else max(-cap, min(cap, self._d[i] + v * h))
             self._d[i] = max(self._d[i] - rate, min(self._d[i] + rate, target))
         ff = np.asarray(tr.ff[j])
         u = np.clip(ff + self._d, -self.ctrl_limit, self.ctrl_limit)
         self._d = u - ff
         self._u = u
-        after = t - tr.t0 - tr.end  # time since the plan's end
         if after >= 0.0 and self._pending is None:
             self._at_rest(x, after, t)
         elif self._due(t, x):
