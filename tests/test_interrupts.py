@@ -275,8 +275,14 @@ def test_solve_interruptibly_raises_what_the_handler_raised_during_the_call():
             return "returned as if failed"
         return "no signal"
 
-    with pytest.raises(KeyboardInterrupt):
-        solve_interruptibly(swallowing)
+    # Python's own handler, whatever an earlier test in this process left (an in-process
+    # ``main()`` without argv leaves the program's note-only handler, as the CLI must).
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            solve_interruptibly(swallowing)
+    finally:
+        signal.signal(signal.SIGINT, before)
     old = signal.signal(signal.SIGINT, lambda s, f: None)
     try:
         assert solve_interruptibly(swallowing) == "no signal"
