@@ -33,9 +33,7 @@ rotor speed command``), knowing nothing of MuJoCo:
   ``tracking_tolerance``), with ``handover``: the rotors are braked to rest
   (:meth:`RealtimeController.brake_accel`; no plan is tracked, the reference is the
   one-period prediction), the estimate averaged at rest, and the stop-and-replan loop takes
-  over from there (``fallback`` says why and when). At a 0 command (the brake's end, the rest
-  after a plan) ``stopped`` tells the motor drivers to hold (integrators reset), and a rest
-  counts from when the encoders read below ``STILL``.
+  over from there (``fallback`` says why and when).
 - **Failure seen early**: an estimate farther from the plan than ``tracking_tolerance`` (the
   tracking gate: the run has failed already), ``MAX_MISSES`` re-plans in a row that give no
   plan, or more than ``MAX_CORRECTIONS`` corrections end the run at once with a cause.
@@ -102,8 +100,6 @@ PREDICT_STEPS = 4
 #: With ``handover``, an error to the plan beyond this share of ``tracking_tolerance`` brakes
 #: the robot to rest and hands it over (the gate itself is not reached).
 BRAKE_SHARE = 0.5
-#: The brake's rest: encoder speeds below this [rad/s], or this long after the brake began [s].
-STILL, BRAKE_WAIT = 0.2, 3.0
 #: The model is fitted to the measurements of this much real time (``adapt_model``) [s].
 ADAPT_WINDOW = 0.3
 
@@ -265,8 +261,6 @@ class RealtimeController:
         )
         self._brake: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None
         self._still = math.inf
-        self._brake_start = math.inf
-        self.stopped = False  # braked to a 0 command: the servos should hold the rotors still
         self._ref = self._track.ref[0]
         self._prepare(plan)
         self.estimate: NDArray[np.float64] | None = None  # the averaged estimate at the last rest
@@ -308,7 +302,6 @@ class RealtimeController:
         if self._pending is not None and t >= self._pending[1] - 1e-9:
             self._track, self._pending = self._pending[0], None
             self._rest.clear()
-            self._still = math.inf
             # The command stays continuous: the new plan's feed-forward differs from the last
             # command by the prediction's error and the old correction, which is carried into
             # the correction (rate-bounded, steered to 0) instead of stepping the servos.
@@ -339,7 +332,6 @@ class RealtimeController:
                              f"tracking_tolerance at t = {t:.3g} s: braked to rest, the "
                              "stop-and-replan loop took over")  # fmt: skip
             self._brake = (x.copy(), self._u.copy(), t)
-            self._brake_start = t
             self._pending = None
             return self._braking(x, np.asarray(m.speeds, dtype=float), t)
         k = tr.K[j]
@@ -358,14 +350,7 @@ class RealtimeController:
         self._d = u - ff
         self._u = u
         if after >= 0.0 and self._pending is None:
-            # The rest counts from when the command is 0 and the encoders still (the drivers
-            # told to hold: ``stopped``), as the brake's does.
-            self.stopped = not np.any(u != 0.0)
-            q = np.abs(np.asarray(m.speeds, dtype=float)).max()
-            if not self.stopped or (q > STILL and after < BRAKE_WAIT) or self._still > t:
-                self._rest.clear()
-                self._still = t
-            self._at_rest(x, t - self._still, t)
+            self._at_rest(x, after, t)
         elif self._due(t, x):
             self._replan(x, np.asarray(m.speeds, dtype=float), t, correction=False)
         return u
@@ -383,12 +368,7 @@ class RealtimeController:
         u = np.sign(u) * np.maximum(np.abs(u) - a, 0.0)
         self._brake = (x.copy(), u, t)
         self._ref, self._u, self._d = ref, u, np.zeros(2)
-        # At rest when the command is 0 (the motor drivers are then told to hold: ``stopped``,
-        # their integrators reset) and the encoders agree (command noise keeps them off exact 0:
-        # STILL); a rotor that never settles is handed over after BRAKE_WAIT all the same.
-        self.stopped = not np.any(u != 0.0)
-        if (not self.stopped or self._still > t
-                or (np.abs(q).max() > STILL and t - self._brake_start < BRAKE_WAIT)):  # fmt: skip
+        if np.any(u != 0.0):  # (the encoders never read 0 under command noise: the command)
             self._rest.clear()
             self._still = t
             return u

@@ -125,7 +125,6 @@ def steer_realtime(
     faulty = run.faults.runtime
     near = xs[:3]
     u = np.zeros(2)
-    reset = False
     status, message = Status.CONVERGED, Status.CONVERGED.message
     for w in data.warning:
         w.number = 0
@@ -139,9 +138,6 @@ def steer_realtime(
             meas = Measurement((*map(float, ang), x, y), (float(speeds[0]), float(speeds[1])),
                                tuple(map(float, quat)))  # fmt: skip
             u = ctrl.step(meas, n * dt)
-            if ctrl.stopped and not reset:
-                _reset_setpoints(run)  # the motor drivers' "hold" at a 0 command
-            reset = ctrl.stopped
             near = ctrl.reference[:3]
             if ctrl.finished:
                 break
@@ -187,11 +183,6 @@ def steer_realtime(
         est = ctrl.estimate if ctrl.estimate is not None else np.asarray(planned[-1])
         cpu = [0.0]
 
-        # The motor drivers' integrators reset at the hand-over (as at power-up): an integrating
-        # servo whose force saturated in the motion carries a set-point error it would turn off
-        # at rest (a rotor pair ran at 27-34 rad/s with its command at 0, and the stop loop's
-        # first rest measured a momentum of 0.4 that was this).
-        _reset_setpoints(run)
         final = planner
         fit, base = ctrl.params, ctrl.nominal_params
         if planner_with is not None and ctrl.fits and max(
@@ -268,13 +259,3 @@ def _empty(nominal, run, xs, xg, o, bars, why, plan_cpu) -> RealtimeResult:
     loop = _Loop(nominal, run, o, TimingOptions(), None)
     res = _result(loop, xs, xg, xs, Status.FAILED, why, 0, [], bars)
     return RealtimeResult.of(res, plan_cpu=plan_cpu, budget=o.budget)
-
-
-def _reset_setpoints(run: PlantRun) -> None:
-    """The rotor servos' integrated set-points (``act`` of ``intvelocity``) put at their pair
-    angles (the tendon lengths): no set-point error left."""
-    model, data = run.model, run.data
-    for a in run.plant.actuator_ids:
-        adr = int(model.actuator_actadr[a])
-        if adr >= 0:
-            data.act[adr] = data.actuator_length[a]
