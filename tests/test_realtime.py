@@ -106,6 +106,17 @@ def test_a_plan_that_is_tracked_is_not_replanned():
 
 
 @pytest.mark.slow
+def test_the_hand_over_is_at_rest():
+    """Re-planning every period without faults, this start brakes at 1.76 s (the unfinished
+    re-plans drift off the plan) and hands over. At rest the controller takes its servos'
+    set-point error out (the integral of its commands less the encoder angles), so the final
+    approach starts with the rotors still and converges (before: a rotor pair ran on at
+    27 rad/s with its command at 0, and the final approach diverged to 5 m)."""
+    cl = realtime(replan_deviation=0.0).closed_loop
+    assert cl.fallback and cl.passed, (cl.fallback, cl.reasons)
+
+
+@pytest.mark.slow
 def test_a_model_too_wrong_to_track_brakes_to_rest_and_hands_over():
     """With the planner's k half the plant's, the error to the plan passes BRAKE_SHARE of the
     tracking gate: the rotors are braked to rest at the brake's deceleration, and the
@@ -120,15 +131,15 @@ def test_a_model_too_wrong_to_track_brakes_to_rest_and_hands_over():
         cl.fallback, cl.fallback  # fmt: skip
     assert "lost its plan" not in cl.message
     assert cl.iterations["stretches"] >= 1  # the stop loop ran
-    # The brake: from the fallback's time the command falls to 0 in steps no larger than the
-    # brake's deceleration allows, and the rotors come to rest before the hand-over.
+    # The brake: from the fallback's time the command falls, never rising, for as long as its
+    # ramp lasts (0.2 s here: it starts above 60 rad/s and loses < 1 rad/s a period); then the
+    # rotors come to rest (the servos' set-point error taken out) before the hand-over.
     t_brake = float(cl.fallback.split("at t = ")[1].split(" s")[0])
     tr = cl.trace
-    i = int(np.searchsorted(tr.t, t_brake))
-    mag = np.abs(tr.command[i:]).max(axis=1)
-    stop = int(np.argmax(mag == 0.0))
-    assert stop > 0 and mag[stop] == 0.0
-    assert np.all(np.diff(mag[: stop + 1]) <= 1e-9)
+    i, j = (int(np.searchsorted(tr.t, t_brake + d)) for d in (0.0, 0.2))
+    mag = np.abs(tr.command[i:j]).max(axis=1)
+    assert mag[0] > 10.0 and np.all(np.diff(mag) <= 1e-9)
+    assert (np.abs(tr.rotor_speed[j:]).max(axis=1) < 0.2).any()
 
 
 @pytest.mark.slow

@@ -41,11 +41,15 @@ class Measurement:
     quaternion : tuple of 4 floats, optional
         The estimated shell orientation (w, x, y, z) the state was read from (chart-free
         feedback uses it; default: from ``state``).
+    angles : tuple of 2 floats, optional
+        The rotor pairs' angles [rad] (the encoders). With them a controller knows its
+        integrating servos' set-point error (the integral of its commands less the angle).
     """
 
     state: tuple[float, ...]
     speeds: tuple[float, float]
     quaternion: tuple[float, ...] | None = None
+    angles: tuple[float, float] | None = None
 
 
 @runtime_checkable

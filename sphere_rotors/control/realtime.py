@@ -100,6 +100,10 @@ PREDICT_STEPS = 4
 #: With ``handover``, an error to the plan beyond this share of ``tracking_tolerance`` brakes
 #: the robot to rest and hands it over (the gate itself is not reached).
 BRAKE_SHARE = 0.5
+#: At rest the servos' set-point error goes out over HOLD_TAU [s] at most HOLD_MAX [rad/s]; a
+#: rest counts once it is below HOLD_DONE [rad] and the encoders below STILL [rad/s], or
+#: BRAKE_WAIT [s] after it began.
+HOLD_TAU, HOLD_MAX, HOLD_DONE, STILL, BRAKE_WAIT = 0.1, 20.0, 0.05, 0.2, 3.0
 #: The model is fitted to the measurements of this much real time (``adapt_model``) [s].
 ADAPT_WINDOW = 0.3
 
@@ -261,6 +265,9 @@ class RealtimeController:
         )
         self._brake: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None
         self._still = math.inf
+        self._brake_start = math.inf
+        self._setpoint: NDArray[np.float64] | None = None  # ∫ command dt: the servos' set-points
+        self._angles: NDArray[np.float64] | None = None  # the last encoder angles
         self._ref = self._track.ref[0]
         self._prepare(plan)
         self.estimate: NDArray[np.float64] | None = None  # the averaged estimate at the last rest
@@ -290,9 +297,31 @@ class RealtimeController:
         """The rotor speed command for ``time_`` (to hold for one control period)."""
         began = time.process_time()
         try:
-            return self._step(measurement, time_)
+            if measurement.angles is not None:
+                self._angles = np.asarray(measurement.angles, dtype=float)
+                if self._setpoint is None:
+                    self._setpoint = self._angles.copy()
+            u = self._step(measurement, time_)
+            if self._setpoint is not None:  # what the integrating servos add up until the next call
+                self._setpoint = self._setpoint + u * self.options.control_period
+            return u
         finally:
             self.cpu_seconds += time.process_time() - began
+
+    def _hold(self) -> NDArray[np.float64]:
+        """At rest: the command that takes the servos' set-point error out (the integral of the
+        commands less the encoder angles) over ``HOLD_TAU``, at most ``HOLD_MAX``; 0 without
+        encoder angles. An integrating servo whose force saturated in the motion would turn its
+        error off at what should be rest (a pair ran on at 27-34 rad/s with its command at 0)."""
+        if self._setpoint is None or self._angles is None:
+            return np.zeros(2)
+        return np.clip((self._angles - self._setpoint) / HOLD_TAU, -HOLD_MAX, HOLD_MAX)
+
+    def _still_now(self, q: NDArray[np.float64]) -> bool:
+        """No set-point error left (within ``HOLD_DONE``) and the encoders still (``STILL``)."""
+        held = self._setpoint is None or self._angles is None or bool(
+            np.abs(self._setpoint - self._angles).max() < HOLD_DONE)  # fmt: skip
+        return held and bool(np.abs(q).max() < STILL)
 
     def _step(self, m: Measurement, t: float) -> NDArray[np.float64]:
         o = self.options
@@ -302,6 +331,7 @@ class RealtimeController:
         if self._pending is not None and t >= self._pending[1] - 1e-9:
             self._track, self._pending = self._pending[0], None
             self._rest.clear()
+            self._still = math.inf
             # The command stays continuous: the new plan's feed-forward differs from the last
             # command by the prediction's error and the old correction, which is carried into
             # the correction (rate-bounded, steered to 0) instead of stepping the servos.
@@ -332,6 +362,7 @@ class RealtimeController:
                              f"tracking_tolerance at t = {t:.3g} s: braked to rest, the "
                              "stop-and-replan loop took over")  # fmt: skip
             self._brake = (x.copy(), self._u.copy(), t)
+            self._brake_start = t
             self._pending = None
             return self._braking(x, np.asarray(m.speeds, dtype=float), t)
         k = tr.K[j]
@@ -348,6 +379,16 @@ class RealtimeController:
         ff = np.asarray(tr.ff[j])
         u = np.clip(ff + self._d, -self.ctrl_limit, self.ctrl_limit)
         self._d = u - ff
+        if after >= 0.0 and self._pending is None:
+            # The rest counts from when the set-point error is out and the encoders are still.
+            u = u + self._hold()
+            q = np.asarray(m.speeds, dtype=float)
+            if self._still > t or (not self._still_now(q) and after < BRAKE_WAIT):
+                self._rest.clear()
+                self._still = t
+            self._u = u
+            self._at_rest(x, t - self._still, t)
+            return u
         self._u = u
         if after >= 0.0 and self._pending is None:
             self._at_rest(x, after, t)
@@ -366,12 +407,15 @@ class RealtimeController:
         a = self.brake_accel() * self.options.control_period
         ref = _rk4(last, u, max(t - t_last, 0.0), self.params)  # the last period's command
         u = np.sign(u) * np.maximum(np.abs(u) - a, 0.0)
+        ramping = bool(np.any(u != 0.0))
         self._brake = (x.copy(), u, t)
-        self._ref, self._u, self._d = ref, u, np.zeros(2)
-        if np.any(u != 0.0):  # (the encoders never read 0 under command noise: the command)
+        cmd = u if ramping else self._hold()
+        self._ref, self._u, self._d = ref, cmd, np.zeros(2)
+        if ramping or (not self._still_now(q) and t - self._brake_start < BRAKE_WAIT):
             self._rest.clear()
             self._still = t
-            return u
+            return cmd
+        u = cmd
         after = t - self._still
         if after >= 0.5 * self.options.settle_time:
             self._rest.append(x)

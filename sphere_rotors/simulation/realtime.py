@@ -135,8 +135,10 @@ def steer_realtime(
             quat, x, y = run.estimate()
             ang = contact_angles_from_quaternion(np.asarray(quat)[None], reference=near[None])[0]
             speeds = data.qvel[rotor_dof].mean(axis=1)
+            lengths = data.actuator_length[list(ids)]  # the pair angles the servos integrate to
             meas = Measurement((*map(float, ang), x, y), (float(speeds[0]), float(speeds[1])),
-                               tuple(map(float, quat)))  # fmt: skip
+                               tuple(map(float, quat)),
+                               (float(lengths[0]), float(lengths[1])))  # fmt: skip
             u = ctrl.step(meas, n * dt)
             near = ctrl.reference[:3]
             if ctrl.finished:
