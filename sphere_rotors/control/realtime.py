@@ -46,6 +46,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -342,12 +343,12 @@ class RealtimeController:
         tr = self._track
         j = tr.index(t)
         self._ref = tr.ref[j]
-        x = np.asarray(m.state, dtype=float)
+        x, q = np.asarray(m.state, dtype=float), np.asarray(m.speeds, dtype=float)
         quat = m.quaternion if m.quaternion is not None else reference_poses(x[None])[0]
         e = pose_error(quat, x[3], x[4], tr.ref_q[j], *tr.ref[j][3:5])
         lost = max(abs(v) for v in e)
         self._errors.append(e)
-        self._seen.append((t, x, np.asarray(m.speeds, dtype=float)))
+        self._seen.append((t, x, q))
         if lost > o.tracking_tolerance and not self.finished:
             # Beyond the tracking gate the run has failed already: end it at once, with why.
             self.finished = True
@@ -355,16 +356,16 @@ class RealtimeController:
                             f"{o.tracking_tolerance:g} at t = {t:.3g} s: the loop lost its plan")  # fmt: skip
         if (self.handover and lost > BRAKE_SHARE * o.tracking_tolerance and not self.finished
                 and self._pending is None):  # fmt: skip
-            # (a re-plan about to take effect starts from the state it predicted: wait for it)
             # The model is too wrong for re-plans from the moving state to keep up: brake to
-            # rest, then the stop-and-replan loop (which steers a wrong model) finishes.
+            # rest, then the stop-and-replan loop (which steers a wrong model) finishes. (A
+            # re-plan about to take effect starts from the state it predicted: wait for it.)
             self.fallback = (f"error to the plan {lost:.3g} > {BRAKE_SHARE:g} × "
                              f"tracking_tolerance at t = {t:.3g} s: braked to rest, the "
                              "stop-and-replan loop took over")  # fmt: skip
             self._brake = (x.copy(), self._u.copy(), t)
             self._brake_start = t
             self._pending = None
-            return self._braking(x, np.asarray(m.speeds, dtype=float), t)
+            return self._braking(x, q, t)
         k = tr.K[j]
         z = (*e, self._d[0], self._d[1])
         h, cap, rate = o.control_period, o.max_correction, o.correction_rate * o.control_period
@@ -382,18 +383,12 @@ class RealtimeController:
         if after >= 0.0 and self._pending is None:
             # The rest counts from when the set-point error is out and the encoders are still.
             u = u + self._hold()
-            q = np.asarray(m.speeds, dtype=float)
-            if self._still > t or (not self._still_now(q) and after < BRAKE_WAIT):
-                self._rest.clear()
-                self._still = t
             self._u = u
-            self._at_rest(x, t - self._still, t)
+            self._at_rest(x, self._resting(t, q, False, tr.t0 + tr.end), t)
             return u
         self._u = u
-        if after >= 0.0 and self._pending is None:
-            self._at_rest(x, after, t)
-        elif self._due(t, x):
-            self._replan(x, np.asarray(m.speeds, dtype=float), t, correction=False)
+        if self._due(t, x):
+            self._replan(x, q, t, correction=False)
         return u
 
     def _braking(self, x: NDArray[np.float64], q: NDArray[np.float64],
@@ -403,26 +398,43 @@ class RealtimeController:
         driven by the last command from the last estimate (a model as wrong as k × 0.5 drifts
         a whole plan's length off over a brake; one period tells the model's error per step).
         At rest for ``settle_time``, the estimate averaged over its second half, handed over."""
+        assert self._brake is not None  # (braking: set where the brake began)
         last, u, t_last = self._brake
         a = self.brake_accel() * self.options.control_period
-        ref = _rk4(last, u, max(t - t_last, 0.0), self.params)  # the last period's command
+        ref = _rk4(lambda _s, y: self._derivative(y, u), last, max(t - t_last, 0.0))  # held
         u = np.sign(u) * np.maximum(np.abs(u) - a, 0.0)
         ramping = bool(np.any(u != 0.0))
         self._brake = (x.copy(), u, t)
         cmd = u if ramping else self._hold()
         self._ref, self._u, self._d = ref, cmd, np.zeros(2)
-        if ramping or (not self._still_now(q) and t - self._brake_start < BRAKE_WAIT):
+        after = self._resting(t, q, ramping, self._brake_start)
+        if after > 0.0:
+            est = self._settled(x, after)
+            if est is not None:
+                self.estimate = est
+                self.finished = self.handed_over = True
+        return cmd
+
+    def _resting(self, t: float, q: NDArray[np.float64], moving: bool, since: float) -> float:
+        """How long the robot has rested [s]: the clock restarts while ``moving``, and while the
+        set-point error or the encoders are not still (:meth:`_still_now`), for at most
+        ``BRAKE_WAIT`` after ``since`` (the plan's end, the brake's start)."""
+        if moving or self._still > t or (not self._still_now(q) and t - since < BRAKE_WAIT):
             self._rest.clear()
             self._still = t
-            return cmd
-        u = cmd
-        after = t - self._still
-        if after >= 0.5 * self.options.settle_time:
+        return t - self._still
+
+    def _settled(self, x: NDArray[np.float64], after: float) -> NDArray[np.float64] | None:
+        """The estimate averaged over the rest's second half once ``settle_time`` has passed
+        (None before); ``x`` is this step's estimate, ``after`` the time at rest."""
+        o = self.options
+        if after >= 0.5 * o.settle_time:
             self._rest.append(x)
-        if after >= self.options.settle_time:
-            self.estimate = np.mean(self._rest, axis=0) if self._rest else x
-            self.finished = self.handed_over = True
-        return u
+        if after < o.settle_time:
+            return None
+        est = np.mean(self._rest, axis=0) if self._rest else x
+        self._rest.clear()
+        return est
 
     def brake_accel(self) -> float:
         """Rotor deceleration of the brake [rad/s²]: 0.8 of the smaller of the torque limit's and
@@ -450,12 +462,11 @@ class RealtimeController:
         """After the plan's end: average the estimate over the rest's second half; done within
         the goal share, else a correction (a re-plan from rest)."""
         o = self.options
-        if after >= 0.5 * o.settle_time:
-            self._rest.append(x)
-        if after < o.settle_time or self.finished:
+        if self.finished:
             return
-        est = np.mean(self._rest, axis=0) if self._rest else x
-        self._rest.clear()
+        est = self._settled(x, after)
+        if est is None:
+            return
         err = float(np.abs(wrapped_difference(est, self.goal)).max())
         self.estimate = est
         if err <= self.goal_share * self.tolerance:
@@ -488,26 +499,20 @@ class RealtimeController:
         """The state and rotor speeds at ``t + lag``: (12) driven by the measured speeds blended
         into what the controller will command (feed-forward plus the held correction)."""
         tr = self._track
-        steps = PREDICT_STEPS
-        dt = lag / steps
-        c = self.params.c
+        dt = lag / PREDICT_STEPS
 
         def speed(s: float) -> NDArray[np.float64]:
             w = min(1.0, s / max(lag, 1e-12))
             return (1 - w) * q + w * (tr.speeds(t + s) + self._d)
 
-        def f(s: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
-            return state_derivative(y, inputs_from_rotor_speeds(y, speed(s), c), self.params)
-
         y = x.copy()
-        for i in range(steps):
-            s = i * dt
-            k1 = f(s, y)
-            k2 = f(s + dt / 2, y + dt / 2 * k1)
-            k3 = f(s + dt / 2, y + dt / 2 * k2)
-            k4 = f(s + dt, y + dt * k3)
-            y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        for i in range(PREDICT_STEPS):
+            y = _rk4(lambda s, y_: self._derivative(y_, speed(s)), y, dt, i * dt)
         return y, speed(lag)
+
+    def _derivative(self, y: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(12) of the current model driven by rotor pair speeds ``q`` (through (11))."""
+        return state_derivative(y, inputs_from_rotor_speeds(y, q, self.params.c), self.params)
 
     def _replan(self, x: NDArray[np.float64], q: NDArray[np.float64], t: float, *,
                 correction: bool) -> None:  # fmt: skip
@@ -573,17 +578,14 @@ class RealtimeController:
         self._log(record, why)
 
 
-def _rk4(x: NDArray[np.float64], q: NDArray[np.float64], dt: float,
-         params: RobotParams) -> NDArray[np.float64]:  # fmt: skip
-    """One RK4 step of (12) over ``dt`` with the rotor speeds ``q`` held."""
+def _rk4(f: Callable[[float, NDArray[np.float64]], NDArray[np.float64]], y: NDArray[np.float64],
+         dt: float, s: float = 0.0) -> NDArray[np.float64]:  # fmt: skip
+    """One classical Runge-Kutta step of ``ẏ = f(s, y)`` from ``s`` over ``dt`` (none if
+    ``dt`` ≤ 0)."""
     if dt <= 0.0:
-        return x
-
-    def f(y: NDArray[np.float64]) -> NDArray[np.float64]:
-        return state_derivative(y, inputs_from_rotor_speeds(y, q, params.c), params)
-
-    k1 = f(x)
-    k2 = f(x + dt / 2 * k1)
-    k3 = f(x + dt / 2 * k2)
-    k4 = f(x + dt * k3)
-    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return y
+    k1 = f(s, y)
+    k2 = f(s + dt / 2, y + dt / 2 * k1)
+    k3 = f(s + dt / 2, y + dt / 2 * k2)
+    k4 = f(s + dt, y + dt * k3)
+    return y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)

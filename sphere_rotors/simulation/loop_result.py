@@ -193,8 +193,9 @@ class RealtimeResult(FeedbackResult):
     def late(self) -> int:
         """Re-plans whose measured CPU exceeded the budget (with ``replan_iterations`` they are
         taken all the same: on this machine they would have come late)."""
-        b = self.budget
-        return sum(r.cpu_seconds > b for r in self.replans) if b == b else 0
+        if math.isnan(self.budget):
+            return 0
+        return sum(r.cpu_seconds > self.budget for r in self.replans)
 
     @property
     def realtime_factor(self) -> float:

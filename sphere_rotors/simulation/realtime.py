@@ -185,16 +185,16 @@ def steer_realtime(
         est = ctrl.estimate if ctrl.estimate is not None else np.asarray(planned[-1])
         cpu = [0.0]
 
-        final = planner
+        approach_planner = planner
         fit, base = ctrl.params, ctrl.nominal_params
         if planner_with is not None and ctrl.fits and max(
                 abs(fit.k / base.k - 1), abs(fit.c / base.c - 1)) > REFIT:  # fmt: skip
-            final = planner_with(fit)
+            approach_planner = planner_with(fit)
 
         def charged(x, target, tol_):
             began = time.process_time()
             try:
-                return final(x, target, tol_)
+                return approach_planner(x, target, tol_)
             finally:
                 cpu[0] += time.process_time() - began
 
