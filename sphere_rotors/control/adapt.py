@@ -68,7 +68,7 @@ def fit_model(times: NDArray[np.float64], states: NDArray[np.float64],
     """
     x = np.asarray(states, dtype=float)
     th, ph, ps = x[:, 0], x[:, 1], x[:, 2]
-    if len(times) < 3 or np.cos(th).__abs__().min() < MIN_COS or np.abs(np.cos(ph)).min() < MIN_COS:
+    if len(times) < 3 or min(np.abs(np.cos(th)).min(), np.abs(np.cos(ph)).min()) < MIN_COS:
         return None
     a = inputs_from_rotor_speeds(x, speeds, 1.0)
     a1, a2 = a[:, 0], a[:, 1]
