@@ -4,8 +4,10 @@ Each case is a scenario with ``[simulation] closed_loop = true`` and no ``[plann
 default planner), run through the pipeline (:func:`sphere_rotors.pipeline.run_pipeline`): the
 open loop and the closed loop on the same plant. Prints one row per case: did the closed loop
 reach the goal within tolerance with every gate passed, its error to the goal, the largest
-tracking error, slip and friction demand, plans, seconds of motion and wall time; and the open
-loop's error to the goal beside it.
+tracking error, slip and friction demand, plans, seconds of motion (the hold included) and wall
+time; the open loop's error to the goal beside it; and, with ``[feedback] hold_time``, the
+largest error to the goal during the hold and the rotor speed headroom at its end (NaN: no
+hold).
 
     .venv/bin/python scripts/measure_closed_loop.py               # every case
     .venv/bin/python scripts/measure_closed_loop.py k0.5 100m     # some of them
@@ -67,7 +69,8 @@ def main() -> int:
     planner = tomllib.loads(args.planner) if args.planner else {}
     feedback = tomllib.loads(args.feedback) if args.feedback else {}
     print(f"{'case':15s} {'passed':6s} {'goal error':>10s} {'tracking':>9s} {'slip':>8s} "
-          f"{'friction':>8s} {'plans':>5s} {'motion s':>8s} {'wall s':>7s} {'open-loop goal':>14s}")  # fmt: skip
+          f"{'friction':>8s} {'plans':>5s} {'motion s':>8s} {'wall s':>7s} {'open-loop goal':>14s} "
+          f"{'hold error':>10s} {'headroom':>8s}")  # fmt: skip
     failed = 0
     for name in names:
         start, goal, k_scale, mu = CASES[name]
@@ -89,7 +92,8 @@ def main() -> int:
             "tracking_error": max(cl.tracking_error), "slip": cl.gates.slip_max,
             "friction": cl.gates.friction_demand_max, "plans": cl.iterations["plans"],
             "motion": float(cl.trace.t[-1]), "wall": wall, "open_goal_error": max(run.goal_error),
-            "cause": run.cause,
+            "cause": run.cause, "hold_time": cl.hold_time, "hold_error": cl.hold_max_error,
+            "hold_headroom": cl.hold_headroom,
         }  # fmt: skip
         failed += not row["passed"]
         if args.json:
@@ -98,7 +102,8 @@ def main() -> int:
             print(f"{name:15s} {row['passed']!s:6s} {row['goal_error']:10.2e} "
                   f"{row['tracking_error']:9.3f} {row['slip']:8.1e} {row['friction']:8.3f} "
                   f"{row['plans']:5d} {row['motion']:8.1f} {wall:7.1f} "
-                  f"{row['open_goal_error']:14.3g}" + ("" if row["passed"] else f"  {run.cause}"))  # fmt: skip
+                  f"{row['open_goal_error']:14.3g} {row['hold_error']:10.2e} "
+                  f"{row['hold_headroom']:8.3f}" + ("" if row["passed"] else f"  {run.cause}"))  # fmt: skip
         sys.stdout.flush()
     return 1 if failed else 0
 

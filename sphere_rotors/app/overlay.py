@@ -22,6 +22,7 @@ PART_NAMES = {
     "pole_roll": "roll back to the south pole",
     "optimal": "minimum-time motion",
     "cruise": "minimum-time motion: cruise",
+    "hold": "holding the goal",
 }
 
 

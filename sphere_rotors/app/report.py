@@ -233,7 +233,17 @@ def _closed_loop(r: dict) -> list[str]:
             rows.append(_coordinates("tracking error (max)", cl["tracking_error"]))
         if "final_state" in cl:
             rows.append(_coordinates("final state", cl["final_state"]))
+        if (cl.get("hold_time") or 0) > 0 and "hold_error" in cl:
+            rows.append(_coordinates("error to goal, hold (max)", cl["hold_error"]))
         lines += ["", *table(["", *STATE_SYMBOLS], rows, "l" + "r" * 5)]
+    if (cl.get("hold_time") or 0) > 0:
+        held = cl.get("hold_max_error")
+        ok = held is not None and held <= (cl.get("tolerance") or 0)
+        lines += ["", f"- hold: {fmt(cl.get('hold_time'))} s at the goal after convergence, under "
+                  f"the same faults: largest error to the goal {fmt(held)} (tolerance "
+                  f"{fmt(cl.get('tolerance'))}: {'held' if ok else 'lost'}), rotor speed "
+                  f"headroom at the end {fmt(cl.get('hold_headroom'))}"
+                  + (f"; {cl['hold_message']}" if cl.get("hold_message") else "")]  # fmt: skip
     est = cl.get("estimator")
     if isinstance(est, dict):
         tol = est.get("tolerance") or [None, None]

@@ -28,6 +28,7 @@ PART_COLOURS: dict[str, tuple[int, int, int]] = {
     "position_b": (40, 90, 230),
     "optimal": (230, 140, 20),
     "cruise": (150, 60, 200),
+    "hold": (0, 170, 170),
 }
 
 
@@ -52,6 +53,7 @@ PART_LABELS: dict[str, str] = {
     "position_b": "position circle b, (45)-(46)",
     "optimal": "minimum-time motion (launch and landing, through the singular line)",
     "cruise": "minimum-time motion: straight roll by whole turns at the rotor speed limit",
+    "hold": "closed loop: station keeping at the goal ([feedback] hold_time)",
 }
 STATE_LABELS = state_labels()
 

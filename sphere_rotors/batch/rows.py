@@ -159,6 +159,9 @@ OUTCOME: tuple[Column, ...] = (
                 "controller_cpu")),
     Column("closed_loop_overruns", "int", "closed_loop.overruns"),
     Column("closed_loop_fallback", "str", "closed_loop.fallback"),
+    # The hold at the goal after convergence ([feedback] hold_time; NaN: no hold).
+    *(Column(f"closed_loop_{k}", "float", f"closed_loop.{k}")
+      for k in ("hold_time", "hold_max_error", "hold_headroom")),
     # The filter's accuracy against the truth (estimator = "eskf"; none on the raw path).
     *(Column(f"closed_loop_estimator_{k}", "float", f"closed_loop.estimator.{k}", unit=u)
       for k, u in (("attitude_rms", "rad"), ("attitude_p99", "rad"), ("position_rms", "m"),

@@ -95,6 +95,9 @@ class FeedbackOptions(Options):
         The re-plans' solver (:data:`~sphere_rotors.planning.motion_options.SOLVERS`).
     replan_intervals : int
         Collocation intervals of one re-plan.
+    hold_time : float
+        After a converged loop, the robot keeps station at the goal this long under the same
+        faults (:mod:`~sphere_rotors.simulation.hold`); the verdict covers the hold [s].
     """
 
     feedback: bool = option(True, help="LQR feedback within every stretch")
@@ -152,6 +155,9 @@ class FeedbackOptions(Options):
         10, ge=0, le=10_000,
         help="a re-plan's solver iterations (its budget, reproducible; 0: the measured CPU)",
     )  # fmt: skip
+    hold_time: float = option(
+        0.0, unit="s", ge=0.0, le=3600.0, help="station keeping at the goal after convergence"
+    )
 
     def weights(self) -> tuple[NDArray[np.float64], ...]:
         """``Q`` (5, 5), ``R`` (2, 2) on δq, ``R_v`` (2, 2) on its rate, and the end weights

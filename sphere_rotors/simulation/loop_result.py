@@ -60,6 +60,20 @@ class FeedbackResult(Outcome):
         With ``[faults] estimator = "eskf"``: every estimate the loop was handed against
         MuJoCo's truth at that moment (RMS and 99th percentile error angle and distance, the
         sensors' own, and the goal-test tolerance that follows); None on the raw path.
+    hold_time : float
+        Seconds the robot kept station at the goal after the loop converged
+        (:func:`~sphere_rotors.simulation.hold.hold_goal`; 0: no hold). ``trace``, ``playback``,
+        ``gates`` and ``checks`` cover the hold; ``final_state``, ``errors`` and ``estimate``
+        are the loop's, where it converged.
+    hold_error : tuple
+        Largest |MuJoCo − goal| per coordinate during the hold (true state, ϑ, ψ modulo 2π;
+        NaN: no hold, or its playback failed).
+    hold_headroom : float
+        Rotor speed headroom at the end of the hold: 1 − max |q̇| / ctrlrange (0: a rotor at
+        its speed limit can no longer balance a gravity torque, :mod:`~sphere_rotors.planning.
+        gravity`).
+    hold_message : str
+        Why the hold's playback failed ("": it did not).
     """
 
     iterations: dict
@@ -73,11 +87,24 @@ class FeedbackResult(Outcome):
     playback: Playback = field(repr=False)
     time_scale: float = math.nan
     estimator: AccuracyReport | None = field(default=None, repr=False)
+    hold_time: float = 0.0
+    hold_error: tuple[float, ...] = (math.nan,) * len(STATE_SYMBOLS)
+    hold_headroom: float = math.nan
+    hold_message: str = ""
 
     @property
     def passed(self) -> bool:
-        """Converged, within the goal tolerance (true state) and every gate passed."""
-        return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed)
+        """Converged, within the goal tolerance (true state), every gate passed (over the hold
+        too) and, with a hold, within the goal tolerance throughout it."""
+        held = self.hold_time == 0.0 or self.hold_max_error <= self.tolerance
+        return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed
+                    and held)  # fmt: skip
+
+    @property
+    def hold_max_error(self) -> float:
+        """Largest error to the goal during the hold, every coordinate (NaN: no hold)."""
+        e = np.asarray(self.hold_error, dtype=float)
+        return float(e.max()) if not np.isnan(e).any() else math.nan
 
     @property
     def duration(self) -> float:
@@ -109,6 +136,12 @@ class FeedbackResult(Outcome):
         Figure("steps", "steps", "control steps of the whole run"),
         Figure("estimator", "", "the filter's estimates against the truth (estimator = eskf)",
                optional=True),
+        Figure("hold_time", "s", "station keeping at the goal after convergence"),
+        Figure("hold_error", "rad, m", "largest error to the goal during the hold"),
+        Figure("hold_max_error", "rad, m", "largest error to the goal during the hold, every "
+               "coordinate"),
+        Figure("hold_headroom", "1", "1 − max |rotor speed| / ctrlrange at the end of the hold"),
+        Figure("hold_message", help="why the hold's playback failed"),
     )  # fmt: skip
 
     def summary(self) -> dict:
@@ -122,6 +155,13 @@ class FeedbackResult(Outcome):
         for name, e in zip(STATE_SYMBOLS, self.errors, strict=True):
             if not e <= self.tolerance:
                 out.append(f"error to the goal in {name} {e:.3g} > tolerance {self.tolerance:g}")
+        if self.hold_time > 0.0:
+            if self.hold_message:
+                out.append(f"hold: {self.hold_message}")
+            for name, e in zip(STATE_SYMBOLS, self.hold_error, strict=True):
+                if not e <= self.tolerance:
+                    out.append(f"hold: error to the goal in {name} up to {e:.3g} > tolerance "
+                               f"{self.tolerance:g} during the {self.hold_time:g} s hold")  # fmt: skip
         return (*out, *self.gates.reasons)
 
 

@@ -33,6 +33,7 @@ from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import REPORT_POINTS, motion_seconds, time_plan_report
 from .checks import CheckReport, check_run
 from .closed_loop import Planner, steer_receding
+from .hold import hold_goal
 from .loop_result import FeedbackResult
 from .mjcf import ModelError
 from .plant import PlantRun, plant_for
@@ -460,12 +461,18 @@ def run_pipeline(
             else:
                 closed = steer_receding(scenario.start, scenario.goal, planner, robot, plant_run,
                                         scenario.feedback, **common)  # fmt: skip
+            # Station keeping at the goal, on the same MuJoCo run ([feedback] hold_time).
+            closed = hold_goal(closed, scenario.goal, robot, plant_run, scenario.feedback,
+                               gates=gates)  # fmt: skip
             # The estimator's accuracy over the whole run (the real-time loop's result is built
             # in a module of its own; the stop loop's already has it).
             closed = replace(closed, estimator=plant_run.estimator_accuracy())
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "
             f"{max(closed.tracking_error):.2e}")  # fmt: skip
+        if closed.hold_time > 0:
+            say(f"hold      {closed.hold_time:.3g} s at the goal: largest error "
+                f"{closed.hold_max_error:.2e}, rotor speed headroom {closed.hold_headroom:.2f}")  # fmt: skip
         if closed.estimator is not None:
             e = closed.estimator
             say(f"estimator eskf: error angle RMS {e.attitude_rms:.2e} rad (p99 "
