@@ -31,19 +31,21 @@ GOAL = [0.0, 0.0, 0.0, 0.0, 0.0]
 HOLD = 2.0
 
 
-@pytest.mark.parametrize(
-    ("body", "words"),
-    [("hold_time = -1", "[feedback] hold_time: -1 is outside the supported range [0, 3600]"),
-     ("hold_time = inf", "[feedback] hold_time"),
-     ("hold_time = nan", "[feedback] hold_time"),
-     ('hold_time = "long"', "[feedback] hold_time: 'long' is not a number")],
-)  # fmt: skip
-def test_bad_hold_times_exit_2_from_the_command_line(body, words, capsys, tmp_path):
-    scenario = tmp_path / "s.toml"
-    scenario.write_text(f'name = "s"\nstart = [0, 0, 0.4, 0.3, 0.2]\ngoal = [0, 0, 0, 0, 0]\n'
-                        f"[feedback]\n{body}\n", encoding="utf-8")  # fmt: skip
-    assert main(["plan", str(scenario)]) == 2
-    assert words in capsys.readouterr().err
+#: Bad ``[feedback] hold_time`` values and what the error says.
+BAD_HOLD_TIMES = {
+    "-1": "[feedback] hold_time: -1 is outside the supported range [0, 3600]",
+    "inf": "[feedback] hold_time", "nan": "[feedback] hold_time",
+    '"long"': "[feedback] hold_time: 'long' is not a number",
+}  # fmt: skip
+
+
+def test_bad_hold_times_exit_2_from_the_command_line(capsys, tmp_path):
+    for value, words in BAD_HOLD_TIMES.items():
+        path = tmp_path / "s.toml"
+        head = 'name = "s"\nstart = [0, 0, 0.4, 0.3, 0.2]\ngoal = [0, 0, 0, 0, 0]\n'
+        path.write_text(f"{head}[feedback]\nhold_time = {value}\n", encoding="utf-8")
+        assert main(["plan", str(path)]) == 2, value
+        assert words in capsys.readouterr().err, value
 
 
 def test_the_hold_time_is_checked_where_it_is_declared():
