@@ -9,7 +9,7 @@ plant's own (a centre-of-mass offset, a weak pair). Every ``control_period`` the
 the estimate and sends ``u = u₀ + δq + σ``:
 
 - ``u₀``: the rotor speeds the encoders read at the end of the loop (zero, or the speeds that
-  store a push's momentum: stopping them would hand that momentum back to the shell);
+  store a push's or gravity's momentum: stopping them would hand it back to the shell);
 - ``σ``: the servos' set-point error taken out, as the real-time controller does at rest
   (``HOLD_TAU``, ``HOLD_MAX`` of :mod:`~sphere_rotors.control.realtime`): the set-point (the
   integral of the commands, from the servo's own at the start) against the encoder angle plus
@@ -31,9 +31,9 @@ the estimate and sends ``u = u₀ + δq + σ``:
 The figures: the largest *true* error to the goal over the hold (the loop's goal-error norm:
 per coordinate, ϑ and ψ modulo 2π) and the rotor speed headroom at its end, 1 − max |q̇| /
 ctrlrange. The run's trace, playback, checks and gates are the loop's with the hold appended
-(one segment, part ``hold``; ``planned`` the goal), so ``play``, the report, the recording and
-the video show it.
-State order (ϑ, ϕ, ψ, x, y).
+(one segment, part ``hold``; ``planned`` the goal), so the report, ``report.json``,
+``trace_closed_loop.npz`` and the recording show it (``play``'s video shows the open loop, as
+for every closed-loop scenario). State order (ϑ, ϕ, ψ, x, y).
 """
 
 from __future__ import annotations
