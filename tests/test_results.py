@@ -196,7 +196,8 @@ def test_the_check_reports_keys_and_order_are_those_the_files_have():
         "status", "message", "passed", "iterations", "final_state", "goal_error", "estimate",
         "tolerance", "tracking_error", "tracking_tolerance", "gates_passed", "gate_reasons",
         "slip_max", "friction_demand_max", "mu", "actuator_force_max", "fidelity_error",
-        "momentum_drift", "duration", "steps"]  # fmt: skip
+        "momentum_drift", "duration", "steps", "hold_time", "hold_error", "hold_max_error",
+        "hold_headroom", "hold_message"]  # fmt: skip
     assert list(_limit().to_dict()) == [
         "limit", "pair", "peak", "at", "allowed", "bound", "first_over", "seconds_over", "unit",
         "exceeded", "text"]  # fmt: skip
