@@ -160,3 +160,20 @@ def test_a_push_during_the_hold_fails_the_run_naming_the_hold(held_run):
     assert not run.passed and cl.hold_max_error > cl.tolerance
     assert "hold: error to the goal" in run.cause, run.cause
     assert cl.playback.push_force.size and np.abs(cl.playback.push_force).max() > 0
+
+
+@pytest.mark.slow
+def test_the_realtime_loop_is_held_the_same_way():
+    """The hold follows either loop: the real-time loop's result keeps its own figures."""
+    data = {"name": "rt_hold", "start": START, "goal": GOAL, "robot": {"k": 4.0},
+            "simulation": {"closed_loop": True, "planner_k_scale": 1.3},
+            "feedback": {"loop": "realtime", "hold_time": HOLD},
+            "faults": {"com_offset_y": 1e-4}}  # fmt: skip
+    cl = run_pipeline(parse_scenario(data)).closed_loop
+    assert cl.loop == "realtime" and cl.replans, cl.message
+    assert cl.hold_time == pytest.approx(HOLD, abs=1e-9)
+    assert cl.hold_max_error <= cl.tolerance and cl.passed, cl.reasons
+    assert cl.trace.segment_part[cl.trace.segment[-1]] == HOLD_PART
+    # The real-time figures are the motion's: the hold is left out of them.
+    assert cl.motion_duration == pytest.approx(cl.duration - HOLD, abs=1e-9)
+    assert cl.time_ratio == pytest.approx(cl.motion_duration / cl.open_loop_time)

@@ -111,6 +111,11 @@ class FeedbackResult(Outcome):
         return float(self.trace.t[-1] - self.trace.t[0])
 
     @property
+    def motion_duration(self) -> float:
+        """Seconds of the loop itself: :attr:`duration` less the hold."""
+        return self.duration - self.hold_time
+
+    @property
     def steps(self) -> int:
         return len(self.trace) - 1
 
@@ -240,13 +245,14 @@ class RealtimeResult(FeedbackResult):
     @property
     def realtime_factor(self) -> float:
         """Controller CPU / executed motion time (≤ 1: it keeps up with the robot on one core)."""
-        return self.controller_cpu / self.duration if self.duration > 0 else math.nan
+        motion = self.motion_duration
+        return self.controller_cpu / motion if motion > 0 else math.nan
 
     @property
     def time_ratio(self) -> float:
         """Executed time / the open-loop minimum time for the same start and goal."""
         ol = self.open_loop_time
-        return self.duration / ol if ol > 0 else math.nan
+        return self.motion_duration / ol if ol > 0 else math.nan
 
     @property
     def replan_log(self) -> list[dict]:
@@ -272,9 +278,10 @@ class RealtimeResult(FeedbackResult):
         Figure("budget", "CPU s", "compute budget of one re-plan"),
         Figure("controller_cpu", "CPU s", "controller CPU during the motion", clock=True),
         Figure("plan_cpu", "CPU s", "CPU of the first plan, before the motion", clock=True),
-        Figure("realtime_factor", "1", "controller CPU / executed motion time", clock=True),
+        Figure("realtime_factor", "1", "controller CPU / executed motion time (the hold left out)",
+               clock=True),
         Figure("open_loop_time", "s", "open-loop minimum time, same start and goal"),
-        Figure("time_ratio", "1", "executed time / open-loop minimum time"),
+        Figure("time_ratio", "1", "executed time (the hold left out) / open-loop minimum time"),
         Figure("corrections", "plans", "plans from rest at the end (final approach)"),
         Figure("fallback", help="why the controller braked and handed over mid-motion"),
     )  # fmt: skip
