@@ -73,6 +73,7 @@ from ..planning.status import Status
 from ..planning.timing.limits import TimeLimits
 from .adapt import fit_model
 from .controller import Measurement
+from .windup import SetpointWindow
 
 #: Re-plans in a row that failed (no plan; an overrun is not one) after which the run fails.
 MAX_MISSES = 10
@@ -220,13 +221,18 @@ class RealtimeController:
         Largest |command| [rad/s].
     handover : bool
         At rest off the goal, finish with ``handed_over`` instead of correcting.
+    windup : SetpointWindow, optional
+        The servos' set-point window: commands that would wind a set-point up beyond it are cut
+        (:mod:`~sphere_rotors.control.windup`; needs ``Measurement.angles``).
     """
 
     def __init__(self, plan: Plan, scale: float, goal, params: RobotParams, limits: TimeLimits,
                  options: FeedbackOptions, motion: MotionOptions, *, tolerance: float,
                  goal_share: float = 0.75, lead: float = 0.0,
-                 ctrl_limit: float = math.inf, handover: bool = False) -> None:  # fmt: skip
+                 ctrl_limit: float = math.inf, handover: bool = False,
+                 windup: SetpointWindow | None = None) -> None:  # fmt: skip
         self.goal = check_state("goal", goal)
+        self.windup = windup
         self.params, self.limits, self.options, self.motion = params, limits, options, motion
         self.tolerance, self.goal_share, self.lead = tolerance, goal_share, lead
         self.ctrl_limit, self.handover = ctrl_limit, handover
@@ -303,8 +309,17 @@ class RealtimeController:
                 if self._setpoint is None:
                     self._setpoint = self._angles.copy()
             u = self._step(measurement, time_)
+            h = self.options.control_period
+            if self.windup is not None and self._setpoint is not None and self._angles is not None:
+                # A pair that cannot follow would wind its set-point up (control/windup.py).
+                w, s, a, q = self.windup, self._setpoint, self._angles, measurement.speeds
+                cut = np.array([w.command(float(u[i]), float(s[i]), float(a[i]), float(q[i]), h)
+                                for i in range(2)])  # fmt: skip
+                if np.any(cut != u):
+                    self._d = self._d + (cut - u)
+                    self._u = u = cut
             if self._setpoint is not None:  # what the integrating servos add up until the next call
-                self._setpoint = self._setpoint + u * self.options.control_period
+                self._setpoint = self._setpoint + u * h
             return u
         finally:
             self.cpu_seconds += time.process_time() - began

@@ -249,6 +249,15 @@ def with_setpoint(robot: SimRobot, state: NDArray[np.float64], lead: NDArray[np.
     return out
 
 
+def setpoints(robot: SimRobot, state: NDArray[np.float64]) -> tuple[float, float]:
+    """The rotor servos' set-points ``act`` in the full physics ``state`` (0 without one)."""
+    model = robot.model
+    offset = 1 + model.nq + model.nv  # mjSTATE_FULLPHYSICS: time, qpos, qvel, act, ...
+    adr = [int(model.actuator_actadr[a]) for a in robot.actuator_ids]
+    s0, s1 = (float(state[offset + a]) if a >= 0 else 0.0 for a in adr)
+    return s0, s1
+
+
 def actuator_forces(
     robot: SimRobot, states: NDArray[np.float64], ctrl: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], float]:

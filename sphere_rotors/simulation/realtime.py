@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike
 
 from ..control.controller import Measurement
 from ..control.realtime import RealtimeController
+from ..control.windup import SetpointWindow
 from ..planning.feedback import FeedbackOptions
 from ..planning.optimal.motion import MotionOptions
 from ..planning.orientation import contact_angles_from_quaternion
@@ -108,7 +109,10 @@ def steer_realtime(
     ctrl = RealtimeController(plan, scale, xg, nominal.planner_params, limits, o, mo,
                               tolerance=tolerance, goal_share=GOAL_SHARE,
                               lead=float(nominal.servo_lead[0]),
-                              ctrl_limit=float(nominal.ctrl_limit), handover=True)  # fmt: skip
+                              ctrl_limit=float(nominal.ctrl_limit), handover=True,
+                              windup=SetpointWindow.of_servo(nominal.servo_lead,
+                                                             nominal.force_limit,
+                                                             nominal.physical.Jr))  # fmt: skip
     plant, model, data = run.plant, run.model, run.data
     dt = plant.dt
     per = max(1, round(o.control_period / dt))

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from ..control.windup import SetpointWindow
 from ..planning.feedback import FeedbackOptions, pose_error, reference_poses, tracking_gains
 from ..planning.orientation import orientation_matrix
 from ..planning.plan import Plan
@@ -34,6 +35,7 @@ from .commands import (
     PlanGrid,
     actuator_forces,
     servo_lead_ends,
+    setpoints,
     shape_commands,
     with_setpoint,
 )
@@ -184,6 +186,12 @@ def track_plan(
     faulty = run.faults.runtime
     d0 = d1 = 0.0
     clipped = updates = 0
+    # With feedback (a controller that reads the encoders) the set-points are kept out of a
+    # windup (control/windup.py), as the controller knows them: what it pre-loaded, plus its
+    # commands. The open loop plays the feed-forward alone.
+    window = SetpointWindow.of_servo(nominal.servo_lead, nominal.force_limit,
+                                     nominal.physical.Jr) if model.na and feedback else None  # fmt: skip
+    s0, s1 = setpoints(nominal, initial) if window is not None else (0.0, 0.0)
     average_from = grid.n_plan + (n - grid.n_plan) // 2 if n > grid.n_plan else n
     acc, count, held = np.zeros(6), 0, np.zeros(3)
     for w in data.warning:
@@ -218,6 +226,14 @@ def track_plan(
             u0, u1 = max(-lim, min(lim, u0)), max(-lim, min(lim, u1))
             d0, d1 = u0 - f[0], u1 - f[1]
             clipped += 1
+        if window is not None:  # a pair that cannot follow would wind its set-point up
+            length, speed = data.actuator_length, data.actuator_velocity
+            c0 = window.command(u0, s0, float(length[ids[0]]), float(speed[ids[0]]), dt)
+            c1 = window.command(u1, s1, float(length[ids[1]]), float(speed[ids[1]]), dt)
+            if c0 != u0 or c1 != u1:
+                u0, u1 = c0, c1
+                d0, d1 = u0 - f[0], u1 - f[1]
+            s0, s1 = s0 + u0 * dt, s1 + u1 * dt
         sent[i, 0], sent[i, 1] = d0, d1
         if faulty:
             u0, u1 = run.command(np.array([u0, u1]))
