@@ -63,9 +63,11 @@ from sphere_rotors.planning.optimal.motion import MotionOptions, bang_coast_bang
 from sphere_rotors.planning.optimal.rotor_path import chain
 from sphere_rotors.planning.optimal.transcription import _problem
 from sphere_rotors.planning.orientation import orientation_matrix, quaternion_from_matrix
+from sphere_rotors.planning.params import ParameterError
 from sphere_rotors.planning.plan import Plan, Segment
 from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.quality import plan_quality
+from sphere_rotors.planning.schema import from_table
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.timing import FORCE_MARGIN, TimeLimits
 from sphere_rotors.simulation.checks import check_run
@@ -291,7 +293,32 @@ def cases(pairs: int, seed: int) -> list[tuple[str, float, float, tuple, tuple]]
     return out
 
 
-def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng, repeats=1) -> list[Row]:
+def motion_options(text: str) -> MotionOptions:
+    """``field=value,...`` as :class:`MotionOptions`, through the options schema (an unknown
+    field or a bad value raises ParameterError naming it)."""
+    data: dict = {}
+    for item in filter(None, text.split(",")):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ParameterError(f"{item!r} is not field=value")
+        low = value.strip().lower()
+        data[key.strip()] = (low == "true" if low in ("true", "false")
+                             else int(low) if low.lstrip("-").isdigit() else float(low))  # fmt: skip
+    return from_table(MotionOptions, data, number=lambda v, _key: float(v))
+
+
+def motion_options_arg(text: str, flag: str) -> MotionOptions | None:
+    """:func:`motion_options` of a command-line value, or None after saying on stderr what is
+    wrong with it (the caller exits 2)."""
+    try:
+        return motion_options(text)
+    except (ParameterError, ValueError) as e:
+        print(f"error: {flag}: {e}", file=sys.stderr)
+        return None
+
+
+def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng, repeats=1,
+             motion: MotionOptions | None = None) -> list[Row]:  # fmt: skip
     rows = []
     lim = robot.time_limits()
     p = robot.planner_params
@@ -322,7 +349,7 @@ def run_case(name, k, L, start, goal, robot, skip, direct_cache, rng, repeats=1)
     times = []
     for i in range(repeats):
         wall, cpu = time.perf_counter(), _cpu()
-        again = plan_by_method(start, goal, p, PlannerOptions(), lim)
+        again = plan_by_method(start, goal, p, PlannerOptions(), lim, motion=motion)
         times.append((time.perf_counter() - wall, _cpu() - cpu))
         if i == 0:
             mot = again
@@ -397,7 +424,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--closed-loop", action="store_true",
                     help="run the random pairs whose open-loop run fails a gate again through the "
                     "closed loop (exact model; not part of the bars)")  # fmt: skip
+    ap.add_argument("--motion-option", default="",
+                    help="field=value,... of the optimiser's options (MotionOptions) for the "
+                    "motion method, e.g. stall_stop=true (default: the defaults)")  # fmt: skip
     args = ap.parse_args(argv)
+    motion = motion_options_arg(args.motion_option, "--motion-option")
+    if motion is None:
+        return 2
     skip = {s for s in args.skip.split(",") if s}
     print(f"load average at the start: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (2 cores)")
     wall = time.perf_counter()
@@ -420,7 +453,8 @@ def main(argv: list[str] | None = None) -> int:
         pr = robot.params
         refs[name] = bang_coast_bang(L, robot.mu * robot.gravity,
                                      math.sqrt(2) * pr.R * pr.c * robot.ctrl_limit)  # fmt: skip
-        out = run_case(name, k, L, s, g, robot, skip, direct_cache, rng, max(1, args.repeats))
+        out = run_case(name, k, L, s, g, robot, skip, direct_cache, rng, max(1, args.repeats),
+                       motion)  # fmt: skip
         rows.extend(out)
         show(out)
         sys.stdout.flush()

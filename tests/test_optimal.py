@@ -431,3 +431,22 @@ def test_the_guess_study_solves_each_guess_as_the_optimiser_would(tmp_path):
     assert f"optimal  1 guesses, {ref.iterations} iterations" in proc.stdout, proc.stdout
     assert "1 pairs: time to plan median" in proc.stdout
     assert "0 kept the steering plan" in proc.stdout
+
+
+def test_the_stall_stop_takes_the_same_optimum_in_fewer_iterations(default_robot):
+    """``stall_stop`` only decides where IPOPT's iterates stop: on a pair whose solve spends a
+    long tail refining the dual (bench_motion's L10_k4.4_0, 195 iterations by default) it stops
+    sooner, at a plan as fast to within the solver's tolerance, just as exact and as
+    reproducible."""
+    start = (1.159748556509138, -1.1621669641676817, 2.287252804377095, 0.0, 0.0)
+    goal = (1.0680292569395837, 0.6327616257739255, 1.6838751049095944, 0.17861071250899668,
+            -9.998404783433056)  # fmt: skip
+    p, lim = default_robot.planner_params, default_robot.time_limits()
+    base = plan_fastest(start, goal, p, lim)
+    stall = plan_fastest(start, goal, p, lim, MotionOptions(stall_stop=True))
+    assert base.method == stall.method == "optimal", (base.message, stall.message)
+    assert stall.iterations < base.iterations
+    assert stall.duration <= base.duration * (1 + 1e-3)
+    assert stall.final_error <= POLISH_TOL
+    again = plan_fastest(start, goal, p, lim, MotionOptions(stall_stop=True))
+    assert again.duration == stall.duration and again.final_state == stall.final_state

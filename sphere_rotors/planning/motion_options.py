@@ -38,3 +38,6 @@ class MotionOptions(Options):
                                  "own singular points (not a margin on ϑ: ϑ = ±π/2 is crossed)")  # fmt: skip
     tol: float = option(1e-3, gt=0.0, le=1.0,
                         help="largest accepted final error per coordinate (ϑ, ψ modulo 2π)")  # fmt: skip
+    stall_stop: bool = option(False,
+                              help="stop IPOPT once the time stalls at an acceptable point "
+                              "(the same iterates, fewer of them; optimal/transcription.py EARLY)")  # fmt: skip

@@ -288,11 +288,13 @@ def solve_guess(
     seed: tuple[NDArray, NDArray, NDArray, NDArray],
     cap: float,
     phase_min: float,
+    early: bool = False,
 ) -> Solution:
-    """IPOPT on the transcription of ``problem`` from ``seed`` under the time ``cap``."""
+    """IPOPT on the transcription of ``problem`` from ``seed`` under the time ``cap``
+    (``early``: ``MotionOptions.stall_stop``)."""
     return solve(problem.n, problem.boundary.vector(problem.turns), problem.scaling, seed,
                  cruise=problem.turns > 0, time_cap=cap, phase_cap=cap, phase_min=phase_min,
-                 grid=problem.grid)  # fmt: skip
+                 grid=problem.grid, early=early)  # fmt: skip
 
 
 def finish(problem: Problem, sol: Solution, limits: TimeLimits) -> tuple[Plan | None, str]:
@@ -360,11 +362,11 @@ def plan_fastest(
     duration = math.nan
     why = "no guess converged within the time cap"
     seeds = guess_rounds(pb, opts.starts, posed.relaxed_cap, in_place=L == 0.0)
-    _problem(pb.n)  # the solver (built once per process) before a guess is forked off
+    _problem(pb.n, opts.stall_stop)  # the solver (built once per process) before a guess is forked
 
     def solve_one(task: tuple[Problem, tuple, float]) -> Solution:
         problem, seed, cap = task
-        return solve_guess(problem, seed, cap, posed.phase_min)
+        return solve_guess(problem, seed, cap, posed.phase_min, opts.stall_stop)
 
     # The guesses in order, the next solved ahead in a second process while one runs: the
     # first that gives a plan is taken, as if they were solved one after another.

@@ -61,6 +61,15 @@ MAX_ITERATIONS = 250
 #: time in total.
 IPOPT: dict = {"tol": 1e-6, "acceptable_tol": 1e-4, "constr_viol_tol": 1e-8,
                "hessian_approximation": "limited-memory", "limited_memory_max_history": 2}  # fmt: skip
+#: IPOPT's settings added with ``early`` (:class:`~sphere_rotors.planning.motion_options.MotionOptions`
+#: ``stall_stop``): stop as soon as three iterations in a row are acceptable (overall error
+#: ≤ 1e-2 with the constraints met to ``constr_viol_tol``) and the objective changed by less than
+#: 1e-6 (relative) between them. These criteria only decide where the same iterates stop (the
+#: adaptive barrier, the search, the quasi-Newton updates are unchanged), so the solution is the
+#: same local optimum, less finely converged: the tail of a solve where L-BFGS drives the dual
+#: infeasibility from 1e-3 to 1e-6 in up to a hundred iterations with the time fixed to 1e-7.
+EARLY: dict = {"acceptable_iter": 3, "acceptable_tol": 1e-2, "acceptable_obj_change_tol": 1e-6,
+               "acceptable_constr_viol_tol": 1e-8}  # fmt: skip
 _EPS = 1e-9
 
 
@@ -215,8 +224,9 @@ def model_functions():
 
 
 @functools.lru_cache(maxsize=4)
-def _problem(n: int):
-    """The NLP of two phases of ``n`` intervals, built once (a few tenths of a second)."""
+def _problem(n: int, early: bool = False):
+    """The NLP of two phases of ``n`` intervals, built once (a few tenths of a second); ``early``
+    adds :data:`EARLY` to IPOPT's settings."""
     import casadi as ca
 
     f_full, G, F, D = model_functions()
@@ -273,7 +283,7 @@ def _problem(n: int):
         "ipopt.sb": "yes",
         "expand": True,
         "ipopt.max_iter": MAX_ITERATIONS,
-        **{f"ipopt.{k}": v for k, v in IPOPT.items()},
+        **{f"ipopt.{k}": v for k, v in (IPOPT | EARLY if early else IPOPT).items()},
     }
     nlp: dict = {"x": wvec, "f": objective, "g": g, "p": ca.vertcat(S, Pm, W)}
     # IPOPT's MUMPS calls casadi's own OpenBLAS, which reads its thread count once, when this
@@ -305,6 +315,7 @@ def solve(
     phase_cap: float,
     phase_min: float = 1e-3,
     grid: NDArray[np.float64] | None = None,
+    early: bool = False,
 ) -> Solution:
     """Solve the transcribed problem from ``seed``.
 
@@ -324,8 +335,10 @@ def solve(
         Upper and lower bounds on each phase's duration [s].
     grid : ndarray, shape (2n,), optional
         Interval lengths as fractions of their phase (each half sums to 1); default uniform.
+    early : bool
+        Stop IPOPT once the objective stalls at an acceptable point (:data:`EARLY`).
     """
-    solver, n_eq, n_g, n_w = _problem(n)
+    solver, n_eq, n_g, n_w = _problem(n, early)
     M = 2 * n
     nodes, mids, acc, z = seed
     # The seed's orientations are the whole rotation: Q = q and θ = 0 (consistent at the phases'
