@@ -229,10 +229,15 @@ def model_functions():
     return f_full, G, F, D
 
 
-@functools.lru_cache(maxsize=4)
 def _problem(n: int, early: bool = False):
     """The NLP of two phases of ``n`` intervals, built once (a few tenths of a second); ``early``
-    adds :data:`EARLY` to IPOPT's settings."""
+    adds :data:`EARLY` to IPOPT's settings. ``_problem(n)`` and ``_problem(n, False)`` are the
+    same solver (its last solve's ``stats()`` are the caller's)."""
+    return _built(int(n), bool(early))
+
+
+@functools.lru_cache(maxsize=4)
+def _built(n: int, early: bool):
     import casadi as ca
 
     f_full, G, F, D = model_functions()
