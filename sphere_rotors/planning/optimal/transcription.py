@@ -73,7 +73,9 @@ IPOPT: dict = {"tol": 1e-6, "acceptable_tol": 1e-4, "constr_viol_tol": 1e-8,
 #: within −1e-6 and +3.2e-4 relative, every plan converged (``scripts/bench_cold_plans.py``).
 #: Tighter (the constraints to 1e-8) stops almost nowhere earlier; looser (error 0.1, the
 #: objective's change 1e-5, two iterations) takes 0.77× the iterations but lengthens three
-#: plans by 1.1-1.5e-3.
+#: plans by 1.1-1.5e-3. A guess whose tail never reaches ``tol`` within MAX_ITERATIONS (a failed
+#: guess by default) may stop acceptable with it: then another guess's plan is taken (on two
+#: 100 m pairs measured, 7 % and 0.2 % shorter; docs/guide/minimum-time.md).
 EARLY: dict = {"acceptable_iter": 3, "acceptable_tol": 1e-2, "acceptable_obj_change_tol": 1e-6,
                "acceptable_constr_viol_tol": 1e-4}  # fmt: skip
 _EPS = 1e-9
