@@ -61,6 +61,23 @@ MAX_ITERATIONS = 250
 #: time in total.
 IPOPT: dict = {"tol": 1e-6, "acceptable_tol": 1e-4, "constr_viol_tol": 1e-8,
                "hessian_approximation": "limited-memory", "limited_memory_max_history": 2}  # fmt: skip
+#: IPOPT's settings added with ``early`` (:class:`~sphere_rotors.planning.motion_options.MotionOptions`
+#: ``stall_stop``): stop as soon as three iterations in a row are acceptable (IPOPT's overall
+#: error ≤ 1e-2, constraints met to 1e-4, which the end's polish absorbs) with the objective
+#: changing by less than 1e-6 (relative) from one to the next. These criteria only decide where
+#: the same iterates stop (the barrier, the line search, the quasi-Newton updates are
+#: unchanged), so the solution is the same local optimum, less finely converged: they cut the
+#: tail where L-BFGS drives the dual infeasibility from 1e-3 to 1e-6 in up to 60 iterations with
+#: the time settled to 1e-6. On the 37 pairs of ``bench_motion.py --pairs 3`` (planned one guess
+#: after another): IPOPT iterations 0.89× in total (195 → 132 on the slowest), the plans' durations
+#: within −1e-6 and +3.2e-4 relative, every plan converged (``scripts/bench_cold_plans.py``).
+#: Tighter (the constraints to 1e-8) stops almost nowhere earlier; looser (error 0.1, the
+#: objective's change 1e-5, two iterations) takes 0.77× the iterations but lengthens three
+#: plans by 1.1-1.5e-3. A guess whose tail never reaches ``tol`` within MAX_ITERATIONS (a failed
+#: guess by default) may stop acceptable with it: then another guess's plan is taken (on two
+#: 100 m pairs measured, 7 % and 0.2 % shorter; docs/guide/minimum-time.md).
+EARLY: dict = {"acceptable_iter": 3, "acceptable_tol": 1e-2, "acceptable_obj_change_tol": 1e-6,
+               "acceptable_constr_viol_tol": 1e-4}  # fmt: skip
 _EPS = 1e-9
 
 
@@ -214,9 +231,15 @@ def model_functions():
     return f_full, G, F, D
 
 
+def _problem(n: int, early: bool = False):
+    """The NLP of two phases of ``n`` intervals, built once (a few tenths of a second); ``early``
+    adds :data:`EARLY` to IPOPT's settings. ``_problem(n)`` and ``_problem(n, False)`` are the
+    same solver (its last solve's ``stats()`` are the caller's)."""
+    return _built(int(n), bool(early))
+
+
 @functools.lru_cache(maxsize=4)
-def _problem(n: int):
-    """The NLP of two phases of ``n`` intervals, built once (a few tenths of a second)."""
+def _built(n: int, early: bool):
     import casadi as ca
 
     f_full, G, F, D = model_functions()
@@ -273,7 +296,7 @@ def _problem(n: int):
         "ipopt.sb": "yes",
         "expand": True,
         "ipopt.max_iter": MAX_ITERATIONS,
-        **{f"ipopt.{k}": v for k, v in IPOPT.items()},
+        **{f"ipopt.{k}": v for k, v in (IPOPT | EARLY if early else IPOPT).items()},
     }
     nlp: dict = {"x": wvec, "f": objective, "g": g, "p": ca.vertcat(S, Pm, W)}
     # IPOPT's MUMPS calls casadi's own OpenBLAS, which reads its thread count once, when this
@@ -305,6 +328,7 @@ def solve(
     phase_cap: float,
     phase_min: float = 1e-3,
     grid: NDArray[np.float64] | None = None,
+    early: bool = False,
 ) -> Solution:
     """Solve the transcribed problem from ``seed``.
 
@@ -324,8 +348,10 @@ def solve(
         Upper and lower bounds on each phase's duration [s].
     grid : ndarray, shape (2n,), optional
         Interval lengths as fractions of their phase (each half sums to 1); default uniform.
+    early : bool
+        Stop IPOPT once the objective stalls at an acceptable point (:data:`EARLY`).
     """
-    solver, n_eq, n_g, n_w = _problem(n)
+    solver, n_eq, n_g, n_w = _problem(n, early)
     M = 2 * n
     nodes, mids, acc, z = seed
     # The seed's orientations are the whole rotation: Q = q and θ = 0 (consistent at the phases'
