@@ -398,6 +398,12 @@ def steer_receding(
                 steer = receding and fallback is not None and result.method != "optimal"
             if steer and fallback is not None:  # (steer implies a fallback)
                 aimed, result = _plan_towards(fallback, rule, *towards)
+            if not result.plan.segments and aimed is not xg:
+                # The nearer target was within the plan's coarse tol of here, not the goal
+                # (make closed-loop's k × 0.5 on μ 0.5 ended "no motion" 1.06e-3 off in ψ):
+                # the goal itself, as a stuck rule aims.
+                used = fallback if steer and fallback is not None else planner
+                aimed, result = _plan_towards(used, rule, *towards[:-1], True)
             plans += 1
             plan, seg, plan_rule = result.plan, 0, rule
             if result.method == "optimal":  # executed a few parts at a time
