@@ -73,7 +73,7 @@ from ..planning.status import Status
 from ..planning.timing.limits import TimeLimits
 from .adapt import fit_model
 from .controller import Measurement
-from .windup import SetpointWindow
+from .windup import SetpointWindow, setpoint_hold
 
 #: Re-plans in a row that failed (no plan; an overrun is not one) after which the run fails.
 MAX_MISSES = 10
@@ -102,10 +102,10 @@ PREDICT_STEPS = 4
 #: With ``handover``, an error to the plan beyond this share of ``tracking_tolerance`` brakes
 #: the robot to rest and hands it over (the gate itself is not reached).
 BRAKE_SHARE = 0.5
-#: At rest the servos' set-point error goes out over HOLD_TAU [s] at most HOLD_MAX [rad/s]; a
-#: rest counts once it is below HOLD_DONE [rad] and the encoders below STILL [rad/s], or
+#: At rest the servos' set-point error goes out (:func:`~sphere_rotors.control.windup.setpoint_hold`);
+#: a rest counts once it is below HOLD_DONE [rad] and the encoders below STILL [rad/s], or
 #: BRAKE_WAIT [s] after it began.
-HOLD_TAU, HOLD_MAX, HOLD_DONE, STILL, BRAKE_WAIT = 0.1, 20.0, 0.05, 0.2, 3.0
+HOLD_DONE, STILL, BRAKE_WAIT = 0.05, 0.2, 3.0
 #: The model is fitted to the measurements of this much real time (``adapt_model``) [s].
 ADAPT_WINDOW = 0.3
 
@@ -325,13 +325,12 @@ class RealtimeController:
             self.cpu_seconds += time.process_time() - began
 
     def _hold(self) -> NDArray[np.float64]:
-        """At rest: the command that takes the servos' set-point error out (the integral of the
-        commands less the encoder angles) over ``HOLD_TAU``, at most ``HOLD_MAX``; 0 without
-        encoder angles. An integrating servo whose force saturated in the motion would turn its
-        error off at what should be rest (a pair ran on at 27-34 rad/s with its command at 0)."""
+        """At rest: the command that takes the servos' set-point error (the integral of the
+        commands less the encoder angles) out (:func:`~sphere_rotors.control.windup.setpoint_hold`);
+        0 without encoder angles."""
         if self._setpoint is None or self._angles is None:
             return np.zeros(2)
-        return np.clip((self._angles - self._setpoint) / HOLD_TAU, -HOLD_MAX, HOLD_MAX)
+        return setpoint_hold(self._setpoint, self._angles)
 
     def _still_now(self, q: NDArray[np.float64]) -> bool:
         """No set-point error left (within ``HOLD_DONE``) and the encoders still (``STILL``)."""

@@ -25,6 +25,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+#: At rest the servos' set-point error goes out over HOLD_TAU [s], at most HOLD_MAX [rad/s]
+#: (:func:`setpoint_hold`).
+HOLD_TAU, HOLD_MAX = 0.1, 20.0
 #: Set-point error allowed beyond the torque's window [rad]: above the error a 5 ms command lag
 #: puts between the controller's integral and the servo's set-point at 60 rad/s (0.3 rad).
 MARGIN = 0.5
@@ -65,3 +71,15 @@ class SetpointWindow:
         centre = angle + speed * h + self.damping * speed - setpoint
         half = self.saturation + self.margin
         return min(max(u, (centre - half) / h), (centre + half) / h)
+
+
+def setpoint_hold(
+    setpoint: ArrayLike, angles: ArrayLike, lead: ArrayLike = 0.0
+) -> NDArray[np.float64]:
+    """The command [rad/s] that takes the servos' set-point error (``setpoint``, the integral of
+    the commands, less the encoder ``angles``, less the ``lead`` a held speed needs) out over
+    :data:`HOLD_TAU`, at most :data:`HOLD_MAX`. An integrating servo whose force saturated in
+    the motion would turn its error off at what should be rest (a pair ran on at 27-34 rad/s
+    with its command at 0)."""
+    error = np.asarray(setpoint, dtype=float) - angles - lead
+    return -np.clip(error / HOLD_TAU, -HOLD_MAX, HOLD_MAX)

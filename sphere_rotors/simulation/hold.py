@@ -11,7 +11,7 @@ the estimate and sends ``u = u₀ + δq + σ``:
 - ``u₀``: the rotor speeds the encoders read at the end of the loop (zero, or the speeds that
   store a push's or gravity's momentum: stopping them would hand it back to the shell);
 - ``σ``: the servos' set-point error taken out, as the real-time controller does at rest
-  (``HOLD_TAU``, ``HOLD_MAX`` of :mod:`~sphere_rotors.control.realtime`): the set-point (the
+  (:func:`~sphere_rotors.control.windup.setpoint_hold`): the set-point (the
   integral of the commands, from the servo's own at the start) against the encoder angle plus
   the lead ``kv/kp · u₀`` the speeds need;
 - ``δq`` (with ``[feedback] feedback``): a PI on the *rolling error* ``s = ½ (δp + R S η)``
@@ -46,7 +46,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..control.realtime import HOLD_MAX, HOLD_TAU
+from ..control.windup import setpoint_hold
 from ..planning.feedback import FeedbackOptions, pose_error, reference_poses
 from ..planning.model import angular_velocity
 from ..planning.orientation import contact_angles_from_quaternion, orientation_matrix
@@ -175,9 +175,8 @@ def _station(run: PlantRun, nominal: SimRobot, o: FeedbackOptions, target: NDArr
                     integral += s * h
                 dq = step
             u = speeds + dq
-            if servo:  # the set-point error, less the lead u needs, out over HOLD_TAU
-                angles = data.qpos[rq].mean(axis=1)
-                u = u - np.clip((setpoint - angles - tau * u) / HOLD_TAU, -HOLD_MAX, HOLD_MAX)
+            if servo:  # the set-point error, less the lead u needs, taken out
+                u = u + setpoint_hold(setpoint, data.qpos[rq].mean(axis=1), tau * u)
             u = np.clip(u, -lim, lim)
         setpoint = setpoint + u * dt
         sent[i] = u
