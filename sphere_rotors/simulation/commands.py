@@ -237,24 +237,26 @@ def servo_lead_ends(
 
 def with_setpoint(robot: SimRobot, state: NDArray[np.float64], lead: NDArray[np.float64]):
     """The full physics ``state`` with ``lead`` added to the rotor servos' set-points ``act``."""
-    model = robot.model
     out = np.array(state, dtype=float, copy=True)
-    if model.na == 0 or not np.any(lead):
+    if robot.model.na == 0 or not np.any(lead):
         return out
-    offset = 1 + model.nq + model.nv  # mjSTATE_FULLPHYSICS: time, qpos, qvel, act, ...
-    for pair, a in enumerate(robot.actuator_ids):
-        adr = int(model.actuator_actadr[a])
-        if adr >= 0:
-            out[offset + adr] += lead[pair]
+    for pair, i in enumerate(_setpoint_index(robot)):
+        if i >= 0:
+            out[i] += lead[pair]
     return out
+
+
+def _setpoint_index(robot: SimRobot) -> tuple[int, int]:
+    """Where the pairs' servo set-points ``act`` are in a full physics state (−1: none)."""
+    model = robot.model
+    offset = 1 + model.nq + model.nv  # mjSTATE_FULLPHYSICS: time, qpos, qvel, act, ...
+    adr = [int(model.actuator_actadr[a]) for a in robot.actuator_ids]
+    return (offset + adr[0] if adr[0] >= 0 else -1, offset + adr[1] if adr[1] >= 0 else -1)
 
 
 def setpoints(robot: SimRobot, state: NDArray[np.float64]) -> tuple[float, float]:
     """The rotor servos' set-points ``act`` in the full physics ``state`` (0 without one)."""
-    model = robot.model
-    offset = 1 + model.nq + model.nv  # mjSTATE_FULLPHYSICS: time, qpos, qvel, act, ...
-    adr = [int(model.actuator_actadr[a]) for a in robot.actuator_ids]
-    s0, s1 = (float(state[offset + a]) if a >= 0 else 0.0 for a in adr)
+    s0, s1 = (float(state[i]) if i >= 0 else 0.0 for i in _setpoint_index(robot))
     return s0, s1
 
 
