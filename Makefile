@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: setup demo test test-quick docs validate campaign robustness robustness-boundary closed-loop reproduce bench lint wheel-check clean
+.PHONY: setup demo test test-quick docs validate campaign robustness robustness-boundary robustness-physical robustness-physical-grid closed-loop reproduce bench lint wheel-check clean
 
 setup: $(STAMP)
 
@@ -67,6 +67,15 @@ robustness: $(STAMP)
 # Where its success falls off: command noise x push on a grid beyond the nominal levels (36 cases).
 robustness-boundary: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign robustness_boundary --out $(OUT)/campaigns/robustness_boundary $(if $(LIMIT),--limit $(LIMIT))
+
+# The closed loop at a real robot's fault levels (issue 34; 200 cases, docs/guide/physical-campaign.md),
+# and its fall-off grids (attitude noise x CoM offset, attitude noise x lag; 48 cases each).
+robustness-physical: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign robustness_physical --out $(OUT)/campaigns/robustness_physical $(if $(LIMIT),--limit $(LIMIT))
+
+robustness-physical-grid: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign robustness_physical_com --out $(OUT)/campaigns/robustness_physical_com $(if $(LIMIT),--limit $(LIMIT))
+	MUJOCO_GL=egl $(BIN)/sphere-rotors campaign robustness_physical_lag --out $(OUT)/campaigns/robustness_physical_lag $(if $(LIMIT),--limit $(LIMIT))
 
 # The closed loop on the cases of issue 17 (default planner options), one row per case.
 closed-loop: $(STAMP)

@@ -36,7 +36,9 @@ class CampaignError(ValueError):
 
 
 #: Distribution kinds of a spec entry written as a one-key table (``{uniform = [lo, hi]}``).
-DISTRIBUTIONS = ("uniform", "loguniform", "choice", "grid")
+DISTRIBUTIONS = ("uniform", "loguniform", "choice", "grid", "mixture")
+#: How far a mixture's weights may sum from 1 (they are written as decimals).
+MIXTURE_WEIGHT_TOL = 1e-9
 #: Keys of ``[goal]`` besides the state: the goal's position relative to the start, in polar form.
 GOAL_POLAR = ("distance", "bearing")
 _TOP = {"name", "description", "seed", "cases", "start", "goal", *SECTIONS}
@@ -69,14 +71,18 @@ class Distribution:
     ----------
     kind : str
         ``constant``, ``uniform`` (on [lo, hi]), ``loguniform`` (log-uniform on [lo, hi], lo > 0),
-        ``choice`` (uniformly one of ``values``) or ``grid`` (every value, crossed with the other
-        grids; case ``i`` takes grid point ``i mod size``).
+        ``choice`` (uniformly one of ``values``), ``grid`` (every value, crossed with the other
+        grids; case ``i`` takes grid point ``i mod size``) or ``mixture`` (one of ``parts``
+        drawn with its weight, then a value from it).
     values : tuple
-        The constant, the bounds, or the list.
+        The constant, the bounds, or the list; of a mixture, every value its parts can give.
+    parts : tuple of (float, Distribution)
+        A mixture's weights (summing to 1) and distributions (none of them a grid or mixture).
     """
 
     kind: str
     values: tuple
+    parts: tuple[tuple[float, Distribution], ...] = ()
 
     def draw(self, rng: np.random.Generator) -> Any:
         """A value for one case (grids are resolved by :meth:`CampaignSpec.case`)."""
@@ -89,6 +95,13 @@ class Distribution:
             return float(math.exp(rng.uniform(lo, hi)))
         if self.kind == "choice":
             return self.values[int(rng.integers(len(self.values)))]
+        if self.kind == "mixture":  # one uniform number picks the part, the part then draws
+            u, acc = float(rng.uniform()), 0.0
+            for w, part in self.parts[:-1]:
+                acc += w
+                if u < acc:
+                    return part.draw(rng)
+            return self.parts[-1][1].draw(rng)
         raise AssertionError(f"grid entries are not drawn: {self}")
 
 
@@ -133,6 +146,8 @@ def parse_distribution(v: Any, kind: str, where: str) -> Distribution:
     dist, arg = next(iter(v.items()))
     if not isinstance(arg, list) or not arg:
         raise CampaignError(f"{where}: {dist} needs a non-empty list, got {arg!r}")
+    if dist == "mixture":
+        return _mixture(arg, kind, where)
     if dist in ("uniform", "loguniform") and kind != "float":
         raise CampaignError(f"{where}: {dist} needs a real-valued key; use choice or grid")
     try:
@@ -145,6 +160,27 @@ def parse_distribution(v: Any, kind: str, where: str) -> Distribution:
         if dist == "loguniform" and vals[0] <= 0:
             raise CampaignError(f"{where}: loguniform bounds must be positive, got {arg!r}")
     return Distribution(dist, vals)
+
+
+def _mixture(arg: list, kind: str, where: str) -> Distribution:
+    """``mixture = [[weight, distribution], ...]``: positive weights summing to 1, each part a
+    constant or a uniform, loguniform or choice table (a grid or a mixture has no place in one)."""
+    parts = []
+    for j, item in enumerate(arg):
+        at = f"{where}.mixture[{j}]"
+        if not isinstance(item, list) or len(item) != 2:
+            raise CampaignError(f"{at}: expected [weight, distribution], got {item!r}")
+        w, d = item
+        if isinstance(w, bool) or not isinstance(w, int | float) or not 0 < w <= 1:
+            raise CampaignError(f"{at}: the weight must be a number in (0, 1], got {w!r}")
+        if isinstance(d, dict) and len(d) == 1 and next(iter(d)) in ("grid", "mixture"):
+            raise CampaignError(f"{at}: a part of a mixture cannot be a {next(iter(d))}")
+        parts.append((float(w), parse_distribution(d, kind, at)))
+    total = math.fsum(w for w, _ in parts)
+    if abs(total - 1.0) > MIXTURE_WEIGHT_TOL:
+        raise CampaignError(f"{where}: the mixture's weights sum to {total:g}, not 1")
+    values = tuple(v for _, d in parts for v in d.values)
+    return Distribution("mixture", values, tuple(parts))
 
 
 def _state_bound(section: str, key: str) -> tuple[float, float, str]:

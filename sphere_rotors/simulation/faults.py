@@ -59,6 +59,10 @@ class Faults(Options):
         of the nominal ones (MuJoCo clamps the command at the weak ctrlrange).
     servo_bandwidth : float
         The plant's rotor servo bandwidth as a fraction of the nominal one.
+    speed_scale_x, speed_scale_y
+        A motor driver's speed error: the pair's servo receives its command × this, so the rotor
+        spins that much faster or slower than told (MuJoCo still clamps at the ctrlrange). The
+        controller does not know it; it reads the true speeds from the encoders.
     command_noise, actuator_lag
         White noise on each rotor command at every step [rad/s]; a first-order lag [s].
     push_impulse, push_time, push_bearing, push_duration, push_count, push_interval
@@ -115,6 +119,10 @@ class Faults(Options):
                                help="the weak pair's saturation speed / the ctrlrange")  # fmt: skip
     servo_bandwidth: float = option(1.0, ge=0.05, le=10.0, group="plant",
                                     help="plant servo bandwidth / the nominal")  # fmt: skip
+    speed_scale_x: float = option(1.0, ge=0.5, le=1.5, group="run time",
+                                  help="the x pair's rotor speed = its command × this")  # fmt: skip
+    speed_scale_y: float = option(1.0, ge=0.5, le=1.5, group="run time",
+                                  help="the y pair's rotor speed = its command × this")  # fmt: skip
     command_noise: float = option(0.0, ge=0.0, le=100.0, unit="rad/s", group="run time",
                                   help="rotor command noise (std, every step)")  # fmt: skip
     actuator_lag: float = option(0.0, ge=0.0, le=1.0, unit="s", group="run time",
@@ -198,7 +206,9 @@ class Faults(Options):
         """Something acts at every step (noise, lag, pushes, a patch): the run is stepped from
         Python instead of ``mujoco.rollout``."""
         return (
-            self.command_noise > 0
+            self.speed_scale_x != 1.0
+            or self.speed_scale_y != 1.0
+            or self.command_noise > 0
             or self.actuator_lag > 0
             or self.push_impulse > 0
             or (self.patch_friction is not None and self.patch_radius > 0)

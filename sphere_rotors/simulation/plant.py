@@ -2,8 +2,8 @@
 
 Plant-parameter faults are a model variant built with MjSpec (as :func:`sphere_rotors.simulation.mjcf.
 robot_spec` builds every variant) and compiled once per scenario (:func:`plant_for`). Run-time
-faults act step by step on one MuJoCo run (:class:`PlantRun`): command noise and lag on the
-``ctrl`` sent, pushes through ``xfrc_applied``, a floor patch through the shell's friction (the
+faults act step by step on one MuJoCo run (:class:`PlantRun`): a speed scale, command noise and
+lag on the ``ctrl`` sent, pushes through ``xfrc_applied``, a floor patch through the shell's friction (the
 shell's geom has contact priority, so its μ is the contact's), and the state estimate a closed
 loop receives: noise and delay, or (``estimator = "eskf"``) the filter's estimate from the
 sensors sampled on the true pose (:class:`~sphere_rotors.simulation.sensing.FilteredPose`). All noise comes from one seeded generator per run, so a run is
@@ -254,10 +254,13 @@ class PlantRun:
     # -- one step
 
     def command(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The ``ctrl`` the servos receive for the command ``u`` (2,): noise, then the lag.
-        MuJoCo clamps it to the plant's ctrlrange (a weak pair saturates there)."""
+        """The ``ctrl`` the servos receive for the command ``u`` (2,): the drivers' speed scale,
+        noise, then the lag. MuJoCo clamps it to the plant's ctrlrange (a weak pair saturates
+        there)."""
         f = self.faults
         v = u
+        if f.speed_scale_x != 1.0 or f.speed_scale_y != 1.0:
+            v = v * np.array([f.speed_scale_x, f.speed_scale_y])
         if f.command_noise > 0:
             v = v + self._command_rng.normal(0.0, f.command_noise, 2)
         self._sent += self.lag * (v - self._sent)
