@@ -187,3 +187,35 @@ def test_a_bad_mixture_is_exit_2_from_the_campaign_command(tmp_path, capsys):
     _, err = capsys.readouterr()
     assert code == 2 and "distance" in err and "sum to 0.7" in err, err
     assert not out.exists()
+
+
+def _summary_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "physical_summary.py"
+    spec = importlib.util.spec_from_file_location("physical_summary", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_summary_names_the_gates_of_a_cause_and_the_time_ratio_leaves_out_the_hold():
+    s = _summary_script()
+    cause = ("closed loop max_iterations: plan budget exhausted (300 plans); error to the goal "
+             "in ϑ 0.327 > tolerance 0.001; error to the goal in ϕ 0.695 > tolerance 0.001; "
+             "error to plan in ψ 0.399 > run tolerance 0.25 during the run (first at t = 14.7 s)"
+             "; friction demand measured in MuJoCo 0.728 > 0.9 μ = 0.696 (at t = 67.9 s)")  # fmt: skip
+    assert s.gates(cause) == ["plan budget (max_replans)", "goal", "tracking", "friction"]
+    assert s.gates("something new: x") == ["something new"]
+    assert s.gates(None) == []
+    row = {"closed_loop_duration": 12.0, "closed_loop_hold_time": 2.0, "plan_duration": 4.0,
+           "time_scale": 1.0}  # fmt: skip
+    assert s.ratio(row) == pytest.approx(2.5)
+    rows = [{"passed": p, "fault_attitude_noise": a, "fault_actuator_lag": lag,
+             "fault_com_offset_x": 0.0} for a, lag, p in
+            [(0.01, 0.0, True), (0.01, 0.0, False), (0.02, 0.0, False), (0.01, 0.03, True)]]  # fmt: skip
+    table = s.grid(rows)
+    assert table[0].startswith("| attitude noise \\ lag [ms] | 0 | 30 |")
+    assert table[2] == "| 0.57° | 1/2 | 1/1 |" and table[3] == "| 1.15° | 0/1 | – |"
