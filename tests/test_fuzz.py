@@ -232,6 +232,8 @@ BOUNDS = st.one_of(NUMBERS, st.sampled_from(["pi", "-pi", "1e999"]))
 def _inline(v) -> str:
     if isinstance(v, dict):
         return "{ " + ", ".join(f"{k} = {_inline(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list):  # a mixture's [weight, distribution] pairs hold tables
+        return "[" + ", ".join(_inline(x) for x in v) + "]"
     return _toml_value(v)
 
 
@@ -242,6 +244,9 @@ DISTRIBUTIONS = st.one_of(
     st.builds(lambda v: {"choice": v}, st.lists(VALUES, max_size=4)),
     st.builds(lambda v: {"grid": v}, st.lists(NUMBERS, max_size=4)),
     st.builds(lambda v: {"normal": v}, VALUES),
+    st.builds(lambda w, a, b: {"mixture": [[w, {"uniform": [a, b]}], [1 - w, a]]},
+              NUMBERS, BOUNDS, BOUNDS),
+    st.builds(lambda v: {"mixture": v}, st.lists(st.lists(VALUES, max_size=3), max_size=3)),
 )  # fmt: skip
 
 
