@@ -99,8 +99,8 @@ def summary(rows: list[dict], rolling_mass: float) -> list[str]:
 
 def grid(rows: list[dict]) -> list[str]:
     """Success per (attitude noise, the other grid fault) cell."""
-    other = next(c for c in ("fault_com_offset_x", "fault_actuator_lag")
-                 if len({r[c] for r in rows}) > 1)  # fmt: skip
+    # The grid spec's other fault: the lag grid's name says it (its first cases share a lag).
+    other = "fault_actuator_lag" if "lag" in str(rows[0].get("name")) else "fault_com_offset_x"
     unit, scale = ("CoM offset [mm]", 1e3) if "com" in other else ("lag [ms]", 1e3)
     cells: dict[tuple[float, float], list[bool]] = {}
     for r in rows:

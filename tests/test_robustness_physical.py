@@ -214,8 +214,9 @@ def test_the_summary_names_the_gates_of_a_cause_and_the_time_ratio_leaves_out_th
            "time_scale": 1.0}  # fmt: skip
     assert s.ratio(row) == pytest.approx(2.5)
     rows = [{"passed": p, "fault_attitude_noise": a, "fault_actuator_lag": lag,
-             "fault_com_offset_x": 0.0} for a, lag, p in
-            [(0.01, 0.0, True), (0.01, 0.0, False), (0.02, 0.0, False), (0.01, 0.03, True)]]  # fmt: skip
+             "fault_com_offset_x": 0.0, "name": f"robustness_physical_lag_{i:05d}"}
+            for i, (a, lag, p) in enumerate(
+            [(0.01, 0.0, True), (0.01, 0.0, False), (0.02, 0.0, False), (0.01, 0.03, True)])]  # fmt: skip
     table = s.grid(rows)
     assert table[0].startswith("| attitude noise \\ lag [ms] | 0 | 30 |")
     assert table[2] == "| 0.57° | 1/2 | 1/1 |" and table[3] == "| 1.15° | 0/1 | – |"
