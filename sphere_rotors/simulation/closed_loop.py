@@ -33,6 +33,16 @@ it hold with default options:
    It ends when the estimate is within :data:`GOAL_SHARE` of the goal tolerance (a final
    correction is simply the last re-plan).
 
+With a hold to follow (``[feedback] hold_time`` T > 0) the loop ends only after a **rest
+test** on the heading. A centre of mass ``d`` off the centre gives the only torque about the
+vertical, at the moving contact point: ``L̇_z = −m ω_z (v · d)``; at a level goal the rotors'
+axes are horizontal, so the shell keeps ``L_z`` as a yaw ``L_z / Jzz`` and ψ drifts through the
+hold (robustness case 0: 7.6e-4 rad/s; holding it at rest needs a tilt ``L_z / |L_h|``, 9e-3
+rad). Where the estimate reaches the goal the loop rests twice :data:`YAW_REST`, measures the
+rate ω̂ from the two rests' ψ and ends if ``e₀ + ω̂ t`` stays within the bound over [0, T];
+otherwise it aims ψ at the drift's centre (``ψ_goal − ω̂ T/2``, less the drift still to come)
+and goes on (docs/guide/closed-loop.md, "Holding the goal").
+
 State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
 """
 
@@ -118,6 +128,12 @@ STALL_PROGRESS = 0.9
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
+#: With a hold: length of each of the two rests [s] whose averaged ψ estimates give the yaw rate
+#: (estimate noise 2e-4 rad at the control rate: 8e-5 rad/s, 1.6e-4 rad over a 2 s hold).
+YAW_REST = 0.5
+#: With a hold: the bound on ψ's error to the drift's centre is never below this share of the
+#: goal bound (a drift of ±0.75 tolerance is then held; a wider one centred, the hold judges).
+CENTRE_SHARE = 0.25
 
 
 @dataclass(frozen=True)
@@ -264,13 +280,15 @@ class _Loop:
             return None
         return tp.plan, tp.time_scale
 
-    def execute(self, plan: Plan, scale: float) -> tuple[Playback, NDArray[np.float64], float]:
-        """Track ``plan`` then rest; the playback, the averaged estimate (chart state, ψ next to
-        the plan's end) and the share of clipped corrections. A momentum measured at the rest (a
-        push) is held by the rotors from the next stretch on."""
+    def execute(self, plan: Plan, scale: float,
+                rest: float | None = None) -> tuple[Playback, NDArray[np.float64], float]:  # fmt: skip
+        """Track ``plan`` then rest (``rest`` seconds, default ``settle_time``); the playback, the
+        averaged estimate (chart state, ψ next to the plan's end) and the share of clipped
+        corrections. A momentum measured at the rest (a push) is held by the rotors from the next
+        stretch on."""
         o = self.options
         tr = track_plan(plan, self.nominal, self.run, o, feedback=o.feedback,
-                        tail_time=o.settle_time, time_scale=scale,
+                        tail_time=o.settle_time if rest is None else rest, time_scale=scale,
                         momentum=(self.held, self.target_held), lead=self.lead)  # fmt: skip
         self.held = self.target_held
         self.lead = tr.lead
@@ -283,6 +301,19 @@ class _Loop:
             self.failure = tr.playback.message
         end = np.asarray(plan.final_state)
         return tr.playback, self.measured(tr.estimate, end), tr.saturated
+
+    def yaw_rate(self, x: NDArray[np.float64]) -> tuple[NDArray[np.float64], float] | None:
+        """Rest at ``x`` twice :data:`YAW_REST`: the estimate at the end (ψ extrapolated from the
+        second rest's average, ``YAW_REST / 4`` before it) and the yaw rate [rad/s] from the two
+        averages; None (and ``failure``) when a rest's playback failed."""
+        here = Plan(self.nominal.planner_params, tuple(map(float, x)), ())
+        a = self.execute(here, 1.0, YAW_REST)[1]
+        b = self.execute(here, 1.0, YAW_REST)[1] if self.failure is None else None
+        if b is None or self.failure is not None:
+            return None
+        rate = float(wrapped_difference(b, a)[2]) / YAW_REST
+        b[2] += rate * YAW_REST / 4.0
+        return b, rate
 
     def measured(self, est: tuple[NDArray[np.float64], float, float] | None,
                  near: NDArray[np.float64]) -> NDArray[np.float64]:  # fmt: skip
@@ -364,12 +395,32 @@ def steer_receding(
     ratio = 1.0  # receding loop: the plant's deviation per unit of planned motion (measured)
     untimed = 0  # receding loop: consecutive stretches that could not be timed
     begun: list[float] = []  # the error to the goal at the start of every plan
-    while _max_error(x, xg) > GOAL_SHARE * tolerance:
+    # With a hold: the yaw rate, a rest test since the last stretch, ψ at the drift's centre.
+    hold, rate, tested, centre = o.hold_time, 0.0, False, xg
+    while True:
+        bound = np.full(5, GOAL_SHARE * tolerance)
+        if rate:
+            bound[2] = max(bound[2] - abs(rate) * hold / 2.0, CENTRE_SHARE * bound[2])
+        # At a stretch's end the rest test's own drift is still to come; after it, none is.
+        here = _centred(xg, rate, hold / 2.0 + (0.0 if tested else 2.0 * YAW_REST))
+        if (np.abs(wrapped_difference(x, here)) <= bound).all():
+            if hold <= 0.0 or tested:
+                break
+            rested = loop.yaw_rate(x)
+            if rested is None:
+                status, message = Status.FAILED, str(loop.failure)
+                break
+            x, rate = rested
+            tested, plan = True, None  # a plan from the measured state if the test fails
+            continue
         if plan is None:
+            if rate:  # ψ drifts through the plan's stretch too (about as long as the last)
+                ahead = hold / 2.0 + 2.0 * YAW_REST + (logs[-1].duration if logs else 0.0)
+                centre = _centred(xg, rate, ahead)
             if plans >= o.max_replans:
                 status, message = Status.MAX_ITERATIONS, f"plan budget exhausted ({plans} plans)"
                 break
-            begun.append(_max_error(x, xg))
+            begun.append(_max_error(x, centre))
             if stall and len(begun) > stall:
                 best, recent = min(begun[:-stall]), begun[-stall:]
                 if min(recent) > STALL_PROGRESS * best:
@@ -381,7 +432,9 @@ def steer_receding(
             # A plan that moved nothing the goal needs (the rule aimed within the planner's tol):
             # the final correction aims at the goal itself.
             stuck = bool(logs) and logs[-1].step < tol
-            towards = (x, xg, nominal.planner_params, tol, stuck)
+            # A drift centre bound tighter than the goal's: the plans as much finer.
+            fine = tol * min(1.0, float(bound[2]) / (GOAL_SHARE * tolerance))
+            towards = (x, centre, nominal.planner_params, fine, stuck)
             fallback = getattr(planner, "steering", None)
             if receding and fallback is not None and _max_error(x, xg) <= APPROACH:
                 receding, planner = False, fallback  # the final approach (APPROACH)
@@ -398,7 +451,7 @@ def steer_receding(
                 steer = receding and fallback is not None and result.method != "optimal"
             if steer and fallback is not None:  # (steer implies a fallback)
                 aimed, result = _plan_towards(fallback, rule, *towards)
-            if not result.plan.segments and aimed is not xg:
+            if not result.plan.segments and aimed is not centre:
                 # The nearer target was within the plan's coarse tol of here, not the goal
                 # (make closed-loop's k × 0.5 on μ 0.5 ended "no motion" 1.06e-3 off in ψ):
                 # the goal itself, as a stuck rule aims.
@@ -437,6 +490,7 @@ def steer_receding(
         sp, speed = timed  # type: ignore[misc]
         predicted = np.asarray(sp.final_state)
         pb, x, sat = loop.execute(sp, speed)
+        tested = False
         if loop.failure is not None:
             status, message = Status.FAILED, loop.failure
             break
@@ -450,7 +504,7 @@ def steer_receding(
         ))  # fmt: skip
         rule = rule.after({g.part for g in sp.segments}, np.asarray(sp.start), predicted, x,
                           worst, budget, RULE_FLOOR * tol)  # fmt: skip
-        stale = aimed is not xg and _changed(plan_rule, rule)
+        stale = aimed is not centre and _changed(plan_rule, rule)
         # While the plant follows the plan closely, the stretches grow (fewer rests).
         clean = dev <= CLEAN * o.replan_tolerance
         if receding:
@@ -498,6 +552,16 @@ def _plan_towards(planner: Planner, aim: StepRule, x: NDArray[np.float64],
     target = goal if stuck else aim.target(x, goal, params, tol)
     far = min(*aim.step, _max_error(x, target))
     return target, planner(x, target, tol if target is goal else max(tol, COARSE * far))
+
+
+def _centred(goal: NDArray[np.float64], rate: float, ahead: float) -> NDArray[np.float64]:
+    """``goal`` with ψ where a yaw ``rate`` [rad/s] must leave it ``ahead`` seconds before it
+    reaches ψ_goal (the drift's centre); ``goal`` itself when the rate is 0."""
+    if not rate:
+        return goal
+    g = goal.copy()
+    g[2] -= rate * ahead
+    return g
 
 
 def _changed(a: StepRule, b: StepRule) -> bool:
