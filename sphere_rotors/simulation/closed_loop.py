@@ -33,15 +33,15 @@ it hold with default options:
    It ends when the estimate is within :data:`GOAL_SHARE` of the goal tolerance (a final
    correction is simply the last re-plan).
 
-With a hold to follow (``[feedback] hold_time`` T > 0) the loop ends only after a **rest
-test** on the heading. A centre of mass ``d`` off the centre gives the only torque about the
-vertical, at the moving contact point: ``L̇_z = −m ω_z (v · d)``; at a level goal the rotors'
-axes are horizontal, so the shell keeps ``L_z`` as a yaw ``L_z / Jzz`` and ψ drifts through the
-hold (robustness case 0: 7.6e-4 rad/s; holding it at rest needs a tilt ``L_z / |L_h|``, 9e-3
-rad). Where the estimate reaches the goal the loop rests twice :data:`YAW_REST`, measures the
-rate ω̂ from the two rests' ψ and ends if ``e₀ + ω̂ t`` stays within the bound over [0, T];
-otherwise it aims ψ at the drift's centre (``ψ_goal − ω̂ T/2``, less the drift still to come)
-and goes on (docs/guide/closed-loop.md, "Holding the goal").
+With a hold to follow (``[feedback] hold_time`` T > 0) the loop measures the shell's yaw rate
+where it first reaches the goal. A centre of mass ``d`` off the centre gives the only torque
+about the vertical, at the moving contact point: ``L̇_z = −m ω_z (v · d)``; at a level goal the
+rotors' axes are horizontal, so the shell keeps ``L_z`` as a yaw ``L_z / Jzz`` and ψ drifts
+through the hold (robustness case 0: 7.6e-4 rad/s; holding it at rest needs a tilt ``L_z /
+|L_h|``, 9e-3 rad). The loop rests twice :data:`YAW_REST`, takes the rate ω̂ from the two
+rests' ψ, and from then on ends only where ψ is within the bound of the drift's centre
+``ψ_goal − ω̂ T/2`` (its plans aim there, less the drift during the stretch), so that ψ's error
+over the hold stays within ±|ω̂| T/2 of it (docs/guide/closed-loop.md, "Holding the goal").
 
 State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
 """
@@ -395,27 +395,27 @@ def steer_receding(
     ratio = 1.0  # receding loop: the plant's deviation per unit of planned motion (measured)
     untimed = 0  # receding loop: consecutive stretches that could not be timed
     begun: list[float] = []  # the error to the goal at the start of every plan
-    # With a hold: the yaw rate, a rest test since the last stretch, ψ at the drift's centre.
+    # With a hold: the yaw rate (measured once, where the loop first reaches the goal) and ψ at
+    # the drift's centre, the plans' goal.
     hold, rate, tested, centre = o.hold_time, 0.0, False, xg
     while True:
         bound = np.full(5, GOAL_SHARE * tolerance)
         if rate:
             bound[2] = max(bound[2] - abs(rate) * hold / 2.0, CENTRE_SHARE * bound[2])
-        # At a stretch's end the rest test's own drift is still to come; after it, none is.
-        here = _centred(xg, rate, hold / 2.0 + (0.0 if tested else 2.0 * YAW_REST))
-        if (np.abs(wrapped_difference(x, here)) <= bound).all():
+        if (np.abs(wrapped_difference(x, _centred(xg, rate, hold / 2.0))) <= bound).all():
             if hold <= 0.0 or tested:
                 break
             rested = loop.yaw_rate(x)
             if rested is None:
                 status, message = Status.FAILED, str(loop.failure)
                 break
+            # The loop goes on from the test's end (the rests' gravity roll corrected, ψ centred)
             x, rate = rested
-            tested, plan = True, None  # a plan from the measured state if the test fails
+            tested, plan = True, None
             continue
         if plan is None:
             if rate:  # ψ drifts through the plan's stretch too (about as long as the last)
-                ahead = hold / 2.0 + 2.0 * YAW_REST + (logs[-1].duration if logs else 0.0)
+                ahead = hold / 2.0 + (logs[-1].duration if logs else 0.0)
                 centre = _centred(xg, rate, ahead)
             if plans >= o.max_replans:
                 status, message = Status.MAX_ITERATIONS, f"plan budget exhausted ({plans} plans)"
@@ -490,7 +490,6 @@ def steer_receding(
         sp, speed = timed  # type: ignore[misc]
         predicted = np.asarray(sp.final_state)
         pb, x, sat = loop.execute(sp, speed)
-        tested = False
         if loop.failure is not None:
             status, message = Status.FAILED, loop.failure
             break
