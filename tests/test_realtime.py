@@ -97,12 +97,15 @@ def run():
 @pytest.mark.slow
 def test_a_plan_that_is_tracked_is_not_replanned():
     """Without faults the first plan is tracked within the default ``replan_deviation``: no
-    re-plan, and the motion takes the open loop's time plus the rest at the end."""
+    re-plan, and the motion takes the open loop's time plus the rest at the end (the run, the
+    default hold at the goal after it)."""
     cl = realtime().closed_loop
     assert cl.passed, cl.reasons
     assert not cl.replans and cl.iterations["plans"] == 1
     rest = FeedbackOptions().settle_time
-    assert cl.duration <= cl.open_loop_time + rest + 0.01, (cl.duration, cl.open_loop_time)
+    assert cl.motion_duration <= cl.open_loop_time + rest + 0.01, (cl.motion_duration,
+                                                                   cl.open_loop_time)  # fmt: skip
+    assert cl.duration == pytest.approx(cl.motion_duration + FeedbackOptions().hold_time)
 
 
 @pytest.mark.slow

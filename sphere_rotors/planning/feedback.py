@@ -156,7 +156,7 @@ class FeedbackOptions(Options):
         help="a re-plan's solver iterations (its budget, reproducible; 0: the measured CPU)",
     )  # fmt: skip
     hold_time: float = option(
-        0.0, unit="s", ge=0.0, le=3600.0, help="station keeping at the goal after convergence"
+        2.0, unit="s", ge=0.0, le=3600.0, help="station keeping at the goal after convergence"
     )
 
     def weights(self) -> tuple[NDArray[np.float64], ...]:
