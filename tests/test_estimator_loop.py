@@ -18,6 +18,7 @@ from sphere_rotors.io.markdown import fmt
 from sphere_rotors.io.scenario_files import ScenarioError, parse_scenario
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.simulation.faults import Faults
+from sphere_rotors.simulation.hold import HOLD_PART
 from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
 from sphere_rotors.simulation.plant import PlantRun
 from sphere_rotors.simulation.sensing import sensor_suite
@@ -166,8 +167,12 @@ def test_the_closed_loop_on_the_filter_is_reproducible_and_judged_on_the_truth()
     row = outcome_columns(a.to_dict(), a.plan.plan, {})
     assert row["closed_loop_estimator_attitude_p99"] == e.attitude_p99
     assert row["closed_loop_estimator_position_rms"] == e.position_rms
-    # The goal test is on the estimate, the verdict on MuJoCo's state.
-    true_error = np.abs(wrapped_difference(ca.trace.state[-1], [0, 0, 0, 0.3, 0]))
+    # The goal test is on the estimate, the verdict on MuJoCo's state where the loop ended: the
+    # sample before the (default) hold, the trace's last segment.
+    tr = ca.trace
+    assert ca.hold_time > 0 and tr.segment_part[tr.segment[-1]] == HOLD_PART
+    end = np.flatnonzero(tr.segment == tr.segment[-1])[0] - 1
+    true_error = np.abs(wrapped_difference(tr.state[end], [0, 0, 0, 0.3, 0]))
     assert np.array_equal(np.asarray(ca.errors), true_error)
     assert not np.array_equal(np.asarray(ca.estimate), np.asarray(ca.final_state))
     # The raw path's record has no estimator part.

@@ -19,7 +19,10 @@ the estimate and sends ``u = u₀ + δq + σ``:
   planning.feedback.pose_error`, ``S η = (η_y, −η_x)``). At rest, (6) gives ``ṡ = G δq`` with
   ``G = R S (−c D N)`` (:func:`~sphere_rotors.planning.model.angular_velocity`, the nominal
   model): the tilt and the position roll together, and only that combination is controllable
-  (``δp − R S η`` is the rolling's invariant; nothing linear moves the heading). A gravity
+  (``δp − R S η`` is the rolling's invariant; nothing linear moves the heading, and a yaw the
+  shell keeps, its momentum about the vertical, drifts ψ through the hold: the loop before it
+  measures the rate and ends ψ at the drift's centre, :mod:`~sphere_rotors.simulation.
+  closed_loop`). A gravity
   torque ``m g d`` (:mod:`~sphere_rotors.planning.gravity`) accelerates the roll: ``ṡ`` grows
   like ``α t``, which a proportional feedback (the LQR's) meets only with an error growing like
   t (a 1.5e-4 R offset: 1.6e-3 after 2 s). The PI, ``δq = −G⁻¹ (k_p s + k_i ∫s)``, leaves a
