@@ -62,7 +62,7 @@ def main() -> int:
     if unknown:
         ap.error(f"unknown case(s) {unknown}; known: {', '.join(CASES)}")
     print(f"{'case':5s} {'path':4s} {'seed':>4s} {'passed':6s} {'plans':>5s} {'time s':>6s} "
-          f"{'open s':>6s} {'ratio':>5s} {'goal err':>8s} {'att rms':>8s} {'att p99':>8s} "
+          f"{'open s':>6s} {'ratio':>5s} {'goal err':>8s} {'margin':>8s} {'att rms':>8s} {'att p99':>8s} "
           f"{'raw att':>8s} {'pos rms':>8s} {'pos p99':>8s} {'raw pos':>8s} {'wall':>5s}  cause")  # fmt: skip
     for name in names:
         start, goal = CASES[name]
@@ -84,7 +84,7 @@ def main() -> int:
                     "case": name, "path": path, "seed": seed, "passed": bool(run.passed),
                     "cause": run.cause, "plans": cl.iterations["plans"],
                     "executed": cl.duration, "open_loop": run.motion_duration,
-                    "goal_error": max(cl.errors),
+                    "goal_error": max(cl.errors), "margin": cl.estimate_margin,
                     "attitude_rms": e.attitude_rms if e else nan,
                     "attitude_p99": e.attitude_p99 if e else nan,
                     "raw_attitude_rms": e.raw_attitude_rms if e else nan,
@@ -99,7 +99,7 @@ def main() -> int:
                     r = row
                     print(f"{name:5s} {path:4s} {seed:4d} {r['passed']!s:6s} {r['plans']:5d} "
                           f"{r['executed']:6.1f} {r['open_loop']:6.2f} "
-                          f"{r['executed'] / r['open_loop']:5.1f} {r['goal_error']:8.1e} "
+                          f"{r['executed'] / r['open_loop']:5.1f} {r['goal_error']:8.1e} {r['margin']:8.1e} "
                           f"{r['attitude_rms']:8.1e} {r['attitude_p99']:8.1e} "
                           f"{r['raw_attitude_rms']:8.1e} {r['position_rms']:8.1e} "
                           f"{r['position_p99']:8.1e} {r['raw_position_rms']:8.1e} "

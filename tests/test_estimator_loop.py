@@ -20,7 +20,7 @@ from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.simulation.faults import Faults
 from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
 from sphere_rotors.simulation.plant import PlantRun
-from sphere_rotors.simulation.sensing import sensor_suite
+from sphere_rotors.simulation.sensing import goal_margin, sensor_suite
 
 START = (0.0, 0.0, 0.3, 0.2, 0.1)
 GOAL = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -140,6 +140,18 @@ def test_the_suite_follows_the_faults_fields():
     assert s.gyro.rate == 400.0 and s.attitude[0].delay == 0.01 and s.position.noise == 5e-4
 
 
+def test_the_goal_margin_follows_the_sensor_levels():
+    """The margin a goal test on the estimate adds: the filter's p99 coordinate error at rest,
+    from the sensor levels alone (the same levels, the same margin), smaller for better
+    sensors, 0 on the raw path; at the default levels (BNO085 2.5°, 1 mm) about 1e-2."""
+    goal = np.array([0.1, -0.2, 0.5, 2.0, -1.0])
+    default = goal_margin(ESKF, 1.0, goal)
+    assert default == goal_margin(replace(ESKF, plant_k_scale=1.1), 1.0, goal)
+    better = goal_margin(replace(ESKF, attitude_noise=math.radians(0.5)), 1.0, goal)
+    assert 0.0 < better < default / 2 and 3e-3 < default < 3e-2
+    assert goal_margin(Faults(angle_noise=1e-4), 1.0, goal) == 0.0
+
+
 def _closed_loop(faults):
     data = {"name": "eskf_loop", "start": [0, 0, 0, 0, 0], "goal": [0, 0, 0, 0.3, 0],
             "robot": {"k": 4.0}, "simulation": {"closed_loop": True}, "faults": faults}  # fmt: skip
@@ -162,10 +174,24 @@ def test_the_closed_loop_on_the_filter_is_reproducible_and_judged_on_the_truth()
     md = report_markdown(a.to_dict(), "eskf_loop")
     assert f"error angle RMS {fmt(e.attitude_rms)} rad (p99 {fmt(e.attitude_p99)})" in md
     assert f"adds up to {fmt(e.attitude_p99)} rad and {fmt(e.position_p99)} m" in md
+    # The truth is judged at the goal tolerance plus the filter's margin at these sensors,
+    # known before the run (rest runs of the same filter), stated in the report.
+    margin = goal_margin(Faults(estimator="eskf"), 1.0, np.array([0, 0, 0, 0.3, 0]))
+    assert ca.estimate_margin == margin > ca.tolerance
+    assert ca.verdict_tolerance == ca.tolerance + margin
+    assert f"the truth judged at {fmt(ca.verdict_tolerance)} (+ {fmt(margin)}" in md
     # A campaign row has them as columns.
     row = outcome_columns(a.to_dict(), a.plan.plan, {})
     assert row["closed_loop_estimator_attitude_p99"] == e.attitude_p99
     assert row["closed_loop_estimator_position_rms"] == e.position_rms
+    assert row["closed_loop_estimate_margin"] == margin
+    # A true error between the goal tolerance and the verdict's bar passes; beyond it fails,
+    # naming both parts of the bar.
+    between = (ca.tolerance + margin / 2, *ca.errors[1:])
+    beyond = (ca.verdict_tolerance * 1.01, *ca.errors[1:])
+    assert ca.passed and replace(ca, errors=between).passed
+    assert not replace(ca, errors=beyond).passed
+    assert any("estimate margin" in r for r in replace(ca, errors=beyond).reasons)
     # The goal test is on the estimate, the verdict on MuJoCo's state.
     true_error = np.abs(wrapped_difference(ca.trace.state[-1], [0, 0, 0, 0.3, 0]))
     assert np.array_equal(np.asarray(ca.errors), true_error)
@@ -174,6 +200,7 @@ def test_the_closed_loop_on_the_filter_is_reproducible_and_judged_on_the_truth()
     raw_run = _closed_loop({"angle_noise": 1e-4, "seed": 3})
     raw = raw_run.closed_loop
     assert raw.estimator is None and "estimator" not in raw.summary()
+    assert raw.estimate_margin == 0.0 and raw.verdict_tolerance == raw.tolerance
     assert "closed_loop_estimator_attitude_rms" not in outcome_columns(
         raw_run.to_dict(), raw_run.plan.plan, {}
     )

@@ -197,7 +197,7 @@ def test_the_check_reports_keys_and_order_are_those_the_files_have():
         "tolerance", "tracking_error", "tracking_tolerance", "gates_passed", "gate_reasons",
         "slip_max", "friction_demand_max", "mu", "actuator_force_max", "fidelity_error",
         "momentum_drift", "duration", "steps", "hold_time", "hold_error", "hold_max_error",
-        "hold_headroom", "hold_message"]  # fmt: skip
+        "hold_headroom", "hold_message", "estimate_margin", "verdict_tolerance"]  # fmt: skip
     assert list(_limit().to_dict()) == [
         "limit", "pair", "peak", "at", "allowed", "bound", "first_over", "seconds_over", "unit",
         "exceeded", "text"]  # fmt: skip

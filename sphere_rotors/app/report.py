@@ -238,10 +238,11 @@ def _closed_loop(r: dict) -> list[str]:
         lines += ["", *table(["", *STATE_SYMBOLS], rows, "l" + "r" * 5)]
     if (cl.get("hold_time") or 0) > 0:
         held = cl.get("hold_max_error")
-        ok = held is not None and held <= (cl.get("tolerance") or 0)
+        bar = cl.get("verdict_tolerance", cl.get("tolerance"))
+        ok = held is not None and held <= (bar or 0)
         lines += ["", f"- hold: {fmt(cl.get('hold_time'))} s at the goal after convergence, under "
                   f"the same faults: largest error to the goal {fmt(held)} (tolerance "
-                  f"{fmt(cl.get('tolerance'))}: {'held' if ok else 'lost'}), rotor speed "
+                  f"{fmt(bar)}: {'held' if ok else 'lost'}), rotor speed "
                   f"headroom at the end {fmt(cl.get('hold_headroom'))}"
                   + (f"; {cl['hold_message']}" if cl.get("hold_message") else "")]  # fmt: skip
     est = cl.get("estimator")
@@ -255,7 +256,10 @@ def _closed_loop(r: dict) -> list[str]:
                   f"gyro bias error {fmt(est.get('bias_error'))} rad/s, mean NEES "
                   f"{fmt(est.get('nees_mean'))} (8: consistent)",
                   f"- a goal test on the estimate adds up to {fmt(tol[0])} rad and {fmt(tol[1])} m "
-                  f"(p99) to the true error; goal tolerance {fmt(cl.get('tolerance'))}"]  # fmt: skip
+                  f"(p99 over this run) to the true error; goal tolerance "
+                  f"{fmt(cl.get('tolerance'))} on the estimate, the truth judged at "
+                  f"{fmt(cl.get('verdict_tolerance'))} (+ {fmt(cl.get('estimate_margin'))}, the "
+                  "filter's p99 at rest at these sensor levels, known before the run)"]  # fmt: skip
     return lines
 
 

@@ -166,6 +166,7 @@ OUTCOME: tuple[Column, ...] = (
     *(Column(f"closed_loop_estimator_{k}", "float", f"closed_loop.estimator.{k}", unit=u)
       for k, u in (("attitude_rms", "rad"), ("attitude_p99", "rad"), ("position_rms", "m"),
                    ("position_p99", "m"))),
+    Column("closed_loop_estimate_margin", "float", "closed_loop.estimate_margin", unit="rad, m"),
     Column("open_loop_reached", "bool"),
 )  # fmt: skip
 

@@ -49,7 +49,7 @@ class FeedbackResult(Outcome):
     checks : CheckReport
         The other figures of the run (fidelity, momentum drift, realisability residual).
     tolerance : float
-        The goal tolerance.
+        The goal tolerance of the loop's goal test, on its estimate.
     stretches : tuple of StretchLog
         The stop-and-replan loop's stretches (empty for the real-time loop).
     trace, playback : Trace, Playback
@@ -74,6 +74,10 @@ class FeedbackResult(Outcome):
         gravity`).
     hold_message : str
         Why the hold's playback failed ("": it did not).
+    estimate_margin : float
+        What a goal test on the filter's estimate adds to the true error, known before the run
+        from the sensor levels (:func:`~sphere_rotors.simulation.sensing.goal_margin`; 0 on the
+        raw path): the truth is judged at :attr:`verdict_tolerance`.
     """
 
     iterations: dict
@@ -91,14 +95,21 @@ class FeedbackResult(Outcome):
     hold_error: tuple[float, ...] = (math.nan,) * len(STATE_SYMBOLS)
     hold_headroom: float = math.nan
     hold_message: str = ""
+    estimate_margin: float = 0.0
+
+    @property
+    def verdict_tolerance(self) -> float:
+        """The bar of the true state's error to the goal: the goal tolerance plus what the
+        estimate adds (:attr:`estimate_margin`); the goal tolerance itself on the raw path."""
+        return self.tolerance + self.estimate_margin
 
     @property
     def passed(self) -> bool:
-        """Converged, within the goal tolerance (true state), every gate passed (over the hold
-        too) and, with a hold, within the goal tolerance throughout it."""
-        held = self.hold_time == 0.0 or self.hold_max_error <= self.tolerance
-        return bool(self.converged and max(self.errors) <= self.tolerance and self.gates.passed
-                    and held)  # fmt: skip
+        """Converged, within :attr:`verdict_tolerance` of the goal (true state), every gate
+        passed (over the hold too) and, with a hold, within it throughout the hold."""
+        tol = self.verdict_tolerance
+        held = self.hold_time == 0.0 or self.hold_max_error <= tol
+        return bool(self.converged and max(self.errors) <= tol and self.gates.passed and held)
 
     @property
     def hold_max_error(self) -> float:
@@ -127,7 +138,7 @@ class FeedbackResult(Outcome):
         Figure("final_state", "rad, m", "MuJoCo's true state at the end"),
         Figure("goal_error", "rad, m", "error to the goal per coordinate", source="errors"),
         Figure("estimate", "rad, m", "the loop's estimate of the state at the end"),
-        Figure("tolerance", "rad, m", "goal tolerance, every coordinate"),
+        Figure("tolerance", "rad, m", "goal tolerance of the loop's estimate, every coordinate"),
         Figure("tracking_error", "rad, m", "largest |MuJoCo − plan tracked| per coordinate"),
         figure_of(GateReport, "run_tolerance", key="tracking_tolerance",
                   source="gates.run_tolerance", help="bar of the tracking error"),
@@ -147,6 +158,10 @@ class FeedbackResult(Outcome):
                "coordinate"),
         Figure("hold_headroom", "1", "1 − max |rotor speed| / ctrlrange at the end of the hold"),
         Figure("hold_message", help="why the hold's playback failed"),
+        Figure("estimate_margin", "rad, m", "what the estimate adds to the true error (p99 at "
+               "rest at the sensors' levels; 0: raw path)"),
+        Figure("verdict_tolerance", "rad, m", "bar of the true error to the goal: tolerance + "
+               "estimate_margin"),
     )  # fmt: skip
 
     def summary(self) -> dict:
@@ -157,16 +172,19 @@ class FeedbackResult(Outcome):
     def reasons(self) -> tuple[str, ...]:
         """Why not passed (empty when passed)."""
         out = [] if self.converged else [f"closed loop {self.status.value}: {self.message}"]
+        tol = self.verdict_tolerance
+        bar = (f"tolerance {tol:g}" if self.estimate_margin == 0.0 else
+               f"tolerance {self.tolerance:g} + estimate margin {self.estimate_margin:.3g}")  # fmt: skip
         for name, e in zip(STATE_SYMBOLS, self.errors, strict=True):
-            if not e <= self.tolerance:
-                out.append(f"error to the goal in {name} {e:.3g} > tolerance {self.tolerance:g}")
+            if not e <= tol:
+                out.append(f"error to the goal in {name} {e:.3g} > {bar}")
         if self.hold_time > 0.0:
             if self.hold_message:
                 out.append(f"hold: {self.hold_message}")
             for name, e in zip(STATE_SYMBOLS, self.hold_error, strict=True):
-                if not e <= self.tolerance:
-                    out.append(f"hold: error to the goal in {name} up to {e:.3g} > tolerance "
-                               f"{self.tolerance:g} during the {self.hold_time:g} s hold")  # fmt: skip
+                if not e <= tol:
+                    out.append(f"hold: error to the goal in {name} up to {e:.3g} > {bar} "
+                               f"during the {self.hold_time:g} s hold")  # fmt: skip
         return (*out, *self.gates.reasons)
 
 

@@ -465,8 +465,10 @@ def run_pipeline(
             closed = hold_goal(closed, scenario.goal, robot, plant_run, scenario.feedback,
                                gates=gates)  # fmt: skip
             # The estimator's accuracy over the whole run (the real-time loop's result is built
-            # in a module of its own; the stop loop's already has it).
-            closed = replace(closed, estimator=plant_run.estimator_accuracy())
+            # in a module of its own; the stop loop's already has it), and what a goal test on
+            # the estimate adds to the truth's error (the verdict's margin, from the sensors).
+            closed = replace(closed, estimator=plant_run.estimator_accuracy(),
+                             estimate_margin=plant_run.goal_margin(scenario.goal))  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "
             f"{max(closed.tracking_error):.2e}")  # fmt: skip

@@ -27,7 +27,7 @@ from .mjcf import ACTUATORS, SHELL_BODY, ModelError, compile_model, robot_spec
 from .playback import initial_physics_state
 from .robot import SimRobot
 from .scenario import Scenario
-from .sensing import FilteredPose
+from .sensing import FilteredPose, goal_margin
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 #: Relative difference (of R) between the scenario's and the built robot's CoM offsets allowed.
@@ -246,6 +246,11 @@ class PlantRun:
         flat = np.empty(9)
         mujoco.mju_quat2Mat(flat, q[a + 3 : a + 7])
         return flat.reshape(3, 3), np.array([q[a], q[a + 1]])
+
+    def goal_margin(self, goal: NDArray[np.float64]) -> float:
+        """What a goal test on the estimate adds to the true error at ``goal``, from the sensor
+        levels (:func:`~sphere_rotors.simulation.sensing.goal_margin`; 0: the raw path)."""
+        return 0.0 if self.filter is None else goal_margin(self.faults, self.filter.radius, goal)
 
     def estimator_accuracy(self) -> AccuracyReport | None:
         """The filter's estimates handed out so far against the truth (None: the raw path)."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,10 +26,15 @@ from numpy.typing import NDArray
 from ..estimation.eskf import FilterOptions, nees
 from ..estimation.estimator import Estimator, Reading
 from ..estimation.online import SensorStream
-from ..estimation.run import AccuracyReport, accuracy_of
-from ..estimation.sensors import AttitudeSpec, GyroSpec, PositionSpec, SensorSuite
+from ..estimation.run import AccuracyReport, accuracy_of, run_filter
+from ..estimation.sensors import AttitudeSpec, GyroSpec, PositionSpec, SensorSuite, Truth, measure
 from ..estimation.so3 import exp_so3, log_so3
-from ..planning.orientation import contact_angles_from_matrix, quaternion_from_matrix
+from ..planning.orientation import (
+    contact_angles_from_matrix,
+    orientation_matrix,
+    quaternion_from_matrix,
+)
+from ..planning.state import wrapped_difference
 from .faults import Faults
 
 #: Two times closer than this are the same [s] (the stream's own tolerance).
@@ -36,6 +42,10 @@ _EPS = 1e-9
 #: The filter's history window beyond the largest sensor delay [s] (FilterOptions.history
 #: must exceed every delay, else delayed readings are dropped).
 _HISTORY_MARGIN = 0.1
+#: The rest runs that give a goal test's margin (:func:`goal_margin`): this many seeds, each
+#: this long after ``sensor_settle`` [s] (4 × 2 s: the p99 within 10 % of 8 × 4 s at the
+#: default sensors, 1.1e-2 rad, in 1.5 s of CPU).
+MARGIN_SEEDS, MARGIN_REST = 4, 2.0
 
 
 def sensor_suite(faults: Faults) -> SensorSuite:
@@ -48,6 +58,42 @@ def sensor_suite(faults: Faults) -> SensorSuite:
                                noise=f.attitude_noise),),
         position=PositionSpec(rate=f.xy_rate, delay=f.xy_delay, noise=f.xy_noise),
     )  # fmt: skip
+
+
+def goal_margin(faults: Faults, radius: float, goal: NDArray[np.float64]) -> float:
+    """What a goal test on the filter's estimate adds to the true error, known before the run.
+
+    The 99th percentile of the largest coordinate error |estimate − truth| (ϑ, ϕ, ψ, x, y; ϑ
+    and ψ modulo 2π) of the filter at rest at ``goal``, over :data:`MARGIN_REST` seconds after
+    ``sensor_settle``, in :data:`MARGIN_SEEDS` seeded runs of ``faults``' sensors (fixed seeds:
+    the margin is a function of the sensor levels and the goal alone). A loop whose estimate is
+    within ``tol`` of the goal leaves the truth within ``tol`` + this, 99 % of the time; the
+    closed loop's verdict on the truth is judged at that sum
+    (:attr:`~sphere_rotors.simulation.loop_result.FeedbackResult.verdict_tolerance`). At rest
+    the heading is seen by the attitude sensor alone (rolling makes it observable from the
+    positions), so the margin is the larger one of a run's. 0 on the raw path.
+    """
+    if faults.estimator != "eskf":
+        return 0.0
+    g = tuple(float(v) for v in np.asarray(goal, float))
+    return _rest_margin(sensor_suite(faults), float(faults.sensor_settle),
+                        faults.sensor_delay + _HISTORY_MARGIN, float(radius), g)  # fmt: skip
+
+
+@lru_cache(maxsize=64)
+def _rest_margin(suite: SensorSuite, settle: float, history: float, radius: float,
+                 goal: tuple[float, ...]) -> float:  # fmt: skip
+    rate = suite.gyro.rate
+    t = np.arange(round((settle + MARGIN_REST) * rate) + 1) / rate
+    rot = np.repeat(np.asarray(orientation_matrix(*goal[:3]), float)[None], t.size, 0)
+    truth = Truth(t, rot, np.tile(goal[3:], (t.size, 1)))
+    options = FilterOptions(history=history)
+    errors = []
+    for seed in range(MARGIN_SEEDS):
+        run = run_filter(measure(truth, suite, seed), suite, radius, options, position=goal[3:])
+        keep = run.t >= settle - _EPS
+        errors.append(np.abs(wrapped_difference(run.state[keep], goal)).max(axis=1))
+    return float(np.percentile(np.concatenate(errors), 99.0))
 
 
 class FilteredPose:
