@@ -245,6 +245,12 @@ def _closed_loop(r: dict) -> list[str]:
                   f"{fmt(bar)}: {'held' if ok else 'lost'}), rotor speed "
                   f"headroom at the end {fmt(cl.get('hold_headroom'))}"
                   + (f"; {cl['hold_message']}" if cl.get("hold_message") else "")]  # fmt: skip
+    off = cl.get("com_offset")
+    if isinstance(off, dict):
+        lines += ["", f"- centre-of-mass offset estimated from the hold (gravity torque = rate of "
+                  f"the rotors' and shell's momentum): x, y {fmt(off.get('estimate'))} m "
+                  f"(shell frame) against the plant's {fmt(off.get('truth'))} m; error "
+                  f"{fmt(off.get('error'))} m over {off.get('samples')} samples"]  # fmt: skip
     est = cl.get("estimator")
     if isinstance(est, dict):
         tol = est.get("tolerance") or [None, None]

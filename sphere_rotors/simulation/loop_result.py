@@ -15,6 +15,7 @@ import numpy as np
 from ..estimation.run import AccuracyReport
 from ..planning.results import Figure, Outcome, figure_of, figures_dict
 from ..planning.state import STATE_SYMBOLS
+from .com_estimate import OffsetEstimate
 from .playback import Playback
 from .reports import CheckReport, GateReport
 from .trace import Trace
@@ -78,6 +79,9 @@ class FeedbackResult(Outcome):
         What a goal test on the filter's estimate adds to the true error, known before the run
         from the sensor levels (:func:`~sphere_rotors.simulation.sensing.goal_margin`; 0 on the
         raw path): the truth is judged at :attr:`verdict_tolerance`.
+    com_offset : OffsetEstimate or None
+        With a hold: the centre-of-mass offset estimated from it, beside the plant's true one
+        (:mod:`~sphere_rotors.simulation.com_estimate`); None without a hold.
     """
 
     iterations: dict
@@ -96,6 +100,7 @@ class FeedbackResult(Outcome):
     hold_headroom: float = math.nan
     hold_message: str = ""
     estimate_margin: float = 0.0
+    com_offset: OffsetEstimate | None = field(default=None, repr=False)
 
     @property
     def verdict_tolerance(self) -> float:
@@ -162,6 +167,8 @@ class FeedbackResult(Outcome):
                "rest at the sensors' levels; 0: raw path)"),
         Figure("verdict_tolerance", "rad, m", "bar of the true error to the goal: tolerance + "
                "estimate_margin"),
+        Figure("com_offset", "", "CoM offset estimated from the hold, and the truth (a hold)",
+               optional=True),
     )  # fmt: skip
 
     def summary(self) -> dict:

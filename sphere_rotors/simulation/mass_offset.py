@@ -46,10 +46,8 @@ def move_com(spec: mujoco.MjSpec, offset: ArrayLike) -> None:
     if np.linalg.norm(d) >= radius:
         raise ModelError(f"com_offset: |d| = {np.linalg.norm(d):g} m puts the centre of mass "
                          f"outside the shell (R = {radius:g} m); it must be < R")  # fmt: skip
-    bodies = [b for b in range(1, model.nbody) if model.body_rootid[b] == model.body_rootid[shell]]
-    total = float(sum(model.body_mass[b] for b in bodies))
+    total, com = _robot_com(model, data)
     centre, rot = data.geom_xpos[geom], data.xmat[shell].reshape(3, 3)
-    com = rot.T @ (sum(model.body_mass[b] * data.xipos[b] for b in bodies) / total - centre)
     m = float(model.body_mass[shell])
     old = rot.T @ (data.xipos[shell] - centre)  # the shell body's centre of mass
     new = old + (d - com) * total / m
@@ -65,3 +63,22 @@ def move_com(spec: mujoco.MjSpec, offset: ArrayLike) -> None:
     body.iquat = [1.0, 0.0, 0.0, 0.0]
     body.inertia = [0.0, 0.0, 0.0]
     body.fullinertia = full_inertia(inertia)
+
+
+def _robot_com(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[float, np.ndarray]:
+    """The robot's mass and its centre of mass relative to the sphere's centre, shell frame [m]
+    (``data`` after ``mj_forward``)."""
+    shell, geom = model.body(SHELL_BODY).id, model.geom(SHELL_GEOM).id
+    bodies = [b for b in range(1, model.nbody) if model.body_rootid[b] == model.body_rootid[shell]]
+    total = float(sum(model.body_mass[b] for b in bodies))
+    centre, rot = data.geom_xpos[geom], data.xmat[shell].reshape(3, 3)
+    com = rot.T @ (sum(model.body_mass[b] * data.xipos[b] for b in bodies) / total - centre)
+    return total, com
+
+
+def com_offset_of(model: mujoco.MjModel) -> np.ndarray:
+    """Where the robot's centre of mass of ``model`` lies from the sphere's centre, in the shell
+    frame [m], read from MuJoCo's bodies (the truth an offset estimate is compared with)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return _robot_com(model, data)[1]

@@ -33,8 +33,10 @@ from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import REPORT_POINTS, motion_seconds, time_plan_report
 from .checks import CheckReport, check_run
 from .closed_loop import Planner, steer_receding
-from .hold import hold_goal
+from .com_estimate import OffsetEstimate, estimate_offset
+from .hold import HOLD_PART, hold_goal
 from .loop_result import FeedbackResult
+from .mass_offset import com_offset_of
 from .mjcf import ModelError
 from .plant import PlantRun, plant_for
 from .playback import Playback, play_plan
@@ -353,6 +355,18 @@ def plan_line(result: PlanResult) -> str:
             f"{result.duration:.2f} s of motion, {made}")  # fmt: skip
 
 
+def _offset_from_hold(closed: FeedbackResult, robot: SimRobot,
+                      plant: SimRobot) -> OffsetEstimate | None:  # fmt: skip
+    """The plant's CoM offset as the hold measured it (the nominal model's view) beside the
+    plant's true one; None without a hold."""
+    if closed.hold_time <= 0.0:
+        return None
+    tr = closed.trace
+    hold = tr.segment_part[tr.segment] == HOLD_PART
+    return estimate_offset(tr, hold, robot.physical, float(-robot.model.opt.gravity[2]),
+                           com_offset_of(plant.model))  # fmt: skip
+
+
 @contextlib.contextmanager
 def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
     t0 = time.perf_counter()
@@ -468,13 +482,19 @@ def run_pipeline(
             # in a module of its own; the stop loop's already has it), and what a goal test on
             # the estimate adds to the truth's error (the verdict's margin, from the sensors).
             closed = replace(closed, estimator=plant_run.estimator_accuracy(),
-                             estimate_margin=plant_run.goal_margin(scenario.goal))  # fmt: skip
+                             estimate_margin=plant_run.goal_margin(scenario.goal),
+                             com_offset=_offset_from_hold(closed, robot, plant))  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "
             f"{max(closed.tracking_error):.2e}")  # fmt: skip
         if closed.hold_time > 0:
             say(f"hold      {closed.hold_time:.3g} s at the goal: largest error "
                 f"{closed.hold_max_error:.2e}, rotor speed headroom {closed.hold_headroom:.2f}")  # fmt: skip
+        if closed.com_offset is not None:
+            o = closed.com_offset
+            say(f"offset    CoM offset from the hold ({o.estimate[0]:.3e}, {o.estimate[1]:.3e}) m "
+                f"(shell frame x, y); the plant's ({o.truth[0]:.3e}, {o.truth[1]:.3e}) m, error "
+                f"{o.error:.2e} m")  # fmt: skip
         if closed.estimator is not None:
             e = closed.estimator
             say(f"estimator eskf: error angle RMS {e.attitude_rms:.2e} rad (p99 "
