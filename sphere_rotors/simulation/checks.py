@@ -31,6 +31,7 @@ from .playback import Playback
 from .reports import CheckReport, GateReport, RealisabilitySeries
 from .robot import SimRobot
 from .settings import GateOptions
+from .trace import Trace
 
 
 def check_run(
@@ -79,12 +80,7 @@ def check_run(
     final_error = tuple(float(v) for v in series.error_to_plan[-1])
 
     # (b) reduced model driven by MuJoCo's rotor increments vs MuJoCo.
-    dq = np.diff(tr.rotor_angle, axis=0)
-    quats, xy = integrate_reduced(tr.quat[0], tr.pos[0, :2], dq, p, speeds=tr.rotor_speed,
-                                  dt=np.diff(np.asarray(tr.t)))  # fmt: skip
-    ang = unwrap_angles(contact_angles_from_quaternion(quats), reference=tr.state[0])
-    red = np.concatenate([ang, xy], axis=1)
-    fidelity_error = tuple(float(v) for v in np.abs(wrapped_difference(tr.state, red)).max(axis=0))
+    fidelity_error = reduced_model_error(tr, p)
 
     drift = float(series.momentum_drift.max())
     scale = series.momentum_scale
@@ -114,6 +110,19 @@ def check_run(
         tolerance=tolerance, fidelity_tolerance=fidelity_tolerance, gates=gated, series=series,
         drift_only=drift_only,
     )  # fmt: skip
+
+
+def reduced_model_error(trace: Trace, params: RobotParams) -> tuple[float, ...]:
+    """Check (b): the largest |MuJoCo − reduced model| per coordinate over a run of at least two
+    samples, the model (momentum zero) driven by MuJoCo's rotor increments and speeds
+    (:func:`~sphere_rotors.planning.reduced_rollout.integrate_reduced`) [rad, m]."""
+    tr = trace
+    dq = np.diff(tr.rotor_angle, axis=0)
+    quats, xy = integrate_reduced(tr.quat[0], tr.pos[0, :2], dq, params, speeds=tr.rotor_speed,
+                                  dt=np.diff(np.asarray(tr.t)))  # fmt: skip
+    ang = unwrap_angles(contact_angles_from_quaternion(quats), reference=tr.state[0])
+    red = np.concatenate([ang, xy], axis=1)
+    return tuple(float(v) for v in np.abs(wrapped_difference(tr.state, red)).max(axis=0))
 
 
 def _worst(label: str, errors: tuple[float, ...], bad: list[int]) -> str:
