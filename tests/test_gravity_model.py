@@ -30,9 +30,9 @@ from tests.support import integrate_H, wrap
 
 #: The shipped robot's quantities (R = 1 m, M = 7 kg, Jzz = 2.0575 kg m², Jr = 0.245 kg m²).
 PARAMS = RobotParams.from_inertia(R=1.0, M=7.0, Jzz=2.0575333333333354, Jr=0.245)
-#: The gravity model against MuJoCo over a 4 s planned motion and its rest: measured at most
-#: 5.2e-9 (rad, R) over 12 runs (docs/guide/gravity.md), the floor the driftless model has on
-#: the balanced robot (3.2e-9, 4.5e-9); the bar is 4× that.
+#: The gravity model against MuJoCo over a 4 s planned motion and its rest: measured 3.5e-9 and
+#: 2.7e-9 (rad, R) for the two offsets tested, at most 1.1e-8 over the 12 runs of
+#: docs/guide/gravity.md; the driftless model's floor on the balanced robot is 3.2e-9, 4.5e-9.
 MOTION_BAR = 2e-8
 #: The same for a shell falling from rest with its rotors held, 3 s: measured 9.2e-12, 5.3e-12.
 FALL_BAR = 5e-11
@@ -104,8 +104,8 @@ def test_the_flat_rates_are_the_array_rates():
 
 def test_momentum_and_inertia_are_mujocos():
     """L = I_P ω + Jr h against MuJoCo's momentum about the contact point from its bodies
-    (measures.momentum_about_contact) for an unbalanced robot at random rolling velocities:
-    the offset's parallel-axis term of I_P included (without it the error is 10⁴× larger)."""
+    (measures.momentum_about_contact) for an unbalanced robot at random rolling velocities, to
+    rounding: the offset's parallel-axis term of I_P included (without it, 2.3e-3 off)."""
     d = np.array([0.004, -0.003, 0.003])
     robot = build_robot(com_offset=d)
     model = GravityModel(robot.params, tuple(d), g=robot.gravity)
@@ -123,9 +123,10 @@ def test_momentum_and_inertia_are_mujocos():
     for pair in range(2):
         qvel[:, robot.rotor_dof[pair]] = qdot[:, pair, None]
     measured = momentum_about_contact(robot, qpos, qvel)
-    err = np.abs(model.momentum(rot, omega, qdot) - measured).max()
-    assert err < 1e-9 * np.abs(measured).max()
-    assert np.abs(plain.momentum(rot, omega, qdot) - measured).max() > 1e4 * err
+    scale = np.abs(measured).max()
+    # measured: 7.4e-16 relative with the offset's term, 2.3e-3 without it
+    assert np.abs(model.momentum(rot, omega, qdot) - measured).max() < 1e-14 * scale
+    assert np.abs(plain.momentum(rot, omega, qdot) - measured).max() > 1e-3 * scale
     back = model.angular_velocity(rot, model.momentum(rot, omega, qdot), qdot)
     np.testing.assert_allclose(back, omega, rtol=0, atol=1e-12)
 
@@ -147,7 +148,8 @@ def test_the_torque_is_gravitys_and_mujocos():
     rate = (L[1] - L[0]) / (pb.trace.t[-1] - pb.trace.t[0])
     tau = GravityModel(robot.params, tuple(d), g=robot.gravity).torque(
         matrix_from_quaternion(pb.trace.quat[0]))  # fmt: skip
-    assert np.linalg.norm(rate - tau) < 1e-3 * np.linalg.norm(tau)
+    # measured 6.5e-6 relative (over the 0.05 s the shell starts to tilt and the torque to turn)
+    assert np.linalg.norm(rate - tau) < 3e-5 * np.linalg.norm(tau)
 
 
 def test_a_falling_shell_follows_mujoco_and_not_when_the_sign_is_flipped():

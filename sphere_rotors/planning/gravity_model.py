@@ -26,11 +26,13 @@ rolls). With the pose equations ``Ṙ_s = [ω]× R_s``, ``ṗ = R (ω_y, −ω_x
 (:meth:`GravityModel.derivative`); it assumes rolling without slip on a point contact at the
 distance R and no torsional or rolling friction (MuJoCo's ``condim = 3``), nothing else.
 
-Sizes on the shipped robot (m = 7 kg, R = 1 m, J_xx = 9.06 kg m²) for ``|d| ≤ 0.005 R``: the
-offset's inertia term changes ``I_P`` by at most ``2 m R |d| / J_zz`` relative, 3.4 % about
-the vertical, 0.8 % horizontally; the moving-point term is ``R ω²/g`` times the torque (1.6 at
-4 rad/s). Both are kept; ``offset_inertia`` and ``moving_contact`` switch them off to measure
-what they are worth (docs/guide/gravity.md).
+Sizes on the shipped robot (m = 7 kg, R = 1 m, J_xx = 9.06, J_zz = 2.06 kg m²) for ``|d| ≤
+0.005 R``: the offset's term of ``I_P`` is ``2 m R r_z`` on the horizontal diagonal (0.8 % of
+J_xx) and ``−m R r_h`` coupling the vertical with the horizontal (0.035 kg m², 1.7 % of J_zz);
+the moving-point term is up to ``R |ω|²/g`` times the torque (0.7-1.4 on the measured motions,
+|ω| ≤ 3.7 rad/s). Driven by MuJoCo's rotor speeds over 4 s, leaving out either costs 3e-3 to
+3e-2 rad of pose (docs/guide/gravity.md); both are kept (``offset_inertia`` and
+``moving_contact`` switch them off to measure that).
 """
 
 from __future__ import annotations
