@@ -42,14 +42,14 @@ def offset_run():
 
 @pytest.mark.slow
 def test_an_unknown_offset_is_estimated_from_the_hold_within_ten_percent(offset_run):
-    """The planner is not told the offset; the hold's momentum rate finds it (measured: 4.3 %
-    of |d| = 1.28e-4 m)."""
+    """The planner is not told the offset; the hold's momentum rate finds it (measured: 0.029 %
+    of |d| = 1.28e-4 m; 4.3 % while the shell's inertia counted M R² twice)."""
     cl = offset_run.closed_loop
     assert cl.converged and cl.hold_time > 0, cl.reasons
     o = cl.com_offset
     assert o is not None and o.samples > 1000
     truth = np.array(o.truth[:2])
-    assert o.error < 0.1 * np.linalg.norm(truth)
+    assert o.error < 2e-3 * np.linalg.norm(truth)
     assert o.error == pytest.approx(math.dist(o.estimate, truth))
     # The record and the report carry it.
     rec = offset_run.to_dict()["closed_loop"]["com_offset"]
@@ -93,3 +93,27 @@ def test_the_fit_inverts_a_known_gravity_torque_in_any_heading():
         est = estimate_offset(synth, np.ones(n, bool), p, g, np.array([*d, 0.0]))
         assert est is not None and est.error < 1e-12
     assert estimate_offset(synth, np.zeros(n, bool), p, g, np.zeros(3)) is None
+
+
+def test_the_shells_momentum_is_taken_about_the_contact_point():
+    """Rotors at rest, the shell rolling about the world x axis at the rate α t: the momentum
+    about the contact point grows at Jxx α (Jxx = Jzz + M R², the inertia about a horizontal
+    axis through the contact point), so the fit finds the offset whose torque that is. With
+    Jxx + M R² (the centre's height counted twice) it would be 1.77× too large."""
+    robot = build_robot(k=4.0)
+    p, g = robot.physical, -robot.model.opt.gravity[2]
+    n, alpha = 400, 2e-3
+    t = np.arange(n) * 0.005
+    angle = 0.5 * alpha * t**2
+    quat = np.stack([np.cos(angle / 2), np.sin(angle / 2), 0 * t, 0 * t], axis=1)
+    zeros = {k: np.zeros((n, m)) for k, m in (("state", 5), ("planned", 5), ("pos", 3),
+                                              ("rotor_angle", 2), ("command", 2),
+                                              ("rotor_speed", 2))}  # fmt: skip
+    synth = Trace(t=t, quat=quat, **zeros, segment=np.zeros(n, dtype=np.intp),
+                  piece=np.zeros(n, dtype=np.intp), segment_part=np.array(["hold"]),
+                  segment_iteration=np.zeros(1, np.intp))  # fmt: skip
+    world = np.array([0.0, -p.Jxx * alpha / (p.M * g), 0.0])  # τ = M g (−r_y, r_x, 0) = Jxx α e_x
+    c, s = math.cos(angle[-1]), math.sin(angle[-1])
+    truth = np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]]) @ world  # shell frame at the end
+    est = estimate_offset(synth, np.ones(n, bool), p, g, truth)
+    assert est is not None and est.error < 1e-9 * np.linalg.norm(truth)

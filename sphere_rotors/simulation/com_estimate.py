@@ -7,9 +7,11 @@ keeps station at the goal (:mod:`~sphere_rotors.simulation.hold`), the momentum 
 the slowly moving shell carry,
 
 .. math:: L = J_r (q̇_1 n_1 + q̇_2 n_2) + R_s I_P ω_b, \\qquad
-          I_P = \\mathrm{diag}(J_{xx} + M R^2, J_{xx} + M R^2, J_{zz}),
+          I_P = \\mathrm{diag}(J_{xx}, J_{xx}, J_{zz}),
 
-therefore grows at the rate ``τ``: a straight line fitted to ``L(t)`` gives τ, and with it the
+(``J_xx = J_zz + M R²`` already holds the centre's height; the offset's own O(M R |d|) term
+of :mod:`~sphere_rotors.planning.gravity_model` is negligible on a shell at rest) therefore grows
+at the rate ``τ``: a straight line fitted to ``L(t)`` gives τ, and with it the
 horizontal part of ``r`` (the vertical part exerts no torque at a level pose). Only what a robot
 measures enters: the encoders' rotor speeds, the shell's attitude and the nominal model's
 ``M, R, Jxx, Jzz, Jr``; the first :data:`SKIP` of the hold, where its PI is still taking the
@@ -89,7 +91,7 @@ def estimate_offset(
     # The shell's body rate between samples, its momentum about the contact point at midpoints.
     r = Rotation.from_matrix(rot)
     w = (r[:-1].inv() * r[1:]).as_rotvec() / np.diff(t)[:, None]
-    inertia = np.array([p.Jxx + p.M * p.R**2, p.Jxx + p.M * p.R**2, p.Jzz])
+    inertia = np.array([p.Jxx, p.Jxx, p.Jzz])  # about the contact point (Jxx = Jzz + M R²)
     momentum = 0.5 * (rotor[1:] + rotor[:-1]) + np.einsum("nij,nj->ni", rot[:-1], inertia * w)
     tm = 0.5 * (t[1:] + t[:-1])
     design = np.stack([np.ones_like(tm), tm - tm[0]], axis=1)
