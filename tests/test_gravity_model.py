@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from sphere_rotors.planning.gravity import gravity_torque, rest_attitude
+from sphere_rotors.planning.gravity import gravity_torque, rest_attitude, unheld_torque
 from sphere_rotors.planning.gravity_model import GravityModel, _flat_rates, rollout
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.model import pose_derivative
@@ -193,6 +193,32 @@ def test_at_the_rest_attitude_nothing_moves():
     pb = play_plan(empty, robot, tail_time=3.0)
     assert np.abs(pb.trace.state - pb.trace.state[0]).max() < 1e-12
     assert gravity_fidelity(pb, robot, terms=False).worst < 1e-12
+
+
+@pytest.mark.parametrize(("state", "d", "held"), [
+    ((0.0, 0.0, 1.0), (0.005, 0.0, 0.0), True),  # level: n3 vertical, the torque horizontal
+    ((0.4, -0.3, 1.2), (0.0, 0.0, -0.005), True),  # an offset along n3
+    ((0.4, -0.3, 1.2), (0.005, 0.0, 0.0), False),
+])  # fmt: skip
+def test_the_rotors_hold_a_pose_only_where_the_unheld_torque_is_zero(state, d, held):
+    """From rest, the rotors ramping at q̈ = Nᵀτ / Jr (N = [n1 | n2]: the in-plane part of the
+    torque) keep the shell at rest where n3 · τ = 0 (L = Jr h all along, so ω = 0); elsewhere
+    n3 · τ (gravity.unheld_torque) is left over and the shell turns whatever the rotors do."""
+    model = GravityModel(PARAMS, d)
+    rot = orientation_matrix(*state)
+    tau = model.torque(rot)
+    n = rot[:, :2]
+    unheld = unheld_torque(state, d, 7.0)
+    assert abs(unheld) == pytest.approx(np.linalg.norm(tau - n @ (n.T @ tau)), abs=1e-15)
+    ramp = n.T @ tau / PARAMS.Jr
+    t = np.linspace(0.0, 2.0, 5)
+    quats, xy, _ = rollout(model, lambda s: ramp * s, t, quaternion_from_matrix(rot), (0.0, 0.0),
+                           rtol=1e-12)  # fmt: skip
+    moved = max(np.abs(contact_angles_from_quaternion(quats) - state).max(), np.abs(xy).max())
+    if held:
+        assert abs(unheld) < 1e-15 and moved < 1e-12
+    else:
+        assert abs(unheld) > 0.09 and moved > 1e-3  # n3 · τ = −0.101 of |τ| = 0.319 N m
 
 
 @pytest.mark.slow

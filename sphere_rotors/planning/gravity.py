@@ -14,7 +14,10 @@ so at rest ``d/|d| = c(ϑ, ϕ)/R`` fixes (ϑ, ϕ); ψ, x and y stay free (:func:
 horizontal part of ``R d``) must be met by the rotors' angular momentum changing at that rate;
 a rotor pair of axial inertia Jr stores at most ``Jr q̇max``, so a pose is held for at most
 ``Jr q̇max / (m g |d_h|)`` seconds from rotors at rest, and at least that long for every pose
-when ``|d_h|`` is replaced by ``|d|`` (:func:`hold_time`).
+when ``|d_h|`` is replaced by ``|d|`` (:func:`hold_time`). The rotors' momentum lies in the
+plane of n1 and n2 (no rotor turns about n3), so they take the torque only where it lies in that
+plane: where ``n3 · τ ≠ 0`` (:func:`unheld_torque`) no rotor motion keeps the shell at rest, and
+the hold time is an upper bound only (docs/guide/gravity.md).
 """
 
 from __future__ import annotations
@@ -74,6 +77,16 @@ def gravity_torque(state: ArrayLike, d: ArrayLike, mass: float,
     rd = orientation_matrix(s[0], s[1], s[2]) @ _offset(d)
     m, gg = check_positive("mass", mass), check_positive("g", g)
     return np.asarray(np.cross(rd, [0.0, 0.0, -m * gg]), dtype=float)
+
+
+def unheld_torque(state: ArrayLike, d: ArrayLike, mass: float, g: float = G) -> float:
+    """``n3 · τ`` at ``state`` [N m]: the part of the gravity torque about the contact point that
+    no rotor acceleration can balance (the rotors' momentum ``Jr (q̇1 n1 + q̇2 n2)`` has no n3
+    part). Zero at a level pose (n3 vertical), for an offset along n3, and on the rest set; a
+    pose can be held at rest only where it is zero."""
+    s = np.asarray(state, dtype=float)
+    rot = orientation_matrix(s[0], s[1], s[2])
+    return float(rot[:, 2] @ gravity_torque(s, d, mass, g))
 
 
 def hold_time(d: ArrayLike, mass: float, Jr: float, rotor_speed_max: float, *,
