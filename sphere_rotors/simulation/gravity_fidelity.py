@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..planning.gravity_model import GravityModel, measured_speeds, rollout
 from ..planning.orientation import contact_angles_from_quaternion, matrix_from_quaternion
-from ..planning.results import Figure, figures_dict
+from ..planning.results import Figure
 from ..planning.state import in_radii, unwrap_angles, wrapped_difference
 from .checks import reduced_model_error
 from .mass_offset import com_offset_of
@@ -89,9 +89,6 @@ class GravityFidelity:
     def driftless_worst(self) -> float:
         """Largest error of the driftless model, any coordinate, positions in radii."""
         return self.largest(self.driftless_error)
-
-    def to_dict(self) -> dict:
-        return figures_dict(self)
 
 
 def gravity_fidelity(
