@@ -164,6 +164,11 @@ def test_a_valid_offset_is_refused_until_the_planner_models_it(tmp_path, capsys,
     assert code == 2, err
     assert "com_offset" in err and "[faults] com_offset_x" in err and "Traceback" not in err
     assert not out.exists()
+    # It names the nearest goal at rest under the offset: the CoM straight below the centre,
+    # d/|d| = c(ϑ, ϕ)/R, here d along +n1 (ϑ = −π/2, ϕ = 0), with the goal's ψ, x, y.
+    theta, phi = rest_attitude([0.001, 0, 0])
+    assert (theta, phi) == pytest.approx((-math.pi / 2, 0.0))
+    assert f"nearest goal at rest is (ϑ, ϕ, ψ, x, y) = ({theta:.6g}, {phi:.6g}, 0, 0.2, 0)" in err
 
 
 def test_a_robot_built_without_the_scenarios_offset_is_refused():

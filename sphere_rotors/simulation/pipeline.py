@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
+from ..planning.gravity import rest_attitude
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.params import RobotParams
 from ..planning.planner import PLANNER_LABELS, PlanResult
@@ -295,10 +296,15 @@ def robot_for(scenario: Scenario) -> SimRobot:
         # The planner's model and the feedback do not have the gravity torque of an offset yet
         # (issue 34): a plan for the balanced robot played on an unbalanced one would be judged
         # as if it were the robot's own plan.
+        goal = [float(v) for v in scenario.goal]
+        theta, phi = rest_attitude(r.com_offset, reference=float(goal[0]))
+        rest = ", ".join(f"{v:.6g}" for v in (theta, phi, *goal[2:]))
         raise ModelError(
             f"[robot] com_offset = {list(r.com_offset)} m: the planner's model does not include "
             "the gravity torque of a centre-of-mass offset yet, so a run with one is refused; an "
-            "offset the planner is not told is the plant fault [faults] com_offset_x/_y/_z"
+            "offset the planner is not told is the plant fault [faults] com_offset_x/_y/_z. "
+            f"Under this offset the robot rests only with the centre of mass below the centre: "
+            f"the nearest goal at rest is (ϑ, ϕ, ψ, x, y) = ({rest})"
         )
     return build_robot(
         k=r.k, c=r.c, R=r.R, mu=r.mu, actuator=s.actuator,
