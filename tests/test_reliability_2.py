@@ -434,7 +434,7 @@ def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
                            "time_ratio": 1.2, "realtime_factor": 0.3, "replan_ms_median": 20.0,
                            "replan_ms_p99": 40.0, "controller_cpu": 0.9, "overruns": 1,
                            "fallback": "", "hold_time": 2.0, "hold_max_error": 4e-4,
-                           "hold_headroom": 0.99,
+                           "hold_headroom": 0.99, "estimate_margin": 1e-2,
                            "estimator": {"attitude_rms": 1e-3, "attitude_p99": 2e-3,
                                          "position_rms": 1e-4, "position_p99": 2e-4}}}  # fmt: skip
     row = finish_row(outcome_columns(rec, plan, {}))
