@@ -9,9 +9,11 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from sphere_rotors.planning.feedback import error_dynamics as driftless_error_dynamics
 from sphere_rotors.planning.gravity import gravity_torque, rest_attitude, unheld_torque
-from sphere_rotors.planning.gravity_model import GravityModel, _flat_rates, rollout
+from sphere_rotors.planning.gravity_model import GravityModel, _flat_rates, error_dynamics, rollout
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.model import pose_derivative
 from sphere_rotors.planning.orientation import (
@@ -193,6 +195,42 @@ def test_at_the_rest_attitude_nothing_moves():
     pb = play_plan(empty, robot, tail_time=3.0)
     assert np.abs(pb.trace.state - pb.trace.state[0]).max() < 1e-12
     assert gravity_fidelity(pb, robot, terms=False).worst < 1e-12
+
+
+def _error_rates(model, rot, L, qdot, e, dq):
+    """The model's rates at the error e = (η, δp, δL) and δq less the plan's, η̇ to first order
+    (ω − exp([η]×) ω_p; the left Jacobian's correction is second order)."""
+    w0, lin0, ld0 = model.rates(rot, L, qdot)
+    turn = Rotation.from_rotvec(e[:3]).as_matrix()
+    w, lin, ld = model.rates(turn @ rot, L + e[5:], qdot + dq)
+    return np.concatenate([w - turn @ w0, lin - lin0, ld - ld0])
+
+
+def test_the_error_dynamics_are_the_models_derivative():
+    """A, B of error_dynamics against central differences of the model's rates in the error
+    e = (η, δp, δL) (R = exp([η]×) R_p), at 5 mm with each term on and off (measured: within
+    3.1e-10 of the largest entry, steps of 3e-5); at d = 0, L = 0 their first five rows and columns are
+    feedback.error_dynamics'."""
+    rot, L, qdot = _random_poses(6, 5)
+    eps, worst = 3e-5, 0.0
+    for flags in ({}, {"moving_contact": False}, {"offset_inertia": False}):
+        model = GravityModel(PARAMS, (0.003, -0.002, 0.0035), **flags)
+        a, b = error_dynamics(model, rot, L, qdot)
+        for i in range(6):
+            args = (model, rot[i], L[i], qdot[i])
+            fd_a = np.stack([_error_rates(*args, eps * u, np.zeros(2))
+                             - _error_rates(*args, -eps * u, np.zeros(2)) for u in np.eye(8)],
+                            axis=1) / (2 * eps)  # fmt: skip
+            fd_b = np.stack([_error_rates(*args, np.zeros(8), eps * u)
+                             - _error_rates(*args, np.zeros(8), -eps * u) for u in np.eye(2)],
+                            axis=1) / (2 * eps)  # fmt: skip
+            worst = max(worst, np.abs(a[i] - fd_a).max() / np.abs(fd_a).max(),
+                        np.abs(b[i] - fd_b).max() / np.abs(fd_b).max())  # fmt: skip
+    assert worst < 1e-9, worst
+    a, b = error_dynamics(GravityModel(PARAMS), rot, np.zeros((6, 3)), qdot)
+    a0, b0 = driftless_error_dynamics(rot, qdot, PARAMS)
+    np.testing.assert_allclose(a[:, :5, :5], a0, rtol=0, atol=1e-12 * np.abs(a0).max())
+    np.testing.assert_allclose(b[:, :5], b0, rtol=0, atol=1e-12 * np.abs(b0).max())
 
 
 @pytest.mark.parametrize(("state", "d", "held"), [

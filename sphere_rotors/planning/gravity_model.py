@@ -157,6 +157,63 @@ class GravityModel:
         return w, lin, ldot
 
 
+def error_dynamics(
+    model: GravityModel, rot: ArrayLike, L: ArrayLike, qdot: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``A`` (N, 8, 8) and ``B`` (N, 8, 2) of ``ė = A e + B δq`` about the poses ``rot`` (N, 3, 3)
+    with momenta ``L`` (N, 3) and rotor speeds ``qdot`` (N, 2): the error ``e = (η, δp, δL)``,
+    ``R_s = exp([η]×) R_p`` (η a world rotation vector, as in
+    :func:`~sphere_rotors.planning.feedback.error_dynamics`, which this is at d = 0, L = 0 in its
+    first five rows and columns). To first order ``δh = −[h]× η + N δq``, ``δr = −[r]× η``,
+    ``δω = I_P⁻¹ (δL − Jr δh − δI_P ω)`` and
+
+    .. math:: \\dot η = δω + ω × η, \\qquad \\dot{δp} = R S δω, \\qquad
+              \\dot{δL} = m g\\, e_3 × δr − m (δv_P × (ω × r) + v_P × (δω × r + ω × δr)),
+
+    ``S = ((0, 1, 0), (−1, 0, 0))``; the columns are that linear map applied to the basis of
+    (η, δL, δq) (δp's are zero: nothing depends on where the centre is)."""
+    rot = np.asarray(rot, dtype=float)
+    L, q = np.asarray(L, dtype=float), np.asarray(qdot, dtype=float)
+    n = rot.shape[0]
+    inertia = model.inertia(rot)
+    w = model.angular_velocity(rot, L, q)
+    h = q[:, 0, None] * rot[:, :, 0] + q[:, 1, None] * rot[:, :, 1]
+    r = model.arm(rot)
+    m, R, jr = model.mass, model.params.R, float(model.params.Jr)
+    a_vec = R * _E3
+
+    def tangent(eta: NDArray, dl: NDArray, dq: NDArray) -> NDArray:
+        dh = np.cross(eta, h) + dq[:, 0, None] * rot[:, :, 0] + dq[:, 1, None] * rot[:, :, 1]
+        dr = np.cross(eta, r)
+        rhs = dl - jr * dh
+        if model.offset_inertia:
+            di_w = m * (2.0 * (dr @ a_vec)[:, None] * w - a_vec * (dr * w).sum(-1, keepdims=True)
+                        - dr * (w @ a_vec)[:, None])  # fmt: skip
+            rhs = rhs - di_w
+        dw = np.linalg.solve(inertia, rhs[..., None])[..., 0]
+        deta = dw + np.cross(w, eta)
+        dp = R * np.stack([dw[:, 1], -dw[:, 0]], -1)
+        dldot = m * model.g * np.cross(_E3, dr)
+        if model.moving_contact:
+            vp, dvp = R * np.cross(w, _E3), R * np.cross(dw, _E3)
+            dldot = dldot - m * (np.cross(dvp, np.cross(w, r))
+                                 + np.cross(vp, np.cross(dw, r) + np.cross(w, dr)))  # fmt: skip
+        return np.concatenate([deta, dp, dldot], axis=-1)
+
+    a_mat, b_mat = np.zeros((n, 8, 8)), np.zeros((n, 8, 2))
+    zero3, zero2 = np.zeros((n, 3)), np.zeros((n, 2))
+    for j in range(3):
+        unit = np.zeros((n, 3))
+        unit[:, j] = 1.0
+        a_mat[:, :, j] = tangent(unit, zero3, zero2)
+        a_mat[:, :, 5 + j] = tangent(zero3, unit, zero2)
+    for j in range(2):
+        unit = np.zeros((n, 2))
+        unit[:, j] = 1.0
+        b_mat[:, :, j] = tangent(zero3, zero3, unit)
+    return a_mat, b_mat
+
+
 def measured_speeds(t: ArrayLike, angle: ArrayLike, speed: ArrayLike) -> Callable[[float], NDArray]:
     """The rotor speeds between samples: the derivative of the cubic Hermite curve through the
     sampled angles and speeds (N, 2) (its increments are the measured ones, as in
