@@ -13,8 +13,8 @@ so at rest ``d/|d| = c(ϑ, ϕ)/R`` fixes (ϑ, ϕ); ψ, x and y stay free (:func:
 **Holding elsewhere.** Off the rest set the horizontal torque ``m g |d_h|`` (``d_h`` the
 horizontal part of ``R d``) must be met by the rotors' angular momentum changing at that rate;
 a rotor pair of axial inertia Jr stores at most ``Jr q̇max``, so a pose is held for at most
-``Jr q̇max / (m g |d_h|)`` seconds from rotors at rest, and at least that long for every pose
-when ``|d_h|`` is replaced by ``|d|`` (:func:`hold_time`). The rotors' momentum lies in the
+``Jr q̇max / (m g |d_h|)`` seconds from rotors at rest; with ``|d|`` for ``|d_h|`` that bound
+is the shortest over all poses (:func:`hold_time`). The rotors' momentum lies in the
 plane of n1 and n2 (no rotor turns about n3), so they take the torque only where it lies in that
 plane: where ``n3 · τ ≠ 0`` (:func:`unheld_torque`) no rotor motion keeps the shell at rest, and
 the hold time is an upper bound only (docs/guide/gravity.md).
@@ -91,7 +91,8 @@ def unheld_torque(state: ArrayLike, d: ArrayLike, mass: float, g: float = G) -> 
 
 def hold_time(d: ArrayLike, mass: float, Jr: float, rotor_speed_max: float, *,
               state: ArrayLike | None = None, g: float = G) -> float:  # fmt: skip
-    """How long the rotors, from rest, can balance the gravity torque: ``Jr q̇max / |τ|``.
+    """How long the rotors, from rest, can balance the gravity torque: ``Jr q̇max / |τ|``, an
+    upper bound (the pose is held exactly only where :func:`unheld_torque` is zero).
 
     Parameters
     ----------
