@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
+from ..planning.gravity import rest_attitude
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.params import RobotParams
 from ..planning.planner import PLANNER_LABELS, PlanResult
@@ -33,8 +34,10 @@ from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import REPORT_POINTS, motion_seconds, time_plan_report
 from .checks import CheckReport, check_run
 from .closed_loop import Planner, steer_receding
-from .hold import hold_goal
+from .com_estimate import OffsetEstimate, estimate_offset
+from .hold import HOLD_PART, hold_goal
 from .loop_result import FeedbackResult
+from .mass_offset import com_offset_of
 from .mjcf import ModelError
 from .plant import PlantRun, plant_for
 from .playback import Playback, play_plan
@@ -293,10 +296,15 @@ def robot_for(scenario: Scenario) -> SimRobot:
         # The planner's model and the feedback do not have the gravity torque of an offset yet
         # (issue 34): a plan for the balanced robot played on an unbalanced one would be judged
         # as if it were the robot's own plan.
+        goal = [float(v) for v in scenario.goal]
+        theta, phi = rest_attitude(r.com_offset, reference=float(goal[0]))
+        rest = ", ".join(f"{v:.6g}" for v in (theta, phi, *goal[2:]))
         raise ModelError(
             f"[robot] com_offset = {list(r.com_offset)} m: the planner's model does not include "
             "the gravity torque of a centre-of-mass offset yet, so a run with one is refused; an "
-            "offset the planner is not told is the plant fault [faults] com_offset_x/_y/_z"
+            "offset the planner is not told is the plant fault [faults] com_offset_x/_y/_z. "
+            f"Under this offset the robot rests only with the centre of mass below the centre: "
+            f"the nearest goal at rest is (ϑ, ϕ, ψ, x, y) = ({rest})"
         )
     return build_robot(
         k=r.k, c=r.c, R=r.R, mu=r.mu, actuator=s.actuator,
@@ -351,6 +359,18 @@ def plan_line(result: PlanResult) -> str:
         made = f"{n} segment{'s' if n != 1 else ''} of the minimum-time motion"
     return (f"{result.status.value} by {PLANNER_LABELS[result.planner]}: {result.message}; "
             f"{result.duration:.2f} s of motion, {made}")  # fmt: skip
+
+
+def _offset_from_hold(closed: FeedbackResult, robot: SimRobot,
+                      plant: SimRobot) -> OffsetEstimate | None:  # fmt: skip
+    """The plant's CoM offset as the hold measured it (the nominal model's view) beside the
+    plant's true one; None without a hold."""
+    if closed.hold_time <= 0.0:
+        return None
+    tr = closed.trace
+    hold = tr.segment_part[tr.segment] == HOLD_PART
+    return estimate_offset(tr, hold, robot.physical, float(-robot.model.opt.gravity[2]),
+                           com_offset_of(plant.model))  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -465,14 +485,22 @@ def run_pipeline(
             closed = hold_goal(closed, scenario.goal, robot, plant_run, scenario.feedback,
                                gates=gates)  # fmt: skip
             # The estimator's accuracy over the whole run (the real-time loop's result is built
-            # in a module of its own; the stop loop's already has it).
-            closed = replace(closed, estimator=plant_run.estimator_accuracy())
+            # in a module of its own; the stop loop's already has it), and what a goal test on
+            # the estimate adds to the truth's error (the verdict's margin, from the sensors).
+            closed = replace(closed, estimator=plant_run.estimator_accuracy(),
+                             estimate_margin=plant_run.goal_margin(scenario.goal),
+                             com_offset=_offset_from_hold(closed, robot, plant))  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "
             f"{max(closed.tracking_error):.2e}")  # fmt: skip
         if closed.hold_time > 0:
             say(f"hold      {closed.hold_time:.3g} s at the goal: largest error "
                 f"{closed.hold_max_error:.2e}, rotor speed headroom {closed.hold_headroom:.2f}")  # fmt: skip
+        if closed.com_offset is not None:
+            o = closed.com_offset
+            say(f"offset    CoM offset from the hold ({o.estimate[0]:.3e}, {o.estimate[1]:.3e}) m "
+                f"(shell frame x, y); the plant's ({o.truth[0]:.3e}, {o.truth[1]:.3e}) m, error "
+                f"{o.error:.2e} m")  # fmt: skip
         if closed.estimator is not None:
             e = closed.estimator
             say(f"estimator eskf: error angle RMS {e.attitude_rms:.2e} rad (p99 "
