@@ -60,6 +60,11 @@ def sensor_suite(faults: Faults) -> SensorSuite:
     )  # fmt: skip
 
 
+def filter_options(faults: Faults) -> FilterOptions:
+    """The filter's options for ``faults``' sensors: its history covers the largest delay."""
+    return FilterOptions(history=faults.sensor_delay + _HISTORY_MARGIN)
+
+
 def goal_margin(faults: Faults, radius: float, goal: NDArray[np.float64]) -> float:
     """What a goal test on the filter's estimate adds to the true error, known before the run.
 
@@ -76,18 +81,17 @@ def goal_margin(faults: Faults, radius: float, goal: NDArray[np.float64]) -> flo
     if faults.estimator != "eskf":
         return 0.0
     g = tuple(float(v) for v in np.asarray(goal, float))
-    return _rest_margin(sensor_suite(faults), float(faults.sensor_settle),
-                        faults.sensor_delay + _HISTORY_MARGIN, float(radius), g)  # fmt: skip
+    return _rest_margin(sensor_suite(faults), float(faults.sensor_settle), filter_options(faults),
+                        float(radius), g)  # fmt: skip
 
 
 @lru_cache(maxsize=64)
-def _rest_margin(suite: SensorSuite, settle: float, history: float, radius: float,
+def _rest_margin(suite: SensorSuite, settle: float, options: FilterOptions, radius: float,
                  goal: tuple[float, ...]) -> float:  # fmt: skip
     rate = suite.gyro.rate
     t = np.arange(round((settle + MARGIN_REST) * rate) + 1) / rate
     rot = np.repeat(np.asarray(orientation_matrix(*goal[:3]), float)[None], t.size, 0)
     truth = Truth(t, rot, np.tile(goal[3:], (t.size, 1)))
-    options = FilterOptions(history=history)
     errors = []
     for seed in range(MARGIN_SEEDS):
         run = run_filter(measure(truth, suite, seed), suite, radius, options, position=goal[3:])
@@ -113,7 +117,7 @@ class FilteredPose:
     def __init__(self, faults: Faults, seed: int, radius: float) -> None:
         self.faults = faults
         self.suite = sensor_suite(faults)
-        self.options = FilterOptions(history=faults.sensor_delay + _HISTORY_MARGIN)
+        self.options = filter_options(faults)
         self.radius = float(radius)
         # Spawn keys 0 and 1 are the plant's command and estimate generators (PlantRun).
         sensors, first = (np.random.SeedSequence(seed, spawn_key=(k,)) for k in (2, 3))
