@@ -262,6 +262,57 @@ def rollout(
     return quats, y[:, 4:6], y[:, 6:]
 
 
+def rollout_sampled(
+    model: GravityModel,
+    t: ArrayLike,
+    angle: ArrayLike,
+    speed: ArrayLike,
+    quat0: ArrayLike,
+    xy0: ArrayLike,
+    L0: ArrayLike = (0.0, 0.0, 0.0),
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Integrate the model over sampled rotor angles and speeds (N, 2) at the times ``t`` (N,),
+    strictly increasing, by classical Runge-Kutta, one step per sample interval: within it the
+    rotor angles are the cubic Hermite curve through the samples (the speeds of
+    :func:`measured_speeds`: the sampled ones at the ends, ``1.5 Δq / h − (q̇_a + q̇_b) / 4`` at
+    the midpoint), as the driftless check does
+    (:func:`~sphere_rotors.planning.reduced_rollout.integrate_reduced`). Four rates per sample,
+    against about sixteen for :func:`rollout` at rtol 1e-12, which it matches to 1e-9 on MuJoCo's
+    runs at its 0.5 ms step (tested).
+
+    Returns
+    -------
+    quats : (N, 4), xy : (N, 2), L : (N, 3)
+    """
+    times = np.asarray(t, dtype=float)
+    h_all = np.diff(times)
+    if not np.all(h_all > 0):
+        raise ValueError("the gravity model's rollout needs strictly increasing sample times")
+    q_all, v_all = np.asarray(angle, dtype=float), np.asarray(speed, dtype=float)
+    mid = 1.5 * np.diff(q_all, axis=0) / h_all[:, None] - 0.25 * (v_all[:-1] + v_all[1:])
+    q0 = np.asarray(quat0, dtype=float)
+    y = [*(q0 / np.linalg.norm(q0)).tolist(), *np.asarray(xy0, float).tolist(),
+         *np.asarray(L0, float).tolist()]  # fmt: skip
+    out = np.empty((times.size, 9))
+    out[0] = y
+    rates = _flat_rates(model)
+    for i, (h, (a1, a2), (m1, m2), (b1, b2)) in enumerate(
+        zip(h_all.tolist(), v_all[:-1].tolist(), mid.tolist(), v_all[1:].tolist(), strict=True)
+    ):
+        hh = 0.5 * h
+        k1 = rates(*y, a1, a2)
+        k2 = rates(*[u + hh * k for u, k in zip(y, k1, strict=True)], m1, m2)
+        k3 = rates(*[u + hh * k for u, k in zip(y, k2, strict=True)], m1, m2)
+        k4 = rates(*[u + h * k for u, k in zip(y, k3, strict=True)], b1, b2)
+        h6 = h / 6.0
+        y = [u + h6 * (p + 2.0 * q + 2.0 * r + s)
+             for u, p, q, r, s in zip(y, k1, k2, k3, k4, strict=True)]  # fmt: skip
+        nq = (y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3]) ** 0.5
+        y[:4] = [y[0] / nq, y[1] / nq, y[2] / nq, y[3] / nq]
+        out[i + 1] = y
+    return out[:, :4], out[:, 4:6], out[:, 6:]
+
+
 def _flat_rates(model: GravityModel) -> Callable[..., list[float]]:
     """:meth:`GravityModel.rates` and the quaternion's rate for one sample, in plain floats (the
     integration takes thousands of these; the arrays' overhead is 10× the arithmetic). ``I_P``

@@ -1,6 +1,11 @@
 """Checks of one MuJoCo run: plan vs MuJoCo, reduced model vs MuJoCo, slip, momentum, realisability,
 and the gates a run must pass.
 
+The reduced model of check (b) is the paper's driftless one, or, on a plant whose centre of mass
+is off the sphere's centre, the gravity model (:mod:`~sphere_rotors.planning.gravity_model`) with
+the plant's true offset: the driftless model is wrong there by construction (0.03 rad over 4 s at
+1 mm, docs/guide/gravity.md), and check (b) judges the plant, not the model.
+
 The measures they judge are taken in :mod:`sphere_rotors.simulation.measures` (MuJoCo's bodies and
 contacts) and :mod:`sphere_rotors.planning.reduced_rollout` (the reduced model over MuJoCo's rotor
 angles). The reports they give, :class:`~sphere_rotors.simulation.reports.CheckReport` and
@@ -15,8 +20,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from ..planning.orientation import contact_angles_from_quaternion
+from ..planning.gravity_model import GravityModel, measured_speeds, rollout, rollout_sampled
+from ..planning.orientation import contact_angles_from_quaternion, matrix_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.reduced_rollout import integrate_reduced
 from ..planning.state import (
@@ -26,12 +33,17 @@ from ..planning.state import (
     unwrap_angles,
     wrapped_difference,
 )
+from .mass_offset import com_offset_of
 from .measures import MOMENTUM_SAMPLES, measured_friction_demand, realisability_series
 from .playback import Playback
 from .reports import CheckReport, GateReport, RealisabilitySeries
 from .robot import SimRobot
 from .settings import GateOptions
 from .trace import Trace
+
+#: A plant whose centre of mass lies within this fraction of R of the sphere's centre is
+#: balanced: check (b) integrates the driftless model (the bar of ``measured_friction_demand``).
+BALANCED = 1e-12
 
 
 def check_run(
@@ -55,6 +67,8 @@ def check_run(
         ``GateOptions.of(scenario.simulation)``).
     params : RobotParams, optional
         Reduced-model parameters for (b) and (e); by default the robot's own (``robot.params``).
+        On a plant with a centre-of-mass offset, (b) is :func:`gravity_model_error` with these
+        and the plant's offset (:func:`plant_model_error`).
     """
     bars = GateOptions() if gates is None else gates
     tolerance, fidelity_tolerance = bars.tolerance, bars.fidelity_tolerance
@@ -80,7 +94,7 @@ def check_run(
     final_error = tuple(float(v) for v in series.error_to_plan[-1])
 
     # (b) reduced model driven by MuJoCo's rotor increments vs MuJoCo.
-    fidelity_error = reduced_model_error(tr, p)
+    fidelity_error, fidelity_model = plant_model_error(playback, robot, p)
 
     drift = float(series.momentum_drift.max())
     scale = series.momentum_scale
@@ -89,18 +103,21 @@ def check_run(
     names = STATE_SYMBOLS  # the tolerances are in radians and radii (state.error_scale)
     brief = list(reasons)
     failed = {}
-    for label, errors, bar in (("final error to plan", final_error, tolerance),
-                               ("model fidelity error", fidelity_error, fidelity_tolerance)):  # fmt: skip
+    against = "" if fidelity_model is None else f" ({fidelity_model})"
+    for key, label, errors, bar in (
+        ("final", "final error to plan", final_error, tolerance),
+        ("fidelity", f"model fidelity error{against}", fidelity_error, fidelity_tolerance),
+    ):
         bad = [j for j, r in enumerate(in_radii(errors, p.R)) if not r <= bar]
-        failed[label] = bool(bad)
+        failed[key] = bool(bad)
         reasons += [f"{label} in {names[j]} {errors[j]:.3g} > {bar:g}" for j in bad]
         if bad:
             brief.append(f"{_worst(label, errors, bad)} > {bar:g}")
     gated = gate_run(playback, robot, bars, series=series)
     # Only the error to plan failed (at the end, during the run, or both): the run drifted off a
     # plan MuJoCo otherwise realises (a long straight roll is neutrally unstable).
-    drift_only = (playback.ok and not failed["model fidelity error"]
-                  and (gated.only_drifted or (gated.passed and failed["final error to plan"])))  # fmt: skip
+    drift_only = (playback.ok and not failed["fidelity"]
+                  and (gated.only_drifted or (gated.passed and failed["final"])))  # fmt: skip
     reasons.extend(gated.reasons)
     brief.extend(gated.brief)
     return CheckReport(
@@ -108,8 +125,65 @@ def check_run(
         fidelity_error=fidelity_error, slip_rms=float(np.sqrt(np.mean(series.slip_speed**2))),
         momentum_drift=drift, momentum_scale=scale, realisability_residual=residual,
         tolerance=tolerance, fidelity_tolerance=fidelity_tolerance, gates=gated, series=series,
-        drift_only=drift_only,
+        drift_only=drift_only, fidelity_model=fidelity_model,
     )  # fmt: skip
+
+
+def plant_model_error(
+    playback: Playback, robot: SimRobot, params: RobotParams | None = None
+) -> tuple[tuple[float, ...], str | None]:
+    """Check (b) against the model that describes the plant: the largest |MuJoCo − model| per
+    coordinate [rad, m], and which model (None: the driftless one).
+
+    A balanced plant (centre of mass within :data:`BALANCED` R of the centre) is compared with
+    the driftless model (:func:`reduced_model_error`); an unbalanced one with the gravity model
+    at the plant's true offset, read from MuJoCo's bodies
+    (:func:`~sphere_rotors.simulation.mass_offset.com_offset_of`, :func:`gravity_model_error`).
+    ``params``: the models' parameters, by default the robot's own.
+    """
+    p = robot.params if params is None else params
+    tr = playback.trace
+    if robot.physical.com_offset <= BALANCED * robot.physical.R:
+        return reduced_model_error(tr, p), None
+    d = com_offset_of(robot.model)
+    model = GravityModel(p, tuple(d), g=robot.gravity)
+    text = ", ".join(f"{v:.3g}" if abs(v) > BALANCED * p.R else "0" for v in model.offset)
+    return gravity_model_error(playback, robot, model)[0], f"gravity model, offset ({text}) m"
+
+
+def gravity_model_error(
+    playback: Playback, robot: SimRobot, model: GravityModel, *, L0: ArrayLike | None = None,
+    rtol: float | None = None,
+) -> tuple[tuple[float, ...], NDArray[np.float64]]:  # fmt: skip
+    """Check (b) with the gravity model: the largest |MuJoCo − model| per coordinate over a run of
+    at least two samples [rad, m], and the model's momentum about the contact point at every
+    sample (N, 3) [kg m²/s].
+
+    The model is driven by the rotor speeds MuJoCo recorded (the derivative of the cubic
+    Hermite curve through its angles and speeds), from MuJoCo's first pose and, by default, the
+    momentum ``L = I_P ω + Jr h`` of its first sample (``L0``: given). It is integrated by
+    Runge-Kutta, one step per sample as the driftless check
+    (:func:`~sphere_rotors.planning.gravity_model.rollout_sampled`), or with ``rtol`` by DOP853
+    at that relative tolerance (:func:`~sphere_rotors.planning.gravity_model.rollout`, absolute
+    1e-12; 8-10× the time).
+    """
+    tr = playback.trace
+    if len(tr) < 2:
+        raise ValueError("the gravity model's fidelity needs a run of at least two samples")
+    t = np.asarray(tr.t, dtype=float)
+    if L0 is None:
+        rot0 = matrix_from_quaternion(tr.quat[0])
+        v = robot.free_dof  # the free joint's angular velocity is in body axes
+        L0 = model.momentum(rot0, rot0 @ playback.qvel[0, v + 3 : v + 6], tr.rotor_speed[0])
+    if rtol is None:
+        quats, xy, L = rollout_sampled(model, t, tr.rotor_angle, tr.rotor_speed, tr.quat[0],
+                                       tr.pos[0, :2], L0)  # fmt: skip
+    else:
+        qdot = measured_speeds(t, tr.rotor_angle, tr.rotor_speed)
+        quats, xy, L = rollout(model, qdot, t, tr.quat[0], tr.pos[0, :2], L0, rtol=rtol)
+    ang = unwrap_angles(contact_angles_from_quaternion(quats), reference=tr.state[0])
+    est = np.concatenate([ang, xy], axis=1)
+    return tuple(float(e) for e in np.abs(wrapped_difference(tr.state, est)).max(axis=0)), L
 
 
 def reduced_model_error(trace: Trace, params: RobotParams) -> tuple[float, ...]:

@@ -12,17 +12,16 @@ State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-from ..planning.gravity_model import GravityModel, measured_speeds, rollout
-from ..planning.orientation import contact_angles_from_quaternion, matrix_from_quaternion
+from ..planning.gravity_model import GravityModel
 from ..planning.results import Figure
-from ..planning.state import in_radii, unwrap_angles, wrapped_difference
-from .checks import reduced_model_error
+from ..planning.state import in_radii
+from .checks import gravity_model_error, reduced_model_error
 from .mass_offset import com_offset_of
 from .measures import momentum_about_contact
 from .playback import Playback
@@ -119,24 +118,13 @@ def gravity_fidelity(
         raise ValueError("gravity_fidelity needs a run of at least two samples")
     d = com_offset_of(robot.model) if offset is None else np.asarray(offset, dtype=float)
     model = GravityModel(robot.params, tuple(d), g=robot.gravity)
-    t = np.asarray(tr.t, dtype=float)
-    qdot = measured_speeds(t, tr.rotor_angle, tr.rotor_speed)
-    rot0 = matrix_from_quaternion(tr.quat[0])
-    v = robot.free_dof
-    w0 = rot0 @ playback.qvel[0, v + 3 : v + 6]  # the free joint's angular velocity: body axes
-    L0 = model.momentum(rot0, w0, tr.rotor_speed[0])
-
-    def error(m: GravityModel) -> tuple[tuple[float, ...], NDArray[np.float64]]:
-        quats, xy, L = rollout(m, qdot, t, tr.quat[0], tr.pos[0, :2], L0, rtol=rtol)
-        ang = unwrap_angles(contact_angles_from_quaternion(quats), reference=tr.state[0])
-        est = np.concatenate([ang, xy], axis=1)
-        return tuple(float(e) for e in np.abs(wrapped_difference(tr.state, est)).max(axis=0)), L
-
-    err, L = error(model)
+    err, L = gravity_model_error(playback, robot, model, rtol=rtol)
     others: list[tuple[float, ...]] = [(), ()]
-    if terms:
-        others = [error(GravityModel(robot.params, tuple(d), g=robot.gravity, **{flag: False}))[0]
+    if terms:  # each from the full model's momentum at the start, as MuJoCo's
+        others = [gravity_model_error(playback, robot, replace(model, **{flag: False}), L0=L[0],
+                                      rtol=rtol)[0]
                   for flag in ("moving_contact", "offset_inertia")]  # fmt: skip
+    t = np.asarray(tr.t, dtype=float)
     n = t.size
     idx = np.unique(np.linspace(0, n - 1, min(n, MOMENTUM_SAMPLES)).round().astype(int))
     measured = momentum_about_contact(robot, playback.qpos[idx], playback.qvel[idx])

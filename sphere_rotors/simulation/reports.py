@@ -156,6 +156,9 @@ class CheckReport:
         |MuJoCo − plan| at the end (a); the largest over the run is the gates' ``max_error``.
     fidelity_error : tuple
         Largest |MuJoCo − reduced model driven by MuJoCo's rotor angle increments| (b).
+    fidelity_model : str or None
+        The model (b) compared against when not the driftless one: on a plant with a
+        centre-of-mass offset, ``"gravity model, offset (dx, dy, dz) m"`` (the plant's true one).
     slip_rms : float
         Rms horizontal speed of the shell's contact point [m/s] (c); the largest is the gates'.
     momentum_drift : float
@@ -196,6 +199,7 @@ class CheckReport:
     series: RealisabilitySeries | None = field(default=None, repr=False, compare=False)
     brief: tuple[str, ...] = ()
     drift_only: bool = False
+    fidelity_model: str | None = None
 
     @property
     def max_final_error(self) -> float:
@@ -215,6 +219,8 @@ class CheckReport:
         figure_of(GateReport, "max_error", source="gates.max_error"),
         Figure("fidelity_error", _RAD_R, "largest |MuJoCo − reduced model driven by MuJoCo's "
                "rotor increments| per coordinate", in_summary=True),
+        Figure("fidelity_model", help="the model of the fidelity error when not the driftless "
+               "one (a plant with a centre-of-mass offset: the gravity model)", optional=True),
         figure_of(GateReport, "slip_max", source="gates.slip_max"),
         Figure("slip_rms", "m/s", "slip speed of the contact point, rms", in_summary=True),
         Figure("momentum_drift", "1 (relative)",
