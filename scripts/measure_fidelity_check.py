@@ -74,8 +74,8 @@ def main() -> None:
                 checks.BALANCED = balanced
             print(f"| {name} | {1e3 * d:g} | {tr.t[-1] - tr.t[0]:.2f} | "
                   f"{max(in_radii(drift, p.R)):.2e} | {max(in_radii(grav, p.R)):.2e} | "
-                  f"{old:.3f} / {new:.3f} ({new / old:.0f}×) | "
-                  f"{old_b:.3f} / {new_b:.3f} ({new_b / old_b:.0f}×) |")  # fmt: skip
+                  f"{old:.3f} / {new:.3f} ({new / old:.1f}×) | "
+                  f"{old_b:.3f} / {new_b:.3f} ({new_b / old_b:.1f}×) |")  # fmt: skip
 
 
 if __name__ == "__main__":

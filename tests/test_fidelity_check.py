@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from sphere_rotors.app.report import report_markdown
 from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.planning.gravity_model import (
     GravityModel,
@@ -105,6 +106,7 @@ def test_an_unbalanced_plant_passes_check_b_against_the_gravity_model(nominal, p
     rep = check_run(pb, plant, BARS)
     assert rep.fidelity_model == f"gravity model, offset ({offset_x:g}, 0, 0) m"
     assert rep.to_dict()["fidelity_model"] == rep.fidelity_model
+    assert f"fidelity: against the {rep.fidelity_model}." in report_markdown(rep.to_dict(), "o")
     gravity, driftless = _worst(rep.fidelity_error, plant), _worst(
         reduced_model_error(pb.trace, plant.params), plant)  # fmt: skip
     assert gravity <= BARS.fidelity_tolerance < driftless, (gravity, driftless)
@@ -140,5 +142,6 @@ def test_a_balanced_plant_keeps_the_driftless_check(nominal, plan, monkeypatch):
     rep = check_run(pb, nominal, BARS)
     assert rep.fidelity_error == reduced_model_error(pb.trace, nominal.params)
     assert rep.fidelity_model is None and "fidelity_model" not in rep.to_dict()
+    assert "against the" not in report_markdown(rep.to_dict(), "o")
     assert rep.passed, rep.reasons
     np.testing.assert_array_less(rep.fidelity_error, 1e-6)

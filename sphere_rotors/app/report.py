@@ -92,9 +92,12 @@ def _errors(r: dict) -> list[str]:
     if not rows:
         return []
     header = ["", *(f"{s} [{u}]" for s, u in zip(STATE_SYMBOLS, STATE_UNITS, strict=True))]
+    model = r.get("fidelity_model")  # the plant's CoM is off its centre: not the driftless model
+    against = f" Model fidelity: against the {model}." if model else ""
     return ["## Errors per coordinate", "", *table(header, rows, "l" + "r" * 5), "",
             f"Tolerances: final error {fmt(r.get('tolerance'))}, fidelity "
-            f"{fmt(r.get('fidelity_tolerance'))} (every coordinate; x, y in units of R)."]  # fmt: skip
+            f"{fmt(r.get('fidelity_tolerance'))} (every coordinate; x, y in units of R)."
+            + against]  # fmt: skip
 
 
 def _physics(r: dict) -> list[str]:
