@@ -12,13 +12,14 @@ import pytest
 
 from sphere_rotors.app.report import report_markdown
 from sphere_rotors.io.scenario_files import parse_scenario
+from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.gravity_model import (
     GravityModel,
     measured_speeds,
     rollout,
     rollout_sampled,
 )
-from sphere_rotors.planning.methods import plan_by_method
+from sphere_rotors.planning.methods import plan_by_method, planner_for
 from sphere_rotors.planning.orientation import orientation_matrix, quaternion_from_matrix
 from sphere_rotors.planning.params import RobotParams
 from sphere_rotors.planning.planner_options import PlannerOptions
@@ -26,7 +27,8 @@ from sphere_rotors.planning.reduced_rollout import integrate_reduced
 from sphere_rotors.planning.state import in_radii
 from sphere_rotors.simulation import checks
 from sphere_rotors.simulation.checks import check_run, reduced_model_error
-from sphere_rotors.simulation.plant import plant_for
+from sphere_rotors.simulation.closed_loop import steer_receding
+from sphere_rotors.simulation.plant import PlantRun, plant_for
 from sphere_rotors.simulation.playback import play_plan
 from sphere_rotors.simulation.robot import build_robot
 from sphere_rotors.simulation.settings import GateOptions
@@ -145,3 +147,24 @@ def test_a_balanced_plant_keeps_the_driftless_check(nominal, plan, monkeypatch):
     assert "against the" not in report_markdown(rep.to_dict(), "o")
     assert rep.passed, rep.reasons
     np.testing.assert_array_less(rep.fidelity_error, 1e-6)
+
+
+@pytest.mark.slow
+def test_the_closed_loop_reports_check_b_against_the_gravity_model():
+    """The stop loop on a plant with an unknown 1.5e-4 R offset (converges, 12.6 s): its record
+    names the gravity model, which follows MuJoCo where the driftless model is far off
+    (measured 3.7e-8 against 8.1e-2)."""
+    start, goal = [0.0, 0.0, 0.6, 0.4, 0.3], [0.0] * 5
+    robot = build_robot(k=4.0)
+    sc = parse_scenario({"name": "h", "start": start, "goal": goal, "robot": {"k": 4.0},
+                         "simulation": {"closed_loop": True},
+                         "faults": {"com_offset_x": 1.5e-4}})  # fmt: skip
+    plant = plant_for(sc, robot)
+    run = PlantRun(plant, sc.faults, 0, start, goal)
+    res = steer_receding(start, goal, planner_for(PlannerOptions(), robot.planner_params), robot,
+                         run, FeedbackOptions(initial_step=1.0))  # fmt: skip
+    assert res.converged, res.reasons
+    assert res.summary()["fidelity_model"] == "gravity model, offset (0.00015, 0, 0) m"
+    gravity = _worst(res.checks.fidelity_error, plant)
+    driftless = _worst(reduced_model_error(res.playback.trace, plant.params), plant)
+    assert gravity < 1e-6 and driftless > 1e-2, (gravity, driftless)

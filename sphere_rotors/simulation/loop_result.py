@@ -152,6 +152,7 @@ class FeedbackResult(Outcome):
         *(figure_of(GateReport, k, source=f"gates.{k}") for k in (
             "slip_max", "friction_demand_max", "mu", "actuator_force_max")),
         *(figure_of(CheckReport, k, source=f"checks.{k}") for k in ("fidelity_error",
+                                                                    "fidelity_model",
                                                                     "momentum_drift")),
         Figure("duration", "s", "seconds of the whole run"),
         Figure("steps", "steps", "control steps of the whole run"),
