@@ -28,6 +28,7 @@ from sphere_rotors.planning.state import in_radii
 from sphere_rotors.simulation import checks
 from sphere_rotors.simulation.checks import check_run, reduced_model_error
 from sphere_rotors.simulation.closed_loop import steer_receding
+from sphere_rotors.simulation.pipeline import run_pipeline
 from sphere_rotors.simulation.plant import PlantRun, plant_for
 from sphere_rotors.simulation.playback import play_plan
 from sphere_rotors.simulation.robot import build_robot
@@ -168,3 +169,18 @@ def test_the_closed_loop_reports_check_b_against_the_gravity_model():
     gravity = _worst(res.checks.fidelity_error, plant)
     driftless = _worst(reduced_model_error(res.playback.trace, plant.params), plant)
     assert gravity < 1e-6 and driftless > 1e-2, (gravity, driftless)
+
+
+@pytest.mark.slow
+def test_an_open_loop_on_an_unbalanced_plant_fails_for_its_plan_not_for_check_b():
+    """With check (b) passed, an open loop on a 1 mm plant fails by its error to plan alone, so
+    the pipeline plays the plan again tracked (as for a planner's k error): the tracked run's
+    correction says the plan was made for another robot (measured 0.40 rad/s > 0.01)."""
+    sc = parse_scenario({"name": "o", "start": [0] * 5, "goal": list(GOAL),
+                         "faults": {"com_offset_x": 1e-3}})  # fmt: skip
+    result = run_pipeline(sc)
+    assert result.tracked and not result.passed
+    opened = result.open_loop[1]
+    assert opened.fidelity_model == "gravity model, offset (0.001, 0, 0) m" and opened.drift_only
+    assert result.checks.gates.correction_max > result.checks.gates.correction_gate
+    assert not any("fidelity" in r for r in result.checks.reasons), result.checks.reasons
