@@ -277,8 +277,9 @@ def rollout_sampled(
     :func:`measured_speeds`: the sampled ones at the ends, ``1.5 Δq / h − (q̇_a + q̇_b) / 4`` at
     the midpoint), as the driftless check does
     (:func:`~sphere_rotors.planning.reduced_rollout.integrate_reduced`). Four rates per sample,
-    against about sixteen for :func:`rollout` at rtol 1e-12, which it matches to 1e-9 on MuJoCo's
-    runs at its 0.5 ms step (tested).
+    against about sixteen for :func:`rollout` at rtol 1e-12 (6-10× the time), which it matches to
+    7e-12 on a smooth rotor history sampled at 0.5 ms (tested); at d = 0 and L = 0 it is
+    ``integrate_reduced`` to rounding.
 
     Returns
     -------

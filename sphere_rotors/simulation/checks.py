@@ -165,7 +165,7 @@ def gravity_model_error(
     Runge-Kutta, one step per sample as the driftless check
     (:func:`~sphere_rotors.planning.gravity_model.rollout_sampled`), or with ``rtol`` by DOP853
     at that relative tolerance (:func:`~sphere_rotors.planning.gravity_model.rollout`, absolute
-    1e-12; 8-10× the time).
+    1e-12; 6-10× the time).
     """
     tr = playback.trace
     if len(tr) < 2:
