@@ -98,6 +98,12 @@ class FeedbackOptions(Options):
     hold_time : float
         After a converged loop, the robot keeps station at the goal this long under the same
         faults (:mod:`~sphere_rotors.simulation.hold`); the verdict covers the hold [s].
+    momentum_gain : float
+        The stop loop's momentum feedback: per update, this share of the difference between the
+        measured momentum about the contact point (gyro and encoders) and the one the rotors
+        hold is taken into the rotors (:class:`~sphere_rotors.simulation.tracking.LiveMomentum`;
+        a CoM offset's torque, a push). 0: off, the momentum measured at each rest is held from
+        the next stretch on.
     """
 
     feedback: bool = option(True, help="LQR feedback within every stretch")
@@ -158,6 +164,10 @@ class FeedbackOptions(Options):
     hold_time: float = option(
         2.0, unit="s", ge=0.0, le=3600.0, help="station keeping at the goal after convergence"
     )
+    momentum_gain: float = option(
+        0.1, ge=0.0, le=1.0,
+        help="share of the measured momentum error taken per update (stop loop; 0: off)",
+    )  # fmt: skip
 
     def weights(self) -> tuple[NDArray[np.float64], ...]:
         """``Q`` (5, 5), ``R`` (2, 2) on δq, ``R_v`` (2, 2) on its rate, and the end weights

@@ -72,7 +72,7 @@ from .playback import Playback
 from .robot import SimRobot
 from .settings import GateOptions
 from .trace import concatenate
-from .tracking import track_plan
+from .tracking import LiveMomentum, track_plan
 
 #: ``planner(state, target, tol)``: the scenario's planner and options, with the loop's ``tol``.
 Planner = Callable[[NDArray[np.float64], NDArray[np.float64], float], PlanResult]
@@ -262,6 +262,8 @@ class _Loop:
         self.playbacks: list[Playback] = []
         self.failure: str | None = None
         self.held = self.target_held = np.zeros(3)
+        self.live = (LiveMomentum(options.momentum_gain)
+                     if options.feedback and options.momentum_gain > 0.0 else None)  # fmt: skip
         # The servos' set-point lead carried from one stretch to the next (track_plan's lead).
         self.lead: NDArray[np.float64] | None = np.zeros(2)
 
@@ -289,7 +291,8 @@ class _Loop:
         o = self.options
         tr = track_plan(plan, self.nominal, self.run, o, feedback=o.feedback,
                         tail_time=o.settle_time if rest is None else rest, time_scale=scale,
-                        momentum=(self.held, self.target_held), lead=self.lead)  # fmt: skip
+                        momentum=(self.held, self.target_held), lead=self.lead,
+                        live=self.live)  # fmt: skip
         self.held = self.target_held
         self.lead = tr.lead
         if tr.momentum is not None:
@@ -461,6 +464,16 @@ def steer_receding(
             plan, seg, plan_rule = result.plan, 0, rule
             if result.method == "optimal":  # executed a few parts at a time
                 plan = SplitPlan(plan, PART)  # its parts integrated as they are run
+            if not plan.segments and rate and np.abs(wrapped_difference(x, centre)).max() <= tol:
+                # Here already, ψ ahead of the drift by the stretch it allowed for: the drift
+                # itself takes ψ there while the robot rests that long.
+                here = Plan(nominal.planner_params, tuple(map(float, x)), ())
+                pb, x, _ = loop.execute(here, 1.0, logs[-1].duration if logs else o.settle_time)
+                if not pb.ok:
+                    status, message = Status.FAILED, str(loop.failure)
+                    break
+                plan = None
+                continue
             if not plan.segments:
                 status, message = Status.FAILED, f"plan {plans}: no motion ({result.message})"
                 break

@@ -172,7 +172,7 @@ class PlantRun:
         self._sent[:] = 0.0
         self._poses.clear()
         if self.filter is not None:
-            self.filter.start(self.data.time, *self._true_pose())
+            self.filter.start(self.data.time, *self._true_pose(), self._encoders())
         self.observe()
         return state
 
@@ -191,9 +191,9 @@ class PlantRun:
         every step)."""
         if self.filter is not None:
             if not self.filter.started:  # a run not reset: the sensors start here
-                self.filter.start(self.data.time, *self._true_pose())
+                self.filter.start(self.data.time, *self._true_pose(), self._encoders())
             elif self.filter.due(self.data.time):
-                self.filter.observe(self.data.time, *self._true_pose())
+                self.filter.observe(self.data.time, *self._true_pose(), self._encoders())
         elif self.delay_steps:
             q, a = self.data.qpos, self.plant.free_qpos
             self._poses.append((q[a + 3 : a + 7].copy(), float(q[a]), float(q[a + 1])))
@@ -231,14 +231,20 @@ class PlantRun:
             if not self.filter.started:
                 self.observe()
             rot, w = self.filter.shell_rate()
+            paired = self.filter.rotor_speeds()  # over the gyro's own interval
         else:
+            paired = None
             rot = self._true_pose()[0]
             w = rot @ v[self.plant.free_dof + 3 : self.plant.free_dof + 6]
         if self.faults.rate_noise > 0:
             w = w + self._estimate_rng.normal(0.0, self.faults.rate_noise, 3)
-        speeds = v[self.plant.rotor_dof].mean(axis=1)
+        speeds = v[self.plant.rotor_dof].mean(axis=1) if paired is None else paired
         h = speeds[0] * rot[:, 0] + speeds[1] * rot[:, 1]
         return np.array([p.Jxx, p.Jxx, p.Jzz]) * w + p.Jr * h
+
+    def _encoders(self) -> NDArray[np.float64]:
+        """The rotor pairs' angles now [rad] (each pair's mean, as ``Trace.rotor_angle``)."""
+        return self.data.qpos[self.plant.rotor_qpos].mean(axis=1)
 
     def _true_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """MuJoCo's shell orientation ``[n1 | n2 | n3]`` and centre (x, y) now."""

@@ -126,6 +126,11 @@ class FilteredPose:
         self.stream: SensorStream | None = None
         self.estimator: Estimator | None = None
         self._gyro = np.zeros(3)
+        # The encoders' mean speeds over the gyro's last sample interval (its reading is the mean
+        # body rate over that interval: the momentum J ω + Jr h must pair the two over the same
+        # window, or a 5 ms offset during an acceleration is a momentum error of J ω̇ × 2.5 ms).
+        self._enc: tuple[float, NDArray[np.float64]] | None = None
+        self._enc_speed: NDArray[np.float64] | None = None
         self._last = -math.inf  # the last time the sensors were handed the truth
         self._truth: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         self._ang: list[float] = []
@@ -144,7 +149,8 @@ class FilteredPose:
         reading arrives, or the time went back, which it refuses)."""
         return self.stream is None or t >= self.stream.next_time - _EPS or t < self._last - _EPS
 
-    def start(self, t: float, rotation: NDArray[np.float64], xy: NDArray[np.float64]) -> None:
+    def start(self, t: float, rotation: NDArray[np.float64], xy: NDArray[np.float64],
+              angles: NDArray[np.float64] | None = None) -> None:  # fmt: skip
         """Start the sensors and the filter with the robot at rest at ``(rotation, xy)`` at
         time ``t``: the filter starts ``sensor_settle`` earlier from a first attitude and
         position reading (drawn at the sensors' noise), and runs over that rest sampled on the
@@ -160,16 +166,19 @@ class FilteredPose:
                                    options=self.options)  # fmt: skip
         self._truth.clear()
         self._last = -math.inf
+        self._enc = self._enc_speed = None
         steps = math.floor(f.sensor_settle * f.gyro_rate - _EPS)
         for k in range(steps + 1):
             tk = t0 + k / f.gyro_rate
             if tk < t - _EPS:
-                self.observe(tk, rotation, xy)
-        self.observe(float(t), rotation, xy)
+                self.observe(tk, rotation, xy, angles)
+        self.observe(float(t), rotation, xy, angles)
 
-    def observe(self, t: float, rotation: NDArray[np.float64], xy: NDArray[np.float64]) -> None:
-        """Hand the true pose at simulator time ``t`` to the sensors; the readings that arrive
-        update the filter (call at every step; a step before :attr:`next_time` does nothing)."""
+    def observe(self, t: float, rotation: NDArray[np.float64], xy: NDArray[np.float64],
+                angles: NDArray[np.float64] | None = None) -> None:  # fmt: skip
+        """Hand the true pose at simulator time ``t`` to the sensors (and the rotor pairs'
+        encoder angles, read with the gyro); the readings that arrive update the filter (call
+        at every step; a step before :attr:`next_time` does nothing)."""
         assert self.stream is not None and self.estimator is not None
         if t < self._last - _EPS:  # a plant state set back in time: the sensors cannot be
             raise ValueError(  # rewound (PlantRun.reset starts them again)
@@ -185,6 +194,11 @@ class FilteredPose:
             self._raw_error(r)
             if r.kind == "gyro":
                 self._gyro = r.value
+                if angles is not None:
+                    a = np.asarray(angles, dtype=float)
+                    if self._enc is not None and t > self._enc[0]:
+                        self._enc_speed = (a - self._enc[1]) / (t - self._enc[0])
+                    self._enc = (t, a.copy())
         if readings:
             cpu = time.process_time()
             self.estimator.update(readings, t)
@@ -221,6 +235,11 @@ class FilteredPose:
         assert self.estimator is not None
         est = self.estimator.filter.estimate()
         return est.rotation, est.rotation @ (self._gyro - est.bias)
+
+    def rotor_speeds(self) -> NDArray[np.float64] | None:
+        """The rotor pairs' mean speeds over the gyro's last interval, from the encoder
+        angles [rad/s] (None: no encoder angles handed in yet)."""
+        return self._enc_speed
 
     def accuracy(self) -> AccuracyReport | None:
         """The estimates handed out so far against the truth (None: none yet)."""

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from ..control.windup import SetpointWindow
 from ..planning.feedback import FeedbackOptions, pose_error, reference_poses, tracking_gains
-from ..planning.orientation import orientation_matrix
+from ..planning.orientation import matrix_from_quaternion, orientation_matrix
 from ..planning.plan import Plan
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
@@ -86,6 +86,36 @@ class Tracking:
     lead: NDArray[np.float64] | None = None
 
 
+@dataclass
+class LiveMomentum:
+    """The stop loop's momentum feedback, carried from stretch to stretch (mutable, as a
+    filter's state is).
+
+    The driftless model (6) holds only while the momentum about the contact point is zero; a
+    centre-of-mass offset's torque ``m g e3 × r`` (or a push) leaves ``L ≠ 0``, and with it (7)
+    gives ``ω = I_P⁻¹ (L − Jr h)`` instead of ``−I_P⁻¹ Jr h``. Rotor speeds ``(n1·L, n2·L) / Jr``
+    added to the plan's put that momentum back into the rotors, so that the shell moves as
+    planned; the part along n3 cannot be held (its heading drift the loop measures,
+    :mod:`~sphere_rotors.simulation.closed_loop`). ``L`` is the controller's measurement
+    (:meth:`~sphere_rotors.simulation.plant.PlantRun.momentum`: gyro and encoders over the same
+    interval, the nominal inertias), low-passed by ``gain`` per update; the rotor term moves at
+    most ``correction_rate``.
+
+    Attributes
+    ----------
+    gain : float
+        Share of ``L̂ − L`` taken per feedback update (``[feedback] momentum_gain``).
+    momentum : ndarray, shape (3,)
+        The momentum the rotors hold, world axes [kg m²/s].
+    speeds : ndarray, shape (2,)
+        The rotor pair speeds added now [rad/s].
+    """
+
+    gain: float
+    momentum: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    speeds: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+
+
 def track_plan(
     plan: Plan,
     nominal: SimRobot,
@@ -99,6 +129,7 @@ def track_plan(
     lead: NDArray[np.float64] | None = None,
     t0: float | None = None,
     progress: Callable[[int, int], None] | None = None,
+    live: LiveMomentum | None = None,
 ) -> Tracking:
     """Play ``plan`` at ``time_scale`` (real time per plan time; 1 for a time plan) on ``run``'s
     plant from its current state, with LQR feedback when ``feedback``.
@@ -133,6 +164,9 @@ def track_plan(
         its forcerange for a step at every stretch end, a friction demand 0.72 > 0.9 μ, slip).
     t0 : float, optional
         Time of the first trace sample; default MuJoCo's clock.
+    live : LiveMomentum, optional
+        With feedback: the measured momentum held by the rotors at every update instead of
+        ``momentum``'s rest-to-rest hold (updated in place).
 
     Returns
     -------
@@ -145,6 +179,11 @@ def track_plan(
     initial = run.physics_state()
     grid = PlanGrid.of(plan, dt, time_scale, tail_time=tail_time, start_time=initial[0])
     commands = grid.commands()
+    live = live if feedback else None
+    if live is not None:
+        momentum = None  # the live hold replaces the rest-to-rest one
+    m0, m1 = (float(live.speeds[0]), float(live.speeds[1])) if live is not None else (0.0, 0.0)
+    jr = float(nominal.physical.Jr)
     if momentum is not None and commands.size:
         commands = commands + _holding(grid, nominal, momentum)
     rates = grid.shell_rates(nominal) if commands.size else None
@@ -207,6 +246,15 @@ def track_plan(
                 acc[4:] += (x, y)
                 held += run.momentum(nominal)
                 count += 1
+        if update and live is not None:
+            if gains is None:
+                quat, x, y = run.estimate()
+            rq = matrix_from_quaternion(quat)
+            held_l = live.momentum
+            held_l += live.gain * (run.momentum(nominal) - held_l)
+            w0, w1 = float(rq[:, 0] @ held_l) / jr, float(rq[:, 1] @ held_l) / jr
+            m0 = max(m0 - rate, min(m0 + rate, w0))
+            m1 = max(m1 - rate, min(m1 + rate, w1))
         if update and gains is not None:
             e = pose_error(quat, x, y, ref_q[i], *ref_xy[i])
             k = gains[min(i // per, len(gains) - 1)]
@@ -221,7 +269,7 @@ def track_plan(
             clipped += n0 != t0_ or n1 != t1_
             d0, d1 = n0, n1
         f = ffl[i]
-        u0, u1 = f[0] + d0, f[1] + d1
+        u0, u1 = f[0] + d0 + m0, f[1] + d1 + m1
         if abs(u0) > lim or abs(u1) > lim:  # the correction yields to the ctrlrange
             u0, u1 = max(-lim, min(lim, u0)), max(-lim, min(lim, u1))
             d0, d1 = u0 - f[0], u1 - f[1]
@@ -251,6 +299,8 @@ def track_plan(
             states = states[: i + 2]
             break
     wall = time.perf_counter() - wall
+    if live is not None:
+        live.speeds = np.array([m0, m1])
     if status is Status.OK:
         status, message, states = _judge(plant, states, _read_warnings(data))
     trace, qpos, qvel = trace_from_states(
