@@ -66,6 +66,7 @@ from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
 from ..planning.trivial import south_pole_image
 from .checks import check_run
+from .deviation_rate import DeviationRate
 from .loop_result import FeedbackResult
 from .plant import PlantRun
 from .playback import Playback
@@ -113,9 +114,6 @@ GOAL_SHARE = 0.75
 #: Plan time of the parts a minimum-time plan is cut into for the receding loop [s]: its
 #: stretches are whole parts, as many as keep the expected deviation within the budget.
 PART = 0.02
-#: Smallest deviation per unit of planned motion the receding loop assumes, and the factor by
-#: which its estimate may fall per stretch (it rises at once to what a stretch measured).
-RATIO_FLOOR, RATIO_DECAY = 1e-3, 0.5
 #: Error to the goal (every coordinate, measured) below which the receding loop makes its final
 #: approach as the steering loop does (step caps, steering plans): a rest-to-rest minimum-time
 #: plan that corrects an orientation error δ rolls a loop of about √δ (the system is
@@ -392,7 +390,7 @@ def steer_receding(
     plan: Plan | SplitPlan | None = None
     aimed = xg
     seg, horizon = 0, o.horizon
-    ratio = 1.0  # receding loop: the plant's deviation per unit of planned motion (measured)
+    per_motion = DeviationRate()  # receding loop: the plant's deviation per unit of planned motion
     untimed = 0  # receding loop: consecutive stretches that could not be timed
     begun: list[float] = []  # the error to the goal at the start of every plan
     # With a hold: the yaw rate (measured once, where the loop first reaches the goal) and ψ at
@@ -469,7 +467,9 @@ def steer_receding(
         j, span = seg + 1, plan.segments[seg].duration
         origin = np.asarray(plan.segments[seg].pieces[0].state(0.0))
         while j < len(plan.segments) and span < horizon:
-            if receding and ratio * _max_error(plan.segments[j].final_state, origin) > budget:
+            if receding and per_motion.exceeds(
+                _max_error(plan.segments[j].final_state, origin), budget
+            ):
                 break
             span += plan.segments[j].duration
             j += 1
@@ -507,10 +507,8 @@ def steer_receding(
         # While the plant follows the plan closely, the stretches grow (fewer rests).
         clean = dev <= CLEAN * o.replan_tolerance
         if receding:
-            # Deviation per planned motion: the largest recent one.
-            moved = logs[-1].step
-            if moved > RULE_FLOOR * tol:
-                ratio = max(worst / moved, RATIO_DECAY * ratio, RATIO_FLOOR)
+            # Deviation per planned motion: the largest of the last few (DeviationRate).
+            per_motion = per_motion.after(worst, logs[-1].step, RULE_FLOOR * tol)
             horizon = min(MAX_HORIZON, 2 * horizon) if clean else o.horizon
         else:
             horizon = min(MAX_HORIZON, 2 * horizon) if clean else o.horizon
