@@ -6,11 +6,19 @@ from __future__ import annotations
 import pytest
 
 from sphere_rotors.planning.feedback import FeedbackOptions
-from sphere_rotors.simulation.deviation_rate import RATIO_DECAY, RATIO_FLOOR, DeviationRate
+from sphere_rotors.simulation.deviation_rate import (
+    GATE_SHARE,
+    RATIO_DECAY,
+    RATIO_FLOOR,
+    RATIO_WINDOW,
+    DeviationRate,
+)
 
 OPTIONS = FeedbackOptions()
 GATE = OPTIONS.tracking_tolerance
 BUDGET = OPTIONS.step_margin * GATE
+NEW = DeviationRate.of(BUDGET, GATE)
+OLD = DeviationRate(0.0, window=1)  # the rule until 2026-12-25: the last measurement alone
 FLOOR = 4 * 5e-4  # RULE_FLOOR × the loop's planner tol at the default goal tolerance
 
 #: (worst deviation from the plan, planned motion) of the first 32 stretches of `make
@@ -43,43 +51,55 @@ def replay(rate: DeviationRate, stretches: list[tuple[float, float]]) -> list[fl
     return before
 
 
+def longest(rate: DeviationRate) -> list[float]:
+    """The longest motion the rule allows each recorded stretch."""
+    return [BUDGET / ratio for ratio in replay(rate, WRONG_K)]
+
+
 def replayed_deviations(rate: DeviationRate) -> list[float]:
     """Each recorded stretch's deviation had it been cut where the rule expects the budget (the
     plant deviating per unit of motion as it did)."""
     return [
-        worst / moved * min(moved, BUDGET / ratio)
-        for (worst, moved), ratio in zip(WRONG_K, replay(rate, WRONG_K), strict=True)
+        worst / moved * min(moved, most)
+        for (worst, moved), most in zip(WRONG_K, longest(rate), strict=True)
     ]
 
 
 def test_one_easy_stretch_no_longer_lets_the_next_deviate_beyond_the_gate():
-    old = replayed_deviations(DeviationRate(window=1))  # the rule until 2026-12-25
+    old = replayed_deviations(OLD)
     assert max(old) > GATE  # stretch 14, as in the loop
     assert old.index(max(old)) == 14
-    new = replayed_deviations(DeviationRate())
-    assert max(new) <= 0.8 * GATE, max(new)
-    # Every stretch planned no shorter than the budget's share of motion: the rule cuts stretches,
-    # it does not stall them.
-    assert min(BUDGET / r for r in replay(DeviationRate(), WRONG_K)) > 0.1
+    assert max(replayed_deviations(NEW)) <= GATE
+    # The guard's promise: as the worst of the last RATIO_WINDOW stretches, within GATE_SHARE.
+    ratios = [worst / moved for worst, moved in WRONG_K]
+    for n, most in enumerate(longest(NEW)[1:], start=1):
+        worst_recent = max(ratios[max(0, n - RATIO_WINDOW) : n])
+        assert worst_recent * most <= GATE_SHARE * GATE * (1 + 1e-12)
+    # It cuts stretches, it does not stall them: none shorter than 0.1 of motion.
+    assert min(longest(NEW)) > 0.1
 
 
 def test_small_consistent_deviations_keep_the_fast_growth():
     # An exact model: the estimate halves at every stretch (each stretch may be twice as long).
-    exact = replay(DeviationRate(), EXACT)
-    assert exact == replay(DeviationRate(window=1), EXACT)
+    exact = replay(NEW, EXACT)
+    assert exact == replay(OLD, EXACT)
     assert exact == pytest.approx([RATIO_DECAY**n for n in range(len(EXACT))])
-    # A wrong model that deviates consistently (0.2 per unit of motion every stretch): the same
-    # estimate as from the last stretch alone, down to the measured ratio in 3 stretches.
-    steady = [(0.2 * m, m) for m in (0.1, 0.2, 0.4, 0.3, 0.6, 0.5)]
-    assert replay(DeviationRate(), steady) == pytest.approx(replay(DeviationRate(window=1), steady))
-    assert replay(DeviationRate(), steady)[3:] == pytest.approx([0.2] * 3)
+    # A wrong model that deviates steadily (0.2-0.3 per unit of motion, within 1/guard of its
+    # worst): the same estimate as from the last stretch alone, which it follows from stretch 3.
+    steady = [(r * m, m) for r, m in zip((0.2, 0.3, 0.25, 0.2, 0.3, 0.2, 0.2), (0.1, 0.2, 0.4,
+                                         0.3, 0.6, 0.5, 0.2), strict=True)]  # fmt: skip
+    assert replay(NEW, steady) == pytest.approx(replay(OLD, steady))
+    assert replay(NEW, steady)[3:] == pytest.approx([0.25, 0.2, 0.3, 0.2])
 
 
 def test_the_estimate_ignores_tiny_motions_and_has_a_floor():
-    rate = DeviationRate(0.3, (0.3,))
+    rate = DeviationRate(NEW.guard, 0.3, (0.3,))
     assert rate.after(1e-3, FLOOR, FLOOR) is rate  # not above the floor: the estimate's noise
-    rate = DeviationRate(RATIO_FLOOR)
+    rate = DeviationRate(NEW.guard, RATIO_FLOOR)
     assert rate.after(0.0, 1.0, FLOOR).ratio == RATIO_FLOOR
-    assert DeviationRate(0.5).exceeds(0.3, BUDGET) and not DeviationRate(0.5).exceeds(0.2, BUDGET)
+    rate = DeviationRate(NEW.guard, 0.5)
+    assert rate.exceeds(0.3, BUDGET) and not rate.exceeds(0.2, BUDGET)
     with pytest.raises(ValueError, match="window"):
-        DeviationRate(window=0)
+        DeviationRate(NEW.guard, window=0)
+    with pytest.raises(ValueError, match="guard"):
+        DeviationRate(float("nan"))

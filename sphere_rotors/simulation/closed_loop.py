@@ -390,7 +390,8 @@ def steer_receding(
     plan: Plan | SplitPlan | None = None
     aimed = xg
     seg, horizon = 0, o.horizon
-    per_motion = DeviationRate()  # receding loop: the plant's deviation per unit of planned motion
+    # Receding loop: the plant's deviation per unit of planned motion (measured).
+    per_motion = DeviationRate.of(budget, o.tracking_tolerance)
     untimed = 0  # receding loop: consecutive stretches that could not be timed
     begun: list[float] = []  # the error to the goal at the start of every plan
     # With a hold: the yaw rate (measured once, where the loop first reaches the goal) and ψ at
@@ -507,7 +508,7 @@ def steer_receding(
         # While the plant follows the plan closely, the stretches grow (fewer rests).
         clean = dev <= CLEAN * o.replan_tolerance
         if receding:
-            # Deviation per planned motion: the largest of the last few (DeviationRate).
+            # Deviation per planned motion: the last one, guarded by the recent worst.
             per_motion = per_motion.after(worst, logs[-1].step, RULE_FLOOR * tol)
             horizon = min(MAX_HORIZON, 2 * horizon) if clean else o.horizon
         else:
