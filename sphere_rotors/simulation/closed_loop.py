@@ -15,8 +15,9 @@ it hold with default options:
    - with the minimum-time motion (the default ``method``), every plan goes from the measured
      state to the goal (aimed at 1/λ of the way, λ the measured response, below) and is cut
      into parts of :data:`PART` seconds (:func:`~sphere_rotors.planning.optimal.motion.
-     split_plan` in ``rotor_path``). A stretch is as many parts as keep the expected deviation (the largest
-     recently measured deviation per unit of planned motion × the planned motion) within the
+     split_plan` in ``rotor_path``). A stretch is as many parts as keep the expected deviation (the
+     measured deviation per unit of planned motion, guarded by its recent worst:
+     :class:`~sphere_rotors.simulation.deviation_rate.DeviationRate`, × the planned motion) within the
      budget ``step_margin × tracking_tolerance``; the loop re-plans from the measured state
      after every stretch that ended more than ``replan_tolerance`` off (a receding horizon);
    - with the steering plan, after each stretch (whole segments, up to ``horizon`` of executed
