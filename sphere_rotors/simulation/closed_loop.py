@@ -70,10 +70,9 @@ from .checks import check_run
 from .deviation_rate import DeviationRate
 from .loop_result import FeedbackResult
 from .plant import PlantRun
-from .playback import Playback
+from .playback import Playback, join_playbacks
 from .robot import SimRobot
 from .settings import GateOptions
-from .trace import concatenate
 from .tracking import LiveMomentum, track_plan
 
 #: ``planner(state, target, tol)``: the scenario's planner and options, with the loop's ``tol``.
@@ -532,28 +531,6 @@ def steer_receding(
         else:
             seg = j
     return _result(loop, xs, xg, x, status, message, plans, logs, bars)
-
-
-def join_playbacks(playbacks: list[Playback]) -> Playback:
-    """Consecutive playbacks of one MuJoCo run (each starting where the previous ended) as one;
-    its status is the first that is not ``ok``."""
-    first, last = playbacks[0], playbacks[-1]
-    bad = next((p for p in playbacks if not p.ok), None)
-    return Playback(
-        status=first.status if bad is None else bad.status,
-        message=first.message if bad is None else bad.message,
-        trace=concatenate([p.trace for p in playbacks]),
-        qpos=np.concatenate([p.qpos[(i > 0):] for i, p in enumerate(playbacks)]),
-        qvel=np.concatenate([p.qvel[(i > 0):] for i, p in enumerate(playbacks)]),
-        time_scale=math.nan, dt=first.dt, actuator=first.actuator, rest_height=first.rest_height,
-        demand=first.demand, final_physics_state=last.final_physics_state,
-        wall_seconds=sum(p.wall_seconds for p in playbacks),
-        actuator_force=np.concatenate([p.actuator_force[(i > 0):] for i, p in enumerate(playbacks)]),
-        actuator_demand=max(p.actuator_demand for p in playbacks),
-        push_force=(np.concatenate([p.push_force if p.push_force.size
-                                    else np.zeros((len(p.trace) - 1, 2)) for p in playbacks])
-                    if any(p.push_force.size for p in playbacks) else np.zeros((0, 2))),
-    )  # fmt: skip
 
 
 def _plan_towards(planner: Planner, aim: StepRule, x: NDArray[np.float64],

@@ -55,11 +55,10 @@ from ..planning.model import angular_velocity
 from ..planning.orientation import contact_angles_from_quaternion, orientation_matrix
 from ..planning.state import check_state, unwrap_angles, wrapped_difference
 from .checks import check_run
-from .closed_loop import join_playbacks
 from .commands import actuator_forces
 from .loop_result import FeedbackResult
 from .plant import PlantRun
-from .playback import Playback, _judge, _read_warnings
+from .playback import Playback, _judge, _read_warnings, join_playbacks
 from .robot import SimRobot
 from .settings import GateOptions
 from .trace import Trace

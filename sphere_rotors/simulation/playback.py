@@ -49,7 +49,7 @@ from .commands import (
     with_setpoint,
 )
 from .robot import SimRobot
-from .trace import Trace
+from .trace import Trace, concatenate
 
 #: Steps per rollout call (progress granularity; chunking does not change the result).
 ROLLOUT_CHUNK = 5000
@@ -486,4 +486,26 @@ def play_plan(
         demand=grid.demand(plan, robot), final_physics_state=states[-1].copy(), wall_seconds=wall,
         time_plan=tplan, actuator_force=forces, actuator_demand=demand,
         limits=grid.limit_use(robot), ctrl=ctrl,
+    )  # fmt: skip
+
+
+def join_playbacks(playbacks: list[Playback]) -> Playback:
+    """Consecutive playbacks of one MuJoCo run (each starting where the previous ended) as one;
+    its status is the first that is not ``ok``."""
+    first, last = playbacks[0], playbacks[-1]
+    bad = next((p for p in playbacks if not p.ok), None)
+    return Playback(
+        status=first.status if bad is None else bad.status,
+        message=first.message if bad is None else bad.message,
+        trace=concatenate([p.trace for p in playbacks]),
+        qpos=np.concatenate([p.qpos[(i > 0):] for i, p in enumerate(playbacks)]),
+        qvel=np.concatenate([p.qvel[(i > 0):] for i, p in enumerate(playbacks)]),
+        time_scale=math.nan, dt=first.dt, actuator=first.actuator, rest_height=first.rest_height,
+        demand=first.demand, final_physics_state=last.final_physics_state,
+        wall_seconds=sum(p.wall_seconds for p in playbacks),
+        actuator_force=np.concatenate([p.actuator_force[(i > 0):] for i, p in enumerate(playbacks)]),
+        actuator_demand=max(p.actuator_demand for p in playbacks),
+        push_force=(np.concatenate([p.push_force if p.push_force.size
+                                    else np.zeros((len(p.trace) - 1, 2)) for p in playbacks])
+                    if any(p.push_force.size for p in playbacks) else np.zeros((0, 2))),
     )  # fmt: skip
