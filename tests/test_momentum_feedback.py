@@ -17,6 +17,8 @@ from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
 from sphere_rotors.simulation.plant import PlantRun
 
 START = (0.0, 0.0, 0.3, 0.0, 0.0)
+#: The measured setting of ``[feedback] momentum_gain`` (docs/guide/closed-loop.md).
+GAIN = 0.1
 #: The filter with exact sensors apart from their sampling: the gyro's 200 Hz interval mean, so
 #: that what is left of the momentum error is the pairing of the gyro with the encoders.
 TIMED = Faults(estimator="eskf", sensor_settle=0.5, attitude_noise=1e-6, gyro_noise=0.0,
@@ -68,7 +70,7 @@ def test_the_momentum_pairs_the_gyro_with_the_encoders_over_one_interval(nominal
 
 
 def test_momentum_gain_is_an_option_with_bounds():
-    assert FeedbackOptions().momentum_gain == 0.1
+    assert FeedbackOptions().momentum_gain == 0.0  # opt-in: it loses a 20 ms lag case
     with pytest.raises(ValueError, match="momentum_gain"):
         FeedbackOptions(momentum_gain=1.5)
     with pytest.raises(ValueError, match="momentum_gain"):
@@ -92,7 +94,7 @@ def test_an_unknown_com_offset_is_held_by_the_momentum_feedback():
     the four coordinates the rotors act on. The heading is not among them: the offset's
     moving-contact torque leaves a yaw momentum that no rotor in the level n1-n2 plane can take
     (docs/guide/closed-loop.md), and ψ drifts through the hold (1.5e-3 here)."""
-    on, off = _offset_run(FeedbackOptions().momentum_gain), _offset_run(0.0)
+    on, off = _offset_run(GAIN), _offset_run(0.0)
     cl = on.closed_loop
     assert cl.converged, cl.message
     tol = cl.verdict_tolerance
@@ -101,3 +103,18 @@ def test_an_unknown_com_offset_is_held_by_the_momentum_feedback():
     assert on.closed_loop.gates.passed
     assert not off.closed_loop.converged
     assert "plan budget exhausted" in off.closed_loop.message
+
+
+@pytest.mark.slow
+def test_a_plan_found_empty_at_the_drift_centre_rests_instead_of_failing():
+    """Robustness case 32 with the momentum feedback: at plan 26 the state is within the
+    planner's tol of the drift-centred target (ψ ahead by the stretch's yaw drift), the plan is
+    empty, and the loop used to fail "no motion"; the robot now rests that stretch and the
+    drift takes ψ to the centre."""
+    from sphere_rotors.batch.spec import CAMPAIGN_DIR, load_spec
+
+    case = dict(load_spec(CAMPAIGN_DIR / "robustness.toml").case(32))
+    case["feedback"] = dict(case.get("feedback", {}), momentum_gain=GAIN)
+    run = run_pipeline(parse_scenario(case, name=case["name"]))
+    assert run.closed_loop.converged, run.closed_loop.message
+    assert run.passed, run.cause

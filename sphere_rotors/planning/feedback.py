@@ -102,8 +102,8 @@ class FeedbackOptions(Options):
         The stop loop's momentum feedback: per update, this share of the difference between the
         measured momentum about the contact point (gyro and encoders) and the one the rotors
         hold is taken into the rotors (:class:`~sphere_rotors.simulation.tracking.LiveMomentum`;
-        a CoM offset's torque, a push). 0: off, the momentum measured at each rest is held from
-        the next stretch on.
+        a CoM offset's torque, a push). 0 (the default): off, the momentum measured at each rest
+        is held from the next stretch on; 0.1 is the measured setting (docs/guide/closed-loop.md).
     """
 
     feedback: bool = option(True, help="LQR feedback within every stretch")
@@ -165,7 +165,7 @@ class FeedbackOptions(Options):
         2.0, unit="s", ge=0.0, le=3600.0, help="station keeping at the goal after convergence"
     )
     momentum_gain: float = option(
-        0.1, ge=0.0, le=1.0,
+        0.0, ge=0.0, le=1.0,
         help="share of the measured momentum error taken per update (stop loop; 0: off)",
     )  # fmt: skip
 
