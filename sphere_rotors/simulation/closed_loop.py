@@ -303,13 +303,18 @@ class _Loop:
         end = np.asarray(plan.final_state)
         return tr.playback, self.measured(tr.estimate, end), tr.saturated
 
+    def rest(self, x: ArrayLike, seconds: float | None = None,
+             ) -> tuple[Playback, NDArray[np.float64], float]:  # fmt: skip
+        """:meth:`execute` of no motion at ``x``: a rest of ``seconds`` (default ``settle_time``)."""
+        return self.execute(Plan(self.nominal.planner_params, tuple(map(float, x)), ()), 1.0,
+                            seconds)  # fmt: skip
+
     def yaw_rate(self, x: NDArray[np.float64]) -> tuple[NDArray[np.float64], float] | None:
         """Rest at ``x`` twice :data:`YAW_REST`: the estimate at the end (ψ extrapolated from the
         second rest's average, ``YAW_REST / 4`` before it) and the yaw rate [rad/s] from the two
         averages; None (and ``failure``) when a rest's playback failed."""
-        here = Plan(self.nominal.planner_params, tuple(map(float, x)), ())
-        a = self.execute(here, 1.0, YAW_REST)[1]
-        b = self.execute(here, 1.0, YAW_REST)[1] if self.failure is None else None
+        a = self.rest(x, YAW_REST)[1]
+        b = self.rest(x, YAW_REST)[1] if self.failure is None else None
         if b is None or self.failure is not None:
             return None
         rate = float(wrapped_difference(b, a)[2]) / YAW_REST
@@ -463,11 +468,10 @@ def steer_receding(
             plan, seg, plan_rule = result.plan, 0, rule
             if result.method == "optimal":  # executed a few parts at a time
                 plan = SplitPlan(plan, PART)  # its parts integrated as they are run
-            if not plan.segments and rate and np.abs(wrapped_difference(x, centre)).max() <= tol:
+            if not plan.segments and rate and _max_error(x, centre) <= tol:
                 # Here already, ψ ahead of the drift by the stretch it allowed for: the drift
                 # itself takes ψ there while the robot rests that long.
-                here = Plan(nominal.planner_params, tuple(map(float, x)), ())
-                pb, x, _ = loop.execute(here, 1.0, logs[-1].duration if logs else o.settle_time)
+                pb, x, _ = loop.rest(x, logs[-1].duration if logs else None)
                 if not pb.ok:
                     status, message = Status.FAILED, str(loop.failure)
                     break
@@ -563,7 +567,7 @@ def _result(loop: _Loop, xs, xg, x, status, message, plans, logs,
             bars: GateOptions) -> FeedbackResult:  # fmt: skip
     run, o = loop.run, loop.options
     if not loop.playbacks:  # nothing to do: hold the start for the rest time, to have a run
-        loop.execute(Plan(loop.nominal.planner_params, tuple(map(float, xs)), ()), 1.0)
+        loop.rest(xs)
     pb = join_playbacks(loop.playbacks)
     plant = run.plant
     # The tracking error is gated at the feedback's tracking_tolerance. The actuator force is

@@ -145,7 +145,7 @@ def _station(run: PlantRun, nominal: SimRobot, o: FeedbackOptions, target: NDArr
     n = max(1, round(seconds / dt))
     per = max(1, round(o.control_period / dt))
     h = per * dt
-    ids, rq = plant.actuator_ids, plant.rotor_qpos
+    ids = plant.actuator_ids
     adr = [int(model.actuator_actadr[a]) for a in ids]
     servo = model.na > 0 and min(adr) >= 0
     tau = float(nominal.servo_lead[0])  # kv/kp: the set-point lead per rad/s held
@@ -178,7 +178,7 @@ def _station(run: PlantRun, nominal: SimRobot, o: FeedbackOptions, target: NDArr
                 dq = step
             u = speeds + dq
             if servo:  # the set-point error, less the lead u needs, taken out
-                u = u + setpoint_hold(setpoint, data.qpos[rq].mean(axis=1), tau * u)
+                u = u + setpoint_hold(setpoint, run.encoders(), tau * u)
             u = np.clip(u, -lim, lim)
         setpoint = setpoint + u * dt
         sent[i] = u

@@ -172,7 +172,7 @@ class PlantRun:
         self._sent[:] = 0.0
         self._poses.clear()
         if self.filter is not None:
-            self.filter.start(self.data.time, *self._true_pose(), self._encoders())
+            self.filter.start(self.data.time, *self._true_pose(), self.encoders())
         self.observe()
         return state
 
@@ -191,9 +191,9 @@ class PlantRun:
         every step)."""
         if self.filter is not None:
             if not self.filter.started:  # a run not reset: the sensors start here
-                self.filter.start(self.data.time, *self._true_pose(), self._encoders())
+                self.filter.start(self.data.time, *self._true_pose(), self.encoders())
             elif self.filter.due(self.data.time):
-                self.filter.observe(self.data.time, *self._true_pose(), self._encoders())
+                self.filter.observe(self.data.time, *self._true_pose(), self.encoders())
         elif self.delay_steps:
             q, a = self.data.qpos, self.plant.free_qpos
             self._poses.append((q[a + 3 : a + 7].copy(), float(q[a]), float(q[a + 1])))
@@ -242,7 +242,7 @@ class PlantRun:
         h = speeds[0] * rot[:, 0] + speeds[1] * rot[:, 1]
         return np.array([p.Jxx, p.Jxx, p.Jzz]) * w + p.Jr * h
 
-    def _encoders(self) -> NDArray[np.float64]:
+    def encoders(self) -> NDArray[np.float64]:
         """The rotor pairs' angles now [rad] (each pair's mean, as ``Trace.rotor_angle``)."""
         return self.data.qpos[self.plant.rotor_qpos].mean(axis=1)
 

@@ -64,7 +64,8 @@ class Tracking:
         The run, as the open-loop playback reports one (``trace.planned`` is the plan tracked,
         ``trace.command`` the plan's pair speeds plus the correction); the checks take it as is.
     correction : (nstep, 2)
-        The feedback's rotor-speed correction δq per control step [rad/s] (zero without feedback).
+        The feedback's rotor-speed correction δq per control step, with the momentum feedback's
+        rotor speeds when ``live`` [rad/s] (zero without feedback).
     saturated : float
         Share of the feedback updates whose correction was clipped (size, rate or ctrlrange).
     estimate : tuple or None
@@ -238,23 +239,23 @@ def track_plan(
     wall = time.perf_counter()
     for i in range(n):
         update = i % per == 0
-        if update and (gains is not None or i >= average_from):
+        resting = i >= average_from
+        if update and (gains is not None or live is not None or resting):
+            # One estimate and one momentum reading per update (each draws the sensors' noise).
             quat, x, y = run.estimate()
-            if i >= average_from:
+            if live is not None or resting:
+                measured = run.momentum(nominal)
+            if resting:
                 sign = 1.0 if count == 0 or float(np.dot(acc[:4], quat)) >= 0 else -1.0
                 acc[:4] += sign * np.asarray(quat)
                 acc[4:] += (x, y)
-                held += run.momentum(nominal)
+                held += measured
                 count += 1
         if update and live is not None:
-            if gains is None:
-                quat, x, y = run.estimate()
             rq = matrix_from_quaternion(quat)
-            held_l = live.momentum
-            held_l += live.gain * (run.momentum(nominal) - held_l)
-            w0, w1 = float(rq[:, 0] @ held_l) / jr, float(rq[:, 1] @ held_l) / jr
-            m0 = max(m0 - rate, min(m0 + rate, w0))
-            m1 = max(m1 - rate, min(m1 + rate, w1))
+            live.momentum += live.gain * (measured - live.momentum)
+            m0 = _bounded(m0, float(rq[:, 0] @ live.momentum) / jr, math.inf, rate)
+            m1 = _bounded(m1, float(rq[:, 1] @ live.momentum) / jr, math.inf, rate)
         if update and gains is not None:
             e = pose_error(quat, x, y, ref_q[i], *ref_xy[i])
             k = gains[min(i // per, len(gains) - 1)]
@@ -272,7 +273,7 @@ def track_plan(
         u0, u1 = f[0] + d0 + m0, f[1] + d1 + m1
         if abs(u0) > lim or abs(u1) > lim:  # the correction yields to the ctrlrange
             u0, u1 = max(-lim, min(lim, u0)), max(-lim, min(lim, u1))
-            d0, d1 = u0 - f[0], u1 - f[1]
+            d0, d1 = u0 - f[0] - m0, u1 - f[1] - m1
             clipped += 1
         if window is not None:  # a pair that cannot follow would wind its set-point up
             length, speed = data.actuator_length, data.actuator_velocity
@@ -280,9 +281,9 @@ def track_plan(
             c1 = window.command(u1, s1, float(length[ids[1]]), float(speed[ids[1]]), dt)
             if c0 != u0 or c1 != u1:
                 u0, u1 = c0, c1
-                d0, d1 = u0 - f[0], u1 - f[1]
+                d0, d1 = u0 - f[0] - m0, u1 - f[1] - m1
             s0, s1 = s0 + u0 * dt, s1 + u1 * dt
-        sent[i, 0], sent[i, 1] = d0, d1
+        sent[i, 0], sent[i, 1] = d0 + m0, d1 + m1
         if faulty:
             u0, u1 = run.command(np.array([u0, u1]))
             run.disturb()
