@@ -63,6 +63,7 @@ from ..planning.planner import PLANNER_LABELS
 from ..planning.replay import replay_export
 from ..planning.schema import option_named
 from ..planning.timing.time_plan import motion_seconds
+from ..simulation.attribution import Attribution, AttributionError, attribute, check_attributable
 from ..simulation.faults import Faults
 from ..simulation.pipeline import PipelineResult, run_pipeline
 from ..simulation.settings import SimulationSettings
@@ -96,6 +97,9 @@ class PlayOptions:
         Rates of the Rerun 3-D animation and time series [Hz]; paths are always complete.
     connect_url : str, optional
         Also stream the recording to a running viewer at this gRPC URL (``""``: the default).
+    attribute : bool
+        A failed run is run again without each of its faults
+        (:func:`~sphere_rotors.simulation.attribution.attribute`); the record's ``attribution``.
     """
 
     video: bool = True
@@ -105,6 +109,7 @@ class PlayOptions:
     animation_rate: float = 30.0
     plot_rate: float | None = 100.0
     connect_url: str | None = None
+    attribute: bool = False
 
 
 @dataclass(frozen=True)
@@ -116,6 +121,7 @@ class PlayOutputs:
     timings: dict[str, float]
     run: PipelineResult = field(repr=False)
     video: VideoInfo | None = None
+    attribution: Attribution | None = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -141,14 +147,16 @@ def paths_title(run: PipelineResult) -> str:
             f"{run.plan.duration:.2f} s, executed {motion_seconds(run.motion_duration)} s in MuJoCo")  # fmt: skip
 
 
-def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
+def write_run_data(folder: OutputFolder, run: PipelineResult,
+                   attribution: Attribution | None = None) -> dict[str, Any]:  # fmt: skip
     """Write the data files of a run into ``folder``: plan.json, plan.csv, plan.npz (units in
     the CSV header and the ``units`` entry), plan_exact.json (the exact controls,
     :func:`~sphere_rotors.planning.replay.replay_export`), commands.csv, trace.npz (and
     trace_closed_loop.npz), report.json (the run's record, ``PipelineResult.to_dict()``),
     report.md, binding.png (the limit that binds the time plan over time) and paths.png (the
-    contact path on the plane and on the sphere, coloured by manoeuvre part, as Fig. 6).
-    Returns the plan summary and the report (for the recording)."""
+    contact path on the plane and on the sphere, coloured by manoeuvre part, as Fig. 6); an
+    ``attribution`` goes into report.json and report.md. Returns the plan summary and the
+    report (for the recording)."""
     summary = plan_json(run)
     folder.write("plan.json", json_text(summary))
     table = plan_table(run.plan.plan)
@@ -162,6 +170,8 @@ def write_run_data(folder: OutputFolder, run: PipelineResult) -> dict[str, Any]:
         with folder.writing("trace_closed_loop.npz") as p:
             run.closed_loop.trace.save(p)
     report = run.to_dict()
+    if attribution is not None:
+        report["attribution"] = attribution.to_dict()
     if run.playback.time_plan is not None:
         with folder.writing("binding.png") as p:
             plot_binding(run.playback.time_plan, p)
@@ -223,8 +233,16 @@ def play_scenario(
         with _step_bar(enabled=opts.progress) as progress:
             run = run_pipeline(scenario, time_scale=opts.time_scale, progress=progress, log=log)
         timings = dict(run.timings)
+        attribution = None
+        if opts.attribute and run.passed:
+            log("attribute the run passed: there is no failure to attribute")
+        elif opts.attribute:
+            t0 = time.perf_counter()
+            attribution = attribute(scenario, run, time_scale=opts.time_scale, log=log)
+            timings["attribution"] = time.perf_counter() - t0
+            log(f"attribute {attribution.line()} ({attribution.cpu_seconds:.1f} s CPU)")
         t0 = time.perf_counter()
-        written = write_run_data(folder, run)
+        written = write_run_data(folder, run, attribution)
         timings["writing data"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -263,7 +281,8 @@ def play_scenario(
             log(
                 f"warning   could not remove {path} (an earlier run's files); the new run is complete"
             )
-    return PlayOutputs(out=Path(out), files=files, timings=timings, run=run, video=video)
+    return PlayOutputs(out=Path(out), files=files, timings=timings, run=run, video=video,
+                       attribution=attribution)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -292,6 +311,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (the verdict, its cause, the figures and the "
                         "files) on stdout; messages go to stderr")  # fmt: skip
+    p.add_argument("--attribute", action="store_true",
+                   help="a failed run: run it again without each of its faults, one at a time, "
+                        "and say which removals make it pass (the record's attribution)")  # fmt: skip
     add_option_flags(p.add_argument_group("faults (override the scenario's [faults])"), Faults)
     add_option_flags(p.add_argument_group("feedback (override the scenario's [feedback]; used "
                                           "with [simulation] closed_loop = true)"),
@@ -344,7 +366,8 @@ def play_summary(res: PlayOutputs) -> dict:
     """What ``play --json`` prints: the run's record (``report.json`` without the binding
     series: the verdict, its cause, the symptoms and the figures), the output folder and its
     files."""
-    return {**res.run.to_dict(series_points=0), "out": str(res.out),
+    extra = {} if res.attribution is None else {"attribution": res.attribution.to_dict()}
+    return {**res.run.to_dict(series_points=0), **extra, "out": str(res.out),
             "files": {name: str(path) for name, path in res.files.items()}}  # fmt: skip
 
 
@@ -354,6 +377,11 @@ def run(args: argparse.Namespace) -> int:
     ``error: ...``, exit 2)."""
     scenario = load_scenario(args.scenario)  # ScenarioError -> exit 2, before anything is written
     scenario = with_flags(scenario, args)
+    if args.attribute:  # before anything runs
+        try:
+            check_attributable(scenario)
+        except AttributionError as e:
+            raise UsageError(f"--attribute: {e}") from None
     out = args.out if args.out is not None else Path("out") / folder_name(scenario.name)
     if args.serve and args.spawn:
         raise UsageError("give either --serve or --spawn, not both")
@@ -383,7 +411,8 @@ def run(args: argparse.Namespace) -> int:
         log(f"viewer    native Rerun viewer listening on {live.url}")
         connect = live.url
     opts = PlayOptions(video=not args.no_video, video_options=video, progress=not args.no_progress,
-                       time_scale=args.time_scale, connect_url=connect)  # fmt: skip
+                       time_scale=args.time_scale, connect_url=connect,
+                       attribute=args.attribute)  # fmt: skip
     # SIGTERM arrives as KeyboardInterrupt (cli.main): staging and viewers are cleaned
     try:
         res = play_scenario(scenario, out, opts, log=log)

@@ -40,7 +40,7 @@ _MODEL_UNITS = {f.key: f.unit for f in PipelineResult.MODEL}
 #: Keys the sections below write (the others go to "Other").
 _KNOWN = {"scenario", "passed", "status", "cause", "physically_possible", "physical_note", "plan",
           "checks_passed", "playback", "model", "closed_loop", "time_plan", "executed_duration", "motion_duration",
-          "final_state", "limits", "open_loop_reached", "open_loop",
+          "final_state", "limits", "open_loop_reached", "open_loop", "attribution",
           } | {f.key for f in figures_of(CheckReport)} | {k for k, _ in _COORD_ROWS}  # fmt: skip
 
 
@@ -58,6 +58,8 @@ def _verdict(r: dict) -> list[str]:
                  "the whole run."]  # fmt: skip
     else:
         lines = [f"**Verdict: FAILED**. Cause: {r.get('cause') or 'see the checks below'}."]
+        if r.get("attribution"):  # play --attribute: the runs without one fault at a time
+            lines += ["", f"Fault attribution: {r['attribution']['line']}."]
         symptoms = r.get("symptoms") or r.get("reasons") or []
         if symptoms:
             lines += ["", "What MuJoCo measured:", "", *(f"- {s}" for s in symptoms)]

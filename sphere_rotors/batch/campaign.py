@@ -36,8 +36,12 @@ from ..extras import require
 from ..io.arguments import UsageError, path_arg
 from ..io.jsonio import json_text
 from ..io.scenario_files import parse_scenario, toml_text
+from ..planning.schema import options_of
 from ..planning.status import Verdict
+from ..simulation.attribution import AttributionError, attribute, failed_gates
+from ..simulation.faults import FAULT_GROUPS
 from ..simulation.pipeline import run_pipeline
+from ..simulation.scenario import SECTIONS
 from .engine import (
     DEFAULT_RETRIES,
     SCHEDULER_TIMEOUT,
@@ -96,14 +100,29 @@ __all__ = [
 def run_case(case: dict) -> dict[str, Any]:
     """Run one case on this process and return its row; never raises (Dask worker function).
 
-    ``case``: ``case_id``, ``seed``, ``spec_hash`` and ``scenario`` (the scenario dict).
+    ``case``: ``case_id``, ``seed``, ``spec_hash`` and ``scenario`` (the scenario dict);
+    ``attribute`` (optional): a failed case is run again without each of its faults
+    (:func:`~sphere_rotors.simulation.attribution.attribute`), into the ``attribution`` columns.
     """
     wall, cpu = time.perf_counter(), time.process_time()
     row = input_columns(case)
     try:
         scenario = parse_scenario(case["scenario"], name=row["name"] or "case")
         run = run_pipeline(scenario)
-        row.update(outcome_columns(run.to_dict(series_points=0), run.plan.plan, run.timings))
+        rec = run.to_dict(series_points=0)
+        timings = dict(run.timings)
+        if case.get("attribute") and not run.passed:
+            t0 = time.perf_counter()
+            try:
+                found = attribute(scenario, run)
+                rec["attribution"] = found.to_dict()
+                row["attribution_cpu_seconds"] = found.cpu_seconds
+            except AttributionError:  # no fault in this case (a grid's nominal cell)
+                gates = failed_gates(run)
+                rec["attribution"] = {"line": "no fault to remove", "passes_without": [],
+                                      "gate": gates[0].gate if gates else ""}  # fmt: skip
+            timings["attribution"] = time.perf_counter() - t0
+        row.update(outcome_columns(rec, run.plan.plan, timings))
     except Exception as exc:  # a case's crash is a row, never a lost campaign
         row.update(status=Verdict.ERROR.value, passed=False, error=f"{type(exc).__name__}: {exc}",
                    cause=f"{type(exc).__name__}: {exc}",
@@ -112,6 +131,14 @@ def run_case(case: dict) -> dict[str, Any]:
     row["cpu_seconds"] = time.process_time() - cpu
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     return finish_row(row)
+
+
+def spec_has_faults(spec: CampaignSpec) -> bool:
+    """The spec sets an option of a fault group (:data:`~sphere_rotors.simulation.faults.
+    FAULT_GROUPS`: its ``[faults]``, the floor's μ or the planner's k error)."""
+    names = {(g.section, o.name) for g in FAULT_GROUPS
+             for o in options_of(SECTIONS[g.section]) if o.attr in g.fields}  # fmt: skip
+    return any(s == "faults" or (s, k) in names for s, k, _ in spec.entries)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -174,6 +201,7 @@ def run_campaign(
     write_case_files: bool = True,
     say: Callable[[str], None] | None = None,
     timeout: float = SCHEDULER_TIMEOUT,
+    attribute: bool = False,
 ) -> CampaignOutcome:
     """Run the cases of ``spec`` that ``out`` does not have yet; stream rows to ``out``.
 
@@ -190,6 +218,9 @@ def run_campaign(
         Dask task retries.
     timeout : float
         Seconds allowed to connect to ``scheduler``.
+    attribute : bool
+        The failed cases this run computes are run again without each of their faults (their
+        ``attribution`` columns); the rows already done stay as they are.
     """
     require("campaign", "a campaign")  # before anything is written
     quiet = say or (lambda _m: None)
@@ -219,7 +250,7 @@ def run_campaign(
             write_cases(spec, out / "cases", todo)
         skipped = len(done & set(range(spec.cases)))
         payloads = [{"case_id": i, "seed": spec.seed, "spec_hash": spec.hash,
-                     "scenario": spec.case(i)} for i in todo]  # fmt: skip
+                     "scenario": spec.case(i), "attribute": attribute} for i in todo]  # fmt: skip
         counts = {v.value: 0 for v in Verdict}
         pending: list[dict] = []
         interrupted = False
@@ -307,6 +338,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="rows per Parquet part file (default 16; also flushed every 10 s)")  # fmt: skip
     g.add_argument("--write-cases", type=path_arg, metavar="DIR",
                    help="only write every case's scenario file into DIR, run nothing")  # fmt: skip
+    g.add_argument("--attribute", action="store_true",
+                   help="run each failed case again without each of its faults, one at a time, "
+                        "and say which removals make it pass (the attribution columns; a few "
+                        "runs more per failed case)")  # fmt: skip
     g.add_argument("--no-report", action="store_true", help="do not write the report")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("--json", action="store_true", help="print one JSON summary object")
@@ -326,6 +361,11 @@ def run(args: argparse.Namespace) -> int:
                          "decides")  # fmt: skip
     timeout = scheduler_timeout(args.scheduler, args.scheduler_timeout)
     spec = load_spec(args.spec)
+    if args.attribute and args.write_cases is not None:
+        raise UsageError("--attribute runs cases; --write-cases only writes them")
+    if args.attribute and not spec_has_faults(spec):
+        raise UsageError(f"--attribute: the spec {spec.name!r} draws no fault (no [faults] and "
+                         "no [robot] friction): there is nothing to attribute")  # fmt: skip
     if args.write_cases is not None:
         try:
             n = write_cases(spec, args.write_cases)
@@ -344,7 +384,7 @@ def run(args: argparse.Namespace) -> int:
     res = run_campaign(
         spec, out, scheduler=args.scheduler, workers=args.workers, limit=args.limit,
         batch=args.batch, retries=args.retries, progress=not args.no_progress,
-        dashboard=not args.no_dashboard, say=say, timeout=timeout,
+        dashboard=not args.no_dashboard, say=say, timeout=timeout, attribute=args.attribute,
     )  # fmt: skip
     report = None
     if not args.no_report and not res.interrupted:

@@ -354,6 +354,11 @@ def _bins_table(bins: Sequence[dict], name: str, unit: str) -> list[str]:
     return markdown_table([f"{name} [{unit}]", "cases", "passed", "rate", "95 % interval"], rows)
 
 
+def _cell(text: str | None) -> str:
+    """A cause or an attribution in a table cell: one line, cut at a clause."""
+    return clip((text or "").replace("\n", " "), MAX_CAUSE).replace("|", "\\|")
+
+
 def report_markdown(table: Any, spec: Any = None) -> str:
     """``report.md``: the verdict first, then the figures and the failing cases."""
     s = summary(table, cases=getattr(spec, "cases", None))
@@ -405,10 +410,15 @@ def report_markdown(table: Any, spec: Any = None) -> str:
         names, causes = table.column("name").to_pylist(), table.column("cause").to_pylist()
         ids = table.column("case_id").to_pylist()
         planners = _planners(table)
-        rows = [(ids[j], names[j], planners[j], status[j],
-                 clip((causes[j] or "").replace("\n", " "), MAX_CAUSE).replace("|", "\\|"))
+        rows = [(ids[j], names[j], planners[j], status[j], _cell(causes[j]))
                 for j in bad[:MAX_LISTED]]  # fmt: skip
-        lines += markdown_table(("case", "name", "planner", "status", "cause"), rows)
+        head = ("case", "name", "planner", "status", "cause")
+        found = (table.column("attribution").to_pylist() if "attribution" in table.column_names
+                 else [None] * len(status))  # fmt: skip
+        if any(found[j] for j in bad):  # campaign --attribute: which fault each one needs
+            rows = [(*r, _cell(found[j])) for r, j in zip(rows, bad, strict=False)]
+            head = (*head, "attribution")
+        lines += markdown_table(head, rows)
         if len(bad) > MAX_LISTED:
             lines.append(f"\n… and {len(bad) - MAX_LISTED} more (see results.parquet).")
     else:

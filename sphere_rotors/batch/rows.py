@@ -46,9 +46,10 @@ def option_columns() -> list[tuple[str, Any, str, int | None]]:
 PATH_POINTS = 400
 #: Columns that are not reproducible (wall clock, where it ran).
 TIMING_COLUMNS = ("seconds", "cpu_seconds", "t_robot", "t_planning", "t_playback", "t_checks",
-                  "t_closed_loop", "worker")  # fmt: skip
+                  "t_closed_loop", "t_attribution", "attribution_cpu_seconds", "worker")  # fmt: skip
 _STAGES = {"robot": "t_robot", "planning": "t_planning", "playback": "t_playback",
-           "checks": "t_checks", "closed loop": "t_closed_loop"}  # fmt: skip
+           "checks": "t_checks", "closed loop": "t_closed_loop",
+           "attribution": "t_attribution"}  # fmt: skip
 #: Errors that are the largest over the five coordinates (R = 1 units).
 _LARGEST = "rad or m (largest over ϑ, ϕ, ψ, x, y)"
 
@@ -168,6 +169,11 @@ OUTCOME: tuple[Column, ...] = (
                    ("position_p99", "m"))),
     Column("closed_loop_estimate_margin", "float", "closed_loop.estimate_margin", unit="rad, m"),
     Column("open_loop_reached", "bool"),
+    # campaign --attribute: a failed case run again without each of its faults (null: not
+    # asked, or the case passed; simulation/attribution.py).
+    Column("attribution", "str", "attribution.line"),
+    Column("attribution_gate", "str", "attribution.gate"),
+    Column("attribution_passes_without", "str", "attribution.passes_without", "join"),
 )  # fmt: skip
 
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from ..planning.params import ParameterError
@@ -251,3 +251,110 @@ RAW_ESTIMATE_FIELDS = ("angle_noise", "position_noise", "estimate_delay", "rate_
 #: Fields that change the compiled plant model (besides a weak pair).
 PLANT_FIELDS = ("plant_k_scale", "plant_c_scale", "plant_R_scale", "plant_mass_scale",
                 "com_offset_x", "com_offset_y", "com_offset_z", "servo_bandwidth")  # fmt: skip
+#: The shipped model's floor friction μ (``models/sphere_rotors``: ``friction="1 0 0"``): a
+#: ``[robot] friction`` below it is a fault of the floor.
+MODEL_MU = 1.0
+
+
+@dataclass(frozen=True)
+class FaultGroup:
+    """One fault as a counterfactual attribution removes it: options that are set back to their
+    defaults together (:mod:`~sphere_rotors.simulation.attribution`).
+
+    Attributes
+    ----------
+    name : str
+        The group's name in an attribution (``com_offset``, ``lag``, ...).
+    fields : tuple of str
+        Its options (attribute names) in ``section``.
+    help : str
+    section : str
+        The scenario section that holds them (``faults``; ``robot`` for the floor's μ,
+        ``simulation`` for the planner's k error).
+    switch : str
+        The option that turns the group on ("": any of ``fields`` off its default). A push is
+        no fault while ``push_impulse`` is 0, whatever its time.
+    lowered : bool
+        A fault only below :data:`MODEL_MU` (the floor's μ: a higher one is no fault).
+    """
+
+    name: str
+    fields: tuple[str, ...]
+    help: str
+    section: str = "faults"
+    switch: str = ""
+    lowered: bool = False
+
+    def active(self, scenario: Any) -> bool:
+        """The group's fault is present in ``scenario`` (a :class:`~sphere_rotors.simulation.
+        scenario.Scenario`; not imported: it imports this module)."""
+        opts = getattr(scenario, self.section)
+        defaults = {o.attr: o.default for o in options_of(type(opts))}
+        if self.lowered:
+            (f,) = self.fields
+            value = getattr(opts, f)
+            return value is not None and value < MODEL_MU
+        names = (self.switch,) if self.switch else self.fields
+        return any(getattr(opts, n) != defaults[n] for n in names)
+
+    def removed(self, scenario: Any) -> Any:
+        """``scenario`` with this group's options at their defaults (everything else, the
+        scenario's name and so its noise seed included, unchanged)."""
+        opts = getattr(scenario, self.section)
+        defaults = {o.attr: o.default for o in options_of(type(opts))}
+        changed = replace(opts, **{f: defaults[f] for f in self.fields})
+        return replace(scenario, **{self.section: changed})
+
+    def level(self, scenario: Any, R: float) -> str:
+        """The group's level in ``scenario``, short (``3.6 mm``, ``23 ms``, ``μ 0.5``); ``R``
+        is the plant's radius [m] (an offset is a fraction of it)."""
+        o = getattr(scenario, self.section)
+        if self.name == "com_offset":
+            d = math.sqrt(sum(getattr(o, f) ** 2 for f in self.fields)) * R
+            return f"{d * 1e3:.2g} mm"
+        if self.name == "sensors":
+            return f"attitude {o.attitude_noise / _DEG:.2g}°"
+        defaults = {p.attr: p for p in options_of(type(o))}
+        names = (self.switch,) if self.switch else self.fields
+        parts = [_short(n, getattr(o, n), defaults[n].unit) for n in names
+                 if getattr(o, n) != defaults[n].default]  # fmt: skip
+        return ", ".join(parts)
+
+
+def _short(name: str, value: Any, unit: str) -> str:
+    """``name value`` in the units one reads (ms, mm, degrees)."""
+    if isinstance(value, float):
+        scale, shown = {"s": (1e3, "ms"), "m": (1e3, "mm"), "rad": (1 / _DEG, "°"),
+                        "rad/s": (1 / _DEG, "°/s")}.get(unit, (1.0, unit))  # fmt: skip
+        return f"{name} {value * scale:.3g}{' ' if shown and shown != '°' else ''}{shown}"
+    return f"{name} {value}"
+
+
+#: The faults a counterfactual attribution removes one at a time, in the order it tries them
+#: (issue 34): each is every option of one physical cause, set back to its default together.
+FAULT_GROUPS: tuple[FaultGroup, ...] = (
+    FaultGroup("com_offset", ("com_offset_x", "com_offset_y", "com_offset_z"),
+               "the centre-of-mass offset (unknown to the planner)"),
+    FaultGroup("model", ("plant_k_scale", "plant_c_scale", "plant_R_scale", "plant_mass_scale"),
+               "the plant's k, c, R and mass errors"),
+    FaultGroup("planner_k", ("planner_k_scale",), "the planner's k error", section="simulation"),
+    FaultGroup("weak_pair", ("weak_pair", "weak_force", "weak_speed"), "a weak rotor pair",
+               switch="weak_pair"),
+    FaultGroup("servo", ("servo_bandwidth",), "the rotor servo's bandwidth"),
+    FaultGroup("speed_scale", ("speed_scale_x", "speed_scale_y"), "the rotor speed errors"),
+    FaultGroup("command_noise", ("command_noise",), "the rotor command noise"),
+    FaultGroup("lag", ("actuator_lag",), "the actuator lag"),
+    FaultGroup("push", ("push_impulse", "push_time", "push_bearing", "push_duration",
+                        "push_count", "push_interval"), "the pushes", switch="push_impulse"),
+    FaultGroup("patch", ("patch_friction", "patch_radius", "patch_at"), "the floor patch",
+               switch="patch_friction"),
+    FaultGroup("friction", ("mu",), f"a floor below the model's μ {MODEL_MU:g}",
+               section="robot", lowered=True),
+    FaultGroup("estimate", RAW_ESTIMATE_FIELDS, "the raw estimate's noise and delay"),
+    # Removed, the loop reads MuJoCo's true state (the raw path without noise): the sensors'
+    # levels then do not act, and the verdict has no estimate margin.
+    FaultGroup("sensors", ("estimator", "attitude_noise", "attitude_rate", "attitude_delay",
+                           "gyro_noise", "gyro_bias", "gyro_bias_walk", "gyro_rate", "xy_noise",
+                           "xy_rate", "xy_delay"), "the sensors and the filter",
+               switch="estimator"),
+)  # fmt: skip
