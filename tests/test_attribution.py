@@ -166,3 +166,54 @@ def test_play_attribute_writes_it_in_the_record_and_says_when_a_run_passed(tmp_p
     text, _ = capsys.readouterr()
     assert code == 0 and "no failure to attribute" in text
     assert "attribution" not in json.loads((out2 / "report.json").read_text())
+
+
+#: Two tiny open-loop motions on a floor of μ 0.8 (below the model's 1: a fault) whose friction
+#: gate of 1e-3 μ any rolling exceeds: each case fails, and fails as well on the model's floor.
+TINY_FAILING = """
+name = "tiny_attr"
+seed = 3
+cases = 2
+[goal]
+distance = { uniform = [0.05, 0.1] }
+bearing = { uniform = ["-pi", "pi"] }
+[robot]
+k = 3.0
+friction = 0.8
+[planner]
+tol = 1e-2
+timing = "quintic"
+[simulation]
+time_scale = 3
+tolerance = 1e-2
+friction_gate = 1e-3
+"""
+
+
+@pytest.mark.slow
+def test_campaign_attribute_fills_the_new_failed_rows_and_resume_stays_exact(tmp_path):
+    """A first slice without the flag, a second with it: the done row is not run again (and
+    the run says so), the new one has its attribution; a third run computes nothing."""
+    import tomllib
+
+    from dask.distributed import Client, LocalCluster
+
+    from sphere_rotors.batch.campaign import parse_spec, read_results, run_campaign
+
+    spec, out = parse_spec(tomllib.loads(TINY_FAILING)), tmp_path / "c"
+    said: list[str] = []
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:  # fmt: skip
+        run_campaign(spec, out, client=client, progress=False, limit=1)
+        second = run_campaign(spec, out, client=client, progress=False, attribute=True,
+                              say=said.append)  # fmt: skip
+        third = run_campaign(spec, out, client=client, progress=False, attribute=True)
+    assert second.computed == 1 and second.complete and third.computed == 0
+    assert any("1 failed case(s) already done keep no attribution" in m for m in said), said
+    rows = read_results(out).to_pylist()
+    assert [r["status"] for r in rows] == ["failed", "failed"]
+    assert rows[0]["attribution"] is None and rows[0]["attribution_gate"] is None
+    line = rows[1]["attribution"]
+    assert rows[1]["attribution_gate"] == "friction" and rows[1]["attribution_passes_without"] == ""
+    assert "no single fault: still fails without each of friction (mu 0.8)" in line
+    assert "not the faults" in line

@@ -269,6 +269,13 @@ def run_campaign(
 
         if skipped:
             say(f"resuming: {skipped} of {spec.cases} cases already done")
+        if attribute and skipped:  # done rows are complete: they are not run again
+            old = store.table(spec.cases, columns=["status", "attribution"]).to_pylist()
+            bare = sum(r["status"] == Verdict.FAILED.value and r["attribution"] is None
+                       for r in old)  # fmt: skip
+            if bare:
+                say(f"--attribute: {bare} failed case(s) already done keep no attribution (done "
+                    "rows are not run again; a new --out runs them with it)")  # fmt: skip
         try:
             if payloads:
                 ctx = (contextlib.nullcontext(client) if client is not None else
