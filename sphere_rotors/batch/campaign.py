@@ -121,6 +121,8 @@ def run_case(case: dict) -> dict[str, Any]:
                 gates = failed_gates(run)
                 rec["attribution"] = {"line": "no fault to remove", "passes_without": [],
                                       "gate": gates[0].gate if gates else ""}  # fmt: skip
+            except Exception as exc:  # a trial that raised leaves the case's own row as it is
+                rec["attribution"] = {"line": f"attribution failed: {type(exc).__name__}: {exc}"}
             timings["attribution"] = time.perf_counter() - t0
         row.update(outcome_columns(rec, run.plan.plan, timings))
     except Exception as exc:  # a case's crash is a row, never a lost campaign
