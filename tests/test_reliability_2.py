@@ -442,14 +442,16 @@ def test_closed_loop_iterations_is_the_count_of_the_loops_plans():
     assert row["closed_loop_status"] == "converged" and row["closed_loop_passed"] is True
     assert row["tracked"] is True and row["open_loop_max_error"] == 2e-3
     # every outcome column of a complete record is filled (what hid the bug: finish_row turns a
-    # value of the wrong kind into null)
+    # value of the wrong kind into null); the attribution columns are null unless a campaign
+    # runs with --attribute and the case failed (tests/test_attribution.py fills them)
     empty = {k for k, v in row.items() if v is None} - {"error", "traceback"}
     assert not {c for c in empty if not c.startswith(("robot_", "planner_", "sim_", "fault_",
                                                       "feedback_", "optimal_", "start_",
                                                       "goal_", "t_", "seconds", "cpu_",
                                                       "worker", "case_id", "name", "seed",
                                                       "spec_hash", "distance",
-                                                      "heading_change"))}, empty  # fmt: skip
+                                                      "heading_change",
+                                                      "attribution"))}, empty  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------

@@ -96,13 +96,16 @@ def _loop_ending(cl: FeedbackResult) -> list[GateFailure]:
         return []
     if cl.status is Status.MAX_ITERATIONS:
         plans = cl.iterations.get("plans")
-        what = f"{plans} plans" if not isinstance(cl, RealtimeResult) else f"{cl.duration:.3g} s"
+        what = f"{plans} plan{'s' if plans != 1 else ''}"
+        if isinstance(cl, RealtimeResult):  # the real-time loop's budget is time
+            what = f"{cl.duration:.3g} s"
         return [GateFailure("plan budget", what)]
     msg = cl.message
     if msg.startswith("no progress"):
         return [GateFailure("no progress", msg.split(":")[0].removeprefix("no progress ").strip())]
     if ": time plan " in msg:
-        return [GateFailure("timing", msg.split(": time plan ", 1)[1][:60])]
+        # "...: time plan no timing of the path satisfies the robot's limits: friction binds"
+        return [GateFailure("timing", msg.rsplit(": ", 1)[-1][:60])]
     if "no motion" in msg:
         return [GateFailure("no motion")]
     return [GateFailure("playback", msg[:60])]
