@@ -25,6 +25,7 @@ from sphere_rotors.planning.refine import RefineResult
 from sphere_rotors.planning.results import Figure, Outcome, figure_of, figures_of, plain
 from sphere_rotors.planning.status import Status
 from sphere_rotors.planning.timing.demand import LimitUse
+from sphere_rotors.simulation.attribution import Attribution, GateFailure, Trial
 from sphere_rotors.simulation.closed_loop import FeedbackResult
 from sphere_rotors.simulation.pipeline import PipelineResult
 from sphere_rotors.simulation.playback import Playback
@@ -106,10 +107,20 @@ def _pipeline() -> PipelineResult:
                           checks=_checks())  # type: ignore[arg-type]  # fmt: skip
 
 
+def _trial() -> Trial:
+    return Trial("lag", "actuator_lag 30 ms", False, (GateFailure("plan budget", "100 plans"),),
+                 12.5)  # fmt: skip
+
+
+def _attribution() -> Attribution:
+    passed = Trial("com_offset", "2.5 mm", True, (), 3.5)
+    return Attribution((GateFailure("goal", "ψ 0.3 > 0.001"),), (passed, _trial()), None, 16.0)
+
+
 RESULTS = {"gates": _gates, "checks": _checks, "closed loop": _feedback, "optimal": _motion,
            "quality": _quality, "limit use": _limit, "plan": _plan, "plan part": _part,
            "refinement": _refine, "controllability": _controllability, "playback": _playback,
-           "run": _pipeline}  # fmt: skip
+           "run": _pipeline, "attribution": _attribution, "attribution trial": _trial}  # fmt: skip
 
 
 def _plain_data(result):

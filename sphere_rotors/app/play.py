@@ -170,8 +170,8 @@ def write_run_data(folder: OutputFolder, run: PipelineResult,
         with folder.writing("trace_closed_loop.npz") as p:
             run.closed_loop.trace.save(p)
     report = run.to_dict()
-    if attribution is not None:
-        report["attribution"] = attribution.to_dict()
+    if attribution is not None:  # its CPU seconds go to run.json
+        report["attribution"] = attribution.to_dict(clock=False)
     if run.playback.time_plan is not None:
         with folder.writing("binding.png") as p:
             plot_binding(run.playback.time_plan, p)
@@ -273,6 +273,7 @@ def play_scenario(
             "scenario": scenario.name, "timings_seconds": timings,
             "plan_seconds": run.plan.plan_seconds,
             "playback_wall_seconds": run.playback.wall_seconds,
+            **({} if attribution is None else {"attribution_cpu_seconds": attribution.cpu_seconds}),
             "python": platform.python_version(), "platform": platform.platform(),
             "versions": _versions(), "argv": sys.argv,
         }))  # fmt: skip

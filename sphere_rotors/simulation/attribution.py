@@ -18,9 +18,11 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
+from ..planning.results import Figure, figures_dict
 from ..planning.state import STATE_SYMBOLS, error_scale
 from ..planning.status import Status
 from .faults import FAULT_GROUPS, FaultGroup
@@ -165,9 +167,21 @@ class Trial:
     def text(self) -> str:
         return f"{self.group} ({self.level})" if self.level else self.group
 
-    def to_dict(self) -> dict:
-        return {"group": self.group, "level": self.level, "passed": self.passed,
-                "gates": [g.text() for g in self.gates], "cpu_seconds": self.cpu_seconds}  # fmt: skip
+    @property
+    def gate_texts(self) -> tuple[str, ...]:
+        return tuple(g.text() for g in self.gates)
+
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("group", help="the fault group removed (all faults: every one)"),
+        Figure("level", help="its level in the scenario"),
+        Figure("passed", help="the run without it passed"),
+        Figure("gates", help="the gates that still failed without it", source="gate_texts"),
+        Figure("cpu_seconds", "s", "CPU seconds of the run", clock=True),
+    )  # fmt: skip
+
+    def to_dict(self, *, clock: bool = True) -> dict:
+        """The trial's figures (``clock=False``: without its CPU seconds)."""
+        return figures_dict(self, clock=clock)
 
 
 @dataclass(frozen=True)
@@ -224,13 +238,31 @@ class Attribution:
                          + "): the planner or the loop, not the faults")  # fmt: skip
         return "; ".join(parts)
 
-    def to_dict(self) -> dict:
-        """The attribution as plain data (``play``'s record, ``attribution``)."""
-        return {"line": self.line(), "gate": self.gate,
-                "gates": [g.text() for g in self.gates], "passes_without": list(self.culprits),
-                "trials": [t.to_dict() for t in self.trials],
-                "nominal": None if self.nominal is None else self.nominal.to_dict(),
-                "cpu_seconds": self.cpu_seconds}  # fmt: skip
+    @property
+    def gate_texts(self) -> tuple[str, ...]:
+        return tuple(g.text() for g in self.gates)
+
+    FIGURES: ClassVar[tuple[Figure, ...]] = (
+        Figure("line", help="the attribution in one line", source="line()"),
+        Figure("gate", help="the first gate the run failed"),
+        Figure("gates", help="every gate the run failed, with its figure", source="gate_texts"),
+        Figure("passes_without", help="the fault groups without which it passes",
+               source="culprits"),
+        Figure("trials", help="one run per fault group, that group removed"),
+        Figure("nominal", help="the run without any fault (when no single removal passed)",
+               optional=True),
+        Figure("cpu_seconds", "s", "CPU seconds of the trials", clock=True),
+    )  # fmt: skip
+
+    def to_dict(self, *, clock: bool = True) -> dict:
+        """The attribution as plain data (``play``'s record and a campaign row's ``attribution``
+        columns); ``clock=False``: without CPU seconds, so that a record stays reproducible."""
+        out = figures_dict(self, clock=clock)
+        if not clock:
+            out["trials"] = [t.to_dict(clock=False) for t in self.trials]
+            if self.nominal is not None:
+                out["nominal"] = self.nominal.to_dict(clock=False)
+        return out
 
 
 class AttributionError(ValueError):
