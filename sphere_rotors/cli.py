@@ -91,15 +91,14 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from .planning.methods import plan_by_method
-    from .simulation.pipeline import parameter_note, planner_params, robot_for
+    from .simulation.pipeline import parameter_note, plan_scenario, planner_params, robot_for
 
     sc = scenario_from_args(args)
     # The minimum-time motion needs the robot's limits; the hypothetical k = 0 has no robot.
     robot = robot_for(sc) if sc.robot.k != 0.0 else None
     params = planner_params(sc, robot)
     limits = None if robot is None else robot.time_limits(sc.simulation)
-    result = plan_by_method(sc.start, sc.goal, params, sc.planner, limits, motion=sc.optimal)
+    result = plan_scenario(sc, params, limits)
     note = parameter_note(sc, params)
     if args.export is not None:
         from .io.atomic import write_atomic

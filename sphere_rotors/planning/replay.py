@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .optimal.gravity_plan import GravityPath
 from .optimal.rotor_path import RotorPath
 from .plan import Plan
 from .planner import PlanResult
@@ -54,6 +55,10 @@ def piece_controls(piece: object, c: float) -> dict[str, Any]:
         return {"type": "rotor_speeds", "kind": piece.kind, "duration": piece.duration,
                 "knots": _floats(piece.knots),
                 "speeds": _floats(piece.speeds * (piece.params.c / c))}  # fmt: skip
+    if isinstance(piece, GravityPath):  # the same controls, for the gravity model's robot
+        return {"type": "rotor_speeds", "kind": piece.kind, "duration": piece.duration,
+                "knots": _floats(piece.knots),
+                "speeds": _floats(piece.speeds * (piece.model.params.c / c))}  # fmt: skip
     if isinstance(piece, GeodesicRoll):
         q = _floats(piece.rotor_speeds(np.zeros(2), c))
         return {"type": "rotor_speeds", "kind": piece.kind, "duration": piece.duration,
@@ -83,10 +88,16 @@ def replay_export(result: PlanResult) -> dict[str, Any]:
     model's parameters, start, goal, the planner's end state and tolerance, the timing law and
     every segment's controls."""
     plan = result.plan
+    model = "x' = H(x) qdot, (7)-(8); state (theta, phi, psi, x, y) [rad, rad, rad, m, m]"
+    gravity = [p for seg in plan.segments for p in seg.pieces if isinstance(p, GravityPath)]
+    if gravity:  # a plan for a centre-of-mass offset: exact for the gravity model only
+        model = (f"the gravity model (docs/guide/gravity.md) with com_offset "
+                 f"{list(gravity[0].model.offset)} m, from rest (L = 0); state (theta, phi, psi, "
+                 "x, y) [rad, rad, rad, m, m]")  # fmt: skip
     return {
         "format": FORMAT,
         "version": VERSION,
-        "model": "x' = H(x) qdot, (7)-(8); state (theta, phi, psi, x, y) [rad, rad, rad, m, m]",
+        "model": model,
         "params": {"R": plan.params.R, "k": plan.params.k, "c": plan.params.c},
         "start": list(plan.start),
         "goal": list(result.goal),

@@ -23,13 +23,15 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
-from ..planning.gravity import rest_attitude
+from ..planning.gravity_model import GravityModel
 from ..planning.methods import plan_by_method, planner_for
+from ..planning.optimal.gravity_plan import off_rest_set, plan_with_gravity
 from ..planning.params import RobotParams
 from ..planning.planner import PLANNER_LABELS, PlanResult
 from ..planning.results import Figure, figure_of, figures_dict, figures_under
 from ..planning.state import wrapped_difference
 from ..planning.status import Verdict
+from ..planning.timing.limits import TimeLimits
 from ..planning.timing.options import TimingOptions
 from ..planning.timing.time_plan import REPORT_POINTS, motion_seconds, time_plan_report
 from .checks import CheckReport, check_run
@@ -293,23 +295,47 @@ def robot_for(scenario: Scenario) -> SimRobot:
             "distribution has it, so there is no MuJoCo model"
         )
     if any(r.com_offset):
-        # The planner's model and the feedback do not have the gravity torque of an offset yet
-        # (issue 34): a plan for the balanced robot played on an unbalanced one would be judged
-        # as if it were the robot's own plan.
-        goal = [float(v) for v in scenario.goal]
-        theta, phi = rest_attitude(r.com_offset, reference=float(goal[0]))
-        rest = ", ".join(f"{v:.6g}" for v in (theta, phi, *goal[2:]))
-        raise ModelError(
-            f"[robot] com_offset = {list(r.com_offset)} m: the planner's model does not include "
-            "the gravity torque of a centre-of-mass offset yet, so a run with one is refused; an "
-            "offset the planner is not told is the plant fault [faults] com_offset_x/_y/_z. "
-            f"Under this offset the robot rests only with the centre of mass below the centre: "
-            f"the nearest goal at rest is (ϑ, ϕ, ψ, x, y) = ({rest})"
-        )
+        _check_offset_scenario(scenario)
     return build_robot(
         k=r.k, c=r.c, R=r.R, mu=r.mu, actuator=s.actuator,
-        planner_k_scale=s.planner_k_scale,
+        planner_k_scale=s.planner_k_scale, com_offset=r.com_offset if any(r.com_offset) else None,
     )  # fmt: skip
+
+
+def _check_offset_scenario(scenario: Scenario) -> None:
+    """A ``[robot] com_offset`` is planned with the gravity model (issue 34) between states at
+    rest only, open loop, at the plan's own timing; anything else is refused, naming why."""
+    r, s = scenario.robot, scenario.simulation
+    offset = list(r.com_offset)
+    for name, state in (("goal", scenario.goal), ("start", scenario.start)):
+        near = off_rest_set(state, r.com_offset)
+        if near is not None:
+            rest = ", ".join(f"{v:.6g}" for v in near)
+            raise ModelError(
+                f"[robot] com_offset = {offset} m: the {name} is not at rest under this offset "
+                "(its gravity torque turns the shell there), and the planner's gravity model "
+                "plans between states at rest only (an offset the planner is not told is the "
+                "plant fault [faults] com_offset_x/_y/_z). Under this offset the robot rests only "
+                f"with the centre of mass below the centre: the nearest {name} at rest is "
+                f"(ϑ, ϕ, ψ, x, y) = ({rest})"
+            )
+    if s.closed_loop:
+        raise ModelError(f"[robot] com_offset = {offset} m: the closed loop's feedback does not "
+                         "model the offset yet; only the open loop is planned with it")  # fmt: skip
+    if s.time_scale is not None and s.time_scale != 1.0:
+        raise ModelError(f"[robot] com_offset = {offset} m: [simulation] time_scale = "
+                         f"{s.time_scale:g}; a plan with an offset is exact at its own timing "
+                         "only (gravity acts in real time), so it must be 1 or unset")  # fmt: skip
+
+
+def plan_scenario(scenario: Scenario, params: RobotParams, limits: TimeLimits | None) -> PlanResult:
+    """The scenario's plan (:func:`plan_by_method`), made exact for the gravity model when it
+    has a ``[robot] com_offset`` (:func:`~sphere_rotors.planning.optimal.gravity_plan.plan_with_gravity`)."""
+    result = plan_by_method(scenario.start, scenario.goal, params, scenario.planner, limits,
+                            motion=scenario.optimal)  # fmt: skip
+    if any(scenario.robot.com_offset):
+        result = plan_with_gravity(result, GravityModel(params, scenario.robot.com_offset), limits)
+    return result
 
 
 def planner_params(scenario: Scenario, robot: SimRobot | None = None) -> RobotParams:
@@ -418,11 +444,12 @@ def run_pipeline(
     say(f"robot     {parameter_note(scenario, robot.planner_params)}")
     limits = robot.time_limits(timing)
     with _timed(timings, "planning"):
-        result = plan_by_method(scenario.start, scenario.goal, robot.planner_params,
-                                scenario.planner, limits, motion=scenario.optimal)  # fmt: skip
+        result = plan_scenario(scenario, robot.planner_params, limits)
     say(f"plan      {plan_line(result)}")
 
     scale = time_scale if time_scale is not None else sim.time_scale
+    if scale is None and any(scenario.robot.com_offset):
+        scale = 1.0  # the gravity plan is exact at its own timing (a re-timing would break it)
     step = None if progress is None else (lambda done, total: progress("playback", done, total))
     with _timed(timings, "playback"):
         if faults.nominal:

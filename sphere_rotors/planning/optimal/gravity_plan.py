@@ -1,0 +1,500 @@
+r"""A rest-to-rest plan that is exact for the gravity model: the driftless plan, polished (issue 34).
+
+With the centre of mass at ``d`` from the centre, the momentum about the contact point is a
+state (:mod:`~sphere_rotors.planning.gravity_model`): ``L̇ = m g e3 × r − m v_P × v_G``. A plan
+for the driftless model, played on that robot, misses its goal by centimetres (0.03-0.18 R at
+1-5 mm, docs/guide/gravity.md) and ends with the shell still turning (``L(T) ≠ 0``).
+
+Between two states of the rest set (``gravity.rest_attitude(d)``: the centre of mass straight
+below the centre, ψ, x and y free) the motion's shape is kept from the minimum-time planner and
+its last phase's rotor speeds are polished (:func:`polish_for_gravity`): Gauss-Newton with
+min-norm steps on sine modes of both rotor pairs (the ends kept, so the rotors start and stop at
+rest), on the residual of the gravity model's end
+
+.. math:: r = (2\,\mathrm{vec}(q_g^{-1} ⊗ q(T)),\; (p(T) − p_g)/R,\; L(T)/J_{xx} · 1\,\mathrm{s}),
+
+the pose's 5 numbers of :func:`~sphere_rotors.planning.optimal.motion._residuals` and the
+momentum as the shell's angular velocity it leaves (rad/s, over one second): at the goal with the
+rotors stopped, ``L(T) = 0`` is rest (``ω = 0`` and, on the rest set, no torque). The whole plan
+(every phase, the cruise included) is integrated with the gravity model, by classical Runge-Kutta
+on a grid of at most :data:`STEP` that holds the knots (the rotor speeds are linear on every
+step, so the inputs are exact; the perturbations of the Jacobian in one batched integration).
+
+The pieces of the plan are :class:`GravityPath`: their ``state(t)`` is that integration (a cubic
+Hermite interpolant of the nodes with the model's rates), so the plan's final state is the goal
+and the playback's error-to-plan checks compare MuJoCo with the gravity model's motion. The
+polished plan is checked against the limits the planner used (friction cone, rotor speed and
+torque, with the gravity model's ``ω̇``) as ``motion._excess`` does.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicHermiteSpline
+
+from ..gravity import rest_attitude
+from ..gravity_model import GravityModel, _flat_rates, rollout_sampled
+from ..orientation import contact_angles_from_quaternion, orientation_matrix, quaternion_from_matrix
+from ..params import ParameterError
+from ..plan import Plan, Segment
+from ..planner import AT_GOAL, PartSummary, PlanResult
+from ..state import unwrap_angles, wrapped_difference
+from ..status import Status
+from ..timing.limits import TimeLimits
+from .motion import DEMAND_SLACK, _residuals
+from .posing import scaled_pose
+from .rotor_path import RotorPath
+
+#: Largest Runge-Kutta step [s] (the error is O(h⁴): 1 ms keeps the end within 1e-9 of DOP853).
+STEP = 2e-3
+#: Sine modes per rotor pair on a polished phase; Gauss-Newton iterations; residual tolerance.
+MODES = 6
+ITERATIONS = 20
+TOL = 1e-11
+#: Largest end residual the polish takes on (rad, R, rad/s).
+POLISH_MAX = 0.6
+#: The momentum residual's time: L(T)/J_xx is the shell's rate after the end; times 1 s, rad.
+MOMENTUM_TIME = 1.0
+#: The continuation's stages (fractions of the end momentum removed) and their tolerance.
+CONTINUATION = (0.25, 0.5, 0.75, 1.0)
+STAGE_TOL = 1e-6
+#: Uniform slow-downs of the driftless path tried when the polished plan breaks a limit.
+SLOWDOWNS = 4
+
+
+def _grid(knots: NDArray[np.float64], step: float = STEP) -> NDArray[np.float64]:
+    """Times from 0 to ``knots[-1]`` holding every knot, no step above ``step``."""
+    parts = [knots[:1]]
+    for a, b in itertools.pairwise(knots):
+        n = max(1, math.ceil((b - a) / step - 1e-9))
+        parts.append(np.linspace(a, b, n + 1)[1:])
+    t = np.concatenate(parts)
+    t[-1] = knots[-1]
+    return t
+
+
+def _batch_end(model: GravityModel, t: NDArray, q: NDArray, y0: NDArray) -> NDArray[np.float64]:
+    """The end states (B, 9) (quaternion, centre, L) of a batch of speed histories ``q`` (B, N, 2)
+    on the grid ``t`` (linear between its points), from ``y0`` (9,): the Runge-Kutta steps of
+    :func:`~sphere_rotors.planning.gravity_model.rollout_sampled` on arrays."""
+    rates = _flat_rates(model)
+    b = q.shape[0]
+    y = [np.full(b, v) for v in y0]
+    for i, h in enumerate(np.diff(t)):
+        a1, a2 = q[:, i, 0], q[:, i, 1]
+        e1, e2 = q[:, i + 1, 0], q[:, i + 1, 1]
+        m1, m2 = 0.5 * (a1 + e1), 0.5 * (a2 + e2)
+        hh = 0.5 * h
+        k1 = rates(*y, a1, a2)
+        k2 = rates(*[u + hh * k for u, k in zip(y, k1, strict=True)], m1, m2)
+        k3 = rates(*[u + hh * k for u, k in zip(y, k2, strict=True)], m1, m2)
+        k4 = rates(*[u + h * k for u, k in zip(y, k3, strict=True)], e1, e2)
+        h6 = h / 6.0
+        y = [u + h6 * (p + 2.0 * qq + 2.0 * r + s)
+             for u, p, qq, r, s in zip(y, k1, k2, k3, k4, strict=True)]  # fmt: skip
+        nq = np.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3])
+        y[:4] = [y[0] / nq, y[1] / nq, y[2] / nq, y[3] / nq]
+    return np.stack(y, -1)
+
+
+def _rollout(model: GravityModel, t: NDArray, q: NDArray, y0: NDArray) -> NDArray[np.float64]:
+    """The states (N, 9) along one speed history ``q`` (N, 2), linear between the grid points."""
+    angle = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * np.diff(t)[:, None]
+                                                        * (q[1:] + q[:-1]), axis=0)])  # fmt: skip
+    quats, xy, L = rollout_sampled(model, t, angle, q, y0[:4], y0[4:6], y0[6:])
+    return np.concatenate([quats, xy, L], axis=1)
+
+
+@dataclass(frozen=True)
+class GravityPath:
+    """A plan piece: rotor speeds linear between knots, and the gravity model's motion under them
+    (the :class:`~sphere_rotors.planning.plan.Piece` protocol, beside
+    :class:`~sphere_rotors.planning.optimal.rotor_path.RotorPath`).
+
+    Attributes
+    ----------
+    kind : str
+        The piece's label (``"optimal"``, ``"cruise"``).
+    knots : ndarray, shape (M + 1,)
+        Knot times from 0 [s].
+    speeds : ndarray, shape (M + 1, 2)
+        Rotor pair speeds at the knots [rad/s] (for the model's c), linear in between.
+    model : GravityModel
+    start : ndarray, shape (9,)
+        Quaternion (w, x, y, z), centre (x, y) and momentum L at the start.
+    reference : ndarray, shape (3,)
+        (ϑ, ϕ, ψ) near the start: ϑ and ψ continue on its branch.
+    """
+
+    kind: str
+    knots: NDArray[np.float64] = field(repr=False)
+    speeds: NDArray[np.float64] = field(repr=False)
+    model: GravityModel = field(repr=False)
+    start: NDArray[np.float64] = field(repr=False)
+    reference: NDArray[np.float64] = field(repr=False)
+    _t: NDArray[np.float64] = field(repr=False, compare=False, init=False)
+    _y: NDArray[np.float64] = field(repr=False, compare=False, init=False)
+    _spline: CubicHermiteSpline = field(repr=False, compare=False, init=False)
+    _ref: NDArray[np.float64] = field(repr=False, compare=False, init=False)
+
+    def __post_init__(self) -> None:
+        t = _grid(self.knots)
+        q = np.stack([np.interp(t, self.knots, self.speeds[:, i]) for i in range(2)], -1)
+        y = _rollout(self.model, t, q, self.start)
+        dy = np.stack(_flat_rates(self.model)(*y.T, q[:, 0], q[:, 1]), -1)
+        ang = contact_angles_from_quaternion(y[:, :4])
+        set_ = object.__setattr__
+        set_(self, "_t", t)
+        set_(self, "_y", y)
+        set_(self, "_spline", CubicHermiteSpline(t, y, dy, axis=0))
+        set_(self, "_ref", unwrap_angles(ang, reference=self.reference))
+
+    @property
+    def duration(self) -> float:
+        return float(self.knots[-1])
+
+    @property
+    def end(self) -> NDArray[np.float64]:
+        """The state (9,) at the end: quaternion, centre, momentum."""
+        return self._y[-1].copy()
+
+    @property
+    def end_angles(self) -> NDArray[np.float64]:
+        """(ϑ, ϕ, ψ) at the end on the piece's branch."""
+        return self._ref[-1].copy()
+
+    def momentum(self, t: ArrayLike) -> NDArray[np.float64]:
+        """L about the contact point at local times ``t``, world axes (..., 3) [kg m²/s]."""
+        return self._at(t)[..., 6:]
+
+    def _at(self, t: ArrayLike) -> NDArray[np.float64]:
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        return np.asarray(self._spline(tt), dtype=float)
+
+    def state(self, t: ArrayLike) -> NDArray[np.float64]:
+        """State (..., 5) (ϑ, ϕ, ψ, x, y), ϑ and ψ continuous along the piece."""
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        y = self._at(tt)
+        quat = y[..., :4] / np.linalg.norm(y[..., :4], axis=-1, keepdims=True)
+        ref = np.stack([np.interp(tt, self._t, self._ref[:, i]) for i in range(3)], -1)
+        return np.concatenate([contact_angles_from_quaternion(quat, reference=ref), y[..., 4:6]],
+                              axis=-1)  # fmt: skip
+
+    def rotor_speeds(self, t: ArrayLike, c: float) -> NDArray[np.float64]:
+        """Rotor pair speeds at local times ``t`` for rotor ratio ``c`` (scaled by ``c0 / c``)."""
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        q = np.stack([np.interp(tt, self.knots, self.speeds[:, i]) for i in range(2)], -1)
+        return q * (self.model.params.c / c)
+
+    def inputs(self, t: ArrayLike) -> NDArray[np.float64]:
+        """u = (ϑ̇, ϕ̇) along the piece: central differences of :meth:`state` (the chart's rates
+        of the gravity model's motion; the driftless ``H`` does not give them)."""
+        tt = np.asarray(t, dtype=float)
+        h = 1e-6
+        lo, hi = np.clip(tt - h, 0.0, self.duration), np.clip(tt + h, 0.0, self.duration)
+        span = np.where(hi > lo, hi - lo, 1.0)[..., None]
+        return (self.state(hi)[..., :2] - self.state(lo)[..., :2]) / span
+
+
+def _state_of(x: ArrayLike) -> NDArray[np.float64]:
+    """The model state (9,) at rest at the contact state ``x`` (ϑ, ϕ, ψ, x, y): L = 0."""
+    s = np.asarray(x, dtype=float)
+    return np.concatenate([quaternion_from_matrix(orientation_matrix(*s[:3])), s[3:5], [0.0] * 3])
+
+
+@dataclass(frozen=True)
+class GravityPolish:
+    """Outcome of :func:`polish_for_gravity`.
+
+    Attributes
+    ----------
+    plan : Plan or None
+        The plan of :class:`GravityPath` pieces (None: not polished, ``message`` says why).
+    message : str
+    residual : float
+        The largest end residual before the polish (rad, R, rad/s): the driftless plan's miss.
+    final_residual : float
+        The same after it.
+    iterations : int
+        Gauss-Newton iterations.
+    end_momentum : float
+        |L(T)| of the polished plan [kg m²/s].
+    time_scale : float
+        How much slower than the minimum-time plan the polished path was taken (1: not).
+    """
+
+    plan: Plan | None
+    message: str
+    residual: float
+    final_residual: float
+    iterations: int
+    end_momentum: float
+    time_scale: float
+
+
+def _end_residual(y: NDArray, q_goal: NDArray, p_goal: NDArray, model: GravityModel) -> NDArray:
+    """Residuals (B, 8) of end states (B, 9): pose (5) and ``L / J_xx · MOMENTUM_TIME`` (3)."""
+    pose = _residuals(y[:, :6], q_goal, p_goal, model.params.R)
+    return np.concatenate([pose, y[:, 6:] * (MOMENTUM_TIME / model.Jxx)], axis=1)
+
+
+def _legs(plan: Plan) -> list[tuple[str, NDArray, NDArray]]:
+    """(kind, knots, speeds) of every piece of a minimum-time plan (one piece per segment)."""
+    legs = []
+    for seg in plan.segments:
+        for piece in seg.pieces:
+            if not isinstance(piece, RotorPath):
+                raise TypeError(f"the gravity polish needs a minimum-time plan, got a "
+                                f"{type(piece).__name__} piece")  # fmt: skip
+            legs.append((piece.kind, piece.knots, piece.speeds))
+    return legs
+
+
+def _polish_legs(model: GravityModel, y0: NDArray, legs: list[tuple[str, NDArray, NDArray]],
+                 free: list[int], goal: NDArray, scale: float) -> tuple[list | None, int, float, float]:  # fmt: skip
+    """Speeds of ``legs`` (integrated in order from ``y0``) with the interior knots of the legs
+    ``free`` moved by sine modes (the ends kept), such that the gravity model's end is the goal
+    at rest; the iterations and the final residual. None when it does not converge."""
+    q_goal, p_goal = scaled_pose(goal, 1.0)
+    grids, offsets, t0 = [], [], 0.0
+    for _, knots, _ in legs:
+        grids.append(t0 + _grid(knots)[:-1])
+        offsets.append(t0)
+        t0 += float(knots[-1])
+    t = np.concatenate([*grids, [t0]])
+    bases = []
+    for j in free:
+        m = legs[j][1].size - 1
+        i = np.arange(m + 1)
+        bases.append(np.stack([np.sin((k + 1) * np.pi * i / m) for k in range(MODES)], -1))
+    nc = 2 * MODES * len(free)
+
+    def speeds_of(c: NDArray) -> list[NDArray]:  # (B, nc) -> per leg (B, m + 1, 2)
+        out = [np.broadcast_to(s, (c.shape[0], *s.shape)) for _, _, s in legs]
+        for n, (j, basis) in enumerate(zip(free, bases, strict=True)):
+            cc = c[:, 2 * MODES * n : 2 * MODES * (n + 1)]
+            delta = np.stack([cc[:, :MODES] @ basis.T, cc[:, MODES:] @ basis.T], -1)
+            out[j] = out[j] + scale * delta
+        return out
+
+    knots_all = np.concatenate([o + k[:-1] for o, (_, k, _) in zip(offsets, legs, strict=True)]
+                               + [[t0]])  # fmt: skip
+
+    def on_grid(sp: list[NDArray]) -> NDArray:  # -> (B, N, 2)
+        vals = np.concatenate([s[:, :-1] for s in sp] + [sp[-1][:, -1:]], axis=1)
+        return np.stack([np.stack([np.interp(t, knots_all, v[:, k]) for k in range(2)], -1)
+                         for v in vals])  # fmt: skip
+
+    def ends(c: NDArray) -> NDArray:
+        q = on_grid(speeds_of(c))
+        if c.shape[0] == 1:  # one history: the plain-float steps (10× faster than arrays)
+            return _rollout(model, t, q[0], y0)[-1:]
+        return _batch_end(model, t, q, y0)
+
+    first = _end_residual(ends(np.zeros((1, nc))), q_goal, p_goal, model)[0]
+    before = float(np.abs(first).max())
+    if not before <= POLISH_MAX:
+        return None, 0, before, before
+    c = np.zeros(nc)
+    total = 0
+    # Continuation on the end momentum: L(T) = (1 − λ) L₀ for growing λ, each stage from the
+    # last. The momentum needs an O(1) change of the attitude history (gravity's impulse and
+    # the rotors' authority over it both scale with |d|); one min-norm Newton path from the
+    # driftless plan wanders far beyond the limits, the continuation follows the small changes.
+    for lam in CONTINUATION:
+        target = np.concatenate([np.zeros(5), (1.0 - lam) * first[5:]])
+
+        def res(c: NDArray, target: NDArray = target) -> NDArray:
+            return _end_residual(ends(c), q_goal, p_goal, model) - target
+
+        r = res(c[None])[0]
+        jac = None
+        for _ in range(ITERATIONS):
+            if np.abs(r).max() <= (TOL if lam == 1.0 else STAGE_TOL):
+                break
+            total += 1
+            if jac is None:
+                eps = 1e-5
+                jac = ((res(c + eps * np.eye(nc)) - r) / eps).T
+            step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+            step *= min(1.0, 10.0 / max(float(np.abs(step).max()), 1e-300))  # a trust region
+            r_new = res((c + step)[None])[0]
+            if not np.all(np.isfinite(r_new)):
+                return None, total, math.inf, before
+            if np.abs(r_new).max() > 0.1 * np.abs(r).max():
+                jac = None  # a chord step that contracted slowly: refresh the Jacobian
+            c, r = c + step, r_new
+    ok = np.abs(r).max() <= TOL
+    out = [s[0] for s in speeds_of(c[None])] if ok else None
+    return out, total, float(np.abs(r).max()), before
+
+
+def gravity_excess(plan: Plan, limits: TimeLimits, model: GravityModel) -> tuple[float, str]:
+    """The largest demand over ``DEMAND_SLACK`` times its bound of a plan of
+    :class:`GravityPath` pieces (sampled on its integration grid, with the gravity model's ``ω``
+    differentiated), and the limits it exceeds (friction, rotor speed, torque: the limit classes
+    the planner uses, as ``motion._excess`` does), or ""."""
+    worst = {lim.name: 0.0 for lim in limits}
+    for seg in plan.segments:
+        for piece in seg.pieces:
+            t, y = piece._t, piece._y
+            if t.size < 3:
+                continue
+            q = piece.rotor_speeds(t, model.params.c)
+            rot = np.stack([orientation_of(v) for v in y[:, :4]])
+            w = model.angular_velocity(rot, y[:, 6:], q)
+            wd, qd = np.gradient(w, t, axis=0), np.gradient(q, t, axis=0)
+            for lim in limits:
+                worst[lim.name] = max(worst[lim.name], lim.demand(q, qd, wd, 1.0))
+    ratio = {lim.name: worst[lim.name] / (DEMAND_SLACK * lim.bound) for lim in limits}
+    over = [f"{lim.name} {worst[lim.name]:.3g} > {lim.bound:.3g}" for lim in limits
+            if not ratio[lim.name] <= 1.0]  # fmt: skip
+    return max(ratio.values()), ", ".join(over)
+
+
+def orientation_of(quat: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation matrix of a (w, x, y, z) quaternion (normalised)."""
+    w, x, y, z = quat / np.linalg.norm(quat)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])  # fmt: skip
+
+
+def polish_for_gravity(plan: Plan, goal: ArrayLike, model: GravityModel,
+                       limits: TimeLimits) -> GravityPolish:  # fmt: skip
+    """The minimum-time ``plan`` (driftless, rest to rest) made exact for the gravity ``model``:
+    every phase integrated with it, the last phase's speeds polished so that the end is
+    ``goal`` with ``L(T) = 0`` (module notes), then checked against ``limits``.
+
+    Parameters
+    ----------
+    plan : Plan
+        A minimum-time plan (:class:`RotorPath` pieces) from its start to ``goal``, both at rest.
+    goal : array_like, shape (5,)
+    model : GravityModel
+    limits : TimeLimits
+        The planner's limits with their margins.
+
+    Returns
+    -------
+    GravityPolish
+        ``plan`` None when the polish does not converge or the polished plan breaks a limit
+        (``message`` names it); never raises for a hard problem.
+    """
+    legs = _legs(plan)
+    if not legs:
+        return GravityPolish(plan, "an empty plan: nothing to polish", 0.0, 0.0, 0, 0.0, 1.0)
+    goal = np.asarray(goal, dtype=float)
+    scale, tried = 1.0, []
+    for _ in range(SLOWDOWNS):
+        result, ratio = _polished(plan, legs, goal, model, limits, scale)
+        tried.append(f"{scale:.3g}")
+        if result.plan is not None or not (math.isfinite(ratio) and ratio > 1.0):
+            return result
+        # The same path slower: every acceleration demand falls as 1/s², and the momentum to
+        # remove grows as s while the authority over it does too (both are gravity's impulse).
+        scale *= 1.05 * math.sqrt(ratio)
+    return replace(result, message=f"{result.message} (time scales tried: {', '.join(tried)})")
+
+
+def _polished(plan: Plan, legs: list[tuple[str, NDArray, NDArray]], goal: NDArray,
+              model: GravityModel, limits: TimeLimits,
+              scale: float) -> tuple[GravityPolish, float]:  # fmt: skip
+    """:func:`polish_for_gravity` at one uniform time scale of the driftless plan (its path
+    ``scale`` times slower: knots × s, speeds / s): the result and its limits' ratio."""
+    legs = [(kind, knots * scale, speeds / scale) for kind, knots, speeds in legs]
+    qmax = float(np.abs(np.concatenate([s for _, _, s in legs])).max())
+    free = [j for j, (kind, _, _) in enumerate(legs) if kind != "cruise"]
+    start = _state_of(plan.start)
+    polished, its, final, before = _polish_legs(model, start, legs, free, goal,
+                                                0.01 * max(qmax, 1e-9))  # fmt: skip
+    if polished is None:
+        return GravityPolish(None, f"the gravity polish did not converge (end residual "
+                             f"{before:.2e} before, {final:.2e} after {its} iterations)",
+                             before, final, its, math.nan, scale), math.nan  # fmt: skip
+    pieces, y, ref = [], start, np.asarray(plan.start[:3], float)
+    for (kind, knots, _), speeds in zip(legs, polished, strict=True):
+        piece = GravityPath(kind, knots, speeds, model, y, ref)
+        pieces.append(piece)
+        y, ref = piece.end, piece.end_angles
+    segments, t0 = [], 0.0
+    for seg, piece in zip(plan.segments, pieces, strict=True):
+        segments.append(Segment(part=seg.part, iteration=seg.iteration, t0=t0, pieces=(piece,)))
+        t0 += piece.duration
+    out = Plan(params=plan.params, start=plan.start, segments=tuple(segments), timing=plan.timing)
+    l_end = float(np.linalg.norm(y[6:]))
+    ratio, excess = gravity_excess(out, limits, model)
+    slow = f", the driftless path {scale:.3g}× slower" if scale != 1.0 else ""
+    msg = (f"gravity polish: end residual {before:.2e} → {final:.2e} in {its} iterations"
+           f"{slow}, |L(T)| {l_end:.1e} kg m²/s")  # fmt: skip
+    if excess:
+        return GravityPolish(None, f"{msg}; the polished plan exceeds the limits ({excess})",
+                             before, final, its, l_end, scale), ratio  # fmt: skip
+    return GravityPolish(out, msg, before, final, its, l_end, scale), ratio
+
+
+#: How far (rad) a start's or goal's ϑ, ϕ may be from ``rest_attitude(d)`` and count as at rest.
+REST_TOL = 1e-9
+
+
+def off_rest_set(state: ArrayLike, offset: ArrayLike) -> tuple[float, ...] | None:
+    """None when ``state`` (ϑ, ϕ, ψ, x, y) is on the rest set of the offset (within
+    :data:`REST_TOL`), else the nearest state on it (its ψ, x, y; ϑ on its branch)."""
+    s = np.asarray(state, dtype=float)
+    theta, phi = rest_attitude(offset, reference=float(s[0]))
+    if abs(theta - s[0]) <= REST_TOL and abs(phi - s[1]) <= REST_TOL:
+        return None
+    return (theta, phi, *(float(v) for v in s[2:5]))
+
+
+def plan_with_gravity(result: PlanResult, model: GravityModel,
+                      limits: TimeLimits | None) -> PlanResult:  # fmt: skip
+    """``result`` (the driftless planner's, from a start on the rest set to a goal on it) with
+    its plan made exact for the gravity ``model`` (:func:`polish_for_gravity`), or marked not
+    converged saying why (a steering fallback, no limits, the polish failed or broke a limit).
+
+    Raises
+    ------
+    ParameterError
+        The start or the goal is off the rest set (the message names the nearest goal at rest).
+    """
+    for name, state in (("start", result.start), ("goal", result.goal)):
+        near = off_rest_set(state, model.offset)
+        if near is not None:
+            text = ", ".join(f"{v:.6g}" for v in near)
+            raise ParameterError(
+                f"[robot] com_offset = {list(model.offset)} m: the {name} {tuple(state)} is not "
+                "at rest (the gravity torque of the offset turns the shell there), and plans "
+                "with an offset are made between states at rest only: the centre of mass below "
+                f"the centre, the nearest {name} at rest is (ϑ, ϕ, ψ, x, y) = ({text})"
+            )
+    if result.message == AT_GOAL or not result.plan.segments:
+        return result  # on the rest set, with nothing to do, the robot stays (no torque)
+
+    def failed(why: str) -> PlanResult:
+        return replace(result, status=Status.FAILED, message=f"{result.message}; {why}",
+                       warnings=(*result.warnings, why))  # fmt: skip
+
+    if limits is None or result.method != "optimal":
+        return failed("the gravity polish of a centre-of-mass offset needs the minimum-time "
+                      "plan (method optimal, with the robot's limits), which did not run or "
+                      "fell back")  # fmt: skip
+    wall = time.perf_counter()
+    pol = polish_for_gravity(result.plan, result.goal, model, limits)
+    seconds = result.plan_seconds + time.perf_counter() - wall
+    if pol.plan is None:
+        return replace(failed(pol.message), plan_seconds=seconds)
+    final = pol.plan.final_state
+    errors = tuple(float(abs(e)) for e in wrapped_difference(final, result.goal))
+    parts = tuple(PartSummary.exact(p.name, seg.final_state, seg.duration)
+                  for p, seg in zip(result.parts, pol.plan.segments, strict=True))  # fmt: skip
+    return replace(result, message=f"{result.message}; {pol.message}", plan=pol.plan,
+                   parts=parts, final_state=final, errors=errors, closest_state=final,
+                   closest_errors=errors, closest_time=pol.plan.duration,
+                   plan_seconds=seconds)  # fmt: skip
