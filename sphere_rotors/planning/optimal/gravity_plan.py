@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicHermiteSpline
 
 from ..gravity import rest_attitude
-from ..gravity_model import GravityModel, _flat_rates, rollout_sampled
+from ..gravity_model import GravityModel, _flat_rates, rollout, rollout_sampled
 from ..orientation import contact_angles_from_quaternion, orientation_matrix, quaternion_from_matrix
 from ..params import ParameterError
 from ..plan import Plan, Segment
@@ -498,3 +498,23 @@ def plan_with_gravity(result: PlanResult, model: GravityModel,
                    parts=parts, final_state=final, errors=errors, closest_state=final,
                    closest_errors=errors, closest_time=pol.plan.duration,
                    plan_seconds=seconds)  # fmt: skip
+
+
+def dop853_end(plan: Plan, model: GravityModel) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The end of ``plan``'s rotor speeds integrated independently, by scipy's DOP853 on the
+    gravity model (:func:`~sphere_rotors.planning.gravity_model.rollout`, rtol 1e-12, one
+    integration per knot interval, where the speeds are smooth), from rest at its start: the
+    state (ϑ, ϕ, ψ, x, y) (5,) and L(T) (3,)."""
+    y = _state_of(plan.start)
+    for seg in plan.segments:
+        for piece in seg.pieces:
+            for a, b in itertools.pairwise(piece.knots):
+
+                def speeds(s: float, piece=piece) -> NDArray:
+                    return piece.rotor_speeds(np.array([s]), model.params.c)[0]
+
+                quats, xy, L = rollout(model, speeds, [a, b], y[:4], y[4:6], y[6:], rtol=1e-12,
+                                       atol=1e-13)  # fmt: skip
+                y = np.concatenate([quats[-1], xy[-1], L[-1]])
+    angles = contact_angles_from_quaternion(y[:4], reference=plan.final_state[:3])
+    return np.concatenate([angles, y[4:6]]), y[6:]

@@ -1,0 +1,80 @@
+"""Plans for a robot with a centre-of-mass offset, played open loop in MuJoCo (issue 34).
+
+For each offset (along (1, −1, −3)/√11, not a body axis) and motion (between states at rest,
+``rest_attitude(d)``, with a heading change), the scenario is run through ``run_pipeline`` (the
+minimum-time plan, polished on the gravity model, played at its own timing on the robot built with
+the offset), and the driftless plan of the same motion is played on the same robot (its own time
+plan). One row each: the gravity plan's time scale and duration, the end of its speeds integrated
+by scipy's DOP853 on the gravity model (pose error to the goal, |L(T)|), MuJoCo's goal error and
+checks, and the driftless plan's goal error in MuJoCo.
+
+    .venv/bin/python scripts/measure_gravity_plan.py
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("SPHERE_ROTORS_PLAN_WORKERS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+
+from sphere_rotors.io.scenario_files import parse_scenario
+from sphere_rotors.planning.gravity import rest_attitude
+from sphere_rotors.planning.gravity_model import GravityModel
+from sphere_rotors.planning.methods import plan_by_method
+from sphere_rotors.planning.optimal.gravity_plan import dop853_end
+from sphere_rotors.planning.state import wrapped_difference
+from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
+from sphere_rotors.simulation.playback import play_plan
+
+#: Offsets [m] (|d| 1, 2.5, 5 mm) and motions: (distance, heading change) from the origin.
+DIRECTION = np.array([1.0, -1.0, -3.0]) / math.sqrt(11.0)
+SIZES = (0.001, 0.0025, 0.005)
+MOTIONS = ((0.8, 1.0, 0.5), (1.5, 1.5, -0.6), (5.0, -1.0, 0.3))  # distance, Δψ, direction
+
+
+def main() -> None:
+    print(
+        "| \\|d\\| [mm] | motion | time scale | duration [s] | DOP853 pose error | DOP853 |L(T)| "
+        "| MuJoCo goal error | checks | driftless in MuJoCo | planning [s] |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for size in SIZES:
+        d = tuple(float(v) for v in size * DIRECTION)
+        theta, phi = rest_attitude(d)
+        for dist, dpsi, ang in MOTIONS:
+            start = [theta, phi, 0.0, 0.0, 0.0]
+            goal = [theta, phi, dpsi, dist * math.cos(ang), dist * math.sin(ang)]
+            sc = parse_scenario({"name": "offset", "start": start, "goal": goal,
+                                 "robot": {"com_offset": list(d)}})  # fmt: skip
+            robot = robot_for(sc)
+            wall = time.perf_counter()
+            run = run_pipeline(sc, robot=robot)
+            seconds = time.perf_counter() - wall
+            name = f"{dist:g} m, Δψ {dpsi:g}"
+            drift = plan_by_method(start, goal, robot.planner_params, sc.planner,
+                                   robot.time_limits())  # fmt: skip
+            pb = play_plan(drift.plan, robot)
+            miss = float(np.abs(wrapped_difference(pb.final_state, goal)).max())
+            if not run.plan.converged:
+                print(f"| {1e3 * size:g} | {name} | – | – | – | – | – | {run.plan.message} | "
+                      f"{miss:.2e} | {seconds:.0f} |")  # fmt: skip
+                continue
+            model = GravityModel(robot.planner_params, d)
+            end, L = dop853_end(run.plan.plan, model)
+            pose = float(np.abs(wrapped_difference(end, goal)).max())
+            scale = run.plan.message.split("driftless path ")[-1].split("×")[0]
+            scale = scale if "slower" in run.plan.message else "1"
+            print(f"| {1e3 * size:g} | {name} | {scale} | {run.plan.duration:.2f} | {pose:.1e} | "
+                  f"{np.linalg.norm(L):.1e} | {max(run.goal_error):.1e} | "
+                  f"{'passed' if run.checks.passed else 'failed'} | {miss:.2e} | "
+                  f"{seconds:.0f} |", flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
