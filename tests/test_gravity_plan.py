@@ -84,7 +84,7 @@ def test_a_goal_or_start_off_the_rest_set_is_a_clear_error(tmp_path, capsys):
     sc = _scenario()
     params = robot_for(sc).planner_params
     result = plan_by_method([0.0, 0.0, 0.0, 0.0, 0.0], GOAL, params, sc.planner)
-    with pytest.raises(ParameterError, match=r"the start .* is not at rest"):
+    with pytest.raises(ParameterError, match="the start is not at rest"):
         plan_with_gravity(result, GravityModel(params, OFFSET), None)
 
 

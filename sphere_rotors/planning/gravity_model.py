@@ -300,18 +300,26 @@ def rollout_sampled(
     for i, (h, (a1, a2), (m1, m2), (b1, b2)) in enumerate(
         zip(h_all.tolist(), v_all[:-1].tolist(), mid.tolist(), v_all[1:].tolist(), strict=True)
     ):
-        hh = 0.5 * h
-        k1 = rates(*y, a1, a2)
-        k2 = rates(*[u + hh * k for u, k in zip(y, k1, strict=True)], m1, m2)
-        k3 = rates(*[u + hh * k for u, k in zip(y, k2, strict=True)], m1, m2)
-        k4 = rates(*[u + h * k for u, k in zip(y, k3, strict=True)], b1, b2)
-        h6 = h / 6.0
-        y = [u + h6 * (p + 2.0 * q + 2.0 * r + s)
-             for u, p, q, r, s in zip(y, k1, k2, k3, k4, strict=True)]  # fmt: skip
-        nq = (y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3]) ** 0.5
-        y[:4] = [y[0] / nq, y[1] / nq, y[2] / nq, y[3] / nq]
+        y = rk4_step(rates, y, h, (a1, a2), (m1, m2), (b1, b2))
         out[i + 1] = y
     return out[:, :4], out[:, 4:6], out[:, 6:]
+
+
+def rk4_step(rates: Callable[..., list], y: list, h: float, start: tuple, mid: tuple,
+             end: tuple) -> list:  # fmt: skip
+    """One classical Runge-Kutta step of :func:`_flat_rates`' ``rates`` from ``y`` (9 plain
+    floats, or 9 arrays for a batch) over ``h``, the rotor speeds at the step's start, midpoint
+    and end given; the quaternion renormalised."""
+    hh = 0.5 * h
+    k1 = rates(*y, *start)
+    k2 = rates(*[u + hh * k for u, k in zip(y, k1, strict=True)], *mid)
+    k3 = rates(*[u + hh * k for u, k in zip(y, k2, strict=True)], *mid)
+    k4 = rates(*[u + h * k for u, k in zip(y, k3, strict=True)], *end)
+    h6 = h / 6.0
+    y = [u + h6 * (p + 2.0 * q + 2.0 * r + s)
+         for u, p, q, r, s in zip(y, k1, k2, k3, k4, strict=True)]  # fmt: skip
+    nq = (y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3]) ** 0.5
+    return [y[0] / nq, y[1] / nq, y[2] / nq, y[3] / nq, *y[4:]]
 
 
 def _flat_rates(model: GravityModel) -> Callable[..., list[float]]:

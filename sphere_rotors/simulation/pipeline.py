@@ -308,17 +308,8 @@ def _check_offset_scenario(scenario: Scenario) -> None:
     r, s = scenario.robot, scenario.simulation
     offset = list(r.com_offset)
     for name, state in (("goal", scenario.goal), ("start", scenario.start)):
-        near = off_rest_set(state, r.com_offset)
-        if near is not None:
-            rest = ", ".join(f"{v:.6g}" for v in near)
-            raise ModelError(
-                f"[robot] com_offset = {offset} m: the {name} is not at rest under this offset "
-                "(its gravity torque turns the shell there), and the planner's gravity model "
-                "plans between states at rest only (an offset the planner is not told is the "
-                "plant fault [faults] com_offset_x/_y/_z). Under this offset the robot rests only "
-                f"with the centre of mass below the centre: the nearest {name} at rest is "
-                f"(ϑ, ϕ, ψ, x, y) = ({rest})"
-            )
+        if why := off_rest_set(name, state, r.com_offset):
+            raise ModelError(why)
     if s.closed_loop:
         raise ModelError(f"[robot] com_offset = {offset} m: the closed loop's feedback does not "
                          "model the offset yet; only the open loop is planned with it")  # fmt: skip

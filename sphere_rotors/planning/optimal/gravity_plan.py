@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicHermiteSpline
 
 from ..gravity import rest_attitude
-from ..gravity_model import GravityModel, _flat_rates, rollout, rollout_sampled
+from ..gravity_model import GravityModel, _flat_rates, rk4_step, rollout, rollout_sampled
 from ..orientation import contact_angles_from_quaternion, orientation_matrix, quaternion_from_matrix
 from ..params import ParameterError
 from ..plan import Plan, Segment
@@ -90,16 +90,7 @@ def _batch_end(model: GravityModel, t: NDArray, q: NDArray, y0: NDArray) -> NDAr
         a1, a2 = q[:, i, 0], q[:, i, 1]
         e1, e2 = q[:, i + 1, 0], q[:, i + 1, 1]
         m1, m2 = 0.5 * (a1 + e1), 0.5 * (a2 + e2)
-        hh = 0.5 * h
-        k1 = rates(*y, a1, a2)
-        k2 = rates(*[u + hh * k for u, k in zip(y, k1, strict=True)], m1, m2)
-        k3 = rates(*[u + hh * k for u, k in zip(y, k2, strict=True)], m1, m2)
-        k4 = rates(*[u + h * k for u, k in zip(y, k3, strict=True)], e1, e2)
-        h6 = h / 6.0
-        y = [u + h6 * (p + 2.0 * qq + 2.0 * r + s)
-             for u, p, qq, r, s in zip(y, k1, k2, k3, k4, strict=True)]  # fmt: skip
-        nq = np.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3])
-        y[:4] = [y[0] / nq, y[1] / nq, y[2] / nq, y[3] / nq]
+        y = rk4_step(rates, y, float(h), (a1, a2), (m1, m2), (e1, e2))
     return np.stack(y, -1)
 
 
@@ -443,14 +434,21 @@ def _polished(plan: Plan, legs: list[tuple[str, NDArray, NDArray]], goal: NDArra
 REST_TOL = 1e-9
 
 
-def off_rest_set(state: ArrayLike, offset: ArrayLike) -> tuple[float, ...] | None:
-    """None when ``state`` (ϑ, ϕ, ψ, x, y) is on the rest set of the offset (within
-    :data:`REST_TOL`), else the nearest state on it (its ψ, x, y; ϑ on its branch)."""
+def off_rest_set(name: str, state: ArrayLike, offset: ArrayLike) -> str:
+    """Empty when ``state`` (ϑ, ϕ, ψ, x, y) is on the rest set of the offset (within
+    :data:`REST_TOL`), else why not, naming the nearest state at rest (its ψ, x, y; ϑ on its
+    branch); ``name`` is "start" or "goal"."""
     s = np.asarray(state, dtype=float)
     theta, phi = rest_attitude(offset, reference=float(s[0]))
     if abs(theta - s[0]) <= REST_TOL and abs(phi - s[1]) <= REST_TOL:
-        return None
-    return (theta, phi, *(float(v) for v in s[2:5]))
+        return ""
+    rest = ", ".join(f"{v:.6g}" for v in (theta, phi, *s[2:5]))
+    return (f"[robot] com_offset = {[float(v) for v in offset]} m: the {name} is not at rest "
+            "under this offset (its gravity torque turns the shell there), and the planner's "
+            "gravity model plans between states at rest only (an offset the planner is not told "
+            "is the plant fault [faults] com_offset_x/_y/_z). Under this offset the robot rests "
+            f"only with the centre of mass below the centre: the nearest {name} at rest is "
+            f"(ϑ, ϕ, ψ, x, y) = ({rest})")  # fmt: skip
 
 
 def plan_with_gravity(result: PlanResult, model: GravityModel,
@@ -464,16 +462,9 @@ def plan_with_gravity(result: PlanResult, model: GravityModel,
     ParameterError
         The start or the goal is off the rest set (the message names the nearest goal at rest).
     """
-    for name, state in (("start", result.start), ("goal", result.goal)):
-        near = off_rest_set(state, model.offset)
-        if near is not None:
-            text = ", ".join(f"{v:.6g}" for v in near)
-            raise ParameterError(
-                f"[robot] com_offset = {list(model.offset)} m: the {name} {tuple(state)} is not "
-                "at rest (the gravity torque of the offset turns the shell there), and plans "
-                "with an offset are made between states at rest only: the centre of mass below "
-                f"the centre, the nearest {name} at rest is (ϑ, ϕ, ψ, x, y) = ({text})"
-            )
+    for name, state in (("goal", result.goal), ("start", result.start)):
+        if why := off_rest_set(name, state, model.offset):
+            raise ParameterError(why)
     if result.message == AT_GOAL or not result.plan.segments:
         return result  # on the rest set, with nothing to do, the robot stays (no torque)
 
