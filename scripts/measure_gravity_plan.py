@@ -9,10 +9,12 @@ by scipy's DOP853 on the gravity model (pose error to the goal, |L(T)|), MuJoCo'
 checks, and the driftless plan's goal error in MuJoCo.
 
     .venv/bin/python scripts/measure_gravity_plan.py
+    .venv/bin/python scripts/measure_gravity_plan.py --direction 0,0,-1 --sizes 2.5 --motions 1
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import time
@@ -32,22 +34,31 @@ from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
 from sphere_rotors.simulation.playback import play_plan
 
-#: Offsets [m] (|d| 1, 2.5, 5 mm) and motions: (distance, heading change) from the origin.
-DIRECTION = np.array([1.0, -1.0, -3.0]) / math.sqrt(11.0)
-SIZES = (0.001, 0.0025, 0.005)
+#: Motions from the origin: distance [m], heading change [rad], direction of travel [rad].
 MOTIONS = ((0.8, 1.0, 0.5), (1.5, 1.5, -0.6), (5.0, -1.0, 0.3))  # distance, Δψ, direction
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--direction", default="1,-1,-3", help="the offset's direction (shell frame)"
+    )
+    parser.add_argument("--sizes", default="1,2.5,5", help="|d| [mm]")
+    parser.add_argument("--motions", default="0,1,2", help="indices into MOTIONS")
+    args = parser.parse_args()
+    direction = np.array([float(v) for v in args.direction.split(",")])
+    direction /= np.linalg.norm(direction)
+    sizes = [1e-3 * float(v) for v in args.sizes.split(",")]
+    motions = [MOTIONS[int(i)] for i in args.motions.split(",")]
     print(
         "| \\|d\\| [mm] | motion | time scale | duration [s] | DOP853 pose error | DOP853 |L(T)| "
         "| MuJoCo goal error | checks | driftless in MuJoCo | planning [s] |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for size in SIZES:
-        d = tuple(float(v) for v in size * DIRECTION)
+    for size in sizes:
+        d = tuple(float(v) for v in size * direction)
         theta, phi = rest_attitude(d)
-        for dist, dpsi, ang in MOTIONS:
+        for dist, dpsi, ang in motions:
             start = [theta, phi, 0.0, 0.0, 0.0]
             goal = [theta, phi, dpsi, dist * math.cos(ang), dist * math.sin(ang)]
             sc = parse_scenario({"name": "offset", "start": start, "goal": goal,

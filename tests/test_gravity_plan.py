@@ -14,9 +14,15 @@ from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.planning.gravity import rest_attitude
 from sphere_rotors.planning.gravity_model import GravityModel
 from sphere_rotors.planning.methods import plan_by_method
-from sphere_rotors.planning.optimal.gravity_plan import GravityPath, dop853_end, plan_with_gravity
+from sphere_rotors.planning.optimal.gravity_plan import (
+    GravityPath,
+    dop853_end,
+    gravity_excess,
+    plan_with_gravity,
+)
 from sphere_rotors.planning.params import ParameterError
 from sphere_rotors.planning.state import wrapped_difference
+from sphere_rotors.planning.timing.options import TimingOptions
 from sphere_rotors.simulation.mjcf import ModelError
 from sphere_rotors.simulation.pipeline import plan_scenario, robot_for, run_pipeline
 
@@ -65,6 +71,19 @@ def test_mujoco_plays_the_gravity_plan_open_loop_to_the_goal(run):
     assert run.passed, run.cause
     assert max(run.goal_error) <= 1e-5
     assert not run.tracked
+
+
+@pytest.mark.slow
+def test_the_polished_plan_is_checked_against_the_limits(run):
+    """Within the planner's limits (DEMAND_SLACK, as the driftless plan); the same plan under a
+    friction margin a tenth of the default is named as exceeding friction."""
+    robot = run.robot
+    model = GravityModel(robot.planner_params, OFFSET)
+    ratio, text = gravity_excess(run.plan.plan, robot.time_limits(), model)
+    assert ratio <= 1.0 and text == ""
+    tight = robot.time_limits(TimingOptions(friction_margin=0.05))
+    ratio, text = gravity_excess(run.plan.plan, tight, model)
+    assert ratio > 1.0 and text.startswith("friction ")
 
 
 def test_a_goal_or_start_off_the_rest_set_is_a_clear_error(tmp_path, capsys):
