@@ -7,9 +7,9 @@ for the driftless model, played on that robot, misses its goal by centimetres (0
 
 Between two states of the rest set (``gravity.rest_attitude(d)``: the centre of mass straight
 below the centre, ψ, x and y free) the motion's shape is kept from the minimum-time planner and
-its last phase's rotor speeds are polished (:func:`polish_for_gravity`): Gauss-Newton with
+the rotor speeds of both its phases are polished (:func:`polish_for_gravity`): Gauss-Newton with
 min-norm steps on sine modes of both rotor pairs (the ends kept, so the rotors start and stop at
-rest), on the residual of the gravity model's end
+rest; the cruise's constant speeds kept), on the residual of the gravity model's end
 
 .. math:: r = (2\,\mathrm{vec}(q_g^{-1} ⊗ q(T)),\; (p(T) − p_g)/R,\; L(T)/J_{xx} · 1\,\mathrm{s}),
 
@@ -19,6 +19,12 @@ rotors stopped, ``L(T) = 0`` is rest (``ω = 0`` and, on the rest set, no torque
 (every phase, the cruise included) is integrated with the gravity model, by classical Runge-Kutta
 on a grid of at most :data:`STEP` that holds the knots (the rotor speeds are linear on every
 step, so the inputs are exact; the perturbations of the Jacobian in one batched integration).
+
+The rotors cannot change L, only gravity's impulse can, and it and the rotors' authority over it
+both scale with ``|d|``: removing L(T) needs a change of the attitude history of order 1 at any
+offset. The momentum is therefore removed in stages (:data:`CONTINUATION`), and a polished plan
+beyond the limits is polished again on the same path uniformly slower (:data:`SLOWDOWNS`):
+measured 2.0-3.3× the minimum-time plan's duration (docs/guide/gravity.md).
 
 The pieces of the plan are :class:`GravityPath`: their ``state(t)`` is that integration (a cubic
 Hermite interpolant of the nodes with the model's rates), so the plan's final state is the goal
@@ -51,7 +57,7 @@ from .motion import DEMAND_SLACK, _residuals
 from .posing import scaled_pose
 from .rotor_path import RotorPath
 
-#: Largest Runge-Kutta step [s] (the error is O(h⁴): 1 ms keeps the end within 1e-9 of DOP853).
+#: Largest Runge-Kutta step [s] (O(h⁴): the plans' ends are within 4.4e-11 of DOP853's, measured).
 STEP = 2e-3
 #: Sine modes per rotor pair on a polished phase; Gauss-Newton iterations; residual tolerance.
 MODES = 6
