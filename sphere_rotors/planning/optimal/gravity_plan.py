@@ -22,9 +22,9 @@ step, so the inputs are exact; the perturbations of the Jacobian in one batched 
 
 The rotors cannot change L, only gravity's impulse can, and it and the rotors' authority over it
 both scale with ``|d|``: removing L(T) needs a change of the attitude history of order 1 at any
-offset. The momentum is therefore removed in stages (:data:`CONTINUATION`), and a polished plan
-beyond the limits is polished again on the same path uniformly slower (:data:`SLOWDOWNS`):
-measured 2.0-3.3× the minimum-time plan's duration (docs/guide/gravity.md).
+offset. A polished plan beyond the limits is therefore polished again on the same path
+uniformly slower (:data:`SLOWDOWNS`): measured 2.0-3.3× the minimum-time plan's duration
+(docs/guide/gravity.md).
 
 The pieces of the plan are :class:`GravityPath`: their ``state(t)`` is that integration (a cubic
 Hermite interpolant of the nodes with the model's rates), so the plan's final state is the goal
@@ -61,17 +61,21 @@ from .rotor_path import RotorPath
 STEP = 2e-3
 #: Sine modes per rotor pair on a polished phase; Gauss-Newton iterations; residual tolerance.
 MODES = 6
-ITERATIONS = 20
+ITERATIONS = 40
 TOL = 1e-11
 #: Largest end residual the polish takes on (rad, R, rad/s).
 POLISH_MAX = 0.6
 #: The momentum residual's time: L(T)/J_xx is the shell's rate after the end; times 1 s, rad.
 MOMENTUM_TIME = 1.0
-#: The continuation's stages (fractions of the end momentum removed) and their tolerance.
-CONTINUATION = (0.25, 0.5, 0.75, 1.0)
-STAGE_TOL = 1e-6
 #: Uniform slow-downs of the driftless path tried when the polished plan breaks a limit.
-SLOWDOWNS = 4
+SLOWDOWNS = 5
+#: The demand the next slow-down aims at, and one close enough to stop (of the bound × slack).
+TARGET = 0.95
+CLOSE = 0.85
+#: A step that leaves more than this of the residual gets a new Jacobian (else Broyden's update).
+REFRESH = 0.5
+#: The Jacobian's Runge-Kutta step [s] (O(h⁴): its columns to about 1e-6 relative).
+JACOBIAN_STEP = 1e-2
 
 
 def _grid(knots: NDArray[np.float64], step: float = STEP) -> NDArray[np.float64]:
@@ -259,12 +263,13 @@ def _polish_legs(model: GravityModel, y0: NDArray, legs: list[tuple[str, NDArray
     ``free`` moved by sine modes (the ends kept), such that the gravity model's end is the goal
     at rest; the iterations and the final residual. None when it does not converge."""
     q_goal, p_goal = scaled_pose(goal, 1.0)
-    grids, offsets, t0 = [], [], 0.0
+    grids, coarse, offsets, t0 = [], [], [], 0.0
     for _, knots, _ in legs:
         grids.append(t0 + _grid(knots)[:-1])
+        coarse.append(t0 + _grid(knots, JACOBIAN_STEP)[:-1])
         offsets.append(t0)
         t0 += float(knots[-1])
-    t = np.concatenate([*grids, [t0]])
+    t, t_jac = np.concatenate([*grids, [t0]]), np.concatenate([*coarse, [t0]])
     bases = []
     for j in free:
         m = legs[j][1].size - 1
@@ -283,50 +288,38 @@ def _polish_legs(model: GravityModel, y0: NDArray, legs: list[tuple[str, NDArray
     knots_all = np.concatenate([o + k[:-1] for o, (_, k, _) in zip(offsets, legs, strict=True)]
                                + [[t0]])  # fmt: skip
 
-    def on_grid(sp: list[NDArray]) -> NDArray:  # -> (B, N, 2)
+    def on_grid(sp: list[NDArray], t: NDArray) -> NDArray:  # -> (B, N, 2)
         vals = np.concatenate([s[:, :-1] for s in sp] + [sp[-1][:, -1:]], axis=1)
         return np.stack([np.stack([np.interp(t, knots_all, v[:, k]) for k in range(2)], -1)
                          for v in vals])  # fmt: skip
 
     def ends(c: NDArray) -> NDArray:
-        q = on_grid(speeds_of(c))
         if c.shape[0] == 1:  # one history: the plain-float steps (10× faster than arrays)
-            return _rollout(model, t, q[0], y0)[-1:]
-        return _batch_end(model, t, q, y0)
+            return _rollout(model, t, on_grid(speeds_of(c), t)[0], y0)[-1:]
+        # The Jacobian's columns on the coarse grid (it steers the steps, the residual is fine)
+        return _batch_end(model, t_jac, on_grid(speeds_of(c), t_jac), y0)
 
     first = _end_residual(ends(np.zeros((1, nc))), q_goal, p_goal, model)[0]
     before = float(np.abs(first).max())
     if not before <= POLISH_MAX:
         return None, 0, before, before
-    c = np.zeros(nc)
-    total = 0
-    # Continuation on the end momentum: L(T) = (1 − λ) L₀ for growing λ, each stage from the
-    # last. The momentum needs an O(1) change of the attitude history (gravity's impulse and
-    # the rotors' authority over it both scale with |d|); one min-norm Newton path from the
-    # driftless plan wanders far beyond the limits, the continuation follows the small changes.
-    for lam in CONTINUATION:
-        target = np.concatenate([np.zeros(5), (1.0 - lam) * first[5:]])
-
-        def res(c: NDArray, target: NDArray = target) -> NDArray:
-            return _end_residual(ends(c), q_goal, p_goal, model) - target
-
-        r = res(c[None])[0]
-        jac = None
-        for _ in range(ITERATIONS):
-            if np.abs(r).max() <= (TOL if lam == 1.0 else STAGE_TOL):
-                break
-            total += 1
-            if jac is None:
-                eps = 1e-5
-                jac = ((res(c + eps * np.eye(nc)) - r) / eps).T
-            step = np.linalg.lstsq(jac, -r, rcond=None)[0]
-            step *= min(1.0, 10.0 / max(float(np.abs(step).max()), 1e-300))  # a trust region
-            r_new = res((c + step)[None])[0]
-            if not np.all(np.isfinite(r_new)):
-                return None, total, math.inf, before
-            if np.abs(r_new).max() > 0.1 * np.abs(r).max():
-                jac = None  # a chord step that contracted slowly: refresh the Jacobian
-            c, r = c + step, r_new
+    c, r, jac, total = np.zeros(nc), first, None, 0
+    while total < ITERATIONS and not np.abs(r).max() <= TOL:
+        total += 1
+        if jac is None:
+            eps = 1e-5
+            base = _end_residual(ends(np.vstack([c, c + eps * np.eye(nc)])), q_goal, p_goal, model)
+            jac = ((base[1:] - base[0]) / eps).T
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        step *= min(1.0, 10.0 / max(float(np.abs(step).max()), 1e-300))  # a trust region
+        r_new = _end_residual(ends((c + step)[None]), q_goal, p_goal, model)[0]
+        if not np.all(np.isfinite(r_new)):
+            return None, total, math.inf, before
+        if np.abs(r_new).max() > REFRESH * np.abs(r).max():
+            jac = None  # a step that contracted slowly: a new Jacobian
+        else:  # Broyden's rank-one update along the step's secant
+            jac = jac + np.outer(r_new - r - jac @ step, step) / float(step @ step)
+        c, r = c + step, r_new
     ok = np.abs(r).max() <= TOL
     out = [s[0] for s in speeds_of(c[None])] if ok else None
     return out, total, float(np.abs(r).max()), before
@@ -388,15 +381,27 @@ def polish_for_gravity(plan: Plan, goal: ArrayLike, model: GravityModel,
     if not legs:
         return GravityPolish(plan, "an empty plan: nothing to polish", 0.0, 0.0, 0, 0.0, 1.0)
     goal = np.asarray(goal, dtype=float)
-    scale, tried = 1.0, []
+    scale, tried, best, last = 1.0, [], None, None
     for _ in range(SLOWDOWNS):
         result, ratio = _polished(plan, legs, goal, model, limits, scale)
         tried.append(f"{scale:.3g}")
-        if result.plan is not None or not (math.isfinite(ratio) and ratio > 1.0):
-            return result
-        # The same path slower: every acceleration demand falls as 1/s², and the momentum to
-        # remove grows as s while the authority over it does too (both are gravity's impulse).
-        scale *= 1.05 * math.sqrt(ratio)
+        if result.plan is not None:
+            best = result
+            if not 0.0 < ratio < CLOSE:
+                break
+        elif not (math.isfinite(ratio) and ratio > 1.0):
+            break  # the polish did not converge: no time scale is the cure
+        # The next scale from demand ∝ s^−p (the same path slower: an acceleration demand
+        # falls as 1/s², and the shape the polish needs changes with s): p from the last two
+        # scales, 2 at first, towards TARGET of the bound.
+        p = 2.0
+        if last is not None and scale != last[0]:
+            p = max(1.0, -math.log(ratio / last[1]) / math.log(scale / last[0]))
+        last, scale = (scale, ratio), scale * (ratio / TARGET) ** (1.0 / p)
+        if best is not None and scale >= best.time_scale:
+            break
+    if best is not None:
+        return replace(best, message=f"{best.message} (time scales tried: {', '.join(tried)})")
     return replace(result, message=f"{result.message} (time scales tried: {', '.join(tried)})")
 
 
