@@ -23,7 +23,7 @@ step, so the inputs are exact; the perturbations of the Jacobian in one batched 
 The rotors cannot change L, only gravity's impulse can, and it and the rotors' authority over it
 both scale with ``|d|``: removing L(T) needs a change of the attitude history of order 1 at any
 offset. A polished plan beyond the limits is therefore polished again on the same path
-uniformly slower (:data:`SLOWDOWNS`): measured 2.0-3.3× the minimum-time plan's duration
+uniformly slower (:data:`SLOWDOWNS`): measured 1.4-3.6× the minimum-time plan's duration
 (docs/guide/gravity.md).
 
 The pieces of the plan are :class:`GravityPath`: their ``state(t)`` is that integration (a cubic
