@@ -14,6 +14,7 @@ from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.planning.gravity import rest_attitude
 from sphere_rotors.planning.gravity_model import GravityModel
 from sphere_rotors.planning.methods import plan_by_method
+from sphere_rotors.planning.optimal import gravity_plan
 from sphere_rotors.planning.optimal.gravity_plan import (
     GravityPath,
     dop853_end,
@@ -21,6 +22,7 @@ from sphere_rotors.planning.optimal.gravity_plan import (
     plan_with_gravity,
 )
 from sphere_rotors.planning.params import ParameterError
+from sphere_rotors.planning.replay import replay_export
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.planning.timing.options import TimingOptions
 from sphere_rotors.simulation.mjcf import ModelError
@@ -84,6 +86,29 @@ def test_the_polished_plan_is_checked_against_the_limits(run):
     tight = robot.time_limits(TimingOptions(friction_margin=0.05))
     ratio, text = gravity_excess(run.plan.plan, tight, model)
     assert ratio > 1.0 and text.startswith("friction ")
+
+
+def test_a_polished_plan_beyond_the_limits_is_not_converged(monkeypatch):
+    """With no slow-down allowed and a friction margin a tenth of the default, the polished plan
+    breaks the friction cone: the result is failed, naming the limit, never converged."""
+    monkeypatch.setattr(gravity_plan, "SLOWDOWNS", 1)
+    robot = robot_for(_scenario())
+    tight = robot.time_limits(TimingOptions(friction_margin=0.05))
+    result = plan_by_method(START, GOAL, robot.planner_params, limits=tight)
+    assert result.converged and result.method == "optimal"
+    out = plan_with_gravity(result, GravityModel(robot.planner_params, OFFSET), tight)
+    assert not out.converged and out.status.value == "failed"
+    assert "exceeds the limits (friction" in out.message
+    assert "time scales tried: 1" in out.message
+
+
+@pytest.mark.slow
+def test_the_exact_export_names_the_gravity_model(run):
+    export = replay_export(run.plan)
+    assert export["model"].startswith("the gravity model") and "com_offset" in export["model"]
+    pieces = [p for seg in export["segments"] for p in seg["pieces"]]
+    assert pieces and all(p["type"] == "rotor_speeds" for p in pieces)
+    assert export["final_state"] == pytest.approx(GOAL, abs=1e-9)
 
 
 def test_a_goal_or_start_off_the_rest_set_is_a_clear_error(tmp_path, capsys):
