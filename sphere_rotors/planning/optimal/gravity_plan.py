@@ -261,7 +261,8 @@ def _polish_legs(model: GravityModel, y0: NDArray, legs: list[tuple[str, NDArray
                  free: list[int], goal: NDArray, scale: float) -> tuple[list | None, int, float, float]:  # fmt: skip
     """Speeds of ``legs`` (integrated in order from ``y0``) with the interior knots of the legs
     ``free`` moved by sine modes (the ends kept), such that the gravity model's end is the goal
-    at rest; the iterations and the final residual. None when it does not converge."""
+    at rest (None when it does not converge), the iterations, and the largest end residual after
+    and before the polish."""
     q_goal, p_goal = scaled_pose(goal, 1.0)
     grids, coarse, offsets, t0 = [], [], [], 0.0
     for _, knots, _ in legs:
