@@ -141,6 +141,8 @@ def test_the_closed_loop_and_a_time_scale_with_an_offset_are_refused():
                          "simulation": {"time_scale": 2.0}})  # fmt: skip
     with pytest.raises(ModelError, match="time_scale"):
         robot_for(sc)
+    with pytest.raises(ModelError, match="time_scale 2; a plan with an offset"):
+        run_pipeline(_scenario(), time_scale=2.0)  # play --time-scale: refused before planning
 
 
 def test_without_an_offset_the_plan_is_the_driftless_one():

@@ -306,17 +306,22 @@ def _check_offset_scenario(scenario: Scenario) -> None:
     """A ``[robot] com_offset`` is planned with the gravity model (issue 34) between states at
     rest only, open loop, at the plan's own timing; anything else is refused, naming why."""
     r, s = scenario.robot, scenario.simulation
-    offset = list(r.com_offset)
     for name, state in (("goal", scenario.goal), ("start", scenario.start)):
         if why := off_rest_set(name, state, r.com_offset):
             raise ModelError(why)
     if s.closed_loop:
-        raise ModelError(f"[robot] com_offset = {offset} m: the closed loop's feedback does not "
+        raise ModelError(f"[robot] com_offset = {list(r.com_offset)} m: the closed loop's feedback does not "
                          "model the offset yet; only the open loop is planned with it")  # fmt: skip
-    if s.time_scale is not None and s.time_scale != 1.0:
-        raise ModelError(f"[robot] com_offset = {offset} m: [simulation] time_scale = "
-                         f"{s.time_scale:g}; a plan with an offset is exact at its own timing "
-                         "only (gravity acts in real time), so it must be 1 or unset")  # fmt: skip
+    _offset_time_scale(r.com_offset, s.time_scale)
+
+
+def _offset_time_scale(offset: tuple[float, float, float], scale: float | None) -> None:
+    """A time scale other than 1 (or unset) is refused with an offset: gravity acts in real
+    time, so the gravity plan is exact at its own timing only (a re-timing would break it)."""
+    if scale is not None and scale != 1.0:
+        raise ModelError(f"[robot] com_offset = {list(offset)} m: time_scale {scale:g}; a plan "
+                         "with an offset is exact at its own timing only (gravity acts in real "
+                         "time), so it must be 1 or unset")  # fmt: skip
 
 
 def plan_scenario(scenario: Scenario, params: RobotParams, limits: TimeLimits | None) -> PlanResult:
@@ -434,13 +439,14 @@ def run_pipeline(
     seed = faults.noise_seed(scenario.name)
     say(f"robot     {parameter_note(scenario, robot.planner_params)}")
     limits = robot.time_limits(timing)
+    if any(scenario.robot.com_offset):  # the gravity plan is exact at its own timing only
+        _offset_time_scale(scenario.robot.com_offset, time_scale)
+        time_scale = 1.0
     with _timed(timings, "planning"):
         result = plan_scenario(scenario, robot.planner_params, limits)
     say(f"plan      {plan_line(result)}")
 
     scale = time_scale if time_scale is not None else sim.time_scale
-    if scale is None and any(scenario.robot.com_offset):
-        scale = 1.0  # the gravity plan is exact at its own timing (a re-timing would break it)
     step = None if progress is None else (lambda done, total: progress("playback", done, total))
     with _timed(timings, "playback"):
         if faults.nominal:
