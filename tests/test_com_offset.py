@@ -150,10 +150,9 @@ def test_the_plant_carries_the_offset_and_keeps_k_and_c():
 
 
 @pytest.mark.parametrize("command", ["plan", "play"])
-def test_a_valid_offset_is_refused_until_the_planner_models_it(tmp_path, capsys, command):
-    """The planner's model has no gravity torque yet: a plan for the balanced robot would be
-    played and judged on an unbalanced one (or planned ignoring the offset), so a run with a
-    non-zero [robot] com_offset is exit 2, naming the option and the plant fault to use."""
+def test_an_offset_with_a_goal_off_its_rest_set_is_refused(tmp_path, capsys, command):
+    """The planner models a [robot] com_offset between states at rest only (test_gravity_plan.py):
+    a goal off the rest set is exit 2, naming the option and the plant fault to use."""
     f = tmp_path / "offset.toml"
     f.write_text("start = [0, 0, 0, 0, 0]\ngoal = [0, 0, 0, 0.2, 0]\n[robot]\n"
                  "com_offset = [0.001, 0, 0]\n")  # fmt: skip
