@@ -27,6 +27,7 @@ from sphere_rotors.batch.store import read_results
 #: A failed check's clause (of the row's ``cause``) → the gate it belongs to, first match wins.
 GATES = (
     ("plan budget exhausted", "plan budget (max_replans)"),
+    ("no progress in", "stall (stall_plans)"),
     ("hold", "hold"),
     ("error to the goal", "goal"),
     ("error to plan", "tracking"),

@@ -98,6 +98,13 @@ class FeedbackOptions(Options):
     hold_time : float
         After a converged loop, the robot keeps station at the goal this long under the same
         faults (:mod:`~sphere_rotors.simulation.hold`); the verdict covers the hold [s].
+    stall_plans : int
+        The stop loop fails fast: it ends, failed, when this many plans of its final approach in
+        a row began no nearer the goal than 0.9 × the best before them, or, in its receding
+        phase, four times as many minimum-time plans brought neither the time to go below its best
+        nor the error below 0.9 × its best ("the loop cycles or diverges";
+        :func:`~sphere_rotors.simulation.closed_loop.stalled`). 0: only ``max_replans`` ends
+        it.
     momentum_gain : float
         The stop loop's momentum feedback: per update, this share of the difference between the
         measured momentum about the contact point (gyro and encoders) and the one the rotors
@@ -141,6 +148,9 @@ class FeedbackOptions(Options):
     settle_time: float = option(0.1, unit="s", ge=0.0, le=10.0, help="rest after every stretch")
     correction_tol: float = option(0.5, ge=1e-3, le=1.0, help="planner tol / goal tolerance")
     max_replans: int = option(1000, ge=1, le=100_000, help="largest number of plans (stop loop)")
+    stall_plans: int = option(10, ge=0, le=100_000,
+                              help="end the stop loop after this many plans without progress "
+                                   "(0: never)")  # fmt: skip
     loop: str = option("stop", choices=("stop", "realtime"),
                        help="the real-time controller, or the stop-and-replan loop")  # fmt: skip
     replan_period: float = option(0.1, unit="s", ge=0.01, le=10.0,

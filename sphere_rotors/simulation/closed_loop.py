@@ -50,8 +50,9 @@ State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -66,7 +67,7 @@ from ..planning.state import check_state, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
 from ..planning.trivial import south_pole_image
-from .checks import check_run
+from .checks import check_run, gate_run
 from .deviation_rate import DeviationRate
 from .loop_result import FeedbackResult
 from .plant import PlantRun
@@ -123,6 +124,10 @@ APPROACH = 0.03
 #: With ``stall``: the plans of a window must bring the error to the goal below this × the best
 #: before them, or the loop fails (it cycles or diverges).
 STALL_PROGRESS = 0.9
+#: The receding phase's stall window, as a multiple of the final approach's (:func:`stalled`):
+#: robustness case 33 cycled for 35 minimum-time plans (time to go 1.6-1.7 s, error 0.17-0.22)
+#: before it left the cycle and converged; at 2 and 3 the rule would have ended it.
+RECEDING_WINDOW = 4
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
@@ -250,6 +255,25 @@ def _max_error(a: ArrayLike, b: ArrayLike) -> float:
     return float(np.abs(wrapped_difference(a, b)).max())
 
 
+class PlanStart(NamedTuple):
+    """Where one plan of the loop began.
+
+    Attributes
+    ----------
+    error : float
+        The error to the goal there (largest coordinate of the estimate's) [rad, m].
+    planned : float
+        The plan's own duration (nominal time) [s]: for a minimum-time plan to the goal, the
+        time still to go.
+    receding : bool
+        Made in the receding phase (minimum-time plans to the goal), not the final approach.
+    """
+
+    error: float
+    planned: float
+    receding: bool
+
+
 class _Loop:
     """The state of one closed-loop run."""
 
@@ -341,7 +365,7 @@ def steer_receding(
     timing: TimingOptions | None = None,
     time_scale: float | None = None,
     resume: Playback | None = None,
-    stall: int = 0,
+    stall: int | None = None,
 ) -> FeedbackResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal``: plan, track, measure,
     re-plan (see the module docstring).
@@ -373,12 +397,12 @@ def steer_receding(
         The run so far (the real-time loop's, :mod:`~sphere_rotors.simulation.realtime`): the
         plant is not reset, ``start`` is the estimate where it stopped, and the result's run
         begins with ``resume``.
-    stall : int
-        With ``stall`` > 0, a loop whose error to the goal at the start of its last ``stall``
-        plans came no lower than :data:`STALL_PROGRESS` × its best before them fails there
-        (it cycles or diverges); 0: only the plan budget ends it.
+    stall : int, optional
+        The stall window (:func:`stalled`; default ``options.stall_plans``; 0: only the plan
+        budget ends the loop).
     """
     o = options or FeedbackOptions()
+    stall = o.stall_plans if stall is None else stall
     bars = GateOptions() if gates is None else gates
     tolerance = bars.tolerance
     xs, xg = check_state("start", start), check_state("goal", goal)
@@ -391,6 +415,7 @@ def steer_receding(
         loop.playbacks.append(resume)
     x = xs.copy()
     budget = o.step_margin * o.tracking_tolerance
+    stretch_bars = _run_bars(bars, o)
     rule = plan_rule = StepRule((o.initial_step, o.initial_step))
     plans = 0
     logs: list[StretchLog] = []
@@ -401,7 +426,7 @@ def steer_receding(
     # Receding loop: the plant's deviation per unit of planned motion (measured).
     per_motion = DeviationRate.of(budget, o.tracking_tolerance)
     untimed = 0  # receding loop: consecutive stretches that could not be timed
-    begun: list[float] = []  # the error to the goal at the start of every plan
+    starts: list[PlanStart] = []  # where every plan began (the stall rule's record)
     # With a hold: the yaw rate (measured once, where the loop first reaches the goal) and ψ at
     # the drift's centre, the plans' goal.
     hold, rate, tested, centre = o.hold_time, 0.0, False, xg
@@ -427,15 +452,7 @@ def steer_receding(
             if plans >= o.max_replans:
                 status, message = Status.MAX_ITERATIONS, f"plan budget exhausted ({plans} plans)"
                 break
-            begun.append(_max_error(x, centre))
-            if stall and len(begun) > stall:
-                best, recent = min(begun[:-stall]), begun[-stall:]
-                if min(recent) > STALL_PROGRESS * best:
-                    status = Status.FAILED
-                    message = (f"no progress in {stall} plans: the error to the goal stayed in "
-                               f"[{min(recent):.3g}, {max(recent):.3g}], best before "
-                               f"{best:.3g} (the loop cycles or diverges)")  # fmt: skip
-                    break
+            begun = _max_error(x, centre)
             # A plan that moved nothing the goal needs (the rule aimed within the planner's tol):
             # the final correction aims at the goal itself.
             stuck = bool(logs) and logs[-1].step < tol
@@ -465,6 +482,11 @@ def steer_receding(
                 used = fallback if steer and fallback is not None else planner
                 aimed, result = _plan_towards(used, rule, *towards[:-1], True)
             plans += 1
+            starts.append(PlanStart(begun, float(result.plan.duration), receding))
+            why = stalled(starts, stall)
+            if why is not None:
+                status, message = Status.FAILED, why
+                break
             plan, seg, plan_rule = result.plan, 0, rule
             if result.method == "optimal":  # executed a few parts at a time
                 plan = SplitPlan(plan, PART)  # its parts integrated as they are run
@@ -519,6 +541,14 @@ def steer_receding(
             measured=tuple(map(float, x)), deviation=dev, worst=worst,
             step=_max_error(predicted, sp.start), rule=plan_rule, saturated=sat,
         ))  # fmt: skip
+        # A gate the verdict applies to the whole run, failed within this stretch (a slip, the
+        # friction binding, contact lost, the plan lost): the run has failed; it ends here.
+        early = gate_run(pb, run.plant, stretch_bars)
+        if not early.passed:
+            status = Status.FAILED
+            message = (f"stretch {len(logs)} (plan {plans}): {'; '.join(early.brief)} "
+                       "(a gate failed: the run ends at once)")  # fmt: skip
+            break
         rule = rule.after({g.part for g in sp.segments}, np.asarray(sp.start), predicted, x,
                           worst, budget, RULE_FLOOR * tol)  # fmt: skip
         stale = aimed is not centre and _changed(plan_rule, rule)
@@ -534,7 +564,9 @@ def steer_receding(
             plan = None  # finished, off the plan, or the steps should change: re-plan
         else:
             seg = j
-    return _result(loop, xs, xg, x, status, message, plans, logs, bars)
+    return replace(
+        _result(loop, xs, xg, x, status, message, plans, logs, bars), progress=tuple(starts)
+    )
 
 
 def _plan_towards(planner: Planner, aim: StepRule, x: NDArray[np.float64],
@@ -563,6 +595,56 @@ def _changed(a: StepRule, b: StepRule) -> bool:
     return any(not 1.0 / RESCALE < q / p < RESCALE for p, q in pairs)
 
 
+def stalled(starts: Sequence[PlanStart], window: int) -> str | None:
+    """Why a loop whose plans began at ``starts`` (in order) cycles or diverges, or None
+    (``window`` 0: never).
+
+    Each phase of the loop is judged on its own plans. The final approach has stalled when its
+    last ``window`` plans all began above :data:`STALL_PROGRESS` × the best error to the goal
+    before them. The receding phase's minimum-time plans go to the goal, so their duration is
+    the time still to go, and the error to the goal rises and falls along a minimum-time path:
+    it has stalled when, over its last ``RECEDING_WINDOW × window`` plans, neither was the time
+    to go ever shorter than the shortest before them nor the error ever at most
+    :data:`STALL_PROGRESS` × the best before them. The longer window is for the optimiser's local
+    optima: from one re-plan to the next the time to go jumps by up to 3× (robustness case 11,
+    1.37 s then 4.23 s), and a run may cycle for 35 plans and then converge (case 33,
+    :data:`RECEDING_WINDOW`). The error is for a wrong model, under which the time to go stays level
+    while the error falls (``make closed-loop``'s k × 0.5 on μ 0.5: 2.0-2.6 s over 30 plans that
+    took the error from 1.5 to 0.8).
+    """
+    if window <= 0 or not starts:
+        return None
+    receding = starts[-1].receding
+    phase: list[PlanStart] = []
+    for p in reversed(starts):
+        if p.receding != receding:
+            break
+        phase.append(p)
+    phase.reverse()
+    w = window * RECEDING_WINDOW if receding else window
+    if len(phase) <= w:
+        return None
+    errors = [p.error for p in phase]
+    best, recent = min(errors[:-w]), errors[-w:]
+    if min(recent) <= STALL_PROGRESS * best:
+        return None
+    times = [p.planned for p in phase]
+    if receding and min(times[-w:]) < min(times[:-w]):
+        return None
+    what = (f"the planned time to the goal stayed in [{min(times[-w:]):.3g}, "
+            f"{max(times[-w:]):.3g}] s (best before {min(times[:-w]):.3g} s) and "
+            if receding else "")  # fmt: skip
+    return (f"no progress in {w} plans: {what}the error to the goal stayed in "
+            f"[{min(recent):.3g}, {max(recent):.3g}] (best before {best:.3g}; the loop cycles "
+            "or diverges)")  # fmt: skip
+
+
+def _run_bars(bars: GateOptions, options: FeedbackOptions) -> GateOptions:
+    """The closed loop's gates: the tracking gate at ``tracking_tolerance``, the actuator force
+    measured but not gated (see :func:`_result`)."""
+    return replace(bars, run_tolerance=options.tracking_tolerance, force_gate=1.0)
+
+
 def _result(loop: _Loop, xs, xg, x, status, message, plans, logs,
             bars: GateOptions) -> FeedbackResult:  # fmt: skip
     run, o = loop.run, loop.options
@@ -576,7 +658,7 @@ def _result(loop: _Loop, xs, xg, x, status, message, plans, logs,
     # judges the outcome; open loop, a clamp means the plan was not followed, and there the gate
     # stays. force_gate = 1 says so: the measured force is clamped to the forcerange, so at 1 the
     # gate never fails (it is not a check here).
-    checks = check_run(pb, plant, replace(bars, run_tolerance=o.tracking_tolerance, force_gate=1.0))
+    checks = check_run(pb, plant, _run_bars(bars, o))
     tolerance = bars.tolerance
     gates = checks.gates
     if not pb.ok and status is not Status.FAILED:

@@ -82,6 +82,11 @@ class FeedbackResult(Outcome):
     com_offset : OffsetEstimate or None
         With a hold: the centre-of-mass offset estimated from it, beside the plant's true one
         (:mod:`~sphere_rotors.simulation.com_estimate`); None without a hold.
+    progress : tuple of PlanStart
+        Where each of the stop-and-replan loop's plans began, in order: the error to the goal,
+        the plan's duration and the loop's phase
+        (:class:`~sphere_rotors.simulation.closed_loop.PlanStart`; empty for the real-time
+        loop's own plans).
     """
 
     iterations: dict
@@ -101,6 +106,7 @@ class FeedbackResult(Outcome):
     hold_message: str = ""
     estimate_margin: float = 0.0
     com_offset: OffsetEstimate | None = field(default=None, repr=False)
+    progress: tuple = field(default=(), repr=False)
 
     @property
     def verdict_tolerance(self) -> float:

@@ -54,10 +54,6 @@ from .trace import Trace
 
 #: The run is cut at this many times the open-loop time plus :data:`TIME_EXTRA` [s].
 TIME_FACTOR, TIME_EXTRA = 3.0, 10.0
-#: The final approach fails when this many plans in a row make no progress to the goal (a
-#: correction of a small heading error rolls a loop of about its square root: robustness case
-#: 0 went 0.003 → 0.14 → converged within 25 corrections).
-STALL_PLANS = 20
 #: The final approach plans with the model fitted to the motion (``adapt_model``) when its k
 #: or c is this far (relative) from the planner's: the stop-and-replan loop's step rules
 #: steer errors within the robustness campaign's ± 15 % on the planner's model (case 0, 7 %
@@ -204,7 +200,7 @@ def steer_realtime(
 
         rest = steer_receding(est, xg, charged, nominal, run, o, gates=bars,
                               planner_tol=planner_tol, timing=tim, time_scale=time_scale,
-                              resume=pb, stall=STALL_PLANS)  # fmt: skip
+                              resume=pb)  # fmt: skip
         approach = rest.iterations["plans"]
         return RealtimeResult.of(rest, **timed, controller_cpu=ctrl.cpu_seconds + cpu[0],
                        corrections=approach,
