@@ -54,6 +54,12 @@ from .trace import Trace
 
 #: The run is cut at this many times the open-loop time plus :data:`TIME_EXTRA` [s].
 TIME_FACTOR, TIME_EXTRA = 3.0, 10.0
+#: The final approach's stall window (``steer_receding(stall=)``, twice ``stall_plans``'s default):
+#: handed over at rest near the goal after a brake, its first step-capped corrections may move
+#: away before they converge (robustness case 0: 0.003 → 0.14 → converged within 25
+#: corrections). At the stop loop's 10, cases 0 and 2 of the real-time campaign, which pass at
+#: 20, ended "no progress in 10 plans".
+STALL_PLANS = 20
 #: The final approach plans with the model fitted to the motion (``adapt_model``) when its k
 #: or c is this far (relative) from the planner's: the stop-and-replan loop's step rules
 #: steer errors within the robustness campaign's ± 15 % on the planner's model (case 0, 7 %
@@ -200,7 +206,7 @@ def steer_realtime(
 
         rest = steer_receding(est, xg, charged, nominal, run, o, gates=bars,
                               planner_tol=planner_tol, timing=tim, time_scale=time_scale,
-                              resume=pb)  # fmt: skip
+                              resume=pb, stall=STALL_PLANS)  # fmt: skip
         approach = rest.iterations["plans"]
         return RealtimeResult.of(rest, **timed, controller_cpu=ctrl.cpu_seconds + cpu[0],
                        corrections=approach,
