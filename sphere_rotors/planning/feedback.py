@@ -101,7 +101,7 @@ class FeedbackOptions(Options):
     stall_plans : int
         The stop loop fails fast: it ends, failed, when this many plans of its final approach in
         a row began no nearer the goal than 0.9 × the best before them, or, in its receding
-        phase, four times as many minimum-time plans brought neither the time to go below its best
+        phase, six times as many minimum-time plans brought neither the time to go below its best
         nor the error below 0.9 × its best ("the loop cycles or diverges";
         :func:`~sphere_rotors.simulation.closed_loop.stalled`). 0: only ``max_replans`` ends
         it.

@@ -126,8 +126,9 @@ APPROACH = 0.03
 STALL_PROGRESS = 0.9
 #: The receding phase's stall window, as a multiple of the final approach's (:func:`stalled`):
 #: robustness case 33 cycled for 35 minimum-time plans (time to go 1.6-1.7 s, error 0.17-0.22)
-#: before it left the cycle and converged; at 2 and 3 the rule would have ended it.
-RECEDING_WINDOW = 4
+#: before it left the cycle and converged (at 2 and 3 the rule would have ended it; the next
+#: longest of 51 passing runs needed 13 plans, the final approaches at most 4).
+RECEDING_WINDOW = 6
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
