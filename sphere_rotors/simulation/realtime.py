@@ -54,9 +54,11 @@ from .trace import Trace
 
 #: The run is cut at this many times the open-loop time plus :data:`TIME_EXTRA` [s].
 TIME_FACTOR, TIME_EXTRA = 3.0, 10.0
-#: The final approach fails when this many plans in a row make no progress to the goal (a
-#: correction of a small heading error rolls a loop of about its square root: robustness case
-#: 0 went 0.003 → 0.14 → converged within 25 corrections).
+#: The final approach's stall window (``steer_receding(stall=)``, twice ``stall_plans``'s default):
+#: handed over at rest near the goal after a brake, its first step-capped corrections may move
+#: away before they converge (robustness case 0: 0.003 → 0.14 → converged within 25
+#: corrections). At the stop loop's 10, cases 0 and 2 of the real-time campaign, which pass at
+#: 20, ended "no progress in 10 plans".
 STALL_PLANS = 20
 #: The final approach plans with the model fitted to the motion (``adapt_model``) when its k
 #: or c is this far (relative) from the planner's: the stop-and-replan loop's step rules
