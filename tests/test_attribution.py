@@ -16,6 +16,7 @@ from sphere_rotors.batch.rows import COLUMNS
 from sphere_rotors.batch.spec import load_spec
 from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.planning.schema import options_of
+from sphere_rotors.planning.status import Status
 from sphere_rotors.simulation.attribution import (
     GATES,
     NOMINAL,
@@ -132,13 +133,15 @@ def test_a_campaign_row_names_the_com_offset_and_not_the_noise():
 def test_when_no_removal_helps_the_nominal_run_says_it_is_not_the_faults():
     sc = parse_scenario(GATE_CASE)
     run = run_pipeline(sc)
-    gates = failed_gates(run)
-    assert not run.passed and [g.gate for g in gates] == ["friction"]
-    assert gates[0].figure.endswith("> 0.001")
+    gates = {g.gate: g.figure for g in failed_gates(run)}
+    # The friction gate fails at the first stretch, which ends the run there (fail fast), off
+    # its goal: the goal and the friction gate.
+    assert not run.passed and list(gates) == ["goal", "friction"], gates
+    assert gates["friction"].endswith("> 0.001")
     a = attribute(sc, run)
     assert [t.group for t in a.trials] == ["estimate"] and not a.trials[0].passed
     assert a.culprits == () and a.nominal is not None and a.nominal.group == NOMINAL
-    assert not a.nominal.passed and a.nominal.gates[0].gate == "friction"
+    assert not a.nominal.passed and "friction" in {g.gate for g in a.nominal.gates}
     assert "no single fault" in a.line() and "not the faults" in a.line()
     assert a.gate in GATES
     assert math.isclose(a.cpu_seconds, a.trials[0].cpu_seconds)
@@ -217,3 +220,34 @@ def test_campaign_attribute_fills_the_new_failed_rows_and_resume_stays_exact(tmp
     assert rows[1]["attribution_gate"] == "friction" and rows[1]["attribution_passes_without"] == ""
     assert "no single fault: still fails without each of friction (mu 0.8)" in line
     assert "not the faults" in line
+
+
+@pytest.mark.parametrize(
+    ("status", "message", "gates_passed", "expected"),
+    [
+        (Status.MAX_ITERATIONS, "plan budget exhausted (100 plans)", False,
+         [("plan budget", "100 plans")]),
+        (Status.FAILED, "no progress in 10 plans: the error to the goal stayed in [1, 2]", False,
+         [("no progress", "in 10 plans")]),
+        (Status.FAILED, "trivial_start 0, heading 0: time plan no timing of the path satisfies "
+         "the robot's limits: friction binds", True, [("timing", "friction binds")]),
+        (Status.FAILED, "plan 4: no motion (converged)", True, [("no motion", "")]),
+        # The fail-fast rule's gate is the whole run's gate too: it is named there, once.
+        (Status.FAILED, "stretch 3 (plan 2): slip 2e-3 m/s > 1e-4 m/s (a gate failed: the run "
+         "ends at once)", False, []),
+        (Status.FAILED, "unstable simulation: mjWARN_BADQACC", True,
+         [("playback", "unstable simulation: mjWARN_BADQACC")]),
+    ],
+)  # fmt: skip
+def test_how_a_loop_ended_is_named_from_its_status_and_the_messages_fixed_words(
+    status, message, gates_passed, expected
+):
+    from types import SimpleNamespace
+
+    from sphere_rotors.simulation.attribution import _loop_ending
+
+    cl = SimpleNamespace(converged=False, status=status, message=message,
+                         iterations={"plans": 100}, gates=SimpleNamespace(passed=gates_passed))  # fmt: skip
+    got = [(g.gate, g.figure) for g in _loop_ending(cl)]
+    assert got == expected
+    assert all(g in GATES for g, _ in got)

@@ -40,6 +40,7 @@ GATES: dict[str, str] = {
     "timing": "a stretch could not be timed within the robot's limits (friction binds, ...)",
     "no motion": "a plan of the closed loop moved nothing",
     "playback": "a MuJoCo playback failed (unstable, command range, saturated)",
+    "stretch gate": "a gate failed within a stretch, with the stretch's own bars (fail fast)",
     "plan": "the open loop's plan did not converge",
     "limits": "the open loop's plan asked more than a limit of the robot",
     "goal": "the true state ended beyond the goal's bar",
@@ -51,6 +52,9 @@ GATES: dict[str, str] = {
     "correction": "a tracked run's LQR correction exceeded the correction gate",
     "checks": "the open loop's other checks (final error to plan, fidelity)",
 }
+#: How the stop loop's message ends when a gate failed within a stretch and ended the run
+#: (:func:`~sphere_rotors.simulation.closed_loop.steer_receding`'s fail-fast rule).
+FAIL_FAST = "(a gate failed: the run ends at once)"
 #: The trial without any fault (its ``group``).
 NOMINAL = "all faults"
 
@@ -92,8 +96,9 @@ def _gate_failures(g: GateReport, R: float) -> list[GateFailure]:
 
 def _loop_ending(cl: FeedbackResult) -> list[GateFailure]:
     """How a loop that did not converge ended. The stop loop's failures carry their kind only in
-    their message (its fixed opening words, :func:`~sphere_rotors.simulation.closed_loop.
-    steer_receding`)."""
+    their message (its fixed words, :func:`~sphere_rotors.simulation.closed_loop.
+    steer_receding`); a gate that ended the run within a stretch is named with the whole run's
+    gates."""
     if cl.converged:
         return []
     if cl.status is Status.MAX_ITERATIONS:
@@ -103,6 +108,8 @@ def _loop_ending(cl: FeedbackResult) -> list[GateFailure]:
             what = f"{cl.duration:.3g} s"
         return [GateFailure("plan budget", what)]
     msg = cl.message
+    if msg.endswith(FAIL_FAST):  # a gate of the whole run, failed within a stretch: named below
+        return [] if not cl.gates.passed else [GateFailure("stretch gate", msg[:60])]
     if msg.startswith("no progress"):
         return [GateFailure("no progress", msg.split(":")[0].removeprefix("no progress ").strip())]
     if ": time plan " in msg:
