@@ -135,8 +135,8 @@ def test_when_no_removal_helps_the_nominal_run_says_it_is_not_the_faults():
     run = run_pipeline(sc)
     gates = {g.gate: g.figure for g in failed_gates(run)}
     # The friction gate fails at the first stretch, which ends the run there (fail fast), off
-    # its goal: the goal and the friction gate.
-    assert not run.passed and list(gates) == ["goal", "friction"], gates
+    # its goal: the friction gate first, then the goal.
+    assert not run.passed and list(gates) == ["friction", "goal"], gates
     assert gates["friction"].endswith("> 0.001")
     a = attribute(sc, run)
     assert [t.group for t in a.trials] == ["estimate"] and not a.trials[0].passed

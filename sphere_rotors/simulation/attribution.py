@@ -121,7 +121,8 @@ def _loop_ending(cl: FeedbackResult) -> list[GateFailure]:
 
 
 def failed_gates(result: PipelineResult) -> tuple[GateFailure, ...]:
-    """The gates ``result`` failed, in :data:`GATES`' order (empty: it passed), from its fields.
+    """The gates ``result`` failed, in :data:`GATES`' order (empty: it passed), from its fields;
+    a gate that ended the closed loop within a stretch (fail fast) comes before the goal.
 
     A closed loop is judged by its own result (its ending, the true error to the goal and
     during the hold against its verdict's bar, its gates over the whole run); an open loop by
@@ -132,13 +133,16 @@ def failed_gates(result: PipelineResult) -> tuple[GateFailure, ...]:
     R = result.robot.params.R
     cl = result.closed_loop
     if cl is not None:
-        out = _loop_ending(cl)
+        ending, goal = _loop_ending(cl), []
         bar = np.full(len(STATE_SYMBOLS), cl.verdict_tolerance)
         if not max(cl.errors) <= cl.verdict_tolerance:
-            out.append(GateFailure("goal", _worst(tuple(cl.errors), bar)))
+            goal.append(GateFailure("goal", _worst(tuple(cl.errors), bar)))
         if cl.hold_time > 0.0 and not cl.hold_max_error <= cl.verdict_tolerance:
-            out.append(GateFailure("hold", _worst(tuple(cl.hold_error), bar)))
-        return tuple(out + _gate_failures(cl.gates, R))
+            goal.append(GateFailure("hold", _worst(tuple(cl.hold_error), bar)))
+        gates = _gate_failures(cl.gates, R)
+        if cl.message.endswith(FAIL_FAST):  # the gate ended the run, off its goal: it first
+            return tuple(ending + gates + goal)
+        return tuple(ending + goal + gates)
     out = [] if result.plan.converged else [GateFailure("plan", result.plan.status.value)]
     out += [GateFailure("limits", u.sentence()[:60]) for u in result.playback.exceeded_limits]
     if not result.playback.ok:
