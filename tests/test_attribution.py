@@ -175,14 +175,14 @@ def test_play_attribute_writes_it_in_the_record_and_says_when_a_run_passed(tmp_p
 #: gate of 1e-3 μ any rolling exceeds: each case fails, and fails as well on the model's floor.
 TINY_FAILING = """
 name = "tiny_attr"
-seed = 3
 cases = 2
-[goal]
-distance = { uniform = [0.05, 0.1] }
-bearing = { uniform = ["-pi", "pi"] }
+seed = 3
 [robot]
 k = 3.0
 friction = 0.8
+[goal]
+distance = { uniform = [0.05, 0.1] }
+bearing = { uniform = ["-pi", "pi"] }
 [planner]
 tol = 1e-2
 timing = "quintic"
