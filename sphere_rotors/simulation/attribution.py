@@ -25,6 +25,7 @@ import numpy as np
 from ..planning.results import Figure, figures_dict
 from ..planning.state import STATE_SYMBOLS, error_scale
 from ..planning.status import Status
+from .closed_loop import FAIL_FAST
 from .faults import FAULT_GROUPS, FaultGroup
 from .loop_result import FeedbackResult, RealtimeResult
 from .pipeline import PipelineResult, run_pipeline
@@ -36,7 +37,7 @@ from .scenario import Scenario
 #: and playback.
 GATES: dict[str, str] = {
     "plan budget": "the closed loop spent its plans (or the real-time loop its time)",
-    "no progress": "the closed loop's error to the goal stopped falling",
+    "no progress": "the closed loop stalled: its plans stopped bringing it nearer the goal",
     "timing": "a stretch could not be timed within the robot's limits (friction binds, ...)",
     "no motion": "a plan of the closed loop moved nothing",
     "playback": "a MuJoCo playback failed (unstable, command range, saturated)",
@@ -54,7 +55,6 @@ GATES: dict[str, str] = {
 }
 #: How the stop loop's message ends when a gate failed within a stretch and ended the run
 #: (:func:`~sphere_rotors.simulation.closed_loop.steer_receding`'s fail-fast rule).
-FAIL_FAST = "(a gate failed: the run ends at once)"
 #: The trial without any fault (its ``group``).
 NOMINAL = "all faults"
 

@@ -124,6 +124,9 @@ APPROACH = 0.03
 #: With ``stall``: the plans of a window must bring the error to the goal below this × the best
 #: before them, or the loop fails (it cycles or diverges).
 STALL_PROGRESS = 0.9
+#: The end of a failed run's message when a gate failed within a stretch and ended the run there
+#: (what :mod:`~sphere_rotors.simulation.attribution` reads).
+FAIL_FAST = "(a gate failed: the run ends at once)"
 #: The receding phase's stall window, as a multiple of the final approach's (:func:`stalled`):
 #: robustness case 33 cycled for 35 minimum-time plans (time to go 1.6-1.7 s, error 0.17-0.22)
 #: before it left the cycle and converged (at 2 and 3 the rule would have ended it; the next
@@ -547,8 +550,7 @@ def steer_receding(
         early = gate_run(pb, run.plant, stretch_bars)
         if not early.passed:
             status = Status.FAILED
-            message = (f"stretch {len(logs)} (plan {plans}): {'; '.join(early.brief)} "
-                       "(a gate failed: the run ends at once)")  # fmt: skip
+            message = f"stretch {len(logs)} (plan {plans}): {'; '.join(early.brief)} {FAIL_FAST}"
             break
         rule = rule.after({g.part for g in sp.segments}, np.asarray(sp.start), predicted, x,
                           worst, budget, RULE_FLOOR * tol)  # fmt: skip
