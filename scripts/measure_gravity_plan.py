@@ -2,9 +2,11 @@
 
 For each offset (along (1, −1, −3)/√11, not a body axis) and motion (between states at rest,
 ``rest_attitude(d)``, with a heading change), the scenario is run through ``run_pipeline`` (the
-minimum-time plan, polished on the gravity model, played at its own timing on the robot built with
-the offset), and the driftless plan of the same motion is played on the same robot (its own time
-plan). One row each: the gravity plan's time scale and duration, the end of its speeds integrated
+minimum-time plan with the momentum as a state or, failing it, the driftless one, polished on the
+gravity model, played at its own timing on the robot built with the offset), and the driftless plan
+of the same motion is played on the same robot (its own time plan). One row each: which planner
+gave the speeds, the gravity plan's duration over the driftless minimum time, its planning time
+(``plan_seconds``) and the whole pipeline's wall time, the end of its speeds integrated
 by scipy's DOP853 on the gravity model (pose error to the goal, |L(T)|), MuJoCo's goal error and
 checks, and the driftless plan's goal error in MuJoCo.
 
@@ -51,10 +53,11 @@ def main() -> None:
     sizes = [1e-3 * float(v) for v in args.sizes.split(",")]
     motions = [MOTIONS[int(i)] for i in args.motions.split(",")]
     print(
-        "| \\|d\\| [mm] | motion | time scale | duration [s] | DOP853 pose error | DOP853 |L(T)| "
-        "| MuJoCo goal error | checks | driftless in MuJoCo | planning [s] |"
+        "| \\|d\\| [mm] | motion | planner | × minimum time | duration [s] | DOP853 pose error | "
+        "DOP853 |L(T)| "
+        "| MuJoCo goal error | checks | driftless in MuJoCo | planning [s] | pipeline [s] |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for size in sizes:
         d = tuple(float(v) for v in size * direction)
         theta, phi = rest_attitude(d)
@@ -73,18 +76,19 @@ def main() -> None:
             pb = play_plan(drift.plan, robot)
             miss = float(np.abs(wrapped_difference(pb.final_state, goal)).max())
             if not run.plan.converged:
-                print(f"| {1e3 * size:g} | {name} | – | – | – | – | – | {run.plan.message} | "
-                      f"{miss:.2e} | {seconds:.0f} |")  # fmt: skip
+                print(f"| {1e3 * size:g} | {name} | – | – | – | – | – | – | – | {run.plan.message} | "
+                      f"{miss:.2e} | {run.plan.plan_seconds:.1f} | {seconds:.0f} |")  # fmt: skip
                 continue
             model = GravityModel(robot.planner_params, d)
             end, L = dop853_end(run.plan.plan, model)
             pose = float(np.abs(wrapped_difference(end, goal)).max())
-            scale = run.plan.message.split("driftless path ")[-1].split("×")[0]
-            scale = scale if "slower" in run.plan.message else "1"
-            print(f"| {1e3 * size:g} | {name} | {scale} | {run.plan.duration:.2f} | {pose:.1e} | "
+            ratio = run.plan.duration / drift.plan.duration  # the driftless minimum time
+            how = "NLP" if "; gravity NLP: " in run.plan.message else "polish"
+            print(f"| {1e3 * size:g} | {name} | {how} | {ratio:.2f} | {run.plan.duration:.2f} | "
+                  f"{pose:.1e} | "
                   f"{np.linalg.norm(L):.1e} | {max(run.goal_error):.1e} | "
                   f"{'passed' if run.checks.passed else 'failed'} | {miss:.2e} | "
-                  f"{seconds:.0f} |", flush=True)  # fmt: skip
+                  f"{run.plan.plan_seconds:.1f} | {seconds:.0f} |", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

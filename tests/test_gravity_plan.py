@@ -89,9 +89,12 @@ def test_the_polished_plan_is_checked_against_the_limits(run):
 
 
 def test_a_polished_plan_beyond_the_limits_is_not_converged(monkeypatch):
-    """With no slow-down allowed and a friction margin a tenth of the default, the polished plan
-    breaks the friction cone: the result is failed, naming the limit, never converged."""
+    """With no slow-down allowed and a friction margin a tenth of the default, the polished
+    driftless plan (the gravity NLP's fall-back, forced here: the NLP itself finds a plan within
+    these limits) breaks the friction cone: the result is failed, naming the limit, never
+    converged."""
     monkeypatch.setattr(gravity_plan, "SLOWDOWNS", 1)
+    monkeypatch.setattr(gravity_plan, "nlp_legs", lambda *args: (None, "switched off"))
     robot = robot_for(_scenario())
     tight = robot.time_limits(TimingOptions(friction_margin=0.05))
     result = plan_by_method(START, GOAL, robot.planner_params, limits=tight)
@@ -100,6 +103,7 @@ def test_a_polished_plan_beyond_the_limits_is_not_converged(monkeypatch):
     assert not out.converged and out.status.value == "failed"
     assert "exceeds the limits (friction" in out.message
     assert "time scales tried: 1" in out.message
+    assert "gravity NLP not used (switched off)" in out.message
 
 
 @pytest.mark.slow

@@ -330,7 +330,8 @@ def plan_scenario(scenario: Scenario, params: RobotParams, limits: TimeLimits | 
     result = plan_by_method(scenario.start, scenario.goal, params, scenario.planner, limits,
                             motion=scenario.optimal)  # fmt: skip
     if any(scenario.robot.com_offset):
-        result = plan_with_gravity(result, GravityModel(params, scenario.robot.com_offset), limits)
+        result = plan_with_gravity(result, GravityModel(params, scenario.robot.com_offset), limits,
+                                   scenario.optimal)  # fmt: skip
     return result
 
 

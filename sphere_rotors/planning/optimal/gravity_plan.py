@@ -46,16 +46,18 @@ from scipy.interpolate import CubicHermiteSpline
 
 from ..gravity import rest_attitude
 from ..gravity_model import GravityModel, _flat_rates, rk4_step, rollout, rollout_sampled
+from ..motion_options import MotionOptions
 from ..orientation import contact_angles_from_quaternion, orientation_matrix, quaternion_from_matrix
 from ..params import ParameterError
 from ..plan import Plan, Segment
 from ..planner import AT_GOAL, PartSummary, PlanResult
-from ..state import unwrap_angles, wrapped_difference
+from ..state import check_state, unwrap_angles, wrapped_difference
 from ..status import Status
 from ..timing.limits import TimeLimits
 from .motion import DEMAND_SLACK, _residuals
-from .posing import scaled_pose
+from .posing import pose_motion, scaled_pose
 from .rotor_path import RotorPath
+from .transcription_gravity import gravity_scaling, seed_of_plan, solve_gravity
 
 #: Largest Runge-Kutta step [s] (O(h⁴): the plans' ends are within 4.4e-11 of DOP853's, measured).
 STEP = 2e-3
@@ -76,6 +78,8 @@ CLOSE = 0.85
 REFRESH = 0.5
 #: The Jacobian's Runge-Kutta step [s] (O(h⁴): its columns to about 1e-6 relative).
 JACOBIAN_STEP = 1e-2
+#: The gravity NLP's cap on the total time, in driftless minimum-time plans.
+NLP_CAP = 3.0
 
 
 def _grid(knots: NDArray[np.float64], step: float = STEP) -> NDArray[np.float64]:
@@ -357,8 +361,8 @@ def orientation_of(quat: NDArray[np.float64]) -> NDArray[np.float64]:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])  # fmt: skip
 
 
-def polish_for_gravity(plan: Plan, goal: ArrayLike, model: GravityModel,
-                       limits: TimeLimits) -> GravityPolish:  # fmt: skip
+def polish_for_gravity(plan: Plan, goal: ArrayLike, model: GravityModel, limits: TimeLimits,
+                       legs: list | None = None) -> GravityPolish:  # fmt: skip
     """The minimum-time ``plan`` (driftless, rest to rest) made exact for the gravity ``model``:
     every phase integrated with it, the last phase's speeds polished so that the end is
     ``goal`` with ``L(T) = 0`` (module notes), then checked against ``limits``.
@@ -371,6 +375,9 @@ def polish_for_gravity(plan: Plan, goal: ArrayLike, model: GravityModel,
     model : GravityModel
     limits : TimeLimits
         The planner's limits with their margins.
+    legs : list of (kind, knots, speeds), optional
+        The speeds to polish instead of ``plan``'s (the gravity NLP's, :func:`nlp_legs`: the
+        same segments); ``plan`` then gives the start and the segments' names.
 
     Returns
     -------
@@ -378,7 +385,7 @@ def polish_for_gravity(plan: Plan, goal: ArrayLike, model: GravityModel,
         ``plan`` None when the polish does not converge or the polished plan breaks a limit
         (``message`` names it); never raises for a hard problem.
     """
-    legs = _legs(plan)
+    legs = _legs(plan) if legs is None else legs
     if not legs:
         return GravityPolish(plan, "an empty plan: nothing to polish", 0.0, 0.0, 0, 0.0, 1.0)
     goal = np.asarray(goal, dtype=float)
@@ -433,13 +440,50 @@ def _polished(plan: Plan, legs: list[tuple[str, NDArray, NDArray]], goal: NDArra
     out = Plan(params=plan.params, start=plan.start, segments=tuple(segments), timing=plan.timing)
     l_end = float(np.linalg.norm(y[6:]))
     ratio, excess = gravity_excess(out, limits, model)
-    slow = f", the driftless path {scale:.3g}× slower" if scale != 1.0 else ""
+    slow = f", the path {scale:.3g}× slower" if scale != 1.0 else ""
     msg = (f"gravity polish: end residual {before:.2e} → {final:.2e} in {its} iterations"
            f"{slow}, |L(T)| {l_end:.1e} kg m²/s")  # fmt: skip
     if excess:
         return GravityPolish(None, f"{msg}; the polished plan exceeds the limits ({excess})",
                              before, final, its, l_end, scale), ratio  # fmt: skip
     return GravityPolish(out, msg, before, final, its, l_end, scale), ratio
+
+
+def nlp_legs(plan: Plan, goal: ArrayLike, model: GravityModel, limits: TimeLimits,
+             options: MotionOptions | None = None) -> tuple[list | None, str]:  # fmt: skip
+    """The legs (kind, knots, speeds) of the minimum-time problem with the momentum as a state
+    (:mod:`~sphere_rotors.planning.optimal.transcription_gravity`), seeded with the driftless
+    minimum-time ``plan`` (its speeds integrated on the gravity model), or None and why not (a
+    cruise, which it does not collocate; IPOPT did not converge)."""
+    legs = _legs(plan)
+    if len(legs) != 2 or any(kind == "cruise" for kind, _, _ in legs):
+        return None, "the driftless plan cruises (the gravity NLP collocates no cruise)"
+    start, goal = check_state("start", plan.start), check_state("goal", goal)
+    posed = pose_motion(start, goal, model.params, limits, options or MotionOptions())
+    pb, sc = posed.problem, posed.problem.scaling
+    if pb.turns or any(k.size != pb.n + 1 for _, k, _ in legs):
+        return None, "the driftless plan is not the gravity NLP's grid"
+    phases, y, ref = [], _state_of(plan.start), np.asarray(plan.start[:3], float)
+    for kind, knots, speeds in legs:
+        phases.append(GravityPath(kind, knots, speeds, model, y, ref))
+        y, ref = phases[-1].end, phases[-1].end_angles
+    seed = seed_of_plan(phases, sc.rate, pb.qmax, sc.accel, float(model.params.Jr))
+    grid = np.concatenate([np.diff(k) / k[-1] for _, k, _ in legs])
+    robot = np.concatenate([sc.vector(), gravity_scaling(model, sc.rate).vector()])
+    sol = solve_gravity(pb.n, pb.boundary.vector(0), robot, seed, grid,
+                        time_cap=NLP_CAP * plan.duration, phase_min=posed.phase_min)  # fmt: skip
+    if not sol.success:
+        return None, f"the gravity NLP did not converge (IPOPT: {sol.status})"
+    out = []
+    for (kind, _, _), T, v, w in zip(legs, sol.durations, sol.speeds, (grid[: pb.n], grid[pb.n :]),
+                                     strict=True):  # fmt: skip
+        knots = T * np.concatenate([[0.0], np.cumsum(w)])
+        knots[-1] = T
+        out.append((kind, knots, v * pb.qmax))
+    out[0][2][0] = out[1][2][-1] = 0.0
+    out[1][2][0] = out[0][2][-1]  # continuity through the junction (to IPOPT's tolerance)
+    return out, (f"gravity NLP: {sol.durations[0] + sol.durations[1]:.3g} s in "
+                 f"{sol.iterations} IPOPT iterations ({sol.seconds:.1f} s)")  # fmt: skip
 
 
 #: How far (rad) a start's or goal's ϑ, ϕ may be from ``rest_attitude(d)`` and count as at rest.
@@ -463,11 +507,17 @@ def off_rest_set(name: str, state: ArrayLike, offset: ArrayLike) -> str:
             f"(ϑ, ϕ, ψ, x, y) = ({rest})")  # fmt: skip
 
 
-def plan_with_gravity(result: PlanResult, model: GravityModel,
-                      limits: TimeLimits | None) -> PlanResult:  # fmt: skip
+def plan_with_gravity(result: PlanResult, model: GravityModel, limits: TimeLimits | None,
+                      options: MotionOptions | None = None) -> PlanResult:  # fmt: skip
     """``result`` (the driftless planner's, from a start on the rest set to a goal on it) with
-    its plan made exact for the gravity ``model`` (:func:`polish_for_gravity`), or marked not
-    converged saying why (a steering fallback, no limits, the polish failed or broke a limit).
+    its plan made exact for the gravity ``model``, or marked not converged saying why (a
+    steering fallback, no limits, the polish failed or broke a limit).
+
+    The minimum-time problem with the momentum as a state (:func:`nlp_legs`, posed with
+    ``options``, the scenario's ``[optimal]``) gives the speeds, which the gravity polish
+    (:func:`polish_for_gravity`) puts exactly on the goal with ``L(T) = 0`` and checks against
+    the limits. When it gives none (a cruise, IPOPT failed) or its polish fails, the driftless
+    plan is polished instead (slowed uniformly until it fits). The message says which ran.
 
     Raises
     ------
@@ -489,7 +539,14 @@ def plan_with_gravity(result: PlanResult, model: GravityModel,
                       "plan (method optimal, with the robot's limits), which did not run or "
                       "fell back")  # fmt: skip
     wall = time.perf_counter()
-    pol = polish_for_gravity(result.plan, result.goal, model, limits)
+    legs, how = nlp_legs(result.plan, result.goal, model, limits, options)
+    pol = polish_for_gravity(result.plan, result.goal, model, limits, legs) if legs else None
+    if pol is None or pol.plan is None:  # today's path: the driftless plan polished
+        if pol is not None:
+            how = f"{how}, its polish failed: {pol.message}"
+        how = f"gravity NLP not used ({how})"
+        pol = polish_for_gravity(result.plan, result.goal, model, limits)
+    pol = replace(pol, message=f"{how}; {pol.message}")
     seconds = result.plan_seconds + time.perf_counter() - wall
     if pol.plan is None:
         return replace(failed(pol.message), plan_seconds=seconds)

@@ -371,23 +371,49 @@ def solve(
     lbg[i : i + 2] = (0.0, -np.inf) if cruise else (-np.inf, -np.inf)
     ubg[i : i + 2] = (0.0, 0.0) if cruise else (np.inf, np.inf)
     lbg[i + 2], ubg[i + 2] = 0.0, time_cap
-    rows = slice(i + 3, n_g)
-    lbg[rows] = np.tile([-np.inf, -1.0, -1.0, -np.inf, -np.inf], 2 * M)
-    ubg[rows] = np.tile([1.0, 1.0, 1.0, 0.0, 0.0], 2 * M)
-    wall = time.perf_counter()
     weights = np.full(M, 1.0 / n) if grid is None else np.asarray(grid, dtype=float)
-    out = solve_interruptibly(solver, x0=w0, p=np.concatenate([boundary, scaling.vector(), weights]),
-                              lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)  # fmt: skip
+    run = ipopt_run(solver, w0, np.concatenate([boundary, scaling.vector(), weights]),
+                    (lbx, ubx), (lbg, ubg), i + 3)  # fmt: skip
+    w = run.w
+    return Solution(
+        success=run.success, status=run.status, iterations=run.iterations, seconds=run.seconds,
+        nodes=_whole(w[:nX].reshape(M + 2, NODE)),
+        accel=w[nX + (NODE - 2) * M : nX + NODE * M].reshape(M, 2),
+        durations=(float(w[-3]), float(w[-2])), delta=float(w[-1]),
+        objective=run.objective,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class IpoptRun:
+    """One IPOPT solve's raw outcome (:func:`ipopt_run`)."""
+
+    w: NDArray[np.float64] = field(repr=False)
+    success: bool
+    status: str
+    iterations: int
+    seconds: float
+    objective: float
+
+
+def ipopt_run(solver, w0: NDArray, p: NDArray, xbounds: tuple, gbounds: tuple,
+              first_limit: int) -> IpoptRun:  # fmt: skip
+    """``solver`` from ``w0`` with the parameters ``p``, the variables' and constraints' bounds,
+    the rows from ``first_limit`` on being the limits of :func:`model_functions`' ``G`` (five
+    per interval end) bounded as they are; success when IPOPT reports a (possibly acceptable)
+    local optimum with finite unknowns."""
+    lbg, ubg = gbounds
+    count = (lbg.size - first_limit) // 5
+    lbg[first_limit:] = np.tile([-np.inf, -1.0, -1.0, -np.inf, -np.inf], count)
+    ubg[first_limit:] = np.tile([1.0, 1.0, 1.0, 0.0, 0.0], count)
+    wall = time.perf_counter()
+    out = solve_interruptibly(solver, x0=w0, p=p, lbx=xbounds[0], ubx=xbounds[1], lbg=lbg,
+                              ubg=ubg)  # fmt: skip
     seconds = time.perf_counter() - wall
     stats = solver.stats()
     w = np.asarray(out["x"]).ravel()
     status = str(stats.get("return_status", "unknown"))
     ok = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
-    return Solution(
-        success=ok and bool(np.all(np.isfinite(w))), status=status,
-        iterations=int(stats.get("iter_count", 0)), seconds=seconds,
-        nodes=_whole(w[:nX].reshape(M + 2, NODE)),
-        accel=w[nX + (NODE - 2) * M : nX + NODE * M].reshape(M, 2),
-        durations=(float(w[-3]), float(w[-2])), delta=float(w[-1]),
-        objective=float(np.asarray(out["f"]).ravel()[0]),
-    )  # fmt: skip
+    return IpoptRun(w, ok and bool(np.all(np.isfinite(w))), status,
+                    int(stats.get("iter_count", 0)), seconds,
+                    float(np.asarray(out["f"]).ravel()[0]))  # fmt: skip
