@@ -6,10 +6,12 @@ for the driftless model, played on that robot, misses its goal by centimetres (0
 1-5 mm, docs/guide/gravity.md) and ends with the shell still turning (``L(T) ≠ 0``).
 
 Between two states of the rest set (``gravity.rest_attitude(d)``: the centre of mass straight
-below the centre, ψ, x and y free) the motion's shape is kept from the minimum-time planner and
-the rotor speeds of both its phases are polished (:func:`polish_for_gravity`): Gauss-Newton with
-min-norm steps on sine modes of both rotor pairs (the ends kept, so the rotors start and stop at
-rest; the cruise's constant speeds kept), on the residual of the gravity model's end
+below the centre, ψ, x and y free) the rotor speeds come from the minimum-time problem with the
+momentum as a state (:func:`nlp_legs`, :mod:`~sphere_rotors.planning.optimal.transcription_gravity`,
+seeded with the driftless minimum-time plan) and are polished (:func:`polish_for_gravity`):
+Gauss-Newton with min-norm steps on sine modes of both rotor pairs (the ends kept, so the rotors
+start and stop at rest; a cruise's constant speeds kept), on the residual of the gravity model's
+end
 
 .. math:: r = (2\,\mathrm{vec}(q_g^{-1} ⊗ q(T)),\; (p(T) − p_g)/R,\; L(T)/J_{xx} · 1\,\mathrm{s}),
 
@@ -19,12 +21,15 @@ rotors stopped, ``L(T) = 0`` is rest (``ω = 0`` and, on the rest set, no torque
 (every phase, the cruise included) is integrated with the gravity model, by classical Runge-Kutta
 on a grid of at most :data:`STEP` that holds the knots (the rotor speeds are linear on every
 step, so the inputs are exact; the perturbations of the Jacobian in one batched integration).
+The NLP's speeds end 1e-6 to 3e-3 from that (its collocation), so 1-4 steps do.
 
-The rotors cannot change L, only gravity's impulse can, and it and the rotors' authority over it
-both scale with ``|d|``: removing L(T) needs a change of the attitude history of order 1 at any
-offset. A polished plan beyond the limits is therefore polished again on the same path
-uniformly slower (:data:`SLOWDOWNS`): measured 1.4-3.6× the minimum-time plan's duration
-(docs/guide/gravity.md).
+When the NLP gives none (a cruise, which it does not collocate; IPOPT failed), the driftless
+plan's own speeds are polished. The rotors cannot change L, only gravity's impulse can, and it
+and the rotors' authority over it both scale with ``|d|``: removing L(T) from the driftless
+path needs a change of the attitude history of order 1 at any offset. A polished plan beyond the
+limits is therefore polished again on the same path uniformly slower (:data:`SLOWDOWNS`):
+measured 1.4-3.0× the minimum-time plan's duration for the driftless speeds, 1.17-1.56× for the
+NLP's (docs/guide/gravity.md).
 
 The pieces of the plan are :class:`GravityPath`: their ``state(t)`` is that integration (a cubic
 Hermite interpolant of the nodes with the model's rates), so the plan's final state is the goal
