@@ -33,6 +33,7 @@ and seeded from the driftless minimum-time plan integrated on the gravity model
 from __future__ import annotations
 
 import functools
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -220,6 +221,7 @@ def _built(n: int):
                   "ipopt.max_iter": 2 * MAX_ITERATIONS,
                   **{f"ipopt.{key}": val for key, val in IPOPT.items()}}  # fmt: skip
     nlp: dict = {"x": wvec, "f": objective, "g": g, "p": ca.vertcat(S, Pm, Wt)}
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as transcription._built, reproducible
     solver = solve_interruptibly(ca.nlpsol, "fastest_gravity", "ipopt", nlp, opts)
     n_eq = sum(int(e.shape[0]) for e in equalities)
     return solver, n_eq, int(g.shape[0]), int(wvec.shape[0])
