@@ -37,7 +37,7 @@ from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
 from sphere_rotors.simulation.playback import play_plan
 
 #: Motions from the origin: distance [m], heading change [rad], direction of travel [rad].
-MOTIONS = ((0.8, 1.0, 0.5), (1.5, 1.5, -0.6), (5.0, -1.0, 0.3))  # distance, Δψ, direction
+MOTIONS = ((0.8, 1.0, 0.5), (1.5, 1.5, -0.6), (5.0, -1.0, 0.3), (20.0, 0.5, 0.15))
 
 
 def main() -> None:

@@ -1,7 +1,7 @@
 """The minimum-time problem with the momentum as a state (issue 34,
 planning/optimal/transcription_gravity.py): its model against the gravity model's, its plans
-near the driftless minimum time and exact under DOP853, the cruise's fall-back, and the default
-NLP untouched."""
+near the driftless minimum time and exact under DOP853, a cruise collocated, and the default NLP
+untouched."""
 
 from __future__ import annotations
 
@@ -96,15 +96,24 @@ def test_the_nlp_plans_near_the_minimum_time_exactly(size, goal):
     assert np.linalg.norm(L) / model.Jxx <= 1e-6
 
 
-def test_a_cruise_is_left_to_the_driftless_polish():
-    """A long motion's driftless plan cruises, which the NLP does not collocate: it says so
-    (and plan_with_gravity then polishes the driftless plan, saying the NLP was not used)."""
-    sc, robot, model, start, goal = _case(0.001, [0.5, 20.0, 3.0])
+@pytest.mark.slow
+def test_a_cruise_is_collocated():
+    """A 20 m motion's driftless plan cruises, which is exact only without a torque: the NLP
+    collocates it (launch, cruise and landing as two phases), and its plan is two segments,
+    near the driftless minimum time (measured 1.05×) and exact under DOP853."""
+    sc, robot, model, start, goal = _case(
+        0.001, [0.5, 20.0 * math.cos(0.15), 20.0 * math.sin(0.15)]
+    )
     limits = robot.time_limits()
     drift = plan_by_method(start, goal, robot.planner_params, sc.planner, limits)
-    assert any(seg.part == "cruise" for seg in drift.plan.segments)
-    legs, how = nlp_legs(drift.plan, goal, model, limits)
-    assert legs is None and "collocates no cruise" in how
+    assert [seg.part for seg in drift.plan.segments][1] == "cruise"
+    out = plan_with_gravity(drift, model, limits, sc.optimal)
+    assert out.converged and "; gravity NLP: " in out.message, out.message
+    assert len(out.plan.segments) == 2 and [p.name for p in out.parts] == ["launch", "landing"]
+    assert out.plan.duration <= RATIO * drift.plan.duration
+    end, L = dop853_end(out.plan, model)
+    assert np.abs(wrapped_difference(end, goal)).max() <= 1e-6
+    assert np.linalg.norm(L) / model.Jxx <= 1e-6
 
 
 def test_a_plan_without_an_offset_never_builds_the_gravity_nlp():

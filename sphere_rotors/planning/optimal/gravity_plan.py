@@ -439,8 +439,11 @@ def _polished(plan: Plan, legs: list[tuple[str, NDArray, NDArray]], goal: NDArra
         pieces.append(piece)
         y, ref = piece.end, piece.end_angles
     segments, t0 = [], 0.0
-    for seg, piece in zip(plan.segments, pieces, strict=True):
-        segments.append(Segment(part=seg.part, iteration=seg.iteration, t0=t0, pieces=(piece,)))
+    named = [(seg.part, seg.iteration) for seg in plan.segments]
+    if len(named) != len(pieces):  # the NLP's two phases in place of launch, cruise, landing
+        named = [("optimal", 0), ("optimal", 1)]
+    for (part, it), piece in zip(named, pieces, strict=True):
+        segments.append(Segment(part=part, iteration=it, t0=t0, pieces=(piece,)))
         t0 += piece.duration
     out = Plan(params=plan.params, start=plan.start, segments=tuple(segments), timing=plan.timing)
     l_end = float(np.linalg.norm(y[6:]))
@@ -454,6 +457,23 @@ def _polished(plan: Plan, legs: list[tuple[str, NDArray, NDArray]], goal: NDArra
     return GravityPolish(out, msg, before, final, its, l_end, scale), ratio
 
 
+def _two_phases(legs: list, n: int) -> list:
+    """Launch, cruise and landing as two phases of ``n`` uniform intervals, each taking half of
+    the cruise: the NLP collocates the roll that the driftless plan cruises (exact only without a
+    torque), its speeds sampled at the new knots (a seed)."""
+    offsets = np.cumsum([0.0] + [float(k[-1]) for _, k, _ in legs])
+    t = np.concatenate([o + k[:-1] for o, (_, k, _) in zip(offsets, legs, strict=False)]
+                       + [offsets[-1:]])  # fmt: skip
+    v = np.concatenate([sp[:-1] for _, _, sp in legs] + [legs[-1][2][-1:]])
+    half = offsets[1] + 0.5 * float(legs[1][1][-1])
+    out = []
+    for a, b in ((0.0, half), (half, offsets[-1])):
+        knots = np.linspace(a, b, n + 1)
+        out.append(("optimal", knots - a, np.stack([np.interp(knots, t, v[:, i])
+                                                      for i in range(2)], -1)))  # fmt: skip
+    return out
+
+
 def nlp_legs(plan: Plan, goal: ArrayLike, model: GravityModel, limits: TimeLimits,
              options: MotionOptions | None = None) -> tuple[list | None, str]:  # fmt: skip
     """The legs (kind, knots, speeds) of the minimum-time problem with the momentum as a state
@@ -461,12 +481,14 @@ def nlp_legs(plan: Plan, goal: ArrayLike, model: GravityModel, limits: TimeLimit
     minimum-time ``plan`` (its speeds integrated on the gravity model), or None and why not (a
     cruise, which it does not collocate; IPOPT did not converge)."""
     legs = _legs(plan)
+    if len(legs) == 3 and legs[1][0] == "cruise":
+        legs = _two_phases(legs, legs[0][1].size - 1)
     if len(legs) != 2 or any(kind == "cruise" for kind, _, _ in legs):
-        return None, "the driftless plan cruises (the gravity NLP collocates no cruise)"
+        return None, "the driftless plan is not two phases and a cruise"
     start, goal = check_state("start", plan.start), check_state("goal", goal)
     posed = pose_motion(start, goal, model.params, limits, options or MotionOptions())
     pb, sc = posed.problem, posed.problem.scaling
-    if pb.turns or any(k.size != pb.n + 1 for _, k, _ in legs):
+    if any(k.size != pb.n + 1 for _, k, _ in legs):
         return None, "the driftless plan is not the gravity NLP's grid"
     phases, y, ref = [], _state_of(plan.start), np.asarray(plan.start[:3], float)
     for kind, knots, speeds in legs:
@@ -557,8 +579,9 @@ def plan_with_gravity(result: PlanResult, model: GravityModel, limits: TimeLimit
         return replace(failed(pol.message), plan_seconds=seconds)
     final = pol.plan.final_state
     errors = tuple(float(abs(e)) for e in wrapped_difference(final, result.goal))
+    names = result.parts if len(result.parts) == len(pol.plan.segments) else result.parts[::2]
     parts = tuple(PartSummary.exact(p.name, seg.final_state, seg.duration)
-                  for p, seg in zip(result.parts, pol.plan.segments, strict=True))  # fmt: skip
+                  for p, seg in zip(names, pol.plan.segments, strict=True))  # fmt: skip
     return replace(result, message=f"{result.message}; {pol.message}", plan=pol.plan,
                    parts=parts, final_state=final, errors=errors, closest_state=final,
                    closest_errors=errors, closest_time=pol.plan.duration,
