@@ -23,8 +23,9 @@ on a grid of at most :data:`STEP` that holds the knots (the rotor speeds are lin
 step, so the inputs are exact; the perturbations of the Jacobian in one batched integration).
 The NLP's speeds end 1e-6 to 3e-3 from that (its collocation), so 1-4 steps do.
 
-When the NLP gives none (a cruise, which it does not collocate; IPOPT failed), the driftless
-plan's own speeds are polished. The rotors cannot change L, only gravity's impulse can, and it
+A driftless plan's cruise is collocated with its phases (:func:`_two_phases`): it is exact
+only without a torque. When the NLP gives no speeds (IPOPT failed) or their polish fails, the
+driftless plan's own speeds are polished. The rotors cannot change L, only gravity's impulse can, and it
 and the rotors' authority over it both scale with ``|d|``: removing L(T) from the driftless
 path needs a change of the attitude history of order 1 at any offset. A polished plan beyond the
 limits is therefore polished again on the same path uniformly slower (:data:`SLOWDOWNS`):
@@ -478,13 +479,13 @@ def nlp_legs(plan: Plan, goal: ArrayLike, model: GravityModel, limits: TimeLimit
              options: MotionOptions | None = None) -> tuple[list | None, str]:  # fmt: skip
     """The legs (kind, knots, speeds) of the minimum-time problem with the momentum as a state
     (:mod:`~sphere_rotors.planning.optimal.transcription_gravity`), seeded with the driftless
-    minimum-time ``plan`` (its speeds integrated on the gravity model), or None and why not (a
-    cruise, which it does not collocate; IPOPT did not converge)."""
+    minimum-time ``plan`` (its speeds integrated on the gravity model; a cruise split between
+    the two phases, :func:`_two_phases`), or None and why not (IPOPT did not converge)."""
     legs = _legs(plan)
     if len(legs) == 3 and legs[1][0] == "cruise":
         legs = _two_phases(legs, legs[0][1].size - 1)
     if len(legs) != 2 or any(kind == "cruise" for kind, _, _ in legs):
-        return None, "the driftless plan is not two phases and a cruise"
+        return None, "the driftless plan is neither two phases nor launch, cruise and landing"
     start, goal = check_state("start", plan.start), check_state("goal", goal)
     posed = pose_motion(start, goal, model.params, limits, options or MotionOptions())
     pb, sc = posed.problem, posed.problem.scaling
@@ -543,7 +544,7 @@ def plan_with_gravity(result: PlanResult, model: GravityModel, limits: TimeLimit
     The minimum-time problem with the momentum as a state (:func:`nlp_legs`, posed with
     ``options``, the scenario's ``[optimal]``) gives the speeds, which the gravity polish
     (:func:`polish_for_gravity`) puts exactly on the goal with ``L(T) = 0`` and checks against
-    the limits. When it gives none (a cruise, IPOPT failed) or its polish fails, the driftless
+    the limits. When it gives none (IPOPT failed) or its polish fails, the driftless
     plan is polished instead (slowed uniformly until it fits). The message says which ran.
 
     Raises

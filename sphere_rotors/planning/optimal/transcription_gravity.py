@@ -25,7 +25,8 @@ and torque limits take ``ω̇`` as the directional derivative of that ω along t
 The motion is rest to rest between two states of the rest set: ``ℓ(0) = 0``, ``v(0) = 0`` and
 ``ℓ(T) = 0``, ``v(T) = 0`` at the goal (with the rotors stopped, ``L(T) = 0`` is rest there).
 No cruise: a roll at constant rotor speeds is exact only without a torque, so the two phases
-are collocated end to end. It is built only for an offset (the driftless NLP is not touched),
+are collocated end to end (a driftless plan's cruise is split between them,
+``gravity_plan._two_phases``). It is built only for an offset (the driftless NLP is not touched),
 and seeded from the driftless minimum-time plan integrated on the gravity model
 (:func:`seed_of_plan`).
 """
@@ -183,7 +184,8 @@ def gravity_functions():
 
 @functools.lru_cache(maxsize=2)
 def _built(n: int):
-    """The NLP of two phases of ``n`` intervals joined end to end (no cruise), built once."""
+    """The NLP of two phases of ``n`` intervals joined end to end (no cruise), built once per
+    size."""
     import casadi as ca
 
     G, F, D, _ = gravity_functions()
