@@ -19,6 +19,7 @@ from sphere_rotors.planning.optimal.gravity_plan import (
     GravityPath,
     dop853_end,
     gravity_excess,
+    off_rest_set,
     plan_with_gravity,
 )
 from sphere_rotors.planning.params import ParameterError
@@ -123,9 +124,13 @@ def test_a_goal_or_start_off_the_rest_set_is_a_clear_error(tmp_path, capsys):
     assert main(["plan", str(f)]) == 2
     err = capsys.readouterr().err
     assert "the goal is not at rest" in err and "Traceback" not in err
-    assert (
-        f"nearest goal at rest is (ϑ, ϕ, ψ, x, y) = ({THETA:.6g}, {PHI:.6g}, 0.6, 0.3, 0.15)" in err
-    )
+    named = f"({THETA:.12g}, {PHI:.12g}, 0.6, 0.3, 0.15)"
+    assert f"nearest goal at rest is (ϑ, ϕ, ψ, x, y) = {named}" in err
+    # The state it names, copied as printed, is at rest.
+    assert off_rest_set("goal", [float(v) for v in named.strip("()").split(", ")], OFFSET) == ""
+    # An offset in the rotors' plane rests only on the singular line: said so, nothing named.
+    why = off_rest_set("goal", GOAL, (0.001, 0.0, 0.0))
+    assert "lies in the rotors' plane" in why and "singular line" in why and "nearest" not in why
     with pytest.raises(ModelError, match="the start is not at rest"):
         robot_for(parse_scenario({"start": [0, 0, 0, 0, 0], "goal": GOAL,
                                   "robot": {"com_offset": list(OFFSET)}}))  # fmt: skip

@@ -57,7 +57,7 @@ from ..orientation import contact_angles_from_quaternion, orientation_matrix, qu
 from ..params import ParameterError
 from ..plan import Plan, Segment
 from ..planner import AT_GOAL, PartSummary, PlanResult
-from ..state import check_state, unwrap_angles, wrapped_difference
+from ..state import SINGULAR_MARGIN, check_state, unwrap_angles, wrapped_difference
 from ..status import Status
 from ..timing.limits import TimeLimits
 from .motion import DEMAND_SLACK, _residuals
@@ -526,7 +526,15 @@ def off_rest_set(name: str, state: ArrayLike, offset: ArrayLike) -> str:
     theta, phi = rest_attitude(offset, reference=float(s[0]))
     if abs(theta - s[0]) <= REST_TOL and abs(phi - s[1]) <= REST_TOL:
         return ""
-    rest = ", ".join(f"{v:.6g}" for v in (theta, phi, *s[2:5]))
+    rest = ", ".join(f"{v:.12g}" for v in (theta, phi, *s[2:5]))
+    # With no component along n3 the rest attitude is on the singular line: nothing to name.
+    singular = abs(math.cos(theta) * math.cos(phi)) < SINGULAR_MARGIN
+    if singular:
+        return (f"[robot] com_offset = {[float(v) for v in offset]} m lies in the rotors' plane "
+                "(no component along n3): the robot rests only with its contact point in that "
+                "plane, on the singular line ϑ = ±π/2 or ϕ = ±π/2, where no plan can start or "
+                f"end, so the {name} cannot be at rest (an offset the planner is not told is the "
+                "plant fault [faults] com_offset_x/_y/_z)")  # fmt: skip
     return (f"[robot] com_offset = {[float(v) for v in offset]} m: the {name} is not at rest "
             "under this offset (its gravity torque turns the shell there), and the planner's "
             "gravity model plans between states at rest only (an offset the planner is not told "
