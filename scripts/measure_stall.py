@@ -2,7 +2,7 @@
 
 A run's *progress* is where each of its plans began (``FeedbackResult.progress``: the error to
 the goal, the plan's duration, the loop's phase). The stall rule
-(:func:`~sphere_rotors.simulation.closed_loop.stalled`, ``[feedback] stall_plans``) ends a run at
+(:func:`~sphere_rotors.simulation.stall.stalled`, ``[feedback] stall_plans``) ends a run at
 the first plan where the recent plans of its phase made no progress. It depends only on what came
 before, so on a run recorded without it (``stall_plans = 0``) the plan where it would have fired
 is the plan where a run with it ends, and everything before is the same run (the loop is
@@ -30,9 +30,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def fires(progress: list[list], window: int) -> int | None:
-    """The plan (0-based) at whose start :func:`~sphere_rotors.simulation.closed_loop.stalled`
+    """The plan (0-based) at whose start :func:`~sphere_rotors.simulation.stall.stalled`
     ends the run, or None."""
-    from sphere_rotors.simulation.closed_loop import PlanStart, stalled
+    from sphere_rotors.simulation.stall import PlanStart, stalled
 
     starts = [PlanStart(float(e), float(t), bool(r)) for e, t, r in progress]
     for i in range(len(starts)):

@@ -5,13 +5,8 @@ from __future__ import annotations
 
 from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.planning.status import Status
-from sphere_rotors.simulation.closed_loop import (
-    RECEDING_WINDOW,
-    STALL_PROGRESS,
-    PlanStart,
-    stalled,
-)
 from sphere_rotors.simulation.pipeline import run_pipeline
+from sphere_rotors.simulation.stall import RECEDING_WINDOW, STALL_PROGRESS, PlanStart, stalled
 
 
 def _closed_loop(simulation: dict):

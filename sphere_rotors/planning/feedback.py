@@ -103,7 +103,7 @@ class FeedbackOptions(Options):
         a row began no nearer the goal than 0.9 × the best before them, or, in its receding
         phase, six times as many minimum-time plans brought neither the time to go below its best
         nor the error below 0.9 × its best ("the loop cycles or diverges";
-        :func:`~sphere_rotors.simulation.closed_loop.stalled`). 0: only ``max_replans`` ends
+        :func:`~sphere_rotors.simulation.stall.stalled`). 0: only ``max_replans`` ends
         it.
     momentum_gain : float
         The stop loop's momentum feedback: per update, this share of the difference between the

@@ -50,9 +50,8 @@ State order (ϑ, ϕ, ψ, x, y); errors in ϑ and ψ modulo 2π.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -74,6 +73,7 @@ from .plant import PlantRun
 from .playback import Playback, join_playbacks
 from .robot import SimRobot
 from .settings import GateOptions
+from .stall import PlanStart, stalled
 from .tracking import LiveMomentum, track_plan
 
 #: ``planner(state, target, tol)``: the scenario's planner and options, with the loop's ``tol``.
@@ -121,17 +121,9 @@ PART = 0.02
 #: nonholonomic), so with a deviation of a few per cent of the planned motion it cannot
 #: contract below a few 1e-3 (campaign case 0: 5e-3 off, the next minimum-time plan 0.1 away).
 APPROACH = 0.03
-#: With ``stall``: the plans of a window must bring the error to the goal below this × the best
-#: before them, or the loop fails (it cycles or diverges).
-STALL_PROGRESS = 0.9
 #: The end of a failed run's message when a gate failed within a stretch and ended the run there
 #: (what :mod:`~sphere_rotors.simulation.attribution` reads).
 FAIL_FAST = "(a gate failed: the run ends at once)"
-#: The receding phase's stall window, as a multiple of the final approach's (:func:`stalled`):
-#: robustness case 33 cycled for 35 minimum-time plans (time to go 1.6-1.7 s, error 0.17-0.22)
-#: before it left the cycle and converged (at 2 and 3 the rule would have ended it; the next
-#: longest of 51 passing runs needed 13 plans, the final approaches at most 4).
-RECEDING_WINDOW = 6
 #: A plan aiming at a nearer target is replaced when the step it was made with is this far (as a
 #: factor) from the step the loop would now choose.
 RESCALE = 1.5
@@ -257,25 +249,6 @@ class StretchLog:
 
 def _max_error(a: ArrayLike, b: ArrayLike) -> float:
     return float(np.abs(wrapped_difference(a, b)).max())
-
-
-class PlanStart(NamedTuple):
-    """Where one plan of the loop began.
-
-    Attributes
-    ----------
-    error : float
-        The error to the goal there (largest coordinate of the estimate's) [rad, m].
-    planned : float
-        The plan's own duration (nominal time) [s]: for a minimum-time plan to the goal, the
-        time still to go.
-    receding : bool
-        Made in the receding phase (minimum-time plans to the goal), not the final approach.
-    """
-
-    error: float
-    planned: float
-    receding: bool
 
 
 class _Loop:
@@ -596,50 +569,6 @@ def _changed(a: StepRule, b: StepRule) -> bool:
     """The rule's step or a gain moved by :data:`RESCALE` or more."""
     pairs = (*zip(a.step, b.step, strict=True), *zip(a.gain, b.gain, strict=True))
     return any(not 1.0 / RESCALE < q / p < RESCALE for p, q in pairs)
-
-
-def stalled(starts: Sequence[PlanStart], window: int) -> str | None:
-    """Why a loop whose plans began at ``starts`` (in order) cycles or diverges, or None
-    (``window`` 0: never).
-
-    Each phase of the loop is judged on its own plans. The final approach has stalled when its
-    last ``window`` plans all began above :data:`STALL_PROGRESS` × the best error to the goal
-    before them. The receding phase's minimum-time plans go to the goal, so their duration is
-    the time still to go, and the error to the goal rises and falls along a minimum-time path:
-    it has stalled when, over its last ``RECEDING_WINDOW × window`` plans, neither was the time
-    to go ever shorter than the shortest before them nor the error ever at most
-    :data:`STALL_PROGRESS` × the best before them. The longer window is for the optimiser's local
-    optima: from one re-plan to the next the time to go jumps by up to 3× (robustness case 11,
-    1.37 s then 4.23 s), and a run may cycle for 35 plans and then converge (case 33,
-    :data:`RECEDING_WINDOW`). The error is for a wrong model, under which the time to go stays level
-    while the error falls (``make closed-loop``'s k × 0.5 on μ 0.5: 2.0-2.6 s over 30 plans that
-    took the error from 1.5 to 0.8).
-    """
-    if window <= 0 or not starts:
-        return None
-    receding = starts[-1].receding
-    phase: list[PlanStart] = []
-    for p in reversed(starts):
-        if p.receding != receding:
-            break
-        phase.append(p)
-    phase.reverse()
-    w = window * RECEDING_WINDOW if receding else window
-    if len(phase) <= w:
-        return None
-    errors = [p.error for p in phase]
-    best, recent = min(errors[:-w]), errors[-w:]
-    if min(recent) <= STALL_PROGRESS * best:
-        return None
-    times = [p.planned for p in phase]
-    if receding and min(times[-w:]) < min(times[:-w]):
-        return None
-    what = (f"the planned time to the goal stayed in [{min(times[-w:]):.3g}, "
-            f"{max(times[-w:]):.3g}] s (best before {min(times[:-w]):.3g} s) and "
-            if receding else "")  # fmt: skip
-    return (f"no progress in {w} plans: {what}the error to the goal stayed in "
-            f"[{min(recent):.3g}, {max(recent):.3g}] (best before {best:.3g}; the loop cycles "
-            "or diverges)")  # fmt: skip
 
 
 def _run_bars(bars: GateOptions, options: FeedbackOptions) -> GateOptions:

@@ -85,7 +85,7 @@ class FeedbackResult(Outcome):
     progress : tuple of PlanStart
         Where each of the stop-and-replan loop's plans began, in order: the error to the goal,
         the plan's duration and the loop's phase
-        (:class:`~sphere_rotors.simulation.closed_loop.PlanStart`; empty for the real-time
+        (:class:`~sphere_rotors.simulation.stall.PlanStart`; empty for the real-time
         loop's own plans).
     """
 
