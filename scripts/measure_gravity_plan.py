@@ -31,7 +31,7 @@ from sphere_rotors.io.scenario_files import parse_scenario
 from sphere_rotors.planning.gravity import rest_attitude
 from sphere_rotors.planning.gravity_model import GravityModel
 from sphere_rotors.planning.methods import plan_by_method
-from sphere_rotors.planning.optimal.gravity_plan import dop853_end
+from sphere_rotors.planning.optimal.gravity_path import dop853_end
 from sphere_rotors.planning.state import wrapped_difference
 from sphere_rotors.simulation.pipeline import robot_for, run_pipeline
 from sphere_rotors.simulation.playback import play_plan

@@ -163,11 +163,13 @@ def test_an_offset_with_a_goal_off_its_rest_set_is_refused(tmp_path, capsys, com
     assert code == 2, err
     assert "com_offset" in err and "[faults] com_offset_x" in err and "Traceback" not in err
     assert not out.exists()
-    # It names the nearest goal at rest under the offset: the CoM straight below the centre,
-    # d/|d| = c(ϑ, ϕ)/R, here d along +n1 (ϑ = −π/2, ϕ = 0), with the goal's ψ, x, y.
+    # At rest the CoM is straight below the centre, d/|d| = c(ϑ, ϕ)/R: here d along +n1, so
+    # ϑ = −π/2, ϕ = 0, on the singular line, where no plan starts: said so, no goal named
+    # (a tilted offset's nearest rest goal: test_gravity_plan.py).
     theta, phi = rest_attitude([0.001, 0, 0])
     assert (theta, phi) == pytest.approx((-math.pi / 2, 0.0))
-    assert f"nearest goal at rest is (ϑ, ϕ, ψ, x, y) = ({theta:.6g}, {phi:.6g}, 0, 0.2, 0)" in err
+    assert "lies in the rotors' plane" in err and "singular line" in err
+    assert "nearest goal" not in err
 
 
 def test_a_robot_built_without_the_scenarios_offset_is_refused():

@@ -15,14 +15,8 @@ from sphere_rotors.planning.gravity import rest_attitude
 from sphere_rotors.planning.gravity_model import GravityModel
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.optimal import transcription_gravity as tg
-from sphere_rotors.planning.optimal.gravity_plan import (
-    GravityPath,
-    _end_residual,
-    _state_of,
-    dop853_end,
-    nlp_legs,
-    plan_with_gravity,
-)
+from sphere_rotors.planning.optimal.gravity_path import GravityPath, _state_of, dop853_end
+from sphere_rotors.planning.optimal.gravity_plan import _end_residual, nlp_legs, plan_with_gravity
 from sphere_rotors.planning.optimal.posing import scaled_pose, scaling_of
 from sphere_rotors.planning.orientation import matrix_from_quaternion
 from sphere_rotors.planning.state import wrapped_difference

@@ -15,9 +15,8 @@ from sphere_rotors.planning.gravity import rest_attitude
 from sphere_rotors.planning.gravity_model import GravityModel
 from sphere_rotors.planning.methods import plan_by_method
 from sphere_rotors.planning.optimal import gravity_plan
+from sphere_rotors.planning.optimal.gravity_path import GravityPath, dop853_end
 from sphere_rotors.planning.optimal.gravity_plan import (
-    GravityPath,
-    dop853_end,
     gravity_excess,
     off_rest_set,
     plan_with_gravity,

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .optimal.gravity_plan import GravityPath
+from .optimal.gravity_path import GravityPath
 from .optimal.rotor_path import RotorPath
 from .plan import Plan
 from .planner import PlanResult
