@@ -150,11 +150,23 @@ class GravityModel:
         w = self.angular_velocity(rot, L, qdot)
         R = self.params.R
         lin = R * np.stack([w[..., 1], -w[..., 0]], -1)
+        return w, lin, self.momentum_rate(rot, w)
+
+    def momentum_rate(
+        self, rot: ArrayLike, omega: ArrayLike, contact_velocity: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """``L̇ = m g e3 × r − m v_P × v_G`` (``v_G = v_P + ω × r``) at the poses ``rot`` and shell
+        rates ``omega`` (world axes), shape (..., 3); ``v_P`` is the rolling ``R ω × e3`` or
+        ``contact_velocity`` (..., 3), e.g. MuJoCo's (check (d) of a run on an unbalanced plant,
+        :func:`~sphere_rotors.simulation.measures.realisability_series`)."""
+        rot, w = np.asarray(rot, dtype=float), np.asarray(omega, dtype=float)
         ldot = self.torque(rot)
         if self.moving_contact:
-            vp = R * np.cross(w, _E3)
+            vp = (self.params.R * np.cross(w, _E3) if contact_velocity is None
+                  else np.asarray(contact_velocity, dtype=float))  # fmt: skip
+            # v_P × v_G = v_P × (ω × r): the v_P × v_P part is zero.
             ldot = ldot - self.mass * np.cross(vp, np.cross(w, self.arm(rot)))
-        return w, lin, ldot
+        return ldot
 
 
 def error_dynamics(

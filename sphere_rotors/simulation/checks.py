@@ -4,7 +4,8 @@ and the gates a run must pass.
 The reduced model of check (b) is the paper's driftless one, or, on a plant whose centre of mass
 is off the sphere's centre, the gravity model (:mod:`~sphere_rotors.planning.gravity_model`) with
 the plant's true offset: the driftless model is wrong there by construction (0.03 rad over 4 s at
-1 mm, docs/guide/gravity.md), and check (b) judges the plant, not the model.
+1 mm, docs/guide/gravity.md), and check (b) judges the plant, not the model. Check (d), the
+momentum drift, then subtracts the impulse of that model's torque: gravity changes the momentum.
 
 The measures they judge are taken in :mod:`sphere_rotors.simulation.measures` (MuJoCo's bodies and
 contacts) and :mod:`sphere_rotors.planning.reduced_rollout` (the reduced model over MuJoCo's rotor
@@ -68,7 +69,8 @@ def check_run(
     params : RobotParams, optional
         Reduced-model parameters for (b) and (e); by default the robot's own (``robot.params``).
         On a plant with a centre-of-mass offset, (b) is :func:`gravity_model_error` with these
-        and the plant's offset (:func:`plant_model_error`).
+        and the plant's offset (:func:`plant_model_error`), and (d) the momentum's change less
+        the impulse of that model's torque (``realisability_series(gravity=)``).
     """
     bars = GateOptions() if gates is None else gates
     tolerance, fidelity_tolerance = bars.tolerance, bars.fidelity_tolerance
@@ -88,13 +90,16 @@ def check_run(
             fidelity_tolerance=fidelity_tolerance, gates=gate_run(playback, robot, bars),
         )  # fmt: skip
 
-    series = realisability_series(playback, robot, params=p, momentum_samples=momentum_samples)
+    # (b) and (d) on an unbalanced plant: the gravity model at its offset (None: balanced).
+    plant = plant_gravity_model(robot, p)
+    series = realisability_series(playback, robot, params=p, momentum_samples=momentum_samples,
+                                  gravity=None if plant is None else plant[0])  # fmt: skip
 
     # (a) plan vs MuJoCo at the end (over the whole run: a gate).
     final_error = tuple(float(v) for v in series.error_to_plan[-1])
 
     # (b) reduced model driven by MuJoCo's rotor increments vs MuJoCo.
-    fidelity_error, fidelity_model = plant_model_error(playback, robot, p)
+    fidelity_error, fidelity_model = _model_error(playback, robot, p, plant)
 
     drift = float(series.momentum_drift.max())
     scale = series.momentum_scale
@@ -125,8 +130,23 @@ def check_run(
         fidelity_error=fidelity_error, slip_rms=float(np.sqrt(np.mean(series.slip_speed**2))),
         momentum_drift=drift, momentum_scale=scale, realisability_residual=residual,
         tolerance=tolerance, fidelity_tolerance=fidelity_tolerance, gates=gated, series=series,
-        drift_only=drift_only, fidelity_model=fidelity_model,
+        drift_only=drift_only, fidelity_model=fidelity_model, momentum_model=fidelity_model,
     )  # fmt: skip
+
+
+def plant_gravity_model(
+    robot: SimRobot, params: RobotParams | None = None
+) -> tuple[GravityModel, str] | None:
+    """The gravity model of an unbalanced plant and its name, or None for a balanced one (centre
+    of mass within :data:`BALANCED` R of the centre): the model's parameters (by default the
+    robot's own) at the plant's true offset, read from MuJoCo's bodies
+    (:func:`~sphere_rotors.simulation.mass_offset.com_offset_of`)."""
+    p = robot.params if params is None else params
+    if robot.physical.com_offset <= BALANCED * robot.physical.R:
+        return None
+    model = GravityModel(p, tuple(com_offset_of(robot.model)), g=robot.gravity)
+    text = ", ".join(f"{v:.3g}" if abs(v) > BALANCED * p.R else "0" for v in model.offset)
+    return model, f"gravity model, offset ({text}) m"
 
 
 def plant_model_error(
@@ -142,13 +162,16 @@ def plant_model_error(
     ``params``: the models' parameters, by default the robot's own.
     """
     p = robot.params if params is None else params
-    tr = playback.trace
-    if robot.physical.com_offset <= BALANCED * robot.physical.R:
-        return reduced_model_error(tr, p), None
-    d = com_offset_of(robot.model)
-    model = GravityModel(p, tuple(d), g=robot.gravity)
-    text = ", ".join(f"{v:.3g}" if abs(v) > BALANCED * p.R else "0" for v in model.offset)
-    return gravity_model_error(playback, robot, model)[0], f"gravity model, offset ({text}) m"
+    return _model_error(playback, robot, p, plant_gravity_model(robot, p))
+
+
+def _model_error(
+    playback: Playback, robot: SimRobot, p: RobotParams, plant: tuple[GravityModel, str] | None
+) -> tuple[tuple[float, ...], str | None]:
+    """Check (b) against the driftless model (``plant`` None) or the plant's gravity model."""
+    if plant is None:
+        return reduced_model_error(playback.trace, p), None
+    return gravity_model_error(playback, robot, plant[0])[0], plant[1]
 
 
 def gravity_model_error(

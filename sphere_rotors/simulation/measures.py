@@ -14,7 +14,9 @@ from collections.abc import Iterator
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
+from scipy.integrate import cumulative_trapezoid
 
+from ..planning.gravity_model import GravityModel
 from ..planning.orientation import matrix_from_quaternion
 from ..planning.params import RobotParams
 from ..planning.state import wrapped_difference
@@ -71,8 +73,16 @@ def realisability_series(
     *,
     params: RobotParams | None = None,
     momentum_samples: int = MOMENTUM_SAMPLES,
+    gravity: GravityModel | None = None,
 ) -> RealisabilitySeries:
-    """Per-sample measures (a), (c), (d), (e) of a playback with at least two samples."""
+    """Per-sample measures (a), (c), (d), (e) of a playback with at least two samples.
+
+    (d) is the change of the angular momentum L about the contact point, which is conserved on
+    a balanced plant. On an unbalanced one, ``gravity`` (the gravity model at the plant's offset)
+    gives its rate ``L̇ = m g e3 × r − m v_P × v_G`` on MuJoCo's own poses, shell rates and centre
+    velocities (:meth:`~sphere_rotors.planning.gravity_model.GravityModel.momentum_rate`), and
+    (d) is the change of L less that rate's impulse (trapezoidal over every sample).
+    """
     tr = playback.trace
     p = robot.params if params is None else params
     n = len(tr)
@@ -91,7 +101,12 @@ def realisability_series(
     L = momentum_about_contact(robot, playback.qpos[idx], playback.qvel[idx])
     h = tr.rotor_speed[:, 0, None] * rot[:, :, 0] + tr.rotor_speed[:, 1, None] * rot[:, :, 1]
     scale = float(robot.physical.Jr * np.linalg.norm(h, axis=1).max())
-    drift = np.linalg.norm(L - L[0], axis=1) / scale if scale > 0 else np.zeros(idx.size)
+    change = L - L[0]
+    if gravity is not None:  # less the impulse of the model's torque on MuJoCo's states
+        vp = vc * np.array([1.0, 1.0, 0.0])  # P, the centre's projection, moves horizontally
+        rate = gravity.momentum_rate(rot, w_world, contact_velocity=vp)
+        change = change - cumulative_trapezoid(rate, np.asarray(tr.t), axis=0, initial=0.0)[idx]
+    drift = np.linalg.norm(change, axis=1) / scale if scale > 0 else np.zeros(idx.size)
 
     # (e) realisability n3 · Jω / |Jω| with J = diag(Jxx, Jxx, Jzz) about the contact point.
     jw = w_world * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])

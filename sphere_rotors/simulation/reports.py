@@ -37,7 +37,8 @@ class RealisabilitySeries:
     slip_speed : (N,)
         Horizontal speed of the contact point [m/s].
     momentum_t, momentum_drift : (M,)
-        Subsample times and |L_p(t) − L_p(0)| / ``momentum_scale``.
+        Subsample times and |L_p(t) − L_p(0)| / ``momentum_scale``; on an unbalanced plant less
+        the impulse of the gravity model's torque (``CheckReport.momentum_model``).
     momentum_scale : float
         Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
     residual_t, residual : (K,)
@@ -163,7 +164,11 @@ class CheckReport:
         Rms horizontal speed of the shell's contact point [m/s] (c); the largest is the gates'.
     momentum_drift : float
         Largest |L_p(t) − L_p(0)| of the angular momentum about the contact point, over
-        ``momentum_scale`` (d).
+        ``momentum_scale`` (d); on an unbalanced plant less the impulse ∫ L̇ dt of the gravity
+        model's torque on MuJoCo's states (``momentum_model``).
+    momentum_model : str or None
+        The model of that torque when the momentum is not conserved (None: a balanced plant), as
+        ``fidelity_model``.
     momentum_scale : float
         Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
     realisability_residual : float
@@ -200,6 +205,7 @@ class CheckReport:
     brief: tuple[str, ...] = ()
     drift_only: bool = False
     fidelity_model: str | None = None
+    momentum_model: str | None = None
 
     @property
     def max_final_error(self) -> float:
@@ -225,6 +231,8 @@ class CheckReport:
         Figure("slip_rms", "m/s", "slip speed of the contact point, rms", in_summary=True),
         Figure("momentum_drift", "1 (relative)",
                "angular momentum drift about the contact point", in_summary=True),
+        Figure("momentum_model", help="the model of the momentum's rate when not conserved (a "
+               "plant with a centre-of-mass offset: the gravity model)", optional=True),
         Figure("momentum_scale", "kg m²/s", "momentum scale (largest rotor momentum)"),
         Figure("realisability_residual", "1", "realisability residual n3·Jω ⁄ ‖Jω‖, max",
                in_summary=True),
