@@ -1,7 +1,8 @@
-"""Check (b) of the run checks against the model that describes the plant (simulation/checks.py,
-issue 34): on a plant with a centre-of-mass offset, the gravity model with the plant's true offset,
-which an open-loop run passes where the driftless model fails it; without an offset, the
-driftless model, exactly as before."""
+"""Checks (b) and (d) of the run checks against the model that describes the plant
+(simulation/checks.py, issue 34): on a plant with a centre-of-mass offset, the gravity model with
+the plant's true offset, which an open-loop run passes where the driftless model fails it, and
+whose torque's impulse check (d) subtracts from the momentum; without an offset, the driftless
+model and a conserved momentum, exactly as before."""
 
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ from sphere_rotors.planning.state import in_radii
 from sphere_rotors.simulation import checks
 from sphere_rotors.simulation.checks import check_run, reduced_model_error
 from sphere_rotors.simulation.closed_loop import steer_receding
+from sphere_rotors.simulation.measures import realisability_series
 from sphere_rotors.simulation.pipeline import run_pipeline
 from sphere_rotors.simulation.plant import PlantRun, plant_for
 from sphere_rotors.simulation.playback import play_plan
@@ -133,6 +135,27 @@ def test_on_an_offset_built_into_the_robot_check_b_is_at_mujocos_floor(plan):
     assert _worst(reduced_model_error(pb.trace, plant.params), plant) > 1e-3
 
 
+def test_on_an_unbalanced_plant_check_d_subtracts_the_gravity_models_impulse(nominal, plan):
+    """Open loop on a 1 mm plant: gravity changes the momentum about the contact point by 6.7e-3
+    of the rotors' scale, which is physics, not error; less the impulse of the gravity model's
+    torque on MuJoCo's states, the drift is at MuJoCo's floor (measured 1.5e-7, as on the
+    balanced robot). The torque is linear in the offset, so a model with the offset 10 % off
+    leaves 10 % of the impulse (measured 0.1000002)."""
+    plant = _faulted(nominal, 1e-3)
+    pb = play_plan(plan, plant)
+    assert pb.ok, pb.message
+    rep = check_run(pb, plant, BARS)
+    assert rep.momentum_drift == rep.series.momentum_drift.max() < 1e-6, rep.momentum_drift
+    assert rep.momentum_model == rep.fidelity_model == "gravity model, offset (0.001, 0, 0) m"
+    assert rep.to_dict()["momentum_model"] == rep.momentum_model
+    conserved = realisability_series(pb, plant).momentum_drift.max()
+    assert conserved > 1e-3, conserved
+    model = checks.plant_gravity_model(plant)[0]
+    off = replace(model, offset=tuple(1.1 * v for v in model.offset))
+    wrong = realisability_series(pb, plant, gravity=off).momentum_drift.max()
+    assert wrong == pytest.approx(0.1 * conserved, rel=1e-2), (wrong, conserved)
+
+
 def test_a_balanced_plant_keeps_the_driftless_check(nominal, plan, monkeypatch):
     """Without an offset, check (b) is the driftless model's, bit for bit, and the report has no
     fidelity_model: the gravity model is not integrated at all."""
@@ -141,10 +164,15 @@ def test_a_balanced_plant_keeps_the_driftless_check(nominal, plan, monkeypatch):
         raise AssertionError("the gravity model was integrated for a balanced plant")
 
     monkeypatch.setattr(checks, "gravity_model_error", refuse)
+    monkeypatch.setattr(GravityModel, "momentum_rate", refuse)
     pb = play_plan(plan, nominal)
     rep = check_run(pb, nominal, BARS)
     assert rep.fidelity_error == reduced_model_error(pb.trace, nominal.params)
     assert rep.fidelity_model is None and "fidelity_model" not in rep.to_dict()
+    # Check (d) too: the momentum's change, conserved, as before (the same code path).
+    assert rep.momentum_model is None and "momentum_model" not in rep.to_dict()
+    np.testing.assert_array_equal(rep.series.momentum_drift,
+                                  realisability_series(pb, nominal).momentum_drift)  # fmt: skip
     assert "against the" not in report_markdown(rep.to_dict(), "o")
     assert rep.passed, rep.reasons
     np.testing.assert_array_less(rep.fidelity_error, 1e-6)

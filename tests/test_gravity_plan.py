@@ -68,11 +68,16 @@ def test_the_polished_plan_reaches_the_goal_at_rest_on_the_gravity_model(run):
 @pytest.mark.slow
 def test_mujoco_plays_the_gravity_plan_open_loop_to_the_goal(run):
     """The robot built with the offset, playing the plan at its own timing, ends within 1e-5 of
-    the goal and passes the checks (the error to plan and check (b) against the gravity model)."""
+    the goal and passes the checks (the error to plan and check (b) against the gravity model).
+    Check (d), less the impulse of that model's torque, is at MuJoCo's floor: the momentum is
+    not conserved, gravity changes it by 2.4e-3 of the rotors' scale here (measured 1.5e-7)."""
     assert run.playback.time_scale == 1.0
     assert run.passed, run.cause
     assert max(run.goal_error) <= 1e-5
     assert not run.tracked
+    assert run.checks.momentum_model == run.checks.fidelity_model
+    assert run.checks.momentum_model.startswith("gravity model, offset (")
+    assert run.checks.momentum_drift < 1e-6, run.checks.momentum_drift
 
 
 @pytest.mark.slow
