@@ -148,6 +148,8 @@ def test_on_an_unbalanced_plant_check_d_subtracts_the_gravity_models_impulse(nom
     assert rep.momentum_drift == rep.series.momentum_drift.max() < 1e-6, rep.momentum_drift
     assert rep.momentum_model == rep.fidelity_model == "gravity model, offset (0.001, 0, 0) m"
     assert rep.to_dict()["momentum_model"] == rep.momentum_model
+    assert f"Momentum drift: against the {rep.momentum_model}." in report_markdown(
+        rep.to_dict(), "o")  # fmt: skip
     conserved = realisability_series(pb, plant).momentum_drift.max()
     assert conserved > 1e-3, conserved
     model = checks.plant_gravity_model(plant)[0]
@@ -171,6 +173,7 @@ def test_a_balanced_plant_keeps_the_driftless_check(nominal, plan, monkeypatch):
     assert rep.fidelity_model is None and "fidelity_model" not in rep.to_dict()
     # Check (d) too: the momentum's change, conserved, as before (the same code path).
     assert rep.momentum_model is None and "momentum_model" not in rep.to_dict()
+    assert "Momentum drift: against" not in report_markdown(rep.to_dict(), "o")
     np.testing.assert_array_equal(rep.series.momentum_drift,
                                   realisability_series(pb, nominal).momentum_drift)  # fmt: skip
     assert "against the" not in report_markdown(rep.to_dict(), "o")

@@ -107,7 +107,9 @@ def _physics(r: dict) -> list[str]:
     rows = [(label, fmt(r[k]), unit) for k, label, unit in _MEASURES if k in r]
     if not rows:
         return []
-    return ["## Physics checks", "", *table(("measure", "value", "unit"), rows, "lrl")]
+    model = r.get("momentum_model")  # the plant's CoM is off its centre: gravity's impulse out
+    note = ["", f"Momentum drift: against the {model}."] if model else []
+    return ["## Physics checks", "", *table(("measure", "value", "unit"), rows, "lrl"), *note]
 
 
 def _limits(r: dict) -> list[str]:
