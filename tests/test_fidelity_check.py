@@ -1,8 +1,8 @@
-"""Checks (b) and (d) of the run checks against the model that describes the plant
+"""Checks (b), (d) and (e) of the run checks against the model that describes the plant
 (simulation/checks.py, issue 34): on a plant with a centre-of-mass offset, the gravity model with
-the plant's true offset, which an open-loop run passes where the driftless model fails it, and
-whose torque's impulse check (d) subtracts from the momentum; without an offset, the driftless
-model and a conserved momentum, exactly as before."""
+the plant's true offset, which an open-loop run passes where the driftless model fails it, whose
+torque's impulse check (d) subtracts from the momentum and whose momentum check (e) takes the n3
+part of; without an offset, the driftless model and a conserved momentum, exactly as before."""
 
 from __future__ import annotations
 
@@ -156,6 +156,29 @@ def test_on_an_unbalanced_plant_check_d_subtracts_the_gravity_models_impulse(nom
     assert wrong == pytest.approx(0.1 * conserved, rel=1e-2), (wrong, conserved)
 
 
+def test_on_an_unbalanced_plant_check_e_takes_the_gravity_models_momentum(nominal, plan):
+    """Open loop on a 1 mm plant: the shell's momentum about the contact point has the n3 part
+    gravity gave it, 1.2e-2 of |Jω| read against the driftless L = 0 (measured 1.15e-2); against
+    the gravity model's momentum L(0) + ∫ L̇ dt it is 9.7e-7 (the [faults] plant's inertia is
+    not the model's isotropic one, d²: 2.5e-5 at 5 mm; 2.0e-8 on build_robot(com_offset=), the
+    balanced floor). A model with the offset 10 % off leaves 10 % (measured 0.1001), and with no
+    offset it is the driftless residual."""
+    plant = _faulted(nominal, 1e-3)
+    pb = play_plan(plan, plant)
+    assert pb.ok, pb.message
+    rep = check_run(pb, plant, BARS)
+    assert rep.realisability_residual == rep.series.residual.max() < 1e-5, rep.series.residual.max()
+    driftless = realisability_series(pb, plant)
+    assert driftless.residual.max() > 1e-3, driftless.residual.max()
+    model = checks.plant_gravity_model(plant)[0]
+    off = replace(model, offset=tuple(1.1 * v for v in model.offset))
+    wrong = realisability_series(pb, plant, gravity=off).residual.max()
+    assert wrong == pytest.approx(0.1 * driftless.residual.max(), rel=1e-2)
+    none = realisability_series(pb, plant, gravity=replace(model, offset=(0.0, 0.0, 0.0)))
+    np.testing.assert_array_equal(none.residual_t, driftless.residual_t)
+    np.testing.assert_allclose(none.residual, driftless.residual, rtol=1e-9, atol=1e-12)
+
+
 def test_a_balanced_plant_keeps_the_driftless_check(nominal, plan, monkeypatch):
     """Without an offset, check (b) is the driftless model's, bit for bit, and the report has no
     fidelity_model: the gravity model is not integrated at all."""
@@ -165,6 +188,7 @@ def test_a_balanced_plant_keeps_the_driftless_check(nominal, plan, monkeypatch):
 
     monkeypatch.setattr(checks, "gravity_model_error", refuse)
     monkeypatch.setattr(GravityModel, "momentum_rate", refuse)
+    monkeypatch.setattr(GravityModel, "momentum", refuse)
     pb = play_plan(plan, nominal)
     rep = check_run(pb, nominal, BARS)
     assert rep.fidelity_error == reduced_model_error(pb.trace, nominal.params)
@@ -173,6 +197,9 @@ def test_a_balanced_plant_keeps_the_driftless_check(nominal, plan, monkeypatch):
     assert rep.momentum_model is None and "momentum_model" not in rep.to_dict()
     np.testing.assert_array_equal(rep.series.momentum_drift,
                                   realisability_series(pb, nominal).momentum_drift)  # fmt: skip
+    # And check (e): n3 · Jω / |Jω|, the driftless model's (the same code path).
+    np.testing.assert_array_equal(rep.series.residual,
+                                  realisability_series(pb, nominal).residual)  # fmt: skip
     assert "against the" not in report_markdown(rep.to_dict(), "o")
     assert rep.passed, rep.reasons
     np.testing.assert_array_less(rep.fidelity_error, 1e-6)

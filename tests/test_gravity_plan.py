@@ -78,6 +78,8 @@ def test_mujoco_plays_the_gravity_plan_open_loop_to_the_goal(run):
     assert run.checks.momentum_model == run.checks.fidelity_model
     assert run.checks.momentum_model.startswith("gravity model, offset (")
     assert run.checks.momentum_drift < 1e-6, run.checks.momentum_drift
+    # Check (e) against the gravity model's momentum: 4.6e-3 against L = 0 (measured 5.1e-8).
+    assert run.checks.realisability_residual < 1e-6, run.checks.realisability_residual
 
 
 @pytest.mark.slow

@@ -5,7 +5,8 @@ The reduced model of check (b) is the paper's driftless one, or, on a plant whos
 is off the sphere's centre, the gravity model (:mod:`~sphere_rotors.planning.gravity_model`) with
 the plant's true offset: the driftless model is wrong there by construction (0.03 rad over 4 s at
 1 mm, docs/guide/gravity.md), and check (b) judges the plant, not the model. Check (d), the
-momentum drift, then subtracts the impulse of that model's torque: gravity changes the momentum.
+momentum drift, then subtracts the impulse of that model's torque: gravity changes the momentum;
+check (e), the realisability residual, takes the n3 part of that model's momentum against it.
 
 The measures they judge are taken in :mod:`sphere_rotors.simulation.measures` (MuJoCo's bodies and
 contacts) and :mod:`sphere_rotors.planning.reduced_rollout` (the reduced model over MuJoCo's rotor
@@ -70,7 +71,8 @@ def check_run(
         Reduced-model parameters for (b) and (e); by default the robot's own (``robot.params``).
         On a plant with a centre-of-mass offset, (b) is :func:`gravity_model_error` with these
         and the plant's offset (:func:`plant_model_error`), and (d) the momentum's change less
-        the impulse of that model's torque (``realisability_series(gravity=)``).
+        the impulse of that model's torque (``realisability_series(gravity=)``), (e) the n3 part of
+        that model's momentum less its prediction.
     """
     bars = GateOptions() if gates is None else gates
     tolerance, fidelity_tolerance = bars.tolerance, bars.fidelity_tolerance

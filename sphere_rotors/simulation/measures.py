@@ -82,6 +82,16 @@ def realisability_series(
     gives its rate ``L̇ = m g e3 × r − m v_P × v_G`` on MuJoCo's own poses, shell rates and centre
     velocities (:meth:`~sphere_rotors.planning.gravity_model.GravityModel.momentum_rate`), and
     (d) is the change of L less that rate's impulse (trapezoidal over every sample).
+
+    (e) is ``n3 · Jω / |Jω|``, ``J = diag(Jxx, Jxx, Jzz)``: with ``L = Jω + Jr h = 0`` and the
+    rotors' ``h ⊥ n3``, the driftless model needs ``n3 · Jω = 0``. On an unbalanced plant the
+    gravity model's momentum is not zero but ``L(t) = I_P ω + Jr h``, so its constraint is
+    ``n3 · (I_P ω + Jr h − L(t)) = 0`` (the rotors cannot supply an n3 momentum either), with
+    L(t) = L(0) + ∫ L̇ dt as in (d): MuJoCo's L(0), the same impulse. (e) is that n3 component,
+    the model's momentum on MuJoCo's poses, shell rates and rotor speeds less its prediction,
+    over ``|I_P ω|``. It is the balanced formula at d = 0 and L = 0 (``I_P = J``), and it reads
+    the model's inertia ``I_P`` where (d) reads MuJoCo's bodies. Checking ``ω = I_P⁻¹ (L − Jr h)``
+    instead would compare all three components, which is check (b)'s work.
     """
     tr = playback.trace
     p = robot.params if params is None else params
@@ -105,14 +115,21 @@ def realisability_series(
     if gravity is not None:  # less the impulse of the model's torque on MuJoCo's states
         vp = vc * np.array([1.0, 1.0, 0.0])  # P, the centre's projection, moves horizontally
         rate = gravity.momentum_rate(rot, w_world, contact_velocity=vp)
-        change = change - cumulative_trapezoid(rate, np.asarray(tr.t), axis=0, initial=0.0)[idx]
+        impulse = cumulative_trapezoid(rate, np.asarray(tr.t), axis=0, initial=0.0)
+        change = change - impulse[idx]
     drift = np.linalg.norm(change, axis=1) / scale if scale > 0 else np.zeros(idx.size)
 
     # (e) realisability n3 · Jω / |Jω| with J = diag(Jxx, Jxx, Jzz) about the contact point.
-    jw = w_world * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])
+    if gravity is None:
+        jw = w_world * np.array([1.0, 1.0, 1.0 / p.k if p.k else 0.0])
+        n3_part = np.einsum("ni,ni->n", rot[:, :, 2], jw)
+    else:  # n3 · (I_P ω + Jr h − L(0) − ∫ L̇ dt) / |I_P ω|, all over Jxx (the docstring)
+        jw = np.einsum("nij,nj->ni", gravity.inertia(rot), w_world) / gravity.Jxx
+        unmet = gravity.momentum(rot, w_world, tr.rotor_speed) - L[0] - impulse
+        n3_part = np.einsum("ni,ni->n", rot[:, :, 2], unmet) / gravity.Jxx
     norm = np.linalg.norm(jw, axis=1)
     mask = norm > RESIDUAL_FLOOR * norm.max() if norm.max() > 0 else np.zeros(n, bool)
-    resid = np.abs(np.einsum("ni,ni->n", rot[:, :, 2], jw))[mask] / norm[mask]
+    resid = np.abs(n3_part)[mask] / norm[mask]
     return RealisabilitySeries(
         t=np.asarray(tr.t), error_to_plan=err, slip_speed=slip, momentum_t=np.asarray(tr.t)[idx],
         momentum_drift=drift, momentum_scale=scale, residual_t=np.asarray(tr.t)[mask],

@@ -42,7 +42,8 @@ class RealisabilitySeries:
     momentum_scale : float
         Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
     residual_t, residual : (K,)
-        |n3 · Jω| / |Jω| where |Jω| is above ``RESIDUAL_FLOOR`` of its maximum.
+        |n3 · Jω| / |Jω| where |Jω| is above ``RESIDUAL_FLOOR`` of its maximum; on an unbalanced
+        plant |n3 · (I_P ω + Jr h − L(t))| / |I_P ω|, L(t) the gravity model's (``momentum_model``).
     """
 
     t: NDArray[np.float64]
@@ -172,7 +173,8 @@ class CheckReport:
     momentum_scale : float
         Largest rotor momentum |Jr (q̇1 n1 + q̇2 n2)| of the run [kg m²/s].
     realisability_residual : float
-        Largest |n3 · Jω| / |Jω| (e), where |Jω| is above 1 % of its maximum.
+        Largest |n3 · Jω| / |Jω| (e), where |Jω| is above 1 % of its maximum; on an unbalanced
+        plant the n3 part of the gravity model's momentum less its L(0) + ∫ L̇ dt, over |I_P ω|.
     tolerance, fidelity_tolerance : float
         The bars of (a) at the end and of (b) over the run.
     gates : GateReport
