@@ -29,14 +29,18 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def fires(progress: list[list], window: int) -> int | None:
+#: The floor of a run recorded before the floor was (the goal tolerance: the raw path's bar).
+TOLERANCE = 1e-3
+
+
+def fires(progress: list[list], window: int, floor: float = 0.0) -> int | None:
     """The plan (0-based) at whose start :func:`~sphere_rotors.simulation.stall.stalled`
     ends the run, or None."""
     from sphere_rotors.simulation.stall import PlanStart, stalled
 
     starts = [PlanStart(float(e), float(t), bool(r)) for e, t, r in progress]
     for i in range(len(starts)):
-        if stalled(starts[: i + 1], window) is not None:
+        if stalled(starts[: i + 1], window, floor) is not None:
             return i
     return None
 
@@ -82,7 +86,7 @@ def record(path: Path, selection: list[str]) -> int:
         assert cl is not None, key
         row = {"case": key, "passed": bool(run.passed), "status": cl.status.value,
                "plans": int(cl.iterations["plans"]), "motion": float(cl.trace.t[-1]),
-               "wall": time.perf_counter() - wall, "progress": [list(p) for p in cl.progress],
+               "wall": time.perf_counter() - wall, "progress": [list(p) for p in cl.progress], "floor": cl.verdict_tolerance,
                "cause": run.cause}  # fmt: skip
         with path.open("a") as f:
             f.write(json.dumps(row) + "\n")
@@ -102,8 +106,12 @@ def judge(paths: list[Path], windows: list[int]) -> int:
     print(f"{'window':>6s} {'false stops':>11s} {'failed ended':>12s} {'plans saved':>11s} "
           f"{'of':>6s}  false-stopped runs")  # fmt: skip
     for w in windows:
-        false = [r["case"] for r in passed if fires(r["progress"], w) is not None]
-        ended = [(r, fires(r["progress"], w)) for r in failed]
+        false = [
+            r["case"]
+            for r in passed
+            if fires(r["progress"], w, r.get("floor", TOLERANCE)) is not None
+        ]
+        ended = [(r, fires(r["progress"], w, r.get("floor", TOLERANCE))) for r in failed]
         ended = [(r, i) for r, i in ended if i is not None]
         saved = sum(r["plans"] - i for r, i in ended)
         total = sum(r["plans"] for r in failed)

@@ -69,3 +69,13 @@ def test_the_receding_phase_is_judged_by_its_time_to_go_over_a_longer_window():
     # A phase is judged on its own plans: the final approach starts afresh.
     switched = stuck + _approach([0.02, 0.01])
     assert stalled(switched, window) is None
+
+
+def test_a_final_approach_at_the_estimates_noise_floor_is_not_stalled():
+    """On the filter the estimated error hovers near the goal until one estimate falls within the
+    goal test: within ``floor`` (the verdict's bar) that is not a stall; above it, it is."""
+    hovering = _approach([0.02, 0.0005] + [0.0008, 0.0025, 0.0012, 0.0019] * 3)
+    assert stalled(hovering, 10) is not None  # never below 0.9 × 0.0005 again
+    assert stalled(hovering, 10, floor=0.003) is None
+    above = _approach([0.02, 0.005] + [0.008, 0.025, 0.012, 0.019] * 3)
+    assert stalled(above, 10, floor=0.003) is not None  # every recent plan began above it

@@ -383,6 +383,8 @@ def steer_receding(
     bars = GateOptions() if gates is None else gates
     tolerance = bars.tolerance
     xs, xg = check_state("start", start), check_state("goal", goal)
+    # The stall rule's floor: the verdict's bar (the estimate's own error added, on the filter).
+    floor = tolerance + (run.goal_margin(xg) if stall else 0.0)
     receding = bool(getattr(planner, "receding", False))
     tol = min(planner_tol, o.correction_tol * tolerance)
     loop = _Loop(nominal, run, o, timing or TimingOptions(), time_scale)
@@ -460,7 +462,7 @@ def steer_receding(
                 aimed, result = _plan_towards(used, rule, *towards[:-1], True)
             plans += 1
             starts.append(PlanStart(begun, float(result.plan.duration), receding))
-            why = stalled(starts, stall)
+            why = stalled(starts, stall, floor)
             if why is not None:
                 status, message = Status.FAILED, why
                 break

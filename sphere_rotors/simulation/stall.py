@@ -41,7 +41,7 @@ class PlanStart(NamedTuple):
     receding: bool
 
 
-def stalled(starts: Sequence[PlanStart], window: int) -> str | None:
+def stalled(starts: Sequence[PlanStart], window: int, floor: float = 0.0) -> str | None:
     """Why a loop whose plans began at ``starts`` (in order) cycles or diverges, or None
     (``window`` 0: never).
 
@@ -57,6 +57,13 @@ def stalled(starts: Sequence[PlanStart], window: int) -> str | None:
     :data:`RECEDING_WINDOW`). The error is for a wrong model, under which the time to go stays level
     while the error falls (``make closed-loop``'s k × 0.5 on μ 0.5: 2.0-2.6 s over 30 plans that
     took the error from 1.5 to 0.8).
+
+    ``floor``: an error the loop cannot be judged below, the goal tolerance plus what the
+    estimate adds to it (:attr:`~sphere_rotors.simulation.loop_result.FeedbackResult.
+    verdict_tolerance`). A final approach whose recent plans began within it is at the
+    estimate's noise floor, not stalled: on the filter at 1.5-2.5° of attitude noise the
+    estimated error hovers in 5e-4 to 2.5e-3 for 30-60 plans until one estimate falls within the
+    goal test (CoM grid cases 8 and 12, which pass; at a floor of 0 the rule ended them).
     """
     if window <= 0 or not starts:
         return None
@@ -72,7 +79,7 @@ def stalled(starts: Sequence[PlanStart], window: int) -> str | None:
         return None
     errors = [p.error for p in phase]
     best, recent = min(errors[:-w]), errors[-w:]
-    if min(recent) <= STALL_PROGRESS * best:
+    if min(recent) <= max(STALL_PROGRESS * best, floor):
         return None
     times = [p.planned for p in phase]
     if receding and min(times[-w:]) < min(times[:-w]):
