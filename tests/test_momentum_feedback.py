@@ -89,8 +89,8 @@ def _offset_run(gain: float):
 def test_an_unknown_com_offset_is_held_by_the_momentum_feedback():
     """A 1 mm offset (0.1 % of R) the planner does not know: its torque m g d = 0.069 N m about
     the contact point rolls the shell about 1e-3 in every 0.4 s stretch of the final approach, so
-    the loop without the feedback re-plans until its budget is spent (it hovers about 1e-3 off,
-    within the stall rule's floor, the goal tolerance); with it the rotors take the
+    the loop without the feedback stalls just above 1e-3 off, the stall rule's floor (the goal
+    tolerance), and the rule ends it where it would spend its 60 plans; with it the rotors take the
     momentum up (about 0.28 rad/s per second at rest), the loop converges and the hold keeps
     the four coordinates the rotors act on. The heading is not among them: the offset's
     moving-contact torque leaves a yaw momentum that no rotor in the level n1-n2 plane can take
@@ -103,7 +103,7 @@ def test_an_unknown_com_offset_is_held_by_the_momentum_feedback():
     assert max(theta, phi, x, y) <= tol, cl.hold_error
     assert on.closed_loop.gates.passed
     assert not off.closed_loop.converged
-    assert "plan budget exhausted" in off.closed_loop.message
+    assert "no progress in 10 plans" in off.closed_loop.message
 
 
 @pytest.mark.slow
