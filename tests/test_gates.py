@@ -12,7 +12,11 @@ from sphere_rotors.planning.planner import PlannerOptions, plan_motion
 from sphere_rotors.planning.timing import TimingOptions
 from sphere_rotors.simulation.checks import check_run, gate_run
 from sphere_rotors.simulation.commands import PlanGrid, servo_preload, shape_commands, with_setpoint
-from sphere_rotors.simulation.measures import contact_friction_ratio, measured_friction_demand
+from sphere_rotors.simulation.measures import (
+    contact_friction_ratio,
+    measured_friction_demand,
+    realisability_series,
+)
 from sphere_rotors.simulation.mjcf import compile_model, robot_spec
 from sphere_rotors.simulation.playback import initial_physics_state, play_plan, simulate
 from sphere_rotors.simulation.robot import SimRobot, build_robot
@@ -96,6 +100,16 @@ def test_friction_gate_fails_when_demand_exceeds_mu(greedy_slick_run, slick):
     gates = gate_run(greedy_slick_run, slick)
     assert not gates.friction_demand_max <= BARS.friction_gate * SLICK_MU
     assert any("friction demand" in r for r in gates.reasons), gates.reasons
+
+
+def test_the_gates_read_the_same_measures_without_the_full_series(greedy_slick_run, slick):
+    """gate_run without a series measures only the error to plan and the slip (the momentum and
+    the residual are the checks'); on a run that fails its slip and friction gates the report is
+    the one from the full series, times and reasons included."""
+    light = gate_run(greedy_slick_run, slick)
+    full = gate_run(greedy_slick_run, slick, series=realisability_series(greedy_slick_run, slick))
+    assert not light.passed and any(r.startswith("slip") for r in light.reasons)
+    assert light == full
 
 
 def test_friction_gate_alone_can_fail(honest_slick_run, slick):

@@ -36,7 +36,12 @@ from ..planning.state import (
     wrapped_difference,
 )
 from .mass_offset import com_offset_of
-from .measures import MOMENTUM_SAMPLES, measured_friction_demand, realisability_series
+from .measures import (
+    MOMENTUM_SAMPLES,
+    error_and_slip,
+    measured_friction_demand,
+    realisability_series,
+)
 from .playback import Playback
 from .reports import CheckReport, GateReport, RealisabilitySeries
 from .robot import SimRobot
@@ -267,30 +272,32 @@ def gate_run(
         return GateReport(False, ("no samples",), nan5, math.nan, math.nan, math.nan, mu,
                           run_tolerance, slip_tolerance, friction_gate, force_gate,
                           brief=("no samples",), correction_gate=correction_gate)  # fmt: skip
-    ser = realisability_series(playback, robot) if series is None else series
-    err = ser.error_to_plan
+    if series is None:  # the gates read (a) and (c) only: not the momentum nor the residual
+        times = np.asarray(playback.trace.t)
+        err, slip = error_and_slip(playback, robot)
+    else:
+        times, err, slip = series.t, series.error_to_plan, series.slip_speed
     max_error = tuple(float(v) for v in err.max(axis=0))
     scale = error_scale(robot.params.R)  # run_tolerance is in radians and radii
     first: list[float] = []
     for j, name in enumerate(STATE_SYMBOLS):
         if not max_error[j] <= run_tolerance * scale[j]:
             i = int(np.argmax(~(err[:, j] <= run_tolerance * scale[j])))
-            first.append(float(ser.t[i]))
+            first.append(float(times[i]))
             reasons.append(
                 f"error to plan in {name} {max_error[j]:.3g} > run tolerance {run_tolerance:g}"
-                f" during the run (first at t = {ser.t[i]:.3f} s)"
+                f" during the run (first at t = {times[i]:.3f} s)"
             )
     bad = [j for j in range(5) if not max_error[j] <= run_tolerance * scale[j]]
     brief = []
     if bad:
         brief.append(f"{_worst('error to plan during the run', max_error, bad)} > "
                      f"{run_tolerance:g}, from t = {min(first):.3f} s")  # fmt: skip
-    slip = ser.slip_speed
     slip_max = float(slip.max())
     if not slip_max <= slip_tolerance:
         i = int(np.argmax(slip))
         reasons.append(
-            f"slip {slip_max:.3g} m/s > {slip_tolerance:g} m/s (at t = {ser.t[i]:.3f} s)"
+            f"slip {slip_max:.3g} m/s > {slip_tolerance:g} m/s (at t = {times[i]:.3f} s)"
         )
     t, ratio = measured_friction_demand(playback, robot)
     i = int(np.argmax(ratio))
@@ -305,7 +312,7 @@ def gate_run(
         pair, i = _force_peak(playback)
         reasons.append(
             f"rotor pair {pair} actuator force {peak:.3g} × forcerange > {force_gate:g} "
-            f"(at t = {ser.t[i]:.3f} s)"
+            f"(at t = {times[i]:.3f} s)"
         )
     correction = playback.correction
     cmax = math.nan
@@ -315,7 +322,7 @@ def gate_run(
         cmax = float(size[i])
         if not cmax <= correction_gate:
             reasons.append(f"feedback correction {cmax:.3g} rad/s > {correction_gate:g} rad/s "
-                           f"(at t = {ser.t[i]:.3f} s)")  # fmt: skip
+                           f"(at t = {times[i]:.3f} s)")  # fmt: skip
     brief += reasons[len(bad) :]  # slip, friction, force, correction: one line each already
     return GateReport(
         passed=not reasons, reasons=tuple(reasons), max_error=max_error, slip_max=slip_max,

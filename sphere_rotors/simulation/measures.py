@@ -67,6 +67,23 @@ def momentum_about_contact(
     return out + mass * np.cross(arm, linvel)
 
 
+def error_and_slip(
+    playback: Playback, robot: SimRobot
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Measures (a) and (c) per sample: |MuJoCo − plan| (N, 5) (ϑ, ψ modulo 2π) and the
+    horizontal speed of the contact point (N,) [m/s], ``v_c − ω × (ρ e_z)``. What the gates
+    read; the momentum and the residual (:func:`realisability_series`) cost the most and are
+    only checks."""
+    tr = playback.trace
+    err = np.abs(wrapped_difference(tr.state, tr.planned))
+    v = robot.free_dof
+    rot = matrix_from_quaternion(tr.quat)
+    w = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
+    vc = playback.qvel[:, v : v + 3]
+    rho = tr.pos[:, 2]
+    return err, np.hypot(vc[:, 0] - rho * w[:, 1], vc[:, 1] + rho * w[:, 0])
+
+
 def realisability_series(
     playback: Playback,
     robot: SimRobot,
@@ -96,15 +113,11 @@ def realisability_series(
     tr = playback.trace
     p = robot.params if params is None else params
     n = len(tr)
-    err = np.abs(wrapped_difference(tr.state, tr.planned))
-
-    # (c) slip of the contact point: v_c − ω × (ρ e_z), horizontal part.
+    err, slip = error_and_slip(playback, robot)
     v = robot.free_dof
     rot = matrix_from_quaternion(tr.quat)
     w_world = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
     vc = playback.qvel[:, v : v + 3]
-    rho = tr.pos[:, 2]
-    slip = np.hypot(vc[:, 0] - rho * w_world[:, 1], vc[:, 1] + rho * w_world[:, 0])
 
     # (d) angular momentum about the contact point, from MuJoCo's own bodies.
     idx = np.unique(np.linspace(0, n - 1, min(n, momentum_samples)).round().astype(int))
