@@ -200,7 +200,7 @@ def _constraint(a: NDArray, b: NDArray, g: NDArray, xmax: NDArray, grid: NDArray
             av = np.tile([1.0, 0.0], (n, 1))
             bv = np.tile([0.0, 1.0], (n, 1))
             F = np.stack([a, b], -1)
-            G = np.broadcast_to(g, (n, g.shape[0])).copy()
+            G = np.broadcast_to(g, (n, g.shape[-1])).copy()  # g: per row, or per point and row
             xb = np.stack([np.zeros(n), xmax], -1)
             out = canlinear_colloc_to_interpolate(
                 av, bv, np.zeros_like(av), F, G, None, None, grid, identical=False
@@ -216,15 +216,34 @@ def _solve(stretch: _Stretch, limits: TimeLimits) -> tuple[NDArray, NDArray] | N
     return _solve_rows(stretch.grid, a, b, g, xmax)
 
 
-def _solve_rows(grid, a, b, g, xmax) -> tuple[NDArray, NDArray] | None:
-    """TOPP-RA (seidel LP solver) from rest to rest under the rows and the ṡ² bound."""
+def _toppra_speeds(grid, a, b, g, xmax) -> NDArray[np.float64] | None:
+    """ṡ on the grid from TOPP-RA's seidel solver, or None (infeasible, or not finite)."""
     import toppra.algorithm as algo
 
     logging.getLogger("toppra").setLevel(logging.ERROR)
     inst = algo.TOPPRA([_constraint(a, b, g, xmax, grid)], _Path(grid), gridpoints=grid,
                        solver_wrapper="seidel")  # fmt: skip
     _, sd, _ = inst.compute_parameterization(0.0, 0.0)
-    if sd is None or not np.all(np.isfinite(sd)):
+    return sd if sd is not None and np.all(np.isfinite(sd)) else None
+
+
+def _solve_rows(grid, a, b, g, xmax) -> tuple[NDArray, NDArray] | None:
+    """TOPP-RA (seidel LP solver) from rest to rest under the rows ``a s̈ + b ṡ² ≤ g`` and the
+    ṡ² bound; None when infeasible.
+
+    Where the rows' coefficients differ by orders of magnitude, the seidel LP can return NaN
+    for a set that is not empty: robustness case 101's final heading correction (Δψ 1.4e-4,
+    coefficients 1e-5 to 0.8 at one grid point, ṡ² bounds near 1e5) was reported infeasible,
+    "friction binds", and the closed loop failed there, while a slower timing was plainly
+    feasible. Such a result is solved again with every row scaled to unit norm (the same
+    constraints), so a timing that solves at once is unchanged to the bit.
+    """
+    sd = _toppra_speeds(grid, a, b, g, xmax)
+    if sd is None:
+        norm = np.hypot(a, b)
+        norm = np.where(norm > 1e-12 * max(float(norm.max(initial=0.0)), 1e-300), norm, 1.0)
+        sd = _toppra_speeds(grid, a / norm, b / norm, np.broadcast_to(g, a.shape) / norm, xmax)
+    if sd is None:
         return None
     x = sd**2
     x[0] = x[-1] = 0.0
