@@ -5,6 +5,7 @@ plans take effect one budget after their measurement and never when over the bud
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -16,7 +17,9 @@ from sphere_rotors.planning.feedback import FeedbackOptions
 from sphere_rotors.planning.optimal.replan import SOLVERS
 from sphere_rotors.planning.params import ParameterError
 from sphere_rotors.planning.status import Status
+from sphere_rotors.simulation.closed_loop import APPROACH
 from sphere_rotors.simulation.pipeline import run_pipeline
+from sphere_rotors.simulation.realtime import Charged
 
 START = [0.0, 0.0, 0.6, 0.4, 0.3]
 GOAL = [0.0, 0.0, 0.0, 0.0, 0.0]
@@ -208,3 +211,52 @@ def test_the_realtime_loop_is_reproducible():
     assert [r.taken for r in a.replans] == [r.taken for r in b.replans]
     np.testing.assert_array_equal(a.trace.state, b.trace.state)
     assert a.final_state == b.final_state
+
+
+def _spin(seconds: float = 1e-3) -> None:
+    """Burn ``seconds`` of CPU (``time.process_time``)."""
+    end = time.process_time() + seconds
+    while time.process_time() < end:
+        pass
+
+
+def test_the_hand_overs_planner_keeps_receding_and_steering_and_charges_its_cpu():
+    """The final approach's planner (``Charged``) is the scenario's with its CPU counted: it keeps
+    what the stop loop reads of a ``LoopPlanner`` (``receding``, ``steering``), so the approach
+    switches to steering plans within ``APPROACH`` as the stop loop does; both calls are
+    charged. A plain function stays a plain planner (no receding, no steering)."""
+    calls: list[str] = []
+
+    class Planner:
+        receding = True
+
+        def __call__(self, x, target, tol):
+            calls.append("optimal")
+            _spin()
+
+        def steering(self, x, target, tol):
+            calls.append("steering")
+            _spin()
+
+    cpu = [0.0]
+    charged = Charged(Planner(), cpu)
+    assert charged.receding and charged.steering is not None
+    charged(None, None, 1e-3)
+    charged.steering(None, None, 1e-3)
+    assert calls == ["optimal", "steering"]
+    assert cpu[0] >= 2e-3
+    plain = Charged(lambda x, target, tol: None, [0.0])
+    assert not plain.receding and plain.steering is None
+
+
+@pytest.mark.slow
+def test_the_final_approach_steers_from_the_hand_over_without_a_probe(run):
+    """Handed over at rest within ``APPROACH`` of the goal (k 30 % off: 6e-3), the final approach
+    is the stop loop's own: steering plans only (before: step-capped minimum-time plans from
+    rest, each a loop of about √δ), and its first steps aim the whole way (the model was fitted
+    to the motion): the step caps start at the hand-over's error, not at ``initial_step``."""
+    cl = run.closed_loop
+    assert cl.stretches, "no hand-over"
+    first = cl.stretches[0].rule.step
+    assert first[0] == first[1] and FeedbackOptions().initial_step < first[0] <= APPROACH
+    assert all("optimal" not in s.parts for s in cl.stretches), [s.parts for s in cl.stretches]

@@ -343,6 +343,7 @@ def steer_receding(
     time_scale: float | None = None,
     resume: Playback | None = None,
     stall: int | None = None,
+    first_step: float | None = None,
 ) -> FeedbackResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal``: plan, track, measure,
     re-plan (see the module docstring).
@@ -377,6 +378,8 @@ def steer_receding(
     stall : int, optional
         The stall window (:func:`stalled`; default ``options.stall_plans``; 0: only the plan
         budget ends the loop).
+    first_step : float, optional
+        The first plan's step caps (default ``options.initial_step``, a probe of the model).
     """
     o = options or FeedbackOptions()
     stall = o.stall_plans if stall is None else stall
@@ -395,7 +398,7 @@ def steer_receding(
     x = xs.copy()
     budget = o.step_margin * o.tracking_tolerance
     stretch_bars = _run_bars(bars, o)
-    rule = plan_rule = StepRule((o.initial_step, o.initial_step))
+    rule = plan_rule = StepRule((o.initial_step if first_step is None else first_step,) * 2)
     plans = 0
     logs: list[StretchLog] = []
     status, message = Status.CONVERGED, Status.CONVERGED.message

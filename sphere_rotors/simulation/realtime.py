@@ -197,16 +197,13 @@ def steer_realtime(
                 abs(fit.k / base.k - 1), abs(fit.c / base.c - 1)) > REFIT:  # fmt: skip
             approach_planner = planner_with(fit)
 
-        def charged(x, target, tol_):
-            began = time.process_time()
-            try:
-                return approach_planner(x, target, tol_)
-            finally:
-                cpu[0] += time.process_time() - began
-
-        rest = steer_receding(est, xg, charged, nominal, run, o, gates=bars,
-                              planner_tol=planner_tol, timing=tim, time_scale=time_scale,
-                              resume=pb, stall=STALL_PLANS)  # fmt: skip
+        # The model was fitted to the motion: no probe of ``initial_step``, the first step aims
+        # the whole way (within APPROACH of the goal that is at most APPROACH).
+        off = float(np.abs(wrapped_difference(est, xg)).max())
+        rest = steer_receding(est, xg, Charged(approach_planner, cpu), nominal, run, o,
+                              gates=bars, planner_tol=planner_tol, timing=tim,
+                              time_scale=time_scale, resume=pb, stall=STALL_PLANS,
+                              first_step=max(o.initial_step, off))  # fmt: skip
         approach = rest.iterations["plans"]
         return RealtimeResult.of(rest, **timed, controller_cpu=ctrl.cpu_seconds + cpu[0],
                        corrections=approach,
@@ -225,6 +222,29 @@ def steer_realtime(
         tolerance=tolerance, stretches=(), trace=pb.trace, playback=pb,
         controller_cpu=ctrl.cpu_seconds, corrections=ctrl.corrections, **timed,
     )  # fmt: skip
+
+
+class Charged:
+    """``planner`` with its CPU (``time.process_time``) added to ``cpu[0]``, keeping what the
+    stop loop reads of a :class:`~sphere_rotors.planning.methods.LoopPlanner`: ``receding``
+    and ``steering``. The final approach is then the stop loop's own: minimum-time plans
+    farther than ``APPROACH`` from the goal, steering plans within it. (A plain wrapper hid
+    them, so the hand-over's approach aimed step-capped minimum-time plans from rest, each
+    rolling a loop of about √δ and re-planned after 0.25 s of it: robustness case 7 swung from
+    7e-4 off the goal to 8e-2 and back six times, 33 plans.)"""
+
+    def __init__(self, planner: Planner, cpu: list[float]) -> None:
+        self.planner, self.cpu = planner, cpu
+        self.receding = bool(getattr(planner, "receding", False))
+        inner = getattr(planner, "steering", None)
+        self.steering = None if inner is None else Charged(inner, cpu)
+
+    def __call__(self, x, target, tol: float):
+        began = time.process_time()
+        try:
+            return self.planner(x, target, tol)
+        finally:
+            self.cpu[0] += time.process_time() - began
 
 
 def _playback(plant: SimRobot, nominal: SimRobot, plan, grid: PlanGrid, states, planned,
