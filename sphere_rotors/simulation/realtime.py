@@ -197,8 +197,9 @@ def steer_realtime(
                 abs(fit.k / base.k - 1), abs(fit.c / base.c - 1)) > REFIT:  # fmt: skip
             approach_planner = planner_with(fit)
 
-        # The model was fitted to the motion: no probe of ``initial_step``, the first step aims
-        # the whole way (within APPROACH of the goal that is at most APPROACH).
+        # The model was fitted to the motion: no probe of ``initial_step``, the first step caps
+        # are the whole way (they bind the steering plans within APPROACH; farther, the
+        # minimum-time plans have none).
         off = float(np.abs(wrapped_difference(est, xg)).max())
         rest = steer_receding(est, xg, Charged(approach_planner, cpu), nominal, run, o,
                               gates=bars, planner_tol=planner_tol, timing=tim,
