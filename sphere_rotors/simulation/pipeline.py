@@ -46,7 +46,7 @@ from .playback import Playback, play_plan
 from .realtime import steer_realtime
 from .robot import SimRobot, build_robot
 from .scenario import Scenario
-from .settings import GateOptions
+from .settings import MODEL_R, GateOptions
 from .tracking import play_open_loop, play_tracked
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
@@ -278,6 +278,12 @@ class PipelineResult:
         return rec
 
 
+#: The largest known ``[robot] com_offset`` the closed loop takes, in R: measured to hold at
+#: 1 and 2.5 mm (R = 1 m), also with the plant's offset 20 % off; at 5 mm the real-time loop can
+#: end 1.1e-3 off on 1.5 m, and its final approach (the driftless stop loop) then diverges.
+KNOWN_LOOP_OFFSET = 2.5e-3
+
+
 def robot_for(scenario: Scenario) -> SimRobot:
     """The robot of a scenario: its ``[robot]`` k, c, R and friction μ, and its ``[simulation]``
     actuator and planner k error.
@@ -310,9 +316,27 @@ def _check_offset_scenario(scenario: Scenario) -> None:
         if why := off_rest_set(name, state, r.com_offset):
             raise ModelError(why)
     if s.closed_loop:
-        raise ModelError(f"[robot] com_offset = {list(r.com_offset)} m: the closed loop's feedback does not "
-                         "model the offset yet; only the open loop is planned with it")  # fmt: skip
+        _check_offset_loop(scenario)
     _offset_time_scale(r.com_offset, s.time_scale)
+
+
+def _check_offset_loop(scenario: Scenario) -> None:
+    """The closed loop with a known offset: the real-time loop only, up to
+    :data:`KNOWN_LOOP_OFFSET` × R (measured, docs/guide/gravity.md "The closed loop with a known
+    offset"); anything else is refused, naming why."""
+    r = scenario.robot
+    if scenario.feedback.loop != "realtime":
+        raise ModelError(f"[robot] com_offset = {list(r.com_offset)} m: the stop-and-replan loop "
+                         "rests between stretches, and off the offset's rest set a rest is not an "
+                         "equilibrium; the closed loop with a known offset needs [feedback] loop = "
+                         '"realtime" (its first plan is the gravity plan)')  # fmt: skip
+    d = math.sqrt(sum(x * x for x in r.com_offset))
+    R = MODEL_R if r.R is None else r.R
+    if d > KNOWN_LOOP_OFFSET * R * (1.0 + 1e-9):
+        raise ModelError(f"[robot] com_offset = {list(r.com_offset)} m: |d| = {d:.4g} m is beyond "
+                         f"{KNOWN_LOOP_OFFSET:g} R, the largest offset the closed loop was measured "
+                         "to hold (its final approach, the driftless stop-and-replan loop, diverged "
+                         "at 5e-3 R); only the open loop plans it")  # fmt: skip
 
 
 def _offset_time_scale(offset: tuple[float, float, float], scale: float | None) -> None:
@@ -502,7 +526,10 @@ def run_pipeline(
 
                 closed = steer_realtime(scenario.start, scenario.goal, planner, robot, plant_run,
                                         scenario.feedback, motion=scenario.optimal,
-                                        planner_with=planner_with, **common)  # fmt: skip
+                                        planner_with=planner_with,
+                                        # a known offset: the gravity plan, exact at its timing
+                                        first=result if any(scenario.robot.com_offset) else None,
+                                        **common)  # fmt: skip
             else:
                 closed = steer_receding(scenario.start, scenario.goal, planner, robot, plant_run,
                                         scenario.feedback, **common)  # fmt: skip

@@ -39,6 +39,7 @@ from ..planning.feedback import FeedbackOptions
 from ..planning.optimal.motion import MotionOptions
 from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
+from ..planning.planner import PlanResult
 from ..planning.state import check_state, unwrap_angles, wrapped_difference
 from ..planning.status import Status
 from ..planning.timing.options import TimingOptions
@@ -81,13 +82,17 @@ def steer_realtime(
     time_scale: float | None = None,
     motion: MotionOptions | None = None,
     planner_with: Callable[[RobotParams], Planner] | None = None,
+    first: PlanResult | None = None,
 ) -> RealtimeResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal`` with the real-time controller
     (the module docstring); the arguments are those of
     :func:`~sphere_rotors.simulation.closed_loop.steer_receding`, with ``motion`` the re-plans'
     minimum-time options (the scenario's ``[optimal]``), and ``planner_with(params)`` the
     scenario's planner on another model: the final approach plans with the model the
-    controller fitted to the motion (``adapt_model``), if it fitted one."""
+    controller fitted to the motion (``adapt_model``), if it fitted one. ``first``, when given,
+    is the first plan instead of ``planner``'s (a known ``[robot] com_offset``: the gravity
+    plan, :func:`~sphere_rotors.planning.optimal.gravity_plan.plan_with_gravity`, exact for the
+    gravity model at its own timing, where the driftless planner's would miss)."""
     o = options or FeedbackOptions()
     bars = GateOptions() if gates is None else gates
     tolerance = bars.tolerance
@@ -98,7 +103,7 @@ def steer_realtime(
     mo = replace(motion or MotionOptions(), tol=tol)
     run.reset(xs)
     began = time.process_time()
-    first = planner(xs, xg, tol)
+    first = planner(xs, xg, tol) if first is None else first
     tp = nominal.time_plan(first.plan, tim, time_scale=time_scale)
     plan_cpu = time.process_time() - began
     if not first.plan.segments or not tp.ok:
