@@ -148,8 +148,8 @@ def test_a_goal_or_start_off_the_rest_set_is_a_clear_error(tmp_path, capsys):
 
 
 def test_the_stop_loop_a_large_offset_and_a_time_scale_with_an_offset_are_refused():
-    """The closed loop with a known offset is the real-time loop's, up to KNOWN_LOOP_OFFSET R:
-    the stop loop and a larger offset are refused, naming why; 2.5 mm real-time is accepted."""
+    """The closed loop with a known offset is the real-time loop's, up to KNOWN_LOOP_OFFSET R
+    (5e-3): the stop loop and a larger offset are refused, naming why; 2.5 mm is accepted."""
     sc = parse_scenario({"start": START, "goal": GOAL, "robot": {"com_offset": list(OFFSET)},
                          "simulation": {"closed_loop": True}})  # fmt: skip
     with pytest.raises(ModelError, match=r'stop-and-replan loop rests.*loop = "realtime"'):
@@ -158,10 +158,10 @@ def test_the_stop_loop_a_large_offset_and_a_time_scale_with_an_offset_are_refuse
     sc = parse_scenario({"start": START, "goal": GOAL, "robot": {"com_offset": list(OFFSET)},
                          "simulation": realtime, "feedback": {"loop": "realtime"}})  # fmt: skip
     assert robot_for(sc).physical.com_offset == pytest.approx(0.0025, rel=1e-6)
-    big = tuple(2.0 * v for v in OFFSET)  # the same direction: the same rest set
+    big = tuple(2.4 * v for v in OFFSET)  # 6 mm, the same direction: the same rest set
     sc = parse_scenario({"start": START, "goal": GOAL, "robot": {"com_offset": list(big)},
                          "simulation": realtime, "feedback": {"loop": "realtime"}})  # fmt: skip
-    with pytest.raises(ModelError, match=r"beyond 0\.0025 R"):
+    with pytest.raises(ModelError, match=r"beyond 0\.005 R"):
         robot_for(sc)
     sc = parse_scenario({"start": START, "goal": GOAL, "robot": {"com_offset": list(OFFSET)},
                          "simulation": {"time_scale": 2.0}})  # fmt: skip

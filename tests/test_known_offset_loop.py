@@ -19,15 +19,17 @@ OFFSET = tuple(float(v) for v in 0.001 * np.array([1.0, -1.0, -3.0]) / math.sqrt
 THETA, PHI = rest_attitude(OFFSET)
 START = [THETA, PHI, 0.0, 0.0, 0.0]
 GOAL = [THETA, PHI, 1.0, 0.8 * math.cos(0.5), 0.8 * math.sin(0.5)]
+#: 1.5 m, Δψ 1.5 (scripts/measure_gravity_plan.py's second motion).
+FAR = [THETA, PHI, 1.5, 1.5 * math.cos(-0.6), 1.5 * math.sin(-0.6)]
 
 
-def _scenario(known: bool, error: float = 0.0):
+def _scenario(known: bool, error: float = 0.0, goal=GOAL):
     """``known``: the planner is told the offset ([robot] com_offset); the plant's is the same,
     times 1 + ``error`` (a [faults] offset adds to it, R = 1 m); otherwise the whole offset is a
     fault the planner does not know."""
     share = error if known else 1.0
     faults = {f"com_offset_{a}": share * v for a, v in zip("xyz", OFFSET, strict=True) if share}
-    spec = {"name": "known_offset", "start": START, "goal": GOAL,
+    spec = {"name": "known_offset", "start": START, "goal": goal,
             "simulation": {"closed_loop": True}, "feedback": {"loop": "realtime"}}  # fmt: skip
     if known:
         spec["robot"] = {"com_offset": list(OFFSET)}
@@ -38,14 +40,14 @@ def _scenario(known: bool, error: float = 0.0):
 
 @pytest.mark.slow
 def test_a_known_offset_closed_loop_reaches_the_goal_and_holds_it():
-    """Known (measured: 1 plan, goal error 6.0e-5, hold 6.0e-5), the run passes every gate and
-    the 2 s hold within the goal tolerance; hidden, the same run fails (no progress in 20
-    plans, 0.44 off)."""
+    """Known (measured: 1 plan, goal error 3.6e-5, hold 3.6e-5; the gravity plan tracked at
+    its own timing, the momentum held to the plan's), the run passes every gate and the 2 s
+    hold; hidden, the same run fails (no progress in 20 plans, 0.44 off)."""
     known = run_pipeline(_scenario(True))
     c = known.closed_loop
     assert known.passed, known.cause
-    assert c.hold_time >= 2.0 and c.hold_max_error <= c.tolerance
-    assert max(c.errors) <= 0.75 * c.tolerance
+    assert c.hold_time >= 2.0 and c.hold_max_error <= 0.25 * c.tolerance
+    assert max(c.errors) <= 0.25 * c.tolerance
     assert c.iterations["plans"] == 1  # the gravity plan alone, tracked: no correction
     hidden = run_pipeline(_scenario(False))
     assert not hidden.passed
@@ -54,9 +56,11 @@ def test_a_known_offset_closed_loop_reaches_the_goal_and_holds_it():
 
 @pytest.mark.slow
 def test_a_known_offset_closed_loop_holds_with_the_plant_20_percent_off():
-    """The plant's offset 1.2 × the planner's (measured: 2 plans, goal error 3.9e-4, hold
-    7.4e-4): the plan's momentum is 20 % off, the loop still reaches and holds the goal."""
-    run = run_pipeline(_scenario(True, error=0.2))
+    """The plant's offset 1.2 × the planner's on 1.5 m (measured: 1 plan, goal error 3.0e-4,
+    hold 3.0e-4): the gravity impulse is 20 % off the plan's, the momentum hold puts the
+    difference into the rotors, and the loop reaches and holds the goal."""
+    run = run_pipeline(_scenario(True, error=0.2, goal=FAR))
     c = run.closed_loop
     assert run.passed, run.cause
     assert c.hold_max_error <= c.tolerance
+    assert c.iterations["plans"] == 1

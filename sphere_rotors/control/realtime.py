@@ -73,6 +73,7 @@ from ..planning.status import Status
 from ..planning.timing.limits import TimeLimits
 from .adapt import fit_model
 from .controller import Measurement
+from .momentum import MomentumHold
 from .windup import SetpointWindow, setpoint_hold
 
 #: Re-plans in a row that failed (no plan; an overrun is not one) after which the run fails.
@@ -224,15 +225,19 @@ class RealtimeController:
     windup : SetpointWindow, optional
         The servos' set-point window: commands that would wind a set-point up beyond it are cut
         (:mod:`~sphere_rotors.control.windup`; needs ``Measurement.angles``).
+    momentum : MomentumHold, optional
+        A known centre-of-mass offset: the measured momentum held to the plan's
+        (:mod:`~sphere_rotors.control.momentum`; needs the attitude and the encoder angles).
     """
 
     def __init__(self, plan: Plan, scale: float, goal, params: RobotParams, limits: TimeLimits,
                  options: FeedbackOptions, motion: MotionOptions, *, tolerance: float,
                  goal_share: float = 0.75, lead: float = 0.0,
                  ctrl_limit: float = math.inf, handover: bool = False,
-                 windup: SetpointWindow | None = None) -> None:  # fmt: skip
+                 windup: SetpointWindow | None = None,
+                 momentum: MomentumHold | None = None) -> None:  # fmt: skip
         self.goal = check_state("goal", goal)
-        self.windup = windup
+        self.windup, self.momentum = windup, momentum
         self.params, self.limits, self.options, self.motion = params, limits, options, motion
         self.tolerance, self.goal_share, self.lead = tolerance, goal_share, lead
         self.ctrl_limit, self.handover = ctrl_limit, handover
@@ -276,7 +281,8 @@ class RealtimeController:
         self._setpoint: NDArray[np.float64] | None = None  # ∫ command dt: the servos' set-points
         self._angles: NDArray[np.float64] | None = None  # the last encoder angles
         self._ref = self._track.ref[0]
-        self._prepare(plan)
+        if momentum is None:  # (a known offset's gravity plan is not re-planned in motion)
+            self._prepare(plan)
         self.estimate: NDArray[np.float64] | None = None  # the averaged estimate at the last rest
 
     def _prepare(self, plan: Plan) -> None:
@@ -392,6 +398,9 @@ class RealtimeController:
             target = 0.0 if after >= 0.0 else max(-cap, min(cap, self._d[i] + v * h))
             self._d[i] = max(self._d[i] - rate, min(self._d[i] + rate, target))
         ff = np.asarray(tr.ff[j])
+        if self.momentum is not None and m.quaternion is not None and m.angles is not None:
+            ff = ff + self.momentum.step(m.quaternion, m.angles, tr.plan, t - tr.t0, tr.scale,
+                                         ended=t - tr.t0 >= tr.end)  # fmt: skip
         u = np.clip(ff + self._d, -self.ctrl_limit, self.ctrl_limit)
         self._d = u - ff
         if after >= 0.0 and self._pending is None:
@@ -401,7 +410,9 @@ class RealtimeController:
             self._at_rest(x, self._resting(t, q, False, tr.t0 + tr.end), t)
             return u
         self._u = u
-        if self._due(t, x):
+        # A known offset's gravity plan is not re-planned in motion: the re-plans are driftless,
+        # planned as if the momentum about the contact point were 0, which it is not there.
+        if self.momentum is None and self._due(t, x):
             self._replan(x, q, t, correction=False)
         return u
 

@@ -278,10 +278,10 @@ class PipelineResult:
         return rec
 
 
-#: The largest known ``[robot] com_offset`` the closed loop takes, in R: measured to hold at
-#: 1 and 2.5 mm (R = 1 m), also with the plant's offset 20 % off; at 5 mm the real-time loop can
-#: end 1.1e-3 off on 1.5 m, and its final approach (the driftless stop loop) then diverges.
-KNOWN_LOOP_OFFSET = 2.5e-3
+#: The largest known ``[robot] com_offset`` the closed loop takes, in R: the physical campaign's
+#: bound (0.5 % of R), measured to reach and hold the goal at 1, 2.5 and 5 mm (R = 1 m) with the
+#: plant's offset the planner's (docs/guide/gravity.md, "The closed loop with a known offset").
+KNOWN_LOOP_OFFSET = 5e-3
 
 
 def robot_for(scenario: Scenario) -> SimRobot:
@@ -335,8 +335,7 @@ def _check_offset_loop(scenario: Scenario) -> None:
     if d > KNOWN_LOOP_OFFSET * R * (1.0 + 1e-9):
         raise ModelError(f"[robot] com_offset = {list(r.com_offset)} m: |d| = {d:.4g} m is beyond "
                          f"{KNOWN_LOOP_OFFSET:g} R, the largest offset the closed loop was measured "
-                         "to hold (its final approach, the driftless stop-and-replan loop, diverged "
-                         "at 5e-3 R); only the open loop plans it")  # fmt: skip
+                         "to hold; only the open loop plans it")  # fmt: skip
 
 
 def _offset_time_scale(offset: tuple[float, float, float], scale: float | None) -> None:
@@ -519,6 +518,7 @@ def run_pipeline(
             plant_run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
             common = {"gates": gates, "planner_tol": scenario.planner.tol, "timing": timing,
                       "time_scale": scale}  # fmt: skip
+            known = any(scenario.robot.com_offset)
             if scenario.feedback.loop == "realtime":
 
                 def planner_with(params: RobotParams) -> Planner:
@@ -528,7 +528,10 @@ def run_pipeline(
                                         scenario.feedback, motion=scenario.optimal,
                                         planner_with=planner_with,
                                         # a known offset: the gravity plan, exact at its timing
-                                        first=result if any(scenario.robot.com_offset) else None,
+                                        first=result if known else None,
+                                        gravity=GravityModel(robot.planner_params,
+                                                             scenario.robot.com_offset)
+                                        if known else None,
                                         **common)  # fmt: skip
             else:
                 closed = steer_receding(scenario.start, scenario.goal, planner, robot, plant_run,

@@ -33,9 +33,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..control.controller import Measurement
+from ..control.momentum import MomentumHold
 from ..control.realtime import RealtimeController
 from ..control.windup import SetpointWindow
 from ..planning.feedback import FeedbackOptions
+from ..planning.gravity_model import GravityModel
 from ..planning.optimal.motion import MotionOptions
 from ..planning.orientation import contact_angles_from_quaternion
 from ..planning.params import RobotParams
@@ -83,6 +85,7 @@ def steer_realtime(
     motion: MotionOptions | None = None,
     planner_with: Callable[[RobotParams], Planner] | None = None,
     first: PlanResult | None = None,
+    gravity: GravityModel | None = None,
 ) -> RealtimeResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal`` with the real-time controller
     (the module docstring); the arguments are those of
@@ -92,7 +95,9 @@ def steer_realtime(
     controller fitted to the motion (``adapt_model``), if it fitted one. ``first``, when given,
     is the first plan instead of ``planner``'s (a known ``[robot] com_offset``: the gravity
     plan, :func:`~sphere_rotors.planning.optimal.gravity_plan.plan_with_gravity`, exact for the
-    gravity model at its own timing, where the driftless planner's would miss)."""
+    gravity model at its own timing, where the driftless planner's would miss), and ``gravity``
+    the planner's gravity model: the controller then holds the measured momentum about the
+    contact point to the plan's (:mod:`~sphere_rotors.control.momentum`)."""
     o = options or FeedbackOptions()
     bars = GateOptions() if gates is None else gates
     tolerance = bars.tolerance
@@ -103,14 +108,15 @@ def steer_realtime(
     mo = replace(motion or MotionOptions(), tol=tol)
     run.reset(xs)
     began = time.process_time()
+    exact = first is not None  # the gravity plan: exact at its own timing, within the limits
     first = planner(xs, xg, tol) if first is None else first
-    tp = nominal.time_plan(first.plan, tim, time_scale=time_scale)
+    tp = None if exact else nominal.time_plan(first.plan, tim, time_scale=time_scale)
     plan_cpu = time.process_time() - began
-    if not first.plan.segments or not tp.ok:
+    if not first.plan.segments or (tp is not None and not tp.ok):
         why = (f"the first plan: {first.message}" if not first.plan.segments
                else f"the first plan's time plan: {tp.message}")  # fmt: skip
         return _empty(nominal, run, xs, xg, o, bars, why, plan_cpu)
-    plan, scale = tp.plan, tp.time_scale
+    plan, scale = (first.plan, 1.0) if tp is None else (tp.plan, tp.time_scale)
     open_loop_time = plan.duration * scale
 
     ctrl = RealtimeController(plan, scale, xg, nominal.planner_params, limits, o, mo,
@@ -119,7 +125,10 @@ def steer_realtime(
                               ctrl_limit=float(nominal.ctrl_limit), handover=True,
                               windup=SetpointWindow.of_servo(nominal.servo_lead,
                                                              nominal.force_limit,
-                                                             nominal.physical.Jr))  # fmt: skip
+                                                             nominal.physical.Jr),
+                              momentum=None if gravity is None else MomentumHold(
+                                  gravity, o.control_period,
+                                  o.correction_rate * o.control_period))  # fmt: skip
     plant, model, data = run.plant, run.model, run.data
     dt = plant.dt
     per = max(1, round(o.control_period / dt))

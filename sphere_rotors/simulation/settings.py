@@ -37,7 +37,8 @@ class RobotSettings(Options):
         (0.0, 0.0, 0.0), ge=-1e3, le=1e3, unit="m",
         help="centre of mass of the robot relative to the shell's centre, shell frame "
         "(n1, n2, n3); inside the shell, |d| < R; non-zero: planned with the gravity model "
-        "between states at rest, open loop (a plant-side offset: [faults] com_offset_*)")  # fmt: skip
+        "between states at rest, open loop or the real-time closed loop up to 2.5e-3 R (a "
+        "plant-side offset: [faults] com_offset_*)")  # fmt: skip
 
     def check_combination(self) -> None:
         """The centre of mass must lie inside the shell: ``|com_offset| < R`` (R the scenario's,
