@@ -64,3 +64,23 @@ def test_a_known_offset_closed_loop_holds_with_the_plant_20_percent_off():
     assert run.passed, run.cause
     assert c.hold_max_error <= c.tolerance
     assert c.iterations["plans"] == 1
+
+
+@pytest.mark.slow
+def test_a_correction_from_rest_is_a_gravity_plan():
+    """2.5 mm, the plant's offset 1.2 × the planner's, 0.8 m (measured: the motion ends 2.2e-3
+    off; one gravity plan from rest, the estimate's tilt put on the rest set, then 2.2e-4 and
+    a hold of 2.2e-4). Handed to the driftless stop-and-replan loop instead, the same case
+    failed: no progress in 20 plans, 0.43 off."""
+    offset = tuple(2.5 * v for v in OFFSET)  # the same direction: the same rest set
+    faults = {f"com_offset_{a}": 0.2 * v for a, v in zip("xyz", offset, strict=True)}
+    sc = parse_scenario({"name": "known_offset", "start": START, "goal": GOAL,
+                         "robot": {"com_offset": list(offset)}, "faults": faults,
+                         "simulation": {"closed_loop": True},
+                         "feedback": {"loop": "realtime"}})  # fmt: skip
+    run = run_pipeline(sc)
+    c = run.closed_loop
+    assert run.passed, run.cause
+    assert c.corrections >= 1 and c.iterations["plans"] == 1 + c.corrections
+    assert c.iterations["stretches"] == 0  # the stop-and-replan loop never ran
+    assert c.hold_max_error <= c.tolerance

@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
+from ..planning.gravity import rest_attitude
 from ..planning.gravity_model import GravityModel
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.optimal.gravity_plan import off_rest_set, plan_with_gravity
@@ -338,6 +339,29 @@ def _check_offset_loop(scenario: Scenario) -> None:
                          "to hold; only the open loop plans it")  # fmt: skip
 
 
+def _corrector(scenario: Scenario, robot: SimRobot, limits: TimeLimits):
+    """A known offset's correction from rest: the gravity plan from the estimate, its (ϑ, ϕ)
+    put on the rest set (the LQR takes the tilt's error), to the goal; None if not made."""
+    r, params = scenario.robot, robot.planner_params
+    model = GravityModel(params, r.com_offset)
+    theta, phi = rest_attitude(r.com_offset)
+    # The loop's own planner tolerance (steer_realtime's): the goal's, not the open loop's.
+    bar = scenario.feedback.correction_tol * GateOptions.of(scenario.simulation).tolerance
+    options = replace(scenario.planner, tol=min(scenario.planner.tol, bar))
+
+    def correct(x):
+        x0 = (theta, phi, float(x[2]), float(x[3]), float(x[4]))
+        try:
+            res = plan_by_method(x0, scenario.goal, params, options, limits,
+                                 motion=scenario.optimal)  # fmt: skip
+            res = plan_with_gravity(res, model, limits, scenario.optimal)
+        except (ValueError, RuntimeError):
+            return None
+        return res if res.converged else None
+
+    return correct
+
+
 def _offset_time_scale(offset: tuple[float, float, float], scale: float | None) -> None:
     """A time scale other than 1 (or unset) is refused with an offset: gravity acts in real
     time, so the gravity plan is exact at its own timing only (a re-timing would break it)."""
@@ -531,6 +555,8 @@ def run_pipeline(
                                         first=result if known else None,
                                         gravity=GravityModel(robot.planner_params,
                                                              scenario.robot.com_offset)
+                                        if known else None,
+                                        correct=_corrector(scenario, robot, limits)
                                         if known else None,
                                         **common)  # fmt: skip
             else:

@@ -30,7 +30,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..control.controller import Measurement
 from ..control.momentum import MomentumHold
@@ -68,6 +68,9 @@ STALL_PLANS = 20
 #: steer errors within the robustness campaign's ± 15 % on the planner's model (case 0, 7 %
 #: off: 14.6 s with the fitted model, 7.2 s without), but not k × 0.5 (27 s, 4.7 s with it).
 REFIT = 0.2
+#: Corrections from rest planned by ``correct`` (a known offset's gravity plans) before the
+#: final approach is handed to the stop-and-replan loop.
+MAX_LEGS = 3
 
 
 def steer_realtime(
@@ -86,6 +89,7 @@ def steer_realtime(
     planner_with: Callable[[RobotParams], Planner] | None = None,
     first: PlanResult | None = None,
     gravity: GravityModel | None = None,
+    correct: Callable[[NDArray[np.float64]], PlanResult | None] | None = None,
 ) -> RealtimeResult:
     """Steer the MuJoCo plant of ``run`` from ``start`` to ``goal`` with the real-time controller
     (the module docstring); the arguments are those of
@@ -97,7 +101,10 @@ def steer_realtime(
     plan, :func:`~sphere_rotors.planning.optimal.gravity_plan.plan_with_gravity`, exact for the
     gravity model at its own timing, where the driftless planner's would miss), and ``gravity``
     the planner's gravity model: the controller then holds the measured momentum about the
-    contact point to the plan's (:mod:`~sphere_rotors.control.momentum`)."""
+    contact point to the plan's (:mod:`~sphere_rotors.control.momentum`). ``correct(estimate)``,
+    when given, plans a correction from a rest off the goal (a known offset: the gravity plan
+    from the estimate put on the rest set); up to :data:`MAX_LEGS` of them are tracked by a new
+    controller before the final approach is handed to the stop-and-replan loop."""
     o = options or FeedbackOptions()
     bars = GateOptions() if gates is None else gates
     tolerance = bars.tolerance
@@ -119,7 +126,8 @@ def steer_realtime(
     plan, scale = (first.plan, 1.0) if tp is None else (tp.plan, tp.time_scale)
     open_loop_time = plan.duration * scale
 
-    ctrl = RealtimeController(plan, scale, xg, nominal.planner_params, limits, o, mo,
+    def controller(plan_, scale_):
+        return RealtimeController(plan_, scale_, xg, nominal.planner_params, limits, o, mo,
                               tolerance=tolerance, goal_share=GOAL_SHARE,
                               lead=float(nominal.servo_lead[0]),
                               ctrl_limit=float(nominal.ctrl_limit), handover=True,
@@ -129,6 +137,9 @@ def steer_realtime(
                               momentum=None if gravity is None else MomentumHold(
                                   gravity, o.control_period,
                                   o.correction_rate * o.control_period))  # fmt: skip
+
+    ctrl = controller(plan, scale)
+    legs, earlier, t_leg, leg_cpu = 0, 0, 0.0, 0.0
     plant, model, data = run.plant, run.model, run.data
     dt = plant.dt
     per = max(1, round(o.control_period / dt))
@@ -159,8 +170,19 @@ def steer_realtime(
             meas = Measurement((*map(float, ang), x, y), (float(speeds[0]), float(speeds[1])),
                                tuple(map(float, quat)),
                                (float(lengths[0]), float(lengths[1])))  # fmt: skip
-            u = ctrl.step(meas, n * dt)
+            u = ctrl.step(meas, n * dt - t_leg)
             near = ctrl.reference[:3]
+            if (ctrl.finished and ctrl.handed_over and ctrl.failure is None
+                    and correct is not None and legs < MAX_LEGS):  # fmt: skip
+                began = time.process_time()
+                nxt = correct(ctrl.estimate)
+                leg_cpu += time.process_time() - began
+                if nxt is not None and nxt.plan.segments:
+                    legs, earlier, t_leg = legs + 1, earlier + ctrl.plans, n * dt
+                    leg_cpu += ctrl.cpu_seconds
+                    ctrl = controller(nxt.plan, 1.0)
+                    u = ctrl.step(meas, 0.0)
+                    near = ctrl.reference[:3]
             if ctrl.finished:
                 break
         if n >= cap:
@@ -182,7 +204,7 @@ def steer_realtime(
         run.physics_state(states[n])
         run.observe()
         planned.append(ctrl.reference.copy())
-        segment.append(ctrl.plans - 1)
+        segment.append(earlier + ctrl.plans - 1)
         if not math.isfinite(data.qpos[plant.free_qpos]):
             break
     wall = time.perf_counter() - wall
@@ -193,7 +215,7 @@ def steer_realtime(
     grid = PlanGrid.of(plan, dt, scale, tail_time=0.0)
     pb = _playback(plant, nominal, plan, grid, states, np.asarray(planned), np.asarray(segment),
                    np.asarray(sent).reshape(-1, 2), pushed, pb_status, pb_message, wall,
-                   ctrl.plans)  # fmt: skip
+                   earlier + ctrl.plans)  # fmt: skip
     if not pb.ok and status is not Status.FAILED:
         status, message = Status.FAILED, pb.message
     timed: dict[str, Any] = {"replans": tuple(ctrl.records), "plan_cpu": plan_cpu, "budget": o.budget,
@@ -222,9 +244,9 @@ def steer_realtime(
                               planner_tol=planner_tol, timing=tim, time_scale=time_scale,
                               resume=pb, stall=STALL_PLANS)  # fmt: skip
         approach = rest.iterations["plans"]
-        return RealtimeResult.of(rest, **timed, controller_cpu=ctrl.cpu_seconds + cpu[0],
+        return RealtimeResult.of(rest, **timed, controller_cpu=leg_cpu + ctrl.cpu_seconds + cpu[0],
                        corrections=approach,
-                       iterations={"plans": ctrl.plans + approach,
+                       iterations={"plans": earlier + ctrl.plans + approach,
                                    "stretches": rest.iterations["stretches"],
                                    "replans": len(ctrl.records)})  # fmt: skip
     checks = check_run(pb, plant, replace(bars, run_tolerance=o.tracking_tolerance, force_gate=1.0))
@@ -233,11 +255,11 @@ def steer_realtime(
     est = ctrl.estimate if ctrl.estimate is not None else np.asarray(planned[-1])
     return RealtimeResult(
         status=status, message=message,
-        iterations={"plans": ctrl.plans, "stretches": 0, "replans": len(ctrl.records)},
+        iterations={"plans": earlier + ctrl.plans, "stretches": 0, "replans": len(ctrl.records)},
         final_state=final, errors=errors, estimate=tuple(map(float, est)),
         tracking_error=checks.gates.max_error, gates=checks.gates, checks=checks,
         tolerance=tolerance, stretches=(), trace=pb.trace, playback=pb,
-        controller_cpu=ctrl.cpu_seconds, corrections=ctrl.corrections, **timed,
+        controller_cpu=leg_cpu + ctrl.cpu_seconds, corrections=ctrl.corrections + legs, **timed,
     )  # fmt: skip
 
 
