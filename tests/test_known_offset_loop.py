@@ -49,6 +49,7 @@ def test_a_known_offset_closed_loop_reaches_the_goal_and_holds_it():
     assert c.hold_time >= 2.0 and c.hold_max_error <= 0.25 * c.tolerance
     assert max(c.errors) <= 0.25 * c.tolerance
     assert c.iterations["plans"] == 1  # the gravity plan alone, tracked: no correction
+    assert c.com_offset is None  # the hold's estimate is an unknown offset's (level goals)
     hidden = run_pipeline(_scenario(False))
     assert not hidden.passed
     assert max(hidden.closed_loop.errors) > 10.0 * max(c.errors)

@@ -570,7 +570,10 @@ def run_pipeline(
             # the estimate adds to the truth's error (the verdict's margin, from the sensors).
             closed = replace(closed, estimator=plant_run.estimator_accuracy(),
                              estimate_margin=plant_run.goal_margin(scenario.goal),
-                             com_offset=_offset_from_hold(closed, robot, plant))  # fmt: skip
+                             # (an unknown offset's, at a level goal: a known one's rest set
+                             # hides it, the whole offset being vertical there)
+                             com_offset=None if known else _offset_from_hold(closed, robot,
+                                                                             plant))  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "
             f"{max(closed.tracking_error):.2e}")  # fmt: skip
