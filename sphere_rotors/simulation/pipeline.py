@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
+from ..planning.gravity import rest_attitude
 from ..planning.gravity_model import GravityModel
 from ..planning.methods import plan_by_method, planner_for
 from ..planning.optimal.gravity_plan import off_rest_set, plan_with_gravity
@@ -46,7 +47,7 @@ from .playback import Playback, play_plan
 from .realtime import steer_realtime
 from .robot import SimRobot, build_robot
 from .scenario import Scenario
-from .settings import GateOptions
+from .settings import MODEL_R, GateOptions
 from .tracking import play_open_loop, play_tracked
 
 #: Signature of the progress callbacks: ``progress(stage, done, total)``.
@@ -278,6 +279,12 @@ class PipelineResult:
         return rec
 
 
+#: The largest known ``[robot] com_offset`` the closed loop takes, in R: the physical campaign's
+#: bound (0.5 % of R), measured to reach and hold the goal at 1, 2.5 and 5 mm (R = 1 m) with the
+#: plant's offset the planner's (docs/guide/gravity.md, "The closed loop with a known offset").
+KNOWN_LOOP_OFFSET = 5e-3
+
+
 def robot_for(scenario: Scenario) -> SimRobot:
     """The robot of a scenario: its ``[robot]`` k, c, R and friction μ, and its ``[simulation]``
     actuator and planner k error.
@@ -310,9 +317,49 @@ def _check_offset_scenario(scenario: Scenario) -> None:
         if why := off_rest_set(name, state, r.com_offset):
             raise ModelError(why)
     if s.closed_loop:
-        raise ModelError(f"[robot] com_offset = {list(r.com_offset)} m: the closed loop's feedback does not "
-                         "model the offset yet; only the open loop is planned with it")  # fmt: skip
+        _check_offset_loop(scenario)
     _offset_time_scale(r.com_offset, s.time_scale)
+
+
+def _check_offset_loop(scenario: Scenario) -> None:
+    """The closed loop with a known offset: the real-time loop only, up to
+    :data:`KNOWN_LOOP_OFFSET` × R (measured, docs/guide/gravity.md "The closed loop with a known
+    offset"); anything else is refused, naming why."""
+    r = scenario.robot
+    if scenario.feedback.loop != "realtime":
+        raise ModelError(f"[robot] com_offset = {list(r.com_offset)} m: the stop-and-replan loop "
+                         "rests between stretches, and off the offset's rest set a rest is not an "
+                         "equilibrium; the closed loop with a known offset needs [feedback] loop = "
+                         '"realtime" (its first plan is the gravity plan)')  # fmt: skip
+    d = math.sqrt(sum(x * x for x in r.com_offset))
+    R = MODEL_R if r.R is None else r.R
+    if d > KNOWN_LOOP_OFFSET * R * (1.0 + 1e-9):
+        raise ModelError(f"[robot] com_offset = {list(r.com_offset)} m: |d| = {d:.4g} m is beyond "
+                         f"{KNOWN_LOOP_OFFSET:g} R, the largest offset the closed loop was measured "
+                         "to hold; only the open loop plans it")  # fmt: skip
+
+
+def _corrector(scenario: Scenario, robot: SimRobot, limits: TimeLimits):
+    """A known offset's correction from rest: the gravity plan from the estimate, its (ϑ, ϕ)
+    put on the rest set (the LQR takes the tilt's error), to the goal; None if not made."""
+    r, params = scenario.robot, robot.planner_params
+    model = GravityModel(params, r.com_offset)
+    theta, phi = rest_attitude(r.com_offset)
+    # The loop's own planner tolerance (steer_realtime's): the goal's, not the open loop's.
+    bar = scenario.feedback.correction_tol * GateOptions.of(scenario.simulation).tolerance
+    options = replace(scenario.planner, tol=min(scenario.planner.tol, bar))
+
+    def correct(x):
+        x0 = (theta, phi, float(x[2]), float(x[3]), float(x[4]))
+        try:
+            res = plan_by_method(x0, scenario.goal, params, options, limits,
+                                 motion=scenario.optimal)  # fmt: skip
+            res = plan_with_gravity(res, model, limits, scenario.optimal)
+        except (ValueError, RuntimeError):
+            return None
+        return res if res.converged else None
+
+    return correct
 
 
 def _offset_time_scale(offset: tuple[float, float, float], scale: float | None) -> None:
@@ -495,6 +542,7 @@ def run_pipeline(
             plant_run = PlantRun(plant, faults, seed, scenario.start, scenario.goal)
             common = {"gates": gates, "planner_tol": scenario.planner.tol, "timing": timing,
                       "time_scale": scale}  # fmt: skip
+            known = any(scenario.robot.com_offset)
             if scenario.feedback.loop == "realtime":
 
                 def planner_with(params: RobotParams) -> Planner:
@@ -502,7 +550,15 @@ def run_pipeline(
 
                 closed = steer_realtime(scenario.start, scenario.goal, planner, robot, plant_run,
                                         scenario.feedback, motion=scenario.optimal,
-                                        planner_with=planner_with, **common)  # fmt: skip
+                                        planner_with=planner_with,
+                                        # a known offset: the gravity plan, exact at its timing
+                                        first=result if known else None,
+                                        gravity=GravityModel(robot.planner_params,
+                                                             scenario.robot.com_offset)
+                                        if known else None,
+                                        correct=_corrector(scenario, robot, limits)
+                                        if known else None,
+                                        **common)  # fmt: skip
             else:
                 closed = steer_receding(scenario.start, scenario.goal, planner, robot, plant_run,
                                         scenario.feedback, **common)  # fmt: skip
@@ -514,7 +570,10 @@ def run_pipeline(
             # the estimate adds to the truth's error (the verdict's margin, from the sensors).
             closed = replace(closed, estimator=plant_run.estimator_accuracy(),
                              estimate_margin=plant_run.goal_margin(scenario.goal),
-                             com_offset=_offset_from_hold(closed, robot, plant))  # fmt: skip
+                             # (an unknown offset's, at a level goal: a known one's rest set
+                             # hides it, the whole offset being vertical there)
+                             com_offset=None if known else _offset_from_hold(closed, robot,
+                                                                             plant))  # fmt: skip
         say(f"closed    {closed.status.value}: {closed.message}; {closed.iterations['plans']} "
             f"plans, goal error {max(closed.errors):.2e}, tracking error "
             f"{max(closed.tracking_error):.2e}")  # fmt: skip
