@@ -36,6 +36,10 @@ VIEWPORT = {"width": 1280, "height": 800}
 DEADLINE_S = 180.0
 POLL_S = 3.0
 SETTLE_S = 5.0
+#: One screenshot's wall-time budget [ms]: playwright's default (30 s) ran out in a full test run
+#: beside two other jobs (load 5-7), with the page loaded and its fonts too; a shot that still
+#: runs out is taken again within DEADLINE_S.
+SHOT_MS = 120_000
 #: A pixel "has" a colour when every channel is within this of it (lines are antialiased).
 COLOUR_TOL = 40
 #: Pixels of each path colour a view must show (a blank or unloaded view has none).
@@ -95,7 +99,12 @@ def test_served_link_renders_the_views_in_chromium(recording):
             page.goto(viewer.url)
             deadline = time.monotonic() + DEADLINE_S
             while True:
-                page.screenshot(path=str(ARTEFACT))
+                try:
+                    page.screenshot(path=str(ARTEFACT), timeout=SHOT_MS)
+                except playwright.TimeoutError:
+                    if time.monotonic() > deadline:
+                        raise
+                    continue
                 img = np.asarray(Image.open(ARTEFACT).convert("RGB"))
                 counts = _counts(img)
                 if min(counts.values()) >= MIN_PIXELS or time.monotonic() > deadline:
@@ -104,7 +113,7 @@ def test_served_link_renders_the_views_in_chromium(recording):
             # The plots animate their axis ranges for a moment after the data arrives: the kept
             # screenshot (and the assertion) is a settled one.
             time.sleep(SETTLE_S)
-            page.screenshot(path=str(ARTEFACT))
+            page.screenshot(path=str(ARTEFACT), timeout=SHOT_MS)
             img = np.asarray(Image.open(ARTEFACT).convert("RGB"))
             counts = _counts(img)
         finally:
