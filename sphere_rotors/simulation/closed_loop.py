@@ -73,7 +73,7 @@ from .plant import PlantRun
 from .playback import Playback, join_playbacks
 from .robot import SimRobot
 from .settings import GateOptions
-from .stall import PlanStart, stalled
+from .stall import SWING_NEAR, SWING_PLANS, PlanStart, stalled, swung_out
 from .tracking import LiveMomentum, track_plan
 
 #: ``planner(state, target, tol)``: the scenario's planner and options, with the loop's ``tol``.
@@ -439,8 +439,18 @@ def steer_receding(
             fine = tol * min(1.0, float(bound[2]) / (GOAL_SHARE * tolerance))
             towards = (x, centre, nominal.planner_params, fine, stuck)
             fallback = getattr(planner, "steering", None)
-            if receding and fallback is not None and _max_error(x, xg) <= APPROACH:
-                receding, planner = False, fallback  # the final approach (APPROACH)
+            # The final approach (APPROACH), or from where the minimum-time plans swung out of
+            # the goal's neighbourhood (:func:`~.stall.swung_out`).
+            near = [*(s.error for s in starts if s.receding), begun]
+            out = swung_out(near, SWING_NEAR, SWING_PLANS)
+            within = _max_error(x, xg) <= APPROACH
+            if receding and fallback is not None and (within or out):
+                receding, planner = False, fallback
+                if not within:  # steps no larger than an approach begun within APPROACH takes
+                    # (uncapped, from 0.1-0.2 off, make closed-loop's k × 0.5 broke the
+                    # tracking gate: 0.316 in ψ)
+                    rule = StepRule((min(rule.step[0], APPROACH), min(rule.step[1], APPROACH)),
+                                    rule.gain)  # fmt: skip
             # The minimum-time motion needs no step caps (its parts are cut short instead); the
             # measured response still says how far to aim.
             aim = StepRule((math.inf, math.inf), rule.gain) if receding else rule

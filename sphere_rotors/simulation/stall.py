@@ -90,3 +90,30 @@ def stalled(starts: Sequence[PlanStart], window: int, floor: float = 0.0) -> str
     return (f"no progress in {w} plans: {what}the error to the goal stayed in "
             f"[{min(recent):.3g}, {max(recent):.3g}] (best before {best:.3g}; the loop cycles "
             "or diverges)")  # fmt: skip
+
+
+#: The receding phase's best plan start within this of the goal [rad, m] ...
+SWING_NEAR = 0.06
+#: ... and this many minimum-time plans since, none of them begun nearer: the loop makes its
+#: final approach from where it is (:func:`swung_out`).
+SWING_PLANS = 4
+
+
+def swung_out(errors: Sequence[float], near: float = SWING_NEAR, plans: int = SWING_PLANS) -> bool:
+    """Whether the receding phase's minimum-time plans, whose starts were ``errors`` from the
+    goal (in order, the plan about to be made last), swing out of the goal's neighbourhood.
+
+    A rest-to-rest minimum-time correction of an orientation error δ rolls a loop of about √δ
+    (the system is nonholonomic), so from a few 1e-2 the next plan may begin 0.1-0.2 off. True
+    when the best start was within ``near`` and the last ``plans`` starts all began above it:
+    the loop has been near the goal and the minimum-time plans took it away, so it makes its final
+    approach from there, with its step caps at most ``APPROACH`` (uncapped, ``make
+    closed-loop``'s k × 0.5 broke the tracking gate, 0.316 in ψ). Robustness cases
+    114 and 175 began a plan 0.0372 and 0.0316 off (just above ``APPROACH``) and then stayed
+    0.1-0.2 off for 60 plans (stalled); with the rule both pass (docs/guide/closed-loop.md,
+    "The approach's edge", with the passing cases it changes).
+    """
+    if plans <= 0 or len(errors) <= plans:
+        return False
+    best = min(errors[:-plans])
+    return best <= near and min(errors[-plans:]) > best
