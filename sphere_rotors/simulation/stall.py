@@ -95,8 +95,10 @@ def stalled(starts: Sequence[PlanStart], window: int, floor: float = 0.0) -> str
 #: The receding phase's best plan start within this of the goal [rad, m] ...
 SWING_NEAR = 0.06
 #: ... and this many minimum-time plans since, none of them begun nearer: the loop makes its
-#: final approach from where it is (:func:`swung_out`).
-SWING_PLANS = 4
+#: final approach from where it is (:func:`swung_out`). The passing runs of robustness cases
+#: 0-39 stayed out at most 11 plans before they came within APPROACH (case 24); at 4 the rule
+#: changed 5 of them, 3 by +1.2 to +3.4 s of motion.
+SWING_PLANS = 16
 
 
 def swung_out(errors: Sequence[float], near: float = SWING_NEAR, plans: int = SWING_PLANS) -> bool:
