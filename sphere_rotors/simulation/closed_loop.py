@@ -447,8 +447,8 @@ def steer_receding(
             if receding and fallback is not None and (within or out):
                 receding, planner = False, fallback
                 if not within:  # steps no larger than an approach begun within APPROACH takes
-                    # (uncapped, from 0.1-0.2 off, make closed-loop's k × 0.5 broke the
-                    # tracking gate: 0.316 in ψ)
+                    # (uncapped, from 0.1-0.2 off at a window of 4, make closed-loop's k × 0.5
+                    # broke the tracking gate: 0.316 in ψ)
                     rule = StepRule((min(rule.step[0], APPROACH), min(rule.step[1], APPROACH)),
                                     rule.gain)  # fmt: skip
             # The minimum-time motion needs no step caps (its parts are cut short instead); the
