@@ -96,8 +96,8 @@ def stalled(starts: Sequence[PlanStart], window: int, floor: float = 0.0) -> str
 SWING_NEAR = 0.06
 #: ... and this many minimum-time plans since, none of them begun nearer: the loop makes its
 #: final approach from where it is (:func:`swung_out`). The passing runs of robustness cases
-#: 0-39 stayed out at most 11 plans before they came within APPROACH (case 24); at 4 the rule
-#: changed 5 of them, 3 by +1.2 to +3.4 s of motion.
+#: 0-79 stayed out at most 13 plans before they came within APPROACH (case 62; 0-39: case 24,
+#: 11); at 4 the rule changed 5 of cases 0-39, by -0.1 to +5.2 s of motion.
 SWING_PLANS = 16
 
 
