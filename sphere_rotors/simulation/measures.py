@@ -74,12 +74,24 @@ def error_and_slip(
     horizontal speed of the contact point (N,) [m/s], ``v_c − ω × (ρ e_z)``. What the gates
     read; the momentum and the residual (:func:`realisability_series`) cost the most and are
     only checks."""
+    return _error_and_slip(playback, *_shell_motion(playback, robot))
+
+
+def _shell_motion(playback: Playback, robot: SimRobot) -> tuple[NDArray[np.float64], ...]:
+    """The shell's rotation matrices (N, 3, 3), angular velocity in world axes (N, 3) and
+    centre velocity (N, 3) at every sample, from MuJoCo's state."""
+    v = robot.free_dof
+    rot = matrix_from_quaternion(playback.trace.quat)
+    w = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
+    return rot, w, playback.qvel[:, v : v + 3]
+
+
+def _error_and_slip(
+    playback: Playback, rot: NDArray[np.float64], w: NDArray[np.float64], vc: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], ...]:
+    """:func:`error_and_slip` on the shell motion of :func:`_shell_motion`."""
     tr = playback.trace
     err = np.abs(wrapped_difference(tr.state, tr.planned))
-    v = robot.free_dof
-    rot = matrix_from_quaternion(tr.quat)
-    w = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
-    vc = playback.qvel[:, v : v + 3]
     rho = tr.pos[:, 2]
     return err, np.hypot(vc[:, 0] - rho * w[:, 1], vc[:, 1] + rho * w[:, 0])
 
@@ -113,11 +125,8 @@ def realisability_series(
     tr = playback.trace
     p = robot.params if params is None else params
     n = len(tr)
-    err, slip = error_and_slip(playback, robot)
-    v = robot.free_dof
-    rot = matrix_from_quaternion(tr.quat)
-    w_world = np.einsum("nij,nj->ni", rot, playback.qvel[:, v + 3 : v + 6])
-    vc = playback.qvel[:, v : v + 3]
+    rot, w_world, vc = _shell_motion(playback, robot)  # computed once for (a), (c)-(e)
+    err, slip = _error_and_slip(playback, rot, w_world, vc)
 
     # (d) angular momentum about the contact point, from MuJoCo's own bodies.
     idx = np.unique(np.linspace(0, n - 1, min(n, momentum_samples)).round().astype(int))
