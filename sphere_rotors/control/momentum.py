@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..estimation.so3 import log_so3
 from ..planning.gravity_model import GravityModel
 from ..planning.orientation import matrix_from_quaternion
 from ..planning.plan import Plan, timing
@@ -90,12 +91,7 @@ class MomentumHold:
             return self.speeds
         r0, a0 = last
         h = self.period
-        turn = rot @ r0.T  # world rotation over the period
-        cos = np.clip(0.5 * (np.trace(turn) - 1.0), -1.0, 1.0)
-        axis = np.array([turn[2, 1] - turn[1, 2], turn[0, 2] - turn[2, 0], turn[1, 0] - turn[0, 1]])
-        angle = np.arccos(cos)
-        s = np.sin(angle)
-        omega = (axis * (0.5 * angle / s if s > 1e-12 else 0.5)) / h
+        omega = log_so3(rot @ r0.T) / h  # the world rotation over the period, as a mean rate
         mid = 0.5 * (rot + r0)
         qdot = (ang - a0) / h
         L = self.model.momentum(mid, omega, qdot)
